@@ -1,0 +1,26 @@
+"""carpalspec: spectral shape analysis of bones (Laplace-Beltrami spectra, Global Point Signatures)."""
+
+from .eigen import Spectrum, eigensolve, spectrum
+from .errors import CarpalspecError, MeshDefectError, MeshReadError, SolverError
+from .gps import (
+    Signature,
+    gps_embedding,
+    gps_signature,
+    load_signatures,
+    nmse,
+    save_signatures,
+    shape_distance,
+)
+from .io import load_mesh, save_mesh
+from .mesh import Mesh, MeshReport, RepairResult, check_mesh, repair, surface_area
+from .operators import Operators, laplace_beltrami
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CarpalspecError", "Mesh", "MeshDefectError", "MeshReadError", "MeshReport",
+    "Operators", "RepairResult", "Signature", "SolverError", "Spectrum",
+    "check_mesh", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
+    "load_mesh", "load_signatures", "nmse", "repair", "save_mesh", "save_signatures",
+    "shape_distance", "spectrum", "surface_area",
+]

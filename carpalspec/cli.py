@@ -1,0 +1,230 @@
+"""The ``carpalspec`` command: parse, call the library, write tables. Nothing else.
+
+Exit codes: 0 success; 1 some meshes failed (results for the others are
+written, the failures listed); 2 bad command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .eigen import DEFAULT_TOL, spectrum
+from .errors import CarpalspecError
+from .gps import gps_signature, save_signatures
+from .io import find_mesh_files, load_mesh, save_mesh, write_csv
+from .mesh import check_mesh, repair
+from .operators import MASS_KINDS, STIFFNESS_KINDS
+
+
+def _say(args, text: str) -> None:
+    if not args.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _each_mesh(args, paths):
+    """Yield ``(index, path)`` with one progress line per mesh on stderr."""
+    files = find_mesh_files(paths)
+    if not files:
+        raise SystemExit("carpalspec: no mesh files found in the given paths")
+    for i, path in enumerate(files, 1):
+        start = time.perf_counter()
+        yield path
+        _say(args, f"[{i}/{len(files)}] {path} ({time.perf_counter() - start:.2f} s)")
+
+
+def _load(args, path):
+    mesh = load_mesh(path)
+    if getattr(args, "repair", False):
+        fixed = repair(mesh)
+        if fixed.changes != ("nothing to repair",):
+            _say(args, f"{path}: repaired: " + "; ".join(fixed.changes))
+        mesh = fixed.mesh
+    return mesh
+
+
+def _failure(args, failures, path, exc) -> None:
+    failures.append({"mesh": str(path), "error": type(exc).__name__, "reason": str(exc)})
+    print(f"carpalspec: {exc}", file=sys.stderr, flush=True)
+
+
+def _write_failures(out: Path, failures) -> None:
+    if failures:
+        write_csv(out.with_name(out.stem + "_failures.csv"), failures, ["mesh", "error", "reason"])
+
+
+def cmd_check(args) -> int:
+    rows, bad = [], 0
+    print(f"{'mesh':<40} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
+          f"{'genus':>5} {'units':>7}  status")
+    for path in _each_mesh(args, args.meshes):
+        try:
+            mesh = load_mesh(path)
+        except CarpalspecError as exc:
+            bad += 1
+            rows.append({"name": str(path), "ok": False, "problems": str(exc)})
+            print(f"{str(path):<40} unreadable: {exc}")
+            continue
+        report = check_mesh(mesh)
+        if args.repair_to is not None:
+            fixed = repair(mesh)
+            target = Path(args.repair_to) / path.name
+            if target.suffix.lower() == ".off":
+                target = target.with_suffix(".ply")
+            save_mesh(target, fixed.mesh)
+            _say(args, f"{path}: wrote {target}: " + "; ".join(fixed.changes))
+        bad += not report.ok
+        rows.append(report.as_row())
+        status = "ok" if report.ok else "; ".join(report.problems)
+        genus = "-" if report.genus is None else report.genus
+        print(f"{str(path):<40} {report.n_vertices:>7} {report.n_faces:>7} {report.n_components:>4} "
+              f"{report.n_boundary_edges:>5} {report.n_nonmanifold_edges:>5} {genus:>5} "
+              f"{report.unit_guess:>7}  {status}")
+        for note in report.notes[:-1]:  # the last note is the unit guess, shown in its column
+            print(f"{'':<40} note: {note}")
+    if args.output:
+        write_csv(args.output, rows, list(max(rows, key=len).keys()))
+    return 1 if bad else 0
+
+
+def _spectrum_options(args) -> dict:
+    return {"stiffness": args.stiffness, "mass": args.mass, "tol": args.tol}
+
+
+def cmd_gps(args) -> int:
+    signatures, failures = [], []
+    out = Path(args.output)
+    for path in _each_mesh(args, args.meshes):
+        try:
+            mesh = _load(args, path)
+            sig = gps_signature(spectrum(mesh, args.k, vectors=False, **_spectrum_options(args)))
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, path, exc)
+            continue
+        signatures.append(sig)
+        save_signatures(out, signatures)  # rewritten after each mesh: an interrupt loses nothing
+    _write_failures(out, failures)
+    _say(args, f"wrote {len(signatures)} signatures to {out}"
+         + (f"; {len(failures)} failed (see {out.stem}_failures.csv)" if failures else ""))
+    return 1 if failures else 0
+
+
+def cmd_invariance(args) -> int:
+    from .invariance import invariance_experiment
+
+    rows, failures = [], []
+    out = Path(args.output)
+    for path in _each_mesh(args, args.meshes):
+        try:
+            mesh = _load(args, path)
+            result = invariance_experiment(mesh, args.k, units=args.units, **_spectrum_options(args))
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, path, exc)
+            continue
+        rows += [r.__dict__ for r in result]
+        write_csv(out, rows)
+        errors = np.array([r.nmse for r in result])
+        print(f"{path}: NMSE mean {errors.mean():.3g}, max {errors.max():.3g} over {len(errors)} copies")
+    _write_failures(out, failures)
+    if rows:
+        print(f"all meshes: mean NMSE {np.mean([r['nmse'] for r in rows]):.3g} "
+              "(paper, section 3.2: 5e-5)")
+    return 1 if failures else 0
+
+
+def cmd_demo(args) -> int:
+    """The main job on built-in data: GPS of synthetic bone phantoms and the invariance check."""
+    from .invariance import invariance_experiment
+    from .phantoms import bone_phantom
+
+    out = Path(args.output)
+    meshes = [bone_phantom(seed) for seed in range(args.n)]
+    signatures = []
+    for i, mesh in enumerate(meshes, 1):
+        start = time.perf_counter()
+        signatures.append(gps_signature(spectrum(mesh, args.k, vectors=False)))
+        _say(args, f"[{i}/{len(meshes)}] {mesh.name}: {mesh.n_vertices} vertices "
+             f"({time.perf_counter() - start:.2f} s)")
+    save_signatures(out / "gps.csv", signatures)
+    rows = invariance_experiment(meshes[0], args.k)
+    write_csv(out / "invariance.csv", [r.__dict__ for r in rows])
+    print("SYNTHETIC data (carpalspec.phantoms.bone_phantom), k =", args.k)
+    print(f"{'mesh':<20} " + " ".join(f"gps_{i:<6}" for i in range(1, 6)))
+    for sig in signatures:
+        print(f"{sig.name:<20} " + " ".join(f"{x:<10.6f}" for x in sig.values[:5]))
+    errors = np.array([r.nmse for r in rows])
+    print(f"invariance of {meshes[0].name} over {len(rows)} scaled/rotated/translated copies: "
+          f"NMSE mean {errors.mean():.2e}, max {errors.max():.2e} (paper: 5e-5)")
+    print(f"wrote {out / 'gps.csv'} and {out / 'invariance.csv'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="carpalspec",
+        description="Spectral shape analysis of bones: Laplace-Beltrami spectra and Global Point Signatures.",
+    )
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def meshes(p):
+        p.add_argument("meshes", nargs="+", metavar="MESH",
+                       help="mesh files (.stl .iv .obj .ply .off .vtk .vtp) or folders of them")
+
+    def solver(p):
+        p.add_argument("-k", type=int, default=30, help="number of non-trivial eigenvalues (default 30)")
+        p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
+        p.add_argument("--mass", choices=MASS_KINDS, default="full")
+        p.add_argument("--tol", type=float, default=DEFAULT_TOL, help="ARPACK tolerance")
+        p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
+
+    p = sub.add_parser("check", parents=[common], help="validation table of meshes")
+    meshes(p)
+    p.add_argument("-o", "--output", help="also write the full report as CSV")
+    p.add_argument("--repair-to", metavar="DIR", help="write repaired copies into DIR")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("gps", parents=[common], help="GPS signature of each mesh, one CSV row per mesh")
+    meshes(p)
+    solver(p)
+    p.add_argument("-o", "--output", default="gps.csv", help="CSV or .npz (default gps.csv)")
+    p.set_defaults(func=cmd_gps)
+
+    p = sub.add_parser("invariance", parents=[common], help="the paper's scale/rotation/translation experiment")
+    meshes(p)
+    solver(p)
+    p.add_argument("-o", "--output", default="invariance.csv")
+    p.add_argument("--units", choices=("auto", "mm", "m"), default="auto",
+                   help="length unit of the meshes, for the mm translations (default: guessed)")
+    p.set_defaults(func=cmd_invariance)
+
+    p = sub.add_parser("demo", parents=[common], help="the main job on built-in synthetic bones")
+    p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
+    p.add_argument("-k", type=int, default=30)
+    p.add_argument("-n", type=int, default=5, help="number of phantoms (default 5)")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "k", 1) < 1:
+        parser.error(f"-k must be at least 1, got {args.k}")
+    try:
+        return args.func(args)
+    except CarpalspecError as exc:
+        print(f"carpalspec: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("carpalspec: interrupted; tables written so far are complete", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

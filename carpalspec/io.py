@@ -1,0 +1,323 @@
+"""Reading and writing meshes; atomic file writes.
+
+``load_mesh`` reads STL (ASCII and binary, own reader: STL is a triangle soup
+whose identical corners are merged here), Open Inventor ASCII ``.iv`` (the
+format of the Moore et al. 2007 wrist database, own reader), OFF (own reader:
+pyvista hands OFF to meshio, which exits the interpreter on polygons) and,
+through pyvista/VTK, OBJ, PLY, VTK and VTP. Every failure is a
+:class:`~carpalspec.errors.MeshReadError` naming the file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import struct
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MeshReadError
+from .mesh import Mesh
+
+PYVISTA_FORMATS = (".obj", ".ply", ".vtk", ".vtp")
+FORMATS = (".stl", ".iv", ".off") + PYVISTA_FORMATS
+
+
+@contextlib.contextmanager
+def atomic_write(path, mode: str = "w", **kwargs):
+    """Open a temporary file beside ``path``; move it over ``path`` only on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **kwargs) as handle:
+            yield handle
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def load_mesh(path, *, name: str | None = None) -> Mesh:
+    """Read a triangle mesh from a file.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.stl``, ``.iv``, ``.obj``, ``.ply``, ``.off``, ``.vtk`` or ``.vtp``.
+    name : str, optional
+        Name used in messages and tables; defaults to the path.
+
+    Returns
+    -------
+    Mesh
+        Polygons are fan-triangulated. The mesh is not validated here: call
+        :func:`carpalspec.check_mesh`.
+    """
+    path = Path(path)
+    label = name if name is not None else str(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise MeshReadError(
+            f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})"
+        )
+    if not path.is_file():
+        raise MeshReadError(f"{path}: no such file")
+    data = path.read_bytes()
+    if not data.strip():
+        raise MeshReadError(f"{path}: the file is empty")
+    if suffix == ".stl":
+        V, F = _parse_stl(data, path)
+        V, F = merge_identical_vertices(V, F)
+    elif suffix == ".iv":
+        V, F = parse_iv(_decode(data, path), source=str(path))
+    elif suffix == ".off":
+        V, F = parse_off(_decode(data, path), source=str(path))
+    else:
+        V, F = _read_with_pyvista(path)
+    if len(F) == 0:
+        raise MeshReadError(f"{path}: no triangles could be read")
+    return Mesh(V, F, label)
+
+
+def save_mesh(path, mesh: Mesh) -> None:
+    """Write a mesh (``.iv`` by the own writer, other formats through pyvista), atomically."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".iv":
+        with atomic_write(path) as handle:
+            handle.write(format_iv(mesh.vertices, mesh.faces))
+        return
+    if suffix not in (".stl",) + PYVISTA_FORMATS:
+        raise ValueError(f"{path}: cannot write format {path.suffix!r}")
+    import pyvista as pv
+
+    faces = np.hstack([np.full((mesh.n_faces, 1), 3), mesh.faces]).ravel()
+    poly = pv.PolyData(np.asarray(mesh.vertices), faces)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    poly.save(tmp)
+    os.replace(tmp, path)
+
+
+def merge_identical_vertices(V: np.ndarray, F: np.ndarray):
+    """Merge vertices with bit-identical coordinates (STL stores each corner separately)."""
+    unique, inverse = np.unique(V, axis=0, return_inverse=True)
+    return unique, inverse.reshape(-1)[F]
+
+
+def _decode(data: bytes, path) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        try:
+            return data.decode("latin-1")
+        except UnicodeDecodeError as exc:  # pragma: no cover - latin-1 decodes any byte
+            raise MeshReadError(f"{path}: not a text file") from exc
+
+
+def _parse_stl(data: bytes, path):
+    if len(data) >= 84:
+        n = struct.unpack_from("<I", data, 80)[0]
+        if len(data) == 84 + 50 * n:
+            record = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+            tri = np.frombuffer(data, dtype=record, count=n, offset=84)["v"]
+            V = tri.reshape(-1, 3).astype(np.float64)
+            return V, np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
+    if data.lstrip()[:5].lower() == b"solid":
+        text = _decode(data, path)
+        numbers = re.findall(r"vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.IGNORECASE)
+        try:
+            V = np.array(numbers, dtype=np.float64).reshape(-1, 3)
+        except ValueError as exc:
+            raise MeshReadError(f"{path}: ASCII STL with a malformed vertex line") from exc
+        if len(V) == 0 or len(V) % 3:
+            raise MeshReadError(
+                f"{path}: ASCII STL with {len(V)} vertex lines (need a positive multiple of 3)"
+            )
+        return V, np.arange(len(V), dtype=np.int64).reshape(-1, 3)
+    raise MeshReadError(
+        f"{path}: neither a binary STL (size does not match the triangle count in its header) "
+        "nor an ASCII STL (no 'solid ... facet' text)"
+    )
+
+
+_COMMENT = re.compile(r"#[^\n]*")
+_NODE = re.compile(r"\b(Coordinate3|IndexedFaceSet)\s*\{")
+_FIELD = {"Coordinate3": re.compile(r"\bpoint\s*\[([^\]]*)\]"),
+          "IndexedFaceSet": re.compile(r"\bcoordIndex\s*\[([^\]]*)\]")}
+
+
+def _numbers(text: str, dtype, source: str, what: str) -> np.ndarray:
+    try:
+        return np.array(text.replace(",", " ").split(), dtype=dtype)
+    except ValueError as exc:
+        bad = next(t for t in text.replace(",", " ").split() if not _is_number(t, dtype))
+        raise MeshReadError(f"{source}: {what} holds {bad!r}, which is not a number") from exc
+
+
+def _is_number(token: str, dtype) -> bool:
+    try:
+        dtype(token)
+    except ValueError:
+        return False
+    return True
+
+
+def parse_iv(text: str, *, source: str = "<string>"):
+    """Parse Open Inventor ASCII text into ``(V, F)``.
+
+    Handles ``#`` comments, optional commas, polygons (fan-triangulated) and
+    several shapes in one file: each ``IndexedFaceSet`` indexes the most recent
+    ``Coordinate3``, and the shapes are concatenated into one vertex array.
+    """
+    if not text.lstrip().startswith("#Inventor"):
+        raise MeshReadError(f"{source}: not an Open Inventor file (no '#Inventor' header)")
+    header = text.lstrip().splitlines()[0]
+    if "ascii" not in header.lower():
+        raise MeshReadError(f"{source}: only ASCII Open Inventor is supported, header is {header!r}")
+    body = _COMMENT.sub(" ", text)
+    blocks_V, blocks_F = [], []
+    current, offset = None, 0
+    for node in _NODE.finditer(body):
+        kind = node.group(1)
+        found = _FIELD[kind].search(body, node.end())
+        if found is None:
+            field = "point" if kind == "Coordinate3" else "coordIndex"
+            raise MeshReadError(f"{source}: {kind} without a '{field} [ ... ]' field")
+        if kind == "Coordinate3":
+            values = _numbers(found.group(1), float, source, "Coordinate3 point")
+            if values.size % 3:
+                raise MeshReadError(
+                    f"{source}: Coordinate3 has {values.size} numbers, not a multiple of 3"
+                )
+            current = values.reshape(-1, 3)
+            offset = sum(len(b) for b in blocks_V)
+            blocks_V.append(current)
+        else:
+            if current is None:
+                raise MeshReadError(f"{source}: IndexedFaceSet before any Coordinate3")
+            index = _numbers(found.group(1), int, source, "IndexedFaceSet coordIndex")
+            faces = _polygons_to_triangles(index, len(current), source)
+            blocks_F.append(faces + offset)
+    if not blocks_V:
+        raise MeshReadError(f"{source}: no Coordinate3 node")
+    if not blocks_F:
+        raise MeshReadError(f"{source}: no IndexedFaceSet node")
+    return np.concatenate(blocks_V), np.concatenate(blocks_F)
+
+
+def _polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
+    index = np.asarray(index, dtype=np.int64)
+    if index.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if index[-1] != -1:
+        index = np.append(index, -1)  # the last polygon may omit its terminator
+    bad = index[(index < -1) | (index >= n_points)]
+    if bad.size:
+        raise MeshReadError(
+            f"{source}: coordIndex {int(bad[0])} is out of range for {n_points} points"
+        )
+    ends = np.flatnonzero(index == -1)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    sizes = ends - starts
+    if np.any(sizes < 3):
+        raise MeshReadError(f"{source}: a face with fewer than 3 vertices in coordIndex")
+    if np.all(sizes == 3):
+        return index[np.stack([starts, starts + 1, starts + 2], axis=1)]
+    triangles = []
+    for s, k in zip(starts, sizes):
+        poly = index[s:s + k]
+        triangles.extend((poly[0], poly[i], poly[i + 1]) for i in range(1, k - 1))
+    return np.array(triangles, dtype=np.int64)
+
+
+def parse_off(text: str, *, source: str = "<string>"):
+    """Parse OFF text (``OFF`` header optional, ``#`` comments, polygons fan-triangulated)."""
+    lines = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln]
+    if lines and lines[0][0].upper().endswith("OFF"):
+        head = lines[0][1:] or (lines[1] if len(lines) > 1 else [])
+        body = lines[1:] if lines[0][1:] else lines[2:]
+    else:
+        head, body = (lines[0] if lines else []), lines[1:]
+    try:
+        n_v, n_f = int(head[0]), int(head[1])
+        V = np.array(body[:n_v], dtype=np.float64)[:, :3]
+        polygons = [np.array(ln[1:1 + int(ln[0])], dtype=np.int64) for ln in body[n_v:n_v + n_f]]
+    except (IndexError, ValueError) as exc:
+        raise MeshReadError(f"{source}: not a valid OFF file ({exc})") from None
+    if V.shape != (n_v, 3) or len(polygons) != n_f:
+        raise MeshReadError(f"{source}: OFF header announces {n_v} vertices and {n_f} faces, "
+                            f"the file holds {len(V)} and {len(polygons)}")
+    index = np.concatenate([np.append(p, -1) for p in polygons]) if polygons else np.zeros(0, np.int64)
+    return V, _polygons_to_triangles(index, n_v, source)
+
+
+def format_iv(V: np.ndarray, F: np.ndarray) -> str:
+    """Open Inventor ASCII text for one shape; ``repr`` floats so a round trip is exact."""
+    points = ",\n".join(" ".join(repr(float(x)) for x in row) for row in V)
+    index = ",\n".join(f"{a}, {b}, {c}, -1" for a, b, c in F)
+    return (
+        "#Inventor V2.1 ascii\n\n"
+        "Separator {\n"
+        "  Coordinate3 {\n    point [\n" + points + "\n    ]\n  }\n"
+        "  IndexedFaceSet {\n    coordIndex [\n" + index + "\n    ]\n  }\n"
+        "}\n"
+    )
+
+
+def _read_with_pyvista(path: Path):
+    import pyvista as pv
+    from vtkmodules.vtkCommonCore import vtkObject
+
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()  # VTK's own error text is replaced by ours
+    try:
+        with pv.vtk_verbosity("off"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = pv.read(path)
+    except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
+        raise MeshReadError(f"{path}: could not be read as {path.suffix} ({exc})") from None
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+    if isinstance(data, pv.MultiBlock):
+        data = data.combine()
+    if not isinstance(data, pv.PolyData):
+        data = data.extract_surface()
+    if data.n_points == 0 or data.n_cells == 0:
+        raise MeshReadError(f"{path}: no triangles could be read (empty or not a {path.suffix} file)")
+    if not data.is_all_triangles:
+        data = data.triangulate()
+    faces = data.faces
+    if faces.size == 0:
+        raise MeshReadError(f"{path}: the file holds no polygons (only points or lines)")
+    F = faces.reshape(-1, 4)[:, 1:]
+    return np.asarray(data.points, dtype=np.float64), np.asarray(F, dtype=np.int64)
+
+
+def write_csv(path, rows, columns=None) -> None:
+    """Write a list of dicts as CSV, atomically (``columns`` defaults to the first row's keys)."""
+    import csv
+
+    rows = list(rows)
+    columns = list(columns if columns is not None else (rows[0].keys() if rows else []))
+    with atomic_write(path, newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def find_mesh_files(paths) -> list[Path]:
+    """Expand folders to the mesh files inside them (recursively, sorted); keep files as given."""
+    found = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found += sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in FORMATS)
+        else:
+            found.append(p)
+    return found

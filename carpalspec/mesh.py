@@ -1,0 +1,446 @@
+"""The triangle-mesh value, its validation report and an honest repair.
+
+Conventions: ``vertices`` is ``(n, 3) float64``, ``faces`` is ``(m, 3) int64``
+(indices into ``vertices``), both C-contiguous and read-only once inside a
+:class:`Mesh`. Nothing here touches libigl's numerics: all topology checks are
+plain numpy/scipy so that they cannot crash on the defective input they exist
+to detect.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .errors import MeshDefectError
+
+# A face whose area is below this fraction of its longest edge squared is
+# numerically degenerate: its cotangent weights overflow to ~1e12 and beyond.
+ZERO_AREA_RATIO = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle surface mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, [length units]
+    faces : (m, 3) int64, vertex indices (0-based)
+    name : str
+        Used in every message about this mesh (the file path when loaded).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    name: str = "mesh"
+
+    def __post_init__(self):
+        V = np.array(self.vertices, dtype=np.float64, order="C", copy=True)
+        F = np.asarray(self.faces)
+        if V.ndim != 2 or V.shape[1] != 3:
+            raise ValueError(f"{self.name}: vertices must have shape (n, 3), got {V.shape}")
+        if F.size == 0:
+            F = F.reshape(0, 3)
+        if F.ndim != 2 or F.shape[1] != 3:
+            raise ValueError(
+                f"{self.name}: faces must be triangles of shape (m, 3), got {F.shape}"
+            )
+        if not (np.issubdtype(F.dtype, np.integer) or (F.size and np.all(F == np.round(F)))):
+            raise TypeError(f"{self.name}: faces must hold integer indices, got {F.dtype}")
+        F = np.array(F, dtype=np.int64, order="C", copy=True)
+        V.setflags(write=False)
+        F.setflags(write=False)
+        object.__setattr__(self, "vertices", V)
+        object.__setattr__(self, "faces", F)
+
+    @property
+    def n_vertices(self) -> int:
+        return self.vertices.shape[0]
+
+    @property
+    def n_faces(self) -> int:
+        return self.faces.shape[0]
+
+    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> "Mesh":
+        """The same connectivity with new vertex positions (e.g. a rigid motion)."""
+        return Mesh(vertices, self.faces, self.name if name is None else name)
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Triangle areas, ``(m,) float64, [length units]**2``."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def surface_area(mesh: Mesh) -> float:
+    """Total surface area, ``[length units]**2``."""
+    return float(face_areas(mesh.vertices, mesh.faces).sum())
+
+
+def _undirected_edges(F: np.ndarray):
+    """Half-edges of F, their undirected keys, unique edges and face counts."""
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = np.sort(half, axis=1)
+    edges, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return half, edges, inverse.reshape(-1), counts
+
+
+def _n_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
+    graph = sp.coo_matrix(
+        (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)
+    )
+    return connected_components(graph, directed=False)
+
+
+def _nonmanifold_vertices(F: np.ndarray, inverse: np.ndarray) -> np.ndarray:
+    """Vertices whose incident faces form more than one edge-connected fan."""
+    m = len(F)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    # Half-edge h = j*m + f is the edge (F[f, j], F[f, (j+1)%3]); its two
+    # corners are (f, j) and (f, (j+1)%3), numbered corner = 3*f + j.
+    f = np.tile(np.arange(m), 3)
+    j = np.repeat(np.arange(3), m)
+    c_start, c_end = 3 * f + j, 3 * f + (j + 1) % 3
+    order = np.argsort(inverse, kind="stable")
+    same = inverse[order[1:]] == inverse[order[:-1]]
+    h1, h2 = order[:-1][same], order[1:][same]
+    v = F.reshape(-1)  # vertex of corner 3*f + j
+    # Pair corners of the shared edge that sit on the same vertex.
+    pairs = []
+    for a in (c_start, c_end):
+        for b in (c_start, c_end):
+            ok = v[a[h1]] == v[b[h2]]
+            pairs.append(np.stack([a[h1][ok], b[h2][ok]], axis=1))
+    pairs = np.concatenate(pairs)
+    _, label = _n_components(3 * m, pairs)
+    fans = np.unique(np.stack([v, label], axis=1), axis=0)[:, 0]
+    counts = np.bincount(fans)
+    return np.flatnonzero(counts > 1)
+
+
+def guess_units(bbox_diagonal: float) -> str:
+    """Guess the length unit of a bone-sized object (1-20 cm across) from its size."""
+    if 0.005 <= bbox_diagonal <= 0.5:
+        return "m"
+    if 5.0 <= bbox_diagonal <= 500.0:
+        return "mm"
+    return "unknown"
+
+
+@dataclass(frozen=True)
+class MeshReport:
+    """What :func:`check_mesh` found. ``problems`` block a spectrum; ``notes`` do not."""
+
+    name: str
+    n_vertices: int
+    n_faces: int
+    n_nonfinite_vertices: int
+    n_out_of_range_faces: int
+    n_degenerate_faces: int
+    n_zero_area_faces: int
+    n_duplicate_faces: int
+    n_duplicate_vertices: int
+    n_unreferenced_vertices: int
+    n_components: int
+    n_boundary_edges: int
+    n_boundary_loops: int
+    n_nonmanifold_edges: int
+    n_nonmanifold_vertices: int
+    n_inconsistent_edges: int
+    euler_characteristic: int
+    genus: int | None
+    area: float
+    bbox_min: tuple[float, float, float]
+    bbox_max: tuple[float, float, float]
+    unit_guess: str
+    problems: tuple[str, ...] = field(default=())
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def ok(self) -> bool:
+        """True when a spectrum of this mesh is well defined."""
+        return not self.problems
+
+    @property
+    def closed(self) -> bool:
+        return self.n_boundary_edges == 0
+
+    def as_row(self) -> dict:
+        """A flat dict for one CSV row."""
+        row = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        row["bbox_min"] = " ".join(f"{x:.6g}" for x in self.bbox_min)
+        row["bbox_max"] = " ".join(f"{x:.6g}" for x in self.bbox_max)
+        row["ok"] = self.ok
+        row["problems"] = "; ".join(self.problems)
+        row["notes"] = "; ".join(self.notes)
+        return row
+
+
+def check_mesh(mesh: Mesh) -> MeshReport:
+    """Validate a mesh for spectral analysis.
+
+    Never raises on a defective mesh: every defect is counted in the report.
+    Blocking defects (``report.problems``): empty mesh, non-finite
+    coordinates, out-of-range indices, repeated indices in a face, zero-area
+    faces, duplicate faces, duplicate or unreferenced vertices, non-manifold
+    edges or vertices, more than one connected component. Notes (allowed):
+    boundary (an open surface gets the natural Neumann condition, as in the
+    paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the
+    mass matrix do not depend on it), genus > 0, the unit guess.
+    """
+    V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
+    finite = np.isfinite(V).all(axis=1)
+    in_range = ((F >= 0) & (F < n)).all(axis=1)
+    Fv = F[in_range]
+    degenerate = (Fv[:, 0] == Fv[:, 1]) | (Fv[:, 1] == Fv[:, 2]) | (Fv[:, 2] == Fv[:, 0])
+    Fg = Fv[~degenerate]  # faces with three distinct valid indices
+
+    n_zero = 0
+    area = float("nan")
+    if len(Fg):
+        good = finite[Fg].all(axis=1)
+        areas = face_areas(V, Fg[good])
+        longest = np.max(
+            [np.linalg.norm(V[Fg[good][:, i]] - V[Fg[good][:, (i + 1) % 3]], axis=1) for i in range(3)],
+            axis=0,
+        )
+        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest**2))
+        area = float(areas.sum()) if good.all() else float("nan")
+    elif n and len(F) == 0:
+        area = 0.0
+
+    n_dup_faces = len(Fg) - len(np.unique(np.sort(Fg, axis=1), axis=0)) if len(Fg) else 0
+    referenced = np.zeros(n, dtype=bool)
+    referenced[Fv.reshape(-1)] = True
+    Vr = V[referenced]
+    n_dup_vertices = len(Vr) - len(np.unique(Vr, axis=0)) if len(Vr) else 0
+
+    if len(Fg):
+        half, edges, inverse, counts = _undirected_edges(Fg)
+        n_boundary = int(np.sum(counts == 1))
+        n_nm_edges = int(np.sum(counts > 2))
+        # On a consistently oriented manifold edge the two faces traverse it in
+        # opposite directions, so the directed half-edge appears once.
+        interior = counts[inverse] == 2
+        directed, dcount = np.unique(half[interior], axis=0, return_counts=True)
+        n_inconsistent = int(np.sum(dcount > 1))
+        n_comp_all, label = _n_components(n, edges)
+        n_components = len(np.unique(label[referenced]))
+        b_edges = edges[counts == 1]
+        if len(b_edges):
+            _, blabel = _n_components(n, b_edges)
+            n_loops = len(np.unique(blabel[np.unique(b_edges)]))
+        else:
+            n_loops = 0
+        n_nm_vertices = len(_nonmanifold_vertices(Fg, inverse))
+        chi = int(referenced.sum() - len(edges) + len(Fg))
+    else:
+        n_boundary = n_nm_edges = n_inconsistent = n_loops = n_nm_vertices = 0
+        n_components, chi = 0, 0
+
+    manifold = n_nm_edges == 0 and n_nm_vertices == 0
+    genus = None
+    if manifold and n_components >= 1 and n_inconsistent == 0:
+        twice = 2 * n_components - chi - n_loops
+        genus = twice // 2 if twice % 2 == 0 else None
+
+    if np.any(finite):
+        lo, hi = V[finite].min(axis=0), V[finite].max(axis=0)
+    else:
+        lo = hi = np.full(3, np.nan)
+    diagonal = float(np.linalg.norm(hi - lo))
+
+    problems = []
+    if n == 0 or len(F) == 0:
+        problems.append("the mesh is empty (no vertices or no faces)")
+    counted = [
+        (int((~finite).sum()), "vertices with NaN or infinite coordinates"),
+        (int((~in_range).sum()), "faces with out-of-range vertex indices"),
+        (int(degenerate.sum()), "faces with a repeated vertex index"),
+        (n_zero, "zero-area faces"),
+        (n_dup_faces, "duplicate faces"),
+        (n_dup_vertices, "duplicate vertices (same coordinates)"),
+        (int(n - referenced.sum()), "unreferenced vertices"),
+        (n_nm_edges, "non-manifold edges (shared by more than two faces)"),
+        (n_nm_vertices, "non-manifold vertices"),
+    ]
+    problems += [f"{count} {what}" for count, what in counted if count]
+    if n_components > 1:
+        problems.append(
+            f"{n_components} connected components (the spectrum would have "
+            f"{n_components} zero eigenvalues)"
+        )
+    notes = []
+    if n_boundary:
+        notes.append(
+            f"open surface: {n_boundary} boundary edges in {n_loops} loops "
+            "(natural Neumann boundary condition)"
+        )
+    if n_inconsistent:
+        notes.append(
+            f"{n_inconsistent} edges with inconsistent face orientation "
+            "(does not change the Laplacian)"
+        )
+    if genus:
+        notes.append(f"genus {genus}")
+    units = guess_units(diagonal)
+    notes.append(f"units look like {units} (bounding-box diagonal {diagonal:.4g})")
+
+    return MeshReport(
+        name=mesh.name,
+        n_vertices=n,
+        n_faces=len(F),
+        n_nonfinite_vertices=int((~finite).sum()),
+        n_out_of_range_faces=int((~in_range).sum()),
+        n_degenerate_faces=int(degenerate.sum()),
+        n_zero_area_faces=n_zero,
+        n_duplicate_faces=int(n_dup_faces),
+        n_duplicate_vertices=int(n_dup_vertices),
+        n_unreferenced_vertices=int(n - referenced.sum()),
+        n_components=int(n_components),
+        n_boundary_edges=n_boundary,
+        n_boundary_loops=int(n_loops),
+        n_nonmanifold_edges=n_nm_edges,
+        n_nonmanifold_vertices=int(n_nm_vertices),
+        n_inconsistent_edges=n_inconsistent,
+        euler_characteristic=chi,
+        genus=genus,
+        area=area,
+        bbox_min=tuple(float(x) for x in lo),
+        bbox_max=tuple(float(x) for x in hi),
+        unit_guess=units,
+        problems=tuple(problems),
+        notes=tuple(notes),
+    )
+
+
+def require_valid(mesh: Mesh) -> MeshReport:
+    """Return the report, or raise :class:`MeshDefectError` naming every blocking defect."""
+    report = check_mesh(mesh)
+    if not report.ok:
+        raise MeshDefectError(mesh.name, report.problems)
+    return report
+
+
+@dataclass(frozen=True, eq=False)
+class RepairResult:
+    """The repaired mesh and one line per change :func:`repair` made."""
+
+    mesh: Mesh
+    changes: tuple[str, ...]
+    report: MeshReport
+
+
+def repair(
+    mesh: Mesh,
+    *,
+    merge_tolerance: float = 0.0,
+    remove_nonmanifold: bool = True,
+    keep_largest_component: bool = True,
+    orient: bool = True,
+) -> RepairResult:
+    """Fix what can be fixed without inventing geometry, and say what changed.
+
+    In order: drop faces with out-of-range indices or non-finite vertices;
+    merge vertices closer than ``merge_tolerance`` (0: identical coordinates);
+    drop faces with a repeated index, zero area, or duplicating another face;
+    drop every face on a non-manifold edge (``remove_nonmanifold``; this opens
+    small holes, which the Neumann condition then treats as boundary); keep the
+    component with the largest area; drop unreferenced vertices; orient faces
+    consistently, outward for a closed surface. Holes are not filled: that
+    would invent surface. Read ``result.report`` to see what remains.
+    """
+    V = np.array(mesh.vertices)
+    F = np.array(mesh.faces)
+    changes = []
+
+    def drop(mask, why):
+        nonlocal F
+        if np.any(mask):
+            changes.append(f"dropped {int(mask.sum())} faces: {why}")
+            F = F[~mask]
+
+    drop(~((F >= 0) & (F < len(V))).all(axis=1), "out-of-range vertex indices")
+    drop(~np.isfinite(V[F]).all(axis=(1, 2)) if len(F) else np.zeros(0, bool), "non-finite vertex")
+
+    if len(V):
+        if merge_tolerance > 0:
+            keys = np.round(V / merge_tolerance).astype(np.int64)
+        else:
+            keys = V
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        n_merged = len(V) - len(first)
+        if n_merged:
+            referenced_before = len(np.unique(F))
+            F = first[inverse][F]
+            merged = referenced_before - len(np.unique(F))
+            if merged:
+                changes.append(f"merged {merged} duplicate vertices")
+
+    drop((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0]), "repeated vertex index")
+    if len(F):
+        a = face_areas(V, F)
+        longest = np.max([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=0)
+        drop(a <= ZERO_AREA_RATIO * longest**2, "zero area")
+        _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+        dup = np.ones(len(F), dtype=bool)
+        dup[keep] = False
+        drop(dup, "duplicate of another face")
+
+    if remove_nonmanifold and len(F):
+        _, _, inverse, counts = _undirected_edges(F)
+        on_nm_edge = (counts[inverse] > 2).reshape(3, -1).any(axis=0)
+        drop(on_nm_edge, "on a non-manifold edge")
+        if len(F):
+            _, _, inverse, _ = _undirected_edges(F)
+            bad = np.isin(F, _nonmanifold_vertices(F, inverse)).any(axis=1)
+            drop(bad, "at a non-manifold vertex")
+
+    if keep_largest_component and len(F):
+        _, edges, _, _ = _undirected_edges(F)
+        _, label = _n_components(len(V), edges)
+        face_label = label[F[:, 0]]
+        area_per = np.bincount(face_label, weights=face_areas(V, F))
+        if np.count_nonzero(area_per) > 1:
+            drop(face_label != np.argmax(area_per), "not in the largest connected component")
+
+    used = np.unique(F)
+    if len(used) < len(V):
+        changes.append(f"removed {len(V) - len(used)} unreferenced vertices")
+        remap = np.full(len(V), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        V, F = V[used], remap[F]
+
+    if orient and len(F):
+        F = _orient(V, F, changes)
+
+    repaired = Mesh(V, F, mesh.name)
+    if not changes:
+        changes.append("nothing to repair")
+    return RepairResult(repaired, tuple(changes), check_mesh(repaired))
+
+
+def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:
+    """Consistent orientation per component (libigl BFS); outward when closed."""
+    import igl
+
+    out, _ = igl.bfs_orient(np.ascontiguousarray(F))
+    _, _, _, counts = _undirected_edges(out)
+    if np.all(counts == 2):  # closed: make the signed volume positive
+        a, b, c = (V[out[:, i]] for i in range(3))
+        if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
+            out = out[:, ::-1]
+    # Count faces whose vertex cycle was reversed relative to the input.
+    kept = np.zeros(len(F), dtype=bool)
+    for shift in range(3):
+        kept |= np.all(np.roll(out, shift, axis=1) == F, axis=1)
+    flipped = int(np.sum(~kept))
+    if flipped:
+        changes.append(f"flipped {flipped} faces for a consistent (outward) orientation")
+    return np.ascontiguousarray(out, dtype=np.int64)

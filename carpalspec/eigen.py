@@ -8,10 +8,12 @@ M-weighted third moment positive (``sum_j m_j phi_j**3 > 0``, an intrinsic
 rule, so the same shape in another pose or tessellation gets the same sign;
 when that moment is ~0 the largest-magnitude entry is made positive).
 
-Method: shift-invert Lanczos (ARPACK) on a unit-area copy of the problem
-(``M / A``), so the shift ``-1`` sits below the spectrum whatever the units,
-with a sparse Cholesky factor (cholespy) of ``L + M / A`` as the inverse
-operator; SuperLU with a symmetric ordering is the fallback.
+Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``)
+on a unit-area copy of the problem (``M / A``), so the shift ``-1`` sits
+below the spectrum whatever the length unit, with a sparse Cholesky factor
+(cholespy) of ``L + M / A`` as the inverse operator; SuperLU with a symmetric
+ordering is the fallback. Meshes of at most ``DENSE_MAX`` vertices are
+solved densely.
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.blas
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+
+from threadpoolctl import threadpool_limits
 
 from .errors import SolverError
 
@@ -36,11 +41,10 @@ DEFAULT_TOL = 1e-6
 # |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
 # factorisation problem); a correct solve gives ~1e-12.
 ZERO_MODE_ATOL = 1e-6
-# Extra eigenpairs computed beyond the k + 1 wanted and then dropped. A
-# single-vector Lanczos can miss copies of an exactly repeated eigenvalue at
-# the end of the wanted range (an icosphere has 9-fold ones); a buffer past
-# the end makes the wanted ones converge with all their copies.
-BUFFER = 8
+# Block size of the Lanczos iteration: it finds up to this many copies of a
+# repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
+# right-hand sides per sparse solve cost ~40% of 8 single solves.
+BLOCK = 8
 # Meshes up to this many vertices are solved densely (exact, and ARPACK is
 # fragile when k is close to n): coarse proxies, test meshes.
 DENSE_MAX = 400
@@ -129,38 +133,157 @@ def _dense_eigh(L, M_unit, name):
         raise SolverError(f"{name}: the dense eigensolver failed ({exc})") from None
 
 
-def _lanczos(L, M_unit, nev, tol, backend, name):
+class _Basis:
+    """An M-orthonormal basis stored column-major, so that ``Q[:, :d]`` is contiguous for BLAS."""
+
+    def __init__(self, n: int, capacity: int, M):
+        # np.empty, not np.zeros: zeroed pages are mapped lazily and every
+        # first write then faults (~3x the cost of the Lanczos step at 60k).
+        self.Q = np.empty((n, capacity), order="F")
+        self.MQ = np.empty((n, capacity), order="F")
+        self.M = M
+        self.d = 0
+
+    def project_out(self, W, lo: int, hi: int):
+        """``W -= Q[:, lo:hi] C`` with ``C = (M Q[:, lo:hi])^T W``; returns C."""
+        C = _gemm(self.MQ[:, lo:hi], W, trans_a=True)
+        W -= _gemm(self.Q[:, lo:hi], C)
+        return C
+
+    def append(self, W, MW):
+        r = W.shape[1]
+        self.Q[:, self.d:self.d + r] = W
+        self.MQ[:, self.d:self.d + r] = MW
+        self.d += r
+
+
+def _gemm(a, b, trans_a=False):
+    # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
+    # strided column blocks here and is 3-5x slower.
+    return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
+
+
+def _orthonormal_block(W, basis: _Basis, lo_local: int):
+    """M-orthonormalise ``W`` against the basis and within itself.
+
+    Returns ``(W, MW, C, R)`` with ``W_in = Q[:, :d] C + W_out R``. The
+    first pass is against the last two blocks (where Lanczos puts nearly all
+    of ``T q``), then one full pass, and a second one only if the full pass
+    still removed most of the vector ("twice is enough"; Euclidean norms
+    decide, which is enough for a yes/no).
+    """
+    d = basis.d
+    W = np.asfortranarray(W, dtype=np.float64)
+    C = np.zeros((d, W.shape[1]), order="F")
+    if d:
+        C[lo_local:d] += basis.project_out(W, lo_local, d)
+        for _ in range(2):
+            before = np.linalg.norm(W, axis=0)
+            C += basis.project_out(W, 0, d)
+            if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
+                break
+    MW = np.asfortranarray(basis.M @ W)
+    R = np.eye(W.shape[1])
+    size = None
+    for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
+        G = W.T @ MW
+        if size is None:
+            # Squared M-norm of the input columns (Pythagoras: Q is M-orthonormal).
+            size = np.max(np.einsum("ij,ij->j", C, C) + np.diag(G))
+        w, U = np.linalg.eigh(0.5 * (G + G.T))
+        # Directions whose M-norm fell below 1e-10 of the input's are
+        # already in the span: drop them (the caller adds fresh ones).
+        keep = w > 1e-20 * size
+        T = np.asfortranarray(U[:, keep] / np.sqrt(w[keep]))
+        W, MW = _gemm(W, T), _gemm(MW, T)
+        R = (np.sqrt(w[keep])[:, None] * U[:, keep].T) @ R
+    return W, MW, C, R
+
+
+def _fresh_directions(count: int, basis: _Basis, rng):
+    """Random M-orthonormal vectors orthogonal to the basis (when the Krylov space is exhausted)."""
+    X = rng.standard_normal((basis.Q.shape[0], count))
+    W, MW, _, _ = _orthonormal_block(X, basis, 0)
+    return W, MW
+
+
+def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name: str):
+    """Thick-restart block Lanczos: M-orthonormal eigenvectors of the ``nwant`` smallest eigenvalues.
+
+    Works on ``T = (L - sigma M)^-1 M``, self-adjoint in the M inner product,
+    whose largest eigenvalues ``mu = 1/(lambda - sigma)`` are the wanted ones.
+    A block of random start vectors (rather than one) finds every copy of a
+    repeated eigenvalue up to the block size, and lets each step solve with
+    ``block`` right-hand sides at once, which a sparse Cholesky does at a
+    fraction of the per-vector cost. The projected matrix ``H = Q^T M T Q``
+    comes from the orthogonalisation coefficients, so a Ritz residual
+    ``||T y - mu y||_M`` costs no work on n-vectors; a pair is converged
+    when it is below ``tol * mu`` (ARPACK's criterion).
+    """
     n = L.shape[0]
-    K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
-    try:
-        solve = _factorize(K, backend)
-    except (RuntimeError, ValueError) as exc:
-        raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
-    op = sla.LinearOperator((n, n), matvec=solve, matmat=solve, dtype=np.float64)
-    # A fixed start vector makes the result bit-for-bit repeatable.
-    v0 = np.random.default_rng(0).standard_normal(n)
-    try:
-        return sla.eigsh(
-            L, k=nev, M=M_unit, sigma=UNIT_AREA_SHIFT, which="LM", OPinv=op,
-            tol=tol, v0=v0, maxiter=max(1000, 10 * n),
-        )
-    except sla.ArpackError as exc:
-        raise SolverError(f"{name}: the eigensolver failed ({exc})") from None
+    rng = np.random.default_rng(0)  # fixed: bit-for-bit repeatable results
+    b = block
+    maxdim = min(n - b, 5 * nwant + b)
+    if maxdim < nwant + 2 * b:
+        raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
+    basis = _Basis(n, maxdim + 2 * b, M_unit)
+    H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))
+    W, MW, _, _ = _orthonormal_block(rng.standard_normal((n, b)), basis, 0)
+    basis.append(W, MW)
+    done, prev = 0, 0  # columns [0, done) have T-images in H; [done, d) is the open block
+    for _ in range(100 * n):
+        d = basis.d
+        TW = solve(np.ascontiguousarray(basis.MQ[:, done:d]))
+        W, MW, C, R = _orthonormal_block(TW, basis, prev)
+        H[:d, done:d] = C
+        H[d:d + W.shape[1], done:d] = R
+        basis.append(W, MW)
+        if W.shape[1] < b:  # an invariant subspace was found: go on in fresh directions
+            W, MW = _fresh_directions(b - W.shape[1], basis, rng)
+            basis.append(W, MW)
+        if basis.d == d:
+            raise SolverError(f"{name}: the Krylov space collapsed")
+        prev, done = done, d
+        # Convergence needs a space several times nwant (~5x at k = 30):
+        # checking earlier only costs dense eigh calls.
+        if done < min(3 * nwant, maxdim - b):
+            continue
+        mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
+        mu, Z = mu[::-1], Z[:, ::-1]
+        residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
+        if np.all(residual <= tol * mu[:nwant]):
+            return _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :nwant]))
+        if basis.d + b > maxdim:
+            # Thick restart: keep the best Ritz vectors and the open block;
+            # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
+            p = min(nwant + b, done - b)
+            Y = _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :p]))
+            MY = _gemm(basis.MQ[:, :done], np.asfortranarray(Z[:, :p]))
+            coupling = H[done:basis.d, :done] @ Z[:, :p]
+            open_Q = basis.Q[:, done:basis.d].copy(order="F")
+            open_MQ = basis.MQ[:, done:basis.d].copy(order="F")
+            H[:] = 0.0
+            H[:p, :p] = np.diag(mu[:p])
+            H[p:p + open_Q.shape[1], :p] = coupling
+            basis.d = 0
+            basis.append(Y, MY)
+            basis.append(open_Q, open_MQ)
+            prev, done = 0, p
+    raise SolverError(f"{name}: the eigensolver did not converge")
 
 
-def _sign_fix(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Deterministic, intrinsic signs (see module docstring); works in place."""
+def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Deterministic, intrinsic signs (see module docstring), one per column."""
     # Unit-area scaling makes the moment dimensionless and O(1).
     area = weights.sum()
     unit = vectors * np.sqrt(area)
-    moment = (weights / area) @ unit**3
+    moment = (weights / area) @ (unit * unit * unit)
     largest = unit[np.argmax(np.abs(unit), axis=0), np.arange(unit.shape[1])]
     # A moment below 1e-3 (it is O(1) for a generic shape) is too close to 0
     # to decide the sign robustly under a change of tessellation.
     sign = np.where(np.abs(moment) > 1e-3, np.sign(moment), np.sign(largest))
     sign[sign == 0] = 1.0
-    vectors *= sign
-    return vectors
+    return sign
 
 
 def eigensolve(
@@ -205,11 +328,21 @@ def eigensolve(
     L = sp.csc_matrix(L)
     M_unit = sp.csc_matrix(M) / A
     if n <= DENSE_MAX:
-        theta, X = _dense_eigh(L, M_unit, name)
+        X = _dense_eigh(L, M_unit, name)[1][:, : k + 1]
     else:
-        theta, X = _lanczos(L, M_unit, min(k + 1 + BUFFER, n - 1), tol, backend, name)
-    order = np.argsort(theta)[: k + 1]
-    theta, X = theta[order], X[:, order]
+        K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
+        try:
+            solve = _factorize(K, backend)
+        except (RuntimeError, ValueError) as exc:
+            raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
+        # One BLAS thread: the dense work here is skinny products and small
+        # eigh calls, which OpenBLAS's threads make slower, not faster.
+        with threadpool_limits(1):
+            X = _block_lanczos(L, M_unit, k + 1, solve, tol=tol, block=BLOCK, name=name)
+    LX, MX = L @ X, M_unit @ X
+    theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
+    order = np.argsort(theta)
+    theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
     if not np.all(np.isfinite(theta)):
         raise SolverError(f"{name}: the eigensolver returned non-finite eigenvalues")
     if abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:
@@ -217,23 +350,20 @@ def eigensolve(
             f"{name}: expected exactly one zero eigenvalue, got lambda*A = "
             f"{theta[0]:.3g}, {theta[1]:.3g} (disconnected or broken mesh?)"
         )
-    # Back to the original scaling: M-orthonormal in M, eigenvalues in 1/length^2.
-    X /= np.sqrt(A)
-    values = theta / A
-    zero = X[:, 0]
-    if np.ptp(zero) > 1e-4 * np.abs(zero).max():
-        # ARPACK's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
+    if np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
+        # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
         raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
     weights = np.asarray(M.sum(axis=1)).ravel()
-    Phi = _sign_fix(X[:, 1:], weights)
-    LPhi = L @ Phi
-    MPhi = M @ Phi
-    residuals = np.linalg.norm(LPhi - MPhi * values[1:], axis=0) / (
-        values[1:] * np.linalg.norm(MPhi, axis=0)
+    sign = np.concatenate([[np.sign(X[:, 0].sum())], _signs(X[:, 1:], weights)])
+    X, LX, MX = X * sign, LX * sign, MX * sign
+    # Residuals and the Gram matrix are the same in unit-area and original units.
+    residuals = np.linalg.norm(LX[:, 1:] - MX[:, 1:] * theta[1:], axis=0) / (
+        theta[1:] * np.linalg.norm(MX[:, 1:], axis=0)
     )
-    Xfull = np.column_stack([np.sign(zero.sum()) * zero, Phi])
-    gram = Xfull.T @ (M @ Xfull)
-    ortho = float(np.abs(gram - np.eye(k + 1)).max())
+    ortho = float(np.abs(X.T @ MX - np.eye(k + 1)).max())
+    # Back to the original scaling: M-orthonormal in M, eigenvalues in 1/length^2.
+    Phi = np.ascontiguousarray(X[:, 1:]) / np.sqrt(A)
+    values = theta / A
     lam = values[1:]
     gaps = np.diff(lam) / lam[1:]
     degenerate = tuple((int(i) + 1, int(i) + 2) for i in np.flatnonzero(gaps < DEGENERACY_RTOL))

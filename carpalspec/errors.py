@@ -15,13 +15,13 @@ class MeshDefectError(CarpalspecError, ValueError):
     ``defects`` holds one human-readable line per defect.
     """
 
-    def __init__(self, name: str, defects: tuple[str, ...]):
+    def __init__(self, name: str, defects: tuple[str, ...], context: tuple[str, ...] = ()):
         self.name = name
         self.defects = tuple(defects)
-        listing = "; ".join(self.defects)
+        also = f" (also: {'; '.join(context)})" if context else ""
         super().__init__(
-            f"{name}: cannot compute a spectrum: {listing}. "
-            "carpalspec.repair() (or `carpalspec check --repair`) fixes what it can."
+            f"{name}: cannot compute a spectrum: {'; '.join(self.defects)}{also}. "
+            "carpalspec.repair() (or the --repair option of the command line) fixes what it can."
         )
 
 

@@ -81,12 +81,44 @@ def surface_area(mesh: Mesh) -> float:
     return float(face_areas(mesh.vertices, mesh.faces).sum())
 
 
+def unique_rows(A: np.ndarray):
+    """Unique rows of a non-negative integer array: ``(rows, first_index, inverse, counts)``.
+
+    Through one int64 key per row, since 1-D ``np.unique`` is ~10x faster
+    than ``axis=0``; the key is exact while ``base ** ncols`` fits in int64,
+    else this falls back to ``axis=0``.
+    """
+    A = np.asarray(A, dtype=np.int64)
+    if len(A) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return A, empty, empty, empty
+    base = int(A.max()) + 1 if A.size else 1
+    if base ** A.shape[1] >= 2**63:
+        _, first, inverse, counts = np.unique(
+            A, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    else:
+        key = np.zeros(len(A), dtype=np.int64)
+        for col in A.T:
+            key = key * base + col
+        _, first, inverse, counts = np.unique(
+            key, return_index=True, return_inverse=True, return_counts=True)
+    return A[first], first, inverse.reshape(-1), counts
+
+
 def _undirected_edges(F: np.ndarray):
     """Half-edges of F, their undirected keys, unique edges and face counts."""
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    key = np.sort(half, axis=1)
-    edges, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return half, edges, inverse.reshape(-1), counts
+    edges, _, inverse, counts = unique_rows(np.sort(half, axis=1))
+    return half, edges, inverse, counts
+
+
+def _n_duplicate_points(P: np.ndarray) -> int:
+    """How many rows of a float array repeat an earlier row exactly."""
+    if len(P) < 2:
+        return 0
+    order = np.lexsort(P.T[::-1])
+    S = P[order]
+    return int(np.sum(np.all(S[1:] == S[:-1], axis=1)))
 
 
 def _n_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
@@ -118,7 +150,7 @@ def _nonmanifold_vertices(F: np.ndarray, inverse: np.ndarray) -> np.ndarray:
             pairs.append(np.stack([a[h1][ok], b[h2][ok]], axis=1))
     pairs = np.concatenate(pairs)
     _, label = _n_components(3 * m, pairs)
-    fans = np.unique(np.stack([v, label], axis=1), axis=0)[:, 0]
+    fans = unique_rows(np.stack([v, label], axis=1))[0][:, 0]
     counts = np.bincount(fans)
     return np.flatnonzero(counts > 1)
 
@@ -214,11 +246,11 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     elif n and len(F) == 0:
         area = 0.0
 
-    n_dup_faces = len(Fg) - len(np.unique(np.sort(Fg, axis=1), axis=0)) if len(Fg) else 0
+    n_dup_faces = len(Fg) - len(unique_rows(np.sort(Fg, axis=1))[0]) if len(Fg) else 0
     referenced = np.zeros(n, dtype=bool)
     referenced[Fv.reshape(-1)] = True
     Vr = V[referenced]
-    n_dup_vertices = len(Vr) - len(np.unique(Vr, axis=0)) if len(Vr) else 0
+    n_dup_vertices = _n_duplicate_points(Vr)
 
     if len(Fg):
         half, edges, inverse, counts = _undirected_edges(Fg)
@@ -227,7 +259,7 @@ def check_mesh(mesh: Mesh) -> MeshReport:
         # On a consistently oriented manifold edge the two faces traverse it in
         # opposite directions, so the directed half-edge appears once.
         interior = counts[inverse] == 2
-        directed, dcount = np.unique(half[interior], axis=0, return_counts=True)
+        dcount = unique_rows(half[interior])[3]
         n_inconsistent = int(np.sum(dcount > 1))
         n_comp_all, label = _n_components(n, edges)
         n_components = len(np.unique(label[referenced]))
@@ -323,7 +355,8 @@ def require_valid(mesh: Mesh) -> MeshReport:
     """Return the report, or raise :class:`MeshDefectError` naming every blocking defect."""
     report = check_mesh(mesh)
     if not report.ok:
-        raise MeshDefectError(mesh.name, report.problems)
+        context = tuple(n for n in report.notes if not n.startswith("units"))
+        raise MeshDefectError(mesh.name, report.problems, context)
     return report
 
 
@@ -388,7 +421,7 @@ def repair(
         a = face_areas(V, F)
         longest = np.max([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=0)
         drop(a <= ZERO_AREA_RATIO * longest**2, "zero area")
-        _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+        keep = unique_rows(np.sort(F, axis=1))[1]
         dup = np.ones(len(F), dtype=bool)
         dup[keep] = False
         drop(dup, "duplicate of another face")

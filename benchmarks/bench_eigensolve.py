@@ -1,0 +1,125 @@
+"""Eigensolver benchmark: carpalspec vs LaPy vs plain scipy eigsh (SuperLU), interleaved.
+
+30 non-trivial eigenpairs (31 with the zero mode) of the linear-FEM
+Laplace-Beltrami operator (cotan stiffness, consistent mass) on bone meshes
+of ~15k, ~21k and ~62k vertices: a real MyoSim first metacarpal
+(../shared/meshes) refined by Loop subdivision and decimated back with
+fast-simplification to the target size, or a generated bone phantom when the
+shared meshes are absent. Each repetition runs the three solvers one after
+the other (so machine noise hits all of them alike); the table gives medians,
+the per-run ratios' median, the largest relative eigenvalue difference to
+LaPy, and peak memory (tracemalloc: Python-side allocations, which include
+numpy/scipy arrays but not memory inside cholespy or SuperLU).
+
+    python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,62000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
+
+
+def bench_mesh(target: int):
+    import fast_simplification
+    import igl
+
+    from carpalspec import Mesh, load_mesh
+    from carpalspec.phantoms import bone_phantom
+
+    if (SHARED / "1mc.stl").is_file():
+        base = load_mesh(SHARED / "1mc.stl")
+        label = "1mc (MyoSim, refined)"
+    else:
+        base = bone_phantom(0, level=5)
+        label = "synthetic bone phantom"
+    V, F = base.vertices, base.faces
+    while len(V) < 1.2 * target:
+        V, F = igl.loop(V, F, 1)
+    V, F = fast_simplification.simplify(V, F, target_reduction=1 - target / len(V))
+    return Mesh(V, F, f"{label}, {len(V)} vertices")
+
+
+def run_ours(mesh, k):
+    """Operators and eigensolve: the same work as LaPy's Solver + eigs."""
+    from carpalspec import eigensolve, laplace_beltrami
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    return eigensolve(ops.stiffness, ops.mass, k, area=ops.area).values
+
+
+def run_ours_checked(mesh, k):
+    """The public one-call path: validation (check_mesh) + operators + eigensolve."""
+    from carpalspec import spectrum
+    return spectrum(mesh, k).values
+
+
+def run_lapy(mesh, k):
+    import lapy
+    values, _ = lapy.Solver(lapy.TriaMesh(mesh.vertices, mesh.faces), lump=False).eigs(k + 1)
+    return np.sort(values)[1:]
+
+
+def run_eigsh(mesh, k):
+    import scipy.sparse.linalg as sla
+
+    from carpalspec import laplace_beltrami
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    sigma = -1.0 / ops.area  # the same mesh-scaled shift as ours
+    lu = sla.splu((ops.stiffness - sigma * ops.mass).tocsc())
+    op = sla.LinearOperator(ops.stiffness.shape, matvec=lu.solve, dtype=float)
+    values = sla.eigsh(ops.stiffness, k + 1, ops.mass, sigma=sigma, OPinv=op,
+                       v0=np.random.default_rng(0).standard_normal(ops.stiffness.shape[0]))[0]
+    return np.sort(values)[1:]
+
+
+SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked,
+           "lapy": run_lapy, "eigsh+superlu": run_eigsh}
+
+
+def measure(fn, mesh, k):
+    tracemalloc.start()
+    start = time.perf_counter()
+    values = fn(mesh, k)
+    seconds = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return seconds, peak, values
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--sizes", default="15600,21000,62000")
+    parser.add_argument("-k", type=int, default=30)
+    args = parser.parse_args()
+    print(f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} "
+          f"{'max rel diff':>13} {'peak MB':>8}")
+    for target in map(int, args.sizes.split(",")):
+        mesh = bench_mesh(target)
+        for fn in SOLVERS.values():  # warm-up: imports, caches
+            fn(mesh, args.k)
+        times = {name: [] for name in SOLVERS}
+        peaks = {name: 0 for name in SOLVERS}
+        values = {}
+        for _ in range(args.repeats):
+            for name, fn in SOLVERS.items():
+                seconds, peak, vals = measure(fn, mesh, args.k)
+                times[name].append(seconds)
+                peaks[name] = max(peaks[name], peak)
+                values[name] = vals
+        ref = values["lapy"]
+        for name in SOLVERS:
+            ratio = np.median(np.array(times["lapy"]) / np.array(times[name]))
+            diff = np.max(np.abs(values[name] - ref) / ref)
+            print(f"{mesh.name:<40} {name:<17} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
+                  f"{diff:>13.1e} {peaks[name] / 2**20:>8.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -8,8 +8,10 @@ fast-simplification to the target size, or a generated bone phantom when the
 shared meshes are absent. Each repetition runs the three solvers one after
 the other (so machine noise hits all of them alike); the table gives medians,
 the per-run ratios' median, the largest relative eigenvalue difference to
-LaPy, and peak memory (tracemalloc: Python-side allocations, which include
-numpy/scipy arrays but not memory inside cholespy or SuperLU).
+LaPy, and peak memory, measured in one extra run per solver (tracemalloc:
+Python-side allocations, which include numpy/scipy arrays but not memory
+inside cholespy or SuperLU; tracemalloc slows allocation, so timed runs go
+without it).
 
     python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,62000]
 """
@@ -82,14 +84,18 @@ SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked,
            "lapy": run_lapy, "eigsh+superlu": run_eigsh}
 
 
-def measure(fn, mesh, k):
-    tracemalloc.start()
+def timed(fn, mesh, k):
     start = time.perf_counter()
     values = fn(mesh, k)
-    seconds = time.perf_counter() - start
+    return time.perf_counter() - start, values
+
+
+def peak_memory(fn, mesh, k) -> int:
+    tracemalloc.start()
+    fn(mesh, k)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return seconds, peak, values
+    return peak
 
 
 def main():
@@ -105,14 +111,12 @@ def main():
         for fn in SOLVERS.values():  # warm-up: imports, caches
             fn(mesh, args.k)
         times = {name: [] for name in SOLVERS}
-        peaks = {name: 0 for name in SOLVERS}
         values = {}
         for _ in range(args.repeats):
             for name, fn in SOLVERS.items():
-                seconds, peak, vals = measure(fn, mesh, args.k)
+                seconds, values[name] = timed(fn, mesh, args.k)
                 times[name].append(seconds)
-                peaks[name] = max(peaks[name], peak)
-                values[name] = vals
+        peaks = {name: peak_memory(fn, mesh, args.k) for name, fn in SOLVERS.items()}
         ref = values["lapy"]
         for name in SOLVERS:
             ratio = np.median(np.array(times["lapy"]) / np.array(times[name]))

@@ -133,56 +133,56 @@ def _dense_eigh(L, M_unit, name):
         raise SolverError(f"{name}: the dense eigensolver failed ({exc})") from None
 
 
-class _Basis:
-    """An M-orthonormal basis stored column-major, so that ``Q[:, :d]`` is contiguous for BLAS."""
-
-    def __init__(self, n: int, capacity: int, M):
-        # np.empty, not np.zeros: zeroed pages are mapped lazily and every
-        # first write then faults (~3x the cost of the Lanczos step at 60k).
-        self.Q = np.empty((n, capacity), order="F")
-        self.MQ = np.empty((n, capacity), order="F")
-        self.M = M
-        self.d = 0
-
-    def project_out(self, W, lo: int, hi: int):
-        """``W -= Q[:, lo:hi] C`` with ``C = (M Q[:, lo:hi])^T W``; returns C."""
-        C = _gemm(self.MQ[:, lo:hi], W, trans_a=True)
-        W -= _gemm(self.Q[:, lo:hi], C)
-        return C
-
-    def append(self, W, MW):
-        r = W.shape[1]
-        self.Q[:, self.d:self.d + r] = W
-        self.MQ[:, self.d:self.d + r] = MW
-        self.d += r
-
-
 def _gemm(a, b, trans_a=False):
     # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
     # strided column blocks here and is 3-5x slower.
     return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
 
 
-def _orthonormal_block(W, basis: _Basis, lo_local: int):
-    """M-orthonormalise ``W`` against the basis and within itself.
+class _Basis:
+    """An M-orthonormal basis ``Q``, column-major so that ``Q[:, :d]`` is contiguous for BLAS.
 
-    Returns ``(W, MW, C, R)`` with ``W_in = Q[:, :d] C + W_out R``. The
-    first pass is against the last two blocks (where Lanczos puts nearly all
-    of ``T q``), then one full pass, and a second one only if the full pass
-    still removed most of the vector ("twice is enough"; Euclidean norms
-    decide, which is enough for a yes/no).
+    Only ``Q`` is stored, not ``M Q``: at 60k vertices the first touch of
+    each page of a new array costs as much as the arithmetic, so one sparse
+    product per block is cheaper than twice the memory.
+    """
+
+    def __init__(self, n: int, capacity: int, M):
+        self.Q = np.empty((n, capacity), order="F")
+        self.M = M
+        self.d = 0
+
+    def append(self, W):
+        self.Q[:, self.d:self.d + W.shape[1]] = W
+        self.d += W.shape[1]
+
+
+def _orthonormal_block(W, MW, basis: _Basis, local=()):
+    """M-orthonormalise ``W`` (with ``MW = M W``) against the basis and within itself.
+
+    Returns ``(W, MW, C, R)`` with ``W_in = Q[:, :d] C + W_out R``. ``local``
+    lists ``(lo, hi, MQ_block)`` for the last blocks, where Lanczos puts
+    nearly all of ``T q``: a first pass against them keeps ``MW`` exact
+    without a sparse product. Then one full pass, and a second one only if
+    it still removed most of the vector ("twice is enough"; Euclidean norms
+    decide that yes/no).
     """
     d = basis.d
-    W = np.asfortranarray(W, dtype=np.float64)
+    Q = basis.Q
     C = np.zeros((d, W.shape[1]), order="F")
-    if d:
-        C[lo_local:d] += basis.project_out(W, lo_local, d)
-        for _ in range(2):
-            before = np.linalg.norm(W, axis=0)
-            C += basis.project_out(W, 0, d)
-            if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
-                break
-    MW = np.asfortranarray(basis.M @ W)
+    for lo, hi, MQb in local:
+        c = _gemm(MQb, W, trans_a=True)
+        W -= _gemm(Q[:, lo:hi], c)
+        MW -= _gemm(MQb, c)
+        C[lo:hi] += c
+    for _ in range(2 if d else 0):
+        before = np.linalg.norm(W, axis=0)
+        c = _gemm(Q[:, :d], MW, trans_a=True)
+        W -= _gemm(Q[:, :d], c)
+        C += c
+        MW = np.asfortranarray(basis.M @ W)
+        if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
+            break
     R = np.eye(W.shape[1])
     size = None
     for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
@@ -200,10 +200,10 @@ def _orthonormal_block(W, basis: _Basis, lo_local: int):
     return W, MW, C, R
 
 
-def _fresh_directions(count: int, basis: _Basis, rng):
-    """Random M-orthonormal vectors orthogonal to the basis (when the Krylov space is exhausted)."""
-    X = rng.standard_normal((basis.Q.shape[0], count))
-    W, MW, _, _ = _orthonormal_block(X, basis, 0)
+def _random_block(count: int, basis: _Basis, rng):
+    """Random M-orthonormal vectors, M-orthogonal to the basis."""
+    X = np.asfortranarray(rng.standard_normal((basis.Q.shape[0], count)))
+    W, MW, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ X), basis)
     return W, MW
 
 
@@ -223,32 +223,38 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     n = L.shape[0]
     rng = np.random.default_rng(0)  # fixed: bit-for-bit repeatable results
     b = block
-    maxdim = min(n - b, 5 * nwant + b)
+    # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors
+    # (k = 30: 152, k = 100: 304). Checks start a little before that (each
+    # is a dense eigh); the basis is capped a little after it, then restarts.
+    first_check = nwant + int(16 * np.sqrt(nwant))
+    maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
     if maxdim < nwant + 2 * b:
         raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
     basis = _Basis(n, maxdim + 2 * b, M_unit)
     H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))
-    W, MW, _, _ = _orthonormal_block(rng.standard_normal((n, b)), basis, 0)
-    basis.append(W, MW)
-    done, prev = 0, 0  # columns [0, done) have T-images in H; [done, d) is the open block
-    for _ in range(100 * n):
+    W, MW = _random_block(b, basis, rng)
+    basis.append(W)
+    # Columns [0, done) have their T-image in H; [done, d) is the open block,
+    # whose M-image is MW; `local` holds the blocks with known M-images.
+    done, local = 0, []
+    for _ in range(100 * n):  # a bound that a converging run never reaches
         d = basis.d
-        TW = solve(np.ascontiguousarray(basis.MQ[:, done:d]))
-        W, MW, C, R = _orthonormal_block(TW, basis, prev)
+        local = local[-1:] + [(done, d, MW)]
+        TW = np.asfortranarray(solve(np.ascontiguousarray(MW)))
+        W, MW, C, R = _orthonormal_block(TW, np.asfortranarray(M_unit @ TW), basis, local)
         H[:d, done:d] = C
         H[d:d + W.shape[1], done:d] = R
-        basis.append(W, MW)
+        basis.append(W)
         if W.shape[1] < b:  # an invariant subspace was found: go on in fresh directions
-            W, MW = _fresh_directions(b - W.shape[1], basis, rng)
-            basis.append(W, MW)
-        if basis.d == d:
-            raise SolverError(f"{name}: the Krylov space collapsed")
-        prev, done = done, d
-        # Convergence needs a space several times nwant (~5x at k = 30):
-        # checking earlier only costs dense eigh calls.
-        if done < min(3 * nwant, maxdim - b):
+            fresh, Mfresh = _random_block(b - W.shape[1], basis, rng)
+            basis.append(fresh)
+            MW = np.column_stack([MW, Mfresh])
+        done = d
+        if done < min(first_check, maxdim - b):
             continue
-        mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
+        # One BLAS thread: OpenBLAS's threads make eigh of this size slower.
+        with threadpool_limits(1):
+            mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
         mu, Z = mu[::-1], Z[:, ::-1]
         residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
         if np.all(residual <= tol * mu[:nwant]):
@@ -258,17 +264,15 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
             p = min(nwant + b, done - b)
             Y = _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :p]))
-            MY = _gemm(basis.MQ[:, :done], np.asfortranarray(Z[:, :p]))
             coupling = H[done:basis.d, :done] @ Z[:, :p]
-            open_Q = basis.Q[:, done:basis.d].copy(order="F")
-            open_MQ = basis.MQ[:, done:basis.d].copy(order="F")
+            open_block = basis.Q[:, done:basis.d].copy(order="F")
             H[:] = 0.0
             H[:p, :p] = np.diag(mu[:p])
-            H[p:p + open_Q.shape[1], :p] = coupling
+            H[p:p + open_block.shape[1], :p] = coupling
             basis.d = 0
-            basis.append(Y, MY)
-            basis.append(open_Q, open_MQ)
-            prev, done = 0, p
+            basis.append(Y)
+            basis.append(open_block)
+            done, local = p, []
     raise SolverError(f"{name}: the eigensolver did not converge")
 
 
@@ -335,10 +339,7 @@ def eigensolve(
             solve = _factorize(K, backend)
         except (RuntimeError, ValueError) as exc:
             raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
-        # One BLAS thread: the dense work here is skinny products and small
-        # eigh calls, which OpenBLAS's threads make slower, not faster.
-        with threadpool_limits(1):
-            X = _block_lanczos(L, M_unit, k + 1, solve, tol=tol, block=BLOCK, name=name)
+        X = _block_lanczos(L, M_unit, k + 1, solve, tol=tol, block=BLOCK, name=name)
     LX, MX = L @ X, M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
     order = np.argsort(theta)

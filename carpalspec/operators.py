@@ -107,6 +107,8 @@ def laplace_beltrami(
         L = -Lneg
         M = igl.massmatrix_intrinsic(lengths, F_intrinsic, _mass_type(mass))
     L, M = sp.csc_matrix(L), sp.csc_matrix(M)
+    L.sort_indices()
+    M.sort_indices()
     check_operators(L, M, area, n=len(V), name=name)
     return Operators(L, M, area, stiffness, mass)
 
@@ -124,7 +126,15 @@ def check_operators(L, M, area: float, *, n: int, name: str = "mesh") -> None:
         if not np.all(np.isfinite(A.data)):
             fail(f"{label} matrix has NaN or infinite entries")
         scale = np.abs(A.data).max()
-        asym = abs(A - A.T).max() if A.nnz else 0.0
+        # A (CSC) is symmetric when its CSR form holds the same arrays:
+        # cheaper than forming A - A.T.
+        A.sum_duplicates()
+        R = A.tocsr()
+        R.sort_indices()
+        same = np.array_equal(A.indptr, R.indptr) and np.array_equal(A.indices, R.indices)
+        if not same:
+            fail(f"{label} matrix is not symmetric (its sparsity pattern is not)")
+        asym = np.abs(A.data - R.data).max()
         if asym > SYMMETRY_RTOL * scale:
             fail(f"{label} matrix is not symmetric (max |A - A^T| = {asym:.3g})")
     diag = L.diagonal()

@@ -45,6 +45,7 @@ ZERO_MODE_ATOL = 1e-6
 # repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
 # right-hand sides per sparse solve cost ~40% of 8 single solves.
 BLOCK = 8
+BACKENDS = ("auto", "cholespy", "superlu")
 # Meshes up to this many vertices are solved densely (exact, and ARPACK is
 # fragile when k is close to n): coarse proxies, test meshes.
 DENSE_MAX = 400
@@ -117,8 +118,6 @@ def _factorize(K: sp.csc_matrix, backend: str):
                 return x
 
             return solve
-    if backend not in ("auto", "superlu"):
-        raise ValueError(f"backend must be 'auto', 'cholespy' or 'superlu', got {backend!r}")
     lu = sla.splu(
         K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
         options={"SymmetricMode": True},
@@ -322,10 +321,12 @@ def eigensolve(
     Raises
     ------
     SolverError
-        ARPACK fails, the zero mode is missing or not constant, or the matrices
-        are not positive definite after the shift.
+        The factorisation fails (``L + M/A`` not positive definite), the
+        iteration does not converge, or the zero mode is missing or not constant.
     """
     n = L.shape[0]
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if not (isinstance(k, (int, np.integer)) and 1 <= k <= n - 2):
         raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} vertices, got {k!r}")
     A = float(M.sum()) if area is None else float(area)

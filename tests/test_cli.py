@@ -1,0 +1,104 @@
+"""The command line: exit codes, tables written, failures kept apart from results."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carpalspec import load_signatures, save_mesh
+from carpalspec.cli import main
+from carpalspec.phantoms import bone_phantom, icosphere
+
+
+def read(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture
+def folder(tmp_path):
+    for seed in (0, 1):
+        save_mesh(tmp_path / f"bone{seed}.stl", bone_phantom(seed))
+    return tmp_path
+
+
+def test_help_for_every_command(capsys):
+    for argv in ([], ["check"], ["gps"], ["invariance"], ["demo"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv + ["--help"])
+        assert info.value.code == 0
+    assert "invariance" in capsys.readouterr().out
+
+
+def test_entry_point_installed():
+    exe = Path(sys.executable).parent / "carpalspec"  # the script pip installed beside python
+    out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, check=True)
+    assert "Spectral shape analysis of bones" in out.stdout
+
+
+def test_usage_errors_exit_2(tmp_path):
+    with pytest.raises(SystemExit) as info:
+        main(["gps"])  # no mesh
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["gps", str(tmp_path), "-k", "0"])
+    assert info.value.code == 2
+
+
+def test_check_clean_and_defective(folder, tmp_path, capsys):
+    assert main(["check", str(folder), "-o", str(tmp_path / "report.csv")]) == 0
+    rows = read(tmp_path / "report.csv")
+    assert [r["ok"] for r in rows] == ["True", "True"]
+    sphere = icosphere(2)
+    save_mesh(folder / "open.stl", type(sphere)(sphere.vertices, sphere.faces[:-3], "open"))
+    (folder / "junk.stl").write_bytes(b"\x00\x01garbage")
+    assert main(["check", str(folder)]) == 1
+    out = capsys.readouterr().out
+    assert "junk.stl" in out and "unreadable" in out and "Neumann" in out
+
+
+def test_gps_keeps_results_when_one_mesh_fails(folder, tmp_path, capsys):
+    (folder / "zz_broken.stl").write_bytes(b"not a mesh at all")
+    out = tmp_path / "gps.csv"
+    assert main(["gps", str(folder), "-k", "10", "-o", str(out), "-q"]) == 1
+    sigs = load_signatures(out)
+    assert [s.name.split("/")[-1] for s in sigs] == ["bone0.stl", "bone1.stl"]
+    failures = read(tmp_path / "gps_failures.csv")
+    assert len(failures) == 1 and failures[0]["mesh"].endswith("zz_broken.stl")
+    assert failures[0]["error"] == "MeshReadError"
+    assert "zz_broken.stl" in capsys.readouterr().err
+
+
+def test_gps_repair_option(shared_meshes, tmp_path):
+    out = tmp_path / "gps.csv"
+    pisiform = str(shared_meshes / "pisiform.stl")
+    assert main(["gps", pisiform, "-k", "5", "-o", str(out), "-q"]) == 1
+    assert main(["gps", pisiform, "-k", "5", "-o", str(out), "-q", "--repair"]) == 0
+    assert len(load_signatures(out)) == 1
+
+
+def test_gps_values_match_the_library(folder, tmp_path):
+    from carpalspec import gps_signature, load_mesh, spectrum
+    out = tmp_path / "gps.npz"
+    assert main(["gps", str(folder / "bone0.stl"), "-k", "12", "-o", str(out), "-q"]) == 0
+    expected = gps_signature(spectrum(load_mesh(folder / "bone0.stl"), 12, vectors=False))
+    np.testing.assert_array_equal(load_signatures(out)[0].values, expected.values)
+
+
+def test_invariance_command(folder, tmp_path, capsys):
+    out = tmp_path / "inv.csv"
+    assert main(["invariance", str(folder / "bone0.stl"), "-k", "10", "-o", str(out), "-q", "--units", "mm"]) == 0
+    rows = read(out)
+    assert len(rows) == 36 and {r["transform"] for r in rows} == {"scale", "rotate", "translate"}
+    assert max(float(r["nmse"]) for r in rows) < 1e-12
+    assert "mean NMSE" in capsys.readouterr().out
+
+
+def test_demo(tmp_path, capsys):
+    assert main(["demo", "-o", str(tmp_path), "-n", "2", "-k", "10", "-q"]) == 0
+    assert len(load_signatures(tmp_path / "gps.csv")) == 2
+    assert len(read(tmp_path / "invariance.csv")) == 36
+    assert "SYNTHETIC" in capsys.readouterr().out

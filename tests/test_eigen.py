@@ -1,0 +1,171 @@
+"""The eigensolver against analytic truth (spheres), a dense solver, LaPy, and its own invariants."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import carpalspec.eigen as eigen_module
+from carpalspec import Mesh, MeshDefectError, eigensolve, laplace_beltrami, load_mesh, spectrum
+from carpalspec.phantoms import bone_phantom, icosphere
+
+# Unit sphere: lambda = l (l + 1) with multiplicity 2 l + 1.
+SPHERE_24 = np.repeat([2.0, 6.0, 12.0, 20.0], [3, 5, 7, 9])
+
+
+@pytest.fixture(scope="module")
+def sphere5_spectrum():
+    return spectrum(icosphere(5), 24)  # 10242 vertices
+
+
+def test_sphere_eigenvalues_with_multiplicities(sphere5_spectrum):
+    # Tolerance from the issue: first 24 non-trivial within 0.5% at ~10k
+    # vertices (linear FEM error is ~0.2% here).
+    np.testing.assert_allclose(sphere5_spectrum.values, SPHERE_24, rtol=5e-3)
+
+
+def test_sphere_lambda1_area_is_8pi(sphere5_spectrum):
+    # lambda_1 * A = 2 * 4 pi for the unit sphere; the icosphere's FEM value
+    # converges at O(h^2): 6e-5 off at level 5, so 1e-4.
+    s = sphere5_spectrum
+    assert s.values[0] * s.area == pytest.approx(8 * np.pi, rel=1e-4)
+
+
+def test_sphere_convergence_is_second_order():
+    errors = []
+    for level in (3, 4, 5):
+        values = spectrum(icosphere(level), 24, vectors=False).values
+        errors.append(np.max(np.abs(values / SPHERE_24 - 1)))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    # Halving h must divide the error by ~4 for O(h^2); measured 4.1 and 4.0.
+    assert np.all((ratios > 3.5) & (ratios < 4.5)), (errors, ratios)
+
+
+def test_repeated_eigenvalues_are_all_found_on_a_coarse_sphere():
+    """Icosahedral symmetry makes exact 3-, 4- and 5-fold eigenvalues: none may be missed."""
+    mesh = icosphere(3)  # 642 vertices, above the dense-solver limit
+    assert mesh.n_vertices > eigen_module.DENSE_MAX
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    dense = scipy.linalg.eigh(ops.stiffness.toarray(), ops.mass.toarray(), eigvals_only=True)
+    ours = eigensolve(ops.stiffness, ops.mass, 30).values
+    # tol = 1e-6 on Ritz residuals gives eigenvalues to ~1e-11 relative.
+    np.testing.assert_allclose(ours, dense[1:31], rtol=1e-9)
+
+
+def test_zero_mode_kept_apart(sphere5_spectrum):
+    s = sphere5_spectrum
+    # |lambda_0| relative to lambda_1: solver noise, ~1e-14 here; 1e-9 is far above it.
+    assert abs(s.zero_value) < 1e-9 * s.values[0]
+    assert np.all(s.values > 0)
+
+
+def test_residuals_and_m_orthonormality(phantom):
+    s = spectrum(phantom, 30)
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    Phi = s.vectors
+    # M-orthonormal to rounding (block Gram-Schmidt twice): 1e-12.
+    np.testing.assert_allclose(Phi.T @ ops.mass @ Phi, np.eye(30), rtol=0, atol=1e-12)
+    assert s.orthonormality_error < 1e-12
+    # Relative residual ||L phi - lambda M phi|| / (lambda ||M phi||): with a
+    # Ritz tolerance of 1e-6 in the shift-inverted norm this is <= ~1e-4.
+    assert s.residuals.max() < 1e-3
+    assert np.all(np.diff(s.values) >= 0), "values must ascend"
+    # Every vector is M-orthogonal to the constant (zero) mode.
+    np.testing.assert_allclose(ops.mass.sum(axis=0) @ Phi, 0.0, atol=1e-10)
+
+
+def test_agrees_with_dense_solver(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    dense = scipy.linalg.eigh(ops.stiffness.toarray(), ops.mass.toarray(), eigvals_only=True)
+    ours = eigensolve(ops.stiffness, ops.mass, 30, vectors=False).values
+    np.testing.assert_allclose(ours, dense[1:31], rtol=1e-9)
+
+
+def test_agrees_with_lapy(phantom):
+    lapy = pytest.importorskip("lapy")
+    values, _ = lapy.Solver(lapy.TriaMesh(phantom.vertices, phantom.faces), lump=False).eigs(31)
+    ours = spectrum(phantom, 30).values
+    # Same FEM matrices, two solvers: equal to 1e-8 relative (the issue's bound).
+    np.testing.assert_allclose(ours, np.sort(values)[1:], rtol=1e-8)
+
+
+@pytest.mark.parametrize("bone", ["scaphoid", "hamate", "1mc"])
+def test_agrees_with_lapy_on_real_bones(shared_meshes, bone):
+    lapy = pytest.importorskip("lapy")
+    mesh = load_mesh(shared_meshes / f"{bone}.stl")
+    values, _ = lapy.Solver(lapy.TriaMesh(mesh.vertices, mesh.faces), lump=False).eigs(31)
+    np.testing.assert_allclose(spectrum(mesh, 30).values, np.sort(values)[1:], rtol=1e-8)
+
+
+def test_superlu_fallback_agrees_with_cholespy(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    a = eigensolve(ops.stiffness, ops.mass, 20, backend="cholespy").values
+    b = eigensolve(ops.stiffness, ops.mass, 20, backend="superlu").values
+    np.testing.assert_allclose(a, b, rtol=1e-9)
+
+
+def test_deterministic_and_sign_convention(phantom):
+    a, b = spectrum(phantom, 10), spectrum(phantom, 10)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.vectors, b.vectors)
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    weights = np.asarray(ops.mass.sum(axis=1)).ravel()
+    # The convention: positive M-weighted third moment.
+    assert np.all(weights @ a.vectors**3 > 0)
+
+
+def test_signs_are_intrinsic_under_rotation_and_renumbering(phantom):
+    rng = np.random.default_rng(5)
+    R, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    perm = rng.permutation(phantom.n_vertices)
+    inverse = np.argsort(perm)
+    moved = Mesh(phantom.vertices[perm] @ R.T, inverse[phantom.faces], "moved")
+    a, b = spectrum(phantom, 8), spectrum(moved, 8)
+    # Same function on the same surface: equal up to solver noise (vectors to ~1e-6).
+    np.testing.assert_allclose(b.vectors[inverse], a.vectors, atol=1e-5 * np.abs(a.vectors).max())
+
+
+def test_near_degenerate_pairs_flagged(sphere5_spectrum):
+    pairs = sphere5_spectrum.near_degenerate
+    assert (1, 2) in pairs and (2, 3) in pairs  # the 3-fold l = 1 eigenvalue
+    assert (3, 4) not in pairs  # 2.0 vs 6.0
+
+
+def test_vectors_optional(phantom):
+    s = spectrum(phantom, 5, vectors=False)
+    assert s.vectors is None and s.k == 5 and len(s.residuals) == 5
+
+
+def test_scale_does_not_change_the_work(phantom):
+    """A mesh in metres or scaled by 100 solves to the same normalised spectrum."""
+    base = spectrum(phantom, 20, vectors=False)
+    for factor in (1e-3, 100.0):
+        s = spectrum(phantom.with_vertices(phantom.vertices * factor), 20, vectors=False)
+        np.testing.assert_allclose(s.values * s.area, base.values * base.area, rtol=1e-10)
+
+
+def test_small_meshes_use_the_dense_path():
+    tiny = icosphere(2)  # 162 vertices
+    assert tiny.n_vertices <= eigen_module.DENSE_MAX
+    s = spectrum(tiny, 10)
+    assert s.orthonormality_error < 1e-12 and s.values[0] > 0
+
+
+def test_bad_k_rejected(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    for k in (0, -1, phantom.n_vertices, 2.5):
+        with pytest.raises(ValueError, match="k must be an integer"):
+            eigensolve(ops.stiffness, ops.mass, k)
+
+
+def test_two_components_refused():
+    a, b = bone_phantom(0, level=3), bone_phantom(1, level=3)
+    both = Mesh(np.vstack([a.vertices, b.vertices + 100.0]),
+                np.vstack([a.faces, b.faces + a.n_vertices]), "two")
+    with pytest.raises(MeshDefectError, match="2 connected components"):
+        spectrum(both, 5)
+
+
+def test_unknown_backend(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    with pytest.raises(ValueError, match="backend must be"):
+        eigensolve(ops.stiffness, ops.mass, 5, backend="pardiso")

@@ -136,6 +136,79 @@ def cmd_invariance(args) -> int:
     return 1 if failures else 0
 
 
+def _index_list(text: str) -> tuple[int, ...]:
+    """'1-4' -> (1, 2, 3, 4); '5,20,50' -> (5, 20, 50)."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        try:
+            out += range(int(lo), int(hi or lo) + 1)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a list of numbers or ranges: {text!r}") from None
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive numbers, got {text!r}")
+    return tuple(out)
+
+
+def _image_names(files) -> dict:
+    """PNG name per mesh file: its stem, or parent_stem where two stems collide."""
+    stems = [f.stem for f in files]
+    return {f: (f"{f.parent.name}_{f.stem}" if stems.count(f.stem) > 1 else f.stem) for f in files}
+
+
+def cmd_reconstruct(args) -> int:
+    from .plots import fewest_eigenfunctions, plot_reconstruction_curves
+    from .reconstruct import eigenbasis
+
+    rows, failures, curves = [], [], {}
+    out = Path(args.output)
+    for path in _each_mesh(args, args.meshes):
+        try:
+            mesh = _load(args, path)
+            basis = eigenbasis(mesh, args.K - 1, **_spectrum_options(args))
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, path, exc)
+            continue
+        curve = basis.reconstruction_error()
+        curves[path.stem] = curve
+        rows += [{"mesh": str(path), "k": k, "nmse": repr(float(e))} for k, e in enumerate(curve, 1)]
+        write_csv(out, rows, ["mesh", "k", "nmse"])
+        k = fewest_eigenfunctions(curve)
+        print(f"{path}: NMSE {curve[4]:.3g} at k=5, {curve[-1]:.3g} at k={len(curve)}; "
+              f"below 1% from k = {k if k else '> ' + str(len(curve))}")
+        for k in args.write_k or ():
+            target = Path(args.write_dir) / f"{path.stem}_k{k}.ply"
+            save_mesh(target, basis.reconstruct_mesh(min(k, basis.K)))
+            _say(args, f"wrote {target}")
+    _write_failures(out, failures)
+    if args.plot and curves:
+        plot_reconstruction_curves(curves, args.plot)
+        _say(args, f"wrote {args.plot}")
+    return 1 if failures else 0
+
+
+def cmd_render(args) -> int:
+    from .reconstruct import eigenbasis
+    from .render import render_bone
+
+    failures = []
+    out = Path(args.output)
+    files = find_mesh_files(args.meshes)
+    names = _image_names(files)
+    K = max(max(args.modes), max(args.recon) - 1)
+    for path in _each_mesh(args, files):
+        try:
+            mesh = _load(args, path)
+            basis = eigenbasis(mesh, K, **_spectrum_options(args))
+            render_bone(basis, out / f"{names[path]}.png", modes=args.modes, recon=args.recon,
+                        title=path.name)
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, path, exc)
+    _write_failures(out / "render.csv", failures)
+    _say(args, f"wrote {len(files) - len(failures)} images to {out}")
+    return 1 if failures else 0
+
+
 def cmd_demo(args) -> int:
     """The main job on built-in data: GPS of synthetic bone phantoms and the invariance check."""
     from .invariance import invariance_experiment
@@ -176,8 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("meshes", nargs="+", metavar="MESH",
                        help="mesh files (.stl .iv .obj .ply .off .vtk .vtp) or folders of them")
 
-    def solver(p):
-        p.add_argument("-k", type=int, default=30, help="number of non-trivial eigenvalues (default 30)")
+    def solver(p, k=True):
+        if k:
+            p.add_argument("-k", type=int, default=30, help="number of non-trivial eigenvalues (default 30)")
         p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
         p.add_argument("--mass", choices=MASS_KINDS, default="full")
         p.add_argument("--tol", type=float, default=DEFAULT_TOL, help="ARPACK tolerance")
@@ -203,6 +277,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length unit of the meshes, for the mm translations (default: guessed)")
     p.set_defaults(func=cmd_invariance)
 
+    p = sub.add_parser("reconstruct", parents=[common],
+                       help="NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)")
+    meshes(p)
+    solver(p, k=False)
+    p.add_argument("-K", type=int, default=100,
+                   help="largest number of eigenfunctions, zero mode included (default 100)")
+    p.add_argument("-o", "--output", default="recon.csv", help="CSV of mesh, k, nmse (default recon.csv)")
+    p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
+    p.add_argument("--write-k", type=_index_list, metavar="K,...",
+                   help="write the surfaces rebuilt from these k as PLY files")
+    p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default .)")
+    p.set_defaults(func=cmd_reconstruct)
+
+    p = sub.add_parser("render", parents=[common],
+                       help="PNG per bone: reconstructions and eigenfunctions (paper fig. 2)")
+    meshes(p)
+    solver(p, k=False)
+    p.add_argument("--modes", type=_index_list, default=(1, 2, 3, 4),
+                   help="eigenfunctions to show, e.g. 1-4 (default) or 1-12")
+    p.add_argument("--recon", type=_index_list, default=(5, 20, 50),
+                   help="reconstructions from k eigenfunctions (default 5,20,50)")
+    p.add_argument("-o", "--output", default="renders", help="output folder (default renders/)")
+    p.set_defaults(func=cmd_render)
+
     p = sub.add_parser("demo", parents=[common], help="the main job on built-in synthetic bones")
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
     p.add_argument("-k", type=int, default=30)
@@ -216,6 +314,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "k", 1) < 1:
         parser.error(f"-k must be at least 1, got {args.k}")
+    if getattr(args, "K", 2) < 2:
+        parser.error(f"-K must be at least 2, got {args.K}")
     try:
         return args.func(args)
     except CarpalspecError as exc:

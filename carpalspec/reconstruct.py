@@ -1,0 +1,101 @@
+"""Projection onto the Laplace-Beltrami eigenbasis, reconstruction, and NMSE curves (paper figs. 2, 3).
+
+Counting convention: "the first k eigenfunctions" include the constant zero
+mode, so k = 1 reconstructs every vertex as the surface's centroid and, on a
+sphere, k = 4 (zero mode plus the three l = 1 modes, which are the
+coordinate functions) reconstructs the sphere.
+
+NMSE definition (the paper does not give one):
+
+    NMSE(k) = ||X - X_k||_M^2 / ||X - X_1||_M^2,   ||Y||_M^2 = trace(Y^T M Y),
+
+the M-weighted (area-weighted) squared error of the reconstructed vertex
+positions ``X_k``, over the M-weighted squared distance of the surface to its
+centroid ``X_1``. It is 1 at k = 1, non-increasing in k (the projection is
+M-orthogonal), and invariant to rotation, translation and scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .eigen import DEFAULT_TOL, Spectrum, eigensolve
+from .mesh import Mesh, require_valid
+from .operators import laplace_beltrami
+
+
+@dataclass(frozen=True, eq=False)
+class EigenBasis:
+    """The eigenbasis of one mesh, computed once, for projections at many k.
+
+    Attributes
+    ----------
+    mesh : Mesh
+    spectrum : Spectrum
+        ``K`` non-trivial pairs with vectors.
+    basis : (n, K + 1) float64
+        The constant zero mode ``1/sqrt(A)`` followed by the eigenvectors.
+    mass : (n, n) sparse
+        The mass matrix of the M inner product.
+    """
+
+    mesh: Mesh
+    spectrum: Spectrum
+    basis: np.ndarray
+    mass: object
+
+    @property
+    def K(self) -> int:
+        """Number of eigenfunctions available, the zero mode included."""
+        return self.basis.shape[1]
+
+    def coefficients(self, field: np.ndarray) -> np.ndarray:
+        """M-inner products ``Phi^T M f`` of a per-vertex field ``(n,)`` or ``(n, d)``: ``(K, ...)``."""
+        field = np.asarray(field, dtype=np.float64)
+        if field.shape[0] != self.basis.shape[0]:
+            raise ValueError(f"field has {field.shape[0]} rows, the mesh {self.basis.shape[0]} vertices")
+        return self.basis.T @ (self.mass @ field)
+
+    def reconstruct(self, field: np.ndarray, k: int) -> np.ndarray:
+        """The field projected onto the first ``k`` eigenfunctions (zero mode included)."""
+        self._check_k(k)
+        return self.basis[:, :k] @ self.coefficients(field)[:k]
+
+    def reconstruct_mesh(self, k: int) -> Mesh:
+        """The surface rebuilt from the first ``k`` eigenfunctions (same triangles)."""
+        return Mesh(self.reconstruct(self.mesh.vertices, k), self.mesh.faces, f"{self.mesh.name} (k={k})")
+
+    def reconstruction_error(self, k_max: int | None = None) -> np.ndarray:
+        """NMSE(k) for k = 1 .. k_max (default all K); see the module docstring."""
+        k_max = self.K if k_max is None else k_max
+        self._check_k(k_max)
+        X = self.mesh.vertices
+        c = self.coefficients(X)  # (K, 3)
+        centred = X - self.basis[:, :1] @ c[:1]
+        total = np.einsum("ij,ij->", centred, self.mass @ centred)
+        errors = np.empty(k_max)
+        for k in range(1, k_max + 1):
+            # Direct evaluation, not the Parseval shortcut, so that the
+            # curve shows the actual reconstruction error.
+            residual = X - self.basis[:, :k] @ c[:k]
+            errors[k - 1] = np.einsum("ij,ij->", residual, self.mass @ residual) / total
+        return errors
+
+    def _check_k(self, k):
+        if not (isinstance(k, (int, np.integer)) and 1 <= k <= self.K):
+            raise ValueError(f"k must be an integer in [1, {self.K}], got {k!r}")
+
+
+def eigenbasis(mesh: Mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
+               tol: float = DEFAULT_TOL) -> EigenBasis:
+    """Validate ``mesh``, compute its first ``K`` non-trivial eigenpairs, wrap them for projections."""
+    require_valid(mesh)
+    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
+    spec = eigensolve(ops.stiffness, ops.mass, K, area=ops.area, tol=tol, name=mesh.name,
+                      stiffness=stiffness, mass=mass)
+    zero = np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area))
+    basis = np.hstack([zero, spec.vectors])
+    basis.setflags(write=False)
+    return EigenBasis(mesh, spec, basis, ops.mass)

@@ -1,0 +1,106 @@
+"""Offscreen pyvista renders of a bone, its reconstructions and its eigenfunctions (paper fig. 2).
+
+pyvista is imported inside the functions that draw, so ``import carpalspec``
+stays light. Rendering is offscreen: it works without a display (VTK falls
+back to a headless OpenGL context), on servers and in CI.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .reconstruct import EigenBasis
+
+CMAP = "coolwarm"  # diverging: negative blue, zero white, positive red
+BONE_COLOUR = "#e3dac9"
+PANEL_SIZE = (400, 400)
+
+
+def mode_scalars(basis: EigenBasis, modes) -> dict[int, np.ndarray]:
+    """Eigenfunction ``i`` (1-based, as lambda_i) on the vertices, normalised to [-1, 1]."""
+    out = {}
+    for i in modes:
+        if not 1 <= i < basis.K:
+            raise ValueError(f"mode {i} is not available: the basis has modes 1..{basis.K - 1}")
+        phi = basis.spectrum.vectors[:, i - 1]
+        out[i] = phi / np.abs(phi).max()
+    return out
+
+
+def scalars_digest(basis: EigenBasis, modes, recon) -> str:
+    """SHA-256 of everything fed to the renderer: equal digests give equal pictures."""
+    h = hashlib.sha256()
+    for i, values in mode_scalars(basis, modes).items():
+        h.update(np.int64(i).tobytes() + np.round(values, 6).tobytes())
+    for k in recon:
+        h.update(np.int64(k).tobytes() + np.round(basis.reconstruct_mesh(k).vertices, 9).tobytes())
+    return h.hexdigest()
+
+
+def principal_camera(vertices: np.ndarray):
+    """Camera (position, focal point, view-up) looking along the bone's smallest principal axis."""
+    centre = vertices.mean(axis=0)
+    _, _, axes = np.linalg.svd(vertices - centre, full_matrices=False)
+    # Deterministic axis signs: the principal axes' signs are arbitrary.
+    skew = np.einsum("ij,kj->k", (vertices - centre) ** 3, axes)
+    axes = axes * np.where(skew < 0, -1.0, 1.0)[:, None]
+    extent = np.ptp(vertices @ axes.T, axis=0).max()
+    position = centre + 2.6 * extent * axes[2]
+    return [tuple(position), tuple(centre), tuple(axes[1])]
+
+
+def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
+                columns: int = 4, title: str | None = None) -> Path:
+    """Write one PNG: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+
+    Panels of 400 x 400 pixels, ``columns`` per row (default layout 2 x 4 at
+    1600 x 800 for the paper's figure 2), all seen by the same camera from
+    the bone's principal axes. Each mode is normalised to [-1, 1] on one
+    diverging colour map, with a colour bar. Written atomically.
+    """
+    import pyvista as pv
+
+    for k in recon:
+        basis._check_k(k)
+    scalars = mode_scalars(basis, modes)
+    panels = [("bone", None, None)] + [(f"{k} eigenfunctions", k, None) for k in recon]
+    panels += [(f"eigenfunction {i}", None, i) for i in modes]
+    rows = -(-len(panels) // columns)
+    shape = (rows, min(columns, len(panels)))
+    size = (PANEL_SIZE[0] * shape[1], PANEL_SIZE[1] * rows)
+    faces = np.hstack([np.full((basis.mesh.n_faces, 1), 3), basis.mesh.faces]).ravel()
+    camera = principal_camera(basis.mesh.vertices)
+
+    plotter = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
+    try:
+        for index, (label, k, mode) in enumerate(panels):
+            plotter.subplot(index // shape[1], index % shape[1])
+            points = basis.reconstruct_mesh(k).vertices if k else basis.mesh.vertices
+            surface = pv.PolyData(np.asarray(points), faces)
+            if mode is None:
+                plotter.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
+            else:
+                surface.point_data["phi"] = scalars[mode]
+                plotter.add_mesh(surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0),
+                                 smooth_shading=True, show_scalar_bar=False)
+                if mode == modes[0]:
+                    plotter.add_scalar_bar("eigenfunction / its max", n_labels=3, fmt="%.0f",
+                                           position_x=0.2, width=0.6, title_font_size=14,
+                                           label_font_size=12)
+            plotter.add_text(label, font_size=10, position="upper_edge")
+            plotter.camera_position = camera
+        if title:
+            plotter.subplot(0, 0)
+            plotter.add_text(title, font_size=9, position="lower_left")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.tmp.png")
+        plotter.screenshot(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        plotter.close()
+    return path

@@ -99,6 +99,7 @@ def save_mesh(path, mesh: Mesh) -> None:
 
     faces = np.hstack([np.full((mesh.n_faces, 1), 3), mesh.faces]).ravel()
     poly = pv.PolyData(np.asarray(mesh.vertices), faces)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     poly.save(tmp)
     os.replace(tmp, path)

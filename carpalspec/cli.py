@@ -165,7 +165,7 @@ def cmd_reconstruct(args) -> int:
     for path in _each_mesh(args, args.meshes):
         try:
             mesh = _load(args, path)
-            basis = eigenbasis(mesh, args.K - 1, **_spectrum_options(args))
+            basis = eigenbasis(mesh, args.K, **_spectrum_options(args))
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
             continue
@@ -195,7 +195,7 @@ def cmd_render(args) -> int:
     out = Path(args.output)
     files = find_mesh_files(args.meshes)
     names = _image_names(files)
-    K = max(max(args.modes), max(args.recon) - 1)
+    K = max(max(args.modes) + 1, max(args.recon))
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)

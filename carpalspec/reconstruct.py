@@ -34,9 +34,9 @@ class EigenBasis:
     ----------
     mesh : Mesh
     spectrum : Spectrum
-        ``K`` non-trivial pairs with vectors.
-    basis : (n, K + 1) float64
-        The constant zero mode ``1/sqrt(A)`` followed by the eigenvectors.
+        ``K - 1`` non-trivial pairs with vectors.
+    basis : (n, K) float64
+        The constant zero mode ``1/sqrt(A)`` followed by the ``K - 1`` eigenvectors.
     mass : (n, n) sparse
         The mass matrix of the M inner product.
     """
@@ -90,10 +90,12 @@ class EigenBasis:
 
 def eigenbasis(mesh: Mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
                tol: float = DEFAULT_TOL) -> EigenBasis:
-    """Validate ``mesh``, compute its first ``K`` non-trivial eigenpairs, wrap them for projections."""
+    """Validate ``mesh`` and compute its first ``K`` eigenfunctions (the zero mode and K - 1 more)."""
+    if not (isinstance(K, (int, np.integer)) and K >= 2):
+        raise ValueError(f"K must be an integer >= 2 (the zero mode and at least one more), got {K!r}")
     require_valid(mesh)
     ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
-    spec = eigensolve(ops.stiffness, ops.mass, K, area=ops.area, tol=tol, name=mesh.name,
+    spec = eigensolve(ops.stiffness, ops.mass, K - 1, area=ops.area, tol=tol, name=mesh.name,
                       stiffness=stiffness, mass=mass)
     zero = np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area))
     basis = np.hstack([zero, spec.vectors])

@@ -11,7 +11,7 @@ from carpalspec.phantoms import icosphere
 
 @pytest.fixture(scope="module")
 def basis(phantom):
-    return eigenbasis(phantom, 60)
+    return eigenbasis(phantom, 61)
 
 
 def test_k1_is_the_centroid_and_nmse_starts_at_one(basis):
@@ -41,7 +41,7 @@ def test_projection_recovers_coefficients_exactly(basis):
 
 
 def test_sphere_is_rebuilt_from_four_eigenfunctions():
-    b = eigenbasis(icosphere(4), 10)
+    b = eigenbasis(icosphere(4), 11)
     curve = b.reconstruction_error()
     # k = 1..3: the l = 1 modes come in three: 1, 2/3, 1/3 up to the mesh.
     np.testing.assert_allclose(curve[:3], [1.0, 2 / 3, 1 / 3], rtol=1e-7)
@@ -53,7 +53,7 @@ def test_sphere_is_rebuilt_from_four_eigenfunctions():
 
 def test_nmse_invariant_to_rigid_motion_and_scale(phantom, basis):
     moved = phantom.with_vertices(3.0 * phantom.vertices @ rotation_matrix(1, 40).T + [5.0, -2.0, 1.0])
-    other = eigenbasis(moved, 60)
+    other = eigenbasis(moved, 61)
     # Invariance is exact up to the eigensolver tolerance (vectors to ~1e-6
     # relative enter squared): 1e-9 relative, checked where NMSE > 1e-4.
     a, b = basis.reconstruction_error(), other.reconstruction_error()
@@ -72,7 +72,12 @@ def test_reconstruct_mesh_and_bad_k(basis):
 
 def test_real_bones_curves(shared_meshes):
     for bone in ("lunate", "1mc"):
-        b = eigenbasis(load_mesh(shared_meshes / f"{bone}.stl"), 99)
+        b = eigenbasis(load_mesh(shared_meshes / f"{bone}.stl"), 100)
         curve = b.reconstruction_error()
         # Facts measured on these meshes: NMSE(100) ~ 6e-5 to 1.1e-4; below 1e-3 for any clean bone.
         assert curve[-1] < 1e-3 and np.all(np.diff(curve) <= 1e-13)
+
+
+def test_bad_K(phantom):
+    with pytest.raises(ValueError, match="K must be an integer >= 2"):
+        eigenbasis(phantom, 1)

@@ -12,7 +12,7 @@ from carpalspec.render import mode_scalars, principal_camera, render_bone, scala
 
 @pytest.fixture(scope="module")
 def basis():
-    return eigenbasis(bone_phantom(2), 50)
+    return eigenbasis(bone_phantom(2), 51)
 
 
 def read_png(path):
@@ -47,7 +47,7 @@ def test_modes_normalised_and_checked(basis):
 
 
 def test_scalars_are_stable_across_runs(basis):
-    again = eigenbasis(bone_phantom(2), 50)
+    again = eigenbasis(bone_phantom(2), 51)
     assert scalars_digest(basis, (1, 2, 3, 4), (5, 20)) == scalars_digest(again, (1, 2, 3, 4), (5, 20))
     assert scalars_digest(basis, (1, 2), ()) != scalars_digest(basis, (1, 3), ())
 

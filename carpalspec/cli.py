@@ -27,7 +27,7 @@ def _say(args, text: str) -> None:
 
 
 def _each_mesh(args, paths):
-    """Yield ``(index, path)`` with one progress line per mesh on stderr."""
+    """Yield each mesh file found in ``paths``, with one progress line per mesh on stderr."""
     files = find_mesh_files(paths)
     if not files:
         raise SystemExit("carpalspec: no mesh files found in the given paths")
@@ -59,7 +59,8 @@ def _write_failures(out: Path, failures) -> None:
 
 def cmd_check(args) -> int:
     rows, bad = [], 0
-    print(f"{'mesh':<40} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
+    width = min(60, max(len(str(f)) for f in find_mesh_files(args.meshes) or [Path("mesh")]))
+    print(f"{'mesh':<{width}} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
           f"{'genus':>5} {'units':>7}  status")
     for path in _each_mesh(args, args.meshes):
         try:
@@ -67,13 +68,13 @@ def cmd_check(args) -> int:
         except CarpalspecError as exc:
             bad += 1
             rows.append({"name": str(path), "ok": False, "problems": str(exc)})
-            print(f"{str(path):<40} unreadable: {exc}")
+            print(f"{str(path):<{width}} unreadable: {exc}")
             continue
         report = check_mesh(mesh)
         if args.repair_to is not None:
             fixed = repair(mesh)
             target = Path(args.repair_to) / path.name
-            if target.suffix.lower() == ".off":
+            if target.suffix.lower() == ".off":  # no OFF writer: PLY keeps the same data
                 target = target.with_suffix(".ply")
             save_mesh(target, fixed.mesh)
             _say(args, f"{path}: wrote {target}: " + "; ".join(fixed.changes))
@@ -81,11 +82,11 @@ def cmd_check(args) -> int:
         rows.append(report.as_row())
         status = "ok" if report.ok else "; ".join(report.problems)
         genus = "-" if report.genus is None else report.genus
-        print(f"{str(path):<40} {report.n_vertices:>7} {report.n_faces:>7} {report.n_components:>4} "
+        print(f"{str(path):<{width}} {report.n_vertices:>7} {report.n_faces:>7} {report.n_components:>4} "
               f"{report.n_boundary_edges:>5} {report.n_nonmanifold_edges:>5} {genus:>5} "
               f"{report.unit_guess:>7}  {status}")
         for note in report.notes[:-1]:  # the last note is the unit guess, shown in its column
-            print(f"{'':<40} note: {note}")
+            print(f"{'':<{width}} note: {note}")
     if args.output:
         write_csv(args.output, rows, list(max(rows, key=len).keys()))
     return 1 if bad else 0

@@ -34,9 +34,10 @@ from .errors import SolverError
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
 # -1 is safely below it and close to the wanted end, in any length unit.
 UNIT_AREA_SHIFT = -1.0
-# ARPACK's relative Ritz-residual tolerance. Eigenvalue errors are of the
-# order of its square (Rayleigh quotient), ~1e-12 relative: far below FEM
-# discretisation error and below every tolerance the tests use.
+# Relative Ritz-residual tolerance of the iteration (ARPACK's criterion,
+# ||T y - mu y|| <= tol mu). Eigenvalues, as Rayleigh quotients, are then
+# accurate to ~1e-11 relative (measured on bones of 2k-62k vertices): far
+# below the FEM discretisation error and every tolerance the tests use.
 DEFAULT_TOL = 1e-6
 # |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
 # factorisation problem); a correct solve gives ~1e-12.
@@ -46,8 +47,8 @@ ZERO_MODE_ATOL = 1e-6
 # right-hand sides per sparse solve cost ~40% of 8 single solves.
 BLOCK = 8
 BACKENDS = ("auto", "cholespy", "superlu")
-# Meshes up to this many vertices are solved densely (exact, and ARPACK is
-# fragile when k is close to n): coarse proxies, test meshes.
+# Meshes up to this many vertices are solved densely (exact, and the Lanczos
+# basis needs n well above k): coarse proxies, test meshes.
 DENSE_MAX = 400
 # Relative gap below which two consecutive eigenvalues are reported as
 # near-degenerate: their eigenvectors' order and mixing are then unstable.
@@ -102,7 +103,7 @@ def _factorize(K: sp.csc_matrix, backend: str):
             from cholespy import CholeskySolverD, MatrixType
         except ImportError:
             if backend == "cholespy":
-                raise
+                raise ImportError("backend='cholespy' needs the cholespy package: pip install cholespy") from None
         else:
             K = K.tocsc()
             K.sort_indices()

@@ -210,6 +210,47 @@ def cmd_render(args) -> int:
     return 1 if failures else 0
 
 
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of numbers: {text!r}") from None
+
+
+def cmd_robustness(args) -> int:
+    from .gps import load_signatures
+    from .plots import plot_robustness
+    from .robustness import noise_to_population, population_spread, robustness_study
+
+    out = Path(args.output)
+    spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
+    files = find_mesh_files(args.meshes)
+    names = _image_names(files)
+    rows, ratios, failures = [], [], []
+    for path in _each_mesh(args, files):
+        try:
+            mesh = _load(args, path)
+            result, skipped = robustness_study(mesh, args.k, reductions=args.reductions,
+                                               jitter_fraction=args.jitter, seed=args.seed)
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, path, exc)
+            continue
+        for variant, reduction, reason in skipped:
+            _failure(args, failures, f"{path} [{variant}, reduction {reduction:g}]", ValueError(reason))
+        rows += [r.as_row() for r in result]
+        write_csv(out / "robustness.csv", rows, list(rows[0].keys()))
+        plot_robustness(result, out / f"{names[path]}_robustness.png", title=path.name)
+        if spread is not None:
+            ratios += noise_to_population(result, spread)
+            write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
+        for r in result:
+            if r.variant == result[0].variant and r.reduction:
+                print(f"{path.name}: reduction {r.reduction:g} -> {r.n_vertices} vertices, "
+                      f"NMSE {r.nmse:.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
+    _write_failures(out / "robustness.csv", failures)
+    return 1 if failures else 0
+
+
 def cmd_demo(args) -> int:
     """The main job on built-in data: GPS of synthetic bone phantoms and the invariance check."""
     from .invariance import invariance_experiment
@@ -301,6 +342,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reconstructions from k eigenfunctions (default 5,20,50)")
     p.add_argument("-o", "--output", default="renders", help="output folder (default renders/)")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("robustness", parents=[common],
+                       help="how the GPS moves when the mesh is simplified (or jittered)")
+    meshes(p)
+    p.add_argument("-k", type=int, default=30, help="number of GPS coordinates (default 30)")
+    p.add_argument("--reductions", type=_float_list, default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
+                   help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)")
+    p.add_argument("--jitter", type=float, default=0.0,
+                   help="also move vertices by noise of this fraction of the mean edge length")
+    p.add_argument("--seed", type=int, default=0, help="seed of the jitter")
+    p.add_argument("--cohort", metavar="GPS_CSV",
+                   help="GPS table of the same bone across subjects (carpalspec gps): "
+                        "adds the noise-to-population ratio per coordinate")
+    p.add_argument("--repair", action="store_true", help="repair each mesh first")
+    p.add_argument("-o", "--output", default="robustness", help="output folder (default robustness/)")
+    p.set_defaults(func=cmd_robustness)
 
     p = sub.add_parser("demo", parents=[common], help="the main job on built-in synthetic bones")
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")

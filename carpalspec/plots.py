@@ -49,3 +49,46 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+def plot_robustness(rows, path, *, title: str = "") -> Path:
+    """Left: GPS NMSE vs vertex count (log-log), one line per operator variant.
+    Right: relative error per GPS coordinate and level (first variant), log colour scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    variants = list(dict.fromkeys(r.variant for r in rows))
+    fig, (ax, hm) = plt.subplots(1, 2, figsize=(13, 4.8), dpi=110,
+                                 gridspec_kw={"width_ratios": [1, 1.3]})
+    for v in variants:
+        pts = sorted((r.n_vertices, r.nmse) for r in rows if r.variant == v and r.reduction > 0)
+        if pts:
+            ax.loglog(*zip(*pts), marker="o", label=v)
+    ax.set_xlabel("vertices after simplification")
+    ax.set_ylabel("GPS NMSE vs full resolution")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    levels = sorted((r for r in rows if r.variant == variants[0] and r.reduction > 0), key=lambda r: r.reduction)
+    if levels:
+        errors = np.array([r.relative_errors for r in levels])
+        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
+        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
+                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        hm.set_yticks(range(len(levels)), [f"{r.reduction:g} ({r.n_vertices} v)" for r in levels])
+        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
+        hm.set_xlabel("GPS coordinate")
+        hm.set_ylabel("reduction")
+        hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
+        fig.colorbar(image, ax=hm)
+    fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -261,7 +261,7 @@ def check_mesh(mesh: Mesh) -> MeshReport:
         interior = counts[inverse] == 2
         dcount = unique_rows(half[interior])[3]
         n_inconsistent = int(np.sum(dcount > 1))
-        n_comp_all, label = _n_components(n, edges)
+        _, label = _n_components(n, edges)
         n_components = len(np.unique(label[referenced]))
         b_edges = edges[counts == 1]
         if len(b_edges):

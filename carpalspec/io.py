@@ -43,6 +43,22 @@ def atomic_write(path, mode: str = "w", **kwargs):
         raise
 
 
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path`` (same suffix, for writers that pick the
+    format from it); move it over ``path`` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
 def load_mesh(path, *, name: str | None = None) -> Mesh:
     """Read a triangle mesh from a file.
 
@@ -98,11 +114,8 @@ def save_mesh(path, mesh: Mesh) -> None:
     import pyvista as pv
 
     faces = np.hstack([np.full((mesh.n_faces, 1), 3), mesh.faces]).ravel()
-    poly = pv.PolyData(np.asarray(mesh.vertices), faces)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    poly.save(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        pv.PolyData(np.asarray(mesh.vertices), faces).save(tmp)
 
 
 def merge_identical_vertices(V: np.ndarray, F: np.ndarray):

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from .io import atomic_path
+
+
+def _save(fig, path) -> Path:
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+    return Path(path)
 
 
 def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
@@ -42,13 +52,7 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save(fig, path)
 
 
 def plot_robustness(rows, path, *, title: str = "") -> Path:
@@ -85,10 +89,4 @@ def plot_robustness(rows, path, *, title: str = "") -> Path:
         fig.colorbar(image, ax=hm)
     fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save(fig, path)

@@ -8,11 +8,11 @@ back to a headless OpenGL context), on servers and in CI.
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_path
 from .reconstruct import EigenBasis
 
 CMAP = "coolwarm"  # diverging: negative blue, zero white, positive red
@@ -96,11 +96,8 @@ def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50
         if title:
             plotter.subplot(0, 0)
             plotter.add_text(title, font_size=9, position="lower_left")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.tmp.png")
-        plotter.screenshot(str(tmp))
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            plotter.screenshot(str(tmp))
     finally:
         plotter.close()
-    return path
+    return Path(path)

@@ -24,9 +24,21 @@ def test_notebook_executes(path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     monkeypatch.setenv("CARPALSPEC_PV_BACKEND", "static")
-    nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                     resources={"metadata": {"path": str(path.parent)}})
-    client.execute()  # raises CellExecutionError, naming the cell, if any cell fails
+    from nbclient.exceptions import CellTimeoutError
+
+    for attempt in range(2):
+        nb = nbformat.read(path, as_version=4)
+        # Each notebook runs in ~5 s; 180 s per cell only catches a hang.
+        client = nbclient.NotebookClient(nb, timeout=180, startup_timeout=120, kernel_name="python3",
+                                         resources={"metadata": {"path": str(path.parent)}})
+        try:
+            client.execute()  # raises CellExecutionError, naming the cell, if any cell fails
+            break
+        except CellTimeoutError:
+            # Once seen here: the kernel idle, the client still waiting for its reply
+            # (a lost Jupyter message, not a slow cell). A second kernel settles it;
+            # a notebook that really hangs fails both times.
+            if attempt:
+                raise
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors

@@ -28,8 +28,9 @@ def test_notebook_executes(path, monkeypatch):
 
     for attempt in range(2):
         nb = nbformat.read(path, as_version=4)
-        # Each notebook runs in ~5 s; 180 s per cell only catches a hang.
-        client = nbclient.NotebookClient(nb, timeout=180, startup_timeout=120, kernel_name="python3",
+        # Cells take < 5 s (the first import of matplotlib in a fresh environment
+        # builds its font cache, ~20 s); 90 s per cell only catches a hang.
+        client = nbclient.NotebookClient(nb, timeout=90, startup_timeout=120, kernel_name="python3",
                                          resources={"metadata": {"path": str(path.parent)}})
         try:
             client.execute()  # raises CellExecutionError, naming the cell, if any cell fails

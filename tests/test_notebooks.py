@@ -20,7 +20,7 @@ def test_committed_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes(path, monkeypatch):
+def test_notebook_executes(path, monkeypatch, tmp_path):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     monkeypatch.setenv("CARPALSPEC_PV_BACKEND", "static")
@@ -30,15 +30,21 @@ def test_notebook_executes(path, monkeypatch):
         nb = nbformat.read(path, as_version=4)
         # Cells take < 5 s (the first import of matplotlib in a fresh environment
         # builds its font cache, ~20 s); 90 s per cell only catches a hang.
-        client = nbclient.NotebookClient(nb, timeout=90, startup_timeout=120, kernel_name="python3",
+        # IPC (Unix sockets) rather than TCP ports between client and kernel:
+        # with TCP the first execution now and then waited forever for a reply.
+        from jupyter_client.manager import KernelManager
+
+        km = KernelManager(kernel_name="python3", transport="ipc",
+                           connection_file=str(tmp_path / f"kernel-{attempt}.json"), ip=str(tmp_path / "ipc"))
+        client = nbclient.NotebookClient(nb, km=km, timeout=90, startup_timeout=120,
                                          resources={"metadata": {"path": str(path.parent)}})
         try:
             client.execute()  # raises CellExecutionError, naming the cell, if any cell fails
             break
         except CellTimeoutError:
-            # Once seen here: the kernel idle, the client still waiting for its reply
-            # (a lost Jupyter message, not a slow cell). A second kernel settles it;
-            # a notebook that really hangs fails both times.
+            # A lost Jupyter message (kernel idle, client waiting), not a slow
+            # cell: a second kernel settles it; a notebook that really hangs
+            # fails both times.
             if attempt:
                 raise
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]

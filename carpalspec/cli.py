@@ -99,6 +99,8 @@ def _spectrum_options(args) -> dict:
 def cmd_gps(args) -> int:
     signatures, failures = [], []
     out = Path(args.output)
+    if out.suffix.lower() not in (".csv", ".npz"):
+        raise SystemExit(f"carpalspec: -o {out}: GPS tables are written as .csv or .npz")
     for path in _each_mesh(args, args.meshes):
         try:
             mesh = _load(args, path)

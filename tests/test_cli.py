@@ -46,6 +46,9 @@ def test_usage_errors_exit_2(tmp_path):
     with pytest.raises(SystemExit) as info:
         main(["gps", str(tmp_path), "-k", "0"])
     assert info.value.code == 2
+    save_mesh(tmp_path / "b.stl", bone_phantom(0, level=2))
+    with pytest.raises(SystemExit, match=r"\.csv or \.npz"):
+        main(["gps", str(tmp_path / "b.stl"), "-o", str(tmp_path / "gps.txt")])
 
 
 def test_check_clean_and_defective(folder, tmp_path, capsys):

@@ -21,6 +21,11 @@ from .mesh import check_mesh, repair
 from .operators import MASS_KINDS, STIFFNESS_KINDS
 
 
+def _usage_error(text: str):
+    print(f"carpalspec: {text}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _say(args, text: str) -> None:
     if not args.quiet:
         print(text, file=sys.stderr, flush=True)
@@ -30,7 +35,7 @@ def _each_mesh(args, paths):
     """Yield each mesh file found in ``paths``, with one progress line per mesh on stderr."""
     files = find_mesh_files(paths)
     if not files:
-        raise SystemExit("carpalspec: no mesh files found in the given paths")
+        _usage_error("no mesh files found in the given paths")
     for i, path in enumerate(files, 1):
         start = time.perf_counter()
         yield path
@@ -100,7 +105,7 @@ def cmd_gps(args) -> int:
     signatures, failures = [], []
     out = Path(args.output)
     if out.suffix.lower() not in (".csv", ".npz"):
-        raise SystemExit(f"carpalspec: -o {out}: GPS tables are written as .csv or .npz")
+        _usage_error(f"-o {out}: GPS tables are written as .csv or .npz")
     for path in _each_mesh(args, args.meshes):
         try:
             mesh = _load(args, path)

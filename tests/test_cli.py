@@ -39,7 +39,7 @@ def test_entry_point_installed():
     assert "Spectral shape analysis of bones" in out.stdout
 
 
-def test_usage_errors_exit_2(tmp_path):
+def test_usage_errors_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["gps"])  # no mesh
     assert info.value.code == 2
@@ -47,8 +47,13 @@ def test_usage_errors_exit_2(tmp_path):
         main(["gps", str(tmp_path), "-k", "0"])
     assert info.value.code == 2
     save_mesh(tmp_path / "b.stl", bone_phantom(0, level=2))
-    with pytest.raises(SystemExit, match=r"\.csv or \.npz"):
+    with pytest.raises(SystemExit) as info:
         main(["gps", str(tmp_path / "b.stl"), "-o", str(tmp_path / "gps.txt")])
+    assert info.value.code == 2 and ".csv or .npz" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit) as info:
+        main(["gps", str(tmp_path / "empty")])  # a folder without meshes
+    assert info.value.code == 2
 
 
 def test_check_clean_and_defective(folder, tmp_path, capsys):

@@ -1,0 +1,202 @@
+"""Cohorts: which mesh is which subject's which bone on which side, in which group.
+
+A cohort is a table with the columns ``path, subject, group, side, bone``
+plus any covariates (age, ...). It comes from a manifest CSV, from a folder
+and a filename pattern (with a demographics CSV joined on ``subject``), or
+from the Moore et al. (2007) wrist database layout. Bone and side names are
+matched case-insensitively with the usual spellings and mapped to one
+vocabulary: bones ``capitate hamate lunate pisiform scaphoid trapezium
+trapezoid triquetrum metacarpal1 .. metacarpal5 radius ulna``, sides
+``right left``.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import CarpalspecError
+from .io import FORMATS
+
+
+class CohortError(CarpalspecError, ValueError):
+    """A cohort description that cannot be used as it is (the message says where and why)."""
+
+
+_BONE_ALIASES = {
+    "capitate": ("cap", "capitate", "os capitatum"),
+    "hamate": ("ham", "hamate"),
+    "lunate": ("lun", "lunate"),
+    "pisiform": ("pis", "pisiform"),
+    "scaphoid": ("sca", "scaphoid", "navicular"),
+    "trapezium": ("tpm", "trapezium", "greater multangular"),
+    "trapezoid": ("tpd", "trapezoid", "lesser multangular"),
+    "triquetrum": ("trq", "triquetrum", "triquetral"),
+    "radius": ("rad", "radius"),
+    "ulna": ("uln", "ulna"),
+    **{f"metacarpal{i}": (f"mc{i}", f"{i}mc", f"metacarpal{i}", f"metacarpal {i}", f"metacarpal_{i}")
+       for i in range(1, 6)},
+}
+_SIDE_ALIASES = {"right": ("r", "right", "rt"), "left": ("l", "left", "lt")}
+BONES = tuple(_BONE_ALIASES)
+CARPALS = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium", "trapezoid", "triquetrum")
+_BONE_LOOKUP = {alias: bone for bone, names in _BONE_ALIASES.items() for alias in names}
+_SIDE_LOOKUP = {alias: side for side, names in _SIDE_ALIASES.items() for alias in names}
+COLUMNS = ("path", "subject", "group", "side", "bone")
+
+
+def canonical_bone(name: str) -> str:
+    """``'Cap'``, ``'capitate'``, ``'1mc'`` ... -> ``'capitate'``, ``'metacarpal1'``."""
+    key = str(name).strip().lower().replace("-", " ")
+    if key not in _BONE_LOOKUP:
+        raise CohortError(f"unknown bone {name!r} (known: {', '.join(BONES)}, or their codes "
+                          "cap ham lun pis sca tpm tpd trq rad uln mc1-mc5)")
+    return _BONE_LOOKUP[key]
+
+
+def canonical_side(name: str) -> str:
+    """``'R'``, ``'right'``, ``'Lt'`` ... -> ``'right'`` / ``'left'``."""
+    key = str(name).strip().lower()
+    if key not in _SIDE_LOOKUP:
+        raise CohortError(f"unknown side {name!r} (use R/right or L/left)")
+    return _SIDE_LOOKUP[key]
+
+
+@dataclass(frozen=True)
+class Cohort:
+    """Rows with ``path, subject, group, side, bone`` and covariates; where they came from."""
+
+    rows: tuple
+    source: str
+    mirror_left: bool = False
+
+    def summary(self) -> dict:
+        """Mesh counts per ``(bone, side, group)``."""
+        return dict(sorted(Counter((r["bone"], r["side"], r["group"]) for r in self.rows).items()))
+
+    def select(self, **where) -> list[dict]:
+        """Rows whose columns equal the given values, e.g. ``select(bone="lunate", side="left")``."""
+        return [r for r in self.rows if all(r.get(k) == v for k, v in where.items())]
+
+
+def _read_table(path) -> list[dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise CohortError(f"{path}: no such file")
+    with open(path, newline="") as handle:
+        rows = [{k.strip().lower(): (v or "").strip() for k, v in row.items() if k} for row in csv.DictReader(handle)]
+    if not rows:
+        raise CohortError(f"{path}: no rows")
+    return rows
+
+
+def _finish(rows: list[dict], source: str, mirror_left: bool) -> Cohort:
+    seen = {}
+    for i, row in enumerate(rows):
+        if not Path(row["path"]).is_file():
+            raise CohortError(f"{source}: row {i + 1}: mesh file {row['path']} does not exist")
+        key = (row["subject"], row["side"], row["bone"])
+        if key in seen:
+            raise CohortError(f"{source}: subject {key[0]} has two {key[1]} {key[2]} meshes: "
+                              f"{seen[key]} and {row['path']}")
+        seen[key] = row["path"]
+    return Cohort(tuple(rows), source, mirror_left)
+
+
+def _join(rows, demographics, group_column: str, source: str) -> list[dict]:
+    if demographics is None:
+        for row in rows:
+            row.setdefault("group", "")
+        return rows
+    people = _read_table(demographics)
+    if "subject" not in people[0]:
+        raise CohortError(f"{demographics}: needs a 'subject' column")
+    table = {r["subject"]: r for r in people}
+    missing = sorted({r["subject"] for r in rows} - set(table))
+    if missing:
+        raise CohortError(f"{source}: subjects without demographics in {demographics}: {', '.join(missing)}")
+    out = []
+    for row in rows:
+        extra = {k: v for k, v in table[row["subject"]].items() if k != "subject"}
+        if group_column not in extra:
+            raise CohortError(f"{demographics}: no column {group_column!r} for the groups")
+        out.append({**row, **extra, "group": extra[group_column]})
+    return out
+
+
+def cohort_from_manifest(path, *, mirror_left: bool = False) -> Cohort:
+    """A CSV with at least ``path, subject, group, side, bone``; paths relative to the CSV's folder."""
+    path = Path(path)
+    rows = _read_table(path)
+    missing = [c for c in COLUMNS if c not in rows[0]]
+    if missing:
+        raise CohortError(f"{path}: missing columns {', '.join(missing)} (needs {', '.join(COLUMNS)})")
+    out = []
+    for i, row in enumerate(rows):
+        try:
+            row = {**row, "bone": canonical_bone(row["bone"]), "side": canonical_side(row["side"])}
+        except CohortError as exc:
+            raise CohortError(f"{path}: row {i + 1}: {exc}") from None
+        mesh = Path(row["path"])
+        row["path"] = str(mesh if mesh.is_absolute() else path.parent / mesh)
+        out.append(row)
+    return _finish(out, str(path), mirror_left)
+
+
+def _pattern_regex(pattern: str) -> re.Pattern:
+    fields = re.findall(r"\{(\w+)\}", pattern)
+    for needed in ("subject", "side", "bone"):
+        if needed not in fields:
+            raise CohortError(f"pattern {pattern!r} has no {{{needed}}} field")
+    regex = ""
+    for literal, field in re.findall(r"([^{]*)(?:\{(\w+)\})?", pattern):
+        regex += re.escape(literal) + (f"(?P<{field}>[^/]+?)" if field else "")
+    return re.compile(regex + "$", flags=re.IGNORECASE)
+
+
+def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column: str = "sex",
+                        mirror_left: bool = False) -> Cohort:
+    """Mesh files under ``folder`` whose relative path matches ``pattern``.
+
+    ``pattern`` uses ``{subject}``, ``{side}``, ``{bone}`` (and any other
+    ``{field}``), e.g. ``"{subject}_{side}_{bone}.stl"`` or
+    ``"{subject}/{side}/{bone}.vtk"``. Subjects are joined to the
+    ``demographics`` CSV (column ``subject``), whose ``group_column`` gives the group.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CohortError(f"{folder}: no such folder")
+    regex = _pattern_regex(pattern)
+    rows = []
+    for f in sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in FORMATS):
+        match = regex.match(f.relative_to(folder).as_posix())
+        if not match:
+            continue
+        fields = match.groupdict()
+        try:
+            fields["bone"], fields["side"] = canonical_bone(fields["bone"]), canonical_side(fields["side"])
+        except CohortError as exc:
+            raise CohortError(f"{f}: {exc}") from None
+        rows.append({"path": str(f), **fields})
+    if not rows:
+        raise CohortError(f"{folder}: no mesh file matches the pattern {pattern!r}")
+    return _finish(_join(rows, demographics, group_column, str(folder)), f"{folder} ({pattern})", mirror_left)
+
+
+def cohort_from_moore(folder, demographics, *, group_column: str = "sex") -> Cohort:
+    """The Moore et al. (2007) layout ``<subject>/RightIV/<subject>_<bone>_R.iv`` (and LeftIV, _L).
+
+    Left bones in that database are already mirrored, so ``mirror_left`` is False.
+    """
+    cohort = cohort_from_pattern(folder, "{subject}/{folder}/{name}_{bone}_{side}.iv",
+                                 demographics=demographics, group_column=group_column)
+    folders = {"right": "rightiv", "left": "leftiv"}
+    bad = [r["path"] for r in cohort.rows
+           if r["name"] != r["subject"] or r["folder"].lower() != folders[r["side"]]]
+    if bad:
+        raise CohortError(f"{folder}: files outside the Moore layout: {', '.join(bad[:3])}")
+    rows = tuple({k: v for k, v in r.items() if k not in ("name", "folder")} for r in cohort.rows)
+    return Cohort(rows, f"{folder} (Moore et al. 2007 layout)", mirror_left=False)

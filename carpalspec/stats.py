@@ -165,30 +165,35 @@ def min_coordinates(X: np.ndarray, Y: np.ndarray, test, *, alpha: float = 0.05):
     return None
 
 
-def holm(p_values) -> np.ndarray:
-    """Holm's step-down adjusted p-values (family-wise error), NaN kept as NaN."""
+def _adjust_finite(p_values, adjust) -> np.ndarray:
+    """Apply ``adjust`` to the non-NaN p-values (the untestable cells stay NaN)."""
     p = np.asarray(p_values, float)
     out = np.full_like(p, np.nan)
     ok = ~np.isnan(p)
-    q = p[ok]
-    order = np.argsort(q)
-    adjusted = np.maximum.accumulate((len(q) - np.arange(len(q))) * q[order])
-    res = np.empty_like(q)
-    res[order] = np.minimum(adjusted, 1.0)
-    out[ok] = res
+    out[ok] = adjust(p[ok])
     return out
+
+
+def _holm(q: np.ndarray) -> np.ndarray:
+    order = np.argsort(q)
+    res = np.empty_like(q)
+    res[order] = np.minimum(np.maximum.accumulate((len(q) - np.arange(len(q))) * q[order]), 1.0)
+    return res
+
+
+def _bh(q: np.ndarray) -> np.ndarray:
+    m = len(q)
+    order = np.argsort(q)[::-1]
+    res = np.empty_like(q)
+    res[order] = np.minimum(np.minimum.accumulate(q[order] * m / (m - np.arange(m))), 1.0)
+    return res
+
+
+def holm(p_values) -> np.ndarray:
+    """Holm's step-down adjusted p-values (family-wise error), NaN kept as NaN."""
+    return _adjust_finite(p_values, _holm)
 
 
 def benjamini_hochberg(p_values) -> np.ndarray:
     """Benjamini-Hochberg adjusted p-values (false discovery rate), NaN kept as NaN."""
-    p = np.asarray(p_values, float)
-    out = np.full_like(p, np.nan)
-    ok = ~np.isnan(p)
-    q = p[ok]
-    m = len(q)
-    order = np.argsort(q)[::-1]
-    adjusted = np.minimum.accumulate(q[order] * m / (m - np.arange(m)))
-    res = np.empty_like(q)
-    res[order] = np.minimum(adjusted, 1.0)
-    out[ok] = res
-    return out
+    return _adjust_finite(p_values, _bh)

@@ -168,9 +168,13 @@ def cmd_reconstruct(args) -> int:
     from .plots import fewest_eigenfunctions, plot_reconstruction_curves
     from .reconstruct import eigenbasis
 
+    if args.write_k and max(args.write_k) > args.K:
+        _usage_error(f"--write-k {max(args.write_k)} exceeds -K {args.K}")
     rows, failures, curves = [], [], {}
     out = Path(args.output)
-    for path in _each_mesh(args, args.meshes):
+    files = find_mesh_files(args.meshes)
+    names = _image_names(files)
+    for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
             basis = eigenbasis(mesh, args.K, **_spectrum_options(args))
@@ -178,15 +182,15 @@ def cmd_reconstruct(args) -> int:
             _failure(args, failures, path, exc)
             continue
         curve = basis.reconstruction_error()
-        curves[path.stem] = curve
+        curves[names[path]] = curve
         rows += [{"mesh": str(path), "k": k, "nmse": repr(float(e))} for k, e in enumerate(curve, 1)]
         write_csv(out, rows, ["mesh", "k", "nmse"])
         k = fewest_eigenfunctions(curve)
-        print(f"{path}: NMSE {curve[4]:.3g} at k=5, {curve[-1]:.3g} at k={len(curve)}; "
+        print(f"{path}: NMSE {curve[-1]:.3g} at k={len(curve)}; "
               f"below 1% from k = {k if k else '> ' + str(len(curve))}")
         for k in args.write_k or ():
-            target = Path(args.write_dir) / f"{path.stem}_k{k}.ply"
-            save_mesh(target, basis.reconstruct_mesh(min(k, basis.K)))
+            target = Path(args.write_dir) / f"{names[path]}_k{k}.ply"
+            save_mesh(target, basis.reconstruct_mesh(k))
             _say(args, f"wrote {target}")
     _write_failures(out, failures)
     if args.plot and curves:

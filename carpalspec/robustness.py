@@ -108,13 +108,16 @@ def robustness_study(mesh: Mesh, k: int = 30, *, reductions=REDUCTIONS, variants
     area = surface_area(mesh)
     rows, failures = [], []
     for label, options in variants.items():
-        reference = gps_signature(spectrum(mesh, k, vectors=False, **options))
+        reference = None
         for r, m in levels:
             try:
                 sig = gps_signature(spectrum(m, k, vectors=False, **options))
             except (CarpalspecError, ValueError) as exc:
+                if reference is None:  # the full-resolution mesh itself fails: nothing to compare
+                    raise
                 failures.append((label, r, str(exc)))
                 continue
+            reference = sig if reference is None else reference  # level 0 comes first
             rel = np.abs(sig.values - reference.values) / reference.values
             drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
             rows.append(RobustnessRow(

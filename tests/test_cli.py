@@ -110,3 +110,18 @@ def test_demo(tmp_path, capsys):
     assert len(load_signatures(tmp_path / "gps.csv")) == 2
     assert len(read(tmp_path / "invariance.csv")) == 36
     assert "SYNTHETIC" in capsys.readouterr().out
+
+
+def test_reconstruct_command(folder, tmp_path, capsys):
+    out = tmp_path / "recon.csv"
+    code = main(["reconstruct", str(folder), "-K", "12", "-o", str(out), "--plot", str(tmp_path / "r.png"),
+                 "--write-k", "5", "--write-dir", str(tmp_path / "surf"), "-q"])
+    assert code == 0
+    rows = read(out)
+    assert len(rows) == 2 * 12 and rows[0]["k"] == "1" and float(rows[0]["nmse"]) == pytest.approx(1.0)
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+    assert sorted(p.name for p in (tmp_path / "surf").iterdir()) == ["bone0_k5.ply", "bone1_k5.ply"]
+    assert "below 1% from k" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["reconstruct", str(folder), "-K", "12", "--write-k", "20"])
+    assert info.value.code == 2

@@ -54,8 +54,9 @@ def test_sphere_is_rebuilt_from_four_eigenfunctions():
 def test_nmse_invariant_to_rigid_motion_and_scale(phantom, basis):
     moved = phantom.with_vertices(3.0 * phantom.vertices @ rotation_matrix(1, 40).T + [5.0, -2.0, 1.0])
     other = eigenbasis(moved, 61)
-    # Invariance is exact up to the eigensolver tolerance (vectors to ~1e-6
-    # relative enter squared): 1e-9 relative, checked where NMSE > 1e-4.
+    # Exact up to the eigensolver: the moved copy's vectors differ by ~1e-6
+    # relative (the Ritz tolerance), which could show in the curve at that
+    # level; measured 1.5e-12. The bound is that worst case, 1e-6.
     a, b = basis.reconstruction_error(), other.reconstruction_error()
     np.testing.assert_allclose(b, a, rtol=1e-6)
 

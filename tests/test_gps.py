@@ -14,6 +14,7 @@ def spec(phantom):
 
 
 def test_signature_formula(spec):
+    # The same formula evaluated twice: equal to a few ulps (1e-15).
     sig = gps_signature(spec)
     np.testing.assert_allclose(sig.values, 1 / np.sqrt(spec.values * spec.area), rtol=1e-15)
     raw = gps_signature(spec, normalize=False)
@@ -28,6 +29,7 @@ def test_normalised_is_scale_invariant_and_raw_scales_linearly(phantom, spec):
     np.testing.assert_allclose(gps_signature(scaled).values, gps_signature(spec).values, rtol=1e-10)
     np.testing.assert_allclose(gps_signature(scaled, normalize=False).values,
                                alpha * gps_signature(spec, normalize=False).values, rtol=1e-10)
+    # (1e-10 above and below: the solve's ~1e-11 relative eigenvalue error.)
     # The paper's "square of the surface area" is not invariant: lambda A^2 scales by alpha^2.
     ratio = (scaled.values * scaled.area**2) / (spec.values * spec.area**2)
     np.testing.assert_allclose(ratio, alpha**2, rtol=1e-10)
@@ -36,6 +38,7 @@ def test_normalised_is_scale_invariant_and_raw_scales_linearly(phantom, spec):
 def test_embedding(spec):
     E = gps_embedding(spec)
     assert E.shape == (spec.vectors.shape[0], 30)
+    # A division undone by a multiplication: a few ulps.
     np.testing.assert_allclose(E * np.sqrt(spec.values), spec.vectors, rtol=1e-14)
     with pytest.raises(ValueError, match="without eigenvectors"):
         gps_embedding(spectrum(bone_phantom(1), 3, vectors=False))

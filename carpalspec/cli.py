@@ -262,31 +262,76 @@ def cmd_robustness(args) -> int:
     return 1 if failures else 0
 
 
-def cmd_demo(args) -> int:
-    """The main job on built-in data: GPS of synthetic bone phantoms and the invariance check."""
-    from .invariance import invariance_experiment
-    from .phantoms import bone_phantom
+def _study_cohort(args):
+    """The cohort the arguments name, or the built-in phantom cohort; and whether it is synthetic."""
+    from .cohort import cohort_from_manifest, cohort_from_moore, cohort_from_pattern
+    from .phantoms import write_phantom_cohort
 
-    out = Path(args.output)
-    meshes = [bone_phantom(seed) for seed in range(args.n)]
-    signatures = []
-    for i, mesh in enumerate(meshes, 1):
-        start = time.perf_counter()
-        signatures.append(gps_signature(spectrum(mesh, args.k, vectors=False)))
-        _say(args, f"[{i}/{len(meshes)}] {mesh.name}: {mesh.n_vertices} vertices "
-             f"({time.perf_counter() - start:.2f} s)")
-    save_signatures(out / "gps.csv", signatures)
-    rows = invariance_experiment(meshes[0], args.k)
-    write_csv(out / "invariance.csv", [r.__dict__ for r in rows])
-    print("SYNTHETIC data (carpalspec.phantoms.bone_phantom), k =", args.k)
-    print(f"{'mesh':<20} " + " ".join(f"gps_{i:<6}" for i in range(1, 6)))
-    for sig in signatures:
-        print(f"{sig.name:<20} " + " ".join(f"{x:<10.6f}" for x in sig.values[:5]))
-    errors = np.array([r.nmse for r in rows])
-    print(f"invariance of {meshes[0].name} over {len(rows)} scaled/rotated/translated copies: "
-          f"NMSE mean {errors.mean():.2e}, max {errors.max():.2e} (paper: 5e-5)")
-    print(f"wrote {out / 'gps.csv'} and {out / 'invariance.csv'}")
-    return 0
+    sources = [x for x in (args.manifest, args.folder, args.moore_db) if x]
+    if len(sources) > 1:
+        _usage_error("give one of --manifest, --folder or --moore-db")
+    if args.folder and not args.pattern:
+        _usage_error("--folder needs --pattern, e.g. '{subject}_{side}_{bone}.stl'")
+    if args.moore_db and not args.demographics:
+        _usage_error("--moore-db needs --demographics (a CSV with subject and the group column)")
+    if args.manifest:
+        return cohort_from_manifest(args.manifest, mirror_left=args.mirror_left), False
+    if args.folder:
+        return cohort_from_pattern(args.folder, args.pattern, demographics=args.demographics,
+                                   group_column=args.group_column, mirror_left=args.mirror_left), False
+    if args.moore_db:
+        return cohort_from_moore(args.moore_db, args.demographics, group_column=args.group_column), False
+    folder = Path(args.output) / "phantom_cohort"
+    _say(args, f"no data given: writing the SYNTHETIC phantom cohort to {folder}")
+    manifest = write_phantom_cohort(folder, n_per_group=args.subjects, size_effect=args.size_effect,
+                                    shape_effect=args.shape_effect, seed=args.seed)
+    return cohort_from_manifest(manifest), True
+
+
+class _Progress:
+    """One status line per mesh on a terminal (rewritten in place), else a line per 10%."""
+
+    def __init__(self, args):
+        self.args, self.start, self.tty = args, time.perf_counter(), sys.stderr.isatty()
+        self.failed = self.cached = 0
+
+    def __call__(self, done, total, result):
+        self.failed += not result.ok
+        self.cached += result.cached
+        if not result.ok:
+            print(("\n" if self.tty else "") + f"carpalspec: {result.reason}", file=sys.stderr, flush=True)
+        if self.args.quiet:
+            return
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / done * (total - done)
+        text = (f"[{done}/{total}] {elapsed:.0f} s, about {eta:.0f} s left; "
+                f"{self.cached} from cache, {self.failed} failed")
+        if self.tty:
+            print("\r" + text, end="\n" if done == total else "", file=sys.stderr, flush=True)
+        elif done == total or done % max(1, total // 10) == 0:
+            print(text, file=sys.stderr, flush=True)
+
+
+def cmd_study(args) -> int:
+    """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
+    from .batch import GpsParameters, default_jobs
+    from .report import run_study
+    from .study import StudyOptions
+
+    cohort, synthetic = _study_cohort(args)
+    _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
+    params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair)
+    options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
+                           classifier_permutations=args.classifier_permutations, seed=args.seed)
+    cache = None if args.no_cache else Path(args.cache or Path(args.output) / "cache")
+    jobs = args.jobs or default_jobs()
+    result = run_study(cohort, args.output, params=params, options=options, n_jobs=jobs, cache_dir=cache,
+                       synthetic=synthetic, on_mesh=_Progress(args))
+    print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
+          f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
+    if result.n_failed:
+        print(f"{result.n_failed} meshes failed: see {Path(args.output) / 'failures.csv'}")
+    return 1 if result.n_failed else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -370,11 +415,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="robustness", help="output folder (default robustness/)")
     p.set_defaults(func=cmd_robustness)
 
-    p = sub.add_parser("demo", parents=[common], help="the main job on built-in synthetic bones")
+    p = sub.add_parser("study", parents=[common],
+                       help="the population study (paper's Table 1, Figure 4, left vs right, atlas)",
+                       description="Without --manifest, --folder or --moore-db: the built-in SYNTHETIC "
+                                   "phantom cohort (9 bones, 2 sides, 2 groups).")
+    data = p.add_argument_group("data (one of; none: the phantom cohort)")
+    data.add_argument("--manifest", metavar="CSV", help="cohort table: path, subject, group, side, bone, ...")
+    data.add_argument("--folder", metavar="DIR", help="folder of meshes named by --pattern")
+    data.add_argument("--pattern", help="e.g. '{subject}_{side}_{bone}.stl' (relative to --folder)")
+    data.add_argument("--moore-db", metavar="DIR", help="the Moore et al. (2007) wrist database folder")
+    data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
+    data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
+    data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
+    phantom = p.add_argument_group("phantom cohort")
+    phantom.add_argument("--subjects", type=int, default=10, help="subjects per group (default 10)")
+    phantom.add_argument("--size-effect", type=float, default=0.10,
+                         help="second group's extra linear size (default 0.10)")
+    phantom.add_argument("--shape-effect", type=float, default=0.05,
+                         help="second group's stretch of the long against the short axis (default 0.05)")
+    solver(p)
+    stats = p.add_argument_group("statistics")
+    stats.add_argument("--coordinates", type=int, default=17, help="GPS coordinates tested (default 17)")
+    stats.add_argument("--permutations", type=int, default=1000,
+                       help="random relabellings when exact enumeration is too large (default 1000)")
+    stats.add_argument("--classifier-permutations", type=int, default=100, help="(default 100)")
+    stats.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")
+    p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
+    p.add_argument("--no-cache", action="store_true", help="compute every mesh afresh, store nothing")
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
-    p.add_argument("-k", type=int, default=30)
-    p.add_argument("-n", type=int, default=5, help="number of phantoms (default 5)")
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=cmd_study)
     return parser
 
 

@@ -6,6 +6,10 @@ appears in results.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
 import numpy as np
 
 from .mesh import Mesh
@@ -16,15 +20,22 @@ def icosphere(level: int = 4, *, radius: float = 1.0) -> Mesh:
 
     ``10 * 4**level + 2`` vertices (level 5: 10242).
     """
-    import igl
-
     if not (isinstance(level, (int, np.integer)) and 0 <= level <= 8):
         raise ValueError(f"level must be an integer in [0, 8], got {level!r}")
+    V, F = _unit_icosphere(int(level))
+    return Mesh(radius * V, F, f"synthetic-icosphere-{level}")
+
+
+@lru_cache(maxsize=4)
+def _unit_icosphere(level: int):
+    import igl
+
     V, F = igl.icosahedron()
     for _ in range(level):
         V, F = igl.upsample(V, F, 1)
         V /= np.linalg.norm(V, axis=1, keepdims=True)
-    return Mesh(radius * V, F, f"synthetic-icosphere-{level}")
+    V.flags.writeable = F.flags.writeable = False
+    return V, F
 
 
 def bone_phantom(
@@ -53,3 +64,125 @@ def bone_phantom(
     radius = 1.0 + (heights * np.exp(-(1.0 - cosines) / widths**2)).sum(axis=1)
     V = size * U * radius[:, None] * np.asarray(axes, dtype=float)
     return Mesh(V, sphere.faces, f"synthetic-bone-{seed}")
+
+
+# Bone-like semi-axes [mm] (half of typical length, width, height) of the nine
+# bones of the paper's study. Proportions only: these are not anatomy.
+PHANTOM_BONES = {
+    "capitate": (12.5, 7.5, 9.0),
+    "hamate": (11.0, 8.5, 7.0),
+    "lunate": (9.0, 7.5, 7.0),
+    "pisiform": (6.0, 5.0, 4.5),
+    "scaphoid": (13.5, 6.5, 6.0),
+    "trapezium": (10.0, 8.5, 6.5),
+    "trapezoid": (7.5, 6.0, 5.0),
+    "triquetrum": (8.5, 6.5, 5.5),
+    "metacarpal1": (20.0, 6.0, 5.5),
+}
+_N_BUMPS = 8
+
+
+@dataclass(frozen=True)
+class PhantomSubject:
+    """One synthetic subject: id, group (and its position), age, the scale shared by its bones."""
+
+    subject: str
+    group: str
+    group_index: int
+    age: int
+    scale: float
+    index: int
+
+
+def phantom_subjects(n_per_group: int = 10, *, groups=("female", "male"), size_effect: float = 0.10,
+                     seed: int = 0) -> list[PhantomSubject]:
+    """Subjects ``S01, S02, ...``, ``n_per_group`` in each group.
+
+    Each subject's bones share one overall scale, log-normal with 7% spread;
+    every group after the first is ``1 + size_effect`` times larger on average
+    (``size_effect=0.10``: 10% larger linear size, 21% larger area).
+    """
+    if n_per_group < 1:
+        raise ValueError(f"n_per_group must be at least 1, got {n_per_group}")
+    out = []
+    for g, group in enumerate(groups):
+        for j in range(n_per_group):
+            index = g * n_per_group + j
+            rng = np.random.default_rng([seed, index])
+            scale = float(np.exp(0.07 * rng.standard_normal())) * (1.0 + size_effect * (g > 0))
+            out.append(PhantomSubject(f"S{index + 1:02d}", group, g, int(rng.integers(20, 30)), scale, index))
+    return out
+
+
+def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, shape_effect: float = 0.05,
+                 side_effect: float = 0.0, level: int = 4, seed: int = 0) -> Mesh:
+    """One synthetic bone of one subject: a bone-typical ellipsoid deformed by a smooth field.
+
+    The base shape of ``bone`` is an ellipsoid with :data:`PHANTOM_BONES`
+    semi-axes whose radius carries ``8`` Gaussian bumps at bone-specific
+    directions. Each subject varies each semi-axis (5% log-normal) and each
+    bump height (0.03 of the radius); the two sides of one subject differ by
+    a tenth of that (left bones are generated as already mirrored, like the
+    Moore et al. database). Every group after the first has its semi-axes
+    stretched by ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape
+    effect, unlike the subject's overall scale. ``side_effect`` stretches the
+    left bones the same way. Deterministic in ``(seed, subject, bone, side)``.
+    """
+    names = list(PHANTOM_BONES)
+    if bone not in PHANTOM_BONES:
+        raise ValueError(f"unknown phantom bone {bone!r} (known: {', '.join(names)})")
+    if side not in ("right", "left"):
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    b = names.index(bone)
+    base = np.random.default_rng([seed, 1000 + b])  # the bone's shape, the same for everyone
+    centres = base.standard_normal((_N_BUMPS, 3))
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    heights = 0.12 * base.uniform(-1.0, 1.0, _N_BUMPS)
+    widths = base.uniform(0.35, 0.7, _N_BUMPS)
+
+    person = np.random.default_rng([seed, subject.index, b])
+    log_axes = 0.05 * person.standard_normal(3)
+    heights = heights + 0.03 * person.standard_normal(_N_BUMPS)
+    if side == "left":
+        noise = np.random.default_rng([seed, subject.index, b, 1])
+        log_axes = log_axes + 0.005 * noise.standard_normal(3)
+        heights = heights + 0.003 * noise.standard_normal(_N_BUMPS)
+    direction = np.array([1.0, 0.0, -1.0])
+    stretch = np.log1p(shape_effect) * direction * (subject.group_index > 0)
+    if side == "left":
+        stretch = stretch + np.log1p(side_effect) * direction
+    axes = np.asarray(PHANTOM_BONES[bone]) * np.exp(log_axes + stretch) * subject.scale
+
+    sphere = icosphere(level)
+    U = np.array(sphere.vertices)
+    radius = 1.0 + (heights * np.exp(-(1.0 - U @ centres.T) / widths**2)).sum(axis=1)
+    name = f"synthetic-{subject.subject}-{side}-{bone}"
+    return Mesh(U * radius[:, None] * axes, sphere.faces, name)
+
+
+def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "male"),
+                         size_effect: float = 0.10, shape_effect: float = 0.05, side_effect: float = 0.0,
+                         bones=tuple(PHANTOM_BONES), sides=("right", "left"), level: int = 4,
+                         seed: int = 0) -> Path:
+    """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
+
+    The manifest has ``path, subject, group, side, bone, age, synthetic``
+    (``synthetic`` is ``yes`` on every row). ``size_effect=0, shape_effect=0``
+    gives a null cohort. Returns the manifest's path.
+    """
+    from .io import save_mesh, write_csv
+
+    folder = Path(folder)
+    rows = []
+    for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
+        for bone in bones:
+            for side in sides:
+                mesh = phantom_bone(bone, subject, side, shape_effect=shape_effect,
+                                    side_effect=side_effect, level=level, seed=seed)
+                name = f"{subject.subject}_{side}_{bone}.vtp"
+                save_mesh(folder / name, mesh)
+                rows.append({"path": name, "subject": subject.subject, "group": subject.group,
+                             "side": side, "bone": bone, "age": subject.age, "synthetic": "yes"})
+    manifest = folder / "manifest.csv"
+    write_csv(manifest, rows)
+    return manifest

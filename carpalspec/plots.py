@@ -90,3 +90,84 @@ def plot_robustness(rows, path, *, title: str = "") -> Path:
     fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title: str = "") -> Path:
+    """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
+
+    ``table1``: rows of :func:`carpalspec.study.group_comparison`. One panel for
+    the normalised GPS, one for the unnormalised (size-inclusive) GPS; per
+    bone a solid bar for the right side and an unfilled bar for the left. A
+    bone that never reaches ``p < alpha`` within ``max_k`` coordinates has no
+    bar and is marked ``>max_k``; an untestable cell is marked ``n/a``.
+    """
+    plt = _pyplot()
+    bones = list(dict.fromkeys(r["bone"] for r in table1))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, constrained_layout=True)
+    for ax, prefix, label in ((axes[0], "", "normalised GPS (shape)"),
+                              (axes[1], "raw_", "unnormalised GPS (size and shape)")):
+        for offset, side, fill in ((-0.2, "right", True), (0.2, "left", False)):
+            for x, bone in enumerate(bones):
+                row = next((r for r in table1 if r["bone"] == bone and r["side"] == side), None)
+                if row is None:
+                    continue
+                k = row.get(f"{prefix}min_coordinates", "")
+                testable = bool(row.get(f"{prefix}permutation_p", ""))
+                if k != "":
+                    ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
+                           edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
+                else:
+                    ax.text(x + offset, 0.3, f">{max_k}" if testable else "n/a", ha="center",
+                            va="bottom", rotation=90, fontsize=8)
+        ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
+        ax.set_title(label)
+        ax.set_ylim(0, max_k + 1)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
+    handles = [plt.Rectangle((0, 0), 1, 1, color="tab:blue"),
+               plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue")]
+    axes[1].legend(handles, ["right", "left"], loc="upper right")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_embedding(maps: dict, path, *, title: str = "") -> Path:
+    """2-D maps of the GPS vectors, one panel per bone, coloured by group, marked by side.
+
+    ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
+    with ``explained`` the variance fraction of the two axes.
+    """
+    plt = _pyplot()
+    bones = list(maps)
+    cols = min(3, len(bones))
+    rows = -(-len(bones) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    names = sorted({g for _, groups, _, _ in maps.values() for g in groups})
+    colours = {g: plt.get_cmap("tab10")(i % 10) for i, g in enumerate(names)}
+    for ax, bone in zip(axes.flat, bones):
+        xy, groups, sides, explained = maps[bone]
+        for g in names:
+            for side, marker in (("right", "o"), ("left", "^")):
+                sel = [i for i in range(len(xy)) if groups[i] == g and sides[i] == side]
+                if sel:
+                    ax.scatter(xy[sel, 0], xy[sel, 1], color=colours[g], marker=marker, s=28,
+                               facecolor=colours[g] if side == "right" else "none", label=f"{g}, {side}")
+        ax.set_title(bone)
+        ax.set_xlabel(f"PC 1 ({100 * explained[0]:.0f}%)")
+        ax.set_ylabel(f"PC 2 ({100 * explained[1]:.0f}%)")
+    for ax in list(axes.flat)[len(bones):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)

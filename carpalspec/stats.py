@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import stats as sps
@@ -16,7 +17,7 @@ from scipy import stats as sps
 # Permutation tests enumerate every relabelling when there are at most this
 # many (10 vs 10 subjects: 184,756), else draw random ones.
 MAX_EXACT = 200_000
-_CHUNK = 20_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * n)
+_CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * coordinates)
 
 
 @dataclass(frozen=True)
@@ -93,64 +94,143 @@ def manova(groups, statistic: str = "wilks") -> TestResult:
     return TestResult(V, float(sps.f.sf(F, df1, df2)), (df1, df2), method)
 
 
-def permutation_test(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
-                     n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT) -> TestResult:
-    """Permutation test of "the groups have the same distribution".
+@dataclass(frozen=True)
+class PermutationCurve:
+    """Permutation p-values of every leading-coordinate prefix, from one set of relabellings.
 
-    ``statistic``: ``"mean_distance"``, the Euclidean distance between the
-    group mean vectors (the paper's choice), or ``"hotelling"`` (T^2; the
-    permutations keep the total scatter fixed, so T^2 is a monotone function
-    of ``d^T T^-1 d`` and is computed that way).
-
-    When the number of relabellings ``C(n1 + n2, n1)`` is at most
-    ``max_exact`` all are enumerated and the p-value is exact: the fraction
-    of relabellings (the observed one included) whose statistic is at least
-    the observed. Otherwise ``n_permutations`` random relabellings (seeded)
-    give the Monte Carlo p-value ``(b + 1) / (m + 1)``.
+    ``statistic[j]`` and ``p_values[j]`` belong to the first ``j + 1``
+    coordinates; a prefix that cannot be tested (Hotelling with more
+    coordinates than the subjects allow) has NaN.
     """
-    X, Y = np.asarray(X, float), np.asarray(Y, float)
-    n1, n2 = len(X), len(Y)
-    n = n1 + n2
+
+    statistic: np.ndarray
+    p_values: np.ndarray
+    method: str
+    reason: str = ""
+
+    def result(self, k: int | None = None) -> TestResult:
+        """The :class:`TestResult` of the first ``k`` coordinates (default: all)."""
+        j = len(self.p_values) - 1 if k is None else k - 1
+        if self.reason or np.isnan(self.p_values[j]):
+            return _not_computable(self.method, self.reason or f"{j + 1} coordinates need more subjects")
+        return TestResult(float(self.statistic[j]), float(self.p_values[j]), (), self.method)
+
+    def min_coordinates(self, alpha: float = 0.05) -> int | None:
+        """The fewest leading coordinates with ``p < alpha`` (paper fig. 4), or None."""
+        hits = np.flatnonzero(self.p_values < alpha)
+        return int(hits[0]) + 1 if hits.size else None
+
+
+_STATISTICS = ("mean_distance", "hotelling", "between_groups")
+
+
+def _prefix_statistic(codes, Z, counts, statistic, whiten=None):
+    """Statistic of every prefix for each relabelling; ``codes`` (m, n) group labels 0..g-1."""
+    if statistic == "between_groups":
+        onehot = (codes[:, None, :] == np.arange(len(counts))[None, :, None]).astype(float)
+        spread = onehot @ Z / counts[None, :, None] - Z.mean(axis=0)  # (m, g, p)
+        return np.cumsum(np.einsum("g,mgp->mp", counts, spread**2), axis=1)
+    sum_first = (codes == 0).astype(float) @ Z  # one product for all relabellings
+    d = sum_first / counts[0] - (Z.sum(axis=0) - sum_first) / counts[1]
+    if statistic == "mean_distance":
+        return np.sqrt(np.cumsum(d**2, axis=1))
+    return np.cumsum((d[:, :whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
+
+
+@lru_cache(maxsize=8)
+def _all_splits(n: int, n_first: int) -> np.ndarray:
+    """Every relabelling of ``n`` subjects with ``n_first`` in group 0, as (C(n, n_first), n) codes."""
+    combos = np.fromiter(itertools.chain.from_iterable(itertools.combinations(range(n), n_first)),
+                         dtype=np.int64).reshape(-1, n_first)
+    codes = np.ones((len(combos), n), dtype=np.int8)
+    np.put_along_axis(codes, combos, 0, axis=1)
+    codes.flags.writeable = False
+    return codes
+
+
+def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutations: int = 1000,
+                      seed: int = 0, max_exact: int = MAX_EXACT) -> PermutationCurve:
+    """Permutation tests of "the groups have the same distribution" for every prefix of coordinates.
+
+    ``statistic``: ``"mean_distance"``, the Euclidean distance between the two
+    group mean vectors (the paper's choice); ``"hotelling"``, T^2 (the
+    relabellings keep the total scatter ``T`` fixed, so T^2 is a monotone
+    function of ``d^T T^-1 d``, computed for all prefixes at once from the
+    Cholesky factor of ``T``); ``"between_groups"``, the between-group sum of
+    squares ``sum_g n_g |mean_g - mean|^2`` (any number of groups; for two it
+    orders relabellings exactly like ``mean_distance``).
+
+    Two groups with at most ``max_exact`` relabellings ``C(n1 + n2, n1)``:
+    all are enumerated and the p-value is exact, the fraction of relabellings
+    (the observed one included) whose statistic is at least the observed.
+    Otherwise ``n_permutations`` random relabellings (seeded, the same for every
+    prefix) give the Monte Carlo p-value ``(b + 1) / (m + 1)``.
+    """
+    groups = [np.asarray(g, float) for g in groups]
+    sizes = [len(g) for g in groups]
+    if statistic not in _STATISTICS:
+        raise ValueError(f"statistic must be one of {', '.join(_STATISTICS)}, got {statistic!r}")
     method = f"permutation ({statistic})"
-    if min(n1, n2) < 2:
-        return _not_computable(method, f"n = {n1} vs {n2}: each group needs >= 2 subjects")
-    if statistic not in ("mean_distance", "hotelling"):
-        raise ValueError(f"statistic must be 'mean_distance' or 'hotelling', got {statistic!r}")
-    Z = np.vstack([X, Y])
-    total = Z.sum(axis=0)
+    p = groups[0].shape[1]
+    nan = np.full(p, np.nan)
+    if len(groups) < 2 or min(sizes) < 2:
+        reason = (f"n = {sizes[0]} vs {sizes[1]}: each group needs >= 2 subjects" if len(groups) == 2
+                  else f"needs >= 2 groups of >= 2 subjects, have sizes {sizes}")
+        return PermutationCurve(nan, nan, method, reason)
+    if len(groups) > 2 and statistic != "between_groups":
+        raise ValueError(f"{statistic!r} compares two groups; use 'between_groups' for {len(groups)}")
+    Z = np.vstack(groups)
+    n, counts = len(Z), np.array(sizes, float)
+    observed_codes = np.repeat(np.arange(len(groups)), sizes)
+    whiten = None
     if statistic == "hotelling":
         centred = Z - Z.mean(axis=0)
-        scatter = centred.T @ centred
-        if np.linalg.matrix_rank(scatter) < scatter.shape[0]:
-            return _not_computable(method, f"{Z.shape[1]} coordinates need more than {n} subjects")
-        W = np.linalg.inv(scatter)
+        whiten = _inverse_cholesky(centred.T @ centred, n)
+        if whiten is None:
+            return PermutationCurve(nan, nan, method, f"{p} coordinates need more than {n} subjects")
 
-    def stat(sum_a):  # sum_a: (m, p) sums of group A for m relabellings
-        d = sum_a / n1 - (total - sum_a) / n2
-        if statistic == "mean_distance":
-            return np.sqrt(np.einsum("ij,ij->i", d, d))
-        return np.einsum("ij,jk,ik->i", d, W, d)
+    def stat(codes):
+        values = _prefix_statistic(codes, Z, counts, statistic, whiten)
+        return np.pad(values, ((0, 0), (0, p - values.shape[1])), constant_values=np.nan)
 
-    observed = stat(X.sum(axis=0)[None])[0]
+    observed = stat(observed_codes[None])[0]
     threshold = observed * (1 - 1e-12)  # relabellings equal to the observed up to rounding count
-    n_total = math.comb(n, n1)
+    hits = np.zeros(p)
+    n_total = math.comb(n, sizes[0]) if len(groups) == 2 else max_exact + 1
     if n_total <= max_exact:
-        count = 0
-        combos = itertools.combinations(range(n), n1)
-        while True:
-            block = np.array(list(itertools.islice(combos, _CHUNK)), dtype=np.int64)
-            if block.size == 0:
-                break
-            count += int(np.sum(stat(Z[block].sum(axis=1)) >= threshold))
-        return TestResult(float(observed), count / n_total, (), method + ", exact")
+        splits = _all_splits(n, sizes[0])
+        for start in range(0, n_total, _CHUNK):
+            hits += np.sum(stat(splits[start:start + _CHUNK]) >= threshold, axis=0)
+        p_values = np.where(np.isnan(observed), np.nan, hits / n_total)
+        return PermutationCurve(observed, p_values, method + ", exact")
     rng = np.random.default_rng(seed)
-    hits = 0
     for start in range(0, n_permutations, _CHUNK):
         m = min(_CHUNK, n_permutations - start)
-        idx = np.argsort(rng.random((m, n)), axis=1)[:, :n1]
-        hits += int(np.sum(stat(Z[idx].sum(axis=1)) >= threshold))
-    return TestResult(float(observed), (hits + 1) / (n_permutations + 1), (),
-                      method + f", {n_permutations} random")
+        codes = rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
+        hits += np.sum(stat(codes) >= threshold, axis=0)
+    p_values = np.where(np.isnan(observed), np.nan, (hits + 1) / (n_permutations + 1))
+    return PermutationCurve(observed, p_values, method + f", {n_permutations} random")
+
+
+def _inverse_cholesky(T: np.ndarray, n: int):
+    """``inv(chol(T_r))`` for the largest leading block ``T_r`` (r <= n - 1) that is positive definite."""
+    from scipy.linalg import cholesky, solve_triangular
+
+    for r in range(min(len(T), n - 1), 0, -1):
+        try:
+            factor = cholesky(T[:r, :r], lower=True)
+        except np.linalg.LinAlgError:
+            continue
+        if np.min(np.abs(np.diag(factor))) > 1e-10 * np.sqrt(np.max(np.diag(T[:r, :r]))):
+            return solve_triangular(factor, np.eye(r), lower=True)
+    return None
+
+
+def permutation_test(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
+                     n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT) -> TestResult:
+    """Permutation test of two groups on all their coordinates (see :func:`permutation_curve`)."""
+    return permutation_curve([X, Y], statistic=statistic, n_permutations=n_permutations,
+                             seed=seed, max_exact=max_exact).result()
 
 
 def min_coordinates(X: np.ndarray, Y: np.ndarray, test, *, alpha: float = 0.05):
@@ -197,3 +277,113 @@ def holm(p_values) -> np.ndarray:
 def benjamini_hochberg(p_values) -> np.ndarray:
     """Benjamini-Hochberg adjusted p-values (false discovery rate), NaN kept as NaN."""
     return _adjust_finite(p_values, _bh)
+
+
+def rank_sum_test(x: np.ndarray, y: np.ndarray) -> TestResult:
+    """Wilcoxon rank-sum (Mann-Whitney U) test of one coordinate, two-sided.
+
+    The p-value is exact for small samples without ties (scipy's ``method="auto"``).
+    ``statistic`` is U of ``x``; the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    method = "Wilcoxon rank-sum"
+    if min(len(x), len(y)) < 2:
+        return _not_computable(method, f"n = {len(x)} vs {len(y)}: each side needs >= 2")
+    result = sps.mannwhitneyu(x, y, alternative="two-sided", method="auto")
+    return TestResult(float(result.statistic), float(result.pvalue), (), method)
+
+
+def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
+    """Wilcoxon signed-rank test of paired ``x - y`` (same subjects), two-sided.
+
+    ``statistic`` is the sum of the ranks of the positive differences; its
+    matched-pairs rank-biserial effect size is ``2 W+ / (n (n + 1) / 2) - 1``.
+    """
+    d = np.asarray(x, float) - np.asarray(y, float)
+    method = "Wilcoxon signed-rank (paired)"
+    if len(d) < 2:
+        return _not_computable(method, f"{len(d)} pairs: needs >= 2")
+    if np.all(d == 0):
+        return _not_computable(method, "all paired differences are zero")
+    ranks = sps.rankdata(np.abs(d[d != 0]))
+    w_plus = float(ranks[d[d != 0] > 0].sum())
+    result = sps.wilcoxon(d, alternative="two-sided", zero_method="wilcox", method="auto")
+    return TestResult(w_plus, float(result.pvalue), (), method)
+
+
+def hedges_g(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Standardised mean difference per coordinate, ``(mean_x - mean_y) / pooled SD``,
+    with Hedges' small-sample correction ``1 - 3 / (4 (n1 + n2) - 9)``; NaN where undefined."""
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    n1, n2 = len(X), len(Y)
+    if min(n1, n2) < 2:
+        return np.full(X.shape[1], np.nan)
+    pooled = np.sqrt(((n1 - 1) * X.var(axis=0, ddof=1) + (n2 - 1) * Y.var(axis=0, ddof=1)) / (n1 + n2 - 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = (X.mean(axis=0) - Y.mean(axis=0)) / pooled
+    return d * (1 - 3 / (4 * (n1 + n2) - 9))
+
+
+def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int = 1000, seed: int = 0,
+                          max_exact: int = MAX_EXACT) -> TestResult:
+    """Multivariate paired permutation test: are the mean paired differences zero?
+
+    Rows of ``X`` and ``Y`` are the same subjects (e.g. right and left bone).
+    Under the null each difference ``x_i - y_i`` is as likely as its negative;
+    the statistic is the norm of the mean difference, and all ``2^n`` sign
+    flips are enumerated when that is at most ``max_exact`` (else Monte Carlo,
+    ``(b + 1) / (m + 1)``).
+    """
+    D = np.asarray(X, float) - np.asarray(Y, float)
+    n = len(D)
+    method = "paired sign-flip permutation (mean difference)"
+    if n < 2:
+        return _not_computable(method, f"{n} pairs: needs >= 2")
+    observed = float(np.linalg.norm(D.mean(axis=0)))
+    if 2**n <= max_exact:
+        signs = 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)
+        stats_ = np.linalg.norm(signs @ D / n, axis=1)
+        return TestResult(observed, float(np.mean(stats_ >= observed * (1 - 1e-12))), (), method + ", exact")
+    signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(n_permutations, n))
+    hits = int(np.sum(np.linalg.norm(signs @ D / n, axis=1) >= observed * (1 - 1e-12)))
+    return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method + f", {n_permutations} random")
+
+
+def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations: int = 100,
+                    seed: int = 0) -> TestResult:
+    """Cross-validated accuracy of a classifier of ``labels`` from ``X``, with a permutation p-value.
+
+    Logistic regression (scikit-learn, liblinear) on coordinates standardised
+    with the training fold's mean and SD, stratified
+    ``n_splits``-fold cross-validation (fewer folds when a group is smaller);
+    the same is repeated on ``n_permutations`` seeded relabellings, and
+    ``p = (b + 1) / (m + 1)`` with ``b`` the relabellings scoring at least the
+    observed accuracy (scikit-learn's ``permutation_test_score``, without its
+    per-call overhead). ``statistic`` is the mean accuracy over the folds.
+    """
+    import sklearn
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import StratifiedKFold
+
+    X, labels = np.asarray(X, float), np.asarray(labels)
+    names, sizes = np.unique(labels, return_counts=True)
+    folds = int(min(n_splits, sizes.min())) if len(names) else 0
+    method = f"logistic regression, {folds}-fold CV, {n_permutations} permutations"
+    if len(names) < 2 or folds < 2:
+        return _not_computable(method, "needs >= 2 groups of >= 2 subjects")
+    rng = np.random.default_rng(seed)
+
+    def accuracy(y):
+        cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
+        scores = []
+        for train, test in cv.split(X, y):
+            centre, spread = X[train].mean(axis=0), X[train].std(axis=0)
+            spread[spread == 0] = 1.0  # StandardScaler's rule for constant columns
+            model = LogisticRegression(solver="liblinear").fit((X[train] - centre) / spread, y[train])
+            scores.append(np.mean(model.predict((X[test] - centre) / spread) == y[test]))
+        return float(np.mean(scores))
+
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        observed = accuracy(labels)
+        hits = sum(accuracy(rng.permutation(labels)) >= observed for _ in range(n_permutations))
+    return TestResult(observed, (hits + 1) / (n_permutations + 1), (folds,), method)

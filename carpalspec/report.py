@@ -1,0 +1,253 @@
+"""The population study's output folder: GPS table, Table 1, Figure 4, left/right, atlas, report.
+
+:func:`run_study` computes the GPS of every mesh of a cohort (see
+:mod:`carpalspec.batch`), runs the statistics of :mod:`carpalspec.study` and
+writes every table as CSV and every figure as PNG, atomically, with
+``report.md`` tying them together.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .atlas import embed_2d
+from .batch import GpsParameters, iter_gps
+from .io import atomic_write, write_csv
+from .study import (KINDS, StudyOptions, atlas_tables, cells, effect_sizes, gps_matrix, group_comparison,
+                    group_names, left_right)
+
+FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What a study run wrote: the folder, mesh counts and the files."""
+
+    output: Path
+    n_meshes: int
+    n_failed: int
+    files: tuple
+
+
+def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
+              n_jobs: int = 1, cache_dir=None, synthetic: bool = False, on_mesh=None) -> StudyResult:
+    """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
+
+    ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
+    computed (and each result is in the cache as soon as it is computed), so
+    an interrupted run keeps what it had. ``on_mesh(done, total, result)`` is
+    called after each mesh.
+    """
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    rows = list(cohort.rows)
+    params = GpsParameters(**{**params.__dict__, "mirror": cohort.mirror_left})
+    results, last_write = {}, 0.0
+    for done, result in enumerate(iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir), 1):
+        results[result.index] = result
+        if on_mesh is not None:
+            on_mesh(done, len(rows), result)
+        if not result.ok or time.monotonic() - last_write > 2.0 or done == len(rows):
+            _write_gps(output, results)
+            last_write = time.monotonic()
+    if not results:
+        _write_gps(output, results)
+    table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
+    failures = [r for r in results.values() if not r.ok]
+    files, tables = ["gps.csv", "failures.csv"], {}
+    if table:
+        written, tables = write_statistics(output, table, options)
+        files += written
+    write_report(output, cohort, table, failures, tables, params, options, synthetic, files)
+    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]))
+
+
+def _write_gps(output: Path, results: dict) -> None:
+    ordered = [r for _, r in sorted(results.items())]
+    ok = [r.table_row() for r in ordered if r.ok]
+    if ok:
+        write_csv(output / "gps.csv", ok)
+    write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
+
+
+def write_statistics(output: Path, table, options: StudyOptions):
+    """Every statistics table and figure of the study; returns the file names and the tables."""
+    from .plots import plot_embedding, plot_min_coordinates
+
+    t1 = group_comparison(table, options)
+    write_csv(output / "table1.csv", t1, _columns(t1))
+    with atomic_write(output / "table1.md") as handle:
+        handle.write(table1_markdown(t1, options))
+    k = sum(1 for c in table[0] if c.startswith("gps_") and not c.startswith("gps_raw"))
+    plot_min_coordinates(t1, output / "figure4.png", max_k=k, alpha=options.alpha,
+                         title="Fewest leading GPS coordinates separating " + " and ".join(group_names(table)))
+    write_csv(output / "effect_sizes.csv", effect_sizes(table, options) or [{"note": "fewer than 2 groups"}])
+    per_coordinate, summary = left_right(table, options)
+    write_csv(output / "left_right.csv", per_coordinate, _columns(per_coordinate))
+    write_csv(output / "left_right_summary.csv", summary, _columns(summary))
+    atlas, distances, matrices = atlas_tables(table, options)
+    write_csv(output / "atlas.csv", atlas, _columns(atlas))
+    write_csv(output / "atlas_distances.csv", distances)
+    for (bone, side), (subjects, D) in matrices.items():
+        rows = [{"subject": s, **{t: repr(float(x)) for t, x in zip(subjects, d)}} for s, d in zip(subjects, D)]
+        write_csv(output / "distance_matrices" / f"{bone}_{side}.csv", rows, ["subject"] + subjects)
+    maps = {}
+    for bone in dict.fromkeys(b for b, _ in cells(table)):
+        members = [r for r in table if r["bone"] == bone]
+        if len(members) >= 3:
+            xy, explained = embed_2d(gps_matrix(members, "gps", min(options.n_coordinates, k)))
+            maps[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
+    files = ["table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
+             "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "distance_matrices/"]
+    if maps:
+        plot_embedding(maps, output / "embedding.png", title="GPS shape space (PCA), per bone")
+        files.append("embedding.png")
+    return files, {"table1": t1, "left_right_summary": summary, "atlas": atlas, "atlas_distances": distances}
+
+
+def _columns(rows):
+    """All keys in first-seen order (rows of untestable cells have fewer)."""
+    return list(dict.fromkeys(k for r in rows for k in r))
+
+
+def _p(text) -> str:
+    return f"{float(text):.4f}" if text not in ("", None) else "n/a"
+
+
+def table1_markdown(t1, options: StudyOptions) -> str:
+    """Table 1 in the paper's layout: MANOVA and permutation p per bone, right and left wrist."""
+    bones = list(dict.fromkeys(r["bone"] for r in t1))
+    get = {(r["bone"], r["side"]): r for r in t1}
+    groups = t1[0]["groups"] if t1 else ""
+    lines = [f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
+             "coordinates: MANOVA (Hotelling T^2, exact F) and permutation test (distance between the "
+             "group means).", "",
+             "| Bone | Right MANOVA | Right permutation | Left MANOVA | Left permutation |",
+             "| --- | --- | --- | --- | --- |"]
+    notes = []
+    for bone in bones:
+        cellsx = []
+        for side in ("right", "left"):
+            row = get.get((bone, side))
+            if row is None:
+                cellsx += ["no meshes", "no meshes"]
+                continue
+            cellsx += [_p(row.get("manova_p")), _p(row.get("permutation_p"))]
+            if row.get("reason"):
+                notes.append(f"- {bone}, {side}: {row['reason']}")
+        lines.append(f"| {bone} | " + " | ".join(cellsx) + " |")
+    return "\n".join(lines + ([""] + ["n/a: the test cannot be computed:"] + notes if notes else [])) + "\n"
+
+
+def _versions() -> str:
+    from importlib.metadata import version
+
+    from . import __version__
+
+    packages = ", ".join(f"{name} {version(name)}" for name in ("numpy", "scipy", "libigl", "scikit-learn"))
+    return f"carpalspec {__version__}, Python {platform.python_version()}, {packages}"
+
+
+def _md_table(rows, columns, headers) -> list[str]:
+    out = ["| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
+    for r in rows:
+        out.append("| " + " | ".join(str(r.get(c, "")) for c in columns) + " |")
+    return out
+
+
+def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
+                 options: StudyOptions, synthetic: bool, files) -> Path:
+    """``report.md``: data, parameters and versions, then each result with its figure."""
+    lines = ["# carpalspec population study", ""]
+    if synthetic:
+        lines += ["**SYNTHETIC DATA.** Every mesh of this study is a generated phantom "
+                  "(`carpalspec.phantoms`), not a bone. The numbers show what the method does on "
+                  "effects of known size; they say nothing about anatomy.", ""]
+    lines += [f"- Data: {cohort.source}",
+              f"- Meshes: {len(cohort.rows)} in the cohort, {len(table)} computed, {len(failures)} failed"
+              + (" (see `failures.csv`)" if failures else ""),
+              f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} "
+              "(mirroring changes no eigenvalue, so no GPS value; it matters only for point-wise use)",
+              f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}, "
+              f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
+              f"- Statistics: first {options.n_coordinates} coordinates, alpha {options.alpha:g}, "
+              f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
+              f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",
+              f"- Versions: {_versions()}", ""]
+    for f in failures:
+        lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
+    if not table:
+        lines += ["No mesh could be computed, so there are no statistics.", ""]
+        return _write_md(output, lines)
+    counts = {}
+    for r in table:
+        counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
+        counts[(r["bone"], r["side"])][r["group"]] += 1
+    names = group_names(table)
+    lines += ["## Cohort", ""] + _md_table(
+        [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
+        ["bone", "side"] + names) + [""]
+    t1 = tables["table1"]
+    lines += ["## Table 1: group differences per bone and side", "",
+              table1_markdown(t1, options), "",
+              "`table1.csv` adds the statistics, degrees of freedom, Holm and Benjamini-Hochberg "
+              "adjusted p-values (one family per side, across its bones), the largest Hedges' g, and "
+              "the accuracy of a cross-validated classifier with its permutation p-value.", "",
+              "## Figure 4: fewest leading GPS coordinates with p < "
+              f"{options.alpha:g} (permutation test)", "", "![figure 4](figure4.png)", ""]
+    lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
+              f"{KINDS['gps_raw']} keeps the bone's size; {KINDS['gps']} removes it.", ""]
+    lines += _md_table([{**r, "p": _p(r.get("permutation_p")), "g": _p(r.get("max_abs_hedges_g"))[:4], "rp": _p(r.get("raw_permutation_p")),
+                         "acc": (f"{float(r['classifier_accuracy']):.2f} (p {_p(r.get('classifier_p'))})"
+                                 if r.get("classifier_accuracy") else "n/a")} for r in t1],
+                       ["bone", "side", "p", "min_coordinates", "rp", "raw_min_coordinates",
+                        "g", "acc"],
+                       ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
+                        "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]
+    lr = tables["left_right_summary"]
+    lines += ["## Left vs right", "",
+              "Per bone and group, the smallest p over the coordinates of the Wilcoxon rank-sum "
+              "test (right and left as two samples, the paper's test) and of the Wilcoxon "
+              "signed-rank test (paired by subject), raw and Holm-adjusted over the coordinates, and "
+              "a paired sign-flip permutation test on the first "
+              f"{options.n_coordinates} coordinates. Each subject contributes both hands, so the "
+              "data are paired: the signed-rank test compares each bone with its own other side and "
+              "is not blurred by the differences between subjects. Per-coordinate results: "
+              "`left_right.csv`.", ""]
+    lines += _md_table([{**r, "rs": _p(r.get("rank_sum_min_p")), "rsh": _p(r.get("rank_sum_min_p_holm")),
+                         "sr": _p(r.get("signed_rank_min_p")), "srh": _p(r.get("signed_rank_min_p_holm")),
+                         "pp": _p(r.get("paired_permutation_p"))} for r in lr],
+                       ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp"],
+                       ["bone", "group", "pairs", "rank-sum min p", "Holm", "signed-rank min p", "Holm",
+                        "paired permutation p"]) + [""]
+    atlas = tables["atlas"]
+    outliers = [r for r in tables["atlas_distances"] if r["outlier"] == "yes"]
+    lines += ["## Shape atlas (eq. 9)", "",
+              "Per bone and side: the mean GPS vector and the variance "
+              "sigma^2 = 1/N sum |GPS(S_n) - mean|^2 (`atlas.csv`); each mesh's distance to its atlas "
+              "and a robust z-score (distance minus median, over 1.4826 MAD), flagged above 3.5 "
+              "(`atlas_distances.csv`); all pairwise distances in `distance_matrices/`.", ""]
+    lines += _md_table([{**r, "v": f"{float(r['variance']):.3g}"} for r in atlas],
+                       ["bone", "side", "n", "v", "n_outliers"], ["bone", "side", "n", "variance", "outliers"])
+    lines += [""] + [f"- outlier: {r['bone']} {r['side']} subject {r['subject']} (robust z {float(r['robust_z']):.1f})"
+                     for r in outliers] + ["", "![GPS shape space](embedding.png)", ""]
+    lines += ["## Conventions", "",
+              "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
+              "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
+              "- Exact permutation p-values: the fraction of all relabellings, the observed one included, "
+              "whose statistic is at least the observed; Monte Carlo: (b + 1) / (m + 1).",
+              "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
+              "", "## Files", ""] + [f"- `{f}`" for f in files]
+    return _write_md(output, lines)
+
+
+def _write_md(output: Path, lines) -> Path:
+    path = output / "report.md"
+    with atomic_write(path) as handle:
+        handle.write("\n".join(lines) + "\n")
+    return path

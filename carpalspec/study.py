@@ -1,0 +1,263 @@
+"""The population study on a GPS table: group tests per bone and side, left vs right, atlas.
+
+The input is the table that :mod:`carpalspec.batch` produces (one dict per
+mesh with the cohort columns and ``gps_i`` / ``gps_raw_i``); every function
+returns rows ready for a CSV file. A cell that cannot be tested (too few
+subjects, too many coordinates for the subjects) gets its reason in the
+``reason`` column and empty p-values: never a crash, never a p-value from too
+few samples.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import stats
+from .atlas import distance_matrix, shape_atlas
+from .cohort import BONES
+
+KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 1/sqrt(lambda)"}
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """Parameters of the statistics (the paper's choices are the defaults)."""
+
+    n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3)
+    n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
+    classifier_permutations: int = 100
+    alpha: float = 0.05
+    seed: int = 0
+
+
+def coordinate_count(rows, kind: str = "gps") -> int:
+    """How many ``kind_i`` columns the table has."""
+    return sum(1 for c in rows[0] if c.startswith(kind + "_") and c[len(kind) + 1:].isdigit())
+
+
+def gps_matrix(rows, kind: str = "gps", n: int | None = None) -> np.ndarray:
+    """``(len(rows), n)`` matrix of the first ``n`` coordinates of ``kind`` (``gps`` or ``gps_raw``)."""
+    n = coordinate_count(rows, kind) if n is None else n
+    return np.array([[float(r[f"{kind}_{i}"]) for i in range(1, n + 1)] for r in rows]).reshape(len(rows), n)
+
+
+def _bone_order(bone: str):
+    return (BONES.index(bone) if bone in BONES else len(BONES), bone)
+
+
+def cells(rows) -> dict:
+    """Rows grouped by ``(bone, side)``, bones in the vocabulary's order, right before left."""
+    out = defaultdict(list)
+    for r in rows:
+        out[(r["bone"], r["side"])].append(r)
+    return dict(sorted(out.items(), key=lambda kv: (_bone_order(kv[0][0]), kv[0][1] != "right")))
+
+
+def group_names(rows) -> list[str]:
+    return sorted({r["group"] for r in rows})
+
+
+def _fmt(x):
+    return "" if x is None or (isinstance(x, float) and np.isnan(x)) else repr(float(x))
+
+
+def _by_group(cell_rows, names):
+    return [[r for r in cell_rows if r["group"] == g] for g in names]
+
+
+def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]:
+    """Table 1 (and Figure 4): one row per bone and side comparing the groups.
+
+    For both the normalised and (prefix ``raw_``) the unnormalised GPS: the
+    parametric test on the first ``n_coordinates`` (Hotelling T^2 for two
+    groups, whose exact F p-value equals Wilks' MANOVA; Wilks' lambda for
+    more), the permutation test on the same coordinates (distance between the
+    group means; between-group sum of squares for more than two groups), and
+    the fewest leading coordinates reaching ``p < alpha`` by each. Then Holm
+    and Benjamini-Hochberg adjusted p-values across the bones of each side,
+    the largest Hedges' g, and a cross-validated classifier's accuracy.
+    """
+    names = group_names(rows)
+    k_all = coordinate_count(rows)
+    n = min(options.n_coordinates, k_all)
+    out = []
+    for (bone, side), cell_rows in cells(rows).items():
+        members = _by_group(cell_rows, names)
+        present = [m for m in members if m]
+        row = {"bone": bone, "side": side, "groups": " vs ".join(names),
+               "n": " vs ".join(str(len(m)) for m in members), "n_coordinates": n}
+        reasons = []
+        for kind, prefix in (("gps", ""), ("gps_raw", "raw_")):
+            groups = [gps_matrix(m, kind, k_all) for m in present]
+            if len(groups) < 2:
+                reasons.append(f"only group {present[0][0]['group']} present" if present else "no meshes")
+                row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_p", "permutation_statistic",
+                                                         "permutation_p", "min_coordinates",
+                                                         "min_coordinates_manova")})
+                continue
+            parametric = _parametric(groups, n)
+            statistic = "mean_distance" if len(groups) == 2 else "between_groups"
+            curve = stats.permutation_curve(groups, statistic=statistic, seed=options.seed,
+                                            n_permutations=options.n_permutations)
+            perm = curve.result(n)
+            row.update({
+                f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _fmt(parametric.statistic),
+                f"{prefix}manova_p": _fmt(parametric.p_value), f"{prefix}permutation_method": perm.method,
+                f"{prefix}permutation_statistic": _fmt(perm.statistic), f"{prefix}permutation_p": _fmt(perm.p_value),
+                f"{prefix}min_coordinates": curve.min_coordinates(options.alpha) or "",
+                f"{prefix}min_coordinates_manova": _min_parametric(groups, options.alpha) or "",
+            })
+            if kind == "gps":
+                for reason in (parametric.reason, perm.reason):
+                    if reason and reason not in reasons:
+                        reasons.append(reason)
+        if len(present) == 2 and min(len(m) for m in present) >= 2:
+            g = stats.hedges_g(*(gps_matrix(m, "gps", n) for m in present))
+            j = int(np.nanargmax(np.abs(g))) if np.any(np.isfinite(g)) else None
+            row["max_abs_hedges_g"] = _fmt(abs(g[j])) if j is not None else ""
+            row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else ""
+        if len(present) >= 2:
+            labels = [r["group"] for m in present for r in m]
+            clf = stats.classifier_test(np.vstack([gps_matrix(m, "gps", n) for m in present]), labels,
+                                        n_permutations=options.classifier_permutations, seed=options.seed)
+            row.update({"classifier_accuracy": _fmt(clf.statistic), "classifier_p": _fmt(clf.p_value),
+                        "classifier_method": clf.method})
+            if clf.reason:
+                reasons.append(f"classifier: {clf.reason}")
+        row["reason"] = "; ".join(reasons)
+        out.append(row)
+    _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
+    return out
+
+
+def _parametric(groups, n):
+    cut = [g[:, :n] for g in groups]
+    return stats.hotelling_t2(*cut) if len(cut) == 2 else stats.manova(cut, "wilks")
+
+
+def _min_parametric(groups, alpha):
+    for k in range(1, groups[0].shape[1] + 1):
+        result = _parametric(groups, k)
+        if result.p_value is None:
+            return None  # more coordinates only make it less computable
+        if result.p_value < alpha:
+            return k
+    return None
+
+
+def _adjust(out, columns):
+    """Holm and BH adjusted p-values across the bones of each side (one family per side)."""
+    for column in columns:
+        for side in {r["side"] for r in out}:
+            idx = [i for i, r in enumerate(out) if r["side"] == side]
+            p = np.array([float(out[i][column]) if out[i].get(column) else np.nan for i in idx])
+            for name, adjusted in (("holm", stats.holm(p)), ("bh", stats.benjamini_hochberg(p))):
+                for i, value in zip(idx, adjusted):
+                    out[i][f"{column}_{name}"] = _fmt(value)
+
+
+def effect_sizes(rows, options: StudyOptions = StudyOptions()) -> list[dict]:
+    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS)."""
+    names = group_names(rows)
+    out = []
+    if len(names) < 2:
+        return out
+    for (bone, side), cell_rows in cells(rows).items():
+        a, b = _by_group(cell_rows, names[:2])
+        g = {kind: stats.hedges_g(gps_matrix(a, kind), gps_matrix(b, kind)) if a and b else None
+             for kind in KINDS}
+        for i in range(coordinate_count(rows)):
+            out.append({"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}",
+                        "coordinate": i + 1,
+                        "hedges_g": _fmt(g["gps"][i]) if g["gps"] is not None else "",
+                        "raw_hedges_g": _fmt(g["gps_raw"][i]) if g["gps_raw"] is not None else ""})
+    return out
+
+
+def left_right(rows, options: StudyOptions = StudyOptions()):
+    """Right vs left per bone, in each group and all subjects together.
+
+    Returns ``(per_coordinate, summary)``. Per coordinate: the Wilcoxon
+    rank-sum test of the paper (right and left as two samples) and the
+    Wilcoxon signed-rank test on the subjects who have both sides. The data
+    are paired (one subject, two hands), so the signed-rank test removes the
+    between-subject variation that the rank-sum test leaves in its noise.
+    The summary has the smallest p per bone (raw and Holm-adjusted across the
+    coordinates) and a multivariate paired sign-flip test on the first
+    ``n_coordinates``.
+    """
+    by_bone = defaultdict(list)
+    for r in rows:
+        by_bone[r["bone"]].append(r)
+    k = coordinate_count(rows)
+    n = min(options.n_coordinates, k)
+    per_coordinate, summary = [], []
+    for bone in sorted(by_bone, key=_bone_order):
+        for group in group_names(by_bone[bone]) + ["all"]:
+            sel = [r for r in by_bone[bone] if group == "all" or r["group"] == group]
+            right = {r["subject"]: r for r in sel if r["side"] == "right"}
+            left = {r["subject"]: r for r in sel if r["side"] == "left"}
+            paired = sorted(set(right) & set(left))
+            R, L = gps_matrix(list(right.values()), "gps", k), gps_matrix(list(left.values()), "gps", k)
+            PR = gps_matrix([right[s] for s in paired], "gps", k)
+            PL = gps_matrix([left[s] for s in paired], "gps", k)
+            rank_p, signed_p = [], []
+            for i in range(k):
+                rs = stats.rank_sum_test(R[:, i], L[:, i])
+                sr = stats.signed_rank_test(PR[:, i], PL[:, i])
+                rank_p.append(np.nan if rs.p_value is None else rs.p_value)
+                signed_p.append(np.nan if sr.p_value is None else sr.p_value)
+                per_coordinate.append({
+                    "bone": bone, "group": group, "coordinate": i + 1, "n_right": len(R), "n_left": len(L),
+                    "n_pairs": len(paired),
+                    "rank_sum_p": _fmt(rs.p_value),
+                    "rank_biserial": _fmt(2 * rs.statistic / (len(R) * len(L)) - 1) if rs.p_value is not None else "",
+                    "signed_rank_p": _fmt(sr.p_value),
+                    "paired_rank_biserial": (_fmt(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
+                                             if sr.p_value is not None else ""),
+                    "mean_right_minus_left": _fmt(np.mean(PR[:, i] - PL[:, i])) if paired else "",
+                    "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),
+                })
+            flip = stats.paired_sign_flip_test(PR[:, :n], PL[:, :n], n_permutations=options.n_permutations,
+                                               seed=options.seed)
+            row = {"bone": bone, "group": group, "n_right": len(R), "n_left": len(L), "n_pairs": len(paired)}
+            for name, p in (("rank_sum", np.array(rank_p)), ("signed_rank", np.array(signed_p))):
+                ok = np.isfinite(p)
+                j = int(np.nanargmin(p)) if ok.any() else None
+                row[f"{name}_min_p"] = _fmt(p[j]) if j is not None else ""
+                row[f"{name}_min_p_coordinate"] = j + 1 if j is not None else ""
+                row[f"{name}_min_p_holm"] = _fmt(np.nanmin(stats.holm(p))) if j is not None else ""
+            row.update({"paired_permutation_p": _fmt(flip.p_value), "paired_permutation_method": flip.method,
+                        "n_coordinates": n, "reason": flip.reason})
+            summary.append(row)
+    return per_coordinate, summary
+
+
+def atlas_tables(rows, options: StudyOptions = StudyOptions()):
+    """The atlas (eq. 9) per bone and side on the first ``n_coordinates``.
+
+    Returns ``(atlas, distances, matrices)``: one row per bone and side (n,
+    variance, mean and per-coordinate variance); one row per mesh (distance to
+    its atlas, robust z-score, outlier flag); and per cell ``(subjects,
+    distance matrix)``.
+    """
+    n = min(options.n_coordinates, coordinate_count(rows))
+    atlas_rows, distance_rows, matrices = [], [], {}
+    for (bone, side), cell_rows in cells(rows).items():
+        X = gps_matrix(cell_rows, "gps", n)
+        atlas = shape_atlas(X)
+        row = {"bone": bone, "side": side, "n": len(X), "n_coordinates": n, "variance": _fmt(atlas.variance),
+               "n_outliers": len(atlas.outliers)}
+        row.update({f"mean_gps_{i}": _fmt(x) for i, x in enumerate(atlas.mean, 1)})
+        row.update({f"var_gps_{i}": _fmt(x) for i, x in enumerate(atlas.coordinate_variance, 1)})
+        atlas_rows.append(row)
+        flagged = set(atlas.outliers.tolist())
+        for i, r in enumerate(cell_rows):
+            distance_rows.append({"bone": bone, "side": side, "subject": r["subject"], "group": r["group"],
+                                  "path": r.get("path", ""), "distance": _fmt(atlas.distances[i]),
+                                  "robust_z": _fmt(atlas.scores[i]), "outlier": "yes" if i in flagged else "no"})
+        matrices[(bone, side)] = ([r["subject"] for r in cell_rows], distance_matrix(X))
+    return atlas_rows, distance_rows, matrices

@@ -221,6 +221,15 @@ def cmd_render(args) -> int:
     return 1 if failures else 0
 
 
+def _bone_list(text: str) -> tuple[str, ...]:
+    from .cohort import CohortError, canonical_bone
+
+    try:
+        return tuple(dict.fromkeys(canonical_bone(b) for b in text.split(",")))
+    except CohortError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _float_list(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(","))
@@ -265,7 +274,7 @@ def cmd_robustness(args) -> int:
 def _study_cohort(args):
     """The cohort the arguments name, or the built-in phantom cohort; and whether it is synthetic."""
     from .cohort import cohort_from_manifest, cohort_from_moore, cohort_from_pattern
-    from .phantoms import write_phantom_cohort
+    from .phantoms import PHANTOM_BONES, write_phantom_cohort
 
     sources = [x for x in (args.manifest, args.folder, args.moore_db) if x]
     if len(sources) > 1:
@@ -275,17 +284,25 @@ def _study_cohort(args):
     if args.moore_db and not args.demographics:
         _usage_error("--moore-db needs --demographics (a CSV with subject and the group column)")
     if args.manifest:
-        return cohort_from_manifest(args.manifest, mirror_left=args.mirror_left), False
-    if args.folder:
-        return cohort_from_pattern(args.folder, args.pattern, demographics=args.demographics,
-                                   group_column=args.group_column, mirror_left=args.mirror_left), False
-    if args.moore_db:
-        return cohort_from_moore(args.moore_db, args.demographics, group_column=args.group_column), False
-    folder = Path(args.output) / "phantom_cohort"
-    _say(args, f"no data given: writing the SYNTHETIC phantom cohort to {folder}")
-    manifest = write_phantom_cohort(folder, n_per_group=args.subjects, size_effect=args.size_effect,
-                                    shape_effect=args.shape_effect, seed=args.seed)
-    return cohort_from_manifest(manifest), True
+        cohort = cohort_from_manifest(args.manifest, mirror_left=args.mirror_left)
+    elif args.folder:
+        cohort = cohort_from_pattern(args.folder, args.pattern, demographics=args.demographics,
+                                     group_column=args.group_column, mirror_left=args.mirror_left)
+    elif args.moore_db:
+        cohort = cohort_from_moore(args.moore_db, args.demographics, group_column=args.group_column)
+    else:
+        folder = Path(args.output) / "phantom_cohort"
+        _say(args, f"no data given: writing the SYNTHETIC phantom cohort to {folder}")
+        bones = args.bones or tuple(PHANTOM_BONES)
+        unknown = [b for b in bones if b not in PHANTOM_BONES]
+        if unknown:
+            _usage_error(f"--bones: no phantom of {', '.join(unknown)} (phantoms: {', '.join(PHANTOM_BONES)})")
+        manifest = write_phantom_cohort(folder, n_per_group=args.subjects, size_effect=args.size_effect,
+                                        shape_effect=args.shape_effect, bones=bones, seed=args.seed)
+        return cohort_from_manifest(manifest), True
+    if args.bones:
+        cohort = cohort.restricted(bones=args.bones)
+    return cohort, False
 
 
 class _Progress:
@@ -427,6 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
     data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
     data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
+    data.add_argument("--bones", type=_bone_list, metavar="B,...",
+                      help="study only these bones, e.g. lunate,scaphoid or cap,sca (default: all)")
     phantom = p.add_argument_group("phantom cohort")
     phantom.add_argument("--subjects", type=int, default=10, help="subjects per group (default 10)")
     phantom.add_argument("--size-effect", type=float, default=0.10,

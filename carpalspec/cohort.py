@@ -77,6 +77,13 @@ class Cohort:
         """Mesh counts per ``(bone, side, group)``."""
         return dict(sorted(Counter((r["bone"], r["side"], r["group"]) for r in self.rows).items()))
 
+    def restricted(self, *, bones) -> "Cohort":
+        """The same cohort with only the rows of ``bones`` (canonical names)."""
+        rows = tuple(r for r in self.rows if r["bone"] in bones)
+        if not rows:
+            raise CohortError(f"{self.source}: no meshes of {', '.join(bones)}")
+        return Cohort(rows, f"{self.source}, bones {', '.join(bones)}", self.mirror_left)
+
     def select(self, **where) -> list[dict]:
         """Rows whose columns equal the given values, e.g. ``select(bone="lunate", side="left")``."""
         return [r for r in self.rows if all(r.get(k) == v for k, v in where.items())]

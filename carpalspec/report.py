@@ -47,15 +47,16 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     output.mkdir(parents=True, exist_ok=True)
     rows = list(cohort.rows)
     params = GpsParameters(**{**params.__dict__, "mirror": cohort.mirror_left})
-    results, last_write = {}, 0.0
-    for done, result in enumerate(iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir), 1):
-        results[result.index] = result
-        if on_mesh is not None:
-            on_mesh(done, len(rows), result)
-        if not result.ok or time.monotonic() - last_write > 2.0 or done == len(rows):
-            _write_gps(output, results)
-            last_write = time.monotonic()
-    if not results:
+    results, last_write = {}, time.monotonic()
+    try:
+        for done, result in enumerate(iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir), 1):
+            results[result.index] = result
+            if on_mesh is not None:
+                on_mesh(done, len(rows), result)
+            if not result.ok or time.monotonic() - last_write > 2.0:
+                _write_gps(output, results)
+                last_write = time.monotonic()
+    finally:  # also on an interrupt: the tables hold every mesh finished so far
         _write_gps(output, results)
     table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
     failures = [r for r in results.values() if not r.ok]

@@ -26,7 +26,7 @@ def folder(tmp_path):
 
 
 def test_help_for_every_command(capsys):
-    for argv in ([], ["check"], ["gps"], ["invariance"], ["demo"]):
+    for argv in ([], ["check"], ["gps"], ["invariance"], ["reconstruct"], ["render"], ["robustness"], ["study"]):
         with pytest.raises(SystemExit) as info:
             main(argv + ["--help"])
         assert info.value.code == 0
@@ -103,13 +103,6 @@ def test_invariance_command(folder, tmp_path, capsys):
     assert len(rows) == 36 and {r["transform"] for r in rows} == {"scale", "rotate", "translate"}
     assert max(float(r["nmse"]) for r in rows) < 1e-12
     assert "mean NMSE" in capsys.readouterr().out
-
-
-def test_demo(tmp_path, capsys):
-    assert main(["demo", "-o", str(tmp_path), "-n", "2", "-k", "10", "-q"]) == 0
-    assert len(load_signatures(tmp_path / "gps.csv")) == 2
-    assert len(read(tmp_path / "invariance.csv")) == 36
-    assert "SYNTHETIC" in capsys.readouterr().out
 
 
 def test_reconstruct_command(folder, tmp_path, capsys):

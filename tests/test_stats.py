@@ -120,3 +120,100 @@ def test_corrections_match_statsmodels():
     np.testing.assert_allclose(benjamini_hochberg(p), multipletests(p, method="fdr_bh")[1], rtol=1e-12)
     with_nan = np.r_[p[:3], np.nan]
     assert np.isnan(holm(with_nan)[-1]) and np.isnan(benjamini_hochberg(with_nan)[-1])
+
+
+def test_prefix_curve_equals_one_test_per_prefix():
+    """One set of relabellings serves every prefix: each p equals the test on that prefix alone."""
+    from carpalspec.stats import permutation_curve
+
+    X, Y = groups(12, sizes=(5, 6), p=6, shift=np.r_[0.0, 1.5, 0, 0, 0, 0])
+    for statistic in ("mean_distance", "hotelling"):
+        curve = permutation_curve([X, Y], statistic=statistic)
+        for k in range(1, 7):
+            single = permutation_test(X[:, :k], Y[:, :k], statistic=statistic)
+            assert curve.p_values[k - 1] == pytest.approx(single.p_value, abs=1e-15), (statistic, k)
+        assert curve.min_coordinates() == min_coordinates(X, Y, lambda a, b: permutation_test(a, b))
+    # Monte Carlo prefixes share their relabellings too: the same seed gives the same p per prefix.
+    mc = permutation_curve([X, Y], max_exact=0, n_permutations=499, seed=3)
+    assert mc.p_values[2] == permutation_test(X[:, :3], Y[:, :3], max_exact=0, n_permutations=499, seed=3).p_value
+
+
+def test_between_groups_orders_like_mean_distance_for_two_groups():
+    from carpalspec.stats import permutation_curve
+
+    X, Y = groups(13, sizes=(6, 7), p=4, shift=0.6)
+    a = permutation_curve([X, Y], statistic="mean_distance").p_values
+    b = permutation_curve([X, Y], statistic="between_groups", max_exact=0, n_permutations=50_000).p_values
+    # between_groups for two groups is n1 n2 / n |d|^2: the same ordering, so the Monte Carlo p
+    # estimates the exact one; 50,000 draws give SD <= 0.0023.
+    np.testing.assert_allclose(b, a, atol=0.01)
+    three = permutation_curve(groups(14, sizes=(5, 5, 5), p=3, shift=0.0), statistic="between_groups")
+    assert "1000 random" in three.method and np.all(three.p_values >= 1 / 1001)
+    with pytest.raises(ValueError, match="compares two groups"):
+        permutation_curve(groups(14, sizes=(5, 5, 5)), statistic="mean_distance")
+
+
+def test_rank_tests_against_brute_force():
+    from scipy import stats as sps
+
+    from carpalspec.stats import paired_sign_flip_test, rank_sum_test, signed_rank_test
+
+    rng = np.random.default_rng(15)
+    x, y = rng.standard_normal(7), rng.standard_normal(8) + 0.5
+    rs = rank_sum_test(x, y)
+    assert rs.statistic == sum((a > b) for a in x for b in y)  # U counts the pairs x > y
+    assert rs.p_value == sps.mannwhitneyu(x, y, method="exact").pvalue
+    a, b = rng.standard_normal(9), rng.standard_normal(9)
+    sr = signed_rank_test(a, b)
+    d = a - b
+    ranks = sps.rankdata(np.abs(d))
+    assert sr.statistic == ranks[d > 0].sum()
+    # Exact null of W+: every sign pattern of the 9 ranks is equally likely.
+    signs = (np.arange(2**9)[:, None] >> np.arange(9)) & 1
+    w = signs @ ranks
+    centre = ranks.sum() / 2
+    assert sr.p_value == pytest.approx(np.mean(np.abs(w - centre) >= abs(sr.statistic - centre) - 1e-9), rel=1e-12)
+    assert "all paired differences are zero" in signed_rank_test(a, a).reason
+    X, Y = rng.standard_normal((6, 3)), rng.standard_normal((6, 3))
+    flip = paired_sign_flip_test(X, Y)
+    D = X - Y
+    stats_ = [np.linalg.norm((s[:, None] * D).mean(0)) for s in 1 - 2 * ((np.arange(64)[:, None] >> np.arange(6)) & 1)]
+    assert flip.p_value == np.mean(np.array(stats_) >= np.linalg.norm(D.mean(0)) * (1 - 1e-12))
+
+
+def test_hedges_g():
+    from carpalspec.stats import hedges_g
+
+    X = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])
+    Y = np.array([[0.0, 0.0], [1.0, 2.0], [2.0, 4.0]])
+    # Both groups have SD 1 and 2 per column and means 1 and 2 apart: d = 1, J = 1 - 3/(4*6 - 9) = 0.8.
+    np.testing.assert_allclose(hedges_g(X, Y), [0.8, 0.8], rtol=1e-14)
+    assert np.all(np.isnan(hedges_g(X[:1], Y)))
+
+
+def test_classifier_matches_scikit_learn():
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import StratifiedKFold, cross_val_score
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from carpalspec.stats import classifier_test
+
+    X, Y = groups(16, sizes=(10, 10), p=4, shift=np.r_[3.0, 0, 0, 0])  # 3 SD: near-perfectly separable
+    labels = np.repeat(["F", "M"], 10)
+    ours = classifier_test(np.vstack([X, Y]), labels, n_permutations=50)
+    model = make_pipeline(StandardScaler(), LogisticRegression(solver="liblinear"))
+    peer = cross_val_score(model, np.vstack([X, Y]), labels, cv=StratifiedKFold(5, shuffle=True, random_state=0))
+    assert ours.statistic == pytest.approx(peer.mean(), abs=1e-12)
+    assert ours.statistic > 0.7 and ours.p_value < 0.05 and ours.p_value * 51 == pytest.approx(round(ours.p_value * 51))
+    assert "needs >= 2 groups" in classifier_test(X, ["F"] * 10).reason
+
+
+def test_hotelling_prefixes_beyond_the_subjects_are_not_computable():
+    from carpalspec.stats import permutation_curve
+
+    X, Y = groups(17, sizes=(3, 3), p=8)
+    curve = permutation_curve([X, Y], statistic="hotelling")
+    # 6 subjects: the total scatter has rank 5, so prefixes of up to 5 coordinates are testable.
+    assert np.all(np.isfinite(curve.p_values[:5])) and np.all(np.isnan(curve.p_values[5:]))
+    assert curve.result(8).p_value is None and curve.result(5).p_value is not None

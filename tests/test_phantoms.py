@@ -1,0 +1,93 @@
+"""The synthetic cohort generator: determinism, the size effect is pure scale, effects are detected,
+and the tests are calibrated on null cohorts."""
+
+import numpy as np
+import pytest
+
+from carpalspec import gps_signature, nmse, spectrum
+from carpalspec.cohort import cohort_from_manifest
+from carpalspec.phantoms import PHANTOM_BONES, phantom_bone, phantom_subjects, write_phantom_cohort
+from carpalspec.stats import (hotelling_t2, paired_sign_flip_test, permutation_curve, permutation_test,
+                              rank_sum_test, signed_rank_test)
+
+LEVEL = 3  # 642 vertices: the tests need many phantoms, not fine ones
+
+
+def gps(bone, subjects, *, normalize=True, k=17, **kwargs):
+    meshes = [phantom_bone(bone, s, level=LEVEL, **kwargs) for s in subjects]
+    return np.array([gps_signature(spectrum(m, k, vectors=False), normalize=normalize).values for m in meshes])
+
+
+def test_deterministic_and_labelled():
+    subject = phantom_subjects(2)[3]
+    a, b = phantom_bone("lunate", subject), phantom_bone("lunate", subject)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    assert a.name == "synthetic-S04-right-lunate" and subject.group == "male"
+    assert not np.array_equal(phantom_bone("lunate", subject, "left").vertices, a.vertices)
+    assert not np.array_equal(phantom_bone("lunate", subject, seed=1).vertices, a.vertices)
+    with pytest.raises(ValueError, match="unknown phantom bone 'femur'"):
+        phantom_bone("femur", subject)
+
+
+def test_size_effect_is_pure_scale():
+    """The size effect scales the second group's meshes: normalised GPS unchanged (exact invariance),
+    unnormalised GPS separates the groups on its first coordinate."""
+    null = phantom_subjects(10, size_effect=0.0)
+    sized = phantom_subjects(10, size_effect=0.10)
+    for a, b in zip(null[10:], sized[10:]):
+        assert b.scale / a.scale == pytest.approx(1.10, rel=1e-14)
+    X0, X1 = gps("trapezium", null, shape_effect=0.0), gps("trapezium", sized, shape_effect=0.0)
+    # Scaling is exact in the FEM spectrum; only the solver's rounding remains (cf. test_invariance).
+    assert max(nmse(a, b) for a, b in zip(X0, X1)) < 1e-12
+    raw = gps("trapezium", sized, normalize=False, shape_effect=0.0)
+    curve = permutation_curve([raw[:10], raw[10:]])
+    # 10% size against 7% size and 5% axis spread between subjects: 10 vs 10 separate on
+    # 1-2 coordinates, as in the paper's section 3.3.
+    assert curve.min_coordinates() in (1, 2), curve.p_values[:3]
+
+
+def test_shape_effect_is_detected():
+    subjects = phantom_subjects(10)
+    X = gps("capitate", subjects)
+    assert permutation_test(X[:10], X[10:]).p_value < 0.05
+
+
+@pytest.fixture(scope="module")
+def null_pool():
+    """GPS of 60 null subjects (no group, size or side effect), both sides of one bone."""
+    subjects = phantom_subjects(60, groups=("all",), size_effect=0.0, seed=7)
+    right = gps("scaphoid", subjects, k=8, shape_effect=0.0)
+    left = gps("scaphoid", subjects, k=8, shape_effect=0.0, side="left")
+    return right, left
+
+
+def test_type_one_error_on_null_cohorts(null_pool):
+    """Draw 10 vs 10 subjects from the null pool 400 times (seeded): every test rejects at ~5%."""
+    right, left = null_pool
+    rng = np.random.default_rng(0)
+    replicates = 400
+    rejected = dict.fromkeys(("permutation", "hotelling", "rank_sum", "signed_rank", "sign_flip"), 0)
+    for i in range(replicates):
+        pick = rng.permutation(len(right))[:20]
+        X, Y = right[pick[:10]], right[pick[10:]]
+        rejected["permutation"] += permutation_test(X, Y, max_exact=0, n_permutations=199, seed=i).p_value < 0.05
+        rejected["hotelling"] += hotelling_t2(X[:, :5], Y[:, :5]).p_value < 0.05
+        rejected["rank_sum"] += rank_sum_test(X[:, 0], Y[:, 0]).p_value < 0.05
+        pairs = pick[:12]
+        rejected["signed_rank"] += signed_rank_test(right[pairs, 0], left[pairs, 0]).p_value < 0.05
+        rejected["sign_flip"] += paired_sign_flip_test(right[pairs], left[pairs]).p_value < 0.05
+    for name, count in rejected.items():
+        # Binomial(400, 0.05) has SD 1.1%; [2.5%, 7.5%] is +-2.3 SD. The replicates overlap in
+        # subjects (a pool of 60), which widens the spread a little; seeded, so the outcome is fixed.
+        # Measured: 5.75% permutation and Hotelling, 4.75% rank-sum, 4.25% sign-flip, and 3.0%
+        # signed-rank (exact for 12 pairs, so discrete and below 5% by construction).
+        assert 0.025 <= count / replicates <= 0.075, (name, count)
+
+
+def test_write_phantom_cohort(tmp_path):
+    manifest = write_phantom_cohort(tmp_path, n_per_group=2, bones=("lunate", "pisiform"), level=1)
+    cohort = cohort_from_manifest(manifest)
+    assert len(cohort.rows) == 2 * 2 * 2 * 2
+    assert {r["synthetic"] for r in cohort.rows} == {"yes"}
+    assert cohort.summary()[("lunate", "left", "female")] == 2
+    assert set(PHANTOM_BONES) >= {r["bone"] for r in cohort.rows}

@@ -1,0 +1,185 @@
+"""The population study end to end: batch, cache, failures, ragged cohorts, interrupts, outputs."""
+
+import csv
+import shutil
+
+import numpy as np
+import pytest
+
+from carpalspec import spectrum
+from carpalspec.batch import GpsParameters, iter_gps, mirrored
+from carpalspec.cli import main
+from carpalspec.cohort import cohort_from_manifest
+from carpalspec.phantoms import phantom_bone, phantom_subjects, write_phantom_cohort
+from carpalspec.report import run_study
+from carpalspec.stats import hotelling_t2, permutation_test
+from carpalspec.study import StudyOptions, gps_matrix
+
+QUICK = StudyOptions(n_coordinates=3, n_permutations=200, classifier_permutations=20)
+
+
+def read(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def cohort_dir(tmp_path_factory):
+    """4 + 4 synthetic subjects, two bones, both sides, 162-vertex meshes: 32 meshes, seconds to run."""
+    folder = tmp_path_factory.mktemp("cohort")
+    write_phantom_cohort(folder, n_per_group=4, bones=("lunate", "scaphoid"), level=2)
+    return folder
+
+
+def manifest_with(cohort_dir, tmp_path, extra_rows=(), drop=lambda row: False):
+    rows = [r for r in read(cohort_dir / "manifest.csv") if not drop(r)]
+    for r in rows:
+        r["path"] = str(cohort_dir / r["path"])
+    rows += list(extra_rows)
+    path = tmp_path / "manifest.csv"
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return cohort_from_manifest(path)
+
+
+def test_study_writes_every_output(cohort_dir, tmp_path):
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+    result = run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", synthetic=True)
+    assert result.n_meshes == 32 and result.n_failed == 0
+    for name in ("gps.csv", "failures.csv", "table1.csv", "table1.md", "figure4.png", "effect_sizes.csv",
+                 "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
+                 "embedding.png", "report.md", "distance_matrices/lunate_right.csv"):
+        assert (tmp_path / name).is_file(), name
+    gps = read(tmp_path / "gps.csv")
+    assert len(gps) == 32 and {"path", "subject", "group", "side", "bone", "age", "n_vertices", "area",
+                               "lambda_30", "gps_30", "gps_raw_30"} <= set(gps[0])
+    table1 = read(tmp_path / "table1.csv")
+    assert [(r["bone"], r["side"]) for r in table1] == [("lunate", "right"), ("lunate", "left"),
+                                                        ("scaphoid", "right"), ("scaphoid", "left")]
+    # The table holds what the statistics functions give on the GPS table it wrote.
+    cell = [r for r in gps if r["bone"] == "scaphoid" and r["side"] == "left"]
+    X = gps_matrix([r for r in cell if r["group"] == "female"], "gps", 3)
+    Y = gps_matrix([r for r in cell if r["group"] == "male"], "gps", 3)
+    row = table1[3]
+    assert float(row["manova_p"]) == hotelling_t2(X, Y).p_value
+    assert float(row["permutation_p"]) == permutation_test(X, Y).p_value
+    assert row["n"] == "4 vs 4" and row["groups"] == "female vs male"
+    assert len(read(tmp_path / "left_right_summary.csv")) == 2 * 3  # 2 bones x (female, male, all)
+    assert len(read(tmp_path / "left_right.csv")) == 2 * 3 * 30
+    assert "SYNTHETIC DATA" in (tmp_path / "report.md").read_text()
+    assert (tmp_path / "figure4.png").stat().st_size > 10_000
+    markdown = (tmp_path / "table1.md").read_text()
+    assert "| lunate | " in markdown and "Right MANOVA" in markdown
+
+
+def test_untestable_cells_say_why(cohort_dir, tmp_path):
+    """Ragged cohorts: 17 coordinates for 8 subjects, 1 vs 2 subjects, one group, one side."""
+    def drop(r):
+        return ((r["bone"] == "lunate" and r["side"] == "right" and r["subject"] not in ("S01", "S05", "S06"))
+                or (r["bone"] == "scaphoid" and r["side"] == "right" and r["group"] == "male"))
+
+    cohort = manifest_with(cohort_dir, tmp_path, drop=drop)
+    run_study(cohort, tmp_path / "out", options=StudyOptions(classifier_permutations=10))
+    table1 = {(r["bone"], r["side"]): r for r in read(tmp_path / "out" / "table1.csv")}
+    assert table1[("lunate", "right")]["n"] == "1 vs 2"
+    assert "n = 1 vs 2" in table1[("lunate", "right")]["reason"] and table1[("lunate", "right")]["manova_p"] == ""
+    assert "only group female present" in table1[("scaphoid", "right")]["reason"]
+    assert table1[("scaphoid", "right")]["permutation_p"] == ""
+    assert "17 coordinates need more than 18 subjects, have 8" in table1[("lunate", "left")]["reason"]
+    assert table1[("lunate", "left")]["permutation_p"] != ""  # the permutation test has no such limit
+    summary = {(r["bone"], r["group"]): r for r in read(tmp_path / "out" / "left_right_summary.csv")}
+    assert summary[("scaphoid", "male")]["n_pairs"] == "0" and summary[("scaphoid", "male")]["signed_rank_min_p"] == ""
+    assert "0 pairs" in summary[("scaphoid", "male")]["reason"]
+    assert "n/a" in (tmp_path / "out" / "table1.md").read_text()
+
+
+def test_failures_are_kept_apart_and_the_cache_is_used(cohort_dir, tmp_path):
+    (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 not a mesh at all" * 10)
+    shutil.copy(cohort_dir / "S01_right_lunate.vtp", tmp_path / "copy.vtp")
+    extra = [{"path": str(tmp_path / "garbage.stl"), "subject": "S09", "group": "male", "side": "right",
+              "bone": "lunate", "age": "30", "synthetic": "yes"},
+             {"path": str(tmp_path / "copy.vtp"), "subject": "S10", "group": "male", "side": "right",
+              "bone": "lunate", "age": "30", "synthetic": "yes"}]
+    cohort = manifest_with(cohort_dir, tmp_path, extra)
+    cache = tmp_path / "cache"
+    seen = []
+    result = run_study(cohort, tmp_path / "a", options=QUICK, cache_dir=cache,
+                       on_mesh=lambda done, total, r: seen.append(r))
+    assert result.n_failed == 1
+    failures = read(tmp_path / "a" / "failures.csv")
+    assert len(failures) == 1 and "garbage.stl" in failures[0]["reason"] and failures[0]["subject"] == "S09"
+    assert len(read(tmp_path / "a" / "gps.csv")) == 33
+    # The copy has the same bytes as S01's right lunate: one computation, one cache entry.
+    assert sum(r.cached for r in seen) == 1 and len(list(cache.rglob("*.npz"))) == 32
+    seen.clear()
+    run_study(cohort, tmp_path / "b", options=QUICK, cache_dir=cache, on_mesh=lambda d, t, r: seen.append(r))
+    assert sum(r.cached for r in seen) == 33
+    assert (tmp_path / "a" / "gps.csv").read_bytes() == (tmp_path / "b" / "gps.csv").read_bytes()
+    # A torn or foreign cache entry is recomputed, never trusted.
+    entry = sorted(cache.rglob("*.npz"))[0]
+    entry.write_bytes(b"torn")
+    repaired = list(iter_gps(cohort.rows[:32], cache_dir=cache))
+    assert all(r.ok for r in repaired) and sum(r.cached for r in repaired) == 31
+    rerun = list(iter_gps(cohort.rows[:32], cache_dir=cache))
+    assert all(r.ok for r in rerun) and sum(r.cached for r in rerun) == 32
+    # Other parameters, other entries.
+    fresh = list(iter_gps(cohort.rows[:2], GpsParameters(k=10), cache_dir=cache))
+    assert not any(r.cached for r in fresh) and len(fresh[0].eigenvalues) == 10
+
+
+def test_interrupt_keeps_what_was_computed(cohort_dir, tmp_path):
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+
+    def stop_after_five(done, total, result):
+        if done == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", on_mesh=stop_after_five)
+    assert len(read(tmp_path / "gps.csv")) == 5
+    rerun = list(iter_gps(cohort.rows, cache_dir=tmp_path / "cache"))
+    assert sum(r.cached for r in rerun) == 5
+
+
+def test_parallel_equals_serial(cohort_dir):
+    rows = cohort_from_manifest(cohort_dir / "manifest.csv").rows[:6]
+    serial = sorted(iter_gps(rows), key=lambda r: r.index)
+    parallel = sorted(iter_gps(rows, n_jobs=2), key=lambda r: r.index)
+    for a, b in zip(serial, parallel):
+        # Same code, one BLAS thread in both: bit-identical.
+        np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
+
+
+def test_mirrored_mesh_has_the_same_spectrum():
+    mesh = phantom_bone("hamate", phantom_subjects(1)[0], level=2)
+    flipped = mirrored(mesh)
+    assert np.all(np.asarray(flipped.vertices)[:, 0] == -np.asarray(mesh.vertices)[:, 0])
+    a, b = spectrum(mesh, 10, vectors=False), spectrum(flipped, 10, vectors=False)
+    # A reflection is an isometry: the FEM matrices are identical, so the eigenvalues are too.
+    np.testing.assert_allclose(a.values, b.values, rtol=1e-12)
+
+
+def test_study_command(tmp_path, capsys):
+    out = tmp_path / "results"
+    code = main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3",
+                 "--classifier-permutations", "10", "-o", str(out), "-q", "--jobs", "1"])
+    assert code == 0
+    assert len(read(out / "gps.csv")) == 12 and (out / "phantom_cohort" / "manifest.csv").is_file()
+    assert "SYNTHETIC" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["study", "--folder", str(tmp_path)])
+    assert info.value.code == 2 and "--pattern" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["study", "--bones", "femur"])
+    assert info.value.code == 2
+    (tmp_path / "broken.stl").write_text("solid x\nendsolid x\n")
+    manifest = tmp_path / "m.csv"
+    rows = read(out / "phantom_cohort" / "manifest.csv")[:4]
+    lines = ["path,subject,group,side,bone"] + [
+        f"{out / 'phantom_cohort' / r['path']},{r['subject']},{r['group']},{r['side']},{r['bone']}" for r in rows]
+    manifest.write_text("\n".join(lines + [f"{tmp_path / 'broken.stl'},S99,male,right,lunate"]) + "\n")
+    assert main(["study", "--manifest", str(manifest), "-o", str(tmp_path / "r2"), "-q", "--jobs", "1",
+                 "--coordinates", "2", "--classifier-permutations", "5"]) == 1
+    assert "broken.stl" in read(tmp_path / "r2" / "failures.csv")[0]["reason"]

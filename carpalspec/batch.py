@@ -11,6 +11,7 @@ interrupted run, never leave a torn file.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .eigen import DEFAULT_TOL
+from .errors import CarpalspecError
 from .gps import Signature, signature_row
 from .io import atomic_write, load_mesh
 
@@ -94,8 +96,24 @@ def _read_cache(path: Path, k: int):
     return lam, area, n
 
 
-def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None) -> MeshGps:
-    """One task of the batch (runs in a worker): never raises for a bad mesh."""
+def cache_entry(cache_dir, params: GpsParameters, content: bytes) -> Path:
+    """Where the result for a mesh file with these bytes and parameters is cached."""
+    key = params.key(content)
+    return Path(cache_dir) / key[:2] / f"{key}.npz"
+
+
+def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
+    with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
+        np.savez(handle, eigenvalues=result.eigenvalues, area=result.area, n_vertices=result.n_vertices,
+                 source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
+
+
+def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, content: bytes | None = None) -> MeshGps:
+    """One task of the batch (runs in a worker): never raises for a bad mesh.
+
+    ``content`` is the mesh file's bytes when they were read by the caller
+    (workers that cannot see the path); otherwise the worker reads the file.
+    """
     from threadpoolctl import threadpool_limits
 
     from .eigen import spectrum
@@ -104,14 +122,14 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None) -> Me
     start = time.perf_counter()
     path = Path(row["path"])
     try:
-        content = path.read_bytes()
+        data = path.read_bytes() if content is None else content
         entry = None
         if cache_dir is not None:
-            entry = Path(cache_dir) / (params.key(content)[:2]) / f"{params.key(content)}.npz"
+            entry = cache_entry(cache_dir, params, data)
             hit = _read_cache(entry, params.k)
             if hit is not None:
                 return MeshGps(index, row, *hit, cached=True, seconds=time.perf_counter() - start)
-        mesh = load_mesh(path)
+        mesh = load_mesh(path, content=data)
         if params.repair:
             mesh = repair(mesh).mesh
         if params.mirror and row.get("side") == "left":
@@ -119,26 +137,33 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None) -> Me
         with threadpool_limits(1):  # one BLAS thread per worker: no oversubscription
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
                             mass=params.mass, tol=params.tol)
+        result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
+                         seconds=time.perf_counter() - start)
         if entry is not None:
-            with atomic_write(entry, "wb") as handle:
-                np.savez(handle, eigenvalues=spec.values, area=spec.area, n_vertices=mesh.n_vertices,
-                         source=str(path), parameters=json.dumps(params.__dict__))
-        return MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
-                       seconds=time.perf_counter() - start)
+            _write_cache(entry, result, params)
+        return result
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
-        reason = str(exc) if str(path) in str(exc) else f"{path}: {exc}"
-        return MeshGps(index, row, None, None, None, seconds=time.perf_counter() - start,
-                       error=type(exc).__name__, reason=reason)
+        return _failed(index, row, exc, time.perf_counter() - start)
 
 
-def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, cache_dir=None):
+def _failed(index, row, exc, seconds=0.0) -> MeshGps:
+    path = str(row["path"])
+    reason = str(exc) if path in str(exc) else f"{path}: {exc}"
+    return MeshGps(index, row, None, None, None, seconds=seconds, error=type(exc).__name__, reason=reason)
+
+
+def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, cache_dir=None,
+             client=None, ship_meshes: bool = False):
     """Yield a :class:`MeshGps` per cohort row, as each finishes (not in row order).
 
     ``n_jobs > 1`` runs the rows in that many joblib worker processes (``-1``:
-    one per core); inside an active ``joblib.parallel_config(backend=...)``
-    (e.g. Dask) the rows go to that backend instead.
+    one per core). ``client``, a ``dask.distributed.Client``, sends them to
+    its cluster instead (see :func:`iter_gps_dask`).
     """
     rows = list(rows)
+    if client is not None:
+        yield from iter_gps_dask(rows, params, client, cache_dir=cache_dir, ship_meshes=ship_meshes)
+        return
     if n_jobs == 1:
         for i, row in enumerate(rows):
             yield mesh_gps(i, row, params, cache_dir)
@@ -149,6 +174,75 @@ def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, 
     yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
 
 
+def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_meshes: bool = False):
+    """The batch on a Dask cluster: one task per mesh not already in the cache.
+
+    The cache is looked up here, before anything is sent. By default the
+    workers read the mesh files and write the cache themselves: both paths
+    must mean the same on every worker (a shared filesystem). With
+    ``ship_meshes`` this process reads each file and sends its bytes, and
+    writes the cache entries itself as results arrive, so the workers need
+    to see nothing. A task whose worker dies is retried by Dask on another
+    worker (``distributed.scheduler.allowed-failures`` times); one that still
+    cannot finish comes back as a failure saying so, and the others are kept.
+    """
+    from distributed import as_completed
+
+    futures = {}
+    for i, row in enumerate(rows):
+        content = None
+        if cache_dir is not None or ship_meshes:
+            try:
+                content = Path(row["path"]).read_bytes()
+            except OSError as exc:
+                yield _failed(i, row, exc)
+                continue
+            if cache_dir is not None:
+                hit = _read_cache(cache_entry(cache_dir, params, content), params.k)
+                if hit is not None:
+                    yield MeshGps(i, row, *hit, cached=True)
+                    continue
+        worker_cache = None if ship_meshes else cache_dir
+        future = client.submit(mesh_gps, i, row, params, worker_cache, content if ship_meshes else None,
+                               pure=False, key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
+        futures[future] = (i, row, content if ship_meshes else None)  # bytes kept only to cache them
+    try:
+        for future in as_completed(list(futures)):
+            i, row, content = futures[future]
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: report it, keep the rest
+                yield _failed(i, row, RuntimeError(f"lost on the cluster ({type(exc).__name__}: {exc})"))
+                continue
+            if ship_meshes and cache_dir is not None and result.ok:
+                _write_cache(cache_entry(cache_dir, params, content), result, params)
+            yield result
+    finally:
+        client.cancel(list(futures))
+
+
 def default_jobs() -> int:
     """Worker processes to use: the cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None):
+    """A ``dask.distributed.Client``: connected to ``scheduler`` (``tcp://HOST:PORT``), or to a
+    local cluster of ``workers`` processes (one thread each) started here and stopped on exit."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise CarpalspecError("running on Dask needs the 'distributed' extra: "
+                              "pip install 'carpalspec[distributed]'") from None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            yield client
+        return
+    with LocalCluster(n_workers=workers or default_jobs(), threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
+        yield client

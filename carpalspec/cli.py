@@ -7,6 +7,7 @@ written, the failures listed); 2 bad command line.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -331,7 +332,7 @@ class _Progress:
 
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from .batch import GpsParameters, default_jobs
+    from .batch import GpsParameters, dask_client, default_jobs
     from .report import run_study
     from .study import StudyOptions
 
@@ -340,10 +341,15 @@ def cmd_study(args) -> int:
     params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair)
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
                            classifier_permutations=args.classifier_permutations, seed=args.seed)
-    cache = None if args.no_cache else Path(args.cache or Path(args.output) / "cache")
-    jobs = args.jobs or default_jobs()
-    result = run_study(cohort, args.output, params=params, options=options, n_jobs=jobs, cache_dir=cache,
-                       synthetic=synthetic, on_mesh=_Progress(args))
+    cache = None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve()
+    with contextlib.ExitStack() as stack:
+        client = None
+        if args.scheduler or args.workers:
+            client = stack.enter_context(dask_client(args.scheduler, args.workers))
+            _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
+        result = run_study(cohort, args.output, params=params, options=options,
+                           n_jobs=args.jobs or default_jobs(), cache_dir=cache, client=client,
+                           ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args))
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
           f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
     if result.n_failed:
@@ -460,6 +466,11 @@ def build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--classifier-permutations", type=int, default=100, help="(default 100)")
     stats.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")
+    dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
+    dask.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster")
+    dask.add_argument("--workers", type=int, help="start a local Dask cluster of N worker processes")
+    dask.add_argument("--ship-meshes", action="store_true",
+                      help="send the mesh bytes to the workers (they need not see the files or the cache)")
     p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
     p.add_argument("--no-cache", action="store_true", help="compute every mesh afresh, store nothing")
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")

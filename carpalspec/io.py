@@ -51,7 +51,7 @@ def atomic_write(path, mode: str = "w", **kwargs):
         yield handle
 
 
-def load_mesh(path, *, name: str | None = None) -> Mesh:
+def load_mesh(path, *, name: str | None = None, content: bytes | None = None) -> Mesh:
     """Read a triangle mesh from a file.
 
     Parameters
@@ -60,6 +60,10 @@ def load_mesh(path, *, name: str | None = None) -> Mesh:
         ``.stl``, ``.iv``, ``.obj``, ``.ply``, ``.off``, ``.vtk`` or ``.vtp``.
     name : str, optional
         Name used in messages and tables; defaults to the path.
+    content : bytes, optional
+        The file's bytes, when they were read elsewhere (e.g. shipped to a
+        worker that cannot see ``path``); ``path`` then only gives the format
+        and the name.
 
     Returns
     -------
@@ -74,9 +78,9 @@ def load_mesh(path, *, name: str | None = None) -> Mesh:
         raise MeshReadError(
             f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})"
         )
-    if not path.is_file():
+    if content is None and not path.is_file():
         raise MeshReadError(f"{path}: no such file")
-    data = path.read_bytes()
+    data = path.read_bytes() if content is None else content
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")
     if suffix == ".stl":
@@ -86,8 +90,16 @@ def load_mesh(path, *, name: str | None = None) -> Mesh:
         V, F = parse_iv(_decode(data, path), source=str(path))
     elif suffix == ".off":
         V, F = parse_off(_decode(data, path), source=str(path))
-    else:
+    elif content is None:
         V, F = _read_with_pyvista(path)
+    else:  # VTK reads files only: a scratch copy of the bytes
+        fd, tmp = tempfile.mkstemp(suffix=path.suffix)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+            V, F = _read_with_pyvista(Path(tmp), label=path)
+        finally:
+            os.unlink(tmp)
     if len(F) == 0:
         raise MeshReadError(f"{path}: no triangles could be read")
     return Mesh(V, F, label)
@@ -277,10 +289,11 @@ def format_iv(V: np.ndarray, F: np.ndarray) -> str:
     )
 
 
-def _read_with_pyvista(path: Path):
+def _read_with_pyvista(path: Path, label=None):
     import pyvista as pv
     from vtkmodules.vtkCommonCore import vtkObject
 
+    label = path if label is None else label
     shown = vtkObject.GetGlobalWarningDisplay()
     vtkObject.GlobalWarningDisplayOff()  # VTK's own error text is replaced by ours
     try:
@@ -288,7 +301,7 @@ def _read_with_pyvista(path: Path):
             warnings.simplefilter("ignore")
             data = pv.read(path)
     except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
-        raise MeshReadError(f"{path}: could not be read as {path.suffix} ({exc})") from None
+        raise MeshReadError(f"{label}: could not be read as {path.suffix} ({exc})") from None
     finally:
         vtkObject.SetGlobalWarningDisplay(shown)
     if isinstance(data, pv.MultiBlock):
@@ -296,12 +309,12 @@ def _read_with_pyvista(path: Path):
     if not isinstance(data, pv.PolyData):
         data = data.extract_surface()
     if data.n_points == 0 or data.n_cells == 0:
-        raise MeshReadError(f"{path}: no triangles could be read (empty or not a {path.suffix} file)")
+        raise MeshReadError(f"{label}: no triangles could be read (empty or not a {path.suffix} file)")
     if not data.is_all_triangles:
         data = data.triangulate()
     faces = data.faces
     if faces.size == 0:
-        raise MeshReadError(f"{path}: the file holds no polygons (only points or lines)")
+        raise MeshReadError(f"{label}: the file holds no polygons (only points or lines)")
     F = faces.reshape(-1, 4)[:, 1:]
     return np.asarray(data.points, dtype=np.float64), np.asarray(F, dtype=np.int64)
 

@@ -26,6 +26,35 @@ def icosphere(level: int = 4, *, radius: float = 1.0) -> Mesh:
     return Mesh(radius * V, F, f"synthetic-icosphere-{level}")
 
 
+def fibonacci_sphere(n_vertices: int) -> Mesh:
+    """Unit sphere with exactly ``n_vertices`` near-uniform vertices (Fibonacci lattice, convex hull).
+
+    For phantoms of any size (the icosphere only has ``10 * 4**level + 2``);
+    faces are oriented outward.
+    """
+    if not (isinstance(n_vertices, (int, np.integer)) and n_vertices >= 12):
+        raise ValueError(f"n_vertices must be an integer >= 12, got {n_vertices!r}")
+    V, F = _unit_fibonacci(int(n_vertices))
+    return Mesh(V, F, f"synthetic-fibonacci-sphere-{n_vertices}")
+
+
+@lru_cache(maxsize=4)
+def _unit_fibonacci(n: int):
+    from scipy.spatial import ConvexHull
+
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    theta = np.pi * (1.0 + np.sqrt(5.0)) * i
+    r = np.sqrt(1.0 - z * z)
+    V = np.column_stack([r * np.cos(theta), r * np.sin(theta), z])
+    F = ConvexHull(V).simplices.astype(np.int64)
+    normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    inward = np.einsum("ij,ij->i", normals, V[F].mean(axis=1)) < 0
+    F[inward] = F[inward][:, ::-1]
+    V.flags.writeable = F.flags.writeable = False
+    return V, F
+
+
 @lru_cache(maxsize=4)
 def _unit_icosphere(level: int):
     import igl
@@ -115,7 +144,8 @@ def phantom_subjects(n_per_group: int = 10, *, groups=("female", "male"), size_e
 
 
 def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, shape_effect: float = 0.05,
-                 side_effect: float = 0.0, level: int = 4, seed: int = 0) -> Mesh:
+                 side_effect: float = 0.0, level: int = 4, n_vertices: int | None = None,
+                 seed: int = 0) -> Mesh:
     """One synthetic bone of one subject: a bone-typical ellipsoid deformed by a smooth field.
 
     The base shape of ``bone`` is an ellipsoid with :data:`PHANTOM_BONES`
@@ -127,6 +157,8 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
     stretched by ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape
     effect, unlike the subject's overall scale. ``side_effect`` stretches the
     left bones the same way. Deterministic in ``(seed, subject, bone, side)``.
+    The mesh is an icosphere of ``level`` (2562 vertices at 4), or a
+    Fibonacci sphere of ``n_vertices`` when that is given.
     """
     names = list(PHANTOM_BONES)
     if bone not in PHANTOM_BONES:
@@ -153,7 +185,7 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
         stretch = stretch + np.log1p(side_effect) * direction
     axes = np.asarray(PHANTOM_BONES[bone]) * np.exp(log_axes + stretch) * subject.scale
 
-    sphere = icosphere(level)
+    sphere = icosphere(level) if n_vertices is None else fibonacci_sphere(n_vertices)
     U = np.array(sphere.vertices)
     radius = 1.0 + (heights * np.exp(-(1.0 - U @ centres.T) / widths**2)).sum(axis=1)
     name = f"synthetic-{subject.subject}-{side}-{bone}"
@@ -163,7 +195,7 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
 def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "male"),
                          size_effect: float = 0.10, shape_effect: float = 0.05, side_effect: float = 0.0,
                          bones=tuple(PHANTOM_BONES), sides=("right", "left"), level: int = 4,
-                         seed: int = 0) -> Path:
+                         n_vertices: int | None = None, seed: int = 0) -> Path:
     """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
 
     The manifest has ``path, subject, group, side, bone, age, synthetic``
@@ -178,7 +210,7 @@ def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "ma
         for bone in bones:
             for side in sides:
                 mesh = phantom_bone(bone, subject, side, shape_effect=shape_effect,
-                                    side_effect=side_effect, level=level, seed=seed)
+                                    side_effect=side_effect, level=level, n_vertices=n_vertices, seed=seed)
                 name = f"{subject.subject}_{side}_{bone}.vtp"
                 save_mesh(folder / name, mesh)
                 rows.append({"path": name, "subject": subject.subject, "group": subject.group,

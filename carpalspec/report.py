@@ -35,13 +35,15 @@ class StudyResult:
 
 
 def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
-              n_jobs: int = 1, cache_dir=None, synthetic: bool = False, on_mesh=None) -> StudyResult:
+              n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False,
+              synthetic: bool = False, on_mesh=None) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
     ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
     computed (and each result is in the cache as soon as it is computed), so
     an interrupted run keeps what it had. ``on_mesh(done, total, result)`` is
-    called after each mesh.
+    called after each mesh. ``client`` (a ``dask.distributed.Client``) runs
+    the meshes on its cluster (see :func:`carpalspec.batch.iter_gps_dask`).
     """
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
@@ -49,7 +51,8 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     params = GpsParameters(**{**params.__dict__, "mirror": cohort.mirror_left})
     results, last_write = {}, time.monotonic()
     try:
-        for done, result in enumerate(iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir), 1):
+        batch = iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir, client=client, ship_meshes=ship_meshes)
+        for done, result in enumerate(batch, 1):
             results[result.index] = result
             if on_mesh is not None:
                 on_mesh(done, len(rows), result)

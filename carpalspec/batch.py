@@ -108,11 +108,32 @@ def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
                  source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
 
 
-def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, content: bytes | None = None) -> MeshGps:
+def _keep_freed_memory() -> None:
+    """Let glibc keep freed memory for reuse (Dask workers start with ``MALLOC_TRIM_THRESHOLD_=65536``).
+
+    With that setting every large temporary array of the solver is returned
+    to the system when freed and faults its pages in again when the next one
+    is allocated: a 15k-vertex mesh took 0.86 s instead of 0.43 s. Raising
+    the trim and mmap thresholds (256 MB, 32 MB) brought it to 0.47 s. Linux
+    with glibc only; elsewhere nothing happens.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    libc.mallopt(-1, 256 * 2**20)  # M_TRIM_THRESHOLD
+    libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
+
+
+def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, content: bytes | None = None,
+             on_dask: bool = False) -> MeshGps:
     """One task of the batch (runs in a worker): never raises for a bad mesh.
 
     ``content`` is the mesh file's bytes when they were read by the caller
     (workers that cannot see the path); otherwise the worker reads the file.
+    ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
     from threadpoolctl import threadpool_limits
 
@@ -120,6 +141,8 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, conte
     from .mesh import repair
 
     start = time.perf_counter()
+    if on_dask:
+        _keep_freed_memory()
     path = Path(row["path"])
     try:
         data = path.read_bytes() if content is None else content
@@ -203,7 +226,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                     yield MeshGps(i, row, *hit, cached=True)
                     continue
         worker_cache = None if ship_meshes else cache_dir
-        future = client.submit(mesh_gps, i, row, params, worker_cache, content if ship_meshes else None,
+        future = client.submit(mesh_gps, i, row, params, worker_cache, content if ship_meshes else None, True,
                                pure=False, key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
         futures[future] = (i, row, content if ship_meshes else None)  # bytes kept only to cache them
     try:

@@ -91,17 +91,21 @@ def timed_batch(rows, **kwargs):
     return wall, memory.peak / 2**20, sum(r.cached for r in results)
 
 
+# VmHWM, not ru_maxrss: a child's ru_maxrss starts at its parent's RSS at the fork.
 _PEAK = """
-import resource, sys
+import sys
+def peak_kb():
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
 from carpalspec.batch import GpsParameters, mesh_gps
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom
 save_mesh(sys.argv[2], bone_phantom(0, level=2))
 assert mesh_gps(0, {"path": sys.argv[2]}, GpsParameters()).ok  # every import and first call done
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+before = peak_kb()
 result = mesh_gps(0, {"path": sys.argv[1]}, GpsParameters())
 assert result.ok, result.reason
-print(before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(before, peak_kb())
 """
 
 

@@ -250,7 +250,7 @@ def default_jobs() -> int:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None):
+def dask_client(scheduler: str | None = None, workers: int | None = None, *, timeout: str = "20s"):
     """A ``dask.distributed.Client``: connected to ``scheduler`` (``tcp://HOST:PORT``), or to a
     local cluster of ``workers`` processes (one thread each) started here and stopped on exit."""
     try:
@@ -260,7 +260,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
                               "pip install 'carpalspec[distributed]'") from None
     if scheduler:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=timeout)
         except (OSError, TimeoutError) as exc:
             raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:

@@ -90,7 +90,7 @@ def write_statistics(output: Path, table, options: StudyOptions):
     k = sum(1 for c in table[0] if c.startswith("gps_") and not c.startswith("gps_raw"))
     plot_min_coordinates(t1, output / "figure4.png", max_k=k, alpha=options.alpha,
                          title="Fewest leading GPS coordinates separating " + " and ".join(group_names(table)))
-    write_csv(output / "effect_sizes.csv", effect_sizes(table, options) or [{"note": "fewer than 2 groups"}])
+    write_csv(output / "effect_sizes.csv", effect_sizes(table) or [{"note": "fewer than 2 groups"}])
     per_coordinate, summary = left_right(table, options)
     write_csv(output / "left_right.csv", per_coordinate, _columns(per_coordinate))
     write_csv(output / "left_right_summary.csv", summary, _columns(summary))
@@ -119,8 +119,9 @@ def _columns(rows):
     return list(dict.fromkeys(k for r in rows for k in r))
 
 
-def _p(text) -> str:
-    return f"{float(text):.4f}" if text not in ("", None) else "n/a"
+def _p(text, spec: str = ".4f") -> str:
+    """A table cell: the number formatted, or ``n/a`` for an untestable (empty) cell."""
+    return format(float(text), spec) if text not in ("", None) else "n/a"
 
 
 def table1_markdown(t1, options: StudyOptions) -> str:
@@ -205,12 +206,20 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "## Figure 4: fewest leading GPS coordinates with p < "
               f"{options.alpha:g} (permutation test)", "", "![figure 4](figure4.png)", ""]
     lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
-              f"{KINDS['gps_raw']} keeps the bone's size; {KINDS['gps']} removes it.", ""]
-    lines += _md_table([{**r, "p": _p(r.get("permutation_p")), "g": _p(r.get("max_abs_hedges_g"))[:4], "rp": _p(r.get("raw_permutation_p")),
-                         "acc": (f"{float(r['classifier_accuracy']):.2f} (p {_p(r.get('classifier_p'))})"
-                                 if r.get("classifier_accuracy") else "n/a")} for r in t1],
-                       ["bone", "side", "p", "min_coordinates", "rp", "raw_min_coordinates",
-                        "g", "acc"],
+              f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
+              f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates.", ""]
+
+    def fewest(r, prefix):
+        if not r.get(f"{prefix}permutation_p"):
+            return "n/a"
+        return r.get(f"{prefix}min_coordinates") or f"> {params.k}"
+
+    size_rows = [{**r, "p": _p(r.get("permutation_p")), "rp": _p(r.get("raw_permutation_p")),
+                  "k": fewest(r, ""), "rk": fewest(r, "raw_"),
+                  "g": _p(r.get("max_abs_hedges_g"), ".2f"),
+                  "acc": (f"{_p(r.get('classifier_accuracy'), '.2f')} (p {_p(r.get('classifier_p'))})"
+                          if r.get("classifier_accuracy") else "n/a")} for r in t1]
+    lines += _md_table(size_rows, ["bone", "side", "p", "k", "rp", "rk", "g", "acc"],
                        ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
                         "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]
     lr = tables["left_right_summary"]

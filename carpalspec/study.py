@@ -159,7 +159,7 @@ def _adjust(out, columns):
                     out[i][f"{column}_{name}"] = _fmt(value)
 
 
-def effect_sizes(rows, options: StudyOptions = StudyOptions()) -> list[dict]:
+def effect_sizes(rows) -> list[dict]:
     """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS)."""
     names = group_names(rows)
     out = []

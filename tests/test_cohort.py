@@ -82,3 +82,13 @@ def test_moore_layout(tmp_path):
     touch(tmp_path / "1001" / "LeftIV" / "1001_cap_R.iv")  # a right bone in the left folder
     with pytest.raises(CohortError, match="outside the Moore layout"):
         cohort_from_moore(tmp_path, tmp_path / "demo.csv")
+
+
+def test_restricted_to_some_bones(tmp_path):
+    touch(tmp_path / "a.stl")
+    touch(tmp_path / "b.stl")
+    (tmp_path / "m.csv").write_text("path,subject,group,side,bone\na.stl,s1,F,R,cap\nb.stl,s1,F,R,lun\n")
+    cohort = cohort_from_manifest(tmp_path / "m.csv")
+    assert [r["bone"] for r in cohort.restricted(bones=("lunate",)).rows] == ["lunate"]
+    with pytest.raises(CohortError, match="no meshes of hamate"):
+        cohort.restricted(bones=("hamate",))

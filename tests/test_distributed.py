@@ -123,3 +123,12 @@ def test_study_command_on_a_local_cluster(tmp_path, capsys):
                  "--classifier-permutations", "5", "-o", str(tmp_path), "-q"])
     assert code == 0
     assert "12 of 12 meshes computed" in capsys.readouterr().out
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    from carpalspec.batch import dask_client
+    from carpalspec.errors import CarpalspecError
+
+    with pytest.raises(CarpalspecError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        with dask_client("tcp://127.0.0.1:9", timeout="2s"):
+            pass

@@ -13,8 +13,8 @@ from carpalspec.stats import (hotelling_t2, paired_sign_flip_test, permutation_c
 LEVEL = 3  # 642 vertices: the tests need many phantoms, not fine ones
 
 
-def gps(bone, subjects, *, normalize=True, k=17, **kwargs):
-    meshes = [phantom_bone(bone, s, level=LEVEL, **kwargs) for s in subjects]
+def gps(bone, subjects, *, normalize=True, k=17, level=LEVEL, **kwargs):
+    meshes = [phantom_bone(bone, s, level=level, **kwargs) for s in subjects]
     return np.array([gps_signature(spectrum(m, k, vectors=False), normalize=normalize).values for m in meshes])
 
 
@@ -54,18 +54,25 @@ def test_shape_effect_is_detected():
 
 @pytest.fixture(scope="module")
 def null_pool():
-    """GPS of 60 null subjects (no group, size or side effect), both sides of one bone."""
-    subjects = phantom_subjects(60, groups=("all",), size_effect=0.0, seed=7)
-    right = gps("scaphoid", subjects, k=8, shape_effect=0.0)
-    left = gps("scaphoid", subjects, k=8, shape_effect=0.0, side="left")
+    """GPS of 200 null subjects (no group, size or side effect), both sides of one bone.
+
+    162-vertex meshes: coarse, but calibration needs many subjects, not fine ones. The pool
+    must be large against the 20 drawn each time: paired tests on 12 of only 60 subjects
+    rejected at 2.2-2.7%, as sampling a quarter of a fixed finite set of differences is less
+    variable than sampling a population.
+    """
+    subjects = phantom_subjects(200, groups=("all",), size_effect=0.0, seed=7)
+    right = gps("scaphoid", subjects, k=8, shape_effect=0.0, level=2)
+    left = gps("scaphoid", subjects, k=8, shape_effect=0.0, side="left", level=2)
     return right, left
 
 
 def test_type_one_error_on_null_cohorts(null_pool):
-    """Draw 10 vs 10 subjects from the null pool 400 times (seeded): every test rejects at ~5%."""
+    """Draw 10 vs 10 subjects (and 12 pairs) from the null pool 800 times, seeded: every test
+    rejects at the nominal 5%."""
     right, left = null_pool
     rng = np.random.default_rng(0)
-    replicates = 400
+    replicates = 800
     rejected = dict.fromkeys(("permutation", "hotelling", "rank_sum", "signed_rank", "sign_flip"), 0)
     for i in range(replicates):
         pick = rng.permutation(len(right))[:20]
@@ -77,11 +84,10 @@ def test_type_one_error_on_null_cohorts(null_pool):
         rejected["signed_rank"] += signed_rank_test(right[pairs, 0], left[pairs, 0]).p_value < 0.05
         rejected["sign_flip"] += paired_sign_flip_test(right[pairs], left[pairs]).p_value < 0.05
     for name, count in rejected.items():
-        # Binomial(400, 0.05) has SD 1.1%; [2.5%, 7.5%] is +-2.3 SD. The replicates overlap in
-        # subjects (a pool of 60), which widens the spread a little; seeded, so the outcome is fixed.
-        # Measured: 5.75% permutation and Hotelling, 4.75% rank-sum, 4.25% sign-flip, and 3.0%
-        # signed-rank (exact for 12 pairs, so discrete and below 5% by construction).
-        assert 0.025 <= count / replicates <= 0.075, (name, count)
+        # Binomial(800, 0.05) has SD 0.77%: [3%, 7%] is +-2.6 SD. Seeded, so the outcome is
+        # fixed. Measured: permutation 5.4%, Hotelling 5.1%, rank-sum 4.5%, signed-rank 4.1%
+        # (exact for 12 pairs, so discrete and a little below 5%), sign-flip 5.0%.
+        assert 0.03 <= count / replicates <= 0.07, (name, count)
 
 
 def test_write_phantom_cohort(tmp_path):
@@ -91,3 +97,21 @@ def test_write_phantom_cohort(tmp_path):
     assert {r["synthetic"] for r in cohort.rows} == {"yes"}
     assert cohort.summary()[("lunate", "left", "female")] == 2
     assert set(PHANTOM_BONES) >= {r["bone"] for r in cohort.rows}
+
+
+def test_fibonacci_sphere():
+    from carpalspec import check_mesh
+    from carpalspec.phantoms import fibonacci_sphere
+
+    sphere = fibonacci_sphere(5000)
+    report = check_mesh(sphere)
+    assert sphere.n_vertices == 5000 and report.ok and report.closed and report.genus == 0
+    V, F = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    volume = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6
+    assert volume > 0  # faces oriented outward
+    values = spectrum(sphere, 15, vectors=False).values
+    l = np.repeat([1, 2, 3], [3, 5, 7])
+    # Unit sphere: l(l+1); 5000 near-uniform vertices give ~0.2% (cf. the icosphere tests).
+    np.testing.assert_allclose(values, l * (l + 1), rtol=5e-3)
+    with pytest.raises(ValueError, match="n_vertices"):
+        fibonacci_sphere(5)

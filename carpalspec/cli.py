@@ -303,7 +303,8 @@ def _study_cohort(args):
         return cohort_from_manifest(manifest), True
     if args.bones:
         cohort = cohort.restricted(bones=args.bones)
-    return cohort, False
+    # A manifest written by carpalspec.phantoms marks its rows: keep saying so.
+    return cohort, any(r.get("synthetic") == "yes" for r in cohort.rows)
 
 
 class _Progress:

@@ -168,6 +168,11 @@ def test_study_command(tmp_path, capsys):
     assert code == 0
     assert len(read(out / "gps.csv")) == 12 and (out / "phantom_cohort" / "manifest.csv").is_file()
     assert "SYNTHETIC" in capsys.readouterr().out
+    # The phantom manifest given back as data is still labelled synthetic (its 'synthetic' column).
+    assert main(["study", "--manifest", str(out / "phantom_cohort" / "manifest.csv"), "--coordinates", "3",
+                 "--classifier-permutations", "5", "--cache", str(out / "cache"), "-o", str(tmp_path / "again"),
+                 "-q", "--jobs", "1"]) == 0
+    assert "SYNTHETIC DATA" in (tmp_path / "again" / "report.md").read_text()
     with pytest.raises(SystemExit) as info:
         main(["study", "--folder", str(tmp_path)])
     assert info.value.code == 2 and "--pattern" in capsys.readouterr().err
@@ -183,3 +188,30 @@ def test_study_command(tmp_path, capsys):
     assert main(["study", "--manifest", str(manifest), "-o", str(tmp_path / "r2"), "-q", "--jobs", "1",
                  "--coordinates", "2", "--classifier-permutations", "5"]) == 1
     assert "broken.stl" in read(tmp_path / "r2" / "failures.csv")[0]["reason"]
+
+
+def test_study_on_the_moore_layout_and_a_pattern(tmp_path, capsys):
+    """The same 8 meshes as a Moore et al. database copy and as a folder named by a pattern."""
+    from carpalspec.io import save_mesh
+
+    subjects = phantom_subjects(2)  # S01, S02 female; S03, S04 male
+    for s in subjects:
+        for side, folder, code in (("right", "RightIV", "R"), ("left", "LeftIV", "L")):
+            mesh = phantom_bone("lunate", s, side, level=2)
+            save_mesh(tmp_path / "db" / s.subject / folder / f"{s.subject}_lun_{code}.iv", mesh)
+            save_mesh(tmp_path / "flat" / f"{s.subject}_{code}_Lunate.stl", mesh)
+    (tmp_path / "people.csv").write_text("subject,sex,age\n" + "".join(
+        f"{s.subject},{s.group},{s.age}\n" for s in subjects))
+    common = ["--coordinates", "2", "--classifier-permutations", "5", "--jobs", "1", "-q"]
+    assert main(["study", "--moore-db", str(tmp_path / "db"), "--demographics", str(tmp_path / "people.csv"),
+                 "-o", str(tmp_path / "a")] + common) == 0
+    assert main(["study", "--folder", str(tmp_path / "flat"), "--pattern", "{subject}_{side}_{bone}.stl",
+                 "--demographics", str(tmp_path / "people.csv"), "-o", str(tmp_path / "b")] + common) == 0
+    a, b = read(tmp_path / "a" / "gps.csv"), read(tmp_path / "b" / "gps.csv")
+    assert len(a) == len(b) == 8 and {r["bone"] for r in a} == {"lunate"} and "age" in a[0]
+    key = lambda r: (r["subject"], r["side"])  # noqa: E731
+    for ra, rb in zip(sorted(a, key=key), sorted(b, key=key)):
+        # .iv keeps every digit (repr); binary STL stores float32 coordinates: ~1e-7 apart.
+        assert float(ra["gps_1"]) == pytest.approx(float(rb["gps_1"]), rel=1e-5)
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "Moore et al. 2007 layout" in report and "SYNTHETIC DATA" not in report

@@ -13,7 +13,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from .atlas import embed_2d
 from .batch import GpsParameters, iter_gps

@@ -25,7 +25,7 @@ def test_default_figure(tmp_path, basis):
     image = read_png(path)
     assert image.shape == (800, 1600, 3)  # 2 x 4 panels of 400 x 400
     assert image.std() > 0.05, "blank image"
-    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    r, b = image[..., 0], image[..., 2]
     reds = np.sum((r > 0.6) & (b < 0.4))
     blues = np.sum((b > 0.6) & (r < 0.4))
     # Both ends of the diverging map appear (each mode has both signs).

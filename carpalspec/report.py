@@ -114,8 +114,9 @@ def write_statistics(output: Path, table, options: StudyOptions):
 
 
 def _columns(rows):
-    """All keys in first-seen order (rows of untestable cells have fewer)."""
-    return list(dict.fromkeys(k for r in rows for k in r))
+    """All keys in first-seen order (rows of untestable cells have fewer), ``reason`` last."""
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    return [c for c in columns if c != "reason"] + (["reason"] if "reason" in columns else [])
 
 
 def _p(text, spec: str = ".4f") -> str:

@@ -94,7 +94,8 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
             groups = [gps_matrix(m, kind, k_all) for m in present]
             if len(groups) < 2:
                 reasons.append(f"only group {present[0][0]['group']} present" if present else "no meshes")
-                row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_p", "permutation_statistic",
+                row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_df", "manova_p",
+                                                         "permutation_statistic",
                                                          "permutation_p", "min_coordinates",
                                                          "min_coordinates_manova")})
                 continue
@@ -105,6 +106,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
             perm = curve.result(n)
             row.update({
                 f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _fmt(parametric.statistic),
+                f"{prefix}manova_df": " ".join(f"{x:g}" for x in parametric.df),
                 f"{prefix}manova_p": _fmt(parametric.p_value), f"{prefix}permutation_method": perm.method,
                 f"{prefix}permutation_statistic": _fmt(perm.statistic), f"{prefix}permutation_p": _fmt(perm.p_value),
                 f"{prefix}min_coordinates": curve.min_coordinates(options.alpha) or "",

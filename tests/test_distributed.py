@@ -132,3 +132,11 @@ def test_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(CarpalspecError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
         with dask_client("tcp://127.0.0.1:9", timeout="2s"):
             pass
+
+
+def test_study_command_on_a_running_scheduler(client, tmp_path, capsys):
+    code = main(["study", "--subjects", "2", "--bones", "hamate", "--coordinates", "2", "--scheduler",
+                 client.scheduler.address, "--ship-meshes", "--classifier-permutations", "5",
+                 "-o", str(tmp_path), "-q"])
+    assert code == 0 and "8 of 8 meshes computed" in capsys.readouterr().out
+    assert len(list((tmp_path / "cache").rglob("*.npz"))) == 8  # written here, from shipped results

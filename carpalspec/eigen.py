@@ -11,9 +11,10 @@ when that moment is ~0 the largest-magnitude entry is made positive).
 Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``)
 on a unit-area copy of the problem (``M / A``), so the shift ``-1`` sits
 below the spectrum whatever the length unit, with a sparse Cholesky factor
-(cholespy) of ``L + M / A`` as the inverse operator; SuperLU with a symmetric
-ordering is the fallback. Meshes of at most ``DENSE_MAX`` vertices are
-solved densely.
+of ``L + M / A`` as the inverse operator: CHOLMOD through sksparse-minimal
+(Linux x86-64 wheels), else cholespy (the other platforms), else SuperLU with
+a symmetric ordering. Meshes of at most ``DENSE_MAX`` vertices are solved
+densely.
 """
 
 from __future__ import annotations
@@ -34,6 +35,12 @@ from .errors import SolverError
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
 # -1 is safely below it and close to the wanted end, in any length unit.
 UNIT_AREA_SHIFT = -1.0
+# Largest relative residual ||L phi - lambda M phi|| / (lambda ||M phi||) accepted
+# in a result, as a multiple of tol. The iteration's tol bounds the residual of
+# the inverted problem; in L and M it is amplified by the mesh's highest
+# frequencies: measured 7 to 50 tol on meshes of 2.5k to 60k vertices. 1e4 tol
+# only catches pairs that are not eigenpairs at all (a wrong factorisation).
+RESIDUAL_GUARD = 1e4
 # Relative Ritz-residual tolerance of the iteration (ARPACK's criterion,
 # ||T y - mu y|| <= tol mu). Eigenvalues, as Rayleigh quotients, are then
 # accurate to ~1e-11 relative (measured on bones of 2k-62k vertices): far
@@ -46,7 +53,7 @@ ZERO_MODE_ATOL = 1e-6
 # repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
 # right-hand sides per sparse solve cost ~40% of 8 single solves.
 BLOCK = 8
-BACKENDS = ("auto", "cholespy", "superlu")
+BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
 # Meshes up to this many vertices are solved densely (exact, and the Lanczos
 # basis needs n well above k): coarse proxies, test meshes.
 DENSE_MAX = 400
@@ -96,14 +103,53 @@ class Spectrum:
         return len(self.values)
 
 
+def _cholmod_solver(K: sp.csc_matrix):
+    """CHOLMOD (sksparse-minimal), or None when that package is not installed.
+
+    Its private core is used because the public wrapper copies both arrays on
+    every solve and cannot keep a simplicial factor. CHOLMOD picks a
+    supernodal factor for large matrices, the fastest to compute. That factor
+    is then converted to a simplicial one, which solves 8 right-hand sides
+    2.5x faster (the wheel's BLAS is the reference one). Measured against
+    cholespy, operators + eigensolve: 1.3x faster at 15.6k vertices and 1.5x
+    at 62k.
+    """
+    try:
+        from sksparse_minimal._cholespy_core import CholeskySolver
+    except ImportError:
+        return None
+    chol = CholeskySolver(K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
+                          np.ascontiguousarray(K.data, dtype=np.float64))
+    if chol.is_super():
+        chol.change_factor(True, False)  # to a simplicial LL'
+
+    def solve(b):
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        chol.solve(b, x, 0)  # 0: CHOLMOD_A, solve K x = b
+        return x
+
+    return solve
+
+
 def _factorize(K: sp.csc_matrix, backend: str):
     """A function solving ``K x = b`` for SPD ``K`` (b of shape (n,) or (n, r))."""
+    if backend in ("auto", "cholmod"):
+        K = K.tocsc()
+        K.sort_indices()
+        solve = _cholmod_solver(K)
+        if solve is not None:
+            return solve
+        if backend == "cholmod":
+            raise ImportError("backend='cholmod' needs the sksparse-minimal package "
+                              "(wheels for Linux x86-64): pip install sksparse-minimal")
     if backend in ("auto", "cholespy"):
         try:
             from cholespy import CholeskySolverD, MatrixType
         except ImportError:
             if backend == "cholespy":
-                raise ImportError("backend='cholespy' needs the cholespy package: pip install cholespy") from None
+                raise ImportError("backend='cholespy' needs the cholespy package (pip install cholespy); "
+                                  "it cannot be loaded beside sksparse-minimal in one process") from None
         else:
             K = K.tocsc()
             K.sort_indices()
@@ -317,7 +363,8 @@ def eigensolve(
         ARPACK tolerance (see ``DEFAULT_TOL``).
     vectors : bool
         Keep the eigenvectors in the result (residuals are computed either way).
-    backend : {"auto", "cholespy", "superlu"}
+    backend : {"auto", "cholmod", "cholespy", "superlu"}
+        ``"auto"``: the first of these that is installed.
 
     Raises
     ------
@@ -356,13 +403,17 @@ def eigensolve(
     if np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
         # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
         raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
-    weights = np.asarray(M.sum(axis=1)).ravel()
-    sign = np.concatenate([[np.sign(X[:, 0].sum())], _signs(X[:, 1:], weights)])
-    X, LX, MX = X * sign, LX * sign, MX * sign
-    # Residuals and the Gram matrix are the same in unit-area and original units.
+    # Residuals (and the Gram matrix) are the same in unit-area and original units;
+    # the signs chosen below do not change them.
     residuals = np.linalg.norm(LX[:, 1:] - MX[:, 1:] * theta[1:], axis=0) / (
         theta[1:] * np.linalg.norm(MX[:, 1:], axis=0)
     )
+    if not residuals.max() <= RESIDUAL_GUARD * tol:
+        raise SolverError(f"{name}: the eigensolver's pairs do not satisfy L phi = lambda M phi "
+                          f"(largest relative residual {residuals.max():.3g}): a broken factorisation?")
+    weights = np.asarray(M.sum(axis=1)).ravel()
+    sign = np.concatenate([[np.sign(X[:, 0].sum())], _signs(X[:, 1:], weights)])
+    X, LX, MX = X * sign, LX * sign, MX * sign
     ortho = float(np.abs(X.T @ MX - np.eye(k + 1)).max())
     # Back to the original scaling: M-orthonormal in M, eigenvalues in 1/length^2.
     Phi = np.ascontiguousarray(X[:, 1:]) / np.sqrt(A)

@@ -96,11 +96,36 @@ def test_agrees_with_lapy_on_real_bones(shared_meshes, bone):
     np.testing.assert_allclose(spectrum(mesh, 30).values, np.sort(values)[1:], rtol=1e-8)
 
 
-def test_superlu_fallback_agrees_with_cholespy(phantom):
+_BACKEND_RUN = """
+import json, sys
+from carpalspec.eigen import eigensolve
+from carpalspec.operators import laplace_beltrami
+from carpalspec.phantoms import bone_phantom
+mesh = bone_phantom(3)
+ops = laplace_beltrami(mesh.vertices, mesh.faces)
+print(json.dumps(eigensolve(ops.stiffness, ops.mass, 20, backend=sys.argv[1]).values.tolist()))
+"""
+
+
+@pytest.mark.parametrize("backend, module", [("cholmod", "sksparse_minimal"), ("cholespy", "cholespy")])
+def test_cholesky_backends_agree_with_superlu(phantom, backend, module):
+    """Each Cholesky backend in a fresh interpreter: sksparse-minimal is a fork of cholespy, and
+    loading both into one process registers one extension type twice (nanobind warns)."""
+    import importlib.util
+    import json
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec(module) is None:
+        pytest.skip(f"{module} is not installed on this platform")
+    out = subprocess.run([sys.executable, "-c", _BACKEND_RUN, backend], capture_output=True, text=True,
+                         check=True)
+    ours = np.array(json.loads(out.stdout))  # JSON floats round-trip exactly
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
-    a = eigensolve(ops.stiffness, ops.mass, 20, backend="cholespy").values
-    b = eigensolve(ops.stiffness, ops.mass, 20, backend="superlu").values
-    np.testing.assert_allclose(a, b, rtol=1e-9)
+    reference = eigensolve(ops.stiffness, ops.mass, 20, backend="superlu").values
+    # Same Lanczos iteration, different factorisations: rounding-level differences only.
+    np.testing.assert_allclose(ours, reference, rtol=1e-9)
+    assert "already registered" not in out.stderr
 
 
 def test_deterministic_and_sign_convention(phantom):
@@ -169,3 +194,20 @@ def test_unknown_backend(phantom):
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
     with pytest.raises(ValueError, match="backend must be"):
         eigensolve(ops.stiffness, ops.mass, 5, backend="pardiso")
+
+
+def test_pairs_that_are_not_eigenpairs_are_refused(phantom, monkeypatch):
+    """A wrong factorisation (here of K plus the mesh's graph Laplacian: the same zero mode, other
+    eigenvectors) gives a converged iteration whose pairs fail L phi = lambda M phi: refused."""
+    import scipy.sparse as sp
+
+    from carpalspec import SolverError
+
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    adjacency = (ops.stiffness != 0).astype(float)
+    adjacency.setdiag(0)
+    graph = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
+    right = eigen_module._factorize
+    monkeypatch.setattr(eigen_module, "_factorize", lambda K, backend: right(sp.csc_matrix(K + graph), backend))
+    with pytest.raises(SolverError, match="do not satisfy L phi = lambda M phi"):
+        eigensolve(ops.stiffness, ops.mass, 10)

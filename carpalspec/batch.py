@@ -89,7 +89,7 @@ def _read_cache(path: Path, k: int):
     try:
         with np.load(path, allow_pickle=False) as data:
             lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
-    except (OSError, ValueError, KeyError):  # absent, torn by a crash before v1, or foreign
+    except (OSError, ValueError, KeyError):  # absent, unreadable, or not an entry of ours
         return None
     if lam.shape != (k,) or not np.all(np.isfinite(lam)) or not area > 0:
         return None
@@ -127,12 +127,15 @@ def _keep_freed_memory() -> None:
     libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
 
 
-def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, content: bytes | None = None,
+def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None,
              on_dask: bool = False) -> MeshGps:
-    """One task of the batch (runs in a worker): never raises for a bad mesh.
+    """One task of the batch: never raises for a bad mesh.
 
     ``content`` is the mesh file's bytes when they were read by the caller
-    (workers that cannot see the path); otherwise the worker reads the file.
+    (workers that cannot see the path); otherwise the file is read here.
+    BLAS gets one thread, in serial runs too: several threads would
+    oversubscribe the cores of parallel workers, and they round differently,
+    so a serial and a parallel run would not give bit-identical results.
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
     from threadpoolctl import threadpool_limits
@@ -157,7 +160,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, cache_dir=None, conte
             mesh = repair(mesh).mesh
         if params.mirror and row.get("side") == "left":
             mesh = mirrored(mesh)
-        with threadpool_limits(1):  # one BLAS thread per worker: no oversubscription
+        with threadpool_limits(1):
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
                             mass=params.mass, tol=params.tol)
         result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
@@ -189,11 +192,11 @@ def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, 
         return
     if n_jobs == 1:
         for i, row in enumerate(rows):
-            yield mesh_gps(i, row, params, cache_dir)
+            yield mesh_gps(i, row, params, cache_dir=cache_dir)
         return
     from joblib import Parallel, delayed
 
-    tasks = (delayed(mesh_gps)(i, row, params, cache_dir) for i, row in enumerate(rows))
+    tasks = (delayed(mesh_gps)(i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
     yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
 
 
@@ -226,8 +229,8 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                     yield MeshGps(i, row, *hit, cached=True)
                     continue
         worker_cache = None if ship_meshes else cache_dir
-        future = client.submit(mesh_gps, i, row, params, worker_cache, content if ship_meshes else None, True,
-                               pure=False, key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
+        future = client.submit(mesh_gps, i, row, params, cache_dir=worker_cache,
+                               content=content if ship_meshes else None, on_dask=True, pure=False, key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
         futures[future] = (i, row, content if ship_meshes else None)  # bytes kept only to cache them
     try:
         for future in as_completed(list(futures)):

@@ -21,6 +21,8 @@ from .study import (KINDS, StudyOptions, atlas_tables, cells, effect_sizes, gps_
                     group_names, left_right)
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
+STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
+                    "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "embedding.png")
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,10 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     if table:
         written, tables = write_statistics(output, table, options)
         files += written
+    else:  # no statistics: remove those of an earlier run in this folder
+        for name in STATISTICS_FILES:
+            (output / name).unlink(missing_ok=True)
+        _clear_distance_matrices(output)
     write_report(output, cohort, table, failures, tables, params, options, synthetic, files)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]))
 
@@ -75,6 +81,8 @@ def _write_gps(output: Path, results: dict) -> None:
     ok = [r.table_row() for r in ordered if r.ok]
     if ok:
         write_csv(output / "gps.csv", ok)
+    else:  # not one from an earlier run in this folder
+        (output / "gps.csv").unlink(missing_ok=True)
     write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
 
 
@@ -96,6 +104,7 @@ def write_statistics(output: Path, table, options: StudyOptions):
     atlas, distances, matrices = atlas_tables(table, options)
     write_csv(output / "atlas.csv", atlas, _columns(atlas))
     write_csv(output / "atlas_distances.csv", distances)
+    _clear_distance_matrices(output)
     for (bone, side), (subjects, D) in matrices.items():
         rows = [{"subject": s, **{t: repr(float(x)) for t, x in zip(subjects, d)}} for s, d in zip(subjects, D)]
         write_csv(output / "distance_matrices" / f"{bone}_{side}.csv", rows, ["subject"] + subjects)
@@ -105,12 +114,17 @@ def write_statistics(output: Path, table, options: StudyOptions):
         if len(members) >= 3:
             xy, explained = embed_2d(gps_matrix(members, "gps", min(options.n_coordinates, k)))
             maps[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
-    files = ["table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
-             "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "distance_matrices/"]
+    files = [f for f in STATISTICS_FILES if f != "embedding.png"] + ["distance_matrices/"]
     if maps:
         plot_embedding(maps, output / "embedding.png", title="GPS shape space (PCA), per bone")
         files.append("embedding.png")
     return files, {"table1": t1, "left_right_summary": summary, "atlas": atlas, "atlas_distances": distances}
+
+
+def _clear_distance_matrices(output: Path) -> None:
+    """Remove the matrices of an earlier run (it may have had other bones)."""
+    for old in (output / "distance_matrices").glob("*_*.csv"):
+        old.unlink()
 
 
 def _columns(rows):

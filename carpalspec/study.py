@@ -93,7 +93,8 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
         for kind, prefix in (("gps", ""), ("gps_raw", "raw_")):
             groups = [gps_matrix(m, kind, k_all) for m in present]
             if len(groups) < 2:
-                reasons.append(f"only group {present[0][0]['group']} present" if present else "no meshes")
+                if kind == "gps":
+                    reasons.append(f"only group {present[0][0]['group']} present" if present else "no meshes")
                 row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_df", "manova_p",
                                                          "permutation_statistic",
                                                          "permutation_p", "min_coordinates",

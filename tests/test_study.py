@@ -85,7 +85,7 @@ def test_untestable_cells_say_why(cohort_dir, tmp_path):
     table1 = {(r["bone"], r["side"]): r for r in read(tmp_path / "out" / "table1.csv")}
     assert table1[("lunate", "right")]["n"] == "1 vs 2"
     assert "n = 1 vs 2" in table1[("lunate", "right")]["reason"] and table1[("lunate", "right")]["manova_p"] == ""
-    assert "only group female present" in table1[("scaphoid", "right")]["reason"]
+    assert table1[("scaphoid", "right")]["reason"] == "only group female present"  # once, not per GPS kind
     assert table1[("scaphoid", "right")]["permutation_p"] == ""
     assert "17 coordinates need more than 18 subjects, have 8" in table1[("lunate", "left")]["reason"]
     assert table1[("lunate", "left")]["permutation_p"] != ""  # the permutation test has no such limit
@@ -215,3 +215,17 @@ def test_study_on_the_moore_layout_and_a_pattern(tmp_path, capsys):
         assert float(ra["gps_1"]) == pytest.approx(float(rb["gps_1"]), rel=1e-5)
     report = (tmp_path / "a" / "report.md").read_text()
     assert "Moore et al. 2007 layout" in report and "SYNTHETIC DATA" not in report
+
+
+def test_a_run_where_everything_fails_leaves_no_stale_tables(cohort_dir, tmp_path):
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+    run_study(cohort, tmp_path, options=QUICK)
+    assert (tmp_path / "table1.csv").is_file()
+    (tmp_path / "bad.stl").write_text("solid x\nendsolid x\n")
+    (tmp_path / "m.csv").write_text(f"path,subject,group,side,bone\n{tmp_path / 'bad.stl'},S1,F,R,lunate\n")
+    result = run_study(cohort_from_manifest(tmp_path / "m.csv"), tmp_path, options=QUICK)
+    assert result.n_failed == 1
+    assert not (tmp_path / "gps.csv").exists() and not (tmp_path / "table1.csv").exists()
+    assert not (tmp_path / "figure4.png").exists() and not list((tmp_path / "distance_matrices").iterdir())
+    assert "No mesh could be computed" in (tmp_path / "report.md").read_text()
+    assert len(read(tmp_path / "failures.csv")) == 1

@@ -255,7 +255,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     atlas = tables["atlas"]
     outliers = [r for r in tables["atlas_distances"] if r["outlier"] == "yes"]
     lines += ["## Shape atlas (eq. 9)", "",
-              "Per bone and side: the mean GPS vector and the variance "
+              "Per bone and side, pooled over the groups: the mean GPS vector and the variance "
               "sigma^2 = 1/N sum |GPS(S_n) - mean|^2 (`atlas.csv`); each mesh's distance to its atlas "
               "and a robust z-score (distance minus median, over 1.4826 MAD), flagged above 3.5 "
               "(`atlas_distances.csv`); all pairwise distances in `distance_matrices/`.", ""]

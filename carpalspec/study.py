@@ -240,7 +240,7 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):
-    """The atlas (eq. 9) per bone and side on the first ``n_coordinates``.
+    """The atlas (eq. 9) per bone and side, pooled over the groups, on the first ``n_coordinates``.
 
     Returns ``(atlas, distances, matrices)``: one row per bone and side (n,
     variance, mean and per-coordinate variance); one row per mesh (distance to

@@ -8,6 +8,7 @@ writes every table as CSV and every figure as PNG, atomically, with
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import time
 from dataclasses import dataclass
@@ -17,8 +18,8 @@ from pathlib import Path
 from .atlas import embed_2d
 from .batch import GpsParameters, iter_gps
 from .io import atomic_write, write_csv
-from .study import (KINDS, StudyOptions, atlas_tables, cells, effect_sizes, gps_matrix, group_comparison,
-                    group_names, left_right)
+from .study import (KINDS, StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
+                    group_comparison, group_names, left_right)
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
@@ -49,7 +50,7 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     rows = list(cohort.rows)
-    params = GpsParameters(**{**params.__dict__, "mirror": cohort.mirror_left})
+    params = dataclasses.replace(params, mirror=cohort.mirror_left)
     results, last_write = {}, time.monotonic()
     try:
         batch = iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir, client=client, ship_meshes=ship_meshes)
@@ -94,7 +95,7 @@ def write_statistics(output: Path, table, options: StudyOptions):
     write_csv(output / "table1.csv", t1, _columns(t1))
     with atomic_write(output / "table1.md") as handle:
         handle.write(table1_markdown(t1, options))
-    k = sum(1 for c in table[0] if c.startswith("gps_") and not c.startswith("gps_raw"))
+    k = coordinate_count(table)
     plot_min_coordinates(t1, output / "figure4.png", max_k=k, alpha=options.alpha,
                          title="Fewest leading GPS coordinates separating " + " and ".join(group_names(table)))
     write_csv(output / "effect_sizes.csv", effect_sizes(table) or [{"note": "fewer than 2 groups"}])

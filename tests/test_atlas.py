@@ -7,6 +7,7 @@ from carpalspec.atlas import distance_matrix, embed_2d, shape_atlas
 
 
 def test_variance_is_eq_9():
+    # The same sums in another order: agreement to rounding (1e-14 relative).
     X = np.random.default_rng(0).standard_normal((12, 5))
     atlas = shape_atlas(X)
     mean = X.sum(axis=0) / 12
@@ -32,7 +33,8 @@ def test_distance_matrix_and_map():
     D = distance_matrix(plane)
     assert D[3, 5] == pytest.approx(np.linalg.norm(plane[3] - plane[5]), rel=1e-14) and np.all(np.diag(D) == 0)
     xy, explained = embed_2d(plane)
-    # Points in a plane: PCA (= classical MDS for Euclidean distances) keeps every distance.
+    # Points in a plane: PCA (= classical MDS for Euclidean distances) keeps every distance,
+    # up to the rounding of an SVD of O(1) numbers (1e-12 absolute).
     np.testing.assert_allclose(distance_matrix(xy), D, atol=1e-12)
     assert explained.sum() == pytest.approx(1.0, abs=1e-12)
     with pytest.raises(ValueError, match="at least 3"):

@@ -131,6 +131,7 @@ def test_prefix_curve_equals_one_test_per_prefix():
         curve = permutation_curve([X, Y], statistic=statistic)
         for k in range(1, 7):
             single = permutation_test(X[:, :k], Y[:, :k], statistic=statistic)
+            # Counts over the same relabellings: equal up to the rounding of the division.
             assert curve.p_values[k - 1] == pytest.approx(single.p_value, abs=1e-15), (statistic, k)
         assert curve.min_coordinates() == min_coordinates(X, Y, lambda a, b: permutation_test(a, b))
     # Monte Carlo prefixes share their relabellings too: the same seed gives the same p per prefix.
@@ -187,7 +188,7 @@ def test_hedges_g():
     X = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])
     Y = np.array([[0.0, 0.0], [1.0, 2.0], [2.0, 4.0]])
     # Both groups have SD 1 and 2 per column and means 1 and 2 apart: d = 1, J = 1 - 3/(4*6 - 9) = 0.8.
-    np.testing.assert_allclose(hedges_g(X, Y), [0.8, 0.8], rtol=1e-14)
+    np.testing.assert_allclose(hedges_g(X, Y), [0.8, 0.8], rtol=1e-14)  # exact arithmetic up to rounding
     assert np.all(np.isnan(hedges_g(X[:1], Y)))
 
 
@@ -204,6 +205,8 @@ def test_classifier_matches_scikit_learn():
     ours = classifier_test(np.vstack([X, Y]), labels, n_permutations=50)
     model = make_pipeline(StandardScaler(), LogisticRegression(solver="liblinear"))
     peer = cross_val_score(model, np.vstack([X, Y]), labels, cv=StratifiedKFold(5, shuffle=True, random_state=0))
+    # The same folds, the same model: accuracies are fractions k/4 and match unless a prediction
+    # flips on the rounding of the standardisation; 1e-12 allows only rounding of the mean.
     assert ours.statistic == pytest.approx(peer.mean(), abs=1e-12)
     assert ours.statistic > 0.7 and ours.p_value < 0.05 and ours.p_value * 51 == pytest.approx(round(ours.p_value * 51))
     assert "needs >= 2 groups" in classifier_test(X, ["F"] * 10).reason

@@ -338,10 +338,15 @@ def cmd_study(args) -> int:
     from .study import StudyOptions
 
     cohort, synthetic = _study_cohort(args)
+    counts = cohort.summary()
     _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
+    for bone in dict.fromkeys(b for b, _, _ in counts):
+        cells = ", ".join(f"{side} {group} {n}" for (b, side, group), n in counts.items() if b == bone)
+        _say(args, f"  {bone}: {cells}")
     params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair)
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
-                           classifier_permutations=args.classifier_permutations, seed=args.seed)
+                           statistic=args.statistic, classifier_permutations=args.classifier_permutations,
+                           seed=args.seed)
     cache = None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve()
     with contextlib.ExitStack() as stack:
         client = None
@@ -464,6 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--coordinates", type=int, default=17, help="GPS coordinates tested (default 17)")
     stats.add_argument("--permutations", type=int, default=1000,
                        help="random relabellings when exact enumeration is too large (default 1000)")
+    stats.add_argument("--statistic", choices=("mean_distance", "hotelling"), default="mean_distance",
+                       help="of the permutation test: distance between the group means (the paper's, "
+                            "default) or Hotelling's T^2")
     stats.add_argument("--classifier-permutations", type=int, default=100, help="(default 100)")
     stats.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")

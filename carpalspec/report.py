@@ -144,9 +144,10 @@ def table1_markdown(t1, options: StudyOptions) -> str:
     bones = list(dict.fromkeys(r["bone"] for r in t1))
     get = {(r["bone"], r["side"]): r for r in t1}
     groups = t1[0]["groups"] if t1 else ""
+    statistic = {"mean_distance": "distance between the group means",
+                 "hotelling": "Hotelling's T^2"}[options.statistic]
     lines = [f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
-             "coordinates: MANOVA (Hotelling T^2, exact F) and permutation test (distance between the "
-             "group means).", "",
+             f"coordinates: MANOVA (Hotelling T^2, exact F) and permutation test ({statistic}).", "",
              "| Bone | Right MANOVA | Right permutation | Left MANOVA | Left permutation |",
              "| --- | --- | --- | --- | --- |"]
     notes = []
@@ -196,6 +197,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}, "
               f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
               f"- Statistics: first {options.n_coordinates} coordinates, alpha {options.alpha:g}, "
+              f"permutation statistic {options.statistic}, "
               f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
               f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",
               f"- Versions: {_versions()}", ""]

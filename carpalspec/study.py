@@ -28,6 +28,7 @@ class StudyOptions:
 
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
+    statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
     alpha: float = 0.05
     seed: int = 0
@@ -74,8 +75,9 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
     For both the normalised and (prefix ``raw_``) the unnormalised GPS: the
     parametric test on the first ``n_coordinates`` (Hotelling T^2 for two
     groups, whose exact F p-value equals Wilks' MANOVA; Wilks' lambda for
-    more), the permutation test on the same coordinates (distance between the
-    group means; between-group sum of squares for more than two groups), and
+    more), the permutation test on the same coordinates (``options.statistic``:
+    the distance between the group means, or Hotelling's T^2; the
+    between-group sum of squares for more than two groups), and
     the fewest leading coordinates reaching ``p < alpha`` by each. Then Holm
     and Benjamini-Hochberg adjusted p-values across the bones of each side,
     the largest Hedges' g, and a cross-validated classifier's accuracy.
@@ -101,7 +103,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
                                                          "min_coordinates_manova")})
                 continue
             parametric = _parametric(groups, n)
-            statistic = "mean_distance" if len(groups) == 2 else "between_groups"
+            statistic = options.statistic if len(groups) == 2 else "between_groups"
             curve = stats.permutation_curve(groups, statistic=statistic, seed=options.seed,
                                             n_permutations=options.n_permutations)
             perm = curve.result(n)

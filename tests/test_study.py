@@ -229,3 +229,17 @@ def test_a_run_where_everything_fails_leaves_no_stale_tables(cohort_dir, tmp_pat
     assert not (tmp_path / "figure4.png").exists() and not list((tmp_path / "distance_matrices").iterdir())
     assert "No mesh could be computed" in (tmp_path / "report.md").read_text()
     assert len(read(tmp_path / "failures.csv")) == 1
+
+
+def test_hotelling_as_the_permutation_statistic(cohort_dir):
+    from carpalspec.study import group_comparison
+
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+    table = [r.table_row() for r in sorted(iter_gps(cohort.rows), key=lambda r: r.index)]
+    options = StudyOptions(n_coordinates=3, statistic="hotelling", classifier_permutations=5)
+    row = group_comparison(table, options)[0]  # lunate, right
+    cell = [r for r in table if r["bone"] == "lunate" and r["side"] == "right"]
+    X = gps_matrix([r for r in cell if r["group"] == "female"], "gps", 3)
+    Y = gps_matrix([r for r in cell if r["group"] == "male"], "gps", 3)
+    assert "hotelling" in row["permutation_method"]
+    assert float(row["permutation_p"]) == permutation_test(X, Y, statistic="hotelling").p_value

@@ -9,6 +9,15 @@ import numpy as np
 from .io import atomic_path
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _save(fig, path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -31,10 +40,7 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
     bone, the fewest eigenfunctions that bring the NMSE below ``level``, and
     lists the bones in that order.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     def order(item):
         k = fewest_eigenfunctions(item[1], level)
@@ -58,10 +64,7 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
 def plot_robustness(rows, path, *, title: str = "") -> Path:
     """Left: GPS NMSE vs vertex count (log-log), one line per operator variant.
     Right: relative error per GPS coordinate and level (first variant), log colour scale."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.colors import LogNorm
 
     variants = list(dict.fromkeys(r.variant for r in rows))
@@ -90,15 +93,6 @@ def plot_robustness(rows, path, *, title: str = "") -> Path:
     fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title: str = "") -> Path:

@@ -233,13 +233,13 @@ def permutation_test(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_dis
                              seed=seed, max_exact=max_exact).result()
 
 
-def min_coordinates(X: np.ndarray, Y: np.ndarray, test, *, alpha: float = 0.05):
+def min_coordinates(*groups: np.ndarray, test, alpha: float = 0.05):
     """The fewest leading coordinates whose test reaches ``p < alpha`` (paper fig. 4), or None.
 
-    ``test(X[:, :k], Y[:, :k])`` must return a :class:`TestResult`.
+    ``test(*[g[:, :k] for g in groups])`` must return a :class:`TestResult`.
     """
-    for k in range(1, X.shape[1] + 1):
-        result = test(X[:, :k], Y[:, :k])
+    for k in range(1, groups[0].shape[1] + 1):
+        result = test(*[g[:, :k] for g in groups])
         if result.p_value is not None and result.p_value < alpha:
             return k
     return None

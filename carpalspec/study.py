@@ -102,7 +102,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
                                                          "permutation_p", "min_coordinates",
                                                          "min_coordinates_manova")})
                 continue
-            parametric = _parametric(groups, n)
+            parametric = _parametric(*[g[:, :n] for g in groups])
             statistic = options.statistic if len(groups) == 2 else "between_groups"
             curve = stats.permutation_curve(groups, statistic=statistic, seed=options.seed,
                                             n_permutations=options.n_permutations)
@@ -113,7 +113,8 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
                 f"{prefix}manova_p": _fmt(parametric.p_value), f"{prefix}permutation_method": perm.method,
                 f"{prefix}permutation_statistic": _fmt(perm.statistic), f"{prefix}permutation_p": _fmt(perm.p_value),
                 f"{prefix}min_coordinates": curve.min_coordinates(options.alpha) or "",
-                f"{prefix}min_coordinates_manova": _min_parametric(groups, options.alpha) or "",
+                f"{prefix}min_coordinates_manova": stats.min_coordinates(*groups, test=_parametric,
+                                                                         alpha=options.alpha) or "",
             })
             if kind == "gps":
                 for reason in (parametric.reason, perm.reason):
@@ -138,19 +139,9 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
     return out
 
 
-def _parametric(groups, n):
-    cut = [g[:, :n] for g in groups]
-    return stats.hotelling_t2(*cut) if len(cut) == 2 else stats.manova(cut, "wilks")
-
-
-def _min_parametric(groups, alpha):
-    for k in range(1, groups[0].shape[1] + 1):
-        result = _parametric(groups, k)
-        if result.p_value is None:
-            return None  # more coordinates only make it less computable
-        if result.p_value < alpha:
-            return k
-    return None
+def _parametric(*groups):
+    """Hotelling T^2 for two groups (its exact F p-value equals Wilks'), Wilks' lambda for more."""
+    return stats.hotelling_t2(*groups) if len(groups) == 2 else stats.manova(groups, "wilks")
 
 
 def _adjust(out, columns):

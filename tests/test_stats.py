@@ -108,9 +108,9 @@ def test_power_and_min_coordinates():
     X, Y = groups(9, sizes=(10, 10), p=10, shift=np.r_[0.0, 0.0, 2.0, np.zeros(7)])
     assert hotelling_t2(X, Y).p_value < 0.05  # 10 coordinates, 20 subjects: df2 = 9, modest power
     # Only coordinate 3 carries the (2 SD) effect, so the first 1 or 2 do not reach p < 0.05.
-    k = min_coordinates(X, Y, hotelling_t2)
+    k = min_coordinates(X, Y, test=hotelling_t2)
     assert k == 3
-    assert min_coordinates(*groups(10, p=3), hotelling_t2) is None
+    assert min_coordinates(*groups(10, p=3), test=hotelling_t2) is None
 
 
 def test_corrections_match_statsmodels():
@@ -133,7 +133,7 @@ def test_prefix_curve_equals_one_test_per_prefix():
             single = permutation_test(X[:, :k], Y[:, :k], statistic=statistic)
             # Counts over the same relabellings: equal up to the rounding of the division.
             assert curve.p_values[k - 1] == pytest.approx(single.p_value, abs=1e-15), (statistic, k)
-        assert curve.min_coordinates() == min_coordinates(X, Y, lambda a, b: permutation_test(a, b))
+        assert curve.min_coordinates() == min_coordinates(X, Y, test=permutation_test)
     # Monte Carlo prefixes share their relabellings too: the same seed gives the same p per prefix.
     mc = permutation_curve([X, Y], max_exact=0, n_permutations=499, seed=3)
     assert mc.p_values[2] == permutation_test(X[:, :3], Y[:, :3], max_exact=0, n_permutations=499, seed=3).p_value

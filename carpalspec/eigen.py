@@ -226,7 +226,7 @@ def _orthonormal_block(W, MW, basis: _Basis, local=()):
         c = _gemm(Q[:, :d], MW, trans_a=True)
         W -= _gemm(Q[:, :d], c)
         C += c
-        MW = np.asfortranarray(basis.M @ W)
+        MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))
         if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
             break
     R = np.eye(W.shape[1])
@@ -249,7 +249,7 @@ def _orthonormal_block(W, MW, basis: _Basis, local=()):
 def _random_block(count: int, basis: _Basis, rng):
     """Random M-orthonormal vectors, M-orthogonal to the basis."""
     X = np.asfortranarray(rng.standard_normal((basis.Q.shape[0], count)))
-    W, MW, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ X), basis)
+    W, MW, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ np.ascontiguousarray(X)), basis)
     return W, MW
 
 
@@ -286,8 +286,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     for _ in range(100 * n):  # a bound that a converging run never reaches
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
-        TW = np.asfortranarray(solve(np.ascontiguousarray(MW)))
-        W, MW, C, R = _orthonormal_block(TW, np.asfortranarray(M_unit @ TW), basis, local)
+        TW = solve(np.ascontiguousarray(MW))  # row-major in and out
+        W, MW, C, R = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis, local)
         H[:d, done:d] = C
         H[d:d + W.shape[1], done:d] = R
         basis.append(W)
@@ -389,6 +389,7 @@ def eigensolve(
         except (RuntimeError, ValueError) as exc:
             raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
         X = _block_lanczos(L, M_unit, k + 1, solve, tol=tol, block=BLOCK, name=name)
+    X = np.ascontiguousarray(X)
     LX, MX = L @ X, M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
     order = np.argsort(theta)
@@ -411,21 +412,21 @@ def eigensolve(
     if not residuals.max() <= RESIDUAL_GUARD * tol:
         raise SolverError(f"{name}: the eigensolver's pairs do not satisfy L phi = lambda M phi "
                           f"(largest relative residual {residuals.max():.3g}): a broken factorisation?")
-    weights = np.asarray(M.sum(axis=1)).ravel()
-    sign = np.concatenate([[np.sign(X[:, 0].sum())], _signs(X[:, 1:], weights)])
-    X, LX, MX = X * sign, LX * sign, MX * sign
-    ortho = float(np.abs(X.T @ MX - np.eye(k + 1)).max())
-    # Back to the original scaling: M-orthonormal in M, eigenvalues in 1/length^2.
-    Phi = np.ascontiguousarray(X[:, 1:]) / np.sqrt(A)
-    values = theta / A
+    ortho = float(np.abs(X.T @ MX - np.eye(k + 1)).max())  # the signs below do not change it
+    Phi = None
+    if vectors:
+        weights = np.asarray(M.sum(axis=1)).ravel()
+        # Back to the original scaling: M-orthonormal in M.
+        Phi = X[:, 1:] * _signs(X[:, 1:], weights) / np.sqrt(A)
+        Phi.setflags(write=False)
+    values = theta / A  # in 1/length^2
     lam = values[1:]
     gaps = np.diff(lam) / lam[1:]
     degenerate = tuple((int(i) + 1, int(i) + 2) for i in np.flatnonzero(gaps < DEGENERACY_RTOL))
-    Phi.setflags(write=False)
     lam.setflags(write=False)
     return Spectrum(
         values=lam,
-        vectors=Phi if vectors else None,
+        vectors=Phi,
         zero_value=float(values[0]),
         area=A,
         residuals=residuals,

@@ -10,6 +10,7 @@ to detect.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -105,11 +106,36 @@ def unique_rows(A: np.ndarray):
     return A[first], first, inverse.reshape(-1), counts
 
 
-def _undirected_edges(F: np.ndarray):
-    """Half-edges of F, their undirected keys, unique edges and face counts."""
-    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    edges, _, inverse, counts = unique_rows(np.sort(half, axis=1))
-    return half, edges, inverse, counts
+class _Edges(NamedTuple):
+    """The undirected edges of a face array, from one sort of its half-edges.
+
+    Half-edge ``h = j * m + f`` is ``(F[f, j], F[f, (j + 1) % 3])``.
+    ``edges`` (e, 2) are sorted rows ``(lo, hi)``; ``inverse`` (3m,) maps
+    each half-edge to its edge; ``counts`` (e,) is the number of faces per
+    edge; ``order`` (3m,) lists the half-edges edge by edge.
+    """
+
+    half: np.ndarray
+    edges: np.ndarray
+    inverse: np.ndarray
+    counts: np.ndarray
+    order: np.ndarray
+
+
+def _undirected_edges(F: np.ndarray) -> _Edges:
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64)
+    lo, hi = np.minimum(half[:, 0], half[:, 1]), np.maximum(half[:, 0], half[:, 1])
+    # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x
+    # faster than np.unique(axis=0).
+    key = lo * (int(hi.max(initial=0)) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    counts = np.diff(np.r_[start, len(key)])
+    inverse = np.empty(len(key), dtype=np.int64)
+    inverse[order] = np.repeat(np.arange(len(start)), counts)
+    first = order[start]
+    return _Edges(half, np.stack([lo[first], hi[first]], axis=1), inverse, counts, order)
 
 
 def _n_duplicate_points(P: np.ndarray) -> int:
@@ -128,7 +154,7 @@ def _n_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
     return connected_components(graph, directed=False)
 
 
-def _nonmanifold_vertices(F: np.ndarray, inverse: np.ndarray) -> np.ndarray:
+def _nonmanifold_vertices(F: np.ndarray, edges: _Edges) -> np.ndarray:
     """Vertices whose incident faces form more than one edge-connected fan."""
     m = len(F)
     if m == 0:
@@ -138,7 +164,7 @@ def _nonmanifold_vertices(F: np.ndarray, inverse: np.ndarray) -> np.ndarray:
     f = np.tile(np.arange(m), 3)
     j = np.repeat(np.arange(3), m)
     c_start, c_end = 3 * f + j, 3 * f + (j + 1) % 3
-    order = np.argsort(inverse, kind="stable")
+    order, inverse = edges.order, edges.inverse
     same = inverse[order[1:]] == inverse[order[:-1]]
     h1, h2 = order[:-1][same], order[1:][same]
     v = F.reshape(-1)  # vertex of corner 3*f + j
@@ -149,10 +175,11 @@ def _nonmanifold_vertices(F: np.ndarray, inverse: np.ndarray) -> np.ndarray:
             ok = v[a[h1]] == v[b[h2]]
             pairs.append(np.stack([a[h1][ok], b[h2][ok]], axis=1))
     pairs = np.concatenate(pairs)
-    _, label = _n_components(3 * m, pairs)
-    fans = unique_rows(np.stack([v, label], axis=1))[0][:, 0]
-    counts = np.bincount(fans)
-    return np.flatnonzero(counts > 1)
+    n_fans, label = _n_components(3 * m, pairs)
+    # A fan's corners all sit on one vertex: count the fans per vertex.
+    vertex_of_fan = np.empty(n_fans, dtype=np.int64)
+    vertex_of_fan[label] = v
+    return np.flatnonzero(np.bincount(vertex_of_fan) > 1)
 
 
 def guess_units(bbox_diagonal: float) -> str:
@@ -236,12 +263,10 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     area = float("nan")
     if len(Fg):
         good = finite[Fg].all(axis=1)
-        areas = face_areas(V, Fg[good])
-        longest = np.max(
-            [np.linalg.norm(V[Fg[good][:, i]] - V[Fg[good][:, (i + 1) % 3]], axis=1) for i in range(3)],
-            axis=0,
-        )
-        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest**2))
+        a, b, c = V[Fg[good]].transpose(1, 0, 2)
+        areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        longest_squared = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
+        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest_squared))
         area = float(areas.sum()) if good.all() else float("nan")
     elif n and len(F) == 0:
         area = 0.0
@@ -253,14 +278,16 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     n_dup_vertices = _n_duplicate_points(Vr)
 
     if len(Fg):
-        half, edges, inverse, counts = _undirected_edges(Fg)
+        topology = _undirected_edges(Fg)
+        half, edges, counts = topology.half, topology.edges, topology.counts
         n_boundary = int(np.sum(counts == 1))
         n_nm_edges = int(np.sum(counts > 2))
         # On a consistently oriented manifold edge the two faces traverse it in
-        # opposite directions, so the directed half-edge appears once.
-        interior = counts[inverse] == 2
-        dcount = unique_rows(half[interior])[3]
-        n_inconsistent = int(np.sum(dcount > 1))
+        # opposite directions: its two half-edges (adjacent in `order`) start
+        # at different vertices.
+        start = np.r_[0, np.cumsum(counts)[:-1]][counts == 2]
+        h1, h2 = topology.order[start], topology.order[start + 1]
+        n_inconsistent = int(np.sum(half[h1, 0] == half[h2, 0]))
         _, label = _n_components(n, edges)
         n_components = len(np.unique(label[referenced]))
         b_edges = edges[counts == 1]
@@ -269,7 +296,7 @@ def check_mesh(mesh: Mesh) -> MeshReport:
             n_loops = len(np.unique(blabel[np.unique(b_edges)]))
         else:
             n_loops = 0
-        n_nm_vertices = len(_nonmanifold_vertices(Fg, inverse))
+        n_nm_vertices = len(_nonmanifold_vertices(Fg, topology))
         chi = int(referenced.sum() - len(edges) + len(Fg))
     else:
         n_boundary = n_nm_edges = n_inconsistent = n_loops = n_nm_vertices = 0
@@ -427,17 +454,15 @@ def repair(
         drop(dup, "duplicate of another face")
 
     if remove_nonmanifold and len(F):
-        _, _, inverse, counts = _undirected_edges(F)
-        on_nm_edge = (counts[inverse] > 2).reshape(3, -1).any(axis=0)
+        topology = _undirected_edges(F)
+        on_nm_edge = (topology.counts[topology.inverse] > 2).reshape(3, -1).any(axis=0)
         drop(on_nm_edge, "on a non-manifold edge")
         if len(F):
-            _, _, inverse, _ = _undirected_edges(F)
-            bad = np.isin(F, _nonmanifold_vertices(F, inverse)).any(axis=1)
+            bad = np.isin(F, _nonmanifold_vertices(F, _undirected_edges(F))).any(axis=1)
             drop(bad, "at a non-manifold vertex")
 
     if keep_largest_component and len(F):
-        _, edges, _, _ = _undirected_edges(F)
-        _, label = _n_components(len(V), edges)
+        _, label = _n_components(len(V), _undirected_edges(F).edges)
         face_label = label[F[:, 0]]
         area_per = np.bincount(face_label, weights=face_areas(V, F))
         if np.count_nonzero(area_per) > 1:
@@ -464,8 +489,7 @@ def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:
     import igl
 
     out, _ = igl.bfs_orient(np.ascontiguousarray(F))
-    _, _, _, counts = _undirected_edges(out)
-    if np.all(counts == 2):  # closed: make the signed volume positive
+    if np.all(_undirected_edges(out).counts == 2):  # closed: make the signed volume positive
         a, b, c = (V[out[:, i]] for i in range(3))
         if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
             out = out[:, ::-1]

@@ -286,7 +286,9 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     for _ in range(100 * n):  # a bound that a converging run never reaches
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
-        TW = solve(np.ascontiguousarray(MW))  # row-major in and out
+        # Sparse products and solves on row-major blocks: scipy's sparse @ dense
+        # is ~3x slower on column-major ones (62k vertices: 7.9 vs 2.8 ms).
+        TW = solve(np.ascontiguousarray(MW))
         W, MW, C, R = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis, local)
         H[:d, done:d] = C
         H[d:d + W.shape[1], done:d] = R

@@ -197,6 +197,42 @@ def test_validator_on_random_face_subsets(data):
     assert r.euler_characteristic == (referenced - len(E) + len(F) if len(F) else 0)
 
 
+def _fans_and_inconsistent_edges_brute_force(F):
+    """Reference counts by plain loops: non-manifold vertices (more than one fan of faces
+    joined through edges at the vertex) and manifold edges whose two faces run the same way."""
+    directed = {}
+    for f in F:
+        for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+            directed.setdefault(tuple(sorted((a, b))), []).append((a, b))
+    inconsistent = sum(len(d) == 2 and d[0] == d[1] for d in directed.values())
+    nonmanifold = 0
+    for v in np.unique(F):
+        star = [set(f) for f in F if v in f]
+        fans, todo = 0, list(range(len(star)))
+        while todo:
+            fans += 1
+            stack = [todo.pop()]
+            while stack:
+                s = star[stack.pop()]
+                joined = [t for t in todo if len(star[t] & s) >= 2]  # share an edge at v
+                todo = [t for t in todo if t not in joined]
+                stack += joined
+        nonmanifold += fans > 1
+    return nonmanifold, inconsistent
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_fans_and_orientation_match_brute_force(data):
+    """Random face subsets of a sphere (with pinched vertices) and random flips."""
+    sphere = icosphere(1)
+    keep = np.array(data.draw(st.lists(st.booleans(), min_size=sphere.n_faces, max_size=sphere.n_faces)))
+    flip = np.array(data.draw(st.lists(st.booleans(), min_size=sphere.n_faces, max_size=sphere.n_faces)))
+    F = np.where(flip[:, None], sphere.faces[:, ::-1], sphere.faces)[keep]
+    r = check_mesh(Mesh(sphere.vertices, F, "subset"))
+    assert (r.n_nonmanifold_vertices, r.n_inconsistent_edges) == _fans_and_inconsistent_edges_brute_force(F)
+
+
 @settings(max_examples=80, deadline=None)
 @given(st.integers(0, 20), st.lists(st.tuples(st.integers(-3, 25), st.integers(-3, 25), st.integers(-3, 25)), max_size=30))
 def test_validator_never_raises(n, faces):

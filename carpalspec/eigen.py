@@ -53,6 +53,10 @@ ZERO_MODE_ATOL = 1e-6
 # repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
 # right-hand sides per sparse solve cost ~40% of 8 single solves.
 BLOCK = 8
+# Loss of orthogonality (see _block_lanczos) above which every Lanczos step
+# reorthogonalises fully: 100x what bone meshes show, far below the sqrt(eps)
+# at which Lanczos starts to produce spurious copies of eigenvalues.
+REORTH_LOSS_LIMIT = 1e-10
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
 # Meshes up to this many vertices are solved densely (exact, and the Lanczos
 # basis needs n well above k): coarse proxies, test meshes.
@@ -203,29 +207,35 @@ class _Basis:
         self.d += W.shape[1]
 
 
-def _orthonormal_block(W, MW, basis: _Basis, local=()):
+def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
     """M-orthonormalise ``W`` (with ``MW = M W``) against the basis and within itself.
 
-    Returns ``(W, MW, C, R)`` with ``W_in = Q[:, :d] C + W_out R``. ``local``
-    lists ``(lo, hi, MQ_block)`` for the last blocks, where Lanczos puts
-    nearly all of ``T q``: a first pass against them keeps ``MW`` exact
-    without a sparse product. Then one full pass, and a second one only if
-    it still removed most of the vector ("twice is enough"; Euclidean norms
-    decide that yes/no).
+    Returns ``(W, MW, C, R, loss)`` with ``W_in = Q[:, :d] C + W_out R``.
+    ``local`` lists ``(lo, hi, MQ_block)`` for the last blocks, where Lanczos
+    puts nearly all of ``T q``: a first pass against them keeps ``MW`` exact
+    without a sparse product. Then one pass against the whole basis, or only
+    against its first ``head`` columns, and a second one only if it still
+    removed most of the vector ("twice is enough"; Euclidean norms decide
+    that yes/no). ``loss``: the largest M-inner product that pass found
+    between a basis vector and an M-normalised column of ``W``.
     """
     d = basis.d
     Q = basis.Q
     C = np.zeros((d, W.shape[1]), order="F")
+    cols = d if head is None else min(head, d)
+    loss = 0.0
     for lo, hi, MQb in local:
         c = _gemm(MQb, W, trans_a=True)
         W -= _gemm(Q[:, lo:hi], c)
         MW -= _gemm(MQb, c)
         C[lo:hi] += c
-    for _ in range(2 if d else 0):
+    for i in range(2 if cols else 0):
         before = np.linalg.norm(W, axis=0)
-        c = _gemm(Q[:, :d], MW, trans_a=True)
-        W -= _gemm(Q[:, :d], c)
-        C += c
+        c = _gemm(Q[:, :cols], MW, trans_a=True)
+        if i == 0:
+            loss = float(np.max(np.abs(c) / np.sqrt(np.einsum("ij,ij->j", W, MW))))
+        W -= _gemm(Q[:, :cols], c)
+        C[:cols] += c
         MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))
         if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
             break
@@ -243,13 +253,13 @@ def _orthonormal_block(W, MW, basis: _Basis, local=()):
         T = np.asfortranarray(U[:, keep] / np.sqrt(w[keep]))
         W, MW = _gemm(W, T), _gemm(MW, T)
         R = (np.sqrt(w[keep])[:, None] * U[:, keep].T) @ R
-    return W, MW, C, R
+    return W, MW, C, R, loss
 
 
 def _random_block(count: int, basis: _Basis, rng):
     """Random M-orthonormal vectors, M-orthogonal to the basis."""
     X = np.asfortranarray(rng.standard_normal((basis.Q.shape[0], count)))
-    W, MW, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ np.ascontiguousarray(X)), basis)
+    W, MW, _, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ np.ascontiguousarray(X)), basis)
     return W, MW
 
 
@@ -283,13 +293,26 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     # Columns [0, done) have their T-image in H; [done, d) is the open block,
     # whose M-image is MW; `local` holds the blocks with known M-images.
     done, local = 0, []
+    # Full reorthogonalisation on every other step; in between, against the
+    # first two blocks only, where the orthogonality is lost (they hold the
+    # zero mode and the lowest modes, which converge first). Measured on
+    # bones and icospheres of 2.5k-62k vertices: the full passes then find
+    # <= 1e-12 (1e-11 when every step is full), the eigenvalues move by
+    # <= 2e-13, and a solve is 5-10% faster. The first step after a restart
+    # is full (the open block is coupled to every kept Ritz vector). Should a
+    # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
+    every_step, cheap = False, False
     for _ in range(100 * n):  # a bound that a converging run never reaches
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
+        head = 2 * b if cheap and not every_step else None
+        cheap = not cheap
         # Sparse products and solves on row-major blocks: scipy's sparse @ dense
         # is ~3x slower on column-major ones (62k vertices: 7.9 vs 2.8 ms).
         TW = solve(np.ascontiguousarray(MW))
-        W, MW, C, R = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis, local)
+        W, MW, C, R, loss = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis,
+                                               local, head)
+        every_step |= head is None and loss > REORTH_LOSS_LIMIT
         H[:d, done:d] = C
         H[d:d + W.shape[1], done:d] = R
         basis.append(W)
@@ -320,7 +343,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             basis.d = 0
             basis.append(Y)
             basis.append(open_block)
-            done, local = p, []
+            done, local, cheap = p, [], False
     raise SolverError(f"{name}: the eigensolver did not converge")
 
 

@@ -54,7 +54,7 @@ ZERO_MODE_ATOL = 1e-6
 # right-hand sides per sparse solve cost ~40% of 8 single solves.
 BLOCK = 8
 # Loss of orthogonality (see _block_lanczos) above which every Lanczos step
-# reorthogonalises fully: 100x what bone meshes show, far below the sqrt(eps)
+# reorthogonalises fully: 25x what bone meshes show, far below the sqrt(eps)
 # at which Lanczos starts to produce spurious copies of eigenvalues.
 REORTH_LOSS_LIMIT = 1e-10
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
@@ -296,9 +296,9 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     # Full reorthogonalisation on every other step; in between, against the
     # first two blocks only, where the orthogonality is lost (they hold the
     # zero mode and the lowest modes, which converge first). Measured on
-    # bones and icospheres of 2.5k-62k vertices: the full passes then find
-    # <= 1e-12 (1e-11 when every step is full), the eigenvalues move by
-    # <= 2e-13, and a solve is 5-10% faster. The first step after a restart
+    # bones and spheres of 1.4k-62k vertices: the full passes then find
+    # <= 4e-12 (~1e-11 when every step is full), the eigenvalues move by
+    # <= 1.4e-13, and a solve is 6-9% faster. The first step after a restart
     # is full (the open block is coupled to every kept Ritz vector). Should a
     # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
     every_step, cheap = False, False

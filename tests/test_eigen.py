@@ -236,6 +236,7 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     monkeypatch.setattr(eigen_module, "REORTH_LOSS_LIMIT", 0.0)
     full = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert heads and all(h is None for h in heads)
-    # Measured on 19 meshes (MyoSim bones, icospheres, 1.4k-20k vertices, k = 5-200): <= 1.3e-13.
+    # Measured on 19 meshes (MyoSim bones, spheres, 1.4k-20k vertices, k = 30; two also k = 5-200):
+    # <= 1.4e-13.
     np.testing.assert_allclose(alternate.values, full.values, rtol=1e-12)
     assert alternate.orthonormality_error < 1e-12

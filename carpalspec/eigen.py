@@ -233,7 +233,8 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
         before = np.linalg.norm(W, axis=0)
         c = _gemm(Q[:, :cols], MW, trans_a=True)
         if i == 0:
-            loss = float(np.max(np.abs(c) / np.sqrt(np.einsum("ij,ij->j", W, MW))))
+            norm = np.sqrt(np.maximum(np.einsum("ij,ij->j", W, MW), 0.0))
+            loss = float(np.max(np.abs(c) / np.where(norm > 0, norm, np.inf)))  # a zero column lost nothing
         W -= _gemm(Q[:, :cols], c)
         C[:cols] += c
         MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))

@@ -237,6 +237,7 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     full = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert heads and all(h is None for h in heads)
     # Measured on 19 meshes (MyoSim bones, spheres, 1.4k-20k vertices, k = 30; two also k = 5-200):
-    # <= 1.4e-13.
+    # eigenvalues within 1.4e-13, M-orthonormality errors 1e-15 to 1e-13; a lost restart
+    # coupling gave 2e-9 and 4e-10.
     np.testing.assert_allclose(alternate.values, full.values, rtol=1e-12)
     assert alternate.orthonormality_error < 1e-12

@@ -77,6 +77,14 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
+def _areas_and_zero_area(V: np.ndarray, F: np.ndarray):
+    """Triangle areas and which faces count as zero-area (``ZERO_AREA_RATIO``)."""
+    a, b, c = V[F].transpose(1, 0, 2)
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    longest_squared = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
+    return areas, areas <= ZERO_AREA_RATIO * longest_squared
+
+
 def surface_area(mesh: Mesh) -> float:
     """Total surface area, ``[length units]**2``."""
     return float(face_areas(mesh.vertices, mesh.faces).sum())
@@ -263,10 +271,8 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     area = float("nan")
     if len(Fg):
         good = finite[Fg].all(axis=1)
-        a, b, c = V[Fg[good]].transpose(1, 0, 2)
-        areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-        longest_squared = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
-        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest_squared))
+        areas, zero = _areas_and_zero_area(V, Fg[good])
+        n_zero = int(zero.sum())
         area = float(areas.sum()) if good.all() else float("nan")
     elif n and len(F) == 0:
         area = 0.0
@@ -445,9 +451,7 @@ def repair(
 
     drop((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0]), "repeated vertex index")
     if len(F):
-        a = face_areas(V, F)
-        longest = np.max([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=0)
-        drop(a <= ZERO_AREA_RATIO * longest**2, "zero area")
+        drop(_areas_and_zero_area(V, F)[1], "zero area")
         keep = unique_rows(np.sort(F, axis=1))[1]
         dup = np.ones(len(F), dtype=bool)
         dup[keep] = False

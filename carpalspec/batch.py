@@ -138,9 +138,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     so a serial and a parallel run would not give bit-identical results.
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
-    from threadpoolctl import threadpool_limits
-
-    from .eigen import spectrum
+    from .eigen import one_blas_thread, spectrum
     from .mesh import repair
 
     start = time.perf_counter()
@@ -160,7 +158,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
             mesh = repair(mesh).mesh
         if params.mirror and row.get("side") == "left":
             mesh = mirrored(mesh)
-        with threadpool_limits(1):
+        with one_blas_thread():
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
                             mass=params.mass, tol=params.tol)
         result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,

@@ -19,6 +19,7 @@ densely.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +28,7 @@ import scipy.linalg.blas
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
 
@@ -183,10 +184,33 @@ def _dense_eigh(L, M_unit, name):
         raise SolverError(f"{name}: the dense eigensolver failed ({exc})") from None
 
 
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context manager limiting BLAS (and OpenMP) pools to one thread.
+
+    threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on
+    each call: 1.2 ms once pyvista's VTK libraries are loaded, as much as
+    the eigh it wraps. The controller is built once, at the first call,
+    which comes after this module has loaded numpy's and scipy's BLAS.
+    """
+    return _blas_controller().limit(limits=1)
+
+
 def _gemm(a, b, trans_a=False):
     # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
     # strided column blocks here and is 3-5x slower.
     return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
+
+
+def _subtract_product(c, a, b):
+    """``c -= a @ b`` in place (``c`` Fortran-ordered): no n-by-b temporary."""
+    out = scipy.linalg.blas.dgemm(-1.0, a, b, 1.0, c, overwrite_c=True)
+    if out is not c:  # c was not Fortran-contiguous: dgemm worked on a copy
+        c[...] = out
 
 
 class _Basis:
@@ -226,8 +250,8 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
     loss = 0.0
     for lo, hi, MQb in local:
         c = _gemm(MQb, W, trans_a=True)
-        W -= _gemm(Q[:, lo:hi], c)
-        MW -= _gemm(MQb, c)
+        _subtract_product(W, Q[:, lo:hi], c)
+        _subtract_product(MW, MQb, c)
         C[lo:hi] += c
     for i in range(2 if cols else 0):
         before = np.linalg.norm(W, axis=0)
@@ -235,7 +259,7 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
         if i == 0:
             norm = np.sqrt(np.maximum(np.einsum("ij,ij->j", W, MW), 0.0))
             loss = float(np.max(np.abs(c) / np.where(norm > 0, norm, np.inf)))  # a zero column lost nothing
-        W -= _gemm(Q[:, :cols], c)
+        _subtract_product(W, Q[:, :cols], c)
         C[:cols] += c
         MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))
         if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
@@ -325,7 +349,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         if done < min(first_check, maxdim - b):
             continue
         # One BLAS thread: OpenBLAS's threads make eigh of this size slower.
-        with threadpool_limits(1):
+        with one_blas_thread():
             mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
         mu, Z = mu[::-1], Z[:, ::-1]
         residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
@@ -419,7 +443,8 @@ def eigensolve(
     LX, MX = L @ X, M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
     order = np.argsort(theta)
-    theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
+    if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
+        theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
     if not np.all(np.isfinite(theta)):
         raise SolverError(f"{name}: the eigensolver returned non-finite eigenvalues")
     if abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:

@@ -241,3 +241,28 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     # coupling gave 2e-9 and 4e-10.
     np.testing.assert_allclose(alternate.values, full.values, rtol=1e-12)
     assert alternate.orthonormality_error < 1e-12
+
+
+@pytest.mark.parametrize("order", ["F", "C"])
+def test_subtract_product_in_place(order):
+    """``c -= a @ b`` writes into ``c``, also when ``c`` is not Fortran-ordered (dgemm then works on
+    a copy, which must be copied back)."""
+    rng = np.random.default_rng(1)
+    a, b = np.asfortranarray(rng.standard_normal((50, 7))), np.asfortranarray(rng.standard_normal((7, 3)))
+    c = np.array(rng.standard_normal((50, 3)), order=order)
+    expected = c - a @ b
+    eigen_module._subtract_product(c, a, b)
+    # One dgemm against numpy's matmul: the same products, summed in another order (~1e-15).
+    np.testing.assert_allclose(c, expected, rtol=0, atol=1e-13)
+
+
+def test_one_blas_thread_limits_and_restores():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    before = blas_threads()
+    with eigen_module.one_blas_thread():
+        assert blas_threads() and all(n == 1 for n in blas_threads())
+    assert blas_threads() == before

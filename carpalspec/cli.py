@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .eigen import DEFAULT_TOL, spectrum
+from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, spectrum
 from .errors import CarpalspecError
 from .gps import gps_signature, save_signatures
 from .io import find_mesh_files, load_mesh, save_mesh, write_csv
@@ -110,7 +110,8 @@ def cmd_gps(args) -> int:
     for path in _each_mesh(args, args.meshes):
         try:
             mesh = _load(args, path)
-            sig = gps_signature(spectrum(mesh, args.k, vectors=False, **_spectrum_options(args)))
+            sig = gps_signature(spectrum(mesh, args.k, vectors=False, boundary=args.boundary,
+                                         **_spectrum_options(args)))
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
             continue
@@ -394,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     meshes(p)
     solver(p)
     p.add_argument("-o", "--output", default="gps.csv", help="CSV or .npz (default gps.csv)")
+    p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
+                   help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
+                        "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
     p.set_defaults(func=cmd_gps)
 
     p = sub.add_parser("invariance", parents=[common], help="the paper's scale/rotation/translation experiment")

@@ -59,6 +59,7 @@ BLOCK = 8
 # at which Lanczos starts to produce spurious copies of eigenvalues.
 REORTH_LOSS_LIMIT = 1e-10
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
+BOUNDARY_CONDITIONS = ("neumann", "dirichlet")
 # Meshes up to this many vertices are solved densely (exact, and the Lanczos
 # basis needs n well above k): coarse proxies, test meshes.
 DENSE_MAX = 400
@@ -77,8 +78,9 @@ class Spectrum:
         ``lambda_1 <= ... <= lambda_k``.
     vectors : (n, k) float64 or None
         M-orthonormal eigenvectors (``None`` if not requested).
-    zero_value : float
-        The computed ``lambda_0`` (~0; its eigenvector is the constant ``1/sqrt(area)``).
+    zero_value : float or None
+        The computed ``lambda_0`` (~0; its eigenvector is the constant
+        ``1/sqrt(area)``); None under a Dirichlet condition, which has no zero mode.
     area : float, [length units]**2
     residuals : (k,) float64
         ``||L phi - lambda M phi|| / (lambda ||M phi||)`` per pair (dimensionless).
@@ -88,12 +90,15 @@ class Spectrum:
         Mode numbers ``(i, i + 1)`` (1-based, as ``lambda_i``) whose relative
         gap is below ``DEGENERACY_RTOL``.
     name, stiffness, mass : str
+    boundary : str
+        ``"neumann"`` (natural; the only condition on a closed surface) or
+        ``"dirichlet"`` (``phi = 0`` on the fixed vertices, see :func:`eigensolve`).
     tol : float
     """
 
     values: np.ndarray
     vectors: np.ndarray | None
-    zero_value: float
+    zero_value: float | None
     area: float
     residuals: np.ndarray
     orthonormality_error: float
@@ -101,6 +106,7 @@ class Spectrum:
     name: str = "mesh"
     stiffness: str = "cotan"
     mass: str = "full"
+    boundary: str = "neumann"
     tol: float = DEFAULT_TOL
 
     @property
@@ -398,6 +404,7 @@ def eigensolve(
     name: str = "mesh",
     stiffness: str = "cotan",
     mass: str = "full",
+    dirichlet=None,
 ) -> Spectrum:
     """Solve ``L phi = lambda M phi`` for the zero mode and ``k`` non-trivial pairs.
 
@@ -406,7 +413,8 @@ def eigensolve(
     L : (n, n) sparse, positive semi-definite, one-dimensional null space
     M : (n, n) sparse, symmetric positive definite
     k : int
-        Number of non-trivial pairs, ``1 <= k <= n - 2``.
+        Number of non-trivial pairs, ``1 <= k <= n - 2`` (``n`` counting
+        only the free vertices under a Dirichlet condition).
     area : float, optional
         Surface area (``M.sum()`` if omitted); sets the scale of the shift.
     tol : float
@@ -415,30 +423,49 @@ def eigensolve(
         Keep the eigenvectors in the result (residuals are computed either way).
     backend : {"auto", "cholmod", "cholespy", "superlu"}
         ``"auto"``: the first of these that is installed.
+    dirichlet : array of int, optional
+        Vertices held at ``phi = 0`` (a Dirichlet condition; e.g. the
+        boundary of an open surface). The problem is then solved on the
+        other vertices: there is no zero mode, ``values`` are its first ``k``
+        eigenvalues and the vectors are 0 on these vertices.
 
     Raises
     ------
     SolverError
         The factorisation fails (``L + M/A`` not positive definite), the
-        iteration does not converge, or the zero mode is missing or not constant.
+        iteration does not converge, or the zero mode is missing or not constant
+        (with ``dirichlet``: a zero eigenvalue, from a part of the mesh that
+        holds no fixed vertex).
     """
-    n = L.shape[0]
+    n_all = L.shape[0]
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    A = float(M.sum()) if area is None else float(area)  # the whole surface's, also under Dirichlet
+    L, M = sp.csc_matrix(L), sp.csc_matrix(M)
+    free = None
+    if dirichlet is not None:
+        fixed = np.asarray(dirichlet, dtype=np.int64).reshape(-1)
+        if not len(fixed) or fixed.min() < 0 or fixed.max() >= n_all:
+            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), got {len(fixed)} "
+                             f"indices" + (f" in [{fixed.min()}, {fixed.max()}]" if len(fixed) else ""))
+        mask = np.ones(n_all, dtype=bool)
+        mask[fixed] = False
+        free = np.flatnonzero(mask)
+        L, M = L[free][:, free], M[free][:, free]
+    n = L.shape[0]
+    z = 1 if free is None else 0  # zero modes among the computed columns (kept apart below)
     if not (isinstance(k, (int, np.integer)) and 1 <= k <= n - 2):
-        raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} vertices, got {k!r}")
-    A = float(M.sum()) if area is None else float(area)
-    L = sp.csc_matrix(L)
-    M_unit = sp.csc_matrix(M) / A
+        raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} free vertices, got {k!r}")
+    M_unit = M / A
     if n <= DENSE_MAX:
-        X = _dense_eigh(L, M_unit, name)[1][:, : k + 1]
+        X = _dense_eigh(L, M_unit, name)[1][:, : k + z]
     else:
         K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
         try:
             solve = _factorize(K, backend)
         except (RuntimeError, ValueError) as exc:
             raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
-        X = _block_lanczos(L, M_unit, k + 1, solve, tol=tol, block=BLOCK, name=name)
+        X = _block_lanczos(L, M_unit, k + z, solve, tol=tol, block=BLOCK, name=name)
     X = np.ascontiguousarray(X)
     LX, MX = L @ X, M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
@@ -447,38 +474,46 @@ def eigensolve(
         theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
     if not np.all(np.isfinite(theta)):
         raise SolverError(f"{name}: the eigensolver returned non-finite eigenvalues")
-    if abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:
+    if free is not None:
+        if theta[0] <= ZERO_MODE_ATOL:
+            raise SolverError(f"{name}: a zero eigenvalue (lambda*A = {theta[0]:.3g}) although "
+                              f"{n_all - n} vertices are held at 0: a part of the mesh holds none of them")
+    elif abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:
         raise SolverError(
             f"{name}: expected exactly one zero eigenvalue, got lambda*A = "
             f"{theta[0]:.3g}, {theta[1]:.3g} (disconnected or broken mesh?)"
         )
-    if np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
+    elif np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
         # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
         raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
     # Residuals (and the Gram matrix) are the same in unit-area and original units;
     # the signs chosen below do not change them.
-    residuals = np.linalg.norm(LX[:, 1:] - MX[:, 1:] * theta[1:], axis=0) / (
-        theta[1:] * np.linalg.norm(MX[:, 1:], axis=0)
+    residuals = np.linalg.norm(LX[:, z:] - MX[:, z:] * theta[z:], axis=0) / (
+        theta[z:] * np.linalg.norm(MX[:, z:], axis=0)
     )
     if not residuals.max() <= RESIDUAL_GUARD * tol:
         raise SolverError(f"{name}: the eigensolver's pairs do not satisfy L phi = lambda M phi "
                           f"(largest relative residual {residuals.max():.3g}): a broken factorisation?")
-    ortho = float(np.abs(X.T @ MX - np.eye(k + 1)).max())  # the signs below do not change it
+    ortho = float(np.abs(X.T @ MX - np.eye(k + z)).max())  # the signs below do not change it
     Phi = None
     if vectors:
         weights = np.asarray(M.sum(axis=1)).ravel()
         # Back to the original scaling: M-orthonormal in M.
-        Phi = X[:, 1:] * _signs(X[:, 1:], weights) / np.sqrt(A)
+        Phi = X[:, z:] * _signs(X[:, z:], weights) / np.sqrt(A)
+        if free is not None:  # 0 on the fixed vertices
+            full = np.zeros((n_all, k))
+            full[free] = Phi
+            Phi = full
         Phi.setflags(write=False)
     values = theta / A  # in 1/length^2
-    lam = values[1:]
+    lam = values[z:]
     gaps = np.diff(lam) / lam[1:]
     degenerate = tuple((int(i) + 1, int(i) + 2) for i in np.flatnonzero(gaps < DEGENERACY_RTOL))
     lam.setflags(write=False)
     return Spectrum(
         values=lam,
         vectors=Phi,
-        zero_value=float(values[0]),
+        zero_value=float(values[0]) if z else None,
         area=A,
         residuals=residuals,
         orthonormality_error=ortho,
@@ -486,6 +521,7 @@ def eigensolve(
         name=name,
         stiffness=stiffness,
         mass=mass,
+        boundary="neumann" if free is None else "dirichlet",
         tol=tol,
     )
 
@@ -499,19 +535,31 @@ def spectrum(
     tol: float = DEFAULT_TOL,
     vectors: bool = True,
     backend: str = "auto",
+    boundary: str = "neumann",
 ) -> Spectrum:
     """Validate ``mesh`` and compute its first ``k`` non-trivial eigenpairs.
+
+    ``boundary``: ``"neumann"`` (the natural condition of the paper's eq. 1)
+    or ``"dirichlet"`` (``phi = 0`` on the boundary vertices of an open
+    surface; a closed surface has none and is refused with ValueError).
 
     Raises :class:`~carpalspec.errors.MeshDefectError` (naming the mesh and
     each defect) for a mesh whose spectrum is not well defined; see
     :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
     """
-    from .mesh import require_valid
+    from .mesh import boundary_vertices, require_valid
     from .operators import laplace_beltrami
 
+    if boundary not in BOUNDARY_CONDITIONS:
+        raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
     require_valid(mesh)
+    dirichlet = None
+    if boundary == "dirichlet":
+        dirichlet = boundary_vertices(mesh.faces)
+        if not len(dirichlet):
+            raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
     return eigensolve(
         ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
-        backend=backend, name=mesh.name, stiffness=stiffness, mass=mass,
+        backend=backend, name=mesh.name, stiffness=stiffness, mass=mass, dirichlet=dirichlet,
     )

@@ -146,6 +146,15 @@ def _undirected_edges(F: np.ndarray) -> _Edges:
     return _Edges(half, np.stack([lo[first], hi[first]], axis=1), inverse, counts, order)
 
 
+def boundary_vertices(faces: np.ndarray) -> np.ndarray:
+    """Sorted indices of the vertices on a boundary edge (an edge of one face only)."""
+    F = np.asarray(faces, dtype=np.int64)
+    if len(F) == 0:
+        return np.zeros(0, dtype=np.int64)
+    edges = _undirected_edges(F)
+    return np.unique(edges.edges[edges.counts == 1])
+
+
 def _n_duplicate_points(P: np.ndarray) -> int:
     """How many rows of a float array repeat an earlier row exactly."""
     if len(P) < 2:

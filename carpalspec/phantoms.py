@@ -39,6 +39,17 @@ def fibonacci_sphere(n_vertices: int) -> Mesh:
 
 
 @lru_cache(maxsize=4)
+def unit_square(m: int) -> Mesh:
+    """The unit square in the plane z = 0 as an (m + 1) x (m + 1) grid, each cell cut into two
+    triangles: an open surface whose spectra are known (``pi^2 (i^2 + j^2)``; i, j >= 1 under a
+    Dirichlet condition, i, j >= 0 under the natural one)."""
+    x, y = np.meshgrid(np.linspace(0, 1, m + 1), np.linspace(0, 1, m + 1), indexing="ij")
+    V = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    idx = np.arange((m + 1) ** 2).reshape(m + 1, m + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return Mesh(V, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]), f"unit_square_{m}")
+
+
 def _unit_fibonacci(n: int):
     from scipy.spatial import ConvexHull
 

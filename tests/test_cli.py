@@ -96,6 +96,24 @@ def test_gps_values_match_the_library(folder, tmp_path):
     np.testing.assert_array_equal(load_signatures(out)[0].values, expected.values)
 
 
+def test_gps_dirichlet_option(folder, tmp_path):
+    from carpalspec import gps_signature, load_mesh, spectrum
+    from carpalspec.phantoms import unit_square
+
+    save_mesh(tmp_path / "square.ply", unit_square(20))
+    out = tmp_path / "gps.npz"
+    argv = ["gps", str(tmp_path / "square.ply"), "-k", "8", "-o", str(out), "-q", "--boundary", "dirichlet"]
+    assert main(argv) == 0
+    square = load_mesh(tmp_path / "square.ply")
+    expected = gps_signature(spectrum(square, 8, boundary="dirichlet", vectors=False))
+    np.testing.assert_array_equal(load_signatures(out)[0].values, expected.values)
+    # A closed bone has no boundary: a failure row, the other results kept.
+    argv[1:2] = [str(tmp_path / "square.ply"), str(folder / "bone0.stl")]
+    assert main(argv) == 1
+    assert len(load_signatures(out)) == 1
+    assert "needs an open surface" in read(tmp_path / "gps_failures.csv")[0]["reason"]
+
+
 def test_invariance_command(folder, tmp_path, capsys):
     out = tmp_path / "inv.csv"
     assert main(["invariance", str(folder / "bone0.stl"), "-k", "10", "-o", str(out), "-q", "--units", "mm"]) == 0

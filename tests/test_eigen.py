@@ -6,7 +6,7 @@ import scipy.linalg
 
 import carpalspec.eigen as eigen_module
 from carpalspec import Mesh, MeshDefectError, eigensolve, laplace_beltrami, load_mesh, spectrum
-from carpalspec.phantoms import bone_phantom, fibonacci_sphere, icosphere
+from carpalspec.phantoms import bone_phantom, fibonacci_sphere, icosphere, unit_square
 
 # Unit sphere: lambda = l (l + 1) with multiplicity 2 l + 1.
 SPHERE_24 = np.repeat([2.0, 6.0, 12.0, 20.0], [3, 5, 7, 9])
@@ -266,3 +266,79 @@ def test_one_blas_thread_limits_and_restores():
     with eigen_module.one_blas_thread():
         assert blas_threads() and all(n == 1 for n in blas_threads())
     assert blas_threads() == before
+
+
+def square_eigenvalues(boundary: str, k: int) -> np.ndarray:
+    """``pi^2 (i^2 + j^2)`` with i, j >= 1 (Dirichlet) or >= 0, not both 0 (Neumann), ascending."""
+    lo = 1 if boundary == "dirichlet" else 0
+    values = sorted(np.pi**2 * (i * i + j * j) for i in range(lo, 12) for j in range(lo, 12) if i + j > 0)
+    return np.array(values[:k])
+
+
+@pytest.mark.parametrize("boundary", ["dirichlet", "neumann"])
+def test_square_spectra_converge_from_above(boundary):
+    """Both conditions on the unit square against pi^2 (i^2 + j^2): conforming linear FEM with the
+    consistent mass gives upper bounds (min-max), with an error falling as h^2."""
+    exact = square_eigenvalues(boundary, 10)
+    errors = []
+    for m in (32, 64):
+        s = spectrum(unit_square(m), 10, boundary=boundary)
+        assert s.boundary == boundary
+        assert np.all(s.values >= exact * (1 - 1e-12))  # 1e-12: the solve's own error is ~1e-11 tol
+        errors.append(np.max((s.values - exact) / exact))
+    # Measured: 1.9e-2 -> 4.7e-3 (Dirichlet), 9.6e-3 -> 2.4e-3 (Neumann).
+    assert errors[1] < 6e-3
+    assert 3.5 < errors[0] / errors[1] < 4.5  # second order: 4 when h halves
+
+
+def test_dirichlet_vectors_vanish_on_the_boundary():
+    from carpalspec import boundary_vertices
+
+    square = unit_square(32)
+    edge = boundary_vertices(square.faces)
+    assert len(edge) == 4 * 32
+    s = spectrum(square, 12, boundary="dirichlet")
+    assert s.zero_value is None
+    assert np.all(s.vectors[edge] == 0.0)
+    ops = laplace_beltrami(square.vertices, square.faces)
+    gram = s.vectors.T @ ops.mass @ s.vectors  # M-orthonormal in the whole surface's M
+    assert np.abs(gram - np.eye(12)).max() < 1e-12
+
+
+def test_dirichlet_lanczos_agrees_with_dense_solver():
+    """The Lanczos path (1089 vertices, 961 free) against scipy's dense eigh of the restricted problem."""
+    from carpalspec import boundary_vertices
+
+    square = unit_square(32)
+    ops = laplace_beltrami(square.vertices, square.faces)
+    free = np.setdiff1d(np.arange(square.n_vertices), boundary_vertices(square.faces))
+    L, M = ops.stiffness.toarray()[np.ix_(free, free)], ops.mass.toarray()[np.ix_(free, free)]
+    dense = scipy.linalg.eigh(L, M, eigvals_only=True)[:20]
+    s = eigensolve(ops.stiffness, ops.mass, 20, dirichlet=boundary_vertices(square.faces))
+    # tol = 1e-6 on the Ritz residual gives eigenvalues to ~1e-11 (see DEFAULT_TOL).
+    np.testing.assert_allclose(s.values, dense, rtol=1e-9)
+
+
+def test_dirichlet_refusals(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    with pytest.raises(ValueError, match="needs an open surface"):
+        spectrum(phantom, 5, boundary="dirichlet")
+    with pytest.raises(ValueError, match="boundary must be one of"):
+        spectrum(phantom, 5, boundary="robin")
+    with pytest.raises(ValueError, match="dirichlet must list vertex indices"):
+        eigensolve(ops.stiffness, ops.mass, 5, dirichlet=[phantom.n_vertices])
+    with pytest.raises(ValueError, match="dirichlet must list vertex indices"):
+        eigensolve(ops.stiffness, ops.mass, 5, dirichlet=[])
+
+
+def test_dirichlet_zero_eigenvalue_refused():
+    """Two squares, only one of them held on its boundary: the other keeps a constant mode."""
+    import scipy.sparse as sp
+
+    from carpalspec import SolverError, boundary_vertices
+
+    square = unit_square(12)
+    ops = laplace_beltrami(square.vertices, square.faces)
+    L, M = sp.block_diag([ops.stiffness] * 2), sp.block_diag([ops.mass] * 2)
+    with pytest.raises(SolverError, match="a part of the mesh holds none of them"):
+        eigensolve(L, M, 5, dirichlet=boundary_vertices(square.faces))

@@ -8,6 +8,8 @@ and the cost of one mesh over mesh sizes.
    30 eigenpairs, cache entry) over all meshes in ``--jobs`` worker processes,
    on an empty cache. Warm: the same again, every mesh found in the cache.
    With ``--dask``, a cold run on a 2-worker ``dask.distributed.LocalCluster`` too.
+   Scaling: the first ``--scaling`` (60) meshes without a cache, in one process and
+   then in ``--jobs`` processes, twice in turn; the throughput ratio of each pair.
    Peak memory: the largest total resident memory (this process and its
    workers), sampled every 20 ms with psutil.
 3. Per-mesh cost over sizes (2k ... 100k vertices): one mesh per size through
@@ -145,6 +147,7 @@ def main():
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--dask", action="store_true", help="also a cold run on a 2-worker LocalCluster")
+    parser.add_argument("--scaling", type=int, default=60, help="meshes for the 1-vs-N-process ratio (0: skip)")
     args = parser.parse_args()
 
     rows = cohort(args.data, args.vertices).rows
@@ -165,6 +168,15 @@ def main():
             dask_cold = timed_batch(rows, client=client, cache_dir=cache)
         lines.append(f"| cold cache, Dask LocalCluster (2 workers) | {dask_cold[0]:.1f} s | "
                      f"{dask_cold[0] / len(rows) * 1000:.0f} ms | {dask_cold[1]:.0f} MB | {dask_cold[2]} |")
+    if args.scaling and args.jobs > 1:
+        subset = rows[:args.scaling]
+        ratios = []
+        for _ in range(2):  # in turn: the machine's speed drifts within minutes
+            serial = timed_batch(subset, n_jobs=1)[0]
+            parallel = timed_batch(subset, n_jobs=args.jobs)[0]
+            ratios.append(serial / parallel)
+        lines += ["", f"{args.jobs} processes vs one, {len(subset)} meshes, no cache: "
+                  f"{' and '.join(f'{r:.2f}x' for r in ratios)} the throughput"]
     sizes = per_mesh_costs(args.data, args.repeats)
     n, t = np.array([s[0] for s in sizes], float), np.array([s[1] for s in sizes])
     slope = np.polyfit(np.log(n), np.log(t), 1)[0]

@@ -38,7 +38,6 @@ def fibonacci_sphere(n_vertices: int) -> Mesh:
     return Mesh(V, F, f"synthetic-fibonacci-sphere-{n_vertices}")
 
 
-@lru_cache(maxsize=4)
 def unit_square(m: int) -> Mesh:
     """The unit square in the plane z = 0 as an (m + 1) x (m + 1) grid, each cell cut into two
     triangles: an open surface whose spectra are known (``pi^2 (i^2 + j^2)``; i, j >= 1 under a
@@ -50,6 +49,7 @@ def unit_square(m: int) -> Mesh:
     return Mesh(V, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]), f"unit_square_{m}")
 
 
+@lru_cache(maxsize=4)
 def _unit_fibonacci(n: int):
     from scipy.spatial import ConvexHull
 

@@ -284,7 +284,8 @@ def test_square_spectra_converge_from_above(boundary):
     for m in (32, 64):
         s = spectrum(unit_square(m), 10, boundary=boundary)
         assert s.boundary == boundary
-        assert np.all(s.values >= exact * (1 - 1e-12))  # 1e-12: the solve's own error is ~1e-11 tol
+        # Strictly above: the smallest FEM error here is 2e-4 relative, the solver's ~1e-11.
+        assert np.all(s.values > exact)
         errors.append(np.max((s.values - exact) / exact))
     # Measured: 1.9e-2 -> 4.7e-3 (Dirichlet), 9.6e-3 -> 2.4e-3 (Neumann).
     assert errors[1] < 6e-3

@@ -228,7 +228,8 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                     continue
         worker_cache = None if ship_meshes else cache_dir
         future = client.submit(mesh_gps, i, row, params, cache_dir=worker_cache,
-                               content=content if ship_meshes else None, on_dask=True, pure=False, key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
+                               content=content if ship_meshes else None, on_dask=True, pure=False,
+                               key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
         futures[future] = (i, row, content if ship_meshes else None)  # bytes kept only to cache them
     try:
         for future in as_completed(list(futures)):

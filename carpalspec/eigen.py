@@ -2,7 +2,7 @@
 
 Conventions: ``L`` positive semi-definite, ``values`` ascending and
 non-trivial (``lambda_1 ... lambda_k``; the zero mode is kept apart in
-``zero_value``), ``vectors[:, i]`` goes with ``values[i]``, vectors are
+``zero_value``; a Dirichlet condition has none), ``vectors[:, i]`` goes with ``values[i]``, vectors are
 M-orthonormal (``Phi.T @ M @ Phi = I``), and each vector's sign makes its
 M-weighted third moment positive (``sum_j m_j phi_j**3 > 0``, an intrinsic
 rule, so the same shape in another pose or tessellation gets the same sign;
@@ -445,9 +445,11 @@ def eigensolve(
     free = None
     if dirichlet is not None:
         fixed = np.asarray(dirichlet, dtype=np.int64).reshape(-1)
-        if not len(fixed) or fixed.min() < 0 or fixed.max() >= n_all:
-            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), got {len(fixed)} "
-                             f"indices" + (f" in [{fixed.min()}, {fixed.max()}]" if len(fixed) else ""))
+        if not len(fixed):
+            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), got none")
+        if fixed.min() < 0 or fixed.max() >= n_all:
+            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), "
+                             f"got indices in [{fixed.min()}, {fixed.max()}]")
         mask = np.ones(n_all, dtype=bool)
         mask[fixed] = False
         free = np.flatnonzero(mask)

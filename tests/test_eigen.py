@@ -303,6 +303,7 @@ def test_dirichlet_vectors_vanish_on_the_boundary():
     assert np.all(s.vectors[edge] == 0.0)
     ops = laplace_beltrami(square.vertices, square.faces)
     gram = s.vectors.T @ ops.mass @ s.vectors  # M-orthonormal in the whole surface's M
+    # Measured 1.3e-15; 1e-12 is the bound the reorthogonalisation test uses (loss limit 1e-10 far below).
     assert np.abs(gram - np.eye(12)).max() < 1e-12
 
 

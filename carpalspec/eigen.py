@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -36,17 +37,30 @@ from .errors import SolverError
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
 # -1 is safely below it and close to the wanted end, in any length unit.
 UNIT_AREA_SHIFT = -1.0
-# Largest relative residual ||L phi - lambda M phi|| / (lambda ||M phi||) accepted
-# in a result, as a multiple of tol. The iteration's tol bounds the residual of
-# the inverted problem; in L and M it is amplified by the mesh's highest
-# frequencies: measured 7 to 50 tol on meshes of 2.5k to 60k vertices. 1e4 tol
-# only catches pairs that are not eigenpairs at all (a wrong factorisation).
-RESIDUAL_GUARD = 1e4
+# Largest explicit residual of the shift-inverted problem, ||(L - sigma M)^-1 (L phi - lambda M phi)||_M
+# for ||phi||_M = 1, accepted in a result, as a multiple of tol: ARPACK's criterion (which the
+# iteration applies to its own recurrences) bounds it by tol. Recomputed from the returned
+# vectors, it catches pairs that are not eigenpairs whatever the mesh's cotangent weights.
+INVERTED_GUARD = 10.0
+# The recomputed residual has a rounding floor that grows with the mesh's conditioning: up to
+# 5e-8 measured on a needle mesh (stiffness entries 1e8), ~1e-12 on well-shaped ones. Below
+# tol = INVERTED_FLOOR the guard checks against the floor: it refuses pairs that are not
+# eigenpairs, it cannot certify a tol finer than the arithmetic allows.
+INVERTED_FLOOR = 1e-6
+# Largest normwise backward error ||K x - b|| / (||K|| ||x|| + ||b||) of one solve with the
+# factor of K = L - sigma M: a backward-stable Cholesky solve gives a small multiple of the
+# machine epsilon (measured <= 1e-15 here, sliver meshes included); 1e-10 only fails a factor
+# that does not solve K at all.
+FACTOR_GUARD = 1e-10
 # Relative Ritz-residual tolerance of the iteration (ARPACK's criterion,
 # ||T y - mu y|| <= tol mu). Eigenvalues, as Rayleigh quotients, are then
 # accurate to ~1e-11 relative (measured on bones of 2k-62k vertices): far
 # below the FEM discretisation error and every tolerance the tests use.
 DEFAULT_TOL = 1e-6
+# Range of tol accepted: below MIN_TOL the Ritz residuals cannot get under tol * mu in
+# double precision (the iteration would run to its bound); above MAX_TOL the Ritz vectors
+# are too rough to be called eigenvectors.
+MIN_TOL, MAX_TOL = 1e-14, 1e-2
 # |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
 # factorisation problem); a correct solve gives ~1e-12.
 ZERO_MODE_ATOL = 1e-6
@@ -84,6 +98,11 @@ class Spectrum:
     area : float, [length units]**2
     residuals : (k,) float64
         ``||L phi - lambda M phi|| / (lambda ||M phi||)`` per pair (dimensionless).
+        A diagnostic: on meshes with sliver triangles it is dominated by the
+        highest frequencies of the pencil and says little about the pair.
+    backward_errors : (k,) float64
+        ``||L phi - lambda M phi|| / ((||L||_1 + lambda ||M||_1) ||phi||)``: the
+        normwise backward error (LAPACK's measure) that the result is checked on.
     orthonormality_error : float
         ``max |Phi^T M Phi - I|`` over the zero mode and the ``k`` vectors.
     near_degenerate : tuple of (int, int)
@@ -94,6 +113,12 @@ class Spectrum:
         ``"neumann"`` (natural; the only condition on a closed surface) or
         ``"dirichlet"`` (``phi = 0`` on the fixed vertices, see :func:`eigensolve`).
     tol : float
+    backend : str
+        The factorisation that solved: ``"cholmod"``, ``"cholespy"``, ``"superlu"`` or
+        ``"dense"`` (meshes of at most ``DENSE_MAX`` vertices).
+    solver_note : str or None
+        What was done besides one plain solve (a fallback factorisation, a retry at a
+        tighter tolerance, and why), else None.
     """
 
     values: np.ndarray
@@ -101,6 +126,7 @@ class Spectrum:
     zero_value: float | None
     area: float
     residuals: np.ndarray
+    backward_errors: np.ndarray
     orthonormality_error: float
     near_degenerate: tuple = field(default=())
     name: str = "mesh"
@@ -108,6 +134,8 @@ class Spectrum:
     mass: str = "full"
     boundary: str = "neumann"
     tol: float = DEFAULT_TOL
+    backend: str = "dense"
+    solver_note: str | None = None
 
     @property
     def k(self) -> int:
@@ -143,14 +171,22 @@ def _cholmod_solver(K: sp.csc_matrix):
     return solve
 
 
-def _factorize(K: sp.csc_matrix, backend: str):
-    """A function solving ``K x = b`` for SPD ``K`` (b of shape (n,) or (n, r))."""
+def _factorize(K: sp.csc_matrix, backend: str, name: str = "mesh"):
+    """``(solve, used)``: a function solving ``K x = b`` for SPD ``K`` (b of shape (n,) or (n, r))
+    and the name of the backend that factorised ``K``."""
+    try:
+        return _factor(K, backend)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
+
+
+def _factor(K: sp.csc_matrix, backend: str):
     if backend in ("auto", "cholmod"):
         K = K.tocsc()
         K.sort_indices()
         solve = _cholmod_solver(K)
         if solve is not None:
-            return solve
+            return solve, "cholmod"
         if backend == "cholmod":
             raise ImportError("backend='cholmod' needs the sksparse-minimal package "
                               "(wheels for Linux x86-64): pip install sksparse-minimal")
@@ -175,12 +211,12 @@ def _factorize(K: sp.csc_matrix, backend: str):
                 chol.solve(b, x)
                 return x
 
-            return solve
+            return solve, "cholespy"
     lu = sla.splu(
         K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
         options={"SymmetricMode": True},
     )
-    return lu.solve
+    return lu.solve, "superlu"
 
 
 def _dense_eigh(L, M_unit, name):
@@ -360,7 +396,16 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         mu, Z = mu[::-1], Z[:, ::-1]
         residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
         if np.all(residual <= tol * mu[:nwant]):
-            return _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :nwant]))
+            # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
+            # x = T y / mu. A Ritz vector y may keep components of size ~tol along the
+            # pencil's highest modes (which T maps to ~0); T damps them by lambda_j / lambda.
+            # On meshes with slivers (stiffness entries of 1e5-1e8) those components made
+            # ||L y - lambda M y|| up to 250 lambda ||M y|| at tol = 1e-6; x's residual is ~tol.
+            Zw = np.asfortranarray(Z[:, :nwant])
+            X = _gemm(basis.Q[:, :done], Zw)
+            open_coeffs = np.asfortranarray((H[done:basis.d, :done] @ Zw) / mu[:nwant])
+            X += _gemm(basis.Q[:, done:basis.d], open_coeffs)
+            return X
         if basis.d + b > maxdim:
             # Thick restart: keep the best Ritz vectors and the open block;
             # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
@@ -390,6 +435,83 @@ def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
     sign = np.where(np.abs(moment) > 1e-3, np.sign(moment), np.sign(largest))
     sign[sign == 0] = 1.0
     return sign
+
+
+class _Attempt(NamedTuple):
+    theta: np.ndarray        # lambda * A, ascending
+    X: np.ndarray            # M_unit-orthonormal vectors
+    MX: np.ndarray
+    residuals: np.ndarray    # relative residuals of the non-trivial pairs
+    backward: np.ndarray     # normwise backward errors of the non-trivial pairs
+    backend: str             # which factorisation solved ("dense" below DENSE_MAX)
+    failure: str | None      # why the pairs were refused, or None
+    note: str | None         # what was done besides the plain solve (a fallback), or None
+
+
+def _norm1(A) -> float:
+    """``||A||_1`` (largest column sum of magnitudes); for symmetric A an upper bound on ``||A||_2``."""
+    return float(abs(A).sum(axis=0).max())
+
+
+def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str) -> _Attempt:
+    """One solve with both guards: the factor must solve ``K x = b``, the pairs must be eigenpairs."""
+    n = L.shape[0]
+    note = None
+    K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
+    if n <= DENSE_MAX:
+        X, used = _dense_eigh(L, M_unit, name)[1][:, :nwant], "dense"
+        factor = scipy.linalg.cho_factor(K.toarray())
+        solve = functools.partial(scipy.linalg.cho_solve, factor)
+    else:
+        solve, used = _factorize(K, backend, name)
+        error = _solve_backward_error(K, solve)
+        if not error <= FACTOR_GUARD:
+            if used == "superlu":
+                return _Attempt(*([None] * 5), used, f"the {used} factorisation does not solve (L - sigma M) x = b "
+                                f"(backward error {error:.2g} > {FACTOR_GUARD:g})", None)
+            note = f"the {used} factor failed its check (backward error {error:.2g}); solved with superlu"
+            solve, used = _factorize(K, "superlu", name)
+        X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
+    X = np.ascontiguousarray(X)
+    LX, MX = L @ X, M_unit @ X
+    # Rayleigh-Ritz in the span of the vectors (the purified Lanczos vectors are M-orthonormal
+    # only to ~tol): eigenvalues are Rayleigh quotients, ascending, vectors M_unit-orthonormal.
+    with one_blas_thread():
+        try:
+            theta, C = scipy.linalg.eigh(X.T @ LX, X.T @ MX)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            return _Attempt(*([None] * 5), used, f"the eigenvectors found are not independent ({exc})", note)
+    X, LX, MX = X @ C, LX @ C, MX @ C
+    if not np.all(np.isfinite(theta)):
+        return _Attempt(*([None] * 5), used, "the eigensolver returned non-finite eigenvalues", note)
+    R = LX - MX * theta
+    # The guard: the explicit residual of the shift-inverted problem, ||K^-1 r||_M with
+    # ||x||_M = 1, which ARPACK's criterion bounds by tol (K^-1 r = -(theta - sigma)(T x - mu x)).
+    # K^-1 damps the pencil's highest frequencies, so slivers' huge cotangent weights do not
+    # inflate it as they inflate ||r|| / (lambda ||M x||).
+    # Formed as x - (theta - sigma) K^-1 M x: L x would carry the rounding of slivers' 1e8
+    # weights (measured 8e-8 in ||K^-1 r|| on a needle mesh, whatever the tol).
+    S = X - solve(np.ascontiguousarray(MX)) * (theta - UNIT_AREA_SHIFT)
+    inverted = np.sqrt(np.maximum(np.einsum("ij,ij->j", S, M_unit @ S), 0.0))
+    r = np.linalg.norm(R, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the zero mode's relative residual is 0/0
+        residuals = r / (np.abs(theta) * np.linalg.norm(MX, axis=0))
+    backward = r / ((_norm1(L) + np.abs(theta) * _norm1(M_unit)) * np.linalg.norm(X, axis=0))
+    failure = None
+    limit = INVERTED_GUARD * max(tol, INVERTED_FLOOR)
+    if not inverted.max() <= limit:
+        failure = (f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
+                   f"{inverted.max():.3g} > {limit:.3g}, backward error {backward.max():.3g})")
+    return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
+
+
+def _solve_backward_error(K, solve) -> float:
+    """Normwise backward error ``||K x - b|| / (||K|| ||x|| + ||b||)`` (inf-norms) of one solve."""
+    b = np.random.default_rng(1).standard_normal(K.shape[0])
+    x = solve(b)
+    if not np.all(np.isfinite(x)):
+        return float("inf")
+    return float(np.abs(K @ x - b).max() / (abs(K).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()))
 
 
 def eigensolve(
@@ -459,23 +581,17 @@ def eigensolve(
     if not (isinstance(k, (int, np.integer)) and 1 <= k <= n - 2):
         raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} free vertices, got {k!r}")
     M_unit = M / A
-    if n <= DENSE_MAX:
-        X = _dense_eigh(L, M_unit, name)[1][:, : k + z]
-    else:
-        K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
-        try:
-            solve = _factorize(K, backend)
-        except (RuntimeError, ValueError) as exc:
-            raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
-        X = _block_lanczos(L, M_unit, k + z, solve, tol=tol, block=BLOCK, name=name)
-    X = np.ascontiguousarray(X)
-    LX, MX = L @ X, M_unit @ X
-    theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients: lambda * A, X is M_unit-orthonormal
-    order = np.argsort(theta)
-    if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
-        theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
-    if not np.all(np.isfinite(theta)):
-        raise SolverError(f"{name}: the eigensolver returned non-finite eigenvalues")
+    attempt = _solve_checked(L, M_unit, k + z, tol=tol, backend=backend, name=name)
+    if attempt.failure and n > DENSE_MAX:
+        # One retry, at a tolerance 100x tighter, before refusing: a pair that is not an
+        # eigenpair at tol is a sign of an iteration stopped too early, not of the mesh.
+        tighter = max(tol * 1e-2, MIN_TOL)
+        retry = _solve_checked(L, M_unit, k + z, tol=tighter, backend=attempt.backend, name=name)
+        note = f"{attempt.failure}; retried at tol = {tighter:.0e}"
+        attempt = retry._replace(note="; ".join(filter(None, [attempt.note, note])))
+    if attempt.failure:
+        raise SolverError(f"{name}: {attempt.failure}" + (f" ({attempt.note})" if attempt.note else ""))
+    theta, X, MX = attempt.theta, attempt.X, attempt.MX
     if free is not None:
         if theta[0] <= ZERO_MODE_ATOL:
             raise SolverError(f"{name}: a zero eigenvalue (lambda*A = {theta[0]:.3g}) although "
@@ -488,14 +604,6 @@ def eigensolve(
     elif np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
         # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
         raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
-    # Residuals (and the Gram matrix) are the same in unit-area and original units;
-    # the signs chosen below do not change them.
-    residuals = np.linalg.norm(LX[:, z:] - MX[:, z:] * theta[z:], axis=0) / (
-        theta[z:] * np.linalg.norm(MX[:, z:], axis=0)
-    )
-    if not residuals.max() <= RESIDUAL_GUARD * tol:
-        raise SolverError(f"{name}: the eigensolver's pairs do not satisfy L phi = lambda M phi "
-                          f"(largest relative residual {residuals.max():.3g}): a broken factorisation?")
     ortho = float(np.abs(X.T @ MX - np.eye(k + z)).max())  # the signs below do not change it
     Phi = None
     if vectors:
@@ -517,7 +625,8 @@ def eigensolve(
         vectors=Phi,
         zero_value=float(values[0]) if z else None,
         area=A,
-        residuals=residuals,
+        residuals=attempt.residuals[z:],
+        backward_errors=attempt.backward[z:],
         orthonormality_error=ortho,
         near_degenerate=degenerate,
         name=name,
@@ -525,6 +634,8 @@ def eigensolve(
         mass=mass,
         boundary="neumann" if free is None else "dirichlet",
         tol=tol,
+        backend=attempt.backend,
+        solver_note=attempt.note,
     )
 
 

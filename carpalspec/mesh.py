@@ -21,6 +21,9 @@ from .errors import MeshDefectError
 # A face whose area is below this fraction of its longest edge squared is
 # numerically degenerate: its cotangent weights overflow to ~1e12 and beyond.
 ZERO_AREA_RATIO = 1e-12
+# Triangles with an angle below this many degrees are reported as slivers (a note, not a
+# problem): marching cubes leaves them where the surface passes near a voxel corner.
+SLIVER_DEGREES = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +86,29 @@ def _areas_and_zero_area(V: np.ndarray, F: np.ndarray):
     areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     longest_squared = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
     return areas, areas <= ZERO_AREA_RATIO * longest_squared
+
+
+def _angle_quality(V: np.ndarray, F: np.ndarray, edges: "_Edges"):
+    """``(smallest angle [degrees], faces with an angle below SLIVER_DEGREES, negative cotan weights)``.
+
+    ``edges`` is the half-edge sort of ``F``; the weight of an edge is the sum of the
+    cotangents of the angles opposite it (half of libigl's ``cotmatrix`` entry, same sign).
+    """
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    ab, bc, ca = b - a, c - b, a - c
+    twice_area = np.linalg.norm(np.cross(ab, -ca), axis=1)  # |u x w| at every corner of a face
+    # Cotangent at corners a, b, c: dot of the two edges leaving the corner over twice the area.
+    dots = np.stack([-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab),
+                     -np.einsum("ij,ij->i", ca, bc)], axis=1)
+    cot = dots / twice_area[:, None]  # zero-area faces are problems, not passed here
+    # The smallest angle of a face is at its largest cotangent (always positive).
+    smallest = np.degrees(np.arctan2(1.0, cot.max(axis=1)))
+    # Half-edge j*m + f runs from corner j to corner j+1 of face f: corner j+2 is opposite it.
+    opposite = np.roll(cot, -2, axis=1).T.reshape(-1)
+    weights = np.bincount(edges.inverse, weights=opposite, minlength=len(edges.edges))
+    scale = np.abs(weights).mean() if len(weights) else 0.0
+    n_negative = int(np.sum(weights < -1e-12 * scale))  # rounding of an exact 0 (right angles) is not negative
+    return float(smallest.min()), int(np.sum(smallest < SLIVER_DEGREES)), n_negative
 
 
 def surface_area(mesh: Mesh) -> float:
@@ -234,6 +260,9 @@ class MeshReport:
     bbox_min: tuple[float, float, float]
     bbox_max: tuple[float, float, float]
     unit_guess: str
+    min_angle_degrees: float = float("nan")
+    n_sliver_faces: int = 0
+    n_negative_cotan_weights: int = 0
     problems: tuple[str, ...] = field(default=())
     notes: tuple[str, ...] = field(default=())
 
@@ -267,7 +296,8 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     edges or vertices, more than one connected component. Notes (allowed):
     boundary (an open surface gets the natural Neumann condition, as in the
     paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the
-    mass matrix do not depend on it), genus > 0, the unit guess.
+    mass matrix do not depend on it), genus > 0, sliver triangles and negative
+    cotangent weights (with the smallest angle), the unit guess.
     """
     V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
     finite = np.isfinite(V).all(axis=1)
@@ -316,6 +346,9 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     else:
         n_boundary = n_nm_edges = n_inconsistent = n_loops = n_nm_vertices = 0
         n_components, chi = 0, 0
+    min_angle, n_slivers, n_negative = float("nan"), 0, 0
+    if len(Fg) and finite.all() and n_zero == 0:
+        min_angle, n_slivers, n_negative = _angle_quality(V, Fg, topology)
 
     manifold = n_nm_edges == 0 and n_nm_vertices == 0
     genus = None
@@ -362,6 +395,13 @@ def check_mesh(mesh: Mesh) -> MeshReport:
         )
     if genus:
         notes.append(f"genus {genus}")
+    if n_slivers:
+        notes.append(
+            f"triangle quality: smallest angle {min_angle:.2g} degrees, {n_slivers} triangles under "
+            f"{SLIVER_DEGREES:g} degrees, {n_negative} negative cotangent weights (the spectrum is "
+            "solved; for a better-conditioned Laplacian use --stiffness intrinsic_delaunay, "
+            "which has no negative weights, or remesh)"
+        )
     units = guess_units(diagonal)
     notes.append(f"units look like {units} (bounding-box diagonal {diagonal:.4g})")
 
@@ -388,6 +428,9 @@ def check_mesh(mesh: Mesh) -> MeshReport:
         bbox_min=tuple(float(x) for x in lo),
         bbox_max=tuple(float(x) for x in hi),
         unit_guess=units,
+        min_angle_degrees=min_angle,
+        n_sliver_faces=n_slivers,
+        n_negative_cotan_weights=n_negative,
         problems=tuple(problems),
         notes=tuple(notes),
     )

@@ -49,6 +49,51 @@ def unit_square(m: int) -> Mesh:
     return Mesh(V, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]), f"unit_square_{m}")
 
 
+
+def needle_icosphere(level: int = 3, *, split: float = 1e-8) -> Mesh:
+    """An icosphere one of whose edges is split at ``split`` of its length from one end: the
+    same surface (the new vertex lies on the old edge) with two needle triangles, whose
+    cotangent weights reach ~1/split. Its spectrum equals the icosphere's up to rounding."""
+    V, F = (np.array(a) for a in _unit_icosphere(int(level)))
+    a, b = F[0, 0], F[0, 1]
+    new = len(V)
+    V = np.vstack([V, V[a] + split * (V[b] - V[a])])
+    out = []
+    for face in F:
+        for j in range(3):
+            u, w, x = face[j], face[(j + 1) % 3], face[(j + 2) % 3]
+            if {u, w} == {a, b}:  # the two faces on the edge, each cut in two, orientation kept
+                out += [(u, new, x), (new, w, x)]
+                break
+        else:
+            out.append(tuple(face))
+    return Mesh(V, np.array(out, dtype=np.int64), f"synthetic-needle-icosphere-{level}")
+
+
+def marching_cubes_ellipsoid(n: int = 56, *, level: float = 0.65, blur: float = 0.8,
+                             axes=(1.0, 1.2 ** -0.5, 0.8 ** -0.5)) -> Mesh:
+    """The marching-cubes surface of a blurred voxelised ellipsoid, as segmented CT masks give.
+
+    The ellipsoid (semi-axes ``axes``) is voxelised on an ``n``-cubed grid spanning
+    [-1.3, 1.3], smoothed by a Gaussian of ``blur`` voxels and contoured at ``level``
+    (off 0.5, as a threshold between bone and background is). Where the surface passes
+    close to a voxel centre, marching cubes leaves sliver triangles: at the defaults,
+    smallest angle 6e-4 degrees and stiffness entries of 5e4.
+    """
+    import pyvista as pv
+    from scipy.ndimage import gaussian_filter
+
+    x = np.linspace(-1.3, 1.3, n)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    inside = (X / axes[0]) ** 2 + (Y / axes[1]) ** 2 + (Z / axes[2]) ** 2 < 1.0
+    volume = gaussian_filter(inside.astype(float), blur)
+    grid = pv.ImageData(dimensions=volume.shape, spacing=(x[1] - x[0],) * 3, origin=(x[0],) * 3)
+    grid.point_data["mask"] = volume.ravel(order="F")
+    surface = grid.contour([level], scalars="mask", method="marching_cubes").clean()
+    F = surface.faces.reshape(-1, 4)[:, 1:]
+    return Mesh(np.asarray(surface.points, dtype=np.float64), F,
+                f"synthetic-marching-cubes-{n}-{level:g}-{blur:g}")
+
 @lru_cache(maxsize=4)
 def _unit_fibonacci(n: int):
     from scipy.spatial import ConvexHull

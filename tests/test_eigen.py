@@ -196,20 +196,73 @@ def test_unknown_backend(phantom):
         eigensolve(ops.stiffness, ops.mass, 5, backend="pardiso")
 
 
-def test_pairs_that_are_not_eigenpairs_are_refused(phantom, monkeypatch):
-    """A wrong factorisation (here of K plus the mesh's graph Laplacian: the same zero mode, other
-    eigenvectors) gives a converged iteration whose pairs fail L phi = lambda M phi: refused."""
+def _wrong_factor(ops, right, backends):
+    """A factorisation of K plus the mesh's graph Laplacian (the same zero mode, other
+    eigenvectors) for the named backends, the right one for the others."""
     import scipy.sparse as sp
 
-    from carpalspec import SolverError
-
-    ops = laplace_beltrami(phantom.vertices, phantom.faces)
     adjacency = (ops.stiffness != 0).astype(float)
     adjacency.setdiag(0)
     graph = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
-    right = eigen_module._factorize
-    monkeypatch.setattr(eigen_module, "_factorize", lambda K, backend: right(sp.csc_matrix(K + graph), backend))
-    with pytest.raises(SolverError, match="do not satisfy L phi = lambda M phi"):
+
+    def factor(K, backend, name="mesh"):
+        solve, used = right(K, backend, name)
+        return (right(sp.csc_matrix(K + graph), backend, name)[0], used) if used in backends else (solve, used)
+
+    return factor
+
+
+def test_a_factor_that_does_not_solve_falls_back_to_superlu(phantom, monkeypatch):
+    """A wrong factorisation fails the check of one solve (K x = b) before any Lanczos step;
+    the solve is redone with SuperLU and says so."""
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    plain = eigensolve(ops.stiffness, ops.mass, 10)
+    monkeypatch.setattr(eigen_module, "_factorize",
+                        _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy"}))
+    s = eigensolve(ops.stiffness, ops.mass, 10)
+    assert s.backend == "superlu"
+    assert "failed its check" in s.solver_note and "solved with superlu" in s.solver_note
+    # Two factorisations of one matrix, same iteration: rounding-level differences (1e-11 is
+    # the eigenvalue accuracy of tol = 1e-6).
+    np.testing.assert_allclose(s.values, plain.values, rtol=1e-10)
+
+
+def test_pairs_are_refused_when_no_factor_solves(phantom, monkeypatch):
+    from carpalspec import SolverError
+
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    monkeypatch.setattr(eigen_module, "_factorize",
+                        _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy", "superlu"}))
+    with pytest.raises(SolverError, match=r"does not solve \(L - sigma M\) x = b"):
+        eigensolve(ops.stiffness, ops.mass, 10)
+
+
+def test_pairs_that_are_not_eigenpairs_are_retried_then_refused(phantom, monkeypatch):
+    """Vectors that are not eigenvectors (the right ones mixed with the next Lanczos block)
+    fail the shift-inverted residual check: one retry at 100x tighter tol, then a refusal."""
+    from carpalspec import SolverError
+
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    right = eigen_module._block_lanczos
+    rng = np.random.default_rng(3)
+    spoiled_at = []
+
+    def spoiled(L, M_unit, nwant, solve, *, tol, block, name):
+        X = right(L, M_unit, nwant, solve, tol=tol, block=block, name=name)
+        if tol >= spoil_above:
+            spoiled_at.append(tol)
+            X = X + 1e-2 * rng.standard_normal(X.shape) * np.abs(X).max()
+        return X
+
+    monkeypatch.setattr(eigen_module, "_block_lanczos", spoiled)
+    spoil_above = 1e-6  # the retry at 1e-8 is clean
+    s = eigensolve(ops.stiffness, ops.mass, 10)
+    assert spoiled_at == [1e-6]
+    assert "do not satisfy L phi = lambda M phi" in s.solver_note and "retried at tol = 1e-08" in s.solver_note
+    plain_tight = eigensolve(ops.stiffness, ops.mass, 10, tol=1e-8)
+    np.testing.assert_allclose(s.values, plain_tight.values, rtol=1e-12)  # the same clean solve
+    spoil_above = 0.0  # every attempt is spoiled
+    with pytest.raises(SolverError, match=r"shift-inverted residual .* retried at tol = 1e-08"):
         eigensolve(ops.stiffness, ops.mass, 10)
 
 

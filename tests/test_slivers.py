@@ -90,9 +90,10 @@ def test_check_mesh_reports_triangle_quality(marching_cubes):
     report = check_mesh(marching_cubes)
     assert report.ok  # a valid mesh: slivers are a note, not a problem
     np.testing.assert_allclose(report.min_angle_degrees, _smallest_angle_degrees(marching_cubes), rtol=1e-6)
-    # Negative cotangent weights are negative off-diagonal entries of libigl's cotmatrix.
+    # Negative cotangent weights are negative off-diagonal entries of libigl's cotmatrix; the
+    # rounding of an exact 0 (a right angle opposite each side of an edge) does not count.
     C = sp.triu(igl.cotmatrix(marching_cubes.vertices, marching_cubes.faces), 1).tocoo()
-    assert report.n_negative_cotan_weights == int(np.sum(C.data < 0)) > 0
+    assert report.n_negative_cotan_weights == int(np.sum(C.data < -1e-12 * np.abs(C.data).mean())) > 0
     assert report.n_sliver_faces > 0
     note = next(n for n in report.notes if n.startswith("triangle quality"))
     assert f"{report.n_sliver_faces} triangles under 0.1 degrees" in note

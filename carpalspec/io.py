@@ -1,8 +1,9 @@
 """Reading and writing meshes; atomic file writes.
 
 ``load_mesh`` reads STL (ASCII and binary, own reader: STL is a triangle soup
-whose identical corners are merged here), Open Inventor ASCII ``.iv`` (the
-format of the Moore et al. 2007 wrist database, own reader), OFF (own reader:
+whose identical corners are merged here), Open Inventor ASCII, VRML 1.0 and
+VRML 2.0 (``.iv``, ``.wrl``; the Moore et al. 2007 wrist database is VRML 1.0
+in ``.iv`` files; own reader, :mod:`carpalspec.vrml`), OFF (own reader:
 pyvista hands OFF to meshio, which exits the interpreter on polygons) and,
 through pyvista/VTK, OBJ, PLY, VTK and VTP. Every failure is a
 :class:`~carpalspec.errors.MeshReadError` naming the file.
@@ -22,9 +23,11 @@ import numpy as np
 
 from .errors import MeshReadError
 from .mesh import Mesh
+from .vrml import parse_scene, polygons_to_triangles, scene_dialect
 
 PYVISTA_FORMATS = (".obj", ".ply", ".vtk", ".vtp")
-FORMATS = (".stl", ".iv", ".off") + PYVISTA_FORMATS
+SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the header decides
+FORMATS = (".stl", ".off") + SCENE_FORMATS + PYVISTA_FORMATS
 
 
 @contextlib.contextmanager
@@ -57,7 +60,9 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     Parameters
     ----------
     path : str or Path
-        ``.stl``, ``.iv``, ``.obj``, ``.ply``, ``.off``, ``.vtk`` or ``.vtp``.
+        ``.stl``, ``.iv``, ``.wrl``, ``.obj``, ``.ply``, ``.off``, ``.vtk`` or ``.vtp``.
+        A file whose first bytes declare its format (``#VRML``, ``#Inventor``,
+        ``ply``, ``OFF``, a binary STL header, ...) is read as that format, whatever its suffix.
     name : str, optional
         Name used in messages and tables; defaults to the path.
     content : bytes, optional
@@ -74,26 +79,27 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     path = Path(path)
     label = name if name is not None else str(path)
     suffix = path.suffix.lower()
-    if suffix not in FORMATS:
-        raise MeshReadError(
-            f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})"
-        )
     if content is None and not path.is_file():
+        if suffix not in FORMATS:
+            raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
         raise MeshReadError(f"{path}: no such file")
     data = path.read_bytes() if content is None else content
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")
-    if suffix == ".stl":
+    kind = sniff_format(data) or suffix
+    if kind not in FORMATS:
+        raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
+    if kind == ".stl":
         V, F = _parse_stl(data, path)
         V, F = merge_identical_vertices(V, F)
-    elif suffix == ".iv":
-        V, F = parse_iv(_decode(data, path), source=str(path))
-    elif suffix == ".off":
+    elif kind in SCENE_FORMATS:
+        V, F = parse_scene(_decode(data, path), source=str(path))
+    elif kind == ".off":
         V, F = parse_off(_decode(data, path), source=str(path))
-    elif content is None:
+    elif content is None and kind == suffix:
         V, F = _read_with_pyvista(path)
-    else:  # VTK reads files only: a scratch copy of the bytes
-        fd, tmp = tempfile.mkstemp(suffix=path.suffix)
+    else:  # VTK reads files only, and picks the reader by suffix: a scratch copy of the bytes
+        fd, tmp = tempfile.mkstemp(suffix=kind)
         try:
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
@@ -120,6 +126,29 @@ def save_mesh(path, mesh: Mesh) -> None:
     faces = np.hstack([np.full((mesh.n_faces, 1), 3), mesh.faces]).ravel()
     with atomic_path(path) as tmp:
         pv.PolyData(np.asarray(mesh.vertices), faces).save(tmp)
+
+
+def sniff_format(data: bytes) -> str | None:
+    """The format a file's first bytes declare (as a suffix), or None when they declare none.
+
+    Formats with a signature are read by it, whatever the file is called: an ``.iv`` file
+    that is VRML 1.0, a ``.wrl`` that is Open Inventor, a ``.stl`` that is a PLY. OBJ has
+    none and is known by its suffix only.
+    """
+    head = data[:256].lstrip(b"\xef\xbb\xbf \t\r\n")
+    if head.startswith((b"#Inventor", b"#VRML")):
+        return ".iv"
+    if head.startswith(b"ply") and head[3:4] in (b"\n", b"\r"):
+        return ".ply"
+    if head.startswith(b"# vtk DataFile"):
+        return ".vtk"
+    if head.startswith(b"<?xml") and b"<VTKFile" in data[:1024] and b'type="PolyData"' in data[:1024]:
+        return ".vtp"
+    if head[:3] in (b"OFF", b"COF", b"NOF", b"STO") and head.split(None, 1)[0].endswith(b"OFF"):
+        return ".off"
+    if len(data) >= 84 and len(data) == 84 + 50 * struct.unpack_from("<I", data, 80)[0]:
+        return ".stl"  # binary STL: the size matches the triangle count in the header
+    return None
 
 
 def merge_identical_vertices(V: np.ndarray, F: np.ndarray):
@@ -164,96 +193,6 @@ def _parse_stl(data: bytes, path):
     )
 
 
-_COMMENT = re.compile(r"#[^\n]*")
-_NODE = re.compile(r"\b(Coordinate3|IndexedFaceSet)\s*\{")
-_FIELD = {"Coordinate3": re.compile(r"\bpoint\s*\[([^\]]*)\]"),
-          "IndexedFaceSet": re.compile(r"\bcoordIndex\s*\[([^\]]*)\]")}
-
-
-def _numbers(text: str, dtype, source: str, what: str) -> np.ndarray:
-    try:
-        return np.array(text.replace(",", " ").split(), dtype=dtype)
-    except ValueError as exc:
-        bad = next(t for t in text.replace(",", " ").split() if not _is_number(t, dtype))
-        raise MeshReadError(f"{source}: {what} holds {bad!r}, which is not a number") from exc
-
-
-def _is_number(token: str, dtype) -> bool:
-    try:
-        dtype(token)
-    except ValueError:
-        return False
-    return True
-
-
-def parse_iv(text: str, *, source: str = "<string>"):
-    """Parse Open Inventor ASCII text into ``(V, F)``.
-
-    Handles ``#`` comments, optional commas, polygons (fan-triangulated) and
-    several shapes in one file: each ``IndexedFaceSet`` indexes the most recent
-    ``Coordinate3``, and the shapes are concatenated into one vertex array.
-    """
-    if not text.lstrip().startswith("#Inventor"):
-        raise MeshReadError(f"{source}: not an Open Inventor file (no '#Inventor' header)")
-    header = text.lstrip().splitlines()[0]
-    if "ascii" not in header.lower():
-        raise MeshReadError(f"{source}: only ASCII Open Inventor is supported, header is {header!r}")
-    body = _COMMENT.sub(" ", text)
-    blocks_V, blocks_F = [], []
-    current, offset = None, 0
-    for node in _NODE.finditer(body):
-        kind = node.group(1)
-        found = _FIELD[kind].search(body, node.end())
-        if found is None:
-            field = "point" if kind == "Coordinate3" else "coordIndex"
-            raise MeshReadError(f"{source}: {kind} without a '{field} [ ... ]' field")
-        if kind == "Coordinate3":
-            values = _numbers(found.group(1), float, source, "Coordinate3 point")
-            if values.size % 3:
-                raise MeshReadError(
-                    f"{source}: Coordinate3 has {values.size} numbers, not a multiple of 3"
-                )
-            current = values.reshape(-1, 3)
-            offset = sum(len(b) for b in blocks_V)
-            blocks_V.append(current)
-        else:
-            if current is None:
-                raise MeshReadError(f"{source}: IndexedFaceSet before any Coordinate3")
-            index = _numbers(found.group(1), int, source, "IndexedFaceSet coordIndex")
-            faces = _polygons_to_triangles(index, len(current), source)
-            blocks_F.append(faces + offset)
-    if not blocks_V:
-        raise MeshReadError(f"{source}: no Coordinate3 node")
-    if not blocks_F:
-        raise MeshReadError(f"{source}: no IndexedFaceSet node")
-    return np.concatenate(blocks_V), np.concatenate(blocks_F)
-
-
-def _polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
-    index = np.asarray(index, dtype=np.int64)
-    if index.size == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    if index[-1] != -1:
-        index = np.append(index, -1)  # the last polygon may omit its terminator
-    bad = index[(index < -1) | (index >= n_points)]
-    if bad.size:
-        raise MeshReadError(
-            f"{source}: coordIndex {int(bad[0])} is out of range for {n_points} points"
-        )
-    ends = np.flatnonzero(index == -1)
-    starts = np.concatenate([[0], ends[:-1] + 1])
-    sizes = ends - starts
-    if np.any(sizes < 3):
-        raise MeshReadError(f"{source}: a face with fewer than 3 vertices in coordIndex")
-    if np.all(sizes == 3):
-        return index[np.stack([starts, starts + 1, starts + 2], axis=1)]
-    triangles = []
-    for s, k in zip(starts, sizes):
-        poly = index[s:s + k]
-        triangles.extend((poly[0], poly[i], poly[i + 1]) for i in range(1, k - 1))
-    return np.array(triangles, dtype=np.int64)
-
-
 def parse_off(text: str, *, source: str = "<string>"):
     """Parse OFF text (``OFF`` header optional, ``#`` comments, polygons fan-triangulated)."""
     lines = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
@@ -273,7 +212,7 @@ def parse_off(text: str, *, source: str = "<string>"):
         raise MeshReadError(f"{source}: OFF header announces {n_v} vertices and {n_f} faces, "
                             f"the file holds {len(V)} and {len(polygons)}")
     index = np.concatenate([np.append(p, -1) for p in polygons]) if polygons else np.zeros(0, np.int64)
-    return V, _polygons_to_triangles(index, n_v, source)
+    return V, polygons_to_triangles(index, n_v, source)
 
 
 def format_iv(V: np.ndarray, F: np.ndarray) -> str:

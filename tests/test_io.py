@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from carpalspec import Mesh, MeshReadError, load_mesh, save_mesh
-from carpalspec.io import format_iv, parse_iv
+from carpalspec.io import format_iv
+from carpalspec.vrml import parse_scene
 from carpalspec.phantoms import icosphere
 
 from conftest import tetrahedron
@@ -96,14 +97,14 @@ Separator {
 
 
 def test_iv_several_shapes_comments_optional_commas_polygons():
-    V, F = parse_iv(IV_TWO_SHAPES)
+    V, F = parse_scene(IV_TWO_SHAPES)
     assert V.shape == (7, 3)
     # The quad of the second shape is fanned into two triangles, offset by 3.
     np.testing.assert_array_equal(F, [[0, 1, 2], [3, 4, 5], [3, 5, 6]])
 
 
 def test_iv_last_polygon_without_terminator():
-    V, F = parse_iv("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
+    V, F = parse_scene("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
                     "IndexedFaceSet { coordIndex [0, 1, 2] }")
     np.testing.assert_array_equal(F, [[0, 1, 2]])
 
@@ -128,7 +129,7 @@ def test_iv_round_trip_property(points, data):
     n_faces = data.draw(st.integers(1, 15))
     F = np.array(data.draw(st.lists(st.tuples(*[st.integers(0, len(V) - 1)] * 3),
                                     min_size=n_faces, max_size=n_faces)))
-    V2, F2 = parse_iv(format_iv(V, F))
+    V2, F2 = parse_scene(format_iv(V, F))
     np.testing.assert_array_equal(V2, V)
     np.testing.assert_array_equal(F2, F)
 
@@ -138,7 +139,7 @@ def test_iv_round_trip_property(points, data):
 def test_iv_reader_never_crashes_on_arbitrary_text(text):
     # Any text either parses into consistent arrays or raises MeshReadError.
     try:
-        V, F = parse_iv("#Inventor V2.1 ascii\n" + text)
+        V, F = parse_scene("#Inventor V2.1 ascii\n" + text)
     except MeshReadError:
         return
     assert V.ndim == 2 and V.shape[1] == 3
@@ -147,7 +148,7 @@ def test_iv_reader_never_crashes_on_arbitrary_text(text):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("Coordinate3 { point [0 0 0] }", "no '#Inventor' header"),
+    ("Coordinate3 { point [0 0 0] }", "no '#Inventor' or '#VRML' header"),
     ("#Inventor V2.1 binary\n", "only ASCII"),
     ("#Inventor V2.1 ascii\nIndexedFaceSet { coordIndex [0, 1, 2, -1] }", "before any Coordinate3"),
     ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0] }", "not a multiple of 3"),

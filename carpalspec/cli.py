@@ -283,8 +283,6 @@ def _study_cohort(args):
         _usage_error("give one of --manifest, --folder or --moore-db")
     if args.folder and not args.pattern:
         _usage_error("--folder needs --pattern, e.g. '{subject}_{side}_{bone}.stl'")
-    if args.moore_db and not args.demographics:
-        _usage_error("--moore-db needs --demographics (a CSV with subject and the group column)")
     if args.manifest:
         cohort = cohort_from_manifest(args.manifest, mirror_left=args.mirror_left)
     elif args.folder:

@@ -46,6 +46,7 @@ CARPALS = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium", 
 _BONE_LOOKUP = {alias: bone for bone, names in _BONE_ALIASES.items() for alias in names}
 _SIDE_LOOKUP = {alias: side for side, names in _SIDE_ALIASES.items() for alias in names}
 COLUMNS = ("path", "subject", "group", "side", "bone")
+ONE_GROUP = "all"  # the group of every subject when no demographics give groups
 
 
 def canonical_bone(name: str) -> str:
@@ -114,9 +115,9 @@ def _finish(rows: list[dict], source: str, mirror_left: bool) -> Cohort:
 
 
 def _join(rows, demographics, group_column: str, source: str) -> list[dict]:
-    if demographics is None:
+    if demographics is None:  # one group: left vs right and the atlas, no group comparison
         for row in rows:
-            row.setdefault("group", "")
+            row.setdefault("group", ONE_GROUP)
         return rows
     people = _read_table(demographics)
     if "subject" not in people[0]:
@@ -193,16 +194,20 @@ def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column
     return _finish(_join(rows, demographics, group_column, str(folder)), f"{folder} ({pattern})", mirror_left)
 
 
-def cohort_from_moore(folder, demographics, *, group_column: str = "sex") -> Cohort:
+def cohort_from_moore(folder, demographics=None, *, group_column: str = "sex") -> Cohort:
     """The Moore et al. (2007) layout ``<subject>/RightIV/<subject>_<bone>_R.iv`` (and LeftIV, _L).
 
-    Left bones in that database are already mirrored, so ``mirror_left`` is False.
+    Subjects may have one side only; names are matched case-insensitively (``_SCA_L.iv``,
+    ``leftiv``). Without ``demographics`` every subject is in one unnamed group (no group
+    comparison; left vs right and the atlas still run). The files are VRML 1.0 despite
+    their suffix, which :func:`carpalspec.load_mesh` reads by content. Left bones in that
+    database are already mirrored, so ``mirror_left`` is False.
     """
     cohort = cohort_from_pattern(folder, "{subject}/{folder}/{name}_{bone}_{side}.iv",
                                  demographics=demographics, group_column=group_column)
     folders = {"right": "rightiv", "left": "leftiv"}
     bad = [r["path"] for r in cohort.rows
-           if r["name"] != r["subject"] or r["folder"].lower() != folders[r["side"]]]
+           if r["name"].lower() != r["subject"].lower() or r["folder"].lower() != folders[r["side"]]]
     if bad:
         raise CohortError(f"{folder}: files outside the Moore layout: {', '.join(bad[:3])}")
     rows = tuple({k: v for k, v in r.items() if k not in ("name", "folder")} for r in cohort.rows)

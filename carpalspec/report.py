@@ -146,8 +146,12 @@ def table1_markdown(t1, options: StudyOptions) -> str:
     groups = t1[0]["groups"] if t1 else ""
     statistic = {"mean_distance": "distance between the group means",
                  "hotelling": "Hotelling's T^2"}[options.statistic]
-    lines = [f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
-             f"coordinates: MANOVA (Hotelling T^2, exact F) and permutation test ({statistic}).", "",
+    intro = (f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
+             f"coordinates: MANOVA (Hotelling T^2, exact F) and permutation test ({statistic}).")
+    if " vs " not in groups:
+        intro = ("No group comparison: the cohort has one group (a demographics table with a group "
+                 "column, `--demographics` and `--group-column`, gives the groups).")
+    lines = [intro, "",
              "| Bone | Right MANOVA | Right permutation | Left MANOVA | Left permutation |",
              "| --- | --- | --- | --- | --- |"]
     notes = []

@@ -96,7 +96,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
             groups = [gps_matrix(m, kind, k_all) for m in present]
             if len(groups) < 2:
                 if kind == "gps":
-                    reasons.append(f"only group {present[0][0]['group']} present" if present else "no meshes")
+                    reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
                 row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_df", "manova_p",
                                                          "permutation_statistic",
                                                          "permutation_p", "min_coordinates",
@@ -192,7 +192,7 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
     n = min(options.n_coordinates, k)
     per_coordinate, summary = [], []
     for bone in sorted(by_bone, key=_bone_order):
-        for group in group_names(by_bone[bone]) + ["all"]:
+        for group in dict.fromkeys(group_names(by_bone[bone]) + ["all"]):  # one group: its rows once
             sel = [r for r in by_bone[bone] if group == "all" or r["group"] == group]
             right = {r["subject"]: r for r in sel if r["side"] == "right"}
             left = {r["subject"]: r for r in sel if r["side"] == "left"}

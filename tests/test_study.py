@@ -243,3 +243,41 @@ def test_hotelling_as_the_permutation_statistic(cohort_dir):
     Y = gps_matrix([r for r in cell if r["group"] == "male"], "gps", 3)
     assert "hotelling" in row["permutation_method"]
     assert float(row["permutation_p"]) == permutation_test(X, Y, statistic="hotelling").p_value
+
+
+def test_the_wrist_database_as_distributed(tmp_path, capsys):
+    """The Moore et al. layout as the database ships it: VRML 1.0 (Geomagic) in .iv files,
+    upper- and lower-case bone codes, one side only, no demographics. check, gps and study
+    run without a failure, and the eigenvalues equal LaPy's."""
+    lapy = pytest.importorskip("lapy")
+    from test_vrml import geomagic_vrml1
+
+    from carpalspec import load_mesh
+
+    db = tmp_path / "WristDB"
+    subjects = phantom_subjects(2)
+    for s in subjects:
+        for bone, code in (("scaphoid", "SCA"), ("lunate", "lun")):
+            mesh = phantom_bone(bone, s, "left", level=3)
+            path = db / s.subject / "LeftIV" / f"{s.subject}_{code}_L.iv"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(geomagic_vrml1(mesh.vertices, mesh.faces))
+    files = sorted(db.rglob("*.iv"))
+    assert main(["check", str(db), "-o", str(tmp_path / "check.csv")]) == 0
+    assert all(r["ok"] == "True" for r in read(tmp_path / "check.csv"))
+    assert main(["gps", str(db), "-k", "20", "-o", str(tmp_path / "gps.csv")]) == 0
+    gps = {r["mesh"]: r for r in read(tmp_path / "gps.csv")}
+    for f in files:
+        mesh = load_mesh(f)
+        theirs = lapy.Solver(lapy.TriaMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+                             lump=False).eigs(21)[0][1:]
+        ours = [float(gps[str(f)][f"lambda_{i}"]) for i in range(1, 21)]
+        np.testing.assert_allclose(ours, theirs, rtol=1e-8)  # the issue's bar
+    common = ["--coordinates", "2", "--classifier-permutations", "5", "--jobs", "1", "-q"]
+    assert main(["study", "--moore-db", str(db), "-o", str(tmp_path / "study")] + common) == 0
+    rows = read(tmp_path / "study" / "gps.csv")
+    assert len(rows) == 8 and {r["side"] for r in rows} == {"left"} and {r["group"] for r in rows} == {"all"}
+    assert {r["bone"] for r in rows} == {"scaphoid", "lunate"}
+    assert read(tmp_path / "study" / "failures.csv") == []
+    report = (tmp_path / "study" / "report.md").read_text()
+    assert "No group comparison: the cohort has one group" in report

@@ -12,7 +12,7 @@ from .gps import (
     shape_distance,
 )
 from .io import load_mesh, save_mesh
-from .mesh import Mesh, MeshReport, RepairResult, boundary_vertices, check_mesh, repair, surface_area
+from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, check_mesh, repair, surface_area
 from .operators import Operators, laplace_beltrami
 
 __version__ = "0.1.0"
@@ -20,7 +20,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CarpalspecError", "Mesh", "MeshDefectError", "MeshReadError", "MeshReport",
     "Operators", "RepairResult", "Signature", "SolverError", "Spectrum",
-    "boundary_vertices", "check_mesh", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
+    "as_mesh", "boundary_vertices", "check_mesh", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
     "load_mesh", "load_signatures", "nmse", "repair", "save_mesh", "save_signatures",
     "shape_distance", "spectrum", "surface_area",
 ]

@@ -562,6 +562,8 @@ def eigensolve(
     n_all = L.shape[0]
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if not (isinstance(tol, (float, int)) and MIN_TOL <= tol <= MAX_TOL):  # NaN fails too
+        raise ValueError(f"tol must be a number in [{MIN_TOL:g}, {MAX_TOL:g}], got {tol!r}")
     A = float(M.sum()) if area is None else float(area)  # the whole surface's, also under Dirichlet
     L, M = sp.csc_matrix(L), sp.csc_matrix(M)
     free = None
@@ -652,6 +654,10 @@ def spectrum(
 ) -> Spectrum:
     """Validate ``mesh`` and compute its first ``k`` non-trivial eigenpairs.
 
+    ``mesh``: a :class:`~carpalspec.Mesh`, a ``pyvista.PolyData``, anything with
+    ``.vertices`` and ``.faces`` (e.g. a ``trimesh.Trimesh``) or a ``(V, F)`` pair
+    (see :func:`carpalspec.mesh.as_mesh`).
+
     ``boundary``: ``"neumann"`` (the natural condition of the paper's eq. 1)
     or ``"dirichlet"`` (``phi = 0`` on the boundary vertices of an open
     surface; a closed surface has none and is refused with ValueError).
@@ -660,11 +666,19 @@ def spectrum(
     each defect) for a mesh whose spectrum is not well defined; see
     :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
     """
-    from .mesh import boundary_vertices, require_valid
+    return mesh_spectrum(mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors,
+                         backend=backend, boundary=boundary)[0]
+
+
+def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full", tol: float = DEFAULT_TOL,
+                  vectors: bool = True, backend: str = "auto", boundary: str = "neumann"):
+    """``(Spectrum, Operators)``: the one validate -> operators -> solve path (see :func:`spectrum`)."""
+    from .mesh import as_mesh, boundary_vertices, require_valid
     from .operators import laplace_beltrami
 
     if boundary not in BOUNDARY_CONDITIONS:
         raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
+    mesh = as_mesh(mesh)
     require_valid(mesh)
     dirichlet = None
     if boundary == "dirichlet":
@@ -672,7 +686,8 @@ def spectrum(
         if not len(dirichlet):
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
-    return eigensolve(
+    spec = eigensolve(
         ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
         backend=backend, name=mesh.name, stiffness=stiffness, mass=mass, dirichlet=dirichlet,
     )
+    return spec, ops

@@ -15,7 +15,7 @@ import numpy as np
 
 from .eigen import spectrum
 from .gps import gps_signature, nmse
-from .mesh import Mesh, check_mesh
+from .mesh import as_mesh, check_mesh
 
 SCALES = (0.1, 1.0, 100.0)
 ANGLES_DEG = (0, 30, 60, 90, 120, 150, 180)
@@ -44,12 +44,13 @@ def rotation_matrix(axis: int, degrees: float) -> np.ndarray:
     return R
 
 
-def transformed_copies(mesh: Mesh, *, units: str = "auto"):
+def transformed_copies(mesh, *, units: str = "auto"):
     """Yield ``(transform, axis, amount, Mesh)`` for every copy of the experiment.
 
     ``units`` ("mm", "m" or "auto": the unit guess of :func:`check_mesh`)
     converts the millimetre translations to the mesh's unit.
     """
+    mesh = as_mesh(mesh)
     if units == "auto":
         units = check_mesh(mesh).unit_guess
         units = units if units in MM_PER_UNIT else "mm"
@@ -68,8 +69,9 @@ def transformed_copies(mesh: Mesh, *, units: str = "auto"):
             yield "translate", "xyz"[axis], mm, mesh.with_vertices(V + shift)
 
 
-def invariance_experiment(mesh: Mesh, k: int = 30, *, units: str = "auto", **spectrum_options) -> list[InvarianceRow]:
+def invariance_experiment(mesh, k: int = 30, *, units: str = "auto", **spectrum_options) -> list[InvarianceRow]:
     """Run the experiment on one mesh; ``spectrum_options`` go to :func:`carpalspec.spectrum`."""
+    mesh = as_mesh(mesh)
     reference = gps_signature(spectrum(mesh, k, vectors=False, **spectrum_options))
     rows = []
     for transform, axis, amount, copy in transformed_copies(mesh, units=units):

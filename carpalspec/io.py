@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MeshReadError
-from .mesh import Mesh
+from .mesh import Mesh, as_mesh, to_polydata
 from .vrml import parse_scene, polygons_to_triangles, scene_dialect
 
 PYVISTA_FORMATS = (".obj", ".ply", ".vtk", ".vtp")
@@ -111,8 +111,11 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     return Mesh(V, F, label)
 
 
-def save_mesh(path, mesh: Mesh) -> None:
-    """Write a mesh (``.iv`` by the own writer, other formats through pyvista), atomically."""
+def save_mesh(path, mesh) -> None:
+    """Write a mesh (``.iv`` by the own writer, other formats through pyvista), atomically.
+
+    ``mesh``: anything :func:`carpalspec.mesh.as_mesh` takes."""
+    mesh = as_mesh(mesh)
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".iv":
@@ -121,11 +124,8 @@ def save_mesh(path, mesh: Mesh) -> None:
         return
     if suffix not in (".stl",) + PYVISTA_FORMATS:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")
-    import pyvista as pv
-
-    faces = np.hstack([np.full((mesh.n_faces, 1), 3), mesh.faces]).ravel()
     with atomic_path(path) as tmp:
-        pv.PolyData(np.asarray(mesh.vertices), faces).save(tmp)
+        to_polydata(mesh).save(tmp)
 
 
 def sniff_format(data: bytes) -> str | None:
@@ -246,7 +246,7 @@ def _read_with_pyvista(path: Path, label=None):
     if isinstance(data, pv.MultiBlock):
         data = data.combine()
     if not isinstance(data, pv.PolyData):
-        data = data.extract_surface()
+        data = data.extract_surface(algorithm="dataset_surface")
     if data.n_points == 0 or data.n_cells == 0:
         raise MeshReadError(f"{label}: no triangles could be read (empty or not a {path.suffix} file)")
     if not data.is_all_triangles:

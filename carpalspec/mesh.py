@@ -9,6 +9,8 @@ to detect.
 
 from __future__ import annotations
 
+import sys
+import warnings
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -74,6 +76,52 @@ class Mesh:
         return Mesh(vertices, self.faces, self.name if name is None else name)
 
 
+def as_mesh(obj, *, name: str | None = None) -> Mesh:
+    """The one conversion of every mesh-like input to a :class:`Mesh`.
+
+    Accepts a ``Mesh``; a ``pyvista.PolyData`` (polygons and triangle strips triangulated
+    on the way in, with a warning saying how many cells were not triangles; lines and
+    points dropped) or any other pyvista data set (its outer surface); anything with
+    ``.vertices`` and ``.faces`` arrays (a ``trimesh.Trimesh``, ...); or a ``(V, F)`` pair.
+    ``name`` (default: the Mesh's own, else ``"mesh"``) is used in every message.
+    """
+    if isinstance(obj, Mesh):
+        return obj if name is None or name == obj.name else Mesh(obj.vertices, obj.faces, name)
+    label = "mesh" if name is None else name
+    pv = sys.modules.get("pyvista")  # a pyvista object implies pyvista is imported
+    if pv is not None and isinstance(obj, pv.DataSet):
+        return _from_pyvista(obj, label, pv)
+    if hasattr(obj, "vertices") and hasattr(obj, "faces"):
+        return Mesh(np.asarray(obj.vertices), np.asarray(obj.faces), label)
+    if isinstance(obj, (tuple, list)) and len(obj) == 2:
+        return Mesh(np.asarray(obj[0]), np.asarray(obj[1]), label)
+    raise TypeError(f"expected a carpalspec.Mesh, a pyvista.PolyData, an object with .vertices and .faces "
+                    f"(e.g. trimesh.Trimesh) or a (V, F) pair; got {type(obj).__name__}")
+
+
+def to_polydata(mesh, points: np.ndarray | None = None):
+    """The mesh as a ``pyvista.PolyData`` (``points`` replaces its vertices, e.g. a reconstruction)."""
+    import pyvista as pv
+
+    mesh = as_mesh(mesh)
+    V = mesh.vertices if points is None else points
+    return pv.PolyData.from_regular_faces(np.array(V, dtype=np.float64), np.array(mesh.faces))
+
+
+def _from_pyvista(data, name: str, pv) -> Mesh:
+    if not isinstance(data, pv.PolyData):
+        data = data.extract_surface(algorithm="dataset_surface")
+    n_polys = data.n_cells - data.n_verts - data.n_lines - data.n_strips
+    if n_polys + data.n_strips == 0:
+        raise ValueError(f"{name}: the pyvista data holds no polygons (only points or lines, or nothing)")
+    if data.n_strips or data.faces.size != 4 * n_polys:  # 4 entries a triangle: (3, a, b, c)
+        before = (n_polys, data.n_strips)
+        data = data.triangulate()
+        warnings.warn(f"{name}: {before[0]} polygons and {before[1]} triangle strips, not all triangles, "
+                      f"were triangulated on the way in ({data.faces.size // 4} triangles)", stacklevel=3)
+    return Mesh(np.asarray(data.points, dtype=np.float64), data.faces.reshape(-1, 4)[:, 1:], name)
+
+
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Triangle areas, ``(m,) float64, [length units]**2``."""
     a, b, c = (vertices[faces[:, i]] for i in range(3))
@@ -111,8 +159,9 @@ def _angle_quality(V: np.ndarray, F: np.ndarray, edges: "_Edges"):
     return float(smallest.min()), int(np.sum(smallest < SLIVER_DEGREES)), n_negative
 
 
-def surface_area(mesh: Mesh) -> float:
+def surface_area(mesh) -> float:
     """Total surface area, ``[length units]**2``."""
+    mesh = as_mesh(mesh)
     return float(face_areas(mesh.vertices, mesh.faces).sum())
 
 
@@ -286,7 +335,7 @@ class MeshReport:
         return row
 
 
-def check_mesh(mesh: Mesh) -> MeshReport:
+def check_mesh(mesh) -> MeshReport:
     """Validate a mesh for spectral analysis.
 
     Never raises on a defective mesh: every defect is counted in the report.
@@ -298,7 +347,9 @@ def check_mesh(mesh: Mesh) -> MeshReport:
     paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the
     mass matrix do not depend on it), genus > 0, sliver triangles and negative
     cotangent weights (with the smallest angle), the unit guess.
+    ``mesh``: anything :func:`as_mesh` takes.
     """
+    mesh = as_mesh(mesh)
     V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
     finite = np.isfinite(V).all(axis=1)
     in_range = ((F >= 0) & (F < n)).all(axis=1)
@@ -438,6 +489,7 @@ def check_mesh(mesh: Mesh) -> MeshReport:
 
 def require_valid(mesh: Mesh) -> MeshReport:
     """Return the report, or raise :class:`MeshDefectError` naming every blocking defect."""
+    mesh = as_mesh(mesh)
     report = check_mesh(mesh)
     if not report.ok:
         context = tuple(n for n in report.notes if not n.startswith("units"))
@@ -455,7 +507,7 @@ class RepairResult:
 
 
 def repair(
-    mesh: Mesh,
+    mesh,
     *,
     merge_tolerance: float = 0.0,
     remove_nonmanifold: bool = True,
@@ -472,7 +524,9 @@ def repair(
     component with the largest area; drop unreferenced vertices; orient faces
     consistently, outward for a closed surface. Holes are not filled: that
     would invent surface. Read ``result.report`` to see what remains.
+    ``mesh``: anything :func:`as_mesh` takes.
     """
+    mesh = as_mesh(mesh)
     V = np.array(mesh.vertices)
     F = np.array(mesh.faces)
     changes = []

@@ -21,9 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .eigen import DEFAULT_TOL, Spectrum, eigensolve
-from .mesh import Mesh, require_valid
-from .operators import laplace_beltrami
+from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
+from .mesh import Mesh, as_mesh
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,15 +87,14 @@ class EigenBasis:
             raise ValueError(f"k must be an integer in [1, {self.K}], got {k!r}")
 
 
-def eigenbasis(mesh: Mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
-               tol: float = DEFAULT_TOL) -> EigenBasis:
-    """Validate ``mesh`` and compute its first ``K`` eigenfunctions (the zero mode and K - 1 more)."""
+def eigenbasis(mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
+               tol: float = DEFAULT_TOL, backend: str = "auto") -> EigenBasis:
+    """Validate ``mesh`` (anything :func:`carpalspec.mesh.as_mesh` takes) and compute its first
+    ``K`` eigenfunctions (the zero mode and K - 1 more), by the path :func:`carpalspec.spectrum` takes."""
     if not (isinstance(K, (int, np.integer)) and K >= 2):
         raise ValueError(f"K must be an integer >= 2 (the zero mode and at least one more), got {K!r}")
-    require_valid(mesh)
-    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
-    spec = eigensolve(ops.stiffness, ops.mass, K - 1, area=ops.area, tol=tol, name=mesh.name,
-                      stiffness=stiffness, mass=mass)
+    mesh = as_mesh(mesh)
+    spec, ops = mesh_spectrum(mesh, K - 1, stiffness=stiffness, mass=mass, tol=tol, backend=backend)
     zero = np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area))
     basis = np.hstack([zero, spec.vectors])
     basis.setflags(write=False)

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .reconstruct import EigenBasis
+from .mesh import to_polydata
+from .reconstruct import EigenBasis, eigenbasis
 
 CMAP = "coolwarm"  # diverging: negative blue, zero white, positive red
 BONE_COLOUR = "#e3dac9"
@@ -53,9 +54,13 @@ def principal_camera(vertices: np.ndarray):
     return [tuple(position), tuple(centre), tuple(axes[1])]
 
 
-def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
+def render_bone(basis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
                 columns: int = 4, title: str | None = None) -> Path:
     """Write one PNG: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+
+    ``basis``: an :class:`~carpalspec.reconstruct.EigenBasis`, or a mesh (anything
+    :func:`carpalspec.mesh.as_mesh` takes), whose basis is then computed with as many
+    eigenfunctions as the panels need.
 
     Panels of 400 x 400 pixels, ``columns`` per row (default layout 2 x 4 at
     1600 x 800 for the paper's figure 2), all seen by the same camera from
@@ -64,6 +69,8 @@ def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50
     """
     import pyvista as pv
 
+    if not isinstance(basis, EigenBasis):
+        basis = eigenbasis(basis, K=max([2, *recon, *(i + 1 for i in modes)]))
     for k in recon:
         basis._check_k(k)
     scalars = mode_scalars(basis, modes)
@@ -72,7 +79,6 @@ def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50
     rows = -(-len(panels) // columns)
     shape = (rows, min(columns, len(panels)))
     size = (PANEL_SIZE[0] * shape[1], PANEL_SIZE[1] * rows)
-    faces = np.hstack([np.full((basis.mesh.n_faces, 1), 3), basis.mesh.faces]).ravel()
     camera = principal_camera(basis.mesh.vertices)
 
     plotter = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
@@ -80,7 +86,7 @@ def render_bone(basis: EigenBasis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50
         for index, (label, k, mode) in enumerate(panels):
             plotter.subplot(index // shape[1], index % shape[1])
             points = basis.reconstruct_mesh(k).vertices if k else basis.mesh.vertices
-            surface = pv.PolyData(np.asarray(points), faces)
+            surface = to_polydata(basis.mesh, points)
             if mode is None:
                 plotter.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
             else:

@@ -18,7 +18,7 @@ import numpy as np
 from .eigen import spectrum
 from .errors import CarpalspecError
 from .gps import gps_signature, nmse
-from .mesh import Mesh, repair, surface_area
+from .mesh import Mesh, as_mesh, repair, surface_area
 
 REDUCTIONS = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99)
 VARIANTS = {
@@ -59,10 +59,11 @@ class RobustnessRow:
         return row
 
 
-def simplify(mesh: Mesh, reduction: float) -> Mesh:
+def simplify(mesh, reduction: float) -> Mesh:
     """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch)."""
     import fast_simplification
 
+    mesh = as_mesh(mesh)
     if not 0.0 < reduction < 1.0:
         raise ValueError(f"reduction must be in (0, 1), got {reduction!r}")
     V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces),  # writable copies
@@ -70,13 +71,15 @@ def simplify(mesh: Mesh, reduction: float) -> Mesh:
     return repair(Mesh(V, F, f"{mesh.name} @{reduction:g}")).mesh
 
 
-def mean_edge_length(mesh: Mesh) -> float:
+def mean_edge_length(mesh) -> float:
+    mesh = as_mesh(mesh)
     V, F = mesh.vertices, mesh.faces
     return float(np.mean([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)]))
 
 
-def jitter(mesh: Mesh, fraction: float, *, seed: int = 0) -> Mesh:
+def jitter(mesh, fraction: float, *, seed: int = 0) -> Mesh:
     """Move every vertex by Gaussian noise of RMS length ``fraction`` of the mean edge length."""
+    mesh = as_mesh(mesh)
     rng = np.random.default_rng(seed)
     sigma = fraction * mean_edge_length(mesh) / np.sqrt(3.0)
     return mesh.with_vertices(mesh.vertices + rng.normal(0.0, sigma, mesh.vertices.shape))
@@ -88,7 +91,7 @@ def leading_within(errors: np.ndarray, tol: float) -> int:
     return int(bad[0]) if bad.size else len(errors)
 
 
-def robustness_study(mesh: Mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
+def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
                      jitter_fraction: float = 0.0, seed: int = 0):
     """Run the study on one mesh.
 
@@ -99,6 +102,7 @@ def robustness_study(mesh: Mesh, k: int = 30, *, reductions=REDUCTIONS, variants
     given ``seed`` (used only by the jitter).
     """
     variants = VARIANTS if variants is None else variants
+    mesh = as_mesh(mesh)
     levels = [(0.0, mesh)]
     for r in reductions:
         coarse = simplify(mesh, r)

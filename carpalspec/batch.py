@@ -27,7 +27,7 @@ from .gps import Signature, signature_row
 from .io import atomic_write, load_mesh
 
 # Bump when a change alters computed eigenvalues, so old cache entries are not reused.
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: purified Lanczos vectors and a Rayleigh-Ritz step (eigenvalues move by ~1e-11)
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -103,22 +105,34 @@ def _spectrum_options(args) -> dict:
 
 
 def cmd_gps(args) -> int:
-    signatures, failures = [], []
+    signatures, failures, backends, notes = [], [], {}, {}
     out = Path(args.output)
     if out.suffix.lower() not in (".csv", ".npz"):
         _usage_error(f"-o {out}: GPS tables are written as .csv or .npz")
-    for path in _each_mesh(args, args.meshes):
+    files = find_mesh_files(args.meshes)
+    names = _output_names(files)
+    for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
-            sig = gps_signature(spectrum(mesh, args.k, vectors=False, boundary=args.boundary,
-                                         **_spectrum_options(args)))
+            spec = spectrum(mesh, args.k, vectors=bool(args.write_vtp), boundary=args.boundary,
+                            **_spectrum_options(args))
+            if args.write_vtp:
+                spec.write_vtp(Path(args.write_vtp) / f"{names[path]}.vtp", mesh)
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
             continue
-        signatures.append(sig)
-        save_signatures(out, signatures)  # rewritten after each mesh: an interrupt loses nothing
+        if spec.solver_note:
+            notes[str(path)] = spec.solver_note
+            _say(args, f"{path}: {spec.solver_note}")
+        backends[spec.backend] = backends.get(spec.backend, 0) + 1
+        signatures.append(gps_signature(spec))
+        provenance = {"tol": args.tol, "repair": args.repair, "backends": backends, "solver_notes": notes,
+                      "command": args.command_line}
+        # Rewritten after each mesh: an interrupt loses nothing.
+        save_signatures(out, signatures, provenance=provenance)
     _write_failures(out, failures)
     _say(args, f"wrote {len(signatures)} signatures to {out}"
+         + (f" (provenance in {out.with_suffix('.json').name})" if out.suffix.lower() == ".csv" else "")
          + (f"; {len(failures)} failed (see {out.stem}_failures.csv)" if failures else ""))
     return 1 if failures else 0
 
@@ -160,10 +174,18 @@ def _index_list(text: str) -> tuple[int, ...]:
     return tuple(out)
 
 
-def _image_names(files) -> dict:
-    """PNG name per mesh file: its stem, or parent_stem where two stems collide."""
+def _output_names(files) -> dict:
+    """Output name (PNG, VTP) per mesh file: its stem, or, where two stems collide, its path
+    below the files' common folder with '_' for '/' (S01/LeftIV/sca.iv -> S01_LeftIV_sca)."""
     stems = [f.stem for f in files]
-    return {f: (f"{f.parent.name}_{f.stem}" if stems.count(f.stem) > 1 else f.stem) for f in files}
+    root = Path(os.path.commonpath([str(f.resolve().parent) for f in files])) if files else Path()
+    out = {}
+    for f in files:
+        if stems.count(f.stem) == 1:
+            out[f] = f.stem
+        else:
+            out[f] = "_".join(f.resolve().relative_to(root).with_suffix("").parts)
+    return out
 
 
 def cmd_reconstruct(args) -> int:
@@ -175,7 +197,7 @@ def cmd_reconstruct(args) -> int:
     rows, failures, curves = [], [], {}
     out = Path(args.output)
     files = find_mesh_files(args.meshes)
-    names = _image_names(files)
+    names = _output_names(files)
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
@@ -191,8 +213,11 @@ def cmd_reconstruct(args) -> int:
         print(f"{path}: NMSE {curve[-1]:.3g} at k={len(curve)}; "
               f"below 1% from k = {k if k else '> ' + str(len(curve))}")
         for k in args.write_k or ():
-            target = Path(args.write_dir) / f"{names[path]}_k{k}.ply"
-            save_mesh(target, basis.reconstruct_mesh(k))
+            target = Path(args.write_dir) / f"{names[path]}_k{k}.{args.format}"
+            if args.format == "vtp":  # the rebuilt surface carrying the eigenfunctions
+                basis.write_vtp(target, k=k)
+            else:
+                save_mesh(target, basis.reconstruct_mesh(k))
             _say(args, f"wrote {target}")
     _write_failures(out, failures)
     if args.plot and curves:
@@ -208,7 +233,7 @@ def cmd_render(args) -> int:
     failures = []
     out = Path(args.output)
     files = find_mesh_files(args.meshes)
-    names = _image_names(files)
+    names = _output_names(files)
     K = max(max(args.modes) + 1, max(args.recon))
     for path in _each_mesh(args, files):
         try:
@@ -216,6 +241,8 @@ def cmd_render(args) -> int:
             basis = eigenbasis(mesh, K, **_spectrum_options(args))
             render_bone(basis, out / f"{names[path]}.png", modes=args.modes, recon=args.recon,
                         title=path.name)
+            if args.write_vtp:
+                basis.write_vtp(out / f"{names[path]}.vtp")
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
     _write_failures(out / "render.csv", failures)
@@ -247,7 +274,7 @@ def cmd_robustness(args) -> int:
     out = Path(args.output)
     spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
     files = find_mesh_files(args.meshes)
-    names = _image_names(files)
+    names = _output_names(files)
     rows, ratios, failures = [], [], []
     for path in _each_mesh(args, files):
         try:
@@ -373,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def meshes(p):
         p.add_argument("meshes", nargs="+", metavar="MESH",
-                       help="mesh files (.stl .iv .obj .ply .off .vtk .vtp) or folders of them")
+                       help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
 
     def solver(p, k=True):
         if k:
@@ -396,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
                    help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
                         "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
+    p.add_argument("--write-vtp", metavar="DIR",
+                   help="also write each mesh as DIR/<name>.vtp with point arrays phi_1..phi_k and "
+                        "gps_embedding_1..k (for ParaView / 3D Slicer)")
     p.set_defaults(func=cmd_gps)
 
     p = sub.add_parser("invariance", parents=[common], help="the paper's scale/rotation/translation experiment")
@@ -415,8 +445,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="recon.csv", help="CSV of mesh, k, nmse (default recon.csv)")
     p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
     p.add_argument("--write-k", type=_index_list, metavar="K,...",
-                   help="write the surfaces rebuilt from these k as PLY files")
+                   help="write the surfaces rebuilt from these k (PLY, or VTP with the eigenfunctions)")
     p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default .)")
+    p.add_argument("--format", choices=("ply", "vtp"), default="ply",
+                   help="file format of --write-k: ply (default) or vtp (with point arrays phi_i)")
     p.set_defaults(func=cmd_reconstruct)
 
     p = sub.add_parser("render", parents=[common],
@@ -428,6 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recon", type=_index_list, default=(5, 20, 50),
                    help="reconstructions from k eigenfunctions (default 5,20,50)")
     p.add_argument("-o", "--output", default="renders", help="output folder (default renders/)")
+    p.add_argument("--write-vtp", action="store_true",
+                   help="also write <name>.vtp beside each PNG, with point arrays phi_i (ParaView / 3D Slicer)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("robustness", parents=[common],
@@ -492,6 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
     if getattr(args, "k", 1) < 1:
         parser.error(f"-k must be at least 1, got {args.k}")
     if getattr(args, "K", 2) < 2:

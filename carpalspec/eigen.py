@@ -141,6 +141,12 @@ class Spectrum:
     def k(self) -> int:
         return len(self.values)
 
+    def write_vtp(self, path, mesh):
+        """Write ``mesh`` with these eigenfunctions for ParaView / 3D Slicer (see :mod:`carpalspec.export`)."""
+        from .export import write_vtp
+
+        return write_vtp(path, mesh, self)
+
 
 def _cholmod_solver(K: sp.csc_matrix):
     """CHOLMOD (sksparse-minimal), or None when that package is not installed.

@@ -82,6 +82,14 @@ class EigenBasis:
             errors[k - 1] = np.einsum("ij,ij->", residual, self.mass @ residual) / total
         return errors
 
+    def write_vtp(self, path, *, k: int | None = None):
+        """Write the mesh, or its reconstruction from ``k`` eigenfunctions, with the eigenfunctions
+        as point arrays for ParaView / 3D Slicer (see :mod:`carpalspec.export`)."""
+        from .export import write_vtp
+
+        points = None if k is None else self.reconstruct_mesh(k).vertices
+        return write_vtp(path, self.mesh, self.spectrum, points)
+
     def _check_k(self, k):
         if not (isinstance(k, (int, np.integer)) and 1 <= k <= self.K):
             raise ValueError(f"k must be an integer in [1, {self.K}], got {k!r}")

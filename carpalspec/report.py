@@ -9,7 +9,6 @@ writes every table as CSV and every figure as PNG, atomically, with
 from __future__ import annotations
 
 import dataclasses
-import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from pathlib import Path
 from .atlas import embed_2d
 from .batch import GpsParameters, iter_gps
 from .io import atomic_write, write_csv
+from .provenance import package_versions
 from .study import (KINDS, StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
                     group_comparison, group_names, left_right)
 
@@ -170,12 +170,7 @@ def table1_markdown(t1, options: StudyOptions) -> str:
 
 
 def _versions() -> str:
-    from importlib.metadata import version
-
-    from . import __version__
-
-    packages = ", ".join(f"{name} {version(name)}" for name in ("numpy", "scipy", "libigl", "scikit-learn"))
-    return f"carpalspec {__version__}, Python {platform.python_version()}, {packages}"
+    return ", ".join(f"{name} {v}" for name, v in package_versions().items())
 
 
 def _md_table(rows, columns, headers) -> list[str]:

@@ -13,7 +13,12 @@ Python-side allocations, which include numpy/scipy arrays but not memory
 inside cholespy or SuperLU; tracemalloc slows allocation, so timed runs go
 without it).
 
-    python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,62000]
+Then the same on CT-like meshes (``--ct``, default on): MyoSim bones (in mm) voxelised at
+0.25 mm, blurred and contoured by marching cubes at levels off 0.5
+(``carpalspec.phantoms.ct_like_surface``), 15k-21k vertices with sliver triangles
+(smallest angles 1e-3 degrees, stiffness entries up to 3e4), as segmented CT masks give.
+
+    python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,62000] [--no-ct]
 """
 
 from __future__ import annotations
@@ -46,6 +51,24 @@ def bench_mesh(target: int):
         V, F = igl.loop(V, F, 1)
     V, F = fast_simplification.simplify(V, F, target_reduction=1 - target / len(V))
     return Mesh(V, F, f"{label}, {len(V)} vertices")
+
+
+# MyoSim bone, contour level, blur: 15k-21k vertices at 0.25 mm voxels, each with slivers.
+CT_MESHES = (("lunate", 0.3, 1.0), ("scaphoid", 0.3, 1.0), ("capitate", 0.5, 0.7))
+
+
+def ct_meshes():
+    from carpalspec import load_mesh
+    from carpalspec.phantoms import bone_phantom, ct_like_surface
+
+    if not (SHARED / "lunate.stl").is_file():
+        return [ct_like_surface(bone_phantom(0, level=4, size=11.0), voxel=0.25, level=0.3)]
+    out = []
+    for bone, level, blur in CT_MESHES:
+        source = load_mesh(SHARED / f"{bone}.stl")
+        mm = source.with_vertices(source.vertices * 1000.0, name=f"{bone} (MyoSim)")
+        out.append(ct_like_surface(mm, voxel=0.25, level=level, blur=blur))
+    return out
 
 
 def run_ours(mesh, k):
@@ -103,11 +126,14 @@ def main():
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--sizes", default="15600,21000,62000")
     parser.add_argument("-k", type=int, default=30)
+    parser.add_argument("--no-ct", dest="ct", action="store_false", help="skip the CT-like meshes")
     args = parser.parse_args()
     print(f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} "
           f"{'max rel diff':>13} {'peak MB':>8}")
-    for target in map(int, args.sizes.split(",")):
-        mesh = bench_mesh(target)
+    meshes = [bench_mesh(target) for target in map(int, args.sizes.split(",")) if target]
+    for mesh in meshes + (ct_meshes() if args.ct else []):
+        mesh = mesh if len(mesh.name) <= 40 else mesh.with_vertices(
+            mesh.vertices, name=f"{mesh.name.split(' (')[0]}, CT-like, {mesh.n_vertices} v")
         for fn in SOLVERS.values():  # warm-up: imports, caches
             fn(mesh, args.k)
         times = {name: [] for name in SOLVERS}

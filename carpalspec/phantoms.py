@@ -80,19 +80,37 @@ def marching_cubes_ellipsoid(n: int = 56, *, level: float = 0.65, blur: float = 
     close to a voxel centre, marching cubes leaves sliver triangles: at the defaults,
     smallest angle 6e-4 degrees and stiffness entries of 5e4.
     """
-    import pyvista as pv
-    from scipy.ndimage import gaussian_filter
-
     x = np.linspace(-1.3, 1.3, n)
     X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
     inside = (X / axes[0]) ** 2 + (Y / axes[1]) ** 2 + (Z / axes[2]) ** 2 < 1.0
+    return _contour(inside, x[1] - x[0], (x[0],) * 3, level=level, blur=blur,
+                    name=f"synthetic-marching-cubes-{n}-{level:g}-{blur:g}")
+
+
+def ct_like_surface(mesh: Mesh, *, voxel: float = 0.25, level: float = 0.4, blur: float = 1.0) -> Mesh:
+    """What a CT segmentation of ``mesh`` gives: its inside (winding number > 1/2) on a grid of
+    ``voxel`` [mesh units], blurred by ``blur`` voxels, contoured at ``level`` by marching cubes.
+    Sliver triangles included, as in real marching-cubes surfaces of CT masks."""
+    import igl
+
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    lo, hi = V.min(axis=0) - 3 * voxel, V.max(axis=0) + 3 * voxel  # padded: a closed surface
+    axes = [np.arange(a, b, voxel) for a, b in zip(lo, hi)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = igl.fast_winding_number(V, F, grid).reshape([len(a) for a in axes]) > 0.5
+    return _contour(inside, voxel, lo, level=level, blur=blur,
+                    name=f"{mesh.name} (CT-like, {voxel:g} voxels, level {level:g})")
+
+
+def _contour(inside: np.ndarray, spacing: float, origin, *, level: float, blur: float, name: str) -> Mesh:
+    import pyvista as pv
+    from scipy.ndimage import gaussian_filter
+
     volume = gaussian_filter(inside.astype(float), blur)
-    grid = pv.ImageData(dimensions=volume.shape, spacing=(x[1] - x[0],) * 3, origin=(x[0],) * 3)
+    grid = pv.ImageData(dimensions=volume.shape, spacing=(spacing,) * 3, origin=tuple(origin))
     grid.point_data["mask"] = volume.ravel(order="F")
     surface = grid.contour([level], scalars="mask", method="marching_cubes").clean()
-    F = surface.faces.reshape(-1, 4)[:, 1:]
-    return Mesh(np.asarray(surface.points, dtype=np.float64), F,
-                f"synthetic-marching-cubes-{n}-{level:g}-{blur:g}")
+    return Mesh(np.asarray(surface.points, dtype=np.float64), surface.faces.reshape(-1, 4)[:, 1:], name)
 
 @lru_cache(maxsize=4)
 def _unit_fibonacci(n: int):

@@ -85,7 +85,7 @@ def test_untestable_cells_say_why(cohort_dir, tmp_path):
     table1 = {(r["bone"], r["side"]): r for r in read(tmp_path / "out" / "table1.csv")}
     assert table1[("lunate", "right")]["n"] == "1 vs 2"
     assert "n = 1 vs 2" in table1[("lunate", "right")]["reason"] and table1[("lunate", "right")]["manova_p"] == ""
-    assert table1[("scaphoid", "right")]["reason"] == "only group female present"  # once, not per GPS kind
+    assert table1[("scaphoid", "right")]["reason"] == "only one group (female) present"  # once, not per GPS kind
     assert table1[("scaphoid", "right")]["permutation_p"] == ""
     assert "17 coordinates need more than 18 subjects, have 8" in table1[("lunate", "left")]["reason"]
     assert table1[("lunate", "left")]["permutation_p"] != ""  # the permutation test has no such limit

@@ -39,14 +39,19 @@ from .errors import SolverError
 UNIT_AREA_SHIFT = -1.0
 # Largest explicit residual of the shift-inverted problem, ||(L - sigma M)^-1 (L phi - lambda M phi)||_M
 # for ||phi||_M = 1, accepted in a result, as a multiple of tol: ARPACK's criterion (which the
-# iteration applies to its own recurrences) bounds it by tol. Recomputed from the returned
-# vectors, it catches pairs that are not eigenpairs whatever the mesh's cotangent weights.
-INVERTED_GUARD = 10.0
-# The recomputed residual has a rounding floor that grows with the mesh's conditioning: up to
-# 5e-8 measured on a needle mesh (stiffness entries 1e8), ~1e-12 on well-shaped ones. Below
-# tol = INVERTED_FLOOR the guard checks against the floor: it refuses pairs that are not
-# eigenpairs, it cannot certify a tol finer than the arithmetic allows.
-INVERTED_FLOOR = 1e-6
+# iteration applies to its own recurrences) bounds it by tol for each pair. Recomputed from the
+# returned vectors it was 0.07-0.36 tol per pair on spheres, phantoms, needle and marching-cubes
+# meshes of 640-45k vertices; it catches pairs that are not eigenpairs whatever the cotangent
+# weights. The guard applies it to the root mean square of PROBES random combinations.
+PAIR_GUARD = 10.0
+# Random combinations of the pairs that the guard solves for (CHOLMOD's solve takes four
+# right-hand sides at a time). Their root mean square measured 0.02-0.43 tol (same meshes).
+PROBES = 4
+# Its rounding floor grows with the mesh's conditioning: up to 5e-8 measured on a needle mesh
+# (stiffness entries 1e8), ~1e-12 on well-shaped ones. Below tol = PAIR_FLOOR the guard checks
+# against the floor: it refuses pairs that are not eigenpairs, it cannot certify a tol finer
+# than the arithmetic allows.
+PAIR_FLOOR = 1e-6
 # Largest normwise backward error ||K x - b|| / (||K|| ||x|| + ||b||) of one solve with the
 # factor of K = L - sigma M: a backward-stable Cholesky solve gives a small multiple of the
 # machine epsilon (measured <= 1e-15 here, sliver meshes included); 1e-10 only fails a factor
@@ -407,11 +412,15 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             # pencil's highest modes (which T maps to ~0); T damps them by lambda_j / lambda.
             # On meshes with slivers (stiffness entries of 1e5-1e8) those components made
             # ||L y - lambda M y|| up to 250 lambda ||M y|| at tol = 1e-6; x's residual is ~tol.
-            Zw = np.asfortranarray(Z[:, :nwant])
-            X = _gemm(basis.Q[:, :done], Zw)
-            open_coeffs = np.asfortranarray((H[done:basis.d, :done] @ Zw) / mu[:nwant])
-            X += _gemm(basis.Q[:, done:basis.d], open_coeffs)
-            return X
+            # In the basis Q (M-orthonormal) x has the coefficients [z; H_open z / mu]: its
+            # Gram matrix I + P^T P is known without n-sized work, and the symmetric
+            # (Loewdin) orthonormalisation by G^-1/2, which moves each vector least, makes
+            # the vectors M-orthonormal to rounding. P is ~tol, so G - I is ~tol^2.
+            Zw = Z[:, :nwant]
+            coeffs = np.vstack([Zw, (H[done:basis.d, :done] @ Zw) / mu[:nwant]])
+            g, U = np.linalg.eigh(coeffs.T @ coeffs)
+            coeffs = coeffs @ (U / np.sqrt(g)) @ U.T
+            return _gemm(basis.Q[:, :basis.d], np.asfortranarray(coeffs))
         if basis.d + b > maxdim:
             # Thick restart: keep the best Ritz vectors and the open block;
             # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
@@ -466,8 +475,7 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
     if n <= DENSE_MAX:
         X, used = _dense_eigh(L, M_unit, name)[1][:, :nwant], "dense"
-        factor = scipy.linalg.cho_factor(K.toarray())
-        solve = functools.partial(scipy.linalg.cho_solve, factor)
+        solve = functools.partial(scipy.linalg.cho_solve, scipy.linalg.cho_factor(K.toarray()))
     else:
         solve, used = _factorize(K, backend, name)
         error = _solve_backward_error(K, solve)
@@ -480,34 +488,34 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
         X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
     X = np.ascontiguousarray(X)
     LX, MX = L @ X, M_unit @ X
-    # Rayleigh-Ritz in the span of the vectors (the purified Lanczos vectors are M-orthonormal
-    # only to ~tol): eigenvalues are Rayleigh quotients, ascending, vectors M_unit-orthonormal.
-    with one_blas_thread():
-        try:
-            theta, C = scipy.linalg.eigh(X.T @ LX, X.T @ MX)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            return _Attempt(*([None] * 5), used, f"the eigenvectors found are not independent ({exc})", note)
-    X, LX, MX = X @ C, LX @ C, MX @ C
+    theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients (lambda * A): X is M_unit-orthonormal
+    order = np.argsort(theta)
+    if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
+        theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
     if not np.all(np.isfinite(theta)):
         return _Attempt(*([None] * 5), used, "the eigensolver returned non-finite eigenvalues", note)
     R = LX - MX * theta
-    # The guard: the explicit residual of the shift-inverted problem, ||K^-1 r||_M with
-    # ||x||_M = 1, which ARPACK's criterion bounds by tol (K^-1 r = -(theta - sigma)(T x - mu x)).
-    # K^-1 damps the pencil's highest frequencies, so slivers' huge cotangent weights do not
-    # inflate it as they inflate ||r|| / (lambda ||M x||).
-    # Formed as x - (theta - sigma) K^-1 M x: L x would carry the rounding of slivers' 1e8
-    # weights (measured 8e-8 in ||K^-1 r|| on a needle mesh, whatever the tol).
-    S = X - solve(np.ascontiguousarray(MX)) * (theta - UNIT_AREA_SHIFT)
-    inverted = np.sqrt(np.maximum(np.einsum("ij,ij->j", S, M_unit @ S), 0.0))
     r = np.linalg.norm(R, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):  # the zero mode's relative residual is 0/0
         residuals = r / (np.abs(theta) * np.linalg.norm(MX, axis=0))
     backward = r / ((_norm1(L) + np.abs(theta) * _norm1(M_unit)) * np.linalg.norm(X, axis=0))
+    # The guard: the explicit residual of the shift-inverted problem, ||K^-1 r||_M with
+    # ||x||_M = 1, which ARPACK's criterion bounds by tol (K^-1 r = -(theta - sigma)(T x - mu x)).
+    # K^-1 damps the pencil's highest frequencies, so slivers' huge cotangent weights do not
+    # inflate it as they inflate ||r|| / (lambda ||M x||) and even ||r||_{M^-1} / lambda (the
+    # rounding noise of the basis along a needle's own mode, times its 1e8 weights: 1e-4).
+    # Formed as x - (theta - sigma) K^-1 M x: L x would carry that noise too. Measured on
+    # PROBES random combinations of the pairs (one 4-column solve instead of k + 1 columns):
+    # their mean square estimates the sum of the pairs' squares, so one pair that is not an
+    # eigenpair shows unless all its PROBES weights are ~0 (a probability far below 1e-6).
+    W = np.random.default_rng(2).standard_normal((X.shape[1], PROBES))
+    S = X @ W - solve(np.ascontiguousarray(MX @ (W * (theta - UNIT_AREA_SHIFT)[:, None])))
+    inverted = float(np.sqrt(np.maximum(np.einsum("ij,ij->", S, M_unit @ S), 0.0) / PROBES))
+    limit = PAIR_GUARD * max(tol, PAIR_FLOOR)
     failure = None
-    limit = INVERTED_GUARD * max(tol, INVERTED_FLOOR)
-    if not inverted.max() <= limit:
+    if not inverted <= limit:
         failure = (f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
-                   f"{inverted.max():.3g} > {limit:.3g}, backward error {backward.max():.3g})")
+                   f"{inverted:.3g} > {limit:.3g}, backward error {backward.max():.3g})")
     return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
 
 

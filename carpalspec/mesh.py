@@ -136,15 +136,16 @@ def _areas_and_zero_area(V: np.ndarray, F: np.ndarray):
     return areas, areas <= ZERO_AREA_RATIO * longest_squared
 
 
-def _angle_quality(V: np.ndarray, F: np.ndarray, edges: "_Edges"):
+def _angle_quality(V: np.ndarray, F: np.ndarray, edges: "_Edges", areas: np.ndarray):
     """``(smallest angle [degrees], faces with an angle below SLIVER_DEGREES, negative cotan weights)``.
 
-    ``edges`` is the half-edge sort of ``F``; the weight of an edge is the sum of the
-    cotangents of the angles opposite it (half of libigl's ``cotmatrix`` entry, same sign).
+    ``edges`` is the half-edge sort of ``F``, ``areas`` its face areas (non-zero); the weight
+    of an edge is the sum of the cotangents of the angles opposite it (half of libigl's
+    ``cotmatrix`` entry, same sign).
     """
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     ab, bc, ca = b - a, c - b, a - c
-    twice_area = np.linalg.norm(np.cross(ab, -ca), axis=1)  # |u x w| at every corner of a face
+    twice_area = 2.0 * areas  # |u x w| at every corner of a face
     # Cotangent at corners a, b, c: dot of the two edges leaving the corner over twice the area.
     dots = np.stack([-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab),
                      -np.einsum("ij,ij->i", ca, bc)], axis=1)
@@ -399,7 +400,7 @@ def check_mesh(mesh) -> MeshReport:
         n_components, chi = 0, 0
     min_angle, n_slivers, n_negative = float("nan"), 0, 0
     if len(Fg) and finite.all() and n_zero == 0:
-        min_angle, n_slivers, n_negative = _angle_quality(V, Fg, topology)
+        min_angle, n_slivers, n_negative = _angle_quality(V, Fg, topology, areas)
 
     manifold = n_nm_edges == 0 and n_nm_vertices == 0
     genus = None

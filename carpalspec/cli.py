@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, spectrum
+from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, MAX_TOL, MIN_TOL, spectrum
 from .errors import CarpalspecError
 from .gps import gps_signature, save_signatures
 from .io import find_mesh_files, load_mesh, save_mesh, write_csv
@@ -259,6 +259,16 @@ def _bone_list(text: str) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _tolerance(text: str) -> float:
+    try:
+        tol = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not MIN_TOL <= tol <= MAX_TOL:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be in [{MIN_TOL:g}, {MAX_TOL:g}], got {text}")
+    return tol
+
+
 def _float_list(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(","))
@@ -407,7 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("-k", type=int, default=30, help="number of non-trivial eigenvalues (default 30)")
         p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
         p.add_argument("--mass", choices=MASS_KINDS, default="full")
-        p.add_argument("--tol", type=float, default=DEFAULT_TOL, help="ARPACK tolerance")
+        p.add_argument("--tol", type=_tolerance, default=DEFAULT_TOL,
+                       help=f"ARPACK tolerance, in [{MIN_TOL:g}, {MAX_TOL:g}] (default {DEFAULT_TOL:g})")
         p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
 
     p = sub.add_parser("check", parents=[common], help="validation table of meshes")

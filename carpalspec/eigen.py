@@ -456,8 +456,8 @@ class _Attempt(NamedTuple):
     theta: np.ndarray        # lambda * A, ascending
     X: np.ndarray            # M_unit-orthonormal vectors
     MX: np.ndarray
-    residuals: np.ndarray    # relative residuals of the non-trivial pairs
-    backward: np.ndarray     # normwise backward errors of the non-trivial pairs
+    residuals: np.ndarray    # relative residuals, zero mode included (0/0 there)
+    backward: np.ndarray     # normwise backward errors, zero mode included
     backend: str             # which factorisation solved ("dense" below DENSE_MAX)
     failure: str | None      # why the pairs were refused, or None
     note: str | None         # what was done besides the plain solve (a fallback), or None

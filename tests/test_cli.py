@@ -50,6 +50,10 @@ def test_usage_errors_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["gps", str(tmp_path / "b.stl"), "-o", str(tmp_path / "gps.txt")])
     assert info.value.code == 2 and ".csv or .npz" in capsys.readouterr().err
+    for bad in ("0", "nan", "-1", "1"):  # once a hang (0, nan, -1): refused before any work
+        with pytest.raises(SystemExit) as info:
+            main(["gps", str(tmp_path / "b.stl"), "--tol", bad])
+        assert info.value.code == 2 and "--tol: must be in [1e-14, 0.01]" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit) as info:
         main(["gps", str(tmp_path / "empty")])  # a folder without meshes

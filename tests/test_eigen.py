@@ -397,3 +397,11 @@ def test_dirichlet_zero_eigenvalue_refused():
     L, M = sp.block_diag([ops.stiffness] * 2), sp.block_diag([ops.mass] * 2)
     with pytest.raises(SolverError, match="a part of the mesh holds none of them"):
         eigensolve(L, M, 5, dirichlet=boundary_vertices(square.faces))
+
+
+@pytest.mark.parametrize("tol", [0.0, -1.0, float("nan"), 1.0, "1e-6"])
+def test_tolerances_outside_the_range_are_refused(phantom, tol):
+    """0, NaN and negative tolerances once ran the iteration to its 100 n bound."""
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    with pytest.raises(ValueError, match=r"tol must be a number in \[1e-14, 0.01\]"):
+        eigensolve(ops.stiffness, ops.mass, 5, tol=tol)

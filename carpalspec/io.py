@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import MeshReadError
 from .mesh import Mesh, as_mesh, to_polydata
-from .vrml import parse_scene, polygons_to_triangles, scene_dialect
+from .vrml import parse_scene, polygons_to_triangles
 
 PYVISTA_FORMATS = (".obj", ".ply", ".vtk", ".vtp")
 SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the header decides

@@ -384,12 +384,15 @@ def parse_scene(text: str, *, source: str = "<string>"):
         raise MeshReadError(f"{source}: not an Open Inventor or VRML file (no '#Inventor' or '#VRML' header)")
     if dialect == "inventor" and "ascii" not in header.lower():
         raise MeshReadError(f"{source}: only ASCII Open Inventor is supported, header is {header!r}")
-    nodes = _Parser(text.lstrip("\ufeff"), source).nodes()  # the header is a comment
     out = _Collector(source)
-    if dialect == "vrml2":
-        _traverse_v2(nodes, np.eye(4), out)
-    else:
-        _traverse_v1(nodes, {"coord": None, "matrix": np.eye(4)}, out)
+    try:
+        nodes = _Parser(text.lstrip("\ufeff"), source).nodes()  # the header is a comment
+        if dialect == "vrml2":
+            _traverse_v2(nodes, np.eye(4), out)
+        else:
+            _traverse_v1(nodes, {"coord": None, "matrix": np.eye(4)}, out)
+    except RecursionError:
+        raise MeshReadError(f"{source}: nodes nested too deeply to read") from None
     return out.result(dialect)
 
 

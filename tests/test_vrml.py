@@ -184,6 +184,13 @@ def test_vrml_rejections_name_the_file(tmp_path, text, message):
     assert str(path) in str(info.value)
 
 
+def test_absurd_nesting_is_a_read_error(tmp_path):
+    path = tmp_path / "deep.wrl"
+    path.write_text("#VRML V1.0 ascii\n" + "Separator { " * 20000 + "}" * 20000)
+    with pytest.raises(MeshReadError, match="nested too deeply"):
+        load_mesh(path)
+
+
 def test_an_error_gives_the_line(tmp_path):
     path = tmp_path / "lunate.iv"
     path.write_text("#VRML V1.0 ascii\n# comment\nSeparator {\n  Coordinate3 { point [ 0 0 zero ] }\n}\n")

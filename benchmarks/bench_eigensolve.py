@@ -62,7 +62,7 @@ def ct_meshes():
     from carpalspec.phantoms import bone_phantom, ct_like_surface
 
     if not (SHARED / "lunate.stl").is_file():
-        return [ct_like_surface(bone_phantom(0, level=4, size=11.0), voxel=0.25, level=0.3)]
+        return [ct_like_surface(bone_phantom(0, level=4, size=11.0), voxel=0.4, level=0.3)]  # ~15k vertices
     out = []
     for bone, level, blur in CT_MESHES:
         source = load_mesh(SHARED / f"{bone}.stl")

@@ -338,7 +338,6 @@ def _traverse_v2(nodes, matrix, out: _Collector):
     """VRML 2.0: grouping nodes nest, ``Transform`` carries its own matrix."""
     for node in nodes:
         kind = node.kind
-        out.kinds.add(kind)
         if kind == "Transform":
             _traverse_v2(_children_v2(node), matrix @ _transform_matrix(node, out.source), out)
         elif kind in ("Group", "Anchor", "Billboard", "Collision"):

@@ -12,9 +12,11 @@ interrupted run, never leave a torn file.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +61,9 @@ class MeshGps:
     seconds: float = 0.0
     error: str = ""
     reason: str = ""
+    notes: tuple = ()  # what the user should know about a result that is kept (cache trouble)
+    repairs: str = ""  # what --repair changed, if anything
+    area_removed: float = 0.0  # share of the surface area the repair removed
 
     @property
     def ok(self) -> bool:
@@ -70,6 +75,11 @@ class MeshGps:
         values = signature_row(sig)
         del values["mesh"]
         return {**self.row, "n_vertices": self.n_vertices, **values}
+
+    def repair_row(self) -> dict:
+        keys = ("path", "subject", "group", "side", "bone")
+        return {**{c: self.row.get(c, "") for c in keys}, "area_removed": repr(self.area_removed),
+                "changes": self.repairs}
 
     def failure_row(self) -> dict:
         keys = ("path", "subject", "group", "side", "bone")
@@ -86,14 +96,35 @@ def mirrored(mesh):
 
 
 def _read_cache(path: Path, k: int):
+    """``(hit, problem)``: the cached fields of a :class:`MeshGps` or None, and why an
+    entry that exists could not be used ("" when there is none or it is fine)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
-    except (OSError, ValueError, KeyError):  # absent, unreadable, or not an entry of ours
-        return None
+            repairs = {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])} \
+                if "repairs" in data.files else {}
+    except FileNotFoundError:
+        return None, ""
+    except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
+        return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
     if lam.shape != (k,) or not np.all(np.isfinite(lam)) or not area > 0:
-        return None
-    return lam, area, n
+        return None, f"cache entry {path} holds no valid result; recomputed"
+    return {"eigenvalues": lam, "area": area, "n_vertices": n, **repairs}, ""
+
+
+def usable_cache(cache_dir):
+    """``(cache_dir, "")`` when entries can be written there, else ``(None, why not)``:
+    a cache that cannot be written means computing without it, not failing."""
+    if cache_dir is None:
+        return None, ""
+    cache_dir = Path(cache_dir)
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=cache_dir):
+            pass
+    except OSError as exc:
+        return None, f"the cache {cache_dir} cannot be written ({exc.strerror or exc}): computing without it"
+    return cache_dir, ""
 
 
 def cache_entry(cache_dir, params: GpsParameters, content: bytes) -> Path:
@@ -105,6 +136,7 @@ def cache_entry(cache_dir, params: GpsParameters, content: bytes) -> Path:
 def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
     with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
         np.savez(handle, eigenvalues=result.eigenvalues, area=result.area, n_vertices=result.n_vertices,
+                 repairs=result.repairs, area_removed=result.area_removed,
                  source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
 
 
@@ -139,35 +171,54 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
     from .eigen import one_blas_thread, spectrum
-    from .mesh import repair
+    from .mesh import REPAIR_REFUSED, repair
 
     start = time.perf_counter()
     if on_dask:
         _keep_freed_memory()
     path = Path(row["path"])
+    notes = []
     try:
         data = path.read_bytes() if content is None else content
         entry = None
         if cache_dir is not None:
             entry = cache_entry(cache_dir, params, data)
-            hit = _read_cache(entry, params.k)
+            hit, problem = _read_cache(entry, params.k)
             if hit is not None:
-                return MeshGps(index, row, *hit, cached=True, seconds=time.perf_counter() - start)
+                return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
+            notes += [problem] if problem else []
         mesh = load_mesh(path, content=data)
+        repaired = None
         if params.repair:
-            mesh = repair(mesh).mesh
+            repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)
+            mesh = repaired.mesh
         if params.mirror and row.get("side") == "left":
             mesh = mirrored(mesh)
         with one_blas_thread():
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
                             mass=params.mass, tol=params.tol)
-        result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
-                         seconds=time.perf_counter() - start)
-        if entry is not None:
-            _write_cache(entry, result, params)
-        return result
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
+    result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
+                     seconds=time.perf_counter() - start, **_repair_record(repaired))
+    if entry is not None:
+        notes += _store(entry, result, params)
+    return dataclasses.replace(result, notes=tuple(notes)) if notes else result
+
+
+def _repair_record(repaired) -> dict:
+    if repaired is None or repaired.changes == ("nothing to repair",):
+        return {}
+    return {"repairs": "; ".join(repaired.changes), "area_removed": repaired.area_removed}
+
+
+def _store(entry: Path, result: MeshGps, params: GpsParameters) -> list[str]:
+    """Write the cache entry; a cache that cannot be written costs the reuse, never the result."""
+    try:
+        _write_cache(entry, result, params)
+    except OSError as exc:
+        return [f"{result.row['path']}: result kept, but {exc}"]
+    return []
 
 
 def _failed(index, row, exc, seconds=0.0) -> MeshGps:
@@ -188,6 +239,7 @@ def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, 
     if client is not None:
         yield from iter_gps_dask(rows, params, client, cache_dir=cache_dir, ship_meshes=ship_meshes)
         return
+    n_jobs = worker_count(n_jobs, len(rows))
     if n_jobs == 1:
         for i, row in enumerate(rows):
             yield mesh_gps(i, row, params, cache_dir=cache_dir)
@@ -195,7 +247,21 @@ def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, 
     from joblib import Parallel, delayed
 
     tasks = (delayed(mesh_gps)(i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
-    yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+    finished = False
+    try:
+        yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+        finished = True
+    finally:
+        if not finished:  # interrupted: stop the workers now, not after loky's idle timeout (300 s)
+            _stop_workers()
+
+
+def _stop_workers() -> None:
+    from joblib.externals.loky import reusable_executor
+
+    executor = reusable_executor._executor  # the pool joblib used, if any; asking for it would start one
+    if executor is not None:
+        executor.shutdown(wait=False, kill_workers=True)
 
 
 def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_meshes: bool = False):
@@ -214,7 +280,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
 
     futures = {}
     for i, row in enumerate(rows):
-        content = None
+        content, problem = None, ""
         if cache_dir is not None or ship_meshes:
             try:
                 content = Path(row["path"]).read_bytes()
@@ -222,25 +288,28 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 yield _failed(i, row, exc)
                 continue
             if cache_dir is not None:
-                hit = _read_cache(cache_entry(cache_dir, params, content), params.k)
+                hit, problem = _read_cache(cache_entry(cache_dir, params, content), params.k)
                 if hit is not None:
-                    yield MeshGps(i, row, *hit, cached=True)
+                    yield MeshGps(i, row, **hit, cached=True)
                     continue
         worker_cache = None if ship_meshes else cache_dir
         future = client.submit(mesh_gps, i, row, params, cache_dir=worker_cache,
                                content=content if ship_meshes else None, on_dask=True, pure=False,
                                key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
-        futures[future] = (i, row, content if ship_meshes else None)  # bytes kept only to cache them
+        # bytes kept only to cache them; a torn entry is reported here when the worker skips the cache
+        futures[future] = (i, row, content if ship_meshes else None, problem if ship_meshes else "")
     try:
         for future in as_completed(list(futures)):
-            i, row, content = futures[future]
+            i, row, content, problem = futures[future]
             try:
                 result = future.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: report it, keep the rest
                 yield _failed(i, row, RuntimeError(f"lost on the cluster ({type(exc).__name__}: {exc})"))
                 continue
             if ship_meshes and cache_dir is not None and result.ok:
-                _write_cache(cache_entry(cache_dir, params, content), result, params)
+                notes = [problem] if problem else []
+                notes += _store(cache_entry(cache_dir, params, content), result, params)
+                result = dataclasses.replace(result, notes=result.notes + tuple(notes))
             yield result
     finally:
         client.cancel(list(futures))
@@ -249,6 +318,38 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
 def default_jobs() -> int:
     """Worker processes to use: the cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def worker_count(n_jobs: int, n_tasks: int) -> int:
+    """Worker processes for ``n_tasks`` meshes: ``n_jobs`` (0 or -1: one per core), never more than
+    the cores or the meshes (a process per requested job would only cost memory)."""
+    cores = default_jobs()
+    wanted = cores if n_jobs in (0, -1) else n_jobs
+    if wanted < 1:
+        raise ValueError(f"n_jobs must be >= 1, or 0 / -1 for one per core, got {n_jobs}")
+    return max(1, min(wanted, cores, n_tasks))
+
+
+def _answers(scheduler: str, timeout: str) -> None:
+    """Raise unless ``scheduler`` completes distributed's handshake within ``timeout``: the
+    Client's own connect waits for the handshake without a bound (a server that accepts TCP
+    and never answers hangs it for ever)."""
+    import asyncio
+
+    from dask.utils import parse_timedelta
+    from distributed.comm import connect
+
+    seconds = parse_timedelta(timeout)
+
+    async def probe():
+        comm = await asyncio.wait_for(connect(scheduler, timeout=seconds), seconds + 1)  # its own error first
+        await comm.close()
+
+    try:
+        asyncio.run(probe())
+    except (OSError, TimeoutError, asyncio.TimeoutError, ValueError) as exc:
+        why = str(exc) or f"no answer within {seconds:g} s (is it a Dask scheduler?)"
+        raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
 
 
 @contextlib.contextmanager
@@ -261,9 +362,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *, tim
         raise CarpalspecError("running on Dask needs the 'distributed' extra: "
                               "pip install 'carpalspec[distributed]'") from None
     if scheduler:
+        _answers(scheduler, timeout)
         try:
             client = Client(scheduler, timeout=timeout)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:
             yield client

@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import re
 import shlex
+import signal
 import sys
 import time
 from pathlib import Path
@@ -19,8 +21,8 @@ import numpy as np
 from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, MAX_TOL, MIN_TOL, spectrum
 from .errors import CarpalspecError
 from .gps import gps_signature, save_signatures
-from .io import find_mesh_files, load_mesh, save_mesh, write_csv
-from .mesh import check_mesh, repair
+from .io import FORMATS, find_mesh_files, load_mesh, save_mesh, write_csv
+from .mesh import REPAIR_REFUSED, check_mesh, repair
 from .operators import MASS_KINDS, STIFFNESS_KINDS
 
 
@@ -34,11 +36,56 @@ def _say(args, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
-def _each_mesh(args, paths):
-    """Yield each mesh file found in ``paths``, with one progress line per mesh on stderr."""
+def _refuse_output(option: str, path, files, *, folder: bool = False, suffixes=()) -> Path:
+    """Usage error (exit 2, before any work) for an output that cannot be written where it
+    is asked for, or would replace an input mesh."""
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        _usage_error(f"{option} {path}: is a file; give a folder")
+    if not folder:
+        if path.is_dir():
+            _usage_error(f"{option} {path}: is a folder; give a file name")
+        if path.suffix.lower() in FORMATS:
+            _usage_error(f"{option} {path}: the extension says it is a mesh; results are tables "
+                         f"({', '.join(suffixes or ('.csv',))}), and a mesh there would be overwritten")
+        if suffixes and path.suffix.lower() not in suffixes:
+            _usage_error(f"{option} {path}: written as {' or '.join(suffixes)}")
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                _usage_error(f"{option} {path}: {parent} is a file, not a folder")
+            break
+    _refuse_overwriting(option, [path], files)
+    return path
+
+
+def _refuse_overwriting(option: str, targets, files) -> None:
+    """Usage error when a file to be written is one of the input meshes (same inode: links count)."""
+    inputs = {}
+    for f in files:
+        with contextlib.suppress(OSError):
+            st = os.stat(f)
+            inputs[(st.st_dev, st.st_ino)] = f
+    for target in targets:
+        try:
+            st = os.stat(target)
+        except OSError:
+            continue
+        if (st.st_dev, st.st_ino) in inputs:
+            _usage_error(f"{option}: writing {target} would overwrite the input mesh "
+                         f"{inputs[(st.st_dev, st.st_ino)]}; choose another name")
+
+
+def _mesh_files(paths) -> list[Path]:
     files = find_mesh_files(paths)
     if not files:
         _usage_error("no mesh files found in the given paths")
+    return files
+
+
+def _each_mesh(args, paths):
+    """Yield each mesh file found in ``paths``, with one progress line per mesh on stderr."""
+    files = _mesh_files(paths)
     for i, path in enumerate(files, 1):
         start = time.perf_counter()
         yield path
@@ -48,9 +95,10 @@ def _each_mesh(args, paths):
 def _load(args, path):
     mesh = load_mesh(path)
     if getattr(args, "repair", False):
-        fixed = repair(mesh)
+        fixed = repair(mesh, max_area_removed=REPAIR_REFUSED)
         if fixed.changes != ("nothing to repair",):
-            _say(args, f"{path}: repaired: " + "; ".join(fixed.changes))
+            _say(args, f"{path}: repaired ({fixed.area_removed:.1%} of the area removed): "
+                 + "; ".join(fixed.changes))
         mesh = fixed.mesh
     return mesh
 
@@ -65,12 +113,23 @@ def _write_failures(out: Path, failures) -> None:
         write_csv(out.with_name(out.stem + "_failures.csv"), failures, ["mesh", "error", "reason"])
 
 
+def _repair_target(folder, path: Path) -> Path:
+    target = Path(folder) / path.name
+    return target.with_suffix(".ply") if target.suffix.lower() == ".off" else target  # no OFF writer
+
+
 def cmd_check(args) -> int:
     rows, bad = [], 0
-    width = min(60, max(len(str(f)) for f in find_mesh_files(args.meshes) or [Path("mesh")]))
+    files = _mesh_files(args.meshes)
+    if args.output:
+        _refuse_output("-o", args.output, files)
+    if args.repair_to is not None:
+        _refuse_output("--repair-to", args.repair_to, files, folder=True)
+        _refuse_overwriting("--repair-to", [_repair_target(args.repair_to, f) for f in files], files)
+    width = min(60, max(len(str(f)) for f in files))
     print(f"{'mesh':<{width}} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
           f"{'genus':>5} {'units':>7}  status")
-    for path in _each_mesh(args, args.meshes):
+    for path in _each_mesh(args, files):
         try:
             mesh = load_mesh(path)
         except CarpalspecError as exc:
@@ -81,9 +140,7 @@ def cmd_check(args) -> int:
         report = check_mesh(mesh)
         if args.repair_to is not None:
             fixed = repair(mesh)
-            target = Path(args.repair_to) / path.name
-            if target.suffix.lower() == ".off":  # no OFF writer: PLY keeps the same data
-                target = target.with_suffix(".ply")
+            target = _repair_target(args.repair_to, path)
             save_mesh(target, fixed.mesh)
             _say(args, f"{path}: wrote {target}: " + "; ".join(fixed.changes))
         bad += not report.ok
@@ -106,11 +163,12 @@ def _spectrum_options(args) -> dict:
 
 def cmd_gps(args) -> int:
     signatures, failures, backends, notes = [], [], {}, {}
-    out = Path(args.output)
-    if out.suffix.lower() not in (".csv", ".npz"):
-        _usage_error(f"-o {out}: GPS tables are written as .csv or .npz")
-    files = find_mesh_files(args.meshes)
+    files = _mesh_files(args.meshes)
+    out = _refuse_output("-o", args.output, files, suffixes=(".csv", ".npz"))
     names = _output_names(files)
+    if args.write_vtp:
+        _refuse_output("--write-vtp", args.write_vtp, files, folder=True)
+        _refuse_overwriting("--write-vtp", [Path(args.write_vtp) / f"{n}.vtp" for n in names.values()], files)
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
@@ -141,8 +199,9 @@ def cmd_invariance(args) -> int:
     from .invariance import invariance_experiment
 
     rows, failures = [], []
-    out = Path(args.output)
-    for path in _each_mesh(args, args.meshes):
+    files = _mesh_files(args.meshes)
+    out = _refuse_output("-o", args.output, files)
+    for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
             result = invariance_experiment(mesh, args.k, units=args.units, **_spectrum_options(args))
@@ -195,9 +254,15 @@ def cmd_reconstruct(args) -> int:
     if args.write_k and max(args.write_k) > args.K:
         _usage_error(f"--write-k {max(args.write_k)} exceeds -K {args.K}")
     rows, failures, curves = [], [], {}
-    out = Path(args.output)
-    files = find_mesh_files(args.meshes)
+    files = _mesh_files(args.meshes)
+    out = _refuse_output("-o", args.output, files)
+    if args.plot:
+        _refuse_output("--plot", args.plot, files, suffixes=(".png",))
     names = _output_names(files)
+    if args.write_k:
+        _refuse_output("--write-dir", args.write_dir, files, folder=True)
+        _refuse_overwriting("--write-k", [Path(args.write_dir) / f"{n}_k{k}.{args.format}"
+                                          for n in names.values() for k in args.write_k], files)
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
@@ -231,9 +296,10 @@ def cmd_render(args) -> int:
     from .render import render_bone
 
     failures = []
-    out = Path(args.output)
-    files = find_mesh_files(args.meshes)
+    files = _mesh_files(args.meshes)
+    out = _refuse_output("-o", args.output, files, folder=True)
     names = _output_names(files)
+    _refuse_overwriting("render", [out / f"{n}.{x}" for n in names.values() for x in ("png", "vtp")], files)
     K = max(max(args.modes) + 1, max(args.recon))
     for path in _each_mesh(args, files):
         try:
@@ -260,20 +326,62 @@ def _bone_list(text: str) -> tuple[str, ...]:
 
 
 def _tolerance(text: str) -> float:
+    return _number(text, float, MIN_TOL, MAX_TOL)
+
+
+def _number(text: str, kind, lo=None, hi=None, *, open_lo=False, open_hi=False):
+    """``text`` as ``kind`` (int or float) within ``[lo, hi]`` (ends open where asked), or a usage error."""
     try:
-        tol = float(text)
+        value = kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not MIN_TOL <= tol <= MAX_TOL:  # NaN fails too
-        raise argparse.ArgumentTypeError(f"must be in [{MIN_TOL:g}, {MAX_TOL:g}], got {text}")
-    return tol
+        raise argparse.ArgumentTypeError(f"not {'an integer' if kind is int else 'a number'}: {text!r}") from None
+    below = lo is not None and (value <= lo if open_lo else value < lo)
+    above = hi is not None and (value >= hi if open_hi else value > hi)
+    if below or above or value != value:  # NaN compares false with everything
+        left, right = ("(" if open_lo else "[") + f"{lo:g}", f"{hi:g}" + (")" if open_hi else "]")
+        allowed = (f"must be in {left}, {right}" if hi is not None else
+                   f"must be {'>' if open_lo else '>='} {lo:g}")
+        raise argparse.ArgumentTypeError(f"{allowed}, got {text}")
+    return value
+
+
+def _at_least(lo: int):
+    def parse(text):
+        return _number(text, int, lo)
+    parse.__name__ = "integer"  # argparse names the type in its messages
+    return parse
+
+
+def _fraction(lo: float, hi: float, **ends):
+    def parse(text):
+        return _number(text, float, lo, hi, **ends)
+    parse.__name__ = "number"
+    return parse
 
 
 def _float_list(text: str) -> tuple[float, ...]:
+    """Comma-separated fractions of faces to remove, each in (0, 1)."""
+    return tuple(_number(x, float, 0.0, 1.0, open_lo=True, open_hi=True) for x in text.split(","))
+
+
+_SCHEDULER = re.compile(r"(tcp|tls|ws|wss|ucx|inproc)://[^\s:/]+(:(\d+))?$")
+
+
+def _scheduler(text: str) -> str:
+    match = _SCHEDULER.match(text)
+    if not match or (match.group(3) is not None and not 0 < int(match.group(3)) < 65536):
+        raise argparse.ArgumentTypeError(f"not a Dask scheduler address like tcp://HOST:PORT: {text!r}")
+    return text
+
+
+def _pattern(text: str) -> str:
+    from .cohort import CohortError, pattern_regex
+
     try:
-        return tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a comma-separated list of numbers: {text!r}") from None
+        pattern_regex(text)
+    except CohortError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def cmd_robustness(args) -> int:
@@ -281,9 +389,9 @@ def cmd_robustness(args) -> int:
     from .plots import plot_robustness
     from .robustness import noise_to_population, population_spread, robustness_study
 
-    out = Path(args.output)
+    files = _mesh_files(args.meshes)
+    out = _refuse_output("-o", args.output, files, folder=True)
     spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
-    files = find_mesh_files(args.meshes)
     names = _output_names(files)
     rows, ratios, failures = [], [], []
     for path in _each_mesh(args, files):
@@ -353,8 +461,8 @@ class _Progress:
     def __call__(self, done, total, result):
         self.failed += not result.ok
         self.cached += result.cached
-        if not result.ok:
-            print(("\n" if self.tty else "") + f"carpalspec: {result.reason}", file=sys.stderr, flush=True)
+        for text in ([result.reason] if not result.ok else []) + list(result.notes):
+            print(("\n" if self.tty else "") + f"carpalspec: {text}", file=sys.stderr, flush=True)
         if self.args.quiet:
             return
         elapsed = time.perf_counter() - self.start
@@ -369,13 +477,16 @@ class _Progress:
 
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from .batch import GpsParameters, dask_client, default_jobs
+    from .batch import GpsParameters, dask_client, usable_cache, worker_count
     from .report import run_study
     from .study import StudyOptions
 
+    _refuse_output("-o", args.output, [], folder=True)
     cohort, synthetic = _study_cohort(args)
     counts = cohort.summary()
     _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
+    for note in cohort.notes:
+        print(f"carpalspec: {note}", file=sys.stderr)
     for bone in dict.fromkeys(b for b, _, _ in counts):
         cells = ", ".join(f"{side} {group} {n}" for (b, side, group), n in counts.items() if b == bone)
         _say(args, f"  {bone}: {cells}")
@@ -383,14 +494,19 @@ def cmd_study(args) -> int:
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
-    cache = None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve()
+    cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
+    if problem:
+        _say(args, f"carpalspec: {problem}")
+    jobs = worker_count(args.jobs, len(cohort.rows))
+    if args.jobs and jobs < args.jobs:
+        _say(args, f"--jobs {args.jobs}: using {jobs} (one per core and mesh)")
     with contextlib.ExitStack() as stack:
         client = None
         if args.scheduler or args.workers:
             client = stack.enter_context(dask_client(args.scheduler, args.workers))
             _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
         result = run_study(cohort, args.output, params=params, options=options,
-                           n_jobs=args.jobs or default_jobs(), cache_dir=cache, client=client,
+                           n_jobs=jobs, cache_dir=cache, client=client,
                            ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args))
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
           f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
@@ -414,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def solver(p, k=True):
         if k:
-            p.add_argument("-k", type=int, default=30, help="number of non-trivial eigenvalues (default 30)")
+            p.add_argument("-k", type=_at_least(1), default=30, help="number of non-trivial eigenvalues (default 30)")
         p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
         p.add_argument("--mass", choices=MASS_KINDS, default="full")
         p.add_argument("--tol", type=_tolerance, default=DEFAULT_TOL,
@@ -451,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)")
     meshes(p)
     solver(p, k=False)
-    p.add_argument("-K", type=int, default=100,
+    p.add_argument("-K", type=_at_least(2), default=100,
                    help="largest number of eigenfunctions, zero mode included (default 100)")
     p.add_argument("-o", "--output", default="recon.csv", help="CSV of mesh, k, nmse (default recon.csv)")
     p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
@@ -478,12 +594,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("robustness", parents=[common],
                        help="how the GPS moves when the mesh is simplified (or jittered)")
     meshes(p)
-    p.add_argument("-k", type=int, default=30, help="number of GPS coordinates (default 30)")
+    p.add_argument("-k", type=_at_least(1), default=30, help="number of GPS coordinates (default 30)")
     p.add_argument("--reductions", type=_float_list, default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
                    help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)")
-    p.add_argument("--jitter", type=float, default=0.0,
-                   help="also move vertices by noise of this fraction of the mean edge length")
-    p.add_argument("--seed", type=int, default=0, help="seed of the jitter")
+    p.add_argument("--jitter", type=_fraction(0.0, 1.0, open_hi=True), default=0.0,
+                   help="also move vertices by noise of this fraction of the mean edge length, in [0, 1)")
+    p.add_argument("--seed", type=_at_least(0), default=0, help="seed of the jitter")
     p.add_argument("--cohort", metavar="GPS_CSV",
                    help="GPS table of the same bone across subjects (carpalspec gps): "
                         "adds the noise-to-population ratio per coordinate")
@@ -498,7 +614,7 @@ def build_parser() -> argparse.ArgumentParser:
     data = p.add_argument_group("data (one of; none: the phantom cohort)")
     data.add_argument("--manifest", metavar="CSV", help="cohort table: path, subject, group, side, bone, ...")
     data.add_argument("--folder", metavar="DIR", help="folder of meshes named by --pattern")
-    data.add_argument("--pattern", help="e.g. '{subject}_{side}_{bone}.stl' (relative to --folder)")
+    data.add_argument("--pattern", type=_pattern, help="e.g. '{subject}_{side}_{bone}.stl' (relative to --folder)")
     data.add_argument("--moore-db", metavar="DIR", help="the Moore et al. (2007) wrist database folder")
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
     data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
@@ -506,25 +622,28 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--bones", type=_bone_list, metavar="B,...",
                       help="study only these bones, e.g. lunate,scaphoid or cap,sca (default: all)")
     phantom = p.add_argument_group("phantom cohort")
-    phantom.add_argument("--subjects", type=int, default=10, help="subjects per group (default 10)")
-    phantom.add_argument("--size-effect", type=float, default=0.10,
-                         help="second group's extra linear size (default 0.10)")
-    phantom.add_argument("--shape-effect", type=float, default=0.05,
-                         help="second group's stretch of the long against the short axis (default 0.05)")
+    phantom.add_argument("--subjects", type=_at_least(2), default=10, help="subjects per group, >= 2 (default 10)")
+    phantom.add_argument("--size-effect", type=_fraction(-0.5, 1.0), default=0.10,
+                         help="second group's extra linear size, in [-0.5, 1] (default 0.10)")
+    phantom.add_argument("--shape-effect", type=_fraction(-0.5, 1.0), default=0.05,
+                         help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)")
     solver(p)
     stats = p.add_argument_group("statistics")
-    stats.add_argument("--coordinates", type=int, default=17, help="GPS coordinates tested (default 17)")
-    stats.add_argument("--permutations", type=int, default=1000,
+    stats.add_argument("--coordinates", type=_at_least(1), default=17,
+                       help="GPS coordinates tested, at most -k (default 17)")
+    stats.add_argument("--permutations", type=_at_least(1), default=1000,
                        help="random relabellings when exact enumeration is too large (default 1000)")
     stats.add_argument("--statistic", choices=("mean_distance", "hotelling"), default="mean_distance",
                        help="of the permutation test: distance between the group means (the paper's, "
                             "default) or Hotelling's T^2")
-    stats.add_argument("--classifier-permutations", type=int, default=100, help="(default 100)")
-    stats.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=0, help="worker processes (default: one per core)")
+    stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
+    stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
+    p.add_argument("--jobs", type=_at_least(0), default=0,
+                   help="worker processes, at most one per core and mesh (default 0: one per core)")
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
-    dask.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster")
-    dask.add_argument("--workers", type=int, help="start a local Dask cluster of N worker processes")
+    dask.add_argument("--scheduler", type=_scheduler, metavar="tcp://HOST:PORT",
+                      help="run the meshes on this Dask cluster")
+    dask.add_argument("--workers", type=_at_least(1), help="start a local Dask cluster of N worker processes")
     dask.add_argument("--ship-meshes", action="store_true",
                       help="send the mesh bytes to the workers (they need not see the files or the cache)")
     p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
@@ -534,22 +653,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler, ``docker stop``): handled like Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 is shown, never a crash
+        with contextlib.suppress(AttributeError, ValueError):
+            stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
     args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
-    if getattr(args, "k", 1) < 1:
-        parser.error(f"-k must be at least 1, got {args.k}")
-    if getattr(args, "K", 2) < 2:
-        parser.error(f"-K must be at least 2, got {args.K}")
+    if getattr(args, "coordinates", 0) > getattr(args, "k", 0):
+        parser.error(f"--coordinates {args.coordinates} exceeds -k {args.k}")
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return args.func(args)
     except CarpalspecError as exc:
         print(f"carpalspec: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("carpalspec: interrupted; tables written so far are complete", file=sys.stderr)
-        return 130
+    except OSError as exc:  # the file system refused something not caught nearer: one sentence
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"carpalspec: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as exc:
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"carpalspec: {what}; tables written so far are complete", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

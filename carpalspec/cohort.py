@@ -13,6 +13,7 @@ trapezoid triquetrum metacarpal1 .. metacarpal5 radius ulna``, sides
 from __future__ import annotations
 
 import csv
+import io
 import re
 from collections import Counter
 from dataclasses import dataclass
@@ -73,6 +74,7 @@ class Cohort:
     rows: tuple
     source: str
     mirror_left: bool = False
+    notes: tuple = ()  # what the user should know about how the tables were read
 
     def summary(self) -> dict:
         """Mesh counts per ``(bone, side, group)``."""
@@ -83,25 +85,53 @@ class Cohort:
         rows = tuple(r for r in self.rows if r["bone"] in bones)
         if not rows:
             raise CohortError(f"{self.source}: no meshes of {', '.join(bones)}")
-        return Cohort(rows, f"{self.source}, bones {', '.join(bones)}", self.mirror_left)
+        return Cohort(rows, f"{self.source}, bones {', '.join(bones)}", self.mirror_left, self.notes)
 
     def select(self, **where) -> list[dict]:
         """Rows whose columns equal the given values, e.g. ``select(bone="lunate", side="left")``."""
         return [r for r in self.rows if all(r.get(k) == v for k, v in where.items())]
 
 
-def _read_table(path) -> list[dict]:
+def read_text(path) -> tuple[str, str]:
+    """A table's text and a note: UTF-8 (a byte-order mark, as Excel writes, is dropped), else
+    Windows-1252 (what spreadsheets on Windows save), said in the note with the first bad byte."""
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8-sig"), ""
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        bad = f"byte 0x{data[exc.start]:02x} on line {line}"
+    for encoding in ("cp1252", "latin-1"):  # latin-1 decodes any byte; cp1252 leaves 5 undefined
+        try:
+            text = data.decode(encoding)
+        except UnicodeDecodeError:
+            continue
+        return text, (f"{path} is not UTF-8 ({bad}); read as {encoding}. "
+                      "Save it as UTF-8 (CSV UTF-8 in Excel) to be sure of the names")
+    raise AssertionError("latin-1 decodes every byte")  # pragma: no cover
+
+
+def _read_table(path, notes=None) -> list[dict]:
     path = Path(path)
     if not path.is_file():
         raise CohortError(f"{path}: no such file")
-    with open(path, newline="") as handle:
-        rows = [{k.strip().lower(): (v or "").strip() for k, v in row.items() if k} for row in csv.DictReader(handle)]
+    try:
+        text, note = read_text(path)
+    except OSError as exc:
+        raise CohortError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if note and notes is not None:
+        notes.append(note)
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    try:
+        rows = [{k.strip().lower(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+    except csv.Error as exc:
+        raise CohortError(f"{path}: line {reader.line_num}: not a CSV table ({exc})") from None
     if not rows:
         raise CohortError(f"{path}: no rows")
     return rows
 
 
-def _finish(rows: list[dict], source: str, mirror_left: bool) -> Cohort:
+def _finish(rows: list[dict], source: str, mirror_left: bool, notes=()) -> Cohort:
     seen = {}
     for i, row in enumerate(rows):
         if not Path(row["path"]).is_file():
@@ -111,18 +141,24 @@ def _finish(rows: list[dict], source: str, mirror_left: bool) -> Cohort:
             raise CohortError(f"{source}: subject {key[0]} has two {key[1]} {key[2]} meshes: "
                               f"{seen[key]} and {row['path']}")
         seen[key] = row["path"]
-    return Cohort(tuple(rows), source, mirror_left)
+    return Cohort(tuple(rows), source, mirror_left, tuple(notes))
 
 
-def _join(rows, demographics, group_column: str, source: str) -> list[dict]:
+def _join(rows, demographics, group_column: str, source: str, notes: list) -> list[dict]:
     if demographics is None:  # one group: left vs right and the atlas, no group comparison
         for row in rows:
             row.setdefault("group", ONE_GROUP)
         return rows
-    people = _read_table(demographics)
+    people = _read_table(demographics, notes)
     if "subject" not in people[0]:
         raise CohortError(f"{demographics}: needs a 'subject' column")
-    table = {r["subject"]: r for r in people}
+    table, line = {}, {}
+    for i, person in enumerate(people, 2):  # line 1 is the header
+        subject = person["subject"]
+        if subject in table and table[subject] != person:
+            raise CohortError(f"{demographics}: subject {subject} is listed twice, differently, on lines "
+                              f"{line[subject]} and {i}; keep one")
+        table[subject], line[subject] = person, line.get(subject, i)
     missing = sorted({r["subject"] for r in rows} - set(table))
     if missing:
         raise CohortError(f"{source}: subjects without demographics in {demographics}: {', '.join(missing)}")
@@ -138,7 +174,8 @@ def _join(rows, demographics, group_column: str, source: str) -> list[dict]:
 def cohort_from_manifest(path, *, mirror_left: bool = False) -> Cohort:
     """A CSV with at least ``path, subject, group, side, bone``; paths relative to the CSV's folder."""
     path = Path(path)
-    rows = _read_table(path)
+    notes = []
+    rows = _read_table(path, notes)
     missing = [c for c in COLUMNS if c not in rows[0]]
     if missing:
         raise CohortError(f"{path}: missing columns {', '.join(missing)} (needs {', '.join(COLUMNS)})")
@@ -151,17 +188,29 @@ def cohort_from_manifest(path, *, mirror_left: bool = False) -> Cohort:
         mesh = Path(row["path"])
         row["path"] = str(mesh if mesh.is_absolute() else path.parent / mesh)
         out.append(row)
-    return _finish(out, str(path), mirror_left)
+    return _finish(out, str(path), mirror_left, notes)
 
 
-def _pattern_regex(pattern: str) -> re.Pattern:
-    fields = re.findall(r"\{(\w+)\}", pattern)
+def pattern_regex(pattern: str) -> re.Pattern:
+    """The regular expression of a filename pattern: ``{field}`` matches one path component's
+    text; a field used twice must match the same text both times."""
+    pieces = re.split(r"(\{[^{}]*\})", pattern)
+    fields, regex = [], ""
+    for piece in pieces:
+        if piece.startswith("{") and piece.endswith("}"):
+            name = piece[1:-1]
+            if not name.isidentifier():
+                raise CohortError(f"pattern {pattern!r}: {piece} is not a field name "
+                                  "(letters, digits and _, not starting with a digit)")
+            regex += f"(?P={name})" if name in fields else f"(?P<{name}>[^/]+?)"
+            fields.append(name)
+        elif "{" in piece or "}" in piece:
+            raise CohortError(f"pattern {pattern!r}: unbalanced brace in {piece!r}")
+        else:
+            regex += re.escape(piece)
     for needed in ("subject", "side", "bone"):
         if needed not in fields:
             raise CohortError(f"pattern {pattern!r} has no {{{needed}}} field")
-    regex = ""
-    for literal, field in re.findall(r"([^{]*)(?:\{(\w+)\})?", pattern):
-        regex += re.escape(literal) + (f"(?P<{field}>[^/]+?)" if field else "")
     return re.compile(regex + "$", flags=re.IGNORECASE)
 
 
@@ -177,7 +226,7 @@ def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column
     folder = Path(folder)
     if not folder.is_dir():
         raise CohortError(f"{folder}: no such folder")
-    regex = _pattern_regex(pattern)
+    regex = pattern_regex(pattern)
     rows = []
     for f in sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in FORMATS):
         match = regex.match(f.relative_to(folder).as_posix())
@@ -191,7 +240,9 @@ def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column
         rows.append({"path": str(f), **fields})
     if not rows:
         raise CohortError(f"{folder}: no mesh file matches the pattern {pattern!r}")
-    return _finish(_join(rows, demographics, group_column, str(folder)), f"{folder} ({pattern})", mirror_left)
+    notes = []
+    rows = _join(rows, demographics, group_column, str(folder), notes)
+    return _finish(rows, f"{folder} ({pattern})", mirror_left, notes)
 
 
 def cohort_from_moore(folder, demographics=None, *, group_column: str = "sex") -> Cohort:
@@ -211,4 +262,4 @@ def cohort_from_moore(folder, demographics=None, *, group_column: str = "sex") -
     if bad:
         raise CohortError(f"{folder}: files outside the Moore layout: {', '.join(bad[:3])}")
     rows = tuple({k: v for k, v in r.items() if k not in ("name", "folder")} for r in cohort.rows)
-    return Cohort(rows, f"{folder} (Moore et al. 2007 layout)", mirror_left=False)
+    return Cohort(rows, f"{folder} (Moore et al. 2007 layout)", mirror_left=False, notes=cohort.notes)

@@ -25,5 +25,13 @@ class MeshDefectError(CarpalspecError, ValueError):
         )
 
 
+class RepairError(CarpalspecError, ValueError):
+    """A repair would remove so much of a mesh that what is left is not the shape."""
+
+
 class SolverError(CarpalspecError, RuntimeError):
     """The operators or the eigensolver produced something that fails a sanity check."""
+
+
+class OutputError(CarpalspecError, OSError):
+    """A result cannot be written (no permission, a full disk, a file where a folder should be)."""

@@ -186,7 +186,7 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
         with np.load(path, allow_pickle=False) as data:
             names, areas, lams = data["mesh"], data["area"], data["eigenvalues"]
     else:
-        with open(path, newline="") as handle:
+        with open(path, newline="", encoding="utf-8-sig", errors="surrogateescape") as handle:
             rows = list(csv.DictReader(handle))
         if not rows:
             raise ValueError(f"{path}: no rows")

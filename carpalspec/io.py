@@ -4,52 +4,96 @@
 whose identical corners are merged here), Open Inventor ASCII, VRML 1.0 and
 VRML 2.0 (``.iv``, ``.wrl``; the Moore et al. 2007 wrist database is VRML 1.0
 in ``.iv`` files; own reader, :mod:`carpalspec.vrml`), OFF (own reader:
-pyvista hands OFF to meshio, which exits the interpreter on polygons) and,
-through pyvista/VTK, OBJ, PLY, VTK and VTP. Every failure is a
+pyvista hands OFF to meshio, which exits the interpreter on polygons), OBJ
+(own reader: VTK's splits every corner with its own texture coordinate) and,
+through pyvista/VTK, PLY, VTK and VTP. Every failure is a
 :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import struct
 import tempfile
+import threading
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshReadError
+from .errors import MeshReadError, OutputError
 from .mesh import Mesh, as_mesh, to_polydata
 from .vrml import parse_scene, polygons_to_triangles
 
-PYVISTA_FORMATS = (".obj", ".ply", ".vtk", ".vtp")
+PYVISTA_FORMATS = (".ply", ".vtk", ".vtp")
 SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the header decides
-FORMATS = (".stl", ".off") + SCENE_FORMATS + PYVISTA_FORMATS
+FORMATS = (".stl", ".off", ".obj") + SCENE_FORMATS + PYVISTA_FORMATS
+
+
+_UMASK_LOCK = threading.Lock()
+
+
+def _file_mode() -> int:
+    """``0o666`` less the process's umask: what ``open()`` would have created."""
+    with _UMASK_LOCK:  # reading the umask means setting it: one thread at a time
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return 0o666 & ~mask
 
 
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a fresh temporary path beside ``path`` (same suffix, for writers that pick
-    the format from it); move it over ``path`` only if the block succeeds."""
+    the format from it); move it over ``path`` only if the block succeeds.
+
+    The file gets the permissions ``open()`` would give it (``mkstemp`` makes it
+    private). A file-system failure (no permission, a full disk, a file where a
+    folder should be) is an :class:`~carpalspec.errors.OutputError` naming ``path``;
+    ``path`` then keeps what it held before.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {_os_reason(exc)}") from None
     try:
         yield Path(tmp)
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {path}: {_os_reason(exc)}") from None
         raise
+
+
+def _os_reason(exc: OSError) -> str:
+    """The operating system's words, with what they mean for the user where that helps."""
+    reason = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        reason += " (the disk is full, or a quota or file-size limit is reached)"
+    elif exc.errno in (errno.ENOTDIR, errno.EEXIST) and exc.filename:
+        reason += f" ({exc.filename}: a file is where a folder should be)"
+    elif exc.filename and exc.errno == errno.EACCES:
+        reason += f" ({exc.filename})"
+    return reason
 
 
 @contextlib.contextmanager
 def atomic_write(path, mode: str = "w", **kwargs):
-    """Open a temporary file beside ``path``; move it over ``path`` only on success."""
+    """Open a temporary file beside ``path``; move it over ``path`` only on success.
+
+    Text is UTF-8; a file name that is not valid UTF-8 (held by Python as
+    surrogate escapes) is written as its own bytes, so the text names the file exactly.
+    """
+    if "b" not in mode:
+        kwargs = {"encoding": "utf-8", "errors": "surrogateescape", **kwargs}
     with atomic_path(path) as tmp, open(tmp, mode, **kwargs) as handle:
         yield handle
 
@@ -96,6 +140,8 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         V, F = parse_scene(_decode(data, path), source=str(path))
     elif kind == ".off":
         V, F = parse_off(_decode(data, path), source=str(path))
+    elif kind == ".obj":
+        V, F = parse_obj(_decode(data, path), source=str(path))
     elif content is None and kind == suffix:
         V, F = _read_with_pyvista(path)
     else:  # VTK reads files only, and picks the reader by suffix: a scratch copy of the bytes
@@ -122,7 +168,7 @@ def save_mesh(path, mesh) -> None:
         with atomic_write(path) as handle:
             handle.write(format_iv(mesh.vertices, mesh.faces))
         return
-    if suffix not in (".stl",) + PYVISTA_FORMATS:
+    if suffix not in (".stl", ".obj") + PYVISTA_FORMATS:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")
     with atomic_path(path) as tmp:
         to_polydata(mesh).save(tmp)
@@ -176,6 +222,10 @@ def _parse_stl(data: bytes, path):
             V = tri.reshape(-1, 3).astype(np.float64)
             return V, np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
     if data.lstrip()[:5].lower() == b"solid":
+        if len(data) >= 84 and b"facet" not in data[:4096].lower():  # a binary STL whose header says "solid"
+            n = struct.unpack_from("<I", data, 80)[0]
+            raise MeshReadError(f"{path}: binary STL of {len(data)} bytes, but its header announces {n} "
+                                f"triangles ({84 + 50 * n} bytes): truncated or corrupt")
         text = _decode(data, path)
         numbers = re.findall(r"vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.IGNORECASE)
         try:
@@ -186,6 +236,8 @@ def _parse_stl(data: bytes, path):
             raise MeshReadError(
                 f"{path}: ASCII STL with {len(V)} vertex lines (need a positive multiple of 3)"
             )
+        if not re.search(rb"endsolid[^\n]*\s*$", data[-4096:], flags=re.IGNORECASE):
+            raise MeshReadError(f"{path}: ASCII STL without its closing 'endsolid' line: truncated?")
         return V, np.arange(len(V), dtype=np.int64).reshape(-1, 3)
     raise MeshReadError(
         f"{path}: neither a binary STL (size does not match the triangle count in its header) "
@@ -215,6 +267,44 @@ def parse_off(text: str, *, source: str = "<string>"):
     return V, polygons_to_triangles(index, n_v, source)
 
 
+def parse_obj(text: str, *, source: str = "<string>"):
+    """Parse Wavefront OBJ: ``v`` lines and ``f`` polygons, whose corners may be ``i``,
+    ``i/t``, ``i//n`` or ``i/t/n`` (1-based, negative = counted back from the last ``v``).
+
+    A corner is its position index only, so a closed surface stays closed (VTK's reader
+    splits every vertex whose texture or normal index differs). Other statements
+    (``vt``, ``vn``, ``g``, ``usemtl``, ...) are skipped.
+    """
+    points, index = [], []
+    for number, line in enumerate(text.splitlines(), 1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        if fields[0] == "v":
+            try:
+                points.append([float(x) for x in fields[1:4]])
+            except ValueError:
+                raise MeshReadError(f"{source}: line {number}: a vertex that is not three numbers") from None
+            if len(points[-1]) != 3:
+                raise MeshReadError(f"{source}: line {number}: a vertex with fewer than three coordinates")
+        elif fields[0] == "f":
+            if len(fields) < 4:
+                raise MeshReadError(f"{source}: line {number}: a face with fewer than 3 corners")
+            for corner in fields[1:]:
+                try:
+                    i = int(corner.split("/", 1)[0])
+                except ValueError:
+                    raise MeshReadError(f"{source}: line {number}: {corner!r} is not a vertex index") from None
+                j = i - 1 if i > 0 else len(points) + i  # OBJ counts from 1; -1 is the latest vertex
+                if i == 0 or not 0 <= j < len(points):
+                    raise MeshReadError(f"{source}: line {number}: vertex index {i} is out of range "
+                                        f"(the file has {len(points)} vertices before this line)")
+                index.append(j)
+            index.append(-1)
+    V = np.array(points, dtype=np.float64).reshape(-1, 3)
+    return V, polygons_to_triangles(np.array(index, dtype=np.int64), len(V), source)
+
+
 def format_iv(V: np.ndarray, F: np.ndarray) -> str:
     """Open Inventor ASCII text for one shape; ``repr`` floats so a round trip is exact."""
     points = ",\n".join(" ".join(repr(float(x)) for x in row) for row in V)
@@ -230,26 +320,25 @@ def format_iv(V: np.ndarray, F: np.ndarray) -> str:
 
 def _read_with_pyvista(path: Path, label=None):
     import pyvista as pv
-    from vtkmodules.vtkCommonCore import vtkObject
+    from pyvista.core.utilities.observers import VtkErrorCatcher
 
     label = path if label is None else label
-    shown = vtkObject.GetGlobalWarningDisplay()
-    vtkObject.GlobalWarningDisplayOff()  # VTK's own error text is replaced by ours
-    try:
-        with pv.vtk_verbosity("off"), warnings.catch_warnings():
+    try:  # VTK's own messages are caught here and said in ours
+        with pv.vtk_verbosity("off"), warnings.catch_warnings(), VtkErrorCatcher(send_to_logging=False) as caught:
             warnings.simplefilter("ignore")
             data = pv.read(path)
     except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
         raise MeshReadError(f"{label}: could not be read as {path.suffix} ({exc})") from None
-    finally:
-        vtkObject.SetGlobalWarningDisplay(shown)
+    errors = [e.alert.strip() for e in caught.events if e.kind == "ERROR"]
+    if errors:  # VTK reads what it can of a damaged file and says so only in its log
+        raise MeshReadError(f"{label}: truncated or corrupt {path.suffix} file (VTK: {errors[0]})")
     if isinstance(data, pv.MultiBlock):
         data = data.combine()
     if not isinstance(data, pv.PolyData):
         data = data.extract_surface(algorithm="dataset_surface")
     if data.n_points == 0 or data.n_cells == 0:
         raise MeshReadError(f"{label}: no triangles could be read (empty or not a {path.suffix} file)")
-    if not data.is_all_triangles:
+    if data.n_strips or not data.is_all_triangles:  # strips and quads: every 2-D cell is read
         data = data.triangulate()
     faces = data.faces
     if faces.size == 0:

@@ -18,11 +18,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .errors import MeshDefectError
+from .errors import MeshDefectError, RepairError
 
 # A face whose area is below this fraction of its longest edge squared is
 # numerically degenerate: its cotangent weights overflow to ~1e12 and beyond.
 ZERO_AREA_RATIO = 1e-12
+# Areas square the coordinates: beyond 1e150 (or extents below 1e-150) double precision
+# overflows (underflows), and every face would look like a zero-area one.
+COORDINATE_LIMITS = (1e-150, 1e150)
 # Triangles with an angle below this many degrees are reported as slivers (a note, not a
 # problem): marching cubes leaves them where the surface passes near a voxel corner.
 SLIVER_DEGREES = 0.1
@@ -417,6 +420,13 @@ def check_mesh(mesh) -> MeshReport:
     problems = []
     if n == 0 or len(F) == 0:
         problems.append("the mesh is empty (no vertices or no faces)")
+    largest = float(np.abs(V[finite]).max()) if np.any(finite) else 0.0
+    if largest > COORDINATE_LIMITS[1] or 0 < diagonal < COORDINATE_LIMITS[0]:
+        what = (f"as large as {largest:.3g} overflow" if largest > COORDINATE_LIMITS[1]
+                else f"spanning only {diagonal:.3g} underflow")
+        problems.append(f"coordinates {what} in double precision when areas are computed: "
+                        "rescale the mesh (its units are wrong)")
+        n_zero = 0  # the areas are meaningless, not zero
     counted = [
         (int((~finite).sum()), "vertices with NaN or infinite coordinates"),
         (int((~in_range).sum()), "faces with out-of-range vertex indices"),
@@ -500,11 +510,19 @@ def require_valid(mesh: Mesh) -> MeshReport:
 
 @dataclass(frozen=True, eq=False)
 class RepairResult:
-    """The repaired mesh and one line per change :func:`repair` made."""
+    """The repaired mesh, one line per change :func:`repair` made, and the share of the
+    surface it removed (of the area the file's valid, distinct faces describe)."""
 
     mesh: Mesh
     changes: tuple[str, ...]
     report: MeshReport
+    area_removed: float = 0.0
+
+
+# A repair removing more than this share of the area is worth telling; more than REPAIR_REFUSED
+# means what is left is a fragment (a truncated file, a bone fused to another), not the bone.
+REPAIR_NOTABLE = 0.01
+REPAIR_REFUSED = 0.5
 
 
 def repair(
@@ -514,6 +532,7 @@ def repair(
     remove_nonmanifold: bool = True,
     keep_largest_component: bool = True,
     orient: bool = True,
+    max_area_removed: float | None = None,
 ) -> RepairResult:
     """Fix what can be fixed without inventing geometry, and say what changed.
 
@@ -525,7 +544,9 @@ def repair(
     component with the largest area; drop unreferenced vertices; orient faces
     consistently, outward for a closed surface. Holes are not filled: that
     would invent surface. Read ``result.report`` to see what remains.
-    ``mesh``: anything :func:`as_mesh` takes.
+    ``mesh``: anything :func:`as_mesh` takes. ``max_area_removed`` (a fraction,
+    e.g. :data:`REPAIR_REFUSED`): raise :class:`~carpalspec.errors.MeshDefectError`
+    rather than return a repair that removes more of the area than that.
     """
     mesh = as_mesh(mesh)
     V = np.array(mesh.vertices)
@@ -563,6 +584,7 @@ def repair(
         dup = np.ones(len(F), dtype=bool)
         dup[keep] = False
         drop(dup, "duplicate of another face")
+    area_before = float(face_areas(V, F).sum()) if len(F) else 0.0
 
     if remove_nonmanifold and len(F):
         topology = _undirected_edges(F)
@@ -590,9 +612,14 @@ def repair(
         F = _orient(V, F, changes)
 
     repaired = Mesh(V, F, mesh.name)
+    removed = 1.0 - float(face_areas(V, F).sum()) / area_before if area_before > 0 else 0.0
+    if max_area_removed is not None and removed > max_area_removed:
+        raise RepairError(f"{mesh.name}: repair refused: it would remove {removed:.0%} of the surface area "
+                          f"({'; '.join(changes)}), leaving a fragment, not the bone (a truncated file? "
+                          "several bones in one file?)")
     if not changes:
         changes.append("nothing to repair")
-    return RepairResult(repaired, tuple(changes), check_mesh(repaired))
+    return RepairResult(repaired, tuple(changes), check_mesh(repaired), max(removed, 0.0))
 
 
 def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:

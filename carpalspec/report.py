@@ -8,22 +8,31 @@ writes every table as CSV and every figure as PNG, atomically, with
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 
 from .atlas import embed_2d
-from .batch import GpsParameters, iter_gps
+from .batch import GpsParameters, iter_gps, usable_cache
+from .errors import CarpalspecError, OutputError
 from .io import atomic_write, write_csv
+from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .study import (KINDS, StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
                     group_comparison, group_names, left_right)
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
+REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
 STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
                     "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "embedding.png")
+
+
+class StudyBusyError(CarpalspecError):
+    """Another study holds the output folder."""
 
 
 @dataclass(frozen=True)
@@ -34,6 +43,7 @@ class StudyResult:
     n_meshes: int
     n_failed: int
     files: tuple
+    notes: tuple = ()  # what the user should know about results that were kept (cache trouble)
 
 
 def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
@@ -48,9 +58,45 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     the meshes on its cluster (see :func:`carpalspec.batch.iter_gps_dask`).
     """
     output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
+    with output_lock(output):
+        return _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic,
+                          on_mesh)
+
+
+LOCK_NAME = ".carpalspec-study.lock"
+
+
+@contextlib.contextmanager
+def output_lock(output: Path):
+    """Hold the output folder for this study: a second study writing there is refused
+    (it would overwrite and remove this one's files). The lock is the kernel's
+    (``flock``), so a killed study leaves no stale lock behind."""
+    import fcntl
+
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+        handle = open(output / LOCK_NAME, "a+")
+    except OSError as exc:
+        raise OutputError(f"cannot write to {output}: {exc.strerror or exc}") from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise StudyBusyError(f"{output}: another carpalspec study is writing here (process {holder}); "
+                                 "wait for it to finish or choose another -o") from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield  # the lock goes with the file's closing
+
+
+def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh):
     rows = list(cohort.rows)
     params = dataclasses.replace(params, mirror=cohort.mirror_left)
+    cache_dir, cache_note = usable_cache(cache_dir)
+    notes = list(cohort.notes) + ([cache_note] if cache_note else [])
     results, last_write = {}, time.monotonic()
     try:
         batch = iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir, client=client, ship_meshes=ship_meshes)
@@ -65,16 +111,21 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
         _write_gps(output, results)
     table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
     failures = [r for r in results.values() if not r.ok]
-    files, tables = ["gps.csv", "failures.csv"], {}
+    notes += [n for _, r in sorted(results.items()) for n in r.notes]
+    files, tables = (["gps.csv"] if table else []) + ["failures.csv"], {}
+    if any(r.repairs for r in results.values() if r.ok):
+        files.append("repairs.csv")
+    notes += [f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
+              for _, r in sorted(results.items()) if r.ok and r.area_removed > REPAIR_NOTABLE]
     if table:
         written, tables = write_statistics(output, table, options)
         files += written
-    else:  # no statistics: remove those of an earlier run in this folder
+    else:  # no statistics: remove those of an earlier run in this folder, which would look like this one's
         for name in STATISTICS_FILES:
             (output / name).unlink(missing_ok=True)
         _clear_distance_matrices(output)
-    write_report(output, cohort, table, failures, tables, params, options, synthetic, files)
-    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]))
+    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes)
+    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes))
 
 
 def _write_gps(output: Path, results: dict) -> None:
@@ -85,6 +136,11 @@ def _write_gps(output: Path, results: dict) -> None:
     else:  # not one from an earlier run in this folder
         (output / "gps.csv").unlink(missing_ok=True)
     write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
+    repaired = [r.repair_row() for r in ordered if r.ok and r.repairs]
+    if repaired:
+        write_csv(output / "repairs.csv", repaired, REPAIR_COLUMNS)
+    else:  # not one from an earlier run
+        (output / "repairs.csv").unlink(missing_ok=True)
 
 
 def write_statistics(output: Path, table, options: StudyOptions):
@@ -124,8 +180,8 @@ def write_statistics(output: Path, table, options: StudyOptions):
 
 def _clear_distance_matrices(output: Path) -> None:
     """Remove the matrices of an earlier run (it may have had other bones)."""
-    for old in (output / "distance_matrices").glob("*_*.csv"):
-        old.unlink()
+    for old in (output / "distance_matrices").glob("[!.]*_*.csv"):  # never a temporary (dot) file
+        old.unlink(missing_ok=True)
 
 
 def _columns(rows):
@@ -181,7 +237,7 @@ def _md_table(rows, columns, headers) -> list[str]:
 
 
 def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
-                 options: StudyOptions, synthetic: bool, files) -> Path:
+                 options: StudyOptions, synthetic: bool, files, notes=()) -> Path:
     """``report.md``: data, parameters and versions, then each result with its figure."""
     lines = ["# carpalspec population study", ""]
     if synthetic:
@@ -202,6 +258,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"- Versions: {_versions()}", ""]
     for f in failures:
         lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
+    lines += [f"- note: {n}" for n in notes]
     if not table:
         lines += ["No mesh could be computed, so there are no statistics.", ""]
         return _write_md(output, lines)

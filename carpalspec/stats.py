@@ -53,10 +53,25 @@ def hotelling_t2(X: np.ndarray, Y: np.ndarray) -> TestResult:
     d = X.mean(axis=0) - Y.mean(axis=0)
     S = ((n1 - 1) * np.cov(X, rowvar=False).reshape(p, p)
          + (n2 - 1) * np.cov(Y, rowvar=False).reshape(p, p)) / (n - 2)
+    if _singular(S):
+        return _not_computable(method, _SINGULAR)
     t2 = float(n1 * n2 / n * d @ np.linalg.solve(S, d))
     df1, df2 = p, n - p - 1
     F = t2 * df2 / (p * (n - 2))
     return TestResult(t2, float(sps.f.sf(F, df1, df2)), (df1, df2), method)
+
+
+_SINGULAR = ("the pooled covariance is singular: subjects repeat one another (the same mesh "
+             "listed twice?) or a coordinate does not vary")
+
+
+def _singular(S: np.ndarray) -> bool:
+    """Whether a covariance is singular to working precision (its condition number exceeds 1/eps
+    where the diagonal is rescaled to 1, so scale alone never counts)."""
+    d = np.sqrt(np.diag(S))
+    if not np.all(d > 0) or not np.all(np.isfinite(S)):
+        return True
+    return bool(np.linalg.cond(S / np.outer(d, d)) > 1 / np.finfo(float).eps)
 
 
 def manova(groups, statistic: str = "wilks") -> TestResult:
@@ -80,6 +95,8 @@ def manova(groups, statistic: str = "wilks") -> TestResult:
     grand = np.vstack(groups).mean(axis=0)
     H = sum(len(x) * np.outer(x.mean(0) - grand, x.mean(0) - grand) for x in groups)
     E = sum((x - x.mean(0)).T @ (x - x.mean(0)) for x in groups)
+    if _singular(E):
+        return _not_computable(method, _SINGULAR)
     s, m, nn = min(p, q), (abs(p - q) - 1) / 2, (v - p - 1) / 2
     if statistic == "wilks":
         lam = float(np.linalg.det(E) / np.linalg.det(E + H))
@@ -353,7 +370,7 @@ def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations:
                     seed: int = 0) -> TestResult:
     """Cross-validated accuracy of a classifier of ``labels`` from ``X``, with a permutation p-value.
 
-    Logistic regression (scikit-learn, liblinear) on coordinates standardised
+    Logistic regression (scikit-learn: liblinear for two groups, lbfgs multinomial for more) on coordinates standardised
     with the training fold's mean and SD, stratified
     ``n_splits``-fold cross-validation (fewer folds when a group is smaller);
     the same is repeated on ``n_permutations`` seeded relabellings, and
@@ -372,6 +389,7 @@ def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations:
     if len(names) < 2 or folds < 2:
         return _not_computable(method, "needs >= 2 groups of >= 2 subjects")
     rng = np.random.default_rng(seed)
+    solver = "liblinear" if len(names) == 2 else "lbfgs"  # liblinear takes two classes only
 
     def accuracy(y):
         cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
@@ -379,7 +397,7 @@ def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations:
         for train, test in cv.split(X, y):
             centre, spread = X[train].mean(axis=0), X[train].std(axis=0)
             spread[spread == 0] = 1.0  # StandardScaler's rule for constant columns
-            model = LogisticRegression(solver="liblinear").fit((X[train] - centre) / spread, y[train])
+            model = LogisticRegression(solver=solver).fit((X[train] - centre) / spread, y[train])
             scores.append(np.mean(model.predict((X[test] - centre) / spread) == y[test]))
         return float(np.mean(scores))
 

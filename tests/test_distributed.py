@@ -68,9 +68,9 @@ def test_two_workers_writing_one_entry(cohort, client, tmp_path):
     reads = 0
     while not all(f.done() for f in futures):
         if entry.exists():
-            hit = _read_cache(entry, 30)
-            assert hit is not None, "a reader saw a torn cache entry"
-            np.testing.assert_array_equal(hit[0], result.eigenvalues)
+            hit, problem = _read_cache(entry, 30)
+            assert hit is not None and not problem, f"a reader saw a torn cache entry: {problem}"
+            np.testing.assert_array_equal(hit["eigenvalues"], result.eigenvalues)
             reads += 1
     assert [f.result() for f in futures] == [300, 300] and reads > 0
     assert [p.name for p in entry.parent.iterdir()] == ["entry.npz"]

@@ -5,8 +5,9 @@ whose identical corners are merged here), Open Inventor ASCII, VRML 1.0 and
 VRML 2.0 (``.iv``, ``.wrl``; the Moore et al. 2007 wrist database is VRML 1.0
 in ``.iv`` files; own reader, :mod:`carpalspec.vrml`), OFF (own reader:
 pyvista hands OFF to meshio, which exits the interpreter on polygons), OBJ
-(own reader: VTK's splits every corner with its own texture coordinate) and,
-through pyvista/VTK, PLY, VTK and VTP. Every failure is a
+(own reader: VTK's splits every corner with its own texture coordinate), PLY
+(own reader, :mod:`carpalspec.ply`: VTK's crashes on a truncated binary file)
+and, through pyvista/VTK, VTK and VTP. Every failure is a
 :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
@@ -26,11 +27,12 @@ import numpy as np
 
 from .errors import MeshReadError, OutputError
 from .mesh import Mesh, as_mesh, to_polydata
+from .ply import parse_ply
 from .vrml import parse_scene, polygons_to_triangles
 
-PYVISTA_FORMATS = (".ply", ".vtk", ".vtp")
+PYVISTA_FORMATS = (".vtk", ".vtp")
 SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the header decides
-FORMATS = (".stl", ".off", ".obj") + SCENE_FORMATS + PYVISTA_FORMATS
+FORMATS = (".stl", ".off", ".obj", ".ply") + SCENE_FORMATS + PYVISTA_FORMATS
 
 
 _UMASK_LOCK = threading.Lock()
@@ -142,14 +144,16 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         V, F = parse_off(_decode(data, path), source=str(path))
     elif kind == ".obj":
         V, F = parse_obj(_decode(data, path), source=str(path))
+    elif kind == ".ply":
+        V, F = parse_ply(data, source=str(path))
     elif content is None and kind == suffix:
-        V, F = _read_with_pyvista(path)
+        V, F = _read_with_pyvista(path, raw=data)
     else:  # VTK reads files only, and picks the reader by suffix: a scratch copy of the bytes
         fd, tmp = tempfile.mkstemp(suffix=kind)
         try:
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
-            V, F = _read_with_pyvista(Path(tmp), label=path)
+            V, F = _read_with_pyvista(Path(tmp), label=path, raw=data)
         finally:
             os.unlink(tmp)
     if len(F) == 0:
@@ -168,7 +172,7 @@ def save_mesh(path, mesh) -> None:
         with atomic_write(path) as handle:
             handle.write(format_iv(mesh.vertices, mesh.faces))
         return
-    if suffix not in (".stl", ".obj") + PYVISTA_FORMATS:
+    if suffix not in (".stl", ".obj", ".ply") + PYVISTA_FORMATS:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")
     with atomic_path(path) as tmp:
         to_polydata(mesh).save(tmp)
@@ -318,7 +322,9 @@ def format_iv(V: np.ndarray, F: np.ndarray) -> str:
     )
 
 
-def _read_with_pyvista(path: Path, label=None):
+def _read_with_pyvista(path: Path, label=None, raw: bytes = b""):
+    """VTK and VTP through pyvista; ``raw``: the file's bytes, to check what VTK read
+    against what the header announces (a truncated legacy file reads "successfully")."""
     import pyvista as pv
     from pyvista.core.utilities.observers import VtkErrorCatcher
 
@@ -329,13 +335,20 @@ def _read_with_pyvista(path: Path, label=None):
             data = pv.read(path)
     except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
         raise MeshReadError(f"{label}: could not be read as {path.suffix} ({exc})") from None
-    errors = [e.alert.strip() for e in caught.events if e.kind == "ERROR"]
+    errors = [e.alert.strip().splitlines()[-1] for e in caught.events
+              if e.alert.strip() and (e.kind == "ERROR" or "error" in e.alert.lower())]
     if errors:  # VTK reads what it can of a damaged file and says so only in its log
         raise MeshReadError(f"{label}: truncated or corrupt {path.suffix} file (VTK: {errors[0]})")
     if isinstance(data, pv.MultiBlock):
         data = data.combine()
     if not isinstance(data, pv.PolyData):
         data = data.extract_surface(algorithm="dataset_surface")
+    declared = re.search(rb"\nPOINTS\s+(\d+)", raw[:4096]) if path.suffix == ".vtk" else None
+    if declared and int(declared.group(1)) != data.n_points or (
+            re.search(rb"\n(POLYGONS|TRIANGLE_STRIPS)\s+[1-9]", raw) and data.n_cells == 0):
+        raise MeshReadError(f"{label}: truncated or corrupt .vtk file (its header announces "
+                            f"{declared.group(1).decode() if declared else 'more'} points and polygons; "
+                            f"{data.n_points} points and {data.n_cells} cells could be read)")
     if data.n_points == 0 or data.n_cells == 0:
         raise MeshReadError(f"{label}: no triangles could be read (empty or not a {path.suffix} file)")
     if data.n_strips or not data.is_all_triangles:  # strips and quads: every 2-D cell is read

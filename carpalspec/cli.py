@@ -338,9 +338,10 @@ def _number(text: str, kind, lo=None, hi=None, *, open_lo=False, open_hi=False):
     below = lo is not None and (value <= lo if open_lo else value < lo)
     above = hi is not None and (value >= hi if open_hi else value > hi)
     if below or above or value != value:  # NaN compares false with everything
-        left, right = ("(" if open_lo else "[") + f"{lo:g}", f"{hi:g}" + (")" if open_hi else "]")
-        allowed = (f"must be in {left}, {right}" if hi is not None else
-                   f"must be {'>' if open_lo else '>='} {lo:g}")
+        if hi is None:
+            allowed = f"must be {'>' if open_lo else '>='} {lo:g}"
+        else:
+            allowed = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}"
         raise argparse.ArgumentTypeError(f"{allowed}, got {text}")
     return value
 

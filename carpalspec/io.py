@@ -59,7 +59,9 @@ def atomic_path(path):
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+        # An ASCII prefix: VTK's writers take UTF-8 names only, and the name stays short.
+        prefix = "." + re.sub(r"[^\w-]", "_", path.stem, flags=re.ASCII)[:40] + "."
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=f".tmp{path.suffix}", dir=path.parent)
         os.close(fd)
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {_os_reason(exc)}") from None
@@ -146,9 +148,9 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         V, F = parse_obj(_decode(data, path), source=str(path))
     elif kind == ".ply":
         V, F = parse_ply(data, source=str(path))
-    elif content is None and kind == suffix:
+    elif content is None and kind == suffix and _utf8(str(path)):
         V, F = _read_with_pyvista(path, raw=data)
-    else:  # VTK reads files only, and picks the reader by suffix: a scratch copy of the bytes
+    else:  # VTK reads files only, by UTF-8 names, and picks the reader by suffix: a scratch copy
         fd, tmp = tempfile.mkstemp(suffix=kind)
         try:
             with os.fdopen(fd, "wb") as handle:
@@ -176,6 +178,14 @@ def save_mesh(path, mesh) -> None:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")
     with atomic_path(path) as tmp:
         to_polydata(mesh).save(tmp)
+
+
+def _utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:  # a file name that is not UTF-8, held as surrogate escapes
+        return False
+    return True
 
 
 def sniff_format(data: bytes) -> str | None:

@@ -354,6 +354,11 @@ def check_mesh(mesh) -> MeshReport:
     ``mesh``: anything :func:`as_mesh` takes.
     """
     mesh = as_mesh(mesh)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # huge or tiny coordinates are
+        return _check(mesh)  # reported as such, not as floating-point warnings
+
+
+def _check(mesh: Mesh) -> MeshReport:
     V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
     finite = np.isfinite(V).all(axis=1)
     in_range = ((F >= 0) & (F < n)).all(axis=1)

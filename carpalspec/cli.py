@@ -496,8 +496,8 @@ def cmd_study(args) -> int:
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
-    if problem:
-        _say(args, f"carpalspec: {problem}")
+    if problem:  # a warning, shown with --quiet too
+        print(f"carpalspec: {problem}", file=sys.stderr, flush=True)
     jobs = worker_count(args.jobs, len(cohort.rows))
     if args.jobs and jobs < args.jobs:
         _say(args, f"--jobs {args.jobs}: using {jobs} (one per core and mesh)")

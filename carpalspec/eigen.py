@@ -66,6 +66,9 @@ DEFAULT_TOL = 1e-6
 # double precision (the iteration would run to its bound); above MAX_TOL the Ritz vectors
 # are too rough to be called eigenvectors.
 MIN_TOL, MAX_TOL = 1e-14, 1e-2
+# Thick restarts before the iteration gives up with a SolverError: converging solves need
+# 0-3 (bones of 2k-62k vertices, k <= 100); 50 bound a hopeless one to seconds at 20k vertices.
+MAX_RESTARTS = 50
 # |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
 # factorisation problem); a correct solve gives ~1e-12.
 ZERO_MODE_ATOL = 1e-6
@@ -379,8 +382,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     # <= 1.4e-13, and a solve is 6-9% faster. The first step after a restart
     # is full (the open block is coupled to every kept Ritz vector). Should a
     # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
-    every_step, cheap = False, False
-    for _ in range(100 * n):  # a bound that a converging run never reaches
+    every_step, cheap, restarts, worst = False, False, 0, np.inf
+    while restarts <= MAX_RESTARTS:  # converging runs restart 0-3 times
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
         head = 2 * b if cheap and not every_step else None
@@ -406,7 +409,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
         mu, Z = mu[::-1], Z[:, ::-1]
         residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
-        if np.all(residual <= tol * mu[:nwant]):
+        worst = float(np.max(residual / np.abs(mu[:nwant])))
+        if worst <= tol:
             # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
             # x = T y / mu. A Ritz vector y may keep components of size ~tol along the
             # pencil's highest modes (which T maps to ~0); T damps them by lambda_j / lambda.
@@ -435,7 +439,9 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             basis.append(Y)
             basis.append(open_block)
             done, local, cheap = p, [], False
-    raise SolverError(f"{name}: the eigensolver did not converge")
+            restarts += 1
+    raise SolverError(f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "
+                      f"(largest relative residual {worst:.2g}); a larger --tol, or check_mesh and repair")
 
 
 def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:

@@ -131,7 +131,10 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         if suffix not in FORMATS:
             raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
         raise MeshReadError(f"{path}: no such file")
-    data = path.read_bytes() if content is None else content
+    try:
+        data = path.read_bytes() if content is None else content
+    except OSError as exc:  # permission denied, an I/O error, a folder of that name
+        raise MeshReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")
     kind = sniff_format(data) or suffix

@@ -312,6 +312,16 @@ def test_outputs_honour_the_umask(umask, mode, tmp_path, capsys):
         assert (tmp_path / "out" / name).stat().st_mode & 0o777 == mode, name
 
 
+def test_mesh_that_cannot_be_read_is_a_failure_not_a_traceback(tmp_path, capsys):
+    """An I/O error (here /proc/self/mem, which refuses reads at offset 0, even to root)."""
+    bad, good = tmp_path / "io_error.stl", tmp_path / "good.stl"
+    bad.symlink_to("/proc/self/mem")
+    save_mesh(good, GOOD)
+    code, _, err = run(["gps", bad, good, "-o", tmp_path / "gps.csv", *K, "-q"], capsys)
+    assert code == 1 and f"{bad}: cannot be read (Input/output error)" in err
+    assert [r["mesh"] for r in table(tmp_path / "gps.csv")] == [str(good)]
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root reads any file: permission cannot be denied")
 def test_unreadable_mesh_is_a_failure_not_a_traceback(tmp_path, capsys):
     bad, good = tmp_path / "locked.stl", tmp_path / "good.stl"

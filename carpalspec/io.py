@@ -6,8 +6,9 @@ VRML 2.0 (``.iv``, ``.wrl``; the Moore et al. 2007 wrist database is VRML 1.0
 in ``.iv`` files; own reader, :mod:`carpalspec.vrml`), OFF (own reader:
 pyvista hands OFF to meshio, which exits the interpreter on polygons), OBJ
 (own reader: VTK's splits every corner with its own texture coordinate), PLY
-(own reader, :mod:`carpalspec.ply`: VTK's crashes on a truncated binary file)
-and, through pyvista/VTK, VTK and VTP. Every failure is a
+(own reader, :mod:`carpalspec.ply`: VTK's crashes on a truncated binary file),
+legacy VTK POLYDATA (own reader, :mod:`carpalspec.vtk_legacy`, for the same
+reason) and, through pyvista/VTK, VTP and other legacy VTK datasets. Every failure is a
 :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import logging
 import os
 import re
 import struct
@@ -28,6 +30,7 @@ import numpy as np
 from .errors import MeshReadError, OutputError
 from .mesh import Mesh, as_mesh, to_polydata
 from .ply import parse_ply
+from .vtk_legacy import is_polydata, parse_vtk_legacy
 from .vrml import parse_scene, polygons_to_triangles
 
 PYVISTA_FORMATS = (".vtk", ".vtp")
@@ -151,14 +154,16 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         V, F = parse_obj(_decode(data, path), source=str(path))
     elif kind == ".ply":
         V, F = parse_ply(data, source=str(path))
+    elif kind == ".vtk" and is_polydata(data):
+        V, F = parse_vtk_legacy(data, source=str(path))
     elif content is None and kind == suffix and _utf8(str(path)):
-        V, F = _read_with_pyvista(path, raw=data)
+        V, F = _read_with_pyvista(path)
     else:  # VTK reads files only, by UTF-8 names, and picks the reader by suffix: a scratch copy
         fd, tmp = tempfile.mkstemp(suffix=kind)
         try:
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
-            V, F = _read_with_pyvista(Path(tmp), label=path, raw=data)
+            V, F = _read_with_pyvista(Path(tmp), label=path)
         finally:
             os.unlink(tmp)
     if len(F) == 0:
@@ -335,15 +340,26 @@ def format_iv(V: np.ndarray, F: np.ndarray) -> str:
     )
 
 
-def _read_with_pyvista(path: Path, label=None, raw: bytes = b""):
-    """VTK and VTP through pyvista; ``raw``: the file's bytes, to check what VTK read
-    against what the header announces (a truncated legacy file reads "successfully")."""
+@contextlib.contextmanager
+def _no_logging():
+    """pyvista.read logs VTK's errors through ``logging`` as well: ours say them instead."""
+    previous = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logging.disable(previous)
+
+
+def _read_with_pyvista(path: Path, label=None):
+    """VTP, and legacy VTK datasets other than POLYDATA, through pyvista."""
     import pyvista as pv
     from pyvista.core.utilities.observers import VtkErrorCatcher
 
     label = path if label is None else label
     try:  # VTK's own messages are caught here and said in ours
-        with pv.vtk_verbosity("off"), warnings.catch_warnings(), VtkErrorCatcher(send_to_logging=False) as caught:
+        with pv.vtk_verbosity("off"), warnings.catch_warnings(), _no_logging(), \
+                VtkErrorCatcher(send_to_logging=False) as caught:
             warnings.simplefilter("ignore")
             data = pv.read(path)
     except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
@@ -356,16 +372,12 @@ def _read_with_pyvista(path: Path, label=None, raw: bytes = b""):
         data = data.combine()
     if not isinstance(data, pv.PolyData):
         data = data.extract_surface(algorithm="dataset_surface")
-    declared = re.search(rb"\nPOINTS\s+(\d+)", raw[:4096]) if path.suffix == ".vtk" else None
-    if declared and int(declared.group(1)) != data.n_points or (
-            re.search(rb"\n(POLYGONS|TRIANGLE_STRIPS)\s+[1-9]", raw) and data.n_cells == 0):
-        raise MeshReadError(f"{label}: truncated or corrupt .vtk file (its header announces "
-                            f"{declared.group(1).decode() if declared else 'more'} points and polygons; "
-                            f"{data.n_points} points and {data.n_cells} cells could be read)")
     if data.n_points == 0 or data.n_cells == 0:
         raise MeshReadError(f"{label}: no triangles could be read (empty or not a {path.suffix} file)")
     if data.n_strips or not data.is_all_triangles:  # strips and quads: every 2-D cell is read
-        data = data.triangulate()
+        with warnings.catch_warnings():  # pyvista's checks of cell data we do not use
+            warnings.simplefilter("ignore")
+            data = data.triangulate()
     faces = data.faces
     if faces.size == 0:
         raise MeshReadError(f"{label}: the file holds no polygons (only points or lines)")

@@ -278,7 +278,7 @@ class _Collector:
             self.n += len(points)
         kind = "IndexedTriangleStripSet" if strips else "IndexedFaceSet"
         idx = _numbers(index, int, self.source, f"{kind} coordIndex")
-        F = (_strips_to_triangles if strips else polygons_to_triangles)(idx, len(points), self.source)
+        F = (strips_to_triangles if strips else polygons_to_triangles)(idx, len(points), self.source)
         if reverse ^ (np.linalg.det(matrix[:3, :3]) < 0):  # keep the outward side outward
             F = F[:, ::-1]
         self.faces.append(F + self.offsets[key])
@@ -414,7 +414,7 @@ def polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.n
     return np.array(triangles, dtype=np.int64)
 
 
-def _strips_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
+def strips_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
     index = _checked_index(index, n_points, source)
     triangles = []
     start = 0

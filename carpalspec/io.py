@@ -7,8 +7,9 @@ in ``.iv`` files; own reader, :mod:`carpalspec.vrml`), OFF (own reader:
 pyvista hands OFF to meshio, which exits the interpreter on polygons), OBJ
 (own reader: VTK's splits every corner with its own texture coordinate), PLY
 (own reader, :mod:`carpalspec.ply`: VTK's crashes on a truncated binary file),
-legacy VTK POLYDATA (own reader, :mod:`carpalspec.vtk_legacy`, for the same
-reason) and, through pyvista/VTK, VTP and other legacy VTK datasets. Every failure is a
+legacy VTK POLYDATA and VTP (own readers, :mod:`carpalspec.vtk_legacy` and
+:mod:`carpalspec.vtp`: VTK's crash or abort on damaged files) and, through
+pyvista/VTK, other legacy VTK datasets. Every failure is a
 :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
@@ -31,6 +32,7 @@ from .errors import MeshReadError, OutputError
 from .mesh import Mesh, as_mesh, to_polydata
 from .ply import parse_ply
 from .vtk_legacy import is_polydata, parse_vtk_legacy
+from .vtp import parse_vtp
 from .vrml import parse_scene, polygons_to_triangles
 
 PYVISTA_FORMATS = (".vtk", ".vtp")
@@ -156,6 +158,8 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
         V, F = parse_ply(data, source=str(path))
     elif kind == ".vtk" and is_polydata(data):
         V, F = parse_vtk_legacy(data, source=str(path))
+    elif kind == ".vtp":
+        V, F = parse_vtp(data, source=str(path))
     elif content is None and kind == suffix and _utf8(str(path)):
         V, F = _read_with_pyvista(path)
     else:  # VTK reads files only, by UTF-8 names, and picks the reader by suffix: a scratch copy
@@ -280,7 +284,7 @@ def parse_off(text: str, *, source: str = "<string>"):
         n_v, n_f = int(head[0]), int(head[1])
         V = np.array(body[:n_v], dtype=np.float64)[:, :3]
         polygons = [np.array(ln[1:1 + int(ln[0])], dtype=np.int64) for ln in body[n_v:n_v + n_f]]
-    except (IndexError, ValueError) as exc:
+    except (IndexError, ValueError, OverflowError) as exc:
         raise MeshReadError(f"{source}: not a valid OFF file ({exc})") from None
     if V.shape != (n_v, 3) or len(polygons) != n_f:
         raise MeshReadError(f"{source}: OFF header announces {n_v} vertices and {n_f} faces, "
@@ -352,7 +356,7 @@ def _no_logging():
 
 
 def _read_with_pyvista(path: Path, label=None):
-    """VTP, and legacy VTK datasets other than POLYDATA, through pyvista."""
+    """Legacy VTK datasets other than POLYDATA (unstructured grids, ...), through pyvista."""
     import pyvista as pv
     from pyvista.core.utilities.observers import VtkErrorCatcher
 

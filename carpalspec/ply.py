@@ -18,6 +18,16 @@ _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"
 
 def parse_ply(data: bytes, *, source: str = "<bytes>"):
     """``(V, F)`` of a PLY file's bytes; every defect a :class:`MeshReadError` naming ``source``."""
+    try:
+        with np.errstate(all="ignore"):  # damaged numbers are refused below, not warned about
+            return _parse(data, source)
+    except MeshReadError:
+        raise
+    except (ValueError, KeyError, IndexError, OverflowError, TypeError) as exc:  # e.g. a property twice
+        raise MeshReadError(f"{source}: corrupt PLY file ({type(exc).__name__}: {exc})") from None
+
+
+def _parse(data: bytes, source: str):
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise MeshReadError(f"{source}: not a PLY file (no 'ply' ... 'end_header' header)")
@@ -36,6 +46,9 @@ def parse_ply(data: bytes, *, source: str = "<bytes>"):
     if not lists:
         raise MeshReadError(f"{source}: PLY without faces (no 'face' element with vertex_indices)")
     polygons = lists[0]
+    kinds = {name: item for element, _, props in elements if element == "face" for name, _, item in props}
+    if (kinds.get("vertex_indices") or kinds.get("vertex_index") or "i4")[0] not in "iu":
+        raise MeshReadError(f"{source}: PLY face indices stored as floating-point numbers")
     if isinstance(polygons, np.ndarray) and polygons.ndim == 2:  # equal lengths: no Python loop
         index = np.hstack([polygons.astype(np.int64), np.full((len(polygons), 1), -1)]).ravel()
     else:
@@ -91,14 +104,14 @@ def _ascii(body: bytes, elements, source: str) -> dict:
                             at += 1
                         else:
                             n = int(tokens[at])
-                            columns[p].append([int(t) for t in tokens[at + 1:at + 1 + n]])
+                            columns[p].append(np.array([int(t) for t in tokens[at + 1:at + 1 + n]], np.int64))
                             if len(columns[p][-1]) != n:
                                 raise IndexError
                             at += 1 + n
         except IndexError:
             raise MeshReadError(f"{source}: PLY header announces {count} {name} elements; the file ends "
                                 "before them: truncated?") from None
-        except ValueError as exc:
+        except (ValueError, OverflowError) as exc:
             raise MeshReadError(f"{source}: PLY {name} data is not numbers ({exc})") from None
         out[name] = columns
     return out

@@ -172,15 +172,16 @@ def _numbers(value, dtype, source: str, what: str) -> np.ndarray:
     tokens = text.split()
     try:
         return np.array(tokens, dtype=dtype)
-    except ValueError:
+    except (ValueError, OverflowError):
         bad = next(t for t in tokens if not _is_number(t, dtype))
-        raise MeshReadError(f"{source}: {what} holds {bad!r}, which is not a number") from None
+        raise MeshReadError(f"{source}: {what} holds {bad[:30]!r}, which is not a number "
+                            "(or too large for one)") from None
 
 
 def _is_number(token: str, dtype) -> bool:
     try:
-        dtype(token)
-    except ValueError:
+        np.array([token], dtype=dtype)
+    except (ValueError, OverflowError):
         return False
     return True
 

@@ -30,6 +30,15 @@ def is_polydata(data: bytes) -> bool:
 
 def parse_vtk_legacy(data: bytes, *, source: str = "<bytes>"):
     """``(V, F)`` of a legacy VTK POLYDATA file's bytes; every defect a :class:`MeshReadError`."""
+    try:
+        return _parse(data, source)
+    except MeshReadError:
+        raise
+    except (ValueError, IndexError, OverflowError) as exc:  # what damaged bytes raise on the way
+        raise MeshReadError(f"{source}: corrupt legacy VTK file ({type(exc).__name__}: {exc})") from None
+
+
+def _parse(data: bytes, source: str):
     lines = data.split(b"\n", 4)
     if len(lines) < 5 or not lines[0].startswith(b"# vtk DataFile"):
         raise MeshReadError(f"{source}: not a legacy VTK file (no '# vtk DataFile' header)")
@@ -115,7 +124,7 @@ class _Reader:
             words.append(word)
         try:
             return np.array(words, dtype=np.float64 if kind[0] == "f" else np.int64)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise MeshReadError(f"{self.source}: legacy VTK {what} holds something that is not a number") from None
 
     def cells(self, what: str) -> np.ndarray:

@@ -137,7 +137,11 @@ MALFORMED = [
     ("no_cells.vtk", lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 0\n",
      "the file holds no polygons"),
     ("trunc.vtp", lambda: valid(".vtp")[:-200], "truncated or corrupt .vtp file"),
-    ("not_vtk.vtp", lambda: b'<?xml version="1.0"?>\n<foo/>\n', "Cannot find PolyData element"),
+    ("duplicate.ply", lambda: valid(".ply").replace(b"property float y", b"property float x"),
+     "corrupt PLY file (ValueError: field 'x' occurs more than once)"),
+    ("not_vtk.vtp", lambda: b'<?xml version="1.0"?>\n<foo/>\n', "not a VTK PolyData file"),
+    ("negative.vtp", lambda: valid(".vtp").replace(b'NumberOfPoints="42"', b'NumberOfPoints="-1"'),
+     'NumberOfPoints="-1" is negative'),  # VTK's reader aborts the interpreter on this one
     ("points.xyz", lambda: b"0 0 0\n1 0 0\n", "unknown mesh format '.xyz'"),
 ]
 

@@ -125,6 +125,11 @@ class _Reader:
         try:
             return np.array(words, dtype=np.float64 if kind[0] == "f" else np.int64)
         except (ValueError, OverflowError):
+            keyword = next((w for w in words if w.upper() in _CELLS + _STOP + (b"METADATA",)), None)
+            if keyword is not None:  # the count is larger than what follows it
+                raise MeshReadError(f"{self.source}: legacy VTK {what} announces {n} values, but "
+                                    f"{keyword.decode()} comes after {words.index(keyword)}: a wrong count "
+                                    "or a damaged file") from None
             raise MeshReadError(f"{self.source}: legacy VTK {what} holds something that is not a number") from None
 
     def cells(self, what: str) -> np.ndarray:

@@ -405,3 +405,12 @@ def test_tolerances_outside_the_range_are_refused(phantom, tol):
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
     with pytest.raises(ValueError, match=r"tol must be a number in \[1e-14, 0.01\]"):
         eigensolve(ops.stiffness, ops.mass, 5, tol=tol)
+
+
+def test_a_hopeless_iteration_ends_with_a_solver_error(monkeypatch):
+    """The Lanczos loop is bounded by MAX_RESTARTS, not by 100 n steps (once: --tol 0 hung)."""
+    from carpalspec import SolverError, eigen
+
+    monkeypatch.setattr(eigen, "MIN_TOL", 0.0)  # let an unattainable tolerance through
+    with pytest.raises(SolverError, match=f"did not converge to tol 1e-30 in {eigen.MAX_RESTARTS} restarts"):
+        eigen.spectrum(icosphere(3), 30, tol=1e-30)

@@ -125,7 +125,7 @@ MALFORMED = [
     ("trunc80.vtk", lambda: valid(".vtk")[:int(0.8 * len(valid(".vtk")))], "truncated?"),
     ("trunc_ascii.vtk", lambda: valid(".vtk", binary=False)[:-100], "truncated?"),
     ("points_high.vtk", lambda: valid(".vtk", binary=False).replace(b"POINTS 42", b"POINTS 92"),
-     "is not a number"),
+     "POINTS announces 276 values, but POLYGONS comes after 126"),
     ("offsets.vtk", lambda: valid(".vtk", binary=False).replace(b"POLYGONS 81", b"POLYGONS 80"),
      "POLYGONS OFFSETS without CONNECTIVITY"),
     ("unknown_type.vtk", lambda: valid(".vtk", binary=False).replace(b"POINTS 42 double", b"POINTS 42 quad"),

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .gps import gps_embedding
-from .io import atomic_path
+from .io import atomic_path, readable
 from .mesh import as_mesh, to_polydata
 from .provenance import package_versions, spectrum_parameters
 
@@ -39,7 +39,8 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
         surface.field_data["zero_value"] = np.array([spec.zero_value])
     labels = {**spectrum_parameters(spec), **package_versions(), "mesh": mesh.name}
     for key, value in labels.items():
-        surface.field_data[key] = np.array([value]) if isinstance(value, (int, float)) else [str(value)]
+        numeric = isinstance(value, (int, float))
+        surface.field_data[key] = np.array([value]) if numeric else [readable(str(value), ascii=True)]
     return surface
 
 

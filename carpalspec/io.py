@@ -192,6 +192,14 @@ def save_mesh(path, mesh) -> None:
         to_polydata(mesh).save(tmp)
 
 
+def readable(text: str, *, ascii: bool = False) -> str:
+    """``text`` fit for a figure title or a VTK string: the bytes of a file name that is not
+    UTF-8 (held as surrogate escapes) shown as ``\\xNN``; with ``ascii``, every other
+    non-ASCII character too (VTK's string arrays take ASCII only)."""
+    text = os.fsencode(text).decode("utf-8", "backslashreplace")
+    return text.encode("ascii", "backslashreplace").decode("ascii") if ascii else text
+
+
 def _utf8(text: str) -> bool:
     try:
         text.encode("utf-8")

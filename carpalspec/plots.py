@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path
+from .io import atomic_path, readable
 
 
 def _pyplot():
@@ -50,7 +50,7 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
     for label, curve in sorted(curves.items(), key=order):
         k = fewest_eigenfunctions(curve, level)
         note = f"k = {k}" if k else f"k > {len(curve)}"
-        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{label} (NMSE < {level:g} at {note})")
+        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{readable(label)} (NMSE < {level:g} at {note})")
     ax.axhline(level, color="0.6", lw=0.8, ls="--")
     ax.set_xlabel("number of eigenfunctions k (zero mode included)")
     ax.set_ylabel("NMSE of the reconstructed surface")
@@ -90,7 +90,7 @@ def plot_robustness(rows, path, *, title: str = "") -> Path:
         hm.set_ylabel("reduction")
         hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
         fig.colorbar(image, ax=hm)
-    fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
+    fig.suptitle(readable(title) or "Tessellation sensitivity of the GPS", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -131,7 +131,7 @@ def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title
                plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue")]
     axes[1].legend(handles, ["right", "left"], loc="upper right")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(readable(title))
     return _save(fig, path)
 
 
@@ -163,5 +163,5 @@ def plot_embedding(maps: dict, path, *, title: str = "") -> Path:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(readable(title))
     return _save(fig, path)

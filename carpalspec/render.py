@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path
+from .io import atomic_path, readable
 from .mesh import to_polydata
 from .reconstruct import EigenBasis, eigenbasis
 
@@ -101,7 +101,7 @@ def render_bone(basis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
             plotter.camera_position = camera
         if title:
             plotter.subplot(0, 0)
-            plotter.add_text(title, font_size=9, position="lower_left")
+            plotter.add_text(readable(title), font_size=9, position="lower_left")
         with atomic_path(path) as tmp:
             plotter.screenshot(str(tmp))
     finally:

@@ -383,3 +383,22 @@ def test_a_mesh_of_bits_is_never_a_partial_result(tmp_path):
     (tmp_path / "half.obj").write_bytes(obj_text(GOOD) + b"f 1 2 1000\n")
     with pytest.raises(MeshReadError, match="line 125: vertex index 1000 is out of range"):
         load_mesh(tmp_path / "half.obj")
+
+
+@pytest.mark.parametrize("name", [os.fsdecode(b"latin1_\xe9\xff.stl"), "ünïcödé.stl"], ids=["latin1", "unicode"])
+@pytest.mark.parametrize("argv", [
+    ["render", "-o", "{out}", "--write-vtp", "--modes", "1", "--recon", "3"],
+    ["robustness", *K, "--reductions", "0.5", "-o", "{out}"],
+    ["reconstruct", "-K", "6", "-o", "{out}/r.csv", "--plot", "{out}/r.png", "--write-k", "3", "--format", "vtp",
+     "--write-dir", "{out}"],
+    ["gps", *K, "--write-vtp", "{out}", "-o", "{out}/g.npz"],
+    ["invariance", *K, "-o", "{out}/i.csv"],
+], ids=["render", "robustness", "reconstruct", "gps-vtp", "invariance"])
+def test_every_command_takes_names_that_are_not_ascii(name, argv, tmp_path, capsys):
+    """Figure titles, VTK string arrays and tables once crashed on such names (surrogates not allowed,
+    'non-ASCII characters that are not supported by VTK')."""
+    save_mesh(tmp_path / name, GOOD)
+    out = tmp_path / "out"
+    code, _, err = run([a.replace("{out}", str(out)) for a in argv] + [tmp_path / name, "-q"], capsys)
+    assert code == 0, err
+    assert any(p.suffix in (".png", ".vtp", ".csv", ".npz") for p in out.iterdir())

@@ -350,3 +350,22 @@ def test_a_scheduler_that_never_answers_is_an_error_within_the_timeout(silent_se
         with dask_client(silent_server, timeout="2s"):
             pass
     assert time.monotonic() - start < 10  # once: > 90 s
+
+
+def test_a_full_disk_during_a_study_is_one_sentence(tmp_path):
+    """Under a 2 kB file-size limit (a full disk to a writer) no cache entry and no gps.csv can
+    be written: a note per entry, then exit 1 naming gps.csv, no traceback; the rerun works."""
+    import resource
+
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
+
+    argv = CARPALSPEC + ["study", "--manifest", str(manifest), *STUDY, "-o", str(tmp_path / "r")]
+    done = subprocess.run(argv, capture_output=True, text=True, preexec_fn=limit, timeout=120)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert "gps.csv: File too large (the disk is full, or a quota or file-size limit is reached)" in done.stderr
+    assert done.stderr.count("result kept, but cannot write") == 6 and not (tmp_path / "r" / "gps.csv").exists()
+    rerun = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0 and "6 of 6 meshes computed" in rerun.stdout

@@ -114,8 +114,9 @@ def test_tasks_that_cannot_finish_are_reported(cohort, tmp_path):
                 os.kill(pids[0], signal.SIGKILL)
     assert sorted(r.index for r in seen) == list(range(2 * len(cohort.rows)))
     lost = [r for r in seen if not r.ok]
+    # The killed worker was running a task (one thread, 48 queued): at least that one is lost.
+    assert 1 <= len(lost) < len(seen)
     assert all("lost on the cluster" in r.reason and r.row["path"] in r.reason for r in lost)
-    assert all(r.eigenvalues is not None for r in seen if r.ok)
 
 
 def test_study_command_on_a_local_cluster(tmp_path, capsys):

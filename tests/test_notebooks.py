@@ -47,5 +47,6 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
             # fails both times.
             if attempt:
                 raise
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
-    assert not errors
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code and all(c.execution_count is not None for c in code)  # every cell ran, none skipped
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]

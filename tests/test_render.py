@@ -52,8 +52,21 @@ def test_scalars_are_stable_across_runs(basis):
     assert scalars_digest(basis, (1, 2), ()) != scalars_digest(basis, (1, 3), ())
 
 
-def test_camera_is_deterministic(basis):
-    assert principal_camera(basis.mesh.vertices) == principal_camera(basis.mesh.vertices.copy())
+def test_camera_does_not_depend_on_vertex_order_and_follows_the_bone(basis):
+    """The same bone, its vertices shuffled, is seen from the same place (the principal axes'
+    arbitrary signs are fixed by the shape's skewness); moved rigidly, the camera moves with it."""
+    V = basis.mesh.vertices
+    shuffled = V[np.random.default_rng(0).permutation(len(V))]
+    # Same sums in another order: the SVD differs by rounding only.
+    np.testing.assert_allclose(np.array(principal_camera(shuffled)), np.array(principal_camera(V)), atol=1e-9)
+    R = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))  # a rotation, not a reflection
+    t = np.array([5.0, -2.0, 7.0])
+    position, focus, up = (np.array(x) for x in principal_camera(V))
+    moved = [np.array(x) for x in principal_camera(V @ R.T + t)]
+    np.testing.assert_allclose(moved[0], R @ position + t, atol=1e-9)
+    np.testing.assert_allclose(moved[1], R @ focus + t, atol=1e-9)
+    np.testing.assert_allclose(moved[2], R @ up, atol=1e-9)
 
 
 def test_render_command(tmp_path):

@@ -1,7 +1,7 @@
 """carpalspec: spectral shape analysis of bones (Laplace-Beltrami spectra, Global Point Signatures)."""
 
 from .eigen import Spectrum, eigensolve, spectrum
-from .errors import CarpalspecError, MeshDefectError, MeshReadError, SolverError
+from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
 from .gps import (
     Signature,
     gps_embedding,
@@ -17,10 +17,22 @@ from .operators import Operators, laplace_beltrami
 
 __version__ = "0.1.0"
 
+# The study's folder reader: imported on first use, so that `import carpalspec` stays light.
+_LAZY = {"read_study": "report", "run_study": "report"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'carpalspec' has no attribute {name!r}")
+
+
 __all__ = [
     "CarpalspecError", "Mesh", "MeshDefectError", "MeshReadError", "MeshReport",
-    "Operators", "RepairResult", "Signature", "SolverError", "Spectrum",
+    "Operators", "OutputError", "RepairError", "RepairResult", "Signature", "SolverError", "Spectrum",
     "as_mesh", "boundary_vertices", "check_mesh", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
-    "load_mesh", "load_signatures", "nmse", "repair", "save_mesh", "save_signatures",
+    "load_mesh", "load_signatures", "nmse", "read_study", "repair", "run_study", "save_mesh", "save_signatures",
     "shape_distance", "spectrum", "surface_area",
 ]

@@ -508,7 +508,8 @@ def cmd_study(args) -> int:
             _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
         result = run_study(cohort, args.output, params=params, options=options,
                            n_jobs=jobs, cache_dir=cache, client=client,
-                           ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args))
+                           ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args),
+                           command=args.command_line)
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
           f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
     if result.n_failed:

@@ -114,12 +114,13 @@ def signature_columns(k: int) -> list[str]:
 
 
 def signature_row(sig: Signature) -> dict:
-    """One table row: eigenvalues, normalised and unnormalised GPS (both from the same solve)."""
+    """One table row: eigenvalues, normalised and unnormalised GPS (both from the same solve), as
+    Python floats (a CSV writer gives each its shortest exact text)."""
     lam = sig.eigenvalues
-    row = {"mesh": sig.name, "area": repr(float(sig.area))}
-    row.update({f"lambda_{i}": repr(float(x)) for i, x in enumerate(lam, 1)})
-    row.update({f"gps_{i}": repr(float(x)) for i, x in enumerate(1 / np.sqrt(lam * sig.area), 1)})
-    row.update({f"gps_raw_{i}": repr(float(x)) for i, x in enumerate(1 / np.sqrt(lam), 1)})
+    row = {"mesh": sig.name, "area": float(sig.area)}
+    row.update({f"lambda_{i}": float(x) for i, x in enumerate(lam, 1)})
+    row.update({f"gps_{i}": float(x) for i, x in enumerate(1 / np.sqrt(lam * sig.area), 1)})
+    row.update({f"gps_raw_{i}": float(x) for i, x in enumerate(1 / np.sqrt(lam), 1)})
     return row
 
 

@@ -409,6 +409,12 @@ def write_csv(path, rows, columns=None) -> None:
         writer.writerows(rows)
 
 
+def write_table(path, frame) -> None:
+    """Write a DataFrame as CSV, atomically: full precision, NaN and missing counts as empty cells."""
+    with atomic_write(path, newline="") as handle:
+        frame.to_csv(handle, index=False)
+
+
 def find_mesh_files(paths) -> list[Path]:
     """Expand folders to the mesh files inside them (recursively, sorted); keep files as given."""
     found = []

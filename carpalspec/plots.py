@@ -1,8 +1,8 @@
-"""matplotlib figures, written atomically as PNG. matplotlib is imported inside the functions."""
+"""matplotlib figures. Each ``plot_*`` draws on the ``ax`` (one panel) or ``fig`` (several)
+it is given, or on a new figure, returns the Figure, and writes a PNG (atomically) only
+when given a ``path``. matplotlib is imported inside the functions."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
@@ -18,13 +18,28 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path) -> Path:
-    import matplotlib.pyplot as plt
+def _axes(ax, **figure):
+    """``(fig, ax)``: the given Axes and its Figure, or a new pair; and whether it is new."""
+    if ax is not None:
+        return ax.figure, ax, False
+    fig = _pyplot().figure(**figure)
+    return fig, fig.add_subplot(), True
 
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp)
-    plt.close(fig)
-    return Path(path)
+
+def _canvas(fig, **figure):
+    """The given Figure, or a new one; and whether it is new."""
+    return (fig, False) if fig is not None else (_pyplot().figure(**figure), True)
+
+
+def _finish(fig, path, new: bool):
+    """Write ``fig`` to ``path`` (PNG, atomically) when there is one; a figure made here for a
+    file only is closed (a batch of studies must not pile figures up in pyplot)."""
+    if path is not None:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp)
+        if new:
+            _pyplot().close(fig)
+    return fig
 
 
 def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
@@ -33,20 +48,18 @@ def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
     return int(below[0]) + 1 if below.size else None
 
 
-def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Path:
+def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, ax=None):
     """One NMSE-vs-k curve per bone on a log axis (paper fig. 3), legend ordered by fewest k.
 
     ``curves`` maps a label to NMSE(k) for k = 1..K. The legend gives, per
     bone, the fewest eigenfunctions that bring the NMSE below ``level``, and
     lists the bones in that order.
     """
-    plt = _pyplot()
-
     def order(item):
         k = fewest_eigenfunctions(item[1], level)
         return (k is None, k or 0, item[1][-1])
 
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
+    fig, ax, new = _axes(ax, figsize=(8, 5), dpi=120)
     for label, curve in sorted(curves.items(), key=order):
         k = fewest_eigenfunctions(curve, level)
         note = f"k = {k}" if k else f"k > {len(curve)}"
@@ -57,19 +70,19 @@ def plot_reconstruction_curves(curves: dict, path, *, level: float = 0.01) -> Pa
     ax.set_title("Reconstruction from the first k Laplace-Beltrami eigenfunctions")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
 
 
-def plot_robustness(rows, path, *, title: str = "") -> Path:
+def plot_robustness(rows, path=None, *, title: str = "", fig=None):
     """Left: GPS NMSE vs vertex count (log-log), one line per operator variant.
     Right: relative error per GPS coordinate and level (first variant), log colour scale."""
-    plt = _pyplot()
     from matplotlib.colors import LogNorm
 
     variants = list(dict.fromkeys(r.variant for r in rows))
-    fig, (ax, hm) = plt.subplots(1, 2, figsize=(13, 4.8), dpi=110,
-                                 gridspec_kw={"width_ratios": [1, 1.3]})
+    fig, new = _canvas(fig, figsize=(13, 4.8), dpi=110)
+    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
     for v in variants:
         pts = sorted((r.n_vertices, r.nmse) for r in rows if r.variant == v and r.reduction > 0)
         if pts:
@@ -91,22 +104,27 @@ def plot_robustness(rows, path, *, title: str = "") -> Path:
         hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
         fig.colorbar(image, ax=hm)
     fig.suptitle(readable(title) or "Tessellation sensitivity of the GPS", fontsize=10)
-    fig.tight_layout()
-    return _save(fig, path)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
 
 
-def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title: str = "") -> Path:
+def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, title: str = "", fig=None):
     """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
 
-    ``table1``: rows of :func:`carpalspec.study.group_comparison`. One panel for
-    the normalised GPS, one for the unnormalised (size-inclusive) GPS; per
-    bone a solid bar for the right side and an unfilled bar for the left. A
-    bone that never reaches ``p < alpha`` within ``max_k`` coordinates has no
-    bar and is marked ``>max_k``; an untestable cell is marked ``n/a``.
+    ``table1``: the DataFrame of :func:`carpalspec.study.group_comparison` (or its
+    records). One panel for the normalised GPS, one for the unnormalised
+    (size-inclusive) GPS; per bone a solid bar for the right side and an unfilled
+    bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
+    coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
     """
+    from .study import records
+
     plt = _pyplot()
+    table1 = records(table1)
     bones = list(dict.fromkeys(r["bone"] for r in table1))
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, constrained_layout=True)
+    fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
+    axes = fig.subplots(1, 2, sharey=True)
     for ax, prefix, label in ((axes[0], "", "normalised GPS (shape)"),
                               (axes[1], "raw_", "unnormalised GPS (size and shape)")):
         for offset, side, fill in ((-0.2, "right", True), (0.2, "left", False)):
@@ -114,9 +132,9 @@ def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title
                 row = next((r for r in table1 if r["bone"] == bone and r["side"] == side), None)
                 if row is None:
                     continue
-                k = row.get(f"{prefix}min_coordinates", "")
-                testable = bool(row.get(f"{prefix}permutation_p", ""))
-                if k != "":
+                k = row.get(f"{prefix}min_coordinates")
+                testable = _present(row.get(f"{prefix}permutation_p"))
+                if _present(k):
                     ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
                            edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
                 else:
@@ -132,10 +150,17 @@ def plot_min_coordinates(table1, path, *, max_k: int, alpha: float = 0.05, title
     axes[1].legend(handles, ["right", "left"], loc="upper right")
     if title:
         fig.suptitle(readable(title))
-    return _save(fig, path)
+    return _finish(fig, path, new)
 
 
-def plot_embedding(maps: dict, path, *, title: str = "") -> Path:
+def _present(value) -> bool:
+    """Whether a table cell holds a number (not NaN, None, pandas' NA or an empty string)."""
+    import pandas as pd
+
+    return value is not None and value != "" and not pd.isna(value)
+
+
+def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
     """2-D maps of the GPS vectors, one panel per bone, coloured by group, marked by side.
 
     ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
@@ -145,7 +170,8 @@ def plot_embedding(maps: dict, path, *, title: str = "") -> Path:
     bones = list(maps)
     cols = min(3, len(bones))
     rows = -(-len(bones) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+    fig, new = _canvas(fig, figsize=(4 * cols, 3.6 * rows), constrained_layout=True)
+    axes = fig.subplots(rows, cols, squeeze=False)
     names = sorted({g for _, groups, _, _ in maps.values() for g in groups})
     colours = {g: plt.get_cmap("tab10")(i % 10) for i, g in enumerate(names)}
     for ax, bone in zip(axes.flat, bones):
@@ -164,4 +190,4 @@ def plot_embedding(maps: dict, path, *, title: str = "") -> Path:
     axes.flat[0].legend(fontsize=7)
     if title:
         fig.suptitle(readable(title))
-    return _save(fig, path)
+    return _finish(fig, path, new)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -19,11 +20,11 @@ from pathlib import Path
 from .atlas import embed_2d
 from .batch import GpsParameters, iter_gps, usable_cache
 from .errors import CarpalspecError, OutputError
-from .io import atomic_write, write_csv
+from .io import atomic_write, write_csv, write_table
 from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .study import (KINDS, StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
-                    group_comparison, group_names, left_right)
+                    group_comparison, group_names, left_right, records)
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
@@ -48,7 +49,7 @@ class StudyResult:
 
 def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
               n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False,
-              synthetic: bool = False, on_mesh=None) -> StudyResult:
+              synthetic: bool = False, on_mesh=None, command: str = "") -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
     ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
@@ -56,11 +57,13 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     an interrupted run keeps what it had. ``on_mesh(done, total, result)`` is
     called after each mesh. ``client`` (a ``dask.distributed.Client``) runs
     the meshes on its cluster (see :func:`carpalspec.batch.iter_gps_dask`).
+    ``command``: the command line that asked for the study, recorded in ``study.json``
+    and the report. :func:`read_study` reads the folder back.
     """
     output = Path(output)
     with output_lock(output):
         return _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic,
-                          on_mesh)
+                          on_mesh, command)
 
 
 LOCK_NAME = ".carpalspec-study.lock"
@@ -92,7 +95,8 @@ def output_lock(output: Path):
         yield  # the lock goes with the file's closing
 
 
-def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh):
+def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh,
+               command):
     rows = list(cohort.rows)
     params = dataclasses.replace(params, mirror=cohort.mirror_left)
     cache_dir, cache_note = usable_cache(cache_dir)
@@ -124,7 +128,15 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
         for name in STATISTICS_FILES:
             (output / name).unlink(missing_ok=True)
         _clear_distance_matrices(output)
-    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes)
+    files += ["study.json"]
+    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes, command)
+    record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic,
+              "n_meshes": len(rows), "n_failed": len(failures), "parameters": dataclasses.asdict(params),
+              "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
+              "notes": notes, "files": files + ["report.md"]}
+    with atomic_write(output / "study.json") as handle:
+        json.dump(record, handle, indent=1)
+        handle.write("\n")
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes))
 
 
@@ -145,26 +157,30 @@ def _write_gps(output: Path, results: dict) -> None:
 
 def write_statistics(output: Path, table, options: StudyOptions):
     """Every statistics table and figure of the study; returns the file names and the tables."""
+    import pandas as pd
+
     from .plots import plot_embedding, plot_min_coordinates
 
     t1 = group_comparison(table, options)
-    write_csv(output / "table1.csv", t1, _columns(t1))
+    write_table(output / "table1.csv", t1)
     with atomic_write(output / "table1.md") as handle:
         handle.write(table1_markdown(t1, options))
     k = coordinate_count(table)
     plot_min_coordinates(t1, output / "figure4.png", max_k=k, alpha=options.alpha,
                          title="Fewest leading GPS coordinates separating " + " and ".join(group_names(table)))
-    write_csv(output / "effect_sizes.csv", effect_sizes(table) or [{"note": "fewer than 2 groups"}])
+    effects = effect_sizes(table)
+    write_table(output / "effect_sizes.csv", effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
     per_coordinate, summary = left_right(table, options)
-    write_csv(output / "left_right.csv", per_coordinate, _columns(per_coordinate))
-    write_csv(output / "left_right_summary.csv", summary, _columns(summary))
+    write_table(output / "left_right.csv", per_coordinate)
+    write_table(output / "left_right_summary.csv", summary)
     atlas, distances, matrices = atlas_tables(table, options)
-    write_csv(output / "atlas.csv", atlas, _columns(atlas))
-    write_csv(output / "atlas_distances.csv", distances)
+    write_table(output / "atlas.csv", atlas)
+    write_table(output / "atlas_distances.csv", distances)
     _clear_distance_matrices(output)
     for (bone, side), (subjects, D) in matrices.items():
-        rows = [{"subject": s, **{t: repr(float(x)) for t, x in zip(subjects, d)}} for s, d in zip(subjects, D)]
-        write_csv(output / "distance_matrices" / f"{bone}_{side}.csv", rows, ["subject"] + subjects)
+        frame = pd.DataFrame(D, columns=subjects)
+        frame.insert(0, "subject", subjects)
+        write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
     maps = {}
     for bone in dict.fromkeys(b for b, _ in cells(table)):
         members = [r for r in table if r["bone"] == bone]
@@ -184,19 +200,16 @@ def _clear_distance_matrices(output: Path) -> None:
         old.unlink(missing_ok=True)
 
 
-def _columns(rows):
-    """All keys in first-seen order (rows of untestable cells have fewer), ``reason`` last."""
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    return [c for c in columns if c != "reason"] + (["reason"] if "reason" in columns else [])
+def _p(value, spec: str = ".4f") -> str:
+    """A table cell: the number formatted, or ``n/a`` for an untestable (NaN) cell."""
+    import pandas as pd
 
-
-def _p(text, spec: str = ".4f") -> str:
-    """A table cell: the number formatted, or ``n/a`` for an untestable (empty) cell."""
-    return format(float(text), spec) if text not in ("", None) else "n/a"
+    return "n/a" if value is None or value == "" or pd.isna(value) else format(float(value), spec)
 
 
 def table1_markdown(t1, options: StudyOptions) -> str:
     """Table 1 in the paper's layout: MANOVA and permutation p per bone, right and left wrist."""
+    t1 = records(t1)
     bones = list(dict.fromkeys(r["bone"] for r in t1))
     get = {(r["bone"], r["side"]): r for r in t1}
     groups = t1[0]["groups"] if t1 else ""
@@ -237,7 +250,7 @@ def _md_table(rows, columns, headers) -> list[str]:
 
 
 def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
-                 options: StudyOptions, synthetic: bool, files, notes=()) -> Path:
+                 options: StudyOptions, synthetic: bool, files, notes=(), command: str = "") -> Path:
     """``report.md``: data, parameters and versions, then each result with its figure."""
     lines = ["# carpalspec population study", ""]
     if synthetic:
@@ -255,7 +268,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"permutation statistic {options.statistic}, "
               f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
               f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",
-              f"- Versions: {_versions()}", ""]
+              f"- Versions: {_versions()}"] + ([f"- Command: `{command}`"] if command else []) + [""]
     for f in failures:
         lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
     lines += [f"- note: {n}" for n in notes]
@@ -270,7 +283,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += ["## Cohort", ""] + _md_table(
         [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
         ["bone", "side"] + names) + [""]
-    t1 = tables["table1"]
+    t1 = records(tables["table1"])
     lines += ["## Table 1: group differences per bone and side", "",
               table1_markdown(t1, options), "",
               "`table1.csv` adds the statistics, degrees of freedom, Holm and Benjamini-Hochberg "
@@ -283,19 +296,20 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates.", ""]
 
     def fewest(r, prefix):
-        if not r.get(f"{prefix}permutation_p"):
+        if _p(r.get(f"{prefix}permutation_p")) == "n/a":
             return "n/a"
-        return r.get(f"{prefix}min_coordinates") or f"> {params.k}"
+        k = r.get(f"{prefix}min_coordinates")
+        return f"> {params.k}" if _p(k) == "n/a" else str(int(k))
 
     size_rows = [{**r, "p": _p(r.get("permutation_p")), "rp": _p(r.get("raw_permutation_p")),
                   "k": fewest(r, ""), "rk": fewest(r, "raw_"),
                   "g": _p(r.get("max_abs_hedges_g"), ".2f"),
                   "acc": (f"{_p(r.get('classifier_accuracy'), '.2f')} (p {_p(r.get('classifier_p'))})"
-                          if r.get("classifier_accuracy") else "n/a")} for r in t1]
+                          if _p(r.get("classifier_accuracy")) != "n/a" else "n/a")} for r in t1]
     lines += _md_table(size_rows, ["bone", "side", "p", "k", "rp", "rk", "g", "acc"],
                        ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
                         "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]
-    lr = tables["left_right_summary"]
+    lr = records(tables["left_right_summary"])
     lines += ["## Left vs right", "",
               "Per bone and group, the smallest p over the coordinates of the Wilcoxon rank-sum "
               "test (right and left as two samples, the paper's test) and of the Wilcoxon "
@@ -311,8 +325,8 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                        ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp"],
                        ["bone", "group", "pairs", "rank-sum min p", "Holm", "signed-rank min p", "Holm",
                         "paired permutation p"]) + [""]
-    atlas = tables["atlas"]
-    outliers = [r for r in tables["atlas_distances"] if r["outlier"] == "yes"]
+    atlas = records(tables["atlas"])
+    outliers = [r for r in records(tables["atlas_distances"]) if r["outlier"]]
     lines += ["## Shape atlas (eq. 9)", "",
               "Per bone and side, pooled over the groups: the mean GPS vector and the variance "
               "sigma^2 = 1/N sum |GPS(S_n) - mean|^2 (`atlas.csv`); each mesh's distance to its atlas "
@@ -337,3 +351,64 @@ def _write_md(output: Path, lines) -> Path:
     with atomic_write(path) as handle:
         handle.write("\n".join(lines) + "\n")
     return path
+
+
+# The study's tables, as read_study gives them: file -> attribute of StudyTables.
+TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
+          "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
+          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs"}
+_TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
+                                  "changes")}
+
+
+@dataclass(frozen=True)
+class StudyTables:
+    """A finished study folder read back (:func:`read_study`): every table a DataFrame (None
+    where the folder has none, e.g. no statistics when no mesh was computed)."""
+
+    folder: Path
+    gps: object
+    failures: object
+    table1: object
+    effect_sizes: object
+    left_right: object
+    left_right_summary: object
+    atlas: object
+    atlas_distances: object
+    repairs: object
+    distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
+    record: dict  # study.json: parameters, options, versions, command, notes
+
+
+def read_study(folder) -> StudyTables:
+    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames:
+    p-values and statistics as floats (NaN where a cell could not be tested), counts as
+    integers, names as text (``subject`` "007" stays "007")."""
+    import pandas as pd
+
+    from .study import typed
+
+    folder = Path(folder)
+    if not (folder / "report.md").is_file():
+        raise CarpalspecError(f"{folder}: not a carpalspec study folder (no report.md)")
+
+    def table(name):
+        path = folder / name
+        if not path.is_file():
+            return None
+        with open(path, newline="", encoding="utf-8", errors="surrogateescape") as handle:
+            frame = pd.read_csv(handle, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
+        for c in frame.columns.intersection(list(_TEXT_COLUMNS)):
+            frame[c] = frame[c].fillna("")
+        return typed(frame)
+
+    matrices = {}
+    for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
+        bone, _, side = path.stem.rpartition("_")
+        frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
+        frame.columns = frame.columns.astype(str)
+        matrices[(bone, side)] = frame
+    record_path = folder / "study.json"
+    record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+    return StudyTables(folder, **{attr: table(name) for name, attr in TABLES.items()},
+                       distance_matrices=matrices, record=record)

@@ -1,11 +1,12 @@
 """The population study on a GPS table: group tests per bone and side, left vs right, atlas.
 
-The input is the table that :mod:`carpalspec.batch` produces (one dict per
-mesh with the cohort columns and ``gps_i`` / ``gps_raw_i``); every function
-returns rows ready for a CSV file. A cell that cannot be tested (too few
-subjects, too many coordinates for the subjects) gets its reason in the
-``reason`` column and empty p-values: never a crash, never a p-value from too
-few samples.
+The input is a GPS table: a pandas DataFrame (``pandas.read_csv("gps.csv")``)
+or the records :mod:`carpalspec.batch` produces, one per mesh with the cohort
+columns and ``gps_i`` / ``gps_raw_i``. Every function returns DataFrames with
+numeric columns (p-values and statistics as floats, counts as integers). A cell
+that cannot be tested (too few subjects, too many coordinates for the subjects)
+has NaN p-values and its reason in the ``reason`` column: never a crash, never
+a p-value from too few samples.
 """
 
 from __future__ import annotations
@@ -32,6 +33,39 @@ class StudyOptions:
     classifier_permutations: int = 100
     alpha: float = 0.05
     seed: int = 0
+
+
+def records(table) -> list[dict]:
+    """A GPS table as a list of dicts: a DataFrame's rows, or the records as given."""
+    if hasattr(table, "to_dict"):
+        return table.to_dict("records")
+    return list(table)
+
+
+def _frame(rows):
+    """A DataFrame of ``rows``, every key a column, ``reason`` last."""
+    import pandas as pd
+
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    columns = [c for c in columns if c != "reason"] + (["reason"] if "reason" in columns else [])
+    return typed(pd.DataFrame(rows, columns=columns))
+
+
+# Columns of whole numbers that can be missing, besides the n_* counts.
+COUNT_COLUMNS = ("min_coordinates", "min_coordinates_manova", "raw_min_coordinates", "raw_min_coordinates_manova",
+                 "max_abs_hedges_g_coordinate", "rank_sum_min_p_coordinate", "signed_rank_min_p_coordinate")
+
+
+def typed(frame, counts=COUNT_COLUMNS):
+    """Counts as pandas' nullable integers (a missing count stays missing, not 3.0 or NaN) and
+    ``reason`` as text: the same types whether a table was just computed or read from CSV."""
+    for c in frame.columns:
+        numeric = frame[c].dtype.kind in "iuf"
+        if numeric and (c in counts or c.startswith("n_")):
+            frame[c] = frame[c].astype("Int64")
+    if "reason" in frame:
+        frame["reason"] = frame["reason"].fillna("").astype(str)
+    return frame
 
 
 def coordinate_count(rows, kind: str = "gps") -> int:
@@ -61,8 +95,9 @@ def group_names(rows) -> list[str]:
     return sorted({r["group"] for r in rows})
 
 
-def _fmt(x):
-    return "" if x is None or (isinstance(x, float) and np.isnan(x)) else repr(float(x))
+def _num(x) -> float:
+    """A statistic as a float; NaN where there is none."""
+    return np.nan if x is None else float(x)
 
 
 def _by_group(cell_rows, names):
@@ -82,6 +117,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
     and Benjamini-Hochberg adjusted p-values across the bones of each side,
     the largest Hedges' g, and a cross-validated classifier's accuracy.
     """
+    rows = records(rows)
     names = group_names(rows)
     k_all = coordinate_count(rows)
     n = min(options.n_coordinates, k_all)
@@ -89,18 +125,17 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
     for (bone, side), cell_rows in cells(rows).items():
         members = _by_group(cell_rows, names)
         present = [m for m in members if m]
-        row = {"bone": bone, "side": side, "groups": " vs ".join(names),
-               "n": " vs ".join(str(len(m)) for m in members), "n_coordinates": n}
+        row = {"bone": bone, "side": side, "groups": " vs ".join(names), "n": len(cell_rows),
+               **{f"n_{g}": len(m) for g, m in zip(names, members)}, "n_coordinates": n}
         reasons = []
         for kind, prefix in (("gps", ""), ("gps_raw", "raw_")):
             groups = [gps_matrix(m, kind, k_all) for m in present]
             if len(groups) < 2:
                 if kind == "gps":
                     reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
-                row.update({f"{prefix}{c}": "" for c in ("manova_statistic", "manova_df", "manova_p",
-                                                         "permutation_statistic",
-                                                         "permutation_p", "min_coordinates",
-                                                         "min_coordinates_manova")})
+                row.update({f"{prefix}{c}": np.nan for c in ("manova_statistic", "manova_df1", "manova_df2",
+                                                             "manova_p", "permutation_statistic", "permutation_p",
+                                                             "min_coordinates", "min_coordinates_manova")})
                 continue
             parametric = _parametric(*[g[:, :n] for g in groups])
             statistic = options.statistic if len(groups) == 2 else "between_groups"
@@ -108,13 +143,14 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
                                             n_permutations=options.n_permutations)
             perm = curve.result(n)
             row.update({
-                f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _fmt(parametric.statistic),
-                f"{prefix}manova_df": " ".join(f"{x:g}" for x in parametric.df),
-                f"{prefix}manova_p": _fmt(parametric.p_value), f"{prefix}permutation_method": perm.method,
-                f"{prefix}permutation_statistic": _fmt(perm.statistic), f"{prefix}permutation_p": _fmt(perm.p_value),
-                f"{prefix}min_coordinates": curve.min_coordinates(options.alpha) or "",
-                f"{prefix}min_coordinates_manova": stats.min_coordinates(*groups, test=_parametric,
-                                                                         alpha=options.alpha) or "",
+                f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _num(parametric.statistic),
+                f"{prefix}manova_df1": _num(parametric.df[0]) if parametric.df else np.nan,
+                f"{prefix}manova_df2": _num(parametric.df[1]) if parametric.df else np.nan,
+                f"{prefix}manova_p": _num(parametric.p_value), f"{prefix}permutation_method": perm.method,
+                f"{prefix}permutation_statistic": _num(perm.statistic), f"{prefix}permutation_p": _num(perm.p_value),
+                f"{prefix}min_coordinates": _num(curve.min_coordinates(options.alpha)),
+                f"{prefix}min_coordinates_manova": _num(stats.min_coordinates(*groups, test=_parametric,
+                                                                              alpha=options.alpha)),
             })
             if kind == "gps":
                 for reason in (parametric.reason, perm.reason):
@@ -123,20 +159,20 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
         if len(present) == 2 and min(len(m) for m in present) >= 2:
             g = stats.hedges_g(*(gps_matrix(m, "gps", n) for m in present))
             j = int(np.nanargmax(np.abs(g))) if np.any(np.isfinite(g)) else None
-            row["max_abs_hedges_g"] = _fmt(abs(g[j])) if j is not None else ""
-            row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else ""
+            row["max_abs_hedges_g"] = _num(abs(g[j])) if j is not None else np.nan
+            row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else np.nan
         if len(present) >= 2:
             labels = [r["group"] for m in present for r in m]
             clf = stats.classifier_test(np.vstack([gps_matrix(m, "gps", n) for m in present]), labels,
                                         n_permutations=options.classifier_permutations, seed=options.seed)
-            row.update({"classifier_accuracy": _fmt(clf.statistic), "classifier_p": _fmt(clf.p_value),
+            row.update({"classifier_accuracy": _num(clf.statistic), "classifier_p": _num(clf.p_value),
                         "classifier_method": clf.method})
             if clf.reason:
                 reasons.append(f"classifier: {clf.reason}")
         row["reason"] = "; ".join(reasons)
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
-    return out
+    return _frame(out)
 
 
 def _parametric(*groups):
@@ -149,18 +185,20 @@ def _adjust(out, columns):
     for column in columns:
         for side in {r["side"] for r in out}:
             idx = [i for i, r in enumerate(out) if r["side"] == side]
-            p = np.array([float(out[i][column]) if out[i].get(column) else np.nan for i in idx])
+            p = np.array([out[i].get(column, np.nan) for i in idx], dtype=float)
             for name, adjusted in (("holm", stats.holm(p)), ("bh", stats.benjamini_hochberg(p))):
                 for i, value in zip(idx, adjusted):
-                    out[i][f"{column}_{name}"] = _fmt(value)
+                    out[i][f"{column}_{name}"] = _num(value)
 
 
-def effect_sizes(rows) -> list[dict]:
-    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS)."""
+def effect_sizes(rows):
+    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS);
+    an empty DataFrame when there are fewer than two groups."""
+    rows = records(rows)
     names = group_names(rows)
     out = []
     if len(names) < 2:
-        return out
+        return _frame(out)
     for (bone, side), cell_rows in cells(rows).items():
         a, b = _by_group(cell_rows, names[:2])
         g = {kind: stats.hedges_g(gps_matrix(a, kind), gps_matrix(b, kind)) if a and b else None
@@ -168,9 +206,9 @@ def effect_sizes(rows) -> list[dict]:
         for i in range(coordinate_count(rows)):
             out.append({"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}",
                         "coordinate": i + 1,
-                        "hedges_g": _fmt(g["gps"][i]) if g["gps"] is not None else "",
-                        "raw_hedges_g": _fmt(g["gps_raw"][i]) if g["gps_raw"] is not None else ""})
-    return out
+                        "hedges_g": _num(g["gps"][i]) if g["gps"] is not None else np.nan,
+                        "raw_hedges_g": _num(g["gps_raw"][i]) if g["gps_raw"] is not None else np.nan})
+    return _frame(out)
 
 
 def left_right(rows, options: StudyOptions = StudyOptions()):
@@ -185,6 +223,7 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
     coordinates) and a multivariate paired sign-flip test on the first
     ``n_coordinates``.
     """
+    rows = records(rows)
     by_bone = defaultdict(list)
     for r in rows:
         by_bone[r["bone"]].append(r)
@@ -209,12 +248,13 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
                 per_coordinate.append({
                     "bone": bone, "group": group, "coordinate": i + 1, "n_right": len(R), "n_left": len(L),
                     "n_pairs": len(paired),
-                    "rank_sum_p": _fmt(rs.p_value),
-                    "rank_biserial": _fmt(2 * rs.statistic / (len(R) * len(L)) - 1) if rs.p_value is not None else "",
-                    "signed_rank_p": _fmt(sr.p_value),
-                    "paired_rank_biserial": (_fmt(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
-                                             if sr.p_value is not None else ""),
-                    "mean_right_minus_left": _fmt(np.mean(PR[:, i] - PL[:, i])) if paired else "",
+                    "rank_sum_p": _num(rs.p_value),
+                    "rank_biserial": _num(2 * rs.statistic / (len(R) * len(L)) - 1) if rs.p_value is not None
+                    else np.nan,
+                    "signed_rank_p": _num(sr.p_value),
+                    "paired_rank_biserial": (_num(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
+                                             if sr.p_value is not None else np.nan),
+                    "mean_right_minus_left": _num(np.mean(PR[:, i] - PL[:, i])) if paired else np.nan,
                     "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),
                 })
             flip = stats.paired_sign_flip_test(PR[:, :n], PL[:, :n], n_permutations=options.n_permutations,
@@ -223,13 +263,13 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
             for name, p in (("rank_sum", np.array(rank_p)), ("signed_rank", np.array(signed_p))):
                 ok = np.isfinite(p)
                 j = int(np.nanargmin(p)) if ok.any() else None
-                row[f"{name}_min_p"] = _fmt(p[j]) if j is not None else ""
-                row[f"{name}_min_p_coordinate"] = j + 1 if j is not None else ""
-                row[f"{name}_min_p_holm"] = _fmt(np.nanmin(stats.holm(p))) if j is not None else ""
-            row.update({"paired_permutation_p": _fmt(flip.p_value), "paired_permutation_method": flip.method,
+                row[f"{name}_min_p"] = _num(p[j]) if j is not None else np.nan
+                row[f"{name}_min_p_coordinate"] = j + 1 if j is not None else np.nan
+                row[f"{name}_min_p_holm"] = _num(np.nanmin(stats.holm(p))) if j is not None else np.nan
+            row.update({"paired_permutation_p": _num(flip.p_value), "paired_permutation_method": flip.method,
                         "n_coordinates": n, "reason": flip.reason})
             summary.append(row)
-    return per_coordinate, summary
+    return _frame(per_coordinate), _frame(summary)
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):
@@ -240,20 +280,21 @@ def atlas_tables(rows, options: StudyOptions = StudyOptions()):
     its atlas, robust z-score, outlier flag); and per cell ``(subjects,
     distance matrix)``.
     """
+    rows = records(rows)
     n = min(options.n_coordinates, coordinate_count(rows))
     atlas_rows, distance_rows, matrices = [], [], {}
     for (bone, side), cell_rows in cells(rows).items():
         X = gps_matrix(cell_rows, "gps", n)
         atlas = shape_atlas(X)
-        row = {"bone": bone, "side": side, "n": len(X), "n_coordinates": n, "variance": _fmt(atlas.variance),
+        row = {"bone": bone, "side": side, "n": len(X), "n_coordinates": n, "variance": _num(atlas.variance),
                "n_outliers": len(atlas.outliers)}
-        row.update({f"mean_gps_{i}": _fmt(x) for i, x in enumerate(atlas.mean, 1)})
-        row.update({f"var_gps_{i}": _fmt(x) for i, x in enumerate(atlas.coordinate_variance, 1)})
+        row.update({f"mean_gps_{i}": _num(x) for i, x in enumerate(atlas.mean, 1)})
+        row.update({f"var_gps_{i}": _num(x) for i, x in enumerate(atlas.coordinate_variance, 1)})
         atlas_rows.append(row)
         flagged = set(atlas.outliers.tolist())
         for i, r in enumerate(cell_rows):
             distance_rows.append({"bone": bone, "side": side, "subject": r["subject"], "group": r["group"],
-                                  "path": r.get("path", ""), "distance": _fmt(atlas.distances[i]),
-                                  "robust_z": _fmt(atlas.scores[i]), "outlier": "yes" if i in flagged else "no"})
+                                  "path": r.get("path", ""), "distance": _num(atlas.distances[i]),
+                                  "robust_z": _num(atlas.scores[i]), "outlier": i in flagged})
         matrices[(bone, side)] = ([r["subject"] for r in cell_rows], distance_matrix(X))
-    return atlas_rows, distance_rows, matrices
+    return _frame(atlas_rows), _frame(distance_rows), matrices

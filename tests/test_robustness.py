@@ -108,3 +108,32 @@ def test_robustness_command(tmp_path):
     assert len(rows) == 3 * 3  # three variants x (full, 0.5, 0.9)
     assert (tmp_path / "out" / "bone_robustness.png").stat().st_size > 10_000
     assert (tmp_path / "out" / "noise_to_population.csv").is_file()
+
+
+def test_every_plot_draws_on_the_axes_it_is_given(tmp_path):
+    """Each plot_* draws on a given Axes / Figure and returns that Figure; it writes a file
+    only when given a path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from carpalspec.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves, plot_robustness
+
+    curves = {"a": np.geomspace(1, 1e-3, 20), "b": np.geomspace(1, 1e-1, 20)}
+    fig, ax = plt.subplots()
+    assert plot_reconstruction_curves(curves, ax=ax) is fig and len(ax.get_lines()) == 3  # 2 curves, 1 level
+    table1 = pd.DataFrame({"bone": ["lunate", "lunate"], "side": ["right", "left"], "min_coordinates": [3, pd.NA],
+                           "permutation_p": [0.01, 0.2], "raw_min_coordinates": [pd.NA, pd.NA],
+                           "raw_permutation_p": [float("nan"), 0.3]})
+    for draw in (lambda f: plot_min_coordinates(table1, max_k=30, fig=f),
+                 lambda f: plot_embedding({"lunate": (np.random.default_rng(0).normal(size=(4, 2)),
+                                                      ["f", "f", "m", "m"], ["right"] * 4, (0.6, 0.3))}, fig=f),
+                 lambda f: plot_robustness(robustness_study(bone_phantom(0, level=2), 5, reductions=(0.5,))[0],
+                                           fig=f)):
+        fig = plt.figure()
+        assert draw(fig) is fig and fig.axes
+    assert not list(tmp_path.iterdir())  # no path, no file
+    fig = plot_reconstruction_curves(curves, tmp_path / "c.png")
+    assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and len(fig.axes[0].get_lines()) == 3

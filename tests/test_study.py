@@ -65,7 +65,7 @@ def test_study_writes_every_output(cohort_dir, tmp_path):
     row = table1[3]
     assert float(row["manova_p"]) == hotelling_t2(X, Y).p_value
     assert float(row["permutation_p"]) == permutation_test(X, Y).p_value
-    assert row["n"] == "4 vs 4" and row["groups"] == "female vs male"
+    assert (row["n"], row["n_female"], row["n_male"], row["groups"]) == ("8", "4", "4", "female vs male")
     assert len(read(tmp_path / "left_right_summary.csv")) == 2 * 3  # 2 bones x (female, male, all)
     assert len(read(tmp_path / "left_right.csv")) == 2 * 3 * 30
     assert "SYNTHETIC DATA" in (tmp_path / "report.md").read_text()
@@ -83,7 +83,7 @@ def test_untestable_cells_say_why(cohort_dir, tmp_path):
     cohort = manifest_with(cohort_dir, tmp_path, drop=drop)
     run_study(cohort, tmp_path / "out", options=StudyOptions(classifier_permutations=10))
     table1 = {(r["bone"], r["side"]): r for r in read(tmp_path / "out" / "table1.csv")}
-    assert table1[("lunate", "right")]["n"] == "1 vs 2"
+    assert (table1[("lunate", "right")]["n_female"], table1[("lunate", "right")]["n_male"]) == ("1", "2")
     assert "n = 1 vs 2" in table1[("lunate", "right")]["reason"] and table1[("lunate", "right")]["manova_p"] == ""
     assert table1[("scaphoid", "right")]["reason"] == "only one group (female) present"  # once, not per GPS kind
     assert table1[("scaphoid", "right")]["permutation_p"] == ""
@@ -237,7 +237,7 @@ def test_hotelling_as_the_permutation_statistic(cohort_dir):
     cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
     table = [r.table_row() for r in sorted(iter_gps(cohort.rows), key=lambda r: r.index)]
     options = StudyOptions(n_coordinates=3, statistic="hotelling", classifier_permutations=5)
-    row = group_comparison(table, options)[0]  # lunate, right
+    row = group_comparison(table, options).iloc[0]  # lunate, right
     cell = [r for r in table if r["bone"] == "lunate" and r["side"] == "right"]
     X = gps_matrix([r for r in cell if r["group"] == "female"], "gps", 3)
     Y = gps_matrix([r for r in cell if r["group"] == "male"], "gps", 3)
@@ -281,3 +281,38 @@ def test_the_wrist_database_as_distributed(tmp_path, capsys):
     assert read(tmp_path / "study" / "failures.csv") == []
     report = (tmp_path / "study" / "report.md").read_text()
     assert "No group comparison: the cohort has one group" in report
+
+
+def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_path):
+    """The statistics take a DataFrame (or records) and give DataFrames with numeric columns;
+    read_study gives back the same frames from the folder, dtypes and all."""
+    import pandas as pd
+
+    from carpalspec import read_study
+    from carpalspec.study import atlas_tables, group_comparison, left_right
+
+    cohort = manifest_with(cohort_dir, tmp_path, drop=lambda r: r["bone"] == "scaphoid" and r["group"] == "male")
+    run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)")
+    study = read_study(tmp_path / "out")
+    gps = pd.read_csv(tmp_path / "out" / "gps.csv", dtype={"subject": str})
+    t1 = group_comparison(gps, QUICK)
+    pd.testing.assert_frame_equal(t1, group_comparison(gps.to_dict("records"), QUICK))
+    pd.testing.assert_frame_equal(study.table1, t1)  # CSV keeps full precision: equal, not close
+    assert t1["permutation_p"].dtype == float and t1["n_female"].dtype == "Int64"
+    scaphoid = t1[t1["bone"] == "scaphoid"]
+    assert scaphoid["permutation_p"].isna().all() and (scaphoid["reason"] == "only one group (female) present").all()
+    assert (t1.loc[t1["bone"] == "lunate", "permutation_p"] < 1).all()  # numbers: filter them as numbers
+    pd.testing.assert_frame_equal(study.left_right_summary, left_right(gps, QUICK)[1])
+    atlas, distances, matrices = atlas_tables(gps, QUICK)
+    pd.testing.assert_frame_equal(study.atlas_distances, distances)
+    subjects, D = matrices[("lunate", "right")]
+    np.testing.assert_array_equal(study.distance_matrices[("lunate", "right")].loc[subjects, subjects].to_numpy(), D)
+    assert study.record["command"] == "carpalspec study (test)" and study.record["options"]["n_coordinates"] == 3
+    assert study.repairs is None and len(study.failures) == 0
+
+
+def test_read_study_refuses_a_folder_that_is_not_one(tmp_path):
+    from carpalspec import CarpalspecError, read_study
+
+    with pytest.raises(CarpalspecError, match="not a carpalspec study folder"):
+        read_study(tmp_path)

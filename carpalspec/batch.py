@@ -63,6 +63,7 @@ class MeshGps:
     reason: str = ""
     notes: tuple = ()  # what the user should know about a result that is kept (cache trouble)
     repairs: str = ""  # what --repair changed, if anything
+    backend: str = ""  # the sparse Cholesky backend that solved it (carpalspec.eigen)
     area_removed: float = 0.0  # share of the surface area the repair removed
 
     @property
@@ -74,7 +75,7 @@ class MeshGps:
         sig = Signature(1 / np.sqrt(self.eigenvalues * self.area), self.eigenvalues, self.area)
         values = signature_row(sig)
         del values["mesh"]
-        return {**self.row, "n_vertices": self.n_vertices, **values}
+        return {**self.row, "n_vertices": self.n_vertices, "backend": self.backend, **values}
 
     def repair_row(self) -> dict:
         keys = ("path", "subject", "group", "side", "bone")
@@ -101,15 +102,17 @@ def _read_cache(path: Path, k: int):
     try:
         with np.load(path, allow_pickle=False) as data:
             lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
-            repairs = {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])} \
+            extra = {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])} \
                 if "repairs" in data.files else {}
+            if "backend" in data.files:
+                extra["backend"] = str(data["backend"])
     except FileNotFoundError:
         return None, ""
     except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
         return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
     if lam.shape != (k,) or not np.all(np.isfinite(lam)) or not area > 0:
         return None, f"cache entry {path} holds no valid result; recomputed"
-    return {"eigenvalues": lam, "area": area, "n_vertices": n, **repairs}, ""
+    return {"eigenvalues": lam, "area": area, "n_vertices": n, **extra}, ""
 
 
 def usable_cache(cache_dir):
@@ -136,7 +139,7 @@ def cache_entry(cache_dir, params: GpsParameters, content: bytes) -> Path:
 def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
     with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
         np.savez(handle, eigenvalues=result.eigenvalues, area=result.area, n_vertices=result.n_vertices,
-                 repairs=result.repairs, area_removed=result.area_removed,
+                 repairs=result.repairs, area_removed=result.area_removed, backend=result.backend,
                  source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
 
 
@@ -200,7 +203,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
     result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
-                     seconds=time.perf_counter() - start, **_repair_record(repaired))
+                     seconds=time.perf_counter() - start, backend=spec.backend, **_repair_record(repaired))
     if entry is not None:
         notes += _store(entry, result, params)
     return dataclasses.replace(result, notes=tuple(notes)) if notes else result

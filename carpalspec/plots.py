@@ -141,6 +141,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
                     ax.text(x + offset, 0.3, f">{max_k}" if testable else "n/a", ha="center",
                             va="bottom", rotation=90, fontsize=8)
         ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
+        ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
         ax.set_title(label)
         ax.set_ylim(0, max_k + 1)
         ax.grid(axis="y", alpha=0.3)

@@ -128,8 +128,7 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
         for name in STATISTICS_FILES:
             (output / name).unlink(missing_ok=True)
         _clear_distance_matrices(output)
-    files += ["study.json"]
-    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes, command)
+    files += ["study.json", "report.html"]
     record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic,
               "n_meshes": len(rows), "n_failed": len(failures), "parameters": dataclasses.asdict(params),
               "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
@@ -137,6 +136,7 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
     with atomic_write(output / "study.json") as handle:
         json.dump(record, handle, indent=1)
         handle.write("\n")
+    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes, command)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes))
 
 
@@ -242,6 +242,13 @@ def _versions() -> str:
     return ", ".join(f"{name} {v}" for name, v in package_versions().items())
 
 
+def _backends(table) -> str:
+    counts = {}
+    for row in table:
+        counts[row.get("backend") or "unknown"] = counts.get(row.get("backend") or "unknown", 0) + 1
+    return ", ".join(f"{name} ({n} meshes)" for name, n in counts.items()) or "none (no mesh computed)"
+
+
 def _md_table(rows, columns, headers) -> list[str]:
     out = ["| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
     for r in rows:
@@ -268,13 +275,15 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"permutation statistic {options.statistic}, "
               f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
               f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",
-              f"- Versions: {_versions()}"] + ([f"- Command: `{command}`"] if command else []) + [""]
+              f"- Versions: {_versions()}",
+              f"- Solved by (sparse Cholesky backend): {_backends(table)}"]
+    lines += ([f"- Command: `{command}`"] if command else []) + [""]
     for f in failures:
         lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
     lines += [f"- note: {n}" for n in notes]
     if not table:
         lines += ["No mesh could be computed, so there are no statistics.", ""]
-        return _write_md(output, lines)
+        return _write_md(output, lines, synthetic)
     counts = {}
     for r in table:
         counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
@@ -343,13 +352,18 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "whose statistic is at least the observed; Monte Carlo: (b + 1) / (m + 1).",
               "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
               "", "## Files", ""] + [f"- `{f}`" for f in files]
-    return _write_md(output, lines)
+    return _write_md(output, lines, synthetic)
 
 
-def _write_md(output: Path, lines) -> Path:
+def _write_md(output: Path, lines, synthetic: bool) -> Path:
+    """``report.md``, and ``report.html`` made from the same lines."""
+    from .html_report import report_html
+
     path = output / "report.md"
     with atomic_write(path) as handle:
         handle.write("\n".join(lines) + "\n")
+    with atomic_write(output / "report.html") as handle:
+        handle.write(report_html(lines, output, synthetic=synthetic))
     return path
 
 

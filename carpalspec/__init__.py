@@ -18,7 +18,7 @@ from .operators import Operators, laplace_beltrami
 __version__ = "0.1.0"
 
 # The study's folder reader: imported on first use, so that `import carpalspec` stays light.
-_LAZY = {"read_study": "report", "run_study": "report"}
+_LAZY = {"read_study": "report", "run_study": "pipeline"}
 
 
 def __getattr__(name):

@@ -479,7 +479,7 @@ class _Progress:
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
     from .batch import GpsParameters, dask_client, usable_cache, worker_count
-    from .report import run_study
+    from .pipeline import run_study
     from .study import StudyOptions
 
     _refuse_output("-o", args.output, [], folder=True)

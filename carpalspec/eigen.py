@@ -544,8 +544,8 @@ def eigensolve(
     vectors: bool = True,
     backend: str = "auto",
     name: str = "mesh",
-    stiffness: str = "cotan",
-    mass: str = "full",
+    stiffness_label: str = "cotan",
+    mass_label: str = "full",
     dirichlet=None,
 ) -> Spectrum:
     """Solve ``L phi = lambda M phi`` for the zero mode and ``k`` non-trivial pairs.
@@ -565,6 +565,9 @@ def eigensolve(
         Keep the eigenvectors in the result (residuals are computed either way).
     backend : {"auto", "cholmod", "cholespy", "superlu"}
         ``"auto"``: the first of these that is installed.
+    stiffness_label, mass_label : str
+        Recorded in the Spectrum as the operators ``L`` and ``M`` were built with;
+        they select nothing (:func:`spectrum` builds and labels them).
     dirichlet : array of int, optional
         Vertices held at ``phi = 0`` (a Dirichlet condition; e.g. the
         boundary of an open surface). The problem is then solved on the
@@ -652,8 +655,8 @@ def eigensolve(
         orthonormality_error=ortho,
         near_degenerate=degenerate,
         name=name,
-        stiffness=stiffness,
-        mass=mass,
+        stiffness=stiffness_label,
+        mass=mass_label,
         boundary="neumann" if free is None else "dirichlet",
         tol=tol,
         backend=attempt.backend,
@@ -708,6 +711,6 @@ def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full",
     ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
     spec = eigensolve(
         ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
-        backend=backend, name=mesh.name, stiffness=stiffness, mass=mass, dirichlet=dirichlet,
+        backend=backend, name=mesh.name, stiffness_label=stiffness, mass_label=mass, dirichlet=dirichlet,
     )
     return spec, ops

@@ -1,30 +1,21 @@
-"""The population study's output folder: GPS table, Table 1, Figure 4, left/right, atlas, report.
+"""The population study's output folder: its writers, and :func:`read_study`, its reader.
 
-:func:`run_study` computes the GPS of every mesh of a cohort (see
-:mod:`carpalspec.batch`), runs the statistics of :mod:`carpalspec.study` and
-writes every table as CSV and every figure as PNG, atomically, with
-``report.md`` tying them together.
+:func:`carpalspec.pipeline.run_study` computes; this module only writes what it
+computed (every table as CSV, every figure as PNG, ``report.md`` and
+``report.html`` tying them together, atomically) and reads a finished folder back.
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import json
-import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-
-from .atlas import embed_2d
-from .batch import GpsParameters, iter_gps, usable_cache
-from .errors import CarpalspecError, OutputError
+from .batch import GpsParameters
+from .errors import CarpalspecError
 from .io import atomic_write, write_csv, write_table
-from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
-from .study import (KINDS, StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
-                    group_comparison, group_names, left_right, records)
+from .study import KINDS, StudyOptions, group_names, records
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
@@ -32,115 +23,8 @@ STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv"
                     "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "embedding.png")
 
 
-class StudyBusyError(CarpalspecError):
-    """Another study holds the output folder."""
-
-
-@dataclass(frozen=True)
-class StudyResult:
-    """What a study run wrote: the folder, mesh counts and the files."""
-
-    output: Path
-    n_meshes: int
-    n_failed: int
-    files: tuple
-    notes: tuple = ()  # what the user should know about results that were kept (cache trouble)
-
-
-def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
-              n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False,
-              synthetic: bool = False, on_mesh=None, command: str = "") -> StudyResult:
-    """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
-
-    ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
-    computed (and each result is in the cache as soon as it is computed), so
-    an interrupted run keeps what it had. ``on_mesh(done, total, result)`` is
-    called after each mesh. ``client`` (a ``dask.distributed.Client``) runs
-    the meshes on its cluster (see :func:`carpalspec.batch.iter_gps_dask`).
-    ``command``: the command line that asked for the study, recorded in ``study.json``
-    and the report. :func:`read_study` reads the folder back.
-    """
-    output = Path(output)
-    with output_lock(output):
-        return _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic,
-                          on_mesh, command)
-
-
-LOCK_NAME = ".carpalspec-study.lock"
-
-
-@contextlib.contextmanager
-def output_lock(output: Path):
-    """Hold the output folder for this study: a second study writing there is refused
-    (it would overwrite and remove this one's files). The lock is the kernel's
-    (``flock``), so a killed study leaves no stale lock behind."""
-    import fcntl
-
-    try:
-        output.mkdir(parents=True, exist_ok=True)
-        handle = open(output / LOCK_NAME, "a+")
-    except OSError as exc:
-        raise OutputError(f"cannot write to {output}: {exc.strerror or exc}") from None
-    with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
-            raise StudyBusyError(f"{output}: another carpalspec study is writing here (process {holder}); "
-                                 "wait for it to finish or choose another -o") from None
-        handle.truncate(0)
-        handle.write(str(os.getpid()))
-        handle.flush()
-        yield  # the lock goes with the file's closing
-
-
-def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh,
-               command):
-    rows = list(cohort.rows)
-    params = dataclasses.replace(params, mirror=cohort.mirror_left)
-    cache_dir, cache_note = usable_cache(cache_dir)
-    notes = list(cohort.notes) + ([cache_note] if cache_note else [])
-    results, last_write = {}, time.monotonic()
-    try:
-        batch = iter_gps(rows, params, n_jobs=n_jobs, cache_dir=cache_dir, client=client, ship_meshes=ship_meshes)
-        for done, result in enumerate(batch, 1):
-            results[result.index] = result
-            if on_mesh is not None:
-                on_mesh(done, len(rows), result)
-            if not result.ok or time.monotonic() - last_write > 2.0:
-                _write_gps(output, results)
-                last_write = time.monotonic()
-    finally:  # also on an interrupt: the tables hold every mesh finished so far
-        _write_gps(output, results)
-    table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
-    failures = [r for r in results.values() if not r.ok]
-    notes += [n for _, r in sorted(results.items()) for n in r.notes]
-    files, tables = (["gps.csv"] if table else []) + ["failures.csv"], {}
-    if any(r.repairs for r in results.values() if r.ok):
-        files.append("repairs.csv")
-    notes += [f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
-              for _, r in sorted(results.items()) if r.ok and r.area_removed > REPAIR_NOTABLE]
-    if table:
-        written, tables = write_statistics(output, table, options)
-        files += written
-    else:  # no statistics: remove those of an earlier run in this folder, which would look like this one's
-        for name in STATISTICS_FILES:
-            (output / name).unlink(missing_ok=True)
-        _clear_distance_matrices(output)
-    files += ["study.json", "report.html"]
-    record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic,
-              "n_meshes": len(rows), "n_failed": len(failures), "parameters": dataclasses.asdict(params),
-              "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
-              "notes": notes, "files": files + ["report.md"]}
-    with atomic_write(output / "study.json") as handle:
-        json.dump(record, handle, indent=1)
-        handle.write("\n")
-    write_report(output, cohort, table, failures, tables, params, options, synthetic, files, notes, command)
-    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes))
-
-
-def _write_gps(output: Path, results: dict) -> None:
+def write_gps_tables(output: Path, results: dict) -> None:
+    """``gps.csv``, ``failures.csv`` and ``repairs.csv`` of the results so far (index -> MeshGps)."""
     ordered = [r for _, r in sorted(results.items())]
     ok = [r.table_row() for r in ordered if r.ok]
     if ok:
@@ -155,43 +39,40 @@ def _write_gps(output: Path, results: dict) -> None:
         (output / "repairs.csv").unlink(missing_ok=True)
 
 
-def write_statistics(output: Path, table, options: StudyOptions):
-    """Every statistics table and figure of the study; returns the file names and the tables."""
+def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k: int, groups) -> list[str]:
+    """Write the statistics tables and figures of :func:`carpalspec.pipeline.study_tables`;
+    returns the file names."""
     import pandas as pd
 
     from .plots import plot_embedding, plot_min_coordinates
 
-    t1 = group_comparison(table, options)
-    write_table(output / "table1.csv", t1)
+    write_table(output / "table1.csv", tables["table1"])
     with atomic_write(output / "table1.md") as handle:
-        handle.write(table1_markdown(t1, options))
-    k = coordinate_count(table)
-    plot_min_coordinates(t1, output / "figure4.png", max_k=k, alpha=options.alpha,
-                         title="Fewest leading GPS coordinates separating " + " and ".join(group_names(table)))
-    effects = effect_sizes(table)
-    write_table(output / "effect_sizes.csv", effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
-    per_coordinate, summary = left_right(table, options)
-    write_table(output / "left_right.csv", per_coordinate)
-    write_table(output / "left_right_summary.csv", summary)
-    atlas, distances, matrices = atlas_tables(table, options)
-    write_table(output / "atlas.csv", atlas)
-    write_table(output / "atlas_distances.csv", distances)
+        handle.write(table1_markdown(tables["table1"], options))
+    plot_min_coordinates(tables["table1"], output / "figure4.png", max_k=max_k, alpha=options.alpha,
+                         title="Fewest leading GPS coordinates separating " + " and ".join(groups))
+    effects = tables["effect_sizes"]
+    write_table(output / "effect_sizes.csv",
+                effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
+    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances"):
+        write_table(output / f"{name}.csv", tables[name])
     _clear_distance_matrices(output)
-    for (bone, side), (subjects, D) in matrices.items():
+    for (bone, side), (subjects, D) in tables["distance_matrices"].items():
         frame = pd.DataFrame(D, columns=subjects)
         frame.insert(0, "subject", subjects)
         write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
-    maps = {}
-    for bone in dict.fromkeys(b for b, _ in cells(table)):
-        members = [r for r in table if r["bone"] == bone]
-        if len(members) >= 3:
-            xy, explained = embed_2d(gps_matrix(members, "gps", min(options.n_coordinates, k)))
-            maps[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
     files = [f for f in STATISTICS_FILES if f != "embedding.png"] + ["distance_matrices/"]
-    if maps:
-        plot_embedding(maps, output / "embedding.png", title="GPS shape space (PCA), per bone")
+    if tables["embedding"]:
+        plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
         files.append("embedding.png")
-    return files, {"table1": t1, "left_right_summary": summary, "atlas": atlas, "atlas_distances": distances}
+    return files
+
+
+def clear_statistics(output: Path) -> None:
+    """Remove the statistics of an earlier run in this folder, which would look like this one's."""
+    for name in STATISTICS_FILES:
+        (output / name).unlink(missing_ok=True)
+    _clear_distance_matrices(output)
 
 
 def _clear_distance_matrices(output: Path) -> None:

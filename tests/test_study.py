@@ -11,7 +11,7 @@ from carpalspec.batch import GpsParameters, iter_gps, mirrored
 from carpalspec.cli import main
 from carpalspec.cohort import cohort_from_manifest
 from carpalspec.phantoms import phantom_bone, phantom_subjects, write_phantom_cohort
-from carpalspec.report import run_study
+from carpalspec.pipeline import run_study
 from carpalspec.stats import hotelling_t2, permutation_test
 from carpalspec.study import StudyOptions, gps_matrix
 

@@ -121,7 +121,7 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
     if table:
         tables = study_tables(table, options)
         files += write_statistics(output, tables, options, max_k=coordinate_count(table),
-                                  groups=group_names(table))
+                                  groups=group_names(table), gps=table)
     else:
         clear_statistics(output)
     files += ["study.json", "report.html"]

@@ -192,3 +192,105 @@ def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
     if title:
         fig.suptitle(readable(title))
     return _finish(fig, path, new)
+
+
+def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
+    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale.
+
+    ``effects``: the DataFrame of :func:`carpalspec.study.effect_sizes`; ``kind``:
+    ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
+    """
+    from .study import records
+
+    rows = records(effects)
+    cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
+    k = max((int(r["coordinate"]) for r in rows), default=0)
+    G = np.full((len(cells), k), np.nan)
+    for r in rows:
+        G[cells.index((r["bone"], r["side"])), int(r["coordinate"]) - 1] = r[kind]
+    fig, ax, new = _axes(ax, figsize=(max(6, 0.3 * k + 3), 0.35 * len(cells) + 1.5), dpi=110)
+    limit = np.nanmax(np.abs(G)) if np.isfinite(G).any() else 1.0
+    image = ax.imshow(G, aspect="auto", cmap="RdBu_r", vmin=-limit, vmax=limit)
+    ax.set_yticks(range(len(cells)), [f"{b} {s}" for b, s in cells])
+    ax.set_xticks(range(0, k, 5), [str(i + 1) for i in range(0, k, 5)])
+    ax.set_xlabel("GPS coordinate")
+    groups = rows[0]["groups"] if rows else ""
+    ax.set_title(f"Hedges' g ({groups}{', unnormalised GPS' if kind.startswith('raw') else ''})", fontsize=10)
+    fig.colorbar(image, ax=ax)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_weyl(gps, path=None, *, ax=None):
+    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``: a mesh whose
+    spectrum leaves the band of the others (a defect, a wrong bone) stands out.
+
+    ``gps``: the GPS table (a DataFrame of ``gps.csv``, or its records)."""
+    from .study import coordinate_count, records
+
+    rows = records(gps)
+    k = coordinate_count(rows, "lambda")
+    i = np.arange(1, k + 1)
+    fig, ax, new = _axes(ax, figsize=(7, 4.5), dpi=110)
+    for r in rows:
+        ax.plot(i, [float(r[f"lambda_{j}"]) * float(r["area"]) for j in i], color="tab:blue", alpha=0.25, lw=0.8)
+    ax.plot(i, 4 * np.pi * i, color="black", ls="--", lw=1.2, label="Weyl: 4 pi i")
+    ax.set_xlabel("i")
+    ax.set_ylabel("lambda_i A")
+    ax.set_title(f"Spectra of {len(rows)} meshes against Weyl's law", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
+    """Each mesh's robust z-score of its distance to its atlas, per bone and side, with the
+    outlier line at ``threshold``; outliers are labelled with their subject.
+
+    ``distances``: the DataFrame of :func:`carpalspec.study.atlas_tables` (its second)."""
+    from .study import records
+
+    rows = records(distances)
+    cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
+    fig, ax, new = _axes(ax, figsize=(max(6, 0.6 * len(cells) + 2), 4.5), dpi=110)
+    jitter = np.random.default_rng(0)  # a fixed spread of the dots, the same every time
+    for x, cell in enumerate(cells):
+        z = np.array([float(r["robust_z"]) for r in rows if (r["bone"], r["side"]) == cell])
+        ax.scatter(x + jitter.uniform(-0.15, 0.15, len(z)), z, s=14, color="tab:blue", alpha=0.7)
+        for r in rows:
+            if (r["bone"], r["side"]) == cell and float(r["robust_z"]) > threshold:
+                ax.annotate(str(r["subject"]), (x, float(r["robust_z"])), fontsize=7, xytext=(4, 2),
+                            textcoords="offset points")
+    ax.axhline(threshold, color="tab:red", ls="--", lw=1, label=f"outlier above {threshold:g}")
+    ax.set_xticks(range(len(cells)), [f"{b} {s}" for b, s in cells], rotation=40, ha="right")
+    ax.set_ylabel("robust z of the distance to the atlas")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
+    """Heat maps of the pairwise GPS distances, one panel per bone and side.
+
+    ``matrices`` maps ``(bone, side)`` to ``(subjects, D)`` (:func:`carpalspec.study.atlas_tables`)."""
+    cells = list(matrices)
+    cols = min(4, len(cells))
+    rows = -(-len(cells) // cols)
+    fig, new = _canvas(fig, figsize=(3.6 * cols, 3.3 * rows), constrained_layout=True)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, (bone, side) in zip(axes.flat, cells):
+        subjects, D = matrices[(bone, side)]
+        image = ax.imshow(D, cmap="viridis")
+        ax.set_title(f"{bone} {side}", fontsize=9)
+        ticks = range(0, len(subjects), max(1, len(subjects) // 8))
+        ax.set_xticks(ticks, [str(subjects[t]) for t in ticks], rotation=90, fontsize=6)
+        ax.set_yticks(ticks, [str(subjects[t]) for t in ticks], fontsize=6)
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    for ax in list(axes.flat)[len(cells):]:
+        ax.axis("off")
+    return _finish(fig, path, new)

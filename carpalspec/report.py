@@ -19,8 +19,9 @@ from .study import KINDS, StudyOptions, group_names, records
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
-STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "left_right.csv",
-                    "left_right_summary.csv", "atlas.csv", "atlas_distances.csv", "embedding.png")
+STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
+                    "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
+                    "atlas_scores.png", "distance_matrices.png", "embedding.png")
 
 
 def write_gps_tables(output: Path, results: dict) -> None:
@@ -39,12 +40,13 @@ def write_gps_tables(output: Path, results: dict) -> None:
         (output / "repairs.csv").unlink(missing_ok=True)
 
 
-def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k: int, groups) -> list[str]:
-    """Write the statistics tables and figures of :func:`carpalspec.pipeline.study_tables`;
-    returns the file names."""
+def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k: int, groups, gps) -> list[str]:
+    """Write the statistics tables and figures of :func:`carpalspec.pipeline.study_tables`
+    (and the spectra of the ``gps`` table against Weyl's law); returns the file names."""
     import pandas as pd
 
-    from .plots import plot_embedding, plot_min_coordinates
+    from .plots import (plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_embedding,
+                        plot_min_coordinates, plot_weyl)
 
     write_table(output / "table1.csv", tables["table1"])
     with atomic_write(output / "table1.md") as handle:
@@ -61,7 +63,13 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
         frame = pd.DataFrame(D, columns=subjects)
         frame.insert(0, "subject", subjects)
         write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
-    files = [f for f in STATISTICS_FILES if f != "embedding.png"] + ["distance_matrices/"]
+    plot_weyl(gps, output / "weyl.png")
+    plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
+    plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
+    files = [f for f in STATISTICS_FILES if f not in ("embedding.png", "effect_sizes.png")] + ["distance_matrices/"]
+    if len(effects):
+        plot_effect_sizes(effects, output / "effect_sizes.png")
+        files.append("effect_sizes.png")
     if tables["embedding"]:
         plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
         files.append("embedding.png")
@@ -173,6 +181,9 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += ["## Cohort", ""] + _md_table(
         [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
         ["bone", "side"] + names) + [""]
+    lines += ["## Spectra against Weyl's law", "",
+              "`lambda_i A` of every mesh against `i`, with Weyl's asymptote `4 pi i`: a mesh outside the "
+              "band of the others (a defect, a mislabelled bone) stands out.", "", "![spectra](weyl.png)", ""]
     t1 = records(tables["table1"])
     lines += ["## Table 1: group differences per bone and side", "",
               table1_markdown(t1, options), "",
@@ -184,6 +195,9 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
               f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
               f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates.", ""]
+    if "effect_sizes.png" in files:
+        lines += ["Hedges' g per bone, side and coordinate (`effect_sizes.csv`):", "",
+                  "![effect sizes](effect_sizes.png)", ""]
 
     def fewest(r, prefix):
         if _p(r.get(f"{prefix}permutation_p")) == "n/a":
@@ -225,7 +239,9 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += _md_table([{**r, "v": f"{float(r['variance']):.3g}"} for r in atlas],
                        ["bone", "side", "n", "v", "n_outliers"], ["bone", "side", "n", "variance", "outliers"])
     lines += [""] + [f"- outlier: {r['bone']} {r['side']} subject {r['subject']} (robust z {float(r['robust_z']):.1f})"
-                     for r in outliers] + ["", "![GPS shape space](embedding.png)", ""]
+                     for r in outliers]
+    lines += ["", "![atlas scores](atlas_scores.png)", "", "![distance matrices](distance_matrices.png)", "",
+              "![GPS shape space](embedding.png)", ""]
     lines += ["## Conventions", "",
               "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
               "area', which is not), unnormalised `1/sqrt(lambda_i)`.",

@@ -137,3 +137,42 @@ def test_every_plot_draws_on_the_axes_it_is_given(tmp_path):
     assert not list(tmp_path.iterdir())  # no path, no file
     fig = plot_reconstruction_curves(curves, tmp_path / "c.png")
     assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and len(fig.axes[0].get_lines()) == 3
+
+
+def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
+    """Effect-size heat map, spectra against Weyl's law, atlas scores, distance matrices: each
+    on the Axes / Figure given, from the study's own tables."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from carpalspec.plots import plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_weyl
+    from carpalspec.study import atlas_tables, effect_sizes
+
+    rows = []
+    for i in range(8):
+        spec = spectrum(bone_phantom(i, level=2), 6, vectors=False)
+        row = {"subject": f"S{i}", "group": "ab"[i % 2], "side": "right", "bone": "lunate",
+               **{k: v for k, v in gps_signature_row(spec).items()}}
+        rows.append(row)
+    fig, ax = plt.subplots()
+    assert plot_weyl(rows, ax=ax) is fig and len(ax.get_lines()) == 8 + 1  # a line per mesh, and Weyl's
+    np.testing.assert_allclose(ax.get_lines()[-1].get_ydata(), 4 * np.pi * np.arange(1, 7))
+    effects = effect_sizes(rows)
+    fig, ax = plt.subplots()
+    plot_effect_sizes(effects, ax=ax)
+    np.testing.assert_allclose(ax.images[0].get_array()[0], effects["hedges_g"].to_numpy())
+    atlas, distances, matrices = atlas_tables(rows)
+    fig, ax = plt.subplots()
+    plot_atlas_scores(distances, ax=ax)
+    np.testing.assert_allclose(np.sort(ax.collections[0].get_offsets()[:, 1]), np.sort(distances["robust_z"]))
+    fig = plt.figure()
+    assert plot_distance_matrices(matrices, fig=fig) is fig
+    np.testing.assert_array_equal(fig.axes[0].images[0].get_array(), matrices[("lunate", "right")][1])
+
+
+def gps_signature_row(spec):
+    from carpalspec.gps import signature_row
+
+    return signature_row(gps_signature(spec))

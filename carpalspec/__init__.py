@@ -1,5 +1,7 @@
 """carpalspec: spectral shape analysis of bones (Laplace-Beltrami spectra, Global Point Signatures)."""
 
+import logging
+
 from .eigen import Spectrum, eigensolve, spectrum
 from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
 from .gps import (
@@ -16,6 +18,10 @@ from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, ch
 from .operators import Operators, laplace_beltrami
 
 __version__ = "0.1.0"
+
+# A library logs and the application decides what is shown: nothing, unless configured
+# (the command line's -v / -q set the level of the "carpalspec" logger).
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 # The study's folder reader: imported on first use, so that `import carpalspec` stays light.
 _LAZY = {"read_study": "report", "run_study": "pipeline"}

@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import tempfile
 import time
@@ -27,6 +28,8 @@ from .eigen import DEFAULT_TOL
 from .errors import CarpalspecError
 from .gps import Signature, signature_row
 from .io import atomic_write, load_mesh
+
+log = logging.getLogger(__name__)
 
 # Bump when a change alters computed eigenvalues, so old cache entries are not reused.
 CACHE_VERSION = 2  # 2: purified Lanczos vectors and a Rayleigh-Ritz step (eigenvalues move by ~1e-11)
@@ -188,6 +191,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
             entry = cache_entry(cache_dir, params, data)
             hit, problem = _read_cache(entry, params.k)
             if hit is not None:
+                log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
         mesh = load_mesh(path, content=data)

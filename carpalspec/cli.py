@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import re
 import shlex
@@ -524,6 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    common.add_argument("-v", "--verbose", action="count", default=0,
+                        help="also what each step did (-v: files read, solves; -vv: cache hits)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def meshes(p):
@@ -675,6 +678,12 @@ def main(argv=None) -> int:
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    logger, handler = logging.getLogger("carpalspec"), logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("carpalspec: %(message)s"))
+    logger.addHandler(handler)
+    level = logger.level
+    verbosity = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logger.setLevel(logging.ERROR if args.quiet else verbosity)
     try:
         return args.func(args)
     except CarpalspecError as exc:
@@ -689,6 +698,8 @@ def main(argv=None) -> int:
         print(f"carpalspec: {what}; tables written so far are complete", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -20,6 +20,8 @@ densely.
 from __future__ import annotations
 
 import functools
+import logging
+import time
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -32,6 +34,8 @@ import scipy.sparse.linalg as sla
 from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
+
+log = logging.getLogger(__name__)
 
 # Shift in unit-area eigenvalue units (lambda * A, dimensionless). The
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
@@ -708,9 +712,12 @@ def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full",
         dirichlet = boundary_vertices(mesh.faces)
         if not len(dirichlet):
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
+    start = time.perf_counter()
     ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
     spec = eigensolve(
         ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
         backend=backend, name=mesh.name, stiffness_label=stiffness, mass_label=mass, dirichlet=dirichlet,
     )
+    log.info("%s: %d eigenpairs in %.2f s (%s)%s", mesh.name, k, time.perf_counter() - start, spec.backend,
+             f"; {spec.solver_note}" if spec.solver_note else "")
     return spec, ops

@@ -35,6 +35,8 @@ from .vtk_legacy import is_polydata, parse_vtk_legacy
 from .vtp import parse_vtp
 from .vrml import parse_scene, polygons_to_triangles
 
+log = logging.getLogger(__name__)
+
 PYVISTA_FORMATS = (".vtk", ".vtp")
 SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the header decides
 FORMATS = (".stl", ".off", ".obj", ".ply") + SCENE_FORMATS + PYVISTA_FORMATS
@@ -172,6 +174,7 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
             os.unlink(tmp)
     if len(F) == 0:
         raise MeshReadError(f"{path}: no triangles could be read")
+    log.info("%s: read %d vertices, %d triangles (%s)", label, len(V), len(F), kind.lstrip("."))
     return Mesh(V, F, label)
 
 

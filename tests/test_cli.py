@@ -140,3 +140,14 @@ def test_reconstruct_command(folder, tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["reconstruct", str(folder), "-K", "12", "--write-k", "20"])
     assert info.value.code == 2
+
+
+def test_verbose_and_quiet_set_what_the_library_logs(folder, capsys):
+    mesh = str(folder / "bone0.stl")
+    assert main(["gps", mesh, "-k", "5", "-o", str(folder / "g.csv"), "-v"]) == 0
+    err = capsys.readouterr().err
+    assert f"carpalspec: {mesh}: read " in err and "triangles (stl)" in err and "5 eigenpairs in" in err
+    assert main(["gps", mesh, "-k", "5", "-o", str(folder / "g.csv")]) == 0
+    assert "eigenpairs in" not in capsys.readouterr().err  # the default: warnings only
+    assert main(["gps", mesh, "-k", "5", "-o", str(folder / "g.csv"), "-q"]) == 0
+    assert capsys.readouterr().err == ""

@@ -25,7 +25,7 @@ from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .report import clear_statistics, write_gps_tables, write_report, write_statistics
 from .study import (StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
-                    group_comparison, group_names, left_right)
+                    group_names, group_tests, left_right)
 
 
 class StudyBusyError(CarpalspecError):
@@ -137,7 +137,7 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
 
 
 def study_tables(table, options: StudyOptions) -> dict:
-    """Every statistic of the study on a GPS table: DataFrames ``table1``, ``effect_sizes``,
+    """Every statistic of the study on a GPS table: DataFrames ``table1``, ``p_curves``, ``effect_sizes``,
     ``left_right``, ``left_right_summary``, ``atlas``, ``atlas_distances``; per bone and side
     ``distance_matrices`` ``(subjects, D)``; and per bone with 3 or more meshes the 2-D
     ``embedding`` ``(coordinates, groups, sides, explained)`` for the shape-space figure."""
@@ -150,6 +150,7 @@ def study_tables(table, options: StudyOptions) -> dict:
         if len(members) >= 3:
             xy, explained = embed_2d(gps_matrix(members, "gps", k))
             embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
-    return {"table1": group_comparison(table, options), "effect_sizes": effect_sizes(table),
+    table1, curves = group_tests(table, options)
+    return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table),
             "left_right": per_coordinate, "left_right_summary": summary, "atlas": atlas,
             "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding}

@@ -294,3 +294,36 @@ def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
     for ax in list(axes.flat)[len(cells):]:
         ax.axis("off")
     return _finish(fig, path, new)
+
+
+def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
+    """Permutation p against the number of leading coordinates, one line per bone (right solid,
+    left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
+
+    ``curves``: the second DataFrame of :func:`carpalspec.study.group_tests`."""
+    from .study import records
+
+    plt = _pyplot()
+    rows = records(curves)
+    bones = list(dict.fromkeys(r["bone"] for r in rows))
+    colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(bones)}
+    fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, column, label in ((axes[0], "permutation_p", "normalised GPS (shape)"),
+                              (axes[1], "raw_permutation_p", "unnormalised GPS (size and shape)")):
+        for bone in bones:
+            named = False
+            for side, style in (("right", "-"), ("left", "--")):
+                pts = [(r["coordinates"], r.get(column)) for r in rows if r["bone"] == bone and r["side"] == side]
+                pts = [(k, p) for k, p in pts if _present(p)]
+                if pts:
+                    ax.semilogy(*zip(*pts), style, color=colours[bone], lw=1.2, label=None if named else bone)
+                    named = True
+        ax.axhline(alpha, color="black", lw=0.8, ls=":")
+        ax.set_xlabel("leading GPS coordinates tested")
+        ax.set_title(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("permutation p")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7, ncol=2)
+    return _finish(fig, path, new)

@@ -19,7 +19,7 @@ from .study import KINDS, StudyOptions, group_names, records
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
-STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
+STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "p_curves.csv", "p_curves.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
                     "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
                     "atlas_scores.png", "distance_matrices.png", "embedding.png")
 
@@ -46,13 +46,16 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     import pandas as pd
 
     from .plots import (plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_embedding,
-                        plot_min_coordinates, plot_weyl)
+                        plot_min_coordinates, plot_p_curves, plot_weyl)
 
     write_table(output / "table1.csv", tables["table1"])
     with atomic_write(output / "table1.md") as handle:
         handle.write(table1_markdown(tables["table1"], options))
     plot_min_coordinates(tables["table1"], output / "figure4.png", max_k=max_k, alpha=options.alpha,
                          title="Fewest leading GPS coordinates separating " + " and ".join(groups))
+    write_table(output / "p_curves.csv", tables["p_curves"])
+    if len(tables["p_curves"]):
+        plot_p_curves(tables["p_curves"], output / "p_curves.png", alpha=options.alpha)
     effects = tables["effect_sizes"]
     write_table(output / "effect_sizes.csv",
                 effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
@@ -66,7 +69,10 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     plot_weyl(gps, output / "weyl.png")
     plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
     plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
-    files = [f for f in STATISTICS_FILES if f not in ("embedding.png", "effect_sizes.png")] + ["distance_matrices/"]
+    optional = ("embedding.png", "effect_sizes.png", "p_curves.png")
+    files = [f for f in STATISTICS_FILES if f not in optional] + ["distance_matrices/"]
+    if len(tables["p_curves"]):
+        files.append("p_curves.png")
     if len(effects):
         plot_effect_sizes(effects, output / "effect_sizes.png")
         files.append("effect_sizes.png")
@@ -192,6 +198,10 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "the accuracy of a cross-validated classifier with its permutation p-value.", "",
               "## Figure 4: fewest leading GPS coordinates with p < "
               f"{options.alpha:g} (permutation test)", "", "![figure 4](figure4.png)", ""]
+    if "p_curves.png" in files:
+        lines += ["The permutation p-value for every number of leading coordinates, from the same "
+                  "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
+                  f"{options.alpha:g}.", "", "![p against coordinates](p_curves.png)", ""]
     lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
               f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
               f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates.", ""]
@@ -267,7 +277,7 @@ def _write_md(output: Path, lines, synthetic: bool) -> Path:
 # The study's tables, as read_study gives them: file -> attribute of StudyTables.
 TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
           "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
-          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs"}
+          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves"}
 _TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
                                   "changes")}
 
@@ -287,6 +297,7 @@ class StudyTables:
     atlas: object
     atlas_distances: object
     repairs: object
+    p_curves: object  # permutation p for every number of leading coordinates, per bone and side
     distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
     record: dict  # study.json: parameters, options, versions, command, notes
 

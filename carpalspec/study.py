@@ -104,8 +104,17 @@ def _by_group(cell_rows, names):
     return [[r for r in cell_rows if r["group"] == g] for g in names]
 
 
-def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]:
-    """Table 1 (and Figure 4): one row per bone and side comparing the groups.
+def group_comparison(rows, options: StudyOptions = StudyOptions()):
+    """Table 1 (and Figure 4), a DataFrame: one row per bone and side comparing the groups
+    (see :func:`group_tests`, which also gives the p-value of every prefix)."""
+    return group_tests(rows, options)[0]
+
+
+def group_tests(rows, options: StudyOptions = StudyOptions()):
+    """``(table1, curves)``. ``table1``: one row per bone and side comparing the groups.
+    ``curves``: the permutation p-value of every number of leading coordinates, per bone
+    and side (columns ``bone, side, coordinates, permutation_p, raw_permutation_p``), from
+    the same relabellings as Table 1 and Figure 4.
 
     For both the normalised and (prefix ``raw_``) the unnormalised GPS: the
     parametric test on the first ``n_coordinates`` (Hotelling T^2 for two
@@ -121,7 +130,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
     names = group_names(rows)
     k_all = coordinate_count(rows)
     n = min(options.n_coordinates, k_all)
-    out = []
+    out, curves = [], {}
     for (bone, side), cell_rows in cells(rows).items():
         members = _by_group(cell_rows, names)
         present = [m for m in members if m]
@@ -141,6 +150,9 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
             statistic = options.statistic if len(groups) == 2 else "between_groups"
             curve = stats.permutation_curve(groups, statistic=statistic, seed=options.seed,
                                             n_permutations=options.n_permutations)
+            for j, p in enumerate(curve.p_values, 1):
+                curves.setdefault((bone, side, j), {"bone": bone, "side": side, "coordinates": j})[
+                    f"{prefix}permutation_p"] = float(p)
             perm = curve.result(n)
             row.update({
                 f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _num(parametric.statistic),
@@ -172,7 +184,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()) -> list[dict]
         row["reason"] = "; ".join(reasons)
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
-    return _frame(out)
+    return _frame(out), _frame(list(curves.values()))
 
 
 def _parametric(*groups):

@@ -302,6 +302,15 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     scaphoid = t1[t1["bone"] == "scaphoid"]
     assert scaphoid["permutation_p"].isna().all() and (scaphoid["reason"] == "only one group (female) present").all()
     assert (t1.loc[t1["bone"] == "lunate", "permutation_p"] < 1).all()  # numbers: filter them as numbers
+    from carpalspec.study import group_tests
+
+    curves = group_tests(gps, QUICK)[1]
+    at_n = curves[curves["coordinates"] == QUICK.n_coordinates].set_index(["bone", "side"])["permutation_p"]
+    # The curve at n coordinates is Table 1's p: the same relabellings. A cell with one group has no curve.
+    table_p = t1.set_index(["bone", "side"])["permutation_p"]
+    pd.testing.assert_series_equal(at_n, table_p.loc[at_n.index], check_names=False)
+    assert sorted(set(table_p.index) - set(at_n.index)) == [("scaphoid", "left"), ("scaphoid", "right")]
+    pd.testing.assert_frame_equal(study.p_curves, curves)
     pd.testing.assert_frame_equal(study.left_right_summary, left_right(gps, QUICK)[1])
     atlas, distances, matrices = atlas_tables(gps, QUICK)
     pd.testing.assert_frame_equal(study.atlas_distances, distances)

@@ -54,9 +54,14 @@ def principal_camera(vertices: np.ndarray):
     return [tuple(position), tuple(centre), tuple(axes[1])]
 
 
-def render_bone(basis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
-                columns: int = 4, title: str | None = None) -> Path:
-    """Write one PNG: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
+                columns: int = 4, title: str | None = None, plotter: bool = False):
+    """One picture: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+
+    With ``path``: written there as PNG (atomically), and the path returned. Without:
+    the image is returned as an ``(height, width, 3)`` uint8 array (``plt.imshow`` shows
+    it). With ``plotter=True``: the (offscreen) ``pyvista.Plotter`` itself, not closed,
+    for a notebook to show (``.show()`` with a Jupyter backend); closing it is then the caller's.
 
     ``basis``: an :class:`~carpalspec.reconstruct.EigenBasis`, or a mesh (anything
     :func:`carpalspec.mesh.as_mesh` takes), whose basis is then computed with as many
@@ -81,29 +86,34 @@ def render_bone(basis, path, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
     size = (PANEL_SIZE[0] * shape[1], PANEL_SIZE[1] * rows)
     camera = principal_camera(basis.mesh.vertices)
 
-    plotter = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
+    scene = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
     try:
         for index, (label, k, mode) in enumerate(panels):
-            plotter.subplot(index // shape[1], index % shape[1])
+            scene.subplot(index // shape[1], index % shape[1])
             points = basis.reconstruct_mesh(k).vertices if k else basis.mesh.vertices
             surface = to_polydata(basis.mesh, points)
             if mode is None:
-                plotter.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
+                scene.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
             else:
                 surface.point_data["phi"] = scalars[mode]
-                plotter.add_mesh(surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0),
+                scene.add_mesh(surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0),
                                  smooth_shading=True, show_scalar_bar=False)
                 if mode == modes[0]:
-                    plotter.add_scalar_bar("eigenfunction / its max", n_labels=3, fmt="%.0f",
+                    scene.add_scalar_bar("eigenfunction / its max", n_labels=3, fmt="%.0f",
                                            position_x=0.2, width=0.6, title_font_size=14,
                                            label_font_size=12)
-            plotter.add_text(label, font_size=10, position="upper_edge")
-            plotter.camera_position = camera
+            scene.add_text(label, font_size=10, position="upper_edge")
+            scene.camera_position = camera
         if title:
-            plotter.subplot(0, 0)
-            plotter.add_text(readable(title), font_size=9, position="lower_left")
+            scene.subplot(0, 0)
+            scene.add_text(readable(title), font_size=9, position="lower_left")
+        if plotter:
+            return scene
+        if path is None:
+            return np.asarray(scene.screenshot(return_img=True))[..., :3]
         with atomic_path(path) as tmp:
-            plotter.screenshot(str(tmp))
+            scene.screenshot(str(tmp))
     finally:
-        plotter.close()
+        if not plotter:
+            scene.close()
     return Path(path)

@@ -78,3 +78,18 @@ def test_render_command(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == ["b0.png", "b1.png"]
     assert (tmp_path / "out" / "render_failures.csv").is_file()
     assert read_png(tmp_path / "out" / "b0.png").shape == (400, 1600, 3)
+
+
+def test_render_returns_the_image_or_the_plotter_for_notebooks(basis, tmp_path):
+    """Without a path the picture comes back as an array, equal to the PNG written with one;
+    with plotter=True the Plotter itself comes back, open."""
+    image = render_bone(basis, modes=(1,), recon=(5,))
+    render_bone(basis, tmp_path / "b.png", modes=(1,), recon=(5,))
+    assert image.shape == (400, 1200, 3) and image.dtype == np.uint8
+    # The same picture: PNG stores the same 8-bit values.
+    np.testing.assert_allclose(image / 255.0, read_png(tmp_path / "b.png"), atol=1 / 255 + 1e-9)
+    scene = render_bone(basis, modes=(1,), recon=(5,), plotter=True)
+    try:
+        assert scene.shape == (1, 3) and len(scene.renderers) == 3
+    finally:
+        scene.close()

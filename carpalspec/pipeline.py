@@ -17,13 +17,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .atlas import embed_2d
 from .batch import GpsParameters, iter_gps, usable_cache
 from .errors import CarpalspecError, OutputError
 from .io import atomic_write
 from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
-from .report import clear_statistics, write_gps_tables, write_report, write_statistics
+from .report import clear_statistics, write_cohort_sheet, write_gps_tables, write_report, write_statistics
 from .study import (StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
                     group_names, group_tests, left_right)
 
@@ -124,6 +126,8 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
                                   groups=group_names(table), gps=table)
     else:
         clear_statistics(output)
+    if results:
+        files += write_cohort_sheet(output, cohort_sheet_cells(rows, results))
     files += ["study.json", "report.html"]
     record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic,
               "n_meshes": len(rows), "n_failed": len(failures), "parameters": dataclasses.asdict(params),
@@ -154,3 +158,35 @@ def study_tables(table, options: StudyOptions) -> dict:
     return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table),
             "left_right": per_coordinate, "left_right_summary": summary, "atlas": atlas,
             "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding}
+
+
+SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch
+
+
+def cohort_sheet_cells(rows, results: dict) -> list:
+    """``(bone, side, subject, mesh, reason)`` for :func:`carpalspec.plots.plot_cohort_sheet`:
+    each computed mesh read again and simplified to about ``SHEET_FACES`` triangles; a failed
+    one ``None`` with its reason (the part after the file name)."""
+    import fast_simplification
+
+    from .io import load_mesh
+    from .mesh import Mesh
+
+    cells = []
+    for i, row in enumerate(rows):
+        result = results.get(i)
+        if result is None:
+            continue
+        mesh, reason = None, result.reason.replace(str(row["path"]) + ": ", "")
+        if result.ok:
+            try:
+                mesh = load_mesh(row["path"])
+            except CarpalspecError as exc:  # changed or gone since it was computed
+                reason = str(exc)
+            else:
+                if mesh.n_faces > SHEET_FACES:
+                    V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces),  # writable
+                                                        target_reduction=1 - SHEET_FACES / mesh.n_faces)
+                    mesh = Mesh(V, F, mesh.name)
+        cells.append((row["bone"], row["side"], row["subject"], mesh, reason))
+    return cells

@@ -327,3 +327,67 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     if axes[0].get_legend_handles_labels()[0]:
         axes[0].legend(fontsize=7, ncol=2)
     return _finish(fig, path, new)
+
+
+def plot_cohort_sheet(cells, path=None, *, ax=None):
+    """The cohort at a glance: a small shaded view of every mesh, a row per bone and side,
+    a column per subject; a mesh that failed is a red cell with its reason.
+
+    ``cells``: ``(bone, side, subject, mesh or None, reason)`` per cohort row, ``mesh`` a
+    :class:`~carpalspec.mesh.Mesh` (a few thousand triangles draw fast; see
+    :func:`carpalspec.pipeline.cohort_sheet_cells`), seen along its smallest principal axis
+    and scaled to its cell. All cells are one drawing on one Axes (hundreds of Axes would
+    take most of a study's time to lay out).
+    """
+    import textwrap
+
+    from matplotlib.patches import Rectangle
+
+    rows = list(dict.fromkeys((c[0], c[1]) for c in cells))
+    subjects = sorted({c[2] for c in cells})
+    fig, ax, new = _axes(ax, figsize=(0.7 * len(subjects) + 1.4, 0.7 * len(rows) + 0.6), dpi=100)
+    points, triangles, shades, offset = [], [], [], 0
+    for bone, side, subject, mesh, reason in cells:
+        x0, y0 = subjects.index(subject), -rows.index((bone, side))
+        if mesh is None:
+            ax.add_patch(Rectangle((x0 - 0.45, y0 - 0.45), 0.9, 0.9, color="#f8d7da"))
+            ax.text(x0, y0, "failed\n" + textwrap.fill(reason[:60], 16), ha="center", va="center",
+                    fontsize=3.5, color="#b00020")
+            continue
+        x, y, shade, order = _projection(mesh)
+        scale = 0.9 / max(np.ptp(x), np.ptp(y), 1e-300)
+        points.append(np.column_stack([x0 + x * scale, y0 + y * scale]))
+        triangles.append(np.asarray(mesh.faces)[order] + offset)
+        shades.append(shade[order])
+        offset += len(x)
+    if points:
+        P = np.vstack(points)
+        ax.tripcolor(P[:, 0], P[:, 1], np.vstack(triangles), facecolors=np.concatenate(shades), cmap="bone",
+                     vmin=0, vmax=1, edgecolors="none")
+    ax.set_xticks(range(len(subjects)), [str(s) for s in subjects], fontsize=6, rotation=90)
+    ax.xaxis.set_ticks_position("top")
+    ax.set_yticks([-r for r in range(len(rows))], [f"{b} {s}" for b, s in rows], fontsize=6)
+    ax.set_xlim(-0.6, len(subjects) - 0.4)
+    ax.set_ylim(-len(rows) + 0.4, 0.6)
+    ax.set_aspect("equal")
+    ax.tick_params(length=0)
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def _projection(mesh):
+    """Vertices on the two leading principal axes, a Lambert shade per face for light along the
+    view (the smallest axis), and the faces in back-to-front order (a painter's algorithm)."""
+    V, F = np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces)
+    centred = V - V.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    P = centred @ axes.T
+    a, b, c = P[F[:, 0]], P[F[:, 1]], P[F[:, 2]]
+    normal = np.cross(b - a, c - a)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    shade = 0.15 + 0.85 * np.abs(normal[:, 2])
+    order = np.argsort(a[:, 2] + b[:, 2] + c[:, 2])  # far (low z) first, near last
+    return P[:, 0], P[:, 1], shade, order

@@ -82,6 +82,14 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     return files
 
 
+def write_cohort_sheet(output: Path, cells) -> list[str]:
+    """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.plots.plot_cohort_sheet`)."""
+    from .plots import plot_cohort_sheet
+
+    plot_cohort_sheet(cells, output / "cohort.png")
+    return ["cohort.png"]
+
+
 def clear_statistics(output: Path) -> None:
     """Remove the statistics of an earlier run in this folder, which would look like this one's."""
     for name in STATISTICS_FILES:
@@ -184,7 +192,11 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
         counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
         counts[(r["bone"], r["side"])][r["group"]] += 1
     names = group_names(table)
-    lines += ["## Cohort", ""] + _md_table(
+    lines += ["## Cohort", ""]
+    if "cohort.png" in files:
+        lines += ["Every mesh, seen along its smallest principal axis (a row per bone and side, a column "
+                  "per subject; a failed mesh is a red cell with its reason):", "", "![cohort](cohort.png)", ""]
+    lines += _md_table(
         [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
         ["bone", "side"] + names) + [""]
     lines += ["## Spectra against Weyl's law", "",

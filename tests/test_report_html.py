@@ -29,7 +29,7 @@ def test_report_html_is_self_contained_and_says_what_report_md_says(study):
     markdown = (study / "report.md").read_text()
     assert not re.search(r"""(src|href)=["']?(https?:)?//""", page)  # nothing from a network
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown)
-    assert len(figures) == 7 and page.count('src="data:image/png;base64,') == len(figures)
+    assert len(figures) == 8 and page.count('src="data:image/png;base64,') == len(figures)
     for name in ("gps.csv", "table1.csv", "left_right.csv", "atlas.csv", "atlas_distances.csv", "study.json"):
         assert f'href="{name}"' in page and (study / name).is_file()
     assert 'class="synthetic"' in page and "SYNTHETIC DATA" in page
@@ -76,7 +76,7 @@ def test_report_html_in_a_real_browser(study, tmp_path):
     assert found, done.stderr[-2000:]
     result = json.loads(html.unescape(found.group(1)))
     assert result["errors"] == [] and "Uncaught" not in done.stderr
-    assert result["images"] == 7 and result["loaded"] == 7  # every figure of report.md, decoded
+    assert result["images"] == 8 and result["loaded"] == 8  # every figure of report.md, decoded
     # Cohort (bone x side), Table 1 (bones), the size table (bone x side), left/right (bone x 3 groups), atlas.
     assert result["rows"] == [4, 2, 4, 6, 4]
     assert result["sorted"] == sorted(result["sorted"]) and len(result["sorted"]) == 4  # a click sorts

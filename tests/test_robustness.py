@@ -176,3 +176,22 @@ def gps_signature_row(spec):
     from carpalspec.gps import signature_row
 
     return signature_row(gps_signature(spec))
+
+
+def test_cohort_sheet_draws_every_mesh_and_marks_failures():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from carpalspec.plots import plot_cohort_sheet
+
+    a, b = bone_phantom(0, level=2), bone_phantom(1, level=2)
+    cells = [("lunate", "right", "S1", a, ""), ("lunate", "right", "S2", b, ""),
+             ("lunate", "left", "S1", None, "ASCII STL without its closing 'endsolid' line: truncated?")]
+    fig, ax = plt.subplots()
+    assert plot_cohort_sheet(cells, ax=ax) is fig
+    (mesh,) = ax.collections  # one drawing of every triangle
+    assert len(mesh.get_array()) == a.n_faces + b.n_faces
+    assert len(ax.patches) == 1 and any(t.get_text().startswith("failed\nASCII STL") for t in ax.texts)
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["lunate right", "lunate left"]

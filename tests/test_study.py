@@ -50,7 +50,8 @@ def test_study_writes_every_output(cohort_dir, tmp_path):
     assert result.n_meshes == 32 and result.n_failed == 0
     for name in ("gps.csv", "failures.csv", "table1.csv", "table1.md", "figure4.png", "effect_sizes.csv",
                  "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
-                 "embedding.png", "report.md", "distance_matrices/lunate_right.csv"):
+                 "embedding.png", "report.md", "report.html", "study.json", "cohort.png", "p_curves.png", "weyl.png",
+                 "effect_sizes.png", "atlas_scores.png", "distance_matrices.png", "distance_matrices/lunate_right.csv"):
         assert (tmp_path / name).is_file(), name
     gps = read(tmp_path / "gps.csv")
     assert len(gps) == 32 and {"path", "subject", "group", "side", "bone", "age", "n_vertices", "area",

@@ -281,8 +281,9 @@ def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
     cells = list(matrices)
     cols = min(4, len(cells))
     rows = -(-len(cells) // cols)
-    fig, new = _canvas(fig, figsize=(3.6 * cols, 3.3 * rows), constrained_layout=True)
+    fig, new = _canvas(fig, figsize=(3.6 * cols, 3.3 * rows))  # constrained layout: 5 s for 18 panels
     axes = fig.subplots(rows, cols, squeeze=False)
+    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.06, top=0.95, wspace=0.45, hspace=0.45)
     for ax, (bone, side) in zip(axes.flat, cells):
         subjects, D = matrices[(bone, side)]
         image = ax.imshow(D, cmap="viridis")

@@ -267,7 +267,7 @@ def cmd_reconstruct(args) -> int:
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
-            basis = eigenbasis(mesh, args.K, **_spectrum_options(args))
+            basis = eigenbasis(mesh, args.K, boundary=args.boundary, **_spectrum_options(args))
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
             continue
@@ -305,7 +305,7 @@ def cmd_render(args) -> int:
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
-            basis = eigenbasis(mesh, K, **_spectrum_options(args))
+            basis = eigenbasis(mesh, K, boundary=args.boundary, **_spectrum_options(args))
             render_bone(basis, out / f"{names[path]}.png", modes=args.modes, recon=args.recon,
                         title=path.name)
             if args.write_vtp:
@@ -533,6 +533,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("meshes", nargs="+", metavar="MESH",
                        help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
 
+    def boundary(p):
+        p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
+                       help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
+                            "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
+
     def solver(p, k=True):
         if k:
             p.add_argument("-k", type=_at_least(1), default=30, help="number of non-trivial eigenvalues (default 30)")
@@ -552,9 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
     meshes(p)
     solver(p)
     p.add_argument("-o", "--output", default="gps.csv", help="CSV or .npz (default gps.csv)")
-    p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
-                   help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
-                        "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
+    boundary(p)
     p.add_argument("--write-vtp", metavar="DIR",
                    help="also write each mesh as DIR/<name>.vtp with point arrays phi_1..phi_k and "
                         "gps_embedding_1..k (for ParaView / 3D Slicer)")
@@ -581,6 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default .)")
     p.add_argument("--format", choices=("ply", "vtp"), default="ply",
                    help="file format of --write-k: ply (default) or vtp (with point arrays phi_i)")
+    boundary(p)
     p.set_defaults(func=cmd_reconstruct)
 
     p = sub.add_parser("render", parents=[common],
@@ -594,6 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="renders", help="output folder (default renders/)")
     p.add_argument("--write-vtp", action="store_true",
                    help="also write <name>.vtp beside each PNG, with point arrays phi_i (ParaView / 3D Slicer)")
+    boundary(p)
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("robustness", parents=[common],

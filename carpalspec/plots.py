@@ -133,13 +133,12 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
                 if row is None:
                     continue
                 k = row.get(f"{prefix}min_coordinates")
-                testable = _present(row.get(f"{prefix}permutation_p"))
                 if _present(k):
                     ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
                            edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
                 else:
-                    ax.text(x + offset, 0.3, f">{max_k}" if testable else "n/a", ha="center",
-                            va="bottom", rotation=90, fontsize=8)
+                    ax.text(x + offset, 0.3, fewest_mark(row, prefix, max_k, alpha), ha="center",
+                            va="bottom", rotation=90, fontsize=8, color="0.35")
         ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
         ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
         ax.set_title(label)
@@ -152,6 +151,17 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     if title:
         fig.suptitle(readable(title))
     return _finish(fig, path, new)
+
+
+def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
+    """What Figure 4 says of a cell without a bar: ``n/a`` (untestable), ``unattainable``
+    (the subjects allow no p below ``alpha``: 3 vs 3 give 0.1 at best) or ``> max_k``."""
+    if not _present(row.get(f"{prefix}permutation_p")):
+        return "n/a"
+    smallest = row.get(f"{prefix}smallest_possible_p")
+    if _present(smallest) and smallest >= alpha:
+        return f"unattainable (p >= {smallest:.2g})"
+    return f">{max_k}"
 
 
 def _present(value) -> bool:

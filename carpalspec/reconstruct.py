@@ -3,16 +3,20 @@
 Counting convention: "the first k eigenfunctions" include the constant zero
 mode, so k = 1 reconstructs every vertex as the surface's centroid and, on a
 sphere, k = 4 (zero mode plus the three l = 1 modes, which are the
-coordinate functions) reconstructs the sphere.
+coordinate functions) reconstructs the sphere. Under a Dirichlet condition
+(``boundary="dirichlet"``, open surfaces) there is no zero mode: the first k
+are the k lowest Dirichlet modes, which vanish on the boundary, so the
+boundary itself is never rebuilt.
 
 NMSE definition (the paper does not give one):
 
-    NMSE(k) = ||X - X_k||_M^2 / ||X - X_1||_M^2,   ||Y||_M^2 = trace(Y^T M Y),
+    NMSE(k) = ||X - X_k||_M^2 / ||X - Xbar||_M^2,   ||Y||_M^2 = trace(Y^T M Y),
 
 the M-weighted (area-weighted) squared error of the reconstructed vertex
 positions ``X_k``, over the M-weighted squared distance of the surface to its
-centroid ``X_1``. It is 1 at k = 1, non-increasing in k (the projection is
-M-orthogonal), and invariant to rotation, translation and scale.
+centroid ``Xbar`` (which is ``X_1`` under the natural condition, so NMSE(1) = 1).
+It is non-increasing in k (the projection is M-orthogonal), and invariant to
+rotation, translation and scale.
 """
 
 from __future__ import annotations
@@ -33,9 +37,10 @@ class EigenBasis:
     ----------
     mesh : Mesh
     spectrum : Spectrum
-        ``K - 1`` non-trivial pairs with vectors.
+        The non-trivial pairs with vectors (``K - 1``; ``K`` under a Dirichlet condition).
     basis : (n, K) float64
-        The constant zero mode ``1/sqrt(A)`` followed by the ``K - 1`` eigenvectors.
+        The constant zero mode ``1/sqrt(A)`` followed by the ``K - 1`` eigenvectors
+        (a Dirichlet basis: its ``K`` eigenvectors).
     mass : (n, n) sparse
         The mass matrix of the M inner product.
     """
@@ -47,8 +52,13 @@ class EigenBasis:
 
     @property
     def K(self) -> int:
-        """Number of eigenfunctions available, the zero mode included."""
+        """Number of eigenfunctions available, the zero mode included (if there is one)."""
         return self.basis.shape[1]
+
+    @property
+    def n_modes(self) -> int:
+        """Non-trivial modes available: eigenfunction ``i`` is ``spectrum.vectors[:, i - 1]``, i <= n_modes."""
+        return self.spectrum.k
 
     def coefficients(self, field: np.ndarray) -> np.ndarray:
         """M-inner products ``Phi^T M f`` of a per-vertex field ``(n,)`` or ``(n, d)``: ``(K, ...)``."""
@@ -72,7 +82,8 @@ class EigenBasis:
         self._check_k(k_max)
         X = self.mesh.vertices
         c = self.coefficients(X)  # (K, 3)
-        centred = X - self.basis[:, :1] @ c[:1]
+        weights = np.asarray(self.mass.sum(axis=1)).ravel()
+        centred = X - weights @ X / weights.sum()  # the M-weighted centroid: X_1 when there is a zero mode
         total = np.einsum("ij,ij->", centred, self.mass @ centred)
         errors = np.empty(k_max)
         for k in range(1, k_max + 1):
@@ -96,14 +107,18 @@ class EigenBasis:
 
 
 def eigenbasis(mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
-               tol: float = DEFAULT_TOL, backend: str = "auto") -> EigenBasis:
+               tol: float = DEFAULT_TOL, backend: str = "auto", boundary: str = "neumann") -> EigenBasis:
     """Validate ``mesh`` (anything :func:`carpalspec.mesh.as_mesh` takes) and compute its first
-    ``K`` eigenfunctions (the zero mode and K - 1 more), by the path :func:`carpalspec.spectrum` takes."""
+    ``K`` eigenfunctions (the zero mode and K - 1 more; under ``boundary="dirichlet"`` the K
+    lowest Dirichlet modes), by the path :func:`carpalspec.spectrum` takes."""
     if not (isinstance(K, (int, np.integer)) and K >= 2):
         raise ValueError(f"K must be an integer >= 2 (the zero mode and at least one more), got {K!r}")
     mesh = as_mesh(mesh)
-    spec, ops = mesh_spectrum(mesh, K - 1, stiffness=stiffness, mass=mass, tol=tol, backend=backend)
-    zero = np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area))
-    basis = np.hstack([zero, spec.vectors])
+    dirichlet = boundary == "dirichlet"
+    spec, ops = mesh_spectrum(mesh, K if dirichlet else K - 1, stiffness=stiffness, mass=mass, tol=tol,
+                              backend=backend, boundary=boundary)
+    basis = spec.vectors.copy()
+    if not dirichlet:
+        basis = np.hstack([np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area)), basis])
     basis.setflags(write=False)
     return EigenBasis(mesh, spec, basis, ops.mass)

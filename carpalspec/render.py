@@ -25,8 +25,8 @@ def mode_scalars(basis: EigenBasis, modes) -> dict[int, np.ndarray]:
     """Eigenfunction ``i`` (1-based, as lambda_i) on the vertices, normalised to [-1, 1]."""
     out = {}
     for i in modes:
-        if not 1 <= i < basis.K:
-            raise ValueError(f"mode {i} is not available: the basis has modes 1..{basis.K - 1}")
+        if not 1 <= i <= basis.n_modes:
+            raise ValueError(f"mode {i} is not available: the basis has modes 1..{basis.n_modes}")
         phi = basis.spectrum.vectors[:, i - 1]
         out[i] = phi / np.abs(phi).max()
     return out

@@ -216,16 +216,18 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                   f"{options.alpha:g}.", "", "![p against coordinates](p_curves.png)", ""]
     lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
               f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
-              f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates.", ""]
+              f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates; "
+              f"'unattainable': the subjects allow no p below {options.alpha:g} (3 vs 3 relabellings give "
+              "0.1 at best), so the test could not have found a difference.", ""]
     if "effect_sizes.png" in files:
         lines += ["Hedges' g per bone, side and coordinate (`effect_sizes.csv`):", "",
                   "![effect sizes](effect_sizes.png)", ""]
 
     def fewest(r, prefix):
-        if _p(r.get(f"{prefix}permutation_p")) == "n/a":
-            return "n/a"
+        from .plots import fewest_mark
+
         k = r.get(f"{prefix}min_coordinates")
-        return f"> {params.k}" if _p(k) == "n/a" else str(int(k))
+        return fewest_mark(r, prefix, params.k, options.alpha) if _p(k) == "n/a" else str(int(k))
 
     size_rows = [{**r, "p": _p(r.get("permutation_p")), "rp": _p(r.get("raw_permutation_p")),
                   "k": fewest(r, ""), "rk": fewest(r, "raw_"),

@@ -124,6 +124,9 @@ class PermutationCurve:
     p_values: np.ndarray
     method: str
     reason: str = ""
+    # The smallest p-value these relabellings can give: exact, 1 (or 2, for two groups of one
+    # size, whose swap gives the same statistic) over their number; Monte Carlo, 1 / (m + 1).
+    smallest_p: float = float("nan")
 
     def result(self, k: int | None = None) -> TestResult:
         """The :class:`TestResult` of the first ``k`` coordinates (default: all)."""
@@ -219,14 +222,16 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
         for start in range(0, n_total, _CHUNK):
             hits += np.sum(stat(splits[start:start + _CHUNK]) >= threshold, axis=0)
         p_values = np.where(np.isnan(observed), np.nan, hits / n_total)
-        return PermutationCurve(observed, p_values, method + ", exact")
+        smallest = (2 if sizes[0] == sizes[1] else 1) / n_total
+        return PermutationCurve(observed, p_values, method + ", exact", smallest_p=smallest)
     rng = np.random.default_rng(seed)
     for start in range(0, n_permutations, _CHUNK):
         m = min(_CHUNK, n_permutations - start)
         codes = rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
         hits += np.sum(stat(codes) >= threshold, axis=0)
     p_values = np.where(np.isnan(observed), np.nan, (hits + 1) / (n_permutations + 1))
-    return PermutationCurve(observed, p_values, method + f", {n_permutations} random")
+    return PermutationCurve(observed, p_values, method + f", {n_permutations} random",
+                            smallest_p=1 / (n_permutations + 1))
 
 
 def _inverse_cholesky(T: np.ndarray, n: int):

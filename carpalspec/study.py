@@ -144,7 +144,8 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
                     reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
                 row.update({f"{prefix}{c}": np.nan for c in ("manova_statistic", "manova_df1", "manova_df2",
                                                              "manova_p", "permutation_statistic", "permutation_p",
-                                                             "min_coordinates", "min_coordinates_manova")})
+                                                             "min_coordinates", "smallest_possible_p",
+                                                             "min_coordinates_manova")})
                 continue
             parametric = _parametric(*[g[:, :n] for g in groups])
             statistic = options.statistic if len(groups) == 2 else "between_groups"
@@ -161,6 +162,7 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
                 f"{prefix}manova_p": _num(parametric.p_value), f"{prefix}permutation_method": perm.method,
                 f"{prefix}permutation_statistic": _num(perm.statistic), f"{prefix}permutation_p": _num(perm.p_value),
                 f"{prefix}min_coordinates": _num(curve.min_coordinates(options.alpha)),
+                f"{prefix}smallest_possible_p": curve.smallest_p,
                 f"{prefix}min_coordinates_manova": _num(stats.min_coordinates(*groups, test=_parametric,
                                                                               alpha=options.alpha)),
             })

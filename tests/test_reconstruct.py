@@ -82,3 +82,22 @@ def test_real_bones_curves(shared_meshes):
 def test_bad_K(phantom):
     with pytest.raises(ValueError, match="K must be an integer >= 2"):
         eigenbasis(phantom, 1)
+
+
+def test_dirichlet_basis_on_an_open_surface():
+    """Under phi = 0 on the boundary: K Dirichlet modes, M-orthonormal; a mode rebuilds itself
+    exactly; the boundary is never rebuilt, so the NMSE stays well above 0; the Neumann basis
+    of the same surface still starts at NMSE(1) = 1 with the shared definition."""
+    from carpalspec.phantoms import unit_square
+
+    square = unit_square(24)
+    basis = eigenbasis(square, 12, boundary="dirichlet")
+    assert basis.K == 12 and basis.n_modes == 12 and basis.spectrum.boundary == "dirichlet"
+    gram = basis.basis.T @ (basis.mass @ basis.basis)
+    np.testing.assert_allclose(gram, np.eye(12), atol=1e-9)  # the solver's orthonormality, to rounding
+    mode = basis.basis[:, 4]
+    np.testing.assert_allclose(basis.reconstruct(mode, 5), mode, atol=1e-9)
+    curve = basis.reconstruction_error()
+    assert np.all(np.diff(curve) <= 1e-12) and curve[-1] > 0.05
+    neumann = eigenbasis(square, 12)
+    assert neumann.reconstruction_error(1)[0] == pytest.approx(1.0, abs=1e-12)

@@ -326,3 +326,23 @@ def test_read_study_refuses_a_folder_that_is_not_one(tmp_path):
 
     with pytest.raises(CarpalspecError, match="not a carpalspec study folder"):
         read_study(tmp_path)
+
+
+def test_unattainable_is_said_apart_from_not_reached(tmp_path):
+    """3 vs 3: 20 relabellings, the swap gives the same statistic, so p >= 0.1: Figure 4 and
+    the report say 'unattainable', not '> k'."""
+    from carpalspec.plots import fewest_mark
+    from carpalspec.stats import permutation_curve
+
+    rng = np.random.default_rng(0)
+    curve = permutation_curve([rng.normal(size=(3, 4)), rng.normal(size=(3, 4)) + 5])
+    assert curve.smallest_p == 0.1 and np.nanmin(curve.p_values) == 0.1  # reached: the best there is
+    assert permutation_curve([rng.normal(size=(4, 2)), rng.normal(size=(5, 2))]).smallest_p == 1 / 126
+    row = {"permutation_p": 0.1, "min_coordinates": float("nan"), "smallest_possible_p": 0.1}
+    assert fewest_mark(row, "", 30, 0.05) == "unattainable (p >= 0.1)"
+    assert fewest_mark({**row, "smallest_possible_p": 0.01}, "", 30, 0.05) == ">30"
+    assert fewest_mark({"permutation_p": float("nan")}, "", 30, 0.05) == "n/a"
+    out = tmp_path / "r"
+    assert main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3", "-k", "6",
+                 "--classifier-permutations", "5", "-o", str(out), "-q", "--jobs", "1"]) == 0
+    assert "unattainable (p >= 0.1)" in (out / "report.md").read_text()

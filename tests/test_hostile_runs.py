@@ -151,7 +151,7 @@ def test_every_mesh_failing_writes_no_gps_table_and_says_so(tmp_path, capsys):
         Path(r["path"]).write_bytes(b"solid broken\n")
     manifest = write_table(tmp_path / "m.csv", rows)
     code, out, _ = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
-    assert code == 1 and "0 of 6 meshes computed; wrote failures.csv, study.json, report.html, report.md" in out
+    assert code == 1 and "0 of 6 meshes computed; wrote failures.csv, cohort.png, study.json, report.html, report.md" in out
     assert not (tmp_path / "r" / "gps.csv").exists() and len(table(tmp_path / "r" / "failures.csv")) == 6
 
 

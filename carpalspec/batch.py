@@ -80,14 +80,14 @@ class MeshGps:
         del values["mesh"]
         return {**self.row, "n_vertices": self.n_vertices, "backend": self.backend, **values}
 
+    def _who(self) -> dict:
+        return {c: self.row.get(c, "") for c in ("path", "subject", "group", "side", "bone")}
+
     def repair_row(self) -> dict:
-        keys = ("path", "subject", "group", "side", "bone")
-        return {**{c: self.row.get(c, "") for c in keys}, "area_removed": repr(self.area_removed),
-                "changes": self.repairs}
+        return {**self._who(), "area_removed": repr(self.area_removed), "changes": self.repairs}
 
     def failure_row(self) -> dict:
-        keys = ("path", "subject", "group", "side", "bone")
-        return {**{c: self.row.get(c, "") for c in keys}, "error": self.error, "reason": self.reason}
+        return {**self._who(), "error": self.error, "reason": self.reason}
 
 
 def mirrored(mesh):

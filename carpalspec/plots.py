@@ -118,7 +118,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
     coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
     """
-    from .study import records
+    from .study import present, records
 
     plt = _pyplot()
     table1 = records(table1)
@@ -133,7 +133,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
                 if row is None:
                     continue
                 k = row.get(f"{prefix}min_coordinates")
-                if _present(k):
+                if present(k):
                     ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
                            edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
                 else:
@@ -156,19 +156,14 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
 def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
     """What Figure 4 says of a cell without a bar: ``n/a`` (untestable), ``unattainable``
     (the subjects allow no p below ``alpha``: 3 vs 3 give 0.1 at best) or ``> max_k``."""
-    if not _present(row.get(f"{prefix}permutation_p")):
+    from .study import present
+
+    if not present(row.get(f"{prefix}permutation_p")):
         return "n/a"
     smallest = row.get(f"{prefix}smallest_possible_p")
-    if _present(smallest) and smallest >= alpha:
+    if present(smallest) and smallest >= alpha:
         return f"unattainable (p >= {smallest:.2g})"
     return f">{max_k}"
-
-
-def _present(value) -> bool:
-    """Whether a table cell holds a number (not NaN, None, pandas' NA or an empty string)."""
-    import pandas as pd
-
-    return value is not None and value != "" and not pd.isna(value)
 
 
 def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
@@ -312,7 +307,7 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
 
     ``curves``: the second DataFrame of :func:`carpalspec.study.group_tests`."""
-    from .study import records
+    from .study import present, records
 
     plt = _pyplot()
     rows = records(curves)
@@ -326,7 +321,7 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
             named = False
             for side, style in (("right", "-"), ("left", "--")):
                 pts = [(r["coordinates"], r.get(column)) for r in rows if r["bone"] == bone and r["side"] == side]
-                pts = [(k, p) for k, p in pts if _present(p)]
+                pts = [(k, p) for k, p in pts if present(p)]
                 if pts:
                     ax.semilogy(*zip(*pts), style, color=colours[bone], lw=1.2, label=None if named else bone)
                     named = True

@@ -15,7 +15,7 @@ from .batch import GpsParameters
 from .errors import CarpalspecError
 from .io import atomic_write, write_csv, write_table
 from .provenance import package_versions
-from .study import KINDS, StudyOptions, group_names, records
+from .study import KINDS, StudyOptions, group_names, present, records
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
@@ -105,9 +105,7 @@ def _clear_distance_matrices(output: Path) -> None:
 
 def _p(value, spec: str = ".4f") -> str:
     """A table cell: the number formatted, or ``n/a`` for an untestable (NaN) cell."""
-    import pandas as pd
-
-    return "n/a" if value is None or value == "" or pd.isna(value) else format(float(value), spec)
+    return format(float(value), spec) if present(value) else "n/a"
 
 
 def table1_markdown(t1, options: StudyOptions) -> str:
@@ -227,13 +225,13 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
         from .plots import fewest_mark
 
         k = r.get(f"{prefix}min_coordinates")
-        return fewest_mark(r, prefix, params.k, options.alpha) if _p(k) == "n/a" else str(int(k))
+        return str(int(k)) if present(k) else fewest_mark(r, prefix, params.k, options.alpha)
 
     size_rows = [{**r, "p": _p(r.get("permutation_p")), "rp": _p(r.get("raw_permutation_p")),
                   "k": fewest(r, ""), "rk": fewest(r, "raw_"),
                   "g": _p(r.get("max_abs_hedges_g"), ".2f"),
                   "acc": (f"{_p(r.get('classifier_accuracy'), '.2f')} (p {_p(r.get('classifier_p'))})"
-                          if _p(r.get("classifier_accuracy")) != "n/a" else "n/a")} for r in t1]
+                          if present(r.get("classifier_accuracy")) else "n/a")} for r in t1]
     lines += _md_table(size_rows, ["bone", "side", "p", "k", "rp", "rk", "g", "acc"],
                        ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
                         "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]

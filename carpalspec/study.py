@@ -42,6 +42,13 @@ def records(table) -> list[dict]:
     return list(table)
 
 
+def present(value) -> bool:
+    """Whether a table cell holds a value: not None, NaN, pandas' NA or an empty string."""
+    import pandas as pd
+
+    return not (value is None or pd.isna(value) or value == "")
+
+
 def _frame(rows):
     """A DataFrame of ``rows``, every key a column, ``reason`` last."""
     import pandas as pd

@@ -236,10 +236,9 @@ def test_a_study_holding_the_folder_refuses_a_second(tmp_path, capsys):
 def test_two_concurrent_studies_on_one_folder(tmp_path):
     """Started together: one runs, the other is refused at once (or both run one after the
     other); either way the folder ends complete, every matrix the report lists present."""
-    write_phantom = subprocess.run(CARPALSPEC + ["study", "--subjects", "3", "--bones", "lunate,scaphoid",
-                                                 "--coordinates", "3", "-o", tmp_path / "seed", "-q",
-                                                 "--classifier-permutations", "5", "--no-cache"], check=True)
-    assert write_phantom.returncode == 0
+    subprocess.run(CARPALSPEC + ["study", "--subjects", "3", "--bones", "lunate,scaphoid", "--coordinates", "3",
+                                 "-o", tmp_path / "seed", "-q", "--classifier-permutations", "5", "--no-cache"],
+                   check=True)  # only to write the phantom cohort
     manifest = tmp_path / "seed" / "phantom_cohort" / "manifest.csv"
     argv = CARPALSPEC + ["study", "--manifest", str(manifest), "--coordinates", "3", "--jobs", "1", "-q",
                          "--classifier-permutations", "5", "-o", str(tmp_path / "r"), "--no-cache"]

@@ -96,6 +96,7 @@ def test_dirichlet_basis_on_an_open_surface():
     gram = basis.basis.T @ (basis.mass @ basis.basis)
     np.testing.assert_allclose(gram, np.eye(12), atol=1e-9)  # the solver's orthonormality, to rounding
     mode = basis.basis[:, 4]
+    # A mode's coefficients are e_5 up to the basis' orthonormality error (<= 1e-9 above).
     np.testing.assert_allclose(basis.reconstruct(mode, 5), mode, atol=1e-9)
     curve = basis.reconstruction_error()
     assert np.all(np.diff(curve) <= 1e-12) and curve[-1] > 0.05

@@ -158,15 +158,15 @@ def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
         rows.append(row)
     fig, ax = plt.subplots()
     assert plot_weyl(rows, ax=ax) is fig and len(ax.get_lines()) == 8 + 1  # a line per mesh, and Weyl's
-    np.testing.assert_allclose(ax.get_lines()[-1].get_ydata(), 4 * np.pi * np.arange(1, 7))
+    np.testing.assert_array_equal(ax.get_lines()[-1].get_ydata(), 4 * np.pi * np.arange(1, 7))  # drawn as given
     effects = effect_sizes(rows)
     fig, ax = plt.subplots()
     plot_effect_sizes(effects, ax=ax)
-    np.testing.assert_allclose(ax.images[0].get_array()[0], effects["hedges_g"].to_numpy())
+    np.testing.assert_array_equal(ax.images[0].get_array()[0], effects["hedges_g"].to_numpy())
     atlas, distances, matrices = atlas_tables(rows)
     fig, ax = plt.subplots()
     plot_atlas_scores(distances, ax=ax)
-    np.testing.assert_allclose(np.sort(ax.collections[0].get_offsets()[:, 1]), np.sort(distances["robust_z"]))
+    np.testing.assert_array_equal(np.sort(ax.collections[0].get_offsets()[:, 1]), np.sort(distances["robust_z"]))
     fig = plt.figure()
     assert plot_distance_matrices(matrices, fig=fig) is fig
     np.testing.assert_array_equal(fig.axes[0].images[0].get_array(), matrices[("lunate", "right")][1])

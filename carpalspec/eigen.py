@@ -262,8 +262,21 @@ def one_blas_thread():
 
 def _gemm(a, b, trans_a=False):
     # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
-    # strided column blocks here and is 3-5x slower.
+    # strided column blocks here and is 3-5x slower. Every product with an n-sized operand goes
+    # through scipy's BLAS: numpy's wheel carries a second OpenBLAS, whose idle threads spin
+    # beside scipy's on two cores after each call (seen here: one 19k-by-31 product took 2-80 ms;
+    # the eigensolve was 5-12% faster with numpy's BLAS kept out of it).
     return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
+
+
+def _crossprod(a, b):
+    """``a.T @ b`` for row-major ``(n, p)`` and ``(n, q)``, through scipy's BLAS without copies."""
+    return scipy.linalg.blas.dgemm(1.0, a.T, b.T, trans_b=True)
+
+
+def _tall_times(a, b):
+    """``a @ b`` for a row-major ``(n, p)`` and a small ``(p, q)``, row-major, through scipy's BLAS."""
+    return scipy.linalg.blas.dgemm(1.0, b, a.T, trans_a=True).T
 
 
 def _subtract_product(c, a, b):
@@ -327,7 +340,7 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
     R = np.eye(W.shape[1])
     size = None
     for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
-        G = W.T @ MW
+        G = _gemm(W, MW, trans_a=True)
         if size is None:
             # Squared M-norm of the input columns (Pythagoras: Q is M-orthonormal).
             size = np.max(np.einsum("ij,ij->j", C, C) + np.diag(G))
@@ -453,7 +466,7 @@ def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
     # Unit-area scaling makes the moment dimensionless and O(1).
     area = weights.sum()
     unit = vectors * np.sqrt(area)
-    moment = (weights / area) @ (unit * unit * unit)
+    moment = np.einsum("i,ij->j", weights / area, unit * unit * unit)
     largest = unit[np.argmax(np.abs(unit), axis=0), np.arange(unit.shape[1])]
     # A moment below 1e-3 (it is O(1) for a generic shape) is too close to 0
     # to decide the sign robustly under a change of tessellation.
@@ -519,7 +532,7 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     # their mean square estimates the sum of the pairs' squares, so one pair that is not an
     # eigenpair shows unless all its PROBES weights are ~0 (a probability far below 1e-6).
     W = np.random.default_rng(2).standard_normal((X.shape[1], PROBES))
-    S = X @ W - solve(np.ascontiguousarray(MX @ (W * (theta - UNIT_AREA_SHIFT)[:, None])))
+    S = _tall_times(X, W) - solve(_tall_times(MX, W * (theta - UNIT_AREA_SHIFT)[:, None]))
     inverted = float(np.sqrt(np.maximum(np.einsum("ij,ij->", S, M_unit @ S), 0.0) / PROBES))
     limit = PAIR_GUARD * max(tol, PAIR_FLOOR)
     failure = None
@@ -633,7 +646,7 @@ def eigensolve(
     elif np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
         # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
         raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
-    ortho = float(np.abs(X.T @ MX - np.eye(k + z)).max())  # the signs below do not change it
+    ortho = float(np.abs(_crossprod(X, MX) - np.eye(k + z)).max())  # the signs below do not change it
     Phi = None
     if vectors:
         weights = np.asarray(M.sum(axis=1)).ravel()
@@ -706,14 +719,15 @@ def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full",
     if boundary not in BOUNDARY_CONDITIONS:
         raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
     mesh = as_mesh(mesh)
-    require_valid(mesh)
+    report = require_valid(mesh)
     dirichlet = None
     if boundary == "dirichlet":
         dirichlet = boundary_vertices(mesh.faces)
         if not len(dirichlet):
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     start = time.perf_counter()
-    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name)
+    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name,
+                           area=report.area)
     spec = eigensolve(
         ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
         backend=backend, name=mesh.name, stiffness_label=stiffness, mass_label=mass, dirichlet=dirichlet,

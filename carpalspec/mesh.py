@@ -128,39 +128,58 @@ def _from_pyvista(data, name: str, pv) -> Mesh:
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Triangle areas, ``(m,) float64, [length units]**2``."""
     a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return 0.5 * _cross_norm(b - a, c - a)
+
+
+def _cross_norm(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``|u x w|`` row by row, written out: np.cross and np.linalg.norm take 3x as long."""
+    x = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
+    y = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    z = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    return np.sqrt(x * x + y * y + z * z)
+
+
+def _face_shape(V: np.ndarray, F: np.ndarray):
+    """``(areas, longest edge squared, corner cotangents (m, 3))`` of the faces, from one set of
+    edge vectors (check_mesh's hot path)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    ab, bc, ca = b - a, c - b, a - c
+    twice_area = _cross_norm(ab, ca)  # |ab x ac| with ac = -ca: the sign does not matter
+    longest_squared = np.maximum(np.maximum(np.einsum("ij,ij->i", ab, ab), np.einsum("ij,ij->i", bc, bc)),
+                                 np.einsum("ij,ij->i", ca, ca))
+    # Cotangent at corners a, b, c: dot of the two edges leaving the corner over twice the area
+    # (inf or nan on zero-area faces, which are problems and never reach the angle quality).
+    dots = np.stack([-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab),
+                     -np.einsum("ij,ij->i", ca, bc)], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cot = dots / twice_area[:, None]
+    return 0.5 * twice_area, longest_squared, cot
 
 
 def _areas_and_zero_area(V: np.ndarray, F: np.ndarray):
     """Triangle areas and which faces count as zero-area (``ZERO_AREA_RATIO``)."""
-    a, b, c = V[F].transpose(1, 0, 2)
-    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    longest_squared = np.max([np.einsum("ij,ij->i", d, d) for d in (b - a, c - b, a - c)], axis=0)
+    areas, longest_squared, _ = _face_shape(V, F)
     return areas, areas <= ZERO_AREA_RATIO * longest_squared
 
 
-def _angle_quality(V: np.ndarray, F: np.ndarray, edges: "_Edges", areas: np.ndarray):
+def _angle_quality(cot: np.ndarray, edges: "_Edges"):
     """``(smallest angle [degrees], faces with an angle below SLIVER_DEGREES, negative cotan weights)``.
 
-    ``edges`` is the half-edge sort of ``F``, ``areas`` its face areas (non-zero); the weight
-    of an edge is the sum of the cotangents of the angles opposite it (half of libigl's
-    ``cotmatrix`` entry, same sign).
+    ``cot`` holds the corner cotangents of faces of non-zero area (:func:`_face_shape`), ``edges``
+    the half-edge sort of the same faces; the weight of an edge is the sum of the cotangents of
+    the angles opposite it (half of libigl's ``cotmatrix`` entry, same sign).
     """
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    ab, bc, ca = b - a, c - b, a - c
-    twice_area = 2.0 * areas  # |u x w| at every corner of a face
-    # Cotangent at corners a, b, c: dot of the two edges leaving the corner over twice the area.
-    dots = np.stack([-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab),
-                     -np.einsum("ij,ij->i", ca, bc)], axis=1)
-    cot = dots / twice_area[:, None]  # zero-area faces are problems, not passed here
-    # The smallest angle of a face is at its largest cotangent (always positive).
-    smallest = np.degrees(np.arctan2(1.0, cot.max(axis=1)))
+    # The smallest angle of a face is at its largest cotangent (always positive): the angle
+    # decreases as the cotangent grows, so the thresholds compare cotangents.
+    largest = cot.max(axis=1)
+    smallest = float(np.degrees(np.arctan2(1.0, largest.max())))
+    n_slivers = int(np.sum(largest > 1.0 / np.tan(np.radians(SLIVER_DEGREES))))
     # Half-edge j*m + f runs from corner j to corner j+1 of face f: corner j+2 is opposite it.
     opposite = np.roll(cot, -2, axis=1).T.reshape(-1)
     weights = np.bincount(edges.inverse, weights=opposite, minlength=len(edges.edges))
     scale = np.abs(weights).mean() if len(weights) else 0.0
     n_negative = int(np.sum(weights < -1e-12 * scale))  # rounding of an exact 0 (right angles) is not negative
-    return float(smallest.min()), int(np.sum(smallest < SLIVER_DEGREES)), n_negative
+    return smallest, n_slivers, n_negative
 
 
 def surface_area(mesh) -> float:
@@ -213,9 +232,10 @@ def _undirected_edges(F: np.ndarray) -> _Edges:
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64)
     lo, hi = np.minimum(half[:, 0], half[:, 1]), np.maximum(half[:, 0], half[:, 1])
     # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x
-    # faster than np.unique(axis=0).
+    # faster than np.unique(axis=0); the order within an edge does not matter, so the sort need
+    # not be stable (introsort: 2-3x faster than timsort here).
     key = lo * (int(hi.max(initial=0)) + 1) + hi
-    order = np.argsort(key, kind="stable")
+    order = np.argsort(key)
     sorted_key = key[order]
     start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
     counts = np.diff(np.r_[start, len(key)])
@@ -235,11 +255,20 @@ def boundary_vertices(faces: np.ndarray) -> np.ndarray:
 
 
 def _n_duplicate_points(P: np.ndarray) -> int:
-    """How many rows of a float array repeat an earlier row exactly."""
+    """How many rows of a float array repeat an earlier row exactly (``-0.0 == 0.0``, NaN never)."""
     if len(P) < 2:
         return 0
-    order = np.lexsort(P.T[::-1])
-    S = P[order]
+    P = P + 0.0  # -0.0 becomes 0.0: equal points get equal bits
+    # One 64-bit hash per row and an integer sort (a lexsort of three float columns costs 10x
+    # more); equal points have equal hashes, so only rows whose hash repeats are compared exactly.
+    bits = P.view(np.uint64)
+    h = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)) ^ bits[:, 2]
+    order = np.argsort(h)
+    tied = np.flatnonzero(h[order][1:] == h[order][:-1])
+    if not len(tied):
+        return 0
+    S = P[np.unique(np.concatenate([order[tied], order[tied + 1]]))]
+    S = S[np.lexsort(S.T[::-1])]
     return int(np.sum(np.all(S[1:] == S[:-1], axis=1)))
 
 
@@ -255,27 +284,51 @@ def _nonmanifold_vertices(F: np.ndarray, edges: _Edges) -> np.ndarray:
     m = len(F)
     if m == 0:
         return np.zeros(0, dtype=np.int64)
+    order, inverse, half = edges.order, edges.inverse, edges.half
+    if np.all(edges.counts == 2):
+        h1, h2 = order[0::2], order[1::2]  # the two half-edges of each edge
+        if np.all(half[h1, 0] != half[h2, 0]):  # closed and consistently oriented: the common case
+            return _pinched_vertices(F, half, h1, h2)
     # Half-edge h = j*m + f is the edge (F[f, j], F[f, (j+1)%3]); its two
     # corners are (f, j) and (f, (j+1)%3), numbered corner = 3*f + j.
-    f = np.tile(np.arange(m), 3)
-    j = np.repeat(np.arange(3), m)
+    h = np.arange(3 * m)
+    f, j = h % m, h // m
     c_start, c_end = 3 * f + j, 3 * f + (j + 1) % 3
-    order, inverse = edges.order, edges.inverse
     same = inverse[order[1:]] == inverse[order[:-1]]
     h1, h2 = order[:-1][same], order[1:][same]
-    v = F.reshape(-1)  # vertex of corner 3*f + j
-    # Pair corners of the shared edge that sit on the same vertex.
-    pairs = []
-    for a in (c_start, c_end):
-        for b in (c_start, c_end):
-            ok = v[a[h1]] == v[b[h2]]
-            pairs.append(np.stack([a[h1][ok], b[h2][ok]], axis=1))
-    pairs = np.concatenate(pairs)
+    # Two half-edges of one edge join the corners that sit on the same vertex: start to end when
+    # they run in opposite directions (a consistent orientation), start to start otherwise.
+    parallel = half[h1, 0] == half[h2, 0]
+    pairs = np.concatenate([
+        np.stack([c_start[h1], np.where(parallel, c_start[h2], c_end[h2])], axis=1),
+        np.stack([c_end[h1], np.where(parallel, c_end[h2], c_start[h2])], axis=1)])
     n_fans, label = _n_components(3 * m, pairs)
     # A fan's corners all sit on one vertex: count the fans per vertex.
     vertex_of_fan = np.empty(n_fans, dtype=np.int64)
-    vertex_of_fan[label] = v
+    vertex_of_fan[label] = F.reshape(-1)  # the vertex of corner 3*f + j
     return np.flatnonzero(np.bincount(vertex_of_fan) > 1)
+
+
+def _pinched_vertices(F: np.ndarray, half: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> np.ndarray:
+    """:func:`_nonmanifold_vertices` of a closed, consistently oriented, edge-manifold mesh.
+
+    There, the half-edges leaving a vertex are permuted by ``h -> next(twin(h))`` (turning around
+    the vertex face by face), and each fan is one cycle of that permutation. Each half-edge's
+    cycle is labelled by its smallest member with pointer doubling (log2 of the largest valence
+    steps on arrays, 4-6x faster than a graph search over all corners); a vertex with more than
+    one labelled cycle is pinched.
+    """
+    m = len(F)
+    twin = np.empty(3 * m, dtype=np.int64)
+    twin[h1], twin[h2] = h2, h1
+    succ = (twin + m) % (3 * m)  # next(j*m + f) = ((j+1) % 3)*m + f
+    start = half[:, 0]
+    label = np.arange(3 * m)
+    for _ in range(int(np.ceil(np.log2(max(np.bincount(start).max(), 2))))):
+        label = np.minimum(label, label[succ])
+        succ = succ[succ]
+    fans = np.bincount(start[label == np.arange(3 * m)], minlength=int(start.max()) + 1)
+    return np.flatnonzero(fans > 1)
 
 
 def guess_units(bbox_diagonal: float) -> str:
@@ -370,18 +423,18 @@ def _check(mesh: Mesh) -> MeshReport:
     area = float("nan")
     if len(Fg):
         good = finite[Fg].all(axis=1)
-        areas, zero = _areas_and_zero_area(V, Fg[good])
-        n_zero = int(zero.sum())
+        areas, longest_squared, cot = _face_shape(V, Fg[good])
+        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest_squared))
         area = float(areas.sum()) if good.all() else float("nan")
     elif n and len(F) == 0:
         area = 0.0
 
-    n_dup_faces = len(Fg) - len(unique_rows(np.sort(Fg, axis=1))[0]) if len(Fg) else 0
     referenced = np.zeros(n, dtype=bool)
     referenced[Fv.reshape(-1)] = True
     Vr = V[referenced]
     n_dup_vertices = _n_duplicate_points(Vr)
 
+    n_dup_faces = 0
     if len(Fg):
         topology = _undirected_edges(Fg)
         half, edges, counts = topology.half, topology.edges, topology.counts
@@ -393,6 +446,12 @@ def _check(mesh: Mesh) -> MeshReport:
         start = np.r_[0, np.cumsum(counts)[:-1]][counts == 2]
         h1, h2 = topology.order[start], topology.order[start + 1]
         n_inconsistent = int(np.sum(half[h1, 0] == half[h2, 0]))
+        # Two faces on the same three vertices share each of their edges: on an edge of two
+        # faces, their third vertices are then equal. Only then (or on an edge of more than
+        # two faces) is the sort of all faces needed to count them.
+        third = np.roll(Fg, -2, axis=1).T.reshape(-1)  # the vertex opposite half-edge j*m + f
+        if n_nm_edges or np.any(third[h1] == third[h2]):
+            n_dup_faces = len(Fg) - len(unique_rows(np.sort(Fg, axis=1))[0])
         _, label = _n_components(n, edges)
         n_components = len(np.unique(label[referenced]))
         b_edges = edges[counts == 1]
@@ -408,7 +467,7 @@ def _check(mesh: Mesh) -> MeshReport:
         n_components, chi = 0, 0
     min_angle, n_slivers, n_negative = float("nan"), 0, 0
     if len(Fg) and finite.all() and n_zero == 0:
-        min_angle, n_slivers, n_negative = _angle_quality(V, Fg, topology, areas)
+        min_angle, n_slivers, n_negative = _angle_quality(cot, topology)
 
     manifold = n_nm_edges == 0 and n_nm_vertices == 0
     genus = None
@@ -417,7 +476,8 @@ def _check(mesh: Mesh) -> MeshReport:
         genus = twice // 2 if twice % 2 == 0 else None
 
     if np.any(finite):
-        lo, hi = V[finite].min(axis=0), V[finite].max(axis=0)
+        Vf = V if finite.all() else V[finite]
+        lo, hi = Vf.min(axis=0), Vf.max(axis=0)
     else:
         lo = hi = np.full(3, np.nan)
     diagonal = float(np.linalg.norm(hi - lo))
@@ -425,7 +485,7 @@ def _check(mesh: Mesh) -> MeshReport:
     problems = []
     if n == 0 or len(F) == 0:
         problems.append("the mesh is empty (no vertices or no faces)")
-    largest = float(np.abs(V[finite]).max()) if np.any(finite) else 0.0
+    largest = float(np.maximum(np.abs(lo), np.abs(hi)).max()) if np.any(finite) else 0.0
     if largest > COORDINATE_LIMITS[1] or 0 < diagonal < COORDINATE_LIMITS[0]:
         what = (f"as large as {largest:.3g} overflow" if largest > COORDINATE_LIMITS[1]
                 else f"spanning only {diagonal:.3g} underflow")

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SolverError
+from .mesh import face_areas
 
 STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
 MASS_KINDS = ("full", "voronoi", "barycentric")
@@ -69,6 +70,7 @@ def laplace_beltrami(
     stiffness: str = "cotan",
     mass: str = "full",
     name: str = "mesh",
+    area: float | None = None,
 ) -> Operators:
     """Build and check ``(L, M)`` for a valid triangle mesh.
 
@@ -80,6 +82,9 @@ def laplace_beltrami(
     mass : {"full", "voronoi", "barycentric"}
     name : str
         Named in the error if a check fails.
+    area : float, optional
+        The surface area when the caller has it (check_mesh's report); else computed here.
+        ``M.sum()`` is checked against it.
 
     Raises
     ------
@@ -97,8 +102,8 @@ def laplace_beltrami(
         raise ValueError(f"mass must be one of {MASS_KINDS}, got {mass!r}")
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.ascontiguousarray(faces, dtype=np.int64)
-    a, b, c = (V[F[:, i]] for i in range(3))
-    area = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+    if area is None:
+        area = float(face_areas(V, F).sum())
     if stiffness == "cotan":
         L = -igl.cotmatrix(V, F)
         M = igl.massmatrix(V, F, _mass_type(mass))

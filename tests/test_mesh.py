@@ -233,6 +233,61 @@ def test_fans_and_orientation_match_brute_force(data):
     assert (r.n_nonmanifold_vertices, r.n_inconsistent_edges) == _fans_and_inconsistent_edges_brute_force(F)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_fans_of_closed_meshes_match_brute_force(data):
+    """Closed, consistently oriented surfaces pinched at vertices (the fast path of the fan count):
+    two to four spheres, each glued to an earlier one at a random vertex, some turned inside out;
+    half of the draws also flip one face (the general path)."""
+    sphere = icosphere(1)
+    n, parts = sphere.n_vertices, data.draw(st.integers(2, 4))
+    F = []
+    for i in range(parts):
+        faces = sphere.faces + i * n
+        if data.draw(st.booleans()):
+            faces = faces[:, ::-1]
+        if i:
+            ours, theirs = data.draw(st.integers(0, n - 1)), data.draw(st.integers(0, i * n - 1))
+            faces = np.where(faces == i * n + ours, theirs, faces)
+        F.append(faces)
+    F = np.vstack(F)
+    if data.draw(st.booleans()):
+        F[0] = F[0, ::-1]
+    used = np.unique(F)
+    remap = np.zeros(parts * n, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    V = np.vstack([sphere.vertices + 3.0 * i for i in range(parts)])[used]
+    r = check_mesh(Mesh(V, remap[F], "pinched"))
+    assert r.n_nonmanifold_vertices >= 1
+    assert (r.n_nonmanifold_vertices, r.n_inconsistent_edges) == _fans_and_inconsistent_edges_brute_force(remap[F])
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_duplicate_faces_and_points_match_brute_force(data):
+    """Faces repeated in any vertex order (also a lone pair of faces on one triangle, whose edges
+    each have two faces) and points repeated, with -0.0 for 0.0 and NaN (never equal)."""
+    sphere = icosphere(1)
+    rows = data.draw(st.lists(st.integers(0, sphere.n_faces - 1), min_size=1, max_size=40))
+    turns = data.draw(st.lists(st.integers(0, 5), min_size=len(rows), max_size=len(rows)))
+    orders = [(0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)]
+    F = np.array([sphere.faces[r][list(orders[t])] for r, t in zip(rows, turns)])
+    V = sphere.vertices.copy()
+    copies = data.draw(st.lists(st.integers(0, len(V) - 1), max_size=10))
+    V = np.vstack([V, V[copies]])
+    for i, c in enumerate(copies):  # the copy replaces its original in some faces
+        F[(F == c) & (np.arange(len(F)) % 2 == i % 2)[:, None]] = len(sphere.vertices) + i
+    V[V == 0.0] = data.draw(st.sampled_from([0.0, -0.0]))
+    if data.draw(st.booleans()):
+        V[0] = np.nan
+        V = np.vstack([V, V[:1]])
+    r = check_mesh(Mesh(V, F, "repeats"))
+    assert r.n_duplicate_faces == len(F) - len({tuple(sorted(f)) for f in F})
+    used = V[np.unique(F)]
+    assert r.n_duplicate_vertices == len(used) - len({tuple(p) for p in used + 0.0 if np.isfinite(p).all()}) \
+        - int((~np.isfinite(used).all(axis=1)).sum())
+
+
 @settings(max_examples=80, deadline=None)
 @given(st.integers(0, 20), st.lists(st.tuples(st.integers(-3, 25), st.integers(-3, 25), st.integers(-3, 25)), max_size=30))
 def test_validator_never_raises(n, faces):

@@ -477,6 +477,70 @@ class _Progress:
             print(text, file=sys.stderr, flush=True)
 
 
+def _label_map(text: str) -> dict:
+    from .meshing import parse_label_map
+
+    try:
+        return parse_label_map(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _labels_option(args) -> dict | None:
+    """The label-to-bone map of --labels or --label-table (a usage error when unreadable)."""
+    from .meshing import read_label_table
+
+    if getattr(args, "label_table", None):
+        try:
+            return read_label_table(args.label_table)
+        except ValueError as exc:
+            _usage_error(f"--label-table {exc}")
+    return getattr(args, "labels", None)
+
+
+def cmd_labels_to_mesh(args) -> int:
+    from .meshing import DEFAULT_TARGET_VERTICES, label_surfaces
+    from .volumes import find_volume_files, is_volume_path, read_label_volume, volume_stem
+
+    images = find_volume_files(args.images)
+    if not images:
+        _usage_error("no label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) found in the given paths")
+    unknown = [str(p) for p in images if not is_volume_path(p)]
+    if unknown:
+        _usage_error(f"not a label volume (by its suffix): {', '.join(unknown)}")
+    out = _refuse_output("-o", args.output, images, folder=True)
+    labels = _labels_option(args)
+    if args.edge_length is None:
+        target = args.target_vertices or DEFAULT_TARGET_VERTICES
+        _say(args, f"meshing at {target} vertices per surface" + ("" if args.target_vertices else
+             " (the default: tessellation error at most a tenth of a one-voxel boundary shift; README)"))
+    else:
+        _say(args, f"meshing at edge length {args.edge_length:g} mm")
+    rows, failures = [], []
+    out.mkdir(parents=True, exist_ok=True)
+    for i, path in enumerate(images, 1):
+        start = time.perf_counter()
+        try:
+            volume = read_label_volume(path)
+            surfaces = label_surfaces(volume, labels, target_vertices=args.target_vertices,
+                                      edge_length=args.edge_length)
+        except CarpalspecError as exc:
+            _failure(args, failures, path, exc)
+            write_csv(out / "meshing_failures.csv", failures, ["mesh", "error", "reason"])
+            continue
+        for surface in surfaces:
+            target = out / f"{volume_stem(path)}_{surface.bone}.{args.format}"
+            save_mesh(target, surface.mesh)
+            rows.append({**surface.row, "mesh": target.name})
+            for note in surface.notes:
+                print(f"carpalspec: {path} [{surface.bone}]: {note}", file=sys.stderr, flush=True)
+            write_csv(out / "meshing.csv", rows)  # after each surface: an interrupt loses nothing
+        _say(args, f"[{i}/{len(images)}] {path}: {len(surfaces)} surfaces ({time.perf_counter() - start:.1f} s)")
+    print(f"wrote {len(rows)} surfaces and meshing.csv to {out}"
+          + (f"; {len(failures)} images failed (see meshing_failures.csv)" if failures else ""))
+    return 1 if failures else 0
+
+
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
     from .batch import GpsParameters, dask_client, usable_cache, worker_count
@@ -616,6 +680,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     p.add_argument("-o", "--output", default="robustness", help="output folder (default robustness/)")
     p.set_defaults(func=cmd_robustness)
+
+    p = sub.add_parser("labels-to-mesh", parents=[common],
+                       help="one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)")
+    p.add_argument("images", nargs="+", metavar="IMAGE",
+                   help="label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) or folders of them")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
+                       help="labels to mesh and their bone names, e.g. 2=trapezium,3=scaphoid "
+                            "(default: every non-zero label, named by the file's segment names or label<N>)")
+    which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--target-vertices", type=_at_least(100), metavar="N",
+                      help="vertices per surface, >= 100 (default 8000)")
+    size.add_argument("--edge-length", type=_fraction(0.0, 1e3, open_lo=True), metavar="MM",
+                      help="mean edge length in mm, in (0, 1000]")
+    p.add_argument("--format", choices=("vtp", "ply"), default="vtp", help="mesh files written (default vtp)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.set_defaults(func=cmd_labels_to_mesh)
 
     p = sub.add_parser("study", parents=[common],
                        help="the population study (paper's Table 1, Figure 4, left vs right, atlas)",

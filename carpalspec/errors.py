@@ -35,3 +35,7 @@ class SolverError(CarpalspecError, RuntimeError):
 
 class OutputError(CarpalspecError, OSError):
     """A result cannot be written (no permission, a full disk, a file where a folder should be)."""
+
+
+class VolumeReadError(CarpalspecError, ValueError):
+    """A label volume (NIfTI, NRRD, MetaImage) cannot be read or is not a segmentation."""

@@ -188,6 +188,14 @@ def surface_area(mesh) -> float:
     return float(face_areas(mesh.vertices, mesh.faces).sum())
 
 
+def enclosed_volume(mesh) -> float:
+    """Signed volume a closed surface encloses, ``[length units]**3`` (positive when its faces
+    are oriented outward): the divergence theorem, a sum of signed tetrahedra."""
+    mesh = as_mesh(mesh)
+    a, b, c = (mesh.vertices[mesh.faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
 def unique_rows(A: np.ndarray):
     """Unique rows of a non-negative integer array: ``(rows, first_index, inverse, counts)``.
 

@@ -28,11 +28,14 @@ from .eigen import DEFAULT_TOL
 from .errors import CarpalspecError
 from .gps import Signature, signature_row
 from .io import atomic_write, load_mesh
+from .meshing import DEFAULT_TARGET_VERTICES, label_file_surface
 
 log = logging.getLogger(__name__)
 
 # Bump when a change alters computed eigenvalues, so old cache entries are not reused.
 CACHE_VERSION = 2  # 2: purified Lanczos vectors and a Rayleigh-Ritz step (eigenvalues move by ~1e-11)
+# Bump when the meshing of label volumes changes (carpalspec.meshing).
+MESHING_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -45,9 +48,16 @@ class GpsParameters:
     tol: float = DEFAULT_TOL
     repair: bool = False
     mirror: bool = False
+    target_vertices: int = DEFAULT_TARGET_VERTICES  # of surfaces meshed from label volumes
 
-    def key(self, content: bytes) -> str:
-        text = json.dumps({**self.__dict__, "cache_version": CACHE_VERSION}, sort_keys=True)
+    def key(self, content: bytes, label: str | None = None) -> str:
+        """The cache key of a file's bytes; ``label``: the file is a label volume and this label
+        is meshed, so the meshing parameters count too (they do not for mesh files, whose keys
+        are the same as before label volumes existed)."""
+        fields = {k: v for k, v in self.__dict__.items() if k != "target_vertices"}
+        if label is not None:
+            fields.update(label=label, target_vertices=self.target_vertices, meshing_version=MESHING_VERSION)
+        text = json.dumps({**fields, "cache_version": CACHE_VERSION}, sort_keys=True)
         return hashlib.sha256(text.encode() + b"\0" + content).hexdigest()
 
 
@@ -133,9 +143,10 @@ def usable_cache(cache_dir):
     return cache_dir, ""
 
 
-def cache_entry(cache_dir, params: GpsParameters, content: bytes) -> Path:
-    """Where the result for a mesh file with these bytes and parameters is cached."""
-    key = params.key(content)
+def cache_entry(cache_dir, params: GpsParameters, content: bytes, label: str | None = None) -> Path:
+    """Where the result for a mesh file (or a label of a label volume) with these bytes and
+    parameters is cached."""
+    key = params.key(content, label)
     return Path(cache_dir) / key[:2] / f"{key}.npz"
 
 
@@ -186,15 +197,17 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     notes = []
     try:
         data = path.read_bytes() if content is None else content
+        label = str(row["label"]) if row.get("label") not in (None, "") else None
         entry = None
         if cache_dir is not None:
-            entry = cache_entry(cache_dir, params, data)
+            entry = cache_entry(cache_dir, params, data, label)
             hit, problem = _read_cache(entry, params.k)
             if hit is not None:
                 log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
-        mesh = load_mesh(path, content=data)
+        mesh = load_mesh(path, content=data) if label is None else label_file_surface(
+            path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content).mesh
         repaired = None
         if params.repair:
             repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import os
 import re
@@ -25,6 +26,7 @@ from .gps import gps_signature, save_signatures
 from .io import FORMATS, find_mesh_files, load_mesh, save_mesh, write_csv
 from .mesh import REPAIR_REFUSED, check_mesh, repair
 from .operators import MASS_KINDS, STIFFNESS_KINDS
+from .segmentation import PERTURBATIONS
 
 
 def _usage_error(text: str):
@@ -376,11 +378,20 @@ def _scheduler(text: str) -> str:
     return text
 
 
+def _perturbation_list(text: str) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
+    unknown = [n for n in names if n not in PERTURBATIONS]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown perturbation {', '.join(map(repr, unknown))} "
+                                         f"(known: {', '.join(PERTURBATIONS)})")
+    return names
+
+
 def _pattern(text: str) -> str:
     from .cohort import CohortError, pattern_regex
 
-    try:
-        pattern_regex(text)
+    try:  # {bone} may come from --labels instead: checked with the other options
+        pattern_regex(text, required=("subject", "side"))
     except CohortError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
@@ -391,12 +402,26 @@ def cmd_robustness(args) -> int:
     from .plots import plot_robustness
     from .robustness import noise_to_population, population_spread, robustness_study
 
-    files = _mesh_files(args.meshes)
-    out = _refuse_output("-o", args.output, files, folder=True)
+    if not args.meshes and not args.segmentation:
+        _usage_error("robustness needs meshes, or label volumes with --segmentation")
+    files = _mesh_files(args.meshes) if args.meshes else []
+    images = _segmentation_images(args.segmentation or [])
+    out = _refuse_output("-o", args.output, files + images, folder=True)
+    labels = _labels_option(args)
     spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
-    names = _output_names(files)
+    names = _output_names(files) if files else {}
     rows, ratios, failures = [], [], []
-    for path in _each_mesh(args, files):
+
+    def keep(result, png, title, plot):
+        nonlocal rows, ratios
+        rows += [r.as_row() for r in result]
+        write_csv(out / "robustness.csv", rows, list(max(rows, key=len).keys()))
+        plot(result, out / png, title=title)
+        if spread is not None:
+            ratios += noise_to_population(result, spread)
+            write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
+
+    for path in _each_mesh(args, files) if files else ():
         try:
             mesh = _load(args, path)
             result, skipped = robustness_study(mesh, args.k, reductions=args.reductions,
@@ -406,18 +431,70 @@ def cmd_robustness(args) -> int:
             continue
         for variant, reduction, reason in skipped:
             _failure(args, failures, f"{path} [{variant}, reduction {reduction:g}]", ValueError(reason))
-        rows += [r.as_row() for r in result]
-        write_csv(out / "robustness.csv", rows, list(rows[0].keys()))
-        plot_robustness(result, out / f"{names[path]}_robustness.png", title=path.name)
-        if spread is not None:
-            ratios += noise_to_population(result, spread)
-            write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
+        keep(result, f"{names[path]}_robustness.png", path.name, plot_robustness)
         for r in result:
             if r.variant == result[0].variant and r.reduction:
                 print(f"{path.name}: reduction {r.reduction:g} -> {r.n_vertices} vertices, "
                       f"NMSE {r.nmse:.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
+    for image in images:
+        failures += _segmentation_robustness(args, image, labels, keep)
     _write_failures(out / "robustness.csv", failures)
     return 1 if failures else 0
+
+
+def _segmentation_images(paths) -> list[Path]:
+    from .volumes import find_volume_files, is_volume_path
+
+    images = find_volume_files(paths)
+    if paths and not images:
+        _usage_error("--segmentation: no label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) found")
+    unknown = [str(p) for p in images if not is_volume_path(p)]
+    if unknown:
+        _usage_error(f"--segmentation: not a label volume (by its suffix): {', '.join(unknown)}")
+    return images
+
+
+def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
+    """The segmentation study of each label of one volume, beside the decimation of its surface."""
+    from .meshing import default_labels, surface_of_label
+    from .plots import plot_perturbations
+    from .robustness import robustness_study
+    from .segmentation import VARIANT, segmentation_study
+    from .volumes import read_label_volume, volume_stem
+
+    failures = []
+    try:
+        volume = read_label_volume(image)
+        wanted = labels or default_labels(volume)
+    except CarpalspecError as exc:
+        _failure(args, failures, image, exc)
+        return failures
+    chosen = {p: PERTURBATIONS[p] for p in args.perturbations}
+    for value, bone in wanted.items():
+        start = time.perf_counter()
+        try:
+            base = surface_of_label(volume, value, bone, target_vertices=args.target_vertices).mesh
+            result, skipped = segmentation_study(
+                volume, value, bone, args.k, perturbations=chosen, target_vertices=args.target_vertices,
+                seed=args.seed, base=base, on_level=lambda p, lv: _say(args, f"{image} [{bone}]: {p} {lv:g}"))
+            decimated, dskipped = robustness_study(base, args.k, reductions=args.reductions,
+                                                   variants={VARIANT: {}}, seed=args.seed)
+        except (CarpalspecError, ValueError) as exc:
+            _failure(args, failures, f"{image} [{bone}]", exc)
+            continue
+        for perturbation, level, reason in skipped:
+            _failure(args, failures, f"{image} [{bone}, {perturbation} {level:g}]", ValueError(reason))
+        for _, reduction, reason in dskipped:
+            _failure(args, failures, f"{image} [{bone}, decimate {reduction:g}]", ValueError(reason))
+        name = result[0].mesh
+        decimated = [dataclasses.replace(r, mesh=name) for r in decimated if r.level]  # one reference: the mask's
+        both = result + decimated
+        keep(both, f"{volume_stem(image)}_{bone}_robustness.png", f"{image.name} [{bone}]", plot_perturbations)
+        for r in result[1:]:
+            print(f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
+                  f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
+        _say(args, f"{image} [{bone}]: {len(result) - 1} perturbations ({time.perf_counter() - start:.1f} s)")
+    return failures
 
 
 def _study_cohort(args):
@@ -430,11 +507,23 @@ def _study_cohort(args):
         _usage_error("give one of --manifest, --folder or --moore-db")
     if args.folder and not args.pattern:
         _usage_error("--folder needs --pattern, e.g. '{subject}_{side}_{bone}.stl'")
+    labels = _labels_option(args)
+    if labels and not args.folder:
+        _usage_error("--labels and --label-table name the bones of label volumes in --folder")
+    if args.folder and not labels and "{bone}" not in args.pattern:
+        _usage_error(f"--pattern {args.pattern!r} has no {{bone}} field (or give --labels for label volumes)")
+    if labels:
+        from .cohort import CohortError, canonical_bone
+        try:
+            labels = {value: canonical_bone(bone) for value, bone in labels.items()}
+        except CohortError as exc:
+            _usage_error(f"--labels: {exc}")
     if args.manifest:
         cohort = cohort_from_manifest(args.manifest, mirror_left=args.mirror_left)
     elif args.folder:
         cohort = cohort_from_pattern(args.folder, args.pattern, demographics=args.demographics,
-                                     group_column=args.group_column, mirror_left=args.mirror_left)
+                                     group_column=args.group_column, mirror_left=args.mirror_left,
+                                     labels=labels)
     elif args.moore_db:
         cohort = cohort_from_moore(args.moore_db, args.demographics, group_column=args.group_column)
     else:
@@ -544,6 +633,7 @@ def cmd_labels_to_mesh(args) -> int:
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
     from .batch import GpsParameters, dask_client, usable_cache, worker_count
+    from .meshing import DEFAULT_TARGET_VERTICES
     from .pipeline import run_study
     from .study import StudyOptions
 
@@ -556,7 +646,11 @@ def cmd_study(args) -> int:
     for bone in dict.fromkeys(b for b, _, _ in counts):
         cells = ", ".join(f"{side} {group} {n}" for (b, side, group), n in counts.items() if b == bone)
         _say(args, f"  {bone}: {cells}")
-    params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair)
+    params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair,
+                           target_vertices=args.target_vertices or DEFAULT_TARGET_VERTICES)
+    if any(r.get("label") for r in cohort.rows):
+        _say(args, f"label volumes: meshed at {params.target_vertices} vertices per bone"
+             + ("" if args.target_vertices else " (the default; README)"))
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
@@ -666,8 +760,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("robustness", parents=[common],
-                       help="how the GPS moves when the mesh is simplified (or jittered)")
-    meshes(p)
+                       help="how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented")
+    p.add_argument("meshes", nargs="*", metavar="MESH",
+                   help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
+    p.add_argument("--segmentation", nargs="+", metavar="IMAGE",
+                   help="label volumes: each label's mask perturbed as segmentations differ and meshed again")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
+                       help="labels of --segmentation to study (default: every non-zero label)")
+    which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    p.add_argument("--perturbations", type=_perturbation_list, default=tuple(PERTURBATIONS),
+                   help=f"of --segmentation, any of {','.join(PERTURBATIONS)} (default all)")
+    p.add_argument("--target-vertices", type=_at_least(100), metavar="N",
+                   help="vertices of the surfaces meshed from --segmentation, >= 100 (default 8000)")
     p.add_argument("-k", type=_at_least(1), default=30, help="number of GPS coordinates (default 30)")
     p.add_argument("--reductions", type=_float_list, default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
                    help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)")
@@ -711,6 +816,14 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
     data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
     data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
+    volumes = data.add_mutually_exclusive_group()
+    volumes.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
+                         help="--folder holds label volumes (NIfTI, NRRD, MetaImage) named by --pattern "
+                              "without {bone}, e.g. '{subject}_{side}.nii.gz'; these labels are meshed, "
+                              "e.g. 1=scaphoid,2=lunate")
+    volumes.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    data.add_argument("--target-vertices", type=_at_least(100), metavar="N",
+                      help="vertices of each surface meshed from a label volume, >= 100 (default 8000)")
     data.add_argument("--bones", type=_bone_list, metavar="B,...",
                       help="study only these bones, e.g. lunate,scaphoid or cap,sca (default: all)")
     phantom = p.add_argument_group("phantom cohort")

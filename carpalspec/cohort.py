@@ -191,9 +191,9 @@ def cohort_from_manifest(path, *, mirror_left: bool = False) -> Cohort:
     return _finish(out, str(path), mirror_left, notes)
 
 
-def pattern_regex(pattern: str) -> re.Pattern:
+def pattern_regex(pattern: str, required=("subject", "side", "bone")) -> re.Pattern:
     """The regular expression of a filename pattern: ``{field}`` matches one path component's
-    text; a field used twice must match the same text both times."""
+    text; a field used twice must match the same text both times; ``required`` fields must be there."""
     pieces = re.split(r"(\{[^{}]*\})", pattern)
     fields, regex = [], ""
     for piece in pieces:
@@ -208,38 +208,57 @@ def pattern_regex(pattern: str) -> re.Pattern:
             raise CohortError(f"pattern {pattern!r}: unbalanced brace in {piece!r}")
         else:
             regex += re.escape(piece)
-    for needed in ("subject", "side", "bone"):
+    for needed in required:
         if needed not in fields:
             raise CohortError(f"pattern {pattern!r} has no {{{needed}}} field")
     return re.compile(regex + "$", flags=re.IGNORECASE)
 
 
 def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column: str = "sex",
-                        mirror_left: bool = False) -> Cohort:
+                        mirror_left: bool = False, labels: dict | None = None) -> Cohort:
     """Mesh files under ``folder`` whose relative path matches ``pattern``.
 
     ``pattern`` uses ``{subject}``, ``{side}``, ``{bone}`` (and any other
     ``{field}``), e.g. ``"{subject}_{side}_{bone}.stl"`` or
     ``"{subject}/{side}/{bone}.vtk"``. Subjects are joined to the
     ``demographics`` CSV (column ``subject``), whose ``group_column`` gives the group.
+
+    ``labels`` (``{label value: bone}``): the files are label volumes (NIfTI, NRRD,
+    MetaImage; e.g. ``"{subject}_{side}.nii.gz"``, no ``{bone}``), and each gives one row per
+    label, with a ``label`` column; the batch meshes it (:mod:`carpalspec.meshing`).
     """
+    from .volumes import is_volume_path
+
     folder = Path(folder)
     if not folder.is_dir():
         raise CohortError(f"{folder}: no such folder")
-    regex = pattern_regex(pattern)
+    if labels:
+        if re.search(r"\{bone\}", pattern):
+            raise CohortError(f"pattern {pattern!r}: with labels, the bones come from the label map; "
+                              "drop {bone} from the pattern")
+        regex = pattern_regex(pattern, required=("subject", "side"))
+        bones = {value: canonical_bone(bone) for value, bone in labels.items()}
+        wanted, what = is_volume_path, "label volume"
+    else:
+        regex, wanted, what = pattern_regex(pattern), (lambda p: p.suffix.lower() in FORMATS), "mesh file"
     rows = []
-    for f in sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in FORMATS):
+    for f in sorted(p for p in folder.rglob("*") if p.is_file() and wanted(p)):
         match = regex.match(f.relative_to(folder).as_posix())
         if not match:
             continue
         fields = match.groupdict()
         try:
-            fields["bone"], fields["side"] = canonical_bone(fields["bone"]), canonical_side(fields["side"])
+            fields["side"] = canonical_side(fields["side"])
+            if not labels:
+                fields["bone"] = canonical_bone(fields["bone"])
         except CohortError as exc:
             raise CohortError(f"{f}: {exc}") from None
-        rows.append({"path": str(f), **fields})
+        if labels:
+            rows += [{"path": str(f), **fields, "bone": bone, "label": str(value)} for value, bone in bones.items()]
+        else:
+            rows.append({"path": str(f), **fields})
     if not rows:
-        raise CohortError(f"{folder}: no mesh file matches the pattern {pattern!r}")
+        raise CohortError(f"{folder}: no {what} matches the pattern {pattern!r}")
     notes = []
     rows = _join(rows, demographics, group_column, str(folder), notes)
     return _finish(rows, f"{folder} ({pattern})", mirror_left, notes)

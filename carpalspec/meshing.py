@@ -97,16 +97,20 @@ def label_surfaces(source, labels: dict | None = None, *, target_vertices: int |
     the resolution. A label that is absent from the volume raises :class:`MeshingError`.
     """
     volume = source if isinstance(source, LabelVolume) else read_label_volume(source)
-    present = np.unique(volume.labels)
-    present = [int(v) for v in present if v != 0]
-    if labels is None:  # the file's segment names, made safe for file names
-        labels = {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
+    present = [int(v) for v in np.unique(volume.labels) if v != 0]
+    labels = default_labels(volume) if labels is None else labels
     missing = sorted(set(labels) - set(present))
     if missing:
         raise MeshingError(f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
                            f"(it holds {', '.join(map(str, present)) or 'no labels'})")
     return [surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length)
             for value, bone in labels.items()]
+
+
+def default_labels(volume: LabelVolume) -> dict[int, str]:
+    """Every non-zero label, named by the file's segment names (made safe for file names) or ``label<N>``."""
+    present = [int(v) for v in np.unique(volume.labels) if v != 0]
+    return {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
 
 
 def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_vertices: int | None = None,
@@ -152,6 +156,39 @@ def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_verti
         "components_dropped": max(n - 1, 0), "notes": "; ".join(notes),
     }
     return LabelSurface(mesh, value, bone, row, tuple(notes))
+
+
+def label_file_surface(path, label, bone: str = "", *, target_vertices: int | None = None,
+                       content: bytes | None = None) -> LabelSurface:
+    """The surface of ``label`` in the label volume at ``path`` (a cohort row of a study): read
+    from the file, or from a private copy of ``content`` (a worker sent the bytes; the readers
+    need a file), with every message naming ``path``."""
+    import tempfile
+    from pathlib import Path
+
+    from .errors import VolumeReadError
+    from .volumes import volume_stem
+
+    path = Path(path)
+    try:
+        value = int(label)
+    except ValueError:
+        raise MeshingError(f"{path}: label {label!r} is not an integer") from None
+    if content is None:
+        volume = read_label_volume(path)
+    else:
+        with tempfile.TemporaryDirectory() as folder:
+            copy = Path(folder) / f"volume{path.name[len(volume_stem(path)):]}"  # the same suffix
+            copy.write_bytes(content)
+            try:
+                volume = read_label_volume(copy)
+            except VolumeReadError as exc:
+                raise VolumeReadError(str(exc).replace(str(copy), str(path))) from None
+        volume = LabelVolume(volume.labels, volume.affine, volume.names, str(path))
+    if not np.any(volume.labels == value):
+        raise MeshingError(f"{path}: label {value}{f' ({bone})' if bone else ''} is not in the volume "
+                           f"(it holds {', '.join(str(v) for v in np.unique(volume.labels) if v) or 'no labels'})")
+    return surface_of_label(volume, value, bone or f"label{value}", target_vertices=target_vertices)
 
 
 def _cropped(mask: np.ndarray, pad: int):

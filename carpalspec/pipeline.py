@@ -171,6 +171,7 @@ def cohort_sheet_cells(rows, results: dict) -> list:
 
     from .io import load_mesh
     from .mesh import Mesh
+    from .meshing import label_file_surface
 
     cells = []
     for i, row in enumerate(rows):
@@ -180,7 +181,11 @@ def cohort_sheet_cells(rows, results: dict) -> list:
         mesh, reason = None, result.reason.replace(str(row["path"]) + ": ", "")
         if result.ok:
             try:
-                mesh = load_mesh(row["path"])
+                if row.get("label"):  # a label volume: meshed again, coarsely
+                    mesh = label_file_surface(row["path"], row["label"], row["bone"],
+                                              target_vertices=SHEET_FACES // 2).mesh
+                else:
+                    mesh = load_mesh(row["path"])
             except CarpalspecError as exc:  # changed or gone since it was computed
                 reason = str(exc)
             else:

@@ -109,6 +109,45 @@ def plot_robustness(rows, path=None, *, title: str = "", fig=None):
     return _finish(fig, path, new)
 
 
+def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
+    """Decimation and segmentation perturbations side by side (``carpalspec robustness``).
+
+    Left: the mean and the largest relative error of the first ``n_coordinates`` GPS
+    coordinates per perturbation and level (log scale; decimation in grey, segmentation in
+    colour). Right: the relative error of every coordinate per row (log colour scale).
+    ``rows``: :class:`~carpalspec.robustness.RobustnessRow` s of one mesh and variant.
+    """
+    from matplotlib.colors import LogNorm
+
+    shown = [r for r in rows if r.level != 0.0]
+    fig, new = _canvas(fig, figsize=(13, 0.9 + 0.32 * max(len(shown), 4)), dpi=110)
+    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
+    if shown:
+        errors = np.array([r.relative_errors for r in shown])
+        labels = [f"{r.perturbation} {r.level:g} ({r.n_vertices} v)" for r in shown]
+        y = np.arange(len(shown))
+        lead = errors[:, :n_coordinates]
+        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
+        colours = ["0.6" if r.perturbation == "decimate" else "tab:red" for r in shown]
+        ax.barh(y, np.maximum(lead.max(axis=1), floor), color=colours, alpha=0.45, label="largest")
+        ax.scatter(np.maximum(lead.mean(axis=1), floor), y, color=colours, marker="o", zorder=3, label="mean")
+        ax.set_xscale("log")
+        ax.set_yticks(y, labels, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(f"relative error of GPS 1-{min(n_coordinates, errors.shape[1])} (bar: largest, dot: mean)")
+        ax.grid(True, axis="x", which="both", alpha=0.3)
+        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
+                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        hm.set_yticks(y, labels, fontsize=8)
+        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
+        hm.set_xlabel("GPS coordinate")
+        fig.colorbar(image, ax=hm)
+    fig.suptitle(readable(title) or "Decimation (grey) and segmentation (red) sensitivity of the GPS", fontsize=10)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
 def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, title: str = "", fig=None):
     """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
 

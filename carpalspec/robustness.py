@@ -38,7 +38,10 @@ RELIABLE_RATIO = 0.1
 
 @dataclass(frozen=True)
 class RobustnessRow:
-    """One (mesh, variant, level) of the study; ``level`` 0 is the full-resolution mesh."""
+    """One (mesh, variant, perturbation, level) of a study; ``level`` 0 is the reference (the
+    full-resolution mesh; the unperturbed mask in :mod:`carpalspec.segmentation`).
+    ``perturbation``: ``decimate`` (``level`` = ``reduction``), or one of the segmentation
+    perturbations (``reduction`` 0)."""
 
     mesh: str
     variant: str
@@ -52,6 +55,8 @@ class RobustnessRow:
     leading_within_tolerance: int
     relative_errors: tuple  # per GPS coordinate
     gps: tuple  # the normalised GPS at this level
+    perturbation: str = "decimate"
+    level: float = 0.0
 
     def as_row(self) -> dict:
         row = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("relative_errors", "gps")}
@@ -129,9 +134,23 @@ def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
                 n_vertices=m.n_vertices, nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
                 area_change=float(sig.area / area - 1.0), eigenvalue_drift=float(drift.max()),
                 leading_within_tolerance=leading_within(rel, COORDINATE_RTOL),
-                relative_errors=tuple(rel.tolist()), gps=tuple(sig.values.tolist()),
+                relative_errors=tuple(rel.tolist()), gps=tuple(sig.values.tolist()), level=r,
             ))
     return rows, failures
+
+
+def compared_row(name: str, n_vertices: int, sig, reference, reference_area: float, *, variant: str,
+                 perturbation: str, level: float) -> RobustnessRow:
+    """The row of a perturbed signature against the reference one (both normalised GPS);
+    ``name`` is the reference's (rows of one reference share it)."""
+    rel = np.abs(sig.values - reference.values) / reference.values
+    drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
+    return RobustnessRow(
+        mesh=name, variant=variant, reduction=0.0, jitter=0.0, n_vertices=n_vertices,
+        nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
+        area_change=float(sig.area / reference_area - 1.0), eigenvalue_drift=float(drift.max()),
+        leading_within_tolerance=leading_within(rel, COORDINATE_RTOL), relative_errors=tuple(rel.tolist()),
+        gps=tuple(sig.values.tolist()), perturbation=perturbation, level=level)
 
 
 def population_spread(signatures) -> np.ndarray:
@@ -149,13 +168,14 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
     ``reliable_leading`` counts the leading reliable coordinates (the ones a
     study can use at that resolution).
     """
-    full = {(r.mesh, r.variant): np.array(r.gps) for r in rows if r.reduction == 0.0}
+    full = {(r.mesh, r.variant): np.array(r.gps) for r in rows if r.level == 0.0}
     out = []
     for r in rows:
         ref = full[(r.mesh, r.variant)]
         n = min(len(ref), len(spread))
         ratio = np.abs(np.array(r.gps)[:n] - ref[:n]) / spread[:n]
-        row = {"mesh": r.mesh, "variant": r.variant, "reduction": r.reduction, "n_vertices": r.n_vertices,
+        row = {"mesh": r.mesh, "variant": r.variant, "perturbation": r.perturbation, "level": r.level,
+               "reduction": r.reduction, "n_vertices": r.n_vertices,
                "reliable_leading": leading_within(ratio, RELIABLE_RATIO),
                "reliable_total": int(np.sum(ratio < RELIABLE_RATIO))}
         row.update({f"ratio_{i}": x for i, x in enumerate(ratio, 1)})

@@ -315,3 +315,79 @@ def test_one_bad_image_keeps_the_others(tmp_path, capsys, ball):
     assert list(pd.read_csv(out / "meshing.csv")["mesh"]) == ["a_label2.ply"]
     assert pd.read_csv(out / "meshing_failures.csv")["mesh"].str.endswith("b.nii").all()
     assert sorted(p.name for p in out.iterdir()) == ["a_label2.ply", "meshing.csv", "meshing_failures.csv"]
+
+
+# -- a study from a folder of label volumes ------------------------------------------------------
+
+def write_wrist_volumes(folder, subjects, *, drop_lunate_of=None):
+    """One NIfTI per subject and side: label 2 a scaphoid-like and label 5 a lunate-like
+    phantom (each subject's own seed; group b 8% larger), 0.5 mm voxels."""
+    from carpalspec.phantoms import bone_phantom
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = ["subject,sex"]
+    for i, subject in enumerate(subjects):
+        group = "a" if i % 2 == 0 else "b"
+        rows.append(f"{subject},{group}")
+        scale = 1.0 if group == "a" else 1.08
+        scaphoid = bone_phantom(10 + i, level=3, axes=(1.4, 0.7, 0.6), size=6.0 * scale)
+        lunate = bone_phantom(20 + i, level=3, axes=(1.0, 0.9, 0.8), size=5.0 * scale)
+        lunate = lunate.with_vertices(lunate.vertices + [18.0, 0.0, 0.0])
+        both = (np.vstack([scaphoid.vertices, lunate.vertices]),
+                np.vstack([scaphoid.faces, lunate.faces + scaphoid.n_vertices]))
+        from carpalspec import Mesh
+        labels, affine = voxelised(Mesh(*both, "wrist"), 0.5)
+        index = np.stack(np.meshgrid(*(np.arange(s) for s in labels.shape), indexing="ij"), -1)
+        x = (index @ affine[:3, :3].T + affine[:3, 3])[..., 0]
+        labels = np.where(labels > 0, np.where(x < 9.0, 2, 5), 0).astype(np.uint8)
+        if subject == drop_lunate_of:
+            labels[labels == 5] = 0
+        write_nifti(folder / f"{subject}_R.nii.gz", labels, affine)
+    (folder / "demographics.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_study_from_label_volumes(tmp_path, capsys):
+    import pandas as pd
+
+    data, out = tmp_path / "masks", tmp_path / "results"
+    write_wrist_volumes(data, ["s1", "s2", "s3", "s4", "s5", "s6"], drop_lunate_of="s6")
+    argv = ["study", "--folder", str(data), "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=sca,5=lunate",
+            "--demographics", str(data / "demographics.csv"), "--target-vertices", "1500",
+            "--permutations", "50", "--classifier-permutations", "5", "-o", str(out)]
+    assert main(argv) == 1  # s6's lunate is missing: a failure, the rest computed
+    err = capsys.readouterr().err
+    assert "label volumes: meshed at 1500 vertices per bone" in err
+    gps = pd.read_csv(out / "gps.csv")
+    assert len(gps) == 11 and set(gps["bone"]) == {"scaphoid", "lunate"}
+    assert sorted(gps["label"].unique()) == [2, 5]
+    # The smallest phantoms' contours have fewer vertices than asked (1412-1432): kept as they are.
+    assert gps["n_vertices"].between(1400, 1508).all() and (abs(gps["n_vertices"] - 1500) <= 8).sum() >= 6
+    failures = pd.read_csv(out / "failures.csv")
+    assert len(failures) == 1 and "label 5 (lunate) is not in the volume (it holds 2)" in failures["reason"][0]
+    assert failures["subject"][0] == "s6"
+    # Meshing is cached by the volume's bytes and the meshing parameters: a rerun meshes nothing.
+    assert main(argv) == 1
+    assert "11 from cache, 1 failed" in capsys.readouterr().err
+    again = pd.read_csv(out / "gps.csv")
+    pd.testing.assert_frame_equal(again, gps)
+    # A new resolution is a new cache entry: different numbers.
+    argv[argv.index("1500")] = "1200"
+    assert main(argv + ["-q"]) == 1
+    coarse = pd.read_csv(out / "gps.csv")
+    assert (abs(coarse["n_vertices"] - 1200) <= 8).all()  # decimated, all of them
+    assert not np.allclose(coarse["gps_1"], gps["gps_1"], rtol=1e-9)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--labels", "2=sca"], "name the bones of label volumes in --folder"),
+    (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz"], "has no {bone} field (or give --labels"),
+    (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=femur"], "unknown bone 'femur'"),
+    (["--folder", ".", "--pattern", "{subject}_{side}_{bone}.nii.gz", "--labels", "2=sca"], "drop {bone}"),
+    (["--target-vertices", "50"], "must be >= 100"),
+])
+def test_study_volume_options_are_refused(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        code = main(["study", *argv, "-o", str(tmp_path / "r")])
+        raise SystemExit(code)
+    assert info.value.code in (1, 2)
+    assert message in capsys.readouterr().err

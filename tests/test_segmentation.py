@@ -1,0 +1,151 @@
+"""Segmentation sensitivity: each perturbation of a mask does what it says, and the study and
+its command line report them beside decimation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import ndimage
+
+from carpalspec.cli import main
+from carpalspec.segmentation import PERTURBATIONS, perturbed, segmentation_study
+from carpalspec.volumes import LabelVolume
+from test_meshing import oblique_affine, write_nifti
+
+
+def ellipsoid_mask(axes=(7.0, 5.0, 4.0), voxel=0.5, label=1):
+    n = [int(np.ceil(2 * a / voxel)) + 8 for a in axes]
+    grids = np.meshgrid(*(np.arange(m) - (m - 1) / 2 for m in n), indexing="ij")
+    inside = sum((g * voxel / a) ** 2 for g, a in zip(grids, axes)) <= 1.0
+    return (inside * label).astype(np.uint8), oblique_affine(voxel)
+
+
+@pytest.fixture(scope="module")
+def ellipsoid():
+    return ellipsoid_mask()
+
+
+def test_boundary_moves(ellipsoid):
+    labels, affine = ellipsoid
+    mask = labels > 0
+    grown, a = perturbed(mask, affine, "dilate", 1)
+    assert grown.sum() == mask.sum() + (ndimage.binary_dilation(mask) ^ mask).sum()
+    # Padded by one voxel: the same physical place (the voxel at index p is at p - 1 there).
+    np.testing.assert_allclose(a[:3, :3] @ np.ones(3) + a[:3, 3], affine[:3, 3])
+    shrunk, _ = perturbed(mask, affine, "erode", 1)
+    assert shrunk.sum() == ndimage.binary_erosion(mask).sum()
+    low, _ = perturbed(mask, affine, "threshold", 0.4)
+    high, _ = perturbed(mask, affine, "threshold", 0.6)
+    assert high.sum() < mask.sum() < low.sum()  # a quarter voxel each way: between erode and dilate
+    assert shrunk.sum() < high.sum() and low.sum() < grown.sum()
+
+
+def test_coarser_voxels_keep_the_volume_and_the_place(ellipsoid):
+    labels, affine = ellipsoid
+    mask = labels > 0
+    for f in (2, 4):
+        coarse, a = perturbed(mask, affine, "voxel", f)
+        np.testing.assert_allclose(np.abs(np.diag(a[:3, :3])), 0.5 * f)
+        # Partial volume cut at 1/2: the volume within the boundary voxels' share (measured 0.3-2%).
+        assert coarse.sum() * (0.5 * f) ** 3 == pytest.approx(mask.sum() * 0.125, rel=0.05)
+        centroid = lambda m, A: A[:3, :3] @ np.argwhere(m).mean(axis=0) + A[:3, 3]  # noqa: E731
+        np.testing.assert_allclose(centroid(coarse, a), centroid(mask, affine), atol=0.5 * f * 0.25)
+
+
+def test_flips_are_seeded_and_counted(ellipsoid):
+    labels, affine = ellipsoid
+    mask = labels > 0
+    one, _ = perturbed(mask, affine, "flip", 0.2, seed=3)
+    two, _ = perturbed(mask, affine, "flip", 0.2, seed=3)
+    other, _ = perturbed(mask, affine, "flip", 0.2, seed=4)
+    np.testing.assert_array_equal(one, two)
+    assert not np.array_equal(one, other)
+    padded = np.pad(mask, 1)
+    boundary = (padded ^ ndimage.binary_erosion(padded)) | (ndimage.binary_dilation(padded) ^ padded)
+    assert (one ^ padded).sum() == round(0.2 * boundary.sum())
+    assert not np.any((one ^ padded) & ~boundary)
+
+
+def test_fixed_voxel_scaling(ellipsoid):
+    from carpalspec.meshing import surface_of_label
+
+    labels, affine = ellipsoid
+    volume = LabelVolume(labels, affine, {}, "ellipsoid")
+    surface = surface_of_label(volume, 1, "e", target_vertices=2000).mesh
+    for factor in (0.8, 1.25):
+        mask, a = perturbed(labels > 0, affine, "scale", factor, surface=surface)
+        np.testing.assert_allclose(a[:3, :3], affine[:3, :3])  # the same voxels
+        expected = 4 / 3 * np.pi * 7 * 5 * 4 * factor ** 3
+        assert mask.sum() * 0.125 == pytest.approx(expected, rel=0.03)  # partial volume, measured < 1%
+
+
+def test_study_rows(ellipsoid):
+    labels, affine = ellipsoid
+    volume = LabelVolume(labels, affine, {}, "ellipsoid.nii")
+    chosen = {"dilate": (1,), "erode": (1,), "scale": (0.8,)}
+    rows, failures = segmentation_study(volume, 1, "e", 10, perturbations=chosen, target_vertices=1500)
+    assert not failures
+    assert [(r.perturbation, r.level) for r in rows] == [("none", 0.0), ("dilate", 1.0), ("erode", 1.0),
+                                                          ("scale", 0.8)]
+    assert rows[0].nmse == 0.0 and rows[0].max_relative_error == 0.0
+    assert all(r.mesh == "ellipsoid.nii [e]" for r in rows)
+    # Offsetting an ellipsoid outward makes it rounder, inward less round: GPS_1 (the longest
+    # wavelength, ~ the long axis over sqrt(area)) moves in opposite directions by similar amounts.
+    ref, grown, shrunk = (np.array(r.gps) for r in rows[:3])
+    d_grow, d_shrink = grown[0] - ref[0], shrunk[0] - ref[0]
+    assert d_grow * d_shrink < 0 and 0.5 < abs(d_grow / d_shrink) < 2.0
+    # A one-voxel boundary shift moves GPS_1 by more than the 20% size change at a fixed voxel
+    # size does (measured 0.5-1% against 0.1-0.3% on bones; here the same order).
+    assert rows[1].relative_errors[0] > rows[3].relative_errors[0]
+
+
+def test_command_line(tmp_path, capsys, ellipsoid):
+    labels, affine = ellipsoid
+    write_nifti(tmp_path / "e.nii.gz", labels * 3, affine)
+    gps = tmp_path / "cohort.csv"
+    # Four subjects (area 1): eigenvalues 10 j^2 spread by 5% steps.
+    cohort = pd.DataFrame({"mesh": [f"m{i}" for i in range(4)], "area": 1.0,
+                           **{f"lambda_{j}": 10.0 * j ** 2 * (1 + 0.05 * np.arange(4)) for j in range(1, 11)}})
+    cohort.to_csv(gps, index=False)
+    out = tmp_path / "rob"
+    code = main(["robustness", "--segmentation", str(tmp_path / "e.nii.gz"), "-k", "10", "--perturbations",
+                 "erode,voxel", "--reductions", "0.5", "--target-vertices", "1200", "--cohort", str(gps),
+                 "-o", str(out), "-q"])
+    assert code == 0, capsys.readouterr().err
+    table = pd.read_csv(out / "robustness.csv")
+    assert list(zip(table["perturbation"], table["level"])) == [("none", 0), ("erode", 1), ("voxel", 2),
+                                                                 ("voxel", 4), ("decimate", 0.5)]
+    assert (out / "e_label3_robustness.png").stat().st_size > 10_000
+    ratios = pd.read_csv(out / "noise_to_population.csv")
+    assert len(ratios) == 5 and ratios["reliable_leading"].iloc[0] == 10  # the reference against itself
+    assert "erode 1 -> largest relative error" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    ([], "needs meshes, or label volumes with --segmentation"),
+    (["--segmentation", "x.nii", "--perturbations", "blur"], "unknown perturbation 'blur'"),
+    (["--segmentation", "x.txt"], "not a label volume"),
+    (["--segmentation", "x.nii", "--target-vertices", "10"], "must be >= 100"),
+])
+def test_refused_options(tmp_path, capsys, argv, message):
+    (tmp_path / "x.txt").write_text("x")
+    argv = [a if not a.startswith("x.") else str(tmp_path / a) for a in argv]
+    with pytest.raises(SystemExit) as info:
+        main(["robustness", *argv, "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bad_volume_is_a_failure_row(tmp_path, capsys):
+    (tmp_path / "bad.nrrd").write_bytes(b"NRRD0004\ntype: what\n\n")
+    code = main(["robustness", "--segmentation", str(tmp_path / "bad.nrrd"), "-o", str(tmp_path / "out"), "-q"])
+    assert code == 1
+    assert "bad.nrrd: not a readable .nrrd volume" in capsys.readouterr().err
+    failures = pd.read_csv(tmp_path / "out" / "robustness_failures.csv")
+    assert failures["mesh"][0].endswith("bad.nrrd")
+
+
+def test_every_perturbation_has_default_levels():
+    assert set(PERTURBATIONS) == {"dilate", "erode", "threshold", "voxel", "flip", "scale"}
+    assert all(len(levels) for levels in PERTURBATIONS.values())

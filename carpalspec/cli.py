@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import logging
 import os
 import re
@@ -405,7 +404,7 @@ def cmd_robustness(args) -> int:
     if not args.meshes and not args.segmentation:
         _usage_error("robustness needs meshes, or label volumes with --segmentation")
     files = _mesh_files(args.meshes) if args.meshes else []
-    images = _segmentation_images(args.segmentation or [])
+    images = _volume_files(args.segmentation, "--segmentation") if args.segmentation else []
     out = _refuse_output("-o", args.output, files + images, folder=True)
     labels = _labels_option(args)
     spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
@@ -442,15 +441,17 @@ def cmd_robustness(args) -> int:
     return 1 if failures else 0
 
 
-def _segmentation_images(paths) -> list[Path]:
-    from .volumes import find_volume_files, is_volume_path
+def _volume_files(paths, option: str = "") -> list[Path]:
+    """The label volumes in ``paths`` (folders searched), or a usage error."""
+    from .volumes import VOLUME_SUFFIXES, find_volume_files, is_volume_path
 
+    where = f"{option}: " if option else ""
     images = find_volume_files(paths)
-    if paths and not images:
-        _usage_error("--segmentation: no label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) found")
+    if not images:
+        _usage_error(f"{where}no label volumes ({' '.join(VOLUME_SUFFIXES)}) found in the given paths")
     unknown = [str(p) for p in images if not is_volume_path(p)]
     if unknown:
-        _usage_error(f"--segmentation: not a label volume (by its suffix): {', '.join(unknown)}")
+        _usage_error(f"{where}not a label volume (by its suffix): {', '.join(unknown)}")
     return images
 
 
@@ -486,10 +487,9 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
             _failure(args, failures, f"{image} [{bone}, {perturbation} {level:g}]", ValueError(reason))
         for _, reduction, reason in dskipped:
             _failure(args, failures, f"{image} [{bone}, decimate {reduction:g}]", ValueError(reason))
-        name = result[0].mesh
-        decimated = [dataclasses.replace(r, mesh=name) for r in decimated if r.level]  # one reference: the mask's
-        both = result + decimated
-        keep(both, f"{volume_stem(image)}_{bone}_robustness.png", f"{image.name} [{bone}]", plot_perturbations)
+        decimated = [r for r in decimated if r.level]  # its reference is the unperturbed mask's, already first
+        keep(result + decimated, f"{volume_stem(image)}_{bone}_robustness.png", f"{image.name} [{bone}]",
+             plot_perturbations)
         for r in result[1:]:
             print(f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
                   f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
@@ -589,20 +589,15 @@ def _labels_option(args) -> dict | None:
 
 def cmd_labels_to_mesh(args) -> int:
     from .meshing import DEFAULT_TARGET_VERTICES, label_surfaces
-    from .volumes import find_volume_files, is_volume_path, read_label_volume, volume_stem
+    from .volumes import read_label_volume, volume_stem
 
-    images = find_volume_files(args.images)
-    if not images:
-        _usage_error("no label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) found in the given paths")
-    unknown = [str(p) for p in images if not is_volume_path(p)]
-    if unknown:
-        _usage_error(f"not a label volume (by its suffix): {', '.join(unknown)}")
+    images = _volume_files(args.images)
     out = _refuse_output("-o", args.output, images, folder=True)
     labels = _labels_option(args)
     if args.edge_length is None:
         target = args.target_vertices or DEFAULT_TARGET_VERTICES
         _say(args, f"meshing at {target} vertices per surface" + ("" if args.target_vertices else
-             " (the default: tessellation error at most a tenth of a one-voxel boundary shift; README)"))
+             " (the default: its tessellation error is a ninth or less of a one-voxel boundary shift's; README)"))
     else:
         _say(args, f"meshing at edge length {args.edge_length:g} mm")
     rows, failures = [], []
@@ -638,6 +633,13 @@ def cmd_study(args) -> int:
     from .study import StudyOptions
 
     _refuse_output("-o", args.output, [], folder=True)
+    noise = None
+    if args.segmentation_noise:
+        from .study import read_noise
+        try:
+            noise = read_noise(args.segmentation_noise)
+        except ValueError as exc:
+            _usage_error(f"--segmentation-noise {exc}")
     cohort, synthetic = _study_cohort(args)
     counts = cohort.summary()
     _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
@@ -668,7 +670,7 @@ def cmd_study(args) -> int:
         result = run_study(cohort, args.output, params=params, options=options,
                            n_jobs=jobs, cache_dir=cache, client=client,
                            ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args),
-                           command=args.command_line)
+                           command=args.command_line, noise=noise)
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
           f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
     if result.n_failed:
@@ -695,6 +697,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
                        help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
                             "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
+
+    def labels(p, help_text):
+        which = p.add_mutually_exclusive_group()
+        which.add_argument("--labels", type=_label_map, metavar="N=BONE,...", help=help_text)
+        which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
 
     def solver(p, k=True):
         if k:
@@ -765,10 +772,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
     p.add_argument("--segmentation", nargs="+", metavar="IMAGE",
                    help="label volumes: each label's mask perturbed as segmentations differ and meshed again")
-    which = p.add_mutually_exclusive_group()
-    which.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
-                       help="labels of --segmentation to study (default: every non-zero label)")
-    which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    labels(p, "labels of --segmentation to study (default: every non-zero label)")
     p.add_argument("--perturbations", type=_perturbation_list, default=tuple(PERTURBATIONS),
                    help=f"of --segmentation, any of {','.join(PERTURBATIONS)} (default all)")
     p.add_argument("--target-vertices", type=_at_least(100), metavar="N",
@@ -790,11 +794,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)")
     p.add_argument("images", nargs="+", metavar="IMAGE",
                    help="label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) or folders of them")
-    which = p.add_mutually_exclusive_group()
-    which.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
-                       help="labels to mesh and their bone names, e.g. 2=trapezium,3=scaphoid "
-                            "(default: every non-zero label, named by the file's segment names or label<N>)")
-    which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    labels(p, "labels to mesh and their bone names, e.g. 2=trapezium,3=scaphoid (default: every "
+              "non-zero label, named by the file's segment names or label<N>)")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--target-vertices", type=_at_least(100), metavar="N",
                       help="vertices per surface, >= 100 (default 8000)")
@@ -816,12 +817,8 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
     data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
     data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
-    volumes = data.add_mutually_exclusive_group()
-    volumes.add_argument("--labels", type=_label_map, metavar="N=BONE,...",
-                         help="--folder holds label volumes (NIfTI, NRRD, MetaImage) named by --pattern "
-                              "without {bone}, e.g. '{subject}_{side}.nii.gz'; these labels are meshed, "
-                              "e.g. 1=scaphoid,2=lunate")
-    volumes.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    labels(data, "--folder holds label volumes (NIfTI, NRRD, MetaImage) named by --pattern without {bone}, "
+                 "e.g. '{subject}_{side}.nii.gz'; these labels are meshed, e.g. 1=scaphoid,2=lunate")
     data.add_argument("--target-vertices", type=_at_least(100), metavar="N",
                       help="vertices of each surface meshed from a label volume, >= 100 (default 8000)")
     data.add_argument("--bones", type=_bone_list, metavar="B,...",
@@ -843,6 +840,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "default) or Hotelling's T^2")
     stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
     stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
+    stats.add_argument("--segmentation-noise", metavar="CSV",
+                       help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
+                            "marks the coordinates whose segmentation noise is not small against the spread")
     p.add_argument("--jobs", type=_at_least(0), default=0,
                    help="worker processes, at most one per core and mesh (default 0: one per core)")
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")

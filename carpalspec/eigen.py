@@ -264,8 +264,8 @@ def _gemm(a, b, trans_a=False):
     # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
     # strided column blocks here and is 3-5x slower. Every product with an n-sized operand goes
     # through scipy's BLAS: numpy's wheel carries a second OpenBLAS, whose idle threads spin
-    # beside scipy's on two cores after each call (seen here: one 19k-by-31 product took 2-80 ms;
-    # the eigensolve was 5-12% faster with numpy's BLAS kept out of it).
+    # beside scipy's on two cores after each call (seen here: one 19k-by-31 product, 1.2 ms alone,
+    # took 2-80 ms inside the solver; spectrum() got 7-16% faster with numpy's BLAS kept out).
     return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
 
 

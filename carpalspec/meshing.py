@@ -2,11 +2,11 @@
 
 Per label: the largest 6-connected component of its voxels (specks dropped, with a note),
 cavities filled, padded by background where it touches the image border; the indicator
-blurred by a Gaussian of ``BLUR_VOXELS`` and contoured at 1/2 by marching cubes (no staircase;
-the 1/2 level of a blurred indicator keeps a flat boundary in place, so the volume is kept up
-to the curvature term); then decimated (quadric error, fast-simplification) to the target
-resolution, and relaxed tangentially on the dense contour, which removes the sliver triangles
-of marching cubes and of decimation. The vertices go through the volume's affine to LPS mm.
+blurred by a Gaussian of ``BLUR_VOXELS`` and contoured at 1/2 by marching cubes (no staircase),
+in LPS mm through the volume's affine; one offset along the normals restores the label's
+volume (the blur moves a curved boundary inward); then decimated (quadric error,
+fast-simplification) to the target resolution, and relaxed tangentially on the dense contour,
+which removes the sliver triangles of marching cubes and of decimation.
 """
 
 from __future__ import annotations

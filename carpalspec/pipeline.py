@@ -27,7 +27,7 @@ from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .report import clear_statistics, write_cohort_sheet, write_gps_tables, write_report, write_statistics
 from .study import (StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
-                    group_names, group_tests, left_right)
+                    group_names, group_tests, left_right, segmentation_noise)
 
 
 class StudyBusyError(CarpalspecError):
@@ -47,7 +47,7 @@ class StudyResult:
 
 def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
               n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False,
-              synthetic: bool = False, on_mesh=None, command: str = "") -> StudyResult:
+              synthetic: bool = False, on_mesh=None, command: str = "", noise=None) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
     ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
@@ -56,12 +56,14 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     called after each mesh. ``client`` (a ``dask.distributed.Client``) runs
     the meshes on its cluster (see :func:`carpalspec.batch.iter_gps_dask`).
     ``command``: the command line that asked for the study, recorded in ``study.json``
-    and the report. :func:`read_study` reads the folder back.
+    and the report. ``noise``: the segmentation study of the bones
+    (:func:`carpalspec.study.read_noise`), for ``segmentation_noise.csv`` and its report section.
+    :func:`read_study` reads the folder back.
     """
     output = Path(output)
     with output_lock(output):
         return _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic,
-                          on_mesh, command)
+                          on_mesh, command, noise)
 
 
 LOCK_NAME = ".carpalspec-study.lock"
@@ -94,7 +96,7 @@ def output_lock(output: Path):
 
 
 def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh,
-               command):
+               command, noise):
 
     rows = list(cohort.rows)
     params = dataclasses.replace(params, mirror=cohort.mirror_left)
@@ -121,7 +123,7 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
     notes += [f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
               for _, r in sorted(results.items()) if r.ok and r.area_removed > REPAIR_NOTABLE]
     if table:
-        tables = study_tables(table, options)
+        tables = study_tables(table, options, noise)
         files += write_statistics(output, tables, options, max_k=coordinate_count(table),
                                   groups=group_names(table), gps=table)
     else:
@@ -140,11 +142,12 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes))
 
 
-def study_tables(table, options: StudyOptions) -> dict:
+def study_tables(table, options: StudyOptions, noise=None) -> dict:
     """Every statistic of the study on a GPS table: DataFrames ``table1``, ``p_curves``, ``effect_sizes``,
     ``left_right``, ``left_right_summary``, ``atlas``, ``atlas_distances``; per bone and side
     ``distance_matrices`` ``(subjects, D)``; and per bone with 3 or more meshes the 2-D
-    ``embedding`` ``(coordinates, groups, sides, explained)`` for the shape-space figure."""
+    ``embedding`` ``(coordinates, groups, sides, explained)`` for the shape-space figure; with
+    ``noise`` (:func:`carpalspec.study.read_noise`), ``segmentation_noise``."""
     per_coordinate, summary = left_right(table, options)
     atlas, distances, matrices = atlas_tables(table, options)
     k = min(options.n_coordinates, coordinate_count(table))
@@ -157,7 +160,8 @@ def study_tables(table, options: StudyOptions) -> dict:
     table1, curves = group_tests(table, options)
     return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table),
             "left_right": per_coordinate, "left_right_summary": summary, "atlas": atlas,
-            "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding}
+            "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding,
+            "segmentation_noise": None if noise is None else segmentation_noise(table, noise, options.n_coordinates)}
 
 
 SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch

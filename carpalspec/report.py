@@ -21,7 +21,7 @@ FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
 STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "p_curves.csv", "p_curves.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
                     "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
-                    "atlas_scores.png", "distance_matrices.png", "embedding.png")
+                    "atlas_scores.png", "distance_matrices.png", "embedding.png", "segmentation_noise.csv")
 
 
 def write_gps_tables(output: Path, results: dict) -> None:
@@ -69,7 +69,11 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     plot_weyl(gps, output / "weyl.png")
     plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
     plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
-    optional = ("embedding.png", "effect_sizes.png", "p_curves.png")
+    optional = ("embedding.png", "effect_sizes.png", "p_curves.png", "segmentation_noise.csv")
+    if tables.get("segmentation_noise") is not None:
+        write_table(output / "segmentation_noise.csv", tables["segmentation_noise"])
+    else:
+        (output / "segmentation_noise.csv").unlink(missing_ok=True)  # an earlier run's
     files = [f for f in STATISTICS_FILES if f not in optional] + ["distance_matrices/"]
     if len(tables["p_curves"]):
         files.append("p_curves.png")
@@ -79,6 +83,8 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     if tables["embedding"]:
         plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
         files.append("embedding.png")
+    if tables.get("segmentation_noise") is not None:
+        files.append("segmentation_noise.csv")
     return files
 
 
@@ -264,6 +270,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                      for r in outliers]
     lines += ["", "![atlas scores](atlas_scores.png)", "", "![distance matrices](distance_matrices.png)", "",
               "![GPS shape space](embedding.png)", ""]
+    lines += _noise_section(tables.get("segmentation_noise"), options)
     lines += ["## Conventions", "",
               "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
               "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
@@ -272,6 +279,35 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
               "", "## Files", ""] + [f"- `{f}`" for f in files]
     return _write_md(output, lines, synthetic)
+
+
+def _noise_section(noise, options: StudyOptions) -> list[str]:
+    """Per bone and side, the coordinates whose segmentation noise is not small against the spread."""
+    from .robustness import RELIABLE_RATIO
+
+    if noise is None:
+        return []
+    lines = ["## Segmentation noise against the population's spread", "",
+             f"From `--segmentation-noise` (`carpalspec robustness --segmentation`): per coordinate, the largest "
+             "relative GPS change over the mask perturbations of that bone, over the coordinate's between-subject "
+             f"relative SD in this study. At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
+             f"coordinate by a tenth of the population's spread or more (it adds >= 1% to its variance): such "
+             f"coordinates among the first {options.n_coordinates} tested are listed (`segmentation_noise.csv` "
+             "has every ratio).", ""]
+    rows = records(noise)
+    if not rows:
+        return lines + ["No bone of the study has segmentation-noise rows (bone names must match).", ""]
+    cells_ = {}
+    for r in rows:
+        cells_.setdefault((r["bone"], r["side"]), []).append(r)
+    table = []
+    for (bone, side), members in cells_.items():
+        noisy = [m for m in members if not m["reliable"]]
+        worst = max(members, key=lambda m: float(m["ratio"]))
+        table.append({"bone": bone, "side": side, "noisy": ", ".join(str(m["coordinate"]) for m in noisy) or "none",
+                      "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']})"})
+    return lines + _md_table(table, ["bone", "side", "noisy", "worst"],
+                             ["bone", "side", f"coordinates with ratio >= {RELIABLE_RATIO:g}", "largest ratio"]) + [""]
 
 
 def _write_md(output: Path, lines, synthetic: bool) -> Path:
@@ -289,7 +325,8 @@ def _write_md(output: Path, lines, synthetic: bool) -> Path:
 # The study's tables, as read_study gives them: file -> attribute of StudyTables.
 TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
           "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
-          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves"}
+          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves",
+          "segmentation_noise.csv": "segmentation_noise"}
 _TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
                                   "changes")}
 
@@ -310,6 +347,7 @@ class StudyTables:
     atlas_distances: object
     repairs: object
     p_curves: object  # permutation p for every number of leading coordinates, per bone and side
+    segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
     distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
     record: dict  # study.json: parameters, options, versions, command, notes
 

@@ -391,3 +391,68 @@ def test_study_volume_options_are_refused(tmp_path, capsys, argv, message):
         raise SystemExit(code)
     assert info.value.code in (1, 2)
     assert message in capsys.readouterr().err
+
+
+def test_a_worker_sent_the_bytes_meshes_the_same(tmp_path, ball):
+    from carpalspec.meshing import label_file_surface
+
+    labels, affine = ball
+    write_nifti(tmp_path / "b.nii.gz", labels, affine)
+    content = (tmp_path / "b.nii.gz").read_bytes()
+    here = label_file_surface(tmp_path / "b.nii.gz", "2", "x", target_vertices=800).mesh
+    sent = label_file_surface(tmp_path / "elsewhere" / "b.nii.gz", "2", "x", target_vertices=800, content=content)
+    np.testing.assert_array_equal(sent.mesh.vertices, here.vertices)
+    assert sent.row["image"] == str(tmp_path / "elsewhere" / "b.nii.gz")
+    with pytest.raises(VolumeReadError, match=r"^.*elsewhere/b\.nii\.gz: not a readable") as info:
+        label_file_surface(tmp_path / "elsewhere" / "b.nii.gz", "2", content=content[:200])
+    assert "volume.nii.gz" not in str(info.value)  # the private copy is never named
+    with pytest.raises(MeshingError, match="label 'two' is not an integer"):
+        label_file_surface(tmp_path / "b.nii.gz", "two")
+
+
+def test_mesh_cache_keys_did_not_change():
+    """Label volumes brought meshing parameters into the cache key; a mesh file's key is the one
+    earlier versions wrote, so existing caches stay valid."""
+    import hashlib
+    import json
+
+    from carpalspec.batch import CACHE_VERSION, GpsParameters
+
+    params = GpsParameters(k=12, tol=1e-7, repair=True, target_vertices=555)
+    before = json.dumps({"k": 12, "stiffness": "cotan", "mass": "full", "tol": 1e-7, "repair": True,
+                         "mirror": False, "cache_version": CACHE_VERSION}, sort_keys=True)
+    assert params.key(b"mesh bytes") == hashlib.sha256(before.encode() + b"\0" + b"mesh bytes").hexdigest()
+    # For a label, the label and the resolution count.
+    assert params.key(b"v", "2") != params.key(b"v", "3")
+    assert params.key(b"v", "2") != GpsParameters(k=12, tol=1e-7, repair=True, target_vertices=556).key(b"v", "2")
+
+
+def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
+    """SIGTERM in the middle of labels-to-mesh: exit 143, and every surface meshing.csv lists is
+    on disk whole (the table is rewritten, atomically, after each surface)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    labels, affine = ball
+    for i in range(6):
+        write_nifti(tmp_path / f"m{i}.nii", labels, affine)
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "carpalspec.cli", "labels-to-mesh", *(str(tmp_path / f"m{i}.nii") for i in range(6)),
+            "--target-vertices", "3000", "-o", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "meshing.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 143
+    assert "carpalspec: terminated; tables written so far are complete" in proc.stderr.read()
+    import pandas as pd
+    listed = pd.read_csv(out / "meshing.csv")["mesh"].tolist()
+    assert 1 <= len(listed) < 6
+    for name in listed:
+        assert check_mesh(load_mesh(out / name)).closed
+    # A surface written in the instant before its row may be there unlisted, whole; nothing else.
+    extra = [p for p in out.iterdir() if p.name not in listed + ["meshing.csv"] and not p.name.startswith(".")]
+    assert len(extra) <= 1 and all(check_mesh(load_mesh(p)).closed for p in extra)

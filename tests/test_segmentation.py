@@ -149,3 +149,47 @@ def test_a_bad_volume_is_a_failure_row(tmp_path, capsys):
 def test_every_perturbation_has_default_levels():
     assert set(PERTURBATIONS) == {"dilate", "erode", "threshold", "voxel", "flip", "scale"}
     assert all(len(levels) for levels in PERTURBATIONS.values())
+
+
+def test_study_marks_noisy_coordinates(tmp_path, capsys):
+    from carpalspec.report import read_study
+
+    noise = pd.DataFrame({"mesh": ["m.nii [lunate]"] * 3 + ["m.nii [Scaphoid]"],
+                          "perturbation": ["none", "dilate", "erode", "dilate"], "level": [0, 1, 1, 1],
+                          **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 0.5] for i in range(1, 31)}})
+    noise.to_csv(tmp_path / "robustness.csv", index=False)
+    out = tmp_path / "study"
+    code = main(["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
+                 "--classifier-permutations", "2", "--segmentation-noise", str(tmp_path / "robustness.csv"),
+                 "-o", str(out), "-q"])
+    assert code == 0, capsys.readouterr().err
+    study = read_study(out)
+    table = study.segmentation_noise
+    assert set(table["bone"]) == {"lunate"} and set(table["side"]) == {"left", "right"}  # no hamate rows
+    gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
+    row = table[(table["side"] == "right") & (table["coordinate"] == 5)].iloc[0]
+    spread = gps["gps_5"].std(ddof=1) / gps["gps_5"].mean()
+    assert row["noise"] == 1e-3 and row["perturbation"] == "erode 1"  # the larger of the two
+    assert row["ratio"] == pytest.approx(1e-3 / spread, rel=1e-12)
+    assert row["reliable"] == (row["ratio"] < 0.1)
+    report = (out / "report.md").read_text()
+    assert "## Segmentation noise against the population's spread" in report
+    noisy = ", ".join(str(c) for c in table[(table["side"] == "right") & ~table["reliable"]]["coordinate"]) or "none"
+    assert f"| lunate | right | {noisy} |" in report
+    # A rerun without the option removes the table, which would no longer describe the study.
+    assert main(["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
+                 "--classifier-permutations", "2", "-o", str(out), "-q"]) == 0
+    assert not (out / "segmentation_noise.csv").exists()
+    assert "Segmentation noise" not in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize("content, message", [
+    ("a,b\n1,2\n", "needs columns mesh, perturbation, rel_err_1"),
+    ("mesh,perturbation,level,rel_err_1\nx [lunate],decimate,0.5,0.1\n", "holds no segmentation perturbation"),
+])
+def test_study_refuses_a_wrong_noise_table(tmp_path, capsys, content, message):
+    (tmp_path / "r.csv").write_text(content)
+    with pytest.raises(SystemExit) as info:
+        main(["study", "--segmentation-noise", str(tmp_path / "r.csv"), "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

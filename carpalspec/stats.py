@@ -301,18 +301,45 @@ def benjamini_hochberg(p_values) -> np.ndarray:
     return _adjust_finite(p_values, _bh)
 
 
+# The rank-sum test is exact (its null distribution counted) up to this many subjects in all.
+MAX_EXACT_RANKS = 200
+
+
 def rank_sum_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     """Wilcoxon rank-sum (Mann-Whitney U) test of one coordinate, two-sided.
 
-    The p-value is exact for small samples without ties (scipy's ``method="auto"``).
-    ``statistic`` is U of ``x``; the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
+    Exact up to ``MAX_EXACT_RANKS`` subjects: the share of all ``C(n1 + n2, n1)`` splits of the
+    ranks whose U is at least as far from its mean as the observed, mid-ranks for tied values
+    (the exact conditional p), counted by the subset-sum recursion rather than listed. scipy's
+    ``method="auto"`` is exact only up to 8 per group without ties (up to 0.009 off at 10 + 10).
+    Beyond: the normal approximation with the tie correction. ``statistic`` is U of ``x``;
+    the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
     """
     x, y = np.asarray(x, float), np.asarray(y, float)
     method = "Wilcoxon rank-sum"
-    if min(len(x), len(y)) < 2:
-        return _not_computable(method, f"n = {len(x)} vs {len(y)}: each side needs >= 2")
-    result = sps.mannwhitneyu(x, y, alternative="two-sided", method="auto")
-    return TestResult(float(result.statistic), float(result.pvalue), (), method)
+    n1, n2 = len(x), len(y)
+    if min(n1, n2) < 2:
+        return _not_computable(method, f"n = {n1} vs {n2}: each side needs >= 2")
+    ranks = sps.rankdata(np.r_[x, y])
+    u = float(ranks[:n1].sum() - n1 * (n1 + 1) / 2)
+    if n1 + n2 > MAX_EXACT_RANKS:
+        result = sps.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic", use_continuity=True)
+        return TestResult(u, float(result.pvalue), (), method + ", normal approximation")
+    doubled = np.rint(2 * ranks).astype(np.int64)  # mid-ranks are multiples of 1/2
+    counts = _subset_sums(doubled, n1)  # counts[s]: splits whose first group's doubled rank sum is s
+    u_of = np.arange(len(counts)) / 2 - n1 * (n1 + 1) / 2
+    far = np.abs(u_of - n1 * n2 / 2) >= abs(u - n1 * n2 / 2) - 1e-9
+    return TestResult(u, float(counts[far].sum() / counts.sum()), (), method + ", exact")
+
+
+def _subset_sums(values: np.ndarray, size: int) -> np.ndarray:
+    """How many ``size``-element subsets of the non-negative integers ``values`` have each sum
+    (index = sum); float counts (exact below 2^53, relative rounding ~1e-16 beyond)."""
+    table = np.zeros((size + 1, int(values.sum()) + 1))
+    table[0, 0] = 1.0
+    for v in values:  # add one element: subsets of k elements now also come from k - 1 and v
+        table[1:, v:] += table[:-1, :len(table[0]) - v].copy()
+    return table[size]
 
 
 def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
@@ -346,14 +373,18 @@ def hedges_g(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return d * (1 - 3 / (4 * (n1 + n2) - 9))
 
 
+# Sign flips of paired tests are enumerated up to this many (20 pairs: 2^20, ~0.3 s).
+MAX_EXACT_FLIPS = 2**20
+
+
 def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int = 1000, seed: int = 0,
-                          max_exact: int = MAX_EXACT) -> TestResult:
+                          max_exact: int = MAX_EXACT_FLIPS) -> TestResult:
     """Multivariate paired permutation test: are the mean paired differences zero?
 
     Rows of ``X`` and ``Y`` are the same subjects (e.g. right and left bone).
     Under the null each difference ``x_i - y_i`` is as likely as its negative;
     the statistic is the norm of the mean difference, and all ``2^n`` sign
-    flips are enumerated when that is at most ``max_exact`` (else Monte Carlo,
+    flips are enumerated when that is at most ``max_exact`` (20 pairs; else Monte Carlo,
     ``(b + 1) / (m + 1)``).
     """
     D = np.asarray(X, float) - np.asarray(Y, float)
@@ -363,9 +394,12 @@ def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int =
         return _not_computable(method, f"{n} pairs: needs >= 2")
     observed = float(np.linalg.norm(D.mean(axis=0)))
     if 2**n <= max_exact:
-        signs = 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)
-        stats_ = np.linalg.norm(signs @ D / n, axis=1)
-        return TestResult(observed, float(np.mean(stats_ >= observed * (1 - 1e-12))), (), method + ", exact")
+        hits, step = 0, 2**16
+        for start in range(0, 2**n, step):
+            codes = np.arange(start, min(start + step, 2**n))
+            signs = 1.0 - 2.0 * ((codes[:, None] >> np.arange(n)) & 1)
+            hits += int(np.sum(np.linalg.norm(signs @ D / n, axis=1) >= observed * (1 - 1e-12)))
+        return TestResult(observed, hits / 2**n, (), method + ", exact")
     signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(n_permutations, n))
     hits = int(np.sum(np.linalg.norm(signs @ D / n, axis=1) >= observed * (1 - 1e-12)))
     return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method + f", {n_permutations} random")

@@ -220,3 +220,48 @@ def test_hotelling_prefixes_beyond_the_subjects_are_not_computable():
     # 6 subjects: the total scatter has rank 5, so prefixes of up to 5 coordinates are testable.
     assert np.all(np.isfinite(curve.p_values[:5])) and np.all(np.isnan(curve.p_values[5:]))
     assert curve.result(8).p_value is None and curve.result(5).p_value is not None
+
+
+def test_rank_sum_is_exact_at_ten_vs_ten_with_and_without_ties():
+    """scipy's method="auto" takes the normal approximation above 8 per group (up to 0.009 off
+    at 10 + 10): the rank-sum p is the exact one, from every split of the ranks (mid-ranks
+    when values tie)."""
+    from scipy import stats as sps
+
+    from carpalspec.stats import rank_sum_test
+
+    rng = np.random.default_rng(31)
+    for x, y in [(rng.standard_normal(10), rng.standard_normal(10) + 0.6),
+                 (np.round(rng.standard_normal(10), 1), np.round(rng.standard_normal(10) + 0.6, 1))]:
+        ranks = sps.rankdata(np.r_[x, y])
+        combos = np.array(list(itertools.combinations(range(20), 10)))
+        u = ranks[combos].sum(axis=1) - 55.0  # U of the first sample: its rank sum minus n1 (n1 + 1) / 2
+        u_obs = ranks[:10].sum() - 55.0
+        exact = np.mean(np.abs(u - 50.0) >= abs(u_obs - 50.0) - 1e-9)
+        ours = rank_sum_test(x, y)
+        assert ours.p_value == pytest.approx(exact, rel=1e-12) and "exact" in ours.method
+        assert ours.statistic == u_obs
+    # 30 + 30 (1.2e17 splits, counted, not listed) against scipy's exact method.
+    x, y = rng.standard_normal(30), rng.standard_normal(30) + 0.3
+    exact = sps.mannwhitneyu(x, y, method="exact").pvalue
+    assert rank_sum_test(x, y).p_value == pytest.approx(exact, rel=1e-10)
+    # Beyond MAX_EXACT_RANKS subjects: the normal approximation with the tie correction, said so.
+    big = rank_sum_test(rng.standard_normal(101), rng.standard_normal(100))
+    assert "normal approximation" in big.method
+
+
+def test_twenty_pairs_are_enumerated():
+    """All 2^20 sign flips of 20 pairs (one study cell was 0.867 with 1000 random flips against
+    an exact 0.826), against all sums of two halves of 10 pairs each (another way to list them)."""
+    from carpalspec.stats import paired_sign_flip_test
+
+    rng = np.random.default_rng(32)
+    X, Y = rng.standard_normal((20, 4)), rng.standard_normal((20, 4)) + 0.15
+    D = X - Y
+    halves = 1 - 2 * ((np.arange(1024)[:, None] >> np.arange(10)) & 1)
+    low, high = halves @ D[:10], halves @ D[10:]
+    norms = np.linalg.norm((low[:, None, :] + high[None, :, :]) / 20, axis=2)
+    observed = np.linalg.norm(D.mean(axis=0))
+    flip = paired_sign_flip_test(X, Y)
+    assert "exact" in flip.method
+    assert flip.p_value == np.mean(norms >= observed * (1 - 1e-12))

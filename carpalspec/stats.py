@@ -141,7 +141,23 @@ class PermutationCurve:
         return int(hits[0]) + 1 if hits.size else None
 
 
-_STATISTICS = ("mean_distance", "hotelling", "between_groups")
+_STATISTICS = ("mean_distance", "hotelling", "between_groups", "standardized", "shrinkage_hotelling")
+
+
+def _mean_difference(codes, Z, counts):
+    """Group 0's mean minus group 1's for each relabelling, (m, p)."""
+    sum_first = (codes == 0).astype(float) @ Z  # one product for all relabellings
+    return sum_first / counts[0] - (Z.sum(axis=0) - sum_first) / counts[1]
+
+
+def _t_values(d, Z, counts):
+    """Pooled two-sample t of every coordinate for each relabelling's mean difference ``d``: the
+    within-group sum of squares is the total's (fixed) minus the between-group part."""
+    n1, n2 = counts
+    total = ((Z - Z.mean(axis=0)) ** 2).sum(axis=0)
+    within = np.maximum(total - n1 * n2 / (n1 + n2) * d**2, 0.0) / (n1 + n2 - 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return d / np.sqrt(within * (1 / n1 + 1 / n2))
 
 
 def _prefix_statistic(codes, Z, counts, statistic, whiten=None):
@@ -150,10 +166,13 @@ def _prefix_statistic(codes, Z, counts, statistic, whiten=None):
         onehot = (codes[:, None, :] == np.arange(len(counts))[None, :, None]).astype(float)
         spread = onehot @ Z / counts[None, :, None] - Z.mean(axis=0)  # (m, g, p)
         return np.cumsum(np.einsum("g,mgp->mp", counts, spread**2), axis=1)
-    sum_first = (codes == 0).astype(float) @ Z  # one product for all relabellings
-    d = sum_first / counts[0] - (Z.sum(axis=0) - sum_first) / counts[1]
+    d = _mean_difference(codes, Z, counts)
     if statistic == "mean_distance":
         return np.sqrt(np.cumsum(d**2, axis=1))
+    if statistic == "standardized":
+        return np.cumsum(_t_values(d, Z, counts) ** 2, axis=1)
+    if statistic == "shrinkage_hotelling":  # one whitening per prefix: the shrinkage depends on it
+        return np.stack([np.sum((d[:, :len(w)] @ w.T) ** 2, axis=1) for w in whiten], axis=1)
     return np.cumsum((d[:, :whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
 
 
@@ -166,6 +185,26 @@ def _all_splits(n: int, n_first: int) -> np.ndarray:
     np.put_along_axis(codes, combos, 0, axis=1)
     codes.flags.writeable = False
     return codes
+
+
+def _relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
+    """``(chunks, exact, count)``: the relabellings of subjects in groups of ``sizes`` as code
+    chunks (all of them for two groups when there are at most ``max_exact``, else
+    ``n_permutations`` seeded random ones), whether they are exact, and how many there are.
+    Every test of one cell that takes the same arguments sees the same relabellings."""
+    n = int(sum(sizes))
+    n_total = math.comb(n, sizes[0]) if len(sizes) == 2 else max_exact + 1
+    if n_total <= max_exact:
+        splits = _all_splits(n, sizes[0])
+        return (splits[start:start + _CHUNK] for start in range(0, n_total, _CHUNK)), True, n_total
+    observed_codes = np.repeat(np.arange(len(sizes)), sizes)
+
+    def draws():
+        rng = np.random.default_rng(seed)
+        for start in range(0, n_permutations, _CHUNK):
+            m = min(_CHUNK, n_permutations - start)
+            yield rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
+    return draws(), False, n_permutations
 
 
 def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutations: int = 1000,
@@ -203,6 +242,8 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     n, counts = len(Z), np.array(sizes, float)
     observed_codes = np.repeat(np.arange(len(groups)), sizes)
     whiten = None
+    if statistic == "shrinkage_hotelling":
+        whiten = _shrunk_whitenings(Z)
     if statistic == "hotelling":
         centred = Z - Z.mean(axis=0)
         whiten = _inverse_cholesky(centred.T @ centred, n)
@@ -216,22 +257,154 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     observed = stat(observed_codes[None])[0]
     threshold = observed * (1 - 1e-12)  # relabellings equal to the observed up to rounding count
     hits = np.zeros(p)
-    n_total = math.comb(n, sizes[0]) if len(groups) == 2 else max_exact + 1
-    if n_total <= max_exact:
-        splits = _all_splits(n, sizes[0])
-        for start in range(0, n_total, _CHUNK):
-            hits += np.sum(stat(splits[start:start + _CHUNK]) >= threshold, axis=0)
-        p_values = np.where(np.isnan(observed), np.nan, hits / n_total)
-        smallest = (2 if sizes[0] == sizes[1] else 1) / n_total
-        return PermutationCurve(observed, p_values, method + ", exact", smallest_p=smallest)
-    rng = np.random.default_rng(seed)
-    for start in range(0, n_permutations, _CHUNK):
-        m = min(_CHUNK, n_permutations - start)
-        codes = rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
+    chunks, exact, count = _relabellings(sizes, n_permutations, seed, max_exact)
+    for codes in chunks:
         hits += np.sum(stat(codes) >= threshold, axis=0)
-    p_values = np.where(np.isnan(observed), np.nan, (hits + 1) / (n_permutations + 1))
-    return PermutationCurve(observed, p_values, method + f", {n_permutations} random",
-                            smallest_p=1 / (n_permutations + 1))
+    if exact:
+        p_values = np.where(np.isnan(observed), np.nan, hits / count)
+        smallest = (2 if sizes[0] == sizes[1] else 1) / count
+        return PermutationCurve(observed, p_values, method + ", exact", smallest_p=smallest)
+    p_values = np.where(np.isnan(observed), np.nan, (hits + 1) / (count + 1))
+    return PermutationCurve(observed, p_values, method + f", {count} random", smallest_p=1 / (count + 1))
+
+
+@dataclass(frozen=True)
+class SelectionAdjusted:
+    """Results that account for choosing among coordinates or prefixes, from one set of
+    relabellings (the same ones :func:`permutation_curve` uses with the same arguments).
+
+    ``t``: the pooled two-sample t of each coordinate; ``max_t_p``: its Westfall-Young
+    single-step max-T adjusted p (the share of relabellings whose largest ``|t|`` over all the
+    coordinates reaches this one's; family-wise error control over the coordinates);
+    ``prefix_min_p``: the smallest p over the leading-coordinate prefixes of ``statistic`` (what
+    figure 4 picks from) and ``prefix_p`` the p of that minimum (the share of relabellings whose
+    own smallest prefix p is as small); ``max_abs_g``: the largest ``|Hedges' g|``,
+    ``max_abs_g_p`` its p (equal to the smallest ``max_t_p``: g is t times one constant), and
+    ``max_abs_g_null95`` the 95th percentile of the largest ``|g|`` under relabelling.
+    """
+
+    t: np.ndarray
+    max_t_p: np.ndarray
+    prefix_min_p: float
+    prefix_p: float
+    max_abs_g: float
+    max_abs_g_p: float
+    max_abs_g_null95: float
+    method: str
+    reason: str = ""
+
+
+def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
+                       n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT) -> SelectionAdjusted:
+    """Max-T adjusted coordinates, the prefix-selection p and the max-|g| null of two groups
+    (see :class:`SelectionAdjusted`); ``statistic`` is the prefix curve's (see
+    :func:`permutation_curve`, two groups)."""
+    X, Y = np.asarray(X, float), np.asarray(Y, float)
+    n1, n2, p = len(X), len(Y), X.shape[1]
+    nan = np.full(p, np.nan)
+    if min(n1, n2) < 2:
+        return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "",
+                                 f"n = {n1} vs {n2}: each group needs >= 2 subjects")
+    Z, counts = np.vstack([X, Y]), np.array([n1, n2], float)
+    observed_codes = np.repeat([0, 1], [n1, n2])[None]
+    whiten = None
+    if statistic == "hotelling":
+        centred = Z - Z.mean(axis=0)
+        whiten = _inverse_cholesky(centred.T @ centred, n1 + n2)
+    elif statistic == "shrinkage_hotelling":
+        whiten = _shrunk_whitenings(Z)
+
+    def curve(codes):
+        values = _prefix_statistic(codes, Z, counts, statistic, whiten)
+        return np.pad(values, ((0, 0), (0, p - values.shape[1])), constant_values=np.nan)
+
+    t_obs = _t_values(_mean_difference(observed_codes, Z, counts), Z, counts)[0]
+    chunks, exact, count = _relabellings([n1, n2], n_permutations, seed, max_exact)
+    max_t, curves = [], []
+    for codes in chunks:
+        max_t.append(np.nanmax(np.abs(_t_values(_mean_difference(codes, Z, counts), Z, counts)), axis=1))
+        curves.append(curve(codes))
+    max_t, curves = np.concatenate(max_t), np.concatenate(curves)
+    observed_curve = curve(observed_codes)[0]
+    if not exact:  # the observed labelling joins the random ones: (b + 1) / (m + 1)
+        max_t = np.r_[np.nanmax(np.abs(t_obs)), max_t]
+        curves = np.vstack([observed_curve, curves])
+    m = len(max_t)
+    max_t_p = np.array([np.mean(max_t >= abs(t) * (1 - 1e-12)) if np.isfinite(t) else np.nan for t in t_obs])
+    # Each labelling's p for each prefix, against all the labellings: then its smallest.
+    usable = ~np.isnan(observed_curve)
+    p_all = np.empty((m, int(usable.sum())))
+    for col, j in enumerate(np.flatnonzero(usable)):
+        order = np.argsort(curves[:, j])
+        ordered = curves[order, j]  # sorted queries: searchsorted walks the array once (10x faster)
+        p_all[order, col] = (m - np.searchsorted(ordered, ordered * (1 - 1e-12), side="left")) / m
+    own_min = p_all.min(axis=1)
+    observed_min = float(np.min([np.mean(curves[:, j] >= observed_curve[j] * (1 - 1e-12))
+                                 for j in np.flatnonzero(usable)]))
+    prefix_p = float(np.mean(own_min <= observed_min * (1 + 1e-12)))
+    scale = (1 - 3 / (4 * (n1 + n2) - 9)) * math.sqrt(1 / n1 + 1 / n2)  # g = J d / s = scale * t
+    method = f"permutation ({statistic}), {'exact' if exact else f'{count} random'}"
+    return SelectionAdjusted(t_obs, max_t_p, observed_min, prefix_p, float(np.nanmax(np.abs(t_obs)) * scale),
+                             float(np.nanmin(max_t_p)), float(np.quantile(max_t, 0.95) * scale), method)
+
+
+def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
+    """``(g, low, high)`` per coordinate: Hedges' g and the exact confidence interval of the
+    standardised mean difference, from the noncentral t distribution of the pooled t (its
+    noncentrality ``delta / sqrt(1/n1 + 1/n2)``, inverted at ``(1 -+ level) / 2``); NaN where
+    undefined."""
+    from scipy.optimize import brentq
+
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    n1, n2 = len(X), len(Y)
+    g = hedges_g(X, Y)
+    low, high = np.full_like(g, np.nan), np.full_like(g, np.nan)
+    if min(n1, n2) < 2:
+        return g, low, high
+    df, root = n1 + n2 - 2, math.sqrt(1 / n1 + 1 / n2)
+    t = g / (1 - 3 / (4 * (n1 + n2) - 9)) / root
+    tail = (1 - level) / 2
+    for j, tj in enumerate(t):
+        if not np.isfinite(tj):
+            continue
+        # sf(t; nc) grows with nc, cdf(t; nc) falls: step out from t by about the interval's
+        # half-width until the sign changes (far out scipy's nct is NaN), then Brent.
+        step = math.sqrt(1 + tj * tj / (2 * df))
+        for k, f in ((0, lambda nc: sps.nct.sf(tj, df, nc) - tail), (1, lambda nc: sps.nct.cdf(tj, df, nc) - tail)):
+            a, b = tj, tj - step if k == 0 else tj + step
+            while f(b) * f(a) > 0:
+                a, b = b, b - step if k == 0 else b + step
+            (low if k == 0 else high)[j] = brentq(f, min(a, b), max(a, b), xtol=1e-12) * root
+    return g, low, high
+
+
+def _shrunk_whitenings(Z: np.ndarray) -> list:
+    """Per prefix k, ``inv(chol(R_k)) / sd_k``: R_k the Ledoit-Wolf shrunk correlation of the first
+    k coordinates of all subjects (target: the identity), sd_k their total SDs."""
+    from scipy.linalg import cholesky, solve_triangular
+
+    sd = Z.std(axis=0, ddof=1)
+    sd = np.where(sd > 0, sd, 1.0)  # a constant coordinate adds nothing, whatever its scale
+    U = (Z - Z.mean(axis=0)) / sd
+    out = []
+    for k in range(1, Z.shape[1] + 1):
+        R = ledoit_wolf_covariance(U[:, :k])
+        out.append(solve_triangular(cholesky(R, lower=True), np.eye(k), lower=True) / sd[:k])
+    return out
+
+
+def ledoit_wolf_covariance(U: np.ndarray) -> np.ndarray:
+    """Ledoit-Wolf (2004) shrinkage of the covariance of centred rows ``U`` towards ``mu I``, as
+    scikit-learn's ``ledoit_wolf(U, assume_centered=True)`` (tested equal), without its overhead
+    (17 prefixes of one cell: 1 ms instead of 20)."""
+    n, p = U.shape
+    S = U.T @ U / n
+    mu = np.trace(S) / p
+    squares = U * U
+    beta = (np.sum(squares.T @ squares) / n - np.sum(S * S)) / (p * n)
+    delta = np.sum((S - mu * np.eye(p)) ** 2) / p
+    shrinkage = 0.0 if beta == 0 or delta == 0 else min(beta, delta) / delta  # one coordinate: delta 0
+    return (1 - shrinkage) * S + shrinkage * mu * np.eye(p)
 
 
 def _inverse_cholesky(T: np.ndarray, n: int):

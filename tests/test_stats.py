@@ -265,3 +265,130 @@ def test_twenty_pairs_are_enumerated():
     flip = paired_sign_flip_test(X, Y)
     assert "exact" in flip.method
     assert flip.p_value == np.mean(norms >= observed * (1 - 1e-12))
+
+
+def test_selection_adjusted_against_brute_force():
+    """Max-T adjusted p, the prefix-selection p and the max-|g| null on 4 + 4 subjects and 3
+    coordinates, by listing the 70 relabellings with scipy's t test and one permutation curve
+    per relabelling."""
+    from scipy import stats as sps
+
+    from carpalspec.stats import hedges_g, permutation_curve, selection_adjusted
+
+    X, Y = groups(40, sizes=(4, 4), p=3, shift=0.9)
+    Z = np.vstack([X, Y])
+    splits = [list(c) for c in itertools.combinations(range(8), 4)]
+    rest = [[i for i in range(8) if i not in c] for c in splits]
+    t = np.array([sps.ttest_ind(Z[a], Z[b]).statistic for a, b in zip(splits, rest)])  # (70, 3)
+    t_obs = sps.ttest_ind(X, Y).statistic
+    ours = selection_adjusted(X, Y)
+    np.testing.assert_allclose(ours.t, t_obs, rtol=1e-12)
+    expected = [np.mean(np.abs(t).max(axis=1) >= abs(tj) * (1 - 1e-12)) for tj in t_obs]
+    np.testing.assert_array_equal(ours.max_t_p, expected)
+    # Each relabelling's own smallest prefix p, as its own permutation curve would give it.
+    mins = np.array([permutation_curve([Z[a], Z[b]]).p_values.min() for a, b in zip(splits, rest)])
+    observed = permutation_curve([X, Y]).p_values.min()
+    assert ours.prefix_min_p == observed
+    assert ours.prefix_p == np.mean(mins <= observed * (1 + 1e-12))
+    assert ours.max_abs_g == pytest.approx(np.abs(hedges_g(X, Y)).max(), rel=1e-12)
+    g_null = np.array([np.abs(hedges_g(Z[a], Z[b])).max() for a, b in zip(splits, rest)])
+    assert ours.max_abs_g_null95 == pytest.approx(np.quantile(g_null, 0.95), rel=1e-12)
+    assert ours.max_abs_g_p == min(expected)
+
+
+def test_new_statistics_order_relabellings_as_defined():
+    """standardized: the sum of squared pooled t; shrinkage_hotelling: d^T R^-1 d with the
+    Ledoit-Wolf correlation of all subjects, here for 6 coordinates of 3 + 3 subjects (more
+    coordinates than subjects: the plain Hotelling cannot be computed)."""
+    from scipy import stats as sps
+    from sklearn.covariance import ledoit_wolf
+
+    from carpalspec.stats import permutation_curve
+
+    X, Y = groups(41, sizes=(3, 3), p=6, shift=0.7)
+    Z = np.vstack([X, Y])
+    splits = [list(c) for c in itertools.combinations(range(6), 3)]
+    rest = [[i for i in range(6) if i not in c] for c in splits]
+    sd = Z.std(axis=0, ddof=1)
+    U = (Z - Z.mean(axis=0)) / sd
+    R = ledoit_wolf(U, assume_centered=True)[0]
+
+    def shrunk(a, b):
+        d = (Z[a].mean(0) - Z[b].mean(0)) / sd
+        return d @ np.linalg.solve(R, d)
+    for name, f in (("standardized", lambda a, b: np.sum(sps.ttest_ind(Z[a], Z[b]).statistic ** 2)),
+                    ("shrinkage_hotelling", shrunk)):
+        values = np.array([f(a, b) for a, b in zip(splits, rest)])
+        curve = permutation_curve([X, Y], statistic=name)
+        assert curve.statistic[-1] == pytest.approx(values[0], rel=1e-10)
+        assert curve.p_values[-1] == np.mean(values >= values[0] * (1 - 1e-12))
+    assert np.isnan(permutation_curve([X, Y], statistic="hotelling").p_values[-1])
+
+
+def test_ledoit_wolf_equals_scikit_learn():
+    from sklearn.covariance import ledoit_wolf
+
+    from carpalspec.stats import ledoit_wolf_covariance
+
+    rng = np.random.default_rng(44)
+    for n, p in [(20, 17), (20, 1), (6, 6), (3, 10)]:
+        U = rng.standard_normal((n, p)) * np.arange(1, p + 1)
+        U -= U.mean(axis=0)
+        expected = ledoit_wolf(U, assume_centered=True)[0]
+        np.testing.assert_allclose(ledoit_wolf_covariance(U), expected, rtol=1e-12, atol=1e-14 * np.abs(expected).max())
+
+
+def test_hedges_g_interval():
+    """The ends of the interval are the noncentralities at which the observed t is the 2.5% and
+    97.5% point, and the interval covers the true standardised difference 95% of the time
+    (2000 seeded draws at 10 + 10, delta = 0.8: Monte Carlo SD of the coverage 0.005)."""
+    from scipy import stats as sps
+
+    from carpalspec.stats import hedges_g_interval
+
+    rng = np.random.default_rng(42)
+    X, Y = rng.standard_normal((10, 2)) + [0.8, 0.0], rng.standard_normal((10, 2))
+    g, low, high = hedges_g_interval(X, Y)
+    t = sps.ttest_ind(X, Y).statistic
+    root = np.sqrt(0.2)
+    np.testing.assert_allclose(sps.nct.sf(t, 18, low / root), 0.025, atol=1e-9)
+    np.testing.assert_allclose(sps.nct.cdf(t, 18, high / root), 0.025, atol=1e-9)
+    covered = 0
+    for _ in range(2000):
+        _, lo, hi = hedges_g_interval(rng.standard_normal((10, 1)) + 0.8, rng.standard_normal((10, 1)))
+        covered += lo[0] <= 0.8 <= hi[0]
+    assert 0.935 <= covered / 2000 <= 0.965
+
+
+def gps_like_null(rng, n1=10, n2=10, p=17):
+    """Both groups from one distribution shaped like GPS coordinates: SDs falling as 1/j (GPS_1
+    dominates the variance) and neighbouring coordinates correlated (AR(1), 0.6)."""
+    C = 0.6 ** np.abs(np.subtract.outer(np.arange(p), np.arange(p))) / np.outer(np.arange(1, p + 1), np.arange(1, p + 1))
+    L = np.linalg.cholesky(C)
+    return (rng.standard_normal((n1, p)) @ L.T, rng.standard_normal((n2, p)) @ L.T)
+
+
+def test_the_defensible_tests_are_calibrated():
+    """1000 null replicates of 10 + 10 subjects and 17 GPS-like coordinates, each test on 199
+    seeded relabellings (with (b + 1) / 200, 'p <= 0.05' has size 5% exactly): every new test
+    rejects in [3.5%, 6.5%] (binomial SD at 5%: 0.7%); the paper's selected 'fewest coordinates
+    with p <= 0.05' rejects more often than its nominal 5%, its selection-adjusted p does not."""
+    from carpalspec.stats import permutation_curve, selection_adjusted
+
+    rng = np.random.default_rng(43)
+    rejected = {"standardized": 0, "shrinkage_hotelling": 0, "max_t": 0, "prefix": 0, "naive prefix": 0}
+    for rep in range(1000):
+        X, Y = gps_like_null(rng)
+        for name in ("standardized", "shrinkage_hotelling"):
+            curve = permutation_curve([X, Y], statistic=name, n_permutations=199, seed=rep, max_exact=0)
+            rejected[name] += curve.p_values[-1] <= 0.05
+        adjusted = selection_adjusted(X, Y, n_permutations=199, seed=rep, max_exact=0)
+        rejected["max_t"] += np.min(adjusted.max_t_p) <= 0.05
+        rejected["prefix"] += adjusted.prefix_p <= 0.05
+        rejected["naive prefix"] += adjusted.prefix_min_p <= 0.05
+    rates = {k: v / 1000 for k, v in rejected.items()}
+    for name in ("standardized", "shrinkage_hotelling", "max_t", "prefix"):
+        assert 0.035 <= rates[name] <= 0.065, rates
+    # The selection inflates the size (measured 6.0% here; 5.1-7.1% in issue #15); the adjusted
+    # p keeps it: at least 10 of the 1000 null replicates (19 here) pass only the naive test.
+    assert rejected["naive prefix"] - rejected["prefix"] >= 10, rates

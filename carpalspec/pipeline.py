@@ -158,7 +158,7 @@ def study_tables(table, options: StudyOptions, noise=None) -> dict:
             xy, explained = embed_2d(gps_matrix(members, "gps", k))
             embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
     table1, curves = group_tests(table, options)
-    return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table),
+    return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table, options),
             "left_right": per_coordinate, "left_right_summary": summary, "atlas": atlas,
             "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding,
             "segmentation_noise": None if noise is None else segmentation_noise(table, noise, options.n_coordinates)}

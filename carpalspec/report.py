@@ -218,6 +218,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
         lines += ["The permutation p-value for every number of leading coordinates, from the same "
                   "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
                   f"{options.alpha:g}.", "", "![p against coordinates](p_curves.png)", ""]
+    lines += _reviewer_section(t1, options)
     lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
               f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
               f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates; "
@@ -279,6 +280,48 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
               "", "## Files", ""] + [f"- `{f}`" for f in files]
     return _write_md(output, lines, synthetic)
+
+
+def _reviewer_section(t1, options: StudyOptions) -> list[str]:
+    """Beside the paper's tests: which are well-posed at this n, and the tests that do not
+    depend on choices made after seeing the data (two-group cells only)."""
+    rows = [r for r in t1 if present(r.get("standardized_p"))]
+    if not rows:
+        return []
+    n = options.n_coordinates
+    lines = ["## Methods a reviewer will ask about", "",
+             "The tables above are the paper's tests. Beside them, on the same relabellings: ",
+             f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom; below "
+             f"{n} of them it is ill-posed here (power ~10% at 2 error df even for a Mahalanobis distance of 2, "
+             "and a pooled covariance near singular), so read its p as the paper's, not as evidence.",
+             f"- **standardised**: the permutation test of the sum of the {n} coordinates' squared t values (each "
+             "on the scale of its own within-group SD; the paper's mean distance is dominated by GPS_1, which "
+             "carries most of the variance); **shrinkage Hotelling**: Hotelling's statistic with the "
+             "Ledoit-Wolf shrunk correlation, well-posed at any n; both by permutation.",
+             f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "
+             "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g).",
+             "- **figure 4, adjusted**: the p of 'the fewest coordinates with p < "
+             f"{options.alpha:g}' that accounts for choosing the prefix (the permutation distribution of the "
+             "smallest prefix p); the raw count is a selected statistic.",
+             f"- **largest |g|**: the largest |Hedges' g| over the {n} coordinates is inflated by the choice; its "
+             "95% point under relabelling is given beside it, and its p equals the smallest max-T p.", ""]
+    table = []
+    for r in rows:
+        df2 = r.get("manova_df2")
+        hotelling = (f"ill-posed ({int(df2)} error df)" if present(df2) and df2 < n
+                     else f"{int(df2)} error df" if present(df2) else "not computable")
+        table.append({"bone": r["bone"], "side": r["side"], "n": r["n"], "hot": hotelling,
+                      "paper": _p(r.get("permutation_p")), "std": _p(r.get("standardized_p")),
+                      "shr": _p(r.get("shrinkage_hotelling_p")),
+                      "maxt": (f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])})"
+                               if present(r.get("max_t_coordinate")) else "n/a"),
+                      "sel": _p(r.get("min_coordinates_selection_p")),
+                      "g": (f"{float(r['max_abs_hedges_g']):.2f} (null 95%: {float(r['max_abs_hedges_g_null95']):.2f})"
+                            if present(r.get("max_abs_hedges_g")) else "n/a")})
+    return lines + _md_table(table, ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g"],
+                             ["bone", "side", "n", "Hotelling", "paper's permutation p", "standardised p",
+                              "shrinkage Hotelling p", "smallest max-T p", "figure 4 selection p",
+                              "largest abs g"]) + [""]
 
 
 def _noise_section(noise, options: StudyOptions) -> list[str]:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import scipy.linalg
 from scipy import stats as sps
 
 # Permutation tests enumerate every relabelling when there are at most this
@@ -51,11 +52,16 @@ def hotelling_t2(X: np.ndarray, Y: np.ndarray) -> TestResult:
     if n - p - 1 < 1:
         return _not_computable(method, f"{p} coordinates need more than {p + 1} subjects, have {n}")
     d = X.mean(axis=0) - Y.mean(axis=0)
-    S = ((n1 - 1) * np.cov(X, rowvar=False).reshape(p, p)
-         + (n2 - 1) * np.cov(Y, rowvar=False).reshape(p, p)) / (n - 2)
+    centred = np.vstack([X - X.mean(axis=0), Y - Y.mean(axis=0)])
+    S = centred.T @ centred / (n - 2)
     if _singular(S):
         return _not_computable(method, _SINGULAR)
-    t2 = float(n1 * n2 / n * d @ np.linalg.solve(S, d))
+    # d^T S^-1 d from the QR factor of the centred data, R^T R = (n - 2) S: solving with R
+    # meets the square root of S's condition number (GPS covariances reach 1e10 at 10 + 10:
+    # 7e-6 relative error through S, 1e-10 through R, against a 60-digit reference).
+    R = np.linalg.qr(centred, mode="r")
+    y = scipy.linalg.solve_triangular(R, d, trans="T")
+    t2 = float(n1 * n2 / n * (n - 2) * y @ y)
     df1, df2 = p, n - p - 1
     F = t2 * df2 / (p * (n - 2))
     return TestResult(t2, float(sps.f.sf(F, df1, df2)), (df1, df2), method)
@@ -160,19 +166,21 @@ def _t_values(d, Z, counts):
         return d / np.sqrt(within * (1 / n1 + 1 / n2))
 
 
-def _prefix_statistic(codes, Z, counts, statistic, whiten=None):
-    """Statistic of every prefix for each relabelling; ``codes`` (m, n) group labels 0..g-1."""
+def _prefix_statistic(codes, Z, counts, statistic, whiten=None, d=None):
+    """Statistic of every prefix for each relabelling; ``codes`` (m, n) group labels 0..g-1;
+    ``d``: their mean differences when the caller has them (two groups)."""
     if statistic == "between_groups":
         onehot = (codes[:, None, :] == np.arange(len(counts))[None, :, None]).astype(float)
         spread = onehot @ Z / counts[None, :, None] - Z.mean(axis=0)  # (m, g, p)
         return np.cumsum(np.einsum("g,mgp->mp", counts, spread**2), axis=1)
-    d = _mean_difference(codes, Z, counts)
+    d = _mean_difference(codes, Z, counts) if d is None else d
     if statistic == "mean_distance":
         return np.sqrt(np.cumsum(d**2, axis=1))
     if statistic == "standardized":
         return np.cumsum(_t_values(d, Z, counts) ** 2, axis=1)
     if statistic == "shrinkage_hotelling":  # one whitening per prefix: the shrinkage depends on it
-        return np.stack([np.sum((d[:, :len(w)] @ w.T) ** 2, axis=1) for w in whiten], axis=1)
+        return np.stack([np.full(len(d), np.nan) if w is None else np.sum((d[:, :len(w)] @ w.T) ** 2, axis=1)
+                         for w in whiten], axis=1)
     return np.cumsum((d[:, :whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
 
 
@@ -208,7 +216,7 @@ def _relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
 
 
 def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutations: int = 1000,
-                      seed: int = 0, max_exact: int = MAX_EXACT) -> PermutationCurve:
+                      seed: int = 0, max_exact: int = MAX_EXACT, prefixes: bool = True) -> PermutationCurve:
     """Permutation tests of "the groups have the same distribution" for every prefix of coordinates.
 
     ``statistic``: ``"mean_distance"``, the Euclidean distance between the two
@@ -223,7 +231,9 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     all are enumerated and the p-value is exact, the fraction of relabellings
     (the observed one included) whose statistic is at least the observed.
     Otherwise ``n_permutations`` random relabellings (seeded, the same for every
-    prefix) give the Monte Carlo p-value ``(b + 1) / (m + 1)``.
+    prefix) give the Monte Carlo p-value ``(b + 1) / (m + 1)``. ``prefixes=False``: only the
+    test of all coordinates is needed (``shrinkage_hotelling`` then skips the shorter prefixes,
+    NaN; the other statistics give every prefix at no extra cost).
     """
     groups = [np.asarray(g, float) for g in groups]
     sizes = [len(g) for g in groups]
@@ -243,7 +253,7 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     observed_codes = np.repeat(np.arange(len(groups)), sizes)
     whiten = None
     if statistic == "shrinkage_hotelling":
-        whiten = _shrunk_whitenings(Z)
+        whiten = _shrunk_whitenings(Z, None if prefixes else [p])
     if statistic == "hotelling":
         centred = Z - Z.mean(axis=0)
         whiten = _inverse_cholesky(centred.T @ centred, n)
@@ -295,12 +305,17 @@ class SelectionAdjusted:
 
 
 def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
-                       n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT) -> SelectionAdjusted:
+                       n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT,
+                       family: int | None = None, prefixes: bool = True) -> SelectionAdjusted:
     """Max-T adjusted coordinates, the prefix-selection p and the max-|g| null of two groups
     (see :class:`SelectionAdjusted`); ``statistic`` is the prefix curve's (see
-    :func:`permutation_curve`, two groups)."""
+    :func:`permutation_curve`, two groups), over every coordinate of ``X`` and ``Y``;
+    ``family``: the leading coordinates the max-T adjustment and max-|g| cover (default all;
+    ``t`` and ``max_t_p`` have that many). ``prefixes=False`` skips the prefix-selection p
+    (NaN), the costly part."""
     X, Y = np.asarray(X, float), np.asarray(Y, float)
     n1, n2, p = len(X), len(Y), X.shape[1]
+    family = p if family is None else min(int(family), p)
     nan = np.full(p, np.nan)
     if min(n1, n2) < 2:
         return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "",
@@ -314,38 +329,50 @@ def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_d
     elif statistic == "shrinkage_hotelling":
         whiten = _shrunk_whitenings(Z)
 
-    def curve(codes):
-        values = _prefix_statistic(codes, Z, counts, statistic, whiten)
+    def curve(codes, d):
+        values = _prefix_statistic(codes, Z, counts, statistic, whiten, d)
         return np.pad(values, ((0, 0), (0, p - values.shape[1])), constant_values=np.nan)
 
-    t_obs = _t_values(_mean_difference(observed_codes, Z, counts), Z, counts)[0]
+    Zf = Z[:, :family]
+    t_obs = _t_values(_mean_difference(observed_codes, Zf, counts), Zf, counts)[0]
     chunks, exact, count = _relabellings([n1, n2], n_permutations, seed, max_exact)
     max_t, curves = [], []
     for codes in chunks:
-        max_t.append(np.nanmax(np.abs(_t_values(_mean_difference(codes, Z, counts), Z, counts)), axis=1))
-        curves.append(curve(codes))
-    max_t, curves = np.concatenate(max_t), np.concatenate(curves)
-    observed_curve = curve(observed_codes)[0]
+        d = _mean_difference(codes, Z if prefixes else Zf, counts)
+        max_t.append(np.nanmax(np.abs(_t_values(d[:, :family], Zf, counts)), axis=1))
+        if prefixes:
+            curves.append(curve(codes, d))
+    max_t = np.concatenate(max_t)
     if not exact:  # the observed labelling joins the random ones: (b + 1) / (m + 1)
         max_t = np.r_[np.nanmax(np.abs(t_obs)), max_t]
-        curves = np.vstack([observed_curve, curves])
-    m = len(max_t)
     max_t_p = np.array([np.mean(max_t >= abs(t) * (1 - 1e-12)) if np.isfinite(t) else np.nan for t in t_obs])
-    # Each labelling's p for each prefix, against all the labellings: then its smallest.
-    usable = ~np.isnan(observed_curve)
-    p_all = np.empty((m, int(usable.sum())))
-    for col, j in enumerate(np.flatnonzero(usable)):
-        order = np.argsort(curves[:, j])
-        ordered = curves[order, j]  # sorted queries: searchsorted walks the array once (10x faster)
-        p_all[order, col] = (m - np.searchsorted(ordered, ordered * (1 - 1e-12), side="left")) / m
-    own_min = p_all.min(axis=1)
-    observed_min = float(np.min([np.mean(curves[:, j] >= observed_curve[j] * (1 - 1e-12))
-                                 for j in np.flatnonzero(usable)]))
-    prefix_p = float(np.mean(own_min <= observed_min * (1 + 1e-12)))
+    observed_min = prefix_p = np.nan
+    if prefixes:
+        curves, observed_curve = np.concatenate(curves), curve(observed_codes, None)[0]
+        if not exact:
+            curves = np.vstack([observed_curve, curves])
+        observed_min, prefix_p = _prefix_selection(curves, observed_curve)
     scale = (1 - 3 / (4 * (n1 + n2) - 9)) * math.sqrt(1 / n1 + 1 / n2)  # g = J d / s = scale * t
     method = f"permutation ({statistic}), {'exact' if exact else f'{count} random'}"
     return SelectionAdjusted(t_obs, max_t_p, observed_min, prefix_p, float(np.nanmax(np.abs(t_obs)) * scale),
                              float(np.nanmin(max_t_p)), float(np.quantile(max_t, 0.95) * scale), method)
+
+
+def _prefix_selection(curves: np.ndarray, observed: np.ndarray):
+    """``(smallest observed prefix p, its p)``: the share of labellings (rows of ``curves``, the
+    observed among them) whose own smallest prefix p, against all the labellings, is at most the
+    observed smallest. A labelling's p for prefix j is at most that ``p_min`` exactly when its
+    statistic exceeds the ``(K + 1)``-th largest of column j, ``K = p_min m``: one partial sort
+    per column instead of ranking every labelling (30 prefixes of 184,756: 40 ms, not 600)."""
+    m = len(curves)
+    usable = np.flatnonzero(~np.isnan(observed))
+    counts = [int(np.sum(curves[:, j] >= observed[j] * (1 - 1e-12))) for j in usable]
+    observed_min = min(counts) / m
+    if min(counts) >= m:
+        return observed_min, 1.0
+    thresholds = np.array([np.partition(curves[:, j], m - min(counts) - 1)[m - min(counts) - 1] for j in usable])
+    beyond = curves[:, usable] * (1 - 1e-12) > thresholds  # more than K labellings at or above: not beyond
+    return observed_min, float(np.mean(beyond.any(axis=1)))
 
 
 def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
@@ -378,9 +405,10 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
     return g, low, high
 
 
-def _shrunk_whitenings(Z: np.ndarray) -> list:
+def _shrunk_whitenings(Z: np.ndarray, only=None) -> list:
     """Per prefix k, ``inv(chol(R_k)) / sd_k``: R_k the Ledoit-Wolf shrunk correlation of the first
-    k coordinates of all subjects (target: the identity), sd_k their total SDs."""
+    k coordinates of all subjects (target: the identity), sd_k their total SDs; None for the
+    prefixes not in ``only`` (default: all)."""
     from scipy.linalg import cholesky, solve_triangular
 
     sd = Z.std(axis=0, ddof=1)
@@ -388,6 +416,9 @@ def _shrunk_whitenings(Z: np.ndarray) -> list:
     U = (Z - Z.mean(axis=0)) / sd
     out = []
     for k in range(1, Z.shape[1] + 1):
+        if only is not None and k not in only:
+            out.append(None)
+            continue
         R = ledoit_wolf_covariance(U[:, :k])
         out.append(solve_triangular(cholesky(R, lower=True), np.eye(k), lower=True) / sd[:k])
     return out

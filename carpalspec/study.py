@@ -183,6 +183,7 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
             j = int(np.nanargmax(np.abs(g))) if np.any(np.isfinite(g)) else None
             row["max_abs_hedges_g"] = _num(abs(g[j])) if j is not None else np.nan
             row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else np.nan
+            row.update(_defensible(*(gps_matrix(m, "gps", k_all) for m in present), n, options))
         if len(present) >= 2:
             labels = [r["group"] for m in present for r in m]
             clf = stats.classifier_test(np.vstack([gps_matrix(m, "gps", n) for m in present]), labels,
@@ -195,6 +196,26 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
     return _frame(out), _frame(list(curves.values()))
+
+
+def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
+    """Table 1's columns beside the paper's tests (two groups, the relabellings of the paper's
+    permutation test): the standardised and the shrinkage-Hotelling permutation tests on the first
+    ``n`` coordinates, the smallest max-T adjusted coordinate p, figure 4's selection-adjusted p
+    (over every prefix up to all coordinates), and the null of the largest |g|."""
+    out = {}
+    for name in ("standardized", "shrinkage_hotelling"):
+        curve = stats.permutation_curve([X[:, :n], Y[:, :n]], statistic=name, seed=options.seed,
+                                        n_permutations=options.n_permutations, prefixes=False)
+        out[f"{name}_p"] = _num(curve.result(n).p_value)
+    sel = stats.selection_adjusted(X, Y, statistic=options.statistic, family=n, seed=options.seed,
+                                   n_permutations=options.n_permutations)
+    j = int(np.nanargmin(sel.max_t_p)) if np.any(np.isfinite(sel.max_t_p)) else None
+    out.update({"max_t_min_p": _num(sel.max_t_p[j]) if j is not None else np.nan,
+                "max_t_coordinate": j + 1 if j is not None else np.nan,
+                "min_coordinates_selection_p": _num(sel.prefix_p),
+                "max_abs_hedges_g_p": _num(sel.max_abs_g_p), "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95)})
+    return out
 
 
 def _parametric(*groups):
@@ -213,23 +234,33 @@ def _adjust(out, columns):
                     out[i][f"{column}_{name}"] = _num(value)
 
 
-def effect_sizes(rows):
-    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS);
-    an empty DataFrame when there are fewer than two groups."""
+def effect_sizes(rows, options: StudyOptions = StudyOptions()):
+    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS),
+    with the exact 95% interval of the standardised difference (noncentral t) and, for the first
+    ``options.n_coordinates``, the Westfall-Young max-T adjusted p of the coordinate (on the
+    relabellings of Table 1); an empty DataFrame when there are fewer than two groups."""
     rows = records(rows)
     names = group_names(rows)
     out = []
     if len(names) < 2:
         return _frame(out)
+    k = coordinate_count(rows)
+    n = min(options.n_coordinates, k)
     for (bone, side), cell_rows in cells(rows).items():
         a, b = _by_group(cell_rows, names[:2])
-        g = {kind: stats.hedges_g(gps_matrix(a, kind), gps_matrix(b, kind)) if a and b else None
-             for kind in KINDS}
-        for i in range(coordinate_count(rows)):
-            out.append({"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}",
-                        "coordinate": i + 1,
-                        "hedges_g": _num(g["gps"][i]) if g["gps"] is not None else np.nan,
-                        "raw_hedges_g": _num(g["gps_raw"][i]) if g["gps_raw"] is not None else np.nan})
+        nan = np.full(k, np.nan)
+        g, low, high, raw, adjusted = nan, nan, nan, nan, nan
+        if len(a) >= 2 and len(b) >= 2:
+            A, B = gps_matrix(a, "gps"), gps_matrix(b, "gps")
+            g, low, high = stats.hedges_g_interval(A, B)
+            raw = stats.hedges_g(gps_matrix(a, "gps_raw"), gps_matrix(b, "gps_raw"))
+            adjusted = np.r_[stats.selection_adjusted(A, B, family=n, prefixes=False, seed=options.seed,
+                                                      n_permutations=options.n_permutations).max_t_p,
+                             np.full(k - n, np.nan)]
+        for i in range(k):
+            out.append({"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}", "coordinate": i + 1,
+                        "hedges_g": _num(g[i]), "ci_low": _num(low[i]), "ci_high": _num(high[i]),
+                        "max_t_p": _num(adjusted[i]), "raw_hedges_g": _num(raw[i])})
     return _frame(out)
 
 

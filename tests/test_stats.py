@@ -392,3 +392,42 @@ def test_the_defensible_tests_are_calibrated():
     # The selection inflates the size (measured 6.0% here; 5.1-7.1% in issue #15); the adjusted
     # p keeps it: at least 10 of the 1000 null replicates (19 here) pass only the naive test.
     assert rejected["naive prefix"] - rejected["prefix"] >= 10, rates
+
+
+def _hotelling_p_mpmath(X, Y, digits=60):
+    """Hotelling's exact F p-value in 60-digit arithmetic (the reference)."""
+    mp = pytest.importorskip("mpmath")
+    mp.mp.dps = digits
+    n1, n2, p = len(X), len(Y), X.shape[1]
+    Xm, Ym = mp.matrix(X.tolist()), mp.matrix(Y.tolist())
+    means = [[mp.fsum(M[i, j] for i in range(M.rows)) / M.rows for j in range(p)] for M in (Xm, Ym)]
+    S = mp.matrix(p, p)
+    for M, m in zip((Xm, Ym), means):
+        for i in range(M.rows):
+            r = [M[i, j] - m[j] for j in range(p)]
+            for a in range(p):
+                for b in range(p):
+                    S[a, b] += r[a] * r[b]
+    S /= n1 + n2 - 2
+    d = mp.matrix([means[0][j] - means[1][j] for j in range(p)])
+    t2 = mp.mpf(n1 * n2) / (n1 + n2) * (d.T * mp.lu_solve(S, d))[0]
+    df1, df2 = p, n1 + n2 - p - 1
+    F = t2 * df2 / (p * (n1 + n2 - 2))
+    return float(mp.betainc(mp.mpf(df2) / 2, mp.mpf(df1) / 2, 0, df2 / (df2 + df1 * F), regularized=True))
+
+
+def test_hotelling_is_accurate_on_ill_conditioned_covariances():
+    """GPS coordinates are smooth functions of a few shape parameters, so their pooled covariance
+    at 10 + 10 is near singular (condition numbers 1e8-3e10 on the phantom study's cells; there
+    statsmodels was up to 2.8e-4 off this reference, carpalspec through the covariance 3.4e-8 and
+    through the QR factor of the data 3.1e-11). Here: three latent parameters, 17 coordinates,
+    noise 1e-4 (through the covariance: 7e-6 off)."""
+    rng = np.random.default_rng(45)
+    A = rng.standard_normal((3, 17))
+    X = rng.standard_normal((10, 3)) @ A + 1e-4 * rng.standard_normal((10, 17))
+    Y = rng.standard_normal((10, 3)) @ A + 1e-4 * rng.standard_normal((10, 17)) + 1e-4
+    d = np.sqrt(np.diag(np.cov(np.vstack([X, Y]), rowvar=False)))
+    assert np.linalg.cond(np.cov(np.vstack([X, Y]), rowvar=False) / np.outer(d, d)) > 1e8
+    ours = hotelling_t2(X, Y).p_value
+    # The QR factor meets sqrt(cond) ~ 1e5: eps * 1e5 ~ 1e-11 (measured 9e-12); 1e-9 leaves room.
+    assert ours == pytest.approx(_hotelling_p_mpmath(X, Y), rel=1e-9)

@@ -148,6 +148,29 @@ def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str =
     return _finish(fig, path, new)
 
 
+def plot_power(curve, path=None, *, current: int | None = None, title: str = "", ax=None):
+    """Power against subjects per group, one line per test (:class:`carpalspec.power.PowerCurve`),
+    with +-2 standard errors, the 80% target and the current ``n``."""
+    from .power import TARGET
+
+    fig, ax, new = _axes(ax, figsize=(6.5, 4.2), dpi=110)
+    for test, values in curve.power.items():
+        values, err = np.array(values), 2 * np.array(curve.stderr[test])
+        ax.plot(curve.sizes, values, marker="o", label=test)
+        ax.fill_between(curve.sizes, values - err, values + err, alpha=0.15)
+    ax.axhline(TARGET, color="0.4", ls="--", lw=1)
+    if current is not None:
+        ax.axvline(current, color="0.4", ls=":", lw=1, label=f"current n = {current}")
+    ax.set_xlabel("subjects per group")
+    ax.set_ylabel(f"power (alpha 0.05, {curve.simulations} simulations)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(readable(title) or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates",
+                 fontsize=9)
+    return _finish(fig, path, new)
+
+
 def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, title: str = "", fig=None):
     """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
 

@@ -369,15 +369,15 @@ def gps_like_null(rng, n1=10, n2=10, p=17):
 
 
 def test_the_defensible_tests_are_calibrated():
-    """1000 null replicates of 10 + 10 subjects and 17 GPS-like coordinates, each test on 199
+    """2000 null replicates of 10 + 10 subjects and 17 GPS-like coordinates, each test on 199
     seeded relabellings (with (b + 1) / 200, 'p <= 0.05' has size 5% exactly): every new test
-    rejects in [3.5%, 6.5%] (binomial SD at 5%: 0.7%); the paper's selected 'fewest coordinates
+    rejects in [3.5%, 6.5%] (binomial SD at 5%: 0.49%, so 3 SD); the paper's selected 'fewest coordinates
     with p <= 0.05' rejects more often than its nominal 5%, its selection-adjusted p does not."""
     from carpalspec.stats import permutation_curve, selection_adjusted
 
     rng = np.random.default_rng(43)
     rejected = {"standardized": 0, "shrinkage_hotelling": 0, "max_t": 0, "prefix": 0, "naive prefix": 0}
-    for rep in range(1000):
+    for rep in range(2000):
         X, Y = gps_like_null(rng)
         for name in ("standardized", "shrinkage_hotelling"):
             curve = permutation_curve([X, Y], statistic=name, n_permutations=199, seed=rep, max_exact=0)
@@ -386,12 +386,12 @@ def test_the_defensible_tests_are_calibrated():
         rejected["max_t"] += np.min(adjusted.max_t_p) <= 0.05
         rejected["prefix"] += adjusted.prefix_p <= 0.05
         rejected["naive prefix"] += adjusted.prefix_min_p <= 0.05
-    rates = {k: v / 1000 for k, v in rejected.items()}
+    rates = {k: v / 2000 for k, v in rejected.items()}
     for name in ("standardized", "shrinkage_hotelling", "max_t", "prefix"):
         assert 0.035 <= rates[name] <= 0.065, rates
-    # The selection inflates the size (measured 6.0% here; 5.1-7.1% in issue #15); the adjusted
-    # p keeps it: at least 10 of the 1000 null replicates (19 here) pass only the naive test.
-    assert rejected["naive prefix"] - rejected["prefix"] >= 10, rates
+    # The selection inflates the size (5.1-7.1% in issue #15); the adjusted p keeps it: at least
+    # 20 of the 2000 null replicates pass only the unadjusted test.
+    assert rejected["naive prefix"] - rejected["prefix"] >= 20, rates
 
 
 def _hotelling_p_mpmath(X, Y, digits=60):

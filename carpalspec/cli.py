@@ -625,6 +625,10 @@ def cmd_labels_to_mesh(args) -> int:
     return 1 if failures else 0
 
 
+def _coordinates(text: str):
+    return "auto" if text == "auto" else _number(text, int, 1)
+
+
 def _effect(text: str):
     if text == "observed":
         return text
@@ -911,8 +915,10 @@ def build_parser() -> argparse.ArgumentParser:
                          help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)")
     solver(p)
     stats = p.add_argument_group("statistics")
-    stats.add_argument("--coordinates", type=_at_least(1), default=17,
-                       help="GPS coordinates tested, at most -k (default 17)")
+    stats.add_argument("--coordinates", type=_coordinates, default=17,
+                       help="GPS coordinates tested, at most -k (default 17, the paper's), or 'auto': the most "
+                            "at which Hotelling's test is well-posed with these subjects (and, with "
+                            "--segmentation-noise, reliable in every bone)")
     stats.add_argument("--permutations", type=_at_least(1), default=1000,
                        help="random relabellings when exact enumeration is too large (default 1000)")
     stats.add_argument("--statistic", choices=("mean_distance", "hotelling"), default="mean_distance",
@@ -953,7 +959,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
-    if hasattr(args, "k") and getattr(args, "coordinates", 0) > args.k:
+    if hasattr(args, "k") and getattr(args, "coordinates", "auto") != "auto" and args.coordinates > args.k:
         parser.error(f"--coordinates {args.coordinates} exceeds -k {args.k}")
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change

@@ -26,8 +26,8 @@ from .io import atomic_write
 from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .report import clear_statistics, write_cohort_sheet, write_gps_tables, write_report, write_statistics
-from .study import (StudyOptions, atlas_tables, cells, coordinate_count, effect_sizes, gps_matrix,
-                    group_names, group_tests, left_right, segmentation_noise)
+from .study import (StudyOptions, atlas_tables, auto_coordinates, cells, coordinate_count, effect_sizes,
+                    gps_matrix, group_names, group_tests, left_right, segmentation_noise)
 
 
 class StudyBusyError(CarpalspecError):
@@ -122,6 +122,10 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
         files.append("repairs.csv")
     notes += [f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
               for _, r in sorted(results.items()) if r.ok and r.area_removed > REPAIR_NOTABLE]
+    if table and options.n_coordinates == "auto":
+        chosen, why = auto_coordinates(table, noise)
+        options = dataclasses.replace(options, n_coordinates=chosen, coordinates_reason=why)
+        notes.append(f"coordinates tested: {why}")
     if table:
         tables = study_tables(table, options, noise)
         files += write_statistics(output, tables, options, max_k=coordinate_count(table),
@@ -154,7 +158,7 @@ def study_tables(table, options: StudyOptions, noise=None) -> dict:
     embedding = {}
     for bone in dict.fromkeys(b for b, _ in cells(table)):
         members = [r for r in table if r["bone"] == bone]
-        if len(members) >= 3:
+        if len(members) >= 3 and k >= 2:  # a plane needs two coordinates
             xy, explained = embed_2d(gps_matrix(members, "gps", k))
             embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
     table1, curves = group_tests(table, options)

@@ -178,7 +178,9 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "(mirroring changes no eigenvalue, so no GPS value; it matters only for point-wise use)",
               f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}, "
               f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
-              f"- Statistics: first {options.n_coordinates} coordinates, alpha {options.alpha:g}, "
+              f"- Statistics: first {options.n_coordinates} coordinates"
+              + (f" ({options.coordinates_reason})" if options.coordinates_reason else "")
+              + f", alpha {options.alpha:g}, "
               f"permutation statistic {options.statistic}, "
               f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
               f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",

@@ -28,7 +28,8 @@ KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 
 class StudyOptions:
     """Parameters of the statistics (the paper's choices are the defaults)."""
 
-    n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3)
+    n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
+    coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
@@ -411,3 +412,29 @@ def segmentation_noise(rows, noise, n_coordinates: int):
                         "perturbation": f"{worst['perturbation']} {worst['level']:g}",
                         "spread": float(spread[i]), "ratio": ratio, "reliable": bool(ratio < RELIABLE_RATIO)})
     return _frame(out)
+
+
+def auto_coordinates(rows, noise=None) -> tuple[int, str]:
+    """``(N, why)``: the coordinates to test, chosen before testing. The largest N at which
+    Hotelling's test on N coordinates has at least N error degrees of freedom (``n - N - 1 >= N``,
+    ``n`` the subjects of the smallest two-group cell), and, with ``noise``
+    (:func:`read_noise`), no more than the leading coordinates whose segmentation noise is below
+    a tenth of the population's spread in every bone and side it covers."""
+    rows = records(rows)
+    k = coordinate_count(rows)
+    sizes = [len(c) for c in cells(rows).values() if len({r["group"] for r in c}) >= 2]
+    n = min(sizes) if sizes else len(rows)
+    well = max(1, min(k, (n - 1) // 2))
+    why = (f"auto: {well} of {k}, the most at which Hotelling's test has as many error degrees of freedom "
+           f"as coordinates with the {n} subjects of the smallest cell")
+    if noise is not None:
+        table = segmentation_noise(rows, noise, k)
+        leading = []
+        for _, cell in table.groupby(["bone", "side"], sort=False):
+            bad = np.flatnonzero(~cell.sort_values("coordinate")["reliable"].to_numpy())
+            leading.append(int(bad[0]) if len(bad) else len(cell))
+        if leading and min(leading) < well:
+            well = max(1, min(leading))
+            why += (f"; {well}: the leading coordinates whose segmentation noise stays below a tenth of the "
+                    "population's spread in every bone and side")
+    return well, why

@@ -346,3 +346,30 @@ def test_unattainable_is_said_apart_from_not_reached(tmp_path):
     assert main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3", "-k", "6",
                  "--classifier-permutations", "5", "-o", str(out), "-q", "--jobs", "1"]) == 0
     assert "unattainable (p >= 0.1)" in (out / "report.md").read_text()
+
+
+def test_coordinates_auto(tmp_path, capsys):
+    """--coordinates auto: 4 + 4 subjects allow 3 coordinates (Hotelling then has 4 error df);
+    segmentation noise that makes coordinate 2 of the lunate unreliable leaves 1; the report
+    says which and why."""
+    import pandas as pd
+
+    from carpalspec.cli import main
+    from carpalspec.report import read_study
+
+    common = ["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
+              "--classifier-permutations", "2", "--coordinates", "auto", "-q"]
+    assert main(common + ["-o", str(tmp_path / "a")]) == 0
+    study = read_study(tmp_path / "a")
+    assert set(study.table1["n_coordinates"]) == {3} and set(study.table1["manova_df2"]) == {4}
+    assert "first 3 coordinates (auto: 3 of 30, the most at which Hotelling's test has as many error degrees" \
+        in (tmp_path / "a" / "report.md").read_text()
+    assert study.record["options"]["n_coordinates"] == 3
+    # Noise: coordinate 2 of the lunate moves by half the spread of any population.
+    noise = pd.DataFrame({"mesh": ["m [lunate]"], "perturbation": ["dilate"], "level": [1],
+                          **{f"rel_err_{i}": [0.5 if i == 2 else 0.0] for i in range(1, 31)}})
+    noise.to_csv(tmp_path / "robustness.csv", index=False)
+    assert main(common + ["--segmentation-noise", str(tmp_path / "robustness.csv"), "-o", str(tmp_path / "b")]) == 0
+    study = read_study(tmp_path / "b")
+    assert set(study.table1["n_coordinates"]) == {1}
+    assert "; 1: the leading coordinates whose segmentation noise" in (tmp_path / "b" / "report.md").read_text()

@@ -720,6 +720,7 @@ def cmd_study(args) -> int:
         _say(args, f"label volumes: meshed at {params.target_vertices} vertices per bone"
              + ("" if args.target_vertices else " (the default; README)"))
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
+                           equivalence_margin=args.equivalence_margin,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
@@ -926,6 +927,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "default) or Hotelling's T^2")
     stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
     stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
+    stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True), default=0.5,
+                       help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
+                            "(default 0.5)")
     stats.add_argument("--segmentation-noise", metavar="CSV",
                        help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
                             "marks the coordinates whose segmentation noise is not small against the spread")

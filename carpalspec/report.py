@@ -253,13 +253,16 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               f"{options.n_coordinates} coordinates. Each subject contributes both hands, so the "
               "data are paired: the signed-rank test compares each bone with its own other side and "
               "is not blurred by the differences between subjects. Per-coordinate results: "
-              "`left_right.csv`.", ""]
+              "`left_right.csv`. 'No difference' is not shown by a large p: the last column counts the "
+              f"coordinates (of the first {options.n_coordinates}) that a paired equivalence test (TOST) shows "
+              f"within +-{options.equivalence_margin:g} between-subject SDs at p < {options.alpha:g}.", ""]
     lines += _md_table([{**r, "rs": _p(r.get("rank_sum_min_p")), "rsh": _p(r.get("rank_sum_min_p_holm")),
                          "sr": _p(r.get("signed_rank_min_p")), "srh": _p(r.get("signed_rank_min_p_holm")),
-                         "pp": _p(r.get("paired_permutation_p"))} for r in lr],
-                       ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp"],
+                         "pp": _p(r.get("paired_permutation_p")),
+                         "eq": r.get("equivalent_coordinates", "")} for r in lr],
+                       ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp", "eq"],
                        ["bone", "group", "pairs", "rank-sum min p", "Holm", "signed-rank min p", "Holm",
-                        "paired permutation p"]) + [""]
+                        "paired permutation p", "equivalent"]) + [""]
     atlas = records(tables["atlas"])
     outliers = [r for r in records(tables["atlas_distances"]) if r["outlier"]]
     lines += ["## Shape atlas (eq. 9)", "",

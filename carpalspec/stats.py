@@ -564,6 +564,26 @@ def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     return TestResult(w_plus, float(result.pvalue), (), method)
 
 
+def paired_equivalence_test(x: np.ndarray, y: np.ndarray, margin: float) -> TestResult:
+    """Two one-sided paired t tests (TOST) of equivalence: is the mean of ``x - y`` within
+    ``(-margin, margin)``? ``p`` is the larger of the two one-sided p-values; ``p < alpha``
+    concludes equivalence (non-significance of a difference test does not). ``statistic`` is the
+    mean difference."""
+    d = np.asarray(x, float) - np.asarray(y, float)
+    method = f"paired TOST, margin {margin:.3g}"
+    if len(d) < 2:
+        return _not_computable(method, f"{len(d)} pairs: needs >= 2")
+    if not margin > 0:
+        return _not_computable(method, "the margin must be positive")
+    se = d.std(ddof=1) / math.sqrt(len(d))
+    if se == 0:
+        return TestResult(float(d.mean()), 0.0 if abs(d.mean()) < margin else 1.0, (len(d) - 1,), method)
+    df = len(d) - 1
+    lower = sps.t.sf((d.mean() + margin) / se, df)  # H0: mean <= -margin
+    upper = sps.t.cdf((d.mean() - margin) / se, df)  # H0: mean >= margin
+    return TestResult(float(d.mean()), float(max(lower, upper)), (df,), method)
+
+
 def hedges_g(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Standardised mean difference per coordinate, ``(mean_x - mean_y) / pooled SD``,
     with Hedges' small-sample correction ``1 - 3 / (4 (n1 + n2) - 9)``; NaN where undefined."""

@@ -30,6 +30,7 @@ class StudyOptions:
 
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
+    equivalence_margin: float = 0.5  # of the left/right equivalence tests, in between-subject SDs
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
@@ -275,7 +276,9 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
     between-subject variation that the rank-sum test leaves in its noise.
     The summary has the smallest p per bone (raw and Holm-adjusted across the
     coordinates) and a multivariate paired sign-flip test on the first
-    ``n_coordinates``.
+    ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with the margin
+    ``options.equivalence_margin`` between-subject SDs (of the right sides), and per bone how
+    many of the first ``n_coordinates`` it shows equivalent at ``alpha``.
     """
     rows = records(rows)
     by_bone = defaultdict(list)
@@ -293,10 +296,14 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
             R, L = gps_matrix(list(right.values()), "gps", k), gps_matrix(list(left.values()), "gps", k)
             PR = gps_matrix([right[s] for s in paired], "gps", k)
             PL = gps_matrix([left[s] for s in paired], "gps", k)
-            rank_p, signed_p = [], []
+            rank_p, signed_p, equivalent = [], [], []
+            # The margin in between-subject SDs: of each coordinate over the subjects' right sides.
+            spread = R.std(axis=0, ddof=1) if len(R) >= 2 else np.full(k, np.nan)
             for i in range(k):
                 rs = stats.rank_sum_test(R[:, i], L[:, i])
                 sr = stats.signed_rank_test(PR[:, i], PL[:, i])
+                tost = stats.paired_equivalence_test(PR[:, i], PL[:, i], options.equivalence_margin * spread[i])
+                equivalent.append(tost.p_value is not None and tost.p_value < options.alpha and i < n)
                 rank_p.append(np.nan if rs.p_value is None else rs.p_value)
                 signed_p.append(np.nan if sr.p_value is None else sr.p_value)
                 per_coordinate.append({
@@ -309,6 +316,8 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
                     "paired_rank_biserial": (_num(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
                                              if sr.p_value is not None else np.nan),
                     "mean_right_minus_left": _num(np.mean(PR[:, i] - PL[:, i])) if paired else np.nan,
+                    "equivalence_margin": _num(options.equivalence_margin * spread[i]),
+                    "equivalence_p": _num(tost.p_value),
                     "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),
                 })
             flip = stats.paired_sign_flip_test(PR[:, :n], PL[:, :n], n_permutations=options.n_permutations,
@@ -321,7 +330,7 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
                 row[f"{name}_min_p_coordinate"] = j + 1 if j is not None else np.nan
                 row[f"{name}_min_p_holm"] = _num(np.nanmin(stats.holm(p))) if j is not None else np.nan
             row.update({"paired_permutation_p": _num(flip.p_value), "paired_permutation_method": flip.method,
-                        "n_coordinates": n, "reason": flip.reason})
+                        "n_coordinates": n, "equivalent_coordinates": int(sum(equivalent)), "reason": flip.reason})
             summary.append(row)
     return _frame(per_coordinate), _frame(summary)
 

@@ -431,3 +431,21 @@ def test_hotelling_is_accurate_on_ill_conditioned_covariances():
     ours = hotelling_t2(X, Y).p_value
     # The QR factor meets sqrt(cond) ~ 1e5: eps * 1e5 ~ 1e-11 (measured 9e-12); 1e-9 leaves room.
     assert ours == pytest.approx(_hotelling_p_mpmath(X, Y), rel=1e-9)
+
+
+def test_paired_equivalence_against_statsmodels():
+    """TOST equals statsmodels' ttost_paired; at a true difference on the margin it rejects 5%
+    of the time (the size of TOST at its boundary; 4000 draws, SD 0.34%)."""
+    ttost_paired = pytest.importorskip("statsmodels.stats.weightstats").ttost_paired
+
+    from carpalspec.stats import paired_equivalence_test
+
+    rng = np.random.default_rng(46)
+    x, y = rng.standard_normal(20), rng.standard_normal(20)
+    for margin in (0.2, 0.8):
+        ours = paired_equivalence_test(x, y, margin)
+        assert ours.p_value == pytest.approx(ttost_paired(x, y, -margin, margin)[0], rel=1e-12)
+    hits = sum(paired_equivalence_test(rng.standard_normal(20) + 0.5, np.zeros(20), 0.5).p_value < 0.05
+               for _ in range(4000))
+    assert abs(hits / 4000 - 0.05) <= 0.01
+    assert "margin must be positive" in paired_equivalence_test(x, y, 0.0).reason

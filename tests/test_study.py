@@ -373,3 +373,30 @@ def test_coordinates_auto(tmp_path, capsys):
     study = read_study(tmp_path / "b")
     assert set(study.table1["n_coordinates"]) == {1}
     assert "; 1: the leading coordinates whose segmentation noise" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_left_right_equivalence_columns():
+    """Each coordinate's TOST uses the margin in SDs of the right sides; the summary counts the
+    coordinates of the first n_coordinates shown equivalent."""
+    from carpalspec.stats import paired_equivalence_test
+    from carpalspec.study import StudyOptions, left_right
+
+    rng = np.random.default_rng(7)
+    rows = []
+    for i in range(12):
+        base = 0.1 * (1 + 0.05 * rng.standard_normal(4))
+        for side in ("right", "left"):
+            gps = base + 1e-4 * rng.standard_normal(4)
+            rows.append({"subject": f"s{i}", "bone": "lunate", "side": side, "group": "all",
+                         **{f"gps_{j + 1}": v for j, v in enumerate(gps)}, **{f"gps_raw_{j + 1}": v for j, v in enumerate(gps)}})
+    options = StudyOptions(n_coordinates=3, equivalence_margin=0.5)
+    per, summary = left_right(rows, options)
+    R = np.array([[r[f"gps_{j}"] for j in range(1, 5)] for r in rows if r["side"] == "right"])
+    L = np.array([[r[f"gps_{j}"] for j in range(1, 5)] for r in rows if r["side"] == "left"])
+    row = per[per["coordinate"] == 2].iloc[0]
+    margin = 0.5 * R[:, 1].std(ddof=1)
+    assert row["equivalence_margin"] == pytest.approx(margin, rel=1e-12)
+    assert row["equivalence_p"] == pytest.approx(paired_equivalence_test(R[:, 1], L[:, 1], margin).p_value, rel=1e-12)
+    # Sides differ by 1e-4 against a between-subject SD of ~5e-3: every coordinate is equivalent,
+    # and the count stops at the first 3.
+    assert summary["equivalent_coordinates"].iloc[0] == 3

@@ -625,6 +625,13 @@ def cmd_labels_to_mesh(args) -> int:
     return 1 if failures else 0
 
 
+def _column_list(text: str) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"not a list of column names: {text!r}")
+    return names
+
+
 def _coordinates(text: str):
     return "auto" if text == "auto" else _number(text, int, 1)
 
@@ -719,8 +726,12 @@ def cmd_study(args) -> int:
     if any(r.get("label") for r in cohort.rows):
         _say(args, f"label volumes: meshed at {params.target_vertices} vertices per bone"
              + ("" if args.target_vertices else " (the default; README)"))
+    missing = [c for c in args.covariates if not all(c in r for r in cohort.rows)]
+    if missing:
+        _usage_error(f"--covariates: no column {', '.join(map(repr, missing))} in the cohort (give it in the "
+                     "manifest or the --demographics table)")
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
-                           equivalence_margin=args.equivalence_margin,
+                           equivalence_margin=args.equivalence_margin, covariates=args.covariates,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
@@ -927,6 +938,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "default) or Hotelling's T^2")
     stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
     stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
+    stats.add_argument("--covariates", type=_column_list, default=(), metavar="C,...",
+                       help="demographics columns to adjust the group tests for, e.g. age,height,dominant_side "
+                            "(numbers, or categories as indicators): Freedman-Lane permutation and MANCOVA")
     stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True), default=0.5,
                        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
                             "(default 0.5)")

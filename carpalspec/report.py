@@ -323,10 +323,19 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
                       "sel": _p(r.get("min_coordinates_selection_p")),
                       "g": (f"{float(r['max_abs_hedges_g']):.2f} (null 95%: {float(r['max_abs_hedges_g_null95']):.2f})"
                             if present(r.get("max_abs_hedges_g")) else "n/a")})
-    return lines + _md_table(table, ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g"],
-                             ["bone", "side", "n", "Hotelling", "paper's permutation p", "standardised p",
-                              "shrinkage Hotelling p", "smallest max-T p", "figure 4 selection p",
-                              "largest abs g"]) + [""]
+    keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g"]
+    heads = ["bone", "side", "n", "Hotelling", "paper's permutation p", "standardised p", "shrinkage Hotelling p",
+             "smallest max-T p", "figure 4 selection p", "largest abs g"]
+    if options.covariates:
+        what = ", ".join(options.covariates)
+        lines[-1:-1] = [f"- **adjusted for {what}**: the standardised statistic's group test with the covariates "
+                        "in the model, by permutation of the residuals of the model without the group "
+                        "(Freedman-Lane), and MANCOVA (Wilks) as its parametric peer."]
+        for t, r in zip(table, rows):
+            t["adj"] = f"{_p(r.get('adjusted_p'))} (MANCOVA {_p(r.get('mancova_p'))})"
+        keys.append("adj")
+        heads.append(f"adjusted for {what}")
+    return lines + _md_table(table, keys, heads) + [""]
 
 
 def _noise_section(noise, options: StudyOptions) -> list[str]:

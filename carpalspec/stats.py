@@ -564,6 +564,90 @@ def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     return TestResult(w_plus, float(result.pvalue), (), method)
 
 
+def covariate_matrix(columns) -> np.ndarray:
+    """Covariates as a design block: numeric columns as they are, any other column as 0/1
+    indicators of its values but the first (e.g. dominant side: left/right -> one column).
+    ``columns``: a list of per-subject value lists. ValueError for a missing value."""
+    blocks = []
+    for values in columns:
+        values = ["" if v is None else str(v).strip() for v in values]
+        if any(v in ("", "nan") for v in values):
+            raise ValueError("a covariate is missing for some subjects")
+        try:
+            blocks.append(np.array([float(v) for v in values])[:, None])
+        except ValueError:
+            levels = sorted(set(values))
+            blocks.append(np.array([[v == lv for lv in levels[1:]] for v in values], dtype=float))
+    return np.hstack(blocks) if blocks else np.zeros((0, 0))
+
+
+def _group_t(Y, design, column: int):
+    """t of one design column's coefficient in the OLS fit of every column of ``Y`` (..., n, p)."""
+    inverse = np.linalg.inv(design.T @ design)
+    beta = np.einsum("qn,...np->...qp", inverse @ design.T, Y)
+    residual = Y - np.einsum("nq,...qp->...np", design, beta)
+    s2 = np.einsum("...np,...np->...p", residual, residual) / (design.shape[0] - design.shape[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return beta[..., column, :] / np.sqrt(s2 * inverse[column, column])
+
+
+def freedman_lane(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray, *, n_permutations: int = 1000,
+                  seed: int = 0) -> TestResult:
+    """The group effect on ``Y`` (n, p) adjusted for ``covariates`` (n, c), by permutation of the
+    residuals of the reduced model ``Y ~ 1 + covariates`` (Freedman and Lane 1983): each
+    permuted data set is its fitted values plus permuted residuals, refitted with the group.
+    The statistic is the sum over the coordinates of the squared t of the group coefficient
+    (each coordinate on its own scale); ``p = (b + 1) / (m + 1)``. ``group``: 0/1 per subject."""
+    Y, group = np.asarray(Y, float), np.asarray(group, float)
+    covariates = np.asarray(covariates, float).reshape(len(Y), -1)
+    n, p = Y.shape
+    method = f"Freedman-Lane permutation, {covariates.shape[1]} covariate columns, {n_permutations} random"
+    reduced = np.column_stack([np.ones(n), covariates])
+    full = np.column_stack([np.ones(n), group, covariates])
+    if n - full.shape[1] < 2:
+        return _not_computable(method, f"{full.shape[1]} model terms need more than {full.shape[1] + 1} subjects, have {n}")
+    if np.linalg.matrix_rank(full) < full.shape[1]:
+        return _not_computable(method, "the group is a function of the covariates (or a covariate is constant)")
+    fitted = reduced @ np.linalg.lstsq(reduced, Y, rcond=None)[0]
+    residual = Y - fitted
+    observed = float(np.nansum(_group_t(Y, full, 1) ** 2))
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for start in range(0, n_permutations, 2000):
+        m = min(2000, n_permutations - start)
+        order = rng.permuted(np.broadcast_to(np.arange(n), (m, n)), axis=1)
+        stat = np.nansum(_group_t(fitted + residual[order], full, 1) ** 2, axis=1)
+        hits += int(np.sum(stat >= observed * (1 - 1e-12)))
+    return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method)
+
+
+def mancova(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray) -> TestResult:
+    """The parametric peer of :func:`freedman_lane`: Wilks' lambda of the group term in the
+    multivariate regression ``Y ~ 1 + group + covariates``, with its exact F (one-degree-of-
+    freedom term: ``F = (1 - L) / L (df_e - p + 1) / p`` on ``(p, df_e - p + 1)``)."""
+    Y, group = np.asarray(Y, float), np.asarray(group, float)
+    covariates = np.asarray(covariates, float).reshape(len(Y), -1)
+    n, p = Y.shape
+    method = "MANCOVA (Wilks' lambda of the group)"
+    full = np.column_stack([np.ones(n), group, covariates])
+    reduced = np.delete(full, 1, axis=1)
+    df_e = n - full.shape[1]
+    if df_e - p + 1 < 1:
+        return _not_computable(method, f"{p} coordinates and {full.shape[1]} terms need more than "
+                               f"{p + full.shape[1] - 1} subjects, have {n}")
+
+    def sscp(design):
+        r = Y - design @ np.linalg.lstsq(design, Y, rcond=None)[0]
+        return r.T @ r
+    E, E0 = sscp(full), sscp(reduced)
+    if _singular(E):
+        return _not_computable(method, _SINGULAR)
+    lam = float(np.linalg.det(E) / np.linalg.det(E0))
+    df1, df2 = p, df_e - p + 1
+    F = (1 - lam) / lam * df2 / df1
+    return TestResult(lam, float(sps.f.sf(F, df1, df2)), (df1, df2), method)
+
+
 def paired_equivalence_test(x: np.ndarray, y: np.ndarray, margin: float) -> TestResult:
     """Two one-sided paired t tests (TOST) of equivalence: is the mean of ``x - y`` within
     ``(-margin, margin)``? ``p`` is the larger of the two one-sided p-values; ``p < alpha``

@@ -31,6 +31,7 @@ class StudyOptions:
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
     equivalence_margin: float = 0.5  # of the left/right equivalence tests, in between-subject SDs
+    covariates: tuple = ()  # demographics columns the group tests are adjusted for (two groups)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
@@ -186,6 +187,8 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
             row["max_abs_hedges_g"] = _num(abs(g[j])) if j is not None else np.nan
             row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else np.nan
             row.update(_defensible(*(gps_matrix(m, "gps", k_all) for m in present), n, options))
+            if options.covariates:
+                row.update(_adjusted(present, n, options, reasons))
         if len(present) >= 2:
             labels = [r["group"] for m in present for r in m]
             clf = stats.classifier_test(np.vstack([gps_matrix(m, "gps", n) for m in present]), labels,
@@ -217,6 +220,25 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
                 "max_t_coordinate": j + 1 if j is not None else np.nan,
                 "min_coordinates_selection_p": _num(sel.prefix_p),
                 "max_abs_hedges_g_p": _num(sel.max_abs_g_p), "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95)})
+    return out
+
+
+def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:
+    """Table 1's group test adjusted for ``options.covariates``: Freedman-Lane by permutation,
+    MANCOVA as its parametric peer, on the first ``n`` coordinates."""
+    members = present[0] + present[1]
+    Y = np.vstack([gps_matrix(m, "gps", n) for m in present])
+    group = np.repeat([0.0, 1.0], [len(present[0]), len(present[1])])
+    out = {"covariates": ",".join(options.covariates), "adjusted_p": np.nan, "mancova_p": np.nan}
+    try:
+        C = stats.covariate_matrix([[r.get(c) for r in members] for c in options.covariates])
+    except ValueError as exc:
+        reasons.append(f"covariates: {exc}")
+        return out
+    fl = stats.freedman_lane(Y, group, C, n_permutations=options.n_permutations, seed=options.seed)
+    mc = stats.mancova(Y, group, C)
+    reasons += [f"covariates: {r}" for r in (fl.reason, mc.reason) if r]
+    out.update(adjusted_p=_num(fl.p_value), mancova_p=_num(mc.p_value))
     return out
 
 

@@ -449,3 +449,45 @@ def test_paired_equivalence_against_statsmodels():
                for _ in range(4000))
     assert abs(hits / 4000 - 0.05) <= 0.01
     assert "margin must be positive" in paired_equivalence_test(x, y, 0.0).reason
+
+
+def test_mancova_matches_statsmodels():
+    pd = pytest.importorskip("pandas")
+    MANOVA = pytest.importorskip("statsmodels.multivariate.manova").MANOVA
+
+    from carpalspec.stats import covariate_matrix, mancova
+
+    rng = np.random.default_rng(47)
+    n, p = 24, 3
+    group = np.repeat([0, 1], 12)
+    age = rng.uniform(20, 60, n)
+    hand = rng.choice(["left", "right"], n)
+    Y = rng.standard_normal((n, p)) + 0.02 * age[:, None] + 0.4 * group[:, None]
+    C = covariate_matrix([age.tolist(), hand.tolist()])
+    assert C.shape == (n, 2) and set(C[:, 1]) == {0.0, 1.0}
+    ours = mancova(Y, group, C)
+    frame = pd.DataFrame(Y, columns=["a", "b", "c"])
+    frame["g"], frame["age"], frame["hand"] = group.astype(str), age, hand
+    table = MANOVA.from_formula("a + b + c ~ g + age + hand", frame).mv_test().results["g"]["stat"]
+    assert ours.statistic == pytest.approx(table.loc["Wilks' lambda", "Value"], rel=1e-10)
+    assert ours.p_value == pytest.approx(table.loc["Wilks' lambda", "Pr > F"], rel=1e-8)
+
+
+def test_freedman_lane_removes_a_confounder():
+    """Age drives the coordinates and differs between the groups (by 1.2 within-group SDs of the
+    first coordinate), which do not differ otherwise: the unadjusted permutation test rejects in
+    64.5% of 400 replicates, the Freedman-Lane test of the group adjusted for age at its nominal
+    rate (measured 6.0%; 199 permutations, p <= 0.05 has size 5%; 3 SD of 400 draws: 3.3%)."""
+    from carpalspec.stats import freedman_lane, permutation_curve
+
+    rng = np.random.default_rng(48)
+    adjusted = naive = 0
+    for rep in range(400):
+        group = np.repeat([0, 1], 10)
+        age = rng.normal(40, 8, 20) + 10 * group  # the second group is older
+        Y = 0.3 * age[:, None] * np.array([1.0, 0.5, 0.2]) + rng.standard_normal((20, 3))
+        adjusted += freedman_lane(Y, group, age, n_permutations=199, seed=rep).p_value <= 0.05
+        naive += permutation_curve([Y[:10], Y[10:]], statistic="standardized", n_permutations=199, seed=rep,
+                                   max_exact=0).p_values[-1] <= 0.05
+    assert abs(adjusted / 400 - 0.05) <= 0.033, adjusted
+    assert naive / 400 > 0.5, naive

@@ -400,3 +400,28 @@ def test_left_right_equivalence_columns():
     # Sides differ by 1e-4 against a between-subject SD of ~5e-3: every coordinate is equivalent,
     # and the count stops at the first 3.
     assert summary["equivalent_coordinates"].iloc[0] == 3
+
+
+def test_covariates_adjust_the_group_tests(tmp_path, capsys):
+    from carpalspec.cli import main
+    from carpalspec.report import read_study
+    from carpalspec.stats import freedman_lane, mancova
+
+    argv = ["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
+            "--classifier-permutations", "2", "-q"]
+    assert main(argv + ["--covariates", "age", "-o", str(tmp_path / "a")]) == 0
+    study = read_study(tmp_path / "a")
+    row = study.table1[study.table1["side"] == "right"].iloc[0]
+    gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
+    names = sorted(gps["group"].unique())
+    cell = [gps[gps["group"] == g] for g in names]
+    Y = np.vstack([c[["gps_1", "gps_2", "gps_3"]].to_numpy() for c in cell])
+    group = np.repeat([0.0, 1.0], [len(cell[0]), len(cell[1])])
+    age = np.concatenate([c["age"].to_numpy(float) for c in cell])
+    assert row["covariates"] == "age"
+    assert row["adjusted_p"] == freedman_lane(Y, group, age, n_permutations=99, seed=0).p_value
+    assert row["mancova_p"] == pytest.approx(mancova(Y, group, age).p_value, rel=1e-12)
+    assert "adjusted for age" in (tmp_path / "a" / "report.md").read_text()
+    with pytest.raises(SystemExit) as info:
+        main(argv + ["--covariates", "height", "-o", str(tmp_path / "b")])
+    assert info.value.code == 2 and "--covariates: no column 'height' in the cohort" in capsys.readouterr().err

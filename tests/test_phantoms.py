@@ -85,8 +85,8 @@ def test_type_one_error_on_null_cohorts(null_pool):
         rejected["sign_flip"] += paired_sign_flip_test(right[pairs], left[pairs]).p_value < 0.05
     for name, count in rejected.items():
         # Binomial(800, 0.05) has SD 0.77%: [3%, 7%] is +-2.6 SD. Seeded, so the outcome is
-        # fixed. Measured: permutation 5.4%, Hotelling 5.1%, rank-sum 4.5%, signed-rank 4.1%
-        # (exact for 12 pairs, so discrete and a little below 5%), sign-flip 5.0%.
+        # fixed. Measured: permutation 5.4%, Hotelling 5.1%, rank-sum 4.5% and signed-rank 4.1%
+        # (both exact, so discrete and a little below 5%), sign-flip 5.0%.
         assert 0.03 <= count / replicates <= 0.07, (name, count)
 
 

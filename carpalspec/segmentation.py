@@ -50,8 +50,7 @@ def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: fl
         f = int(level)
         padded = np.pad(mask, [(0, -s % f) for s in mask.shape]).astype(np.float64)
         blocks = padded.reshape(padded.shape[0] // f, f, padded.shape[1] // f, f, padded.shape[2] // f, f)
-        coarse = np.empty_like(affine)
-        coarse[:] = affine
+        coarse = affine.copy()
         coarse[:3, :3] = affine[:3, :3] * f
         coarse[:3, 3] = affine[:3, :3] @ np.full(3, (f - 1) / 2) + affine[:3, 3]  # block centres
         return blocks.mean(axis=(1, 3, 5)) >= 0.5, coarse
@@ -67,6 +66,22 @@ def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: fl
     if perturbation == "scale":
         return _revoxelised(surface, affine, level)
     raise ValueError(f"unknown perturbation {perturbation!r} (known: {', '.join(PERTURBATIONS)})")
+
+
+def _box(mask: np.ndarray, pad: int, multiple: int = 4):
+    """``(box, first)``: the mask within its bounding box grown by ``pad`` voxels (zeros beyond the
+    image), the box's first voxel a multiple of ``multiple`` in every index, so that the ``voxel``
+    blocks of 2 and 4 fall where they fall on the whole volume; ``first``: its index there."""
+    hit = np.argwhere(mask)
+    if not len(hit):
+        return mask, np.zeros(3)
+    lo = (hit.min(axis=0) - pad) // multiple * multiple
+    hi = hit.max(axis=0) + 1 + pad
+    box = np.zeros(tuple(hi - lo), dtype=bool)
+    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
+    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = \
+        mask[tuple(slice(a, c) for a, c in zip(src_lo, src_hi))]
+    return box, lo.astype(np.float64)
 
 
 def _shifted(affine: np.ndarray, pad: int) -> np.ndarray:
@@ -110,7 +125,10 @@ def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, 
 
     perturbations = PERTURBATIONS if perturbations is None else perturbations
     name = f"{volume.source} [{bone}]"
-    mask = volume.labels == label
+    # The label's box with room for every perturbation (a CT volume is 100x the bone's box).
+    mask, offset = _box(volume.labels == label, 8)
+    affine = volume.affine.copy()
+    affine[:3, 3] = volume.affine[:3, :3] @ offset + volume.affine[:3, 3]
     base = surface_of_label(volume, label, bone, target_vertices=target_vertices).mesh if base is None else base
     reference = gps_signature(spectrum(base, k, vectors=False))
     rows = [compared_row(name, base.n_vertices, reference, reference, reference.area, variant=VARIANT,
@@ -121,8 +139,8 @@ def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, 
             if on_level is not None:
                 on_level(perturbation, level)
             try:
-                moved, affine = perturbed(mask, volume.affine, perturbation, level, seed=seed, surface=base)
-                other = LabelVolume(moved.astype(np.uint8), affine, {}, volume.source)
+                moved, moved_affine = perturbed(mask, affine, perturbation, level, seed=seed, surface=base)
+                other = LabelVolume(moved.astype(np.uint8), moved_affine, {}, volume.source)
                 surface = surface_of_label(other, 1, bone, target_vertices=target_vertices)
                 sig = gps_signature(spectrum(surface.mesh, k, vectors=False))
             except (CarpalspecError, ValueError) as exc:

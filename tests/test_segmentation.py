@@ -193,3 +193,21 @@ def test_study_refuses_a_wrong_noise_table(tmp_path, capsys, content, message):
         main(["study", "--segmentation-noise", str(tmp_path / "r.csv"), "-o", str(tmp_path / "out")])
     assert info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_big_volume_studies_like_the_bone_box(ellipsoid):
+    """The study works in the label's box: the same mask inside a volume five times larger (a CT
+    field of view; its offset a multiple of 4 voxels, where the coarser voxel blocks fall alike)
+    gives the same rows."""
+    labels, affine = ellipsoid
+    big = np.zeros((80, 64, 60), np.uint8)
+    big[8:8 + labels.shape[0], 12:12 + labels.shape[1], 4:4 + labels.shape[2]] = labels
+    moved = affine.copy()
+    moved[:3, 3] = affine[:3, 3] - affine[:3, :3] @ np.array([8.0, 12.0, 4.0])
+    chosen = {"voxel": (2,), "flip": (0.2,), "threshold": (0.4,)}
+    small_rows, _ = segmentation_study(LabelVolume(labels, affine, {}, "e"), 1, "e", 8, perturbations=chosen,
+                                       target_vertices=800)
+    big_rows, _ = segmentation_study(LabelVolume(big, moved, {}, "e"), 1, "e", 8, perturbations=chosen,
+                                     target_vertices=800)
+    for a, b in zip(small_rows, big_rows):
+        np.testing.assert_allclose(b.gps, a.gps, rtol=1e-12)

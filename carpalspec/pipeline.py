@@ -26,7 +26,7 @@ from .io import atomic_write
 from .mesh import REPAIR_NOTABLE
 from .provenance import package_versions
 from .report import clear_statistics, write_cohort_sheet, write_gps_tables, write_report, write_statistics
-from .study import (StudyOptions, atlas_tables, auto_coordinates, cells, coordinate_count, effect_sizes,
+from .study import (StudyOptions, association, atlas_tables, auto_coordinates, cells, coordinate_count, effect_sizes,
                     gps_matrix, group_names, group_tests, left_right, segmentation_noise)
 
 
@@ -165,7 +165,8 @@ def study_tables(table, options: StudyOptions, noise=None) -> dict:
     return {"table1": table1, "p_curves": curves, "effect_sizes": effect_sizes(table, options),
             "left_right": per_coordinate, "left_right_summary": summary, "atlas": atlas,
             "atlas_distances": distances, "distance_matrices": matrices, "embedding": embedding,
-            "segmentation_noise": None if noise is None else segmentation_noise(table, noise, options.n_coordinates)}
+            "segmentation_noise": None if noise is None else segmentation_noise(table, noise, options.n_coordinates),
+            "association": association(table, options) if options.continuous else None}
 
 
 SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch

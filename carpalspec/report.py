@@ -21,7 +21,8 @@ FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
 STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "p_curves.csv", "p_curves.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
                     "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
-                    "atlas_scores.png", "distance_matrices.png", "embedding.png", "segmentation_noise.csv")
+                    "atlas_scores.png", "distance_matrices.png", "embedding.png", "segmentation_noise.csv",
+                    "association.csv")
 
 
 def write_gps_tables(output: Path, results: dict) -> None:
@@ -69,11 +70,12 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     plot_weyl(gps, output / "weyl.png")
     plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
     plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
-    optional = ("embedding.png", "effect_sizes.png", "p_curves.png", "segmentation_noise.csv")
-    if tables.get("segmentation_noise") is not None:
-        write_table(output / "segmentation_noise.csv", tables["segmentation_noise"])
-    else:
-        (output / "segmentation_noise.csv").unlink(missing_ok=True)  # an earlier run's
+    optional = ("embedding.png", "effect_sizes.png", "p_curves.png", "segmentation_noise.csv", "association.csv")
+    for name in ("segmentation_noise", "association"):
+        if tables.get(name) is not None:
+            write_table(output / f"{name}.csv", tables[name])
+        else:
+            (output / f"{name}.csv").unlink(missing_ok=True)  # an earlier run's
     files = [f for f in STATISTICS_FILES if f not in optional] + ["distance_matrices/"]
     if len(tables["p_curves"]):
         files.append("p_curves.png")
@@ -83,8 +85,7 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     if tables["embedding"]:
         plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
         files.append("embedding.png")
-    if tables.get("segmentation_noise") is not None:
-        files.append("segmentation_noise.csv")
+    files += [f"{name}.csv" for name in ("segmentation_noise", "association") if tables.get(name) is not None]
     return files
 
 
@@ -277,6 +278,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += ["", "![atlas scores](atlas_scores.png)", "", "![distance matrices](distance_matrices.png)", "",
               "![GPS shape space](embedding.png)", ""]
     lines += _noise_section(tables.get("segmentation_noise"), options)
+    lines += _association_section(tables.get("association"), options)
     lines += ["## Conventions", "",
               "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
               "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
@@ -338,6 +340,20 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
     return lines + _md_table(table, keys, heads) + [""]
 
 
+def _association_section(table, options: StudyOptions) -> list[str]:
+    if table is None:
+        return []
+    rows = [r for r in records(table) if r["coordinate"] == 0]
+    adjusted = ", ".join(list(options.covariates) + ["the group"]) if options.covariates else "the group (two groups)"
+    lines = ["## Association with " + ", ".join(options.continuous), "",
+             f"Per bone and side, all subjects: the multivariate test of the first {options.n_coordinates} "
+             f"coordinates (sum of squared t by Freedman-Lane permutation, adjusted for {adjusted}; MANCOVA "
+             "as its peer); every coordinate's t and p in `association.csv`.", ""]
+    return lines + _md_table([{**r, "pp": _p(r.get("p")), "mp": _p(r.get("mancova_p"))} for r in rows],
+                             ["bone", "side", "variable", "n", "pp", "mp", "reason"],
+                             ["bone", "side", "variable", "n", "permutation p", "MANCOVA p", "reason"]) + [""]
+
+
 def _noise_section(noise, options: StudyOptions) -> list[str]:
     """Per bone and side, the coordinates whose segmentation noise is not small against the spread."""
     from .robustness import RELIABLE_RATIO
@@ -383,7 +399,7 @@ def _write_md(output: Path, lines, synthetic: bool) -> Path:
 TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
           "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
           "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves",
-          "segmentation_noise.csv": "segmentation_noise"}
+          "segmentation_noise.csv": "segmentation_noise", "association.csv": "association"}
 _TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
                                   "changes")}
 
@@ -405,6 +421,7 @@ class StudyTables:
     repairs: object
     p_curves: object  # permutation p for every number of leading coordinates, per bone and side
     segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
+    association: object  # with --continuous: each variable's association with the GPS
     distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
     record: dict  # study.json: parameters, options, versions, command, notes
 

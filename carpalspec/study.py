@@ -32,6 +32,7 @@ class StudyOptions:
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
     equivalence_margin: float = 0.5  # of the left/right equivalence tests, in between-subject SDs
     covariates: tuple = ()  # demographics columns the group tests are adjusted for (two groups)
+    continuous: tuple = ()  # numeric columns whose association with the GPS is tested (association.csv)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
@@ -469,3 +470,48 @@ def auto_coordinates(rows, noise=None) -> tuple[int, str]:
             why += (f"; {well}: the leading coordinates whose segmentation noise stays below a tenth of the "
                     "population's spread in every bone and side")
     return well, why
+
+
+def association(rows, options: StudyOptions = StudyOptions()):
+    """Per bone, side and variable of ``options.continuous`` (e.g. age): its association with the
+    first ``n_coordinates`` GPS coordinates, over all subjects of the cell, adjusted for
+    ``options.covariates`` (and for the group when there are two). Per coordinate (``coordinate``
+    1..n) the t of the variable's coefficient with its Freedman-Lane permutation p; then the
+    multivariate test (``coordinate`` 0: the sum of squared t by permutation, and MANCOVA's
+    Wilks p as its parametric peer). A DataFrame; ``reason`` says why a cell could not be tested."""
+    rows = records(rows)
+    names = group_names(rows)
+    n = min(options.n_coordinates, coordinate_count(rows))
+    out = []
+    for (bone, side), cell_rows in cells(rows).items():
+        Y = gps_matrix(cell_rows, "gps", n)
+        for variable in options.continuous:
+            base = {"bone": bone, "side": side, "variable": variable, "n": len(cell_rows)}
+            try:
+                x = np.array([float(r.get(variable)) for r in cell_rows])
+                if not np.all(np.isfinite(x)):
+                    raise ValueError
+                adjust = [[r.get(c) for r in cell_rows] for c in options.covariates]
+                if len(names) == 2:
+                    adjust.append([r["group"] for r in cell_rows])
+                C = stats.covariate_matrix(adjust) if adjust else np.zeros((len(x), 0))
+            except (TypeError, ValueError):
+                out.append({**base, "coordinate": 0, "reason": f"{variable} or a covariate is missing or not a number"})
+                continue
+            whole = stats.freedman_lane(Y, x, C, n_permutations=options.n_permutations, seed=options.seed)
+            mc = stats.mancova(Y, x, C)
+            out.append({**base, "coordinate": 0, "statistic": _num(whole.statistic), "p": _num(whole.p_value),
+                        "mancova_p": _num(mc.p_value), "reason": "; ".join(r for r in (whole.reason, mc.reason) if r)})
+            for i in range(n):
+                one = stats.freedman_lane(Y[:, i:i + 1], x, C, n_permutations=options.n_permutations,
+                                          seed=options.seed)
+                t = np.sqrt(one.statistic) * np.sign(_slope(Y[:, i], x, C)) if one.statistic is not None else np.nan
+                out.append({**base, "coordinate": i + 1, "statistic": _num(t), "p": _num(one.p_value),
+                            "reason": one.reason})
+    return _frame(out)
+
+
+def _slope(y, x, C):
+    """The coefficient of ``x`` in the OLS fit of ``y`` on ``1, x, C`` (its sign gives t's)."""
+    design = np.column_stack([np.ones(len(x)), x, C])
+    return float(np.linalg.lstsq(design, y, rcond=None)[0][1])

@@ -425,3 +425,28 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(argv + ["--covariates", "height", "-o", str(tmp_path / "b")])
     assert info.value.code == 2 and "--covariates: no column 'height' in the cohort" in capsys.readouterr().err
+
+
+def test_continuous_association(tmp_path):
+    """--continuous age: per coordinate the t of age adjusted for the group equals statsmodels'
+    OLS t; the multivariate row has the permutation and MANCOVA p."""
+    sm = pytest.importorskip("statsmodels.api")
+
+    from carpalspec.cli import main
+    from carpalspec.report import read_study
+    from carpalspec.stats import freedman_lane
+
+    assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
+                 "--classifier-permutations", "2", "--continuous", "age", "-q", "-o", str(tmp_path)]) == 0
+    study = read_study(tmp_path)
+    table = study.association
+    assert set(table["coordinate"]) == {0, 1, 2, 3} and set(table["variable"]) == {"age"}
+    gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "left")]
+    age, group = gps["age"].to_numpy(float), (gps["group"] == sorted(gps["group"].unique())[1]).to_numpy(float)
+    fit = sm.OLS(gps["gps_2"].to_numpy(), np.column_stack([np.ones(len(age)), age, group])).fit()
+    row = table[(table["side"] == "left") & (table["coordinate"] == 2)].iloc[0]
+    assert row["statistic"] == pytest.approx(fit.tvalues[1], rel=1e-9)
+    assert row["p"] == freedman_lane(gps[["gps_2"]].to_numpy(), age, group[:, None], n_permutations=99).p_value
+    whole = table[(table["side"] == "left") & (table["coordinate"] == 0)].iloc[0]
+    assert 0 < whole["p"] <= 1 and 0 < whole["mancova_p"] <= 1
+    assert "## Association with age" in (tmp_path / "report.md").read_text()

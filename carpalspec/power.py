@@ -16,7 +16,7 @@ import numpy as np
 
 from . import stats
 
-TESTS = ("permutation", "shrinkage_hotelling", "classifier")
+TESTS = ("permutation", "shrinkage_hotelling", "classifier")  # "standardized" too (see _p_value)
 TARGET = 0.8
 
 
@@ -81,7 +81,7 @@ def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float
         result = stats.classifier_test(np.vstack([X, Y]), labels, n_permutations=classifier_permutations,
                                        seed=seed)
         return 1.0 if result.p_value is None else result.p_value
-    statistic = "mean_distance" if test == "permutation" else test
+    statistic = "mean_distance" if test == "permutation" else test  # or standardized, shrinkage_hotelling
     curve = stats.permutation_curve([X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed,
                                     max_exact=0, prefixes=False)
     p = curve.p_values[-1]

@@ -311,7 +311,10 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
              f"{options.alpha:g}' that accounts for choosing the prefix (the permutation distribution of the "
              "smallest prefix p); the raw count is a selected statistic.",
              f"- **largest |g|**: the largest |Hedges' g| over the {n} coordinates is inflated by the choice; its "
-             "95% point under relabelling is given beside it, and its p equals the smallest max-T p.", ""]
+             "95% point under relabelling is given beside it, and its p equals the smallest max-T p.",
+             "- **power**: of the paper's permutation test and the standardised one at this n, simulated (100 "
+             "studies) from the cell's pooled covariance and observed difference, which chance inflates: an "
+             "upper estimate (`carpalspec power` for other sizes and effects).", ""]
     table = []
     for r in rows:
         df2 = r.get("manova_df2")
@@ -320,14 +323,18 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         table.append({"bone": r["bone"], "side": r["side"], "n": r["n"], "hot": hotelling,
                       "paper": _p(r.get("permutation_p")), "std": _p(r.get("standardized_p")),
                       "shr": _p(r.get("shrinkage_hotelling_p")),
-                      "maxt": (f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])})"
+                      "maxt": (f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])}, g in "
+                               f"[{float(r['max_t_hedges_g_ci_low']):.2f}, {float(r['max_t_hedges_g_ci_high']):.2f}])"
                                if present(r.get("max_t_coordinate")) else "n/a"),
+                      "pow": (f"{float(r['power_permutation']):.2f} / {float(r['power_standardized']):.2f}"
+                              if present(r.get("power_permutation")) else "n/a"),
                       "sel": _p(r.get("min_coordinates_selection_p")),
                       "g": (f"{float(r['max_abs_hedges_g']):.2f} (null 95%: {float(r['max_abs_hedges_g_null95']):.2f})"
                             if present(r.get("max_abs_hedges_g")) else "n/a")})
-    keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g"]
+    keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g", "pow"]
     heads = ["bone", "side", "n", "Hotelling", "paper's permutation p", "standardised p", "shrinkage Hotelling p",
-             "smallest max-T p", "figure 4 selection p", "largest abs g"]
+             "smallest max-T p (95% interval of its g)", "figure 4 selection p", "largest abs g",
+             "power (paper's / standardised)"]
     if options.covariates:
         what = ", ".join(options.covariates)
         lines[-1:-1] = [f"- **adjusted for {what}**: the standardised statistic's group test with the covariates "

@@ -20,6 +20,7 @@ import numpy as np
 from . import stats
 from .atlas import distance_matrix, shape_atlas
 from .cohort import BONES
+from .power import cell_model, power_curve
 
 KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 1/sqrt(lambda)"}
 
@@ -221,7 +222,20 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
                 "max_t_coordinate": j + 1 if j is not None else np.nan,
                 "min_coordinates_selection_p": _num(sel.prefix_p),
                 "max_abs_hedges_g_p": _num(sel.max_abs_g_p), "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95)})
+    if j is not None:
+        _, low, high = stats.hedges_g_interval(X[:, j:j + 1], Y[:, j:j + 1])
+        out.update(max_t_hedges_g_ci_low=_num(low[0]), max_t_hedges_g_ci_high=_num(high[0]))
+    # Power at this n and the observed effect (optimistic: an observed effect is inflated by chance).
+    delta, covariance = cell_model(X[:, :n], Y[:, :n])
+    curve = power_curve(delta, covariance, (min(len(X), len(Y)),), tests=("permutation", "standardized"),
+                        simulations=POWER_SIMULATIONS, n_permutations=99, seed=options.seed)
+    out.update(power_permutation=curve.power["permutation"][0], power_standardized=curve.power["standardized"][0])
     return out
+
+
+# Simulated studies behind Table 1's power columns: +-0.05 (one SE at 50%); `carpalspec power`
+# simulates more, and at other sizes.
+POWER_SIMULATIONS = 100
 
 
 def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:

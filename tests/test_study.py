@@ -450,3 +450,28 @@ def test_continuous_association(tmp_path):
     whole = table[(table["side"] == "left") & (table["coordinate"] == 0)].iloc[0]
     assert 0 < whole["p"] <= 1 and 0 < whole["mancova_p"] <= 1
     assert "## Association with age" in (tmp_path / "report.md").read_text()
+
+
+def test_table1_power_and_interval_columns(tmp_path):
+    """The power at this n is power_curve's on the cell (same seed, 100 studies), and the interval
+    is the max-T coordinate's exact interval of g."""
+    from carpalspec.cli import main
+    from carpalspec.power import cell_model, power_curve
+    from carpalspec.report import read_study
+    from carpalspec.stats import hedges_g_interval
+
+    assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
+                 "--classifier-permutations", "2", "-q", "-o", str(tmp_path)]) == 0
+    study = read_study(tmp_path)
+    row = study.table1[study.table1["side"] == "right"].iloc[0]
+    gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
+    X, Y = (gps[gps["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in sorted(gps["group"].unique()))
+    delta, covariance = cell_model(X, Y)
+    curve = power_curve(delta, covariance, (4,), tests=("permutation", "standardized"), simulations=100,
+                        n_permutations=99, seed=0)
+    assert row["power_permutation"] == curve.power["permutation"][0]
+    assert row["power_standardized"] == curve.power["standardized"][0]
+    j = int(row["max_t_coordinate"]) - 1
+    _, low, high = hedges_g_interval(X[:, j:j + 1], Y[:, j:j + 1])
+    assert (row["max_t_hedges_g_ci_low"], row["max_t_hedges_g_ci_high"]) == pytest.approx((low[0], high[0]), rel=1e-12)
+    assert "power (paper's / standardised)" in (tmp_path / "report.md").read_text()

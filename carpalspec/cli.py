@@ -946,9 +946,9 @@ def build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--continuous", type=_column_list, default=(), metavar="C,...",
                        help="numeric columns (e.g. age) whose association with the GPS is tested per bone and "
                             "side, adjusted for --covariates and the group (association.csv)")
-    stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True), default=0.5,
+    stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True),
                        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
-                            "(default 0.5)")
+                            "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)")
     stats.add_argument("--segmentation-noise", metavar="CSV",
                        help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
                             "marks the coordinates whose segmentation noise is not small against the spread")

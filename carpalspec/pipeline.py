@@ -152,7 +152,7 @@ def study_tables(table, options: StudyOptions, noise=None) -> dict:
     ``distance_matrices`` ``(subjects, D)``; and per bone with 3 or more meshes the 2-D
     ``embedding`` ``(coordinates, groups, sides, explained)`` for the shape-space figure; with
     ``noise`` (:func:`carpalspec.study.read_noise`), ``segmentation_noise``."""
-    per_coordinate, summary = left_right(table, options)
+    per_coordinate, summary = left_right(table, options, noise)
     atlas, distances, matrices = atlas_tables(table, options)
     k = min(options.n_coordinates, coordinate_count(table))
     embedding = {}

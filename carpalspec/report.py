@@ -256,7 +256,10 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "is not blurred by the differences between subjects. Per-coordinate results: "
               "`left_right.csv`. 'No difference' is not shown by a large p: the last column counts the "
               f"coordinates (of the first {options.n_coordinates}) that a paired equivalence test (TOST) shows "
-              f"within +-{options.equivalence_margin:g} between-subject SDs at p < {options.alpha:g}.", ""]
+              f"within its margin at p < {options.alpha:g}: "
+              + (f"+-{options.equivalence_margin:g} between-subject SDs." if options.equivalence_margin is not None
+                 else "the bone's segmentation noise where `--segmentation-noise` gives it, else +-0.5 "
+                      "between-subject SDs (`equivalence_margin_from` in `left_right.csv`)."), ""]
     lines += _md_table([{**r, "rs": _p(r.get("rank_sum_min_p")), "rsh": _p(r.get("rank_sum_min_p_holm")),
                          "sr": _p(r.get("signed_rank_min_p")), "srh": _p(r.get("signed_rank_min_p_holm")),
                          "pp": _p(r.get("paired_permutation_p")),

@@ -31,7 +31,9 @@ class StudyOptions:
 
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
-    equivalence_margin: float = 0.5  # of the left/right equivalence tests, in between-subject SDs
+    # Of the left/right equivalence tests, in between-subject SDs; None: the bone's segmentation
+    # noise when it is given (a difference re-segmenting makes is no difference), else 0.5.
+    equivalence_margin: float | None = None
     covariates: tuple = ()  # demographics columns the group tests are adjusted for (two groups)
     continuous: tuple = ()  # numeric columns whose association with the GPS is tested (association.csv)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
@@ -303,7 +305,10 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions()):
     return _frame(out)
 
 
-def left_right(rows, options: StudyOptions = StudyOptions()):
+DEFAULT_EQUIVALENCE_MARGIN = 0.5  # between-subject SDs, when neither a margin nor the noise is given
+
+
+def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
     """Right vs left per bone, in each group and all subjects together.
 
     Returns ``(per_coordinate, summary)``. Per coordinate: the Wilcoxon
@@ -314,8 +319,10 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
     The summary has the smallest p per bone (raw and Holm-adjusted across the
     coordinates) and a multivariate paired sign-flip test on the first
     ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with the margin
-    ``options.equivalence_margin`` between-subject SDs (of the right sides), and per bone how
-    many of the first ``n_coordinates`` it shows equivalent at ``alpha``.
+    ``options.equivalence_margin`` between-subject SDs (of the right sides); without one, the
+    bone's segmentation noise from ``noise`` (:func:`read_noise`: the largest relative change,
+    at the coordinate's mean), else ``DEFAULT_EQUIVALENCE_MARGIN`` SDs; and per bone how many of
+    the first ``n_coordinates`` it shows equivalent at ``alpha``.
     """
     rows = records(rows)
     by_bone = defaultdict(list)
@@ -334,12 +341,11 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
             PR = gps_matrix([right[s] for s in paired], "gps", k)
             PL = gps_matrix([left[s] for s in paired], "gps", k)
             rank_p, signed_p, equivalent = [], [], []
-            # The margin in between-subject SDs: of each coordinate over the subjects' right sides.
-            spread = R.std(axis=0, ddof=1) if len(R) >= 2 else np.full(k, np.nan)
+            margins, margin_from = _equivalence_margins(R, bone, k, options, noise)
             for i in range(k):
                 rs = stats.rank_sum_test(R[:, i], L[:, i])
                 sr = stats.signed_rank_test(PR[:, i], PL[:, i])
-                tost = stats.paired_equivalence_test(PR[:, i], PL[:, i], options.equivalence_margin * spread[i])
+                tost = stats.paired_equivalence_test(PR[:, i], PL[:, i], margins[i])
                 equivalent.append(tost.p_value is not None and tost.p_value < options.alpha and i < n)
                 rank_p.append(np.nan if rs.p_value is None else rs.p_value)
                 signed_p.append(np.nan if sr.p_value is None else sr.p_value)
@@ -353,7 +359,7 @@ def left_right(rows, options: StudyOptions = StudyOptions()):
                     "paired_rank_biserial": (_num(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
                                              if sr.p_value is not None else np.nan),
                     "mean_right_minus_left": _num(np.mean(PR[:, i] - PL[:, i])) if paired else np.nan,
-                    "equivalence_margin": _num(options.equivalence_margin * spread[i]),
+                    "equivalence_margin": _num(margins[i]), "equivalence_margin_from": margin_from,
                     "equivalence_p": _num(tost.p_value),
                     "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),
                 })
@@ -458,6 +464,18 @@ def segmentation_noise(rows, noise, n_coordinates: int):
                         "perturbation": f"{worst['perturbation']} {worst['level']:g}",
                         "spread": float(spread[i]), "ratio": ratio, "reliable": bool(ratio < RELIABLE_RATIO)})
     return _frame(out)
+
+
+def _equivalence_margins(R: np.ndarray, bone: str, k: int, options: StudyOptions, noise):
+    """``(margins, where from)``: the equivalence margin of each coordinate, in its own units."""
+    if options.equivalence_margin is None and noise is not None:
+        mine = noise[noise["bone"] == bone]
+        columns = [f"rel_err_{i}" for i in range(1, k + 1)]
+        if len(mine) and all(c in mine for c in columns) and len(R):
+            return mine[columns].max().to_numpy(float) * R.mean(axis=0), "segmentation noise"
+    spread = R.std(axis=0, ddof=1) if len(R) >= 2 else np.full(k, np.nan)
+    sds = DEFAULT_EQUIVALENCE_MARGIN if options.equivalence_margin is None else options.equivalence_margin
+    return sds * spread, f"{sds:g} SD"
 
 
 def auto_coordinates(rows, noise=None) -> tuple[int, str]:

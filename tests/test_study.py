@@ -475,3 +475,33 @@ def test_table1_power_and_interval_columns(tmp_path):
     _, low, high = hedges_g_interval(X[:, j:j + 1], Y[:, j:j + 1])
     assert (row["max_t_hedges_g_ci_low"], row["max_t_hedges_g_ci_high"]) == pytest.approx((low[0], high[0]), rel=1e-12)
     assert "power (paper's / standardised)" in (tmp_path / "report.md").read_text()
+
+
+def test_equivalence_margin_from_segmentation_noise():
+    """Without --equivalence-margin, a bone with segmentation-noise rows takes its margin from
+    them (a difference re-segmenting makes is no difference); a given margin wins; a bone without
+    rows gets 0.5 SD."""
+    import pandas as pd
+
+    from carpalspec.study import StudyOptions, left_right
+
+    rng = np.random.default_rng(8)
+    rows = []
+    for bone in ("lunate", "hamate"):
+        for i in range(8):
+            base = 0.1 * (1 + 0.05 * rng.standard_normal(3))
+            for side in ("right", "left"):
+                rows.append({"subject": f"s{i}", "bone": bone, "side": side, "group": "all",
+                             **{f"gps_{j + 1}": v for j, v in enumerate(base + 1e-4 * rng.standard_normal(3))}})
+    noise = pd.DataFrame({"mesh": ["x [lunate]", "x [lunate]"], "perturbation": ["dilate", "erode"], "level": [1, 1],
+                          "rel_err_1": [0.01, 0.02], "rel_err_2": [0.03, 0.01], "rel_err_3": [0.0, 0.005],
+                          "bone": ["lunate", "lunate"]})
+    per, _ = left_right(rows, StudyOptions(n_coordinates=3), noise)
+    lunate = per[(per["bone"] == "lunate") & (per["group"] == "all")].sort_values("coordinate")
+    right = np.array([[r[f"gps_{j}"] for j in (1, 2, 3)] for r in rows if r["bone"] == "lunate" and r["side"] == "right"])
+    np.testing.assert_allclose(lunate["equivalence_margin"], np.array([0.02, 0.03, 0.005]) * right.mean(axis=0), rtol=1e-12)
+    assert set(lunate["equivalence_margin_from"]) == {"segmentation noise"}
+    hamate = per[(per["bone"] == "hamate") & (per["group"] == "all")]
+    assert set(hamate["equivalence_margin_from"]) == {"0.5 SD"}
+    given, _ = left_right(rows, StudyOptions(n_coordinates=3, equivalence_margin=0.2), noise)
+    assert set(given["equivalence_margin_from"]) == {"0.2 SD"}

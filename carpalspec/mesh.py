@@ -701,8 +701,7 @@ def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:
 
     out, _ = igl.bfs_orient(np.ascontiguousarray(F))
     if np.all(_undirected_edges(out).counts == 2):  # closed: make the signed volume positive
-        a, b, c = (V[out[:, i]] for i in range(3))
-        if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
+        if enclosed_volume((V, out)) < 0:
             out = out[:, ::-1]
     # Count faces whose vertex cycle was reversed relative to the input.
     kept = np.zeros(len(F), dtype=bool)

@@ -98,7 +98,7 @@ def label_surfaces(source, labels: dict | None = None, *, target_vertices: int |
     """
     volume = source if isinstance(source, LabelVolume) else read_label_volume(source)
     present = [int(v) for v in np.unique(volume.labels) if v != 0]
-    labels = default_labels(volume) if labels is None else labels
+    labels = default_labels(volume, present) if labels is None else labels
     missing = sorted(set(labels) - set(present))
     if missing:
         raise MeshingError(f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
@@ -107,9 +107,11 @@ def label_surfaces(source, labels: dict | None = None, *, target_vertices: int |
             for value, bone in labels.items()]
 
 
-def default_labels(volume: LabelVolume) -> dict[int, str]:
-    """Every non-zero label, named by the file's segment names (made safe for file names) or ``label<N>``."""
-    present = [int(v) for v in np.unique(volume.labels) if v != 0]
+def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
+    """Every non-zero label (``present``, when the caller has listed them), named by the file's
+    segment names (made safe for file names) or ``label<N>``."""
+    if present is None:
+        present = [int(v) for v in np.unique(volume.labels) if v != 0]
     return {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
 
 
@@ -120,7 +122,7 @@ def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_verti
 
     name = f"{volume.source} [{bone}]"
     notes = []
-    mask, offset = _cropped(volume.labels == value, PAD_VOXELS)
+    mask, offset = cropped(volume.labels == value, PAD_VOXELS)
     components, n = ndimage.label(mask)
     if n > 1:
         sizes = np.bincount(components.ravel())[1:]
@@ -191,15 +193,20 @@ def label_file_surface(path, label, bone: str = "", *, target_vertices: int | No
     return surface_of_label(volume, value, bone or f"label{value}", target_vertices=target_vertices)
 
 
-def _cropped(mask: np.ndarray, pad: int):
-    """The mask's bounding box with ``pad`` voxels of background around it (beyond the image
-    border too), and the index of the crop's first voxel in the volume."""
+def cropped(mask: np.ndarray, pad: int, multiple: int = 1):
+    """``(box, first)``: the mask within its bounding box grown by ``pad`` voxels (zeros beyond the
+    image border), the box's first voxel a multiple of ``multiple`` in every index; ``first``: that
+    voxel's index in the volume (float, for the affine). An empty mask gives one empty voxel."""
     hit = np.argwhere(mask)
     if not len(hit):
         return np.zeros((1, 1, 1), dtype=bool), np.zeros(3)
-    lo, hi = hit.min(axis=0), hit.max(axis=0) + 1
-    crop = mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-    return np.pad(crop, pad), (lo - pad).astype(np.float64)
+    lo = (hit.min(axis=0) - pad) // multiple * multiple
+    hi = hit.max(axis=0) + 1 + pad
+    box = np.zeros(tuple(hi - lo), dtype=bool)
+    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
+    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = \
+        mask[tuple(slice(a, c) for a, c in zip(src_lo, src_hi))]
+    return box, lo.astype(np.float64)
 
 
 def _contour(mask: np.ndarray, affine: np.ndarray, offset: np.ndarray, label_volume: float, name: str) -> Mesh:

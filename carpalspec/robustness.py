@@ -127,26 +127,20 @@ def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
                 failures.append((label, r, str(exc)))
                 continue
             reference = sig if reference is None else reference  # level 0 comes first
-            rel = np.abs(sig.values - reference.values) / reference.values
-            drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
-            rows.append(RobustnessRow(
-                mesh=mesh.name, variant=label, reduction=r, jitter=jitter_fraction if r else 0.0,
-                n_vertices=m.n_vertices, nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
-                area_change=float(sig.area / area - 1.0), eigenvalue_drift=float(drift.max()),
-                leading_within_tolerance=leading_within(rel, COORDINATE_RTOL),
-                relative_errors=tuple(rel.tolist()), gps=tuple(sig.values.tolist()), level=r,
-            ))
+            rows.append(compared_row(mesh.name, m.n_vertices, sig, reference, area, variant=label,
+                                     perturbation="decimate", level=r, reduction=r,
+                                     jitter=jitter_fraction if r else 0.0))
     return rows, failures
 
 
 def compared_row(name: str, n_vertices: int, sig, reference, reference_area: float, *, variant: str,
-                 perturbation: str, level: float) -> RobustnessRow:
+                 perturbation: str, level: float, reduction: float = 0.0, jitter: float = 0.0) -> RobustnessRow:
     """The row of a perturbed signature against the reference one (both normalised GPS);
     ``name`` is the reference's (rows of one reference share it)."""
     rel = np.abs(sig.values - reference.values) / reference.values
     drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
     return RobustnessRow(
-        mesh=name, variant=variant, reduction=0.0, jitter=0.0, n_vertices=n_vertices,
+        mesh=name, variant=variant, reduction=reduction, jitter=jitter, n_vertices=n_vertices,
         nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
         area_change=float(sig.area / reference_area - 1.0), eigenvalue_drift=float(drift.max()),
         leading_within_tolerance=leading_within(rel, COORDINATE_RTOL), relative_errors=tuple(rel.tolist()),

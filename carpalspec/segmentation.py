@@ -19,7 +19,7 @@ import numpy as np
 
 from .eigen import spectrum
 from .gps import gps_signature
-from .meshing import surface_of_label
+from .meshing import cropped, surface_of_label
 from .robustness import compared_row
 from .volumes import LabelVolume
 
@@ -68,22 +68,6 @@ def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: fl
     raise ValueError(f"unknown perturbation {perturbation!r} (known: {', '.join(PERTURBATIONS)})")
 
 
-def _box(mask: np.ndarray, pad: int, multiple: int = 4):
-    """``(box, first)``: the mask within its bounding box grown by ``pad`` voxels (zeros beyond the
-    image), the box's first voxel a multiple of ``multiple`` in every index, so that the ``voxel``
-    blocks of 2 and 4 fall where they fall on the whole volume; ``first``: its index there."""
-    hit = np.argwhere(mask)
-    if not len(hit):
-        return mask, np.zeros(3)
-    lo = (hit.min(axis=0) - pad) // multiple * multiple
-    hi = hit.max(axis=0) + 1 + pad
-    box = np.zeros(tuple(hi - lo), dtype=bool)
-    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
-    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = \
-        mask[tuple(slice(a, c) for a, c in zip(src_lo, src_hi))]
-    return box, lo.astype(np.float64)
-
-
 def _shifted(affine: np.ndarray, pad: int) -> np.ndarray:
     """The affine of a mask padded by ``pad`` voxels on every side."""
     out = affine.copy()
@@ -125,8 +109,9 @@ def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, 
 
     perturbations = PERTURBATIONS if perturbations is None else perturbations
     name = f"{volume.source} [{bone}]"
-    # The label's box with room for every perturbation (a CT volume is 100x the bone's box).
-    mask, offset = _box(volume.labels == label, 8)
+    # The label's box with room for every perturbation (a CT volume is 100x the bone's box), its
+    # first voxel a multiple of 4, so the voxel blocks of 2 and 4 fall as on the whole volume.
+    mask, offset = cropped(volume.labels == label, 8, multiple=4)
     affine = volume.affine.copy()
     affine[:3, 3] = volume.affine[:3, :3] @ offset + volume.affine[:3, 3]
     base = surface_of_label(volume, label, bone, target_vertices=target_vertices).mesh if base is None else base

@@ -58,7 +58,7 @@ def hotelling_t2(X: np.ndarray, Y: np.ndarray) -> TestResult:
         return _not_computable(method, _SINGULAR)
     # d^T S^-1 d from the QR factor of the centred data, R^T R = (n - 2) S: solving with R
     # meets the square root of S's condition number (GPS covariances reach 1e10 at 10 + 10:
-    # 7e-6 relative error through S, 1e-10 through R, against a 60-digit reference).
+    # up to 7e-6 relative error through S, 3e-11 through R, against a 60-digit reference).
     R = np.linalg.qr(centred, mode="r")
     y = scipy.linalg.solve_triangular(R, d, trans="T")
     t2 = float(n1 * n2 / n * (n - 2) * y @ y)
@@ -251,14 +251,9 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     Z = np.vstack(groups)
     n, counts = len(Z), np.array(sizes, float)
     observed_codes = np.repeat(np.arange(len(groups)), sizes)
-    whiten = None
-    if statistic == "shrinkage_hotelling":
-        whiten = _shrunk_whitenings(Z, None if prefixes else [p])
-    if statistic == "hotelling":
-        centred = Z - Z.mean(axis=0)
-        whiten = _inverse_cholesky(centred.T @ centred, n)
-        if whiten is None:
-            return PermutationCurve(nan, nan, method, f"{p} coordinates need more than {n} subjects")
+    whiten = _whitening(Z, statistic, None if prefixes else [p])
+    if statistic == "hotelling" and whiten is None:
+        return PermutationCurve(nan, nan, method, f"{p} coordinates need more than {n} subjects")
 
     def stat(codes):
         values = _prefix_statistic(codes, Z, counts, statistic, whiten)
@@ -322,12 +317,10 @@ def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_d
                                  f"n = {n1} vs {n2}: each group needs >= 2 subjects")
     Z, counts = np.vstack([X, Y]), np.array([n1, n2], float)
     observed_codes = np.repeat([0, 1], [n1, n2])[None]
-    whiten = None
-    if statistic == "hotelling":
-        centred = Z - Z.mean(axis=0)
-        whiten = _inverse_cholesky(centred.T @ centred, n1 + n2)
-    elif statistic == "shrinkage_hotelling":
-        whiten = _shrunk_whitenings(Z)
+    whiten = _whitening(Z, statistic)
+    if statistic == "hotelling" and whiten is None:
+        return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "",
+                                 f"{p} coordinates need more than {n1 + n2} subjects")
 
     def curve(codes, d):
         values = _prefix_statistic(codes, Z, counts, statistic, whiten, d)
@@ -366,6 +359,8 @@ def _prefix_selection(curves: np.ndarray, observed: np.ndarray):
     per column instead of ranking every labelling (30 prefixes of 184,756: 40 ms, not 600)."""
     m = len(curves)
     usable = np.flatnonzero(~np.isnan(observed))
+    if not len(usable):  # no prefix could be tested
+        return np.nan, np.nan
     counts = [int(np.sum(curves[:, j] >= observed[j] * (1 - 1e-12))) for j in usable]
     observed_min = min(counts) / m
     if min(counts) >= m:
@@ -403,6 +398,18 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
                 a, b = b, b - step if k == 0 else b + step
             (low if k == 0 else high)[j] = brentq(f, min(a, b), max(a, b), xtol=1e-12) * root
     return g, low, high
+
+
+def _whitening(Z: np.ndarray, statistic: str, only=None):
+    """What ``_prefix_statistic`` whitens with: for ``hotelling`` the inverse Cholesky factor of
+    the total scatter (None when not even one coordinate's is positive), for
+    ``shrinkage_hotelling`` one per prefix (``only``: the prefixes needed), else None."""
+    if statistic == "hotelling":
+        centred = Z - Z.mean(axis=0)
+        return _inverse_cholesky(centred.T @ centred, len(Z))
+    if statistic == "shrinkage_hotelling":
+        return _shrunk_whitenings(Z, only)
+    return None
 
 
 def _shrunk_whitenings(Z: np.ndarray, only=None) -> list:

@@ -50,6 +50,8 @@ def test_coarser_voxels_keep_the_volume_and_the_place(ellipsoid):
         # Partial volume cut at 1/2: the volume within the boundary voxels' share (measured 0.3-2%).
         assert coarse.sum() * (0.5 * f) ** 3 == pytest.approx(mask.sum() * 0.125, rel=0.05)
         centroid = lambda m, A: A[:3, :3] @ np.argwhere(m).mean(axis=0) + A[:3, 3]  # noqa: E731
+        # The same place: the centroid within a quarter of a coarse voxel (a misplaced block grid
+        # would be off by half a coarse voxel).
         np.testing.assert_allclose(centroid(coarse, a), centroid(mask, affine), atol=0.5 * f * 0.25)
 
 

@@ -726,14 +726,15 @@ def cmd_study(args) -> int:
     if any(r.get("label") for r in cohort.rows):
         _say(args, f"label volumes: meshed at {params.target_vertices} vertices per bone"
              + ("" if args.target_vertices else " (the default; README)"))
-    for option, names in (("--covariates", args.covariates), ("--continuous", args.continuous)):
+    for option, names in (("--covariates", args.covariates), ("--continuous", args.continuous),
+                          ("--dominance", (args.dominance,) if args.dominance else ())):
         missing = [c for c in names if not all(c in r for r in cohort.rows)]
         if missing:
             _usage_error(f"{option}: no column {', '.join(map(repr, missing))} in the cohort (give it in the "
                          "manifest or the --demographics table)")
     options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
                            equivalence_margin=args.equivalence_margin, covariates=args.covariates,
-                           continuous=args.continuous,
+                           continuous=args.continuous, dominance=args.dominance,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
                            seed=args.seed)
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
@@ -946,6 +947,9 @@ def build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--continuous", type=_column_list, default=(), metavar="C,...",
                        help="numeric columns (e.g. age) whose association with the GPS is tested per bone and "
                             "side, adjusted for --covariates and the group (association.csv)")
+    stats.add_argument("--dominance", metavar="COLUMN",
+                       help="demographics column of each subject's dominant hand (left/right): the left/right "
+                            "summary adds right vs left adjusted for it, and dominant vs non-dominant")
     stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True),
                        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
                             "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)")

@@ -267,6 +267,18 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                        ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp", "eq"],
                        ["bone", "group", "pairs", "rank-sum min p", "Holm", "signed-rank min p", "Holm",
                         "paired permutation p", "equivalent"]) + [""]
+    if options.dominance:
+        lines += [f"Hand dominance (`{options.dominance}`): right minus left is modelled as a side effect plus a "
+                  "dominance effect (+ where the right hand is dominant, - where the left is), each tested "
+                  "adjusted for the other by sign flips of the residuals of the model without it, on the first "
+                  f"{options.n_coordinates} coordinates (`side_adjusted_p`, `dominance_p` in "
+                  "`left_right_summary.csv`). When every subject has the same dominant hand the two cannot be "
+                  "told apart.", ""]
+        lines += _md_table([{**r, "sa": _p(r.get("side_adjusted_p")), "dp": _p(r.get("dominance_p")),
+                             "why": r.get("dominance_reason", "")} for r in lr],
+                           ["bone", "group", "n_dominant_right", "n_dominant_left", "sa", "dp", "why"],
+                           ["bone", "group", "right-dominant", "left-dominant", "side adjusted p", "dominance p",
+                            "reason"]) + [""]
     atlas = records(tables["atlas"])
     outliers = [r for r in records(tables["atlas_distances"]) if r["outlier"]]
     lines += ["## Shape atlas (eq. 9)", "",

@@ -707,17 +707,85 @@ def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int =
     method = "paired sign-flip permutation (mean difference)"
     if n < 2:
         return _not_computable(method, f"{n} pairs: needs >= 2")
-    observed = float(np.linalg.norm(D.mean(axis=0)))
+    return _sign_flip_test(lambda signs: np.linalg.norm(signs @ D / n, axis=1), n, n_permutations, seed,
+                           max_exact, method)
+
+
+def _sign_flip_test(statistic, n: int, n_permutations: int, seed: int, max_exact: int, method: str):
+    """p of ``statistic(signs)`` (a value per row of a ``(m, n)`` block of +-1) against the all-plus
+    row: over all ``2^n`` sign vectors when at most ``max_exact``, else ``n_permutations`` random
+    ones with ``p = (b + 1) / (m + 1)``."""
+    observed = float(statistic(np.ones((1, n)))[0])
     if 2**n <= max_exact:
-        hits, step = 0, 2**16
-        for start in range(0, 2**n, step):
-            codes = np.arange(start, min(start + step, 2**n))
-            signs = 1.0 - 2.0 * ((codes[:, None] >> np.arange(n)) & 1)
-            hits += int(np.sum(np.linalg.norm(signs @ D / n, axis=1) >= observed * (1 - 1e-12)))
-        return TestResult(observed, hits / 2**n, (), method + ", exact")
-    signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(n_permutations, n))
-    hits = int(np.sum(np.linalg.norm(signs @ D / n, axis=1) >= observed * (1 - 1e-12)))
-    return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method + f", {n_permutations} random")
+        step = 2**14
+        chunks = ((1.0 - 2.0 * ((np.arange(a, min(a + step, 2**n))[:, None] >> np.arange(n)) & 1))
+                  for a in range(0, 2**n, step))
+    else:
+        rng = np.random.default_rng(seed)
+        chunks = (rng.choice([-1.0, 1.0], size=(min(2000, n_permutations - a), n))
+                  for a in range(0, n_permutations, 2000))
+    hits = total = 0
+    for signs in chunks:
+        hits += int(np.sum(statistic(signs) >= observed * (1 - 1e-12)))
+        total += len(signs)
+    if 2**n <= max_exact:
+        return TestResult(observed, hits / total, (), method + ", exact")
+    return TestResult(observed, (hits + 1) / (total + 1), (), method + f", {n_permutations} random")
+
+
+def _intercept_by_flips(D, x, n_permutations, seed, max_exact, method):
+    """The intercept ``a`` of ``D = a + c x + e`` (paired differences, one covariate), by sign
+    flips of the residuals of ``D = c x + e`` (Freedman-Lane for a paired design): the statistic
+    is the sum over the coordinates of the squared t of ``a``."""
+    n = len(D)
+    design = np.column_stack([np.ones(n), x])
+    gram = design.T @ design
+    A = np.linalg.solve(gram, design.T)
+    fitted = x[:, None] * np.linalg.lstsq(x[:, None], D, rcond=None)[0]
+    residual = D - fitted
+    # For flipped data F + sign * R everything is linear in the signs: two products per block
+    # (all 2^20 flips of 20 pairs and 17 coordinates in ~1 s).
+    base, by_sign = A @ fitted, [A[q][:, None] * residual for q in range(2)]
+    square, cross = np.sum(fitted**2 + residual**2, axis=0), 2 * fitted * residual
+    scale = np.linalg.inv(gram)[0, 0] / (n - 2)
+
+    def statistic(signs):
+        beta = [base[q] + signs @ by_sign[q] for q in range(2)]
+        explained = gram[0, 0] * beta[0] ** 2 + 2 * gram[0, 1] * beta[0] * beta[1] + gram[1, 1] * beta[1] ** 2
+        variance = np.maximum(square + signs @ cross - explained, 0.0) * scale
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.nansum(beta[0] ** 2 / variance, axis=1)
+    return _sign_flip_test(statistic, n, n_permutations, seed, max_exact, method)
+
+
+def side_and_dominance(right: np.ndarray, left: np.ndarray, dominant_right, *, n_permutations: int = 1000,
+                       seed: int = 0, max_exact: int = MAX_EXACT_FLIPS) -> tuple[TestResult, TestResult]:
+    """Right vs left adjusted for hand dominance, and dominant vs non-dominant adjusted for side.
+
+    Rows of ``right`` and ``left`` are the same subjects; ``dominant_right`` is True where the
+    subject's dominant hand is the right. With ``s = +1`` (right dominant) or ``-1`` the paired
+    differences are modelled as ``right - left = a + b s``: ``a`` is the side effect, ``b`` the
+    dominance effect. Each is tested adjusted for the other by sign flips of the residuals of the
+    model without it (all ``2^n`` when at most ``max_exact``), statistic the sum of squared t over
+    the coordinates. When every subject has the same dominant hand the two cannot be told apart
+    and both are not computable.
+    """
+    D = np.atleast_2d(np.asarray(right, float) - np.asarray(left, float))
+    s = np.where(np.asarray(dominant_right, bool), 1.0, -1.0)
+    side = "right vs left adjusted for dominance (sign flips of residuals)"
+    dominance = "dominant vs non-dominant adjusted for side (sign flips of residuals)"
+    n_right = int(np.sum(s > 0))
+    if len(D) < 4:
+        reason = f"{len(D)} pairs: needs >= 4 to fit a side and a dominance effect"
+    elif n_right in (0, len(D)):
+        reason = (f"every subject's dominant hand is the {'right' if n_right else 'left'}: side and dominance "
+                  "cannot be told apart")
+    else:
+        reason = ""
+    if reason:
+        return _not_computable(side, reason), _not_computable(dominance, reason)
+    return (_intercept_by_flips(D, s, n_permutations, seed, max_exact, side),
+            _intercept_by_flips(s[:, None] * D, s, n_permutations, seed, max_exact, dominance))
 
 
 def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations: int = 100,

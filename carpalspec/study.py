@@ -35,6 +35,7 @@ class StudyOptions:
     # noise when it is given (a difference re-segmenting makes is no difference), else 0.5.
     equivalence_margin: float | None = None
     covariates: tuple = ()  # demographics columns the group tests are adjusted for (two groups)
+    dominance: str | None = None  # column naming each subject's dominant hand (left/right): left/right adjusted
     continuous: tuple = ()  # numeric columns whose association with the GPS is tested (association.csv)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
@@ -374,6 +375,8 @@ def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
                 row[f"{name}_min_p_holm"] = _num(np.nanmin(stats.holm(p))) if j is not None else np.nan
             row.update({"paired_permutation_p": _num(flip.p_value), "paired_permutation_method": flip.method,
                         "n_coordinates": n, "equivalent_coordinates": int(sum(equivalent)), "reason": flip.reason})
+            if options.dominance:
+                row.update(_dominance(PR[:, :n], PL[:, :n], [right[s] for s in paired], options))
             summary.append(row)
     return _frame(per_coordinate), _frame(summary)
 
@@ -404,6 +407,26 @@ def atlas_tables(rows, options: StudyOptions = StudyOptions()):
                                   "robust_z": _num(atlas.scores[i]), "outlier": i in flagged})
         matrices[(bone, side)] = ([r["subject"] for r in cell_rows], distance_matrix(X))
     return _frame(atlas_rows), _frame(distance_rows), matrices
+
+
+DOMINANT = {"right": True, "r": True, "left": False, "l": False}
+
+
+def _dominance(PR, PL, members, options: StudyOptions) -> dict:
+    """The left/right summary's side test adjusted for ``options.dominance``, and the dominance test."""
+    values = [str(r.get(options.dominance, "")).strip().lower() for r in members]
+    out = {"dominance": options.dominance, "n_dominant_right": values.count("right") + values.count("r"),
+           "n_dominant_left": values.count("left") + values.count("l"),
+           "side_adjusted_p": np.nan, "dominance_p": np.nan, "dominance_reason": ""}
+    odd = sorted(set(v for v in values if v not in DOMINANT))
+    if odd:
+        out["dominance_reason"] = f"{options.dominance} is not left or right for some subjects: {', '.join(map(repr, odd))}"
+        return out
+    side, dominance = stats.side_and_dominance(PR, PL, [DOMINANT[v] for v in values],
+                                               n_permutations=options.n_permutations, seed=options.seed)
+    out.update(side_adjusted_p=_num(side.p_value), dominance_p=_num(dominance.p_value),
+               dominance_reason=side.reason)
+    return out
 
 
 def read_noise(path):

@@ -42,6 +42,36 @@ def test_the_null_has_power_alpha_and_the_model_is_the_cell():
         assert abs(null.power[test][0] - 0.05) <= 0.033
 
 
+def test_phantom_studies_reject_as_often_as_simulated():
+    """The power predicted from a pilot (400 + 400 phantom lunates, their pooled covariance and mean
+    difference: Mahalanobis 1.59 on 5 coordinates) is the rate at which 300 independent 5 + 5
+    phantom studies of the same population reject (measured: standardised 0.50 predicted, 0.52
+    observed; the paper's permutation 0.42, 0.43). Bound: 3 SE of the two binomial rates, both
+    ~0.03. One seed for all subjects, so pilot and studies share the bones' base shape."""
+    from carpalspec.eigen import spectrum
+    from carpalspec.gps import gps_signature
+    from carpalspec.phantoms import phantom_bone, phantom_subjects
+    from carpalspec.stats import permutation_curve
+
+    pilot, n, studies = 400, 5, 300
+    by_group = ([], [])
+    for subject in phantom_subjects(pilot + n * studies, size_effect=0.0):  # 42-vertex bones: ~3 ms each
+        mesh = phantom_bone("lunate", subject, shape_effect=0.06, level=1)
+        by_group[subject.group_index].append(gps_signature(spectrum(mesh, 5, vectors=False)).values)
+    first, second = (np.array(g) for g in by_group)
+    delta, covariance = cell_model(second[:pilot], first[:pilot])
+    predicted = power_curve(delta, covariance, (n,), tests=("standardized", "permutation"), simulations=400, seed=3)
+    first, second = first[pilot:], second[pilot:]
+    for test, statistic in (("standardized", "standardized"), ("permutation", "mean_distance")):
+        rejected = np.mean([permutation_curve([second[n * r:n * r + n], first[n * r:n * r + n]], statistic=statistic,
+                                              n_permutations=199, seed=r, max_exact=0, prefixes=False).p_values[-1]
+                            <= 0.05 for r in range(studies)])
+        expected, se = predicted.power[test][0], predicted.stderr[test][0]
+        assert 0.25 < expected < 0.75  # a rate the comparison can tell apart from 0 and 1
+        assert abs(rejected - expected) <= 3 * np.hypot(se, np.sqrt(rejected * (1 - rejected) / studies)), \
+            (test, rejected, expected)
+
+
 def test_command_line(tmp_path, capsys):
     rng = np.random.default_rng(6)
     rows = []

@@ -491,3 +491,65 @@ def test_freedman_lane_removes_a_confounder():
                                    max_exact=0).p_values[-1] <= 0.05
     assert abs(adjusted / 400 - 0.05) <= 0.033, adjusted
     assert naive / 400 > 0.5, naive
+
+
+def test_side_and_dominance_against_ols_and_brute_force():
+    """The observed statistic is the sum of squared OLS t (statsmodels) of the intercept of
+    ``right - left ~ 1 + s``; the exact p of 8 pairs equals a loop over all 256 sign flips."""
+    sm = pytest.importorskip("statsmodels.api")
+    from carpalspec.stats import side_and_dominance
+
+    rng = np.random.default_rng(60)
+    n, p = 8, 3
+    right, left = rng.standard_normal((n, p)) + 0.3, rng.standard_normal((n, p))
+    dominant_right = np.array([1, 1, 0, 1, 0, 1, 1, 0], bool)
+    side, dominance = side_and_dominance(right, left, dominant_right)
+    D, s = right - left, np.where(dominant_right, 1.0, -1.0)
+    for result, Y in ((side, D), (dominance, s[:, None] * D)):
+        t = [sm.OLS(Y[:, j], sm.add_constant(s)).fit().tvalues[0] for j in range(p)]
+        assert result.statistic == pytest.approx(np.sum(np.square(t)), rel=1e-10)
+        assert result.method.endswith("exact")
+        c = np.linalg.lstsq(s[:, None], Y, rcond=None)[0]
+        fitted = s[:, None] * c
+        null = []
+        for signs in itertools.product([1.0, -1.0], repeat=n):
+            Z = fitted + np.array(signs)[:, None] * (Y - fitted)
+            null.append(sum(sm.OLS(Z[:, j], sm.add_constant(s)).fit().tvalues[0] ** 2 for j in range(p)))
+        assert result.p_value == pytest.approx(np.mean(np.array(null) >= result.statistic * (1 - 1e-12)), abs=1e-12)
+
+
+def test_side_and_dominance_are_not_confused():
+    """A dominance effect (dominant hand's bones 1 SD larger) with 15 of 20 subjects right-handed
+    and no side effect: the paired sign-flip test of right vs left rejects in most of 1000
+    replicates, the side test adjusted for dominance at its nominal rate; with a side effect
+    and no dominance effect, the dominance test at its nominal rate. (199 random flips, so
+    p <= 0.05 has size 5%; the issue's band [3.5%, 6.5%] is 2.2 SD of 1000 draws.)"""
+    from carpalspec.stats import paired_sign_flip_test, side_and_dominance
+
+    rng = np.random.default_rng(61)
+    dominant_right = np.arange(20) < 15
+    s = np.where(dominant_right, 1.0, -1.0)
+    side_rejects = dominance_rejects = naive = 0
+    for rep in range(1000):
+        subject = rng.standard_normal((20, 4))
+        right = subject + 0.5 * s[:, None] + 0.5 * rng.standard_normal((20, 4))  # dominance only
+        left = subject - 0.5 * s[:, None] + 0.5 * rng.standard_normal((20, 4))
+        naive += paired_sign_flip_test(right, left, n_permutations=199, seed=rep, max_exact=0).p_value <= 0.05
+        side_rejects += side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep,
+                                           max_exact=0)[0].p_value <= 0.05
+        right = subject + 0.5 + 0.5 * rng.standard_normal((20, 4))  # side only
+        left = subject + 0.5 * rng.standard_normal((20, 4))
+        dominance_rejects += side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep,
+                                                max_exact=0)[1].p_value <= 0.05
+    assert naive / 1000 > 0.5, naive
+    assert 0.035 <= side_rejects / 1000 <= 0.065, side_rejects
+    assert 0.035 <= dominance_rejects / 1000 <= 0.065, dominance_rejects
+
+
+def test_side_and_dominance_say_when_they_cannot_be_told_apart():
+    from carpalspec.stats import side_and_dominance
+
+    X = np.random.default_rng(62).standard_normal((6, 2))
+    for result in side_and_dominance(X, X[::-1], np.ones(6, bool)):
+        assert result.p_value is None and "every subject's dominant hand is the right" in result.reason
+    assert "needs >= 4" in side_and_dominance(X[:3], X[3:], [True, False, True])[0].reason

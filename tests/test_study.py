@@ -427,6 +427,54 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     assert info.value.code == 2 and "--covariates: no column 'height' in the cohort" in capsys.readouterr().err
 
 
+def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
+    """--dominance hand: the left/right summary's side_adjusted_p and dominance_p equal
+    side_and_dominance on the pairs of the cell; odd values and a missing column are said."""
+    from carpalspec.cli import main
+    from carpalspec.report import read_study
+    from carpalspec.stats import side_and_dominance
+
+    rows = read(cohort_dir / "manifest.csv")
+    hands = {s: ("left" if i % 3 == 0 else "Right") for i, s in enumerate(sorted({r["subject"] for r in rows}))}
+    for r in rows:
+        r["path"], r["hand"] = str(cohort_dir / r["path"]), hands[r["subject"]]
+    manifest = tmp_path / "manifest.csv"
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    argv = ["study", "--manifest", str(manifest), "--coordinates", "3", "--permutations", "99",
+            "--classifier-permutations", "2", "-q"]
+    assert main(argv + ["--dominance", "hand", "-o", str(tmp_path / "a")]) == 0
+    study = read_study(tmp_path / "a")
+    row = study.left_right_summary[(study.left_right_summary["bone"] == "lunate")
+                                   & (study.left_right_summary["group"] == "all")].iloc[0]
+    gps = study.gps[study.gps["bone"] == "lunate"].sort_values("subject")
+    columns = ["gps_1", "gps_2", "gps_3"]
+    right, left = (gps[gps["side"] == side][columns].to_numpy() for side in ("right", "left"))
+    dominant_right = [hands[s] == "Right" for s in sorted(hands)]
+    side, dominance = side_and_dominance(right, left, dominant_right, n_permutations=99)
+    assert (row["n_dominant_right"], row["n_dominant_left"]) == (sum(dominant_right), 8 - sum(dominant_right))
+    assert row["side_adjusted_p"] == pytest.approx(side.p_value, abs=1e-12) and side.method.endswith("exact")
+    assert row["dominance_p"] == pytest.approx(dominance.p_value, abs=1e-12)
+    assert "Hand dominance (`hand`)" in (tmp_path / "a" / "report.md").read_text()
+
+    for r in rows:
+        r["hand"] = "ambidextrous" if r["subject"] == sorted(hands)[0] else "right"
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    assert main(argv + ["--dominance", "hand", "-o", str(tmp_path / "b")]) == 0
+    summary = read_study(tmp_path / "b").left_right_summary
+    assert summary["side_adjusted_p"].isna().all()
+    assert summary["dominance_reason"].str.contains("hand is not left or right for some subjects: 'ambidextrous'").any()
+    with pytest.raises(SystemExit) as info:
+        main(argv + ["--dominance", "handedness", "-o", str(tmp_path / "c")])
+    assert info.value.code == 2 and "--dominance: no column 'handedness' in the cohort" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
 def test_continuous_association(tmp_path):
     """--continuous age: per coordinate the t of age adjusted for the group equals statsmodels'
     OLS t; the multivariate row has the permutation and MANCOVA p."""

@@ -176,6 +176,25 @@ def _keep_freed_memory() -> None:
     libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
 
 
+def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
+    """``(mesh, repair result or None)``: the surface a study computes for one cohort row: read (or
+    meshed from its label volume), repaired with ``params.repair``, a left bone mirrored with
+    ``params.mirror``. ``content``: the file's bytes when already read."""
+    from .mesh import REPAIR_REFUSED, repair
+
+    path = Path(row["path"])
+    label = str(row["label"]) if row.get("label") not in (None, "") else None
+    mesh = load_mesh(path, content=content) if label is None else label_file_surface(
+        path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content).mesh
+    repaired = None
+    if params.repair:
+        repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)
+        mesh = repaired.mesh
+    if params.mirror and row.get("side") == "left":
+        mesh = mirrored(mesh)
+    return mesh, repaired
+
+
 def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None,
              on_dask: bool = False) -> MeshGps:
     """One task of the batch: never raises for a bad mesh.
@@ -188,7 +207,6 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
     from .eigen import one_blas_thread, spectrum
-    from .mesh import REPAIR_REFUSED, repair
 
     start = time.perf_counter()
     if on_dask:
@@ -206,14 +224,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
                 log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
-        mesh = load_mesh(path, content=data) if label is None else label_file_surface(
-            path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content).mesh
-        repaired = None
-        if params.repair:
-            repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)
-            mesh = repaired.mesh
-        if params.mirror and row.get("side") == "left":
-            mesh = mirrored(mesh)
+        mesh, repaired = study_mesh(row, params, data)
         with one_blas_thread():
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
                             mass=params.mass, tol=params.tol)

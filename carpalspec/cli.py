@@ -534,7 +534,8 @@ def _study_cohort(args):
         if unknown:
             _usage_error(f"--bones: no phantom of {', '.join(unknown)} (phantoms: {', '.join(PHANTOM_BONES)})")
         manifest = write_phantom_cohort(folder, n_per_group=args.subjects, size_effect=args.size_effect,
-                                        shape_effect=args.shape_effect, bones=bones, seed=args.seed)
+                                        shape_effect=args.shape_effect, local_effect=args.local_effect, bones=bones,
+                                        seed=args.seed)
         return cohort_from_manifest(manifest), True
     if args.bones:
         cohort = cohort.restricted(bones=args.bones)
@@ -768,7 +769,11 @@ def cmd_study(args) -> int:
                            equivalence_margin=args.equivalence_margin, covariates=args.covariates,
                            continuous=args.continuous, dominance=args.dominance,
                            statistic=args.statistic, classifier_permutations=args.classifier_permutations,
-                           seed=args.seed)
+                           seed=args.seed, local=args.local, local_permutations=args.local_permutations,
+                           prealign=args.prealign or ("none" if synthetic else "axes"))
+    if args.local and not args.prealign and synthetic:
+        _say(args, "--local: the phantoms share one frame, so the correspondences align centroids and size only "
+             "(--prealign none; their smooth near-symmetric shapes cannot be oriented by principal axes)")
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
     if problem:  # a warning, shown with --quiet too
         print(f"carpalspec: {problem}", file=sys.stderr, flush=True)
@@ -783,7 +788,8 @@ def cmd_study(args) -> int:
         result = run_study(cohort, args.output, params=params, options=options,
                            n_jobs=jobs, cache_dir=cache, client=client,
                            ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args),
-                           command=args.command_line, noise=noise)
+                           command=args.command_line, noise=noise,
+                           on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"))
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
           f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
     if result.n_failed:
@@ -980,6 +986,9 @@ def build_parser() -> argparse.ArgumentParser:
                          help="second group's extra linear size, in [-0.5, 1] (default 0.10)")
     phantom.add_argument("--shape-effect", type=_fraction(-0.5, 1.0), default=0.05,
                          help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)")
+    phantom.add_argument("--local-effect", type=_fraction(-0.5, 0.5), default=0.0,
+                         help="second group's first bump raised by this fraction of the radius, in [-0.5, 0.5] "
+                              "(default 0): a difference in one place, for --local")
     solver(p)
     stats = p.add_argument_group("statistics")
     stats.add_argument("--coordinates", type=_coordinates, default=17,
@@ -1005,6 +1014,15 @@ def build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True),
                        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
                             "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)")
+    where = p.add_argument_group("where on the bone")
+    where.add_argument("--local", action="store_true",
+                       help="per bone and side: every mesh mapped onto one template, mean bones, per-vertex group "
+                            "maps (t, TFCE, Hotelling, FWE by permutation), matched modes (OUTPUT/local/)")
+    where.add_argument("--local-permutations", type=_at_least(19), default=1000,
+                       help="relabellings of the per-vertex tests, >= 19 (default 1000)")
+    where.add_argument("--prealign", choices=("axes", "none"),
+                       help="of the correspondences: principal axes with every sign choice, or none when the "
+                            "meshes share one frame (default: none for the phantom cohort, else axes)")
     stats.add_argument("--segmentation-noise", metavar="CSV",
                        help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
                             "marks the coordinates whose segmentation noise is not small against the spread")

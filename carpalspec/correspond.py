@@ -82,14 +82,15 @@ def _frame(V: np.ndarray, F: np.ndarray):
     return c, E[:, ::-1], w[::-1], float(a.sum())
 
 
-def _similarity(P: np.ndarray, Q: np.ndarray):
-    """``(s, R, t)`` minimising ``|s P R^T + t - Q|`` over rotations R (Umeyama 1991)."""
-    mp, mq = P.mean(axis=0), Q.mean(axis=0)
+def _similarity(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None):
+    """``(s, R, t)`` minimising ``sum w |s P R^T + t - Q|^2`` over rotations R (Umeyama 1991)."""
+    w = np.full(len(P), 1.0 / len(P)) if weights is None else weights / weights.sum()
+    mp, mq = w @ P, w @ Q
     A, B = P - mp, Q - mq
-    U, S, Wt = np.linalg.svd(B.T @ A)
+    U, S, Wt = np.linalg.svd((B * w[:, None]).T @ A)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Wt))])
     R = U @ D @ Wt
-    s = float(np.sum(S * np.diag(D)) / np.sum(A * A))
+    s = float(np.sum(S * np.diag(D)) / np.sum(w[:, None] * A * A))
     return s, R, mq - s * mp @ R.T
 
 
@@ -175,7 +176,7 @@ def zoomout(Phi_s, Phi_t, mass_s, vertex, *, k_start: int = K_START, k_final: in
     for k in range(k_start, k_final + 1):
         m = k + 1
         if samples is None:
-            C = (Phi_s[:, :m] * mass_s[:, None]).T @ Phi_t[vertex, :m]
+            C = (mass_s @ Phi_s[:, :m]).T @ Phi_t[vertex, :m]
         else:
             C = np.linalg.lstsq(Phi_s[rows, :m], Phi_t[vertex[rows], :m], rcond=None)[0]
         if k < k_final:
@@ -280,7 +281,7 @@ def correspond(source, target, *, mirror: bool | None = False, prealign: str = "
         triangle = np.asarray(triangle, np.int64)
         bary = _barycentric(points, *(T.vertices[T.faces[triangle, c]] for c in range(3)))
     else:
-        (Phi_s, mass_s), (Phi_t, _) = eigenbasis(S, k_final), eigenbasis(T, k_final)
+        (Phi_s, mass_s, _), (Phi_t, _, _) = eigenbasis(S, k_final), eigenbasis(T, k_final)
         vertex = cKDTree(T.vertices).query(moved)[1]
         samples = np.random.default_rng(seed).choice(len(moved), min(SAMPLES, len(moved)), replace=False)
         C, vertex = zoomout(Phi_s, Phi_t, mass_s, vertex, k_final=k_final, samples=samples)
@@ -295,9 +296,9 @@ def functional_map(correspondence: Correspondence, source_basis, target_basis) -
     source through the correspondence and expanded in the source's eigenbasis (bases from
     :func:`eigenbasis`: row/column 0 the constant, then mode 1, 2, ...). Near an isometry ``C`` is
     near orthogonal; ``|C[i, j]|`` large: source mode i is target mode j."""
-    Phi_s, mass_s = source_basis
-    Phi_t, _ = target_basis
-    return (Phi_s * mass_s[:, None]).T @ correspondence.transfer(Phi_t)
+    Phi_s, mass_s = source_basis[:2]
+    Phi_t = target_basis[0]
+    return (mass_s @ Phi_s).T @ correspondence.transfer(Phi_t)
 
 
 def cycle_error(forward: Correspondence, backward: Correspondence, source_vertices: np.ndarray,
@@ -308,10 +309,10 @@ def cycle_error(forward: Correspondence, backward: Correspondence, source_vertic
     return float(np.linalg.norm(back - source_vertices, axis=1).mean() / np.sqrt(source_area))
 
 
-def eigenbasis(mesh, k: int = K_FINAL):
-    """``(Phi, mass)`` of :func:`correspond`: the constant and the first ``k`` eigenfunctions,
-    orthonormal under the lumped (Voronoi) mass of the mesh scaled to unit area, so that bases of
-    bones of any size compare; ``mass`` is that diagonal."""
-    spec, ops = mesh_spectrum(as_mesh(mesh), k, mass="voronoi")
+def eigenbasis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan"):
+    """``(Phi, M, values)`` of :func:`correspond` and :func:`functional_map`: the constant and the
+    first ``k`` eigenfunctions, orthonormal under the mass ``M`` of the mesh scaled to unit area (so
+    that bases of bones of any size compare), and their eigenvalues."""
+    spec, ops = mesh_spectrum(as_mesh(mesh), k, mass=mass, stiffness=stiffness)
     Phi = np.column_stack([np.ones(len(spec.vectors)), spec.vectors * np.sqrt(spec.area)])
-    return Phi, ops.mass.diagonal() / spec.area
+    return Phi, ops.mass / spec.area, np.asarray(spec.values)

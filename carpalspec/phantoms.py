@@ -217,8 +217,24 @@ def phantom_subjects(n_per_group: int = 10, *, groups=("female", "male"), size_e
     return out
 
 
+def _bumps(b: int, seed: int):
+    """``(centres, heights, widths)`` of the bumps of bone number ``b``, the same for everyone."""
+    base = np.random.default_rng([seed, 1000 + b])
+    centres = base.standard_normal((_N_BUMPS, 3))
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    return centres, 0.12 * base.uniform(-1.0, 1.0, _N_BUMPS), base.uniform(0.35, 0.7, _N_BUMPS)
+
+
+def local_bump(bone: str, directions: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The profile (0 to 1) of the bump that ``local_effect`` raises, at unit sphere ``directions``
+    (n, 3): the template sphere's vertices of a phantom mesh. Where it exceeds 1/2 is the region
+    a local test should find."""
+    centres, _, widths = _bumps(list(PHANTOM_BONES).index(bone), seed)
+    return np.exp(-(1.0 - directions @ centres[0]) / widths[0] ** 2)
+
+
 def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, shape_effect: float = 0.05,
-                 side_effect: float = 0.0, level: int = 4, n_vertices: int | None = None,
+                 side_effect: float = 0.0, local_effect: float = 0.0, level: int = 4, n_vertices: int | None = None,
                  seed: int = 0) -> Mesh:
     """One synthetic bone of one subject: a bone-typical ellipsoid deformed by a smooth field.
 
@@ -230,7 +246,8 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
     Moore et al. database). Every group after the first has its semi-axes
     stretched by ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape
     effect, unlike the subject's overall scale. ``side_effect`` stretches the
-    left bones the same way. Deterministic in ``(seed, subject, bone, side)``.
+    left bones the same way. ``local_effect`` raises the first bump of every group after the
+    first by that fraction of the radius (a difference in one place; :func:`local_bump` says where). Deterministic in ``(seed, subject, bone, side)``.
     The mesh is an icosphere of ``level`` (2562 vertices at 4), or a
     Fibonacci sphere of ``n_vertices`` when that is given.
     """
@@ -240,11 +257,7 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
     if side not in ("right", "left"):
         raise ValueError(f"side must be 'right' or 'left', got {side!r}")
     b = names.index(bone)
-    base = np.random.default_rng([seed, 1000 + b])  # the bone's shape, the same for everyone
-    centres = base.standard_normal((_N_BUMPS, 3))
-    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
-    heights = 0.12 * base.uniform(-1.0, 1.0, _N_BUMPS)
-    widths = base.uniform(0.35, 0.7, _N_BUMPS)
+    centres, heights, widths = _bumps(b, seed)
 
     person = np.random.default_rng([seed, subject.index, b])
     log_axes = 0.05 * person.standard_normal(3)
@@ -253,6 +266,8 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
         noise = np.random.default_rng([seed, subject.index, b, 1])
         log_axes = log_axes + 0.005 * noise.standard_normal(3)
         heights = heights + 0.003 * noise.standard_normal(_N_BUMPS)
+    if subject.group_index > 0:
+        heights[0] += local_effect
     direction = np.array([1.0, 0.0, -1.0])
     stretch = np.log1p(shape_effect) * direction * (subject.group_index > 0)
     if side == "left":
@@ -268,7 +283,7 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
 
 def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "male"),
                          size_effect: float = 0.10, shape_effect: float = 0.05, side_effect: float = 0.0,
-                         bones=tuple(PHANTOM_BONES), sides=("right", "left"), level: int = 4,
+                         local_effect: float = 0.0, bones=tuple(PHANTOM_BONES), sides=("right", "left"), level: int = 4,
                          n_vertices: int | None = None, seed: int = 0) -> Path:
     """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
 
@@ -283,8 +298,8 @@ def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "ma
     for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
         for bone in bones:
             for side in sides:
-                mesh = phantom_bone(bone, subject, side, shape_effect=shape_effect,
-                                    side_effect=side_effect, level=level, n_vertices=n_vertices, seed=seed)
+                mesh = phantom_bone(bone, subject, side, shape_effect=shape_effect, side_effect=side_effect,
+                                    local_effect=local_effect, level=level, n_vertices=n_vertices, seed=seed)
                 name = f"{subject.subject}_{side}_{bone}.vtp"
                 save_mesh(folder / name, mesh)
                 rows.append({"path": name, "subject": subject.subject, "group": subject.group,

@@ -47,7 +47,7 @@ class StudyResult:
 
 def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
               n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False,
-              synthetic: bool = False, on_mesh=None, command: str = "", noise=None) -> StudyResult:
+              synthetic: bool = False, on_mesh=None, command: str = "", noise=None, on_local=None) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
     ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are
@@ -58,12 +58,13 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     ``command``: the command line that asked for the study, recorded in ``study.json``
     and the report. ``noise``: the segmentation study of the bones
     (:func:`carpalspec.study.read_noise`), for ``segmentation_noise.csv`` and its report section.
-    :func:`read_study` reads the folder back.
+    With ``options.local``: the per-vertex maps under ``local/`` (:mod:`carpalspec.localstudy`),
+    ``on_local(bone, side, seconds)`` called after each cell. :func:`read_study` reads the folder back.
     """
     output = Path(output)
     with output_lock(output):
         return _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic,
-                          on_mesh, command, noise)
+                          on_mesh, command, noise, on_local)
 
 
 LOCK_NAME = ".carpalspec-study.lock"
@@ -96,7 +97,7 @@ def output_lock(output: Path):
 
 
 def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_meshes, synthetic, on_mesh,
-               command, noise):
+               command, noise, on_local):
 
     rows = list(cohort.rows)
     params = dataclasses.replace(params, mirror=cohort.mirror_left)
@@ -132,6 +133,13 @@ def _run_study(cohort, output, params, options, n_jobs, cache_dir, client, ship_
                                   groups=group_names(table), gps=table)
     else:
         clear_statistics(output)
+    if table and options.local:
+        from .localstudy import write_local
+
+        local_files, tables["local"] = write_local(output, table, params, options, groups=group_names(table),
+                                                   prealign=options.prealign, on_cell=on_local)
+        files += local_files
+        notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in tables["local"]["failures"].to_dict("records")]
     if results:
         files += write_cohort_sheet(output, cohort_sheet_cells(rows, results))
     files += ["study.json", "report.html"]

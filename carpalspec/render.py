@@ -117,3 +117,42 @@ def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
         if not plotter:
             scene.close()
     return Path(path)
+
+
+def render_map(mesh, values, path=None, *, significant=None, label: str = "t", title: str | None = None):
+    """A per-vertex map on a bone from two opposite sides (the smallest principal axis), on a
+    diverging colour map symmetric about 0, with the ``significant`` vertices' region outlined
+    in black. Written as PNG to ``path`` (atomically) and the path returned, or the image array."""
+    import pyvista as pv
+
+    from .mesh import as_mesh
+
+    mesh = as_mesh(mesh)
+    surface = to_polydata(mesh)
+    surface.point_data[label] = np.ascontiguousarray(values, dtype=float)
+    limit = float(np.max(np.abs(values))) or 1.0
+    position, centre, up = principal_camera(mesh.vertices)
+    behind = tuple(2 * np.asarray(centre) - np.asarray(position))
+    outline = None
+    if significant is not None and np.any(significant) and not np.all(significant):
+        surface.point_data["significant"] = np.asarray(significant, dtype=float)
+        outline = surface.contour([0.5], scalars="significant")
+    scene = pv.Plotter(off_screen=True, shape=(1, 2), window_size=(2 * PANEL_SIZE[0], PANEL_SIZE[1]), border=False)
+    try:
+        for column, eye in enumerate((position, behind)):
+            scene.subplot(0, column)
+            scene.add_mesh(surface.copy(), scalars=label, cmap=CMAP, clim=(-limit, limit), smooth_shading=True,
+                           show_scalar_bar=column == 0, scalar_bar_args={"title": label, "n_labels": 3, "fmt": "%.1f"})
+            if outline is not None and outline.n_points:
+                scene.add_mesh(outline, color="black", line_width=3)
+            scene.camera_position = [eye, centre, up]
+        if title:
+            scene.subplot(0, 0)
+            scene.add_text(readable(title), font_size=9, position="upper_edge")
+        if path is None:
+            return np.asarray(scene.screenshot(return_img=True))[..., :3]
+        with atomic_path(path) as tmp:
+            scene.screenshot(str(tmp))
+    finally:
+        scene.close()
+    return Path(path)

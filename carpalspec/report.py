@@ -164,6 +164,56 @@ def _md_table(rows, columns, headers) -> list[str]:
     return out
 
 
+def _local_section(local, options: StudyOptions) -> list[str]:
+    """``study --local``: mean bones, the per-vertex maps' regions, matched modes."""
+    if local is None:
+        return []
+    lines = ["## Where on the bone", "",
+             "Per bone and side, every mesh was mapped onto one template (the subject nearest the atlas mean; "
+             f"correspondences pre-aligned by {'principal axes' if options.prealign == 'axes' else 'centroid and size only'}, "
+             "then ICP with scale and closest points), superimposed by resistant generalised Procrustes, and "
+             "mapped once more from that mean bone. Each subject's normal displacement from the mean (size removed, "
+             "mm at the mean size) is tested at every vertex between the first two groups: Welch t (with a floor on "
+             f"the standard error), TFCE on the mesh, and Hotelling's T^2 of the 3-D displacement, with "
+             f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
+             "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
+             f"regions below are TFCE p_FWE < {options.alpha:g}.", ""]
+    shapes = records(local["mean_shapes"])
+    if shapes:
+        lines += _md_table([{**r, "d": f"{float(r['correspondence_distance_mean']):.2%}",
+                             "g": f"{float(r['mean_shape_gps_distance']):.3g} ({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
+                             "a": f"{float(r['significant_area']):.1f}"} for r in shapes],
+                           ["bone", "side", "template", "n_subjects", "d", "g", "a"],
+                           ["bone", "side", "template", "subjects", "mean correspondence distance / sqrt(area)",
+                            "mean bone's GPS to the atlas mean", "significant area (mm^2)"]) + [""]
+    regions = records(local["regions"])
+    if regions:
+        lines += _md_table([{**r, "a": f"{float(r['area']):.1f}", "t": f"{float(r['peak_t']):.1f}",
+                             "at": f"({float(r['peak_x']):.1f}, {float(r['peak_y']):.1f}, {float(r['peak_z']):.1f})"}
+                            for r in regions],
+                           ["bone", "side", "region", "vertices", "a", "t", "at"],
+                           ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"]) + [""]
+    else:
+        lines += ["No region is significant.", ""]
+    modes = records(local["modes"])
+    if modes:
+        n = options.n_coordinates
+        firsts = {}
+        for r in modes:
+            firsts.setdefault((r["bone"], r["side"]), []).append(int(r["first_swapped"]))
+        lines += ["Modes matched to the mean bone's (`local/modes.csv`: each subject's mode for each of the mean "
+                  "bone's, by an assignment on the functional map); `local/table1_matched.csv` is Table 1 on the "
+                  "GPS of the matched modes (`local/gps_matched.csv`).", ""]
+        for (bone, side), first in firsts.items():
+            inside = [f for f in first if 0 < f <= n]
+            lines.append(f"- {bone} {side}: {len(inside)} of {len(first)} subjects have modes out of the mean bone's "
+                         f"order within the first {n} coordinates" + (f" (the earliest at {min(inside)})" if inside else ""))
+        lines.append("")
+    for r in records(local["failures"]):
+        lines.append(f"- not mapped: {r['bone']} {r['side']}: {r['reason']}")
+    return lines + [""]
+
+
 def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
                  options: StudyOptions, synthetic: bool, files, notes=(), command: str = "") -> Path:
     """``report.md``: data, parameters and versions, then each result with its figure."""
@@ -294,6 +344,7 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
               "![GPS shape space](embedding.png)", ""]
     lines += _noise_section(tables.get("segmentation_noise"), options)
     lines += _association_section(tables.get("association"), options)
+    lines += _local_section(tables.get("local"), options)
     lines += ["## Conventions", "",
               "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
               "area', which is not), unnormalised `1/sqrt(lambda_i)`.",

@@ -38,6 +38,9 @@ class StudyOptions:
     dominance: str | None = None  # column naming each subject's dominant hand (left/right): left/right adjusted
     continuous: tuple = ()  # numeric columns whose association with the GPS is tested (association.csv)
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
+    local: bool = False  # the per-vertex maps and mean bones (carpalspec.localstudy)
+    local_permutations: int = 1000  # relabellings of the per-vertex tests (all when there are fewer)
+    prealign: str = "axes"  # of the correspondences: principal axes, or "none" (meshes share a frame)
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100
     alpha: float = 0.05

@@ -8,8 +8,9 @@ mesh is corresponded from it (:func:`carpalspec.local.on_template`), superimpose
 each subject's modes are matched to the mean bone's (:mod:`carpalspec.modes`). Files go to
 ``OUTPUT/local/``: ``<bone>_<side>.vtp`` (the mean bone and its maps), ``<bone>_<side>_mean.ply``
 and ``<bone>_<side>_<group>.ply`` (mean bones), ``<bone>_<side>.png`` (the t map from two sides,
-the significant region outlined), ``regions.csv``, ``mean_shapes.csv``, ``modes.csv``,
-``gps_matched.csv``.
+the significant region outlined), ``regions.csv``, ``mean_shapes.csv``,
+``subjects.csv`` (each subject's correspondence distance, cycle error and matched modes),
+``gps_matched.csv`` and ``table1_matched.csv`` (Table 1 on the matched GPS), ``failures.csv``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 from . import local
 from .batch import GpsParameters, study_mesh
-from .correspond import eigenbasis, functional_map
+from .correspond import correspond, cycle_error, eigenbasis, functional_map
 from .local import MeanShape, VertexTests
 from .mesh import Mesh
 from .modes import match_modes, matched_gps
@@ -48,6 +49,7 @@ class LocalCell:
     tests: VertexTests
     regions: list
     distances: np.ndarray
+    cycle_errors: np.ndarray
     matches: tuple
     mean_gps: np.ndarray
     atlas_gps: np.ndarray
@@ -69,7 +71,8 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
     names = [str(r["subject"]) for r in rows]
     cohort = local.on_template(meshes[first], meshes, names=names, prealign=prealign)
     mean = local.procrustes(cohort.positions)
-    cohort = local.on_template(Mesh(mean.mean, cohort.faces, "mean"), meshes, names=names, prealign=prealign)
+    template = Mesh(mean.mean, cohort.faces, "mean")
+    cohort = local.on_template(template, meshes, names=names, prealign=prealign)
     shape, sized = local.procrustes(cohort.positions), local.procrustes(cohort.positions, scale=False)
     faces = cohort.faces
     D, D_sized = local.normal_displacement(shape, faces), local.normal_displacement(sized, faces)
@@ -79,17 +82,19 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
     regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces)
     k = params.k
     template_basis = eigenbasis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
-    matches = []
+    matches, cycles = [], []
     for mesh, corr in zip(meshes, cohort.correspondences):
         subject_basis = eigenbasis(mesh, k, mass=params.mass, stiffness=params.stiffness)
         matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
+        back = correspond(mesh, template, prealign=prealign)  # the cycle mean -> subject -> mean
+        cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))
     mean_gps = 1.0 / np.sqrt(template_basis[2] * _area(shape.mean, faces))
     all_gps = np.array([[float(r[f"gps_{i}"]) for i in range(1, k + 1)] for r in rows])
     atlas = all_gps.mean(axis=0)
     atlas_sd = float(np.sqrt(np.mean(np.sum((all_gps - atlas) ** 2, axis=1))))
     return LocalCell(rows[0]["bone"], rows[0]["side"], tuple(groups), names[first], tuple(names),
                      tuple(r["group"] for r in rows), faces, shape, sized, D, D_sized, tests, regions,
-                     cohort.distances, tuple(matches), mean_gps, atlas, atlas_sd)
+                     cohort.distances, np.array(cycles), tuple(matches), mean_gps, atlas, atlas_sd)
 
 
 def _area(V, F) -> float:
@@ -113,7 +118,7 @@ def matched_rows(cell: LocalCell, rows) -> list[dict]:
 
 
 def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
-    """``(regions, mean shape, modes)`` rows for ``regions.csv``, ``mean_shapes.csv``, ``modes.csv``."""
+    """``(regions, mean shape, subjects)`` rows for ``regions.csv``, ``mean_shapes.csv``, ``subjects.csv``."""
     who = {"bone": cell.bone, "side": cell.side, "groups": f"{cell.groups[0]} vs {cell.groups[1]}"}
     regions = [{**who, "region": i + 1, **r} for i, r in enumerate(cell.regions)]
     d = cell.mean_gps[:len(cell.atlas_gps)] - cell.atlas_gps
@@ -122,13 +127,16 @@ def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
              "sized_area": _area(cell.sized.mean, cell.faces),
              "correspondence_distance_mean": float(cell.distances.mean()),
              "correspondence_distance_max": float(cell.distances.max()),
+             "cycle_error_mean": float(cell.cycle_errors.mean()), "cycle_error_max": float(cell.cycle_errors.max()),
              "mean_shape_gps_distance": float(np.linalg.norm(d)), "atlas_sd": cell.atlas_sd,
              "relabellings": cell.tests.relabellings, "exact": cell.tests.exact,
              "significant_area": float(sum(r["area"] for r in cell.regions))}
-    modes = [{**who, "subject": s, "group": g, "swapped": m.swapped,
+    modes = [{**who, "subject": s, "group": g, "correspondence_distance": float(d), "cycle_error": float(c),
+              "swapped": m.swapped,
               "first_swapped": int(np.flatnonzero(m.match != np.arange(1, len(m.match) + 1))[0] + 1) if m.swapped else 0,
               "smallest_weight": float(m.weight.min()), "match": " ".join(map(str, m.match))}
-             for s, g, m in zip(cell.subjects, cell.subject_groups, cell.matches)]
+             for s, g, d, c, m in zip(cell.subjects, cell.subject_groups, cell.distances, cell.cycle_errors,
+                                      cell.matches)]
     return regions, [shape], modes
 
 
@@ -161,7 +169,7 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
     """Every cell's maps and mean bones under ``output/local/``, the tables rewritten after each cell
     (an interrupted run keeps the cells it finished). A cell that cannot be mapped is reported in
     ``local/failures.csv`` and the others go on. Returns ``(files, tables)`` for the report:
-    ``mean_shapes``, ``regions``, ``modes``, ``failures`` (DataFrames) and ``table1_matched``."""
+    ``mean_shapes``, ``regions``, ``subjects``, ``failures`` (DataFrames) and ``table1_matched``."""
     import time
     from pathlib import Path
 
@@ -211,7 +219,7 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
                 matched += matched_rows(cell, rows)
         write_csv(folder / "regions.csv", found, REGION_COLUMNS)
         write_table(folder / "mean_shapes.csv", pd.DataFrame(shapes))
-        write_table(folder / "modes.csv", pd.DataFrame(modes))
+        write_table(folder / "subjects.csv", pd.DataFrame(modes))
         write_csv(folder / "failures.csv", failures, ["bone", "side", "reason"])
         if on_cell is not None:
             on_cell(bone, side, time.perf_counter() - start)
@@ -222,7 +230,7 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
         write_table(folder / "table1_matched.csv", table1_matched)
     files = sorted(f"{LOCAL_DIR}/{p.name}" for p in folder.iterdir() if not p.name.startswith("."))
     return files, {"mean_shapes": pd.DataFrame(shapes), "regions": pd.DataFrame(found, columns=REGION_COLUMNS),
-                   "modes": pd.DataFrame(modes), "failures": pd.DataFrame(failures, columns=["bone", "side", "reason"]),
+                   "subjects": pd.DataFrame(modes), "failures": pd.DataFrame(failures, columns=["bone", "side", "reason"]),
                    "table1_matched": table1_matched}
 
 

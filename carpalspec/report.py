@@ -195,13 +195,13 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                            ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"]) + [""]
     else:
         lines += ["No region is significant.", ""]
-    modes = records(local["modes"])
+    modes = records(local["subjects"])
     if modes:
         n = options.n_coordinates
         firsts = {}
         for r in modes:
             firsts.setdefault((r["bone"], r["side"]), []).append(int(r["first_swapped"]))
-        lines += ["Modes matched to the mean bone's (`local/modes.csv`: each subject's mode for each of the mean "
+        lines += ["Modes matched to the mean bone's (`local/subjects.csv`: each subject's mode for each of the mean "
                   "bone's, by an assignment on the functional map); `local/table1_matched.csv` is Table 1 on the "
                   "GPS of the matched modes (`local/gps_matched.csv`).", ""]
         for (bone, side), first in firsts.items():

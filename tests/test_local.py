@@ -200,7 +200,113 @@ def test_study_local_finds_the_planted_bump(planted):
         regions = list(csv.DictReader(f))
     assert {r["side"] for r in regions} == {"right", "left"}
     assert all(float(r["area"]) > 0 for r in regions)
-    for name in ("mean_shapes.csv", "modes.csv", "gps_matched.csv", "table1_matched.csv", "hamate_right.png",
+    for name in ("mean_shapes.csv", "subjects.csv", "gps_matched.csv", "table1_matched.csv", "hamate_right.png",
                  "hamate_right_mean.ply", "hamate_right_female.ply", "hamate_right_male.ply"):
         assert (planted / "local" / name).stat().st_size > 0, name
     assert "## Where on the bone" in (planted / "report.md").read_text()
+
+
+def small_cohort(folder, drop=lambda row: False):
+    """2 + 2 phantom lunates (42-vertex spheres would be too coarse: 162 vertices), both sides."""
+    from carpalspec.phantoms import write_phantom_cohort
+
+    manifest = write_phantom_cohort(folder, n_per_group=2, bones=("lunate",), level=2, shape_effect=0.0,
+                                    local_effect=0.2)
+    with open(manifest, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if not drop(r)]
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return manifest
+
+
+ARGV = ["--local", "--coordinates", "3", "--permutations", "19", "--classifier-permutations", "2", "-k", "10",
+        "--local-permutations", "19", "-q"]
+
+
+def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
+    manifest = small_cohort(tmp_path / "c", drop=lambda r: r["side"] == "right" and r["subject"] == "S01")
+    out = tmp_path / "out"
+    assert main(["study", "--manifest", str(manifest), *ARGV, "-o", str(out)]) == 0
+    with open(out / "local" / "failures.csv", newline="") as f:
+        failures = list(csv.DictReader(f))
+    assert [(r["bone"], r["side"]) for r in failures] == [("lunate", "right")]
+    assert "needs two groups of >= 2 meshes, has [1, 2]" in failures[0]["reason"]
+    assert (out / "local" / "lunate_left.vtp").exists() and not (out / "local" / "lunate_right.vtp").exists()
+    report = (out / "report.md").read_text()
+    assert "not mapped: lunate right: needs two groups" in report
+    # A second run without --local removes nothing it should not, and an earlier run's maps are replaced.
+    manifest = small_cohort(tmp_path / "d")
+    assert main(["study", "--manifest", str(manifest), *ARGV, "-o", str(out)]) == 0
+    assert (out / "local" / "lunate_right.vtp").exists()
+    with open(out / "local" / "failures.csv", newline="") as f:
+        assert list(csv.DictReader(f)) == []
+
+
+def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch):
+    import carpalspec.localstudy as localstudy
+    from carpalspec.cohort import cohort_from_manifest
+    from carpalspec.pipeline import run_study
+    from carpalspec.study import StudyOptions
+
+    real, calls = localstudy.local_cell, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+    monkeypatch.setattr(localstudy, "local_cell", interrupted)
+    cohort = cohort_from_manifest(small_cohort(tmp_path / "c"))
+    options = StudyOptions(n_coordinates=3, n_permutations=19, classifier_permutations=2, local=True,
+                           local_permutations=19, prealign="none")
+    with pytest.raises(KeyboardInterrupt):
+        run_study(cohort, tmp_path / "out", options=options)
+    with open(tmp_path / "out" / "local" / "mean_shapes.csv", newline="") as f:
+        assert [(r["bone"], r["side"]) for r in csv.DictReader(f)] == [("lunate", "right")]
+    assert (tmp_path / "out" / "local" / "lunate_right.vtp").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--local-permutations", "5"], "--local-permutations"),
+    (["--prealign", "pca"], "invalid choice"),
+    (["--local-effect", "0.9"], "--local-effect"),
+])
+def test_refused_local_options(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        main(["study", "--local", *argv, "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_real_bones_give_a_mean_bone(shared_meshes):
+    """A "cohort" of 6 decimated, moved, rescaled copies of one real scaphoid (no truth of group
+    differences, but a known mean): the mean bone found by the pre-alignment by principal axes,
+    the correspondences and Procrustes lies on the first copy's surface to 0.5% of sqrt(area)
+    (measured 0.027%), a cycle error is below 0.5% (measured 0.025%), and no vertex differs
+    between 3 and 3 (all 20 relabellings)."""
+    import igl
+
+    from carpalspec.correspond import cycle_error
+    from carpalspec.io import load_mesh
+    from carpalspec.mesh import surface_area
+
+    from test_correspond import moved_copy
+
+    bone = load_mesh(shared_meshes / "arm_r_scaphoid.stl")
+    rng = np.random.default_rng(8)
+    copies = [moved_copy(bone, rng, reduction=r, scale=s)[0] for r, s in zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45),
+                                                                            (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))]
+    cohort = local.on_template(copies[0], copies)
+    shape = local.procrustes(cohort.positions)
+    s, R, t = local._similarity(shape.aligned[0], cohort.positions[0])  # back into the first copy's frame
+    mean_in_copy = s * shape.mean @ R.T + t
+    d = np.sqrt(igl.point_mesh_squared_distance(mean_in_copy, copies[0].vertices, copies[0].faces)[0])
+    assert d.mean() / np.sqrt(surface_area(copies[0])) < 5e-3
+    back = correspond(copies[3], copies[0])
+    assert cycle_error(cohort.correspondences[3], back, copies[0].vertices, surface_area(copies[0])) < 5e-3
+    D = local.normal_displacement(shape, cohort.faces)
+    result = local.vertex_tests(D, shape.aligned - shape.mean, np.array([0, 1, 0, 1, 0, 1]), cohort.faces,
+                                local.vertex_areas(shape.mean, cohort.faces), n_permutations=100)
+    assert result.exact and result.p_fwe.min() > 0.05

@@ -105,8 +105,10 @@ def _icp(P, Q, tree_q, s, R, t, steps: int):
         moved = s * P @ R.T + t
         d_pq, to_q = tree_q.query(moved)
         d_qp, to_p = cKDTree(moved).query(Q)
-        distance = 0.5 * (d_pq.mean() + d_qp.mean())
+        previous, distance = distance, 0.5 * (d_pq.mean() + d_qp.mean())
         s, R, t = _similarity(np.vstack([P, P[to_p]]), np.vstack([Q[to_q], Q]))
+        if previous - distance <= 1e-9 * distance:  # the pairs no longer change
+            break
     return s, R @ flip, t, float(distance)
 
 

@@ -25,7 +25,7 @@ from .mesh import Mesh, as_mesh
 
 PROCRUSTES_STEPS = 20
 TFCE_E, TFCE_H = 1.0, 2.0  # extent and height exponents of TFCE for surfaces (Smith and Nichols 2009)
-TFCE_STEPS = 25  # thresholds from 0 to the largest |t|
+TFCE_DH = 0.2  # threshold step of TFCE, in t: one for every relabelling, so the statistic is one function
 LOCAL_PERMUTATIONS = 1000
 
 
@@ -85,7 +85,9 @@ def _resistant_fit(shape, mean, scale: bool, steps: int = 10):
         c = TUKEY * 1.4826 * np.median(r)
         if c <= 0:
             break
-        w = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
+        w, previous = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0), w
+        if np.max(np.abs(w - previous)) < 1e-3:  # the weights have settled
+            break
     return moved
 
 
@@ -101,7 +103,7 @@ def procrustes(positions: np.ndarray, *, scale: bool = True, steps: int = PROCRU
         aligned = np.array([_resistant_fit(shape, mean, scale) for shape in X])
         new = aligned.mean(axis=0)
         new = (new - new.mean(axis=0)) * size / np.sqrt(np.sum((new - new.mean(axis=0)) ** 2))
-        if np.max(np.abs(new - mean)) < 1e-9 * size:
+        if np.max(np.abs(new - mean)) < 1e-7 * size:  # 1e-7 of the size: far below any displacement read off
             break
         mean = new
     return MeanShape(mean, aligned, sizes, scale)
@@ -135,20 +137,20 @@ def _adjacency(faces: np.ndarray, n: int) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, steps: int = TFCE_STEPS,
-         dh: float | None = None) -> np.ndarray:
+def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float = TFCE_DH) -> np.ndarray:
     """Threshold-free cluster enhancement of per-vertex maps ``values`` ((n,) or (b, n): b maps at
     once), signed: for positive and negative values apart, ``sum_h e(h)^E h^H dh`` over thresholds
-    ``h = dh, 2 dh, ...`` up to each map's largest |value| (``dh``: the largest |value| over
-    ``steps``), ``e(h)`` the area of the vertex's connected region above ``h``. A permutation null
-    must use the observed map's ``dh``. The b maps are one block-diagonal graph per threshold."""
+    ``h = dh, 2 dh, ...`` up to each map's largest |value|, ``e(h)`` the area of the vertex's
+    connected region above ``h``. ``dh`` is fixed, not a share of the observed map's largest value:
+    a step that depended on the labelling would make the observed and the relabelled maps'
+    statistics different functions, and the permutation test inexact. The b maps are one
+    block-diagonal graph per threshold."""
     X = np.atleast_2d(np.asarray(values, float))
     b, n = X.shape
     top = float(np.max(np.abs(X)))
     out = np.zeros((b, n))
     if top <= 0:
         return out.reshape(np.shape(values))
-    dh = top / steps if dh is None else dh
     offset = (np.arange(b) * n)[:, None]
     area = np.tile(areas, b)
     for sign in (1.0, -1.0):
@@ -229,7 +231,7 @@ class VertexTests:
 
 
 def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarray, areas: np.ndarray, *,
-                 n_permutations: int = LOCAL_PERMUTATIONS, seed: int = 0, tfce_steps: int = TFCE_STEPS) -> VertexTests:
+                 n_permutations: int = LOCAL_PERMUTATIONS, seed: int = 0) -> VertexTests:
     """Group tests at every vertex of normal displacements ``D`` (n, m) and 3-D displacements ``A``
     (n, m, 3); ``code`` 0/1 per subject. Relabellings as :func:`carpalspec.stats.permutation_test`
     draws them (all when there are at most ``n_permutations``); FWE p-values are ``(b + 1) / (m + 1)``
@@ -242,8 +244,7 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
     order = np.argsort(code, kind="stable")  # relabelling codes index subjects group 0 first
     D, A, code = D[order], A[order], code[order]
     t = welch_t(D, code)[0]
-    dh = float(np.max(np.abs(t))) / tfce_steps
-    observed_tfce = tfce(t, edges, areas, dh=dh)
+    observed_tfce = tfce(t, edges, areas)
     T2 = hotelling_vertices(A, code)[0]
     chunks, exact, count = stats._relabellings(sizes, n_permutations, seed, max_exact=n_permutations)
     max_t, max_tfce, max_h = [], [], []
@@ -253,7 +254,7 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
         max_t.append(np.max(np.abs(T), axis=1))
         exceed += np.sum(np.abs(T) >= np.abs(t) * (1 - 1e-12), axis=0)
         for a in range(0, len(T), 100):
-            max_tfce.append(np.max(np.abs(tfce(T[a:a + 100], edges, areas, dh=dh)), axis=1))
+            max_tfce.append(np.max(np.abs(tfce(T[a:a + 100], edges, areas)), axis=1))
             max_h.append(np.max(hotelling_vertices(A, codes[a:a + 100]), axis=1))
     max_t, max_tfce, max_h = np.concatenate(max_t), np.concatenate(max_tfce), np.concatenate(max_h)
 

@@ -210,8 +210,7 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
                     save_mesh(folder / f"{stem}_{g}.ply", group_mean_mesh(cell, g))
                 render_map(Mesh(cell.shape.mean, cell.faces, "mean"), cell.tests.t, folder / f"{stem}.png",
                            significant=cell.tests.p_tfce < options.alpha,
-                           title=f"{bone} {side}: t of {compared[1]} - {compared[0]} (outlined: TFCE p_FWE < "
-                                 f"{options.alpha:g})")
+                           title=f"{bone} {side}: t, {compared[1]} - {compared[0]}")
                 region_rows, shape_rows, mode_rows = cell_table_rows(cell)
                 found += region_rows
                 shapes += shape_rows

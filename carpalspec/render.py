@@ -120,7 +120,7 @@ def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
 
 
 def render_map(mesh, values, path=None, *, significant=None, label: str = "t", title: str | None = None):
-    """A per-vertex map on a bone from two opposite sides (the smallest principal axis), on a
+    """A per-vertex map on a bone from two opposite sides (facing its largest |value| and away), on a
     diverging colour map symmetric about 0, with the ``significant`` vertices' region outlined
     in black. Written as PNG to ``path`` (atomically) and the path returned, or the image array."""
     import pyvista as pv
@@ -131,8 +131,14 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
     surface = to_polydata(mesh)
     surface.point_data[label] = np.ascontiguousarray(values, dtype=float)
     limit = float(np.max(np.abs(values))) or 1.0
-    position, centre, up = principal_camera(mesh.vertices)
-    behind = tuple(2 * np.asarray(centre) - np.asarray(position))
+    # Seen from the side of the largest |value| and from the opposite side.
+    centre = mesh.vertices.mean(axis=0)
+    peak = mesh.vertices[int(np.argmax(np.abs(values)))] - centre
+    direction = peak / (np.linalg.norm(peak) or 1.0)
+    distance = 2.6 * np.ptp(mesh.vertices, axis=0).max()
+    up = np.cross(direction, np.eye(3)[int(np.argmin(np.abs(direction)))])
+    position, behind = tuple(centre + distance * direction), tuple(centre - distance * direction)
+    centre, up = tuple(centre), tuple(up / np.linalg.norm(up))
     outline = None
     if significant is not None and np.any(significant) and not np.all(significant):
         surface.point_data["significant"] = np.asarray(significant, dtype=float)
@@ -148,7 +154,7 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
             scene.camera_position = [eye, centre, up]
         if title:
             scene.subplot(0, 0)
-            scene.add_text(readable(title), font_size=9, position="upper_edge")
+            scene.add_text(readable(title), font_size=8, position="upper_left")
         if path is None:
             return np.asarray(scene.screenshot(return_img=True))[..., :3]
         with atomic_path(path) as tmp:

@@ -80,6 +80,7 @@ def test_tfce_equals_its_definition():
     maps = np.array([np.sin(3 * V[:, 0]) + V[:, 1] + 0.3 * rng.standard_normal(len(V)) for _ in range(3)])
     dh = np.abs(maps).max() / 10
     batch = local.tfce(maps, edges, areas, dh=dh)
+    assert np.any(batch > 0) and np.any(batch < 0)
     for row, got in zip(maps, batch):
         np.testing.assert_allclose(got, brute_tfce(row, edges, areas, dh), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(local.tfce(row, edges, areas, dh=dh), got, rtol=1e-12)
@@ -121,31 +122,32 @@ def test_family_wise_p_values_against_brute_force():
     np.testing.assert_allclose(result.p_fwe, expected, rtol=1e-12)
 
 
-def test_vertex_tests_are_calibrated_on_null_fields():
-    """200 null replicates of 10 + 10 smooth random fields on a 162-vertex sphere, 99 random
-    relabellings each (p <= 0.05 then has size 5%): measured family-wise rejection 6.5% (max t),
-    5.5% (TFCE), 5.5% (Hotelling), each asserted in [3%, 7%] (the issue's band; 1.5 SD of 200)."""
-    mesh = icosphere(2)
-    V, F = np.array(mesh.vertices), np.array(mesh.faces)
-    n, edges = len(V), local._adjacency(F, len(V))
-    W = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    W = W + W.T + sp.eye(n)
-    smoother = sp.diags(1 / np.asarray(W.sum(axis=1)).ravel()) @ W
-    areas = local.vertex_areas(V, F)
+def test_vertex_tests_are_calibrated_on_null_phantom_cohorts():
+    """A null pool of 50 + 50 phantom hamates (no group effect; 162-vertex spheres) put on one
+    template as study --local does (the subject nearest the mean, Procrustes, mapped again from the
+    mean); 400 seeded replicates draw 5 + 5 of them, 99 random relabellings each (p <= 0.05 then has
+    size 5%). Measured family-wise rejection: 5.5% (max t), 6.0% (TFCE), 5.25% (Hotelling), each
+    asserted in [3%, 7%] (the issue's band; 1.8 SD of 400 draws)."""
+    from carpalspec.mesh import Mesh
+    from carpalspec.phantoms import phantom_bone, phantom_subjects
 
-    def field(rng, *shape):
-        X = rng.standard_normal((int(np.prod(shape)), n))
-        for _ in range(5):
-            X = (smoother @ X.T).T
-        return X.reshape(*shape, n)
+    meshes = [phantom_bone("hamate", s, shape_effect=0.0, level=2) for s in phantom_subjects(50, size_effect=0.0)]
+    flat = np.array([m.vertices.ravel() for m in meshes])
+    first = int(np.argmin(np.linalg.norm(flat - flat.mean(axis=0), axis=1)))
+    cohort = local.on_template(meshes[first], meshes, prealign="none")
+    shape = local.procrustes(cohort.positions)
+    cohort = local.on_template(Mesh(shape.mean, cohort.faces, "mean"), meshes, prealign="none")
+    shape = local.procrustes(cohort.positions)
+    D, A = local.normal_displacement(shape, cohort.faces), shape.aligned - shape.mean
+    areas = local.vertex_areas(shape.mean, cohort.faces)
     rng = np.random.default_rng(0)
-    code = np.repeat([0, 1], 10)
+    code = np.repeat([0, 1], 5)
     rejected = np.zeros(3)
-    for r in range(200):
-        D, A = field(rng, 20), np.moveaxis(field(rng, 3, 20), 0, 2)
-        result = local.vertex_tests(D, A, code, F, areas, n_permutations=99, seed=r)
+    for r in range(400):
+        pick = rng.choice(100, 10, replace=False)
+        result = local.vertex_tests(D[pick], A[pick], code, cohort.faces, areas, n_permutations=99, seed=r)
         rejected += [p.min() <= 0.05 for p in (result.p_fwe, result.p_tfce, result.p_hotelling)]
-    assert np.all((0.03 <= rejected / 200) & (rejected / 200 <= 0.07)), rejected / 200
+    assert np.all((0.03 <= rejected / 400) & (rejected / 400 <= 0.07)), rejected / 400
 
 
 def test_matched_modes_recover_a_permutation():
@@ -182,7 +184,7 @@ def planted(tmp_path_factory):
 
 def test_study_local_finds_the_planted_bump(planted):
     """Truth: the template's vertices are the phantom sphere's, where the bump's profile exceeds
-    1/2. Measured Dice of the TFCE region 0.71 (right) and 0.78 (left), of max-t 0.76 and 0.79, and no significant vertex where
+    1/2. Measured Dice of the TFCE region 0.72 (right) and 0.74 (left), of max-t 0.77 and 0.79, and no significant vertex where
     the bump is below a tenth of its height; asserted Dice >= 0.5."""
     import pyvista as pv
 

@@ -40,7 +40,7 @@ def real_pairs():
 
     rng = np.random.default_rng(0)
     for path in sorted(SHARED.glob("arm_r_*.stl")):
-        mesh = load_mesh(path)
+        mesh = repair(load_mesh(path)).mesh  # the pisiform has two non-manifold edges
         V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces), target_reduction=0.5)
         copy = repair(Mesh(V, F, "copy")).mesh
         R = np.linalg.qr(rng.standard_normal((3, 3)))[0]

@@ -68,7 +68,7 @@ def test_phantoms_sharing_a_template():
     right of one subject (a tenth of the between-subject variation): measured mean error 0.02-0.10%
     of sqrt(area), asserted < 1% (the issue's aim). Between subjects (5% axes, bump heights) the
     template's vertex is not the anatomical closest point, so the truth itself is blurred: measured
-    0.6-3.0% over 27 pairs of 15k-vertex bones, asserted < 4%. The meshes share a frame
+    0.6-2.4% over the nine phantom bones (2562 vertices), asserted < 4%. The meshes share a frame
     (prealign="none"): these smooth blobs are near-symmetric, so principal axes cannot orient them."""
     subjects = phantom_subjects(3)
     for bone in ("scaphoid", "lunate", "hamate"):
@@ -150,3 +150,16 @@ def test_defective_and_missing_meshes_are_named(tmp_path, phantom, capsys):
     assert main(["correspond", str(good), str(tmp_path / "nope.ply"), "-o", str(out)]) == 1
     assert "nope.ply" in capsys.readouterr().err and not out.exists()
     assert main(["correspond", str(good), str(bad), "-o", str(out), "--repair"]) == 0
+
+
+def test_zoomout_option_on_phantoms_sharing_a_template():
+    """refine="zoomout": left against right of one phantom subject, measured 0.024% (hamate) and
+    0.018% (capitate) of sqrt(area), asserted < 1% as the default's; an unknown refinement is refused."""
+    subjects = phantom_subjects(1)
+    for bone in ("hamate", "capitate"):
+        right, left = (phantom_bone(bone, subjects[0], side, level=4) for side in ("right", "left"))
+        corr = correspond(right, left, prealign="none", refine="zoomout")
+        assert relative_error(corr, left.vertices, left).mean() < 0.01, bone
+        np.testing.assert_allclose(corr.barycentric.sum(axis=1), 1.0, atol=1e-12)
+    with pytest.raises(ValueError, match="refine must be"):
+        correspond(right, left, refine="icp")

@@ -21,7 +21,7 @@ from scipy.sparse.csgraph import connected_components
 
 from . import stats
 from .correspond import _similarity, correspond
-from .mesh import Mesh, as_mesh
+from .mesh import as_mesh
 
 PROCRUSTES_STEPS = 20
 TFCE_E, TFCE_H = 1.0, 2.0  # extent and height exponents of TFCE for surfaces (Smith and Nichols 2009)
@@ -32,8 +32,8 @@ LOCAL_PERMUTATIONS = 1000
 @dataclass(frozen=True)
 class OnTemplate:
     """A cohort of one bone in template connectivity: ``positions[i]`` (n_vertices, 3) is subject
-    ``subjects[i]``'s point for each template vertex, in its own frame; ``distances`` and
-    ``mirrored`` per subject from the correspondence."""
+    ``subjects[i]``'s point for each template vertex, in its own frame; ``distances`` (over
+    sqrt(area)) and ``correspondences`` (:class:`~carpalspec.correspond.Correspondence`) per subject."""
 
     template: str
     faces: np.ndarray
@@ -53,9 +53,6 @@ class MeanShape:
     aligned: np.ndarray
     sizes: np.ndarray
     scale: bool
-
-    def mesh(self, faces, name: str = "mean") -> Mesh:
-        return Mesh(self.mean, faces, name)
 
 
 def on_template(template, meshes, *, names=None, prealign: str = "axes") -> OnTemplate:
@@ -249,13 +246,14 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
     chunks, exact, count = stats._relabellings(sizes, n_permutations, seed, max_exact=n_permutations)
     max_t, max_tfce, max_h = [], [], []
     exceed = np.zeros(D.shape[1])
-    for codes in chunks:
-        T = welch_t(D, codes)
-        max_t.append(np.max(np.abs(T), axis=1))
-        exceed += np.sum(np.abs(T) >= np.abs(t) * (1 - 1e-12), axis=0)
-        for a in range(0, len(T), 100):
-            max_tfce.append(np.max(np.abs(tfce(T[a:a + 100], edges, areas)), axis=1))
-            max_h.append(np.max(hotelling_vertices(A, codes[a:a + 100]), axis=1))
+    for chunk in chunks:
+        for a in range(0, len(chunk), 100):  # 100 maps at a time: memory ~ 100 x vertices
+            codes = chunk[a:a + 100]
+            T = welch_t(D, codes)
+            max_t.append(np.max(np.abs(T), axis=1))
+            exceed += np.sum(np.abs(T) >= np.abs(t) * (1 - 1e-12), axis=0)
+            max_tfce.append(np.max(np.abs(tfce(T, edges, areas)), axis=1))
+            max_h.append(np.max(hotelling_vertices(A, codes), axis=1))
     max_t, max_tfce, max_h = np.concatenate(max_t), np.concatenate(max_tfce), np.concatenate(max_h)
 
     def fwe(observed, null):

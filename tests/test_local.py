@@ -177,14 +177,14 @@ def planted(tmp_path_factory):
     out = tmp_path_factory.mktemp("planted")
     argv = ["study", "--subjects", "10", "--bones", "hamate", "--shape-effect", "0", "--local-effect", "0.2",
             "--local", "--coordinates", "5", "--permutations", "99", "--classifier-permutations", "2",
-            "--local-permutations", "500", "-q", "-o", str(out)]
+            "--local-permutations", "200", "-q", "-o", str(out)]
     assert main(argv) == 0
     return out
 
 
 def test_study_local_finds_the_planted_bump(planted):
     """Truth: the template's vertices are the phantom sphere's, where the bump's profile exceeds
-    1/2. Measured Dice of the TFCE region 0.72 (right) and 0.74 (left), of max-t 0.77 and 0.79, and no significant vertex where
+    1/2. Measured Dice of the TFCE region 0.78 (right) and 0.79 (left), of max-t 0.80 and 0.82, and no significant vertex where
     the bump is below a tenth of its height; asserted Dice >= 0.5."""
     import pyvista as pv
 

@@ -2,6 +2,7 @@
 
 import logging
 
+from .correspondence import correspond
 from .eigen import Spectrum, eigensolve, spectrum
 from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
 from .gps import (
@@ -38,7 +39,7 @@ def __getattr__(name):
 __all__ = [
     "CarpalspecError", "Mesh", "MeshDefectError", "MeshReadError", "MeshReport",
     "Operators", "OutputError", "RepairError", "RepairResult", "Signature", "SolverError", "Spectrum",
-    "as_mesh", "boundary_vertices", "check_mesh", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
+    "as_mesh", "boundary_vertices", "check_mesh", "correspond", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
     "load_mesh", "load_signatures", "nmse", "read_study", "repair", "run_study", "save_mesh", "save_signatures",
     "shape_distance", "spectrum", "surface_area",
 ]

@@ -627,7 +627,7 @@ def cmd_labels_to_mesh(args) -> int:
 
 
 def cmd_correspond(args) -> int:
-    from .correspond import correspond, cycle_error
+    from .correspondence import correspond, cycle_error
     from .mesh import require_valid, surface_area, to_polydata
 
     files = [Path(args.source), Path(args.target)]

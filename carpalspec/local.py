@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import stats
-from .correspond import _similarity, correspond
+from .correspondence import _similarity, correspond
 from .mesh import as_mesh
 
 PROCRUSTES_STEPS = 20
@@ -33,7 +33,7 @@ LOCAL_PERMUTATIONS = 1000
 class OnTemplate:
     """A cohort of one bone in template connectivity: ``positions[i]`` (n_vertices, 3) is subject
     ``subjects[i]``'s point for each template vertex, in its own frame; ``distances`` (over
-    sqrt(area)) and ``correspondences`` (:class:`~carpalspec.correspond.Correspondence`) per subject."""
+    sqrt(area)) and ``correspondences`` (:class:`~carpalspec.correspondence.Correspondence`) per subject."""
 
     template: str
     faces: np.ndarray

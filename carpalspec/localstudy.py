@@ -21,7 +21,7 @@ import numpy as np
 
 from . import local
 from .batch import GpsParameters, study_mesh
-from .correspond import correspond, cycle_error, eigenbasis, functional_map
+from .correspondence import correspond, cycle_error, eigenbasis, functional_map
 from .local import MeanShape, VertexTests
 from .mesh import Mesh
 from .modes import match_modes, matched_gps

@@ -3,7 +3,7 @@
 The paper assumes that eigenfunction i of one bone is eigenfunction i of another. When two
 eigenvalues are close, their order can swap between subjects, and GPS coordinate i then
 compares different modes. The functional map ``C`` of a template -> subject correspondence
-(:func:`carpalspec.correspond.functional_map`) says which subject mode each template mode is:
+(:func:`carpalspec.correspondence.functional_map`) says which subject mode each template mode is:
 ``|C[i, j]|`` near 1. An assignment on ``|C|`` (the Hungarian method) gives, for template mode i,
 the subject's mode ``match[i]``; the matched GPS takes coordinate i from that mode's eigenvalue.
 """

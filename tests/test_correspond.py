@@ -10,7 +10,7 @@ import pytest
 
 from carpalspec import Mesh
 from carpalspec.cli import main
-from carpalspec.correspond import (_closest_on_triangles, align, correspond, cycle_error, eigenbasis,
+from carpalspec.correspondence import (_closest_on_triangles, align, correspond, cycle_error, eigenbasis,
                                    functional_map)
 from carpalspec.io import load_mesh, save_mesh
 from carpalspec.mesh import repair, surface_area

@@ -11,7 +11,7 @@ from scipy import stats as sps
 
 import carpalspec.local as local
 from carpalspec.cli import main
-from carpalspec.correspond import correspond, eigenbasis, functional_map
+from carpalspec.correspondence import correspond, eigenbasis, functional_map
 from carpalspec.modes import match_modes, matched_gps
 from carpalspec.phantoms import icosphere, local_bump
 
@@ -290,7 +290,7 @@ def test_real_bones_give_a_mean_bone(shared_meshes):
     between 3 and 3 (all 20 relabellings)."""
     import igl
 
-    from carpalspec.correspond import cycle_error
+    from carpalspec.correspondence import cycle_error
     from carpalspec.io import load_mesh
     from carpalspec.mesh import surface_area
 

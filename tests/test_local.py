@@ -312,3 +312,36 @@ def test_real_bones_give_a_mean_bone(shared_meshes):
     result = local.vertex_tests(D, shape.aligned - shape.mean, np.array([0, 1, 0, 1, 0, 1]), cohort.faces,
                                 local.vertex_areas(shape.mean, cohort.faces), n_permutations=100)
     assert result.exact and result.p_fwe.min() > 0.05
+
+
+def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
+    """study --local from a manifest of real meshes: 3 + 3 decimated, moved, rescaled copies of the
+    MyoSim lunate (scanner-like frames, so the default principal-axes pre-alignment): the mean
+    bone, its maps and the tables are written, the correspondences are close (measured: mean
+    0.030%, largest 0.057% of sqrt(area); cycle errors up to 0.093%; asserted < 0.5%), and nothing
+    differs between the two "groups" of copies (all 20 relabellings)."""
+    from carpalspec.io import load_mesh, save_mesh
+
+    from test_correspond import moved_copy
+
+    bone = load_mesh(shared_meshes / "arm_r_lunate.stl")
+    rng = np.random.default_rng(9)
+    rows = []
+    for i, (reduction, scale) in enumerate(zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45), (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))):
+        path = tmp_path / f"copy{i}.ply"
+        save_mesh(path, moved_copy(bone, rng, reduction=reduction, scale=scale * 1000)[0])  # metres to mm
+        rows.append({"path": str(path), "subject": f"C{i}", "group": "ab"[i % 2], "side": "right", "bone": "lunate"})
+    manifest = tmp_path / "manifest.csv"
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = tmp_path / "out"
+    assert main(["study", "--manifest", str(manifest), "--local", "--coordinates", "3", "--permutations", "19",
+                 "--classifier-permutations", "2", "-k", "10", "--local-permutations", "100", "-q",
+                 "-o", str(out)]) == 0
+    with open(out / "local" / "mean_shapes.csv", newline="") as f:
+        [shape] = list(csv.DictReader(f))
+    assert float(shape["correspondence_distance_max"]) < 5e-3 and float(shape["cycle_error_max"]) < 5e-3
+    assert float(shape["significant_area"]) == 0.0
+    assert (out / "local" / "lunate_right.vtp").exists() and (out / "local" / "lunate_right_mean.ply").exists()

@@ -108,7 +108,7 @@ def _icp(P, Q, tree_q, s, R, t, steps: int):
         d_qp, to_p = cKDTree(moved).query(Q)
         previous, distance = distance, 0.5 * (d_pq.mean() + d_qp.mean())
         s, R, t = _similarity(np.vstack([P, P[to_p]]), np.vstack([Q[to_q], Q]))
-        if previous - distance <= 1e-9 * distance:  # the pairs no longer change
+        if previous - distance <= 1e-4 * distance:  # settled: the mean distance moves by < 1e-4 of itself
             break
     return s, R @ flip, t, float(distance)
 

@@ -100,7 +100,9 @@ def procrustes(positions: np.ndarray, *, scale: bool = True, steps: int = PROCRU
         aligned = np.array([_resistant_fit(shape, mean, scale) for shape in X])
         new = aligned.mean(axis=0)
         new = (new - new.mean(axis=0)) * size / np.sqrt(np.sum((new - new.mean(axis=0)) ** 2))
-        if np.max(np.abs(new - mean)) < 1e-7 * size:  # 1e-7 of the size: far below any displacement read off
+        # 1e-5 of the size (0.3 um on a 30 mm bone): below any displacement read off, and above the slow
+        # turn of the whole superimposition that Procrustes leaves free (~1e-6 of the size a step)
+        if np.max(np.abs(new - mean)) < 1e-5 * size:
             break
         mean = new
     return MeanShape(mean, aligned, sizes, scale)

@@ -5,7 +5,7 @@ a similarity pre-alignment (centroids, scale by sqrt(area), principal axes with 
 choice scored, then ICP with scale, pairing points both ways), then each aligned vertex's
 closest point on the target. ``refine="zoomout"`` instead takes the point map from a
 functional map between the two Laplace-Beltrami eigenbases refined by ZoomOut (Melzi et al.
-2019); measured on bones it is no more accurate and 4-40 times slower (README), so it is not
+2019); measured on bones it is no more accurate and 1-25 times slower (README), so it is not
 the default.
 :func:`functional_map` gives the map between the eigenbases that a correspondence induces.
 """

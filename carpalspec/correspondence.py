@@ -253,12 +253,6 @@ def _on_triangles(queries, embedding, F, vertex):
     return triangle, bary
 
 
-def _barycentric(points, A, B, C):
-    """Barycentric coordinates of ``points`` in triangles ``ABC`` (points on the triangles)."""
-    _, bary = _closest_on_triangles(points, A, B, C)
-    return bary
-
-
 def correspond(source, target, *, mirror: bool | None = False, prealign: str = "axes", refine: str = "closest",
                k_final: int = K_FINAL, seed: int = 0) -> Correspondence:
     """Every source vertex's corresponding point on ``target`` (two bones of one kind).
@@ -282,7 +276,7 @@ def correspond(source, target, *, mirror: bool | None = False, prealign: str = "
     if refine == "closest":
         _, triangle, points = igl.point_mesh_squared_distance(moved, T.vertices, T.faces)
         triangle = np.asarray(triangle, np.int64)
-        bary = _barycentric(points, *(T.vertices[T.faces[triangle, c]] for c in range(3)))
+        bary = _closest_on_triangles(points, *(T.vertices[T.faces[triangle, c]] for c in range(3)))[1]
     else:
         (Phi_s, mass_s, _), (Phi_t, _, _) = eigenbasis(S, k_final), eigenbasis(T, k_final)
         vertex = cKDTree(T.vertices).query(moved)[1]

@@ -46,9 +46,10 @@ def test_a_bone_finds_itself_in_a_decimated_moved_copy(shared_meshes, bone):
     corr = correspond(mesh, copy)
     _, _, truth = igl.point_mesh_squared_distance(transform(mesh.vertices), copy.vertices, copy.faces)
     assert relative_error(corr, truth, copy).mean() < 2e-3
+    # The scale is fitted to a copy half as fine, so it is 1.3 to the surfaces' difference (< 1%).
     assert not corr.alignment.mirrored and corr.alignment.scale == pytest.approx(1.3, rel=0.01)
     assert cycle_error(corr, correspond(copy, mesh), mesh.vertices, surface_area(mesh)) < 3e-3
-    np.testing.assert_allclose(corr.barycentric.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(corr.barycentric.sum(axis=1), 1.0, atol=1e-12)  # rounding of 1 - v - w
     assert corr.barycentric.min() >= -1e-12
 
 
@@ -85,7 +86,7 @@ def test_functional_map_of_a_self_map_is_orthogonal(phantom):
     corr = correspond(phantom, phantom)
     basis = eigenbasis(phantom, 12)
     C = functional_map(corr, basis, basis)
-    np.testing.assert_allclose(C.T @ C, np.eye(13), atol=1e-8)
+    np.testing.assert_allclose(C.T @ C, np.eye(13), atol=1e-8)  # the eigensolver's orthonormality (~1e-10)
     assert abs(C[0, 0]) == pytest.approx(1.0, abs=1e-12)
 
 
@@ -97,6 +98,7 @@ def test_closest_point_on_triangles_equals_libigl():
     for i in range(0, 500, 7):
         V = np.array([A[i], B[i], C[i]])
         d_igl, _, point = igl.point_mesh_squared_distance(q[i:i + 1], V, np.array([[0, 1, 2]]))
+        # Two formulas of one point in double precision on coordinates of size ~2: 1e-9 is rounding.
         assert d[i] == pytest.approx(d_igl[0], rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(bary[i] @ V, point[0], atol=1e-9)
 
@@ -121,7 +123,7 @@ def test_command_line(tmp_path, phantom, capsys):
     assert len(rows) == len(phantom.vertices)
     points = np.array([[float(r[c]) for c in "xyz"] for r in rows])
     mapped = load_mesh(out.with_suffix(".vtp"))
-    np.testing.assert_allclose(mapped.vertices, points, rtol=1e-6)
+    np.testing.assert_allclose(mapped.vertices, points, rtol=1e-6)  # the .vtp keeps float32 points
     np.testing.assert_array_equal(mapped.faces, phantom.faces)
 
 

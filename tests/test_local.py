@@ -31,6 +31,7 @@ def test_procrustes_undoes_similarities():
     copies = np.array([s * X @ random_rotation(rng).T + rng.standard_normal(3) for s in scales])
     shape = local.procrustes(copies)
     size = np.sqrt(np.sum(X**2)) * scales.mean()
+    # Exact copies superimpose in one step, so only rounding remains (1e-9 of the size).
     assert np.sqrt(np.sum(shape.mean**2)) == pytest.approx(size, rel=1e-9)
     np.testing.assert_allclose(shape.aligned, np.broadcast_to(shape.mean, shape.aligned.shape), atol=1e-9 * size)
     _, R, _ = local._similarity(X, shape.mean)
@@ -82,6 +83,7 @@ def test_tfce_equals_its_definition():
     batch = local.tfce(maps, edges, areas, dh=dh)
     assert np.any(batch > 0) and np.any(batch < 0)
     for row, got in zip(maps, batch):
+        # The same sums in another order: rounding only.
         np.testing.assert_allclose(got, brute_tfce(row, edges, areas, dh), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(local.tfce(row, edges, areas, dh=dh), got, rtol=1e-12)
 
@@ -92,13 +94,14 @@ def test_welch_t_and_hotelling_against_scipy_and_the_definition(monkeypatch):
     code = np.array([0] * 5 + [1] * 6)
     monkeypatch.setattr(local, "SE_FLOOR_QUANTILE", 0.0)
     expected = sps.ttest_ind(D[code == 1], D[code == 0], equal_var=False).statistic
+    # Variances from sums of squares here, from centred data in scipy: 1e-10 covers the cancellation.
     np.testing.assert_allclose(local.welch_t(D, code)[0], expected, rtol=1e-10)
     for v in (0, 17, 39):
         x, y = A[code == 1, v], A[code == 0, v]
         d = x.mean(axis=0) - y.mean(axis=0)
         S = ((len(x) - 1) * np.cov(x.T) + (len(y) - 1) * np.cov(y.T)) / (len(x) + len(y) - 2)
         assert local.hotelling_vertices(A, code)[0, v] == pytest.approx(
-            len(x) * len(y) / (len(x) + len(y)) * d @ np.linalg.solve(S, d), rel=1e-9)
+            len(x) * len(y) / (len(x) + len(y)) * d @ np.linalg.solve(S, d), rel=1e-9)  # sums of squares vs centred
 
 
 def test_family_wise_p_values_against_brute_force():
@@ -119,7 +122,7 @@ def test_family_wise_p_values_against_brute_force():
         c[list(first)] = 0
         maxima.append(np.abs(local.welch_t(D[order], c)[0]).max())
     expected = np.mean(np.array(maxima)[None, :] >= np.abs(result.t)[:, None] * (1 - 1e-12), axis=1)
-    np.testing.assert_allclose(result.p_fwe, expected, rtol=1e-12)
+    np.testing.assert_allclose(result.p_fwe, expected, rtol=1e-12)  # counts over 70: exact fractions
 
 
 def test_vertex_tests_are_calibrated_on_null_phantom_cohorts():

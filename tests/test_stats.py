@@ -507,6 +507,7 @@ def test_side_and_dominance_against_ols_and_brute_force():
     D, s = right - left, np.where(dominant_right, 1.0, -1.0)
     for result, Y in ((side, D), (dominance, s[:, None] * D)):
         t = [sm.OLS(Y[:, j], sm.add_constant(s)).fit().tvalues[0] for j in range(p)]
+        # t from sums of squares linear in the signs here, from a QR fit in statsmodels: rounding.
         assert result.statistic == pytest.approx(np.sum(np.square(t)), rel=1e-10)
         assert result.method.endswith("exact")
         c = np.linalg.lstsq(s[:, None], Y, rcond=None)[0]

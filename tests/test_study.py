@@ -455,6 +455,7 @@ def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
     dominant_right = [hands[s] == "Right" for s in sorted(hands)]
     side, dominance = side_and_dominance(right, left, dominant_right, n_permutations=99)
     assert (row["n_dominant_right"], row["n_dominant_left"]) == (sum(dominant_right), 8 - sum(dominant_right))
+    # The same exact count over all 256 flips, read back from CSV text: equal to rounding.
     assert row["side_adjusted_p"] == pytest.approx(side.p_value, abs=1e-12) and side.method.endswith("exact")
     assert row["dominance_p"] == pytest.approx(dominance.p_value, abs=1e-12)
     assert "Hand dominance (`hand`)" in (tmp_path / "a" / "report.md").read_text()

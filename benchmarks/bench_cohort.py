@@ -4,7 +4,7 @@ and the cost of one mesh over mesh sizes.
 1. A synthetic cohort of 20 subjects x 9 bones x 2 sides = 360 Fibonacci-sphere
    phantoms of ``--vertices`` (15000) vertices, written once as ``.vtp`` to
    ``--data`` (reused by later runs).
-2. Cold: the batch (``carpalspec.batch.iter_gps``: read, validate, operators,
+2. Cold: the batch (``carpalspec.study.batch.iter_gps``: read, validate, operators,
    30 eigenpairs, cache entry) over all meshes in ``--jobs`` worker processes,
    on an empty cache. Warm: the same again, every mesh found in the cache.
    With ``--dask``, a cold run on a 2-worker ``dask.distributed.LocalCluster`` too.
@@ -69,7 +69,7 @@ class PeakMemory:
 
 
 def cohort(data: Path, n_vertices: int):
-    from carpalspec.cohort import cohort_from_manifest
+    from carpalspec.study.cohort import cohort_from_manifest
     from carpalspec.phantoms import write_phantom_cohort
 
     manifest = data / f"cohort-{n_vertices}" / "manifest.csv"
@@ -81,7 +81,7 @@ def cohort(data: Path, n_vertices: int):
 
 
 def timed_batch(rows, **kwargs):
-    from carpalspec.batch import iter_gps
+    from carpalspec.study.batch import iter_gps
 
     with PeakMemory() as memory:
         start = time.perf_counter()
@@ -99,7 +99,7 @@ import sys
 def peak_kb():
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
-from carpalspec.batch import GpsParameters, mesh_gps
+from carpalspec.study.batch import GpsParameters, mesh_gps
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom
 save_mesh(sys.argv[2], bone_phantom(0, level=2))
@@ -120,7 +120,7 @@ def one_mesh_peak(path: str, scratch: Path) -> tuple[float, float]:
 
 
 def per_mesh_costs(data: Path, repeats: int):
-    from carpalspec.batch import GpsParameters, mesh_gps
+    from carpalspec.study.batch import GpsParameters, mesh_gps
     from carpalspec.io import save_mesh
     from carpalspec.phantoms import phantom_bone, phantom_subjects
 
@@ -161,7 +161,7 @@ def main():
              f"| cold cache | {cold[0]:.1f} s | {cold[0] / len(rows) * 1000:.0f} ms | {cold[1]:.0f} MB | {cold[2]} |",
              f"| warm cache | {warm[0]:.2f} s | {warm[0] / len(rows) * 1000:.1f} ms | {warm[1]:.0f} MB | {warm[2]} |"]
     if args.dask:
-        from carpalspec.batch import dask_client
+        from carpalspec.study.batch import dask_client
 
         shutil.rmtree(cache, ignore_errors=True)
         with dask_client(workers=2) as client:

@@ -59,7 +59,7 @@ def main():
 
     from scipy.spatial import cKDTree
 
-    from carpalspec.correspondence import _on_triangles, align, correspond, eigenbasis, zoomout
+    from carpalspec.correspondence.dense import _on_triangles, align, correspond, eigenbasis, zoomout
     from carpalspec.mesh import surface_area
 
     try:

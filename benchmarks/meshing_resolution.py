@@ -24,7 +24,7 @@ def voxelised(bone: str, voxel: float = 0.25):
     import igl
 
     from carpalspec import load_mesh
-    from carpalspec.volumes import LabelVolume
+    from carpalspec.volumes.read import LabelVolume
 
     mesh = load_mesh(SHARED / f"{bone}.stl")
     V, F = mesh.vertices * 1000.0, mesh.faces  # metres to mm
@@ -39,7 +39,7 @@ def voxelised(bone: str, voxel: float = 0.25):
 
 def gps_of(volume, target):
     from carpalspec import gps_signature, spectrum
-    from carpalspec.meshing import surface_of_label
+    from carpalspec.volumes.meshing import surface_of_label
 
     surface = surface_of_label(volume, 1, "bone", target_vertices=target)
     return np.asarray(gps_signature(spectrum(surface.mesh, 30, vectors=False)).values)
@@ -48,8 +48,8 @@ def gps_of(volume, target):
 def main():
     from scipy import ndimage
 
-    from carpalspec.meshing import DEFAULT_TARGET_VERTICES
-    from carpalspec.volumes import LabelVolume
+    from carpalspec.volumes.meshing import DEFAULT_TARGET_VERTICES
+    from carpalspec.volumes.read import LabelVolume
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bones", default="scaphoid,lunate,capitate")

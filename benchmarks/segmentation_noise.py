@@ -1,7 +1,7 @@
 """What a re-segmentation does to the GPS, on MyoSim bones voxelised at 0.25 mm
 (../shared/meshes; see meshing_resolution.py for the voxelisation).
 
-Per bone: every perturbation of carpalspec.segmentation at its default levels, meshed at the
+Per bone: every perturbation of carpalspec.sensitivity.segmentation at its default levels, meshed at the
 default resolution, against the unperturbed mask; printed: the largest and the mean relative
 error over GPS 1-17, and the same for the tessellation error of the default resolution
 (8000 against 30000 vertices) as the yardstick.
@@ -19,7 +19,7 @@ from meshing_resolution import gps_of, voxelised
 
 
 def main():
-    from carpalspec.segmentation import segmentation_study
+    from carpalspec.sensitivity.segmentation import segmentation_study
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bones", default="capitate,hamate,lunate,scaphoid,trapezium,trapezoid,triquetrum")

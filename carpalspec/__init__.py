@@ -2,10 +2,10 @@
 
 import logging
 
-from .correspondence import correspond
-from .eigen import Spectrum, eigensolve, spectrum
+from .correspondence.dense import correspond
+from .spectral.eigen import Spectrum, eigensolve, spectrum
 from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
-from .gps import (
+from .spectral.gps import (
     Signature,
     gps_embedding,
     gps_signature,
@@ -16,7 +16,7 @@ from .gps import (
 )
 from .io import load_mesh, save_mesh
 from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, check_mesh, repair, surface_area
-from .operators import Operators, laplace_beltrami
+from .spectral.operators import Operators, laplace_beltrami
 
 __version__ = "0.1.0"
 
@@ -25,7 +25,7 @@ __version__ = "0.1.0"
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 # The study's folder reader: imported on first use, so that `import carpalspec` stays light.
-_LAZY = {"read_study": "report", "run_study": "pipeline"}
+_LAZY = {"read_study": "study.report_md", "run_study": "study.run"}
 
 
 def __getattr__(name):

@@ -2,10 +2,14 @@
 
 from pathlib import Path
 
+import fast_simplification
+import nibabel
 import numpy as np
 import pytest
 
 from carpalspec import Mesh
+from carpalspec.mesh import repair
+from carpalspec.volumes.read import RAS_TO_LPS
 from carpalspec.phantoms import bone_phantom, icosphere
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
@@ -36,3 +40,40 @@ def tetrahedron(name="tet") -> Mesh:
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
     F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     return Mesh(V, F, name)
+
+
+def moved_copy(mesh, rng, *, reduction=0.5, scale=1.3, mirror=False):
+    """``(copy, transform)``: ``mesh`` decimated, repaired, rotated, rescaled, translated (mirrored),
+    its vertices shuffled; ``transform`` takes the original's points to the copy's frame."""
+    V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces), target_reduction=reduction)
+    V, F = repair(Mesh(V, F, "copy")).mesh.vertices, repair(Mesh(V, F, "copy")).mesh.faces
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    R *= np.sign(np.linalg.det(R)) * (-1 if mirror else 1)
+    t = rng.standard_normal(3)
+    order = rng.permutation(len(V))
+    inverse = np.argsort(order)
+    return Mesh((scale * V @ R.T + t)[order], inverse[F], "copy"), lambda X: scale * X @ R.T + t
+
+
+def geomagic_vrml1(V, F, *, newline="\n") -> str:
+    """VRML 1.0 as Geomagic Studio exports it (the Brown/Crisco database): header, comments,
+    nested Separators, a comma after every entry including the last, 6 decimals."""
+    points = "".join(f"        {x:.6f} {y:.6f} {z:.6f},\n" for x, y, z in V)
+    index = "".join(f"        {a}, {b}, {c}, -1,\n" for a, b, c in F)
+    text = ("#VRML V1.0 ascii\n\n# Produced by Geomagic Studio\n# units: mm\n\n"
+            "Separator {\n  Separator {\n    Coordinate3 {\n      point [\n" + points + "      ]\n    }\n"
+            "    IndexedFaceSet {\n      coordIndex [\n" + index + "      ]\n    }\n  }\n}\n")
+    return text.replace("\n", newline)
+
+
+def oblique_affine(voxel: float, origin=(12.5, -40.0, 7.25)):
+    """LPS affine with an offset and a flipped j axis, as scanners write them."""
+    affine = np.diag([voxel, -voxel, voxel, 1.0])
+    affine[:3, 3] = origin
+    return affine
+
+
+def write_nifti(path, labels, lps_affine, unit="mm"):
+    image = nibabel.Nifti1Image(labels, RAS_TO_LPS @ lps_affine)  # NIfTI stores RAS
+    image.header.set_xyzt_units(unit)
+    nibabel.save(image, str(path))

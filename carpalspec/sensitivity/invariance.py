@@ -1,0 +1,80 @@
+"""The invariance experiment of the paper's section 2.4.1.
+
+Each mesh is scaled by 0.1, 1 and 100, rotated by 0-180 degrees in 30-degree
+steps about each coordinate axis, and translated by -50, -20, 20 and 50 mm
+along each axis; the GPS of every transformed copy is compared with the
+original's by ``NMSE = ||GPS_o - GPS_w||^2 / ||GPS_o||^2`` (the paper reports
+5e-5 on average; exact arithmetic gives 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..spectral.eigen import spectrum
+from ..spectral.gps import gps_signature, nmse
+from ..mesh import as_mesh, check_mesh
+
+SCALES = (0.1, 1.0, 100.0)
+ANGLES_DEG = (0, 30, 60, 90, 120, 150, 180)
+SHIFTS_MM = (-50.0, -20.0, 20.0, 50.0)
+MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
+
+
+@dataclass(frozen=True)
+class InvarianceRow:
+    """One transformed copy: what was done and how far its GPS moved."""
+
+    mesh: str
+    transform: str  # "scale", "rotate" or "translate"
+    axis: str  # "x", "y", "z", or "" for a scale
+    amount: float  # factor, degrees, or mm
+    nmse: float
+
+
+def rotation_matrix(axis: int, degrees: float) -> np.ndarray:
+    """Rotation about coordinate axis ``axis`` (0, 1, 2) by ``degrees``."""
+    t = np.deg2rad(degrees)
+    c, s = np.cos(t), np.sin(t)
+    i, j = [a for a in range(3) if a != axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def transformed_copies(mesh, *, units: str = "auto"):
+    """Yield ``(transform, axis, amount, Mesh)`` for every copy of the experiment.
+
+    ``units`` ("mm", "m" or "auto": the unit guess of :func:`check_mesh`)
+    converts the millimetre translations to the mesh's unit.
+    """
+    mesh = as_mesh(mesh)
+    if units == "auto":
+        units = check_mesh(mesh).unit_guess
+        units = units if units in MM_PER_UNIT else "mm"
+    if units not in MM_PER_UNIT:
+        raise ValueError(f"units must be 'mm', 'm' or 'auto', got {units!r}")
+    V = mesh.vertices
+    for s in SCALES:
+        yield "scale", "", s, mesh.with_vertices(V * s)
+    for axis in range(3):
+        for deg in ANGLES_DEG:
+            yield "rotate", "xyz"[axis], float(deg), mesh.with_vertices(V @ rotation_matrix(axis, deg).T)
+    for axis in range(3):
+        for mm in SHIFTS_MM:
+            shift = np.zeros(3)
+            shift[axis] = mm / MM_PER_UNIT[units]
+            yield "translate", "xyz"[axis], mm, mesh.with_vertices(V + shift)
+
+
+def invariance_experiment(mesh, k: int = 30, *, units: str = "auto", **spectrum_options) -> list[InvarianceRow]:
+    """Run the experiment on one mesh; ``spectrum_options`` go to :func:`carpalspec.spectrum`."""
+    mesh = as_mesh(mesh)
+    reference = gps_signature(spectrum(mesh, k, vectors=False, **spectrum_options))
+    rows = []
+    for transform, axis, amount, copy in transformed_copies(mesh, units=units):
+        sig = gps_signature(spectrum(copy, k, vectors=False, **spectrum_options))
+        rows.append(InvarianceRow(mesh.name, transform, axis, amount, nmse(reference, sig)))
+    return rows

@@ -1,0 +1,136 @@
+"""Segmentation sensitivity: how the GPS moves when the mask changes the way two segmentations
+of one bone differ, each perturbed mask meshed by the same pipeline (:mod:`carpalspec.volumes.meshing`).
+
+Perturbations (``level`` in brackets): the boundary moved by whole voxels (``dilate``,
+``erode``: voxels, 6-neighbourhood) and by fractions of one (``threshold``: the mask blurred by a
+one-voxel Gaussian and cut at this level; 0.4 grows a flat boundary by 0.25 voxel, 0.6 shrinks it
+alike, 0.25 and 0.75 by 0.67 voxel);
+a coarser acquisition (``voxel``: the mask averaged over blocks of this many voxels per axis,
+the partial volume cut at 1/2); ``flip``: this fraction of the boundary voxels (inside or
+outside) flipped, seeded; and the fixed-voxel size test (``scale``: the bone's surface scaled by
+this factor about its centroid and voxelised again on the same voxel size, as a small and a
+large bone are imaged; ``1/sqrt(lambda A)`` is then no longer exactly invariant, and the error
+is the error bar on "size removed").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..spectral.eigen import spectrum
+from ..spectral.gps import gps_signature
+from ..volumes.meshing import cropped, surface_of_label
+from .tessellation import compared_row
+from ..volumes.read import LabelVolume
+
+PERTURBATIONS = {
+    "dilate": (1,),
+    "erode": (1,),
+    "threshold": (0.4, 0.6),
+    "voxel": (2, 4),
+    "flip": (0.1, 0.3),
+    "scale": (0.8, 1.25),
+}
+VARIANT = "cotan, consistent mass"
+
+
+def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0,
+              surface=None):
+    """``(mask, affine)`` of one perturbation of a boolean mask (see the module docstring).
+    ``surface`` (the mask's own mesh, LPS mm) is needed by ``scale`` only."""
+    from scipy import ndimage
+
+    if perturbation == "dilate":
+        return ndimage.binary_dilation(np.pad(mask, int(level)), iterations=int(level)), _shifted(affine, int(level))
+    if perturbation == "erode":
+        return ndimage.binary_erosion(mask, iterations=int(level)), affine
+    if perturbation == "threshold":
+        return ndimage.gaussian_filter(np.pad(mask, 3).astype(np.float64), 1.0) >= level, _shifted(affine, 3)
+    if perturbation == "voxel":
+        f = int(level)
+        padded = np.pad(mask, [(0, -s % f) for s in mask.shape]).astype(np.float64)
+        blocks = padded.reshape(padded.shape[0] // f, f, padded.shape[1] // f, f, padded.shape[2] // f, f)
+        coarse = affine.copy()
+        coarse[:3, :3] = affine[:3, :3] * f
+        coarse[:3, 3] = affine[:3, :3] @ np.full(3, (f - 1) / 2) + affine[:3, 3]  # block centres
+        return blocks.mean(axis=(1, 3, 5)) >= 0.5, coarse
+    if perturbation == "flip":
+        rng = np.random.default_rng(seed)
+        grown = np.pad(mask, 1)
+        boundary = grown ^ ndimage.binary_erosion(grown) | (ndimage.binary_dilation(grown) ^ grown)
+        where = np.flatnonzero(boundary)
+        chosen = rng.choice(where, size=int(round(level * len(where))), replace=False)
+        flipped = grown.copy().reshape(-1)
+        flipped[chosen] = ~flipped[chosen]
+        return flipped.reshape(grown.shape), _shifted(affine, 1)
+    if perturbation == "scale":
+        return _revoxelised(surface, affine, level)
+    raise ValueError(f"unknown perturbation {perturbation!r} (known: {', '.join(PERTURBATIONS)})")
+
+
+def _shifted(affine: np.ndarray, pad: int) -> np.ndarray:
+    """The affine of a mask padded by ``pad`` voxels on every side."""
+    out = affine.copy()
+    out[:3, 3] = affine[:3, 3] - affine[:3, :3] @ np.full(3, float(pad))
+    return out
+
+
+def _revoxelised(surface, affine: np.ndarray, factor: float):
+    """The surface scaled by ``factor`` about its centroid, voxelised (winding number > 1/2) on a
+    grid with the volume's voxel axes and size."""
+    import igl
+
+    V = np.asarray(surface.vertices)
+    centre = V.mean(axis=0)
+    V = centre + factor * (V - centre)
+    to_index = np.linalg.inv(affine[:3, :3])
+    index = (V - affine[:3, 3]) @ to_index.T
+    lo, hi = np.floor(index.min(axis=0)) - 2, np.ceil(index.max(axis=0)) + 3
+    shape = (hi - lo).astype(int)
+    grid = np.stack(np.meshgrid(*(np.arange(a, b) for a, b in zip(lo, hi)), indexing="ij"), axis=-1).reshape(-1, 3)
+    points = grid @ affine[:3, :3].T + affine[:3, 3]
+    inside = igl.fast_winding_number(V, np.asarray(surface.faces), points).reshape(shape) > 0.5
+    moved = affine.copy()
+    moved[:3, 3] = points[0]  # the grid's first voxel, index lo of the volume's grid
+    return inside, moved
+
+
+def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, *, perturbations=None,
+                       target_vertices: int | None = None, seed: int = 0, base=None, on_level=None):
+    """Each perturbation of one label's mask against the unperturbed mask.
+
+    Returns ``(rows, failures)``: :class:`~carpalspec.sensitivity.tessellation.RobustnessRow` s with
+    ``perturbation`` and ``level`` (the unperturbed mask first, ``perturbation="none"``, level 0),
+    and ``(perturbation, level, reason)`` for those that could not be meshed or solved.
+    ``base``: the unperturbed surface when the caller has meshed it already.
+    ``on_level(perturbation, level)`` is called before each (progress).
+    """
+    from ..errors import CarpalspecError
+
+    perturbations = PERTURBATIONS if perturbations is None else perturbations
+    name = f"{volume.source} [{bone}]"
+    # The label's box with room for every perturbation (a CT volume is 100x the bone's box), its
+    # first voxel a multiple of 4, so the voxel blocks of 2 and 4 fall as on the whole volume.
+    mask, offset = cropped(volume.labels == label, 8, multiple=4)
+    affine = volume.affine.copy()
+    affine[:3, 3] = volume.affine[:3, :3] @ offset + volume.affine[:3, 3]
+    base = surface_of_label(volume, label, bone, target_vertices=target_vertices).mesh if base is None else base
+    reference = gps_signature(spectrum(base, k, vectors=False))
+    rows = [compared_row(name, base.n_vertices, reference, reference, reference.area, variant=VARIANT,
+                         perturbation="none", level=0.0)]
+    failures = []
+    for perturbation, levels in perturbations.items():
+        for level in levels:
+            if on_level is not None:
+                on_level(perturbation, level)
+            try:
+                moved, moved_affine = perturbed(mask, affine, perturbation, level, seed=seed, surface=base)
+                other = LabelVolume(moved.astype(np.uint8), moved_affine, {}, volume.source)
+                surface = surface_of_label(other, 1, bone, target_vertices=target_vertices)
+                sig = gps_signature(spectrum(surface.mesh, k, vectors=False))
+            except (CarpalspecError, ValueError) as exc:
+                failures.append((perturbation, level, str(exc)))
+                continue
+            rows.append(compared_row(name, surface.mesh.n_vertices, sig, reference, reference.area,
+                                     variant=VARIANT, perturbation=perturbation, level=float(level)))
+    return rows, failures

@@ -1,0 +1,177 @@
+"""Tessellation sensitivity: how the GPS moves when a mesh is simplified or its vertices jittered.
+
+For each simplification level (fast-simplification's quadric decimation to a
+target reduction of the face count) and each operator variant, the GPS is
+compared with that of the full-resolution mesh under the same variant.
+With a population (a GPS table of the same bone across subjects), each
+coordinate's tessellation error is divided by the between-subject standard
+deviation of that coordinate: a coordinate is *reliable* at a resolution
+when that ratio is below ``RELIABLE_RATIO``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..spectral.eigen import spectrum
+from ..errors import CarpalspecError
+from ..spectral.gps import gps_signature, nmse
+from ..mesh import Mesh, as_mesh, repair, surface_area
+
+REDUCTIONS = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99)
+VARIANTS = {
+    "cotan, consistent mass": {"stiffness": "cotan", "mass": "full"},
+    "cotan, lumped mass": {"stiffness": "cotan", "mass": "voronoi"},
+    "intrinsic Delaunay": {"stiffness": "intrinsic_delaunay", "mass": "full"},
+}
+# A leading coordinate "stays within tolerance" while its relative error is
+# below this: 0.1%, a population-free yardstick (the population-based count
+# uses RELIABLE_RATIO).
+COORDINATE_RTOL = 1e-3
+# Tessellation error above this fraction of the population's spread makes a
+# coordinate unreliable: at 0.1 the noise adds at most 1% (0.1^2) to the
+# coordinate's variance, too little to move group statistics.
+RELIABLE_RATIO = 0.1
+
+
+@dataclass(frozen=True)
+class RobustnessRow:
+    """One (mesh, variant, perturbation, level) of a study; ``level`` 0 is the reference (the
+    full-resolution mesh; the unperturbed mask in :mod:`carpalspec.sensitivity.segmentation`).
+    ``perturbation``: ``decimate`` (``level`` = ``reduction``), or one of the segmentation
+    perturbations (``reduction`` 0)."""
+
+    mesh: str
+    variant: str
+    reduction: float
+    jitter: float
+    n_vertices: int
+    nmse: float
+    max_relative_error: float
+    area_change: float
+    eigenvalue_drift: float
+    leading_within_tolerance: int
+    relative_errors: tuple  # per GPS coordinate
+    gps: tuple  # the normalised GPS at this level
+    perturbation: str = "decimate"
+    level: float = 0.0
+
+    def as_row(self) -> dict:
+        row = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("relative_errors", "gps")}
+        row.update({f"rel_err_{i}": e for i, e in enumerate(self.relative_errors, 1)})
+        return row
+
+
+def simplify(mesh, reduction: float) -> Mesh:
+    """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch)."""
+    import fast_simplification
+
+    mesh = as_mesh(mesh)
+    if not 0.0 < reduction < 1.0:
+        raise ValueError(f"reduction must be in (0, 1), got {reduction!r}")
+    V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces),  # writable copies
+                                        target_reduction=reduction)
+    return repair(Mesh(V, F, f"{mesh.name} @{reduction:g}")).mesh
+
+
+def mean_edge_length(mesh) -> float:
+    mesh = as_mesh(mesh)
+    V, F = mesh.vertices, mesh.faces
+    return float(np.mean([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)]))
+
+
+def jitter(mesh, fraction: float, *, seed: int = 0) -> Mesh:
+    """Move every vertex by Gaussian noise of RMS length ``fraction`` of the mean edge length."""
+    mesh = as_mesh(mesh)
+    rng = np.random.default_rng(seed)
+    sigma = fraction * mean_edge_length(mesh) / np.sqrt(3.0)
+    return mesh.with_vertices(mesh.vertices + rng.normal(0.0, sigma, mesh.vertices.shape))
+
+
+def leading_within(errors: np.ndarray, tol: float) -> int:
+    """How many leading entries are below ``tol`` before the first that is not."""
+    bad = np.flatnonzero(~(np.asarray(errors) < tol))
+    return int(bad[0]) if bad.size else len(errors)
+
+
+def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
+                     jitter_fraction: float = 0.0, seed: int = 0):
+    """Run the study on one mesh.
+
+    Returns ``(rows, failures)``: a :class:`RobustnessRow` per variant and
+    level (the full-resolution mesh first, level 0), and a list of
+    ``(variant, reduction, reason)`` for levels that could not be computed
+    (e.g. too few vertices left for ``k`` eigenpairs). Deterministic for a
+    given ``seed`` (used only by the jitter).
+    """
+    variants = VARIANTS if variants is None else variants
+    mesh = as_mesh(mesh)
+    levels = [(0.0, mesh)]
+    for r in reductions:
+        coarse = simplify(mesh, r)
+        if jitter_fraction:
+            coarse = jitter(coarse, jitter_fraction, seed=seed)
+        levels.append((r, coarse))
+    area = surface_area(mesh)
+    rows, failures = [], []
+    for label, options in variants.items():
+        reference = None
+        for r, m in levels:
+            try:
+                sig = gps_signature(spectrum(m, k, vectors=False, **options))
+            except (CarpalspecError, ValueError) as exc:
+                if reference is None:  # the full-resolution mesh itself fails: nothing to compare
+                    raise
+                failures.append((label, r, str(exc)))
+                continue
+            reference = sig if reference is None else reference  # level 0 comes first
+            rows.append(compared_row(mesh.name, m.n_vertices, sig, reference, area, variant=label,
+                                     perturbation="decimate", level=r, reduction=r,
+                                     jitter=jitter_fraction if r else 0.0))
+    return rows, failures
+
+
+def compared_row(name: str, n_vertices: int, sig, reference, reference_area: float, *, variant: str,
+                 perturbation: str, level: float, reduction: float = 0.0, jitter: float = 0.0) -> RobustnessRow:
+    """The row of a perturbed signature against the reference one (both normalised GPS);
+    ``name`` is the reference's (rows of one reference share it)."""
+    rel = np.abs(sig.values - reference.values) / reference.values
+    drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
+    return RobustnessRow(
+        mesh=name, variant=variant, reduction=reduction, jitter=jitter, n_vertices=n_vertices,
+        nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
+        area_change=float(sig.area / reference_area - 1.0), eigenvalue_drift=float(drift.max()),
+        leading_within_tolerance=leading_within(rel, COORDINATE_RTOL), relative_errors=tuple(rel.tolist()),
+        gps=tuple(sig.values.tolist()), perturbation=perturbation, level=level)
+
+
+def population_spread(signatures) -> np.ndarray:
+    """Between-subject standard deviation (ddof=1) of each normalised GPS coordinate."""
+    values = np.array([s.values for s in signatures])
+    if len(values) < 3:
+        raise ValueError(f"a population needs at least 3 meshes for a spread, got {len(values)}")
+    return values.std(axis=0, ddof=1)
+
+
+def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
+    """Per row: the ratio |GPS - GPS_full| / population SD per coordinate, and the reliable count.
+
+    A coordinate is reliable when its ratio is below ``RELIABLE_RATIO``;
+    ``reliable_leading`` counts the leading reliable coordinates (the ones a
+    study can use at that resolution).
+    """
+    full = {(r.mesh, r.variant): np.array(r.gps) for r in rows if r.level == 0.0}
+    out = []
+    for r in rows:
+        ref = full[(r.mesh, r.variant)]
+        n = min(len(ref), len(spread))
+        ratio = np.abs(np.array(r.gps)[:n] - ref[:n]) / spread[:n]
+        row = {"mesh": r.mesh, "variant": r.variant, "perturbation": r.perturbation, "level": r.level,
+               "reduction": r.reduction, "n_vertices": r.n_vertices,
+               "reliable_leading": leading_within(ratio, RELIABLE_RATIO),
+               "reliable_total": int(np.sum(ratio < RELIABLE_RATIO))}
+        row.update({f"ratio_{i}": x for i, x in enumerate(ratio, 1)})
+        out.append(row)
+    return out

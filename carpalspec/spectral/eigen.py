@@ -1,0 +1,737 @@
+"""The generalized eigensolver ``L phi = lambda M phi`` and the :class:`Spectrum` result.
+
+Conventions: ``L`` positive semi-definite, ``values`` ascending and
+non-trivial (``lambda_1 ... lambda_k``; the zero mode is kept apart in
+``zero_value``; a Dirichlet condition has none), ``vectors[:, i]`` goes with ``values[i]``, vectors are
+M-orthonormal (``Phi.T @ M @ Phi = I``), and each vector's sign makes its
+M-weighted third moment positive (``sum_j m_j phi_j**3 > 0``, an intrinsic
+rule, so the same shape in another pose or tessellation gets the same sign;
+when that moment is ~0 the largest-magnitude entry is made positive).
+
+Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``)
+on a unit-area copy of the problem (``M / A``), so the shift ``-1`` sits
+below the spectrum whatever the length unit, with a sparse Cholesky factor
+of ``L + M / A`` as the inverse operator: CHOLMOD through sksparse-minimal
+(Linux x86-64 wheels), else cholespy (the other platforms), else SuperLU with
+a symmetric ordering. Meshes of at most ``DENSE_MAX`` vertices are solved
+densely.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+import scipy.linalg.blas
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from threadpoolctl import ThreadpoolController
+
+from ..errors import SolverError
+
+log = logging.getLogger(__name__)
+
+# Shift in unit-area eigenvalue units (lambda * A, dimensionless). The
+# spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
+# -1 is safely below it and close to the wanted end, in any length unit.
+UNIT_AREA_SHIFT = -1.0
+# Largest explicit residual of the shift-inverted problem, ||(L - sigma M)^-1 (L phi - lambda M phi)||_M
+# for ||phi||_M = 1, accepted in a result, as a multiple of tol: ARPACK's criterion (which the
+# iteration applies to its own recurrences) bounds it by tol for each pair. Recomputed from the
+# returned vectors it was 0.07-0.36 tol per pair on spheres, phantoms, needle and marching-cubes
+# meshes of 640-45k vertices; it catches pairs that are not eigenpairs whatever the cotangent
+# weights. The guard applies it to the root mean square of PROBES random combinations.
+PAIR_GUARD = 10.0
+# Random combinations of the pairs that the guard solves for (CHOLMOD's solve takes four
+# right-hand sides at a time). Their root mean square measured 0.02-0.43 tol (same meshes).
+PROBES = 4
+# Its rounding floor grows with the mesh's conditioning: up to 5e-8 measured on a needle mesh
+# (stiffness entries 1e8), ~1e-12 on well-shaped ones. Below tol = PAIR_FLOOR the guard checks
+# against the floor: it refuses pairs that are not eigenpairs, it cannot certify a tol finer
+# than the arithmetic allows.
+PAIR_FLOOR = 1e-6
+# Largest normwise backward error ||K x - b|| / (||K|| ||x|| + ||b||) of one solve with the
+# factor of K = L - sigma M: a backward-stable Cholesky solve gives a small multiple of the
+# machine epsilon (measured <= 1e-15 here, sliver meshes included); 1e-10 only fails a factor
+# that does not solve K at all.
+FACTOR_GUARD = 1e-10
+# Relative Ritz-residual tolerance of the iteration (ARPACK's criterion,
+# ||T y - mu y|| <= tol mu). Eigenvalues, as Rayleigh quotients, are then
+# accurate to ~1e-11 relative (measured on bones of 2k-62k vertices): far
+# below the FEM discretisation error and every tolerance the tests use.
+DEFAULT_TOL = 1e-6
+# Range of tol accepted: below MIN_TOL the Ritz residuals cannot get under tol * mu in
+# double precision (the iteration would run to its bound); above MAX_TOL the Ritz vectors
+# are too rough to be called eigenvectors.
+MIN_TOL, MAX_TOL = 1e-14, 1e-2
+# Thick restarts before the iteration gives up with a SolverError: converging solves need
+# 0-3 (bones of 2k-62k vertices, k <= 100); 50 bound a hopeless one to seconds at 20k vertices.
+MAX_RESTARTS = 50
+# |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
+# factorisation problem); a correct solve gives ~1e-12.
+ZERO_MODE_ATOL = 1e-6
+# Block size of the Lanczos iteration: it finds up to this many copies of a
+# repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
+# right-hand sides per sparse solve cost ~40% of 8 single solves.
+BLOCK = 8
+# Loss of orthogonality (see _block_lanczos) above which every Lanczos step
+# reorthogonalises fully: 25x what bone meshes show, far below the sqrt(eps)
+# at which Lanczos starts to produce spurious copies of eigenvalues.
+REORTH_LOSS_LIMIT = 1e-10
+BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
+BOUNDARY_CONDITIONS = ("neumann", "dirichlet")
+# Meshes up to this many vertices are solved densely (exact, and the Lanczos
+# basis needs n well above k): coarse proxies, test meshes.
+DENSE_MAX = 400
+# Relative gap below which two consecutive eigenvalues are reported as
+# near-degenerate: their eigenvectors' order and mixing are then unstable.
+DEGENERACY_RTOL = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class Spectrum:
+    """The first ``k`` non-trivial Laplace-Beltrami eigenpairs of a mesh.
+
+    Attributes
+    ----------
+    values : (k,) float64, [length units]**-2
+        ``lambda_1 <= ... <= lambda_k``.
+    vectors : (n, k) float64 or None
+        M-orthonormal eigenvectors (``None`` if not requested).
+    zero_value : float or None
+        The computed ``lambda_0`` (~0; its eigenvector is the constant
+        ``1/sqrt(area)``); None under a Dirichlet condition, which has no zero mode.
+    area : float, [length units]**2
+    residuals : (k,) float64
+        ``||L phi - lambda M phi|| / (lambda ||M phi||)`` per pair (dimensionless).
+        A diagnostic: on meshes with sliver triangles it is dominated by the
+        highest frequencies of the pencil and says little about the pair.
+    backward_errors : (k,) float64
+        ``||L phi - lambda M phi|| / ((||L||_1 + lambda ||M||_1) ||phi||)``: the
+        normwise backward error (LAPACK's measure) that the result is checked on.
+    orthonormality_error : float
+        ``max |Phi^T M Phi - I|`` over the zero mode and the ``k`` vectors.
+    near_degenerate : tuple of (int, int)
+        Mode numbers ``(i, i + 1)`` (1-based, as ``lambda_i``) whose relative
+        gap is below ``DEGENERACY_RTOL``.
+    name, stiffness, mass : str
+    boundary : str
+        ``"neumann"`` (natural; the only condition on a closed surface) or
+        ``"dirichlet"`` (``phi = 0`` on the fixed vertices, see :func:`eigensolve`).
+    tol : float
+    backend : str
+        The factorisation that solved: ``"cholmod"``, ``"cholespy"``, ``"superlu"`` or
+        ``"dense"`` (meshes of at most ``DENSE_MAX`` vertices).
+    solver_note : str or None
+        What was done besides one plain solve (a fallback factorisation, a retry at a
+        tighter tolerance, and why), else None.
+    """
+
+    values: np.ndarray
+    vectors: np.ndarray | None
+    zero_value: float | None
+    area: float
+    residuals: np.ndarray
+    backward_errors: np.ndarray
+    orthonormality_error: float
+    near_degenerate: tuple = field(default=())
+    name: str = "mesh"
+    stiffness: str = "cotan"
+    mass: str = "full"
+    boundary: str = "neumann"
+    tol: float = DEFAULT_TOL
+    backend: str = "dense"
+    solver_note: str | None = None
+
+    @property
+    def k(self) -> int:
+        return len(self.values)
+
+    def write_vtp(self, path, mesh):
+        """Write ``mesh`` with these eigenfunctions for ParaView / 3D Slicer (see :mod:`carpalspec.spectral.export`)."""
+        from .export import write_vtp
+
+        return write_vtp(path, mesh, self)
+
+
+def _cholmod_solver(K: sp.csc_matrix):
+    """CHOLMOD (sksparse-minimal), or None when that package is not installed.
+
+    Its private core is used because the public wrapper copies both arrays on
+    every solve and cannot keep a simplicial factor. CHOLMOD picks a
+    supernodal factor for large matrices, the fastest to compute. That factor
+    is then converted to a simplicial one, which solves 8 right-hand sides
+    2.5x faster (the wheel's BLAS is the reference one). Measured against
+    cholespy, operators + eigensolve: 1.3x faster at 15.6k vertices and 1.5x
+    at 62k.
+    """
+    try:
+        from sksparse_minimal._cholespy_core import CholeskySolver
+    except ImportError:
+        return None
+    chol = CholeskySolver(K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
+                          np.ascontiguousarray(K.data, dtype=np.float64))
+    if chol.is_super():
+        chol.change_factor(True, False)  # to a simplicial LL'
+
+    def solve(b):
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        chol.solve(b, x, 0)  # 0: CHOLMOD_A, solve K x = b
+        return x
+
+    return solve
+
+
+def _factorize(K: sp.csc_matrix, backend: str, name: str = "mesh"):
+    """``(solve, used)``: a function solving ``K x = b`` for SPD ``K`` (b of shape (n,) or (n, r))
+    and the name of the backend that factorised ``K``."""
+    try:
+        return _factor(K, backend)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
+
+
+def _factor(K: sp.csc_matrix, backend: str):
+    if backend in ("auto", "cholmod"):
+        K = K.tocsc()
+        K.sort_indices()
+        solve = _cholmod_solver(K)
+        if solve is not None:
+            return solve, "cholmod"
+        if backend == "cholmod":
+            raise ImportError("backend='cholmod' needs the sksparse-minimal package "
+                              "(wheels for Linux x86-64): pip install sksparse-minimal")
+    if backend in ("auto", "cholespy"):
+        try:
+            from cholespy import CholeskySolverD, MatrixType
+        except ImportError:
+            if backend == "cholespy":
+                raise ImportError("backend='cholespy' needs the cholespy package (pip install cholespy); "
+                                  "it cannot be loaded beside sksparse-minimal in one process") from None
+        else:
+            K = K.tocsc()
+            K.sort_indices()
+            chol = CholeskySolverD(
+                K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
+                np.ascontiguousarray(K.data, dtype=np.float64), MatrixType.CSC,
+            )
+
+            def solve(b):
+                b = np.ascontiguousarray(b, dtype=np.float64)
+                x = np.empty_like(b)
+                chol.solve(b, x)
+                return x
+
+            return solve, "cholespy"
+    lu = sla.splu(
+        K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+        options={"SymmetricMode": True},
+    )
+    return lu.solve, "superlu"
+
+
+def _dense_eigh(L, M_unit, name):
+    try:
+        return scipy.linalg.eigh(L.toarray(), M_unit.toarray())
+    except np.linalg.LinAlgError as exc:
+        raise SolverError(f"{name}: the dense eigensolver failed ({exc})") from None
+
+
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context manager limiting BLAS (and OpenMP) pools to one thread.
+
+    threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on
+    each call: 1.2 ms once pyvista's VTK libraries are loaded, as much as
+    the eigh it wraps. The controller is built once, at the first call,
+    which comes after this module has loaded numpy's and scipy's BLAS.
+    """
+    return _blas_controller().limit(limits=1)
+
+
+def _gemm(a, b, trans_a=False):
+    # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
+    # strided column blocks here and is 3-5x slower. Every product with an n-sized operand goes
+    # through scipy's BLAS: numpy's wheel carries a second OpenBLAS, whose idle threads spin
+    # beside scipy's on two cores after each call (seen here: one 19k-by-31 product, 1.2 ms alone,
+    # took 2-80 ms inside the solver; spectrum() got 7-16% faster with numpy's BLAS kept out).
+    return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
+
+
+def _crossprod(a, b):
+    """``a.T @ b`` for row-major ``(n, p)`` and ``(n, q)``, through scipy's BLAS without copies."""
+    return scipy.linalg.blas.dgemm(1.0, a.T, b.T, trans_b=True)
+
+
+def _tall_times(a, b):
+    """``a @ b`` for a row-major ``(n, p)`` and a small ``(p, q)``, row-major, through scipy's BLAS."""
+    return scipy.linalg.blas.dgemm(1.0, b, a.T, trans_a=True).T
+
+
+def _subtract_product(c, a, b):
+    """``c -= a @ b`` in place (``c`` Fortran-ordered): no n-by-b temporary."""
+    out = scipy.linalg.blas.dgemm(-1.0, a, b, 1.0, c, overwrite_c=True)
+    if out is not c:  # c was not Fortran-contiguous: dgemm worked on a copy
+        c[...] = out
+
+
+class _Basis:
+    """An M-orthonormal basis ``Q``, column-major so that ``Q[:, :d]`` is contiguous for BLAS.
+
+    Only ``Q`` is stored, not ``M Q``: at 60k vertices the first touch of
+    each page of a new array costs as much as the arithmetic, so one sparse
+    product per block is cheaper than twice the memory.
+    """
+
+    def __init__(self, n: int, capacity: int, M):
+        self.Q = np.empty((n, capacity), order="F")
+        self.M = M
+        self.d = 0
+
+    def append(self, W):
+        self.Q[:, self.d:self.d + W.shape[1]] = W
+        self.d += W.shape[1]
+
+
+def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
+    """M-orthonormalise ``W`` (with ``MW = M W``) against the basis and within itself.
+
+    Returns ``(W, MW, C, R, loss)`` with ``W_in = Q[:, :d] C + W_out R``.
+    ``local`` lists ``(lo, hi, MQ_block)`` for the last blocks, where Lanczos
+    puts nearly all of ``T q``: a first pass against them keeps ``MW`` exact
+    without a sparse product. Then one pass against the whole basis, or only
+    against its first ``head`` columns, and a second one only if it still
+    removed most of the vector ("twice is enough"; Euclidean norms decide
+    that yes/no). ``loss``: the largest M-inner product that pass found
+    between a basis vector and an M-normalised column of ``W``.
+    """
+    d = basis.d
+    Q = basis.Q
+    C = np.zeros((d, W.shape[1]), order="F")
+    cols = d if head is None else min(head, d)
+    loss = 0.0
+    for lo, hi, MQb in local:
+        c = _gemm(MQb, W, trans_a=True)
+        _subtract_product(W, Q[:, lo:hi], c)
+        _subtract_product(MW, MQb, c)
+        C[lo:hi] += c
+    for i in range(2 if cols else 0):
+        before = np.linalg.norm(W, axis=0)
+        c = _gemm(Q[:, :cols], MW, trans_a=True)
+        if i == 0:
+            norm = np.sqrt(np.maximum(np.einsum("ij,ij->j", W, MW), 0.0))
+            loss = float(np.max(np.abs(c) / np.where(norm > 0, norm, np.inf)))  # a zero column lost nothing
+        _subtract_product(W, Q[:, :cols], c)
+        C[:cols] += c
+        MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))
+        if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
+            break
+    R = np.eye(W.shape[1])
+    size = None
+    for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
+        G = _gemm(W, MW, trans_a=True)
+        if size is None:
+            # Squared M-norm of the input columns (Pythagoras: Q is M-orthonormal).
+            size = np.max(np.einsum("ij,ij->j", C, C) + np.diag(G))
+        w, U = np.linalg.eigh(0.5 * (G + G.T))
+        # Directions whose M-norm fell below 1e-10 of the input's are
+        # already in the span: drop them (the caller adds fresh ones).
+        keep = w > 1e-20 * size
+        T = np.asfortranarray(U[:, keep] / np.sqrt(w[keep]))
+        W, MW = _gemm(W, T), _gemm(MW, T)
+        R = (np.sqrt(w[keep])[:, None] * U[:, keep].T) @ R
+    return W, MW, C, R, loss
+
+
+def _random_block(count: int, basis: _Basis, rng):
+    """Random M-orthonormal vectors, M-orthogonal to the basis."""
+    X = np.asfortranarray(rng.standard_normal((basis.Q.shape[0], count)))
+    W, MW, _, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ np.ascontiguousarray(X)), basis)
+    return W, MW
+
+
+def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name: str):
+    """Thick-restart block Lanczos: M-orthonormal eigenvectors of the ``nwant`` smallest eigenvalues.
+
+    Works on ``T = (L - sigma M)^-1 M``, self-adjoint in the M inner product,
+    whose largest eigenvalues ``mu = 1/(lambda - sigma)`` are the wanted ones.
+    A block of random start vectors (rather than one) finds every copy of a
+    repeated eigenvalue up to the block size, and lets each step solve with
+    ``block`` right-hand sides at once, which a sparse Cholesky does at a
+    fraction of the per-vector cost. The projected matrix ``H = Q^T M T Q``
+    comes from the orthogonalisation coefficients, so a Ritz residual
+    ``||T y - mu y||_M`` costs no work on n-vectors; a pair is converged
+    when it is below ``tol * mu`` (ARPACK's criterion).
+    """
+    n = L.shape[0]
+    rng = np.random.default_rng(0)  # fixed: bit-for-bit repeatable results
+    b = block
+    # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors
+    # (k = 30: 152, k = 100: 304). Checks start a little before that (each
+    # is a dense eigh); the basis is capped a little after it, then restarts.
+    first_check = nwant + int(16 * np.sqrt(nwant))
+    maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
+    if maxdim < nwant + 2 * b:
+        raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
+    basis = _Basis(n, maxdim + 2 * b, M_unit)
+    H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))
+    W, MW = _random_block(b, basis, rng)
+    basis.append(W)
+    # Columns [0, done) have their T-image in H; [done, d) is the open block,
+    # whose M-image is MW; `local` holds the blocks with known M-images.
+    done, local = 0, []
+    # Full reorthogonalisation on every other step; in between, against the
+    # first two blocks only, where the orthogonality is lost (they hold the
+    # zero mode and the lowest modes, which converge first). Measured on
+    # bones and spheres of 1.4k-62k vertices: the full passes then find
+    # <= 4e-12 (~1e-11 when every step is full), the eigenvalues move by
+    # <= 1.4e-13, and a solve is 6-9% faster. The first step after a restart
+    # is full (the open block is coupled to every kept Ritz vector). Should a
+    # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
+    every_step, cheap, restarts, worst = False, False, 0, np.inf
+    while restarts <= MAX_RESTARTS:  # converging runs restart 0-3 times
+        d = basis.d
+        local = local[-1:] + [(done, d, MW)]
+        head = 2 * b if cheap and not every_step else None
+        cheap = not cheap
+        # Sparse products and solves on row-major blocks: scipy's sparse @ dense
+        # is ~3x slower on column-major ones (62k vertices: 7.9 vs 2.8 ms).
+        TW = solve(np.ascontiguousarray(MW))
+        W, MW, C, R, loss = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis,
+                                               local, head)
+        every_step |= head is None and loss > REORTH_LOSS_LIMIT
+        H[:d, done:d] = C
+        H[d:d + W.shape[1], done:d] = R
+        basis.append(W)
+        if W.shape[1] < b:  # an invariant subspace was found: go on in fresh directions
+            fresh, Mfresh = _random_block(b - W.shape[1], basis, rng)
+            basis.append(fresh)
+            MW = np.column_stack([MW, Mfresh])
+        done = d
+        if done < min(first_check, maxdim - b):
+            continue
+        # One BLAS thread: OpenBLAS's threads make eigh of this size slower.
+        with one_blas_thread():
+            mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
+        mu, Z = mu[::-1], Z[:, ::-1]
+        residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
+        worst = float(np.max(residual / np.abs(mu[:nwant])))
+        if worst <= tol:
+            # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
+            # x = T y / mu. A Ritz vector y may keep components of size ~tol along the
+            # pencil's highest modes (which T maps to ~0); T damps them by lambda_j / lambda.
+            # On meshes with slivers (stiffness entries of 1e5-1e8) those components made
+            # ||L y - lambda M y|| up to 250 lambda ||M y|| at tol = 1e-6; x's residual is ~tol.
+            # In the basis Q (M-orthonormal) x has the coefficients [z; H_open z / mu]: its
+            # Gram matrix I + P^T P is known without n-sized work, and the symmetric
+            # (Loewdin) orthonormalisation by G^-1/2, which moves each vector least, makes
+            # the vectors M-orthonormal to rounding. P is ~tol, so G - I is ~tol^2.
+            Zw = Z[:, :nwant]
+            coeffs = np.vstack([Zw, (H[done:basis.d, :done] @ Zw) / mu[:nwant]])
+            g, U = np.linalg.eigh(coeffs.T @ coeffs)
+            coeffs = coeffs @ (U / np.sqrt(g)) @ U.T
+            return _gemm(basis.Q[:, :basis.d], np.asfortranarray(coeffs))
+        if basis.d + b > maxdim:
+            # Thick restart: keep the best Ritz vectors and the open block;
+            # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
+            p = min(nwant + b, done - b)
+            Y = _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :p]))
+            coupling = H[done:basis.d, :done] @ Z[:, :p]
+            open_block = basis.Q[:, done:basis.d].copy(order="F")
+            H[:] = 0.0
+            H[:p, :p] = np.diag(mu[:p])
+            H[p:p + open_block.shape[1], :p] = coupling
+            basis.d = 0
+            basis.append(Y)
+            basis.append(open_block)
+            done, local, cheap = p, [], False
+            restarts += 1
+    raise SolverError(f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "
+                      f"(largest relative residual {worst:.2g}); a larger --tol, or check_mesh and repair")
+
+
+def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Deterministic, intrinsic signs (see module docstring), one per column."""
+    # Unit-area scaling makes the moment dimensionless and O(1).
+    area = weights.sum()
+    unit = vectors * np.sqrt(area)
+    moment = np.einsum("i,ij->j", weights / area, unit * unit * unit)
+    largest = unit[np.argmax(np.abs(unit), axis=0), np.arange(unit.shape[1])]
+    # A moment below 1e-3 (it is O(1) for a generic shape) is too close to 0
+    # to decide the sign robustly under a change of tessellation.
+    sign = np.where(np.abs(moment) > 1e-3, np.sign(moment), np.sign(largest))
+    sign[sign == 0] = 1.0
+    return sign
+
+
+class _Attempt(NamedTuple):
+    theta: np.ndarray        # lambda * A, ascending
+    X: np.ndarray            # M_unit-orthonormal vectors
+    MX: np.ndarray
+    residuals: np.ndarray    # relative residuals, zero mode included (0/0 there)
+    backward: np.ndarray     # normwise backward errors, zero mode included
+    backend: str             # which factorisation solved ("dense" below DENSE_MAX)
+    failure: str | None      # why the pairs were refused, or None
+    note: str | None         # what was done besides the plain solve (a fallback), or None
+
+
+def _norm1(A) -> float:
+    """``||A||_1`` (largest column sum of magnitudes); for symmetric A an upper bound on ``||A||_2``."""
+    return float(abs(A).sum(axis=0).max())
+
+
+def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str) -> _Attempt:
+    """One solve with both guards: the factor must solve ``K x = b``, the pairs must be eigenpairs."""
+    n = L.shape[0]
+    note = None
+    K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
+    if n <= DENSE_MAX:
+        X, used = _dense_eigh(L, M_unit, name)[1][:, :nwant], "dense"
+        solve = functools.partial(scipy.linalg.cho_solve, scipy.linalg.cho_factor(K.toarray()))
+    else:
+        solve, used = _factorize(K, backend, name)
+        error = _solve_backward_error(K, solve)
+        if not error <= FACTOR_GUARD:
+            if used == "superlu":
+                return _Attempt(*([None] * 5), used, f"the {used} factorisation does not solve (L - sigma M) x = b "
+                                f"(backward error {error:.2g} > {FACTOR_GUARD:g})", None)
+            note = f"the {used} factor failed its check (backward error {error:.2g}); solved with superlu"
+            solve, used = _factorize(K, "superlu", name)
+        X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
+    X = np.ascontiguousarray(X)
+    LX, MX = L @ X, M_unit @ X
+    theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients (lambda * A): X is M_unit-orthonormal
+    order = np.argsort(theta)
+    if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
+        theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
+    if not np.all(np.isfinite(theta)):
+        return _Attempt(*([None] * 5), used, "the eigensolver returned non-finite eigenvalues", note)
+    R = LX - MX * theta
+    r = np.linalg.norm(R, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the zero mode's relative residual is 0/0
+        residuals = r / (np.abs(theta) * np.linalg.norm(MX, axis=0))
+    backward = r / ((_norm1(L) + np.abs(theta) * _norm1(M_unit)) * np.linalg.norm(X, axis=0))
+    # The guard: the explicit residual of the shift-inverted problem, ||K^-1 r||_M with
+    # ||x||_M = 1, which ARPACK's criterion bounds by tol (K^-1 r = -(theta - sigma)(T x - mu x)).
+    # K^-1 damps the pencil's highest frequencies, so slivers' huge cotangent weights do not
+    # inflate it as they inflate ||r|| / (lambda ||M x||) and even ||r||_{M^-1} / lambda (the
+    # rounding noise of the basis along a needle's own mode, times its 1e8 weights: 1e-4).
+    # Formed as x - (theta - sigma) K^-1 M x: L x would carry that noise too. Measured on
+    # PROBES random combinations of the pairs (one 4-column solve instead of k + 1 columns):
+    # their mean square estimates the sum of the pairs' squares, so one pair that is not an
+    # eigenpair shows unless all its PROBES weights are ~0 (a probability far below 1e-6).
+    W = np.random.default_rng(2).standard_normal((X.shape[1], PROBES))
+    S = _tall_times(X, W) - solve(_tall_times(MX, W * (theta - UNIT_AREA_SHIFT)[:, None]))
+    inverted = float(np.sqrt(np.maximum(np.einsum("ij,ij->", S, M_unit @ S), 0.0) / PROBES))
+    limit = PAIR_GUARD * max(tol, PAIR_FLOOR)
+    failure = None
+    if not inverted <= limit:
+        failure = (f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
+                   f"{inverted:.3g} > {limit:.3g}, backward error {backward.max():.3g})")
+    return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
+
+
+def _solve_backward_error(K, solve) -> float:
+    """Normwise backward error ``||K x - b|| / (||K|| ||x|| + ||b||)`` (inf-norms) of one solve."""
+    b = np.random.default_rng(1).standard_normal(K.shape[0])
+    x = solve(b)
+    if not np.all(np.isfinite(x)):
+        return float("inf")
+    return float(np.abs(K @ x - b).max() / (abs(K).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()))
+
+
+def eigensolve(
+    L: sp.spmatrix,
+    M: sp.spmatrix,
+    k: int = 30,
+    *,
+    area: float | None = None,
+    tol: float = DEFAULT_TOL,
+    vectors: bool = True,
+    backend: str = "auto",
+    name: str = "mesh",
+    stiffness_label: str = "cotan",
+    mass_label: str = "full",
+    dirichlet=None,
+) -> Spectrum:
+    """Solve ``L phi = lambda M phi`` for the zero mode and ``k`` non-trivial pairs.
+
+    Parameters
+    ----------
+    L : (n, n) sparse, positive semi-definite, one-dimensional null space
+    M : (n, n) sparse, symmetric positive definite
+    k : int
+        Number of non-trivial pairs, ``1 <= k <= n - 2`` (``n`` counting
+        only the free vertices under a Dirichlet condition).
+    area : float, optional
+        Surface area (``M.sum()`` if omitted); sets the scale of the shift.
+    tol : float
+        ARPACK tolerance (see ``DEFAULT_TOL``).
+    vectors : bool
+        Keep the eigenvectors in the result (residuals are computed either way).
+    backend : {"auto", "cholmod", "cholespy", "superlu"}
+        ``"auto"``: the first of these that is installed.
+    stiffness_label, mass_label : str
+        Recorded in the Spectrum as the operators ``L`` and ``M`` were built with;
+        they select nothing (:func:`spectrum` builds and labels them).
+    dirichlet : array of int, optional
+        Vertices held at ``phi = 0`` (a Dirichlet condition; e.g. the
+        boundary of an open surface). The problem is then solved on the
+        other vertices: there is no zero mode, ``values`` are its first ``k``
+        eigenvalues and the vectors are 0 on these vertices.
+
+    Raises
+    ------
+    SolverError
+        The factorisation fails (``L + M/A`` not positive definite), the
+        iteration does not converge, or the zero mode is missing or not constant
+        (with ``dirichlet``: a zero eigenvalue, from a part of the mesh that
+        holds no fixed vertex).
+    """
+    n_all = L.shape[0]
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if not (isinstance(tol, (float, int)) and MIN_TOL <= tol <= MAX_TOL):  # NaN fails too
+        raise ValueError(f"tol must be a number in [{MIN_TOL:g}, {MAX_TOL:g}], got {tol!r}")
+    A = float(M.sum()) if area is None else float(area)  # the whole surface's, also under Dirichlet
+    L, M = sp.csc_matrix(L), sp.csc_matrix(M)
+    free = None
+    if dirichlet is not None:
+        fixed = np.asarray(dirichlet, dtype=np.int64).reshape(-1)
+        if not len(fixed):
+            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), got none")
+        if fixed.min() < 0 or fixed.max() >= n_all:
+            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), "
+                             f"got indices in [{fixed.min()}, {fixed.max()}]")
+        mask = np.ones(n_all, dtype=bool)
+        mask[fixed] = False
+        free = np.flatnonzero(mask)
+        L, M = L[free][:, free], M[free][:, free]
+    n = L.shape[0]
+    z = 1 if free is None else 0  # zero modes among the computed columns (kept apart below)
+    if not (isinstance(k, (int, np.integer)) and 1 <= k <= n - 2):
+        raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} free vertices, got {k!r}")
+    M_unit = M / A
+    attempt = _solve_checked(L, M_unit, k + z, tol=tol, backend=backend, name=name)
+    if attempt.failure and n > DENSE_MAX:
+        # One retry, at a tolerance 100x tighter, before refusing: a pair that is not an
+        # eigenpair at tol is a sign of an iteration stopped too early, not of the mesh.
+        tighter = max(tol * 1e-2, MIN_TOL)
+        retry = _solve_checked(L, M_unit, k + z, tol=tighter, backend=attempt.backend, name=name)
+        note = f"{attempt.failure}; retried at tol = {tighter:.0e}"
+        attempt = retry._replace(note="; ".join(filter(None, [attempt.note, note])))
+    if attempt.failure:
+        raise SolverError(f"{name}: {attempt.failure}" + (f" ({attempt.note})" if attempt.note else ""))
+    theta, X, MX = attempt.theta, attempt.X, attempt.MX
+    if free is not None:
+        if theta[0] <= ZERO_MODE_ATOL:
+            raise SolverError(f"{name}: a zero eigenvalue (lambda*A = {theta[0]:.3g}) although "
+                              f"{n_all - n} vertices are held at 0: a part of the mesh holds none of them")
+    elif abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:
+        raise SolverError(
+            f"{name}: expected exactly one zero eigenvalue, got lambda*A = "
+            f"{theta[0]:.3g}, {theta[1]:.3g} (disconnected or broken mesh?)"
+        )
+    elif np.ptp(X[:, 0]) > 1e-4 * np.abs(X[:, 0]).max():
+        # The solver's tol bounds the vector error by ~tol relative; 1e-4 = 100 tol.
+        raise SolverError(f"{name}: the zero-eigenvalue eigenvector is not constant")
+    ortho = float(np.abs(_crossprod(X, MX) - np.eye(k + z)).max())  # the signs below do not change it
+    Phi = None
+    if vectors:
+        weights = np.asarray(M.sum(axis=1)).ravel()
+        # Back to the original scaling: M-orthonormal in M.
+        Phi = X[:, z:] * _signs(X[:, z:], weights) / np.sqrt(A)
+        if free is not None:  # 0 on the fixed vertices
+            full = np.zeros((n_all, k))
+            full[free] = Phi
+            Phi = full
+        Phi.setflags(write=False)
+    values = theta / A  # in 1/length^2
+    lam = values[z:]
+    gaps = np.diff(lam) / lam[1:]
+    degenerate = tuple((int(i) + 1, int(i) + 2) for i in np.flatnonzero(gaps < DEGENERACY_RTOL))
+    lam.setflags(write=False)
+    return Spectrum(
+        values=lam,
+        vectors=Phi,
+        zero_value=float(values[0]) if z else None,
+        area=A,
+        residuals=attempt.residuals[z:],
+        backward_errors=attempt.backward[z:],
+        orthonormality_error=ortho,
+        near_degenerate=degenerate,
+        name=name,
+        stiffness=stiffness_label,
+        mass=mass_label,
+        boundary="neumann" if free is None else "dirichlet",
+        tol=tol,
+        backend=attempt.backend,
+        solver_note=attempt.note,
+    )
+
+
+def spectrum(
+    mesh,
+    k: int = 30,
+    *,
+    stiffness: str = "cotan",
+    mass: str = "full",
+    tol: float = DEFAULT_TOL,
+    vectors: bool = True,
+    backend: str = "auto",
+    boundary: str = "neumann",
+) -> Spectrum:
+    """Validate ``mesh`` and compute its first ``k`` non-trivial eigenpairs.
+
+    ``mesh``: a :class:`~carpalspec.Mesh`, a ``pyvista.PolyData``, anything with
+    ``.vertices`` and ``.faces`` (e.g. a ``trimesh.Trimesh``) or a ``(V, F)`` pair
+    (see :func:`carpalspec.mesh.as_mesh`).
+
+    ``boundary``: ``"neumann"`` (the natural condition of the paper's eq. 1)
+    or ``"dirichlet"`` (``phi = 0`` on the boundary vertices of an open
+    surface; a closed surface has none and is refused with ValueError).
+
+    Raises :class:`~carpalspec.errors.MeshDefectError` (naming the mesh and
+    each defect) for a mesh whose spectrum is not well defined; see
+    :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
+    """
+    return mesh_spectrum(mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors,
+                         backend=backend, boundary=boundary)[0]
+
+
+def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full", tol: float = DEFAULT_TOL,
+                  vectors: bool = True, backend: str = "auto", boundary: str = "neumann"):
+    """``(Spectrum, Operators)``: the one validate -> operators -> solve path (see :func:`spectrum`)."""
+    from ..mesh import as_mesh, boundary_vertices, require_valid
+    from .operators import laplace_beltrami
+
+    if boundary not in BOUNDARY_CONDITIONS:
+        raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
+    mesh = as_mesh(mesh)
+    report = require_valid(mesh)
+    dirichlet = None
+    if boundary == "dirichlet":
+        dirichlet = boundary_vertices(mesh.faces)
+        if not len(dirichlet):
+            raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
+    start = time.perf_counter()
+    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name,
+                           area=report.area)
+    spec = eigensolve(
+        ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
+        backend=backend, name=mesh.name, stiffness_label=stiffness, mass_label=mass, dirichlet=dirichlet,
+    )
+    log.info("%s: %d eigenpairs in %.2f s (%s)%s", mesh.name, k, time.perf_counter() - start, spec.backend,
+             f"; {spec.solver_note}" if spec.solver_note else "")
+    return spec, ops

@@ -1,0 +1,55 @@
+"""Eigenfunctions on the surface, written for ParaView and 3D Slicer (``.vtp``).
+
+Point arrays ``phi_1 .. phi_k`` (M-orthonormal eigenvectors, ``vectors[:, i - 1]``)
+and ``gps_embedding_1 .. gps_embedding_k`` (``phi_i / sqrt(lambda_i)``, paper eq. 2);
+field data ``eigenvalues`` (``lambda_1 .. lambda_k``), ``area``, ``zero_value`` (when
+there is a zero mode), and the parameters and versions that produced them
+(:mod:`carpalspec.provenance`), so that a file says how it was made.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .gps import gps_embedding
+from ..io import atomic_path, readable
+from ..mesh import as_mesh, to_polydata
+from ..provenance import package_versions, spectrum_parameters
+
+
+def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
+    """A ``pyvista.PolyData`` of ``mesh`` (or of ``points`` on its faces) carrying ``spec``."""
+    mesh = as_mesh(mesh)
+    if spec.vectors is None:
+        raise ValueError(f"{spec.name}: the spectrum was computed without eigenvectors (vectors=False)")
+    if spec.vectors.shape[0] != mesh.n_vertices:
+        raise ValueError(f"{spec.name}: {spec.vectors.shape[0]} eigenvector entries for "
+                         f"{mesh.n_vertices} vertices of {mesh.name}")
+    surface = to_polydata(mesh, points)
+    embedding = gps_embedding(spec)
+    for i in range(spec.k):
+        surface.point_data[f"phi_{i + 1}"] = np.ascontiguousarray(spec.vectors[:, i])
+    for i in range(spec.k):
+        surface.point_data[f"gps_embedding_{i + 1}"] = np.ascontiguousarray(embedding[:, i])
+    surface.field_data["eigenvalues"] = np.asarray(spec.values, dtype=np.float64)
+    surface.field_data["area"] = np.array([spec.area])
+    if spec.zero_value is not None:
+        surface.field_data["zero_value"] = np.array([spec.zero_value])
+    labels = {**spectrum_parameters(spec), **package_versions(), "mesh": mesh.name}
+    for key, value in labels.items():
+        numeric = isinstance(value, (int, float))
+        surface.field_data[key] = np.array([value]) if numeric else [readable(str(value), ascii=True)]
+    return surface
+
+
+def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
+    """Write :func:`spectrum_polydata` to ``path`` (``.vtp``), atomically."""
+    path = Path(path)
+    if path.suffix.lower() != ".vtp":
+        raise ValueError(f"{path}: eigenfunctions are written as .vtp (VTK XML PolyData)")
+    surface = spectrum_polydata(mesh, spec, points)
+    with atomic_path(path) as tmp:
+        surface.save(tmp)
+    return path

@@ -1,0 +1,153 @@
+"""Linear-FEM Laplace-Beltrami operators: stiffness ``L`` and mass ``M``.
+
+Sign convention, used everywhere in carpalspec: ``L`` is **positive
+semi-definite** (libigl's ``cotmatrix`` negated), so the eigenproblem is
+``L phi = lambda M phi`` with ``0 = lambda_0 < lambda_1 <= ...``.
+
+Mass matrices: ``"full"`` is the consistent linear-FEM mass of the paper's
+eq. 8 (default); ``"voronoi"`` and ``"barycentric"`` are lumped (diagonal).
+Stiffness: ``"cotan"`` on the given triangles, or ``"intrinsic_delaunay"``,
+the cotangent Laplacian of the intrinsic Delaunay triangulation of the same
+surface (no negative weights; robust to poor triangulations), whose mass is
+then built on the intrinsic triangles too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SolverError
+from ..mesh import face_areas
+
+STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
+MASS_KINDS = ("full", "voronoi", "barycentric")
+
+# Relative tolerances of the sanity checks. libigl assembles each diagonal as
+# minus the sum of its row, and the mass from exact per-face formulas, so all
+# of these hold to a few ulps times the row length; 1e-9 leaves room for
+# 1e6-vertex meshes while still catching a wrong or empty matrix.
+SYMMETRY_RTOL = 1e-9
+ROW_SUM_RTOL = 1e-9
+AREA_RTOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Operators:
+    """Stiffness and mass matrices of one mesh.
+
+    Attributes
+    ----------
+    stiffness : (n, n) scipy.sparse.csc_matrix, positive semi-definite, [dimensionless]
+    mass : (n, n) scipy.sparse.csc_matrix, [length units]**2
+    area : float, [length units]**2, equal to ``mass.sum()``
+    stiffness_kind, mass_kind : str
+    """
+
+    stiffness: sp.csc_matrix
+    mass: sp.csc_matrix
+    area: float
+    stiffness_kind: str
+    mass_kind: str
+
+
+def _mass_type(kind: str):
+    import igl
+
+    return {
+        "full": igl.MASSMATRIX_TYPE_FULL,
+        "voronoi": igl.MASSMATRIX_TYPE_VORONOI,
+        "barycentric": igl.MASSMATRIX_TYPE_BARYCENTRIC,
+    }[kind]
+
+
+def laplace_beltrami(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    stiffness: str = "cotan",
+    mass: str = "full",
+    name: str = "mesh",
+    area: float | None = None,
+) -> Operators:
+    """Build and check ``(L, M)`` for a valid triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    stiffness : {"cotan", "intrinsic_delaunay"}
+    mass : {"full", "voronoi", "barycentric"}
+    name : str
+        Named in the error if a check fails.
+    area : float, optional
+        The surface area when the caller has it (check_mesh's report); else computed here.
+        ``M.sum()`` is checked against it.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``stiffness`` or ``mass``.
+    SolverError
+        The matrices fail a check (shape, finiteness, symmetry, zero row sums
+        of ``L``, ``M.sum()`` equal to the surface area).
+    """
+    import igl
+
+    if stiffness not in STIFFNESS_KINDS:
+        raise ValueError(f"stiffness must be one of {STIFFNESS_KINDS}, got {stiffness!r}")
+    if mass not in MASS_KINDS:
+        raise ValueError(f"mass must be one of {MASS_KINDS}, got {mass!r}")
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    if area is None:
+        area = float(face_areas(V, F).sum())
+    if stiffness == "cotan":
+        L = -igl.cotmatrix(V, F)
+        M = igl.massmatrix(V, F, _mass_type(mass))
+    else:
+        Lneg, lengths, F_intrinsic = igl.intrinsic_delaunay_cotmatrix(V, F)
+        L = -Lneg
+        M = igl.massmatrix_intrinsic(lengths, F_intrinsic, _mass_type(mass))
+    L, M = sp.csc_matrix(L), sp.csc_matrix(M)
+    L.sort_indices()
+    M.sort_indices()
+    check_operators(L, M, area, n=len(V), name=name)
+    return Operators(L, M, area, stiffness, mass)
+
+
+def check_operators(L, M, area: float, *, n: int, name: str = "mesh") -> None:
+    """Raise :class:`SolverError` unless ``L`` and ``M`` look like what they claim to be."""
+    def fail(what):
+        raise SolverError(f"{name}: the Laplace-Beltrami operators are wrong: {what}")
+
+    for label, A in (("stiffness", L), ("mass", M)):
+        if A.shape != (n, n):
+            fail(f"{label} matrix has shape {A.shape}, expected {(n, n)}")
+        if A.nnz == 0:
+            fail(f"{label} matrix is empty")
+        if not np.all(np.isfinite(A.data)):
+            fail(f"{label} matrix has NaN or infinite entries")
+        scale = np.abs(A.data).max()
+        # A (CSC) is symmetric when its CSR form holds the same arrays:
+        # cheaper than forming A - A.T.
+        A.sum_duplicates()
+        R = A.tocsr()
+        R.sort_indices()
+        same = np.array_equal(A.indptr, R.indptr) and np.array_equal(A.indices, R.indices)
+        if not same:
+            fail(f"{label} matrix is not symmetric (its sparsity pattern is not)")
+        asym = np.abs(A.data - R.data).max()
+        if asym > SYMMETRY_RTOL * scale:
+            fail(f"{label} matrix is not symmetric (max |A - A^T| = {asym:.3g})")
+    diag = L.diagonal()
+    if np.any(diag < 0):
+        fail("stiffness matrix has a negative diagonal entry (sign convention broken)")
+    row = np.abs(L @ np.ones(n)).max()
+    if row > ROW_SUM_RTOL * diag.max():
+        fail(f"stiffness rows do not sum to zero (max |L 1| = {row:.3g})")
+    total = M.sum()
+    if not abs(total - area) <= AREA_RTOL * area:
+        fail(f"mass matrix sums to {total:.12g}, but the surface area is {area:.12g}")

@@ -1,0 +1,88 @@
+"""Power and sample size of the group tests, by simulation from an observed GPS table.
+
+Two groups are drawn from multivariate normals with the pooled within-group covariance of the
+observed cell (the first ``n_coordinates`` GPS coordinates of one bone and side) and means
+apart by the observed difference (``effect="observed"``) or by that difference's direction
+scaled to a Mahalanobis distance ``D``. Each test is run on every draw (permutation tests on
+``n_permutations`` seeded relabellings, the classifier with its own permutations) and its
+rejection rate at ``alpha`` is the power, with its binomial standard error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import stats
+
+TESTS = ("permutation", "shrinkage_hotelling", "classifier")  # "standardized" too (see _p_value)
+TARGET = 0.8
+
+
+@dataclass(frozen=True)
+class PowerCurve:
+    """Power per test and subjects per group: ``power[test][i]`` at ``sizes[i]``, ``stderr`` its
+    binomial standard error; ``needed[test]``: the fewest subjects per group in ``sizes`` with power
+    >= ``TARGET`` (None when none reaches it); ``distance``: the Mahalanobis distance simulated."""
+
+    sizes: tuple
+    power: dict
+    stderr: dict
+    needed: dict
+    distance: float
+    n_coordinates: int
+    simulations: int
+
+
+def cell_model(X: np.ndarray, Y: np.ndarray):
+    """``(delta, covariance)``: the observed mean difference and pooled within-group covariance."""
+    X, Y = np.asarray(X, float), np.asarray(Y, float)
+    centred = np.vstack([X - X.mean(axis=0), Y - Y.mean(axis=0)])
+    return X.mean(axis=0) - Y.mean(axis=0), centred.T @ centred / (len(centred) - 2)
+
+
+def mahalanobis(delta: np.ndarray, covariance: np.ndarray) -> float:
+    return float(np.sqrt(delta @ np.linalg.lstsq(covariance, delta, rcond=None)[0]))
+
+
+def power_curve(delta: np.ndarray, covariance: np.ndarray, sizes, *, tests=TESTS, simulations: int = 200,
+                n_permutations: int = 199, classifier_permutations: int = 19, alpha: float = 0.05,
+                seed: int = 0, on_size=None) -> PowerCurve:
+    """Simulated power of ``tests`` at each number of subjects per group in ``sizes`` (seeded:
+    the same draws for every test). ``on_size(n)`` is called before each size (progress)."""
+    delta, covariance = np.asarray(delta, float), np.asarray(covariance, float)
+    p = len(delta)
+    # A covariance of rank < p (more coordinates than subjects) still draws: through eigh.
+    w, V = np.linalg.eigh(0.5 * (covariance + covariance.T))
+    root = V * np.sqrt(np.maximum(w, 0.0))
+    rng = np.random.default_rng(seed)
+    power, stderr = {t: [] for t in tests}, {t: [] for t in tests}
+    for n in sizes:
+        if on_size is not None:
+            on_size(n)
+        hits = dict.fromkeys(tests, 0)
+        for s in range(simulations):
+            X = rng.standard_normal((n, p)) @ root.T + delta
+            Y = rng.standard_normal((n, p)) @ root.T
+            for test in tests:
+                hits[test] += _p_value(test, X, Y, n_permutations, classifier_permutations, seed + s) <= alpha
+        for test in tests:
+            rate = hits[test] / simulations
+            power[test].append(rate)
+            stderr[test].append(float(np.sqrt(rate * (1 - rate) / simulations)))
+    needed = {t: next((n for n, pw in zip(sizes, power[t]) if pw >= TARGET), None) for t in tests}
+    return PowerCurve(tuple(sizes), power, stderr, needed, mahalanobis(delta, covariance), p, simulations)
+
+
+def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float:
+    if test == "classifier":
+        labels = np.repeat([0, 1], [len(X), len(Y)])
+        result = stats.classifier_test(np.vstack([X, Y]), labels, n_permutations=classifier_permutations,
+                                       seed=seed)
+        return 1.0 if result.p_value is None else result.p_value
+    statistic = "mean_distance" if test == "permutation" else test  # or standardized, shrinkage_hotelling
+    curve = stats.permutation_curve([X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed,
+                                    max_exact=0, prefixes=False)
+    p = curve.p_values[-1]
+    return 1.0 if np.isnan(p) else float(p)

@@ -1,0 +1,406 @@
+"""GPS of every mesh of a cohort: in parallel, cached on disk, failures kept apart.
+
+Each mesh is one task: read, (repair,) validate, solve, and store the
+eigenvalues and the area in the cache. The cache entry is an ``.npz`` file
+(no pickle) named by the SHA-256 of the file's bytes and the parameters, so a
+rerun, or another worker, finds it whatever the mesh is called, and a changed
+file or parameter is recomputed. Entries are written atomically (a temporary
+file moved into place), so two workers computing the same mesh, or an
+interrupted run, never leave a torn file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..spectral.eigen import DEFAULT_TOL
+from ..errors import CarpalspecError
+from ..spectral.gps import Signature, signature_row
+from ..io import atomic_write, load_mesh
+from ..volumes.meshing import DEFAULT_TARGET_VERTICES, label_file_surface
+
+log = logging.getLogger(__name__)
+
+# Bump when a change alters computed eigenvalues, so old cache entries are not reused.
+CACHE_VERSION = 2  # 2: purified Lanczos vectors and a Rayleigh-Ritz step (eigenvalues move by ~1e-11)
+# Bump when the meshing of label volumes changes (carpalspec.volumes.meshing).
+MESHING_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GpsParameters:
+    """What a cached result depends on, besides the mesh file's bytes."""
+
+    k: int = 30
+    stiffness: str = "cotan"
+    mass: str = "full"
+    tol: float = DEFAULT_TOL
+    repair: bool = False
+    mirror: bool = False
+    target_vertices: int = DEFAULT_TARGET_VERTICES  # of surfaces meshed from label volumes
+
+    def key(self, content: bytes, label: str | None = None) -> str:
+        """The cache key of a file's bytes; ``label``: the file is a label volume and this label
+        is meshed, so the meshing parameters count too (they do not for mesh files, whose keys
+        are the same as before label volumes existed)."""
+        fields = {k: v for k, v in self.__dict__.items() if k != "target_vertices"}
+        if label is not None:
+            fields.update(label=label, target_vertices=self.target_vertices, meshing_version=MESHING_VERSION)
+        text = json.dumps({**fields, "cache_version": CACHE_VERSION}, sort_keys=True)
+        return hashlib.sha256(text.encode() + b"\0" + content).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class MeshGps:
+    """The outcome for one cohort row: eigenvalues and area, or the reason it failed."""
+
+    index: int
+    row: dict
+    eigenvalues: np.ndarray | None
+    area: float | None
+    n_vertices: int | None
+    cached: bool = False
+    seconds: float = 0.0
+    error: str = ""
+    reason: str = ""
+    notes: tuple = ()  # what the user should know about a result that is kept (cache trouble)
+    repairs: str = ""  # what --repair changed, if anything
+    backend: str = ""  # the sparse Cholesky backend that solved it (carpalspec.spectral.eigen)
+    area_removed: float = 0.0  # share of the surface area the repair removed
+
+    @property
+    def ok(self) -> bool:
+        return self.eigenvalues is not None
+
+    def table_row(self) -> dict:
+        """The ``gps.csv`` row: cohort columns, vertex count, area, eigenvalues, GPS, raw GPS."""
+        sig = Signature(1 / np.sqrt(self.eigenvalues * self.area), self.eigenvalues, self.area)
+        values = signature_row(sig)
+        del values["mesh"]
+        return {**self.row, "n_vertices": self.n_vertices, "backend": self.backend, **values}
+
+    def _who(self) -> dict:
+        return {c: self.row.get(c, "") for c in ("path", "subject", "group", "side", "bone")}
+
+    def repair_row(self) -> dict:
+        return {**self._who(), "area_removed": repr(self.area_removed), "changes": self.repairs}
+
+    def failure_row(self) -> dict:
+        return {**self._who(), "error": self.error, "reason": self.reason}
+
+
+def mirrored(mesh):
+    """The mirror image ``x -> -x`` with faces re-oriented (outward normals stay outward)."""
+    from ..mesh import Mesh
+
+    V = np.array(mesh.vertices)
+    V[:, 0] *= -1.0
+    return Mesh(V, np.asarray(mesh.faces)[:, ::-1], mesh.name)
+
+
+def _read_cache(path: Path, k: int):
+    """``(hit, problem)``: the cached fields of a :class:`MeshGps` or None, and why an
+    entry that exists could not be used ("" when there is none or it is fine)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
+            extra = {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])} \
+                if "repairs" in data.files else {}
+            if "backend" in data.files:
+                extra["backend"] = str(data["backend"])
+    except FileNotFoundError:
+        return None, ""
+    except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
+        return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
+    if lam.shape != (k,) or not np.all(np.isfinite(lam)) or not area > 0:
+        return None, f"cache entry {path} holds no valid result; recomputed"
+    return {"eigenvalues": lam, "area": area, "n_vertices": n, **extra}, ""
+
+
+def usable_cache(cache_dir):
+    """``(cache_dir, "")`` when entries can be written there, else ``(None, why not)``:
+    a cache that cannot be written means computing without it, not failing."""
+    if cache_dir is None:
+        return None, ""
+    cache_dir = Path(cache_dir)
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=cache_dir):
+            pass
+    except OSError as exc:
+        return None, f"the cache {cache_dir} cannot be written ({exc.strerror or exc}): computing without it"
+    return cache_dir, ""
+
+
+def cache_entry(cache_dir, params: GpsParameters, content: bytes, label: str | None = None) -> Path:
+    """Where the result for a mesh file (or a label of a label volume) with these bytes and
+    parameters is cached."""
+    key = params.key(content, label)
+    return Path(cache_dir) / key[:2] / f"{key}.npz"
+
+
+def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
+    with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
+        np.savez(handle, eigenvalues=result.eigenvalues, area=result.area, n_vertices=result.n_vertices,
+                 repairs=result.repairs, area_removed=result.area_removed, backend=result.backend,
+                 source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
+
+
+def _keep_freed_memory() -> None:
+    """Let glibc keep freed memory for reuse (Dask workers start with ``MALLOC_TRIM_THRESHOLD_=65536``).
+
+    With that setting every large temporary array of the solver is returned
+    to the system when freed and faults its pages in again when the next one
+    is allocated: a 15k-vertex mesh took 0.86 s instead of 0.43 s. Raising
+    the trim and mmap thresholds (256 MB, 32 MB) brought it to 0.47 s. Linux
+    with glibc only; elsewhere nothing happens.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    libc.mallopt(-1, 256 * 2**20)  # M_TRIM_THRESHOLD
+    libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
+
+
+def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
+    """``(mesh, repair result or None)``: the surface a study computes for one cohort row: read (or
+    meshed from its label volume), repaired with ``params.repair``, a left bone mirrored with
+    ``params.mirror``. ``content``: the file's bytes when already read."""
+    from ..mesh import REPAIR_REFUSED, repair
+
+    path = Path(row["path"])
+    label = str(row["label"]) if row.get("label") not in (None, "") else None
+    mesh = load_mesh(path, content=content) if label is None else label_file_surface(
+        path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content).mesh
+    repaired = None
+    if params.repair:
+        repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)
+        mesh = repaired.mesh
+    if params.mirror and row.get("side") == "left":
+        mesh = mirrored(mesh)
+    return mesh, repaired
+
+
+def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None,
+             on_dask: bool = False) -> MeshGps:
+    """One task of the batch: never raises for a bad mesh.
+
+    ``content`` is the mesh file's bytes when they were read by the caller
+    (workers that cannot see the path); otherwise the file is read here.
+    BLAS gets one thread, in serial runs too: several threads would
+    oversubscribe the cores of parallel workers, and they round differently,
+    so a serial and a parallel run would not give bit-identical results.
+    ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
+    """
+    from ..spectral.eigen import one_blas_thread, spectrum
+
+    start = time.perf_counter()
+    if on_dask:
+        _keep_freed_memory()
+    path = Path(row["path"])
+    notes = []
+    try:
+        data = path.read_bytes() if content is None else content
+        label = str(row["label"]) if row.get("label") not in (None, "") else None
+        entry = None
+        if cache_dir is not None:
+            entry = cache_entry(cache_dir, params, data, label)
+            hit, problem = _read_cache(entry, params.k)
+            if hit is not None:
+                log.debug("%s: from the cache entry %s", path, entry)
+                return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
+            notes += [problem] if problem else []
+        mesh, repaired = study_mesh(row, params, data)
+        with one_blas_thread():
+            spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
+                            mass=params.mass, tol=params.tol)
+    except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
+        return _failed(index, row, exc, time.perf_counter() - start)
+    result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
+                     seconds=time.perf_counter() - start, backend=spec.backend, **_repair_record(repaired))
+    if entry is not None:
+        notes += _store(entry, result, params)
+    return dataclasses.replace(result, notes=tuple(notes)) if notes else result
+
+
+def _repair_record(repaired) -> dict:
+    if repaired is None or repaired.changes == ("nothing to repair",):
+        return {}
+    return {"repairs": "; ".join(repaired.changes), "area_removed": repaired.area_removed}
+
+
+def _store(entry: Path, result: MeshGps, params: GpsParameters) -> list[str]:
+    """Write the cache entry; a cache that cannot be written costs the reuse, never the result."""
+    try:
+        _write_cache(entry, result, params)
+    except OSError as exc:
+        return [f"{result.row['path']}: result kept, but {exc}"]
+    return []
+
+
+def _failed(index, row, exc, seconds=0.0) -> MeshGps:
+    path = str(row["path"])
+    reason = str(exc) if path in str(exc) else f"{path}: {exc}"
+    return MeshGps(index, row, None, None, None, seconds=seconds, error=type(exc).__name__, reason=reason)
+
+
+def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, cache_dir=None,
+             client=None, ship_meshes: bool = False):
+    """Yield a :class:`MeshGps` per cohort row, as each finishes (not in row order).
+
+    ``n_jobs > 1`` runs the rows in that many joblib worker processes (``-1``:
+    one per core). ``client``, a ``dask.distributed.Client``, sends them to
+    its cluster instead (see :func:`iter_gps_dask`).
+    """
+    rows = list(rows)
+    if client is not None:
+        yield from iter_gps_dask(rows, params, client, cache_dir=cache_dir, ship_meshes=ship_meshes)
+        return
+    n_jobs = worker_count(n_jobs, len(rows))
+    if n_jobs == 1:
+        for i, row in enumerate(rows):
+            yield mesh_gps(i, row, params, cache_dir=cache_dir)
+        return
+    from joblib import Parallel, delayed
+
+    tasks = (delayed(mesh_gps)(i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
+    finished = False
+    try:
+        yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+        finished = True
+    finally:
+        if not finished:  # interrupted: stop the workers now, not after loky's idle timeout (300 s)
+            _stop_workers()
+
+
+def _stop_workers() -> None:
+    from joblib.externals.loky import reusable_executor
+
+    executor = reusable_executor._executor  # the pool joblib used, if any; asking for it would start one
+    if executor is not None:
+        executor.shutdown(wait=False, kill_workers=True)
+
+
+def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_meshes: bool = False):
+    """The batch on a Dask cluster: one task per mesh not already in the cache.
+
+    The cache is looked up here, before anything is sent. By default the
+    workers read the mesh files and write the cache themselves: both paths
+    must mean the same on every worker (a shared filesystem). With
+    ``ship_meshes`` this process reads each file and sends its bytes, and
+    writes the cache entries itself as results arrive, so the workers need
+    to see nothing. A task whose worker dies is retried by Dask on another
+    worker (``distributed.scheduler.allowed-failures`` times); one that still
+    cannot finish comes back as a failure saying so, and the others are kept.
+    """
+    from distributed import as_completed
+
+    futures = {}
+    for i, row in enumerate(rows):
+        content, problem = None, ""
+        if cache_dir is not None or ship_meshes:
+            try:
+                content = Path(row["path"]).read_bytes()
+            except OSError as exc:
+                yield _failed(i, row, exc)
+                continue
+            if cache_dir is not None:
+                hit, problem = _read_cache(cache_entry(cache_dir, params, content), params.k)
+                if hit is not None:
+                    yield MeshGps(i, row, **hit, cached=True)
+                    continue
+        worker_cache = None if ship_meshes else cache_dir
+        future = client.submit(mesh_gps, i, row, params, cache_dir=worker_cache,
+                               content=content if ship_meshes else None, on_dask=True, pure=False,
+                               key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
+        # bytes kept only to cache them; a torn entry is reported here when the worker skips the cache
+        futures[future] = (i, row, content if ship_meshes else None, problem if ship_meshes else "")
+    try:
+        for future in as_completed(list(futures)):
+            i, row, content, problem = futures[future]
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: report it, keep the rest
+                yield _failed(i, row, RuntimeError(f"lost on the cluster ({type(exc).__name__}: {exc})"))
+                continue
+            if ship_meshes and cache_dir is not None and result.ok:
+                notes = [problem] if problem else []
+                notes += _store(cache_entry(cache_dir, params, content), result, params)
+                result = dataclasses.replace(result, notes=result.notes + tuple(notes))
+            yield result
+    finally:
+        client.cancel(list(futures))
+
+
+def default_jobs() -> int:
+    """Worker processes to use: the cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def worker_count(n_jobs: int, n_tasks: int) -> int:
+    """Worker processes for ``n_tasks`` meshes: ``n_jobs`` (0 or -1: one per core), never more than
+    the cores or the meshes (a process per requested job would only cost memory)."""
+    cores = default_jobs()
+    wanted = cores if n_jobs in (0, -1) else n_jobs
+    if wanted < 1:
+        raise ValueError(f"n_jobs must be >= 1, or 0 / -1 for one per core, got {n_jobs}")
+    return max(1, min(wanted, cores, n_tasks))
+
+
+def _answers(scheduler: str, timeout: str) -> None:
+    """Raise unless ``scheduler`` completes distributed's handshake within ``timeout``: the
+    Client's own connect waits for the handshake without a bound (a server that accepts TCP
+    and never answers hangs it for ever)."""
+    import asyncio
+
+    from dask.utils import parse_timedelta
+    from distributed.comm import connect
+
+    seconds = parse_timedelta(timeout)
+
+    async def probe():
+        comm = await asyncio.wait_for(connect(scheduler, timeout=seconds), seconds + 1)  # its own error first
+        await comm.close()
+
+    try:
+        asyncio.run(probe())
+    except (OSError, TimeoutError, asyncio.TimeoutError, ValueError) as exc:
+        why = str(exc) or f"no answer within {seconds:g} s (is it a Dask scheduler?)"
+        raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None, *, timeout: str = "20s"):
+    """A ``dask.distributed.Client``: connected to ``scheduler`` (``tcp://HOST:PORT``), or to a
+    local cluster of ``workers`` processes (one thread each) started here and stopped on exit."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise CarpalspecError("running on Dask needs the 'distributed' extra: "
+                              "pip install 'carpalspec[distributed]'") from None
+    if scheduler:
+        _answers(scheduler, timeout)
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise CarpalspecError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            yield client
+        return
+    with LocalCluster(n_workers=workers or default_jobs(), threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
+        yield client

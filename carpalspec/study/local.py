@@ -1,0 +1,237 @@
+"""``study --local``: where on the bone the groups differ, per bone and side.
+
+For each cell with two groups of at least two meshes: the template is the subject nearest the
+atlas mean GPS (a choice symmetric in the subjects, so relabelling them stays exact); every
+mesh is corresponded from it (:func:`carpalspec.correspondence.local.on_template`), superimposed
+(:func:`carpalspec.correspondence.local.procrustes`), and the cohort is corresponded once more from that mean
+(re-templating). The maps are tested per vertex (:func:`carpalspec.correspondence.local.vertex_tests`), and
+each subject's modes are matched to the mean bone's (:mod:`carpalspec.correspondence.modes`). Files go to
+``OUTPUT/local/``: ``<bone>_<side>.vtp`` (the mean bone and its maps), ``<bone>_<side>_mean.ply``
+and ``<bone>_<side>_<group>.ply`` (mean bones), ``<bone>_<side>.png`` (the t map from two sides,
+the significant region outlined), ``regions.csv``, ``mean_shapes.csv``,
+``subjects.csv`` (each subject's correspondence distance, cycle error and matched modes),
+``gps_matched.csv`` and ``table1_matched.csv`` (Table 1 on the matched GPS), ``failures.csv``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..correspondence import local
+from .batch import GpsParameters, study_mesh
+from ..correspondence.dense import correspond, cycle_error, eigenbasis, functional_map
+from ..correspondence.local import MeanShape, VertexTests
+from ..mesh import Mesh
+from ..correspondence.modes import match_modes, matched_gps
+
+LOCAL_DIR = "local"
+
+
+@dataclass(frozen=True)
+class LocalCell:
+    """One bone and side on its mean bone: ``shape`` (size removed) and ``sized`` (size kept) mean
+    shapes, ``displacement`` (n, m) normal displacement (size removed, mm at the mean size) and
+    ``sized_displacement``; ``tests`` on the size-removed one; ``matches`` per subject."""
+
+    bone: str
+    side: str
+    groups: tuple
+    template: str
+    subjects: tuple
+    subject_groups: tuple
+    faces: np.ndarray
+    shape: MeanShape
+    sized: MeanShape
+    displacement: np.ndarray
+    sized_displacement: np.ndarray
+    tests: VertexTests
+    regions: list
+    distances: np.ndarray
+    cycle_errors: np.ndarray
+    matches: tuple
+    mean_gps: np.ndarray
+    atlas_gps: np.ndarray
+    atlas_sd: float
+
+
+def template_index(G: np.ndarray) -> int:
+    """The row of ``G`` nearest the mean row (the atlas mean of paper eq. 9)."""
+    return int(np.argmin(np.linalg.norm(G - G.mean(axis=0), axis=1)))
+
+
+def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, prealign: str = "axes",
+               n_permutations: int = local.LOCAL_PERMUTATIONS, seed: int = 0, alpha: float = 0.05) -> LocalCell:
+    """The maps of one cell: ``rows`` its gps.csv rows (one bone and side), ``groups`` the two
+    group names compared (second minus first)."""
+    meshes = [study_mesh(r, params)[0] for r in rows]
+    G = np.array([[float(r[f"gps_{i}"]) for i in range(1, n_coordinates + 1)] for r in rows])
+    first = template_index(G)
+    names = [str(r["subject"]) for r in rows]
+    cohort = local.on_template(meshes[first], meshes, names=names, prealign=prealign)
+    mean = local.procrustes(cohort.positions)
+    template = Mesh(mean.mean, cohort.faces, "mean")
+    cohort = local.on_template(template, meshes, names=names, prealign=prealign)
+    shape, sized = local.procrustes(cohort.positions), local.procrustes(cohort.positions, scale=False)
+    faces = cohort.faces
+    D, D_sized = local.normal_displacement(shape, faces), local.normal_displacement(sized, faces)
+    code = np.array([groups.index(r["group"]) for r in rows])
+    tests = local.vertex_tests(D, shape.aligned - shape.mean, code, faces, local.vertex_areas(shape.mean, faces),
+                               n_permutations=n_permutations, seed=seed)
+    regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces)
+    k = params.k
+    template_basis = eigenbasis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
+    matches, cycles = [], []
+    for mesh, corr in zip(meshes, cohort.correspondences):
+        subject_basis = eigenbasis(mesh, k, mass=params.mass, stiffness=params.stiffness)
+        matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
+        back = correspond(mesh, template, prealign=prealign)  # the cycle mean -> subject -> mean
+        cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))
+    mean_gps = 1.0 / np.sqrt(template_basis[2] * _area(shape.mean, faces))
+    all_gps = np.array([[float(r[f"gps_{i}"]) for i in range(1, k + 1)] for r in rows])
+    atlas = all_gps.mean(axis=0)
+    atlas_sd = float(np.sqrt(np.mean(np.sum((all_gps - atlas) ** 2, axis=1))))
+    return LocalCell(rows[0]["bone"], rows[0]["side"], tuple(groups), names[first], tuple(names),
+                     tuple(r["group"] for r in rows), faces, shape, sized, D, D_sized, tests, regions,
+                     cohort.distances, np.array(cycles), tuple(matches), mean_gps, atlas, atlas_sd)
+
+
+def _area(V, F) -> float:
+    return float(local.vertex_areas(V, F).sum())
+
+
+def matched_rows(cell: LocalCell, rows) -> list[dict]:
+    """``gps.csv`` rows of the cell with each subject's GPS taken from its matched modes."""
+    out = []
+    for r, match in zip(rows, cell.matches):
+        values = np.array([float(r[f"lambda_{i}"]) for i in range(1, len(match.match) + 1)])
+        area = float(r["area"])
+        gps = matched_gps(values, area, match)
+        raw = 1.0 / np.sqrt(values[match.match - 1])
+        row = {c: r[c] for c in r if not c.startswith(("gps_", "lambda_"))}
+        row.update({f"lambda_{i + 1}": v for i, v in enumerate(values[match.match - 1])})
+        row.update({f"gps_{i + 1}": v for i, v in enumerate(gps)})
+        row.update({f"gps_raw_{i + 1}": v for i, v in enumerate(raw)})
+        out.append(row)
+    return out
+
+
+def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
+    """``(regions, mean shape, subjects)`` rows for ``regions.csv``, ``mean_shapes.csv``, ``subjects.csv``."""
+    who = {"bone": cell.bone, "side": cell.side, "groups": f"{cell.groups[0]} vs {cell.groups[1]}"}
+    regions = [{**who, "region": i + 1, **r} for i, r in enumerate(cell.regions)]
+    d = cell.mean_gps[:len(cell.atlas_gps)] - cell.atlas_gps
+    shape = {**who, "template": cell.template, "n_subjects": len(cell.subjects),
+             "n_vertices": len(cell.shape.mean), "area": _area(cell.shape.mean, cell.faces),
+             "sized_area": _area(cell.sized.mean, cell.faces),
+             "correspondence_distance_mean": float(cell.distances.mean()),
+             "correspondence_distance_max": float(cell.distances.max()),
+             "cycle_error_mean": float(cell.cycle_errors.mean()), "cycle_error_max": float(cell.cycle_errors.max()),
+             "mean_shape_gps_distance": float(np.linalg.norm(d)), "atlas_sd": cell.atlas_sd,
+             "relabellings": cell.tests.relabellings, "exact": cell.tests.exact,
+             "significant_area": float(sum(r["area"] for r in cell.regions))}
+    modes = [{**who, "subject": s, "group": g, "correspondence_distance": float(d), "cycle_error": float(c),
+              "swapped": m.swapped,
+              "first_swapped": int(np.flatnonzero(m.match != np.arange(1, len(m.match) + 1))[0] + 1) if m.swapped else 0,
+              "smallest_weight": float(m.weight.min()), "match": " ".join(map(str, m.match))}
+             for s, g, d, c, m in zip(cell.subjects, cell.subject_groups, cell.distances, cell.cycle_errors,
+                                      cell.matches)]
+    return regions, [shape], modes
+
+
+def cell_polydata(cell: LocalCell):
+    """The mean bone with its maps as point arrays, for ParaView and Slicer."""
+    from ..mesh import to_polydata
+
+    surface = to_polydata(Mesh(cell.shape.mean, cell.faces, "mean"))
+    t = cell.tests
+    for name, values in (("t", t.t), ("p_fwe", t.p_fwe), ("tfce", t.tfce), ("p_tfce", t.p_tfce),
+                         ("hotelling", t.hotelling), ("p_hotelling", t.p_hotelling), ("p_fdr", t.p_fdr),
+                         ("hedges_g", t.effect), ("mean_difference", t.mean_difference)):
+        surface.point_data[name] = np.ascontiguousarray(values, dtype=float)
+    for g in cell.groups:
+        members = np.array([x == g for x in cell.subject_groups])
+        surface.point_data[f"mean_displacement_{g}"] = cell.displacement[members].mean(axis=0)
+        surface.point_data[f"mean_displacement_sized_{g}"] = cell.sized_displacement[members].mean(axis=0)
+    return surface
+
+
+def group_mean_mesh(cell: LocalCell, group: str, *, sized: bool = False) -> Mesh:
+    """The mean bone of one group, in the cell's superimposition (size kept with ``sized``)."""
+    shape = cell.sized if sized else cell.shape
+    members = np.array([x == group for x in cell.subject_groups])
+    return Mesh(shape.aligned[members].mean(axis=0), cell.faces, f"{cell.bone} {cell.side} {group} mean")
+
+
+
+def write_local(output, table, params: GpsParameters, options, *, groups, prealign: str, on_cell=None):
+    """Every cell's maps and mean bones under ``output/local/``, the tables rewritten after each cell
+    (an interrupted run keeps the cells it finished). A cell that cannot be mapped is reported in
+    ``local/failures.csv`` and the others go on. Returns ``(files, tables)`` for the report:
+    ``mean_shapes``, ``regions``, ``subjects``, ``failures`` (DataFrames) and ``table1_matched``."""
+    import time
+    from pathlib import Path
+
+    import pandas as pd
+
+    from ..errors import CarpalspecError
+    from ..io import atomic_path, save_mesh, write_csv, write_table
+    from ..viz.render import render_map
+    from .analysis import cells, group_tests
+
+    folder = Path(output) / LOCAL_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("[!.]*"):  # an earlier run's maps would look like this one's
+        if old.is_file():
+            old.unlink()
+    compared = tuple(groups[:2])
+    found, shapes, modes, failures, matched = [], [], [], [], []
+    by_cell = cells(table)
+    for (bone, side), members in by_cell.items():
+        start = time.perf_counter()
+        rows = [r for r in members if r["group"] in compared]
+        counts = [sum(r["group"] == g for r in rows) for g in compared]
+        if len(compared) < 2 or min(counts) < 2:
+            failures.append({"bone": bone, "side": side, "reason": f"needs two groups of >= 2 meshes, has {counts}"})
+        else:
+            try:
+                cell = local_cell(rows, params, groups=compared, n_coordinates=options.n_coordinates,
+                                  prealign=prealign, n_permutations=options.local_permutations, seed=options.seed,
+                                  alpha=options.alpha)
+            except (CarpalspecError, ValueError, np.linalg.LinAlgError) as exc:
+                failures.append({"bone": bone, "side": side, "reason": str(exc)})
+            else:
+                stem = f"{bone}_{side}"
+                with atomic_path(folder / f"{stem}.vtp") as tmp:
+                    cell_polydata(cell).save(tmp)
+                save_mesh(folder / f"{stem}_mean.ply", Mesh(cell.shape.mean, cell.faces, "mean"))
+                for g in compared:
+                    save_mesh(folder / f"{stem}_{g}.ply", group_mean_mesh(cell, g))
+                render_map(Mesh(cell.shape.mean, cell.faces, "mean"), cell.tests.t, folder / f"{stem}.png",
+                           significant=cell.tests.p_tfce < options.alpha,
+                           title=f"{bone} {side}: t, {compared[1]} - {compared[0]}")
+                region_rows, shape_rows, mode_rows = cell_table_rows(cell)
+                found += region_rows
+                shapes += shape_rows
+                modes += mode_rows
+                matched += matched_rows(cell, rows)
+        write_csv(folder / "regions.csv", found, REGION_COLUMNS)
+        write_table(folder / "mean_shapes.csv", pd.DataFrame(shapes))
+        write_table(folder / "subjects.csv", pd.DataFrame(modes))
+        write_csv(folder / "failures.csv", failures, ["bone", "side", "reason"])
+        if on_cell is not None:
+            on_cell(bone, side, time.perf_counter() - start)
+    table1_matched = None
+    if matched:
+        write_csv(folder / "gps_matched.csv", matched)
+        table1_matched, _ = group_tests(matched, options)
+        write_table(folder / "table1_matched.csv", table1_matched)
+    files = sorted(f"{LOCAL_DIR}/{p.name}" for p in folder.iterdir() if not p.name.startswith("."))
+    return files, {"mean_shapes": pd.DataFrame(shapes), "regions": pd.DataFrame(found, columns=REGION_COLUMNS),
+                   "subjects": pd.DataFrame(modes), "failures": pd.DataFrame(failures, columns=["bone", "side", "reason"]),
+                   "table1_matched": table1_matched}
+
+
+REGION_COLUMNS = ["bone", "side", "groups", "region", "vertices", "area", "peak_t", "peak_vertex", "peak_x",
+                  "peak_y", "peak_z"]

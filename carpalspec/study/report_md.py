@@ -1,0 +1,533 @@
+"""The population study's output folder: its writers, and :func:`read_study`, its reader.
+
+:func:`carpalspec.study.run.run_study` computes; this module only writes what it
+computed (every table as CSV, every figure as PNG, ``report.md`` and
+``report.html`` tying them together, atomically) and reads a finished folder back.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from .batch import GpsParameters
+from ..errors import CarpalspecError
+from ..io import atomic_write, write_csv, write_table
+from ..provenance import package_versions
+from .analysis import KINDS, StudyOptions, group_names, present, records
+
+FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
+REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
+STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "p_curves.csv", "p_curves.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
+                    "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
+                    "atlas_scores.png", "distance_matrices.png", "embedding.png", "segmentation_noise.csv",
+                    "association.csv")
+
+
+def write_gps_tables(output: Path, results: dict) -> None:
+    """``gps.csv``, ``failures.csv`` and ``repairs.csv`` of the results so far (index -> MeshGps)."""
+    ordered = [r for _, r in sorted(results.items())]
+    ok = [r.table_row() for r in ordered if r.ok]
+    if ok:
+        write_csv(output / "gps.csv", ok)
+    else:  # not one from an earlier run in this folder
+        (output / "gps.csv").unlink(missing_ok=True)
+    write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
+    repaired = [r.repair_row() for r in ordered if r.ok and r.repairs]
+    if repaired:
+        write_csv(output / "repairs.csv", repaired, REPAIR_COLUMNS)
+    else:  # not one from an earlier run
+        (output / "repairs.csv").unlink(missing_ok=True)
+
+
+def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k: int, groups, gps) -> list[str]:
+    """Write the statistics tables and figures of :func:`carpalspec.study.run.study_tables`
+    (and the spectra of the ``gps`` table against Weyl's law); returns the file names."""
+    import pandas as pd
+
+    from ..viz.plots import (plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_embedding,
+                        plot_min_coordinates, plot_p_curves, plot_weyl)
+
+    write_table(output / "table1.csv", tables["table1"])
+    with atomic_write(output / "table1.md") as handle:
+        handle.write(table1_markdown(tables["table1"], options))
+    plot_min_coordinates(tables["table1"], output / "figure4.png", max_k=max_k, alpha=options.alpha,
+                         title="Fewest leading GPS coordinates separating " + " and ".join(groups))
+    write_table(output / "p_curves.csv", tables["p_curves"])
+    if len(tables["p_curves"]):
+        plot_p_curves(tables["p_curves"], output / "p_curves.png", alpha=options.alpha)
+    effects = tables["effect_sizes"]
+    write_table(output / "effect_sizes.csv",
+                effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
+    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances"):
+        write_table(output / f"{name}.csv", tables[name])
+    _clear_distance_matrices(output)
+    for (bone, side), (subjects, D) in tables["distance_matrices"].items():
+        frame = pd.DataFrame(D, columns=subjects)
+        frame.insert(0, "subject", subjects)
+        write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
+    plot_weyl(gps, output / "weyl.png")
+    plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
+    plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
+    optional = ("embedding.png", "effect_sizes.png", "p_curves.png", "segmentation_noise.csv", "association.csv")
+    for name in ("segmentation_noise", "association"):
+        if tables.get(name) is not None:
+            write_table(output / f"{name}.csv", tables[name])
+        else:
+            (output / f"{name}.csv").unlink(missing_ok=True)  # an earlier run's
+    files = [f for f in STATISTICS_FILES if f not in optional] + ["distance_matrices/"]
+    if len(tables["p_curves"]):
+        files.append("p_curves.png")
+    if len(effects):
+        plot_effect_sizes(effects, output / "effect_sizes.png")
+        files.append("effect_sizes.png")
+    if tables["embedding"]:
+        plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
+        files.append("embedding.png")
+    files += [f"{name}.csv" for name in ("segmentation_noise", "association") if tables.get(name) is not None]
+    return files
+
+
+def write_cohort_sheet(output: Path, cells) -> list[str]:
+    """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
+    from ..viz.plots import plot_cohort_sheet
+
+    plot_cohort_sheet(cells, output / "cohort.png")
+    return ["cohort.png"]
+
+
+def clear_statistics(output: Path) -> None:
+    """Remove the statistics of an earlier run in this folder, which would look like this one's."""
+    for name in STATISTICS_FILES:
+        (output / name).unlink(missing_ok=True)
+    _clear_distance_matrices(output)
+
+
+def _clear_distance_matrices(output: Path) -> None:
+    """Remove the matrices of an earlier run (it may have had other bones)."""
+    for old in (output / "distance_matrices").glob("[!.]*_*.csv"):  # never a temporary (dot) file
+        old.unlink(missing_ok=True)
+
+
+def _p(value, spec: str = ".4f") -> str:
+    """A table cell: the number formatted, or ``n/a`` for an untestable (NaN) cell."""
+    return format(float(value), spec) if present(value) else "n/a"
+
+
+def table1_markdown(t1, options: StudyOptions) -> str:
+    """Table 1 in the paper's layout: MANOVA and permutation p per bone, right and left wrist."""
+    t1 = records(t1)
+    bones = list(dict.fromkeys(r["bone"] for r in t1))
+    get = {(r["bone"], r["side"]): r for r in t1}
+    groups = t1[0]["groups"] if t1 else ""
+    statistic = {"mean_distance": "distance between the group means",
+                 "hotelling": "Hotelling's T^2"}[options.statistic]
+    intro = (f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
+             f"coordinates: MANOVA (Hotelling T^2, exact F) and permutation test ({statistic}).")
+    if " vs " not in groups:
+        intro = ("No group comparison: the cohort has one group (a demographics table with a group "
+                 "column, `--demographics` and `--group-column`, gives the groups).")
+    lines = [intro, "",
+             "| Bone | Right MANOVA | Right permutation | Left MANOVA | Left permutation |",
+             "| --- | --- | --- | --- | --- |"]
+    notes = []
+    for bone in bones:
+        cellsx = []
+        for side in ("right", "left"):
+            row = get.get((bone, side))
+            if row is None:
+                cellsx += ["no meshes", "no meshes"]
+                continue
+            cellsx += [_p(row.get("manova_p")), _p(row.get("permutation_p"))]
+            if row.get("reason"):
+                notes.append(f"- {bone}, {side}: {row['reason']}")
+        lines.append(f"| {bone} | " + " | ".join(cellsx) + " |")
+    return "\n".join(lines + ([""] + ["n/a: the test cannot be computed:"] + notes if notes else [])) + "\n"
+
+
+def _versions() -> str:
+    return ", ".join(f"{name} {v}" for name, v in package_versions().items())
+
+
+def _backends(table) -> str:
+    counts = {}
+    for row in table:
+        counts[row.get("backend") or "unknown"] = counts.get(row.get("backend") or "unknown", 0) + 1
+    return ", ".join(f"{name} ({n} meshes)" for name, n in counts.items()) or "none (no mesh computed)"
+
+
+def _md_table(rows, columns, headers) -> list[str]:
+    out = ["| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
+    for r in rows:
+        out.append("| " + " | ".join(str(r.get(c, "")) for c in columns) + " |")
+    return out
+
+
+def _local_section(local, options: StudyOptions) -> list[str]:
+    """``study --local``: mean bones, the per-vertex maps' regions, matched modes."""
+    if local is None:
+        return []
+    lines = ["## Where on the bone", "",
+             "Per bone and side, every mesh was mapped onto one template (the subject nearest the atlas mean; "
+             f"correspondences pre-aligned by {'principal axes' if options.prealign == 'axes' else 'centroid and size only'}, "
+             "then ICP with scale and closest points), superimposed by resistant generalised Procrustes, and "
+             "mapped once more from that mean bone. Each subject's normal displacement from the mean (size removed, "
+             "mm at the mean size) is tested at every vertex between the first two groups: Welch t (with a floor on "
+             f"the standard error), TFCE on the mesh, and Hotelling's T^2 of the 3-D displacement, with "
+             f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
+             "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
+             f"regions below are TFCE p_FWE < {options.alpha:g}.", ""]
+    shapes = records(local["mean_shapes"])
+    if shapes:
+        lines += _md_table([{**r, "d": f"{float(r['correspondence_distance_mean']):.2%}",
+                             "g": f"{float(r['mean_shape_gps_distance']):.3g} ({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
+                             "a": f"{float(r['significant_area']):.1f}"} for r in shapes],
+                           ["bone", "side", "template", "n_subjects", "d", "g", "a"],
+                           ["bone", "side", "template", "subjects", "mean correspondence distance / sqrt(area)",
+                            "mean bone's GPS to the atlas mean", "significant area (mm^2)"]) + [""]
+    regions = records(local["regions"])
+    if regions:
+        lines += _md_table([{**r, "a": f"{float(r['area']):.1f}", "t": f"{float(r['peak_t']):.1f}",
+                             "at": f"({float(r['peak_x']):.1f}, {float(r['peak_y']):.1f}, {float(r['peak_z']):.1f})"}
+                            for r in regions],
+                           ["bone", "side", "region", "vertices", "a", "t", "at"],
+                           ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"]) + [""]
+    else:
+        lines += ["No region is significant.", ""]
+    modes = records(local["subjects"])
+    if modes:
+        n = options.n_coordinates
+        firsts = {}
+        for r in modes:
+            firsts.setdefault((r["bone"], r["side"]), []).append(int(r["first_swapped"]))
+        lines += ["Modes matched to the mean bone's (`local/subjects.csv`: each subject's mode for each of the mean "
+                  "bone's, by an assignment on the functional map); `local/table1_matched.csv` is Table 1 on the "
+                  "GPS of the matched modes (`local/gps_matched.csv`).", ""]
+        for (bone, side), first in firsts.items():
+            inside = [f for f in first if 0 < f <= n]
+            lines.append(f"- {bone} {side}: {len(inside)} of {len(first)} subjects have modes out of the mean bone's "
+                         f"order within the first {n} coordinates" + (f" (the earliest at {min(inside)})" if inside else ""))
+        lines.append("")
+    for r in records(local["failures"]):
+        lines.append(f"- not mapped: {r['bone']} {r['side']}: {r['reason']}")
+    return lines + [""]
+
+
+def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
+                 options: StudyOptions, synthetic: bool, files, notes=(), command: str = "") -> Path:
+    """``report.md``: data, parameters and versions, then each result with its figure."""
+    lines = ["# carpalspec population study", ""]
+    if synthetic:
+        lines += ["**SYNTHETIC DATA.** Every mesh of this study is a generated phantom "
+                  "(`carpalspec.phantoms`), not a bone. The numbers show what the method does on "
+                  "effects of known size; they say nothing about anatomy.", ""]
+    lines += [f"- Data: {cohort.source}",
+              f"- Meshes: {len(cohort.rows)} in the cohort, {len(table)} computed, {len(failures)} failed"
+              + (" (see `failures.csv`)" if failures else ""),
+              f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} "
+              "(mirroring changes no eigenvalue, so no GPS value; it matters only for point-wise use)",
+              f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}, "
+              f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
+              f"- Statistics: first {options.n_coordinates} coordinates"
+              + (f" ({options.coordinates_reason})" if options.coordinates_reason else "")
+              + f", alpha {options.alpha:g}, "
+              f"permutation statistic {options.statistic}, "
+              f"{options.n_permutations} random relabellings when exact enumeration exceeds 200,000, "
+              f"classifier with {options.classifier_permutations} permutations, seed {options.seed}",
+              f"- Versions: {_versions()}",
+              f"- Solved by (sparse Cholesky backend): {_backends(table)}"]
+    lines += ([f"- Command: `{command}`"] if command else []) + [""]
+    for f in failures:
+        lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
+    lines += [f"- note: {n}" for n in notes]
+    if not table:
+        lines += ["No mesh could be computed, so there are no statistics.", ""]
+        return _write_md(output, lines, synthetic)
+    counts = {}
+    for r in table:
+        counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
+        counts[(r["bone"], r["side"])][r["group"]] += 1
+    names = group_names(table)
+    lines += ["## Cohort", ""]
+    if "cohort.png" in files:
+        lines += ["Every mesh, seen along its smallest principal axis (a row per bone and side, a column "
+                  "per subject; a failed mesh is a red cell with its reason):", "", "![cohort](cohort.png)", ""]
+    lines += _md_table(
+        [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
+        ["bone", "side"] + names) + [""]
+    lines += ["## Spectra against Weyl's law", "",
+              "`lambda_i A` of every mesh against `i`, with Weyl's asymptote `4 pi i`: a mesh outside the "
+              "band of the others (a defect, a mislabelled bone) stands out.", "", "![spectra](weyl.png)", ""]
+    t1 = records(tables["table1"])
+    lines += ["## Table 1: group differences per bone and side", "",
+              table1_markdown(t1, options), "",
+              "`table1.csv` adds the statistics, degrees of freedom, Holm and Benjamini-Hochberg "
+              "adjusted p-values (one family per side, across its bones), the largest Hedges' g, and "
+              "the accuracy of a cross-validated classifier with its permutation p-value.", "",
+              "## Figure 4: fewest leading GPS coordinates with p < "
+              f"{options.alpha:g} (permutation test)", "", "![figure 4](figure4.png)", ""]
+    if "p_curves.png" in files:
+        lines += ["The permutation p-value for every number of leading coordinates, from the same "
+                  "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
+                  f"{options.alpha:g}.", "", "![p against coordinates](p_curves.png)", ""]
+    lines += _reviewer_section(t1, options)
+    lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
+              f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
+              f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates; "
+              f"'unattainable': the subjects allow no p below {options.alpha:g} (3 vs 3 relabellings give "
+              "0.1 at best), so the test could not have found a difference.", ""]
+    if "effect_sizes.png" in files:
+        lines += ["Hedges' g per bone, side and coordinate (`effect_sizes.csv`):", "",
+                  "![effect sizes](effect_sizes.png)", ""]
+
+    def fewest(r, prefix):
+        from ..viz.plots import fewest_mark
+
+        k = r.get(f"{prefix}min_coordinates")
+        return str(int(k)) if present(k) else fewest_mark(r, prefix, params.k, options.alpha)
+
+    size_rows = [{**r, "p": _p(r.get("permutation_p")), "rp": _p(r.get("raw_permutation_p")),
+                  "k": fewest(r, ""), "rk": fewest(r, "raw_"),
+                  "g": _p(r.get("max_abs_hedges_g"), ".2f"),
+                  "acc": (f"{_p(r.get('classifier_accuracy'), '.2f')} (p {_p(r.get('classifier_p'))})"
+                          if present(r.get("classifier_accuracy")) else "n/a")} for r in t1]
+    lines += _md_table(size_rows, ["bone", "side", "p", "k", "rp", "rk", "g", "acc"],
+                       ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
+                        "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]
+    lr = records(tables["left_right_summary"])
+    lines += ["## Left vs right", "",
+              "Per bone and group, the smallest p over the coordinates of the Wilcoxon rank-sum "
+              "test (right and left as two samples, the paper's test) and of the Wilcoxon "
+              "signed-rank test (paired by subject), raw and Holm-adjusted over the coordinates, and "
+              "a paired sign-flip permutation test on the first "
+              f"{options.n_coordinates} coordinates. Each subject contributes both hands, so the "
+              "data are paired: the signed-rank test compares each bone with its own other side and "
+              "is not blurred by the differences between subjects. Per-coordinate results: "
+              "`left_right.csv`. 'No difference' is not shown by a large p: the last column counts the "
+              f"coordinates (of the first {options.n_coordinates}) that a paired equivalence test (TOST) shows "
+              f"within its margin at p < {options.alpha:g}: "
+              + (f"+-{options.equivalence_margin:g} between-subject SDs." if options.equivalence_margin is not None
+                 else "the bone's segmentation noise where `--segmentation-noise` gives it, else +-0.5 "
+                      "between-subject SDs (`equivalence_margin_from` in `left_right.csv`)."), ""]
+    lines += _md_table([{**r, "rs": _p(r.get("rank_sum_min_p")), "rsh": _p(r.get("rank_sum_min_p_holm")),
+                         "sr": _p(r.get("signed_rank_min_p")), "srh": _p(r.get("signed_rank_min_p_holm")),
+                         "pp": _p(r.get("paired_permutation_p")),
+                         "eq": r.get("equivalent_coordinates", "")} for r in lr],
+                       ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp", "eq"],
+                       ["bone", "group", "pairs", "rank-sum min p", "Holm", "signed-rank min p", "Holm",
+                        "paired permutation p", "equivalent"]) + [""]
+    if options.dominance:
+        lines += [f"Hand dominance (`{options.dominance}`): right minus left is modelled as a side effect plus a "
+                  "dominance effect (+ where the right hand is dominant, - where the left is), each tested "
+                  "adjusted for the other by sign flips of the residuals of the model without it, on the first "
+                  f"{options.n_coordinates} coordinates (`side_adjusted_p`, `dominance_p` in "
+                  "`left_right_summary.csv`). When every subject has the same dominant hand the two cannot be "
+                  "told apart.", ""]
+        lines += _md_table([{**r, "sa": _p(r.get("side_adjusted_p")), "dp": _p(r.get("dominance_p")),
+                             "why": r.get("dominance_reason", "")} for r in lr],
+                           ["bone", "group", "n_dominant_right", "n_dominant_left", "sa", "dp", "why"],
+                           ["bone", "group", "right-dominant", "left-dominant", "side adjusted p", "dominance p",
+                            "reason"]) + [""]
+    atlas = records(tables["atlas"])
+    outliers = [r for r in records(tables["atlas_distances"]) if r["outlier"]]
+    lines += ["## Shape atlas (eq. 9)", "",
+              "Per bone and side, pooled over the groups: the mean GPS vector and the variance "
+              "sigma^2 = 1/N sum |GPS(S_n) - mean|^2 (`atlas.csv`); each mesh's distance to its atlas "
+              "and a robust z-score (distance minus median, over 1.4826 MAD), flagged above 3.5 "
+              "(`atlas_distances.csv`); all pairwise distances in `distance_matrices/`.", ""]
+    lines += _md_table([{**r, "v": f"{float(r['variance']):.3g}"} for r in atlas],
+                       ["bone", "side", "n", "v", "n_outliers"], ["bone", "side", "n", "variance", "outliers"])
+    lines += [""] + [f"- outlier: {r['bone']} {r['side']} subject {r['subject']} (robust z {float(r['robust_z']):.1f})"
+                     for r in outliers]
+    lines += ["", "![atlas scores](atlas_scores.png)", "", "![distance matrices](distance_matrices.png)", "",
+              "![GPS shape space](embedding.png)", ""]
+    lines += _noise_section(tables.get("segmentation_noise"), options)
+    lines += _association_section(tables.get("association"), options)
+    lines += _local_section(tables.get("local"), options)
+    lines += ["## Conventions", "",
+              "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
+              "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
+              "- Exact permutation p-values: the fraction of all relabellings, the observed one included, "
+              "whose statistic is at least the observed; Monte Carlo: (b + 1) / (m + 1).",
+              "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
+              "", "## Files", ""] + [f"- `{f}`" for f in files]
+    return _write_md(output, lines, synthetic)
+
+
+def _reviewer_section(t1, options: StudyOptions) -> list[str]:
+    """Beside the paper's tests: which are well-posed at this n, and the tests that do not
+    depend on choices made after seeing the data (two-group cells only)."""
+    rows = [r for r in t1 if present(r.get("standardized_p"))]
+    if not rows:
+        return []
+    n = options.n_coordinates
+    lines = ["## Methods a reviewer will ask about", "",
+             "The tables above are the paper's tests. Beside them, on the same relabellings: ",
+             f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom; below "
+             f"{n} of them it is ill-posed here (power ~10% at 2 error df even for a Mahalanobis distance of 2, "
+             "and a pooled covariance near singular), so read its p as the paper's, not as evidence.",
+             f"- **standardised**: the permutation test of the sum of the {n} coordinates' squared t values (each "
+             "on the scale of its own within-group SD; the paper's mean distance is dominated by GPS_1, which "
+             "carries most of the variance); **shrinkage Hotelling**: Hotelling's statistic with the "
+             "Ledoit-Wolf shrunk correlation, well-posed at any n; both by permutation.",
+             f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "
+             "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g).",
+             "- **figure 4, adjusted**: the p of 'the fewest coordinates with p < "
+             f"{options.alpha:g}' that accounts for choosing the prefix (the permutation distribution of the "
+             "smallest prefix p); the raw count is a selected statistic.",
+             f"- **largest |g|**: the largest |Hedges' g| over the {n} coordinates is inflated by the choice; its "
+             "95% point under relabelling is given beside it, and its p equals the smallest max-T p.",
+             "- **power**: of the paper's permutation test and the standardised one at this n, simulated (100 "
+             "studies) from the cell's pooled covariance and observed difference, which chance inflates: an "
+             "upper estimate (`carpalspec power` for other sizes and effects).", ""]
+    table = []
+    for r in rows:
+        df2 = r.get("manova_df2")
+        hotelling = (f"ill-posed ({int(df2)} error df)" if present(df2) and df2 < n
+                     else f"{int(df2)} error df" if present(df2) else "not computable")
+        table.append({"bone": r["bone"], "side": r["side"], "n": r["n"], "hot": hotelling,
+                      "paper": _p(r.get("permutation_p")), "std": _p(r.get("standardized_p")),
+                      "shr": _p(r.get("shrinkage_hotelling_p")),
+                      "maxt": (f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])}, g in "
+                               f"[{float(r['max_t_hedges_g_ci_low']):.2f}, {float(r['max_t_hedges_g_ci_high']):.2f}])"
+                               if present(r.get("max_t_coordinate")) else "n/a"),
+                      "pow": (f"{float(r['power_permutation']):.2f} / {float(r['power_standardized']):.2f}"
+                              if present(r.get("power_permutation")) else "n/a"),
+                      "sel": _p(r.get("min_coordinates_selection_p")),
+                      "g": (f"{float(r['max_abs_hedges_g']):.2f} (null 95%: {float(r['max_abs_hedges_g_null95']):.2f})"
+                            if present(r.get("max_abs_hedges_g")) else "n/a")})
+    keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g", "pow"]
+    heads = ["bone", "side", "n", "Hotelling", "paper's permutation p", "standardised p", "shrinkage Hotelling p",
+             "smallest max-T p (95% interval of its g)", "figure 4 selection p", "largest abs g",
+             "power (paper's / standardised)"]
+    if options.covariates:
+        what = ", ".join(options.covariates)
+        lines[-1:-1] = [f"- **adjusted for {what}**: the standardised statistic's group test with the covariates "
+                        "in the model, by permutation of the residuals of the model without the group "
+                        "(Freedman-Lane), and MANCOVA (Wilks) as its parametric peer."]
+        for t, r in zip(table, rows):
+            t["adj"] = f"{_p(r.get('adjusted_p'))} (MANCOVA {_p(r.get('mancova_p'))})"
+        keys.append("adj")
+        heads.append(f"adjusted for {what}")
+    return lines + _md_table(table, keys, heads) + [""]
+
+
+def _association_section(table, options: StudyOptions) -> list[str]:
+    if table is None:
+        return []
+    rows = [r for r in records(table) if r["coordinate"] == 0]
+    adjusted = ", ".join(list(options.covariates) + ["the group"]) if options.covariates else "the group (two groups)"
+    lines = ["## Association with " + ", ".join(options.continuous), "",
+             f"Per bone and side, all subjects: the multivariate test of the first {options.n_coordinates} "
+             f"coordinates (sum of squared t by Freedman-Lane permutation, adjusted for {adjusted}; MANCOVA "
+             "as its peer); every coordinate's t and p in `association.csv`.", ""]
+    return lines + _md_table([{**r, "pp": _p(r.get("p")), "mp": _p(r.get("mancova_p"))} for r in rows],
+                             ["bone", "side", "variable", "n", "pp", "mp", "reason"],
+                             ["bone", "side", "variable", "n", "permutation p", "MANCOVA p", "reason"]) + [""]
+
+
+def _noise_section(noise, options: StudyOptions) -> list[str]:
+    """Per bone and side, the coordinates whose segmentation noise is not small against the spread."""
+    from ..sensitivity.tessellation import RELIABLE_RATIO
+
+    if noise is None:
+        return []
+    lines = ["## Segmentation noise against the population's spread", "",
+             f"From `--segmentation-noise` (`carpalspec robustness --segmentation`): per coordinate, the largest "
+             "relative GPS change over the mask perturbations of that bone, over the coordinate's between-subject "
+             f"relative SD in this study. At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
+             f"coordinate by a tenth of the population's spread or more (it adds >= 1% to its variance): such "
+             f"coordinates among the first {options.n_coordinates} tested are listed (`segmentation_noise.csv` "
+             "has every ratio).", ""]
+    rows = records(noise)
+    if not rows:
+        return lines + ["No bone of the study has segmentation-noise rows (bone names must match).", ""]
+    cells_ = {}
+    for r in rows:
+        cells_.setdefault((r["bone"], r["side"]), []).append(r)
+    table = []
+    for (bone, side), members in cells_.items():
+        noisy = [m for m in members if not m["reliable"]]
+        worst = max(members, key=lambda m: float(m["ratio"]))
+        table.append({"bone": bone, "side": side, "noisy": ", ".join(str(m["coordinate"]) for m in noisy) or "none",
+                      "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']})"})
+    return lines + _md_table(table, ["bone", "side", "noisy", "worst"],
+                             ["bone", "side", f"coordinates with ratio >= {RELIABLE_RATIO:g}", "largest ratio"]) + [""]
+
+
+def _write_md(output: Path, lines, synthetic: bool) -> Path:
+    """``report.md``, and ``report.html`` made from the same lines."""
+    from .report_html import report_html
+
+    path = output / "report.md"
+    with atomic_write(path) as handle:
+        handle.write("\n".join(lines) + "\n")
+    with atomic_write(output / "report.html") as handle:
+        handle.write(report_html(lines, output, synthetic=synthetic))
+    return path
+
+
+# The study's tables, as read_study gives them: file -> attribute of StudyTables.
+TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
+          "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
+          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves",
+          "segmentation_noise.csv": "segmentation_noise", "association.csv": "association"}
+_TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
+                                  "changes")}
+
+
+@dataclass(frozen=True)
+class StudyTables:
+    """A finished study folder read back (:func:`read_study`): every table a DataFrame (None
+    where the folder has none, e.g. no statistics when no mesh was computed)."""
+
+    folder: Path
+    gps: object
+    failures: object
+    table1: object
+    effect_sizes: object
+    left_right: object
+    left_right_summary: object
+    atlas: object
+    atlas_distances: object
+    repairs: object
+    p_curves: object  # permutation p for every number of leading coordinates, per bone and side
+    segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
+    association: object  # with --continuous: each variable's association with the GPS
+    distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
+    record: dict  # study.json: parameters, options, versions, command, notes
+
+
+def read_study(folder) -> StudyTables:
+    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames:
+    p-values and statistics as floats (NaN where a cell could not be tested), counts as
+    integers, names as text (``subject`` "007" stays "007")."""
+    import pandas as pd
+
+    from .analysis import typed
+
+    folder = Path(folder)
+    if not (folder / "report.md").is_file():
+        raise CarpalspecError(f"{folder}: not a carpalspec study folder (no report.md)")
+
+    def table(name):
+        path = folder / name
+        if not path.is_file():
+            return None
+        with open(path, newline="", encoding="utf-8", errors="surrogateescape") as handle:
+            frame = pd.read_csv(handle, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
+        for c in frame.columns.intersection(list(_TEXT_COLUMNS)):
+            frame[c] = frame[c].fillna("")
+        return typed(frame)
+
+    matrices = {}
+    for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
+        bone, _, side = path.stem.rpartition("_")
+        frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
+        frame.columns = frame.columns.astype(str)
+        matrices[(bone, side)] = frame
+    record_path = folder / "study.json"
+    record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+    return StudyTables(folder, **{attr: table(name) for name, attr in TABLES.items()},
+                       distance_matrices=matrices, record=record)

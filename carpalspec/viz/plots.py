@@ -1,0 +1,461 @@
+"""matplotlib figures. Each ``plot_*`` draws on the ``ax`` (one panel) or ``fig`` (several)
+it is given, or on a new figure, returns the Figure, and writes a PNG (atomically) only
+when given a ``path``. matplotlib is imported inside the functions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..io import atomic_path, readable
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _axes(ax, **figure):
+    """``(fig, ax)``: the given Axes and its Figure, or a new pair; and whether it is new."""
+    if ax is not None:
+        return ax.figure, ax, False
+    fig = _pyplot().figure(**figure)
+    return fig, fig.add_subplot(), True
+
+
+def _canvas(fig, **figure):
+    """The given Figure, or a new one; and whether it is new."""
+    return (fig, False) if fig is not None else (_pyplot().figure(**figure), True)
+
+
+def _finish(fig, path, new: bool):
+    """Write ``fig`` to ``path`` (PNG, atomically) when there is one; a figure made here for a
+    file only is closed (a batch of studies must not pile figures up in pyplot)."""
+    if path is not None:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp)
+        if new:
+            _pyplot().close(fig)
+    return fig
+
+
+def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
+    """The smallest k with NMSE(k) below ``level`` (None if never)."""
+    below = np.flatnonzero(np.asarray(curve) < level)
+    return int(below[0]) + 1 if below.size else None
+
+
+def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, ax=None):
+    """One NMSE-vs-k curve per bone on a log axis (paper fig. 3), legend ordered by fewest k.
+
+    ``curves`` maps a label to NMSE(k) for k = 1..K. The legend gives, per
+    bone, the fewest eigenfunctions that bring the NMSE below ``level``, and
+    lists the bones in that order.
+    """
+    def order(item):
+        k = fewest_eigenfunctions(item[1], level)
+        return (k is None, k or 0, item[1][-1])
+
+    fig, ax, new = _axes(ax, figsize=(8, 5), dpi=120)
+    for label, curve in sorted(curves.items(), key=order):
+        k = fewest_eigenfunctions(curve, level)
+        note = f"k = {k}" if k else f"k > {len(curve)}"
+        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{readable(label)} (NMSE < {level:g} at {note})")
+    ax.axhline(level, color="0.6", lw=0.8, ls="--")
+    ax.set_xlabel("number of eigenfunctions k (zero mode included)")
+    ax.set_ylabel("NMSE of the reconstructed surface")
+    ax.set_title("Reconstruction from the first k Laplace-Beltrami eigenfunctions")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_robustness(rows, path=None, *, title: str = "", fig=None):
+    """Left: GPS NMSE vs vertex count (log-log), one line per operator variant.
+    Right: relative error per GPS coordinate and level (first variant), log colour scale."""
+    from matplotlib.colors import LogNorm
+
+    variants = list(dict.fromkeys(r.variant for r in rows))
+    fig, new = _canvas(fig, figsize=(13, 4.8), dpi=110)
+    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
+    for v in variants:
+        pts = sorted((r.n_vertices, r.nmse) for r in rows if r.variant == v and r.reduction > 0)
+        if pts:
+            ax.loglog(*zip(*pts), marker="o", label=v)
+    ax.set_xlabel("vertices after simplification")
+    ax.set_ylabel("GPS NMSE vs full resolution")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    levels = sorted((r for r in rows if r.variant == variants[0] and r.reduction > 0), key=lambda r: r.reduction)
+    if levels:
+        errors = np.array([r.relative_errors for r in levels])
+        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
+        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
+                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        hm.set_yticks(range(len(levels)), [f"{r.reduction:g} ({r.n_vertices} v)" for r in levels])
+        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
+        hm.set_xlabel("GPS coordinate")
+        hm.set_ylabel("reduction")
+        hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
+        fig.colorbar(image, ax=hm)
+    fig.suptitle(readable(title) or "Tessellation sensitivity of the GPS", fontsize=10)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
+    """Decimation and segmentation perturbations side by side (``carpalspec robustness``).
+
+    Left: the mean and the largest relative error of the first ``n_coordinates`` GPS
+    coordinates per perturbation and level (log scale; decimation in grey, segmentation in
+    colour). Right: the relative error of every coordinate per row (log colour scale).
+    ``rows``: :class:`~carpalspec.sensitivity.tessellation.RobustnessRow` s of one mesh and variant.
+    """
+    from matplotlib.colors import LogNorm
+
+    shown = [r for r in rows if r.level != 0.0]
+    fig, new = _canvas(fig, figsize=(13, 0.9 + 0.32 * max(len(shown), 4)), dpi=110)
+    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
+    if shown:
+        errors = np.array([r.relative_errors for r in shown])
+        labels = [f"{r.perturbation} {r.level:g} ({r.n_vertices} v)" for r in shown]
+        y = np.arange(len(shown))
+        lead = errors[:, :n_coordinates]
+        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
+        colours = ["0.6" if r.perturbation == "decimate" else "tab:red" for r in shown]
+        ax.barh(y, np.maximum(lead.max(axis=1), floor), color=colours, alpha=0.45, label="largest")
+        ax.scatter(np.maximum(lead.mean(axis=1), floor), y, color=colours, marker="o", zorder=3, label="mean")
+        ax.set_xscale("log")
+        ax.set_yticks(y, labels, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(f"relative error of GPS 1-{min(n_coordinates, errors.shape[1])} (bar: largest, dot: mean)")
+        ax.grid(True, axis="x", which="both", alpha=0.3)
+        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
+                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        hm.set_yticks(y, labels, fontsize=8)
+        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
+        hm.set_xlabel("GPS coordinate")
+        fig.colorbar(image, ax=hm)
+    fig.suptitle(readable(title) or "Decimation (grey) and segmentation (red) sensitivity of the GPS", fontsize=10)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_power(curve, path=None, *, current: int | None = None, title: str = "", ax=None):
+    """Power against subjects per group, one line per test (:class:`carpalspec.stats.power.PowerCurve`),
+    with +-2 standard errors, the 80% target and the current ``n``."""
+    from ..stats.power import TARGET
+
+    fig, ax, new = _axes(ax, figsize=(6.5, 4.2), dpi=110)
+    for test, values in curve.power.items():
+        values, err = np.array(values), 2 * np.array(curve.stderr[test])
+        ax.plot(curve.sizes, values, marker="o", label=test)
+        ax.fill_between(curve.sizes, values - err, values + err, alpha=0.15)
+    ax.axhline(TARGET, color="0.4", ls="--", lw=1)
+    if current is not None:
+        ax.axvline(current, color="0.4", ls=":", lw=1, label=f"current n = {current}")
+    ax.set_xlabel("subjects per group")
+    ax.set_ylabel(f"power (alpha 0.05, {curve.simulations} simulations)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(readable(title) or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates",
+                 fontsize=9)
+    return _finish(fig, path, new)
+
+
+def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, title: str = "", fig=None):
+    """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
+
+    ``table1``: the DataFrame of :func:`carpalspec.study.analysis.group_comparison` (or its
+    records). One panel for the normalised GPS, one for the unnormalised
+    (size-inclusive) GPS; per bone a solid bar for the right side and an unfilled
+    bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
+    coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
+    """
+    from ..study.analysis import present, records
+
+    plt = _pyplot()
+    table1 = records(table1)
+    bones = list(dict.fromkeys(r["bone"] for r in table1))
+    fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, prefix, label in ((axes[0], "", "normalised GPS (shape)"),
+                              (axes[1], "raw_", "unnormalised GPS (size and shape)")):
+        for offset, side, fill in ((-0.2, "right", True), (0.2, "left", False)):
+            for x, bone in enumerate(bones):
+                row = next((r for r in table1 if r["bone"] == bone and r["side"] == side), None)
+                if row is None:
+                    continue
+                k = row.get(f"{prefix}min_coordinates")
+                if present(k):
+                    ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
+                           edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
+                else:
+                    ax.text(x + offset, 0.3, fewest_mark(row, prefix, max_k, alpha), ha="center",
+                            va="bottom", rotation=90, fontsize=8, color="0.35")
+        ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
+        ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
+        ax.set_title(label)
+        ax.set_ylim(0, max_k + 1)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
+    handles = [plt.Rectangle((0, 0), 1, 1, color="tab:blue"),
+               plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue")]
+    axes[1].legend(handles, ["right", "left"], loc="upper right")
+    if title:
+        fig.suptitle(readable(title))
+    return _finish(fig, path, new)
+
+
+def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
+    """What Figure 4 says of a cell without a bar: ``n/a`` (untestable), ``unattainable``
+    (the subjects allow no p below ``alpha``: 3 vs 3 give 0.1 at best) or ``> max_k``."""
+    from ..study.analysis import present
+
+    if not present(row.get(f"{prefix}permutation_p")):
+        return "n/a"
+    smallest = row.get(f"{prefix}smallest_possible_p")
+    if present(smallest) and smallest >= alpha:
+        return f"unattainable (p >= {smallest:.2g})"
+    return f">{max_k}"
+
+
+def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
+    """2-D maps of the GPS vectors, one panel per bone, coloured by group, marked by side.
+
+    ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
+    with ``explained`` the variance fraction of the two axes.
+    """
+    plt = _pyplot()
+    bones = list(maps)
+    cols = min(3, len(bones))
+    rows = -(-len(bones) // cols)
+    fig, new = _canvas(fig, figsize=(4 * cols, 3.6 * rows), constrained_layout=True)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    names = sorted({g for _, groups, _, _ in maps.values() for g in groups})
+    colours = {g: plt.get_cmap("tab10")(i % 10) for i, g in enumerate(names)}
+    for ax, bone in zip(axes.flat, bones):
+        xy, groups, sides, explained = maps[bone]
+        for g in names:
+            for side, marker in (("right", "o"), ("left", "^")):
+                sel = [i for i in range(len(xy)) if groups[i] == g and sides[i] == side]
+                if sel:
+                    ax.scatter(xy[sel, 0], xy[sel, 1], color=colours[g], marker=marker, s=28,
+                               facecolor=colours[g] if side == "right" else "none", label=f"{g}, {side}")
+        ax.set_title(bone)
+        ax.set_xlabel(f"PC 1 ({100 * explained[0]:.0f}%)")
+        ax.set_ylabel(f"PC 2 ({100 * explained[1]:.0f}%)")
+    for ax in list(axes.flat)[len(bones):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(readable(title))
+    return _finish(fig, path, new)
+
+
+def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
+    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale.
+
+    ``effects``: the DataFrame of :func:`carpalspec.study.analysis.effect_sizes`; ``kind``:
+    ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
+    """
+    from ..study.analysis import records
+
+    rows = records(effects)
+    cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
+    k = max((int(r["coordinate"]) for r in rows), default=0)
+    G = np.full((len(cells), k), np.nan)
+    for r in rows:
+        G[cells.index((r["bone"], r["side"])), int(r["coordinate"]) - 1] = r[kind]
+    fig, ax, new = _axes(ax, figsize=(max(6, 0.3 * k + 3), 0.35 * len(cells) + 1.5), dpi=110)
+    limit = np.nanmax(np.abs(G)) if np.isfinite(G).any() else 1.0
+    image = ax.imshow(G, aspect="auto", cmap="RdBu_r", vmin=-limit, vmax=limit)
+    ax.set_yticks(range(len(cells)), [f"{b} {s}" for b, s in cells])
+    ax.set_xticks(range(0, k, 5), [str(i + 1) for i in range(0, k, 5)])
+    ax.set_xlabel("GPS coordinate")
+    groups = rows[0]["groups"] if rows else ""
+    ax.set_title(f"Hedges' g ({groups}{', unnormalised GPS' if kind.startswith('raw') else ''})", fontsize=10)
+    fig.colorbar(image, ax=ax)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_weyl(gps, path=None, *, ax=None):
+    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``: a mesh whose
+    spectrum leaves the band of the others (a defect, a wrong bone) stands out.
+
+    ``gps``: the GPS table (a DataFrame of ``gps.csv``, or its records)."""
+    from ..study.analysis import coordinate_count, records
+
+    rows = records(gps)
+    k = coordinate_count(rows, "lambda")
+    i = np.arange(1, k + 1)
+    fig, ax, new = _axes(ax, figsize=(7, 4.5), dpi=110)
+    for r in rows:
+        ax.plot(i, [float(r[f"lambda_{j}"]) * float(r["area"]) for j in i], color="tab:blue", alpha=0.25, lw=0.8)
+    ax.plot(i, 4 * np.pi * i, color="black", ls="--", lw=1.2, label="Weyl: 4 pi i")
+    ax.set_xlabel("i")
+    ax.set_ylabel("lambda_i A")
+    ax.set_title(f"Spectra of {len(rows)} meshes against Weyl's law", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
+    """Each mesh's robust z-score of its distance to its atlas, per bone and side, with the
+    outlier line at ``threshold``; outliers are labelled with their subject.
+
+    ``distances``: the DataFrame of :func:`carpalspec.study.analysis.atlas_tables` (its second)."""
+    from ..study.analysis import records
+
+    rows = records(distances)
+    cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
+    fig, ax, new = _axes(ax, figsize=(max(6, 0.6 * len(cells) + 2), 4.5), dpi=110)
+    jitter = np.random.default_rng(0)  # a fixed spread of the dots, the same every time
+    for x, cell in enumerate(cells):
+        z = np.array([float(r["robust_z"]) for r in rows if (r["bone"], r["side"]) == cell])
+        ax.scatter(x + jitter.uniform(-0.15, 0.15, len(z)), z, s=14, color="tab:blue", alpha=0.7)
+        for r in rows:
+            if (r["bone"], r["side"]) == cell and float(r["robust_z"]) > threshold:
+                ax.annotate(str(r["subject"]), (x, float(r["robust_z"])), fontsize=7, xytext=(4, 2),
+                            textcoords="offset points")
+    ax.axhline(threshold, color="tab:red", ls="--", lw=1, label=f"outlier above {threshold:g}")
+    ax.set_xticks(range(len(cells)), [f"{b} {s}" for b, s in cells], rotation=40, ha="right")
+    ax.set_ylabel("robust z of the distance to the atlas")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
+    """Heat maps of the pairwise GPS distances, one panel per bone and side.
+
+    ``matrices`` maps ``(bone, side)`` to ``(subjects, D)`` (:func:`carpalspec.study.analysis.atlas_tables`)."""
+    cells = list(matrices)
+    cols = min(4, len(cells))
+    rows = -(-len(cells) // cols)
+    fig, new = _canvas(fig, figsize=(3.6 * cols, 3.3 * rows))  # constrained layout: 5 s for 18 panels
+    axes = fig.subplots(rows, cols, squeeze=False)
+    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.06, top=0.95, wspace=0.45, hspace=0.45)
+    for ax, (bone, side) in zip(axes.flat, cells):
+        subjects, D = matrices[(bone, side)]
+        image = ax.imshow(D, cmap="viridis")
+        ax.set_title(f"{bone} {side}", fontsize=9)
+        ticks = range(0, len(subjects), max(1, len(subjects) // 8))
+        ax.set_xticks(ticks, [str(subjects[t]) for t in ticks], rotation=90, fontsize=6)
+        ax.set_yticks(ticks, [str(subjects[t]) for t in ticks], fontsize=6)
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    for ax in list(axes.flat)[len(cells):]:
+        ax.axis("off")
+    return _finish(fig, path, new)
+
+
+def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
+    """Permutation p against the number of leading coordinates, one line per bone (right solid,
+    left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
+
+    ``curves``: the second DataFrame of :func:`carpalspec.study.analysis.group_tests`."""
+    from ..study.analysis import present, records
+
+    plt = _pyplot()
+    rows = records(curves)
+    bones = list(dict.fromkeys(r["bone"] for r in rows))
+    colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(bones)}
+    fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, column, label in ((axes[0], "permutation_p", "normalised GPS (shape)"),
+                              (axes[1], "raw_permutation_p", "unnormalised GPS (size and shape)")):
+        for bone in bones:
+            named = False
+            for side, style in (("right", "-"), ("left", "--")):
+                pts = [(r["coordinates"], r.get(column)) for r in rows if r["bone"] == bone and r["side"] == side]
+                pts = [(k, p) for k, p in pts if present(p)]
+                if pts:
+                    ax.semilogy(*zip(*pts), style, color=colours[bone], lw=1.2, label=None if named else bone)
+                    named = True
+        ax.axhline(alpha, color="black", lw=0.8, ls=":")
+        ax.set_xlabel("leading GPS coordinates tested")
+        ax.set_title(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("permutation p")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7, ncol=2)
+    return _finish(fig, path, new)
+
+
+def plot_cohort_sheet(cells, path=None, *, ax=None):
+    """The cohort at a glance: a small shaded view of every mesh, a row per bone and side,
+    a column per subject; a mesh that failed is a red cell with its reason.
+
+    ``cells``: ``(bone, side, subject, mesh or None, reason)`` per cohort row, ``mesh`` a
+    :class:`~carpalspec.mesh.Mesh` (a few thousand triangles draw fast; see
+    :func:`carpalspec.study.run.cohort_sheet_cells`), seen along its smallest principal axis
+    and scaled to its cell. All cells are one drawing on one Axes (hundreds of Axes would
+    take most of a study's time to lay out).
+    """
+    import textwrap
+
+    from matplotlib.patches import Rectangle
+
+    rows = list(dict.fromkeys((c[0], c[1]) for c in cells))
+    subjects = sorted({c[2] for c in cells})
+    fig, ax, new = _axes(ax, figsize=(0.7 * len(subjects) + 1.4, 0.7 * len(rows) + 0.6), dpi=100)
+    points, triangles, shades, offset = [], [], [], 0
+    for bone, side, subject, mesh, reason in cells:
+        x0, y0 = subjects.index(subject), -rows.index((bone, side))
+        if mesh is None:
+            ax.add_patch(Rectangle((x0 - 0.45, y0 - 0.45), 0.9, 0.9, color="#f8d7da"))
+            ax.text(x0, y0, "failed\n" + textwrap.fill(reason[:60], 16), ha="center", va="center",
+                    fontsize=3.5, color="#b00020")
+            continue
+        x, y, shade, order = _projection(mesh)
+        scale = 0.9 / max(np.ptp(x), np.ptp(y), 1e-300)
+        points.append(np.column_stack([x0 + x * scale, y0 + y * scale]))
+        triangles.append(np.asarray(mesh.faces)[order] + offset)
+        shades.append(shade[order])
+        offset += len(x)
+    if points:
+        P = np.vstack(points)
+        ax.tripcolor(P[:, 0], P[:, 1], np.vstack(triangles), facecolors=np.concatenate(shades), cmap="bone",
+                     vmin=0, vmax=1, edgecolors="none")
+    ax.set_xticks(range(len(subjects)), [str(s) for s in subjects], fontsize=6, rotation=90)
+    ax.xaxis.set_ticks_position("top")
+    ax.set_yticks([-r for r in range(len(rows))], [f"{b} {s}" for b, s in rows], fontsize=6)
+    ax.set_xlim(-0.6, len(subjects) - 0.4)
+    ax.set_ylim(-len(rows) + 0.4, 0.6)
+    ax.set_aspect("equal")
+    ax.tick_params(length=0)
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+    if new:
+        fig.tight_layout()
+    return _finish(fig, path, new)
+
+
+def _projection(mesh):
+    """Vertices on the two leading principal axes, a Lambert shade per face for light along the
+    view (the smallest axis), and the faces in back-to-front order (a painter's algorithm)."""
+    V, F = np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces)
+    centred = V - V.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    P = centred @ axes.T
+    a, b, c = P[F[:, 0]], P[F[:, 1]], P[F[:, 2]]
+    normal = np.cross(b - a, c - a)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    shade = 0.15 + 0.85 * np.abs(normal[:, 2])
+    order = np.argsort(a[:, 2] + b[:, 2] + c[:, 2])  # far (low z) first, near last
+    return P[:, 0], P[:, 1], shade, order

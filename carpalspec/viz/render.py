@@ -1,0 +1,164 @@
+"""Offscreen pyvista renders of a bone, its reconstructions and its eigenfunctions (paper fig. 2).
+
+pyvista is imported inside the functions that draw, so ``import carpalspec``
+stays light. Rendering is offscreen: it works without a display (VTK falls
+back to a headless OpenGL context), on servers and in CI.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_path, readable
+from ..mesh import to_polydata
+from ..spectral.reconstruct import EigenBasis, eigenbasis
+
+CMAP = "coolwarm"  # diverging: negative blue, zero white, positive red
+BONE_COLOUR = "#e3dac9"
+PANEL_SIZE = (400, 400)
+
+
+def mode_scalars(basis: EigenBasis, modes) -> dict[int, np.ndarray]:
+    """Eigenfunction ``i`` (1-based, as lambda_i) on the vertices, normalised to [-1, 1]."""
+    out = {}
+    for i in modes:
+        if not 1 <= i <= basis.n_modes:
+            raise ValueError(f"mode {i} is not available: the basis has modes 1..{basis.n_modes}")
+        phi = basis.spectrum.vectors[:, i - 1]
+        out[i] = phi / np.abs(phi).max()
+    return out
+
+
+def scalars_digest(basis: EigenBasis, modes, recon) -> str:
+    """SHA-256 of everything fed to the renderer: equal digests give equal pictures."""
+    h = hashlib.sha256()
+    for i, values in mode_scalars(basis, modes).items():
+        h.update(np.int64(i).tobytes() + np.round(values, 6).tobytes())
+    for k in recon:
+        h.update(np.int64(k).tobytes() + np.round(basis.reconstruct_mesh(k).vertices, 9).tobytes())
+    return h.hexdigest()
+
+
+def principal_camera(vertices: np.ndarray):
+    """Camera (position, focal point, view-up) looking along the bone's smallest principal axis."""
+    centre = vertices.mean(axis=0)
+    _, _, axes = np.linalg.svd(vertices - centre, full_matrices=False)
+    # Deterministic axis signs: the principal axes' signs are arbitrary.
+    skew = np.einsum("ij,kj->k", (vertices - centre) ** 3, axes)
+    axes = axes * np.where(skew < 0, -1.0, 1.0)[:, None]
+    extent = np.ptp(vertices @ axes.T, axis=0).max()
+    position = centre + 2.6 * extent * axes[2]
+    return [tuple(position), tuple(centre), tuple(axes[1])]
+
+
+def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
+                columns: int = 4, title: str | None = None, plotter: bool = False):
+    """One picture: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+
+    With ``path``: written there as PNG (atomically), and the path returned. Without:
+    the image is returned as an ``(height, width, 3)`` uint8 array (``plt.imshow`` shows
+    it). With ``plotter=True``: the (offscreen) ``pyvista.Plotter`` itself, not closed,
+    for a notebook to show (``.show()`` with a Jupyter backend); closing it is then the caller's.
+
+    ``basis``: an :class:`~carpalspec.spectral.reconstruct.EigenBasis`, or a mesh (anything
+    :func:`carpalspec.mesh.as_mesh` takes), whose basis is then computed with as many
+    eigenfunctions as the panels need.
+
+    Panels of 400 x 400 pixels, ``columns`` per row (default layout 2 x 4 at
+    1600 x 800 for the paper's figure 2), all seen by the same camera from
+    the bone's principal axes. Each mode is normalised to [-1, 1] on one
+    diverging colour map, with a colour bar. Written atomically.
+    """
+    import pyvista as pv
+
+    if not isinstance(basis, EigenBasis):
+        basis = eigenbasis(basis, K=max([2, *recon, *(i + 1 for i in modes)]))
+    for k in recon:
+        basis._check_k(k)
+    scalars = mode_scalars(basis, modes)
+    panels = [("bone", None, None)] + [(f"{k} eigenfunctions", k, None) for k in recon]
+    panels += [(f"eigenfunction {i}", None, i) for i in modes]
+    rows = -(-len(panels) // columns)
+    shape = (rows, min(columns, len(panels)))
+    size = (PANEL_SIZE[0] * shape[1], PANEL_SIZE[1] * rows)
+    camera = principal_camera(basis.mesh.vertices)
+
+    scene = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
+    try:
+        for index, (label, k, mode) in enumerate(panels):
+            scene.subplot(index // shape[1], index % shape[1])
+            points = basis.reconstruct_mesh(k).vertices if k else basis.mesh.vertices
+            surface = to_polydata(basis.mesh, points)
+            if mode is None:
+                scene.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
+            else:
+                surface.point_data["phi"] = scalars[mode]
+                scene.add_mesh(surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0),
+                                 smooth_shading=True, show_scalar_bar=False)
+                if mode == modes[0]:
+                    scene.add_scalar_bar("eigenfunction / its max", n_labels=3, fmt="%.0f",
+                                           position_x=0.2, width=0.6, title_font_size=14,
+                                           label_font_size=12)
+            scene.add_text(label, font_size=10, position="upper_edge")
+            scene.camera_position = camera
+        if title:
+            scene.subplot(0, 0)
+            scene.add_text(readable(title), font_size=9, position="lower_left")
+        if plotter:
+            return scene
+        if path is None:
+            return np.asarray(scene.screenshot(return_img=True))[..., :3]
+        with atomic_path(path) as tmp:
+            scene.screenshot(str(tmp))
+    finally:
+        if not plotter:
+            scene.close()
+    return Path(path)
+
+
+def render_map(mesh, values, path=None, *, significant=None, label: str = "t", title: str | None = None):
+    """A per-vertex map on a bone from two opposite sides (facing its largest |value| and away), on a
+    diverging colour map symmetric about 0, with the ``significant`` vertices' region outlined
+    in black. Written as PNG to ``path`` (atomically) and the path returned, or the image array."""
+    import pyvista as pv
+
+    from ..mesh import as_mesh
+
+    mesh = as_mesh(mesh)
+    surface = to_polydata(mesh)
+    surface.point_data[label] = np.ascontiguousarray(values, dtype=float)
+    limit = float(np.max(np.abs(values))) or 1.0
+    # Seen from the side of the largest |value| and from the opposite side.
+    centre = mesh.vertices.mean(axis=0)
+    peak = mesh.vertices[int(np.argmax(np.abs(values)))] - centre
+    direction = peak / (np.linalg.norm(peak) or 1.0)
+    distance = 2.6 * np.ptp(mesh.vertices, axis=0).max()
+    up = np.cross(direction, np.eye(3)[int(np.argmin(np.abs(direction)))])
+    position, behind = tuple(centre + distance * direction), tuple(centre - distance * direction)
+    centre, up = tuple(centre), tuple(up / np.linalg.norm(up))
+    outline = None
+    if significant is not None and np.any(significant) and not np.all(significant):
+        surface.point_data["significant"] = np.asarray(significant, dtype=float)
+        outline = surface.contour([0.5], scalars="significant")
+    scene = pv.Plotter(off_screen=True, shape=(1, 2), window_size=(2 * PANEL_SIZE[0], PANEL_SIZE[1]), border=False)
+    try:
+        for column, eye in enumerate((position, behind)):
+            scene.subplot(0, column)
+            scene.add_mesh(surface.copy(), scalars=label, cmap=CMAP, clim=(-limit, limit), smooth_shading=True,
+                           show_scalar_bar=column == 0, scalar_bar_args={"title": label, "n_labels": 3, "fmt": "%.1f"})
+            if outline is not None and outline.n_points:
+                scene.add_mesh(outline, color="black", line_width=3)
+            scene.camera_position = [eye, centre, up]
+        if title:
+            scene.subplot(0, 0)
+            scene.add_text(readable(title), font_size=8, position="upper_left")
+        if path is None:
+            return np.asarray(scene.screenshot(return_img=True))[..., :3]
+        with atomic_path(path) as tmp:
+            scene.screenshot(str(tmp))
+    finally:
+        scene.close()
+    return Path(path)

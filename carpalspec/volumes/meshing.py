@@ -1,0 +1,270 @@
+"""Label volumes to closed bone surfaces, in physical coordinates.
+
+Per label: the largest 6-connected component of its voxels (specks dropped, with a note),
+cavities filled, padded by background where it touches the image border; the indicator
+blurred by a Gaussian of ``BLUR_VOXELS`` and contoured at 1/2 by marching cubes (no staircase),
+in LPS mm through the volume's affine; one offset along the normals restores the label's
+volume (the blur moves a curved boundary inward); then decimated (quadric error,
+fast-simplification) to the target resolution, and relaxed tangentially on the dense contour,
+which removes the sliver triangles of marching cubes and of decimation.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CarpalspecError
+from ..mesh import Mesh, check_mesh, enclosed_volume, face_areas, repair
+from .read import LabelVolume, read_label_volume
+
+BLUR_VOXELS = 1.0
+PAD_VOXELS = 3
+# Vertices of each surface unless told otherwise: see the README ("From label volumes to
+# meshes") for the tessellation measurement behind it.
+DEFAULT_TARGET_VERTICES = 8000
+RELAX_STEPS = 8
+RELAX_RATE = 0.5
+
+
+class MeshingError(CarpalspecError, ValueError):
+    """A label cannot be turned into a surface (empty, too small, not closable)."""
+
+
+def parse_label_map(text: str) -> dict[int, str]:
+    """``"2=trapezium,3=scaphoid"`` -> ``{2: "trapezium", 3: "scaphoid"}``; ValueError on a bad map."""
+    out = {}
+    for item in text.split(","):
+        value, sep, bone = item.partition("=")
+        bone = bone.strip()
+        try:
+            number = int(value)
+        except ValueError:
+            number = None
+        if not sep or number is None or not bone:
+            raise ValueError(f"not LABEL=BONE: {item.strip()!r} (e.g. 2=trapezium,3=scaphoid)")
+        if number == 0:
+            raise ValueError("label 0 is the background")
+        if number in out:
+            raise ValueError(f"label {number} is given twice")
+        if bone in out.values():
+            raise ValueError(f"bone {bone!r} is given to two labels")
+        if not re.fullmatch(r"[\w.-]+", bone):
+            raise ValueError(f"bone name {bone!r}: letters, digits, '.', '-' and '_' only (it names files)")
+        out[number] = bone
+    return out
+
+
+def read_label_table(path) -> dict[int, str]:
+    """A CSV with columns ``label`` and ``bone`` -> ``{label: bone}`` (ValueError naming the file)."""
+    import pandas as pd
+
+    try:
+        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable CSV ({exc})") from None
+    if not {"label", "bone"} <= set(table.columns):
+        raise ValueError(f"{path}: needs columns 'label' and 'bone', has {', '.join(table.columns)}")
+    if not len(table):
+        raise ValueError(f"{path}: no rows")
+    try:
+        return parse_label_map(",".join(f"{a.strip()}={b.strip()}" for a, b in zip(table["label"], table["bone"])))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class LabelSurface:
+    """The surface of one label: the mesh (LPS mm), its ``meshing.csv`` row and notes."""
+
+    mesh: Mesh
+    label: int
+    bone: str
+    row: dict
+    notes: tuple[str, ...]
+
+
+def label_surfaces(source, labels: dict | None = None, *, target_vertices: int | None = None,
+                   edge_length: float | None = None) -> list[LabelSurface]:
+    """One closed surface per label of a label volume.
+
+    ``source``: a path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`) or a
+    :class:`~carpalspec.volumes.read.LabelVolume`. ``labels``: ``{label value: bone name}``; by
+    default every non-zero label, named by the file's segment names or ``label<N>``.
+    ``target_vertices`` (default ``DEFAULT_TARGET_VERTICES``) or ``edge_length`` [mm] sets
+    the resolution. A label that is absent from the volume raises :class:`MeshingError`.
+    """
+    volume = source if isinstance(source, LabelVolume) else read_label_volume(source)
+    present = [int(v) for v in np.unique(volume.labels) if v != 0]
+    labels = default_labels(volume, present) if labels is None else labels
+    missing = sorted(set(labels) - set(present))
+    if missing:
+        raise MeshingError(f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
+                           f"(it holds {', '.join(map(str, present)) or 'no labels'})")
+    return [surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length)
+            for value, bone in labels.items()]
+
+
+def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
+    """Every non-zero label (``present``, when the caller has listed them), named by the file's
+    segment names (made safe for file names) or ``label<N>``."""
+    if present is None:
+        present = [int(v) for v in np.unique(volume.labels) if v != 0]
+    return {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
+
+
+def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_vertices: int | None = None,
+                     edge_length: float | None = None) -> LabelSurface:
+    """The surface of the voxels labelled ``value`` (see the module docstring)."""
+    from scipy import ndimage
+
+    name = f"{volume.source} [{bone}]"
+    notes = []
+    mask, offset = cropped(volume.labels == value, PAD_VOXELS)
+    components, n = ndimage.label(mask)
+    if n > 1:
+        sizes = np.bincount(components.ravel())[1:]
+        keep = int(np.argmax(sizes)) + 1
+        notes.append(f"{n - 1} specks dropped ({int(sizes.sum() - sizes.max())} voxels, "
+                     f"{(sizes.sum() - sizes.max()) / sizes.sum():.2%} of the label)")
+        mask = components == keep
+    filled = ndimage.binary_fill_holes(mask)
+    if filled.sum() > mask.sum():
+        notes.append(f"{int(filled.sum() - mask.sum())} voxels of cavities filled")
+        mask = filled
+    n_voxels = int(mask.sum())
+    if n_voxels < 8:
+        raise MeshingError(f"{name}: {n_voxels} voxels, too few for a surface")
+    label_volume = n_voxels * volume.voxel_volume
+    dense = _contour(mask, volume.affine, offset, label_volume, name)
+    target = _target(dense, target_vertices, edge_length)
+    mesh = _decimated(dense, target, name)
+    mesh = _relaxed(mesh, dense)
+    report = check_mesh(mesh)
+    if not (report.ok and report.closed):
+        fixed = repair(mesh, max_area_removed=0.01)
+        mesh, report = fixed.mesh, fixed.report
+        notes.append("decimation left defects, repaired: " + "; ".join(fixed.changes))
+        if not (report.ok and report.closed):
+            raise MeshingError(f"{name}: the surface is not a closed manifold ({'; '.join(report.problems)})")
+    row = {
+        "image": volume.source, "label": value, "bone": bone,
+        "voxel_size": " ".join(f"{s:.6g}" for s in volume.spacing), "voxels": n_voxels,
+        "label_volume": label_volume, "mesh_volume": enclosed_volume(mesh),
+        "area": report.area, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
+        "smallest_angle": report.min_angle_degrees, "genus": report.genus,
+        "components_dropped": max(n - 1, 0), "notes": "; ".join(notes),
+    }
+    return LabelSurface(mesh, value, bone, row, tuple(notes))
+
+
+def label_file_surface(path, label, bone: str = "", *, target_vertices: int | None = None,
+                       content: bytes | None = None) -> LabelSurface:
+    """The surface of ``label`` in the label volume at ``path`` (a cohort row of a study): read
+    from the file, or from a private copy of ``content`` (a worker sent the bytes; the readers
+    need a file), with every message naming ``path``."""
+    import tempfile
+    from pathlib import Path
+
+    from ..errors import VolumeReadError
+    from .read import volume_stem
+
+    path = Path(path)
+    try:
+        value = int(label)
+    except ValueError:
+        raise MeshingError(f"{path}: label {label!r} is not an integer") from None
+    if content is None:
+        volume = read_label_volume(path)
+    else:
+        with tempfile.TemporaryDirectory() as folder:
+            copy = Path(folder) / f"volume{path.name[len(volume_stem(path)):]}"  # the same suffix
+            copy.write_bytes(content)
+            try:
+                volume = read_label_volume(copy)
+            except VolumeReadError as exc:
+                raise VolumeReadError(str(exc).replace(str(copy), str(path))) from None
+        volume = LabelVolume(volume.labels, volume.affine, volume.names, str(path))
+    if not np.any(volume.labels == value):
+        raise MeshingError(f"{path}: label {value}{f' ({bone})' if bone else ''} is not in the volume "
+                           f"(it holds {', '.join(str(v) for v in np.unique(volume.labels) if v) or 'no labels'})")
+    return surface_of_label(volume, value, bone or f"label{value}", target_vertices=target_vertices)
+
+
+def cropped(mask: np.ndarray, pad: int, multiple: int = 1):
+    """``(box, first)``: the mask within its bounding box grown by ``pad`` voxels (zeros beyond the
+    image border), the box's first voxel a multiple of ``multiple`` in every index; ``first``: that
+    voxel's index in the volume (float, for the affine). An empty mask gives one empty voxel."""
+    hit = np.argwhere(mask)
+    if not len(hit):
+        return np.zeros((1, 1, 1), dtype=bool), np.zeros(3)
+    lo = (hit.min(axis=0) - pad) // multiple * multiple
+    hi = hit.max(axis=0) + 1 + pad
+    box = np.zeros(tuple(hi - lo), dtype=bool)
+    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
+    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = \
+        mask[tuple(slice(a, c) for a, c in zip(src_lo, src_hi))]
+    return box, lo.astype(np.float64)
+
+
+def _contour(mask: np.ndarray, affine: np.ndarray, offset: np.ndarray, label_volume: float, name: str) -> Mesh:
+    import igl
+    from scipy.ndimage import gaussian_filter
+
+    field = gaussian_filter(mask.astype(np.float64), BLUR_VOXELS)
+    nx, ny, nz = field.shape
+    # libigl indexes the grid x fastest: S[x + nx*(y + ny*z)].
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), axis=-1)
+    grid = grid.reshape(-1, 3, order="F").astype(np.float64)
+    V, F, _ = igl.marching_cubes(np.ascontiguousarray(field.ravel(order="F")), grid, nx, ny, nz, 0.5)
+    if not len(F):
+        raise MeshingError(f"{name}: the blurred label has no level 1/2 (a label of a few voxels?)")
+    V = (V + offset) @ affine[:3, :3].T + affine[:3, 3]
+    mesh = repair(Mesh(V, F, name), max_area_removed=0.05).mesh  # merge marching cubes' seams, one component
+    # Blurring moves a curved boundary inward by ~sigma^2 / (2 R) at level 1/2 (-1% of the volume
+    # of a 10 mm ball at 0.5 mm voxels): one offset along the normals gives the label's volume back.
+    V, F = np.array(mesh.vertices), mesh.faces
+    shift = (label_volume - enclosed_volume(mesh)) / float(face_areas(V, F).sum())
+    return Mesh(V + shift * igl.per_vertex_normals(V, F), F, name)
+
+
+def _target(dense: Mesh, target_vertices, edge_length) -> int:
+    if edge_length is not None:
+        # Equilateral triangles of side h: area sqrt(3)/4 h^2 each, two faces per vertex.
+        area = float(face_areas(dense.vertices, dense.faces).sum())
+        return max(int(round(area / (np.sqrt(3) / 4 * edge_length ** 2) / 2)), 100)
+    return DEFAULT_TARGET_VERTICES if target_vertices is None else int(target_vertices)
+
+
+def _decimated(dense: Mesh, target: int, name: str) -> Mesh:
+    import fast_simplification
+
+    if dense.n_vertices <= target:
+        return dense
+    V, F = fast_simplification.simplify(np.array(dense.vertices, dtype=np.float64),
+                                        np.array(dense.faces, dtype=np.int64),
+                                        target_reduction=1.0 - target / dense.n_vertices)
+    return Mesh(V, F, name)
+
+
+def _relaxed(mesh: Mesh, dense: Mesh) -> Mesh:
+    """Tangential Laplacian relaxation, each step projected back onto the dense contour:
+    the triangles even out (no slivers) and the surface stays where it was."""
+    import igl
+    import scipy.sparse as sp
+
+    V, F = np.array(mesh.vertices), mesh.faces
+    n = len(V)
+    i, j = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]), np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    adjacency = sp.coo_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+    adjacency.data[:] = 1.0
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    DV, DF = np.asarray(dense.vertices), np.asarray(dense.faces)
+    for _ in range(RELAX_STEPS):
+        normals = igl.per_vertex_normals(V, F)
+        move = adjacency @ V / degree[:, None] - V
+        move -= np.einsum("ij,ij->i", move, normals)[:, None] * normals  # tangential part only
+        _, _, V = igl.point_mesh_squared_distance(V + RELAX_RATE * move, DV, DF)
+    return Mesh(V, F, mesh.name)

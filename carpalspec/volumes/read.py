@@ -1,0 +1,227 @@
+"""Label volumes (segmentations from CT or MRI) with their physical geometry.
+
+A :class:`LabelVolume` holds the integer label of every voxel and the affine map from voxel
+indices ``(i, j, k)`` to physical coordinates in **LPS millimetres** (x to the patient's
+left, y to posterior, z to superior: the DICOM / ITK / 3D Slicer file convention), whatever
+the file stored:
+
+- NIfTI (``.nii``, ``.nii.gz``) through nibabel: its best affine (sform, else qform), which
+  is RAS, turned to LPS by negating x and y; lengths in the header's unit (metres and
+  microns converted to mm). pyvista's NIfTI reader drops the affine's offset, so it is not used.
+- NRRD (``.nrrd``, ``.nhdr``, Slicer's ``.seg.nrrd``) through pynrrd: ``space directions``
+  and ``space origin``, in the file's ``space`` (RAS or LPS, turned to LPS). A Slicer
+  segmentation names its segments (``SegmentN_Name`` / ``SegmentN_LabelValue``).
+- MetaImage (``.mha``, ``.mhd`` + raw) by an own reader: ``Offset``, ``ElementSpacing`` and
+  ``TransformMatrix`` (each consecutive triple the direction of one image axis), which ITK
+  writes in LPS; raw or zlib-compressed data.
+"""
+
+from __future__ import annotations
+
+import re
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import VolumeReadError
+
+VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".seg.nrrd", ".mha", ".mhd")
+# Flips RAS to LPS (and back): x and y change sign.
+RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True, eq=False)
+class LabelVolume:
+    """Integer labels on a voxel grid and where the grid lies.
+
+    Attributes
+    ----------
+    labels : (ni, nj, nk) integer array, the label of each voxel (0: background)
+    affine : (4, 4) float64, voxel index ``(i, j, k, 1)`` -> LPS mm (voxel centres)
+    names : dict of int -> str, segment names the file stores (Slicer), else empty
+    source : str, the file (used in every message)
+    """
+
+    labels: np.ndarray
+    affine: np.ndarray
+    names: dict = field(default_factory=dict)
+    source: str = "volume"
+
+    @property
+    def spacing(self) -> np.ndarray:
+        """Voxel edge lengths along i, j, k [mm]."""
+        return np.linalg.norm(self.affine[:3, :3], axis=0)
+
+    @property
+    def voxel_volume(self) -> float:
+        """[mm^3]"""
+        return float(abs(np.linalg.det(self.affine[:3, :3])))
+
+
+def is_volume_path(path) -> bool:
+    name = Path(path).name.lower()
+    return any(name.endswith(s) for s in VOLUME_SUFFIXES)
+
+
+def read_label_volume(path) -> LabelVolume:
+    """Read a label volume by its suffix (see the module docstring).
+
+    Raises :class:`~carpalspec.errors.VolumeReadError` naming the file and the problem: an
+    unreadable or truncated file, labels that are not integers, more than three dimensions,
+    a singular or non-finite geometry.
+    """
+    path = Path(path)
+    name = path.name.lower()
+    try:
+        if name.endswith((".nii", ".nii.gz")):
+            labels, affine, names = _read_nifti(path)
+        elif name.endswith((".nrrd", ".nhdr")):
+            labels, affine, names = _read_nrrd(path)
+        elif name.endswith((".mha", ".mhd")):
+            labels, affine, names = _read_metaimage(path)
+        else:
+            raise VolumeReadError(f"{path}: not a label volume (expected one of {', '.join(VOLUME_SUFFIXES)})")
+    except VolumeReadError:
+        raise
+    except OSError as exc:
+        raise VolumeReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except Exception as exc:  # the readers' own errors on damaged files: one sentence
+        raise VolumeReadError(f"{path}: not a readable {path.suffix} volume ({type(exc).__name__}: {exc})") from None
+    return _validated(labels, affine, names, path)
+
+
+def _validated(labels, affine, names, path) -> LabelVolume:
+    labels = np.asarray(labels)
+    if labels.ndim == 4 and labels.shape[3] == 1:
+        labels = labels[..., 0]
+    if labels.ndim != 3:
+        raise VolumeReadError(f"{path}: a label volume must be 3-D, got shape {labels.shape}")
+    if not np.issubdtype(labels.dtype, np.integer):
+        if not (np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))):
+            raise VolumeReadError(f"{path}: voxel values are not integer labels ({labels.dtype}, e.g. "
+                                  f"{labels[np.nonzero(labels != np.round(labels))][:1]}): an image, not a segmentation?")
+        labels = labels.astype(np.int64)
+    affine = np.asarray(affine, dtype=np.float64)
+    if affine.shape != (4, 4) or not np.all(np.isfinite(affine)) or abs(np.linalg.det(affine[:3, :3])) <= 0:
+        raise VolumeReadError(f"{path}: the voxel-to-physical geometry is singular or not finite")
+    return LabelVolume(np.ascontiguousarray(labels), affine, dict(names), str(path))
+
+
+def _read_nifti(path: Path):
+    import nibabel
+
+    image = nibabel.load(str(path))
+    labels = np.asanyarray(image.dataobj)
+    unit = image.header.get_xyzt_units()[0]
+    scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)  # "mm" and "unknown" stay
+    affine = RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ image.affine
+    return labels, affine, {}
+
+
+def _read_nrrd(path: Path):
+    import nrrd
+
+    data, header = nrrd.read(str(path), index_order="F")
+    directions = np.asarray(header.get("space directions", np.eye(3)), dtype=np.float64)
+    if data.ndim == 4 and directions.shape[0] == 4 and not np.all(np.isfinite(directions[0])):
+        if data.shape[0] != 1:  # Slicer writes overlapping segments as layers on a first axis
+            raise VolumeReadError(f"{path}: {data.shape[0]} layers of overlapping segments; carpalspec reads "
+                                  "one layer (in Slicer: Segmentations > collapse to one layer, or export a labelmap)")
+        data, directions = data[0], directions[1:]
+    space = str(header.get("space", "left-posterior-superior")).lower()
+    flip = space in ("right-anterior-superior", "ras", "scanner-xyz", "3d-right-handed")
+    if space not in ("left-posterior-superior", "lps", "right-anterior-superior", "ras",
+                     "scanner-xyz", "3d-right-handed"):
+        raise VolumeReadError(f"{path}: NRRD space {space!r} is not RAS or LPS")
+    affine = np.eye(4)
+    affine[:3, :3] = directions.T  # the rows of 'space directions' are the axes' steps
+    affine[:3, 3] = np.asarray(header.get("space origin", np.zeros(3)), dtype=np.float64)
+    if flip:
+        affine = RAS_TO_LPS @ affine
+    names = {}
+    for key, value in header.items():
+        match = re.fullmatch(r"Segment(\d+)_LabelValue", key)
+        if match and f"Segment{match[1]}_Name" in header:
+            names[int(value)] = str(header[f"Segment{match[1]}_Name"])
+    return data, affine, names
+
+
+_MET_TYPES = {"MET_CHAR": "i1", "MET_UCHAR": "u1", "MET_SHORT": "i2", "MET_USHORT": "u2", "MET_INT": "i4",
+              "MET_UINT": "u4", "MET_LONG": "i4", "MET_ULONG": "u4", "MET_LONG_LONG": "i8",
+              "MET_ULONG_LONG": "u8", "MET_FLOAT": "f4", "MET_DOUBLE": "f8"}
+
+
+def _read_metaimage(path: Path):
+    raw = path.read_bytes()
+    header, at = {}, 0
+    while True:
+        end = raw.find(b"\n", at)
+        line = raw[at:] if end < 0 else raw[at:end]
+        at = len(raw) if end < 0 else end + 1
+        key, sep, value = line.decode("latin-1").partition("=")
+        if not sep:
+            if line.strip():
+                raise VolumeReadError(f"{path}: not a MetaImage header line: {line[:60]!r}")
+            if end < 0:
+                break
+            continue
+        header[key.strip()] = value.strip()
+        if key.strip() == "ElementDataFile":
+            break
+    missing = [k for k in ("NDims", "DimSize", "ElementType", "ElementDataFile") if k not in header]
+    if missing:
+        raise VolumeReadError(f"{path}: MetaImage header lacks {', '.join(missing)}")
+    dims = [int(v) for v in header["DimSize"].split()]
+    if int(header["NDims"]) != 3 or len(dims) != 3:
+        raise VolumeReadError(f"{path}: a label volume must be 3-D, got NDims = {header['NDims']}")
+    if int(header.get("ElementNumberOfChannels", "1")) != 1:
+        raise VolumeReadError(f"{path}: {header['ElementNumberOfChannels']} channels per voxel, expected 1")
+    kind = _MET_TYPES.get(header["ElementType"])
+    if kind is None:
+        raise VolumeReadError(f"{path}: unsupported ElementType {header['ElementType']}")
+    msb = header.get("ElementByteOrderMSB", header.get("BinaryDataByteOrderMSB", "False")).lower() == "true"
+    dtype = np.dtype((">" if msb else "<") + kind)
+    source = header["ElementDataFile"]
+    body = raw[at:] if source == "LOCAL" else (path.parent / source).read_bytes()
+    if header.get("CompressedData", "False").lower() == "true":
+        body = zlib.decompress(body)
+    count = int(np.prod(dims))
+    if len(body) < count * dtype.itemsize:
+        raise VolumeReadError(f"{path}: truncated: {len(body)} bytes of voxel data, expected {count * dtype.itemsize}")
+    labels = np.frombuffer(body, dtype=dtype, count=count).reshape(dims, order="F")
+
+    def numbers(*keys, default):
+        for key in keys:
+            if key in header:
+                return np.array([float(v) for v in header[key].split()])
+        return np.asarray(default, dtype=np.float64)
+
+    spacing = numbers("ElementSpacing", "ElementSize", default=np.ones(3))
+    origin = numbers("Offset", "Origin", "Position", default=np.zeros(3))
+    axes = numbers("TransformMatrix", "Rotation", "Orientation", default=np.eye(3).ravel()).reshape(3, 3)
+    affine = np.eye(4)
+    affine[:3, :3] = axes.T * spacing  # column a: the direction of axis a times its spacing
+    affine[:3, 3] = origin
+    return labels, affine, {}
+
+
+def volume_stem(path) -> str:
+    """The file name without its volume suffix (``a.nii.gz`` -> ``a``, ``b.seg.nrrd`` -> ``b``)."""
+    name = Path(path).name
+    for suffix in sorted(VOLUME_SUFFIXES, key=len, reverse=True):
+        if name.lower().endswith(suffix):
+            return name[:-len(suffix)]
+    return Path(path).stem
+
+
+def find_volume_files(paths) -> list[Path]:
+    """Expand folders to the label volumes inside them (recursively, sorted); keep files as given."""
+    found = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found += sorted(f for f in p.rglob("*") if f.is_file() and is_volume_path(f))
+        else:
+            found.append(p)
+    return found

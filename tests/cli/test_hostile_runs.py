@@ -1,0 +1,370 @@
+"""Hostile runs of the study: broken cohorts and tables, odd groups, torn and unwritable
+caches, repairs that would leave fragments, interrupts, kills and concurrent runs, a
+scheduler that never answers. Each case asserts the exit code, the message and what is kept."""
+
+import csv
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carpalspec import Mesh, save_mesh
+from carpalspec.study.batch import _read_cache
+from carpalspec.cli import main
+from carpalspec.mesh import face_areas
+from carpalspec.phantoms import bone_phantom, icosphere
+from carpalspec.study.run import output_lock
+from carpalspec.stats import hotelling_t2, manova
+
+STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5",
+         "--jobs", "1", "-q"]
+CARPALSPEC = [sys.executable, "-m", "carpalspec.cli"]
+
+
+def run(argv, capsys):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def table(path):
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def write_table(path, rows, encoding="utf-8"):
+    with open(path, "w", newline="", encoding=encoding) as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def cohort(folder: Path, groups=(("a", 3), ("b", 3)), same=(), mesh=None):
+    """A manifest of small phantoms (42 vertices); subjects of the groups in ``same`` share one
+    mesh (a copy-paste error); ``mesh(i)`` replaces the phantom of subject i."""
+    rows, i = [], 0
+    for group, n in groups:
+        for j in range(n):
+            path = folder / "meshes" / f"{group}{j}.stl"
+            save_mesh(path, mesh(i) if mesh else bone_phantom(0 if group in same else i + 1, level=1))
+            rows.append({"path": str(path), "subject": f"{group}{j}", "group": group, "side": "right",
+                         "bone": "lunate"})
+            i += 1
+    return rows
+
+
+def test_three_groups_end_to_end(tmp_path, capsys):
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path, (("a", 3), ("b", 3), ("c", 3))))
+    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
+    assert code == 0, err  # once: liblinear refused more than two classes
+    (row,) = table(tmp_path / "r" / "table1.csv")
+    assert row["groups"] == "a vs b vs c" and row["manova_method"] == "Wilks' lambda"
+    assert 0 <= float(row["classifier_accuracy"]) <= 1 and 0 < float(row["classifier_p"]) <= 1
+
+
+def test_identical_subjects_get_a_reason_not_a_crash(tmp_path, capsys):
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path, (("a", 4), ("b", 4)), same=("a",)))
+    code, _, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
+    assert code == 0, err  # once: LinAlgError: Singular matrix
+    assert len(table(tmp_path / "r" / "table1.csv")) == 1
+    X = np.tile([1.0, 2.0, 3.0], (4, 1))
+    Y = np.random.default_rng(0).normal(size=(3, 3))  # rank 2 of 3: with X constant, S is singular
+    for result in (hotelling_t2(X, Y), manova([X, Y])):
+        assert result.p_value is None and "pooled covariance is singular" in result.reason
+
+
+def test_latin1_and_bom_tables(tmp_path, capsys):
+    rows = cohort(tmp_path)
+    rows[0]["subject"] = "Müller"
+    write_table(tmp_path / "latin1.csv", rows, encoding="cp1252")
+    code, _, err = run(["study", "--manifest", tmp_path / "latin1.csv", *STUDY, "-o", tmp_path / "r1"], capsys)
+    assert code == 0 and "is not UTF-8 (byte 0xfc on line 2); read as cp1252" in err
+    assert table(tmp_path / "r1" / "gps.csv")[0]["subject"] == "Müller"
+    assert "read as cp1252" in (tmp_path / "r1" / "report.md").read_text()
+    write_table(tmp_path / "bom.csv", rows, encoding="utf-8-sig")  # as Excel writes
+    code, _, err = run(["study", "--manifest", tmp_path / "bom.csv", *STUDY, "-o", tmp_path / "r2"], capsys)
+    assert code == 0 and err == ""  # once: "missing columns path"
+    assert table(tmp_path / "r2" / "gps.csv")[0]["subject"] == "Müller"
+
+
+def _folder_cohort(tmp_path):
+    for subject in ("S1", "S2", "S3"):
+        save_mesh(tmp_path / "db" / subject / f"{subject}_R_lunate.stl", bone_phantom(int(subject[1]), level=1))
+    save_mesh(tmp_path / "db" / "S3" / "S1_R_lunate.stl", bone_phantom(9, level=1))  # misfiled: not S3's
+    return tmp_path / "db"
+
+
+def test_pattern_with_a_repeated_field(tmp_path, capsys):
+    db = _folder_cohort(tmp_path)
+    code, _, err = run(["study", "--folder", db, "--pattern", "{subject}/{subject}_{side}_{bone}.stl", *STUDY,
+                        "-o", tmp_path / "r"], capsys)
+    assert code == 0, err  # once: re.error: redefinition of group name
+    rows = table(tmp_path / "r" / "gps.csv")
+    assert sorted(r["subject"] for r in rows) == ["S1", "S2", "S3"]
+    assert all(Path(r["path"]).parent.name == r["subject"] for r in rows)  # S3/S1_R_lunate.stl not taken
+
+
+@pytest.mark.parametrize("people, fragment", [
+    ([("S1", "f"), ("S2", "m"), ("S1", "m"), ("S3", "f")], "subject S1 is listed twice, differently, on lines 2 and 4"),
+    ([("S1", "f"), ("S2", "m"), ("S1", "f"), ("S3", "f")], None),  # the same row twice: harmless
+    ([("S1", "f"), ("S2", "m")], "subjects without demographics"),
+])
+def test_demographics_rows_that_conflict(people, fragment, tmp_path, capsys):
+    db = _folder_cohort(tmp_path)
+    demographics = write_table(tmp_path / "d.csv", [{"subject": s, "sex": g} for s, g in people])
+    code, _, err = run(["study", "--folder", db, "--pattern", "{subject}/{subject}_{side}_{bone}.stl",
+                        "--demographics", demographics, *STUDY, "-o", tmp_path / "r"], capsys)
+    if fragment is None:
+        assert code == 0, err
+    else:  # refused before any mesh is computed
+        assert code == 1 and fragment in err and not (tmp_path / "r" / "gps.csv").exists()
+
+
+@pytest.mark.parametrize("content, fragment", [
+    (b'path\n"' + b"a" * 200_000 + b'"\n', "not a CSV table (field larger than field limit"),
+    (b"", "no rows"),
+    (b"path,subject,group,side\n", "no rows"),
+    (b"path,subject,group,side\na.stl,S1,f,R\n", "missing columns bone"),
+    (b"path,subject,group,side,bone\nnowhere.stl,S1,f,R,lunate\n", "mesh file"),
+    (b"path,subject,group,side,bone\nnowhere.stl,S1,f,up,lunate\n", "unknown side 'up'"),
+])
+def test_broken_manifests(content, fragment, tmp_path, capsys):
+    (tmp_path / "m.csv").write_bytes(content)
+    code, _, err = run(["study", "--manifest", tmp_path / "m.csv", *STUDY, "-o", tmp_path / "r"], capsys)
+    assert code == 1 and fragment in err and str(tmp_path / "m.csv") in err and "Traceback" not in err
+
+
+def test_every_mesh_failing_writes_no_gps_table_and_says_so(tmp_path, capsys):
+    rows = cohort(tmp_path)
+    for r in rows:
+        Path(r["path"]).write_bytes(b"solid broken\n")
+    manifest = write_table(tmp_path / "m.csv", rows)
+    code, out, _ = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
+    assert code == 1 and "0 of 6 meshes computed; wrote failures.csv, cohort.png, study.json, report.html, report.md" in out
+    assert not (tmp_path / "r" / "gps.csv").exists() and len(table(tmp_path / "r" / "failures.csv")) == 6
+
+
+def _entries(cache):
+    return sorted(Path(cache).rglob("*.npz"))
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "folder"])
+def test_torn_cache_entries_are_recomputed_and_replaced(damage, tmp_path, capsys):
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+    argv = ["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r", "--cache", tmp_path / "cache"]
+    assert run(argv, capsys)[0] == 0
+    first = table(tmp_path / "r" / "gps.csv")
+    for entry in _entries(tmp_path / "cache"):  # every entry torn: the worst case
+        data = entry.read_bytes()
+        entry.unlink()
+        if damage == "folder":
+            entry.mkdir()
+        else:
+            entry.write_bytes({"truncate": data[:100], "garbage": os.urandom(300), "empty": b""}[damage])
+    code, out, err = run(argv, capsys)
+    assert code == 0 and err.count("is unreadable") == 6 and "6 of 6 meshes computed; wrote gps.csv" in out
+    assert table(tmp_path / "r" / "gps.csv") == first  # the same numbers, none lost
+    assert "note: cache entry" in (tmp_path / "r" / "report.md").read_text()
+    if damage != "folder":  # replaced: the next run reads them
+        assert all(_read_cache(e, 5)[0] is not None for e in _entries(tmp_path / "cache"))
+
+
+def test_a_cache_that_cannot_be_written_costs_the_reuse_not_the_results(tmp_path, capsys):
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+    (tmp_path / "cachefile").write_text("not a folder")
+    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r",
+                          "--cache", tmp_path / "cachefile"], capsys)
+    assert code == 0 and "cannot be written" in err and "computing without it" in err
+    assert "6 of 6 meshes computed" in out and len(table(tmp_path / "r" / "gps.csv")) == 6
+    # Every shard folder name taken by a file: each entry write fails, each result is kept.
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    for i in range(256):
+        (cache / f"{i:02x}").write_text("")
+    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r2", "--cache", cache],
+                         capsys)
+    assert code == 0 and err.count("result kept, but cannot write") == 6
+    assert len(table(tmp_path / "r2" / "gps.csv")) == 6
+
+
+def _spheres(*radii) -> Mesh:
+    parts = [icosphere(2, radius=r) for r in radii]
+    V = np.vstack([p.vertices + [3.0 * i, 0, 0] for i, p in enumerate(parts)])
+    offsets = np.cumsum([0] + [p.n_vertices for p in parts[:-1]])
+    return Mesh(V, np.vstack([p.faces + o for p, o in zip(parts, offsets)]), "spheres")
+
+
+def test_repairs_that_remove_area_are_reported_or_refused(tmp_path, capsys):
+    meshes = {0: _spheres(1.0, 0.3), 1: _spheres(1.0, 1.0, 1.0)}  # a speck; three equal bones
+    rows = cohort(tmp_path, mesh=lambda i: meshes.get(i, bone_phantom(i + 1, level=1)))
+    manifest = write_table(tmp_path / "m.csv", rows)
+    code, out, err = run(["study", "--manifest", manifest, *STUDY, "--repair", "-o", tmp_path / "r"], capsys)
+    assert code == 1 and "repair refused: it would remove 67% of the surface area" in err
+    (failure,) = table(tmp_path / "r" / "failures.csv")
+    assert failure["subject"] == "a1" and "leaving a fragment" in failure["reason"]
+    (repaired,) = table(tmp_path / "r" / "repairs.csv")
+    small = face_areas(icosphere(2, radius=0.3).vertices, icosphere(2).faces).sum()
+    big = face_areas(icosphere(2).vertices, icosphere(2).faces).sum()
+    # STL stores float32 coordinates: areas move by ~1e-7 relative, the share by less.
+    assert repaired["subject"] == "a0" and abs(float(repaired["area_removed"]) - small / (small + big)) < 1e-6
+    assert "repair removed 8.3% of the area" in (tmp_path / "r" / "report.md").read_text()
+    code, _, err = run(["gps", rows[1]["path"], "--repair", "-k", "5", "-o", tmp_path / "g.csv", "-q"], capsys)
+    assert code == 1 and "repair refused" in err
+
+
+def test_a_study_holding_the_folder_refuses_a_second(tmp_path, capsys):
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+    out = tmp_path / "r"
+    with output_lock(out):
+        code, _, err = run(["study", "--manifest", manifest, *STUDY, "-o", out], capsys)
+    assert code == 1 and f"another carpalspec study is writing here (process {os.getpid()})" in err
+    assert [p.name for p in out.rglob("*") if p.is_file()] == [".carpalspec-study.lock"]  # nothing written
+    assert run(["study", "--manifest", manifest, *STUDY, "-o", out], capsys)[0] == 0  # released
+
+
+def test_two_concurrent_studies_on_one_folder(tmp_path):
+    """Started together: one runs, the other is refused at once (or both run one after the
+    other); either way the folder ends complete, every matrix the report lists present."""
+    subprocess.run(CARPALSPEC + ["study", "--subjects", "3", "--bones", "lunate,scaphoid", "--coordinates", "3",
+                                 "-o", tmp_path / "seed", "-q", "--classifier-permutations", "5", "--no-cache"],
+                   check=True)  # only to write the phantom cohort
+    manifest = tmp_path / "seed" / "phantom_cohort" / "manifest.csv"
+    argv = CARPALSPEC + ["study", "--manifest", str(manifest), "--coordinates", "3", "--jobs", "1", "-q",
+                         "--classifier-permutations", "5", "-o", str(tmp_path / "r"), "--no-cache"]
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(c for c, _ in results)
+    assert codes in ([0, 0], [0, 1])
+    if codes == [0, 1]:
+        assert "another carpalspec study is writing here" in [e for c, e in results if c == 1][0]
+    matrices = sorted(p.name for p in (tmp_path / "r" / "distance_matrices").iterdir())
+    assert matrices == ["lunate_left.csv", "lunate_right.csv", "scaphoid_left.csv", "scaphoid_right.csv"]
+    assert len(table(tmp_path / "r" / "gps.csv")) == 24
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out += [int(c) for c in text]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+def _start_study(out: Path, *extra):
+    argv = CARPALSPEC + ["study", "--subjects", "4", "--jobs", "2", "--coordinates", "3", "--permutations", "50",
+                         "--classifier-permutations", "5", "-o", str(out), *extra]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "gps.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return proc, argv
+
+
+@pytest.mark.parametrize("how, code, word", [(signal.SIGTERM, 143, "terminated"),
+                                             (signal.SIGINT, 130, "interrupted")])
+def test_sigterm_and_sigint_keep_what_was_computed_and_stop_the_workers(how, code, word, tmp_path):
+    out = tmp_path / "r"
+    proc, argv = _start_study(out)
+    workers = _children(proc.pid)
+    proc.send_signal(how)
+    assert proc.wait(timeout=60) == code
+    assert f"carpalspec: {word}; tables written so far are complete" in proc.stderr.read()
+    kept = table(out / "gps.csv")
+    assert 0 < len(kept) < 144
+    deadline = time.monotonic() + 10  # once: loky's workers lived on for ~5 minutes
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert workers and not any(_alive(w) for w in workers)
+    if how == signal.SIGINT:  # the rerun is the same code path after either signal
+        return
+    rerun = subprocess.run(argv + ["-q"], capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0 and "144 of 144 meshes computed" in rerun.stdout
+    again = {r["path"]: r for r in table(out / "gps.csv")}
+    assert all(again[r["path"]] == r for r in kept)  # the kept rows, bit for bit
+
+
+def test_kill_9_tears_no_file_and_leaves_no_stale_lock(tmp_path):
+    out = tmp_path / "r"
+    proc, _ = _start_study(out)
+    time.sleep(0.5)
+    proc.kill()
+    proc.wait(timeout=30)
+    for path in out.rglob("*.csv"):
+        if not path.name.startswith("."):  # a temporary file may stay; a named one is whole
+            with open(path, newline="") as f:
+                rows = list(csv.reader(f))
+            assert rows and len({len(r) for r in rows}) == 1, path
+    with output_lock(out):  # taken at once: the killed study left no lock behind
+        pass
+
+
+@pytest.fixture
+def silent_server():
+    """A TCP server that accepts connections and never says a word."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    held = []
+
+    def accept():
+        while True:
+            try:
+                held.append(server.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    server.close()
+    for c in held:
+        c.close()
+
+
+def test_a_scheduler_that_never_answers_is_an_error_within_the_timeout(silent_server):
+    pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
+    from carpalspec.study.batch import dask_client
+    from carpalspec.errors import CarpalspecError
+
+    start = time.monotonic()
+    with pytest.raises(CarpalspecError, match="no answer within 2 s"):
+        with dask_client(silent_server, timeout="2s"):
+            pass
+    assert time.monotonic() - start < 10  # once: > 90 s
+
+
+def test_a_full_disk_during_a_study_is_one_sentence(tmp_path):
+    """Under a 2 kB file-size limit (a full disk to a writer) no cache entry and no gps.csv can
+    be written: a note per entry, then exit 1 naming gps.csv, no traceback; the rerun works."""
+    import resource
+
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
+
+    argv = CARPALSPEC + ["study", "--manifest", str(manifest), *STUDY, "-o", str(tmp_path / "r")]
+    done = subprocess.run(argv, capture_output=True, text=True, preexec_fn=limit, timeout=120)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert "gps.csv: File too large (the disk is full, or a quota or file-size limit is reached)" in done.stderr
+    assert done.stderr.count("result kept, but cannot write") == 6 and not (tmp_path / "r" / "gps.csv").exists()
+    rerun = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0 and "6 of 6 meshes computed" in rerun.stdout

@@ -1,0 +1,350 @@
+"""Where on the bone: Procrustes, TFCE, the per-vertex tests against brute force and scipy, their
+null calibration, matched modes, and the planted bump found by ``study --local``."""
+
+import csv
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy import stats as sps
+
+import carpalspec.correspondence.local as local
+from carpalspec.cli import main
+from carpalspec.correspondence.dense import correspond, eigenbasis, functional_map
+from carpalspec.correspondence.modes import match_modes, matched_gps
+from carpalspec.phantoms import icosphere, local_bump
+
+
+def random_rotation(rng):
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    return R * np.sign(np.linalg.det(R))
+
+
+def test_procrustes_undoes_similarities():
+    """Copies of one shape under random similarities superimpose exactly (1e-9 of its size) and
+    the mean is the shape at the copies' mean size; without scale the sizes stay."""
+    rng = np.random.default_rng(1)
+    X = np.array(icosphere(2).vertices) * [3.0, 2.0, 1.0]
+    X = X - X.mean(axis=0)
+    scales = np.exp(0.2 * rng.standard_normal(5))
+    copies = np.array([s * X @ random_rotation(rng).T + rng.standard_normal(3) for s in scales])
+    shape = local.procrustes(copies)
+    size = np.sqrt(np.sum(X**2)) * scales.mean()
+    # Exact copies superimpose in one step, so only rounding remains (1e-9 of the size).
+    assert np.sqrt(np.sum(shape.mean**2)) == pytest.approx(size, rel=1e-9)
+    np.testing.assert_allclose(shape.aligned, np.broadcast_to(shape.mean, shape.aligned.shape), atol=1e-9 * size)
+    _, R, _ = local._similarity(X, shape.mean)
+    np.testing.assert_allclose(shape.mean, X @ R.T * size / np.sqrt(np.sum(X**2)), atol=1e-9 * size)
+    sized = local.procrustes(copies, scale=False)
+    np.testing.assert_allclose(np.sqrt(np.sum(sized.aligned**2, axis=(1, 2))), np.sqrt(np.sum(X**2)) * scales,
+                               rtol=1e-9)
+
+
+def test_a_local_bump_does_not_move_the_rest():
+    """The resistant superimposition: one copy with a bump (20% of the radius on 5% of the
+    vertices) is fitted on the rest, so away from the bump it lies on the mean to 2% of the
+    bump's height (a least-squares fit would shift the whole copy towards the bump)."""
+    X = np.array(icosphere(3).vertices)
+    profile = local_bump("scaphoid", X)
+    bumped = X * (1 + 0.2 * profile)[:, None]
+    moved = local._resistant_fit(bumped, X, scale=True)
+    far = profile < 0.01
+    assert np.abs(moved - X)[far].max() < 0.02 * 0.2
+    s, R, t = local._similarity(bumped, X)
+    assert np.abs(s * bumped @ R.T + t - X)[far].max() > 0.1 * 0.2  # what plain least squares does
+
+
+def brute_tfce(values, edges, areas, dh):
+    """TFCE by its definition, one threshold and one vertex's region at a time."""
+    n = len(values)
+    out = np.zeros(n)
+    for sign in (1, -1):
+        v = sign * values
+        h = dh
+        while h <= v.max() * (1 + 1e-12):
+            above = v >= h
+            keep = above[edges[:, 0]] & above[edges[:, 1]]
+            graph = sp.coo_matrix((np.ones(keep.sum()), (edges[keep, 0], edges[keep, 1])), shape=(n, n))
+            _, label = sp.csgraph.connected_components(graph, directed=False)
+            for i in np.flatnonzero(above):
+                out[i] += sign * areas[label == label[i]][above[label == label[i]]].sum() * h**2 * dh
+            h += dh
+    return out
+
+
+def test_tfce_equals_its_definition():
+    mesh = icosphere(2)
+    V, F = np.array(mesh.vertices), np.array(mesh.faces)
+    edges, areas = local._adjacency(F, len(V)), local.vertex_areas(V, F)
+    rng = np.random.default_rng(2)
+    maps = np.array([np.sin(3 * V[:, 0]) + V[:, 1] + 0.3 * rng.standard_normal(len(V)) for _ in range(3)])
+    dh = np.abs(maps).max() / 10
+    batch = local.tfce(maps, edges, areas, dh=dh)
+    assert np.any(batch > 0) and np.any(batch < 0)
+    for row, got in zip(maps, batch):
+        # The same sums in another order: rounding only.
+        np.testing.assert_allclose(got, brute_tfce(row, edges, areas, dh), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(local.tfce(row, edges, areas, dh=dh), got, rtol=1e-12)
+
+
+def test_welch_t_and_hotelling_against_scipy_and_the_definition(monkeypatch):
+    rng = np.random.default_rng(3)
+    D, A = rng.standard_normal((11, 40)), rng.standard_normal((11, 40, 3))
+    code = np.array([0] * 5 + [1] * 6)
+    monkeypatch.setattr(local, "SE_FLOOR_QUANTILE", 0.0)
+    expected = sps.ttest_ind(D[code == 1], D[code == 0], equal_var=False).statistic
+    # Variances from sums of squares here, from centred data in scipy: 1e-10 covers the cancellation.
+    np.testing.assert_allclose(local.welch_t(D, code)[0], expected, rtol=1e-10)
+    for v in (0, 17, 39):
+        x, y = A[code == 1, v], A[code == 0, v]
+        d = x.mean(axis=0) - y.mean(axis=0)
+        S = ((len(x) - 1) * np.cov(x.T) + (len(y) - 1) * np.cov(y.T)) / (len(x) + len(y) - 2)
+        assert local.hotelling_vertices(A, code)[0, v] == pytest.approx(
+            len(x) * len(y) / (len(x) + len(y)) * d @ np.linalg.solve(S, d), rel=1e-9)  # sums of squares vs centred
+
+
+def test_family_wise_p_values_against_brute_force():
+    """4 + 4 subjects: all 70 relabellings; each vertex's p_fwe is the share of relabellings whose
+    largest |t| over the vertices reaches the vertex's |t|."""
+    mesh = icosphere(1)
+    V, F = np.array(mesh.vertices), np.array(mesh.faces)
+    rng = np.random.default_rng(4)
+    code = np.array([0, 1, 0, 1, 1, 0, 0, 1])
+    D = rng.standard_normal((8, len(V))) + 0.8 * code[:, None] * (V[:, 0] > 0.5)
+    A = rng.standard_normal((8, len(V), 3))
+    result = local.vertex_tests(D, A, code, F, local.vertex_areas(V, F), n_permutations=1000)
+    assert result.exact and result.relabellings == 70
+    order = np.argsort(code, kind="stable")
+    maxima = []
+    for first in itertools.combinations(range(8), 4):
+        c = np.ones(8, int)
+        c[list(first)] = 0
+        maxima.append(np.abs(local.welch_t(D[order], c)[0]).max())
+    expected = np.mean(np.array(maxima)[None, :] >= np.abs(result.t)[:, None] * (1 - 1e-12), axis=1)
+    np.testing.assert_allclose(result.p_fwe, expected, rtol=1e-12)  # counts over 70: exact fractions
+
+
+def test_vertex_tests_are_calibrated_on_null_phantom_cohorts():
+    """A null pool of 50 + 50 phantom hamates (no group effect; 162-vertex spheres) put on one
+    template as study --local does (the subject nearest the mean, Procrustes, mapped again from the
+    mean); 400 seeded replicates draw 5 + 5 of them, 99 random relabellings each (p <= 0.05 then has
+    size 5%). Measured family-wise rejection: 5.5% (max t), 6.0% (TFCE), 5.25% (Hotelling), each
+    asserted in [3%, 7%] (the issue's band; 1.8 SD of 400 draws)."""
+    from carpalspec.mesh import Mesh
+    from carpalspec.phantoms import phantom_bone, phantom_subjects
+
+    meshes = [phantom_bone("hamate", s, shape_effect=0.0, level=2) for s in phantom_subjects(50, size_effect=0.0)]
+    flat = np.array([m.vertices.ravel() for m in meshes])
+    first = int(np.argmin(np.linalg.norm(flat - flat.mean(axis=0), axis=1)))
+    cohort = local.on_template(meshes[first], meshes, prealign="none")
+    shape = local.procrustes(cohort.positions)
+    cohort = local.on_template(Mesh(shape.mean, cohort.faces, "mean"), meshes, prealign="none")
+    shape = local.procrustes(cohort.positions)
+    D, A = local.normal_displacement(shape, cohort.faces), shape.aligned - shape.mean
+    areas = local.vertex_areas(shape.mean, cohort.faces)
+    rng = np.random.default_rng(0)
+    code = np.repeat([0, 1], 5)
+    rejected = np.zeros(3)
+    for r in range(400):
+        pick = rng.choice(100, 10, replace=False)
+        result = local.vertex_tests(D[pick], A[pick], code, cohort.faces, areas, n_permutations=99, seed=r)
+        rejected += [p.min() <= 0.05 for p in (result.p_fwe, result.p_tfce, result.p_hotelling)]
+    assert np.all((0.03 <= rejected / 400) & (rejected / 400 <= 0.07)), rejected / 400
+
+
+def test_matched_modes_recover_a_permutation():
+    rng = np.random.default_rng(5)
+    order = np.array([1, 0, 2, 4, 3])
+    C = np.zeros((6, 6))
+    C[0, 0] = 1
+    C[np.arange(1, 6), order + 1] = rng.choice([-1, 1], 5) * 0.9
+    C[1:, 1:] += 0.05 * rng.standard_normal((5, 5))
+    match = match_modes(C)
+    np.testing.assert_array_equal(match.match, order + 1)
+    assert match.swapped == 4 and match.weight.min() > 0.8
+    values = np.arange(1.0, 6.0)
+    np.testing.assert_allclose(matched_gps(values, 2.0, match), 1 / np.sqrt(values[order] * 2.0))
+
+
+def test_a_bone_matches_its_own_modes(phantom):
+    basis = eigenbasis(phantom, 10, mass="full")
+    match = match_modes(functional_map(correspond(phantom, phantom), basis, basis))
+    assert match.swapped == 0 and match.weight.min() > 0.999
+
+
+@pytest.fixture(scope="module")
+def planted(tmp_path_factory):
+    """``study --local`` of 10 + 10 phantom hamates whose second group has its first bump 20% of
+    the radius higher, and no other shape difference."""
+    out = tmp_path_factory.mktemp("planted")
+    argv = ["study", "--subjects", "10", "--bones", "hamate", "--shape-effect", "0", "--local-effect", "0.2",
+            "--local", "--coordinates", "5", "--permutations", "99", "--classifier-permutations", "2",
+            "--local-permutations", "200", "-q", "-o", str(out)]
+    assert main(argv) == 0
+    return out
+
+
+def test_study_local_finds_the_planted_bump(planted):
+    """Truth: the template's vertices are the phantom sphere's, where the bump's profile exceeds
+    1/2. Measured Dice of the TFCE region 0.78 (right) and 0.79 (left), of max-t 0.80 and 0.82, and no significant vertex where
+    the bump is below a tenth of its height; asserted Dice >= 0.5."""
+    import pyvista as pv
+
+    U = np.array(icosphere(4).vertices)
+    profile = local_bump("hamate", U)
+    truth = profile > 0.5
+    for side in ("right", "left"):
+        maps = pv.read(planted / "local" / f"hamate_{side}.vtp")
+        significant = maps.point_data["p_tfce"] < 0.05
+        dice = 2 * np.sum(significant & truth) / (significant.sum() + truth.sum())
+        assert dice >= 0.5, (side, dice)
+        assert not np.any(significant & (profile < 0.1)), side
+        assert maps.point_data["t"][truth].mean() > 2  # the second group's bone is higher there
+    with open(planted / "local" / "regions.csv", newline="") as f:
+        regions = list(csv.DictReader(f))
+    assert {r["side"] for r in regions} == {"right", "left"}
+    assert all(float(r["area"]) > 0 for r in regions)
+    for name in ("mean_shapes.csv", "subjects.csv", "gps_matched.csv", "table1_matched.csv", "hamate_right.png",
+                 "hamate_right_mean.ply", "hamate_right_female.ply", "hamate_right_male.ply"):
+        assert (planted / "local" / name).stat().st_size > 0, name
+    assert "## Where on the bone" in (planted / "report.md").read_text()
+
+
+def small_cohort(folder, drop=lambda row: False):
+    """2 + 2 phantom lunates (42-vertex spheres would be too coarse: 162 vertices), both sides."""
+    from carpalspec.phantoms import write_phantom_cohort
+
+    manifest = write_phantom_cohort(folder, n_per_group=2, bones=("lunate",), level=2, shape_effect=0.0,
+                                    local_effect=0.2)
+    with open(manifest, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if not drop(r)]
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return manifest
+
+
+ARGV = ["--local", "--coordinates", "3", "--permutations", "19", "--classifier-permutations", "2", "-k", "10",
+        "--local-permutations", "19", "-q"]
+
+
+def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
+    manifest = small_cohort(tmp_path / "c", drop=lambda r: r["side"] == "right" and r["subject"] == "S01")
+    out = tmp_path / "out"
+    assert main(["study", "--manifest", str(manifest), *ARGV, "-o", str(out)]) == 0
+    with open(out / "local" / "failures.csv", newline="") as f:
+        failures = list(csv.DictReader(f))
+    assert [(r["bone"], r["side"]) for r in failures] == [("lunate", "right")]
+    assert "needs two groups of >= 2 meshes, has [1, 2]" in failures[0]["reason"]
+    assert (out / "local" / "lunate_left.vtp").exists() and not (out / "local" / "lunate_right.vtp").exists()
+    report = (out / "report.md").read_text()
+    assert "not mapped: lunate right: needs two groups" in report
+    # A second run without --local removes nothing it should not, and an earlier run's maps are replaced.
+    manifest = small_cohort(tmp_path / "d")
+    assert main(["study", "--manifest", str(manifest), *ARGV, "-o", str(out)]) == 0
+    assert (out / "local" / "lunate_right.vtp").exists()
+    with open(out / "local" / "failures.csv", newline="") as f:
+        assert list(csv.DictReader(f)) == []
+
+
+def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch):
+    import carpalspec.study.local as localstudy
+    from carpalspec.study.cohort import cohort_from_manifest
+    from carpalspec.study.run import run_study
+    from carpalspec.study.analysis import StudyOptions
+
+    real, calls = localstudy.local_cell, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+    monkeypatch.setattr(localstudy, "local_cell", interrupted)
+    cohort = cohort_from_manifest(small_cohort(tmp_path / "c"))
+    options = StudyOptions(n_coordinates=3, n_permutations=19, classifier_permutations=2, local=True,
+                           local_permutations=19, prealign="none")
+    with pytest.raises(KeyboardInterrupt):
+        run_study(cohort, tmp_path / "out", options=options)
+    with open(tmp_path / "out" / "local" / "mean_shapes.csv", newline="") as f:
+        assert [(r["bone"], r["side"]) for r in csv.DictReader(f)] == [("lunate", "right")]
+    assert (tmp_path / "out" / "local" / "lunate_right.vtp").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--local-permutations", "5"], "--local-permutations"),
+    (["--prealign", "pca"], "invalid choice"),
+    (["--local-effect", "0.9"], "--local-effect"),
+])
+def test_refused_local_options(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        main(["study", "--local", *argv, "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_real_bones_give_a_mean_bone(shared_meshes):
+    """A "cohort" of 6 decimated, moved, rescaled copies of one real scaphoid (no truth of group
+    differences, but a known mean): the mean bone found by the pre-alignment by principal axes,
+    the correspondences and Procrustes lies on the first copy's surface to 0.5% of sqrt(area)
+    (measured 0.027%), a cycle error is below 0.5% (measured 0.025%), and no vertex differs
+    between 3 and 3 (all 20 relabellings)."""
+    import igl
+
+    from carpalspec.correspondence.dense import cycle_error
+    from carpalspec.io import load_mesh
+    from carpalspec.mesh import surface_area
+
+    from conftest import moved_copy
+
+    bone = load_mesh(shared_meshes / "arm_r_scaphoid.stl")
+    rng = np.random.default_rng(8)
+    copies = [moved_copy(bone, rng, reduction=r, scale=s)[0] for r, s in zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45),
+                                                                            (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))]
+    cohort = local.on_template(copies[0], copies)
+    shape = local.procrustes(cohort.positions)
+    s, R, t = local._similarity(shape.aligned[0], cohort.positions[0])  # back into the first copy's frame
+    mean_in_copy = s * shape.mean @ R.T + t
+    d = np.sqrt(igl.point_mesh_squared_distance(mean_in_copy, copies[0].vertices, copies[0].faces)[0])
+    assert d.mean() / np.sqrt(surface_area(copies[0])) < 5e-3
+    back = correspond(copies[3], copies[0])
+    assert cycle_error(cohort.correspondences[3], back, copies[0].vertices, surface_area(copies[0])) < 5e-3
+    D = local.normal_displacement(shape, cohort.faces)
+    result = local.vertex_tests(D, shape.aligned - shape.mean, np.array([0, 1, 0, 1, 0, 1]), cohort.faces,
+                                local.vertex_areas(shape.mean, cohort.faces), n_permutations=100)
+    assert result.exact and result.p_fwe.min() > 0.05
+
+
+def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
+    """study --local from a manifest of real meshes: 3 + 3 decimated, moved, rescaled copies of the
+    MyoSim lunate (scanner-like frames, so the default principal-axes pre-alignment): the mean
+    bone, its maps and the tables are written, the correspondences are close (measured: mean
+    0.030%, largest 0.057% of sqrt(area); cycle errors up to 0.093%; asserted < 0.5%), and nothing
+    differs between the two "groups" of copies (all 20 relabellings)."""
+    from carpalspec.io import load_mesh, save_mesh
+
+    from conftest import moved_copy
+
+    bone = load_mesh(shared_meshes / "arm_r_lunate.stl")
+    rng = np.random.default_rng(9)
+    rows = []
+    for i, (reduction, scale) in enumerate(zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45), (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))):
+        path = tmp_path / f"copy{i}.ply"
+        save_mesh(path, moved_copy(bone, rng, reduction=reduction, scale=scale * 1000)[0])  # metres to mm
+        rows.append({"path": str(path), "subject": f"C{i}", "group": "ab"[i % 2], "side": "right", "bone": "lunate"})
+    manifest = tmp_path / "manifest.csv"
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = tmp_path / "out"
+    assert main(["study", "--manifest", str(manifest), "--local", "--coordinates", "3", "--permutations", "19",
+                 "--classifier-permutations", "2", "-k", "10", "--local-permutations", "100", "-q",
+                 "-o", str(out)]) == 0
+    with open(out / "local" / "mean_shapes.csv", newline="") as f:
+        [shape] = list(csv.DictReader(f))
+    assert float(shape["correspondence_distance_max"]) < 5e-3 and float(shape["cycle_error_max"]) < 5e-3
+    assert float(shape["significant_area"]) == 0.0
+    assert (out / "local" / "lunate_right.vtp").exists() and (out / "local" / "lunate_right_mean.ply").exists()

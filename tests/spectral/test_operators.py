@@ -1,0 +1,127 @@
+"""Exact identities of the discrete operators, and the checks that guard them."""
+
+import igl
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from carpalspec import SolverError, laplace_beltrami, load_mesh, surface_area
+from carpalspec.spectral.operators import MASS_KINDS, STIFFNESS_KINDS, check_operators
+
+# Identities below hold to rounding: entries are sums of a handful of
+# cotangents, so a few ulps of the largest entry; 1e-12 relative is ~1e4 ulps.
+EXACT = 1e-12
+
+RIGHT_TRIANGLE = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
+
+
+def test_single_triangle_stiffness_exact():
+    ops = laplace_beltrami(*RIGHT_TRIANGLE)
+    # Right angle at vertex 0 (cot 0), 45 degrees at 1 and 2 (cot 1): L_ij = -cot/2.
+    expected = np.array([[1.0, -0.5, -0.5], [-0.5, 0.5, 0.0], [-0.5, 0.0, 0.5]])
+    np.testing.assert_allclose(ops.stiffness.toarray(), expected, rtol=0, atol=EXACT)
+
+
+def test_single_triangle_full_mass_is_eq8():
+    ops = laplace_beltrami(*RIGHT_TRIANGLE, mass="full")
+    expected = 0.5 / 12 * np.array([[2.0, 1, 1], [1, 2, 1], [1, 1, 2]])  # paper eq. 8, A = 1/2
+    np.testing.assert_allclose(ops.mass.toarray(), expected, rtol=0, atol=EXACT)
+
+
+def test_barycentric_mass_single_triangle():
+    ops = laplace_beltrami(*RIGHT_TRIANGLE, mass="barycentric")
+    np.testing.assert_allclose(ops.mass.toarray(), np.eye(3) / 6, rtol=0, atol=EXACT)
+
+
+@pytest.mark.parametrize("stiffness", STIFFNESS_KINDS)
+@pytest.mark.parametrize("mass", MASS_KINDS)
+def test_identities_on_a_bone_like_phantom(phantom, stiffness, mass):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces, stiffness=stiffness, mass=mass)
+    L, M = ops.stiffness, ops.mass
+    n = phantom.n_vertices
+    scale = abs(L).max()
+    assert abs(L - L.T).max() <= EXACT * scale, "L not symmetric"
+    assert abs(M - M.T).max() <= EXACT * abs(M).max(), "M not symmetric"
+    np.testing.assert_allclose(L @ np.ones(n), 0.0, rtol=0, atol=EXACT * scale, err_msg="row sums")
+    np.testing.assert_allclose(M.sum(), surface_area(phantom), rtol=EXACT, err_msg="M.sum() != area")
+    assert ops.area == pytest.approx(surface_area(phantom), rel=EXACT)
+    # Positive semi-definite: x^T L x >= 0 for random x (up to rounding).
+    x = np.random.default_rng(0).standard_normal((n, 20))
+    assert np.all(np.einsum("ij,ij->j", x, L @ x) >= -EXACT * scale * n)
+    if mass != "full":
+        assert sp.triu(M, 1).nnz == 0, "a lumped mass must be diagonal"
+
+
+def test_stiffness_is_gradient_gram(phantom):
+    """L = G^T diag(face areas) G: the FEM definition of the stiffness matrix."""
+    V, F = phantom.vertices, phantom.faces
+    G = igl.grad(V, F)
+    area = np.tile(igl.doublearea(V, F) / 2, 3)
+    gram = G.T @ sp.diags(area) @ G
+    L = laplace_beltrami(V, F).stiffness
+    np.testing.assert_allclose((L - gram).toarray(), 0.0, rtol=0, atol=EXACT * abs(L).max())
+
+
+def test_full_mass_integrates_products_exactly(phantom):
+    """For linear hat functions, u^T M v is the exact integral of u v."""
+    V, F = phantom.vertices, phantom.faces
+    M = laplace_beltrami(V, F).mass
+    x = V[:, 0]
+    # The integral of x over each triangle is area * mean(x at corners).
+    a = igl.doublearea(V, F) / 2
+    assert np.ones(len(V)) @ M @ x == pytest.approx(np.sum(a * x[F].mean(axis=1)), rel=EXACT)
+
+
+def test_intrinsic_delaunay_equals_cotan_on_a_delaunay_mesh(sphere4):
+    cot = laplace_beltrami(sphere4.vertices, sphere4.faces).stiffness
+    idt = laplace_beltrami(sphere4.vertices, sphere4.faces, stiffness="intrinsic_delaunay").stiffness
+    np.testing.assert_allclose((cot - idt).toarray(), 0.0, rtol=0, atol=EXACT * abs(cot).max())
+
+
+def test_intrinsic_delaunay_removes_negative_weights():
+    # A flat rhombus split along its long diagonal: the angles opposite that
+    # edge are obtuse (~157 degrees), so its cotangent weight is negative.
+    V = np.array([[-1.0, 0, 0], [1, 0, 0], [0, 0.2, 0], [0, -0.2, 0]])
+    F = np.array([[0, 1, 2], [1, 0, 3]])
+    cot = laplace_beltrami(V, F).stiffness.toarray()
+    idt = laplace_beltrami(V, F, stiffness="intrinsic_delaunay").stiffness.toarray()
+    off = ~np.eye(4, dtype=bool)
+    assert cot[off].max() > 0, "the cotan Laplacian should have a negative weight here"
+    assert idt[off].max() <= EXACT, "intrinsic Delaunay must have no negative weight"
+    assert laplace_beltrami(V, F, stiffness="intrinsic_delaunay").mass.sum() == pytest.approx(0.4, rel=EXACT)
+
+
+def test_unknown_kinds_rejected(phantom):
+    with pytest.raises(ValueError, match="stiffness must be one of"):
+        laplace_beltrami(phantom.vertices, phantom.faces, stiffness="fem2")
+    with pytest.raises(ValueError, match="mass must be one of"):
+        laplace_beltrami(phantom.vertices, phantom.faces, mass="lumped")
+
+
+def test_checks_catch_wrong_matrices(phantom):
+    ops = laplace_beltrami(phantom.vertices, phantom.faces)
+    L, M, A, n = ops.stiffness, ops.mass, ops.area, phantom.n_vertices
+    with pytest.raises(SolverError, match="shape"):
+        check_operators(sp.csc_matrix((0, 0)), M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="empty"):
+        check_operators(sp.csc_matrix((n, n)), M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="not symmetric"):
+        check_operators(L + sp.csc_matrix(([1.0], ([0], [1])), shape=(n, n)), M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="negative diagonal"):
+        check_operators(-L, M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="do not sum to zero"):
+        check_operators(L + sp.eye(n, format="csc"), M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="surface area"):
+        check_operators(L, 2 * M, A, n=n, name="b")
+    with pytest.raises(SolverError, match="NaN"):
+        bad = M.copy()
+        bad.data[0] = np.nan
+        check_operators(L, bad, A, n=n, name="b")
+
+
+def test_real_bone_mass_equals_area(shared_meshes):
+    bone = load_mesh(shared_meshes / "hamate.stl")
+    ops = laplace_beltrami(bone.vertices, bone.faces)
+    assert ops.mass.sum() == pytest.approx(surface_area(bone), rel=EXACT)
+    # Area of a carpal bone in metres: ~5e-4 to 1.6e-3 m^2 (shared/meshes/README.md).
+    assert 5e-4 <= ops.area <= 1.6e-3

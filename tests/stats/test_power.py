@@ -1,0 +1,115 @@
+"""Power by simulation: against the noncentral t where the answer is analytic, and the command."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from carpalspec.cli import main
+from carpalspec.stats.power import cell_model, mahalanobis, power_curve
+
+
+def t_test_power(distance: float, n: int, alpha: float = 0.05) -> float:
+    """Two-sided two-sample t test, n per group, standardised difference ``distance``."""
+    df, ncp = 2 * n - 2, distance * np.sqrt(n / 2)
+    crit = sps.t.ppf(1 - alpha / 2, df)
+    return float(sps.nct.sf(crit, df, ncp) + sps.nct.cdf(-crit, df, ncp))
+
+
+def test_one_coordinate_matches_the_noncentral_t():
+    """On one coordinate the mean-distance permutation test orders relabellings as |t| does, so
+    its power is the t test's (analytic: 0.56 at D = 1 and 10 per group, 0.87 at 20)."""
+    curve = power_curve(np.array([1.0]), np.eye(1), (10, 20), tests=("permutation",), simulations=600, seed=3)
+    for n, simulated, se in zip(curve.sizes, curve.power["permutation"], curve.stderr["permutation"]):
+        # 3 SE of the simulation (~0.06), and 0.01 for the 199 relabellings' coarser p-values.
+        assert abs(simulated - t_test_power(1.0, n)) <= 3 * se + 0.01, (n, simulated, t_test_power(1.0, n))
+    assert curve.needed["permutation"] == 20 and curve.distance == pytest.approx(1.0)
+
+
+def test_the_null_has_power_alpha_and_the_model_is_the_cell():
+    rng = np.random.default_rng(4)
+    X, Y = rng.standard_normal((12, 3)) + [0.5, 0, 0], rng.standard_normal((9, 3))
+    delta, covariance = cell_model(X, Y)
+    np.testing.assert_allclose(delta, X.mean(axis=0) - Y.mean(axis=0), rtol=1e-14)
+    pooled = ((len(X) - 1) * np.cov(X, rowvar=False) + (len(Y) - 1) * np.cov(Y, rowvar=False)) / (len(X) + len(Y) - 2)
+    np.testing.assert_allclose(covariance, pooled, rtol=1e-12)
+    assert mahalanobis(delta, covariance) == pytest.approx(np.sqrt(delta @ np.linalg.solve(pooled, delta)), rel=1e-10)
+    null = power_curve(np.zeros(3), covariance, (8,), tests=("permutation", "shrinkage_hotelling"),
+                       simulations=400, seed=5)
+    for test in null.power:  # size 5% exactly (199 relabellings, p <= 0.05); 3 SE = 0.033
+        assert abs(null.power[test][0] - 0.05) <= 0.033
+
+
+def test_phantom_studies_reject_as_often_as_simulated():
+    """The power predicted from a pilot (400 + 400 phantom lunates, their pooled covariance and mean
+    difference: Mahalanobis 1.59 on 5 coordinates) is the rate at which 300 independent 5 + 5
+    phantom studies of the same population reject (measured: standardised 0.50 predicted, 0.52
+    observed; the paper's permutation 0.42, 0.43). Bound: 3 SE of the two binomial rates, both
+    ~0.03. One seed for all subjects, so pilot and studies share the bones' base shape."""
+    from carpalspec.spectral.eigen import spectrum
+    from carpalspec.spectral.gps import gps_signature
+    from carpalspec.phantoms import phantom_bone, phantom_subjects
+    from carpalspec.stats import permutation_curve
+
+    pilot, n, studies = 400, 5, 300
+    by_group = ([], [])
+    for subject in phantom_subjects(pilot + n * studies, size_effect=0.0):  # 42-vertex bones: ~3 ms each
+        mesh = phantom_bone("lunate", subject, shape_effect=0.06, level=1)
+        by_group[subject.group_index].append(gps_signature(spectrum(mesh, 5, vectors=False)).values)
+    first, second = (np.array(g) for g in by_group)
+    delta, covariance = cell_model(second[:pilot], first[:pilot])
+    predicted = power_curve(delta, covariance, (n,), tests=("standardized", "permutation"), simulations=400, seed=3)
+    first, second = first[pilot:], second[pilot:]
+    for test, statistic in (("standardized", "standardized"), ("permutation", "mean_distance")):
+        rejected = np.mean([permutation_curve([second[n * r:n * r + n], first[n * r:n * r + n]], statistic=statistic,
+                                              n_permutations=199, seed=r, max_exact=0, prefixes=False).p_values[-1]
+                            <= 0.05 for r in range(studies)])
+        expected, se = predicted.power[test][0], predicted.stderr[test][0]
+        assert 0.25 < expected < 0.75  # a rate the comparison can tell apart from 0 and 1
+        assert abs(rejected - expected) <= 3 * np.hypot(se, np.sqrt(rejected * (1 - rejected) / studies)), \
+            (test, rejected, expected)
+
+
+def test_command_line(tmp_path, capsys):
+    rng = np.random.default_rng(6)
+    rows = []
+    for group, shift in (("f", 0.0), ("m", 0.8)):
+        for i in range(6):
+            gps = 0.1 * (1 + 0.05 * rng.standard_normal(5)) + 0.005 * shift * np.eye(5)[0]
+            rows.append({"subject": f"{group}{i}", "bone": "lunate", "side": "right", "group": group,
+                         **{f"gps_{j + 1}": v for j, v in enumerate(gps)}})
+    pd.DataFrame(rows).to_csv(tmp_path / "gps.csv", index=False)
+    out = tmp_path / "power"
+    code = main(["power", str(tmp_path / "gps.csv"), "--bone", "lun", "--effect", "1.5", "--coordinates", "3",
+                 "--sizes", "5,10", "--simulations", "20", "-o", str(out), "-q"])
+    assert code == 0
+    table = pd.read_csv(out / "power.csv")
+    assert set(table["test"]) == {"permutation", "shrinkage_hotelling", "classifier"}
+    assert sorted(table["n_per_group"].unique()) == [5, 6, 10]  # the current 6 per group added
+    assert table["mahalanobis"].iloc[0] == pytest.approx(1.5)
+    assert (out / "power.png").stat().st_size > 10_000
+    assert "permutation: power" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--bone", "femur"], "unknown bone"),
+    (["--bone", "lunate", "--effect", "-1"], "must be in (0, 100]"),
+    (["--bone", "lunate", "--sizes", "2,10"], "must be in [3, 10000]"),
+    (["--bone", "lunate", "--simulations", "5"], "must be >= 20"),
+    (["--bone", "lunate", "--side", "up"], "unknown side"),
+])
+def test_refused_options(tmp_path, capsys, argv, message):
+    (tmp_path / "gps.csv").write_text("bone,side,group,gps_1\\nlunate,right,a,0.1\\n")
+    with pytest.raises(SystemExit) as info:
+        main(["power", str(tmp_path / "gps.csv"), *argv, "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_table_with_one_group_is_refused(tmp_path, capsys):
+    (tmp_path / "gps.csv").write_text("bone,side,group,gps_1\nlunate,right,a,0.1\nlunate,right,a,0.2\n")
+    with pytest.raises(SystemExit) as info:
+        main(["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and "has 1 groups (a); power compares two" in capsys.readouterr().err

@@ -1,0 +1,143 @@
+"""The batch on a Dask LocalCluster: identical results, a cache any worker can fill, dead workers."""
+
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carpalspec.study.batch import GpsParameters, cache_entry, iter_gps
+from carpalspec.cli import main
+from carpalspec.study.cohort import cohort_from_manifest
+from carpalspec.phantoms import write_phantom_cohort
+
+distributed = pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cohort")
+    return cohort_from_manifest(write_phantom_cohort(folder, n_per_group=3, bones=("lunate", "hamate"), level=3))
+
+
+@pytest.fixture(scope="module")
+def client():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as c:
+        yield c
+
+
+def by_index(results):
+    return {r.index: r for r in results}
+
+
+def test_cluster_results_equal_local(cohort, client, tmp_path):
+    local = by_index(iter_gps(cohort.rows))
+    for ship in (False, True):
+        remote = by_index(iter_gps(cohort.rows, client=client, ship_meshes=ship, cache_dir=tmp_path / str(ship)))
+        assert sorted(remote) == sorted(local)
+        for i, r in remote.items():
+            # The same code with one BLAS thread on the same machine: bit-identical.
+            np.testing.assert_array_equal(r.eigenvalues, local[i].eigenvalues)
+        # Workers (paths) or this process (shipped bytes) filled the cache: every mesh has an entry.
+        for row in cohort.rows:
+            assert cache_entry(tmp_path / str(ship), GpsParameters(), Path(row["path"]).read_bytes()).is_file()
+        again = list(iter_gps(cohort.rows, client=client, ship_meshes=ship, cache_dir=tmp_path / str(ship)))
+        assert all(r.cached for r in again)
+
+
+def _write_repeatedly(entry, result, params, times):
+    from carpalspec.study.batch import _write_cache
+
+    for _ in range(times):
+        _write_cache(entry, result, params)
+    return times
+
+
+def test_two_workers_writing_one_entry(cohort, client, tmp_path):
+    """Both workers rewrite one cache entry 300 times at once while this process reads it:
+    every read finds a complete entry (or none yet), and no temporary file is left behind."""
+    from carpalspec.study.batch import _read_cache
+
+    result = next(iter_gps(cohort.rows[:1]))
+    entry = tmp_path / "ab" / "entry.npz"
+    workers = list(client.scheduler_info()["workers"])
+    futures = [client.submit(_write_repeatedly, entry, result, GpsParameters(), 300, workers=[w], pure=False)
+               for w in workers]
+    reads = 0
+    while not all(f.done() for f in futures):
+        if entry.exists():
+            hit, problem = _read_cache(entry, 30)
+            assert hit is not None and not problem, f"a reader saw a torn cache entry: {problem}"
+            np.testing.assert_array_equal(hit["eigenvalues"], result.eigenvalues)
+            reads += 1
+    assert [f.result() for f in futures] == [300, 300] and reads > 0
+    assert [p.name for p in entry.parent.iterdir()] == ["entry.npz"]
+
+
+def test_one_file_under_many_names(cohort, client, tmp_path):
+    rows = [dict(cohort.rows[0], subject=f"T{i}") for i in range(8)]
+    results = list(iter_gps(rows, client=client, cache_dir=tmp_path))
+    assert all(r.ok for r in results)
+    assert all(np.array_equal(r.eigenvalues, results[0].eigenvalues) for r in results)
+    assert len([p for p in tmp_path.rglob("*") if p.is_file()]) == 1  # one entry, no temporary files
+    assert all(r.cached for r in iter_gps(rows, client=client, cache_dir=tmp_path))
+
+
+def test_a_dead_worker_loses_nothing(cohort, client):
+    rows = list(cohort.rows) * 2  # 48 tasks: the kill lands while many are queued or running
+    pids = list(client.run(os.getpid).values())
+    seen = []
+    for result in iter_gps(rows, client=client):
+        seen.append(result)
+        if len(seen) == 3:
+            os.kill(pids[0], signal.SIGKILL)
+    # Dask reruns the dead worker's tasks elsewhere: every row comes back exactly once, computed.
+    assert sorted(r.index for r in seen) == list(range(len(rows)))
+    assert all(r.ok for r in seen)
+    client.wait_for_workers(2, timeout=60)  # the nanny restarts the worker for the next tests
+
+
+def test_tasks_that_cannot_finish_are_reported(cohort, tmp_path):
+    """With no retries allowed, the dead worker's tasks come back as failures that say so."""
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0") as cluster, distributed.Client(cluster) as c:
+        pids = list(c.run(os.getpid).values())
+        seen = []
+        for result in iter_gps(list(cohort.rows) * 2, client=c):
+            seen.append(result)
+            if len(seen) == 3:
+                os.kill(pids[0], signal.SIGKILL)
+    assert sorted(r.index for r in seen) == list(range(2 * len(cohort.rows)))
+    lost = [r for r in seen if not r.ok]
+    # The killed worker was running a task (one thread, 48 queued): at least that one is lost.
+    assert 1 <= len(lost) < len(seen)
+    assert all("lost on the cluster" in r.reason and r.row["path"] in r.reason for r in lost)
+
+
+def test_study_command_on_a_local_cluster(tmp_path, capsys):
+    code = main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3", "--workers", "2",
+                 "--classifier-permutations", "5", "-o", str(tmp_path), "-q"])
+    assert code == 0
+    assert "12 of 12 meshes computed" in capsys.readouterr().out
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    from carpalspec.study.batch import dask_client
+    from carpalspec.errors import CarpalspecError
+
+    with pytest.raises(CarpalspecError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        with dask_client("tcp://127.0.0.1:9", timeout="2s"):
+            pass
+
+
+def test_study_command_on_a_running_scheduler(client, tmp_path, capsys):
+    code = main(["study", "--subjects", "2", "--bones", "hamate", "--coordinates", "2", "--scheduler",
+                 client.scheduler.address, "--ship-meshes", "--classifier-permutations", "5",
+                 "-o", str(tmp_path), "-q"])
+    assert code == 0 and "8 of 8 meshes computed" in capsys.readouterr().out
+    assert len(list((tmp_path / "cache").rglob("*.npz"))) == 8  # written here, from shipped results

@@ -69,8 +69,8 @@ class PeakMemory:
 
 
 def cohort(data: Path, n_vertices: int):
-    from carpalspec.study.cohort import cohort_from_manifest
     from carpalspec.phantoms import write_phantom_cohort
+    from carpalspec.study.cohort import cohort_from_manifest
 
     manifest = data / f"cohort-{n_vertices}" / "manifest.csv"
     if not manifest.is_file():
@@ -120,9 +120,9 @@ def one_mesh_peak(path: str, scratch: Path) -> tuple[float, float]:
 
 
 def per_mesh_costs(data: Path, repeats: int):
-    from carpalspec.study.batch import GpsParameters, mesh_gps
     from carpalspec.io import save_mesh
     from carpalspec.phantoms import phantom_bone, phantom_subjects
+    from carpalspec.study.batch import GpsParameters, mesh_gps
 
     subject = phantom_subjects(1)[0]
     rows = []

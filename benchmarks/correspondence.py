@@ -59,7 +59,13 @@ def main():
 
     from scipy.spatial import cKDTree
 
-    from carpalspec.correspondence.dense import _on_triangles, align, correspond, eigenbasis, zoomout
+    from carpalspec.correspondence.dense import (
+        _on_triangles,
+        align,
+        correspond,
+        unit_area_basis,
+        zoomout,
+    )
     from carpalspec.mesh import surface_area
 
     try:
@@ -73,7 +79,7 @@ def main():
     for name, a, b, truth, prealign in pairs:
         scale = np.sqrt(surface_area(b))
         start = time.perf_counter()
-        bases = eigenbasis(a, 40), eigenbasis(b, 40)
+        bases = unit_area_basis(a, 40), unit_area_basis(b, 40)
         t_basis = time.perf_counter() - start
         times = {"closest": [], "zoomout": [], "pyfmaps": []}
         errors = {}

@@ -3,20 +3,29 @@
 import logging
 
 from .correspondence.dense import correspond
-from .spectral.eigen import Spectrum, eigensolve, spectrum
-from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
-from .spectral.gps import (
-    Signature,
-    gps_embedding,
-    gps_signature,
-    load_signatures,
-    nmse,
-    save_signatures,
-    shape_distance,
+from .errors import (
+    CarpalspecError,
+    MeshDefectError,
+    MeshReadError,
+    OutputError,
+    RepairError,
+    SolverError,
 )
 from .io import load_mesh, save_mesh
-from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, check_mesh, repair, surface_area
+from .mesh import (
+    Mesh,
+    MeshReport,
+    RepairResult,
+    as_mesh,
+    boundary_vertices,
+    check_mesh,
+    repair,
+    surface_area,
+)
+from .spectral.eigen import Spectrum, eigensolve, spectrum
+from .spectral.gps import Signature, gps_embedding, gps_signature, nmse, shape_distance
 from .spectral.operators import Operators, laplace_beltrami
+from .spectral.signature_files import load_signatures, save_signatures
 
 __version__ = "0.1.0"
 

@@ -291,7 +291,8 @@ def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "ma
     (``synthetic`` is ``yes`` on every row). ``size_effect=0, shape_effect=0``
     gives a null cohort. Returns the manifest's path.
     """
-    from .io import save_mesh, write_csv
+    from ._files import write_csv
+    from .io import save_mesh
 
     folder = Path(folder)
     rows = []

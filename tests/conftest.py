@@ -9,8 +9,8 @@ import pytest
 
 from carpalspec import Mesh
 from carpalspec.mesh import repair
-from carpalspec.volumes.read import RAS_TO_LPS
 from carpalspec.phantoms import bone_phantom, icosphere
+from carpalspec.volumes.read import RAS_TO_LPS
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
 BONES = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium",

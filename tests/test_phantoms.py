@@ -5,10 +5,21 @@ import numpy as np
 import pytest
 
 from carpalspec import gps_signature, nmse, spectrum
+from carpalspec.phantoms import (
+    PHANTOM_BONES,
+    phantom_bone,
+    phantom_subjects,
+    write_phantom_cohort,
+)
+from carpalspec.stats import (
+    hotelling_t2,
+    paired_sign_flip_test,
+    permutation_curve,
+    permutation_test,
+    rank_sum_test,
+    signed_rank_test,
+)
 from carpalspec.study.cohort import cohort_from_manifest
-from carpalspec.phantoms import PHANTOM_BONES, phantom_bone, phantom_subjects, write_phantom_cohort
-from carpalspec.stats import (hotelling_t2, paired_sign_flip_test, permutation_curve, permutation_test,
-                              rank_sum_test, signed_rank_test)
 
 LEVEL = 3  # 642 vertices: the tests need many phantoms, not fine ones
 

@@ -19,13 +19,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ..spectral.eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, MAX_TOL, MIN_TOL, spectrum
+from .._files import atomic_path, write_csv, write_table
 from ..errors import CarpalspecError
-from ..spectral.gps import gps_signature, save_signatures
-from ..io import FORMATS, atomic_path, find_mesh_files, load_mesh, save_mesh, write_csv, write_table
+from ..io import FORMATS, find_mesh_files, load_mesh, save_mesh
 from ..mesh import REPAIR_REFUSED, check_mesh, repair
-from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
 from ..sensitivity.segmentation import PERTURBATIONS
+from ..spectral.eigen import (
+    BOUNDARY_CONDITIONS,
+    DEFAULT_TOL,
+    MAX_TOL,
+    MIN_TOL,
+    spectrum,
+)
+from ..spectral.gps import gps_signature
+from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
+from ..spectral.signature_files import save_signatures
 
 
 def _usage_error(text: str):
@@ -250,8 +258,8 @@ def _output_names(files) -> dict:
 
 
 def cmd_reconstruct(args) -> int:
-    from ..viz.plots import fewest_eigenfunctions, plot_reconstruction_curves
     from ..spectral.reconstruct import eigenbasis
+    from ..viz.plots import fewest_eigenfunctions, plot_reconstruction_curves
 
     if args.write_k and max(args.write_k) > args.K:
         _usage_error(f"--write-k {max(args.write_k)} exceeds -K {args.K}")
@@ -397,9 +405,13 @@ def _pattern(text: str) -> str:
 
 
 def cmd_robustness(args) -> int:
-    from ..spectral.gps import load_signatures
+    from ..sensitivity.tessellation import (
+        noise_to_population,
+        population_spread,
+        robustness_study,
+    )
+    from ..spectral.signature_files import load_signatures
     from ..viz.plots import plot_robustness
-    from ..sensitivity.tessellation import noise_to_population, population_spread, robustness_study
 
     if not args.meshes and not args.segmentation:
         _usage_error("robustness needs meshes, or label volumes with --segmentation")
@@ -457,10 +469,10 @@ def _volume_files(paths, option: str = "") -> list[Path]:
 
 def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
     """The segmentation study of each label of one volume, beside the decimation of its surface."""
-    from ..volumes.meshing import default_labels, surface_of_label
-    from ..viz.plots import plot_perturbations
-    from ..sensitivity.tessellation import robustness_study
     from ..sensitivity.segmentation import VARIANT, segmentation_study
+    from ..sensitivity.tessellation import robustness_study
+    from ..viz.plots import plot_perturbations
+    from ..volumes.meshing import default_labels, surface_of_label
     from ..volumes.read import read_label_volume, volume_stem
 
     failures = []
@@ -499,8 +511,12 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
 
 def _study_cohort(args):
     """The cohort the arguments name, or the built-in phantom cohort; and whether it is synthetic."""
-    from ..study.cohort import cohort_from_manifest, cohort_from_moore, cohort_from_pattern
     from ..phantoms import PHANTOM_BONES, write_phantom_cohort
+    from ..study.cohort import (
+        cohort_from_manifest,
+        cohort_from_moore,
+        cohort_from_pattern,
+    )
 
     sources = [x for x in (args.manifest, args.folder, args.moore_db) if x]
     if len(sources) > 1:
@@ -682,10 +698,10 @@ def _size_list(text: str) -> tuple[int, ...]:
 def cmd_power(args) -> int:
     import pandas as pd
 
+    from ..stats.power import cell_model, mahalanobis, power_curve
     from ..study.cohort import CohortError, canonical_bone, canonical_side
+    from ..tables import gps_matrix, records
     from ..viz.plots import plot_power
-    from ..stats.power import mahalanobis, power_curve, cell_model
-    from ..study.analysis import gps_matrix, records
 
     try:
         bone, side = canonical_bone(args.bone), canonical_side(args.side)
@@ -733,10 +749,10 @@ def cmd_power(args) -> int:
 
 def cmd_study(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from ..study.batch import GpsParameters, dask_client, usable_cache, worker_count
-    from ..volumes.meshing import DEFAULT_TARGET_VERTICES
-    from ..study.run import run_study
     from ..study.analysis import StudyOptions
+    from ..study.batch import GpsParameters, dask_client, usable_cache, worker_count
+    from ..study.run import run_study
+    from ..volumes.meshing import DEFAULT_TARGET_VERTICES
 
     _refuse_output("-o", args.output, [], folder=True)
     noise = None

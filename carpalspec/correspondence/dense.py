@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..spectral.eigen import mesh_spectrum
 from ..mesh import as_mesh, face_areas, require_valid, surface_area
+from ..spectral.eigen import mesh_spectrum
 
 K_START = 6  # eigenfunctions (beyond the constant) of the first functional map
 K_FINAL = 40  # ... of the last; ZoomOut adds one a step
@@ -278,7 +278,7 @@ def correspond(source, target, *, mirror: bool | None = False, prealign: str = "
         triangle = np.asarray(triangle, np.int64)
         bary = _closest_on_triangles(points, *(T.vertices[T.faces[triangle, c]] for c in range(3)))[1]
     else:
-        (Phi_s, mass_s, _), (Phi_t, _, _) = eigenbasis(S, k_final), eigenbasis(T, k_final)
+        (Phi_s, mass_s, _), (Phi_t, _, _) = unit_area_basis(S, k_final), unit_area_basis(T, k_final)
         vertex = cKDTree(T.vertices).query(moved)[1]
         samples = np.random.default_rng(seed).choice(len(moved), min(SAMPLES, len(moved)), replace=False)
         C, vertex = zoomout(Phi_s, Phi_t, mass_s, vertex, k_final=k_final, samples=samples)
@@ -291,7 +291,7 @@ def correspond(source, target, *, mirror: bool | None = False, prealign: str = "
 def functional_map(correspondence: Correspondence, source_basis, target_basis) -> np.ndarray:
     """``C`` with ``Phi_target o map ~ Phi_source @ C``: each target eigenfunction carried to the
     source through the correspondence and expanded in the source's eigenbasis (bases from
-    :func:`eigenbasis`: row/column 0 the constant, then mode 1, 2, ...). Near an isometry ``C`` is
+    :func:`unit_area_basis`: row/column 0 the constant, then mode 1, 2, ...). Near an isometry ``C`` is
     near orthogonal; ``|C[i, j]|`` large: source mode i is target mode j."""
     Phi_s, mass_s = source_basis[:2]
     Phi_t = target_basis[0]
@@ -306,7 +306,7 @@ def cycle_error(forward: Correspondence, backward: Correspondence, source_vertic
     return float(np.linalg.norm(back - source_vertices, axis=1).mean() / np.sqrt(source_area))
 
 
-def eigenbasis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan"):
+def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan"):
     """``(Phi, M, values)`` of :func:`correspond` and :func:`functional_map`: the constant and the
     first ``k`` eigenfunctions, orthonormal under the mass ``M`` of the mesh scaled to unit area (so
     that bases of bones of any size compare), and their eigenvalues."""

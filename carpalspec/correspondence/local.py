@@ -20,8 +20,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .. import stats
+from ..mesh import as_mesh, undirected_edges, vertex_areas, vertex_normals
 from .dense import _similarity, correspond
-from ..mesh import as_mesh
 
 PROCRUSTES_STEPS = 20
 TFCE_E, TFCE_H = 1.0, 2.0  # extent and height exponents of TFCE for surfaces (Smith and Nichols 2009)
@@ -108,32 +108,10 @@ def procrustes(positions: np.ndarray, *, scale: bool = True, steps: int = PROCRU
     return MeanShape(mean, aligned, sizes, scale)
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals (outward for an outward-oriented closed surface)."""
-    n = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    out = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(out, faces[:, c], n)
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """A third of the area of the triangles around each vertex (the barycentric lumped mass)."""
-    a = 0.5 * np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
-                                      vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
-    return np.bincount(faces.ravel(), np.repeat(a / 3, 3), minlength=len(vertices))
-
-
 def normal_displacement(shape: MeanShape, faces: np.ndarray) -> np.ndarray:
     """Each subject's signed displacement from the mean along the mean's outward normal, (n, m)."""
     normals = vertex_normals(shape.mean, faces)
     return np.einsum("nmk,mk->nm", shape.aligned - shape.mean, normals)
-
-
-def _adjacency(faces: np.ndarray, n: int) -> np.ndarray:
-    """Undirected edges (e, 2) of the mesh, each once."""
-    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    return np.unique(e, axis=0)
 
 
 def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float = TFCE_DH) -> np.ndarray:
@@ -239,13 +217,13 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
     sizes = (int(np.sum(code == 0)), int(np.sum(code == 1)))
     if min(sizes) < 2:
         raise ValueError(f"per-vertex tests need two groups of at least 2 subjects, have {sizes[0]} and {sizes[1]}")
-    edges = _adjacency(faces, D.shape[1])
+    edges = undirected_edges(faces).edges
     order = np.argsort(code, kind="stable")  # relabelling codes index subjects group 0 first
     D, A, code = D[order], A[order], code[order]
     t = welch_t(D, code)[0]
     observed_tfce = tfce(t, edges, areas)
     T2 = hotelling_vertices(A, code)[0]
-    chunks, exact, count = stats._relabellings(sizes, n_permutations, seed, max_exact=n_permutations)
+    chunks, exact, count = stats.relabellings(sizes, n_permutations, seed, max_exact=n_permutations)
     max_t, max_tfce, max_h = [], [], []
     exceed = np.zeros(D.shape[1])
     for chunk in chunks:
@@ -276,7 +254,7 @@ def regions(significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces:
     """Connected regions of ``significant`` vertices on the mesh: area (of their lumped areas), peak
     |t|, its vertex and position; largest first."""
     n = len(vertices)
-    edges = _adjacency(faces, n)
+    edges = undirected_edges(faces).edges
     keep = significant[edges[:, 0]] & significant[edges[:, 1]]
     graph = sp.coo_matrix((np.ones(keep.sum()), (edges[keep, 0], edges[keep, 1])), shape=(n, n))
     _, label = connected_components(graph, directed=False)

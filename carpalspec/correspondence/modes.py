@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..spectral.gps import gps_values
+
 
 @dataclass(frozen=True)
 class ModeMatch:
@@ -43,5 +45,4 @@ def match_modes(C: np.ndarray, k: int | None = None) -> ModeMatch:
 
 def matched_gps(values: np.ndarray, area: float, match: ModeMatch) -> np.ndarray:
     """GPS ``1/sqrt(lambda A)`` with coordinate i from the subject's mode ``match[i]``."""
-    lam = np.asarray(values, float)[match.match - 1]
-    return 1.0 / np.sqrt(lam * area)
+    return gps_values(np.asarray(values, float)[match.match - 1], area)

@@ -438,3 +438,16 @@ def _checked_index(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
     if bad.size:
         raise MeshReadError(f"{source}: coordIndex {int(bad[0])} is out of range for {n_points} points")
     return index
+
+
+def format_iv(V: np.ndarray, F: np.ndarray) -> str:
+    """Open Inventor ASCII text for one shape; ``repr`` floats so a round trip is exact."""
+    points = ",\n".join(" ".join(repr(float(x)) for x in row) for row in V)
+    index = ",\n".join(f"{a}, {b}, {c}, -1" for a, b, c in F)
+    return (
+        "#Inventor V2.1 ascii\n\n"
+        "Separator {\n"
+        "  Coordinate3 {\n    point [\n" + points + "\n    ]\n  }\n"
+        "  IndexedFaceSet {\n    coordIndex [\n" + index + "\n    ]\n  }\n"
+        "}\n"
+    )

@@ -1,1 +1,22 @@
-"""carpalspec.sensitivity."""
+"""How far the GPS can be trusted: exact invariances (:mod:`~.invariance`), the tessellation
+(:mod:`~.tessellation`) and the segmentation (:mod:`~.segmentation`), each against the population's spread."""
+
+from .invariance import InvarianceRow, invariance_experiment, rotation_matrix, transformed_copies
+from .segmentation import PERTURBATIONS, perturbed, segmentation_study
+from .tessellation import (
+                           RELIABLE_RATIO,
+                           RobustnessRow,
+                           jitter,
+                           leading_within,
+                           mean_edge_length,
+                           noise_to_population,
+                           population_spread,
+                           robustness_study,
+                           simplify,
+)
+
+__all__ = [
+    "PERTURBATIONS", "RELIABLE_RATIO", "InvarianceRow", "RobustnessRow", "invariance_experiment", "jitter",
+    "leading_within", "mean_edge_length", "noise_to_population", "perturbed", "population_spread",
+    "robustness_study", "rotation_matrix", "segmentation_study", "simplify", "transformed_copies",
+]

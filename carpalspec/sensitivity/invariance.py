@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mesh import as_mesh, check_mesh
 from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature, nmse
-from ..mesh import as_mesh, check_mesh
 
 SCALES = (0.1, 1.0, 100.0)
 ANGLES_DEG = (0, 30, 60, 90, 120, 150, 180)

@@ -20,8 +20,8 @@ import numpy as np
 from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature
 from ..volumes.meshing import cropped, surface_of_label
-from .tessellation import compared_row
 from ..volumes.read import LabelVolume
+from .tessellation import compared_row
 
 PERTURBATIONS = {
     "dilate": (1,),

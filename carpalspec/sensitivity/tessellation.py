@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..spectral.eigen import spectrum
 from ..errors import CarpalspecError
-from ..spectral.gps import gps_signature, nmse
 from ..mesh import Mesh, as_mesh, repair, surface_area
+from ..spectral.eigen import spectrum
+from ..spectral.gps import gps_signature, nmse
 
 REDUCTIONS = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99)
 VARIANTS = {

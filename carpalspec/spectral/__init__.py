@@ -1,1 +1,35 @@
-"""carpalspec.spectral."""
+"""The spectrum of a surface: FEM operators, the eigensolver, GPS, reconstruction, files.
+
+``laplace_beltrami`` (:mod:`~.operators`) builds ``(L, M)``; :func:`eigensolve` solves
+``L phi = lambda M phi`` (:mod:`~.eigen`, on the private :mod:`~._factor` and :mod:`~._lanczos`);
+:func:`spectrum` does both for a mesh; :mod:`~.gps` turns eigenvalues into Global Point
+Signatures (:func:`gps_values`, the one place the formula is written); :mod:`~.reconstruct`
+projects the surface onto the eigenbasis; :mod:`~.signature_files` and :mod:`~.export` write
+signature tables and ``.vtp`` files.
+"""
+
+from ._lanczos import one_blas_thread
+from .eigen import (
+                    BOUNDARY_CONDITIONS,
+                    DEFAULT_TOL,
+                    DENSE_MAX,
+                    MAX_TOL,
+                    MIN_TOL,
+                    Spectrum,
+                    eigensolve,
+                    mesh_spectrum,
+                    spectrum,
+)
+from .export import spectrum_polydata, write_vtp
+from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
+from .operators import MASS_KINDS, STIFFNESS_KINDS, Operators, check_operators, laplace_beltrami
+from .reconstruct import EigenBasis, eigenbasis
+from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
+
+__all__ = [
+    "BOUNDARY_CONDITIONS", "DEFAULT_TOL", "DENSE_MAX", "MASS_KINDS", "MAX_TOL", "MIN_TOL", "STIFFNESS_KINDS",
+    "EigenBasis", "Operators", "Signature", "Spectrum",
+    "check_operators", "eigenbasis", "eigensolve", "gps_embedding", "gps_signature", "gps_values", "laplace_beltrami",
+    "load_signatures", "mesh_spectrum", "nmse", "one_blas_thread", "read_provenance", "save_signatures",
+    "shape_distance", "signature_row", "spectrum", "spectrum_polydata", "write_vtp",
+]

@@ -8,10 +8,10 @@ M-weighted third moment positive (``sum_j m_j phi_j**3 > 0``, an intrinsic
 rule, so the same shape in another pose or tessellation gets the same sign;
 when that moment is ~0 the largest-magnitude entry is made positive).
 
-Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``)
+Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``, :mod:`._lanczos`)
 on a unit-area copy of the problem (``M / A``), so the shift ``-1`` sits
 below the spectrum whatever the length unit, with a sparse Cholesky factor
-of ``L + M / A`` as the inverse operator: CHOLMOD through sksparse-minimal
+of ``L + M / A`` as the inverse operator (:mod:`._factor`): CHOLMOD through sksparse-minimal
 (Linux x86-64 wheels), else cholespy (the other platforms), else SuperLU with
 a symmetric ordering. Meshes of at most ``DENSE_MAX`` vertices are solved
 densely.
@@ -29,18 +29,20 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.blas
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
-
-from threadpoolctl import ThreadpoolController
 
 from ..errors import SolverError
+from ._factor import BACKENDS, FACTOR_GUARD, _factorize, _norm1, _solve_backward_error
+from ._lanczos import BLOCK, _block_lanczos, _crossprod, _tall_times
 
 log = logging.getLogger(__name__)
+
 
 # Shift in unit-area eigenvalue units (lambda * A, dimensionless). The
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
 # -1 is safely below it and close to the wanted end, in any length unit.
 UNIT_AREA_SHIFT = -1.0
+
+
 # Largest explicit residual of the shift-inverted problem, ||(L - sigma M)^-1 (L phi - lambda M phi)||_M
 # for ||phi||_M = 1, accepted in a result, as a multiple of tol: ARPACK's criterion (which the
 # iteration applies to its own recurrences) bounds it by tol for each pair. Recomputed from the
@@ -48,47 +50,46 @@ UNIT_AREA_SHIFT = -1.0
 # meshes of 640-45k vertices; it catches pairs that are not eigenpairs whatever the cotangent
 # weights. The guard applies it to the root mean square of PROBES random combinations.
 PAIR_GUARD = 10.0
+
+
 # Random combinations of the pairs that the guard solves for (CHOLMOD's solve takes four
 # right-hand sides at a time). Their root mean square measured 0.02-0.43 tol (same meshes).
 PROBES = 4
+
+
 # Its rounding floor grows with the mesh's conditioning: up to 5e-8 measured on a needle mesh
 # (stiffness entries 1e8), ~1e-12 on well-shaped ones. Below tol = PAIR_FLOOR the guard checks
 # against the floor: it refuses pairs that are not eigenpairs, it cannot certify a tol finer
 # than the arithmetic allows.
 PAIR_FLOOR = 1e-6
-# Largest normwise backward error ||K x - b|| / (||K|| ||x|| + ||b||) of one solve with the
-# factor of K = L - sigma M: a backward-stable Cholesky solve gives a small multiple of the
-# machine epsilon (measured <= 1e-15 here, sliver meshes included); 1e-10 only fails a factor
-# that does not solve K at all.
-FACTOR_GUARD = 1e-10
+
+
 # Relative Ritz-residual tolerance of the iteration (ARPACK's criterion,
 # ||T y - mu y|| <= tol mu). Eigenvalues, as Rayleigh quotients, are then
 # accurate to ~1e-11 relative (measured on bones of 2k-62k vertices): far
 # below the FEM discretisation error and every tolerance the tests use.
 DEFAULT_TOL = 1e-6
+
+
 # Range of tol accepted: below MIN_TOL the Ritz residuals cannot get under tol * mu in
 # double precision (the iteration would run to its bound); above MAX_TOL the Ritz vectors
 # are too rough to be called eigenvectors.
 MIN_TOL, MAX_TOL = 1e-14, 1e-2
-# Thick restarts before the iteration gives up with a SolverError: converging solves need
-# 0-3 (bones of 2k-62k vertices, k <= 100); 50 bound a hopeless one to seconds at 20k vertices.
-MAX_RESTARTS = 50
+
+
 # |lambda_0 * A| above this means the zero mode was not found (e.g. a shift or
 # factorisation problem); a correct solve gives ~1e-12.
 ZERO_MODE_ATOL = 1e-6
-# Block size of the Lanczos iteration: it finds up to this many copies of a
-# repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
-# right-hand sides per sparse solve cost ~40% of 8 single solves.
-BLOCK = 8
-# Loss of orthogonality (see _block_lanczos) above which every Lanczos step
-# reorthogonalises fully: 25x what bone meshes show, far below the sqrt(eps)
-# at which Lanczos starts to produce spurious copies of eigenvalues.
-REORTH_LOSS_LIMIT = 1e-10
-BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
+
+
 BOUNDARY_CONDITIONS = ("neumann", "dirichlet")
+
+
 # Meshes up to this many vertices are solved densely (exact, and the Lanczos
 # basis needs n well above k): coarse proxies, test meshes.
 DENSE_MAX = 400
+
+
 # Relative gap below which two consecutive eigenvalues are reported as
 # near-degenerate: their eigenvectors' order and mixing are then unstable.
 DEGENERACY_RTOL = 1e-3
@@ -160,305 +161,11 @@ class Spectrum:
         return write_vtp(path, mesh, self)
 
 
-def _cholmod_solver(K: sp.csc_matrix):
-    """CHOLMOD (sksparse-minimal), or None when that package is not installed.
-
-    Its private core is used because the public wrapper copies both arrays on
-    every solve and cannot keep a simplicial factor. CHOLMOD picks a
-    supernodal factor for large matrices, the fastest to compute. That factor
-    is then converted to a simplicial one, which solves 8 right-hand sides
-    2.5x faster (the wheel's BLAS is the reference one). Measured against
-    cholespy, operators + eigensolve: 1.3x faster at 15.6k vertices and 1.5x
-    at 62k.
-    """
-    try:
-        from sksparse_minimal._cholespy_core import CholeskySolver
-    except ImportError:
-        return None
-    chol = CholeskySolver(K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
-                          np.ascontiguousarray(K.data, dtype=np.float64))
-    if chol.is_super():
-        chol.change_factor(True, False)  # to a simplicial LL'
-
-    def solve(b):
-        b = np.ascontiguousarray(b, dtype=np.float64)
-        x = np.empty_like(b)
-        chol.solve(b, x, 0)  # 0: CHOLMOD_A, solve K x = b
-        return x
-
-    return solve
-
-
-def _factorize(K: sp.csc_matrix, backend: str, name: str = "mesh"):
-    """``(solve, used)``: a function solving ``K x = b`` for SPD ``K`` (b of shape (n,) or (n, r))
-    and the name of the backend that factorised ``K``."""
-    try:
-        return _factor(K, backend)
-    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
-        raise SolverError(f"{name}: could not factorise L - sigma M ({exc})") from None
-
-
-def _factor(K: sp.csc_matrix, backend: str):
-    if backend in ("auto", "cholmod"):
-        K = K.tocsc()
-        K.sort_indices()
-        solve = _cholmod_solver(K)
-        if solve is not None:
-            return solve, "cholmod"
-        if backend == "cholmod":
-            raise ImportError("backend='cholmod' needs the sksparse-minimal package "
-                              "(wheels for Linux x86-64): pip install sksparse-minimal")
-    if backend in ("auto", "cholespy"):
-        try:
-            from cholespy import CholeskySolverD, MatrixType
-        except ImportError:
-            if backend == "cholespy":
-                raise ImportError("backend='cholespy' needs the cholespy package (pip install cholespy); "
-                                  "it cannot be loaded beside sksparse-minimal in one process") from None
-        else:
-            K = K.tocsc()
-            K.sort_indices()
-            chol = CholeskySolverD(
-                K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
-                np.ascontiguousarray(K.data, dtype=np.float64), MatrixType.CSC,
-            )
-
-            def solve(b):
-                b = np.ascontiguousarray(b, dtype=np.float64)
-                x = np.empty_like(b)
-                chol.solve(b, x)
-                return x
-
-            return solve, "cholespy"
-    lu = sla.splu(
-        K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-        options={"SymmetricMode": True},
-    )
-    return lu.solve, "superlu"
-
-
 def _dense_eigh(L, M_unit, name):
     try:
         return scipy.linalg.eigh(L.toarray(), M_unit.toarray())
     except np.linalg.LinAlgError as exc:
         raise SolverError(f"{name}: the dense eigensolver failed ({exc})") from None
-
-
-@functools.cache
-def _blas_controller() -> ThreadpoolController:
-    return ThreadpoolController()
-
-
-def one_blas_thread():
-    """A context manager limiting BLAS (and OpenMP) pools to one thread.
-
-    threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on
-    each call: 1.2 ms once pyvista's VTK libraries are loaded, as much as
-    the eigh it wraps. The controller is built once, at the first call,
-    which comes after this module has loaded numpy's and scipy's BLAS.
-    """
-    return _blas_controller().limit(limits=1)
-
-
-def _gemm(a, b, trans_a=False):
-    # scipy's dgemm on Fortran-ordered operands: numpy's matmul copies the
-    # strided column blocks here and is 3-5x slower. Every product with an n-sized operand goes
-    # through scipy's BLAS: numpy's wheel carries a second OpenBLAS, whose idle threads spin
-    # beside scipy's on two cores after each call (seen here: one 19k-by-31 product, 1.2 ms alone,
-    # took 2-80 ms inside the solver; spectrum() got 7-16% faster with numpy's BLAS kept out).
-    return scipy.linalg.blas.dgemm(1.0, a, b, trans_a=trans_a)
-
-
-def _crossprod(a, b):
-    """``a.T @ b`` for row-major ``(n, p)`` and ``(n, q)``, through scipy's BLAS without copies."""
-    return scipy.linalg.blas.dgemm(1.0, a.T, b.T, trans_b=True)
-
-
-def _tall_times(a, b):
-    """``a @ b`` for a row-major ``(n, p)`` and a small ``(p, q)``, row-major, through scipy's BLAS."""
-    return scipy.linalg.blas.dgemm(1.0, b, a.T, trans_a=True).T
-
-
-def _subtract_product(c, a, b):
-    """``c -= a @ b`` in place (``c`` Fortran-ordered): no n-by-b temporary."""
-    out = scipy.linalg.blas.dgemm(-1.0, a, b, 1.0, c, overwrite_c=True)
-    if out is not c:  # c was not Fortran-contiguous: dgemm worked on a copy
-        c[...] = out
-
-
-class _Basis:
-    """An M-orthonormal basis ``Q``, column-major so that ``Q[:, :d]`` is contiguous for BLAS.
-
-    Only ``Q`` is stored, not ``M Q``: at 60k vertices the first touch of
-    each page of a new array costs as much as the arithmetic, so one sparse
-    product per block is cheaper than twice the memory.
-    """
-
-    def __init__(self, n: int, capacity: int, M):
-        self.Q = np.empty((n, capacity), order="F")
-        self.M = M
-        self.d = 0
-
-    def append(self, W):
-        self.Q[:, self.d:self.d + W.shape[1]] = W
-        self.d += W.shape[1]
-
-
-def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
-    """M-orthonormalise ``W`` (with ``MW = M W``) against the basis and within itself.
-
-    Returns ``(W, MW, C, R, loss)`` with ``W_in = Q[:, :d] C + W_out R``.
-    ``local`` lists ``(lo, hi, MQ_block)`` for the last blocks, where Lanczos
-    puts nearly all of ``T q``: a first pass against them keeps ``MW`` exact
-    without a sparse product. Then one pass against the whole basis, or only
-    against its first ``head`` columns, and a second one only if it still
-    removed most of the vector ("twice is enough"; Euclidean norms decide
-    that yes/no). ``loss``: the largest M-inner product that pass found
-    between a basis vector and an M-normalised column of ``W``.
-    """
-    d = basis.d
-    Q = basis.Q
-    C = np.zeros((d, W.shape[1]), order="F")
-    cols = d if head is None else min(head, d)
-    loss = 0.0
-    for lo, hi, MQb in local:
-        c = _gemm(MQb, W, trans_a=True)
-        _subtract_product(W, Q[:, lo:hi], c)
-        _subtract_product(MW, MQb, c)
-        C[lo:hi] += c
-    for i in range(2 if cols else 0):
-        before = np.linalg.norm(W, axis=0)
-        c = _gemm(Q[:, :cols], MW, trans_a=True)
-        if i == 0:
-            norm = np.sqrt(np.maximum(np.einsum("ij,ij->j", W, MW), 0.0))
-            loss = float(np.max(np.abs(c) / np.where(norm > 0, norm, np.inf)))  # a zero column lost nothing
-        _subtract_product(W, Q[:, :cols], c)
-        C[:cols] += c
-        MW = np.asfortranarray(basis.M @ np.ascontiguousarray(W))
-        if np.all(np.linalg.norm(W, axis=0) > 0.5 * before):
-            break
-    R = np.eye(W.shape[1])
-    size = None
-    for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
-        G = _gemm(W, MW, trans_a=True)
-        if size is None:
-            # Squared M-norm of the input columns (Pythagoras: Q is M-orthonormal).
-            size = np.max(np.einsum("ij,ij->j", C, C) + np.diag(G))
-        w, U = np.linalg.eigh(0.5 * (G + G.T))
-        # Directions whose M-norm fell below 1e-10 of the input's are
-        # already in the span: drop them (the caller adds fresh ones).
-        keep = w > 1e-20 * size
-        T = np.asfortranarray(U[:, keep] / np.sqrt(w[keep]))
-        W, MW = _gemm(W, T), _gemm(MW, T)
-        R = (np.sqrt(w[keep])[:, None] * U[:, keep].T) @ R
-    return W, MW, C, R, loss
-
-
-def _random_block(count: int, basis: _Basis, rng):
-    """Random M-orthonormal vectors, M-orthogonal to the basis."""
-    X = np.asfortranarray(rng.standard_normal((basis.Q.shape[0], count)))
-    W, MW, _, _, _ = _orthonormal_block(X, np.asfortranarray(basis.M @ np.ascontiguousarray(X)), basis)
-    return W, MW
-
-
-def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name: str):
-    """Thick-restart block Lanczos: M-orthonormal eigenvectors of the ``nwant`` smallest eigenvalues.
-
-    Works on ``T = (L - sigma M)^-1 M``, self-adjoint in the M inner product,
-    whose largest eigenvalues ``mu = 1/(lambda - sigma)`` are the wanted ones.
-    A block of random start vectors (rather than one) finds every copy of a
-    repeated eigenvalue up to the block size, and lets each step solve with
-    ``block`` right-hand sides at once, which a sparse Cholesky does at a
-    fraction of the per-vector cost. The projected matrix ``H = Q^T M T Q``
-    comes from the orthogonalisation coefficients, so a Ritz residual
-    ``||T y - mu y||_M`` costs no work on n-vectors; a pair is converged
-    when it is below ``tol * mu`` (ARPACK's criterion).
-    """
-    n = L.shape[0]
-    rng = np.random.default_rng(0)  # fixed: bit-for-bit repeatable results
-    b = block
-    # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors
-    # (k = 30: 152, k = 100: 304). Checks start a little before that (each
-    # is a dense eigh); the basis is capped a little after it, then restarts.
-    first_check = nwant + int(16 * np.sqrt(nwant))
-    maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
-    if maxdim < nwant + 2 * b:
-        raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
-    basis = _Basis(n, maxdim + 2 * b, M_unit)
-    H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))
-    W, MW = _random_block(b, basis, rng)
-    basis.append(W)
-    # Columns [0, done) have their T-image in H; [done, d) is the open block,
-    # whose M-image is MW; `local` holds the blocks with known M-images.
-    done, local = 0, []
-    # Full reorthogonalisation on every other step; in between, against the
-    # first two blocks only, where the orthogonality is lost (they hold the
-    # zero mode and the lowest modes, which converge first). Measured on
-    # bones and spheres of 1.4k-62k vertices: the full passes then find
-    # <= 4e-12 (~1e-11 when every step is full), the eigenvalues move by
-    # <= 1.4e-13, and a solve is 6-9% faster. The first step after a restart
-    # is full (the open block is coupled to every kept Ritz vector). Should a
-    # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
-    every_step, cheap, restarts, worst = False, False, 0, np.inf
-    while restarts <= MAX_RESTARTS:  # converging runs restart 0-3 times
-        d = basis.d
-        local = local[-1:] + [(done, d, MW)]
-        head = 2 * b if cheap and not every_step else None
-        cheap = not cheap
-        # Sparse products and solves on row-major blocks: scipy's sparse @ dense
-        # is ~3x slower on column-major ones (62k vertices: 7.9 vs 2.8 ms).
-        TW = solve(np.ascontiguousarray(MW))
-        W, MW, C, R, loss = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis,
-                                               local, head)
-        every_step |= head is None and loss > REORTH_LOSS_LIMIT
-        H[:d, done:d] = C
-        H[d:d + W.shape[1], done:d] = R
-        basis.append(W)
-        if W.shape[1] < b:  # an invariant subspace was found: go on in fresh directions
-            fresh, Mfresh = _random_block(b - W.shape[1], basis, rng)
-            basis.append(fresh)
-            MW = np.column_stack([MW, Mfresh])
-        done = d
-        if done < min(first_check, maxdim - b):
-            continue
-        # One BLAS thread: OpenBLAS's threads make eigh of this size slower.
-        with one_blas_thread():
-            mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
-        mu, Z = mu[::-1], Z[:, ::-1]
-        residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
-        worst = float(np.max(residual / np.abs(mu[:nwant])))
-        if worst <= tol:
-            # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
-            # x = T y / mu. A Ritz vector y may keep components of size ~tol along the
-            # pencil's highest modes (which T maps to ~0); T damps them by lambda_j / lambda.
-            # On meshes with slivers (stiffness entries of 1e5-1e8) those components made
-            # ||L y - lambda M y|| up to 250 lambda ||M y|| at tol = 1e-6; x's residual is ~tol.
-            # In the basis Q (M-orthonormal) x has the coefficients [z; H_open z / mu]: its
-            # Gram matrix I + P^T P is known without n-sized work, and the symmetric
-            # (Loewdin) orthonormalisation by G^-1/2, which moves each vector least, makes
-            # the vectors M-orthonormal to rounding. P is ~tol, so G - I is ~tol^2.
-            Zw = Z[:, :nwant]
-            coeffs = np.vstack([Zw, (H[done:basis.d, :done] @ Zw) / mu[:nwant]])
-            g, U = np.linalg.eigh(coeffs.T @ coeffs)
-            coeffs = coeffs @ (U / np.sqrt(g)) @ U.T
-            return _gemm(basis.Q[:, :basis.d], np.asfortranarray(coeffs))
-        if basis.d + b > maxdim:
-            # Thick restart: keep the best Ritz vectors and the open block;
-            # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
-            p = min(nwant + b, done - b)
-            Y = _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :p]))
-            coupling = H[done:basis.d, :done] @ Z[:, :p]
-            open_block = basis.Q[:, done:basis.d].copy(order="F")
-            H[:] = 0.0
-            H[:p, :p] = np.diag(mu[:p])
-            H[p:p + open_block.shape[1], :p] = coupling
-            basis.d = 0
-            basis.append(Y)
-            basis.append(open_block)
-            done, local, cheap = p, [], False
-            restarts += 1
-    raise SolverError(f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "
-                      f"(largest relative residual {worst:.2g}); a larger --tol, or check_mesh and repair")
 
 
 def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -484,11 +191,6 @@ class _Attempt(NamedTuple):
     backend: str             # which factorisation solved ("dense" below DENSE_MAX)
     failure: str | None      # why the pairs were refused, or None
     note: str | None         # what was done besides the plain solve (a fallback), or None
-
-
-def _norm1(A) -> float:
-    """``||A||_1`` (largest column sum of magnitudes); for symmetric A an upper bound on ``||A||_2``."""
-    return float(abs(A).sum(axis=0).max())
 
 
 def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str) -> _Attempt:
@@ -540,15 +242,6 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
         failure = (f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
                    f"{inverted:.3g} > {limit:.3g}, backward error {backward.max():.3g})")
     return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
-
-
-def _solve_backward_error(K, solve) -> float:
-    """Normwise backward error ``||K x - b|| / (||K|| ||x|| + ||b||)`` (inf-norms) of one solve."""
-    b = np.random.default_rng(1).standard_normal(K.shape[0])
-    x = solve(b)
-    if not np.all(np.isfinite(x)):
-        return float("inf")
-    return float(np.abs(K @ x - b).max() / (abs(K).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()))
 
 
 def eigensolve(

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .gps import gps_embedding
-from ..io import atomic_path, readable
+from .._files import atomic_path, readable
 from ..mesh import as_mesh, to_polydata
 from ..provenance import package_versions, spectrum_parameters
+from .gps import gps_embedding
 
 
 def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
 from ..mesh import Mesh, as_mesh
+from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,1 +1,44 @@
-"""carpalspec.study.analysis."""
+"""The population study, in stages: cohort -> spectra -> tables -> figures -> report.
+
+:mod:`~.cohort` reads who is who (a manifest, a file-name pattern, the wrist database);
+:mod:`~.batch` computes every mesh's spectrum (joblib or Dask, cached); :mod:`~.analysis`
+computes the statistics tables per bone and side; :mod:`~.report_md` and :mod:`~.report_html`
+write the report; :mod:`~.local` the per-vertex maps; :mod:`~.run` holds :func:`run_study`,
+which runs the stages and writes the folder that :func:`read_study` reads back.
+"""
+
+from .analysis import (
+                       StudyOptions,
+                       association,
+                       atlas_tables,
+                       auto_coordinates,
+                       cells,
+                       effect_sizes,
+                       group_comparison,
+                       group_names,
+                       group_tests,
+                       left_right,
+                       read_noise,
+                       segmentation_noise,
+)
+from .batch import CACHE_VERSION, GpsParameters, MeshGps, iter_gps, mesh_gps
+from .cohort import (
+                       BONES,
+                       Cohort,
+                       CohortError,
+                       canonical_bone,
+                       canonical_side,
+                       cohort_from_manifest,
+                       cohort_from_moore,
+                       cohort_from_pattern,
+)
+from .report_md import StudyTables, read_study
+from .run import StudyBusyError, StudyResult, run_study, study_tables
+
+__all__ = [
+    "BONES", "CACHE_VERSION", "Cohort", "CohortError", "GpsParameters", "MeshGps", "StudyBusyError", "StudyOptions",
+    "StudyResult", "StudyTables", "association", "atlas_tables", "auto_coordinates", "canonical_bone",
+    "canonical_side", "cells", "cohort_from_manifest", "cohort_from_moore", "cohort_from_pattern", "effect_sizes",
+    "group_comparison", "group_names", "group_tests", "iter_gps", "left_right", "mesh_gps", "read_noise",
+    "read_study", "run_study", "segmentation_noise", "study_tables",
+]

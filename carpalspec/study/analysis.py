@@ -19,10 +19,9 @@ import numpy as np
 
 from .. import stats
 from ..stats.atlas import distance_matrix, shape_atlas
-from .cohort import BONES
 from ..stats.power import cell_model, power_curve
-
-KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 1/sqrt(lambda)"}
+from ..tables import coordinate_count, gps_matrix, records, typed
+from .cohort import BONES
 
 
 @dataclass(frozen=True)
@@ -47,20 +46,6 @@ class StudyOptions:
     seed: int = 0
 
 
-def records(table) -> list[dict]:
-    """A GPS table as a list of dicts: a DataFrame's rows, or the records as given."""
-    if hasattr(table, "to_dict"):
-        return table.to_dict("records")
-    return list(table)
-
-
-def present(value) -> bool:
-    """Whether a table cell holds a value: not None, NaN, pandas' NA or an empty string."""
-    import pandas as pd
-
-    return not (value is None or pd.isna(value) or value == "")
-
-
 def _frame(rows):
     """A DataFrame of ``rows``, every key a column, ``reason`` last."""
     import pandas as pd
@@ -68,34 +53,6 @@ def _frame(rows):
     columns = list(dict.fromkeys(k for r in rows for k in r))
     columns = [c for c in columns if c != "reason"] + (["reason"] if "reason" in columns else [])
     return typed(pd.DataFrame(rows, columns=columns))
-
-
-# Columns of whole numbers that can be missing, besides the n_* counts.
-COUNT_COLUMNS = ("min_coordinates", "min_coordinates_manova", "raw_min_coordinates", "raw_min_coordinates_manova",
-                 "max_abs_hedges_g_coordinate", "rank_sum_min_p_coordinate", "signed_rank_min_p_coordinate")
-
-
-def typed(frame, counts=COUNT_COLUMNS):
-    """Counts as pandas' nullable integers (a missing count stays missing, not 3.0 or NaN) and
-    ``reason`` as text: the same types whether a table was just computed or read from CSV."""
-    for c in frame.columns:
-        numeric = frame[c].dtype.kind in "iuf"
-        if numeric and (c in counts or c.startswith("n_")):
-            frame[c] = frame[c].astype("Int64")
-    if "reason" in frame:
-        frame["reason"] = frame["reason"].fillna("").astype(str)
-    return frame
-
-
-def coordinate_count(rows, kind: str = "gps") -> int:
-    """How many ``kind_i`` columns the table has."""
-    return sum(1 for c in rows[0] if c.startswith(kind + "_") and c[len(kind) + 1:].isdigit())
-
-
-def gps_matrix(rows, kind: str = "gps", n: int | None = None) -> np.ndarray:
-    """``(len(rows), n)`` matrix of the first ``n`` coordinates of ``kind`` (``gps`` or ``gps_raw``)."""
-    n = coordinate_count(rows, kind) if n is None else n
-    return np.array([[float(r[f"{kind}_{i}"]) for i in range(1, n + 1)] for r in rows]).reshape(len(rows), n)
 
 
 def _bone_order(bone: str):

@@ -24,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..spectral.eigen import DEFAULT_TOL
+from .._files import atomic_write
 from ..errors import CarpalspecError
-from ..spectral.gps import Signature, signature_row
-from ..io import atomic_write, load_mesh
+from ..io import load_mesh
+from ..spectral.eigen import DEFAULT_TOL
+from ..spectral.gps import Signature, gps_values
+from ..spectral.signature_files import signature_row
 from ..volumes.meshing import DEFAULT_TARGET_VERTICES, label_file_surface
 
 log = logging.getLogger(__name__)
@@ -85,7 +87,7 @@ class MeshGps:
 
     def table_row(self) -> dict:
         """The ``gps.csv`` row: cohort columns, vertex count, area, eigenvalues, GPS, raw GPS."""
-        sig = Signature(1 / np.sqrt(self.eigenvalues * self.area), self.eigenvalues, self.area)
+        sig = Signature(gps_values(self.eigenvalues, self.area), self.eigenvalues, self.area)
         values = signature_row(sig)
         del values["mesh"]
         return {**self.row, "n_vertices": self.n_vertices, "backend": self.backend, **values}
@@ -206,7 +208,8 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     so a serial and a parallel run would not give bit-identical results.
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
-    from ..spectral.eigen import one_blas_thread, spectrum
+    from ..spectral._lanczos import one_blas_thread
+    from ..spectral.eigen import spectrum
 
     start = time.perf_counter()
     if on_dask:

@@ -20,11 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..correspondence import local
-from .batch import GpsParameters, study_mesh
-from ..correspondence.dense import correspond, cycle_error, eigenbasis, functional_map
+from ..correspondence.dense import correspond, cycle_error, functional_map, unit_area_basis
 from ..correspondence.local import MeanShape, VertexTests
-from ..mesh import Mesh
 from ..correspondence.modes import match_modes, matched_gps
+from ..mesh import Mesh, vertex_areas
+from ..spectral.gps import gps_values
+from .batch import GpsParameters, study_mesh
 
 LOCAL_DIR = "local"
 
@@ -77,18 +78,18 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
     faces = cohort.faces
     D, D_sized = local.normal_displacement(shape, faces), local.normal_displacement(sized, faces)
     code = np.array([groups.index(r["group"]) for r in rows])
-    tests = local.vertex_tests(D, shape.aligned - shape.mean, code, faces, local.vertex_areas(shape.mean, faces),
+    tests = local.vertex_tests(D, shape.aligned - shape.mean, code, faces, vertex_areas(shape.mean, faces),
                                n_permutations=n_permutations, seed=seed)
     regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces)
     k = params.k
-    template_basis = eigenbasis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
+    template_basis = unit_area_basis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
     matches, cycles = [], []
     for mesh, corr in zip(meshes, cohort.correspondences):
-        subject_basis = eigenbasis(mesh, k, mass=params.mass, stiffness=params.stiffness)
+        subject_basis = unit_area_basis(mesh, k, mass=params.mass, stiffness=params.stiffness)
         matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
         back = correspond(mesh, template, prealign=prealign)  # the cycle mean -> subject -> mean
         cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))
-    mean_gps = 1.0 / np.sqrt(template_basis[2] * _area(shape.mean, faces))
+    mean_gps = gps_values(template_basis[2], _area(shape.mean, faces))
     all_gps = np.array([[float(r[f"gps_{i}"]) for i in range(1, k + 1)] for r in rows])
     atlas = all_gps.mean(axis=0)
     atlas_sd = float(np.sqrt(np.mean(np.sum((all_gps - atlas) ** 2, axis=1))))
@@ -98,7 +99,7 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
 
 
 def _area(V, F) -> float:
-    return float(local.vertex_areas(V, F).sum())
+    return float(vertex_areas(V, F).sum())
 
 
 def matched_rows(cell: LocalCell, rows) -> list[dict]:
@@ -108,7 +109,7 @@ def matched_rows(cell: LocalCell, rows) -> list[dict]:
         values = np.array([float(r[f"lambda_{i}"]) for i in range(1, len(match.match) + 1)])
         area = float(r["area"])
         gps = matched_gps(values, area, match)
-        raw = 1.0 / np.sqrt(values[match.match - 1])
+        raw = gps_values(values[match.match - 1], area, normalize=False)
         row = {c: r[c] for c in r if not c.startswith(("gps_", "lambda_"))}
         row.update({f"lambda_{i + 1}": v for i, v in enumerate(values[match.match - 1])})
         row.update({f"gps_{i + 1}": v for i, v in enumerate(gps)})
@@ -175,8 +176,9 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
     import pandas as pd
 
+    from .._files import atomic_path, write_csv, write_table
     from ..errors import CarpalspecError
-    from ..io import atomic_path, save_mesh, write_csv, write_table
+    from ..io import save_mesh
     from ..viz.render import render_map
     from .analysis import cells, group_tests
 

@@ -11,11 +11,12 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .batch import GpsParameters
+from .._files import atomic_write, write_csv, write_table
 from ..errors import CarpalspecError
-from ..io import atomic_write, write_csv, write_table
 from ..provenance import package_versions
-from .analysis import KINDS, StudyOptions, group_names, present, records
+from ..tables import KINDS, present, records
+from .analysis import StudyOptions, group_names
+from .batch import GpsParameters
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
 REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
@@ -46,8 +47,15 @@ def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k
     (and the spectra of the ``gps`` table against Weyl's law); returns the file names."""
     import pandas as pd
 
-    from ..viz.plots import (plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_embedding,
-                        plot_min_coordinates, plot_p_curves, plot_weyl)
+    from ..viz.plots import (
+        plot_atlas_scores,
+        plot_distance_matrices,
+        plot_effect_sizes,
+        plot_embedding,
+        plot_min_coordinates,
+        plot_p_curves,
+        plot_weyl,
+    )
 
     write_table(output / "table1.csv", tables["table1"])
     with atomic_write(output / "table1.md") as handle:
@@ -505,7 +513,7 @@ def read_study(folder) -> StudyTables:
     integers, names as text (``subject`` "007" stays "007")."""
     import pandas as pd
 
-    from .analysis import typed
+    from ..tables import typed
 
     folder = Path(folder)
     if not (folder / "report.md").is_file():

@@ -19,15 +19,32 @@ from pathlib import Path
 
 import numpy as np
 
-from ..stats.atlas import embed_2d
-from .batch import GpsParameters, iter_gps, usable_cache
+from .._files import atomic_write
 from ..errors import CarpalspecError, OutputError
-from ..io import atomic_write
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
-from .report_md import clear_statistics, write_cohort_sheet, write_gps_tables, write_report, write_statistics
-from .analysis import (StudyOptions, association, atlas_tables, auto_coordinates, cells, coordinate_count, effect_sizes,
-                    gps_matrix, group_names, group_tests, left_right, segmentation_noise)
+from ..stats.atlas import embed_2d
+from ..tables import coordinate_count, gps_matrix
+from .analysis import (
+    StudyOptions,
+    association,
+    atlas_tables,
+    auto_coordinates,
+    cells,
+    effect_sizes,
+    group_names,
+    group_tests,
+    left_right,
+    segmentation_noise,
+)
+from .batch import GpsParameters, iter_gps, usable_cache
+from .report_md import (
+    clear_statistics,
+    write_cohort_sheet,
+    write_gps_tables,
+    write_report,
+    write_statistics,
+)
 
 
 class StudyBusyError(CarpalspecError):

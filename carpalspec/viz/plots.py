@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io import atomic_path, readable
+from .._files import atomic_path, readable
 
 
 def _pyplot():
@@ -180,7 +180,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
     coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
     """
-    from ..study.analysis import present, records
+    from ..tables import present, records
 
     plt = _pyplot()
     table1 = records(table1)
@@ -218,7 +218,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
 def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
     """What Figure 4 says of a cell without a bar: ``n/a`` (untestable), ``unattainable``
     (the subjects allow no p below ``alpha``: 3 vs 3 give 0.1 at best) or ``> max_k``."""
-    from ..study.analysis import present
+    from ..tables import present
 
     if not present(row.get(f"{prefix}permutation_p")):
         return "n/a"
@@ -267,7 +267,7 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
     ``effects``: the DataFrame of :func:`carpalspec.study.analysis.effect_sizes`; ``kind``:
     ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
     """
-    from ..study.analysis import records
+    from ..tables import records
 
     rows = records(effects)
     cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
@@ -294,7 +294,7 @@ def plot_weyl(gps, path=None, *, ax=None):
     spectrum leaves the band of the others (a defect, a wrong bone) stands out.
 
     ``gps``: the GPS table (a DataFrame of ``gps.csv``, or its records)."""
-    from ..study.analysis import coordinate_count, records
+    from ..tables import coordinate_count, records
 
     rows = records(gps)
     k = coordinate_count(rows, "lambda")
@@ -318,7 +318,7 @@ def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
     outlier line at ``threshold``; outliers are labelled with their subject.
 
     ``distances``: the DataFrame of :func:`carpalspec.study.analysis.atlas_tables` (its second)."""
-    from ..study.analysis import records
+    from ..tables import records
 
     rows = records(distances)
     cells = list(dict.fromkeys((r["bone"], r["side"]) for r in rows))
@@ -369,7 +369,7 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
 
     ``curves``: the second DataFrame of :func:`carpalspec.study.analysis.group_tests`."""
-    from ..study.analysis import present, records
+    from ..tables import present, records
 
     plt = _pyplot()
     rows = records(curves)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_path, readable
+from .._files import atomic_path, readable
 from ..mesh import to_polydata
 from ..spectral.reconstruct import EigenBasis, eigenbasis
 

@@ -1,1 +1,30 @@
-"""carpalspec.volumes.read."""
+"""Label volumes in, bone surfaces out: :func:`read_label_volume` (NIfTI, NRRD, MetaImage) and
+:func:`label_surfaces` (one closed surface per label, in physical millimetres)."""
+
+from .meshing import (
+                      DEFAULT_TARGET_VERTICES,
+                      LabelSurface,
+                      MeshingError,
+                      cropped,
+                      default_labels,
+                      label_file_surface,
+                      label_surfaces,
+                      parse_label_map,
+                      read_label_table,
+                      surface_of_label,
+)
+from .read import (
+                      RAS_TO_LPS,
+                      VOLUME_SUFFIXES,
+                      LabelVolume,
+                      find_volume_files,
+                      is_volume_path,
+                      read_label_volume,
+                      volume_stem,
+)
+
+__all__ = [
+    "DEFAULT_TARGET_VERTICES", "RAS_TO_LPS", "VOLUME_SUFFIXES", "LabelSurface", "LabelVolume", "MeshingError",
+    "cropped", "default_labels", "find_volume_files", "is_volume_path", "label_file_surface", "label_surfaces",
+    "parse_label_map", "read_label_table", "read_label_volume", "surface_of_label", "volume_stem",
+]

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 from carpalspec import Mesh, save_mesh
-from carpalspec.study.batch import _read_cache
 from carpalspec.cli import main
 from carpalspec.mesh import face_areas
 from carpalspec.phantoms import bone_phantom, icosphere
-from carpalspec.study.run import output_lock
 from carpalspec.stats import hotelling_t2, manova
+from carpalspec.study.batch import _read_cache
+from carpalspec.study.run import output_lock
 
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5",
          "--jobs", "1", "-q"]
@@ -341,8 +341,8 @@ def silent_server():
 
 def test_a_scheduler_that_never_answers_is_an_error_within_the_timeout(silent_server):
     pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
-    from carpalspec.study.batch import dask_client
     from carpalspec.errors import CarpalspecError
+    from carpalspec.study.batch import dask_client
 
     start = time.monotonic()
     with pytest.raises(CarpalspecError, match="no answer within 2 s"):

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from carpalspec import Mesh, as_mesh, check_mesh, repair, spectrum, surface_area
-from carpalspec.sensitivity.invariance import invariance_experiment
 from carpalspec.io import load_mesh, save_mesh
 from carpalspec.mesh import to_polydata
 from carpalspec.phantoms import bone_phantom
+from carpalspec.sensitivity.invariance import invariance_experiment
+from carpalspec.sensitivity.tessellation import robustness_study
 from carpalspec.spectral.reconstruct import eigenbasis
 from carpalspec.viz.render import render_bone
-from carpalspec.sensitivity.tessellation import robustness_study
 
 
 @pytest.fixture(scope="module")

@@ -6,19 +6,21 @@ import csv
 import igl
 import numpy as np
 import pytest
+from conftest import CLEAN_BONES, moved_copy
 
 from carpalspec import Mesh
 from carpalspec.cli import main
-from carpalspec.correspondence.dense import (_closest_on_triangles, align, correspond, cycle_error, eigenbasis,
-                                   functional_map)
+from carpalspec.correspondence.dense import (
+    _closest_on_triangles,
+    align,
+    correspond,
+    cycle_error,
+    functional_map,
+    unit_area_basis,
+)
 from carpalspec.io import load_mesh, save_mesh
 from carpalspec.mesh import surface_area
 from carpalspec.phantoms import phantom_bone, phantom_subjects
-
-from conftest import CLEAN_BONES
-from conftest import moved_copy
-
-
 
 
 def relative_error(corr, truth, target):
@@ -73,7 +75,7 @@ def test_functional_map_of_a_self_map_is_orthogonal(phantom):
     """A mesh onto itself: the map between its own eigenbases is orthogonal (C^T C = I to the
     mass-lumping error of transferring at vertices, exactly here since points are vertices)."""
     corr = correspond(phantom, phantom)
-    basis = eigenbasis(phantom, 12)
+    basis = unit_area_basis(phantom, 12)
     C = functional_map(corr, basis, basis)
     np.testing.assert_allclose(C.T @ C, np.eye(13), atol=1e-8)  # the eigensolver's orthonormality (~1e-10)
     assert abs(C[0, 0]) == pytest.approx(1.0, abs=1e-12)

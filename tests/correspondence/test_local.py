@@ -11,8 +11,9 @@ from scipy import stats as sps
 
 import carpalspec.correspondence.local as local
 from carpalspec.cli import main
-from carpalspec.correspondence.dense import correspond, eigenbasis, functional_map
+from carpalspec.correspondence.dense import correspond, functional_map, unit_area_basis
 from carpalspec.correspondence.modes import match_modes, matched_gps
+from carpalspec.mesh import undirected_edges, vertex_areas
 from carpalspec.phantoms import icosphere, local_bump
 
 
@@ -76,7 +77,7 @@ def brute_tfce(values, edges, areas, dh):
 def test_tfce_equals_its_definition():
     mesh = icosphere(2)
     V, F = np.array(mesh.vertices), np.array(mesh.faces)
-    edges, areas = local._adjacency(F, len(V)), local.vertex_areas(V, F)
+    edges, areas = undirected_edges(F).edges, vertex_areas(V, F)
     rng = np.random.default_rng(2)
     maps = np.array([np.sin(3 * V[:, 0]) + V[:, 1] + 0.3 * rng.standard_normal(len(V)) for _ in range(3)])
     dh = np.abs(maps).max() / 10
@@ -113,7 +114,7 @@ def test_family_wise_p_values_against_brute_force():
     code = np.array([0, 1, 0, 1, 1, 0, 0, 1])
     D = rng.standard_normal((8, len(V))) + 0.8 * code[:, None] * (V[:, 0] > 0.5)
     A = rng.standard_normal((8, len(V), 3))
-    result = local.vertex_tests(D, A, code, F, local.vertex_areas(V, F), n_permutations=1000)
+    result = local.vertex_tests(D, A, code, F, vertex_areas(V, F), n_permutations=1000)
     assert result.exact and result.relabellings == 70
     order = np.argsort(code, kind="stable")
     maxima = []
@@ -168,7 +169,7 @@ def test_matched_modes_recover_a_permutation():
 
 
 def test_a_bone_matches_its_own_modes(phantom):
-    basis = eigenbasis(phantom, 10, mass="full")
+    basis = unit_area_basis(phantom, 10, mass="full")
     match = match_modes(functional_map(correspond(phantom, phantom), basis, basis))
     assert match.swapped == 0 and match.weight.min() > 0.999
 
@@ -251,9 +252,9 @@ def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
 
 def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch):
     import carpalspec.study.local as localstudy
+    from carpalspec.study.analysis import StudyOptions
     from carpalspec.study.cohort import cohort_from_manifest
     from carpalspec.study.run import run_study
-    from carpalspec.study.analysis import StudyOptions
 
     real, calls = localstudy.local_cell, []
 
@@ -292,12 +293,11 @@ def test_real_bones_give_a_mean_bone(shared_meshes):
     (measured 0.027%), a cycle error is below 0.5% (measured 0.025%), and no vertex differs
     between 3 and 3 (all 20 relabellings)."""
     import igl
+    from conftest import moved_copy
 
     from carpalspec.correspondence.dense import cycle_error
     from carpalspec.io import load_mesh
     from carpalspec.mesh import surface_area
-
-    from conftest import moved_copy
 
     bone = load_mesh(shared_meshes / "arm_r_scaphoid.stl")
     rng = np.random.default_rng(8)
@@ -323,9 +323,9 @@ def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
     bone, its maps and the tables are written, the correspondences are close (measured: mean
     0.030%, largest 0.057% of sqrt(area); cycle errors up to 0.093%; asserted < 0.5%), and nothing
     differs between the two "groups" of copies (all 20 relabellings)."""
-    from carpalspec.io import load_mesh, save_mesh
-
     from conftest import moved_copy
+
+    from carpalspec.io import load_mesh, save_mesh
 
     bone = load_mesh(shared_meshes / "arm_r_lunate.stl")
     rng = np.random.default_rng(9)

@@ -4,6 +4,7 @@ import struct
 
 import numpy as np
 import pytest
+from conftest import tetrahedron
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -11,8 +12,6 @@ from carpalspec import Mesh, MeshReadError, load_mesh, save_mesh
 from carpalspec.io import format_iv
 from carpalspec.io.vrml import parse_scene
 from carpalspec.phantoms import icosphere
-
-from conftest import tetrahedron
 
 
 def same_surface(a: Mesh, b: Mesh):

@@ -3,16 +3,14 @@ Geomagic's VRML 1.0 in ``.iv`` (the wrist database), transforms, DEF/USE, hostil
 
 import numpy as np
 import pytest
+from conftest import geomagic_vrml1
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from carpalspec import MeshReadError, load_mesh
 from carpalspec.io import format_iv
-from carpalspec.phantoms import bone_phantom
 from carpalspec.io.vrml import parse_scene
-from conftest import geomagic_vrml1
-
-
+from carpalspec.phantoms import bone_phantom
 
 
 def vrml2(shapes: str) -> str:

@@ -2,13 +2,20 @@
 
 import numpy as np
 import pytest
+from conftest import tetrahedron
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from carpalspec import Mesh, MeshDefectError, check_mesh, load_mesh, repair, spectrum, surface_area
+from carpalspec import (
+    Mesh,
+    MeshDefectError,
+    check_mesh,
+    load_mesh,
+    repair,
+    spectrum,
+    surface_area,
+)
 from carpalspec.phantoms import icosphere
-
-from conftest import tetrahedron
 
 
 def torus(n=24, m=12, R=2.0, r=0.7) -> Mesh:

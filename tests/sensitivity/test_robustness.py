@@ -7,12 +7,18 @@ import pytest
 
 from carpalspec import laplace_beltrami, load_mesh, save_signatures
 from carpalspec.cli import main
-from carpalspec.spectral.gps import gps_signature
-from carpalspec.spectral.eigen import spectrum
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom, icosphere
-from carpalspec.sensitivity.tessellation import (jitter, leading_within, noise_to_population, population_spread,
-                                   robustness_study, simplify)
+from carpalspec.sensitivity.tessellation import (
+    jitter,
+    leading_within,
+    noise_to_population,
+    population_spread,
+    robustness_study,
+    simplify,
+)
+from carpalspec.spectral.eigen import spectrum
+from carpalspec.spectral.gps import gps_signature
 
 COTAN = {"cotan, consistent mass": {"stiffness": "cotan", "mass": "full"}}
 
@@ -36,6 +42,7 @@ def test_error_grows_with_reduction_on_a_sphere():
 
 def test_error_grows_on_a_refined_real_bone(shared_meshes):
     import igl
+
     from carpalspec import Mesh
     bone = load_mesh(shared_meshes / "scaphoid.stl")
     V, F = igl.loop(bone.vertices, bone.faces, 1)  # 7.3k vertices
@@ -119,7 +126,12 @@ def test_every_plot_draws_on_the_axes_it_is_given(tmp_path):
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from carpalspec.viz.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves, plot_robustness
+    from carpalspec.viz.plots import (
+        plot_embedding,
+        plot_min_coordinates,
+        plot_reconstruction_curves,
+        plot_robustness,
+    )
 
     curves = {"a": np.geomspace(1, 1e-3, 20), "b": np.geomspace(1, 1e-1, 20)}
     fig, ax = plt.subplots()
@@ -147,8 +159,13 @@ def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from carpalspec.viz.plots import plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_weyl
     from carpalspec.study.analysis import atlas_tables, effect_sizes
+    from carpalspec.viz.plots import (
+        plot_atlas_scores,
+        plot_distance_matrices,
+        plot_effect_sizes,
+        plot_weyl,
+    )
 
     rows = []
     for i in range(8):
@@ -173,7 +190,7 @@ def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
 
 
 def gps_signature_row(spec):
-    from carpalspec.spectral.gps import signature_row
+    from carpalspec.spectral.signature_files import signature_row
 
     return signature_row(gps_signature(spec))
 

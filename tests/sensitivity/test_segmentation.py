@@ -6,12 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import oblique_affine, write_nifti
 from scipy import ndimage
 
 from carpalspec.cli import main
-from carpalspec.sensitivity.segmentation import PERTURBATIONS, perturbed, segmentation_study
+from carpalspec.sensitivity.segmentation import (
+    PERTURBATIONS,
+    perturbed,
+    segmentation_study,
+)
 from carpalspec.volumes.read import LabelVolume
-from conftest import oblique_affine, write_nifti
 
 
 def ellipsoid_mask(axes=(7.0, 5.0, 4.0), voxel=0.5, label=1):

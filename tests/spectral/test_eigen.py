@@ -4,8 +4,16 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import carpalspec.spectral._lanczos as lanczos_module
 import carpalspec.spectral.eigen as eigen_module
-from carpalspec import Mesh, MeshDefectError, eigensolve, laplace_beltrami, load_mesh, spectrum
+from carpalspec import (
+    Mesh,
+    MeshDefectError,
+    eigensolve,
+    laplace_beltrami,
+    load_mesh,
+    spectrum,
+)
 from carpalspec.phantoms import bone_phantom, fibonacci_sphere, icosphere, unit_square
 
 # Unit sphere: lambda = l (l + 1) with multiplicity 2 l + 1.
@@ -272,21 +280,21 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     """Full reorthogonalisation on every other Lanczos step only (see _block_lanczos) against
     every step (the loss limit at 0 makes the first full pass switch it on for good)."""
     heads, sizes = [], []
-    block = eigen_module._orthonormal_block
+    block = lanczos_module._orthonormal_block
 
     def recording(W, MW, basis, local=(), head=None):
         heads.append(head)
         sizes.append(basis.d)
         return block(W, MW, basis, local, head)
 
-    monkeypatch.setattr(eigen_module, "_orthonormal_block", recording)
+    monkeypatch.setattr(lanczos_module, "_orthonormal_block", recording)
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
     alternate = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert any(h is not None for h in heads)
     restarted = bool(np.any(np.diff(sizes) < 0))
     assert restarted == (k == 100)
     heads.clear()
-    monkeypatch.setattr(eigen_module, "REORTH_LOSS_LIMIT", 0.0)
+    monkeypatch.setattr(lanczos_module, "REORTH_LOSS_LIMIT", 0.0)
     full = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert heads and all(h is None for h in heads)
     # Measured on 19 meshes (MyoSim bones, spheres, 1.4k-20k vertices, k = 30; two also k = 5-200):
@@ -304,7 +312,7 @@ def test_subtract_product_in_place(order):
     a, b = np.asfortranarray(rng.standard_normal((50, 7))), np.asfortranarray(rng.standard_normal((7, 3)))
     c = np.array(rng.standard_normal((50, 3)), order=order)
     expected = c - a @ b
-    eigen_module._subtract_product(c, a, b)
+    lanczos_module._subtract_product(c, a, b)
     # One dgemm against numpy's matmul: the same products, summed in another order (~1e-15).
     np.testing.assert_allclose(c, expected, rtol=0, atol=1e-13)
 
@@ -316,7 +324,7 @@ def test_one_blas_thread_limits_and_restores():
         return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
 
     before = blas_threads()
-    with eigen_module.one_blas_thread():
+    with lanczos_module.one_blas_thread():
         assert blas_threads() and all(n == 1 for n in blas_threads())
     assert blas_threads() == before
 
@@ -409,8 +417,8 @@ def test_tolerances_outside_the_range_are_refused(phantom, tol):
 
 def test_a_hopeless_iteration_ends_with_a_solver_error(monkeypatch):
     """The Lanczos loop is bounded by MAX_RESTARTS, not by 100 n steps (once: --tol 0 hung)."""
-    from carpalspec import SolverError, eigen
+    from carpalspec import SolverError
 
-    monkeypatch.setattr(eigen, "MIN_TOL", 0.0)  # let an unattainable tolerance through
-    with pytest.raises(SolverError, match=f"did not converge to tol 1e-30 in {eigen.MAX_RESTARTS} restarts"):
-        eigen.spectrum(icosphere(3), 30, tol=1e-30)
+    monkeypatch.setattr(eigen_module, "MIN_TOL", 0.0)  # let an unattainable tolerance through
+    with pytest.raises(SolverError, match=f"did not converge to tol 1e-30 in {lanczos_module.MAX_RESTARTS} restarts"):
+        eigen_module.spectrum(icosphere(3), 30, tol=1e-30)

@@ -5,8 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from carpalspec import gps_signature, laplace_beltrami, load_signatures, save_mesh, save_signatures
-from carpalspec import shape_distance, spectrum
+from carpalspec import (
+    gps_signature,
+    laplace_beltrami,
+    load_signatures,
+    save_mesh,
+    save_signatures,
+    shape_distance,
+    spectrum,
+)
 from carpalspec.cli import main
 from carpalspec.phantoms import bone_phantom, unit_square
 from carpalspec.spectral.reconstruct import eigenbasis

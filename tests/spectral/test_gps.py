@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from carpalspec import (gps_embedding, gps_signature, load_signatures, nmse, save_signatures,
-                        shape_distance, spectrum)
+from carpalspec import (
+    gps_embedding,
+    gps_signature,
+    load_signatures,
+    nmse,
+    save_signatures,
+    shape_distance,
+    spectrum,
+)
 from carpalspec.phantoms import bone_phantom
 
 

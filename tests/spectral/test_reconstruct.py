@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from carpalspec import load_mesh
+from carpalspec.phantoms import icosphere
 from carpalspec.sensitivity.invariance import rotation_matrix
 from carpalspec.spectral.reconstruct import eigenbasis
-from carpalspec.phantoms import icosphere
 
 
 @pytest.fixture(scope="module")

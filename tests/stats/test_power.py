@@ -48,9 +48,9 @@ def test_phantom_studies_reject_as_often_as_simulated():
     phantom studies of the same population reject (measured: standardised 0.50 predicted, 0.52
     observed; the paper's permutation 0.42, 0.43). Bound: 3 SE of the two binomial rates, both
     ~0.03. One seed for all subjects, so pilot and studies share the bones' base shape."""
+    from carpalspec.phantoms import phantom_bone, phantom_subjects
     from carpalspec.spectral.eigen import spectrum
     from carpalspec.spectral.gps import gps_signature
-    from carpalspec.phantoms import phantom_bone, phantom_subjects
     from carpalspec.stats import permutation_curve
 
     pilot, n, studies = 400, 5, 300

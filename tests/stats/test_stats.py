@@ -6,8 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from carpalspec.stats import (benjamini_hochberg, holm, hotelling_t2, manova, min_coordinates,
-                              permutation_test)
+from carpalspec.stats import (
+    benjamini_hochberg,
+    holm,
+    hotelling_t2,
+    manova,
+    min_coordinates,
+    permutation_test,
+)
 
 
 def groups(seed, sizes=(10, 10), p=5, shift=0.0):

@@ -2,10 +2,16 @@
 
 import pytest
 
-from carpalspec.study.cohort import (CohortError, canonical_bone, canonical_side, cohort_from_manifest,
-                               cohort_from_moore, cohort_from_pattern)
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom
+from carpalspec.study.cohort import (
+    CohortError,
+    canonical_bone,
+    canonical_side,
+    cohort_from_manifest,
+    cohort_from_moore,
+    cohort_from_pattern,
+)
 
 MESH = bone_phantom(0, level=1)
 

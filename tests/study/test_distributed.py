@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from carpalspec.study.batch import GpsParameters, cache_entry, iter_gps
 from carpalspec.cli import main
-from carpalspec.study.cohort import cohort_from_manifest
 from carpalspec.phantoms import write_phantom_cohort
+from carpalspec.study.batch import GpsParameters, cache_entry, iter_gps
+from carpalspec.study.cohort import cohort_from_manifest
 
 distributed = pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
 
@@ -127,8 +127,8 @@ def test_study_command_on_a_local_cluster(tmp_path, capsys):
 
 
 def test_unreachable_scheduler_is_a_clear_error():
-    from carpalspec.study.batch import dask_client
     from carpalspec.errors import CarpalspecError
+    from carpalspec.study.batch import dask_client
 
     with pytest.raises(CarpalspecError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
         with dask_client("tcp://127.0.0.1:9", timeout="2s"):

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from carpalspec import spectrum
-from carpalspec.study.batch import GpsParameters, iter_gps, mirrored
 from carpalspec.cli import main
-from carpalspec.study.cohort import cohort_from_manifest
 from carpalspec.phantoms import phantom_bone, phantom_subjects, write_phantom_cohort
-from carpalspec.study.run import run_study
 from carpalspec.stats import hotelling_t2, permutation_test
-from carpalspec.study.analysis import StudyOptions, gps_matrix
+from carpalspec.study.analysis import StudyOptions
+from carpalspec.study.batch import GpsParameters, iter_gps, mirrored
+from carpalspec.study.cohort import cohort_from_manifest
+from carpalspec.study.run import run_study
+from carpalspec.tables import gps_matrix
 
 QUICK = StudyOptions(n_coordinates=3, n_permutations=200, classifier_permutations=20)
 
@@ -331,8 +332,8 @@ def test_read_study_refuses_a_folder_that_is_not_one(tmp_path):
 def test_unattainable_is_said_apart_from_not_reached(tmp_path):
     """3 vs 3: 20 relabellings, the swap gives the same statistic, so p >= 0.1: Figure 4 and
     the report say 'unattainable', not '> k'."""
-    from carpalspec.viz.plots import fewest_mark
     from carpalspec.stats import permutation_curve
+    from carpalspec.viz.plots import fewest_mark
 
     rng = np.random.default_rng(0)
     curve = permutation_curve([rng.normal(size=(3, 4)), rng.normal(size=(3, 4)) + 5])
@@ -404,8 +405,8 @@ def test_left_right_equivalence_columns():
 
 def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     from carpalspec.cli import main
-    from carpalspec.study.report_md import read_study
     from carpalspec.stats import freedman_lane, mancova
+    from carpalspec.study.report_md import read_study
 
     argv = ["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
             "--classifier-permutations", "2", "-q"]
@@ -431,8 +432,8 @@ def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
     """--dominance hand: the left/right summary's side_adjusted_p and dominance_p equal
     side_and_dominance on the pairs of the cell; odd values and a missing column are said."""
     from carpalspec.cli import main
-    from carpalspec.study.report_md import read_study
     from carpalspec.stats import side_and_dominance
+    from carpalspec.study.report_md import read_study
 
     rows = read(cohort_dir / "manifest.csv")
     hands = {s: ("left" if i % 3 == 0 else "Right") for i, s in enumerate(sorted({r["subject"] for r in rows}))}
@@ -482,8 +483,8 @@ def test_continuous_association(tmp_path):
     sm = pytest.importorskip("statsmodels.api")
 
     from carpalspec.cli import main
-    from carpalspec.study.report_md import read_study
     from carpalspec.stats import freedman_lane
+    from carpalspec.study.report_md import read_study
 
     assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
                  "--classifier-permutations", "2", "--continuous", "age", "-q", "-o", str(tmp_path)]) == 0
@@ -505,9 +506,9 @@ def test_table1_power_and_interval_columns(tmp_path):
     """The power at this n is power_curve's on the cell (same seed, 100 studies), and the interval
     is the max-T coordinate's exact interval of g."""
     from carpalspec.cli import main
+    from carpalspec.stats import hedges_g_interval
     from carpalspec.stats.power import cell_model, power_curve
     from carpalspec.study.report_md import read_study
-    from carpalspec.stats import hedges_g_interval
 
     assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
                  "--classifier-permutations", "2", "-q", "-o", str(tmp_path)]) == 0

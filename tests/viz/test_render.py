@@ -7,7 +7,12 @@ from carpalspec.cli import main
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom
 from carpalspec.spectral.reconstruct import eigenbasis
-from carpalspec.viz.render import mode_scalars, principal_camera, render_bone, scalars_digest
+from carpalspec.viz.render import (
+    mode_scalars,
+    principal_camera,
+    render_bone,
+    scalars_digest,
+)
 
 
 @pytest.fixture(scope="module")

@@ -10,15 +10,25 @@ import igl
 import nrrd
 import numpy as np
 import pytest
+from conftest import oblique_affine, write_nifti
 
 from carpalspec import check_mesh, load_mesh, spectrum
 from carpalspec.cli import main
 from carpalspec.errors import VolumeReadError
 from carpalspec.mesh import enclosed_volume, surface_area
-from carpalspec.volumes.meshing import (DEFAULT_TARGET_VERTICES, MeshingError, label_surfaces, parse_label_map,
-                                read_label_table)
-from carpalspec.volumes.read import RAS_TO_LPS, LabelVolume, read_label_volume, volume_stem
-from conftest import oblique_affine, write_nifti
+from carpalspec.volumes.meshing import (
+    DEFAULT_TARGET_VERTICES,
+    MeshingError,
+    label_surfaces,
+    parse_label_map,
+    read_label_table,
+)
+from carpalspec.volumes.read import (
+    RAS_TO_LPS,
+    LabelVolume,
+    read_label_volume,
+    volume_stem,
+)
 
 
 def sphere_mask(radius: float, voxel: float, label: int = 2):
@@ -210,7 +220,7 @@ def test_label_table(tmp_path):
 @pytest.mark.parametrize("content, message", [
     (b"", "not a readable"),
     (b"\x00" * 100, "not a readable"),
-    (gzip.compress(b"not a nifti"), "not a readable"),
+    (gzip.compress(b"not a nifti", mtime=0), "not a readable"),
 ])
 def test_damaged_nifti_is_one_sentence(tmp_path, content, message):
     (tmp_path / "bad.nii.gz").write_bytes(content)

@@ -1,0 +1,291 @@
+"""The validation report of a mesh: :func:`check_mesh` and :func:`require_valid`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import MeshDefectError
+from .core import Mesh, as_mesh
+from .geometry import ZERO_AREA_RATIO, _face_shape
+from .topology import (
+    Edges,
+    _n_components,
+    _n_duplicate_points,
+    _nonmanifold_vertices,
+    undirected_edges,
+    unique_rows,
+)
+
+# Areas square the coordinates: beyond 1e150 (or extents below 1e-150) double precision
+# overflows (underflows), and every face would look like a zero-area one.
+COORDINATE_LIMITS = (1e-150, 1e150)
+
+
+# Triangles with an angle below this many degrees are reported as slivers (a note, not a
+# problem): marching cubes leaves them where the surface passes near a voxel corner.
+SLIVER_DEGREES = 0.1
+
+
+def _angle_quality(cot: np.ndarray, edges: "Edges"):
+    """``(smallest angle [degrees], faces with an angle below SLIVER_DEGREES, negative cotan weights)``.
+
+    ``cot`` holds the corner cotangents of faces of non-zero area (:func:`_face_shape`), ``edges``
+    the half-edge sort of the same faces; the weight of an edge is the sum of the cotangents of
+    the angles opposite it (half of libigl's ``cotmatrix`` entry, same sign).
+    """
+    # The smallest angle of a face is at its largest cotangent (always positive): the angle
+    # decreases as the cotangent grows, so the thresholds compare cotangents.
+    largest = cot.max(axis=1)
+    smallest = float(np.degrees(np.arctan2(1.0, largest.max())))
+    n_slivers = int(np.sum(largest > 1.0 / np.tan(np.radians(SLIVER_DEGREES))))
+    # Half-edge j*m + f runs from corner j to corner j+1 of face f: corner j+2 is opposite it.
+    opposite = np.roll(cot, -2, axis=1).T.reshape(-1)
+    weights = np.bincount(edges.inverse, weights=opposite, minlength=len(edges.edges))
+    scale = np.abs(weights).mean() if len(weights) else 0.0
+    n_negative = int(np.sum(weights < -1e-12 * scale))  # rounding of an exact 0 (right angles) is not negative
+    return smallest, n_slivers, n_negative
+
+
+def guess_units(bbox_diagonal: float) -> str:
+    """Guess the length unit of a bone-sized object (1-20 cm across) from its size."""
+    if 0.005 <= bbox_diagonal <= 0.5:
+        return "m"
+    if 5.0 <= bbox_diagonal <= 500.0:
+        return "mm"
+    return "unknown"
+
+
+@dataclass(frozen=True)
+class MeshReport:
+    """What :func:`check_mesh` found. ``problems`` block a spectrum; ``notes`` do not."""
+
+    name: str
+    n_vertices: int
+    n_faces: int
+    n_nonfinite_vertices: int
+    n_out_of_range_faces: int
+    n_degenerate_faces: int
+    n_zero_area_faces: int
+    n_duplicate_faces: int
+    n_duplicate_vertices: int
+    n_unreferenced_vertices: int
+    n_components: int
+    n_boundary_edges: int
+    n_boundary_loops: int
+    n_nonmanifold_edges: int
+    n_nonmanifold_vertices: int
+    n_inconsistent_edges: int
+    euler_characteristic: int
+    genus: int | None
+    area: float
+    bbox_min: tuple[float, float, float]
+    bbox_max: tuple[float, float, float]
+    unit_guess: str
+    min_angle_degrees: float = float("nan")
+    n_sliver_faces: int = 0
+    n_negative_cotan_weights: int = 0
+    problems: tuple[str, ...] = field(default=())
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def ok(self) -> bool:
+        """True when a spectrum of this mesh is well defined."""
+        return not self.problems
+
+    @property
+    def closed(self) -> bool:
+        return self.n_boundary_edges == 0
+
+    def as_row(self) -> dict:
+        """A flat dict for one CSV row."""
+        row = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        row["bbox_min"] = " ".join(f"{x:.6g}" for x in self.bbox_min)
+        row["bbox_max"] = " ".join(f"{x:.6g}" for x in self.bbox_max)
+        row["ok"] = self.ok
+        row["problems"] = "; ".join(self.problems)
+        row["notes"] = "; ".join(self.notes)
+        return row
+
+
+def check_mesh(mesh) -> MeshReport:
+    """Validate a mesh for spectral analysis.
+
+    Never raises on a defective mesh: every defect is counted in the report.
+    Blocking defects (``report.problems``): empty mesh, non-finite
+    coordinates, out-of-range indices, repeated indices in a face, zero-area
+    faces, duplicate faces, duplicate or unreferenced vertices, non-manifold
+    edges or vertices, more than one connected component. Notes (allowed):
+    boundary (an open surface gets the natural Neumann condition, as in the
+    paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the
+    mass matrix do not depend on it), genus > 0, sliver triangles and negative
+    cotangent weights (with the smallest angle), the unit guess.
+    ``mesh``: anything :func:`as_mesh` takes.
+    """
+    mesh = as_mesh(mesh)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # huge or tiny coordinates are
+        return _check(mesh)  # reported as such, not as floating-point warnings
+
+
+def _check(mesh: Mesh) -> MeshReport:
+    V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
+    finite = np.isfinite(V).all(axis=1)
+    in_range = ((F >= 0) & (F < n)).all(axis=1)
+    Fv = F[in_range]
+    degenerate = (Fv[:, 0] == Fv[:, 1]) | (Fv[:, 1] == Fv[:, 2]) | (Fv[:, 2] == Fv[:, 0])
+    Fg = Fv[~degenerate]  # faces with three distinct valid indices
+
+    n_zero = 0
+    area = float("nan")
+    if len(Fg):
+        good = finite[Fg].all(axis=1)
+        areas, longest_squared, cot = _face_shape(V, Fg[good])
+        n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest_squared))
+        area = float(areas.sum()) if good.all() else float("nan")
+    elif n and len(F) == 0:
+        area = 0.0
+
+    referenced = np.zeros(n, dtype=bool)
+    referenced[Fv.reshape(-1)] = True
+    Vr = V[referenced]
+    n_dup_vertices = _n_duplicate_points(Vr)
+
+    n_dup_faces = 0
+    if len(Fg):
+        topology = undirected_edges(Fg)
+        half, edges, counts = topology.half, topology.edges, topology.counts
+        n_boundary = int(np.sum(counts == 1))
+        n_nm_edges = int(np.sum(counts > 2))
+        # On a consistently oriented manifold edge the two faces traverse it in
+        # opposite directions: its two half-edges (adjacent in `order`) start
+        # at different vertices.
+        start = np.r_[0, np.cumsum(counts)[:-1]][counts == 2]
+        h1, h2 = topology.order[start], topology.order[start + 1]
+        n_inconsistent = int(np.sum(half[h1, 0] == half[h2, 0]))
+        # Two faces on the same three vertices share each of their edges: on an edge of two
+        # faces, their third vertices are then equal. Only then (or on an edge of more than
+        # two faces) is the sort of all faces needed to count them.
+        third = np.roll(Fg, -2, axis=1).T.reshape(-1)  # the vertex opposite half-edge j*m + f
+        if n_nm_edges or np.any(third[h1] == third[h2]):
+            n_dup_faces = len(Fg) - len(unique_rows(np.sort(Fg, axis=1))[0])
+        _, label = _n_components(n, edges)
+        n_components = len(np.unique(label[referenced]))
+        b_edges = edges[counts == 1]
+        if len(b_edges):
+            _, blabel = _n_components(n, b_edges)
+            n_loops = len(np.unique(blabel[np.unique(b_edges)]))
+        else:
+            n_loops = 0
+        n_nm_vertices = len(_nonmanifold_vertices(Fg, topology))
+        chi = int(referenced.sum() - len(edges) + len(Fg))
+    else:
+        n_boundary = n_nm_edges = n_inconsistent = n_loops = n_nm_vertices = 0
+        n_components, chi = 0, 0
+    min_angle, n_slivers, n_negative = float("nan"), 0, 0
+    if len(Fg) and finite.all() and n_zero == 0:
+        min_angle, n_slivers, n_negative = _angle_quality(cot, topology)
+
+    manifold = n_nm_edges == 0 and n_nm_vertices == 0
+    genus = None
+    if manifold and n_components >= 1 and n_inconsistent == 0:
+        twice = 2 * n_components - chi - n_loops
+        genus = twice // 2 if twice % 2 == 0 else None
+
+    if np.any(finite):
+        Vf = V if finite.all() else V[finite]
+        lo, hi = Vf.min(axis=0), Vf.max(axis=0)
+    else:
+        lo = hi = np.full(3, np.nan)
+    diagonal = float(np.linalg.norm(hi - lo))
+
+    problems = []
+    if n == 0 or len(F) == 0:
+        problems.append("the mesh is empty (no vertices or no faces)")
+    largest = float(np.maximum(np.abs(lo), np.abs(hi)).max()) if np.any(finite) else 0.0
+    if largest > COORDINATE_LIMITS[1] or 0 < diagonal < COORDINATE_LIMITS[0]:
+        what = (f"as large as {largest:.3g} overflow" if largest > COORDINATE_LIMITS[1]
+                else f"spanning only {diagonal:.3g} underflow")
+        problems.append(f"coordinates {what} in double precision when areas are computed: "
+                        "rescale the mesh (its units are wrong)")
+        n_zero = 0  # the areas are meaningless, not zero
+    counted = [
+        (int((~finite).sum()), "vertices with NaN or infinite coordinates"),
+        (int((~in_range).sum()), "faces with out-of-range vertex indices"),
+        (int(degenerate.sum()), "faces with a repeated vertex index"),
+        (n_zero, "zero-area faces"),
+        (n_dup_faces, "duplicate faces"),
+        (n_dup_vertices, "duplicate vertices (same coordinates)"),
+        (int(n - referenced.sum()), "unreferenced vertices"),
+        (n_nm_edges, "non-manifold edges (shared by more than two faces)"),
+        (n_nm_vertices, "non-manifold vertices"),
+    ]
+    problems += [f"{count} {what}" for count, what in counted if count]
+    if n_components > 1:
+        problems.append(
+            f"{n_components} connected components (the spectrum would have "
+            f"{n_components} zero eigenvalues)"
+        )
+    notes = []
+    if n_boundary:
+        notes.append(
+            f"open surface: {n_boundary} boundary edges in {n_loops} loops "
+            "(natural Neumann boundary condition)"
+        )
+    if n_inconsistent:
+        notes.append(
+            f"{n_inconsistent} edges with inconsistent face orientation "
+            "(does not change the Laplacian)"
+        )
+    if genus:
+        notes.append(f"genus {genus}")
+    if n_slivers:
+        notes.append(
+            f"triangle quality: smallest angle {min_angle:.2g} degrees, {n_slivers} triangles under "
+            f"{SLIVER_DEGREES:g} degrees, {n_negative} negative cotangent weights (the spectrum is "
+            "solved; for a better-conditioned Laplacian use --stiffness intrinsic_delaunay, "
+            "which has no negative weights, or remesh)"
+        )
+    units = guess_units(diagonal)
+    notes.append(f"units look like {units} (bounding-box diagonal {diagonal:.4g})")
+
+    return MeshReport(
+        name=mesh.name,
+        n_vertices=n,
+        n_faces=len(F),
+        n_nonfinite_vertices=int((~finite).sum()),
+        n_out_of_range_faces=int((~in_range).sum()),
+        n_degenerate_faces=int(degenerate.sum()),
+        n_zero_area_faces=n_zero,
+        n_duplicate_faces=int(n_dup_faces),
+        n_duplicate_vertices=int(n_dup_vertices),
+        n_unreferenced_vertices=int(n - referenced.sum()),
+        n_components=int(n_components),
+        n_boundary_edges=n_boundary,
+        n_boundary_loops=int(n_loops),
+        n_nonmanifold_edges=n_nm_edges,
+        n_nonmanifold_vertices=int(n_nm_vertices),
+        n_inconsistent_edges=n_inconsistent,
+        euler_characteristic=chi,
+        genus=genus,
+        area=area,
+        bbox_min=tuple(float(x) for x in lo),
+        bbox_max=tuple(float(x) for x in hi),
+        unit_guess=units,
+        min_angle_degrees=min_angle,
+        n_sliver_faces=n_slivers,
+        n_negative_cotan_weights=n_negative,
+        problems=tuple(problems),
+        notes=tuple(notes),
+    )
+
+
+def require_valid(mesh: Mesh) -> MeshReport:
+    """Return the report, or raise :class:`MeshDefectError` naming every blocking defect."""
+    mesh = as_mesh(mesh)
+    report = check_mesh(mesh)
+    if not report.ok:
+        context = tuple(n for n in report.notes if not n.startswith("units"))
+        raise MeshDefectError(mesh.name, report.problems, context)
+    return report

@@ -1,0 +1,105 @@
+"""Signature tables on disk: ``.csv`` (one row per mesh, with a ``.json`` provenance sidecar) or ``.npz``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .._files import atomic_write, write_csv
+from ..provenance import package_versions
+from ..tables import OPERATOR_FIELDS, signature_columns
+from .gps import Signature, gps_values
+
+
+def signature_row(sig: Signature) -> dict:
+    """One table row: eigenvalues, normalised and unnormalised GPS (both from the same solve), as
+    Python floats (a CSV writer gives each its shortest exact text)."""
+    lam = sig.eigenvalues
+    row = {"mesh": sig.name, "area": float(sig.area)}
+    row.update({f"lambda_{i}": float(x) for i, x in enumerate(lam, 1)})
+    row.update({f"gps_{i}": float(x) for i, x in enumerate(gps_values(lam, sig.area), 1)})
+    row.update({f"gps_raw_{i}": float(x) for i, x in enumerate(gps_values(lam, sig.area, normalize=False), 1)})
+    return row
+
+
+def save_signatures(path, signatures, *, provenance: dict | None = None) -> None:
+    """Write signatures to ``.csv`` (one row per mesh, full precision) or ``.npz``, atomically.
+
+    With the table goes its provenance: the operators and boundary condition of the
+    signatures, package versions, and any ``provenance`` entries given (k, tol, the
+    Cholesky backend, ...). A ``.csv`` gets it in a sidecar ``.json`` of the same name
+    (``gps.csv`` -> ``gps.json``), which pandas and spreadsheets need not know about; an
+    ``.npz`` holds it as the JSON string ``provenance``. :func:`load_signatures` reads both.
+    """
+    path = Path(path)
+    signatures = list(signatures)
+    if not signatures:
+        raise ValueError("no signatures to save")
+    k = signatures[0].k
+    if any(s.k != k for s in signatures):
+        raise ValueError("all signatures must have the same number of coordinates")
+    labels = {}
+    for what in OPERATOR_FIELDS:
+        values = {getattr(s, what) for s in signatures} - {None}
+        if len(values) > 1:
+            raise ValueError(f"one table holds signatures of different {what}: {', '.join(sorted(values))}")
+        labels[what] = values.pop() if values else None
+    record = json.dumps({"k": k, **labels, **(provenance or {}), "versions": package_versions()},
+                        indent=1, default=str)
+    suffix = path.suffix.lower()
+    if suffix not in (".csv", ".npz"):
+        raise ValueError(f"{path}: signatures are saved as .csv or .npz")
+    if suffix == ".npz":
+        with atomic_write(path, "wb") as handle:
+            np.savez(
+                handle,
+                mesh=np.array([s.name for s in signatures]),
+                area=np.array([s.area for s in signatures]),
+                eigenvalues=np.stack([s.eigenvalues for s in signatures]),
+                provenance=np.array(record),
+            )
+        return
+    with atomic_write(path.with_suffix(".json")) as handle:
+        handle.write(record + "\n")
+    write_csv(path, [signature_row(s) for s in signatures], signature_columns(k))
+
+
+def read_provenance(path) -> dict:
+    """The provenance :func:`save_signatures` wrote beside or into ``path`` (empty if none)."""
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                return json.loads(str(data["provenance"])) if "provenance" in data.files else {}
+        sidecar = path.with_suffix(".json")
+        return json.loads(sidecar.read_text()) if sidecar.is_file() else {}
+    except (ValueError, OSError) as exc:
+        raise ValueError(f"{path}: its provenance record cannot be read ({exc})") from None
+
+
+def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
+    """Read signatures written by :func:`save_signatures` (eigenvalues and areas are stored;
+    the operators and boundary condition come from the provenance record when there is one)."""
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        with np.load(path, allow_pickle=False) as data:
+            names, areas, lams = data["mesh"], data["area"], data["eigenvalues"]
+    else:
+        with open(path, newline="", encoding="utf-8-sig", errors="surrogateescape") as handle:
+            rows = list(csv.DictReader(handle))
+        if not rows:
+            raise ValueError(f"{path}: no rows")
+        k = sum(1 for c in rows[0] if c.startswith("lambda_"))
+        names = [r["mesh"] for r in rows]
+        areas = np.array([float(r["area"]) for r in rows])
+        lams = np.array([[float(r[f"lambda_{i}"]) for i in range(1, k + 1)] for r in rows])
+    record = read_provenance(path)
+    labels = {what: record.get(what) for what in OPERATOR_FIELDS}
+    out = []
+    for name, area, lam in zip(names, areas, lams):
+        out.append(Signature(gps_values(lam, area, normalize), lam, float(area), normalize, str(name), **labels))
+    return out

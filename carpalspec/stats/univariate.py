@@ -1,0 +1,133 @@
+"""Per-coordinate tests and effect sizes: rank-sum, signed-rank, paired equivalence (TOST), Hedges' g.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats as sps
+
+from .result import TestResult, _not_computable
+
+
+def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
+    """``(g, low, high)`` per coordinate: Hedges' g and the exact confidence interval of the
+    standardised mean difference, from the noncentral t distribution of the pooled t (its
+    noncentrality ``delta / sqrt(1/n1 + 1/n2)``, inverted at ``(1 -+ level) / 2``); NaN where
+    undefined."""
+    from scipy.optimize import brentq
+
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    n1, n2 = len(X), len(Y)
+    g = hedges_g(X, Y)
+    low, high = np.full_like(g, np.nan), np.full_like(g, np.nan)
+    if min(n1, n2) < 2:
+        return g, low, high
+    df, root = n1 + n2 - 2, math.sqrt(1 / n1 + 1 / n2)
+    t = g / (1 - 3 / (4 * (n1 + n2) - 9)) / root
+    tail = (1 - level) / 2
+    for j, tj in enumerate(t):
+        if not np.isfinite(tj):
+            continue
+        # sf(t; nc) grows with nc, cdf(t; nc) falls: step out from t by about the interval's
+        # half-width until the sign changes (far out scipy's nct is NaN), then Brent.
+        step = math.sqrt(1 + tj * tj / (2 * df))
+        for k, f in ((0, lambda nc: sps.nct.sf(tj, df, nc) - tail), (1, lambda nc: sps.nct.cdf(tj, df, nc) - tail)):
+            a, b = tj, tj - step if k == 0 else tj + step
+            while f(b) * f(a) > 0:
+                a, b = b, b - step if k == 0 else b + step
+            (low if k == 0 else high)[j] = brentq(f, min(a, b), max(a, b), xtol=1e-12) * root
+    return g, low, high
+
+
+# The rank-sum test is exact (its null distribution counted) up to this many subjects in all.
+MAX_EXACT_RANKS = 200
+
+
+def rank_sum_test(x: np.ndarray, y: np.ndarray) -> TestResult:
+    """Wilcoxon rank-sum (Mann-Whitney U) test of one coordinate, two-sided.
+
+    Exact up to ``MAX_EXACT_RANKS`` subjects: the share of all ``C(n1 + n2, n1)`` splits of the
+    ranks whose U is at least as far from its mean as the observed, mid-ranks for tied values
+    (the exact conditional p), counted by the subset-sum recursion rather than listed. scipy's
+    ``method="auto"`` is exact only up to 8 per group without ties (up to 0.009 off at 10 + 10).
+    Beyond: the normal approximation with the tie correction. ``statistic`` is U of ``x``;
+    the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    method = "Wilcoxon rank-sum"
+    n1, n2 = len(x), len(y)
+    if min(n1, n2) < 2:
+        return _not_computable(method, f"n = {n1} vs {n2}: each side needs >= 2")
+    ranks = sps.rankdata(np.r_[x, y])
+    u = float(ranks[:n1].sum() - n1 * (n1 + 1) / 2)
+    if n1 + n2 > MAX_EXACT_RANKS:
+        result = sps.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic", use_continuity=True)
+        return TestResult(u, float(result.pvalue), (), method + ", normal approximation")
+    doubled = np.rint(2 * ranks).astype(np.int64)  # mid-ranks are multiples of 1/2
+    counts = _subset_sums(doubled, n1)  # counts[s]: splits whose first group's doubled rank sum is s
+    u_of = np.arange(len(counts)) / 2 - n1 * (n1 + 1) / 2
+    far = np.abs(u_of - n1 * n2 / 2) >= abs(u - n1 * n2 / 2) - 1e-9
+    return TestResult(u, float(counts[far].sum() / counts.sum()), (), method + ", exact")
+
+
+def _subset_sums(values: np.ndarray, size: int) -> np.ndarray:
+    """How many ``size``-element subsets of the non-negative integers ``values`` have each sum
+    (index = sum); float counts (exact below 2^53, relative rounding ~1e-16 beyond)."""
+    table = np.zeros((size + 1, int(values.sum()) + 1))
+    table[0, 0] = 1.0
+    for v in values:  # add one element: subsets of k elements now also come from k - 1 and v
+        table[1:, v:] += table[:-1, :len(table[0]) - v].copy()
+    return table[size]
+
+
+def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
+    """Wilcoxon signed-rank test of paired ``x - y`` (same subjects), two-sided.
+
+    ``statistic`` is the sum of the ranks of the positive differences; its
+    matched-pairs rank-biserial effect size is ``2 W+ / (n (n + 1) / 2) - 1``.
+    """
+    d = np.asarray(x, float) - np.asarray(y, float)
+    method = "Wilcoxon signed-rank (paired)"
+    if len(d) < 2:
+        return _not_computable(method, f"{len(d)} pairs: needs >= 2")
+    if np.all(d == 0):
+        return _not_computable(method, "all paired differences are zero")
+    ranks = sps.rankdata(np.abs(d[d != 0]))
+    w_plus = float(ranks[d[d != 0] > 0].sum())
+    result = sps.wilcoxon(d, alternative="two-sided", zero_method="wilcox", method="auto")
+    return TestResult(w_plus, float(result.pvalue), (), method)
+
+
+def paired_equivalence_test(x: np.ndarray, y: np.ndarray, margin: float) -> TestResult:
+    """Two one-sided paired t tests (TOST) of equivalence: is the mean of ``x - y`` within
+    ``(-margin, margin)``? ``p`` is the larger of the two one-sided p-values; ``p < alpha``
+    concludes equivalence (non-significance of a difference test does not). ``statistic`` is the
+    mean difference."""
+    d = np.asarray(x, float) - np.asarray(y, float)
+    method = f"paired TOST, margin {margin:.3g}"
+    if len(d) < 2:
+        return _not_computable(method, f"{len(d)} pairs: needs >= 2")
+    if not margin > 0:
+        return _not_computable(method, "the margin must be positive")
+    se = d.std(ddof=1) / math.sqrt(len(d))
+    if se == 0:
+        return TestResult(float(d.mean()), 0.0 if abs(d.mean()) < margin else 1.0, (len(d) - 1,), method)
+    df = len(d) - 1
+    lower = sps.t.sf((d.mean() + margin) / se, df)  # H0: mean <= -margin
+    upper = sps.t.cdf((d.mean() - margin) / se, df)  # H0: mean >= margin
+    return TestResult(float(d.mean()), float(max(lower, upper)), (df,), method)
+
+
+def hedges_g(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Standardised mean difference per coordinate, ``(mean_x - mean_y) / pooled SD``,
+    with Hedges' small-sample correction ``1 - 3 / (4 (n1 + n2) - 9)``; NaN where undefined."""
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    n1, n2 = len(X), len(Y)
+    if min(n1, n2) < 2:
+        return np.full(X.shape[1], np.nan)
+    pooled = np.sqrt(((n1 - 1) * X.var(axis=0, ddof=1) + (n2 - 1) * Y.var(axis=0, ddof=1)) / (n1 + n2 - 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = (X.mean(axis=0) - Y.mean(axis=0)) / pooled
+    return d * (1 - 3 / (4 * (n1 + n2) - 9))

@@ -1,0 +1,66 @@
+"""``carpalspec correspond``: each vertex of one bone's point on another bone of the same kind.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .._files import atomic_path, write_table
+from .driver import _load, _refuse_output, _say
+
+
+def run(args) -> int:
+    from ..correspondence.dense import correspond, cycle_error
+    from ..mesh import require_valid, surface_area, to_polydata
+
+    files = [Path(args.source), Path(args.target)]
+    out = _refuse_output("-o", args.output, files, suffixes=(".csv",))
+    meshes = []
+    for path in files:
+        mesh = _load(args, path)
+        require_valid(mesh)  # a defective mesh is named with its defects, never mapped silently
+        meshes.append(mesh)
+    mirror = {"no": False, "yes": True, "auto": None}[args.mirror]
+    start = time.perf_counter()
+    forward = correspond(*meshes, mirror=mirror, prealign=args.prealign, refine=args.refine)
+    _say(args, f"{files[0].name} -> {files[1].name}: scale {forward.alignment.scale:.4g}"
+         + (", mirrored" if forward.alignment.mirrored else "")
+         + f", mean distance {forward.distance:.2e} sqrt(area) ({time.perf_counter() - start:.2f} s)")
+    if args.cycle:
+        backward = correspond(meshes[1], meshes[0], mirror=mirror, prealign=args.prealign, refine=args.refine)
+        error = cycle_error(forward, backward, meshes[0].vertices, surface_area(meshes[0]))
+        _say(args, f"cycle {files[0].name} -> {files[1].name} -> {files[0].name}: mean error {error:.2e} sqrt(area)")
+    write_table(out, forward.table())
+    if args.write_vtp:
+        surface = to_polydata(meshes[0], forward.points)
+        surface.point_data["source_vertex"] = np.arange(len(forward.points))
+        surface.point_data["target_triangle"] = forward.triangle
+        with atomic_path(out.with_suffix(".vtp")) as tmp:
+            surface.save(tmp)
+    _say(args, f"wrote {out}" + (f" and {out.with_suffix('.vtp')}" if args.write_vtp else ""))
+    return 0
+
+
+def add_parser(sub, common) -> None:
+    p = sub.add_parser("correspond", parents=[common],
+                       help="each vertex of one bone's point on another bone of the same kind (map.csv)")
+    p.add_argument("source", help="mesh whose vertices are mapped")
+    p.add_argument("target", help="mesh they are mapped onto")
+    p.add_argument("-o", "--output", default="map.csv",
+                   help="map.csv: source_vertex, triangle, b0, b1, b2, x, y, z (default map.csv)")
+    p.add_argument("--write-vtp", action="store_true",
+                   help="also write map.vtp: the source's triangles at the mapped points (ParaView, Slicer)")
+    p.add_argument("--mirror", choices=("no", "yes", "auto"), default="no",
+                   help="mirror the source first: no (same side, default), yes (left against right), "
+                        "auto (the better alignment)")
+    p.add_argument("--prealign", choices=("axes", "none"), default="axes",
+                   help="principal axes with every sign choice (default), or none: the meshes share a frame")
+    p.add_argument("--refine", choices=("closest", "zoomout"), default="closest",
+                   help="closest points after alignment (default), or the ZoomOut functional-map point map")
+    p.add_argument("--cycle", action="store_true",
+                   help="also map target -> source and report the cycle error source -> target -> source")
+    p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
+    p.set_defaults(func=run)

@@ -2,6 +2,7 @@
 
 import logging
 
+from ._version import __version__
 from .correspondence.dense import correspond
 from .errors import (
     CarpalspecError,
@@ -27,14 +28,12 @@ from .spectral.gps import Signature, gps_embedding, gps_signature, nmse, shape_d
 from .spectral.operators import Operators, laplace_beltrami
 from .spectral.signature_files import load_signatures, save_signatures
 
-__version__ = "0.1.0"
-
 # A library logs and the application decides what is shown: nothing, unless configured
 # (the command line's -v / -q set the level of the "carpalspec" logger).
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 # The study's folder reader: imported on first use, so that `import carpalspec` stays light.
-_LAZY = {"read_study": "study.report_md", "run_study": "study.run"}
+_LAZY = {"read_study": "study.folder", "run_study": "study.run"}
 
 
 def __getattr__(name):
@@ -43,6 +42,10 @@ def __getattr__(name):
 
         return getattr(import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'carpalspec' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 
 __all__ = [

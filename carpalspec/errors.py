@@ -39,3 +39,15 @@ class OutputError(CarpalspecError, OSError):
 
 class VolumeReadError(CarpalspecError, ValueError):
     """A label volume (NIfTI, NRRD, MetaImage) cannot be read or is not a segmentation."""
+
+
+class MeshingError(CarpalspecError, ValueError):
+    """A label cannot be turned into a surface (empty, too small, not closable)."""
+
+
+class CohortError(CarpalspecError, ValueError):
+    """A cohort description that cannot be used as it is (the message says where and why)."""
+
+
+class StudyBusyError(CarpalspecError):
+    """Another study holds the output folder."""

@@ -5,14 +5,14 @@ from __future__ import annotations
 import platform
 from importlib.metadata import PackageNotFoundError, version
 
+from ._version import __version__
+
 # The packages whose versions can change a number carpalspec writes.
 PACKAGES = ("numpy", "scipy", "libigl", "scikit-learn", "pyvista", "sksparse-minimal", "cholespy")
 
 
 def package_versions() -> dict:
     """``{"carpalspec": ..., "python": ..., "numpy": ..., ...}``, installed packages only."""
-    from . import __version__
-
     out = {"carpalspec": __version__, "python": platform.python_version()}
     for name in PACKAGES:
         try:

@@ -152,7 +152,8 @@ def run(args) -> int:
             _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
         result = run_study(cohort, args.output, params=params, options=options,
                            n_jobs=jobs, cache_dir=cache, client=client,
-                           ship_meshes=args.ship_meshes, synthetic=synthetic, on_mesh=_Progress(args),
+                           ship_meshes=args.ship_meshes, synthetic=synthetic, figures=not args.no_figures,
+                           on_mesh=_Progress(args),
                            command=args.command_line, noise=noise,
                            on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"))
     print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
@@ -237,5 +238,7 @@ def add_parser(sub, common) -> None:
                       help="send the mesh bytes to the workers (they need not see the files or the cache)")
     p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
     p.add_argument("--no-cache", action="store_true", help="compute every mesh afresh, store nothing")
+    p.add_argument("--no-figures", action="store_true",
+                   help="write the tables and the report without drawing a figure (faster)")
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
     p.set_defaults(func=run)

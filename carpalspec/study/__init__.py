@@ -32,13 +32,14 @@ from .cohort import (
                        cohort_from_moore,
                        cohort_from_pattern,
 )
-from .report_md import StudyTables, read_study
-from .run import StudyBusyError, StudyResult, run_study, study_tables
+from .folder import FILES, StudyFile, StudyTables, read_study
+from .run import StudyBusyError, StudyResult, run_study
+from .statistics import StudyStatistics, compute_statistics
 
 __all__ = [
     "BONES", "CACHE_VERSION", "Cohort", "CohortError", "GpsParameters", "MeshGps", "StudyBusyError", "StudyOptions",
     "StudyResult", "StudyTables", "association", "atlas_tables", "auto_coordinates", "canonical_bone",
     "canonical_side", "cells", "cohort_from_manifest", "cohort_from_moore", "cohort_from_pattern", "effect_sizes",
     "group_comparison", "group_names", "group_tests", "iter_gps", "left_right", "mesh_gps", "read_noise",
-    "read_study", "run_study", "segmentation_noise", "study_tables",
+    "read_study", "run_study", "segmentation_noise", "compute_statistics", "StudyStatistics", "FILES", "StudyFile",
 ]

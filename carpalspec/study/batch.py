@@ -208,8 +208,7 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
     so a serial and a parallel run would not give bit-identical results.
     ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
     """
-    from ..spectral._lanczos import one_blas_thread
-    from ..spectral.eigen import spectrum
+    from ..spectral import one_blas_thread, spectrum
 
     start = time.perf_counter()
     if on_dask:

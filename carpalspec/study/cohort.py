@@ -19,13 +19,8 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import CarpalspecError
+from ..errors import CohortError
 from ..io import FORMATS
-
-
-class CohortError(CarpalspecError, ValueError):
-    """A cohort description that cannot be used as it is (the message says where and why)."""
-
 
 _BONE_ALIASES = {
     "capitate": ("cap", "capitate", "os capitatum"),

@@ -166,11 +166,23 @@ def group_mean_mesh(cell: LocalCell, group: str, *, sized: bool = False) -> Mesh
 
 
 
+@dataclass(frozen=True)
+class LocalTables:
+    """The tables of ``study --local`` (DataFrames): per cell its mean bone (``mean_shapes``), the
+    significant regions, each subject's matched modes (``subjects``), the cells that could not be
+    mapped (``failures``), and Table 1 on the matched modes (``table1_matched``, None without any)."""
+
+    mean_shapes: object
+    regions: object
+    subjects: object
+    failures: object
+    table1_matched: object
+
+
 def write_local(output, table, params: GpsParameters, options, *, groups, prealign: str, on_cell=None):
     """Every cell's maps and mean bones under ``output/local/``, the tables rewritten after each cell
     (an interrupted run keeps the cells it finished). A cell that cannot be mapped is reported in
-    ``local/failures.csv`` and the others go on. Returns ``(files, tables)`` for the report:
-    ``mean_shapes``, ``regions``, ``subjects``, ``failures`` (DataFrames) and ``table1_matched``."""
+    ``local/failures.csv`` and the others go on. Returns ``(files, LocalTables)``."""
     import time
     from pathlib import Path
 
@@ -230,9 +242,8 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
         table1_matched, _ = group_tests(matched, options)
         write_table(folder / "table1_matched.csv", table1_matched)
     files = sorted(f"{LOCAL_DIR}/{p.name}" for p in folder.iterdir() if not p.name.startswith("."))
-    return files, {"mean_shapes": pd.DataFrame(shapes), "regions": pd.DataFrame(found, columns=REGION_COLUMNS),
-                   "subjects": pd.DataFrame(modes), "failures": pd.DataFrame(failures, columns=["bone", "side", "reason"]),
-                   "table1_matched": table1_matched}
+    return files, LocalTables(pd.DataFrame(shapes), pd.DataFrame(found, columns=REGION_COLUMNS), pd.DataFrame(modes),
+                              pd.DataFrame(failures, columns=["bone", "side", "reason"]), table1_matched)
 
 
 REGION_COLUMNS = ["bone", "side", "groups", "region", "vertices", "area", "peak_t", "peak_vertex", "peak_x",

@@ -1,121 +1,19 @@
-"""The population study's output folder: its writers, and :func:`read_study`, its reader.
+"""The study's report stage: ``report.md`` (and ``report.html`` from the same lines), and Table 1 in the
+paper's layout.
 
-:func:`carpalspec.study.run.run_study` computes; this module only writes what it
-computed (every table as CSV, every figure as PNG, ``report.md`` and
-``report.html`` tying them together, atomically) and reads a finished folder back.
+This module only arranges what the earlier stages computed and wrote; it computes no statistic.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
+import functools
 from pathlib import Path
 
-from .._files import atomic_write, write_csv, write_table
-from ..errors import CarpalspecError
+from .._files import atomic_write
 from ..provenance import package_versions
 from ..tables import KINDS, present, records
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters
-
-FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
-REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "changes"]
-STATISTICS_FILES = ("table1.csv", "table1.md", "figure4.png", "p_curves.csv", "p_curves.png", "effect_sizes.csv", "effect_sizes.png", "weyl.png",
-                    "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
-                    "atlas_scores.png", "distance_matrices.png", "embedding.png", "segmentation_noise.csv",
-                    "association.csv")
-
-
-def write_gps_tables(output: Path, results: dict) -> None:
-    """``gps.csv``, ``failures.csv`` and ``repairs.csv`` of the results so far (index -> MeshGps)."""
-    ordered = [r for _, r in sorted(results.items())]
-    ok = [r.table_row() for r in ordered if r.ok]
-    if ok:
-        write_csv(output / "gps.csv", ok)
-    else:  # not one from an earlier run in this folder
-        (output / "gps.csv").unlink(missing_ok=True)
-    write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
-    repaired = [r.repair_row() for r in ordered if r.ok and r.repairs]
-    if repaired:
-        write_csv(output / "repairs.csv", repaired, REPAIR_COLUMNS)
-    else:  # not one from an earlier run
-        (output / "repairs.csv").unlink(missing_ok=True)
-
-
-def write_statistics(output: Path, tables: dict, options: StudyOptions, *, max_k: int, groups, gps) -> list[str]:
-    """Write the statistics tables and figures of :func:`carpalspec.study.run.study_tables`
-    (and the spectra of the ``gps`` table against Weyl's law); returns the file names."""
-    import pandas as pd
-
-    from ..viz.plots import (
-        plot_atlas_scores,
-        plot_distance_matrices,
-        plot_effect_sizes,
-        plot_embedding,
-        plot_min_coordinates,
-        plot_p_curves,
-        plot_weyl,
-    )
-
-    write_table(output / "table1.csv", tables["table1"])
-    with atomic_write(output / "table1.md") as handle:
-        handle.write(table1_markdown(tables["table1"], options))
-    plot_min_coordinates(tables["table1"], output / "figure4.png", max_k=max_k, alpha=options.alpha,
-                         title="Fewest leading GPS coordinates separating " + " and ".join(groups))
-    write_table(output / "p_curves.csv", tables["p_curves"])
-    if len(tables["p_curves"]):
-        plot_p_curves(tables["p_curves"], output / "p_curves.png", alpha=options.alpha)
-    effects = tables["effect_sizes"]
-    write_table(output / "effect_sizes.csv",
-                effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
-    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances"):
-        write_table(output / f"{name}.csv", tables[name])
-    _clear_distance_matrices(output)
-    for (bone, side), (subjects, D) in tables["distance_matrices"].items():
-        frame = pd.DataFrame(D, columns=subjects)
-        frame.insert(0, "subject", subjects)
-        write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
-    plot_weyl(gps, output / "weyl.png")
-    plot_atlas_scores(tables["atlas_distances"], output / "atlas_scores.png")
-    plot_distance_matrices(tables["distance_matrices"], output / "distance_matrices.png")
-    optional = ("embedding.png", "effect_sizes.png", "p_curves.png", "segmentation_noise.csv", "association.csv")
-    for name in ("segmentation_noise", "association"):
-        if tables.get(name) is not None:
-            write_table(output / f"{name}.csv", tables[name])
-        else:
-            (output / f"{name}.csv").unlink(missing_ok=True)  # an earlier run's
-    files = [f for f in STATISTICS_FILES if f not in optional] + ["distance_matrices/"]
-    if len(tables["p_curves"]):
-        files.append("p_curves.png")
-    if len(effects):
-        plot_effect_sizes(effects, output / "effect_sizes.png")
-        files.append("effect_sizes.png")
-    if tables["embedding"]:
-        plot_embedding(tables["embedding"], output / "embedding.png", title="GPS shape space (PCA), per bone")
-        files.append("embedding.png")
-    files += [f"{name}.csv" for name in ("segmentation_noise", "association") if tables.get(name) is not None]
-    return files
-
-
-def write_cohort_sheet(output: Path, cells) -> list[str]:
-    """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
-    from ..viz.plots import plot_cohort_sheet
-
-    plot_cohort_sheet(cells, output / "cohort.png")
-    return ["cohort.png"]
-
-
-def clear_statistics(output: Path) -> None:
-    """Remove the statistics of an earlier run in this folder, which would look like this one's."""
-    for name in STATISTICS_FILES:
-        (output / name).unlink(missing_ok=True)
-    _clear_distance_matrices(output)
-
-
-def _clear_distance_matrices(output: Path) -> None:
-    """Remove the matrices of an earlier run (it may have had other bones)."""
-    for old in (output / "distance_matrices").glob("[!.]*_*.csv"):  # never a temporary (dot) file
-        old.unlink(missing_ok=True)
 
 
 def _p(value, spec: str = ".4f") -> str:
@@ -186,7 +84,7 @@ def _local_section(local, options: StudyOptions) -> list[str]:
              f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
              "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
              f"regions below are TFCE p_FWE < {options.alpha:g}.", ""]
-    shapes = records(local["mean_shapes"])
+    shapes = records(local.mean_shapes)
     if shapes:
         lines += _md_table([{**r, "d": f"{float(r['correspondence_distance_mean']):.2%}",
                              "g": f"{float(r['mean_shape_gps_distance']):.3g} ({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
@@ -194,7 +92,7 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                            ["bone", "side", "template", "n_subjects", "d", "g", "a"],
                            ["bone", "side", "template", "subjects", "mean correspondence distance / sqrt(area)",
                             "mean bone's GPS to the atlas mean", "significant area (mm^2)"]) + [""]
-    regions = records(local["regions"])
+    regions = records(local.regions)
     if regions:
         lines += _md_table([{**r, "a": f"{float(r['area']):.1f}", "t": f"{float(r['peak_t']):.1f}",
                              "at": f"({float(r['peak_x']):.1f}, {float(r['peak_y']):.1f}, {float(r['peak_z']):.1f})"}
@@ -203,7 +101,7 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                            ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"]) + [""]
     else:
         lines += ["No region is significant.", ""]
-    modes = records(local["subjects"])
+    modes = records(local.subjects)
     if modes:
         n = options.n_coordinates
         firsts = {}
@@ -217,14 +115,48 @@ def _local_section(local, options: StudyOptions) -> list[str]:
             lines.append(f"- {bone} {side}: {len(inside)} of {len(first)} subjects have modes out of the mean bone's "
                          f"order within the first {n} coordinates" + (f" (the earliest at {min(inside)})" if inside else ""))
         lines.append("")
-    for r in records(local["failures"]):
+    for r in records(local.failures):
         lines.append(f"- not mapped: {r['bone']} {r['side']}: {r['reason']}")
     return lines + [""]
 
 
-def write_report(output: Path, cohort, table, failures, tables, params: GpsParameters,
+def write_report(output: Path, cohort, table, failures, stats, params: GpsParameters,
                  options: StudyOptions, synthetic: bool, files, notes=(), command: str = "") -> Path:
-    """``report.md``: data, parameters and versions, then each result with its figure."""
+    """``report.md`` (and ``report.html`` from the same lines): data, parameters and versions, then each
+    result with its figure. ``stats`` is the tables stage's result (None when no mesh was computed);
+    ``files`` the names written, so that the report shows only figures that exist."""
+    lines = _header(cohort, table, failures, params, options, synthetic, notes, command)
+    if not table:
+        lines += ["No mesh could be computed, so there are no statistics.", ""]
+        return _write_md(output, lines, synthetic)
+    figure = functools.partial(_figure_lines, files)
+    lines += _cohort_section(table, figure)
+    lines += _table1_section(stats, options, figure)
+    lines += _reviewer_section(records(stats.table1), options)
+    lines += _size_section(stats, params, options, figure)
+    lines += _left_right_section(stats, options)
+    lines += _atlas_section(stats, figure)
+    lines += _noise_section(stats.segmentation_noise, options)
+    lines += _association_section(stats.association, options)
+    lines += _local_section(stats.local, options)
+    lines += ["## Conventions", "",
+              "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
+              "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
+              "- Exact permutation p-values: the fraction of all relabellings, the observed one included, "
+              "whose statistic is at least the observed; Monte Carlo: (b + 1) / (m + 1).",
+              "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
+              "", "## Files", ""] + [f"- `{f}`" for f in files]
+    return _write_md(output, lines, synthetic)
+
+
+def _figure_lines(files, name: str, alt: str, intro: str = "") -> list[str]:
+    """A figure of the report with its introduction, or nothing when the study did not draw it."""
+    if name not in files:
+        return []
+    return ([intro, ""] if intro else []) + [f"![{alt}]({name})", ""]
+
+
+def _header(cohort, table, failures, params, options, synthetic, notes, command) -> list[str]:
     lines = ["# carpalspec population study", ""]
     if synthetic:
         lines += ["**SYNTHETIC DATA.** Every mesh of this study is a generated phantom "
@@ -249,45 +181,51 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     for f in failures:
         lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
     lines += [f"- note: {n}" for n in notes]
-    if not table:
-        lines += ["No mesh could be computed, so there are no statistics.", ""]
-        return _write_md(output, lines, synthetic)
+    return lines
+
+
+def _cohort_section(table, figure) -> list[str]:
     counts = {}
     for r in table:
         counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
         counts[(r["bone"], r["side"])][r["group"]] += 1
     names = group_names(table)
-    lines += ["## Cohort", ""]
-    if "cohort.png" in files:
-        lines += ["Every mesh, seen along its smallest principal axis (a row per bone and side, a column "
-                  "per subject; a failed mesh is a red cell with its reason):", "", "![cohort](cohort.png)", ""]
+    lines = ["## Cohort", ""]
+    lines += figure("cohort.png", "cohort", "Every mesh, seen along its smallest principal axis (a row per bone "
+                    "and side, a column per subject; a failed mesh is a red cell with its reason):")
     lines += _md_table(
         [{"bone": b, "side": s, **c} for (b, s), c in counts.items()], ["bone", "side"] + names,
         ["bone", "side"] + names) + [""]
-    lines += ["## Spectra against Weyl's law", "",
-              "`lambda_i A` of every mesh against `i`, with Weyl's asymptote `4 pi i`: a mesh outside the "
-              "band of the others (a defect, a mislabelled bone) stands out.", "", "![spectra](weyl.png)", ""]
-    t1 = records(tables["table1"])
-    lines += ["## Table 1: group differences per bone and side", "",
-              table1_markdown(t1, options), "",
-              "`table1.csv` adds the statistics, degrees of freedom, Holm and Benjamini-Hochberg "
-              "adjusted p-values (one family per side, across its bones), the largest Hedges' g, and "
-              "the accuracy of a cross-validated classifier with its permutation p-value.", "",
-              "## Figure 4: fewest leading GPS coordinates with p < "
-              f"{options.alpha:g} (permutation test)", "", "![figure 4](figure4.png)", ""]
-    if "p_curves.png" in files:
-        lines += ["The permutation p-value for every number of leading coordinates, from the same "
-                  "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
-                  f"{options.alpha:g}.", "", "![p against coordinates](p_curves.png)", ""]
-    lines += _reviewer_section(t1, options)
-    lines += ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
+    lines += ["## Spectra against Weyl's law", ""]
+    lines += figure("weyl.png", "spectra", "`lambda_i A` of every mesh against `i`, with Weyl's asymptote "
+                    "`4 pi i`: a mesh outside the band of the others (a defect, a mislabelled bone) stands out.")
+    return lines
+
+
+def _table1_section(stats, options, figure) -> list[str]:
+    lines = ["## Table 1: group differences per bone and side", "",
+             table1_markdown(records(stats.table1), options), "",
+             "`table1.csv` adds the statistics, degrees of freedom, Holm and Benjamini-Hochberg "
+             "adjusted p-values (one family per side, across its bones), the largest Hedges' g, and "
+             "the accuracy of a cross-validated classifier with its permutation p-value.", "",
+             "## Figure 4: fewest leading GPS coordinates with p < "
+             f"{options.alpha:g} (permutation test)", ""]
+    lines += figure("figure4.png", "figure 4")
+    lines += figure("p_curves.png", "p against coordinates",
+                    "The permutation p-value for every number of leading coordinates, from the same "
+                    "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
+                    f"{options.alpha:g}.")
+    return lines
+
+
+def _size_section(stats, params, options, figure) -> list[str]:
+    t1 = records(stats.table1)
+    lines = ["## Size: the same tests on unnormalised GPS (paper section 3.3)", "",
               f"The {KINDS['gps_raw']} keeps the bone's size; the {KINDS['gps']} removes it. "
               f"'> {params.k}': p < {options.alpha:g} is not reached with all {params.k} coordinates; "
               f"'unattainable': the subjects allow no p below {options.alpha:g} (3 vs 3 relabellings give "
               "0.1 at best), so the test could not have found a difference.", ""]
-    if "effect_sizes.png" in files:
-        lines += ["Hedges' g per bone, side and coordinate (`effect_sizes.csv`):", "",
-                  "![effect sizes](effect_sizes.png)", ""]
+    lines += figure("effect_sizes.png", "effect sizes", "Hedges' g per bone, side and coordinate (`effect_sizes.csv`):")
 
     def fewest(r, prefix):
         from ..viz.plots import fewest_mark
@@ -303,8 +241,12 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
     lines += _md_table(size_rows, ["bone", "side", "p", "k", "rp", "rk", "g", "acc"],
                        ["bone", "side", "permutation p", "fewest coords", "raw permutation p",
                         "raw fewest coords", "max abs Hedges' g", "classifier accuracy"]) + [""]
-    lr = records(tables["left_right_summary"])
-    lines += ["## Left vs right", "",
+    return lines
+
+
+def _left_right_section(stats, options) -> list[str]:
+    lr = records(stats.left_right_summary)
+    lines = ["## Left vs right", "",
               "Per bone and group, the smallest p over the coordinates of the Wilcoxon rank-sum "
               "test (right and left as two samples, the paper's test) and of the Wilcoxon "
               "signed-rank test (paired by subject), raw and Holm-adjusted over the coordinates, and "
@@ -337,9 +279,13 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                            ["bone", "group", "n_dominant_right", "n_dominant_left", "sa", "dp", "why"],
                            ["bone", "group", "right-dominant", "left-dominant", "side adjusted p", "dominance p",
                             "reason"]) + [""]
-    atlas = records(tables["atlas"])
-    outliers = [r for r in records(tables["atlas_distances"]) if r["outlier"]]
-    lines += ["## Shape atlas (eq. 9)", "",
+    return lines
+
+
+def _atlas_section(stats, figure) -> list[str]:
+    atlas = records(stats.atlas)
+    outliers = [r for r in records(stats.atlas_distances) if r["outlier"]]
+    lines = ["## Shape atlas (eq. 9)", "",
               "Per bone and side, pooled over the groups: the mean GPS vector and the variance "
               "sigma^2 = 1/N sum |GPS(S_n) - mean|^2 (`atlas.csv`); each mesh's distance to its atlas "
               "and a robust z-score (distance minus median, over 1.4826 MAD), flagged above 3.5 "
@@ -348,19 +294,9 @@ def write_report(output: Path, cohort, table, failures, tables, params: GpsParam
                        ["bone", "side", "n", "v", "n_outliers"], ["bone", "side", "n", "variance", "outliers"])
     lines += [""] + [f"- outlier: {r['bone']} {r['side']} subject {r['subject']} (robust z {float(r['robust_z']):.1f})"
                      for r in outliers]
-    lines += ["", "![atlas scores](atlas_scores.png)", "", "![distance matrices](distance_matrices.png)", "",
-              "![GPS shape space](embedding.png)", ""]
-    lines += _noise_section(tables.get("segmentation_noise"), options)
-    lines += _association_section(tables.get("association"), options)
-    lines += _local_section(tables.get("local"), options)
-    lines += ["## Conventions", "",
-              "- GPS: `1/sqrt(lambda_i A)` (scale-invariant; the paper's text says 'square of the surface "
-              "area', which is not), unnormalised `1/sqrt(lambda_i)`.",
-              "- Exact permutation p-values: the fraction of all relabellings, the observed one included, "
-              "whose statistic is at least the observed; Monte Carlo: (b + 1) / (m + 1).",
-              "- A cell that cannot be tested has an empty p-value and its reason in the `reason` column.",
-              "", "## Files", ""] + [f"- `{f}`" for f in files]
-    return _write_md(output, lines, synthetic)
+    lines += [""] + figure("atlas_scores.png", "atlas scores") + figure("distance_matrices.png", "distance matrices")
+    lines += figure("embedding.png", "GPS shape space")
+    return lines
 
 
 def _reviewer_section(t1, options: StudyOptions) -> list[str]:
@@ -474,68 +410,3 @@ def _write_md(output: Path, lines, synthetic: bool) -> Path:
     with atomic_write(output / "report.html") as handle:
         handle.write(report_html(lines, output, synthetic=synthetic))
     return path
-
-
-# The study's tables, as read_study gives them: file -> attribute of StudyTables.
-TABLES = {"gps.csv": "gps", "failures.csv": "failures", "table1.csv": "table1", "effect_sizes.csv": "effect_sizes",
-          "left_right.csv": "left_right", "left_right_summary.csv": "left_right_summary", "atlas.csv": "atlas",
-          "atlas_distances.csv": "atlas_distances", "repairs.csv": "repairs", "p_curves.csv": "p_curves",
-          "segmentation_noise.csv": "segmentation_noise", "association.csv": "association"}
-_TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
-                                  "changes")}
-
-
-@dataclass(frozen=True)
-class StudyTables:
-    """A finished study folder read back (:func:`read_study`): every table a DataFrame (None
-    where the folder has none, e.g. no statistics when no mesh was computed)."""
-
-    folder: Path
-    gps: object
-    failures: object
-    table1: object
-    effect_sizes: object
-    left_right: object
-    left_right_summary: object
-    atlas: object
-    atlas_distances: object
-    repairs: object
-    p_curves: object  # permutation p for every number of leading coordinates, per bone and side
-    segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
-    association: object  # with --continuous: each variable's association with the GPS
-    distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
-    record: dict  # study.json: parameters, options, versions, command, notes
-
-
-def read_study(folder) -> StudyTables:
-    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames:
-    p-values and statistics as floats (NaN where a cell could not be tested), counts as
-    integers, names as text (``subject`` "007" stays "007")."""
-    import pandas as pd
-
-    from ..tables import typed
-
-    folder = Path(folder)
-    if not (folder / "report.md").is_file():
-        raise CarpalspecError(f"{folder}: not a carpalspec study folder (no report.md)")
-
-    def table(name):
-        path = folder / name
-        if not path.is_file():
-            return None
-        with open(path, newline="", encoding="utf-8", errors="surrogateescape") as handle:
-            frame = pd.read_csv(handle, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
-        for c in frame.columns.intersection(list(_TEXT_COLUMNS)):
-            frame[c] = frame[c].fillna("")
-        return typed(frame)
-
-    matrices = {}
-    for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
-        bone, _, side = path.stem.rpartition("_")
-        frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
-        frame.columns = frame.columns.astype(str)
-        matrices[(bone, side)] = frame
-    record_path = folder / "study.json"
-    record = json.loads(record_path.read_text()) if record_path.is_file() else {}
-    return StudyTables(folder, **{attr: table(name) for name, attr in TABLES.items()},
-                       distance_matrices=matrices, record=record)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import CarpalspecError
+from ..errors import MeshingError
 from ..mesh import Mesh, check_mesh, enclosed_volume, face_areas, repair
 from .read import LabelVolume, read_label_volume
 
@@ -27,10 +27,6 @@ PAD_VOXELS = 3
 DEFAULT_TARGET_VERTICES = 8000
 RELAX_STEPS = 8
 RELAX_RATE = 0.5
-
-
-class MeshingError(CarpalspecError, ValueError):
-    """A label cannot be turned into a surface (empty, too small, not closable)."""
 
 
 def parse_label_map(text: str) -> dict[int, str]:

@@ -21,7 +21,7 @@ from carpalspec.mesh import face_areas
 from carpalspec.phantoms import bone_phantom, icosphere
 from carpalspec.stats import hotelling_t2, manova
 from carpalspec.study.batch import _read_cache
-from carpalspec.study.run import output_lock
+from carpalspec.study.folder import output_lock
 
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5",
          "--jobs", "1", "-q"]

@@ -158,7 +158,7 @@ def test_every_perturbation_has_default_levels():
 
 
 def test_study_marks_noisy_coordinates(tmp_path, capsys):
-    from carpalspec.study.report_md import read_study
+    from carpalspec import read_study
 
     noise = pd.DataFrame({"mesh": ["m.nii [lunate]"] * 3 + ["m.nii [Scaphoid]"],
                           "perturbation": ["none", "dilate", "erode", "dilate"], "level": [0, 1, 1, 1],

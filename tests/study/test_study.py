@@ -355,8 +355,8 @@ def test_coordinates_auto(tmp_path, capsys):
     says which and why."""
     import pandas as pd
 
+    from carpalspec import read_study
     from carpalspec.cli import main
-    from carpalspec.study.report_md import read_study
 
     common = ["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
               "--classifier-permutations", "2", "--coordinates", "auto", "-q"]
@@ -404,9 +404,9 @@ def test_left_right_equivalence_columns():
 
 
 def test_covariates_adjust_the_group_tests(tmp_path, capsys):
+    from carpalspec import read_study
     from carpalspec.cli import main
     from carpalspec.stats import freedman_lane, mancova
-    from carpalspec.study.report_md import read_study
 
     argv = ["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
             "--classifier-permutations", "2", "-q"]
@@ -431,9 +431,9 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
 def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
     """--dominance hand: the left/right summary's side_adjusted_p and dominance_p equal
     side_and_dominance on the pairs of the cell; odd values and a missing column are said."""
+    from carpalspec import read_study
     from carpalspec.cli import main
     from carpalspec.stats import side_and_dominance
-    from carpalspec.study.report_md import read_study
 
     rows = read(cohort_dir / "manifest.csv")
     hands = {s: ("left" if i % 3 == 0 else "Right") for i, s in enumerate(sorted({r["subject"] for r in rows}))}
@@ -482,9 +482,9 @@ def test_continuous_association(tmp_path):
     OLS t; the multivariate row has the permutation and MANCOVA p."""
     sm = pytest.importorskip("statsmodels.api")
 
+    from carpalspec import read_study
     from carpalspec.cli import main
     from carpalspec.stats import freedman_lane
-    from carpalspec.study.report_md import read_study
 
     assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
                  "--classifier-permutations", "2", "--continuous", "age", "-q", "-o", str(tmp_path)]) == 0
@@ -505,10 +505,10 @@ def test_continuous_association(tmp_path):
 def test_table1_power_and_interval_columns(tmp_path):
     """The power at this n is power_curve's on the cell (same seed, 100 studies), and the interval
     is the max-T coordinate's exact interval of g."""
+    from carpalspec import read_study
     from carpalspec.cli import main
     from carpalspec.stats import hedges_g_interval
     from carpalspec.stats.power import cell_model, power_curve
-    from carpalspec.study.report_md import read_study
 
     assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
                  "--classifier-permutations", "2", "-q", "-o", str(tmp_path)]) == 0

@@ -1,0 +1,168 @@
+"""The study folder: the one list of the files a study writes, its lock, and :func:`read_study`.
+
+:data:`FILES` names every file (or folder, ending in ``/``) a study can write, the stage that
+writes it and the :class:`StudyTables` attribute a CSV is read back into. The stages write what
+they write; :func:`remove_stale` removes every listed file that this run did not write (an
+earlier run's would look like this one's); ``study.json`` records the files written;
+:func:`read_study` reads the CSVs back by the same list.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import CarpalspecError, OutputError, StudyBusyError
+
+
+@dataclass(frozen=True)
+class StudyFile:
+    """One output of a study: ``name`` in the folder, the ``stage`` that writes it and, for a table
+    that :func:`read_study` reads back, the ``table`` attribute of :class:`StudyTables`."""
+
+    name: str
+    stage: str  # "spectra", "tables", "figures", "local" or "report"
+    table: str | None = None
+
+
+FILES = (
+    StudyFile("gps.csv", "spectra", "gps"),
+    StudyFile("failures.csv", "spectra", "failures"),
+    StudyFile("repairs.csv", "spectra", "repairs"),
+    StudyFile("table1.csv", "tables", "table1"),
+    StudyFile("table1.md", "tables"),
+    StudyFile("p_curves.csv", "tables", "p_curves"),
+    StudyFile("effect_sizes.csv", "tables", "effect_sizes"),
+    StudyFile("left_right.csv", "tables", "left_right"),
+    StudyFile("left_right_summary.csv", "tables", "left_right_summary"),
+    StudyFile("atlas.csv", "tables", "atlas"),
+    StudyFile("atlas_distances.csv", "tables", "atlas_distances"),
+    StudyFile("segmentation_noise.csv", "tables", "segmentation_noise"),
+    StudyFile("association.csv", "tables", "association"),
+    StudyFile("distance_matrices/", "tables"),
+    StudyFile("figure4.png", "figures"),
+    StudyFile("p_curves.png", "figures"),
+    StudyFile("effect_sizes.png", "figures"),
+    StudyFile("weyl.png", "figures"),
+    StudyFile("atlas_scores.png", "figures"),
+    StudyFile("distance_matrices.png", "figures"),
+    StudyFile("embedding.png", "figures"),
+    StudyFile("cohort.png", "figures"),
+    StudyFile("local/", "local"),
+    StudyFile("study.json", "report"),
+    StudyFile("report.html", "report"),
+    StudyFile("report.md", "report"),
+)
+STAGES = ("spectra", "tables", "figures", "local", "report")
+LOCK_NAME = ".carpalspec-study.lock"
+
+
+def names(stage: str | None = None) -> tuple[str, ...]:
+    """The file names of one stage (all stages: ``None``), in :data:`FILES` order."""
+    return tuple(f.name for f in FILES if stage is None or f.stage == stage)
+
+
+def remove_stale(output: Path, written, stages=STAGES) -> None:
+    """Remove what an earlier run left of these stages' files and this run did not write: a table or
+    figure from another run would look like this one's. Inside a listed folder (``distance_matrices/``),
+    every ``<bone>_<side>.csv`` not written now goes (never a temporary dot file)."""
+    written = set(written)
+    for f in FILES:
+        if f.stage not in stages or f.name.endswith("/") and f.stage == "local":
+            continue
+        target = output / f.name.rstrip("/")
+        if f.name.endswith("/"):
+            for old in target.glob("[!.]*_*.csv") if target.is_dir() else ():
+                if f"{f.name}{old.name}" not in written:
+                    old.unlink(missing_ok=True)
+        elif f.name not in written:
+            target.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def output_lock(output: Path):
+    """Hold the output folder for this study: a second study writing there is refused
+    (it would overwrite and remove this one's files). The lock is the kernel's
+    (``flock``), so a killed study leaves no stale lock behind."""
+    import fcntl
+
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+        handle = open(output / LOCK_NAME, "a+")
+    except OSError as exc:
+        raise OutputError(f"cannot write to {output}: {exc.strerror or exc}") from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise StudyBusyError(f"{output}: another carpalspec study is writing here (process {holder}); "
+                                 "wait for it to finish or choose another -o") from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield  # the lock goes with the file's closing
+
+
+_TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
+                                  "changes")}
+
+
+@dataclass(frozen=True)
+class StudyTables:
+    """A finished study folder read back (:func:`read_study`): every table a DataFrame (None
+    where the folder has none, e.g. no statistics when no mesh was computed)."""
+
+    folder: Path
+    gps: object
+    failures: object
+    table1: object
+    effect_sizes: object
+    left_right: object
+    left_right_summary: object
+    atlas: object
+    atlas_distances: object
+    repairs: object
+    p_curves: object  # permutation p for every number of leading coordinates, per bone and side
+    segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
+    association: object  # with --continuous: each variable's association with the GPS
+    distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
+    record: dict  # study.json: parameters, options, versions, command, notes
+
+
+def read_study(folder) -> StudyTables:
+    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames:
+    p-values and statistics as floats (NaN where a cell could not be tested), counts as
+    integers, names as text (``subject`` "007" stays "007")."""
+    import pandas as pd
+
+    from ..tables import typed
+
+    folder = Path(folder)
+    if not (folder / "report.md").is_file():
+        raise CarpalspecError(f"{folder}: not a carpalspec study folder (no report.md)")
+
+    def table(name):
+        path = folder / name
+        if not path.is_file():
+            return None
+        with open(path, newline="", encoding="utf-8", errors="surrogateescape") as handle:
+            frame = pd.read_csv(handle, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
+        for c in frame.columns.intersection(list(_TEXT_COLUMNS)):
+            frame[c] = frame[c].fillna("")
+        return typed(frame)
+
+    matrices = {}
+    for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
+        bone, _, side = path.stem.rpartition("_")
+        frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
+        frame.columns = frame.columns.astype(str)
+        matrices[(bone, side)] = frame
+    record_path = folder / "study.json"
+    record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+    return StudyTables(folder, **{f.table: table(f.name) for f in FILES if f.table},
+                       distance_matrices=matrices, record=record)

@@ -1,0 +1,108 @@
+"""The study's tables stage: every statistic of a GPS table in one typed result, and its CSV files.
+
+:func:`compute_statistics` runs the analyses of :mod:`carpalspec.study.analysis` on a GPS table;
+:func:`write_tables` writes the tables it holds (CSV, ``table1.md``, ``distance_matrices/``).
+The figures are drawn from the same result by :mod:`carpalspec.study.figures`, a stage of its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .._files import atomic_write, write_table
+from ..stats.atlas import embed_2d
+from ..tables import coordinate_count, gps_matrix
+from .analysis import (
+    StudyOptions,
+    association,
+    atlas_tables,
+    cells,
+    effect_sizes,
+    group_tests,
+    left_right,
+    segmentation_noise,
+)
+
+
+@dataclass(frozen=True)
+class StudyStatistics:
+    """Every statistic of a study, as computed (the tables are pandas DataFrames).
+
+    Attributes
+    ----------
+    table1, p_curves, effect_sizes, left_right, left_right_summary, atlas, atlas_distances : DataFrame
+    distance_matrices : dict
+        ``(bone, side) -> (subjects, D)``, ``D`` the ``(n, n)`` distances between the subjects' GPS.
+    embedding : dict
+        Per bone with 3 or more meshes: ``(xy (n, 2), groups, sides, explained)`` of the 2-D PCA.
+    segmentation_noise : DataFrame or None
+        With the segmentation study of the bones: noise against the spread per coordinate.
+    association : DataFrame or None
+        With ``options.continuous``: each variable's association with the GPS.
+    local : LocalTables or None
+        With ``options.local``: the per-vertex maps' tables (:mod:`carpalspec.study.local`).
+    """
+
+    table1: object
+    p_curves: object
+    effect_sizes: object
+    left_right: object
+    left_right_summary: object
+    atlas: object
+    atlas_distances: object
+    distance_matrices: dict
+    embedding: dict
+    segmentation_noise: object = None
+    association: object = None
+    local: object = None
+
+
+def compute_statistics(table, options: StudyOptions, noise=None) -> StudyStatistics:
+    """Every statistic of the study on a GPS table (records or a DataFrame); with ``noise``
+    (:func:`carpalspec.study.analysis.read_noise`), the segmentation noise against the spread."""
+    per_coordinate, summary = left_right(table, options, noise)
+    atlas, distances, matrices = atlas_tables(table, options)
+    k = min(options.n_coordinates, coordinate_count(table))
+    embedding = {}
+    for bone in dict.fromkeys(b for b, _ in cells(table)):
+        members = [r for r in table if r["bone"] == bone]
+        if len(members) >= 3 and k >= 2:  # a plane needs two coordinates
+            xy, explained = embed_2d(gps_matrix(members, "gps", k))
+            embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
+    table1, curves = group_tests(table, options)
+    return StudyStatistics(
+        table1=table1, p_curves=curves, effect_sizes=effect_sizes(table, options), left_right=per_coordinate,
+        left_right_summary=summary, atlas=atlas, atlas_distances=distances, distance_matrices=matrices,
+        embedding=embedding,
+        segmentation_noise=None if noise is None else segmentation_noise(table, noise, options.n_coordinates),
+        association=association(table, options) if options.continuous else None)
+
+
+def write_tables(output: Path, stats: StudyStatistics, options: StudyOptions) -> list[str]:
+    """Write the tables of ``stats`` into ``output``; returns the names written."""
+    import pandas as pd
+
+    from .report_md import table1_markdown
+
+    written = ["table1.csv", "table1.md", "p_curves.csv", "effect_sizes.csv"]
+    write_table(output / "table1.csv", stats.table1)
+    with atomic_write(output / "table1.md") as handle:
+        handle.write(table1_markdown(stats.table1, options))
+    write_table(output / "p_curves.csv", stats.p_curves)
+    effects = stats.effect_sizes
+    write_table(output / "effect_sizes.csv",
+                effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
+    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances", "segmentation_noise",
+                 "association"):
+        frame = getattr(stats, name)
+        if frame is not None:
+            write_table(output / f"{name}.csv", frame)
+            written.append(f"{name}.csv")
+    written.append("distance_matrices/")
+    for (bone, side), (subjects, D) in stats.distance_matrices.items():
+        frame = pd.DataFrame(D, columns=subjects)
+        frame.insert(0, "subject", subjects)
+        write_table(output / "distance_matrices" / f"{bone}_{side}.csv", frame)
+        written.append(f"distance_matrices/{bone}_{side}.csv")
+    return written

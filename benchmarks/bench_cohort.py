@@ -113,8 +113,9 @@ print(before, peak_kb())
 
 def one_mesh_peak(path: str, scratch: Path) -> tuple[float, float]:
     """Peak RSS [MB] of a fresh interpreter after its imports, and after computing one mesh."""
-    out = subprocess.run([sys.executable, "-c", _PEAK, path, str(scratch / "tiny.vtp")],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _PEAK, path, str(scratch / "tiny.vtp")], capture_output=True, text=True, check=True
+    )
     before, after = (int(x) / 1024 for x in out.stdout.split())
     return before, after
 
@@ -155,37 +156,48 @@ def main():
     shutil.rmtree(cache, ignore_errors=True)
     cold = timed_batch(rows, n_jobs=args.jobs, cache_dir=cache)
     warm = timed_batch(rows, n_jobs=args.jobs, cache_dir=cache)
-    lines = [f"## {len(rows)} meshes of {args.vertices} vertices, {args.jobs} worker processes", "",
-             "| run | wall time | per mesh | peak memory (all processes) | from cache |",
-             "| --- | --- | --- | --- | --- |",
-             f"| cold cache | {cold[0]:.1f} s | {cold[0] / len(rows) * 1000:.0f} ms | {cold[1]:.0f} MB | {cold[2]} |",
-             f"| warm cache | {warm[0]:.2f} s | {warm[0] / len(rows) * 1000:.1f} ms | {warm[1]:.0f} MB | {warm[2]} |"]
+    lines = [
+        f"## {len(rows)} meshes of {args.vertices} vertices, {args.jobs} worker processes",
+        "",
+        "| run | wall time | per mesh | peak memory (all processes) | from cache |",
+        "| --- | --- | --- | --- | --- |",
+        f"| cold cache | {cold[0]:.1f} s | {cold[0] / len(rows) * 1000:.0f} ms | {cold[1]:.0f} MB | {cold[2]} |",
+        f"| warm cache | {warm[0]:.2f} s | {warm[0] / len(rows) * 1000:.1f} ms | {warm[1]:.0f} MB | {warm[2]} |",
+    ]
     if args.dask:
         from carpalspec.study.batch import dask_client
 
         shutil.rmtree(cache, ignore_errors=True)
         with dask_client(workers=2) as client:
             dask_cold = timed_batch(rows, client=client, cache_dir=cache)
-        lines.append(f"| cold cache, Dask LocalCluster (2 workers) | {dask_cold[0]:.1f} s | "
-                     f"{dask_cold[0] / len(rows) * 1000:.0f} ms | {dask_cold[1]:.0f} MB | {dask_cold[2]} |")
+        lines.append(
+            f"| cold cache, Dask LocalCluster (2 workers) | {dask_cold[0]:.1f} s | "
+            f"{dask_cold[0] / len(rows) * 1000:.0f} ms | {dask_cold[1]:.0f} MB | {dask_cold[2]} |"
+        )
     if args.scaling and args.jobs > 1:
-        subset = rows[:args.scaling]
+        subset = rows[: args.scaling]
         ratios = []
         for _ in range(2):  # in turn: the machine's speed drifts within minutes
             serial = timed_batch(subset, n_jobs=1)[0]
             parallel = timed_batch(subset, n_jobs=args.jobs)[0]
             ratios.append(serial / parallel)
-        lines += ["", f"{args.jobs} processes vs one, {len(subset)} meshes, no cache: "
-                  f"{' and '.join(f'{r:.2f}x' for r in ratios)} the throughput"]
+        lines += [
+            "",
+            f"{args.jobs} processes vs one, {len(subset)} meshes, no cache: "
+            f"{' and '.join(f'{r:.2f}x' for r in ratios)} the throughput",
+        ]
     sizes = per_mesh_costs(args.data, args.repeats)
     n, t = np.array([s[0] for s in sizes], float), np.array([s[1] for s in sizes])
     slope = np.polyfit(np.log(n), np.log(t), 1)[0]
-    lines += ["", f"## One mesh (read, validate, operators, 30 eigenpairs), one process, one BLAS thread, "
-              f"median of {args.repeats}", "",
-              "| vertices | time | peak memory of the process | of which for this mesh |",
-              "| --- | --- | --- | --- |"]
-    lines += [f"| {n_:,} | {t_:.3f} s | {after:.0f} MB | {after - before:.0f} MB |"
-              for n_, t_, before, after in sizes]
+    lines += [
+        "",
+        f"## One mesh (read, validate, operators, 30 eigenpairs), one process, one BLAS thread, "
+        f"median of {args.repeats}",
+        "",
+        "| vertices | time | peak memory of the process | of which for this mesh |",
+        "| --- | --- | --- | --- |",
+    ]
+    lines += [f"| {n_:,} | {t_:.3f} s | {after:.0f} MB | {after - before:.0f} MB |" for n_, t_, before, after in sizes]
     lines += ["", f"log-log slope of time over vertices, {SIZES[0]:,} to {SIZES[-1]:,}: {slope:.2f}"]
     print("\n".join(lines))
 

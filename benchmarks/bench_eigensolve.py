@@ -74,6 +74,7 @@ def ct_meshes():
 def run_ours(mesh, k):
     """Operators and eigensolve: the same work as LaPy's Solver + eigs."""
     from carpalspec import eigensolve, laplace_beltrami
+
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
     return eigensolve(ops.stiffness, ops.mass, k, area=ops.area).values
 
@@ -81,11 +82,13 @@ def run_ours(mesh, k):
 def run_ours_checked(mesh, k):
     """The public one-call path: validation (check_mesh) + operators + eigensolve."""
     from carpalspec import spectrum
+
     return spectrum(mesh, k).values
 
 
 def run_lapy(mesh, k):
     import lapy
+
     values, _ = lapy.Solver(lapy.TriaMesh(mesh.vertices, mesh.faces), lump=False).eigs(k + 1)
     return np.sort(values)[1:]
 
@@ -94,17 +97,23 @@ def run_eigsh(mesh, k):
     import scipy.sparse.linalg as sla
 
     from carpalspec import laplace_beltrami
+
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
     sigma = -1.0 / ops.area  # the same mesh-scaled shift as ours
     lu = sla.splu((ops.stiffness - sigma * ops.mass).tocsc())
     op = sla.LinearOperator(ops.stiffness.shape, matvec=lu.solve, dtype=float)
-    values = sla.eigsh(ops.stiffness, k + 1, ops.mass, sigma=sigma, OPinv=op,
-                       v0=np.random.default_rng(0).standard_normal(ops.stiffness.shape[0]))[0]
+    values = sla.eigsh(
+        ops.stiffness,
+        k + 1,
+        ops.mass,
+        sigma=sigma,
+        OPinv=op,
+        v0=np.random.default_rng(0).standard_normal(ops.stiffness.shape[0]),
+    )[0]
     return np.sort(values)[1:]
 
 
-SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked,
-           "lapy": run_lapy, "eigsh+superlu": run_eigsh}
+SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked, "lapy": run_lapy, "eigsh+superlu": run_eigsh}
 
 
 def timed(fn, mesh, k):
@@ -128,12 +137,14 @@ def main():
     parser.add_argument("-k", type=int, default=30)
     parser.add_argument("--no-ct", dest="ct", action="store_false", help="skip the CT-like meshes")
     args = parser.parse_args()
-    print(f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} "
-          f"{'max rel diff':>13} {'peak MB':>8}")
+    print(f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} {'max rel diff':>13} {'peak MB':>8}")
     meshes = [bench_mesh(target) for target in map(int, args.sizes.split(",")) if target]
     for mesh in meshes + (ct_meshes() if args.ct else []):
-        mesh = mesh if len(mesh.name) <= 40 else mesh.with_vertices(
-            mesh.vertices, name=f"{mesh.name.split(' (')[0]}, CT-like, {mesh.n_vertices} v")
+        mesh = (
+            mesh
+            if len(mesh.name) <= 40
+            else mesh.with_vertices(mesh.vertices, name=f"{mesh.name.split(' (')[0]}, CT-like, {mesh.n_vertices} v")
+        )
         for fn in SOLVERS.values():  # warm-up: imports, caches
             fn(mesh, args.k)
         times = {name: [] for name in SOLVERS}
@@ -147,8 +158,11 @@ def main():
         for name in SOLVERS:
             ratio = np.median(np.array(times["lapy"]) / np.array(times[name]))
             diff = np.max(np.abs(values[name] - ref) / ref)
-            print(f"{mesh.name:<40} {name:<17} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
-                  f"{diff:>13.1e} {peaks[name] / 2**20:>8.0f}", flush=True)
+            print(
+                f"{mesh.name:<40} {name:<17} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
+                f"{diff:>13.1e} {peaks[name] / 2**20:>8.0f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -59,13 +59,7 @@ def main():
 
     from scipy.spatial import cKDTree
 
-    from carpalspec.correspondence.dense import (
-        _on_triangles,
-        align,
-        correspond,
-        unit_area_basis,
-        zoomout,
-    )
+    from carpalspec.correspondence.dense import _on_triangles, align, correspond, unit_area_basis, zoomout
     from carpalspec.mesh import surface_area
 
     try:
@@ -74,8 +68,10 @@ def main():
         zoomout_refine = None
         print("pyfmaps is not installed: its rows are left out (pip install pyfmaps)")
     pairs = list(phantom_pairs(args.pairs)) + (list(real_pairs()) if SHARED.is_dir() else [])
-    print(f"{'pair':<22} {'n':>6} {'closest err':>11} {'s':>6} {'zoomout err':>11} {'s':>6} "
-          f"{'pyfmaps err':>11} {'s':>6} {'eigenbases s':>12}")
+    print(
+        f"{'pair':<22} {'n':>6} {'closest err':>11} {'s':>6} {'zoomout err':>11} {'s':>6} "
+        f"{'pyfmaps err':>11} {'s':>6} {'eigenbases s':>12}"
+    )
     for name, a, b, truth, prealign in pairs:
         scale = np.sqrt(surface_area(b))
         start = time.perf_counter()
@@ -105,8 +101,10 @@ def main():
                 _, p2p = zoomout_refine(C0, Pb, Pa, nit=34, step=1, return_p2p=True, verbose=False)
                 times["pyfmaps"].append(time.perf_counter() - start)
                 errors["pyfmaps"] = np.linalg.norm(b.vertices[p2p] - truth, axis=1).mean() / scale
-        cells = [f"{errors[k]:>11.2e} {np.median(times[k]):>6.2f}" if times[k] else f"{'-':>11} {'-':>6}"
-                 for k in ("closest", "zoomout", "pyfmaps")]
+        cells = [
+            f"{errors[k]:>11.2e} {np.median(times[k]):>6.2f}" if times[k] else f"{'-':>11} {'-':>6}"
+            for k in ("closest", "zoomout", "pyfmaps")
+        ]
         print(f"{name:<22} {a.n_vertices:>6} {' '.join(cells)} {t_basis:>12.2f}", flush=True)
 
 

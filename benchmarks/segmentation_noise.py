@@ -32,8 +32,10 @@ def main():
         print(f"{bone:<11} {'8000 vs 30000 v':<16} {tess.max():>15.2e} {tess.mean():>16.2e}")
         for r in rows[1:]:
             e = np.array(r.relative_errors[:17])
-            print(f"{bone:<11} {r.perturbation + ' ' + format(r.level, 'g'):<16} {e.max():>15.2e} {e.mean():>16.2e}",
-                  flush=True)
+            print(
+                f"{bone:<11} {r.perturbation + ' ' + format(r.level, 'g'):<16} {e.max():>15.2e} {e.mean():>16.2e}",
+                flush=True,
+            )
         for f in failures:
             print(bone, "failed:", f)
 

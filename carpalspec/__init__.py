@@ -4,25 +4,9 @@ import logging
 
 from ._version import __version__
 from .correspondence.dense import correspond
-from .errors import (
-    CarpalspecError,
-    MeshDefectError,
-    MeshReadError,
-    OutputError,
-    RepairError,
-    SolverError,
-)
+from .errors import CarpalspecError, MeshDefectError, MeshReadError, OutputError, RepairError, SolverError
 from .io import load_mesh, save_mesh
-from .mesh import (
-    Mesh,
-    MeshReport,
-    RepairResult,
-    as_mesh,
-    boundary_vertices,
-    check_mesh,
-    repair,
-    surface_area,
-)
+from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, check_mesh, repair, surface_area
 from .spectral.eigen import Spectrum, eigensolve, spectrum
 from .spectral.gps import Signature, gps_embedding, gps_signature, nmse, shape_distance
 from .spectral.operators import Operators, laplace_beltrami
@@ -49,9 +33,36 @@ def __dir__():
 
 
 __all__ = [
-    "CarpalspecError", "Mesh", "MeshDefectError", "MeshReadError", "MeshReport",
-    "Operators", "OutputError", "RepairError", "RepairResult", "Signature", "SolverError", "Spectrum",
-    "as_mesh", "boundary_vertices", "check_mesh", "correspond", "eigensolve", "gps_embedding", "gps_signature", "laplace_beltrami",
-    "load_mesh", "load_signatures", "nmse", "read_study", "repair", "run_study", "save_mesh", "save_signatures",
-    "shape_distance", "spectrum", "surface_area",
+    "__version__",
+    "CarpalspecError",
+    "Mesh",
+    "MeshDefectError",
+    "MeshReadError",
+    "MeshReport",
+    "Operators",
+    "OutputError",
+    "RepairError",
+    "RepairResult",
+    "Signature",
+    "SolverError",
+    "Spectrum",
+    "as_mesh",
+    "boundary_vertices",
+    "check_mesh",
+    "correspond",
+    "eigensolve",
+    "gps_embedding",
+    "gps_signature",
+    "laplace_beltrami",
+    "load_mesh",
+    "load_signatures",
+    "nmse",
+    "read_study",
+    "repair",
+    "run_study",
+    "save_mesh",
+    "save_signatures",
+    "shape_distance",
+    "spectrum",
+    "surface_area",
 ]

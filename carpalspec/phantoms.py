@@ -49,7 +49,6 @@ def unit_square(m: int) -> Mesh:
     return Mesh(V, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]), f"unit_square_{m}")
 
 
-
 def needle_icosphere(level: int = 3, *, split: float = 1e-8) -> Mesh:
     """An icosphere one of whose edges is split at ``split`` of its length from one end: the
     same surface (the new vertex lies on the old edge) with two needle triangles, whose
@@ -70,8 +69,9 @@ def needle_icosphere(level: int = 3, *, split: float = 1e-8) -> Mesh:
     return Mesh(V, np.array(out, dtype=np.int64), f"synthetic-needle-icosphere-{level}")
 
 
-def marching_cubes_ellipsoid(n: int = 56, *, level: float = 0.65, blur: float = 0.8,
-                             axes=(1.0, 1.2 ** -0.5, 0.8 ** -0.5)) -> Mesh:
+def marching_cubes_ellipsoid(
+    n: int = 56, *, level: float = 0.65, blur: float = 0.8, axes=(1.0, 1.2**-0.5, 0.8**-0.5)
+) -> Mesh:
     """The marching-cubes surface of a blurred voxelised ellipsoid, as segmented CT masks give.
 
     The ellipsoid (semi-axes ``axes``) is voxelised on an ``n``-cubed grid spanning
@@ -83,8 +83,14 @@ def marching_cubes_ellipsoid(n: int = 56, *, level: float = 0.65, blur: float = 
     x = np.linspace(-1.3, 1.3, n)
     X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
     inside = (X / axes[0]) ** 2 + (Y / axes[1]) ** 2 + (Z / axes[2]) ** 2 < 1.0
-    return _contour(inside, x[1] - x[0], (x[0],) * 3, level=level, blur=blur,
-                    name=f"synthetic-marching-cubes-{n}-{level:g}-{blur:g}")
+    return _contour(
+        inside,
+        x[1] - x[0],
+        (x[0],) * 3,
+        level=level,
+        blur=blur,
+        name=f"synthetic-marching-cubes-{n}-{level:g}-{blur:g}",
+    )
 
 
 def ct_like_surface(mesh: Mesh, *, voxel: float = 0.25, level: float = 0.4, blur: float = 1.0) -> Mesh:
@@ -98,8 +104,9 @@ def ct_like_surface(mesh: Mesh, *, voxel: float = 0.25, level: float = 0.4, blur
     axes = [np.arange(a, b, voxel) for a, b in zip(lo, hi)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     inside = igl.fast_winding_number(V, F, grid).reshape([len(a) for a in axes]) > 0.5
-    return _contour(inside, voxel, lo, level=level, blur=blur,
-                    name=f"{mesh.name} (CT-like, {voxel:g} voxels, level {level:g})")
+    return _contour(
+        inside, voxel, lo, level=level, blur=blur, name=f"{mesh.name} (CT-like, {voxel:g} voxels, level {level:g})"
+    )
 
 
 def _contour(inside: np.ndarray, spacing: float, origin, *, level: float, blur: float, name: str) -> Mesh:
@@ -111,6 +118,7 @@ def _contour(inside: np.ndarray, spacing: float, origin, *, level: float, blur: 
     grid.point_data["mask"] = volume.ravel(order="F")
     surface = grid.contour([level], scalars="mask", method="marching_cubes").clean()
     return Mesh(np.asarray(surface.points, dtype=np.float64), surface.faces.reshape(-1, 4)[:, 1:], name)
+
 
 @lru_cache(maxsize=4)
 def _unit_fibonacci(n: int):
@@ -197,8 +205,9 @@ class PhantomSubject:
     index: int
 
 
-def phantom_subjects(n_per_group: int = 10, *, groups=("female", "male"), size_effect: float = 0.10,
-                     seed: int = 0) -> list[PhantomSubject]:
+def phantom_subjects(
+    n_per_group: int = 10, *, groups=("female", "male"), size_effect: float = 0.10, seed: int = 0
+) -> list[PhantomSubject]:
     """Subjects ``S01, S02, ...``, ``n_per_group`` in each group.
 
     Each subject's bones share one overall scale, log-normal with 7% spread;
@@ -233,9 +242,18 @@ def local_bump(bone: str, directions: np.ndarray, seed: int = 0) -> np.ndarray:
     return np.exp(-(1.0 - directions @ centres[0]) / widths[0] ** 2)
 
 
-def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, shape_effect: float = 0.05,
-                 side_effect: float = 0.0, local_effect: float = 0.0, level: int = 4, n_vertices: int | None = None,
-                 seed: int = 0) -> Mesh:
+def phantom_bone(
+    bone: str,
+    subject: PhantomSubject,
+    side: str = "right",
+    *,
+    shape_effect: float = 0.05,
+    side_effect: float = 0.0,
+    local_effect: float = 0.0,
+    level: int = 4,
+    n_vertices: int | None = None,
+    seed: int = 0,
+) -> Mesh:
     """One synthetic bone of one subject: a bone-typical ellipsoid deformed by a smooth field.
 
     The base shape of ``bone`` is an ellipsoid with :data:`PHANTOM_BONES`
@@ -247,7 +265,8 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
     stretched by ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape
     effect, unlike the subject's overall scale. ``side_effect`` stretches the
     left bones the same way. ``local_effect`` raises the first bump of every group after the
-    first by that fraction of the radius (a difference in one place; :func:`local_bump` says where). Deterministic in ``(seed, subject, bone, side)``.
+    first by that fraction of the radius (a difference in one place; :func:`local_bump` says where).
+    Deterministic in ``(seed, subject, bone, side)``.
     The mesh is an icosphere of ``level`` (2562 vertices at 4), or a
     Fibonacci sphere of ``n_vertices`` when that is given.
     """
@@ -281,10 +300,21 @@ def phantom_bone(bone: str, subject: PhantomSubject, side: str = "right", *, sha
     return Mesh(U * radius[:, None] * axes, sphere.faces, name)
 
 
-def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "male"),
-                         size_effect: float = 0.10, shape_effect: float = 0.05, side_effect: float = 0.0,
-                         local_effect: float = 0.0, bones=tuple(PHANTOM_BONES), sides=("right", "left"), level: int = 4,
-                         n_vertices: int | None = None, seed: int = 0) -> Path:
+def write_phantom_cohort(
+    folder,
+    *,
+    n_per_group: int = 10,
+    groups=("female", "male"),
+    size_effect: float = 0.10,
+    shape_effect: float = 0.05,
+    side_effect: float = 0.0,
+    local_effect: float = 0.0,
+    bones=tuple(PHANTOM_BONES),
+    sides=("right", "left"),
+    level: int = 4,
+    n_vertices: int | None = None,
+    seed: int = 0,
+) -> Path:
     """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
 
     The manifest has ``path, subject, group, side, bone, age, synthetic``
@@ -299,12 +329,30 @@ def write_phantom_cohort(folder, *, n_per_group: int = 10, groups=("female", "ma
     for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
         for bone in bones:
             for side in sides:
-                mesh = phantom_bone(bone, subject, side, shape_effect=shape_effect, side_effect=side_effect,
-                                    local_effect=local_effect, level=level, n_vertices=n_vertices, seed=seed)
+                mesh = phantom_bone(
+                    bone,
+                    subject,
+                    side,
+                    shape_effect=shape_effect,
+                    side_effect=side_effect,
+                    local_effect=local_effect,
+                    level=level,
+                    n_vertices=n_vertices,
+                    seed=seed,
+                )
                 name = f"{subject.subject}_{side}_{bone}.vtp"
                 save_mesh(folder / name, mesh)
-                rows.append({"path": name, "subject": subject.subject, "group": subject.group,
-                             "side": side, "bone": bone, "age": subject.age, "synthetic": "yes"})
+                rows.append(
+                    {
+                        "path": name,
+                        "subject": subject.subject,
+                        "group": subject.group,
+                        "side": side,
+                        "bone": bone,
+                        "age": subject.age,
+                        "synthetic": "yes",
+                    }
+                )
     manifest = folder / "manifest.csv"
     write_csv(manifest, rows)
     return manifest

@@ -24,5 +24,11 @@ def package_versions() -> dict:
 
 def spectrum_parameters(spec) -> dict:
     """The parameters of a :class:`~carpalspec.Spectrum` that decide its numbers."""
-    return {"k": spec.k, "stiffness": spec.stiffness, "mass": spec.mass, "boundary": spec.boundary,
-            "tol": spec.tol, "backend": spec.backend}
+    return {
+        "k": spec.k,
+        "stiffness": spec.stiffness,
+        "mass": spec.mass,
+        "boundary": spec.boundary,
+        "tol": spec.tol,
+        "backend": spec.backend,
+    }

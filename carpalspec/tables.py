@@ -40,8 +40,15 @@ def present(value) -> bool:
 
 
 # Columns of whole numbers that can be missing, besides the n_* counts.
-COUNT_COLUMNS = ("min_coordinates", "min_coordinates_manova", "raw_min_coordinates", "raw_min_coordinates_manova",
-                 "max_abs_hedges_g_coordinate", "rank_sum_min_p_coordinate", "signed_rank_min_p_coordinate")
+COUNT_COLUMNS = (
+    "min_coordinates",
+    "min_coordinates_manova",
+    "raw_min_coordinates",
+    "raw_min_coordinates_manova",
+    "max_abs_hedges_g_coordinate",
+    "rank_sum_min_p_coordinate",
+    "signed_rank_min_p_coordinate",
+)
 
 
 def typed(frame, counts=COUNT_COLUMNS):
@@ -58,7 +65,7 @@ def typed(frame, counts=COUNT_COLUMNS):
 
 def coordinate_count(rows, kind: str = "gps") -> int:
     """How many ``kind_i`` columns the table has."""
-    return sum(1 for c in rows[0] if c.startswith(kind + "_") and c[len(kind) + 1:].isdigit())
+    return sum(1 for c in rows[0] if c.startswith(kind + "_") and c[len(kind) + 1 :].isdigit())
 
 
 def gps_matrix(rows, kind: str = "gps", n: int | None = None) -> np.ndarray:

@@ -13,8 +13,7 @@ from carpalspec.phantoms import bone_phantom, icosphere
 from carpalspec.volumes.read import RAS_TO_LPS
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
-BONES = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium",
-         "trapezoid", "triquetrum", "1mc")
+BONES = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium", "trapezoid", "triquetrum", "1mc")
 CLEAN_BONES = tuple(b for b in BONES if b != "pisiform")
 
 
@@ -60,9 +59,11 @@ def geomagic_vrml1(V, F, *, newline="\n") -> str:
     nested Separators, a comma after every entry including the last, 6 decimals."""
     points = "".join(f"        {x:.6f} {y:.6f} {z:.6f},\n" for x, y, z in V)
     index = "".join(f"        {a}, {b}, {c}, -1,\n" for a, b, c in F)
-    text = ("#VRML V1.0 ascii\n\n# Produced by Geomagic Studio\n# units: mm\n\n"
-            "Separator {\n  Separator {\n    Coordinate3 {\n      point [\n" + points + "      ]\n    }\n"
-            "    IndexedFaceSet {\n      coordIndex [\n" + index + "      ]\n    }\n  }\n}\n")
+    text = (
+        "#VRML V1.0 ascii\n\n# Produced by Geomagic Studio\n# units: mm\n\n"
+        "Separator {\n  Separator {\n    Coordinate3 {\n      point [\n" + points + "      ]\n    }\n"
+        "    IndexedFaceSet {\n      coordIndex [\n" + index + "      ]\n    }\n  }\n}\n"
+    )
     return text.replace("\n", newline)
 
 

@@ -20,11 +20,11 @@ MAX_FUNCTION_LINES = 80
 # Functions longer than MAX_FUNCTION_LINES, and why they stay whole.
 LONG_FUNCTIONS = {
     "carpalspec.mesh.check._check": "one pass over the mesh that shares its sorted edges and face shapes "
-                                    "between every check; split, each part would recompute them",
+    "between every check; split, each part would recompute them",
     "carpalspec.spectral.eigen.eigensolve": "validation, the dense path, the retry at a tighter tolerance and "
-                                            "the result are one documented algorithm over shared arrays",
+    "the result are one documented algorithm over shared arrays",
     "carpalspec.spectral._lanczos._block_lanczos": "the Lanczos recurrence with its restart: the state it "
-                                                   "carries between steps is the algorithm",
+    "carries between steps is the algorithm",
     "carpalspec.mesh.repair.repair": "the repair steps in their order, each recorded in the changes list",
 }
 
@@ -89,7 +89,7 @@ def test_no_import_cycle():
         state[node] = "open"
         for nxt in sorted(GRAPH[node]):
             if state.get(nxt) == "open":
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(nxt):] + [nxt]))
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(nxt) :] + [nxt]))
             if nxt not in state:
                 visit(nxt, stack + [nxt])
         state[node] = "done"
@@ -123,8 +123,9 @@ def test_no_private_name_crosses_a_package():
     crossings = []
     for name in MODULES:
         for target, alias in _imports(name):
-            home, target_home = (p if p.split(".")[-1] in PACKAGES else "carpalspec"
-                                 for p in (_package(name), _package(target)))
+            home, target_home = (
+                p if p.split(".")[-1] in PACKAGES else "carpalspec" for p in (_package(name), _package(target))
+            )
             if home == target_home or target in SHARED_INTERNAL:
                 continue
             private_module = any(part.startswith("_") and part != "__init__" for part in target.split(".")[1:])
@@ -154,8 +155,11 @@ def test_the_top_level_lists_its_lazy_names():
 
 
 def test_modules_and_functions_stay_small():
-    too_long = [f"{n}: {len(p.read_text().splitlines())} lines" for n, (p, _) in MODULES.items()
-                if len(p.read_text().splitlines()) > MAX_MODULE_LINES]
+    too_long = [
+        f"{n}: {len(p.read_text().splitlines())} lines"
+        for n, (p, _) in MODULES.items()
+        if len(p.read_text().splitlines()) > MAX_MODULE_LINES
+    ]
     assert not too_long, too_long
     long_functions = set()
     for name, (path, _) in MODULES.items():

@@ -34,10 +34,15 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
         # with TCP the first execution now and then waited forever for a reply.
         from jupyter_client.manager import KernelManager
 
-        km = KernelManager(kernel_name="python3", transport="ipc",
-                           connection_file=str(tmp_path / f"kernel-{attempt}.json"), ip=str(tmp_path / "ipc"))
-        client = nbclient.NotebookClient(nb, km=km, timeout=90, startup_timeout=120,
-                                         resources={"metadata": {"path": str(path.parent)}})
+        km = KernelManager(
+            kernel_name="python3",
+            transport="ipc",
+            connection_file=str(tmp_path / f"kernel-{attempt}.json"),
+            ip=str(tmp_path / "ipc"),
+        )
+        client = nbclient.NotebookClient(
+            nb, km=km, timeout=90, startup_timeout=120, resources={"metadata": {"path": str(path.parent)}}
+        )
         try:
             client.execute()  # raises CellExecutionError, naming the cell, if any cell fails
             break

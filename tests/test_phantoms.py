@@ -5,12 +5,7 @@ import numpy as np
 import pytest
 
 from carpalspec import gps_signature, nmse, spectrum
-from carpalspec.phantoms import (
-    PHANTOM_BONES,
-    phantom_bone,
-    phantom_subjects,
-    write_phantom_cohort,
-)
+from carpalspec.phantoms import PHANTOM_BONES, phantom_bone, phantom_subjects, write_phantom_cohort
 from carpalspec.stats import (
     hotelling_t2,
     paired_sign_flip_test,
@@ -121,8 +116,8 @@ def test_fibonacci_sphere():
     volume = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6
     assert volume > 0  # faces oriented outward
     values = spectrum(sphere, 15, vectors=False).values
-    l = np.repeat([1, 2, 3], [3, 5, 7])
+    degree = np.repeat([1, 2, 3], [3, 5, 7])
     # Unit sphere: l(l+1); 5000 near-uniform vertices give ~0.2% (cf. the icosphere tests).
-    np.testing.assert_allclose(values, l * (l + 1), rtol=5e-3)
+    np.testing.assert_allclose(values, degree * (degree + 1), rtol=5e-3)
     with pytest.raises(ValueError, match="n_vertices"):
         fibonacci_sphere(5)

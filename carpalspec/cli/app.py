@@ -26,8 +26,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    common.add_argument("-v", "--verbose", action="count", default=0,
-                        help="also what each step did (-v: files read, solves; -vv: cache hits)")
+    common.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="also what each step did (-v: files read, solves; -vv: cache hits)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.add_parser(sub, common)

@@ -1,5 +1,4 @@
-"""``carpalspec check``: the validation table of meshes, and repaired copies.
-"""
+"""``carpalspec check``: the validation table of meshes, and repaired copies."""
 
 from __future__ import annotations
 
@@ -27,8 +26,10 @@ def run(args) -> int:
         _refuse_output("--repair-to", args.repair_to, files, folder=True)
         _refuse_overwriting("--repair-to", [_repair_target(args.repair_to, f) for f in files], files)
     width = min(60, max(len(str(f)) for f in files))
-    print(f"{'mesh':<{width}} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
-          f"{'genus':>5} {'units':>7}  status")
+    print(
+        f"{'mesh':<{width}} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
+        f"{'genus':>5} {'units':>7}  status"
+    )
     for path in _each_mesh(args, files):
         try:
             mesh = load_mesh(path)
@@ -47,9 +48,11 @@ def run(args) -> int:
         rows.append(report.as_row())
         status = "ok" if report.ok else "; ".join(report.problems)
         genus = "-" if report.genus is None else report.genus
-        print(f"{str(path):<{width}} {report.n_vertices:>7} {report.n_faces:>7} {report.n_components:>4} "
-              f"{report.n_boundary_edges:>5} {report.n_nonmanifold_edges:>5} {genus:>5} "
-              f"{report.unit_guess:>7}  {status}")
+        print(
+            f"{str(path):<{width}} {report.n_vertices:>7} {report.n_faces:>7} {report.n_components:>4} "
+            f"{report.n_boundary_edges:>5} {report.n_nonmanifold_edges:>5} {genus:>5} "
+            f"{report.unit_guess:>7}  {status}"
+        )
         for note in report.notes[:-1]:  # the last note is the unit guess, shown in its column
             print(f"{'':<{width}} note: {note}")
     if args.output:

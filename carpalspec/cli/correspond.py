@@ -1,5 +1,4 @@
-"""``carpalspec correspond``: each vertex of one bone's point on another bone of the same kind.
-"""
+"""``carpalspec correspond``: each vertex of one bone's point on another bone of the same kind."""
 
 from __future__ import annotations
 
@@ -26,9 +25,12 @@ def run(args) -> int:
     mirror = {"no": False, "yes": True, "auto": None}[args.mirror]
     start = time.perf_counter()
     forward = correspond(*meshes, mirror=mirror, prealign=args.prealign, refine=args.refine)
-    _say(args, f"{files[0].name} -> {files[1].name}: scale {forward.alignment.scale:.4g}"
-         + (", mirrored" if forward.alignment.mirrored else "")
-         + f", mean distance {forward.distance:.2e} sqrt(area) ({time.perf_counter() - start:.2f} s)")
+    _say(
+        args,
+        f"{files[0].name} -> {files[1].name}: scale {forward.alignment.scale:.4g}"
+        + (", mirrored" if forward.alignment.mirrored else "")
+        + f", mean distance {forward.distance:.2e} sqrt(area) ({time.perf_counter() - start:.2f} s)",
+    )
     if args.cycle:
         backward = correspond(meshes[1], meshes[0], mirror=mirror, prealign=args.prealign, refine=args.refine)
         error = cycle_error(forward, backward, meshes[0].vertices, surface_area(meshes[0]))
@@ -45,22 +47,46 @@ def run(args) -> int:
 
 
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("correspond", parents=[common],
-                       help="each vertex of one bone's point on another bone of the same kind (map.csv)")
+    p = sub.add_parser(
+        "correspond",
+        parents=[common],
+        help="each vertex of one bone's point on another bone of the same kind (map.csv)",
+    )
     p.add_argument("source", help="mesh whose vertices are mapped")
     p.add_argument("target", help="mesh they are mapped onto")
-    p.add_argument("-o", "--output", default="map.csv",
-                   help="map.csv: source_vertex, triangle, b0, b1, b2, x, y, z (default map.csv)")
-    p.add_argument("--write-vtp", action="store_true",
-                   help="also write map.vtp: the source's triangles at the mapped points (ParaView, Slicer)")
-    p.add_argument("--mirror", choices=("no", "yes", "auto"), default="no",
-                   help="mirror the source first: no (same side, default), yes (left against right), "
-                        "auto (the better alignment)")
-    p.add_argument("--prealign", choices=("axes", "none"), default="axes",
-                   help="principal axes with every sign choice (default), or none: the meshes share a frame")
-    p.add_argument("--refine", choices=("closest", "zoomout"), default="closest",
-                   help="closest points after alignment (default), or the ZoomOut functional-map point map")
-    p.add_argument("--cycle", action="store_true",
-                   help="also map target -> source and report the cycle error source -> target -> source")
+    p.add_argument(
+        "-o",
+        "--output",
+        default="map.csv",
+        help="map.csv: source_vertex, triangle, b0, b1, b2, x, y, z (default map.csv)",
+    )
+    p.add_argument(
+        "--write-vtp",
+        action="store_true",
+        help="also write map.vtp: the source's triangles at the mapped points (ParaView, Slicer)",
+    )
+    p.add_argument(
+        "--mirror",
+        choices=("no", "yes", "auto"),
+        default="no",
+        help="mirror the source first: no (same side, default), yes (left against right), auto (the better alignment)",
+    )
+    p.add_argument(
+        "--prealign",
+        choices=("axes", "none"),
+        default="axes",
+        help="principal axes with every sign choice (default), or none: the meshes share a frame",
+    )
+    p.add_argument(
+        "--refine",
+        choices=("closest", "zoomout"),
+        default="closest",
+        help="closest points after alignment (default), or the ZoomOut functional-map point map",
+    )
+    p.add_argument(
+        "--cycle",
+        action="store_true",
+        help="also map target -> source and report the cycle error source -> target -> source",
+    )
     p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
     p.set_defaults(func=run)

@@ -35,8 +35,10 @@ def _refuse_output(option: str, path, files, *, folder: bool = False, suffixes=(
         if path.is_dir():
             _usage_error(f"{option} {path}: is a folder; give a file name")
         if path.suffix.lower() in FORMATS:
-            _usage_error(f"{option} {path}: the extension says it is a mesh; results are tables "
-                         f"({', '.join(suffixes or ('.csv',))}), and a mesh there would be overwritten")
+            _usage_error(
+                f"{option} {path}: the extension says it is a mesh; results are tables "
+                f"({', '.join(suffixes or ('.csv',))}), and a mesh there would be overwritten"
+            )
         if suffixes and path.suffix.lower() not in suffixes:
             _usage_error(f"{option} {path}: written as {' or '.join(suffixes)}")
     for parent in path.absolute().parents:
@@ -61,8 +63,10 @@ def _refuse_overwriting(option: str, targets, files) -> None:
         except OSError:
             continue
         if (st.st_dev, st.st_ino) in inputs:
-            _usage_error(f"{option}: writing {target} would overwrite the input mesh "
-                         f"{inputs[(st.st_dev, st.st_ino)]}; choose another name")
+            _usage_error(
+                f"{option}: writing {target} would overwrite the input mesh "
+                f"{inputs[(st.st_dev, st.st_ino)]}; choose another name"
+            )
 
 
 def _mesh_files(paths) -> list[Path]:
@@ -86,8 +90,7 @@ def _load(args, path):
     if getattr(args, "repair", False):
         fixed = repair(mesh, max_area_removed=REPAIR_REFUSED)
         if fixed.changes != ("nothing to repair",):
-            _say(args, f"{path}: repaired ({fixed.area_removed:.1%} of the area removed): "
-                 + "; ".join(fixed.changes))
+            _say(args, f"{path}: repaired ({fixed.area_removed:.1%} of the area removed): " + "; ".join(fixed.changes))
         mesh = fixed.mesh
     return mesh
 

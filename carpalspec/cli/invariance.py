@@ -1,5 +1,4 @@
-"""``carpalspec invariance``: the paper's scale, rotation and translation experiment.
-"""
+"""``carpalspec invariance``: the paper's scale, rotation and translation experiment."""
 
 from __future__ import annotations
 
@@ -30,8 +29,7 @@ def run(args) -> int:
         print(f"{path}: NMSE mean {errors.mean():.3g}, max {errors.max():.3g} over {len(errors)} copies")
     _write_failures(out, failures)
     if rows:
-        print(f"all meshes: mean NMSE {np.mean([r['nmse'] for r in rows]):.3g} "
-              "(paper, section 3.2: 5e-5)")
+        print(f"all meshes: mean NMSE {np.mean([r['nmse'] for r in rows]):.3g} (paper, section 3.2: 5e-5)")
     return 1 if failures else 0
 
 
@@ -40,6 +38,10 @@ def add_parser(sub, common) -> None:
     add_meshes(p)
     add_solver(p)
     p.add_argument("-o", "--output", default="invariance.csv")
-    p.add_argument("--units", choices=("auto", "mm", "m"), default="auto",
-                   help="length unit of the meshes, for the mm translations (default: guessed)")
+    p.add_argument(
+        "--units",
+        choices=("auto", "mm", "m"),
+        default="auto",
+        help="length unit of the meshes, for the mm translations (default: guessed)",
+    )
     p.set_defaults(func=run)

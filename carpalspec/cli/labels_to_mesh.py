@@ -1,5 +1,4 @@
-"""``carpalspec labels-to-mesh``: one closed surface per label of segmentation volumes.
-"""
+"""``carpalspec labels-to-mesh``: one closed surface per label of segmentation volumes."""
 
 from __future__ import annotations
 
@@ -22,8 +21,15 @@ def run(args) -> int:
     labels = _labels_option(args)
     if args.edge_length is None:
         target = args.target_vertices or DEFAULT_TARGET_VERTICES
-        _say(args, f"meshing at {target} vertices per surface" + ("" if args.target_vertices else
-             " (the default: its tessellation error is a ninth or less of a one-voxel boundary shift's; README)"))
+        _say(
+            args,
+            f"meshing at {target} vertices per surface"
+            + (
+                ""
+                if args.target_vertices
+                else " (the default: its tessellation error is a ninth or less of a one-voxel boundary shift's; README)"
+            ),
+        )
     else:
         _say(args, f"meshing at edge length {args.edge_length:g} mm")
     rows, failures = [], []
@@ -32,8 +38,9 @@ def run(args) -> int:
         start = time.perf_counter()
         try:
             volume = read_label_volume(path)
-            surfaces = label_surfaces(volume, labels, target_vertices=args.target_vertices,
-                                      edge_length=args.edge_length)
+            surfaces = label_surfaces(
+                volume, labels, target_vertices=args.target_vertices, edge_length=args.edge_length
+            )
         except CarpalspecError as exc:
             _failure(args, failures, path, exc)
             write_csv(out / "meshing_failures.csv", failures, ["mesh", "error", "reason"])
@@ -46,23 +53,40 @@ def run(args) -> int:
                 print(f"carpalspec: {path} [{surface.bone}]: {note}", file=sys.stderr, flush=True)
             write_csv(out / "meshing.csv", rows)  # after each surface: an interrupt loses nothing
         _say(args, f"[{i}/{len(images)}] {path}: {len(surfaces)} surfaces ({time.perf_counter() - start:.1f} s)")
-    print(f"wrote {len(rows)} surfaces and meshing.csv to {out}"
-          + (f"; {len(failures)} images failed (see meshing_failures.csv)" if failures else ""))
+    print(
+        f"wrote {len(rows)} surfaces and meshing.csv to {out}"
+        + (f"; {len(failures)} images failed (see meshing_failures.csv)" if failures else "")
+    )
     return 1 if failures else 0
 
 
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("labels-to-mesh", parents=[common],
-                       help="one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)")
-    p.add_argument("images", nargs="+", metavar="IMAGE",
-                   help="label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) or folders of them")
-    add_labels(p, "labels to mesh and their bone names, e.g. 2=trapezium,3=scaphoid (default: every "
-              "non-zero label, named by the file's segment names or label<N>)")
+    p = sub.add_parser(
+        "labels-to-mesh",
+        parents=[common],
+        help="one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)",
+    )
+    p.add_argument(
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) or folders of them",
+    )
+    add_labels(
+        p,
+        "labels to mesh and their bone names, e.g. 2=trapezium,3=scaphoid (default: every "
+        "non-zero label, named by the file's segment names or label<N>)",
+    )
     size = p.add_mutually_exclusive_group()
-    size.add_argument("--target-vertices", type=_at_least(100), metavar="N",
-                      help="vertices per surface, >= 100 (default 8000)")
-    size.add_argument("--edge-length", type=_fraction(0.0, 1e3, open_lo=True), metavar="MM",
-                      help="mean edge length in mm, in (0, 1000]")
+    size.add_argument(
+        "--target-vertices", type=_at_least(100), metavar="N", help="vertices per surface, >= 100 (default 8000)"
+    )
+    size.add_argument(
+        "--edge-length",
+        type=_fraction(0.0, 1e3, open_lo=True),
+        metavar="MM",
+        help="mean edge length in mm, in (0, 1000]",
+    )
     p.add_argument("--format", choices=("vtp", "ply"), default="vtp", help="mesh files written (default vtp)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.set_defaults(func=run)

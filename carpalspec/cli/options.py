@@ -8,12 +8,7 @@ import argparse
 import re
 
 from ..sensitivity.segmentation import PERTURBATIONS
-from ..spectral.eigen import (
-    BOUNDARY_CONDITIONS,
-    DEFAULT_TOL,
-    MAX_TOL,
-    MIN_TOL,
-)
+from ..spectral.eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, MAX_TOL, MIN_TOL
 from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
 
 
@@ -64,6 +59,7 @@ def _number(text: str, kind, lo=None, hi=None, *, open_lo=False, open_hi=False):
 def _at_least(lo: int):
     def parse(text):
         return _number(text, int, lo)
+
     parse.__name__ = "integer"  # argparse names the type in its messages
     return parse
 
@@ -71,6 +67,7 @@ def _at_least(lo: int):
 def _fraction(lo: float, hi: float, **ends):
     def parse(text):
         return _number(text, float, lo, hi, **ends)
+
     parse.__name__ = "number"
     return parse
 
@@ -94,8 +91,9 @@ def _perturbation_list(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
     unknown = [n for n in names if n not in PERTURBATIONS]
     if unknown:
-        raise argparse.ArgumentTypeError(f"unknown perturbation {', '.join(map(repr, unknown))} "
-                                         f"(known: {', '.join(PERTURBATIONS)})")
+        raise argparse.ArgumentTypeError(
+            f"unknown perturbation {', '.join(map(repr, unknown))} (known: {', '.join(PERTURBATIONS)})"
+        )
     return names
 
 
@@ -140,14 +138,22 @@ def _size_list(text: str) -> tuple[int, ...]:
 
 
 def add_meshes(p):
-    p.add_argument("meshes", nargs="+", metavar="MESH",
-                   help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
+    p.add_argument(
+        "meshes",
+        nargs="+",
+        metavar="MESH",
+        help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them",
+    )
 
 
 def add_boundary(p):
-    p.add_argument("--boundary", choices=BOUNDARY_CONDITIONS, default="neumann",
-                   help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
-                        "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)")
+    p.add_argument(
+        "--boundary",
+        choices=BOUNDARY_CONDITIONS,
+        default="neumann",
+        help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
+        "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)",
+    )
 
 
 def add_labels(p, help_text):
@@ -161,6 +167,10 @@ def add_solver(p, k=True):
         p.add_argument("-k", type=_at_least(1), default=30, help="number of non-trivial eigenvalues (default 30)")
     p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
     p.add_argument("--mass", choices=MASS_KINDS, default="full")
-    p.add_argument("--tol", type=_tolerance, default=DEFAULT_TOL,
-                   help=f"ARPACK tolerance, in [{MIN_TOL:g}, {MAX_TOL:g}] (default {DEFAULT_TOL:g})")
+    p.add_argument(
+        "--tol",
+        type=_tolerance,
+        default=DEFAULT_TOL,
+        help=f"ARPACK tolerance, in [{MIN_TOL:g}, {MAX_TOL:g}] (default {DEFAULT_TOL:g})",
+    )
     p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")

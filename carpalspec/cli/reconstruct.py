@@ -1,5 +1,4 @@
-"""``carpalspec reconstruct``: NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3).
-"""
+"""``carpalspec reconstruct``: NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)."""
 
 from __future__ import annotations
 
@@ -38,8 +37,11 @@ def run(args) -> int:
     names = _output_names(files)
     if args.write_k:
         _refuse_output("--write-dir", args.write_dir, files, folder=True)
-        _refuse_overwriting("--write-k", [Path(args.write_dir) / f"{n}_k{k}.{args.format}"
-                                          for n in names.values() for k in args.write_k], files)
+        _refuse_overwriting(
+            "--write-k",
+            [Path(args.write_dir) / f"{n}_k{k}.{args.format}" for n in names.values() for k in args.write_k],
+            files,
+        )
     for path in _each_mesh(args, files):
         try:
             mesh = _load(args, path)
@@ -52,8 +54,7 @@ def run(args) -> int:
         rows += [{"mesh": str(path), "k": k, "nmse": repr(float(e))} for k, e in enumerate(curve, 1)]
         write_csv(out, rows, ["mesh", "k", "nmse"])
         k = fewest_eigenfunctions(curve)
-        print(f"{path}: NMSE {curve[-1]:.3g} at k={len(curve)}; "
-              f"below 1% from k = {k if k else '> ' + str(len(curve))}")
+        print(f"{path}: NMSE {curve[-1]:.3g} at k={len(curve)}; below 1% from k = {k if k else '> ' + str(len(curve))}")
         for k in args.write_k or ():
             target = Path(args.write_dir) / f"{names[path]}_k{k}.{args.format}"
             if args.format == "vtp":  # the rebuilt surface carrying the eigenfunctions
@@ -69,18 +70,30 @@ def run(args) -> int:
 
 
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("reconstruct", parents=[common],
-                       help="NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)")
+    p = sub.add_parser(
+        "reconstruct",
+        parents=[common],
+        help="NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)",
+    )
     add_meshes(p)
     add_solver(p, k=False)
-    p.add_argument("-K", type=_at_least(2), default=100,
-                   help="largest number of eigenfunctions, zero mode included (default 100)")
+    p.add_argument(
+        "-K", type=_at_least(2), default=100, help="largest number of eigenfunctions, zero mode included (default 100)"
+    )
     p.add_argument("-o", "--output", default="recon.csv", help="CSV of mesh, k, nmse (default recon.csv)")
     p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
-    p.add_argument("--write-k", type=_index_list, metavar="K,...",
-                   help="write the surfaces rebuilt from these k (PLY, or VTP with the eigenfunctions)")
+    p.add_argument(
+        "--write-k",
+        type=_index_list,
+        metavar="K,...",
+        help="write the surfaces rebuilt from these k (PLY, or VTP with the eigenfunctions)",
+    )
     p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default .)")
-    p.add_argument("--format", choices=("ply", "vtp"), default="ply",
-                   help="file format of --write-k: ply (default) or vtp (with point arrays phi_i)")
+    p.add_argument(
+        "--format",
+        choices=("ply", "vtp"),
+        default="ply",
+        help="file format of --write-k: ply (default) or vtp (with point arrays phi_i)",
+    )
     add_boundary(p)
     p.set_defaults(func=run)

@@ -1,5 +1,4 @@
-"""``carpalspec render``: a PNG per bone of reconstructions and eigenfunctions (paper fig. 2).
-"""
+"""``carpalspec render``: a PNG per bone of reconstructions and eigenfunctions (paper fig. 2)."""
 
 from __future__ import annotations
 
@@ -33,8 +32,7 @@ def run(args) -> int:
         try:
             mesh = _load(args, path)
             basis = eigenbasis(mesh, K, boundary=args.boundary, **_spectrum_options(args))
-            render_bone(basis, out / f"{names[path]}.png", modes=args.modes, recon=args.recon,
-                        title=path.name)
+            render_bone(basis, out / f"{names[path]}.png", modes=args.modes, recon=args.recon, title=path.name)
             if args.write_vtp:
                 basis.write_vtp(out / f"{names[path]}.vtp")
         except (CarpalspecError, ValueError) as exc:
@@ -45,16 +43,22 @@ def run(args) -> int:
 
 
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("render", parents=[common],
-                       help="PNG per bone: reconstructions and eigenfunctions (paper fig. 2)")
+    p = sub.add_parser(
+        "render", parents=[common], help="PNG per bone: reconstructions and eigenfunctions (paper fig. 2)"
+    )
     add_meshes(p)
     add_solver(p, k=False)
-    p.add_argument("--modes", type=_index_list, default=(1, 2, 3, 4),
-                   help="eigenfunctions to show, e.g. 1-4 (default) or 1-12")
-    p.add_argument("--recon", type=_index_list, default=(5, 20, 50),
-                   help="reconstructions from k eigenfunctions (default 5,20,50)")
+    p.add_argument(
+        "--modes", type=_index_list, default=(1, 2, 3, 4), help="eigenfunctions to show, e.g. 1-4 (default) or 1-12"
+    )
+    p.add_argument(
+        "--recon", type=_index_list, default=(5, 20, 50), help="reconstructions from k eigenfunctions (default 5,20,50)"
+    )
     p.add_argument("-o", "--output", default="renders", help="output folder (default renders/)")
-    p.add_argument("--write-vtp", action="store_true",
-                   help="also write <name>.vtp beside each PNG, with point arrays phi_i (ParaView / 3D Slicer)")
+    p.add_argument(
+        "--write-vtp",
+        action="store_true",
+        help="also write <name>.vtp beside each PNG, with point arrays phi_i (ParaView / 3D Slicer)",
+    )
     add_boundary(p)
     p.set_defaults(func=run)

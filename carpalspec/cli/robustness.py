@@ -1,5 +1,4 @@
-"""``carpalspec robustness``: how the GPS moves when the mesh is simplified or jittered, or the mask re-segmented.
-"""
+"""``carpalspec robustness``: how the GPS moves when the mesh is simplified or jittered, or the mask re-segmented."""
 
 from __future__ import annotations
 
@@ -26,11 +25,7 @@ from .options import _at_least, _float_list, _fraction, _perturbation_list, add_
 
 
 def run(args) -> int:
-    from ..sensitivity.tessellation import (
-        noise_to_population,
-        population_spread,
-        robustness_study,
-    )
+    from ..sensitivity.tessellation import noise_to_population, population_spread, robustness_study
     from ..spectral.signature_files import load_signatures
     from ..viz.plots import plot_robustness
 
@@ -56,8 +51,9 @@ def run(args) -> int:
     for path in _each_mesh(args, files) if files else ():
         try:
             mesh = _load(args, path)
-            result, skipped = robustness_study(mesh, args.k, reductions=args.reductions,
-                                               jitter_fraction=args.jitter, seed=args.seed)
+            result, skipped = robustness_study(
+                mesh, args.k, reductions=args.reductions, jitter_fraction=args.jitter, seed=args.seed
+            )
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, path, exc)
             continue
@@ -66,8 +62,10 @@ def run(args) -> int:
         keep(result, f"{names[path]}_robustness.png", path.name, plot_robustness)
         for r in result:
             if r.variant == result[0].variant and r.reduction:
-                print(f"{path.name}: reduction {r.reduction:g} -> {r.n_vertices} vertices, "
-                      f"NMSE {r.nmse:.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
+                print(
+                    f"{path.name}: reduction {r.reduction:g} -> {r.n_vertices} vertices, "
+                    f"NMSE {r.nmse:.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
+                )
     for image in images:
         failures += _segmentation_robustness(args, image, labels, keep)
     _write_failures(out / "robustness.csv", failures)
@@ -95,10 +93,19 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
         try:
             base = surface_of_label(volume, value, bone, target_vertices=args.target_vertices).mesh
             result, skipped = segmentation_study(
-                volume, value, bone, args.k, perturbations=chosen, target_vertices=args.target_vertices,
-                seed=args.seed, base=base, on_level=lambda p, lv: _say(args, f"{image} [{bone}]: {p} {lv:g}"))
-            decimated, dskipped = robustness_study(base, args.k, reductions=args.reductions,
-                                                   variants={VARIANT: {}}, seed=args.seed)
+                volume,
+                value,
+                bone,
+                args.k,
+                perturbations=chosen,
+                target_vertices=args.target_vertices,
+                seed=args.seed,
+                base=base,
+                on_level=lambda p, lv, image=image, bone=bone: _say(args, f"{image} [{bone}]: {p} {lv:g}"),
+            )
+            decimated, dskipped = robustness_study(
+                base, args.k, reductions=args.reductions, variants={VARIANT: {}}, seed=args.seed
+            )
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, f"{image} [{bone}]", exc)
             continue
@@ -107,36 +114,72 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
         for _, reduction, reason in dskipped:
             _failure(args, failures, f"{image} [{bone}, decimate {reduction:g}]", ValueError(reason))
         decimated = [r for r in decimated if r.level]  # its reference is the unperturbed mask's, already first
-        keep(result + decimated, f"{volume_stem(image)}_{bone}_robustness.png", f"{image.name} [{bone}]",
-             plot_perturbations)
+        keep(
+            result + decimated,
+            f"{volume_stem(image)}_{bone}_robustness.png",
+            f"{image.name} [{bone}]",
+            plot_perturbations,
+        )
         for r in result[1:]:
-            print(f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
-                  f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%")
+            print(
+                f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
+                f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
+            )
         _say(args, f"{image} [{bone}]: {len(result) - 1} perturbations ({time.perf_counter() - start:.1f} s)")
     return failures
 
 
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("robustness", parents=[common],
-                       help="how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented")
-    p.add_argument("meshes", nargs="*", metavar="MESH",
-                   help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them")
-    p.add_argument("--segmentation", nargs="+", metavar="IMAGE",
-                   help="label volumes: each label's mask perturbed as segmentations differ and meshed again")
+    p = sub.add_parser(
+        "robustness",
+        parents=[common],
+        help="how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented",
+    )
+    p.add_argument(
+        "meshes",
+        nargs="*",
+        metavar="MESH",
+        help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them",
+    )
+    p.add_argument(
+        "--segmentation",
+        nargs="+",
+        metavar="IMAGE",
+        help="label volumes: each label's mask perturbed as segmentations differ and meshed again",
+    )
     add_labels(p, "labels of --segmentation to study (default: every non-zero label)")
-    p.add_argument("--perturbations", type=_perturbation_list, default=tuple(PERTURBATIONS),
-                   help=f"of --segmentation, any of {','.join(PERTURBATIONS)} (default all)")
-    p.add_argument("--target-vertices", type=_at_least(100), metavar="N",
-                   help="vertices of the surfaces meshed from --segmentation, >= 100 (default 8000)")
+    p.add_argument(
+        "--perturbations",
+        type=_perturbation_list,
+        default=tuple(PERTURBATIONS),
+        help=f"of --segmentation, any of {','.join(PERTURBATIONS)} (default all)",
+    )
+    p.add_argument(
+        "--target-vertices",
+        type=_at_least(100),
+        metavar="N",
+        help="vertices of the surfaces meshed from --segmentation, >= 100 (default 8000)",
+    )
     p.add_argument("-k", type=_at_least(1), default=30, help="number of GPS coordinates (default 30)")
-    p.add_argument("--reductions", type=_float_list, default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
-                   help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)")
-    p.add_argument("--jitter", type=_fraction(0.0, 1.0, open_hi=True), default=0.0,
-                   help="also move vertices by noise of this fraction of the mean edge length, in [0, 1)")
+    p.add_argument(
+        "--reductions",
+        type=_float_list,
+        default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
+        help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)",
+    )
+    p.add_argument(
+        "--jitter",
+        type=_fraction(0.0, 1.0, open_hi=True),
+        default=0.0,
+        help="also move vertices by noise of this fraction of the mean edge length, in [0, 1)",
+    )
     p.add_argument("--seed", type=_at_least(0), default=0, help="seed of the jitter")
-    p.add_argument("--cohort", metavar="GPS_CSV",
-                   help="GPS table of the same bone across subjects (carpalspec gps): "
-                        "adds the noise-to-population ratio per coordinate")
+    p.add_argument(
+        "--cohort",
+        metavar="GPS_CSV",
+        help="GPS table of the same bone across subjects (carpalspec gps): "
+        "adds the noise-to-population ratio per coordinate",
+    )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     p.add_argument("-o", "--output", default="robustness", help="output folder (default robustness/)")
     p.set_defaults(func=run)

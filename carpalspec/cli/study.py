@@ -1,5 +1,4 @@
-"""``carpalspec study``: the population study into one folder.
-"""
+"""``carpalspec study``: the population study into one folder."""
 
 from __future__ import annotations
 
@@ -25,11 +24,7 @@ from .options import (
 def _study_cohort(args):
     """The cohort the arguments name, or the built-in phantom cohort; and whether it is synthetic."""
     from ..phantoms import PHANTOM_BONES, write_phantom_cohort
-    from ..study.cohort import (
-        cohort_from_manifest,
-        cohort_from_moore,
-        cohort_from_pattern,
-    )
+    from ..study.cohort import cohort_from_manifest, cohort_from_moore, cohort_from_pattern
 
     sources = [x for x in (args.manifest, args.folder, args.moore_db) if x]
     if len(sources) > 1:
@@ -43,6 +38,7 @@ def _study_cohort(args):
         _usage_error(f"--pattern {args.pattern!r} has no {{bone}} field (or give --labels for label volumes)")
     if labels:
         from ..study.cohort import CohortError, canonical_bone
+
         try:
             labels = {value: canonical_bone(bone) for value, bone in labels.items()}
         except CohortError as exc:
@@ -50,9 +46,14 @@ def _study_cohort(args):
     if args.manifest:
         cohort = cohort_from_manifest(args.manifest, mirror_left=args.mirror_left)
     elif args.folder:
-        cohort = cohort_from_pattern(args.folder, args.pattern, demographics=args.demographics,
-                                     group_column=args.group_column, mirror_left=args.mirror_left,
-                                     labels=labels)
+        cohort = cohort_from_pattern(
+            args.folder,
+            args.pattern,
+            demographics=args.demographics,
+            group_column=args.group_column,
+            mirror_left=args.mirror_left,
+            labels=labels,
+        )
     elif args.moore_db:
         cohort = cohort_from_moore(args.moore_db, args.demographics, group_column=args.group_column)
     else:
@@ -62,9 +63,15 @@ def _study_cohort(args):
         unknown = [b for b in bones if b not in PHANTOM_BONES]
         if unknown:
             _usage_error(f"--bones: no phantom of {', '.join(unknown)} (phantoms: {', '.join(PHANTOM_BONES)})")
-        manifest = write_phantom_cohort(folder, n_per_group=args.subjects, size_effect=args.size_effect,
-                                        shape_effect=args.shape_effect, local_effect=args.local_effect, bones=bones,
-                                        seed=args.seed)
+        manifest = write_phantom_cohort(
+            folder,
+            n_per_group=args.subjects,
+            size_effect=args.size_effect,
+            shape_effect=args.shape_effect,
+            local_effect=args.local_effect,
+            bones=bones,
+            seed=args.seed,
+        )
         return cohort_from_manifest(manifest), True
     if args.bones:
         cohort = cohort.restricted(bones=args.bones)
@@ -88,8 +95,9 @@ class _Progress:
             return
         elapsed = time.perf_counter() - self.start
         eta = elapsed / done * (total - done)
-        text = (f"[{done}/{total}] {elapsed:.0f} s, about {eta:.0f} s left; "
-                f"{self.cached} from cache, {self.failed} failed")
+        text = (
+            f"[{done}/{total}] {elapsed:.0f} s, about {eta:.0f} s left; {self.cached} from cache, {self.failed} failed"
+        )
         if self.tty:
             print("\r" + text, end="\n" if done == total else "", file=sys.stderr, flush=True)
         elif done == total or done % max(1, total // 10) == 0:
@@ -98,7 +106,6 @@ class _Progress:
 
 def run(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from ..study.analysis import StudyOptions
     from ..study.batch import GpsParameters, dask_client, usable_cache, worker_count
     from ..study.run import run_study
     from ..volumes.meshing import DEFAULT_TARGET_VERTICES
@@ -106,39 +113,35 @@ def run(args) -> int:
     _refuse_output("-o", args.output, [], folder=True)
     noise = None
     if args.segmentation_noise:
-        from ..study.analysis import read_noise
+        from ..study.noise import read_noise
+
         try:
             noise = read_noise(args.segmentation_noise)
         except ValueError as exc:
             _usage_error(f"--segmentation-noise {exc}")
     cohort, synthetic = _study_cohort(args)
-    counts = cohort.summary()
-    _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
-    for note in cohort.notes:
-        print(f"carpalspec: {note}", file=sys.stderr)
-    for bone in dict.fromkeys(b for b, _, _ in counts):
-        cells = ", ".join(f"{side} {group} {n}" for (b, side, group), n in counts.items() if b == bone)
-        _say(args, f"  {bone}: {cells}")
-    params = GpsParameters(k=args.k, stiffness=args.stiffness, mass=args.mass, tol=args.tol, repair=args.repair,
-                           target_vertices=args.target_vertices or DEFAULT_TARGET_VERTICES)
+    _say_cohort(args, cohort)
+    params = GpsParameters(
+        k=args.k,
+        stiffness=args.stiffness,
+        mass=args.mass,
+        tol=args.tol,
+        repair=args.repair,
+        target_vertices=args.target_vertices or DEFAULT_TARGET_VERTICES,
+    )
     if any(r.get("label") for r in cohort.rows):
-        _say(args, f"label volumes: meshed at {params.target_vertices} vertices per bone"
-             + ("" if args.target_vertices else " (the default; README)"))
-    for option, names in (("--covariates", args.covariates), ("--continuous", args.continuous),
-                          ("--dominance", (args.dominance,) if args.dominance else ())):
-        missing = [c for c in names if not all(c in r for r in cohort.rows)]
-        if missing:
-            _usage_error(f"{option}: no column {', '.join(map(repr, missing))} in the cohort (give it in the "
-                         "manifest or the --demographics table)")
-    options = StudyOptions(n_coordinates=args.coordinates, n_permutations=args.permutations,
-                           equivalence_margin=args.equivalence_margin, covariates=args.covariates,
-                           continuous=args.continuous, dominance=args.dominance,
-                           statistic=args.statistic, classifier_permutations=args.classifier_permutations,
-                           seed=args.seed, local=args.local, local_permutations=args.local_permutations,
-                           prealign=args.prealign or ("none" if synthetic else "axes"))
+        _say(
+            args,
+            f"label volumes: meshed at {params.target_vertices} vertices per bone"
+            + ("" if args.target_vertices else " (the default; README)"),
+        )
+    options = _study_options(args, cohort, synthetic)
     if args.local and not args.prealign and synthetic:
-        _say(args, "--local: the phantoms share one frame, so the correspondences align centroids and size only "
-             "(--prealign none; their smooth near-symmetric shapes cannot be oriented by principal axes)")
+        _say(
+            args,
+            "--local: the phantoms share one frame, so the correspondences align centroids and size only "
+            "(--prealign none; their smooth near-symmetric shapes cannot be oriented by principal axes)",
+        )
     cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
     if problem:  # a warning, shown with --quiet too
         print(f"carpalspec: {problem}", file=sys.stderr, flush=True)
@@ -150,24 +153,91 @@ def run(args) -> int:
         if args.scheduler or args.workers:
             client = stack.enter_context(dask_client(args.scheduler, args.workers))
             _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
-        result = run_study(cohort, args.output, params=params, options=options,
-                           n_jobs=jobs, cache_dir=cache, client=client,
-                           ship_meshes=args.ship_meshes, synthetic=synthetic, figures=not args.no_figures,
-                           on_mesh=_Progress(args),
-                           command=args.command_line, noise=noise,
-                           on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"))
-    print(("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
-          f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}")
+        result = run_study(
+            cohort,
+            args.output,
+            params=params,
+            options=options,
+            n_jobs=jobs,
+            cache_dir=cache,
+            client=client,
+            ship_meshes=args.ship_meshes,
+            synthetic=synthetic,
+            figures=not args.no_figures,
+            on_mesh=_Progress(args),
+            command=args.command_line,
+            noise=noise,
+            on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"),
+        )
+    print(
+        ("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
+        f"{result.n_meshes} meshes computed; wrote {', '.join(result.files)} to {result.output}"
+    )
     if result.n_failed:
         print(f"{result.n_failed} meshes failed: see {Path(args.output) / 'failures.csv'}")
     return 1 if result.n_failed else 0
 
 
+def _say_cohort(args, cohort) -> None:
+    counts = cohort.summary()
+    _say(args, f"cohort: {len(cohort.rows)} meshes from {cohort.source}")
+    for note in cohort.notes:
+        print(f"carpalspec: {note}", file=sys.stderr)
+    for bone in dict.fromkeys(b for b, _, _ in counts):
+        cells = ", ".join(f"{side} {group} {n}" for (b, side, group), n in counts.items() if b == bone)
+        _say(args, f"  {bone}: {cells}")
+
+
+def _study_options(args, cohort, synthetic: bool):
+    """The statistics' options; a column the cohort does not have is a usage error."""
+    from ..study.analysis import StudyOptions
+
+    for option, names in (
+        ("--covariates", args.covariates),
+        ("--continuous", args.continuous),
+        ("--dominance", (args.dominance,) if args.dominance else ()),
+    ):
+        missing = [c for c in names if not all(c in r for r in cohort.rows)]
+        if missing:
+            _usage_error(
+                f"{option}: no column {', '.join(map(repr, missing))} in the cohort (give it in the "
+                "manifest or the --demographics table)"
+            )
+    options = StudyOptions(
+        n_coordinates=args.coordinates,
+        n_permutations=args.permutations,
+        equivalence_margin=args.equivalence_margin,
+        covariates=args.covariates,
+        continuous=args.continuous,
+        dominance=args.dominance,
+        statistic=args.statistic,
+        classifier_permutations=args.classifier_permutations,
+        seed=args.seed,
+        local=args.local,
+        local_permutations=args.local_permutations,
+        prealign=args.prealign or ("none" if synthetic else "axes"),
+    )
+    return options
+
+
 def add_parser(sub, common) -> None:
-    p = sub.add_parser("study", parents=[common],
-                       help="the population study (paper's Table 1, Figure 4, left vs right, atlas)",
-                       description="Without --manifest, --folder or --moore-db: the built-in SYNTHETIC "
-                                   "phantom cohort (9 bones, 2 sides, 2 groups).")
+    p = sub.add_parser(
+        "study",
+        parents=[common],
+        help="the population study (paper's Table 1, Figure 4, left vs right, atlas)",
+        description="Without --manifest, --folder or --moore-db: the built-in SYNTHETIC "
+        "phantom cohort (9 bones, 2 sides, 2 groups).",
+    )
+    _add_data_options(p)
+    _add_phantom_options(p)
+    add_solver(p)
+    _add_statistics_options(p)
+    _add_local_options(p)
+    _add_run_options(p)
+    p.set_defaults(func=run)
+
+
+def _add_data_options(p) -> None:
     data = p.add_argument_group("data (one of; none: the phantom cohort)")
     data.add_argument("--manifest", metavar="CSV", help="cohort table: path, subject, group, side, bone, ...")
     data.add_argument("--folder", metavar="DIR", help="folder of meshes named by --pattern")
@@ -176,69 +246,151 @@ def add_parser(sub, common) -> None:
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
     data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
     data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
-    add_labels(data, "--folder holds label volumes (NIfTI, NRRD, MetaImage) named by --pattern without {bone}, "
-                 "e.g. '{subject}_{side}.nii.gz'; these labels are meshed, e.g. 1=scaphoid,2=lunate")
-    data.add_argument("--target-vertices", type=_at_least(100), metavar="N",
-                      help="vertices of each surface meshed from a label volume, >= 100 (default 8000)")
-    data.add_argument("--bones", type=_bone_list, metavar="B,...",
-                      help="study only these bones, e.g. lunate,scaphoid or cap,sca (default: all)")
+    add_labels(
+        data,
+        "--folder holds label volumes (NIfTI, NRRD, MetaImage) named by --pattern without {bone}, "
+        "e.g. '{subject}_{side}.nii.gz'; these labels are meshed, e.g. 1=scaphoid,2=lunate",
+    )
+    data.add_argument(
+        "--target-vertices",
+        type=_at_least(100),
+        metavar="N",
+        help="vertices of each surface meshed from a label volume, >= 100 (default 8000)",
+    )
+    data.add_argument(
+        "--bones",
+        type=_bone_list,
+        metavar="B,...",
+        help="study only these bones, e.g. lunate,scaphoid or cap,sca (default: all)",
+    )
+
+
+def _add_phantom_options(p) -> None:
     phantom = p.add_argument_group("phantom cohort")
     phantom.add_argument("--subjects", type=_at_least(2), default=10, help="subjects per group, >= 2 (default 10)")
-    phantom.add_argument("--size-effect", type=_fraction(-0.5, 1.0), default=0.10,
-                         help="second group's extra linear size, in [-0.5, 1] (default 0.10)")
-    phantom.add_argument("--shape-effect", type=_fraction(-0.5, 1.0), default=0.05,
-                         help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)")
-    phantom.add_argument("--local-effect", type=_fraction(-0.5, 0.5), default=0.0,
-                         help="second group's first bump raised by this fraction of the radius, in [-0.5, 0.5] "
-                              "(default 0): a difference in one place, for --local")
-    add_solver(p)
+    phantom.add_argument(
+        "--size-effect",
+        type=_fraction(-0.5, 1.0),
+        default=0.10,
+        help="second group's extra linear size, in [-0.5, 1] (default 0.10)",
+    )
+    phantom.add_argument(
+        "--shape-effect",
+        type=_fraction(-0.5, 1.0),
+        default=0.05,
+        help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)",
+    )
+    phantom.add_argument(
+        "--local-effect",
+        type=_fraction(-0.5, 0.5),
+        default=0.0,
+        help="second group's first bump raised by this fraction of the radius, in [-0.5, 0.5] "
+        "(default 0): a difference in one place, for --local",
+    )
+
+
+def _add_statistics_options(p) -> None:
     stats = p.add_argument_group("statistics")
-    stats.add_argument("--coordinates", type=_coordinates, default=17,
-                       help="GPS coordinates tested, at most -k (default 17, the paper's), or 'auto': the most "
-                            "at which Hotelling's test is well-posed with these subjects (and, with "
-                            "--segmentation-noise, reliable in every bone)")
-    stats.add_argument("--permutations", type=_at_least(1), default=1000,
-                       help="random relabellings when exact enumeration is too large (default 1000)")
-    stats.add_argument("--statistic", choices=("mean_distance", "hotelling"), default="mean_distance",
-                       help="of the permutation test: distance between the group means (the paper's, "
-                            "default) or Hotelling's T^2")
+    stats.add_argument(
+        "--coordinates",
+        type=_coordinates,
+        default=17,
+        help="GPS coordinates tested, at most -k (default 17, the paper's), or 'auto': the most "
+        "at which Hotelling's test is well-posed with these subjects (and, with "
+        "--segmentation-noise, reliable in every bone)",
+    )
+    stats.add_argument(
+        "--permutations",
+        type=_at_least(1),
+        default=1000,
+        help="random relabellings when exact enumeration is too large (default 1000)",
+    )
+    stats.add_argument(
+        "--statistic",
+        choices=("mean_distance", "hotelling"),
+        default="mean_distance",
+        help="of the permutation test: distance between the group means (the paper's, default) or Hotelling's T^2",
+    )
     stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
     stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
-    stats.add_argument("--covariates", type=_column_list, default=(), metavar="C,...",
-                       help="demographics columns to adjust the group tests for, e.g. age,height,dominant_side "
-                            "(numbers, or categories as indicators): Freedman-Lane permutation and MANCOVA")
-    stats.add_argument("--continuous", type=_column_list, default=(), metavar="C,...",
-                       help="numeric columns (e.g. age) whose association with the GPS is tested per bone and "
-                            "side, adjusted for --covariates and the group (association.csv)")
-    stats.add_argument("--dominance", metavar="COLUMN",
-                       help="demographics column of each subject's dominant hand (left/right): the left/right "
-                            "summary adds right vs left adjusted for it, and dominant vs non-dominant")
-    stats.add_argument("--equivalence-margin", type=_fraction(0.0, 10.0, open_lo=True),
-                       help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
-                            "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)")
+    stats.add_argument(
+        "--covariates",
+        type=_column_list,
+        default=(),
+        metavar="C,...",
+        help="demographics columns to adjust the group tests for, e.g. age,height,dominant_side "
+        "(numbers, or categories as indicators): Freedman-Lane permutation and MANCOVA",
+    )
+    stats.add_argument(
+        "--continuous",
+        type=_column_list,
+        default=(),
+        metavar="C,...",
+        help="numeric columns (e.g. age) whose association with the GPS is tested per bone and "
+        "side, adjusted for --covariates and the group (association.csv)",
+    )
+    stats.add_argument(
+        "--dominance",
+        metavar="COLUMN",
+        help="demographics column of each subject's dominant hand (left/right): the left/right "
+        "summary adds right vs left adjusted for it, and dominant vs non-dominant",
+    )
+    stats.add_argument(
+        "--equivalence-margin",
+        type=_fraction(0.0, 10.0, open_lo=True),
+        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
+        "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)",
+    )
+    stats.add_argument(
+        "--segmentation-noise",
+        metavar="CSV",
+        help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
+        "marks the coordinates whose segmentation noise is not small against the spread",
+    )
+
+
+def _add_local_options(p) -> None:
     where = p.add_argument_group("where on the bone")
-    where.add_argument("--local", action="store_true",
-                       help="per bone and side: every mesh mapped onto one template, mean bones, per-vertex group "
-                            "maps (t, TFCE, Hotelling, FWE by permutation), matched modes (OUTPUT/local/)")
-    where.add_argument("--local-permutations", type=_at_least(19), default=1000,
-                       help="relabellings of the per-vertex tests, >= 19 (default 1000)")
-    where.add_argument("--prealign", choices=("axes", "none"),
-                       help="of the correspondences: principal axes with every sign choice, or none when the "
-                            "meshes share one frame (default: none for the phantom cohort, else axes)")
-    stats.add_argument("--segmentation-noise", metavar="CSV",
-                       help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
-                            "marks the coordinates whose segmentation noise is not small against the spread")
-    p.add_argument("--jobs", type=_at_least(0), default=0,
-                   help="worker processes, at most one per core and mesh (default 0: one per core)")
+    where.add_argument(
+        "--local",
+        action="store_true",
+        help="per bone and side: every mesh mapped onto one template, mean bones, per-vertex group "
+        "maps (t, TFCE, Hotelling, FWE by permutation), matched modes (OUTPUT/local/)",
+    )
+    where.add_argument(
+        "--local-permutations",
+        type=_at_least(19),
+        default=1000,
+        help="relabellings of the per-vertex tests, >= 19 (default 1000)",
+    )
+    where.add_argument(
+        "--prealign",
+        choices=("axes", "none"),
+        help="of the correspondences: principal axes with every sign choice, or none when the "
+        "meshes share one frame (default: none for the phantom cohort, else axes)",
+    )
+
+
+def _add_run_options(p) -> None:
+    p.add_argument(
+        "--jobs",
+        type=_at_least(0),
+        default=0,
+        help="worker processes, at most one per core and mesh (default 0: one per core)",
+    )
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
-    dask.add_argument("--scheduler", type=_scheduler, metavar="tcp://HOST:PORT",
-                      help="run the meshes on this Dask cluster")
+    dask.add_argument(
+        "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster"
+    )
     dask.add_argument("--workers", type=_at_least(1), help="start a local Dask cluster of N worker processes")
-    dask.add_argument("--ship-meshes", action="store_true",
-                      help="send the mesh bytes to the workers (they need not see the files or the cache)")
+    dask.add_argument(
+        "--ship-meshes",
+        action="store_true",
+        help="send the mesh bytes to the workers (they need not see the files or the cache)",
+    )
     p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
     p.add_argument("--no-cache", action="store_true", help="compute every mesh afresh, store nothing")
-    p.add_argument("--no-figures", action="store_true",
-                   help="write the tables and the report without drawing a figure (faster)")
+    p.add_argument(
+        "--no-figures", action="store_true", help="write the tables and the report without drawing a figure (faster)"
+    )
     p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
-    p.set_defaults(func=run)

@@ -62,8 +62,18 @@ class Correspondence:
         import pandas as pd
 
         b, p = self.barycentric, self.points
-        return pd.DataFrame({"source_vertex": np.arange(len(p)), "triangle": self.triangle,
-                             "b0": b[:, 0], "b1": b[:, 1], "b2": b[:, 2], "x": p[:, 0], "y": p[:, 1], "z": p[:, 2]})
+        return pd.DataFrame(
+            {
+                "source_vertex": np.arange(len(p)),
+                "triangle": self.triangle,
+                "b0": b[:, 0],
+                "b1": b[:, 1],
+                "b2": b[:, 2],
+                "x": p[:, 0],
+                "y": p[:, 1],
+                "z": p[:, 2],
+            }
+        )
 
     def transfer(self, values: np.ndarray) -> np.ndarray:
         """Per-vertex ``values`` of the target (n_target, ...) at the source's points."""
@@ -129,8 +139,7 @@ def _candidates(Es, ws, Et, wt):
             yield Et[:, order] @ np.diag(signs) @ Es.T
 
 
-def align(source, target, *, mirror: bool | None = False, prealign: str = "axes",
-          steps: int = ICP_STEPS) -> Alignment:
+def align(source, target, *, mirror: bool | None = False, prealign: str = "axes", steps: int = ICP_STEPS) -> Alignment:
     """The similarity taking ``source`` onto ``target``. ``prealign="axes"``: the principal axes under
     every sign choice (and swaps of axes of near-equal variance), proper rotations (``mirror=True``:
     reflections only; ``None``: both), each refined by ICP on a sample, the closest kept;
@@ -151,8 +160,11 @@ def align(source, target, *, mirror: bool | None = False, prealign: str = "axes"
     P = S.vertices[rng.choice(len(S.vertices), min(2000, len(S.vertices)), replace=False)]
     Q = T.vertices[rng.choice(len(T.vertices), min(2000, len(T.vertices)), replace=False)]
     tree = cKDTree(Q)
-    trials = [_icp(P, Q, tree, scale, R, ct - scale * cs @ R.T, 15) for R in rotations] if len(rotations) > 1 \
+    trials = (
+        [_icp(P, Q, tree, scale, R, ct - scale * cs @ R.T, 15) for R in rotations]
+        if len(rotations) > 1
         else [(scale, rotations[0], ct - scale * cs @ rotations[0].T, 0.0)]
+    )
     best = min(trials, key=lambda trial: trial[3])
     s, R, t, distance = _icp(S.vertices, T.vertices, cKDTree(T.vertices), *best[:3], steps)
     return Alignment(s, R, t, bool(np.linalg.det(R) < 0), distance / np.sqrt(At))
@@ -164,13 +176,14 @@ def _nearest(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     norms = np.einsum("ij,ij->i", points, points)
     out = np.empty(len(queries), dtype=np.int64)
     for a in range(0, len(queries), 2048):
-        q = queries[a:a + 2048]
-        out[a:a + 2048] = np.argmin(norms[None, :] - 2.0 * q @ points.T, axis=1)
+        q = queries[a : a + 2048]
+        out[a : a + 2048] = np.argmin(norms[None, :] - 2.0 * q @ points.T, axis=1)
     return out
 
 
-def zoomout(Phi_s, Phi_t, mass_s, vertex, *, k_start: int = K_START, k_final: int = K_FINAL,
-            samples: np.ndarray | None = None):
+def zoomout(
+    Phi_s, Phi_t, mass_s, vertex, *, k_start: int = K_START, k_final: int = K_FINAL, samples: np.ndarray | None = None
+):
     """ZoomOut: from the point map ``vertex`` (a target vertex per source vertex), the functional
     map of ``k_start`` eigenfunctions, then one more eigenfunction a step up to ``k_final``, the
     point map recomputed each step (on ``samples`` of the source vertices, all at the end).
@@ -184,8 +197,8 @@ def zoomout(Phi_s, Phi_t, mass_s, vertex, *, k_start: int = K_START, k_final: in
             C = np.linalg.lstsq(Phi_s[rows, :m], Phi_t[vertex[rows], :m], rcond=None)[0]
         if k < k_final:
             vertex = vertex.copy()
-            vertex[rows] = _nearest(Phi_s[rows, :m + 1] @ _grow(C), Phi_t[:, :m + 1])
-    vertex = _nearest(Phi_s[:, :k_final + 1] @ C, Phi_t[:, :k_final + 1])
+            vertex[rows] = _nearest(Phi_s[rows, : m + 1] @ _grow(C), Phi_t[:, : m + 1])
+    vertex = _nearest(Phi_s[:, : k_final + 1] @ C, Phi_t[:, : k_final + 1])
     return C, vertex
 
 
@@ -201,8 +214,10 @@ def _grow(C):
 def _closest_on_triangles(q, A, B, C):
     """Closest point to ``q`` on triangles ``ABC`` in any dimension (Ericson's regions, dot
     products only): ``(distance^2, barycentric (m, 3))``; rows of ``q, A, B, C`` pair up."""
+
     def dot(u, v):
         return np.einsum("ij,ij->i", u, v)
+
     ab, ac, ap = B - A, C - A, q - A
     d1, d2 = dot(ab, ap), dot(ac, ap)
     bp, cp = q - B, q - C
@@ -253,13 +268,22 @@ def _on_triangles(queries, embedding, F, vertex):
     return triangle, bary
 
 
-def correspond(source, target, *, mirror: bool | None = False, prealign: str = "axes", refine: str = "closest",
-               k_final: int = K_FINAL, seed: int = 0) -> Correspondence:
+def correspond(
+    source,
+    target,
+    *,
+    mirror: bool | None = False,
+    prealign: str = "axes",
+    refine: str = "closest",
+    k_final: int = K_FINAL,
+    seed: int = 0,
+) -> Correspondence:
     """Every source vertex's corresponding point on ``target`` (two bones of one kind).
 
     ``mirror``: False (same side), True (a left bone against a right one: the source is
     mirrored first) or None (both tried, the better alignment kept; ``alignment.mirrored`` says
-    which). ``prealign``: see :func:`align`. ``refine``: ``"closest"`` (each aligned vertex's closest point on the target) or
+    which). ``prealign``: see :func:`align`. ``refine``: ``"closest"`` (each aligned vertex's closest point on the
+    target) or
     ``"zoomout"`` (the functional-map point map of ``k_final`` eigenfunctions, see :func:`zoomout`).
     Meshes: :class:`Mesh`, PolyData or ``(V, F)``, each checked as for a spectrum (a defective
     one raises :class:`~carpalspec.errors.MeshDefectError`; :func:`carpalspec.repair` first).
@@ -298,8 +322,9 @@ def functional_map(correspondence: Correspondence, source_basis, target_basis) -
     return (mass_s @ Phi_s).T @ correspondence.transfer(Phi_t)
 
 
-def cycle_error(forward: Correspondence, backward: Correspondence, source_vertices: np.ndarray,
-                source_area: float) -> float:
+def cycle_error(
+    forward: Correspondence, backward: Correspondence, source_vertices: np.ndarray, source_area: float
+) -> float:
     """Mean distance between each source vertex and its image under source -> target -> source,
     over sqrt(source area): 0 for a bijective pair of maps."""
     back = forward.transfer(backward.points)

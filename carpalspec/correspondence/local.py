@@ -60,8 +60,14 @@ def on_template(template, meshes, *, names=None, prealign: str = "axes") -> OnTe
     template = as_mesh(template)
     names = tuple(names or (as_mesh(m).name for m in meshes))
     maps = tuple(correspond(template, mesh, prealign=prealign) for mesh in meshes)
-    return OnTemplate(template.name, template.faces, np.array([c.points for c in maps]), names,
-                      np.array([c.distance for c in maps]), maps)
+    return OnTemplate(
+        template.name,
+        template.faces,
+        np.array([c.points for c in maps]),
+        names,
+        np.array([c.distance for c in maps]),
+        maps,
+    )
 
 
 TUKEY = 4.685  # biweight constant, in robust SDs of the residual distances (95% efficiency)
@@ -137,8 +143,9 @@ def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float 
                 break
             keep = above.reshape(b, n)[:, edges[:, 0]] & above.reshape(b, n)[:, edges[:, 1]]
             row, e = np.nonzero(keep)
-            graph = sp.coo_matrix((np.ones(len(e)), (edges[e, 0] + offset[row, 0], edges[e, 1] + offset[row, 0])),
-                                  shape=(b * n, b * n))
+            graph = sp.coo_matrix(
+                (np.ones(len(e)), (edges[e, 0] + offset[row, 0], edges[e, 1] + offset[row, 0])), shape=(b * n, b * n)
+            )
             _, label = connected_components(graph, directed=False)
             extent = np.bincount(label[above], area[above])
             out.ravel()[above] += sign * extent[label[above]] ** TFCE_E * h**TFCE_H * dh
@@ -179,8 +186,9 @@ def hotelling_vertices(A: np.ndarray, codes: np.ndarray) -> np.ndarray:
     m1 = (codes @ flat).reshape(len(codes), *A.shape[1:]) / n1
     m0 = ((1 - codes) @ flat).reshape(len(codes), *A.shape[1:]) / n0
     total = np.einsum("nmi,nmj->mij", A, A)
-    S = (total - n1[..., None] * np.einsum("bmi,bmj->bmij", m1, m1)
-         - n0[..., None] * np.einsum("bmi,bmj->bmij", m0, m0)) / (n - 2)
+    S = (
+        total - n1[..., None] * np.einsum("bmi,bmj->bmij", m1, m1) - n0[..., None] * np.einsum("bmi,bmj->bmij", m0, m0)
+    ) / (n - 2)
     S += np.eye(3) * 1e-12 * np.trace(S, axis1=2, axis2=3)[..., None, None]  # a flat direction: no inverse
     d = m1 - m0
     return (n1 * n0 / n)[..., 0] * np.einsum("bmi,bmi->bm", d, np.linalg.solve(S, d[..., None])[..., 0])
@@ -207,8 +215,16 @@ class VertexTests:
     exact: bool
 
 
-def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarray, areas: np.ndarray, *,
-                 n_permutations: int = LOCAL_PERMUTATIONS, seed: int = 0) -> VertexTests:
+def vertex_tests(
+    D: np.ndarray,
+    A: np.ndarray,
+    code: np.ndarray,
+    faces: np.ndarray,
+    areas: np.ndarray,
+    *,
+    n_permutations: int = LOCAL_PERMUTATIONS,
+    seed: int = 0,
+) -> VertexTests:
     """Group tests at every vertex of normal displacements ``D`` (n, m) and 3-D displacements ``A``
     (n, m, 3); ``code`` 0/1 per subject. Relabellings as :func:`carpalspec.stats.permutation_test`
     draws them (all when there are at most ``n_permutations``); FWE p-values are ``(b + 1) / (m + 1)``
@@ -228,7 +244,7 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
     exceed = np.zeros(D.shape[1])
     for chunk in chunks:
         for a in range(0, len(chunk), 100):  # 100 maps at a time: memory ~ 100 x vertices
-            codes = chunk[a:a + 100]
+            codes = chunk[a : a + 100]
             T = welch_t(D, codes)
             max_t.append(np.max(np.abs(T), axis=1))
             exceed += np.sum(np.abs(T) >= np.abs(t) * (1 - 1e-12), axis=0)
@@ -239,15 +255,28 @@ def vertex_tests(D: np.ndarray, A: np.ndarray, code: np.ndarray, faces: np.ndarr
     def fwe(observed, null):
         hits = np.sum(null[None, :] >= observed[:, None] * (1 - 1e-12), axis=1)
         return hits / count if exact else (hits + 1) / (count + 1)
+
     p_raw = exceed / count if exact else (exceed + 1) / (count + 1)
     n1, n0 = sizes[1], sizes[0]
-    pooled = np.sqrt(((n1 - 1) * D[code == 1].var(axis=0, ddof=1) + (n0 - 1) * D[code == 0].var(axis=0, ddof=1))
-                     / (n1 + n0 - 2))
+    pooled = np.sqrt(
+        ((n1 - 1) * D[code == 1].var(axis=0, ddof=1) + (n0 - 1) * D[code == 0].var(axis=0, ddof=1)) / (n1 + n0 - 2)
+    )
     difference = D[code == 1].mean(axis=0) - D[code == 0].mean(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.nan_to_num(difference / pooled) * (1 - 3 / (4 * (n1 + n0) - 9))
-    return VertexTests(t, fwe(np.abs(t), max_t), observed_tfce, fwe(np.abs(observed_tfce), max_tfce), T2,
-                       fwe(T2, max_h), stats.benjamini_hochberg(p_raw), g, difference, count, exact)
+    return VertexTests(
+        t,
+        fwe(np.abs(t), max_t),
+        observed_tfce,
+        fwe(np.abs(observed_tfce), max_tfce),
+        T2,
+        fwe(T2, max_h),
+        stats.benjamini_hochberg(p_raw),
+        g,
+        difference,
+        count,
+        exact,
+    )
 
 
 def regions(significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> list[dict]:
@@ -263,7 +292,15 @@ def regions(significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces:
     for lab in np.unique(label[significant]):
         members = np.flatnonzero((label == lab) & significant)
         peak = members[np.argmax(np.abs(t[members]))]
-        out.append({"vertices": len(members), "area": float(areas[members].sum()), "peak_t": float(t[peak]),
-                    "peak_vertex": int(peak), "peak_x": float(vertices[peak, 0]), "peak_y": float(vertices[peak, 1]),
-                    "peak_z": float(vertices[peak, 2])})
+        out.append(
+            {
+                "vertices": len(members),
+                "area": float(areas[members].sum()),
+                "peak_t": float(t[peak]),
+                "peak_vertex": int(peak),
+                "peak_x": float(vertices[peak, 0]),
+                "peak_y": float(vertices[peak, 1]),
+                "peak_z": float(vertices[peak, 2]),
+            }
+        )
     return sorted(out, key=lambda r: -r["area"])

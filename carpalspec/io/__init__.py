@@ -11,5 +11,15 @@ from .meshes import FORMATS, find_mesh_files, load_mesh, save_mesh, sniff_format
 from .text_formats import merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 
-__all__ = ["FORMATS", "find_mesh_files", "format_iv", "load_mesh", "merge_identical_vertices", "parse_obj", "parse_off",
-           "parse_scene", "save_mesh", "sniff_format"]
+__all__ = [
+    "FORMATS",
+    "find_mesh_files",
+    "format_iv",
+    "load_mesh",
+    "merge_identical_vertices",
+    "parse_obj",
+    "parse_off",
+    "parse_scene",
+    "save_mesh",
+    "sniff_format",
+]

@@ -1,5 +1,4 @@
-"""Legacy VTK datasets other than POLYDATA, read through pyvista with VTK's errors caught.
-"""
+"""Legacy VTK datasets other than POLYDATA, read through pyvista with VTK's errors caught."""
 
 from __future__ import annotations
 
@@ -31,14 +30,21 @@ def _read_with_pyvista(path: Path, label=None):
 
     label = path if label is None else label
     try:  # VTK's own messages are caught here and said in ours
-        with pv.vtk_verbosity("off"), warnings.catch_warnings(), _no_logging(), \
-                VtkErrorCatcher(send_to_logging=False) as caught:
+        with (
+            pv.vtk_verbosity("off"),
+            warnings.catch_warnings(),
+            _no_logging(),
+            VtkErrorCatcher(send_to_logging=False) as caught,
+        ):
             warnings.simplefilter("ignore")
             data = pv.read(path)
     except Exception as exc:  # pyvista raises bare Exception subclasses of many kinds
         raise MeshReadError(f"{label}: could not be read as {path.suffix} ({exc})") from None
-    errors = [e.alert.strip().splitlines()[-1] for e in caught.events
-              if e.alert.strip() and (e.kind == "ERROR" or "error" in e.alert.lower())]
+    errors = [
+        e.alert.strip().splitlines()[-1]
+        for e in caught.events
+        if e.alert.strip() and (e.kind == "ERROR" or "error" in e.alert.lower())
+    ]
     if errors:  # VTK reads what it can of a damaged file and says so only in its log
         raise MeshReadError(f"{label}: truncated or corrupt {path.suffix} file (VTK: {errors[0]})")
     if isinstance(data, pv.MultiBlock):

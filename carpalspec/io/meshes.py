@@ -26,13 +26,7 @@ from ..errors import MeshReadError
 from ..mesh import Mesh, as_mesh, to_polydata
 from ._vtk import _read_with_pyvista
 from .ply import parse_ply
-from .text_formats import (
-    _decode,
-    _parse_stl,
-    merge_identical_vertices,
-    parse_obj,
-    parse_off,
-)
+from .text_formats import _decode, _parse_stl, merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 from .vtk_legacy import is_polydata, parse_vtk_legacy
 from .vtp import parse_vtp

@@ -10,9 +10,24 @@ import numpy as np
 from ..errors import MeshReadError
 from .vrml import polygons_to_triangles
 
-_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-          "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-          "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+_TYPES = {
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 
 
@@ -52,8 +67,11 @@ def _parse(data: bytes, source: str):
     if isinstance(polygons, np.ndarray) and polygons.ndim == 2:  # equal lengths: no Python loop
         index = np.hstack([polygons.astype(np.int64), np.full((len(polygons), 1), -1)]).ravel()
     else:
-        index = np.concatenate([np.append(np.asarray(p, dtype=np.int64), -1) for p in polygons]) \
-            if len(polygons) else np.zeros(0, np.int64)
+        index = (
+            np.concatenate([np.append(np.asarray(p, dtype=np.int64), -1) for p in polygons])
+            if len(polygons)
+            else np.zeros(0, np.int64)
+        )
     return V, polygons_to_triangles(index, len(V), source)
 
 
@@ -90,7 +108,7 @@ def _ascii(body: bytes, elements, source: str) -> dict:
         columns = {p: [] for p, _, _ in props}
         try:
             if all(item is None for _, _, item in props):  # scalar properties only: one block
-                block = np.array(tokens[at:at + count * len(props)], dtype=np.float64)
+                block = np.array(tokens[at : at + count * len(props)], dtype=np.float64)
                 if block.size != count * len(props):
                     raise IndexError
                 block = block.reshape(count, len(props))
@@ -104,13 +122,14 @@ def _ascii(body: bytes, elements, source: str) -> dict:
                             at += 1
                         else:
                             n = int(tokens[at])
-                            columns[p].append(np.array([int(t) for t in tokens[at + 1:at + 1 + n]], np.int64))
+                            columns[p].append(np.array([int(t) for t in tokens[at + 1 : at + 1 + n]], np.int64))
                             if len(columns[p][-1]) != n:
                                 raise IndexError
                             at += 1 + n
         except IndexError:
-            raise MeshReadError(f"{source}: PLY header announces {count} {name} elements; the file ends "
-                                "before them: truncated?") from None
+            raise MeshReadError(
+                f"{source}: PLY header announces {count} {name} elements; the file ends before them: truncated?"
+            ) from None
         except (ValueError, OverflowError) as exc:
             raise MeshReadError(f"{source}: PLY {name} data is not numbers ({exc})") from None
         out[name] = columns
@@ -123,9 +142,11 @@ def _binary(data: bytes, at: int, order: str, elements, source: str) -> dict:
         if all(item is None for _, _, item in props):
             record = np.dtype([(p, order + t) for p, t, _ in props])
             if len(data) - at < count * record.itemsize:
-                raise MeshReadError(f"{source}: PLY header announces {count} {name} elements "
-                                    f"({count * record.itemsize} bytes); the file holds "
-                                    f"{max(len(data) - at, 0)}: truncated?")
+                raise MeshReadError(
+                    f"{source}: PLY header announces {count} {name} elements "
+                    f"({count * record.itemsize} bytes); the file holds "
+                    f"{max(len(data) - at, 0)}: truncated?"
+                )
             block = np.frombuffer(data, dtype=record, count=count, offset=at)
             out[name] = {p: block[p] for p, _, _ in props}
             at += count * record.itemsize

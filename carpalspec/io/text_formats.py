@@ -43,8 +43,10 @@ def _parse_stl(data: bytes, path):
     if data.lstrip()[:5].lower() == b"solid":
         if len(data) >= 84 and b"facet" not in data[:4096].lower():  # a binary STL whose header says "solid"
             n = struct.unpack_from("<I", data, 80)[0]
-            raise MeshReadError(f"{path}: binary STL of {len(data)} bytes, but its header announces {n} "
-                                f"triangles ({84 + 50 * n} bytes): truncated or corrupt")
+            raise MeshReadError(
+                f"{path}: binary STL of {len(data)} bytes, but its header announces {n} "
+                f"triangles ({84 + 50 * n} bytes): truncated or corrupt"
+            )
         text = _decode(data, path)
         numbers = re.findall(r"vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.IGNORECASE)
         try:
@@ -52,9 +54,7 @@ def _parse_stl(data: bytes, path):
         except ValueError as exc:
             raise MeshReadError(f"{path}: ASCII STL with a malformed vertex line") from exc
         if len(V) == 0 or len(V) % 3:
-            raise MeshReadError(
-                f"{path}: ASCII STL with {len(V)} vertex lines (need a positive multiple of 3)"
-            )
+            raise MeshReadError(f"{path}: ASCII STL with {len(V)} vertex lines (need a positive multiple of 3)")
         if not re.search(rb"endsolid[^\n]*\s*$", data[-4096:], flags=re.IGNORECASE):
             raise MeshReadError(f"{path}: ASCII STL without its closing 'endsolid' line: truncated?")
         return V, np.arange(len(V), dtype=np.int64).reshape(-1, 3)
@@ -76,12 +76,14 @@ def parse_off(text: str, *, source: str = "<string>"):
     try:
         n_v, n_f = int(head[0]), int(head[1])
         V = np.array(body[:n_v], dtype=np.float64)[:, :3]
-        polygons = [np.array(ln[1:1 + int(ln[0])], dtype=np.int64) for ln in body[n_v:n_v + n_f]]
+        polygons = [np.array(ln[1 : 1 + int(ln[0])], dtype=np.int64) for ln in body[n_v : n_v + n_f]]
     except (IndexError, ValueError, OverflowError) as exc:
         raise MeshReadError(f"{source}: not a valid OFF file ({exc})") from None
     if V.shape != (n_v, 3) or len(polygons) != n_f:
-        raise MeshReadError(f"{source}: OFF header announces {n_v} vertices and {n_f} faces, "
-                            f"the file holds {len(V)} and {len(polygons)}")
+        raise MeshReadError(
+            f"{source}: OFF header announces {n_v} vertices and {n_f} faces, "
+            f"the file holds {len(V)} and {len(polygons)}"
+        )
     index = np.concatenate([np.append(p, -1) for p in polygons]) if polygons else np.zeros(0, np.int64)
     return V, polygons_to_triangles(index, n_v, source)
 
@@ -116,8 +118,10 @@ def parse_obj(text: str, *, source: str = "<string>"):
                     raise MeshReadError(f"{source}: line {number}: {corner!r} is not a vertex index") from None
                 j = i - 1 if i > 0 else len(points) + i  # OBJ counts from 1; -1 is the latest vertex
                 if i == 0 or not 0 <= j < len(points):
-                    raise MeshReadError(f"{source}: line {number}: vertex index {i} is out of range "
-                                        f"(the file has {len(points)} vertices before this line)")
+                    raise MeshReadError(
+                        f"{source}: line {number}: vertex index {i} is out of range "
+                        f"(the file has {len(points)} vertices before this line)"
+                    )
                 index.append(j)
             index.append(-1)
     V = np.array(points, dtype=np.float64).reshape(-1, 3)

@@ -174,8 +174,9 @@ def _numbers(value, dtype, source: str, what: str) -> np.ndarray:
         return np.array(tokens, dtype=dtype)
     except (ValueError, OverflowError):
         bad = next(t for t in tokens if not _is_number(t, dtype))
-        raise MeshReadError(f"{source}: {what} holds {bad[:30]!r}, which is not a number "
-                            "(or too large for one)") from None
+        raise MeshReadError(
+            f"{source}: {what} holds {bad[:30]!r}, which is not a number (or too large for one)"
+        ) from None
 
 
 def _is_number(token: str, dtype) -> bool:
@@ -215,7 +216,10 @@ def _homogeneous(R=np.eye(3), t=np.zeros(3)) -> np.ndarray:
 
 def _transform_matrix(node: _Node, source: str) -> np.ndarray:
     """``T C R SR S SR^-1 C^-1`` of a Transform node (VRML 1.0 and 2.0 alike)."""
-    f = lambda name, n, default: _field_numbers(node, name, n, default, source)
+
+    def f(name, n, default):
+        return _field_numbers(node, name, n, default, source)
+
     scale_name = "scaleFactor" if "scaleFactor" in node.fields else "scale"
     T = _homogeneous(t=f("translation", 3, [0, 0, 0]))
     C = _homogeneous(t=f("center", 3, [0, 0, 0]))
@@ -308,7 +312,7 @@ def _traverse_v1(nodes, state, out: _Collector):
             _traverse_v1(node.children, state, out)
         elif kind == "Switch":
             which = int(float(node.fields.get("whichChild", -1)))
-            chosen = node.children if which == -3 else node.children[which:which + 1] if which >= 0 else []
+            chosen = node.children if which == -3 else node.children[which : which + 1] if which >= 0 else []
             _traverse_v1(chosen, state, out)
         elif kind == "LOD":
             _traverse_v1(node.children[:1], state, out)
@@ -321,8 +325,13 @@ def _traverse_v1(nodes, state, out: _Collector):
             if state["coord"] is None:
                 raise MeshReadError(f"{out.source}: {kind} before any Coordinate3")
             if "coordIndex" in node.fields:
-                out.add(state["coord"], state["matrix"], node.fields["coordIndex"],
-                        strips=kind == "IndexedTriangleStripSet", reverse=False)
+                out.add(
+                    state["coord"],
+                    state["matrix"],
+                    node.fields["coordIndex"],
+                    strips=kind == "IndexedTriangleStripSet",
+                    reverse=False,
+                )
         else:
             matrix = _node_matrix(node, out.source)
             if matrix is not None:
@@ -351,7 +360,7 @@ def _traverse_v2(nodes, matrix, out: _Collector):
                 items = [value]
             if kind == "Switch":
                 which = int(float(node.fields.get("whichChoice", -1)))
-                items = items[which:which + 1] if which >= 0 else []
+                items = items[which : which + 1] if which >= 0 else []
             _traverse_v2(items[:1], matrix, out)
         elif kind == "Shape":
             geometry = node.fields.get("geometry")
@@ -410,7 +419,7 @@ def polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.n
         return index[np.stack([starts, starts + 1, starts + 2], axis=1)]
     triangles = []
     for s, k in zip(starts, sizes):
-        poly = index[s:s + k]
+        poly = index[s : s + k]
         triangles.extend((poly[0], poly[i], poly[i + 1]) for i in range(1, k - 1))
     return np.array(triangles, dtype=np.int64)
 
@@ -424,7 +433,7 @@ def strips_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.nda
         if len(strip) < 3:
             raise MeshReadError(f"{source}: a triangle strip with fewer than 3 vertices")
         for i in range(len(strip) - 2):  # every other triangle of a strip is reversed
-            a, b, c = strip[i:i + 3]
+            a, b, c = strip[i : i + 3]
             triangles.append((a, b, c) if i % 2 == 0 else (b, a, c))
         start = end + 1
     return np.array(triangles, dtype=np.int64).reshape(-1, 3)

@@ -15,10 +15,22 @@ import numpy as np
 from ..errors import MeshReadError
 from .vrml import polygons_to_triangles, strips_to_triangles
 
-_TYPES = {b"bit": None, b"unsigned_char": "u1", b"char": "i1", b"unsigned_short": "u2", b"short": "i2",
-          b"unsigned_int": "u4", b"int": "i4", b"unsigned_long": "u8", b"long": "i8", b"float": "f4",
-          b"double": "f8", b"vtktypeint64": "i8", b"vtktypeint32": "i4",
-          b"vtkidtype": "i4"}  # VTK writes and reads vtkIdType as 32-bit int in legacy files
+_TYPES = {
+    b"bit": None,
+    b"unsigned_char": "u1",
+    b"char": "i1",
+    b"unsigned_short": "u2",
+    b"short": "i2",
+    b"unsigned_int": "u4",
+    b"int": "i4",
+    b"unsigned_long": "u8",
+    b"long": "i8",
+    b"float": "f4",
+    b"double": "f8",
+    b"vtktypeint64": "i8",
+    b"vtktypeint32": "i4",
+    b"vtkidtype": "i4",
+}  # VTK writes and reads vtkIdType as 32-bit int in legacy files
 _CELLS = (b"VERTICES", b"LINES", b"POLYGONS", b"TRIANGLE_STRIPS")
 _STOP = (b"POINT_DATA", b"CELL_DATA", b"FIELD")
 
@@ -63,8 +75,7 @@ def _parse(data: bytes, source: str):
         elif word == b"METADATA":
             reader.skip_metadata()
         else:
-            raise MeshReadError(f"{source}: legacy VTK keyword {word[:30].decode('latin-1')!r} is not "
-                                "part of POLYDATA")
+            raise MeshReadError(f"{source}: legacy VTK keyword {word[:30].decode('latin-1')!r} is not part of POLYDATA")
     if points is None:
         raise MeshReadError(f"{source}: legacy VTK without POINTS")
     polys, strips = cells.get(b"POLYGONS"), cells.get(b"TRIANGLE_STRIPS")
@@ -107,11 +118,13 @@ class _Reader:
 
     def values(self, n: int, kind: str, what: str) -> np.ndarray:
         if self.binary:
-            self.at = self.data.index(b"\n", self.at) + 1 if b"\n" in self.data[self.at:self.at + 64] else self.at
+            self.at = self.data.index(b"\n", self.at) + 1 if b"\n" in self.data[self.at : self.at + 64] else self.at
             size = n * np.dtype(kind).itemsize
             if len(self.data) - self.at < size:
-                raise MeshReadError(f"{self.source}: legacy VTK {what} announces {n} values "
-                                    f"({size} bytes); the file holds {len(self.data) - self.at}: truncated?")
+                raise MeshReadError(
+                    f"{self.source}: legacy VTK {what} announces {n} values "
+                    f"({size} bytes); the file holds {len(self.data) - self.at}: truncated?"
+                )
             out = np.frombuffer(self.data, dtype=">" + kind, count=n, offset=self.at)
             self.at += size
             return out
@@ -119,17 +132,21 @@ class _Reader:
         for _ in range(n):
             word = self.word()
             if word is None:
-                raise MeshReadError(f"{self.source}: legacy VTK {what} announces {n} values; the file "
-                                    f"ends after {len(words)}: truncated?")
+                raise MeshReadError(
+                    f"{self.source}: legacy VTK {what} announces {n} values; the file "
+                    f"ends after {len(words)}: truncated?"
+                )
             words.append(word)
         try:
             return np.array(words, dtype=np.float64 if kind[0] == "f" else np.int64)
         except (ValueError, OverflowError):
             keyword = next((w for w in words if w.upper() in _CELLS + _STOP + (b"METADATA",)), None)
             if keyword is not None:  # the count is larger than what follows it
-                raise MeshReadError(f"{self.source}: legacy VTK {what} announces {n} values, but "
-                                    f"{keyword.decode()} comes after {words.index(keyword)}: a wrong count "
-                                    "or a damaged file") from None
+                raise MeshReadError(
+                    f"{self.source}: legacy VTK {what} announces {n} values, but "
+                    f"{keyword.decode()} comes after {words.index(keyword)}: a wrong count "
+                    "or a damaged file"
+                ) from None
             raise MeshReadError(f"{self.source}: legacy VTK {what} holds something that is not a number") from None
 
     def cells(self, what: str) -> np.ndarray:

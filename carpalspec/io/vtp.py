@@ -20,8 +20,18 @@ import numpy as np
 from ..errors import MeshReadError
 from .vrml import polygons_to_triangles, strips_to_triangles
 
-_TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
-          "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
+_TYPES = {
+    "Int8": "i1",
+    "UInt8": "u1",
+    "Int16": "i2",
+    "UInt16": "u2",
+    "Int32": "i4",
+    "UInt32": "u4",
+    "Int64": "i8",
+    "UInt64": "u8",
+    "Float32": "f4",
+    "Float64": "f8",
+}
 _DECOMPRESS = {"vtkZLibDataCompressor": zlib.decompress, "vtkLZMADataCompressor": lzma.decompress}
 
 
@@ -31,8 +41,17 @@ def parse_vtp(data: bytes, *, source: str = "<bytes>"):
         return _parse(data, source)
     except MeshReadError:
         raise
-    except (ValueError, KeyError, IndexError, OverflowError, TypeError, binascii.Error, zlib.error,
-            lzma.LZMAError, ElementTree.ParseError) as exc:  # what damaged bytes raise on the way
+    except (
+        ValueError,
+        KeyError,
+        IndexError,
+        OverflowError,
+        TypeError,
+        binascii.Error,
+        zlib.error,
+        lzma.LZMAError,
+        ElementTree.ParseError,
+    ) as exc:  # what damaged bytes raise on the way
         raise MeshReadError(f"{source}: truncated or corrupt .vtp file ({type(exc).__name__}: {exc})") from None
 
 
@@ -43,11 +62,11 @@ def _parse(data: bytes, source: str):
         start = data.index(b"_", data.index(b">", tag)) + 1
         end = data.rfind(b"</AppendedData>")
         encoding = b'encoding="raw"' in data[tag:start]
-        appended = (data[start:end if end > start else len(data)], encoding)
+        appended = (data[start : end if end > start else len(data)], encoding)
         xml = data[:tag] + b"</VTKFile>"
     root = ElementTree.fromstring(xml)
     if root.tag != "VTKFile" or root.get("type") != "PolyData":
-        raise MeshReadError(f"{source}: not a VTK PolyData file (<VTKFile type=\"PolyData\"> missing)")
+        raise MeshReadError(f'{source}: not a VTK PolyData file (<VTKFile type="PolyData"> missing)')
     layout = _Layout(root, appended, source)
     pieces = root.findall("PolyData/Piece")
     if not pieces:
@@ -75,14 +94,14 @@ def _parse(data: bytes, source: str):
 def _count(piece, name: str, source: str) -> int:
     n = int(piece.get(name, "0"))
     if n < 0:
-        raise MeshReadError(f"{source}: {name}=\"{n}\" is negative")
+        raise MeshReadError(f'{source}: {name}="{n}" is negative')
     return n
 
 
 def _cells(layout, element, m: int, kind: str, source: str) -> np.ndarray:
     """A cell section (``connectivity`` and end ``offsets``) as one ``-1``-terminated index."""
     if element is None:
-        raise MeshReadError(f"{source}: NumberOf{kind}=\"{m}\" but no <{kind}> element")
+        raise MeshReadError(f'{source}: NumberOf{kind}="{m}" but no <{kind}> element')
     arrays = {a.get("Name"): a for a in element.findall("DataArray")}
     if "connectivity" not in arrays or "offsets" not in arrays:
         raise MeshReadError(f"{source}: <{kind}> needs DataArrays 'connectivity' and 'offsets'")
@@ -128,8 +147,9 @@ class _Layout:
         else:
             raise MeshReadError(f"{self.source}: DataArray format {form!r} is not known")
         if values.size < count:
-            raise MeshReadError(f"{self.source}: {what} holds {values.size} values where {count} are "
-                                "announced: truncated?")
+            raise MeshReadError(
+                f"{self.source}: {what} holds {values.size} values where {count} are announced: truncated?"
+            )
         return values[:count]
 
     def _sizes(self, data: bytes, at: int):
@@ -154,12 +174,12 @@ class _Layout:
         text = b"".join(text.split())
         size = np.dtype(self.header).itemsize
         if self.decompress is None:
-            (n,) = np.frombuffer(base64.b64decode(text[:4 * -(-size // 3)]), self.header, count=1)
+            (n,) = np.frombuffer(base64.b64decode(text[: 4 * -(-size // 3)]), self.header, count=1)
             if n > len(text):
                 raise ValueError(f"an array of {n} bytes in {len(text)} characters")
-            data = base64.b64decode(text[:4 * -(-(size + int(n)) // 3)])
+            data = base64.b64decode(text[: 4 * -(-(size + int(n)) // 3)])
             return self._payload(data, size, ([int(n)],))
-        first = base64.b64decode(text[:4 * -(-3 * size // 3)])
+        first = base64.b64decode(text[: 4 * -(-3 * size // 3)])
         nblocks = int(np.frombuffer(first, self.header, count=1)[0])
         if nblocks > len(text):
             raise ValueError(f"{nblocks} compressed blocks in {len(text)} characters")
@@ -167,17 +187,18 @@ class _Layout:
         info = self._sizes(base64.b64decode(text[:head]), 0)
         if sum(info[0]) > len(text):
             raise ValueError(f"{sum(info[0])} compressed bytes in {len(text)} characters")
-        return self._payload(base64.b64decode(text[head:head + 4 * -(-sum(info[0]) // 3)]), 0, info)
+        return self._payload(base64.b64decode(text[head : head + 4 * -(-sum(info[0]) // 3)]), 0, info)
 
     def _payload(self, data: bytes, at: int, info) -> bytes:
         sizes = info[0]
         if at + sum(sizes) > len(data):
-            raise MeshReadError(f"{self.source}: a data block announces {sum(sizes)} bytes; the file holds "
-                                f"{len(data) - at}: truncated?")
+            raise MeshReadError(
+                f"{self.source}: a data block announces {sum(sizes)} bytes; the file holds {len(data) - at}: truncated?"
+            )
         if self.decompress is None:
-            return data[at:at + sizes[0]]
+            return data[at : at + sizes[0]]
         out = []
         for size in sizes:
-            out.append(self.decompress(data[at:at + size]))
+            out.append(self.decompress(data[at : at + size]))
             at += size
         return b"".join(out)

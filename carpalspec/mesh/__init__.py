@@ -6,29 +6,33 @@ libigl's numerics: the checks are plain numpy/scipy, so that they cannot crash o
 input they exist to detect.
 """
 
-from .check import (
-    COORDINATE_LIMITS,
-    SLIVER_DEGREES,
-    MeshReport,
-    check_mesh,
-    guess_units,
-    require_valid,
-)
+from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid
 from .core import Mesh, as_mesh, to_polydata
-from .geometry import (
-    ZERO_AREA_RATIO,
-    enclosed_volume,
-    face_areas,
-    surface_area,
-    vertex_areas,
-    vertex_normals,
-)
+from .geometry import ZERO_AREA_RATIO, enclosed_volume, face_areas, surface_area, vertex_areas, vertex_normals
 from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair
 from .topology import boundary_vertices, undirected_edges, unique_rows
 
 __all__ = [
-    "COORDINATE_LIMITS", "REPAIR_NOTABLE", "REPAIR_REFUSED", "SLIVER_DEGREES", "ZERO_AREA_RATIO",
-    "Mesh", "MeshReport", "RepairResult",
-    "as_mesh", "boundary_vertices", "check_mesh", "enclosed_volume", "face_areas", "guess_units", "repair",
-    "require_valid", "surface_area", "to_polydata", "undirected_edges", "unique_rows", "vertex_areas", "vertex_normals",
+    "COORDINATE_LIMITS",
+    "REPAIR_NOTABLE",
+    "REPAIR_REFUSED",
+    "SLIVER_DEGREES",
+    "ZERO_AREA_RATIO",
+    "Mesh",
+    "MeshReport",
+    "RepairResult",
+    "as_mesh",
+    "boundary_vertices",
+    "check_mesh",
+    "enclosed_volume",
+    "face_areas",
+    "guess_units",
+    "repair",
+    "require_valid",
+    "surface_area",
+    "to_polydata",
+    "undirected_edges",
+    "unique_rows",
+    "vertex_areas",
+    "vertex_normals",
 ]

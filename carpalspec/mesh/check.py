@@ -1,5 +1,4 @@
-"""The validation report of a mesh: :func:`check_mesh` and :func:`require_valid`.
-"""
+"""The validation report of a mesh: :func:`check_mesh` and :func:`require_valid`."""
 
 from __future__ import annotations
 
@@ -10,14 +9,7 @@ import numpy as np
 from ..errors import MeshDefectError
 from .core import Mesh, as_mesh
 from .geometry import ZERO_AREA_RATIO, _face_shape
-from .topology import (
-    Edges,
-    _n_components,
-    _n_duplicate_points,
-    _nonmanifold_vertices,
-    undirected_edges,
-    unique_rows,
-)
+from .topology import Edges, _n_components, _n_duplicate_points, _nonmanifold_vertices, undirected_edges, unique_rows
 
 # Areas square the coordinates: beyond 1e150 (or extents below 1e-150) double precision
 # overflows (underflows), and every face would look like a zero-area one.
@@ -29,7 +21,7 @@ COORDINATE_LIMITS = (1e-150, 1e150)
 SLIVER_DEGREES = 0.1
 
 
-def _angle_quality(cot: np.ndarray, edges: "Edges"):
+def _angle_quality(cot: np.ndarray, edges: Edges):
     """``(smallest angle [degrees], faces with an angle below SLIVER_DEGREES, negative cotan weights)``.
 
     ``cot`` holds the corner cotangents of faces of non-zero area (:func:`_face_shape`), ``edges``
@@ -205,10 +197,14 @@ def _check(mesh: Mesh) -> MeshReport:
         problems.append("the mesh is empty (no vertices or no faces)")
     largest = float(np.maximum(np.abs(lo), np.abs(hi)).max()) if np.any(finite) else 0.0
     if largest > COORDINATE_LIMITS[1] or 0 < diagonal < COORDINATE_LIMITS[0]:
-        what = (f"as large as {largest:.3g} overflow" if largest > COORDINATE_LIMITS[1]
-                else f"spanning only {diagonal:.3g} underflow")
-        problems.append(f"coordinates {what} in double precision when areas are computed: "
-                        "rescale the mesh (its units are wrong)")
+        what = (
+            f"as large as {largest:.3g} overflow"
+            if largest > COORDINATE_LIMITS[1]
+            else f"spanning only {diagonal:.3g} underflow"
+        )
+        problems.append(
+            f"coordinates {what} in double precision when areas are computed: rescale the mesh (its units are wrong)"
+        )
         n_zero = 0  # the areas are meaningless, not zero
     counted = [
         (int((~finite).sum()), "vertices with NaN or infinite coordinates"),
@@ -224,20 +220,15 @@ def _check(mesh: Mesh) -> MeshReport:
     problems += [f"{count} {what}" for count, what in counted if count]
     if n_components > 1:
         problems.append(
-            f"{n_components} connected components (the spectrum would have "
-            f"{n_components} zero eigenvalues)"
+            f"{n_components} connected components (the spectrum would have {n_components} zero eigenvalues)"
         )
     notes = []
     if n_boundary:
         notes.append(
-            f"open surface: {n_boundary} boundary edges in {n_loops} loops "
-            "(natural Neumann boundary condition)"
+            f"open surface: {n_boundary} boundary edges in {n_loops} loops (natural Neumann boundary condition)"
         )
     if n_inconsistent:
-        notes.append(
-            f"{n_inconsistent} edges with inconsistent face orientation "
-            "(does not change the Laplacian)"
-        )
+        notes.append(f"{n_inconsistent} edges with inconsistent face orientation (does not change the Laplacian)")
     if genus:
         notes.append(f"genus {genus}")
     if n_slivers:

@@ -38,9 +38,7 @@ class Mesh:
         if F.size == 0:
             F = F.reshape(0, 3)
         if F.ndim != 2 or F.shape[1] != 3:
-            raise ValueError(
-                f"{self.name}: faces must be triangles of shape (m, 3), got {F.shape}"
-            )
+            raise ValueError(f"{self.name}: faces must be triangles of shape (m, 3), got {F.shape}")
         if not (np.issubdtype(F.dtype, np.integer) or (F.size and np.all(F == np.round(F)))):
             raise TypeError(f"{self.name}: faces must hold integer indices, got {F.dtype}")
         F = np.array(F, dtype=np.int64, order="C", copy=True)
@@ -57,7 +55,7 @@ class Mesh:
     def n_faces(self) -> int:
         return self.faces.shape[0]
 
-    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> "Mesh":
+    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> Mesh:
         """The same connectivity with new vertex positions (e.g. a rigid motion)."""
         return Mesh(vertices, self.faces, self.name if name is None else name)
 
@@ -81,8 +79,10 @@ def as_mesh(obj, *, name: str | None = None) -> Mesh:
         return Mesh(np.asarray(obj.vertices), np.asarray(obj.faces), label)
     if isinstance(obj, (tuple, list)) and len(obj) == 2:
         return Mesh(np.asarray(obj[0]), np.asarray(obj[1]), label)
-    raise TypeError(f"expected a carpalspec.Mesh, a pyvista.PolyData, an object with .vertices and .faces "
-                    f"(e.g. trimesh.Trimesh) or a (V, F) pair; got {type(obj).__name__}")
+    raise TypeError(
+        f"expected a carpalspec.Mesh, a pyvista.PolyData, an object with .vertices and .faces "
+        f"(e.g. trimesh.Trimesh) or a (V, F) pair; got {type(obj).__name__}"
+    )
 
 
 def to_polydata(mesh, points: np.ndarray | None = None):
@@ -103,6 +103,9 @@ def _from_pyvista(data, name: str, pv) -> Mesh:
     if data.n_strips or data.faces.size != 4 * n_polys:  # 4 entries a triangle: (3, a, b, c)
         before = (n_polys, data.n_strips)
         data = data.triangulate()
-        warnings.warn(f"{name}: {before[0]} polygons and {before[1]} triangle strips, not all triangles, "
-                      f"were triangulated on the way in ({data.faces.size // 4} triangles)", stacklevel=3)
+        warnings.warn(
+            f"{name}: {before[0]} polygons and {before[1]} triangle strips, not all triangles, "
+            f"were triangulated on the way in ({data.faces.size // 4} triangles)",
+            stacklevel=3,
+        )
     return Mesh(np.asarray(data.points, dtype=np.float64), data.faces.reshape(-1, 4)[:, 1:], name)

@@ -34,12 +34,14 @@ def _face_shape(V: np.ndarray, F: np.ndarray):
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     ab, bc, ca = b - a, c - b, a - c
     twice_area = _cross_norm(ab, ca)  # |ab x ac| with ac = -ca: the sign does not matter
-    longest_squared = np.maximum(np.maximum(np.einsum("ij,ij->i", ab, ab), np.einsum("ij,ij->i", bc, bc)),
-                                 np.einsum("ij,ij->i", ca, ca))
+    longest_squared = np.maximum(
+        np.maximum(np.einsum("ij,ij->i", ab, ab), np.einsum("ij,ij->i", bc, bc)), np.einsum("ij,ij->i", ca, ca)
+    )
     # Cotangent at corners a, b, c: dot of the two edges leaving the corner over twice the area
     # (inf or nan on zero-area faces, which are problems and never reach the angle quality).
-    dots = np.stack([-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab),
-                     -np.einsum("ij,ij->i", ca, bc)], axis=1)
+    dots = np.stack(
+        [-np.einsum("ij,ij->i", ab, ca), -np.einsum("ij,ij->i", bc, ab), -np.einsum("ij,ij->i", ca, bc)], axis=1
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         cot = dots / twice_area[:, None]
     return 0.5 * twice_area, longest_squared, cot

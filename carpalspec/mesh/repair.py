@@ -1,5 +1,4 @@
-"""An honest repair: what can be fixed without inventing surface, and a refusal past that.
-"""
+"""An honest repair: what can be fixed without inventing surface, and a refusal past that."""
 
 from __future__ import annotations
 
@@ -11,12 +10,7 @@ from ..errors import RepairError
 from .check import MeshReport, check_mesh
 from .core import Mesh, as_mesh
 from .geometry import _areas_and_zero_area, enclosed_volume, face_areas
-from .topology import (
-    _n_components,
-    _nonmanifold_vertices,
-    undirected_edges,
-    unique_rows,
-)
+from .topology import _n_components, _nonmanifold_vertices, undirected_edges, unique_rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,9 +121,11 @@ def repair(
     repaired = Mesh(V, F, mesh.name)
     removed = 1.0 - float(face_areas(V, F).sum()) / area_before if area_before > 0 else 0.0
     if max_area_removed is not None and removed > max_area_removed:
-        raise RepairError(f"{mesh.name}: repair refused: it would remove {removed:.0%} of the surface area "
-                          f"({'; '.join(changes)}), leaving a fragment, not the bone (a truncated file? "
-                          "several bones in one file?)")
+        raise RepairError(
+            f"{mesh.name}: repair refused: it would remove {removed:.0%} of the surface area "
+            f"({'; '.join(changes)}), leaving a fragment, not the bone (a truncated file? "
+            "several bones in one file?)"
+        )
     if not changes:
         changes.append("nothing to repair")
     return RepairResult(repaired, tuple(changes), check_mesh(repaired), max(removed, 0.0))

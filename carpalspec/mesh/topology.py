@@ -25,14 +25,12 @@ def unique_rows(A: np.ndarray):
         return A, empty, empty, empty
     base = int(A.max()) + 1 if A.size else 1
     if base ** A.shape[1] >= 2**63:
-        _, first, inverse, counts = np.unique(
-            A, axis=0, return_index=True, return_inverse=True, return_counts=True)
+        _, first, inverse, counts = np.unique(A, axis=0, return_index=True, return_inverse=True, return_counts=True)
     else:
         key = np.zeros(len(A), dtype=np.int64)
         for col in A.T:
             key = key * base + col
-        _, first, inverse, counts = np.unique(
-            key, return_index=True, return_inverse=True, return_counts=True)
+        _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
     return A[first], first, inverse.reshape(-1), counts
 
 
@@ -97,9 +95,7 @@ def _n_duplicate_points(P: np.ndarray) -> int:
 
 
 def _n_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
-    graph = sp.coo_matrix(
-        (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)
-    )
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     return connected_components(graph, directed=False)
 
 
@@ -123,9 +119,12 @@ def _nonmanifold_vertices(F: np.ndarray, edges: Edges) -> np.ndarray:
     # Two half-edges of one edge join the corners that sit on the same vertex: start to end when
     # they run in opposite directions (a consistent orientation), start to start otherwise.
     parallel = half[h1, 0] == half[h2, 0]
-    pairs = np.concatenate([
-        np.stack([c_start[h1], np.where(parallel, c_start[h2], c_end[h2])], axis=1),
-        np.stack([c_end[h1], np.where(parallel, c_end[h2], c_start[h2])], axis=1)])
+    pairs = np.concatenate(
+        [
+            np.stack([c_start[h1], np.where(parallel, c_start[h2], c_end[h2])], axis=1),
+            np.stack([c_end[h1], np.where(parallel, c_end[h2], c_start[h2])], axis=1),
+        ]
+    )
     n_fans, label = _n_components(3 * m, pairs)
     # A fan's corners all sit on one vertex: count the fans per vertex.
     vertex_of_fan = np.empty(n_fans, dtype=np.int64)

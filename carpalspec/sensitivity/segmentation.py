@@ -34,8 +34,7 @@ PERTURBATIONS = {
 VARIANT = "cotan, consistent mass"
 
 
-def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0,
-              surface=None):
+def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0, surface=None):
     """``(mask, affine)`` of one perturbation of a boolean mask (see the module docstring).
     ``surface`` (the mask's own mesh, LPS mm) is needed by ``scale`` only."""
     from scipy import ndimage
@@ -95,8 +94,18 @@ def _revoxelised(surface, affine: np.ndarray, factor: float):
     return inside, moved
 
 
-def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, *, perturbations=None,
-                       target_vertices: int | None = None, seed: int = 0, base=None, on_level=None):
+def segmentation_study(
+    volume: LabelVolume,
+    label: int,
+    bone: str,
+    k: int = 30,
+    *,
+    perturbations=None,
+    target_vertices: int | None = None,
+    seed: int = 0,
+    base=None,
+    on_level=None,
+):
     """Each perturbation of one label's mask against the unperturbed mask.
 
     Returns ``(rows, failures)``: :class:`~carpalspec.sensitivity.tessellation.RobustnessRow` s with
@@ -116,8 +125,11 @@ def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, 
     affine[:3, 3] = volume.affine[:3, :3] @ offset + volume.affine[:3, 3]
     base = surface_of_label(volume, label, bone, target_vertices=target_vertices).mesh if base is None else base
     reference = gps_signature(spectrum(base, k, vectors=False))
-    rows = [compared_row(name, base.n_vertices, reference, reference, reference.area, variant=VARIANT,
-                         perturbation="none", level=0.0)]
+    rows = [
+        compared_row(
+            name, base.n_vertices, reference, reference, reference.area, variant=VARIANT, perturbation="none", level=0.0
+        )
+    ]
     failures = []
     for perturbation, levels in perturbations.items():
         for level in levels:
@@ -131,6 +143,16 @@ def segmentation_study(volume: LabelVolume, label: int, bone: str, k: int = 30, 
             except (CarpalspecError, ValueError) as exc:
                 failures.append((perturbation, level, str(exc)))
                 continue
-            rows.append(compared_row(name, surface.mesh.n_vertices, sig, reference, reference.area,
-                                     variant=VARIANT, perturbation=perturbation, level=float(level)))
+            rows.append(
+                compared_row(
+                    name,
+                    surface.mesh.n_vertices,
+                    sig,
+                    reference,
+                    reference.area,
+                    variant=VARIANT,
+                    perturbation=perturbation,
+                    level=float(level),
+                )
+            )
     return rows, failures

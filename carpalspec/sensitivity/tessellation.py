@@ -71,8 +71,11 @@ def simplify(mesh, reduction: float) -> Mesh:
     mesh = as_mesh(mesh)
     if not 0.0 < reduction < 1.0:
         raise ValueError(f"reduction must be in (0, 1), got {reduction!r}")
-    V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces),  # writable copies
-                                        target_reduction=reduction)
+    V, F = fast_simplification.simplify(
+        np.array(mesh.vertices),
+        np.array(mesh.faces),  # writable copies
+        target_reduction=reduction,
+    )
     return repair(Mesh(V, F, f"{mesh.name} @{reduction:g}")).mesh
 
 
@@ -96,8 +99,9 @@ def leading_within(errors: np.ndarray, tol: float) -> int:
     return int(bad[0]) if bad.size else len(errors)
 
 
-def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
-                     jitter_fraction: float = 0.0, seed: int = 0):
+def robustness_study(
+    mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None, jitter_fraction: float = 0.0, seed: int = 0
+):
     """Run the study on one mesh.
 
     Returns ``(rows, failures)``: a :class:`RobustnessRow` per variant and
@@ -127,24 +131,56 @@ def robustness_study(mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None,
                 failures.append((label, r, str(exc)))
                 continue
             reference = sig if reference is None else reference  # level 0 comes first
-            rows.append(compared_row(mesh.name, m.n_vertices, sig, reference, area, variant=label,
-                                     perturbation="decimate", level=r, reduction=r,
-                                     jitter=jitter_fraction if r else 0.0))
+            rows.append(
+                compared_row(
+                    mesh.name,
+                    m.n_vertices,
+                    sig,
+                    reference,
+                    area,
+                    variant=label,
+                    perturbation="decimate",
+                    level=r,
+                    reduction=r,
+                    jitter=jitter_fraction if r else 0.0,
+                )
+            )
     return rows, failures
 
 
-def compared_row(name: str, n_vertices: int, sig, reference, reference_area: float, *, variant: str,
-                 perturbation: str, level: float, reduction: float = 0.0, jitter: float = 0.0) -> RobustnessRow:
+def compared_row(
+    name: str,
+    n_vertices: int,
+    sig,
+    reference,
+    reference_area: float,
+    *,
+    variant: str,
+    perturbation: str,
+    level: float,
+    reduction: float = 0.0,
+    jitter: float = 0.0,
+) -> RobustnessRow:
     """The row of a perturbed signature against the reference one (both normalised GPS);
     ``name`` is the reference's (rows of one reference share it)."""
     rel = np.abs(sig.values - reference.values) / reference.values
     drift = np.abs(sig.eigenvalues - reference.eigenvalues) / reference.eigenvalues
     return RobustnessRow(
-        mesh=name, variant=variant, reduction=reduction, jitter=jitter, n_vertices=n_vertices,
-        nmse=nmse(reference, sig), max_relative_error=float(rel.max()),
-        area_change=float(sig.area / reference_area - 1.0), eigenvalue_drift=float(drift.max()),
-        leading_within_tolerance=leading_within(rel, COORDINATE_RTOL), relative_errors=tuple(rel.tolist()),
-        gps=tuple(sig.values.tolist()), perturbation=perturbation, level=level)
+        mesh=name,
+        variant=variant,
+        reduction=reduction,
+        jitter=jitter,
+        n_vertices=n_vertices,
+        nmse=nmse(reference, sig),
+        max_relative_error=float(rel.max()),
+        area_change=float(sig.area / reference_area - 1.0),
+        eigenvalue_drift=float(drift.max()),
+        leading_within_tolerance=leading_within(rel, COORDINATE_RTOL),
+        relative_errors=tuple(rel.tolist()),
+        gps=tuple(sig.values.tolist()),
+        perturbation=perturbation,
+        level=level,
+    )
 
 
 def population_spread(signatures) -> np.ndarray:
@@ -168,10 +204,16 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
         ref = full[(r.mesh, r.variant)]
         n = min(len(ref), len(spread))
         ratio = np.abs(np.array(r.gps)[:n] - ref[:n]) / spread[:n]
-        row = {"mesh": r.mesh, "variant": r.variant, "perturbation": r.perturbation, "level": r.level,
-               "reduction": r.reduction, "n_vertices": r.n_vertices,
-               "reliable_leading": leading_within(ratio, RELIABLE_RATIO),
-               "reliable_total": int(np.sum(ratio < RELIABLE_RATIO))}
+        row = {
+            "mesh": r.mesh,
+            "variant": r.variant,
+            "perturbation": r.perturbation,
+            "level": r.level,
+            "reduction": r.reduction,
+            "n_vertices": r.n_vertices,
+            "reliable_leading": leading_within(ratio, RELIABLE_RATIO),
+            "reliable_total": int(np.sum(ratio < RELIABLE_RATIO)),
+        }
         row.update({f"ratio_{i}": x for i, x in enumerate(ratio, 1)})
         out.append(row)
     return out

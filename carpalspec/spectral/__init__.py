@@ -10,15 +10,15 @@ signature tables and ``.vtp`` files.
 
 from ._lanczos import one_blas_thread
 from .eigen import (
-                    BOUNDARY_CONDITIONS,
-                    DEFAULT_TOL,
-                    DENSE_MAX,
-                    MAX_TOL,
-                    MIN_TOL,
-                    Spectrum,
-                    eigensolve,
-                    mesh_spectrum,
-                    spectrum,
+    BOUNDARY_CONDITIONS,
+    DEFAULT_TOL,
+    DENSE_MAX,
+    MAX_TOL,
+    MIN_TOL,
+    Spectrum,
+    eigensolve,
+    mesh_spectrum,
+    spectrum,
 )
 from .export import spectrum_polydata, write_vtp
 from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
@@ -27,9 +27,33 @@ from .reconstruct import EigenBasis, eigenbasis
 from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
 
 __all__ = [
-    "BOUNDARY_CONDITIONS", "DEFAULT_TOL", "DENSE_MAX", "MASS_KINDS", "MAX_TOL", "MIN_TOL", "STIFFNESS_KINDS",
-    "EigenBasis", "Operators", "Signature", "Spectrum",
-    "check_operators", "eigenbasis", "eigensolve", "gps_embedding", "gps_signature", "gps_values", "laplace_beltrami",
-    "load_signatures", "mesh_spectrum", "nmse", "one_blas_thread", "read_provenance", "save_signatures",
-    "shape_distance", "signature_row", "spectrum", "spectrum_polydata", "write_vtp",
+    "BOUNDARY_CONDITIONS",
+    "DEFAULT_TOL",
+    "DENSE_MAX",
+    "MASS_KINDS",
+    "MAX_TOL",
+    "MIN_TOL",
+    "STIFFNESS_KINDS",
+    "EigenBasis",
+    "Operators",
+    "Signature",
+    "Spectrum",
+    "check_operators",
+    "eigenbasis",
+    "eigensolve",
+    "gps_embedding",
+    "gps_signature",
+    "gps_values",
+    "laplace_beltrami",
+    "load_signatures",
+    "mesh_spectrum",
+    "nmse",
+    "one_blas_thread",
+    "read_provenance",
+    "save_signatures",
+    "shape_distance",
+    "signature_row",
+    "spectrum",
+    "spectrum_polydata",
+    "write_vtp",
 ]

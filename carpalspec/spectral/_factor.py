@@ -35,8 +35,12 @@ def _cholmod_solver(K: sp.csc_matrix):
         from sksparse_minimal._cholespy_core import CholeskySolver
     except ImportError:
         return None
-    chol = CholeskySolver(K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
-                          np.ascontiguousarray(K.data, dtype=np.float64))
+    chol = CholeskySolver(
+        K.shape[0],
+        K.indptr.astype(np.int32),
+        K.indices.astype(np.int32),
+        np.ascontiguousarray(K.data, dtype=np.float64),
+    )
     if chol.is_super():
         chol.change_factor(True, False)  # to a simplicial LL'
 
@@ -66,21 +70,28 @@ def _factor(K: sp.csc_matrix, backend: str):
         if solve is not None:
             return solve, "cholmod"
         if backend == "cholmod":
-            raise ImportError("backend='cholmod' needs the sksparse-minimal package "
-                              "(wheels for Linux x86-64): pip install sksparse-minimal")
+            raise ImportError(
+                "backend='cholmod' needs the sksparse-minimal package "
+                "(wheels for Linux x86-64): pip install sksparse-minimal"
+            )
     if backend in ("auto", "cholespy"):
         try:
             from cholespy import CholeskySolverD, MatrixType
         except ImportError:
             if backend == "cholespy":
-                raise ImportError("backend='cholespy' needs the cholespy package (pip install cholespy); "
-                                  "it cannot be loaded beside sksparse-minimal in one process") from None
+                raise ImportError(
+                    "backend='cholespy' needs the cholespy package (pip install cholespy); "
+                    "it cannot be loaded beside sksparse-minimal in one process"
+                ) from None
         else:
             K = K.tocsc()
             K.sort_indices()
             chol = CholeskySolverD(
-                K.shape[0], K.indptr.astype(np.int32), K.indices.astype(np.int32),
-                np.ascontiguousarray(K.data, dtype=np.float64), MatrixType.CSC,
+                K.shape[0],
+                K.indptr.astype(np.int32),
+                K.indices.astype(np.int32),
+                np.ascontiguousarray(K.data, dtype=np.float64),
+                MatrixType.CSC,
             )
 
             def solve(b):
@@ -90,10 +101,7 @@ def _factor(K: sp.csc_matrix, backend: str):
                 return x
 
             return solve, "cholespy"
-    lu = sla.splu(
-        K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-        options={"SymmetricMode": True},
-    )
+    lu = sla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     return lu.solve, "superlu"
 
 

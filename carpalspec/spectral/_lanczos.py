@@ -1,5 +1,4 @@
-"""Shift-invert block Lanczos with thick restarts on the M-inner product, and its BLAS kernels.
-"""
+"""Shift-invert block Lanczos with thick restarts on the M-inner product, and its BLAS kernels."""
 
 from __future__ import annotations
 
@@ -85,7 +84,7 @@ class _Basis:
         self.d = 0
 
     def append(self, W):
-        self.Q[:, self.d:self.d + W.shape[1]] = W
+        self.Q[:, self.d : self.d + W.shape[1]] = W
         self.d += W.shape[1]
 
 
@@ -193,11 +192,12 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         # Sparse products and solves on row-major blocks: scipy's sparse @ dense
         # is ~3x slower on column-major ones (62k vertices: 7.9 vs 2.8 ms).
         TW = solve(np.ascontiguousarray(MW))
-        W, MW, C, R, loss = _orthonormal_block(np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis,
-                                               local, head)
+        W, MW, C, R, loss = _orthonormal_block(
+            np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis, local, head
+        )
         every_step |= head is None and loss > REORTH_LOSS_LIMIT
         H[:d, done:d] = C
-        H[d:d + W.shape[1], done:d] = R
+        H[d : d + W.shape[1], done:d] = R
         basis.append(W)
         if W.shape[1] < b:  # an invariant subspace was found: go on in fresh directions
             fresh, Mfresh = _random_block(b - W.shape[1], basis, rng)
@@ -210,7 +210,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         with one_blas_thread():
             mu, Z = np.linalg.eigh(0.5 * (H[:done, :done] + H[:done, :done].T))
         mu, Z = mu[::-1], Z[:, ::-1]
-        residual = np.linalg.norm(H[done:basis.d, :done] @ Z[:, :nwant], axis=0)
+        residual = np.linalg.norm(H[done : basis.d, :done] @ Z[:, :nwant], axis=0)
         worst = float(np.max(residual / np.abs(mu[:nwant])))
         if worst <= tol:
             # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
@@ -223,24 +223,26 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             # (Loewdin) orthonormalisation by G^-1/2, which moves each vector least, makes
             # the vectors M-orthonormal to rounding. P is ~tol, so G - I is ~tol^2.
             Zw = Z[:, :nwant]
-            coeffs = np.vstack([Zw, (H[done:basis.d, :done] @ Zw) / mu[:nwant]])
+            coeffs = np.vstack([Zw, (H[done : basis.d, :done] @ Zw) / mu[:nwant]])
             g, U = np.linalg.eigh(coeffs.T @ coeffs)
             coeffs = coeffs @ (U / np.sqrt(g)) @ U.T
-            return _gemm(basis.Q[:, :basis.d], np.asfortranarray(coeffs))
+            return _gemm(basis.Q[:, : basis.d], np.asfortranarray(coeffs))
         if basis.d + b > maxdim:
             # Thick restart: keep the best Ritz vectors and the open block;
             # the coupling of the two is H[open, :p] = H[open, :done] Z[:, :p].
             p = min(nwant + b, done - b)
             Y = _gemm(basis.Q[:, :done], np.asfortranarray(Z[:, :p]))
-            coupling = H[done:basis.d, :done] @ Z[:, :p]
-            open_block = basis.Q[:, done:basis.d].copy(order="F")
+            coupling = H[done : basis.d, :done] @ Z[:, :p]
+            open_block = basis.Q[:, done : basis.d].copy(order="F")
             H[:] = 0.0
             H[:p, :p] = np.diag(mu[:p])
-            H[p:p + open_block.shape[1], :p] = coupling
+            H[p : p + open_block.shape[1], :p] = coupling
             basis.d = 0
             basis.append(Y)
             basis.append(open_block)
             done, local, cheap = p, [], False
             restarts += 1
-    raise SolverError(f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "
-                      f"(largest relative residual {worst:.2g}); a larger --tol, or check_mesh and repair")
+    raise SolverError(
+        f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "
+        f"(largest relative residual {worst:.2g}); a larger --tol, or check_mesh and repair"
+    )

@@ -183,14 +183,14 @@ def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 
 class _Attempt(NamedTuple):
-    theta: np.ndarray        # lambda * A, ascending
-    X: np.ndarray            # M_unit-orthonormal vectors
+    theta: np.ndarray  # lambda * A, ascending
+    X: np.ndarray  # M_unit-orthonormal vectors
     MX: np.ndarray
-    residuals: np.ndarray    # relative residuals, zero mode included (0/0 there)
-    backward: np.ndarray     # normwise backward errors, zero mode included
-    backend: str             # which factorisation solved ("dense" below DENSE_MAX)
-    failure: str | None      # why the pairs were refused, or None
-    note: str | None         # what was done besides the plain solve (a fallback), or None
+    residuals: np.ndarray  # relative residuals, zero mode included (0/0 there)
+    backward: np.ndarray  # normwise backward errors, zero mode included
+    backend: str  # which factorisation solved ("dense" below DENSE_MAX)
+    failure: str | None  # why the pairs were refused, or None
+    note: str | None  # what was done besides the plain solve (a fallback), or None
 
 
 def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str) -> _Attempt:
@@ -206,8 +206,13 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
         error = _solve_backward_error(K, solve)
         if not error <= FACTOR_GUARD:
             if used == "superlu":
-                return _Attempt(*([None] * 5), used, f"the {used} factorisation does not solve (L - sigma M) x = b "
-                                f"(backward error {error:.2g} > {FACTOR_GUARD:g})", None)
+                return _Attempt(
+                    *([None] * 5),
+                    used,
+                    f"the {used} factorisation does not solve (L - sigma M) x = b "
+                    f"(backward error {error:.2g} > {FACTOR_GUARD:g})",
+                    None,
+                )
             note = f"the {used} factor failed its check (backward error {error:.2g}); solved with superlu"
             solve, used = _factorize(K, "superlu", name)
         X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
@@ -239,8 +244,10 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     limit = PAIR_GUARD * max(tol, PAIR_FLOOR)
     failure = None
     if not inverted <= limit:
-        failure = (f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
-                   f"{inverted:.3g} > {limit:.3g}, backward error {backward.max():.3g})")
+        failure = (
+            f"the eigensolver's pairs do not satisfy L phi = lambda M phi (shift-inverted residual "
+            f"{inverted:.3g} > {limit:.3g}, backward error {backward.max():.3g})"
+        )
     return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
 
 
@@ -305,8 +312,10 @@ def eigensolve(
         if not len(fixed):
             raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), got none")
         if fixed.min() < 0 or fixed.max() >= n_all:
-            raise ValueError(f"{name}: dirichlet must list vertex indices in [0, {n_all}), "
-                             f"got indices in [{fixed.min()}, {fixed.max()}]")
+            raise ValueError(
+                f"{name}: dirichlet must list vertex indices in [0, {n_all}), "
+                f"got indices in [{fixed.min()}, {fixed.max()}]"
+            )
         mask = np.ones(n_all, dtype=bool)
         mask[fixed] = False
         free = np.flatnonzero(mask)
@@ -329,8 +338,10 @@ def eigensolve(
     theta, X, MX = attempt.theta, attempt.X, attempt.MX
     if free is not None:
         if theta[0] <= ZERO_MODE_ATOL:
-            raise SolverError(f"{name}: a zero eigenvalue (lambda*A = {theta[0]:.3g}) although "
-                              f"{n_all - n} vertices are held at 0: a part of the mesh holds none of them")
+            raise SolverError(
+                f"{name}: a zero eigenvalue (lambda*A = {theta[0]:.3g}) although "
+                f"{n_all - n} vertices are held at 0: a part of the mesh holds none of them"
+            )
     elif abs(theta[0]) > ZERO_MODE_ATOL or theta[1] <= ZERO_MODE_ATOL:
         raise SolverError(
             f"{name}: expected exactly one zero eigenvalue, got lambda*A = "
@@ -399,12 +410,22 @@ def spectrum(
     each defect) for a mesh whose spectrum is not well defined; see
     :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
     """
-    return mesh_spectrum(mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors,
-                         backend=backend, boundary=boundary)[0]
+    return mesh_spectrum(
+        mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors, backend=backend, boundary=boundary
+    )[0]
 
 
-def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full", tol: float = DEFAULT_TOL,
-                  vectors: bool = True, backend: str = "auto", boundary: str = "neumann"):
+def mesh_spectrum(
+    mesh,
+    k: int,
+    *,
+    stiffness: str = "cotan",
+    mass: str = "full",
+    tol: float = DEFAULT_TOL,
+    vectors: bool = True,
+    backend: str = "auto",
+    boundary: str = "neumann",
+):
     """``(Spectrum, Operators)``: the one validate -> operators -> solve path (see :func:`spectrum`)."""
     from ..mesh import as_mesh, boundary_vertices, require_valid
     from .operators import laplace_beltrami
@@ -419,12 +440,26 @@ def mesh_spectrum(mesh, k: int, *, stiffness: str = "cotan", mass: str = "full",
         if not len(dirichlet):
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     start = time.perf_counter()
-    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name,
-                           area=report.area)
+    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name, area=report.area)
     spec = eigensolve(
-        ops.stiffness, ops.mass, k, area=ops.area, tol=tol, vectors=vectors,
-        backend=backend, name=mesh.name, stiffness_label=stiffness, mass_label=mass, dirichlet=dirichlet,
+        ops.stiffness,
+        ops.mass,
+        k,
+        area=ops.area,
+        tol=tol,
+        vectors=vectors,
+        backend=backend,
+        name=mesh.name,
+        stiffness_label=stiffness,
+        mass_label=mass,
+        dirichlet=dirichlet,
     )
-    log.info("%s: %d eigenpairs in %.2f s (%s)%s", mesh.name, k, time.perf_counter() - start, spec.backend,
-             f"; {spec.solver_note}" if spec.solver_note else "")
+    log.info(
+        "%s: %d eigenpairs in %.2f s (%s)%s",
+        mesh.name,
+        k,
+        time.perf_counter() - start,
+        spec.backend,
+        f"; {spec.solver_note}" if spec.solver_note else "",
+    )
     return spec, ops

@@ -25,8 +25,9 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
     if spec.vectors is None:
         raise ValueError(f"{spec.name}: the spectrum was computed without eigenvectors (vectors=False)")
     if spec.vectors.shape[0] != mesh.n_vertices:
-        raise ValueError(f"{spec.name}: {spec.vectors.shape[0]} eigenvector entries for "
-                         f"{mesh.n_vertices} vertices of {mesh.name}")
+        raise ValueError(
+            f"{spec.name}: {spec.vectors.shape[0]} eigenvector entries for {mesh.n_vertices} vertices of {mesh.name}"
+        )
     surface = to_polydata(mesh, points)
     embedding = gps_embedding(spec)
     for i in range(spec.k):

@@ -77,8 +77,16 @@ def gps_values(eigenvalues, area: float, normalize: bool = True) -> np.ndarray:
 def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
     """The GPS shape signature (paper eq. 3) of a spectrum."""
     lam = np.asarray(spec.values, dtype=np.float64)
-    return Signature(gps_values(lam, spec.area, normalize), lam, spec.area, normalize, spec.name,
-                     spec.stiffness, spec.mass, spec.boundary)
+    return Signature(
+        gps_values(lam, spec.area, normalize),
+        lam,
+        spec.area,
+        normalize,
+        spec.name,
+        spec.stiffness,
+        spec.mass,
+        spec.boundary,
+    )
 
 
 def gps_embedding(spec: Spectrum) -> np.ndarray:
@@ -96,11 +104,16 @@ def shape_distance(a: Signature, b: Signature, *, n: int | None = None) -> float
     """The l2 distance between two signatures over their first ``n`` coordinates."""
     if a.normalized != b.normalized:
         raise ValueError("cannot compare a normalised with an unnormalised signature")
-    differ = [f"{what} {getattr(a, what)} vs {getattr(b, what)}" for what in OPERATOR_FIELDS
-              if None not in (getattr(a, what), getattr(b, what)) and getattr(a, what) != getattr(b, what)]
+    differ = [
+        f"{what} {getattr(a, what)} vs {getattr(b, what)}"
+        for what in OPERATOR_FIELDS
+        if None not in (getattr(a, what), getattr(b, what)) and getattr(a, what) != getattr(b, what)
+    ]
     if differ:
-        raise ValueError(f"cannot compare {a.name} with {b.name}: their spectra were computed with other "
-                         f"operators or conditions ({'; '.join(differ)})")
+        raise ValueError(
+            f"cannot compare {a.name} with {b.name}: their spectra were computed with other "
+            f"operators or conditions ({'; '.join(differ)})"
+        )
     n = min(a.k, b.k) if n is None else n
     if n > min(a.k, b.k):
         raise ValueError(f"n = {n} exceeds the signature lengths {a.k} and {b.k}")

@@ -120,6 +120,7 @@ def laplace_beltrami(
 
 def check_operators(L, M, area: float, *, n: int, name: str = "mesh") -> None:
     """Raise :class:`SolverError` unless ``L`` and ``M`` look like what they claim to be."""
+
     def fail(what):
         raise SolverError(f"{name}: the Laplace-Beltrami operators are wrong: {what}")
 

@@ -106,8 +106,16 @@ class EigenBasis:
             raise ValueError(f"k must be an integer in [1, {self.K}], got {k!r}")
 
 
-def eigenbasis(mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "full",
-               tol: float = DEFAULT_TOL, backend: str = "auto", boundary: str = "neumann") -> EigenBasis:
+def eigenbasis(
+    mesh,
+    K: int = 100,
+    *,
+    stiffness: str = "cotan",
+    mass: str = "full",
+    tol: float = DEFAULT_TOL,
+    backend: str = "auto",
+    boundary: str = "neumann",
+) -> EigenBasis:
     """Validate ``mesh`` (anything :func:`carpalspec.mesh.as_mesh` takes) and compute its first
     ``K`` eigenfunctions (the zero mode and K - 1 more; under ``boundary="dirichlet"`` the K
     lowest Dirichlet modes), by the path :func:`carpalspec.spectrum` takes."""
@@ -115,8 +123,9 @@ def eigenbasis(mesh, K: int = 100, *, stiffness: str = "cotan", mass: str = "ful
         raise ValueError(f"K must be an integer >= 2 (the zero mode and at least one more), got {K!r}")
     mesh = as_mesh(mesh)
     dirichlet = boundary == "dirichlet"
-    spec, ops = mesh_spectrum(mesh, K if dirichlet else K - 1, stiffness=stiffness, mass=mass, tol=tol,
-                              backend=backend, boundary=boundary)
+    spec, ops = mesh_spectrum(
+        mesh, K if dirichlet else K - 1, stiffness=stiffness, mass=mass, tol=tol, backend=backend, boundary=boundary
+    )
     basis = spec.vectors.copy()
     if not dirichlet:
         basis = np.hstack([np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area)), basis])

@@ -1,5 +1,4 @@
-"""Signature tables on disk: ``.csv`` (one row per mesh, with a ``.json`` provenance sidecar) or ``.npz``.
-"""
+"""Signature tables on disk: ``.csv`` (one row per mesh, with a ``.json`` provenance sidecar) or ``.npz``."""
 
 from __future__ import annotations
 
@@ -48,8 +47,7 @@ def save_signatures(path, signatures, *, provenance: dict | None = None) -> None
         if len(values) > 1:
             raise ValueError(f"one table holds signatures of different {what}: {', '.join(sorted(values))}")
         labels[what] = values.pop() if values else None
-    record = json.dumps({"k": k, **labels, **(provenance or {}), "versions": package_versions()},
-                        indent=1, default=str)
+    record = json.dumps({"k": k, **labels, **(provenance or {}), "versions": package_versions()}, indent=1, default=str)
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".npz"):
         raise ValueError(f"{path}: signatures are saved as .csv or .npz")

@@ -1,5 +1,4 @@
-"""A cross-validated classifier's accuracy as a test statistic, with its permutation p-value.
-"""
+"""A cross-validated classifier's accuracy as a test statistic, with its permutation p-value."""
 
 from __future__ import annotations
 
@@ -8,8 +7,9 @@ import numpy as np
 from .result import TestResult, _not_computable
 
 
-def classifier_test(X: np.ndarray, labels, *, n_splits: int = 5, n_permutations: int = 100,
-                    seed: int = 0) -> TestResult:
+def classifier_test(
+    X: np.ndarray, labels, *, n_splits: int = 5, n_permutations: int = 100, seed: int = 0
+) -> TestResult:
     """Cross-validated accuracy of a classifier of ``labels`` from ``X``, with a permutation p-value.
 
     Logistic regression (scikit-learn: liblinear for two groups, lbfgs multinomial for more) on coordinates standardised

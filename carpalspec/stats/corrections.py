@@ -1,5 +1,4 @@
-"""Multiplicity corrections: Holm (family-wise error) and Benjamini-Hochberg (false discovery rate).
-"""
+"""Multiplicity corrections: Holm (family-wise error) and Benjamini-Hochberg (false discovery rate)."""
 
 from __future__ import annotations
 

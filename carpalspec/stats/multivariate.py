@@ -45,8 +45,10 @@ def hotelling_t2(X: np.ndarray, Y: np.ndarray) -> TestResult:
     return TestResult(t2, float(sps.f.sf(F, df1, df2)), (df1, df2), method)
 
 
-_SINGULAR = ("the pooled covariance is singular: subjects repeat one another (the same mesh "
-             "listed twice?) or a coordinate does not vary")
+_SINGULAR = (
+    "the pooled covariance is singular: subjects repeat one another (the same mesh "
+    "listed twice?) or a coordinate does not vary"
+)
 
 
 def _singular(S: np.ndarray) -> bool:
@@ -72,8 +74,9 @@ def manova(groups, statistic: str = "wilks") -> TestResult:
     if method is None:
         raise ValueError(f"statistic must be 'wilks' or 'pillai', got {statistic!r}")
     if g < 2 or min(len(x) for x in groups) < 2:
-        return _not_computable(method, "needs >= 2 groups of >= 2 subjects, have sizes "
-                               + str([len(x) for x in groups]))
+        return _not_computable(
+            method, "needs >= 2 groups of >= 2 subjects, have sizes " + str([len(x) for x in groups])
+        )
     if v < p:
         return _not_computable(method, f"{p} coordinates need more than {p + g - 1} subjects, have {N}")
     grand = np.vstack(groups).mean(axis=0)

@@ -46,9 +46,19 @@ def mahalanobis(delta: np.ndarray, covariance: np.ndarray) -> float:
     return float(np.sqrt(delta @ np.linalg.lstsq(covariance, delta, rcond=None)[0]))
 
 
-def power_curve(delta: np.ndarray, covariance: np.ndarray, sizes, *, tests=TESTS, simulations: int = 200,
-                n_permutations: int = 199, classifier_permutations: int = 19, alpha: float = 0.05,
-                seed: int = 0, on_size=None) -> PowerCurve:
+def power_curve(
+    delta: np.ndarray,
+    covariance: np.ndarray,
+    sizes,
+    *,
+    tests=TESTS,
+    simulations: int = 200,
+    n_permutations: int = 199,
+    classifier_permutations: int = 19,
+    alpha: float = 0.05,
+    seed: int = 0,
+    on_size=None,
+) -> PowerCurve:
     """Simulated power of ``tests`` at each number of subjects per group in ``sizes`` (seeded:
     the same draws for every test). ``on_size(n)`` is called before each size (progress)."""
     delta, covariance = np.asarray(delta, float), np.asarray(covariance, float)
@@ -78,11 +88,11 @@ def power_curve(delta: np.ndarray, covariance: np.ndarray, sizes, *, tests=TESTS
 def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float:
     if test == "classifier":
         labels = np.repeat([0, 1], [len(X), len(Y)])
-        result = stats.classifier_test(np.vstack([X, Y]), labels, n_permutations=classifier_permutations,
-                                       seed=seed)
+        result = stats.classifier_test(np.vstack([X, Y]), labels, n_permutations=classifier_permutations, seed=seed)
         return 1.0 if result.p_value is None else result.p_value
     statistic = "mean_distance" if test == "permutation" else test  # or standardized, shrinkage_hotelling
-    curve = stats.permutation_curve([X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed,
-                                    max_exact=0, prefixes=False)
+    curve = stats.permutation_curve(
+        [X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed, max_exact=0, prefixes=False
+    )
     p = curve.p_values[-1]
     return 1.0 if np.isnan(p) else float(p)

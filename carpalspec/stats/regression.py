@@ -1,5 +1,4 @@
-"""Tests adjusted for covariates: Freedman-Lane permutation, MANCOVA, and left/right adjusted for hand dominance.
-"""
+"""Tests adjusted for covariates: Freedman-Lane permutation, MANCOVA, and left/right adjusted for hand dominance."""
 
 from __future__ import annotations
 
@@ -38,8 +37,9 @@ def _group_t(Y, design, column: int):
         return beta[..., column, :] / np.sqrt(s2 * inverse[column, column])
 
 
-def freedman_lane(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray, *, n_permutations: int = 1000,
-                  seed: int = 0) -> TestResult:
+def freedman_lane(
+    Y: np.ndarray, group: np.ndarray, covariates: np.ndarray, *, n_permutations: int = 1000, seed: int = 0
+) -> TestResult:
     """The group effect on ``Y`` (n, p) adjusted for ``covariates`` (n, c), by permutation of the
     residuals of the reduced model ``Y ~ 1 + covariates`` (Freedman and Lane 1983): each
     permuted data set is its fitted values plus permuted residuals, refitted with the group.
@@ -52,7 +52,9 @@ def freedman_lane(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray, *, n
     reduced = np.column_stack([np.ones(n), covariates])
     full = np.column_stack([np.ones(n), group, covariates])
     if n - full.shape[1] < 2:
-        return _not_computable(method, f"{full.shape[1]} model terms need more than {full.shape[1] + 1} subjects, have {n}")
+        return _not_computable(
+            method, f"{full.shape[1]} model terms need more than {full.shape[1] + 1} subjects, have {n}"
+        )
     if np.linalg.matrix_rank(full) < full.shape[1]:
         return _not_computable(method, "the group is a function of the covariates (or a covariate is constant)")
     fitted = reduced @ np.linalg.lstsq(reduced, Y, rcond=None)[0]
@@ -80,12 +82,15 @@ def mancova(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray) -> TestRes
     reduced = np.delete(full, 1, axis=1)
     df_e = n - full.shape[1]
     if df_e - p + 1 < 1:
-        return _not_computable(method, f"{p} coordinates and {full.shape[1]} terms need more than "
-                               f"{p + full.shape[1] - 1} subjects, have {n}")
+        return _not_computable(
+            method,
+            f"{p} coordinates and {full.shape[1]} terms need more than {p + full.shape[1] - 1} subjects, have {n}",
+        )
 
     def sscp(design):
         r = Y - design @ np.linalg.lstsq(design, Y, rcond=None)[0]
         return r.T @ r
+
     E, E0 = sscp(full), sscp(reduced)
     if _singular(E):
         return _not_computable(method, _SINGULAR)
@@ -117,11 +122,19 @@ def _intercept_by_flips(D, x, n_permutations, seed, max_exact, method):
         variance = np.maximum(square + signs @ cross - explained, 0.0) * scale
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.nansum(beta[0] ** 2 / variance, axis=1)
+
     return _sign_flip_test(statistic, n, n_permutations, seed, max_exact, method)
 
 
-def side_and_dominance(right: np.ndarray, left: np.ndarray, dominant_right, *, n_permutations: int = 1000,
-                       seed: int = 0, max_exact: int = MAX_EXACT_FLIPS) -> tuple[TestResult, TestResult]:
+def side_and_dominance(
+    right: np.ndarray,
+    left: np.ndarray,
+    dominant_right,
+    *,
+    n_permutations: int = 1000,
+    seed: int = 0,
+    max_exact: int = MAX_EXACT_FLIPS,
+) -> tuple[TestResult, TestResult]:
     """Right vs left adjusted for hand dominance, and dominant vs non-dominant adjusted for side.
 
     Rows of ``right`` and ``left`` are the same subjects; ``dominant_right`` is True where the
@@ -140,11 +153,15 @@ def side_and_dominance(right: np.ndarray, left: np.ndarray, dominant_right, *, n
     if len(D) < 4:
         reason = f"{len(D)} pairs: needs >= 4 to fit a side and a dominance effect"
     elif n_right in (0, len(D)):
-        reason = (f"every subject's dominant hand is the {'right' if n_right else 'left'}: side and dominance "
-                  "cannot be told apart")
+        reason = (
+            f"every subject's dominant hand is the {'right' if n_right else 'left'}: side and dominance "
+            "cannot be told apart"
+        )
     else:
         reason = ""
     if reason:
         return _not_computable(side, reason), _not_computable(dominance, reason)
-    return (_intercept_by_flips(D, s, n_permutations, seed, max_exact, side),
-            _intercept_by_flips(s[:, None] * D, s, n_permutations, seed, max_exact, dominance))
+    return (
+        _intercept_by_flips(D, s, n_permutations, seed, max_exact, side),
+        _intercept_by_flips(s[:, None] * D, s, n_permutations, seed, max_exact, dominance),
+    )

@@ -87,16 +87,19 @@ def _prefix_statistic(codes, Z, counts, statistic, whiten=None, d=None):
     if statistic == "standardized":
         return np.cumsum(_t_values(d, Z, counts) ** 2, axis=1)
     if statistic == "shrinkage_hotelling":  # one whitening per prefix: the shrinkage depends on it
-        return np.stack([np.full(len(d), np.nan) if w is None else np.sum((d[:, :len(w)] @ w.T) ** 2, axis=1)
-                         for w in whiten], axis=1)
-    return np.cumsum((d[:, :whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
+        return np.stack(
+            [np.full(len(d), np.nan) if w is None else np.sum((d[:, : len(w)] @ w.T) ** 2, axis=1) for w in whiten],
+            axis=1,
+        )
+    return np.cumsum((d[:, : whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
 
 
 @lru_cache(maxsize=8)
 def _all_splits(n: int, n_first: int) -> np.ndarray:
     """Every relabelling of ``n`` subjects with ``n_first`` in group 0, as (C(n, n_first), n) codes."""
-    combos = np.fromiter(itertools.chain.from_iterable(itertools.combinations(range(n), n_first)),
-                         dtype=np.int64).reshape(-1, n_first)
+    combos = np.fromiter(
+        itertools.chain.from_iterable(itertools.combinations(range(n), n_first)), dtype=np.int64
+    ).reshape(-1, n_first)
     codes = np.ones((len(combos), n), dtype=np.int8)
     np.put_along_axis(codes, combos, 0, axis=1)
     codes.flags.writeable = False
@@ -112,7 +115,7 @@ def relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
     n_total = math.comb(n, sizes[0]) if len(sizes) == 2 else max_exact + 1
     if n_total <= max_exact:
         splits = _all_splits(n, sizes[0])
-        return (splits[start:start + _CHUNK] for start in range(0, n_total, _CHUNK)), True, n_total
+        return (splits[start : start + _CHUNK] for start in range(0, n_total, _CHUNK)), True, n_total
     observed_codes = np.repeat(np.arange(len(sizes)), sizes)
 
     def draws():
@@ -120,11 +123,19 @@ def relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
         for start in range(0, n_permutations, _CHUNK):
             m = min(_CHUNK, n_permutations - start)
             yield rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
+
     return draws(), False, n_permutations
 
 
-def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutations: int = 1000,
-                      seed: int = 0, max_exact: int = MAX_EXACT, prefixes: bool = True) -> PermutationCurve:
+def permutation_curve(
+    groups,
+    *,
+    statistic: str = "mean_distance",
+    n_permutations: int = 1000,
+    seed: int = 0,
+    max_exact: int = MAX_EXACT,
+    prefixes: bool = True,
+) -> PermutationCurve:
     """Permutation tests of "the groups have the same distribution" for every prefix of coordinates.
 
     ``statistic``: ``"mean_distance"``, the Euclidean distance between the two
@@ -151,8 +162,11 @@ def permutation_curve(groups, *, statistic: str = "mean_distance", n_permutation
     p = groups[0].shape[1]
     nan = np.full(p, np.nan)
     if len(groups) < 2 or min(sizes) < 2:
-        reason = (f"n = {sizes[0]} vs {sizes[1]}: each group needs >= 2 subjects" if len(groups) == 2
-                  else f"needs >= 2 groups of >= 2 subjects, have sizes {sizes}")
+        reason = (
+            f"n = {sizes[0]} vs {sizes[1]}: each group needs >= 2 subjects"
+            if len(groups) == 2
+            else f"needs >= 2 groups of >= 2 subjects, have sizes {sizes}"
+        )
         return PermutationCurve(nan, nan, method, reason)
     if len(groups) > 2 and statistic != "between_groups":
         raise ValueError(f"{statistic!r} compares two groups; use 'between_groups' for {len(groups)}")
@@ -207,9 +221,17 @@ class SelectionAdjusted:
     reason: str = ""
 
 
-def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
-                       n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT,
-                       family: int | None = None, prefixes: bool = True) -> SelectionAdjusted:
+def selection_adjusted(
+    X: np.ndarray,
+    Y: np.ndarray,
+    *,
+    statistic: str = "mean_distance",
+    n_permutations: int = 1000,
+    seed: int = 0,
+    max_exact: int = MAX_EXACT,
+    family: int | None = None,
+    prefixes: bool = True,
+) -> SelectionAdjusted:
     """Max-T adjusted coordinates, the prefix-selection p and the max-|g| null of two groups
     (see :class:`SelectionAdjusted`); ``statistic`` is the prefix curve's (see
     :func:`permutation_curve`, two groups), over every coordinate of ``X`` and ``Y``;
@@ -221,14 +243,16 @@ def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_d
     family = p if family is None else min(int(family), p)
     nan = np.full(p, np.nan)
     if min(n1, n2) < 2:
-        return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "",
-                                 f"n = {n1} vs {n2}: each group needs >= 2 subjects")
+        return SelectionAdjusted(
+            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", f"n = {n1} vs {n2}: each group needs >= 2 subjects"
+        )
     Z, counts = np.vstack([X, Y]), np.array([n1, n2], float)
     observed_codes = np.repeat([0, 1], [n1, n2])[None]
     whiten = _whitening(Z, statistic)
     if statistic == "hotelling" and whiten is None:
-        return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "",
-                                 f"{p} coordinates need more than {n1 + n2} subjects")
+        return SelectionAdjusted(
+            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", f"{p} coordinates need more than {n1 + n2} subjects"
+        )
 
     def curve(codes, d):
         values = _prefix_statistic(codes, Z, counts, statistic, whiten, d)
@@ -255,8 +279,16 @@ def selection_adjusted(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_d
         observed_min, prefix_p = _prefix_selection(curves, observed_curve)
     scale = (1 - 3 / (4 * (n1 + n2) - 9)) * math.sqrt(1 / n1 + 1 / n2)  # g = J d / s = scale * t
     method = f"permutation ({statistic}), {'exact' if exact else f'{count} random'}"
-    return SelectionAdjusted(t_obs, max_t_p, observed_min, prefix_p, float(np.nanmax(np.abs(t_obs)) * scale),
-                             float(np.nanmin(max_t_p)), float(np.quantile(max_t, 0.95) * scale), method)
+    return SelectionAdjusted(
+        t_obs,
+        max_t_p,
+        observed_min,
+        prefix_p,
+        float(np.nanmax(np.abs(t_obs)) * scale),
+        float(np.nanmin(max_t_p)),
+        float(np.quantile(max_t, 0.95) * scale),
+        method,
+    )
 
 
 def _prefix_selection(curves: np.ndarray, observed: np.ndarray):
@@ -278,11 +310,19 @@ def _prefix_selection(curves: np.ndarray, observed: np.ndarray):
     return observed_min, float(np.mean(beyond.any(axis=1)))
 
 
-def permutation_test(X: np.ndarray, Y: np.ndarray, *, statistic: str = "mean_distance",
-                     n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT) -> TestResult:
+def permutation_test(
+    X: np.ndarray,
+    Y: np.ndarray,
+    *,
+    statistic: str = "mean_distance",
+    n_permutations: int = 1000,
+    seed: int = 0,
+    max_exact: int = MAX_EXACT,
+) -> TestResult:
     """Permutation test of two groups on all their coordinates (see :func:`permutation_curve`)."""
-    return permutation_curve([X, Y], statistic=statistic, n_permutations=n_permutations,
-                             seed=seed, max_exact=max_exact).result()
+    return permutation_curve(
+        [X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed, max_exact=max_exact
+    ).result()
 
 
 def min_coordinates(*groups: np.ndarray, test, alpha: float = 0.05):
@@ -301,8 +341,9 @@ def min_coordinates(*groups: np.ndarray, test, alpha: float = 0.05):
 MAX_EXACT_FLIPS = 2**20
 
 
-def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int = 1000, seed: int = 0,
-                          max_exact: int = MAX_EXACT_FLIPS) -> TestResult:
+def paired_sign_flip_test(
+    X: np.ndarray, Y: np.ndarray, *, n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT_FLIPS
+) -> TestResult:
     """Multivariate paired permutation test: are the mean paired differences zero?
 
     Rows of ``X`` and ``Y`` are the same subjects (e.g. right and left bone).
@@ -316,8 +357,9 @@ def paired_sign_flip_test(X: np.ndarray, Y: np.ndarray, *, n_permutations: int =
     method = "paired sign-flip permutation (mean difference)"
     if n < 2:
         return _not_computable(method, f"{n} pairs: needs >= 2")
-    return _sign_flip_test(lambda signs: np.linalg.norm(signs @ D / n, axis=1), n, n_permutations, seed,
-                           max_exact, method)
+    return _sign_flip_test(
+        lambda signs: np.linalg.norm(signs @ D / n, axis=1), n, n_permutations, seed, max_exact, method
+    )
 
 
 def _sign_flip_test(statistic, n: int, n_permutations: int, seed: int, max_exact: int, method: str):
@@ -327,12 +369,15 @@ def _sign_flip_test(statistic, n: int, n_permutations: int, seed: int, max_exact
     observed = float(statistic(np.ones((1, n)))[0])
     if 2**n <= max_exact:
         step = 2**14
-        chunks = ((1.0 - 2.0 * ((np.arange(a, min(a + step, 2**n))[:, None] >> np.arange(n)) & 1))
-                  for a in range(0, 2**n, step))
+        chunks = (
+            (1.0 - 2.0 * ((np.arange(a, min(a + step, 2**n))[:, None] >> np.arange(n)) & 1))
+            for a in range(0, 2**n, step)
+        )
     else:
         rng = np.random.default_rng(seed)
-        chunks = (rng.choice([-1.0, 1.0], size=(min(2000, n_permutations - a), n))
-                  for a in range(0, n_permutations, 2000))
+        chunks = (
+            rng.choice([-1.0, 1.0], size=(min(2000, n_permutations - a), n)) for a in range(0, n_permutations, 2000)
+        )
     hits = total = 0
     for signs in chunks:
         hits += int(np.sum(statistic(signs) >= observed * (1 - 1e-12)))

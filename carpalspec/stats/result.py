@@ -1,5 +1,4 @@
-"""The outcome of a test: :class:`TestResult` (``p_value`` None with a reason when it cannot be computed).
-"""
+"""The outcome of a test: :class:`TestResult` (``p_value`` None with a reason when it cannot be computed)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""Per-coordinate tests and effect sizes: rank-sum, signed-rank, paired equivalence (TOST), Hedges' g.
-"""
+"""Per-coordinate tests and effect sizes: rank-sum, signed-rank, paired equivalence (TOST), Hedges' g."""
 
 from __future__ import annotations
 
@@ -33,7 +32,10 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
         # sf(t; nc) grows with nc, cdf(t; nc) falls: step out from t by about the interval's
         # half-width until the sign changes (far out scipy's nct is NaN), then Brent.
         step = math.sqrt(1 + tj * tj / (2 * df))
-        for k, f in ((0, lambda nc: sps.nct.sf(tj, df, nc) - tail), (1, lambda nc: sps.nct.cdf(tj, df, nc) - tail)):
+        for k, f in (
+            (0, lambda nc, tj=tj: sps.nct.sf(tj, df, nc) - tail),
+            (1, lambda nc, tj=tj: sps.nct.cdf(tj, df, nc) - tail),
+        ):
             a, b = tj, tj - step if k == 0 else tj + step
             while f(b) * f(a) > 0:
                 a, b = b, b - step if k == 0 else b + step
@@ -78,7 +80,7 @@ def _subset_sums(values: np.ndarray, size: int) -> np.ndarray:
     table = np.zeros((size + 1, int(values.sum()) + 1))
     table[0, 0] = 1.0
     for v in values:  # add one element: subsets of k elements now also come from k - 1 and v
-        table[1:, v:] += table[:-1, :len(table[0]) - v].copy()
+        table[1:, v:] += table[:-1, : len(table[0]) - v].copy()
     return table[size]
 
 

@@ -11,7 +11,6 @@ a p-value from too few samples.
 
 from __future__ import annotations
 
-import re
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -110,42 +109,17 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
     for (bone, side), cell_rows in cells(rows).items():
         members = _by_group(cell_rows, names)
         present = [m for m in members if m]
-        row = {"bone": bone, "side": side, "groups": " vs ".join(names), "n": len(cell_rows),
-               **{f"n_{g}": len(m) for g, m in zip(names, members)}, "n_coordinates": n}
+        row = {
+            "bone": bone,
+            "side": side,
+            "groups": " vs ".join(names),
+            "n": len(cell_rows),
+            **{f"n_{g}": len(m) for g, m in zip(names, members)},
+            "n_coordinates": n,
+        }
         reasons = []
         for kind, prefix in (("gps", ""), ("gps_raw", "raw_")):
-            groups = [gps_matrix(m, kind, k_all) for m in present]
-            if len(groups) < 2:
-                if kind == "gps":
-                    reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
-                row.update({f"{prefix}{c}": np.nan for c in ("manova_statistic", "manova_df1", "manova_df2",
-                                                             "manova_p", "permutation_statistic", "permutation_p",
-                                                             "min_coordinates", "smallest_possible_p",
-                                                             "min_coordinates_manova")})
-                continue
-            parametric = _parametric(*[g[:, :n] for g in groups])
-            statistic = options.statistic if len(groups) == 2 else "between_groups"
-            curve = stats.permutation_curve(groups, statistic=statistic, seed=options.seed,
-                                            n_permutations=options.n_permutations)
-            for j, p in enumerate(curve.p_values, 1):
-                curves.setdefault((bone, side, j), {"bone": bone, "side": side, "coordinates": j})[
-                    f"{prefix}permutation_p"] = float(p)
-            perm = curve.result(n)
-            row.update({
-                f"{prefix}manova_method": parametric.method, f"{prefix}manova_statistic": _num(parametric.statistic),
-                f"{prefix}manova_df1": _num(parametric.df[0]) if parametric.df else np.nan,
-                f"{prefix}manova_df2": _num(parametric.df[1]) if parametric.df else np.nan,
-                f"{prefix}manova_p": _num(parametric.p_value), f"{prefix}permutation_method": perm.method,
-                f"{prefix}permutation_statistic": _num(perm.statistic), f"{prefix}permutation_p": _num(perm.p_value),
-                f"{prefix}min_coordinates": _num(curve.min_coordinates(options.alpha)),
-                f"{prefix}smallest_possible_p": curve.smallest_p,
-                f"{prefix}min_coordinates_manova": _num(stats.min_coordinates(*groups, test=_parametric,
-                                                                              alpha=options.alpha)),
-            })
-            if kind == "gps":
-                for reason in (parametric.reason, perm.reason):
-                    if reason and reason not in reasons:
-                        reasons.append(reason)
+            row.update(_paper_tests(present, kind, prefix, k_all, n, options, reasons, curves, (bone, side)))
         if len(present) == 2 and min(len(m) for m in present) >= 2:
             g = stats.hedges_g(*(gps_matrix(m, "gps", n) for m in present))
             j = int(np.nanargmax(np.abs(g))) if np.any(np.isfinite(g)) else None
@@ -155,17 +129,69 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
             if options.covariates:
                 row.update(_adjusted(present, n, options, reasons))
         if len(present) >= 2:
-            labels = [r["group"] for m in present for r in m]
-            clf = stats.classifier_test(np.vstack([gps_matrix(m, "gps", n) for m in present]), labels,
-                                        n_permutations=options.classifier_permutations, seed=options.seed)
-            row.update({"classifier_accuracy": _num(clf.statistic), "classifier_p": _num(clf.p_value),
-                        "classifier_method": clf.method})
-            if clf.reason:
-                reasons.append(f"classifier: {clf.reason}")
+            row.update(_classifier(present, n, options, reasons))
         row["reason"] = "; ".join(reasons)
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
     return _frame(out), _frame(list(curves.values()))
+
+
+_PAPER_COLUMNS = ("manova_statistic", "manova_df1", "manova_df2", "manova_p", "permutation_statistic",
+                  "permutation_p", "min_coordinates", "smallest_possible_p", "min_coordinates_manova")  # fmt: skip
+
+
+def _paper_tests(present, kind: str, prefix: str, k_all: int, n: int, options, reasons: list, curves: dict, cell):
+    """The paper's tests of one cell on ``kind`` (columns with ``prefix``): the parametric and the
+    permutation test on the first ``n`` coordinates, the fewest coordinates reaching alpha by each;
+    the cell's p-curve added to ``curves``, its reasons (normalised GPS only) to ``reasons``."""
+    groups = [gps_matrix(m, kind, k_all) for m in present]
+    if len(groups) < 2:
+        if kind == "gps":
+            reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
+        return {f"{prefix}{c}": np.nan for c in _PAPER_COLUMNS}
+    parametric = _parametric(*[g[:, :n] for g in groups])
+    statistic = options.statistic if len(groups) == 2 else "between_groups"
+    curve = stats.permutation_curve(
+        groups, statistic=statistic, seed=options.seed, n_permutations=options.n_permutations
+    )
+    bone, side = cell
+    for j, p in enumerate(curve.p_values, 1):
+        curves.setdefault((bone, side, j), {"bone": bone, "side": side, "coordinates": j})[f"{prefix}permutation_p"] = (
+            float(p)
+        )
+    perm = curve.result(n)
+    if kind == "gps":
+        for reason in (parametric.reason, perm.reason):
+            if reason and reason not in reasons:
+                reasons.append(reason)
+    fewest_manova = stats.min_coordinates(*groups, test=_parametric, alpha=options.alpha)
+    return {
+        f"{prefix}manova_method": parametric.method,
+        f"{prefix}manova_statistic": _num(parametric.statistic),
+        f"{prefix}manova_df1": _num(parametric.df[0]) if parametric.df else np.nan,
+        f"{prefix}manova_df2": _num(parametric.df[1]) if parametric.df else np.nan,
+        f"{prefix}manova_p": _num(parametric.p_value),
+        f"{prefix}permutation_method": perm.method,
+        f"{prefix}permutation_statistic": _num(perm.statistic),
+        f"{prefix}permutation_p": _num(perm.p_value),
+        f"{prefix}min_coordinates": _num(curve.min_coordinates(options.alpha)),
+        f"{prefix}smallest_possible_p": curve.smallest_p,
+        f"{prefix}min_coordinates_manova": _num(fewest_manova),
+    }
+
+
+def _classifier(present, n: int, options, reasons: list) -> dict:
+    """A cross-validated classifier's accuracy between the groups, with its permutation p-value."""
+    labels = [r["group"] for m in present for r in m]
+    X = np.vstack([gps_matrix(m, "gps", n) for m in present])
+    clf = stats.classifier_test(X, labels, n_permutations=options.classifier_permutations, seed=options.seed)
+    if clf.reason:
+        reasons.append(f"classifier: {clf.reason}")
+    return {
+        "classifier_accuracy": _num(clf.statistic),
+        "classifier_p": _num(clf.p_value),
+        "classifier_method": clf.method,
+    }
 
 
 def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
@@ -175,23 +201,41 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
     (over every prefix up to all coordinates), and the null of the largest |g|."""
     out = {}
     for name in ("standardized", "shrinkage_hotelling"):
-        curve = stats.permutation_curve([X[:, :n], Y[:, :n]], statistic=name, seed=options.seed,
-                                        n_permutations=options.n_permutations, prefixes=False)
+        curve = stats.permutation_curve(
+            [X[:, :n], Y[:, :n]],
+            statistic=name,
+            seed=options.seed,
+            n_permutations=options.n_permutations,
+            prefixes=False,
+        )
         out[f"{name}_p"] = _num(curve.result(n).p_value)
-    sel = stats.selection_adjusted(X, Y, statistic=options.statistic, family=n, seed=options.seed,
-                                   n_permutations=options.n_permutations)
+    sel = stats.selection_adjusted(
+        X, Y, statistic=options.statistic, family=n, seed=options.seed, n_permutations=options.n_permutations
+    )
     j = int(np.nanargmin(sel.max_t_p)) if np.any(np.isfinite(sel.max_t_p)) else None
-    out.update({"max_t_min_p": _num(sel.max_t_p[j]) if j is not None else np.nan,
-                "max_t_coordinate": j + 1 if j is not None else np.nan,
-                "min_coordinates_selection_p": _num(sel.prefix_p),
-                "max_abs_hedges_g_p": _num(sel.max_abs_g_p), "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95)})
+    out.update(
+        {
+            "max_t_min_p": _num(sel.max_t_p[j]) if j is not None else np.nan,
+            "max_t_coordinate": j + 1 if j is not None else np.nan,
+            "min_coordinates_selection_p": _num(sel.prefix_p),
+            "max_abs_hedges_g_p": _num(sel.max_abs_g_p),
+            "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95),
+        }
+    )
     if j is not None:
-        _, low, high = stats.hedges_g_interval(X[:, j:j + 1], Y[:, j:j + 1])
+        _, low, high = stats.hedges_g_interval(X[:, j : j + 1], Y[:, j : j + 1])
         out.update(max_t_hedges_g_ci_low=_num(low[0]), max_t_hedges_g_ci_high=_num(high[0]))
     # Power at this n and the observed effect (optimistic: an observed effect is inflated by chance).
     delta, covariance = cell_model(X[:, :n], Y[:, :n])
-    curve = power_curve(delta, covariance, (min(len(X), len(Y)),), tests=("permutation", "standardized"),
-                        simulations=POWER_SIMULATIONS, n_permutations=99, seed=options.seed)
+    curve = power_curve(
+        delta,
+        covariance,
+        (min(len(X), len(Y)),),
+        tests=("permutation", "standardized"),
+        simulations=POWER_SIMULATIONS,
+        n_permutations=99,
+        seed=options.seed,
+    )
     out.update(power_permutation=curve.power["permutation"][0], power_standardized=curve.power["standardized"][0])
     return out
 
@@ -256,89 +300,27 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions()):
             A, B = gps_matrix(a, "gps"), gps_matrix(b, "gps")
             g, low, high = stats.hedges_g_interval(A, B)
             raw = stats.hedges_g(gps_matrix(a, "gps_raw"), gps_matrix(b, "gps_raw"))
-            adjusted = np.r_[stats.selection_adjusted(A, B, family=n, prefixes=False, seed=options.seed,
-                                                      n_permutations=options.n_permutations).max_t_p,
-                             np.full(k - n, np.nan)]
+            adjusted = np.r_[
+                stats.selection_adjusted(
+                    A, B, family=n, prefixes=False, seed=options.seed, n_permutations=options.n_permutations
+                ).max_t_p,
+                np.full(k - n, np.nan),
+            ]
         for i in range(k):
-            out.append({"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}", "coordinate": i + 1,
-                        "hedges_g": _num(g[i]), "ci_low": _num(low[i]), "ci_high": _num(high[i]),
-                        "max_t_p": _num(adjusted[i]), "raw_hedges_g": _num(raw[i])})
+            out.append(
+                {
+                    "bone": bone,
+                    "side": side,
+                    "groups": f"{names[0]} vs {names[1]}",
+                    "coordinate": i + 1,
+                    "hedges_g": _num(g[i]),
+                    "ci_low": _num(low[i]),
+                    "ci_high": _num(high[i]),
+                    "max_t_p": _num(adjusted[i]),
+                    "raw_hedges_g": _num(raw[i]),
+                }
+            )
     return _frame(out)
-
-
-DEFAULT_EQUIVALENCE_MARGIN = 0.5  # between-subject SDs, when neither a margin nor the noise is given
-
-
-def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
-    """Right vs left per bone, in each group and all subjects together.
-
-    Returns ``(per_coordinate, summary)``. Per coordinate: the Wilcoxon
-    rank-sum test of the paper (right and left as two samples) and the
-    Wilcoxon signed-rank test on the subjects who have both sides. The data
-    are paired (one subject, two hands), so the signed-rank test removes the
-    between-subject variation that the rank-sum test leaves in its noise.
-    The summary has the smallest p per bone (raw and Holm-adjusted across the
-    coordinates) and a multivariate paired sign-flip test on the first
-    ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with the margin
-    ``options.equivalence_margin`` between-subject SDs (of the right sides); without one, the
-    bone's segmentation noise from ``noise`` (:func:`read_noise`: the largest relative change,
-    at the coordinate's mean), else ``DEFAULT_EQUIVALENCE_MARGIN`` SDs; and per bone how many of
-    the first ``n_coordinates`` it shows equivalent at ``alpha``.
-    """
-    rows = records(rows)
-    by_bone = defaultdict(list)
-    for r in rows:
-        by_bone[r["bone"]].append(r)
-    k = coordinate_count(rows)
-    n = min(options.n_coordinates, k)
-    per_coordinate, summary = [], []
-    for bone in sorted(by_bone, key=_bone_order):
-        for group in dict.fromkeys(group_names(by_bone[bone]) + ["all"]):  # one group: its rows once
-            sel = [r for r in by_bone[bone] if group == "all" or r["group"] == group]
-            right = {r["subject"]: r for r in sel if r["side"] == "right"}
-            left = {r["subject"]: r for r in sel if r["side"] == "left"}
-            paired = sorted(set(right) & set(left))
-            R, L = gps_matrix(list(right.values()), "gps", k), gps_matrix(list(left.values()), "gps", k)
-            PR = gps_matrix([right[s] for s in paired], "gps", k)
-            PL = gps_matrix([left[s] for s in paired], "gps", k)
-            rank_p, signed_p, equivalent = [], [], []
-            margins, margin_from = _equivalence_margins(R, bone, k, options, noise)
-            for i in range(k):
-                rs = stats.rank_sum_test(R[:, i], L[:, i])
-                sr = stats.signed_rank_test(PR[:, i], PL[:, i])
-                tost = stats.paired_equivalence_test(PR[:, i], PL[:, i], margins[i])
-                equivalent.append(tost.p_value is not None and tost.p_value < options.alpha and i < n)
-                rank_p.append(np.nan if rs.p_value is None else rs.p_value)
-                signed_p.append(np.nan if sr.p_value is None else sr.p_value)
-                per_coordinate.append({
-                    "bone": bone, "group": group, "coordinate": i + 1, "n_right": len(R), "n_left": len(L),
-                    "n_pairs": len(paired),
-                    "rank_sum_p": _num(rs.p_value),
-                    "rank_biserial": _num(2 * rs.statistic / (len(R) * len(L)) - 1) if rs.p_value is not None
-                    else np.nan,
-                    "signed_rank_p": _num(sr.p_value),
-                    "paired_rank_biserial": (_num(2 * sr.statistic / (len(paired) * (len(paired) + 1) / 2) - 1)
-                                             if sr.p_value is not None else np.nan),
-                    "mean_right_minus_left": _num(np.mean(PR[:, i] - PL[:, i])) if paired else np.nan,
-                    "equivalence_margin": _num(margins[i]), "equivalence_margin_from": margin_from,
-                    "equivalence_p": _num(tost.p_value),
-                    "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),
-                })
-            flip = stats.paired_sign_flip_test(PR[:, :n], PL[:, :n], n_permutations=options.n_permutations,
-                                               seed=options.seed)
-            row = {"bone": bone, "group": group, "n_right": len(R), "n_left": len(L), "n_pairs": len(paired)}
-            for name, p in (("rank_sum", np.array(rank_p)), ("signed_rank", np.array(signed_p))):
-                ok = np.isfinite(p)
-                j = int(np.nanargmin(p)) if ok.any() else None
-                row[f"{name}_min_p"] = _num(p[j]) if j is not None else np.nan
-                row[f"{name}_min_p_coordinate"] = j + 1 if j is not None else np.nan
-                row[f"{name}_min_p_holm"] = _num(np.nanmin(stats.holm(p))) if j is not None else np.nan
-            row.update({"paired_permutation_p": _num(flip.p_value), "paired_permutation_method": flip.method,
-                        "n_coordinates": n, "equivalent_coordinates": int(sum(equivalent)), "reason": flip.reason})
-            if options.dominance:
-                row.update(_dominance(PR[:, :n], PL[:, :n], [right[s] for s in paired], options))
-            summary.append(row)
-    return _frame(per_coordinate), _frame(summary)
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):
@@ -355,136 +337,33 @@ def atlas_tables(rows, options: StudyOptions = StudyOptions()):
     for (bone, side), cell_rows in cells(rows).items():
         X = gps_matrix(cell_rows, "gps", n)
         atlas = shape_atlas(X)
-        row = {"bone": bone, "side": side, "n": len(X), "n_coordinates": n, "variance": _num(atlas.variance),
-               "n_outliers": len(atlas.outliers)}
+        row = {
+            "bone": bone,
+            "side": side,
+            "n": len(X),
+            "n_coordinates": n,
+            "variance": _num(atlas.variance),
+            "n_outliers": len(atlas.outliers),
+        }
         row.update({f"mean_gps_{i}": _num(x) for i, x in enumerate(atlas.mean, 1)})
         row.update({f"var_gps_{i}": _num(x) for i, x in enumerate(atlas.coordinate_variance, 1)})
         atlas_rows.append(row)
         flagged = set(atlas.outliers.tolist())
         for i, r in enumerate(cell_rows):
-            distance_rows.append({"bone": bone, "side": side, "subject": r["subject"], "group": r["group"],
-                                  "path": r.get("path", ""), "distance": _num(atlas.distances[i]),
-                                  "robust_z": _num(atlas.scores[i]), "outlier": i in flagged})
+            distance_rows.append(
+                {
+                    "bone": bone,
+                    "side": side,
+                    "subject": r["subject"],
+                    "group": r["group"],
+                    "path": r.get("path", ""),
+                    "distance": _num(atlas.distances[i]),
+                    "robust_z": _num(atlas.scores[i]),
+                    "outlier": i in flagged,
+                }
+            )
         matrices[(bone, side)] = ([r["subject"] for r in cell_rows], distance_matrix(X))
     return _frame(atlas_rows), _frame(distance_rows), matrices
-
-
-DOMINANT = {"right": True, "r": True, "left": False, "l": False}
-
-
-def _dominance(PR, PL, members, options: StudyOptions) -> dict:
-    """The left/right summary's side test adjusted for ``options.dominance``, and the dominance test."""
-    values = [str(r.get(options.dominance, "")).strip().lower() for r in members]
-    out = {"dominance": options.dominance, "n_dominant_right": values.count("right") + values.count("r"),
-           "n_dominant_left": values.count("left") + values.count("l"),
-           "side_adjusted_p": np.nan, "dominance_p": np.nan, "dominance_reason": ""}
-    odd = sorted(set(v for v in values if v not in DOMINANT))
-    if odd:
-        out["dominance_reason"] = f"{options.dominance} is not left or right for some subjects: {', '.join(map(repr, odd))}"
-        return out
-    side, dominance = stats.side_and_dominance(PR, PL, [DOMINANT[v] for v in values],
-                                               n_permutations=options.n_permutations, seed=options.seed)
-    out.update(side_adjusted_p=_num(side.p_value), dominance_p=_num(dominance.p_value),
-               dominance_reason=side.reason)
-    return out
-
-
-def read_noise(path):
-    """A ``robustness.csv`` of ``carpalspec robustness --segmentation`` as a DataFrame, with a
-    ``bone`` column (canonical names, from the ``[bone]`` at the end of each ``mesh``);
-    ValueError naming the file when it is not one."""
-    import pandas as pd
-
-    from .cohort import CohortError, canonical_bone
-
-    try:
-        frame = pd.read_csv(path, keep_default_na=False, na_values=[""])
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable CSV ({exc})") from None
-    if not {"mesh", "perturbation", "rel_err_1"} <= set(frame.columns):
-        raise ValueError(f"{path}: not a robustness.csv of 'carpalspec robustness --segmentation' "
-                         "(needs columns mesh, perturbation, rel_err_1, ...)")
-    frame = frame[~frame["perturbation"].isin(["none", "decimate"])].copy()
-    if not len(frame):
-        raise ValueError(f"{path}: holds no segmentation perturbation (only decimation?)")
-
-    def bone(mesh):
-        match = re.search(r"\[([^\]]+)\]$", str(mesh))
-        try:
-            return canonical_bone(match[1]) if match else ""
-        except CohortError:
-            return ""
-    frame["bone"] = frame["mesh"].map(bone)
-    return frame
-
-
-def segmentation_noise(rows, noise, n_coordinates: int):
-    """Per bone and side of the study and per GPS coordinate (the first ``n_coordinates``): the
-    segmentation noise against the population's spread, as a DataFrame.
-
-    ``noise``: :func:`read_noise` rows. The noise of a coordinate is its largest relative error
-    over the perturbations of that bone (scale-free, so it carries over to every subject); the
-    spread its between-subject SD over the mean (both groups pooled); ``ratio`` the two's
-    quotient. ``reliable``: ratio below ``RELIABLE_RATIO`` (the noise then adds at most 1% to the
-    coordinate's variance). Bones of the study without noise rows get none.
-    """
-    from ..sensitivity.tessellation import RELIABLE_RATIO
-
-    out = []
-    for (bone, side), members in cells(rows).items():
-        mine = noise[noise["bone"] == bone]
-        if not len(mine) or len(members) < 3:
-            continue
-        values = gps_matrix(members, "gps", n_coordinates)
-        spread = values.std(axis=0, ddof=1) / values.mean(axis=0)
-        for i in range(values.shape[1]):
-            column = f"rel_err_{i + 1}"
-            if column not in mine:
-                break
-            worst = mine.loc[mine[column].idxmax()]
-            ratio = float(worst[column] / spread[i]) if spread[i] > 0 else float("inf")
-            out.append({"bone": bone, "side": side, "coordinate": i + 1, "noise": float(worst[column]),
-                        "perturbation": f"{worst['perturbation']} {worst['level']:g}",
-                        "spread": float(spread[i]), "ratio": ratio, "reliable": bool(ratio < RELIABLE_RATIO)})
-    return _frame(out)
-
-
-def _equivalence_margins(R: np.ndarray, bone: str, k: int, options: StudyOptions, noise):
-    """``(margins, where from)``: the equivalence margin of each coordinate, in its own units."""
-    if options.equivalence_margin is None and noise is not None:
-        mine = noise[noise["bone"] == bone]
-        columns = [f"rel_err_{i}" for i in range(1, k + 1)]
-        if len(mine) and all(c in mine for c in columns) and len(R):
-            return mine[columns].max().to_numpy(float) * R.mean(axis=0), "segmentation noise"
-    spread = R.std(axis=0, ddof=1) if len(R) >= 2 else np.full(k, np.nan)
-    sds = DEFAULT_EQUIVALENCE_MARGIN if options.equivalence_margin is None else options.equivalence_margin
-    return sds * spread, f"{sds:g} SD"
-
-
-def auto_coordinates(rows, noise=None) -> tuple[int, str]:
-    """``(N, why)``: the coordinates to test, chosen before testing. The largest N at which
-    Hotelling's test on N coordinates has at least N error degrees of freedom (``n - N - 1 >= N``,
-    ``n`` the subjects of the smallest two-group cell), and, with ``noise``
-    (:func:`read_noise`), no more than the leading coordinates whose segmentation noise is below
-    a tenth of the population's spread in every bone and side it covers."""
-    rows = records(rows)
-    k = coordinate_count(rows)
-    sizes = [len(c) for c in cells(rows).values() if len({r["group"] for r in c}) >= 2]
-    n = min(sizes) if sizes else len(rows)
-    well = max(1, min(k, (n - 1) // 2))
-    why = (f"auto: {well} of {k}, the most at which Hotelling's test has as many error degrees of freedom "
-           f"as coordinates with the {n} subjects of the smallest cell")
-    if noise is not None:
-        table = segmentation_noise(rows, noise, k)
-        leading = []
-        for _, cell in table.groupby(["bone", "side"], sort=False):
-            bad = np.flatnonzero(~cell.sort_values("coordinate")["reliable"].to_numpy())
-            leading.append(int(bad[0]) if len(bad) else len(cell))
-        if leading and min(leading) < well:
-            well = max(1, min(leading))
-            why += (f"; {well}: the leading coordinates whose segmentation noise stays below a tenth of the "
-                    "population's spread in every bone and side")
-    return well, why
 
 
 def association(rows, options: StudyOptions = StudyOptions()):
@@ -515,14 +394,24 @@ def association(rows, options: StudyOptions = StudyOptions()):
                 continue
             whole = stats.freedman_lane(Y, x, C, n_permutations=options.n_permutations, seed=options.seed)
             mc = stats.mancova(Y, x, C)
-            out.append({**base, "coordinate": 0, "statistic": _num(whole.statistic), "p": _num(whole.p_value),
-                        "mancova_p": _num(mc.p_value), "reason": "; ".join(r for r in (whole.reason, mc.reason) if r)})
+            out.append(
+                {
+                    **base,
+                    "coordinate": 0,
+                    "statistic": _num(whole.statistic),
+                    "p": _num(whole.p_value),
+                    "mancova_p": _num(mc.p_value),
+                    "reason": "; ".join(r for r in (whole.reason, mc.reason) if r),
+                }
+            )
             for i in range(n):
-                one = stats.freedman_lane(Y[:, i:i + 1], x, C, n_permutations=options.n_permutations,
-                                          seed=options.seed)
+                one = stats.freedman_lane(
+                    Y[:, i : i + 1], x, C, n_permutations=options.n_permutations, seed=options.seed
+                )
                 t = np.sqrt(one.statistic) * np.sign(_slope(Y[:, i], x, C)) if one.statistic is not None else np.nan
-                out.append({**base, "coordinate": i + 1, "statistic": _num(t), "p": _num(one.p_value),
-                            "reason": one.reason})
+                out.append(
+                    {**base, "coordinate": i + 1, "statistic": _num(t), "p": _num(one.p_value), "reason": one.reason}
+                )
     return _frame(out)
 
 

@@ -117,8 +117,11 @@ def _read_cache(path: Path, k: int):
     try:
         with np.load(path, allow_pickle=False) as data:
             lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
-            extra = {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])} \
-                if "repairs" in data.files else {}
+            extra = (
+                {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])}
+                if "repairs" in data.files
+                else {}
+            )
             if "backend" in data.files:
                 extra["backend"] = str(data["backend"])
     except FileNotFoundError:
@@ -152,11 +155,19 @@ def cache_entry(cache_dir, params: GpsParameters, content: bytes, label: str | N
     return Path(cache_dir) / key[:2] / f"{key}.npz"
 
 
-def _write_cache(entry: Path, result: "MeshGps", params: GpsParameters) -> None:
+def _write_cache(entry: Path, result: MeshGps, params: GpsParameters) -> None:
     with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
-        np.savez(handle, eigenvalues=result.eigenvalues, area=result.area, n_vertices=result.n_vertices,
-                 repairs=result.repairs, area_removed=result.area_removed, backend=result.backend,
-                 source=str(result.row["path"]), parameters=json.dumps(params.__dict__))
+        np.savez(
+            handle,
+            eigenvalues=result.eigenvalues,
+            area=result.area,
+            n_vertices=result.n_vertices,
+            repairs=result.repairs,
+            area_removed=result.area_removed,
+            backend=result.backend,
+            source=str(result.row["path"]),
+            parameters=json.dumps(params.__dict__),
+        )
 
 
 def _keep_freed_memory() -> None:
@@ -186,8 +197,13 @@ def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
 
     path = Path(row["path"])
     label = str(row["label"]) if row.get("label") not in (None, "") else None
-    mesh = load_mesh(path, content=content) if label is None else label_file_surface(
-        path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content).mesh
+    mesh = (
+        load_mesh(path, content=content)
+        if label is None
+        else label_file_surface(
+            path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content
+        ).mesh
+    )
     repaired = None
     if params.repair:
         repaired = repair(mesh, max_area_removed=REPAIR_REFUSED)
@@ -197,8 +213,9 @@ def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
     return mesh, repaired
 
 
-def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None,
-             on_dask: bool = False) -> MeshGps:
+def mesh_gps(
+    index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None, on_dask: bool = False
+) -> MeshGps:
     """One task of the batch: never raises for a bad mesh.
 
     ``content`` is the mesh file's bytes when they were read by the caller
@@ -228,12 +245,19 @@ def mesh_gps(index: int, row: dict, params: GpsParameters, *, cache_dir=None, co
             notes += [problem] if problem else []
         mesh, repaired = study_mesh(row, params, data)
         with one_blas_thread():
-            spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness,
-                            mass=params.mass, tol=params.tol)
+            spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness, mass=params.mass, tol=params.tol)
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
-    result = MeshGps(index, row, np.asarray(spec.values), float(spec.area), mesh.n_vertices,
-                     seconds=time.perf_counter() - start, backend=spec.backend, **_repair_record(repaired))
+    result = MeshGps(
+        index,
+        row,
+        np.asarray(spec.values),
+        float(spec.area),
+        mesh.n_vertices,
+        seconds=time.perf_counter() - start,
+        backend=spec.backend,
+        **_repair_record(repaired),
+    )
     if entry is not None:
         notes += _store(entry, result, params)
     return dataclasses.replace(result, notes=tuple(notes)) if notes else result
@@ -260,8 +284,15 @@ def _failed(index, row, exc, seconds=0.0) -> MeshGps:
     return MeshGps(index, row, None, None, None, seconds=seconds, error=type(exc).__name__, reason=reason)
 
 
-def iter_gps(rows, params: GpsParameters = GpsParameters(), *, n_jobs: int = 1, cache_dir=None,
-             client=None, ship_meshes: bool = False):
+def iter_gps(
+    rows,
+    params: GpsParameters = GpsParameters(),
+    *,
+    n_jobs: int = 1,
+    cache_dir=None,
+    client=None,
+    ship_meshes: bool = False,
+):
     """Yield a :class:`MeshGps` per cohort row, as each finishes (not in row order).
 
     ``n_jobs > 1`` runs the rows in that many joblib worker processes (``-1``:
@@ -326,9 +357,17 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                     yield MeshGps(i, row, **hit, cached=True)
                     continue
         worker_cache = None if ship_meshes else cache_dir
-        future = client.submit(mesh_gps, i, row, params, cache_dir=worker_cache,
-                               content=content if ship_meshes else None, on_dask=True, pure=False,
-                               key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}")
+        future = client.submit(
+            mesh_gps,
+            i,
+            row,
+            params,
+            cache_dir=worker_cache,
+            content=content if ship_meshes else None,
+            on_dask=True,
+            pure=False,
+            key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}",
+        )
         # bytes kept only to cache them; a torn entry is reported here when the worker skips the cache
         futures[future] = (i, row, content if ship_meshes else None, problem if ship_meshes else "")
     try:
@@ -392,8 +431,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *, tim
     try:
         from distributed import Client, LocalCluster
     except ImportError:
-        raise CarpalspecError("running on Dask needs the 'distributed' extra: "
-                              "pip install 'carpalspec[distributed]'") from None
+        raise CarpalspecError(
+            "running on Dask needs the 'distributed' extra: pip install 'carpalspec[distributed]'"
+        ) from None
     if scheduler:
         _answers(scheduler, timeout)
         try:
@@ -403,6 +443,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *, tim
         with client:
             yield client
         return
-    with LocalCluster(n_workers=workers or default_jobs(), threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers or default_jobs(), threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client

@@ -33,8 +33,10 @@ _BONE_ALIASES = {
     "triquetrum": ("trq", "triquetrum", "triquetral"),
     "radius": ("rad", "radius"),
     "ulna": ("uln", "ulna"),
-    **{f"metacarpal{i}": (f"mc{i}", f"{i}mc", f"metacarpal{i}", f"metacarpal {i}", f"metacarpal_{i}")
-       for i in range(1, 6)},
+    **{
+        f"metacarpal{i}": (f"mc{i}", f"{i}mc", f"metacarpal{i}", f"metacarpal {i}", f"metacarpal_{i}")
+        for i in range(1, 6)
+    },
 }
 _SIDE_ALIASES = {"right": ("r", "right", "rt"), "left": ("l", "left", "lt")}
 BONES = tuple(_BONE_ALIASES)
@@ -49,8 +51,10 @@ def canonical_bone(name: str) -> str:
     """``'Cap'``, ``'capitate'``, ``'1mc'`` ... -> ``'capitate'``, ``'metacarpal1'``."""
     key = str(name).strip().lower().replace("-", " ")
     if key not in _BONE_LOOKUP:
-        raise CohortError(f"unknown bone {name!r} (known: {', '.join(BONES)}, or their codes "
-                          "cap ham lun pis sca tpm tpd trq rad uln mc1-mc5)")
+        raise CohortError(
+            f"unknown bone {name!r} (known: {', '.join(BONES)}, or their codes "
+            "cap ham lun pis sca tpm tpd trq rad uln mc1-mc5)"
+        )
     return _BONE_LOOKUP[key]
 
 
@@ -75,7 +79,7 @@ class Cohort:
         """Mesh counts per ``(bone, side, group)``."""
         return dict(sorted(Counter((r["bone"], r["side"], r["group"]) for r in self.rows).items()))
 
-    def restricted(self, *, bones) -> "Cohort":
+    def restricted(self, *, bones) -> Cohort:
         """The same cohort with only the rows of ``bones`` (canonical names)."""
         rows = tuple(r for r in self.rows if r["bone"] in bones)
         if not rows:
@@ -94,15 +98,17 @@ def read_text(path) -> tuple[str, str]:
     try:
         return data.decode("utf-8-sig"), ""
     except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
+        line = data[: exc.start].count(b"\n") + 1
         bad = f"byte 0x{data[exc.start]:02x} on line {line}"
     for encoding in ("cp1252", "latin-1"):  # latin-1 decodes any byte; cp1252 leaves 5 undefined
         try:
             text = data.decode(encoding)
         except UnicodeDecodeError:
             continue
-        return text, (f"{path} is not UTF-8 ({bad}); read as {encoding}. "
-                      "Save it as UTF-8 (CSV UTF-8 in Excel) to be sure of the names")
+        return text, (
+            f"{path} is not UTF-8 ({bad}); read as {encoding}. "
+            "Save it as UTF-8 (CSV UTF-8 in Excel) to be sure of the names"
+        )
     raise AssertionError("latin-1 decodes every byte")  # pragma: no cover
 
 
@@ -133,8 +139,9 @@ def _finish(rows: list[dict], source: str, mirror_left: bool, notes=()) -> Cohor
             raise CohortError(f"{source}: row {i + 1}: mesh file {row['path']} does not exist")
         key = (row["subject"], row["side"], row["bone"])
         if key in seen:
-            raise CohortError(f"{source}: subject {key[0]} has two {key[1]} {key[2]} meshes: "
-                              f"{seen[key]} and {row['path']}")
+            raise CohortError(
+                f"{source}: subject {key[0]} has two {key[1]} {key[2]} meshes: {seen[key]} and {row['path']}"
+            )
         seen[key] = row["path"]
     return Cohort(tuple(rows), source, mirror_left, tuple(notes))
 
@@ -151,8 +158,10 @@ def _join(rows, demographics, group_column: str, source: str, notes: list) -> li
     for i, person in enumerate(people, 2):  # line 1 is the header
         subject = person["subject"]
         if subject in table and table[subject] != person:
-            raise CohortError(f"{demographics}: subject {subject} is listed twice, differently, on lines "
-                              f"{line[subject]} and {i}; keep one")
+            raise CohortError(
+                f"{demographics}: subject {subject} is listed twice, differently, on lines "
+                f"{line[subject]} and {i}; keep one"
+            )
         table[subject], line[subject] = person, line.get(subject, i)
     missing = sorted({r["subject"] for r in rows} - set(table))
     if missing:
@@ -195,8 +204,10 @@ def pattern_regex(pattern: str, required=("subject", "side", "bone")) -> re.Patt
         if piece.startswith("{") and piece.endswith("}"):
             name = piece[1:-1]
             if not name.isidentifier():
-                raise CohortError(f"pattern {pattern!r}: {piece} is not a field name "
-                                  "(letters, digits and _, not starting with a digit)")
+                raise CohortError(
+                    f"pattern {pattern!r}: {piece} is not a field name "
+                    "(letters, digits and _, not starting with a digit)"
+                )
             regex += f"(?P={name})" if name in fields else f"(?P<{name}>[^/]+?)"
             fields.append(name)
         elif "{" in piece or "}" in piece:
@@ -209,8 +220,15 @@ def pattern_regex(pattern: str, required=("subject", "side", "bone")) -> re.Patt
     return re.compile(regex + "$", flags=re.IGNORECASE)
 
 
-def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column: str = "sex",
-                        mirror_left: bool = False, labels: dict | None = None) -> Cohort:
+def cohort_from_pattern(
+    folder,
+    pattern: str,
+    *,
+    demographics=None,
+    group_column: str = "sex",
+    mirror_left: bool = False,
+    labels: dict | None = None,
+) -> Cohort:
     """Mesh files under ``folder`` whose relative path matches ``pattern``.
 
     ``pattern`` uses ``{subject}``, ``{side}``, ``{bone}`` (and any other
@@ -229,8 +247,9 @@ def cohort_from_pattern(folder, pattern: str, *, demographics=None, group_column
         raise CohortError(f"{folder}: no such folder")
     if labels:
         if re.search(r"\{bone\}", pattern):
-            raise CohortError(f"pattern {pattern!r}: with labels, the bones come from the label map; "
-                              "drop {bone} from the pattern")
+            raise CohortError(
+                f"pattern {pattern!r}: with labels, the bones come from the label map; drop {{bone}} from the pattern"
+            )
         regex = pattern_regex(pattern, required=("subject", "side"))
         bones = {value: canonical_bone(bone) for value, bone in labels.items()}
         wanted, what = is_volume_path, "label volume"
@@ -268,11 +287,15 @@ def cohort_from_moore(folder, demographics=None, *, group_column: str = "sex") -
     their suffix, which :func:`carpalspec.load_mesh` reads by content. Left bones in that
     database are already mirrored, so ``mirror_left`` is False.
     """
-    cohort = cohort_from_pattern(folder, "{subject}/{folder}/{name}_{bone}_{side}.iv",
-                                 demographics=demographics, group_column=group_column)
+    cohort = cohort_from_pattern(
+        folder, "{subject}/{folder}/{name}_{bone}_{side}.iv", demographics=demographics, group_column=group_column
+    )
     folders = {"right": "rightiv", "left": "leftiv"}
-    bad = [r["path"] for r in cohort.rows
-           if r["name"].lower() != r["subject"].lower() or r["folder"].lower() != folders[r["side"]]]
+    bad = [
+        r["path"]
+        for r in cohort.rows
+        if r["name"].lower() != r["subject"].lower() or r["folder"].lower() != folders[r["side"]]
+    ]
     if bad:
         raise CohortError(f"{folder}: files outside the Moore layout: {', '.join(bad[:3])}")
     rows = tuple({k: v for k, v in r.items() if k not in ("name", "folder")} for r in cohort.rows)

@@ -17,8 +17,7 @@ from .statistics import StudyStatistics
 SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch
 
 
-def write_figures(output: Path, stats: StudyStatistics, options: StudyOptions, *, gps, groups,
-                  max_k: int) -> list[str]:
+def write_figures(output: Path, stats: StudyStatistics, options: StudyOptions, *, gps, groups, max_k: int) -> list[str]:
     """Draw the figures of ``stats`` (and of the spectra in the ``gps`` table against Weyl's law)
     into ``output``; returns the names written. A figure with nothing to show is not written."""
     from ..viz.plots import (
@@ -31,8 +30,13 @@ def write_figures(output: Path, stats: StudyStatistics, options: StudyOptions, *
         plot_weyl,
     )
 
-    plot_min_coordinates(stats.table1, output / "figure4.png", max_k=max_k, alpha=options.alpha,
-                         title="Fewest leading GPS coordinates separating " + " and ".join(groups))
+    plot_min_coordinates(
+        stats.table1,
+        output / "figure4.png",
+        max_k=max_k,
+        alpha=options.alpha,
+        title="Fewest leading GPS coordinates separating " + " and ".join(groups),
+    )
     written = ["figure4.png"]
     if len(stats.p_curves):
         plot_p_curves(stats.p_curves, output / "p_curves.png", alpha=options.alpha)
@@ -77,16 +81,20 @@ def cohort_sheet_cells(rows, results: dict) -> list:
         if result.ok:
             try:
                 if row.get("label"):  # a label volume: meshed again, coarsely
-                    mesh = label_file_surface(row["path"], row["label"], row["bone"],
-                                              target_vertices=SHEET_FACES // 2).mesh
+                    mesh = label_file_surface(
+                        row["path"], row["label"], row["bone"], target_vertices=SHEET_FACES // 2
+                    ).mesh
                 else:
                     mesh = load_mesh(row["path"])
             except CarpalspecError as exc:  # changed or gone since it was computed
                 reason = str(exc)
             else:
                 if mesh.n_faces > SHEET_FACES:
-                    V, F = fast_simplification.simplify(np.array(mesh.vertices), np.array(mesh.faces),  # writable
-                                                        target_reduction=1 - SHEET_FACES / mesh.n_faces)
+                    V, F = fast_simplification.simplify(
+                        np.array(mesh.vertices),
+                        np.array(mesh.faces),  # writable
+                        target_reduction=1 - SHEET_FACES / mesh.n_faces,
+                    )
                     mesh = Mesh(V, F, mesh.name)
         cells.append((row["bone"], row["side"], row["subject"], mesh, reason))
     return cells

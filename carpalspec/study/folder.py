@@ -100,16 +100,19 @@ def output_lock(output: Path):
         except OSError:
             handle.seek(0)
             holder = handle.read().strip() or "unknown"
-            raise StudyBusyError(f"{output}: another carpalspec study is writing here (process {holder}); "
-                                 "wait for it to finish or choose another -o") from None
+            raise StudyBusyError(
+                f"{output}: another carpalspec study is writing here (process {holder}); "
+                "wait for it to finish or choose another -o"
+            ) from None
         handle.truncate(0)
         handle.write(str(os.getpid()))
         handle.flush()
         yield  # the lock goes with the file's closing
 
 
-_TEXT_COLUMNS = {c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error",
-                                  "changes")}
+_TEXT_COLUMNS = {
+    c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error", "changes")
+}
 
 
 @dataclass(frozen=True)
@@ -164,5 +167,6 @@ def read_study(folder) -> StudyTables:
         matrices[(bone, side)] = frame
     record_path = folder / "study.json"
     record = json.loads(record_path.read_text()) if record_path.is_file() else {}
-    return StudyTables(folder, **{f.table: table(f.name) for f in FILES if f.table},
-                       distance_matrices=matrices, record=record)
+    return StudyTables(
+        folder, **{f.table: table(f.name) for f in FILES if f.table}, distance_matrices=matrices, record=record
+    )

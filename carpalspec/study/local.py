@@ -62,8 +62,17 @@ def template_index(G: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(G - G.mean(axis=0), axis=1)))
 
 
-def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, prealign: str = "axes",
-               n_permutations: int = local.LOCAL_PERMUTATIONS, seed: int = 0, alpha: float = 0.05) -> LocalCell:
+def local_cell(
+    rows,
+    params: GpsParameters,
+    *,
+    groups,
+    n_coordinates: int,
+    prealign: str = "axes",
+    n_permutations: int = local.LOCAL_PERMUTATIONS,
+    seed: int = 0,
+    alpha: float = 0.05,
+) -> LocalCell:
     """The maps of one cell: ``rows`` its gps.csv rows (one bone and side), ``groups`` the two
     group names compared (second minus first)."""
     meshes = [study_mesh(r, params)[0] for r in rows]
@@ -78,8 +87,15 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
     faces = cohort.faces
     D, D_sized = local.normal_displacement(shape, faces), local.normal_displacement(sized, faces)
     code = np.array([groups.index(r["group"]) for r in rows])
-    tests = local.vertex_tests(D, shape.aligned - shape.mean, code, faces, vertex_areas(shape.mean, faces),
-                               n_permutations=n_permutations, seed=seed)
+    tests = local.vertex_tests(
+        D,
+        shape.aligned - shape.mean,
+        code,
+        faces,
+        vertex_areas(shape.mean, faces),
+        n_permutations=n_permutations,
+        seed=seed,
+    )
     regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces)
     k = params.k
     template_basis = unit_area_basis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
@@ -93,9 +109,27 @@ def local_cell(rows, params: GpsParameters, *, groups, n_coordinates: int, preal
     all_gps = np.array([[float(r[f"gps_{i}"]) for i in range(1, k + 1)] for r in rows])
     atlas = all_gps.mean(axis=0)
     atlas_sd = float(np.sqrt(np.mean(np.sum((all_gps - atlas) ** 2, axis=1))))
-    return LocalCell(rows[0]["bone"], rows[0]["side"], tuple(groups), names[first], tuple(names),
-                     tuple(r["group"] for r in rows), faces, shape, sized, D, D_sized, tests, regions,
-                     cohort.distances, np.array(cycles), tuple(matches), mean_gps, atlas, atlas_sd)
+    return LocalCell(
+        rows[0]["bone"],
+        rows[0]["side"],
+        tuple(groups),
+        names[first],
+        tuple(names),
+        tuple(r["group"] for r in rows),
+        faces,
+        shape,
+        sized,
+        D,
+        D_sized,
+        tests,
+        regions,
+        cohort.distances,
+        np.array(cycles),
+        tuple(matches),
+        mean_gps,
+        atlas,
+        atlas_sd,
+    )
 
 
 def _area(V, F) -> float:
@@ -122,22 +156,38 @@ def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
     """``(regions, mean shape, subjects)`` rows for ``regions.csv``, ``mean_shapes.csv``, ``subjects.csv``."""
     who = {"bone": cell.bone, "side": cell.side, "groups": f"{cell.groups[0]} vs {cell.groups[1]}"}
     regions = [{**who, "region": i + 1, **r} for i, r in enumerate(cell.regions)]
-    d = cell.mean_gps[:len(cell.atlas_gps)] - cell.atlas_gps
-    shape = {**who, "template": cell.template, "n_subjects": len(cell.subjects),
-             "n_vertices": len(cell.shape.mean), "area": _area(cell.shape.mean, cell.faces),
-             "sized_area": _area(cell.sized.mean, cell.faces),
-             "correspondence_distance_mean": float(cell.distances.mean()),
-             "correspondence_distance_max": float(cell.distances.max()),
-             "cycle_error_mean": float(cell.cycle_errors.mean()), "cycle_error_max": float(cell.cycle_errors.max()),
-             "mean_shape_gps_distance": float(np.linalg.norm(d)), "atlas_sd": cell.atlas_sd,
-             "relabellings": cell.tests.relabellings, "exact": cell.tests.exact,
-             "significant_area": float(sum(r["area"] for r in cell.regions))}
-    modes = [{**who, "subject": s, "group": g, "correspondence_distance": float(d), "cycle_error": float(c),
-              "swapped": m.swapped,
-              "first_swapped": int(np.flatnonzero(m.match != np.arange(1, len(m.match) + 1))[0] + 1) if m.swapped else 0,
-              "smallest_weight": float(m.weight.min()), "match": " ".join(map(str, m.match))}
-             for s, g, d, c, m in zip(cell.subjects, cell.subject_groups, cell.distances, cell.cycle_errors,
-                                      cell.matches)]
+    d = cell.mean_gps[: len(cell.atlas_gps)] - cell.atlas_gps
+    shape = {
+        **who,
+        "template": cell.template,
+        "n_subjects": len(cell.subjects),
+        "n_vertices": len(cell.shape.mean),
+        "area": _area(cell.shape.mean, cell.faces),
+        "sized_area": _area(cell.sized.mean, cell.faces),
+        "correspondence_distance_mean": float(cell.distances.mean()),
+        "correspondence_distance_max": float(cell.distances.max()),
+        "cycle_error_mean": float(cell.cycle_errors.mean()),
+        "cycle_error_max": float(cell.cycle_errors.max()),
+        "mean_shape_gps_distance": float(np.linalg.norm(d)),
+        "atlas_sd": cell.atlas_sd,
+        "relabellings": cell.tests.relabellings,
+        "exact": cell.tests.exact,
+        "significant_area": float(sum(r["area"] for r in cell.regions)),
+    }
+    modes = [
+        {
+            **who,
+            "subject": s,
+            "group": g,
+            "correspondence_distance": float(d),
+            "cycle_error": float(c),
+            "swapped": m.swapped,
+            "first_swapped": int(np.flatnonzero(m.match != np.arange(1, len(m.match) + 1))[0] + 1) if m.swapped else 0,
+            "smallest_weight": float(m.weight.min()),
+            "match": " ".join(map(str, m.match)),
+        }
+        for s, g, d, c, m in zip(cell.subjects, cell.subject_groups, cell.distances, cell.cycle_errors, cell.matches)
+    ]
     return regions, [shape], modes
 
 
@@ -147,9 +197,17 @@ def cell_polydata(cell: LocalCell):
 
     surface = to_polydata(Mesh(cell.shape.mean, cell.faces, "mean"))
     t = cell.tests
-    for name, values in (("t", t.t), ("p_fwe", t.p_fwe), ("tfce", t.tfce), ("p_tfce", t.p_tfce),
-                         ("hotelling", t.hotelling), ("p_hotelling", t.p_hotelling), ("p_fdr", t.p_fdr),
-                         ("hedges_g", t.effect), ("mean_difference", t.mean_difference)):
+    for name, values in (
+        ("t", t.t),
+        ("p_fwe", t.p_fwe),
+        ("tfce", t.tfce),
+        ("p_tfce", t.p_tfce),
+        ("hotelling", t.hotelling),
+        ("p_hotelling", t.p_hotelling),
+        ("p_fdr", t.p_fdr),
+        ("hedges_g", t.effect),
+        ("mean_difference", t.mean_difference),
+    ):
         surface.point_data[name] = np.ascontiguousarray(values, dtype=float)
     for g in cell.groups:
         members = np.array([x == g for x in cell.subject_groups])
@@ -163,7 +221,6 @@ def group_mean_mesh(cell: LocalCell, group: str, *, sized: bool = False) -> Mesh
     shape = cell.sized if sized else cell.shape
     members = np.array([x == group for x in cell.subject_groups])
     return Mesh(shape.aligned[members].mean(axis=0), cell.faces, f"{cell.bone} {cell.side} {group} mean")
-
 
 
 @dataclass(frozen=True)
@@ -188,10 +245,8 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
     import pandas as pd
 
-    from .._files import atomic_path, write_csv, write_table
+    from .._files import write_csv, write_table
     from ..errors import CarpalspecError
-    from ..io import save_mesh
-    from ..viz.render import render_map
     from .analysis import cells, group_tests
 
     folder = Path(output) / LOCAL_DIR
@@ -210,21 +265,20 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
             failures.append({"bone": bone, "side": side, "reason": f"needs two groups of >= 2 meshes, has {counts}"})
         else:
             try:
-                cell = local_cell(rows, params, groups=compared, n_coordinates=options.n_coordinates,
-                                  prealign=prealign, n_permutations=options.local_permutations, seed=options.seed,
-                                  alpha=options.alpha)
+                cell = local_cell(
+                    rows,
+                    params,
+                    groups=compared,
+                    n_coordinates=options.n_coordinates,
+                    prealign=prealign,
+                    n_permutations=options.local_permutations,
+                    seed=options.seed,
+                    alpha=options.alpha,
+                )
             except (CarpalspecError, ValueError, np.linalg.LinAlgError) as exc:
                 failures.append({"bone": bone, "side": side, "reason": str(exc)})
             else:
-                stem = f"{bone}_{side}"
-                with atomic_path(folder / f"{stem}.vtp") as tmp:
-                    cell_polydata(cell).save(tmp)
-                save_mesh(folder / f"{stem}_mean.ply", Mesh(cell.shape.mean, cell.faces, "mean"))
-                for g in compared:
-                    save_mesh(folder / f"{stem}_{g}.ply", group_mean_mesh(cell, g))
-                render_map(Mesh(cell.shape.mean, cell.faces, "mean"), cell.tests.t, folder / f"{stem}.png",
-                           significant=cell.tests.p_tfce < options.alpha,
-                           title=f"{bone} {side}: t, {compared[1]} - {compared[0]}")
+                _write_cell_maps(folder, cell, compared, options.alpha)
                 region_rows, shape_rows, mode_rows = cell_table_rows(cell)
                 found += region_rows
                 shapes += shape_rows
@@ -242,9 +296,46 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
         table1_matched, _ = group_tests(matched, options)
         write_table(folder / "table1_matched.csv", table1_matched)
     files = sorted(f"{LOCAL_DIR}/{p.name}" for p in folder.iterdir() if not p.name.startswith("."))
-    return files, LocalTables(pd.DataFrame(shapes), pd.DataFrame(found, columns=REGION_COLUMNS), pd.DataFrame(modes),
-                              pd.DataFrame(failures, columns=["bone", "side", "reason"]), table1_matched)
+    return files, LocalTables(
+        pd.DataFrame(shapes),
+        pd.DataFrame(found, columns=REGION_COLUMNS),
+        pd.DataFrame(modes),
+        pd.DataFrame(failures, columns=["bone", "side", "reason"]),
+        table1_matched,
+    )
 
 
-REGION_COLUMNS = ["bone", "side", "groups", "region", "vertices", "area", "peak_t", "peak_vertex", "peak_x",
-                  "peak_y", "peak_z"]
+def _write_cell_maps(folder, cell: LocalCell, compared, alpha: float) -> None:
+    """A cell's maps on its mean bone (``.vtp``), the mean bones (``.ply``) and the t map (``.png``)."""
+    from .._files import atomic_path
+    from ..io import save_mesh
+    from ..viz.render import render_map
+
+    stem = f"{cell.bone}_{cell.side}"
+    with atomic_path(folder / f"{stem}.vtp") as tmp:
+        cell_polydata(cell).save(tmp)
+    save_mesh(folder / f"{stem}_mean.ply", Mesh(cell.shape.mean, cell.faces, "mean"))
+    for g in compared:
+        save_mesh(folder / f"{stem}_{g}.ply", group_mean_mesh(cell, g))
+    render_map(
+        Mesh(cell.shape.mean, cell.faces, "mean"),
+        cell.tests.t,
+        folder / f"{stem}.png",
+        significant=cell.tests.p_tfce < alpha,
+        title=f"{cell.bone} {cell.side}: t, {compared[1]} - {compared[0]}",
+    )
+
+
+REGION_COLUMNS = [
+    "bone",
+    "side",
+    "groups",
+    "region",
+    "vertices",
+    "area",
+    "peak_t",
+    "peak_vertex",
+    "peak_x",
+    "peak_y",
+    "peak_z",
+]

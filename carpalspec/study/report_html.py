@@ -63,8 +63,10 @@ def report_html(lines, folder, *, synthetic: bool, title: str = "carpalspec popu
             table.clear()
 
     if synthetic:
-        body.append('<div class="synthetic"><strong>SYNTHETIC DATA</strong>: every mesh of this study is a '
-                    "generated phantom, not a bone.</div>")
+        body.append(
+            '<div class="synthetic"><strong>SYNTHETIC DATA</strong>: every mesh of this study is a '
+            "generated phantom, not a bone.</div>"
+        )
     for line in lines:
         image = re.fullmatch(r"!\[([^\]]*)\]\(([^)]+)\)", line.strip())
         if line.startswith("|"):
@@ -90,9 +92,12 @@ def report_html(lines, folder, *, synthetic: bool, title: str = "carpalspec popu
         else:
             paragraph.append(line)
     flush()
-    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head>\n<body>\n"
-            + "\n".join(body) + f"\n<script>{_SORT}</script>\n</body></html>\n")
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head>\n<body>\n"
+        + "\n".join(body)
+        + f"\n<script>{_SORT}</script>\n</body></html>\n"
+    )
 
 
 def _inline(text: str, folder: Path) -> str:
@@ -125,6 +130,8 @@ def _figure(path: Path, alt: str) -> str:
     if not path.is_file():
         return f"<p>(figure {html.escape(path.name)} was not written)</p>"
     data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return (f'<figure><img alt="{html.escape(alt, quote=True)}" src="data:image/png;base64,{data}">'
-            f"<figcaption>{html.escape(alt)} (<a href=\"{html.escape(path.name, quote=True)}\">"
-            f"{html.escape(path.name)}</a>)</figcaption></figure>")
+    return (
+        f'<figure><img alt="{html.escape(alt, quote=True)}" src="data:image/png;base64,{data}">'
+        f'<figcaption>{html.escape(alt)} (<a href="{html.escape(path.name, quote=True)}">'
+        f"{html.escape(path.name)}</a>)</figcaption></figure>"
+    )

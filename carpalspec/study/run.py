@@ -28,10 +28,11 @@ from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
 from ..tables import coordinate_count
-from .analysis import StudyOptions, auto_coordinates, group_names
+from .analysis import StudyOptions, group_names
 from .batch import GpsParameters, usable_cache
 from .figures import write_cohort_sheet, write_figures
 from .folder import names, output_lock, remove_stale
+from .noise import auto_coordinates
 from .report_md import write_report
 from .spectra import compute_spectra, write_gps_tables
 from .statistics import compute_statistics, write_tables
@@ -51,9 +52,23 @@ class StudyResult:
     statistics: object = None  # the tables stage's StudyStatistics (None when no mesh was computed)
 
 
-def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), options: StudyOptions = StudyOptions(),
-              n_jobs: int = 1, cache_dir=None, client=None, ship_meshes: bool = False, synthetic: bool = False,
-              figures: bool = True, on_mesh=None, command: str = "", noise=None, on_local=None) -> StudyResult:
+def run_study(
+    cohort,
+    output,
+    *,
+    params: GpsParameters = GpsParameters(),
+    options: StudyOptions = StudyOptions(),
+    n_jobs: int = 1,
+    cache_dir=None,
+    client=None,
+    ship_meshes: bool = False,
+    synthetic: bool = False,
+    figures: bool = True,
+    on_mesh=None,
+    command: str = "",
+    noise=None,
+    on_local=None,
+) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
     ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are computed (and each result
@@ -70,26 +85,59 @@ def run_study(cohort, output, *, params: GpsParameters = GpsParameters(), option
     """
     output = Path(output)
     with output_lock(output):
-        return _study(cohort, output, params=dataclasses.replace(params, mirror=cohort.mirror_left),
-                      options=options, n_jobs=n_jobs, cache_dir=cache_dir, client=client,
-                      ship_meshes=ship_meshes, synthetic=synthetic, figures=figures, on_mesh=on_mesh,
-                      command=command, noise=noise, on_local=on_local)
+        return _study(
+            cohort,
+            output,
+            params=dataclasses.replace(params, mirror=cohort.mirror_left),
+            options=options,
+            n_jobs=n_jobs,
+            cache_dir=cache_dir,
+            client=client,
+            ship_meshes=ship_meshes,
+            synthetic=synthetic,
+            figures=figures,
+            on_mesh=on_mesh,
+            command=command,
+            noise=noise,
+            on_local=on_local,
+        )
 
 
-def _study(cohort, output: Path, *, params: GpsParameters, options: StudyOptions, n_jobs: int, cache_dir, client,
-           ship_meshes: bool, synthetic: bool, figures: bool, on_mesh, command: str, noise, on_local) -> StudyResult:
+def _study(
+    cohort,
+    output: Path,
+    *,
+    params: GpsParameters,
+    options: StudyOptions,
+    n_jobs: int,
+    cache_dir,
+    client,
+    ship_meshes: bool,
+    synthetic: bool,
+    figures: bool,
+    on_mesh,
+    command: str,
+    noise,
+    on_local,
+) -> StudyResult:
     rows = list(cohort.rows)
     cache_dir, cache_note = usable_cache(cache_dir)
     notes = list(cohort.notes) + ([cache_note] if cache_note else [])
     # spectra
-    results = compute_spectra(rows, params, output, n_jobs=n_jobs, cache_dir=cache_dir, client=client,
-                              ship_meshes=ship_meshes, on_mesh=on_mesh)
+    results = compute_spectra(
+        rows,
+        params,
+        output,
+        n_jobs=n_jobs,
+        cache_dir=cache_dir,
+        client=client,
+        ship_meshes=ship_meshes,
+        on_mesh=on_mesh,
+    )
     written = write_gps_tables(output, results)
     table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
     failures = [r for r in results.values() if not r.ok]
-    notes += [n for _, r in sorted(results.items()) for n in r.notes]
-    notes += [f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
-              for _, r in sorted(results.items()) if r.ok and r.area_removed > REPAIR_NOTABLE]
+    notes += _mesh_notes(results)
     stats, local_files = None, []
     if table:
         if options.n_coordinates == "auto":
@@ -100,29 +148,40 @@ def _study(cohort, output: Path, *, params: GpsParameters, options: StudyOptions
         stats = compute_statistics(table, options, noise)
         written += write_tables(output, stats, options)
         if figures:
-            written += write_figures(output, stats, options, gps=table, groups=group_names(table),
-                                     max_k=coordinate_count(table))
+            written += write_figures(
+                output, stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table)
+            )
         if options.local:
             from .local import write_local
 
-            local_files, local = write_local(output, table, params, options, groups=group_names(table),
-                                             prealign=options.prealign, on_cell=on_local)
+            local_files, local = write_local(
+                output, table, params, options, groups=group_names(table), prealign=options.prealign, on_cell=on_local
+            )
             stats = dataclasses.replace(stats, local=local)
-            notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}"
-                      for r in local.failures.to_dict("records")]
+            notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
     if results and figures:
         written += write_cohort_sheet(output, rows, results)
     if not figures:
         notes.append("figures not drawn (--no-figures)")
     remove_stale(output, written, stages=("tables", "figures"))
     files = [n for n in names() if n in written] + local_files + ["study.json", "report.html"]
-    record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic,
-              "n_meshes": len(rows), "n_failed": len(failures), "parameters": dataclasses.asdict(params),
-              "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
-              "notes": notes, "files": files + ["report.md"]}
     # report
+    record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic, "n_meshes": len(rows),
+              "n_failed": len(failures), "parameters": dataclasses.asdict(params),
+              "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
+              "notes": notes, "files": files + ["report.md"]}  # fmt: skip
     with atomic_write(output / "study.json") as handle:
         json.dump(record, handle, indent=1)
         handle.write("\n")
     write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+def _mesh_notes(results: dict) -> list[str]:
+    """What the user should know of the meshes that were computed: cache trouble, large repairs."""
+    ordered = [r for _, r in sorted(results.items())]
+    return [n for r in ordered for n in r.notes] + [
+        f"repair removed {r.area_removed:.1%} of the area of {r.row['path']}: {r.repairs}"
+        for r in ordered
+        if r.ok and r.area_removed > REPAIR_NOTABLE
+    ]

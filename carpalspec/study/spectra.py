@@ -19,8 +19,17 @@ REPAIR_COLUMNS = ["path", "subject", "group", "side", "bone", "area_removed", "c
 WRITE_EVERY = 2.0  # seconds between rewrites of the tables while meshes succeed
 
 
-def compute_spectra(rows, params: GpsParameters, output: Path, *, n_jobs: int = 1, cache_dir=None, client=None,
-                    ship_meshes: bool = False, on_mesh=None) -> dict:
+def compute_spectra(
+    rows,
+    params: GpsParameters,
+    output: Path,
+    *,
+    n_jobs: int = 1,
+    cache_dir=None,
+    client=None,
+    ship_meshes: bool = False,
+    on_mesh=None,
+) -> dict:
     """``{row index: MeshGps}`` of every row, the tables in ``output`` kept up to date meanwhile;
     ``on_mesh(done, total, result)`` is called after each mesh."""
     results, last_write = {}, time.monotonic()

@@ -13,16 +13,9 @@ from pathlib import Path
 from .._files import atomic_write, write_table
 from ..stats.atlas import embed_2d
 from ..tables import coordinate_count, gps_matrix
-from .analysis import (
-    StudyOptions,
-    association,
-    atlas_tables,
-    cells,
-    effect_sizes,
-    group_tests,
-    left_right,
-    segmentation_noise,
-)
+from .analysis import StudyOptions, association, atlas_tables, cells, effect_sizes, group_tests
+from .left_right import left_right
+from .noise import segmentation_noise
 
 
 @dataclass(frozen=True)
@@ -72,11 +65,18 @@ def compute_statistics(table, options: StudyOptions, noise=None) -> StudyStatist
             embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
     table1, curves = group_tests(table, options)
     return StudyStatistics(
-        table1=table1, p_curves=curves, effect_sizes=effect_sizes(table, options), left_right=per_coordinate,
-        left_right_summary=summary, atlas=atlas, atlas_distances=distances, distance_matrices=matrices,
+        table1=table1,
+        p_curves=curves,
+        effect_sizes=effect_sizes(table, options),
+        left_right=per_coordinate,
+        left_right_summary=summary,
+        atlas=atlas,
+        atlas_distances=distances,
+        distance_matrices=matrices,
         embedding=embedding,
         segmentation_noise=None if noise is None else segmentation_noise(table, noise, options.n_coordinates),
-        association=association(table, options) if options.continuous else None)
+        association=association(table, options) if options.continuous else None,
+    )
 
 
 def write_tables(output: Path, stats: StudyStatistics, options: StudyOptions) -> list[str]:
@@ -91,10 +91,10 @@ def write_tables(output: Path, stats: StudyStatistics, options: StudyOptions) ->
         handle.write(table1_markdown(stats.table1, options))
     write_table(output / "p_curves.csv", stats.p_curves)
     effects = stats.effect_sizes
-    write_table(output / "effect_sizes.csv",
-                effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]}))
-    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances", "segmentation_noise",
-                 "association"):
+    write_table(
+        output / "effect_sizes.csv", effects if len(effects) else pd.DataFrame({"note": ["fewer than 2 groups"]})
+    )
+    for name in ("left_right", "left_right_summary", "atlas", "atlas_distances", "segmentation_noise", "association"):
         frame = getattr(stats, name)
         if frame is not None:
             write_table(output / f"{name}.csv", frame)

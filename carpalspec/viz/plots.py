@@ -55,6 +55,7 @@ def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, 
     bone, the fewest eigenfunctions that bring the NMSE below ``level``, and
     lists the bones in that order.
     """
+
     def order(item):
         k = fewest_eigenfunctions(item[1], level)
         return (k is None, k or 0, item[1][-1])
@@ -95,8 +96,12 @@ def plot_robustness(rows, path=None, *, title: str = "", fig=None):
     if levels:
         errors = np.array([r.relative_errors for r in levels])
         floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
-        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
-                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        image = hm.imshow(
+            np.maximum(errors, floor),
+            aspect="auto",
+            cmap="viridis",
+            norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)),
+        )
         hm.set_yticks(range(len(levels)), [f"{r.reduction:g} ({r.n_vertices} v)" for r in levels])
         hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
         hm.set_xlabel("GPS coordinate")
@@ -136,8 +141,12 @@ def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str =
         ax.invert_yaxis()
         ax.set_xlabel(f"relative error of GPS 1-{min(n_coordinates, errors.shape[1])} (bar: largest, dot: mean)")
         ax.grid(True, axis="x", which="both", alpha=0.3)
-        image = hm.imshow(np.maximum(errors, floor), aspect="auto", cmap="viridis",
-                          norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)))
+        image = hm.imshow(
+            np.maximum(errors, floor),
+            aspect="auto",
+            cmap="viridis",
+            norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)),
+        )
         hm.set_yticks(y, labels, fontsize=8)
         hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
         hm.set_xlabel("GPS coordinate")
@@ -166,8 +175,9 @@ def plot_power(curve, path=None, *, current: int | None = None, title: str = "",
     ax.set_ylim(0, 1.02)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(readable(title) or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates",
-                 fontsize=9)
+    ax.set_title(
+        readable(title) or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates", fontsize=9
+    )
     return _finish(fig, path, new)
 
 
@@ -187,8 +197,10 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     bones = list(dict.fromkeys(r["bone"] for r in table1))
     fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
     axes = fig.subplots(1, 2, sharey=True)
-    for ax, prefix, label in ((axes[0], "", "normalised GPS (shape)"),
-                              (axes[1], "raw_", "unnormalised GPS (size and shape)")):
+    for ax, prefix, label in (
+        (axes[0], "", "normalised GPS (shape)"),
+        (axes[1], "raw_", "unnormalised GPS (size and shape)"),
+    ):
         for offset, side, fill in ((-0.2, "right", True), (0.2, "left", False)):
             for x, bone in enumerate(bones):
                 row = next((r for r in table1 if r["bone"] == bone and r["side"] == side), None)
@@ -196,19 +208,36 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
                     continue
                 k = row.get(f"{prefix}min_coordinates")
                 if present(k):
-                    ax.bar(x + offset, int(k), width=0.38, color="tab:blue" if fill else "white",
-                           edgecolor="tab:blue", linewidth=1.5, label=side if x == 0 else None)
+                    ax.bar(
+                        x + offset,
+                        int(k),
+                        width=0.38,
+                        color="tab:blue" if fill else "white",
+                        edgecolor="tab:blue",
+                        linewidth=1.5,
+                        label=side if x == 0 else None,
+                    )
                 else:
-                    ax.text(x + offset, 0.3, fewest_mark(row, prefix, max_k, alpha), ha="center",
-                            va="bottom", rotation=90, fontsize=8, color="0.35")
+                    ax.text(
+                        x + offset,
+                        0.3,
+                        fewest_mark(row, prefix, max_k, alpha),
+                        ha="center",
+                        va="bottom",
+                        rotation=90,
+                        fontsize=8,
+                        color="0.35",
+                    )
         ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
         ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
         ax.set_title(label)
         ax.set_ylim(0, max_k + 1)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
-    handles = [plt.Rectangle((0, 0), 1, 1, color="tab:blue"),
-               plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue")]
+    handles = [
+        plt.Rectangle((0, 0), 1, 1, color="tab:blue"),
+        plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue"),
+    ]
     axes[1].legend(handles, ["right", "left"], loc="upper right")
     if title:
         fig.suptitle(readable(title))
@@ -248,12 +277,19 @@ def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
             for side, marker in (("right", "o"), ("left", "^")):
                 sel = [i for i in range(len(xy)) if groups[i] == g and sides[i] == side]
                 if sel:
-                    ax.scatter(xy[sel, 0], xy[sel, 1], color=colours[g], marker=marker, s=28,
-                               facecolor=colours[g] if side == "right" else "none", label=f"{g}, {side}")
+                    ax.scatter(
+                        xy[sel, 0],
+                        xy[sel, 1],
+                        color=colours[g],
+                        marker=marker,
+                        s=28,
+                        facecolor=colours[g] if side == "right" else "none",
+                        label=f"{g}, {side}",
+                    )
         ax.set_title(bone)
         ax.set_xlabel(f"PC 1 ({100 * explained[0]:.0f}%)")
         ax.set_ylabel(f"PC 2 ({100 * explained[1]:.0f}%)")
-    for ax in list(axes.flat)[len(bones):]:
+    for ax in list(axes.flat)[len(bones) :]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     if title:
@@ -329,8 +365,9 @@ def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
         ax.scatter(x + jitter.uniform(-0.15, 0.15, len(z)), z, s=14, color="tab:blue", alpha=0.7)
         for r in rows:
             if (r["bone"], r["side"]) == cell and float(r["robust_z"]) > threshold:
-                ax.annotate(str(r["subject"]), (x, float(r["robust_z"])), fontsize=7, xytext=(4, 2),
-                            textcoords="offset points")
+                ax.annotate(
+                    str(r["subject"]), (x, float(r["robust_z"])), fontsize=7, xytext=(4, 2), textcoords="offset points"
+                )
     ax.axhline(threshold, color="tab:red", ls="--", lw=1, label=f"outlier above {threshold:g}")
     ax.set_xticks(range(len(cells)), [f"{b} {s}" for b, s in cells], rotation=40, ha="right")
     ax.set_ylabel("robust z of the distance to the atlas")
@@ -359,7 +396,7 @@ def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
         ax.set_xticks(ticks, [str(subjects[t]) for t in ticks], rotation=90, fontsize=6)
         ax.set_yticks(ticks, [str(subjects[t]) for t in ticks], fontsize=6)
         fig.colorbar(image, ax=ax, shrink=0.8)
-    for ax in list(axes.flat)[len(cells):]:
+    for ax in list(axes.flat)[len(cells) :]:
         ax.axis("off")
     return _finish(fig, path, new)
 
@@ -377,8 +414,10 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(bones)}
     fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
     axes = fig.subplots(1, 2, sharey=True)
-    for ax, column, label in ((axes[0], "permutation_p", "normalised GPS (shape)"),
-                              (axes[1], "raw_permutation_p", "unnormalised GPS (size and shape)")):
+    for ax, column, label in (
+        (axes[0], "permutation_p", "normalised GPS (shape)"),
+        (axes[1], "raw_permutation_p", "unnormalised GPS (size and shape)"),
+    ):
         for bone in bones:
             named = False
             for side, style in (("right", "-"), ("left", "--")):
@@ -419,8 +458,15 @@ def plot_cohort_sheet(cells, path=None, *, ax=None):
         x0, y0 = subjects.index(subject), -rows.index((bone, side))
         if mesh is None:
             ax.add_patch(Rectangle((x0 - 0.45, y0 - 0.45), 0.9, 0.9, color="#f8d7da"))
-            ax.text(x0, y0, "failed\n" + textwrap.fill(reason[:60], 16), ha="center", va="center",
-                    fontsize=3.5, color="#b00020")
+            ax.text(
+                x0,
+                y0,
+                "failed\n" + textwrap.fill(reason[:60], 16),
+                ha="center",
+                va="center",
+                fontsize=3.5,
+                color="#b00020",
+            )
             continue
         x, y, shade, order = _projection(mesh)
         scale = 0.9 / max(np.ptp(x), np.ptp(y), 1e-300)
@@ -430,8 +476,16 @@ def plot_cohort_sheet(cells, path=None, *, ax=None):
         offset += len(x)
     if points:
         P = np.vstack(points)
-        ax.tripcolor(P[:, 0], P[:, 1], np.vstack(triangles), facecolors=np.concatenate(shades), cmap="bone",
-                     vmin=0, vmax=1, edgecolors="none")
+        ax.tripcolor(
+            P[:, 0],
+            P[:, 1],
+            np.vstack(triangles),
+            facecolors=np.concatenate(shades),
+            cmap="bone",
+            vmin=0,
+            vmax=1,
+            edgecolors="none",
+        )
     ax.set_xticks(range(len(subjects)), [str(s) for s in subjects], fontsize=6, rotation=90)
     ax.xaxis.set_ticks_position("top")
     ax.set_yticks([-r for r in range(len(rows))], [f"{b} {s}" for b, s in rows], fontsize=6)

@@ -54,8 +54,16 @@ def principal_camera(vertices: np.ndarray):
     return [tuple(position), tuple(centre), tuple(axes[1])]
 
 
-def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
-                columns: int = 4, title: str | None = None, plotter: bool = False):
+def render_bone(
+    basis,
+    path=None,
+    *,
+    modes=(1, 2, 3, 4),
+    recon=(5, 20, 50),
+    columns: int = 4,
+    title: str | None = None,
+    plotter: bool = False,
+):
     """One picture: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
 
     With ``path``: written there as PNG (atomically), and the path returned. Without:
@@ -96,12 +104,19 @@ def render_bone(basis, path=None, *, modes=(1, 2, 3, 4), recon=(5, 20, 50),
                 scene.add_mesh(surface, color=BONE_COLOUR, smooth_shading=True)
             else:
                 surface.point_data["phi"] = scalars[mode]
-                scene.add_mesh(surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0),
-                                 smooth_shading=True, show_scalar_bar=False)
+                scene.add_mesh(
+                    surface, scalars="phi", cmap=CMAP, clim=(-1.0, 1.0), smooth_shading=True, show_scalar_bar=False
+                )
                 if mode == modes[0]:
-                    scene.add_scalar_bar("eigenfunction / its max", n_labels=3, fmt="%.0f",
-                                           position_x=0.2, width=0.6, title_font_size=14,
-                                           label_font_size=12)
+                    scene.add_scalar_bar(
+                        "eigenfunction / its max",
+                        n_labels=3,
+                        fmt="%.0f",
+                        position_x=0.2,
+                        width=0.6,
+                        title_font_size=14,
+                        label_font_size=12,
+                    )
             scene.add_text(label, font_size=10, position="upper_edge")
             scene.camera_position = camera
         if title:
@@ -147,8 +162,15 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
     try:
         for column, eye in enumerate((position, behind)):
             scene.subplot(0, column)
-            scene.add_mesh(surface.copy(), scalars=label, cmap=CMAP, clim=(-limit, limit), smooth_shading=True,
-                           show_scalar_bar=column == 0, scalar_bar_args={"title": label, "n_labels": 3, "fmt": "%.1f"})
+            scene.add_mesh(
+                surface.copy(),
+                scalars=label,
+                cmap=CMAP,
+                clim=(-limit, limit),
+                smooth_shading=True,
+                show_scalar_bar=column == 0,
+                scalar_bar_args={"title": label, "n_labels": 3, "fmt": "%.1f"},
+            )
             if outline is not None and outline.n_points:
                 scene.add_mesh(outline, color="black", line_width=3)
             scene.camera_position = [eye, centre, up]

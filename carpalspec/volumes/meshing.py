@@ -82,8 +82,9 @@ class LabelSurface:
     notes: tuple[str, ...]
 
 
-def label_surfaces(source, labels: dict | None = None, *, target_vertices: int | None = None,
-                   edge_length: float | None = None) -> list[LabelSurface]:
+def label_surfaces(
+    source, labels: dict | None = None, *, target_vertices: int | None = None, edge_length: float | None = None
+) -> list[LabelSurface]:
     """One closed surface per label of a label volume.
 
     ``source``: a path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`) or a
@@ -97,10 +98,14 @@ def label_surfaces(source, labels: dict | None = None, *, target_vertices: int |
     labels = default_labels(volume, present) if labels is None else labels
     missing = sorted(set(labels) - set(present))
     if missing:
-        raise MeshingError(f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
-                           f"(it holds {', '.join(map(str, present)) or 'no labels'})")
-    return [surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length)
-            for value, bone in labels.items()]
+        raise MeshingError(
+            f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
+            f"(it holds {', '.join(map(str, present)) or 'no labels'})"
+        )
+    return [
+        surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length)
+        for value, bone in labels.items()
+    ]
 
 
 def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
@@ -111,8 +116,9 @@ def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
     return {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
 
 
-def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_vertices: int | None = None,
-                     edge_length: float | None = None) -> LabelSurface:
+def surface_of_label(
+    volume: LabelVolume, value: int, bone: str, *, target_vertices: int | None = None, edge_length: float | None = None
+) -> LabelSurface:
     """The surface of the voxels labelled ``value`` (see the module docstring)."""
     from scipy import ndimage
 
@@ -123,8 +129,10 @@ def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_verti
     if n > 1:
         sizes = np.bincount(components.ravel())[1:]
         keep = int(np.argmax(sizes)) + 1
-        notes.append(f"{n - 1} specks dropped ({int(sizes.sum() - sizes.max())} voxels, "
-                     f"{(sizes.sum() - sizes.max()) / sizes.sum():.2%} of the label)")
+        notes.append(
+            f"{n - 1} specks dropped ({int(sizes.sum() - sizes.max())} voxels, "
+            f"{(sizes.sum() - sizes.max()) / sizes.sum():.2%} of the label)"
+        )
         mask = components == keep
     filled = ndimage.binary_fill_holes(mask)
     if filled.sum() > mask.sum():
@@ -146,18 +154,27 @@ def surface_of_label(volume: LabelVolume, value: int, bone: str, *, target_verti
         if not (report.ok and report.closed):
             raise MeshingError(f"{name}: the surface is not a closed manifold ({'; '.join(report.problems)})")
     row = {
-        "image": volume.source, "label": value, "bone": bone,
-        "voxel_size": " ".join(f"{s:.6g}" for s in volume.spacing), "voxels": n_voxels,
-        "label_volume": label_volume, "mesh_volume": enclosed_volume(mesh),
-        "area": report.area, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
-        "smallest_angle": report.min_angle_degrees, "genus": report.genus,
-        "components_dropped": max(n - 1, 0), "notes": "; ".join(notes),
+        "image": volume.source,
+        "label": value,
+        "bone": bone,
+        "voxel_size": " ".join(f"{s:.6g}" for s in volume.spacing),
+        "voxels": n_voxels,
+        "label_volume": label_volume,
+        "mesh_volume": enclosed_volume(mesh),
+        "area": report.area,
+        "vertices": mesh.n_vertices,
+        "faces": mesh.n_faces,
+        "smallest_angle": report.min_angle_degrees,
+        "genus": report.genus,
+        "components_dropped": max(n - 1, 0),
+        "notes": "; ".join(notes),
     }
     return LabelSurface(mesh, value, bone, row, tuple(notes))
 
 
-def label_file_surface(path, label, bone: str = "", *, target_vertices: int | None = None,
-                       content: bytes | None = None) -> LabelSurface:
+def label_file_surface(
+    path, label, bone: str = "", *, target_vertices: int | None = None, content: bytes | None = None
+) -> LabelSurface:
     """The surface of ``label`` in the label volume at ``path`` (a cohort row of a study): read
     from the file, or from a private copy of ``content`` (a worker sent the bytes; the readers
     need a file), with every message naming ``path``."""
@@ -176,7 +193,7 @@ def label_file_surface(path, label, bone: str = "", *, target_vertices: int | No
         volume = read_label_volume(path)
     else:
         with tempfile.TemporaryDirectory() as folder:
-            copy = Path(folder) / f"volume{path.name[len(volume_stem(path)):]}"  # the same suffix
+            copy = Path(folder) / f"volume{path.name[len(volume_stem(path)) :]}"  # the same suffix
             copy.write_bytes(content)
             try:
                 volume = read_label_volume(copy)
@@ -184,8 +201,10 @@ def label_file_surface(path, label, bone: str = "", *, target_vertices: int | No
                 raise VolumeReadError(str(exc).replace(str(copy), str(path))) from None
         volume = LabelVolume(volume.labels, volume.affine, volume.names, str(path))
     if not np.any(volume.labels == value):
-        raise MeshingError(f"{path}: label {value}{f' ({bone})' if bone else ''} is not in the volume "
-                           f"(it holds {', '.join(str(v) for v in np.unique(volume.labels) if v) or 'no labels'})")
+        raise MeshingError(
+            f"{path}: label {value}{f' ({bone})' if bone else ''} is not in the volume "
+            f"(it holds {', '.join(str(v) for v in np.unique(volume.labels) if v) or 'no labels'})"
+        )
     return surface_of_label(volume, value, bone or f"label{value}", target_vertices=target_vertices)
 
 
@@ -200,8 +219,9 @@ def cropped(mask: np.ndarray, pad: int, multiple: int = 1):
     hi = hit.max(axis=0) + 1 + pad
     box = np.zeros(tuple(hi - lo), dtype=bool)
     src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
-    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = \
-        mask[tuple(slice(a, c) for a, c in zip(src_lo, src_hi))]
+    box[tuple(slice(a - b, c - b) for a, b, c in zip(src_lo, lo, src_hi))] = mask[
+        tuple(slice(a, c) for a, c in zip(src_lo, src_hi))
+    ]
     return box, lo.astype(np.float64)
 
 
@@ -230,7 +250,7 @@ def _target(dense: Mesh, target_vertices, edge_length) -> int:
     if edge_length is not None:
         # Equilateral triangles of side h: area sqrt(3)/4 h^2 each, two faces per vertex.
         area = float(face_areas(dense.vertices, dense.faces).sum())
-        return max(int(round(area / (np.sqrt(3) / 4 * edge_length ** 2) / 2)), 100)
+        return max(int(round(area / (np.sqrt(3) / 4 * edge_length**2) / 2)), 100)
     return DEFAULT_TARGET_VERTICES if target_vertices is None else int(target_vertices)
 
 
@@ -239,9 +259,11 @@ def _decimated(dense: Mesh, target: int, name: str) -> Mesh:
 
     if dense.n_vertices <= target:
         return dense
-    V, F = fast_simplification.simplify(np.array(dense.vertices, dtype=np.float64),
-                                        np.array(dense.faces, dtype=np.int64),
-                                        target_reduction=1.0 - target / dense.n_vertices)
+    V, F = fast_simplification.simplify(
+        np.array(dense.vertices, dtype=np.float64),
+        np.array(dense.faces, dtype=np.int64),
+        target_reduction=1.0 - target / dense.n_vertices,
+    )
     return Mesh(V, F, name)
 
 

@@ -100,8 +100,10 @@ def _validated(labels, affine, names, path) -> LabelVolume:
         raise VolumeReadError(f"{path}: a label volume must be 3-D, got shape {labels.shape}")
     if not np.issubdtype(labels.dtype, np.integer):
         if not (np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))):
-            raise VolumeReadError(f"{path}: voxel values are not integer labels ({labels.dtype}, e.g. "
-                                  f"{labels[np.nonzero(labels != np.round(labels))][:1]}): an image, not a segmentation?")
+            raise VolumeReadError(
+                f"{path}: voxel values are not integer labels ({labels.dtype}, e.g. "
+                f"{labels[np.nonzero(labels != np.round(labels))][:1]}): an image, not a segmentation?"
+            )
         labels = labels.astype(np.int64)
     affine = np.asarray(affine, dtype=np.float64)
     if affine.shape != (4, 4) or not np.all(np.isfinite(affine)) or abs(np.linalg.det(affine[:3, :3])) <= 0:
@@ -127,13 +129,21 @@ def _read_nrrd(path: Path):
     directions = np.asarray(header.get("space directions", np.eye(3)), dtype=np.float64)
     if data.ndim == 4 and directions.shape[0] == 4 and not np.all(np.isfinite(directions[0])):
         if data.shape[0] != 1:  # Slicer writes overlapping segments as layers on a first axis
-            raise VolumeReadError(f"{path}: {data.shape[0]} layers of overlapping segments; carpalspec reads "
-                                  "one layer (in Slicer: Segmentations > collapse to one layer, or export a labelmap)")
+            raise VolumeReadError(
+                f"{path}: {data.shape[0]} layers of overlapping segments; carpalspec reads "
+                "one layer (in Slicer: Segmentations > collapse to one layer, or export a labelmap)"
+            )
         data, directions = data[0], directions[1:]
     space = str(header.get("space", "left-posterior-superior")).lower()
     flip = space in ("right-anterior-superior", "ras", "scanner-xyz", "3d-right-handed")
-    if space not in ("left-posterior-superior", "lps", "right-anterior-superior", "ras",
-                     "scanner-xyz", "3d-right-handed"):
+    if space not in (
+        "left-posterior-superior",
+        "lps",
+        "right-anterior-superior",
+        "ras",
+        "scanner-xyz",
+        "3d-right-handed",
+    ):
         raise VolumeReadError(f"{path}: NRRD space {space!r} is not RAS or LPS")
     affine = np.eye(4)
     affine[:3, :3] = directions.T  # the rows of 'space directions' are the axes' steps
@@ -148,9 +158,20 @@ def _read_nrrd(path: Path):
     return data, affine, names
 
 
-_MET_TYPES = {"MET_CHAR": "i1", "MET_UCHAR": "u1", "MET_SHORT": "i2", "MET_USHORT": "u2", "MET_INT": "i4",
-              "MET_UINT": "u4", "MET_LONG": "i4", "MET_ULONG": "u4", "MET_LONG_LONG": "i8",
-              "MET_ULONG_LONG": "u8", "MET_FLOAT": "f4", "MET_DOUBLE": "f8"}
+_MET_TYPES = {
+    "MET_CHAR": "i1",
+    "MET_UCHAR": "u1",
+    "MET_SHORT": "i2",
+    "MET_USHORT": "u2",
+    "MET_INT": "i4",
+    "MET_UINT": "u4",
+    "MET_LONG": "i4",
+    "MET_ULONG": "u4",
+    "MET_LONG_LONG": "i8",
+    "MET_ULONG_LONG": "u8",
+    "MET_FLOAT": "f4",
+    "MET_DOUBLE": "f8",
+}
 
 
 def _read_metaimage(path: Path):
@@ -212,7 +233,7 @@ def volume_stem(path) -> str:
     name = Path(path).name
     for suffix in sorted(VOLUME_SUFFIXES, key=len, reverse=True):
         if name.lower().endswith(suffix):
-            return name[:-len(suffix)]
+            return name[: -len(suffix)]
     return Path(path).stem
 
 

@@ -94,6 +94,7 @@ def test_gps_repair_option(shared_meshes, tmp_path):
 
 def test_gps_values_match_the_library(folder, tmp_path):
     from carpalspec import gps_signature, load_mesh, spectrum
+
     out = tmp_path / "gps.npz"
     assert main(["gps", str(folder / "bone0.stl"), "-k", "12", "-o", str(out), "-q"]) == 0
     expected = gps_signature(spectrum(load_mesh(folder / "bone0.stl"), 12, vectors=False))
@@ -129,8 +130,23 @@ def test_invariance_command(folder, tmp_path, capsys):
 
 def test_reconstruct_command(folder, tmp_path, capsys):
     out = tmp_path / "recon.csv"
-    code = main(["reconstruct", str(folder), "-K", "12", "-o", str(out), "--plot", str(tmp_path / "r.png"),
-                 "--write-k", "5", "--write-dir", str(tmp_path / "surf"), "-q"])
+    code = main(
+        [
+            "reconstruct",
+            str(folder),
+            "-K",
+            "12",
+            "-o",
+            str(out),
+            "--plot",
+            str(tmp_path / "r.png"),
+            "--write-k",
+            "5",
+            "--write-dir",
+            str(tmp_path / "surf"),
+            "-q",
+        ]
+    )
     assert code == 0
     rows = read(out)
     assert len(rows) == 2 * 12 and rows[0]["k"] == "1" and float(rows[0]["nmse"]) == pytest.approx(1.0)

@@ -69,8 +69,11 @@ def obj_text(mesh, corner="{i}") -> bytes:
 
 
 def off_text(V, F) -> bytes:
-    return (f"OFF\n{len(V)} {len(F)} 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in V)
-            + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)).encode()
+    return (
+        f"OFF\n{len(V)} {len(F)} 0\n"
+        + "".join(f"{x} {y} {z}\n" for x, y, z in V)
+        + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)
+    ).encode()
 
 
 TRI = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
@@ -82,17 +85,22 @@ MALFORMED = [
     ("empty.stl", lambda: b"", "the file is empty"),
     ("blank.obj", lambda: b"  \n\t\n", "the file is empty"),
     ("truncated_binary.stl", lambda: valid(".stl")[:-30], "size does not match the triangle count"),
-    ("solid_header_binary.stl",
-     lambda: b"solid exported by CAD".ljust(80) + valid(".stl")[80:-30], "header announces 80 triangles"),
+    (
+        "solid_header_binary.stl",
+        lambda: b"solid exported by CAD".ljust(80) + valid(".stl")[80:-30],
+        "header announces 80 triangles",
+    ),
     ("no_endsolid.stl", lambda: ascii_stl(GOOD).rsplit(b"endsolid", 1)[0], "without its closing 'endsolid'"),
     ("bad_vertex.stl", lambda: ascii_stl(GOOD).replace(b"vertex", b"vertex x", 1), "malformed vertex line"),
-    ("four_vertices.stl", lambda: b"solid x\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nvertex 0 0 1\nendsolid x\n",
-     "4 vertex lines"),
+    (
+        "four_vertices.stl",
+        lambda: b"solid x\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nvertex 0 0 1\nendsolid x\n",
+        "4 vertex lines",
+    ),
     ("random_bytes.stl", lambda: np.random.default_rng(7).bytes(1000), "neither a binary STL"),
     ("overflow.stl", lambda: ascii_stl(GOOD, scale=1e300), "overflow"),
     ("underflow.stl", lambda: ascii_stl(GOOD, scale=1e-200), "underflow"),
-    ("nan.off", lambda: off_text(np.vstack([GOOD.vertices[:-1], [np.nan, 0, 0]]), GOOD.faces),
-     "NaN or infinite"),
+    ("nan.off", lambda: off_text(np.vstack([GOOD.vertices[:-1], [np.nan, 0, 0]]), GOOD.faces), "NaN or infinite"),
     ("count.off", lambda: b"OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n", "announces 4 vertices and 4 faces"),
     ("words.off", lambda: b"OFF\n3 1 0\n0 0 zero\n1 0 0\n0 1 0\n3 0 1 2\n", "not a valid OFF file"),
     ("twogon.off", lambda: b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n", "fewer than 3 vertices"),
@@ -110,38 +118,71 @@ MALFORMED = [
     ("utf16.iv", lambda: IV.encode("utf-16"), "header"),
     ("inline.wrl", lambda: b'#VRML V2.0 utf8\nInline { url "other.wrl" }\n', "Inline includes another file"),
     ("proto.wrl", lambda: b"#VRML V2.0 utf8\nPROTO Bone [] { }\n", "PROTO defines new node types"),
-    ("words.iv", lambda: b"#Inventor V2.1 ascii\nSeparator { Coordinate3 { point [ a b c ] } }",
-     "'a', which is not a number"),
+    (
+        "words.iv",
+        lambda: b"#Inventor V2.1 ascii\nSeparator { Coordinate3 { point [ a b c ] } }",
+        "'a', which is not a number",
+    ),
     ("range.iv", lambda: format_iv(GOOD.vertices, GOOD.faces + np.array([0, 0, 100])).encode(), "out of range"),
-    ("trunc60.ply", lambda: valid(".ply")[:int(0.6 * len(valid(".ply")))], "truncated?"),
-    ("trunc95.ply", lambda: valid(".ply")[:int(0.95 * len(valid(".ply")))], "truncated?"),
+    ("trunc60.ply", lambda: valid(".ply")[: int(0.6 * len(valid(".ply")))], "truncated?"),
+    ("trunc95.ply", lambda: valid(".ply")[: int(0.95 * len(valid(".ply")))], "truncated?"),
     ("header_only.ply", lambda: valid(".ply")[:PLY_HEADER_END], "truncated?"),
     ("ascii_trunc.ply", lambda: valid(".ply", binary=False)[:-300], "truncated?"),
     ("bad_format.ply", lambda: b"ply\nformat utf9 1.0\nend_header\n", "PLY header line 'format utf9 1.0'"),
-    ("no_faces.ply", lambda: valid(".ply", binary=False).split(b"element face")[0] + b"end_header\n"
-     + b"\n".join(valid(".ply", binary=False).split(b"end_header\n")[1].splitlines()[:42]) + b"\n",
-     "PLY without faces"),
-    ("trunc40.vtk", lambda: valid(".vtk")[:int(0.4 * len(valid(".vtk")))], "truncated?"),
-    ("trunc80.vtk", lambda: valid(".vtk")[:int(0.8 * len(valid(".vtk")))], "truncated?"),
+    (
+        "no_faces.ply",
+        lambda: (
+            valid(".ply", binary=False).split(b"element face")[0]
+            + b"end_header\n"
+            + b"\n".join(valid(".ply", binary=False).split(b"end_header\n")[1].splitlines()[:42])
+            + b"\n"
+        ),
+        "PLY without faces",
+    ),
+    ("trunc40.vtk", lambda: valid(".vtk")[: int(0.4 * len(valid(".vtk")))], "truncated?"),
+    ("trunc80.vtk", lambda: valid(".vtk")[: int(0.8 * len(valid(".vtk")))], "truncated?"),
     ("trunc_ascii.vtk", lambda: valid(".vtk", binary=False)[:-100], "truncated?"),
-    ("points_high.vtk", lambda: valid(".vtk", binary=False).replace(b"POINTS 42", b"POINTS 92"),
-     "POINTS announces 276 values, but POLYGONS comes after 126"),
-    ("offsets.vtk", lambda: valid(".vtk", binary=False).replace(b"POLYGONS 81", b"POLYGONS 80"),
-     "POLYGONS OFFSETS without CONNECTIVITY"),
-    ("unknown_type.vtk", lambda: valid(".vtk", binary=False).replace(b"POINTS 42 double", b"POINTS 42 quad"),
-     "data type b'quad' is not supported"),
-    ("unstructured.vtk", lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET UNSTRUCTURED_GRID\n"
-     b"POINTS 3 float\n0 0 0 1 0 0 0 1 0\nCELLS 1 2\n1 0\nCELL_TYPES 1\n1\n", "no polygons"),
-    ("no_points.vtk", lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\n",
-     "legacy VTK without POINTS"),
-    ("no_cells.vtk", lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 0\n",
-     "the file holds no polygons"),
+    (
+        "points_high.vtk",
+        lambda: valid(".vtk", binary=False).replace(b"POINTS 42", b"POINTS 92"),
+        "POINTS announces 276 values, but POLYGONS comes after 126",
+    ),
+    (
+        "offsets.vtk",
+        lambda: valid(".vtk", binary=False).replace(b"POLYGONS 81", b"POLYGONS 80"),
+        "POLYGONS OFFSETS without CONNECTIVITY",
+    ),
+    (
+        "unknown_type.vtk",
+        lambda: valid(".vtk", binary=False).replace(b"POINTS 42 double", b"POINTS 42 quad"),
+        "data type b'quad' is not supported",
+    ),
+    (
+        "unstructured.vtk",
+        lambda: (
+            b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET UNSTRUCTURED_GRID\n"
+            b"POINTS 3 float\n0 0 0 1 0 0 0 1 0\nCELLS 1 2\n1 0\nCELL_TYPES 1\n1\n"
+        ),
+        "no polygons",
+    ),
+    ("no_points.vtk", lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\n", "legacy VTK without POINTS"),
+    (
+        "no_cells.vtk",
+        lambda: b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 0\n",
+        "the file holds no polygons",
+    ),
     ("trunc.vtp", lambda: valid(".vtp")[:-200], "truncated or corrupt .vtp file"),
-    ("duplicate.ply", lambda: valid(".ply").replace(b"property float y", b"property float x"),
-     "corrupt PLY file (ValueError: field 'x' occurs more than once)"),
+    (
+        "duplicate.ply",
+        lambda: valid(".ply").replace(b"property float y", b"property float x"),
+        "corrupt PLY file (ValueError: field 'x' occurs more than once)",
+    ),
     ("not_vtk.vtp", lambda: b'<?xml version="1.0"?>\n<foo/>\n', "not a VTK PolyData file"),
-    ("negative.vtp", lambda: valid(".vtp").replace(b'NumberOfPoints="42"', b'NumberOfPoints="-1"'),
-     'NumberOfPoints="-1" is negative'),  # VTK's reader aborts the interpreter on this one
+    (
+        "negative.vtp",
+        lambda: valid(".vtp").replace(b'NumberOfPoints="42"', b'NumberOfPoints="-1"'),
+        'NumberOfPoints="-1" is negative',
+    ),  # VTK's reader aborts the interpreter on this one
     ("points.xyz", lambda: b"0 0 0\n1 0 0\n", "unknown mesh format '.xyz'"),
 ]
 
@@ -160,9 +201,18 @@ def test_malformed_file_is_refused_and_the_others_kept(name, content, fragment, 
     assert failure["mesh"] == str(bad) and fragment in failure["reason"]
 
 
-ODD_NAMES = ["with space.stl", "ünïcödé_é.stl", os.fsdecode(b"latin1_\xe9\xff.stl"),
-             os.fsdecode(b"latin1_\xe9.vtp"), "-dash.stl", 'comma,"quote".stl', "UPPER.STL",
-             "x" * 250 + ".stl", "new\nline.stl", "tab\tname.stl"]
+ODD_NAMES = [
+    "with space.stl",
+    "ünïcödé_é.stl",
+    os.fsdecode(b"latin1_\xe9\xff.stl"),
+    os.fsdecode(b"latin1_\xe9.vtp"),
+    "-dash.stl",
+    'comma,"quote".stl',
+    "UPPER.STL",
+    "x" * 250 + ".stl",
+    "new\nline.stl",
+    "tab\tname.stl",
+]
 
 
 @pytest.mark.parametrize("name", ODD_NAMES, ids=range(len(ODD_NAMES)))
@@ -243,8 +293,26 @@ def test_jobs_beyond_the_cores_are_capped_and_said(tmp_path, capsys):
     assert worker_count(1000, 8) == min(default_jobs(), 8) and worker_count(0, 1) == 1
     with pytest.raises(ValueError, match="n_jobs must be"):
         worker_count(-5, 3)
-    code, _, err = run(["study", "--subjects", "2", "--bones", "lunate", "--coordinates", "3", "-k", "5",
-                        "--classifier-permutations", "2", "--jobs", "1000", "-o", tmp_path / "r"], capsys)
+    code, _, err = run(
+        [
+            "study",
+            "--subjects",
+            "2",
+            "--bones",
+            "lunate",
+            "--coordinates",
+            "3",
+            "-k",
+            "5",
+            "--classifier-permutations",
+            "2",
+            "--jobs",
+            "1000",
+            "-o",
+            tmp_path / "r",
+        ],
+        capsys,
+    )
     assert code == 0 and f"--jobs 1000: using {min(default_jobs(), 8)} (one per core and mesh)" in err
 
 
@@ -259,8 +327,23 @@ def _outputs(tmp):
         (["check", mesh, "-o", tmp / "link.csv"], f"would overwrite the input mesh {mesh}"),
         (["check", mesh, "--repair-to", tmp], f"would overwrite the input mesh {mesh}"),
         (["gps", tmp / "bone.vtp", "--write-vtp", tmp, "-o", tmp / "g.csv"], "would overwrite the input mesh"),
-        (["reconstruct", tmp / "bone.vtp", "--write-k", "1", "--format", "vtp", "--write-dir", tmp,
-          "-K", "3", "-o", tmp / "r.csv"], None),  # writes bone_k1.vtp: no clash, runs
+        (
+            [
+                "reconstruct",
+                tmp / "bone.vtp",
+                "--write-k",
+                "1",
+                "--format",
+                "vtp",
+                "--write-dir",
+                tmp,
+                "-K",
+                "3",
+                "-o",
+                tmp / "r.csv",
+            ],
+            None,
+        ),  # writes bone_k1.vtp: no clash, runs
         (["gps", mesh, "-o", tmp], "is a folder; give a file name"),
         (["gps", mesh, "-o", mesh / "gps.csv"], "is a file, not a folder"),
         (["check", mesh, "-o", tmp / "sub" / "x.csv"], None),  # a folder that does not exist yet: made
@@ -292,6 +375,7 @@ def test_output_that_would_destroy_an_input_is_refused(case, tmp_path, capsys):
 def _limited(limit_bytes):
     def set_limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
     return set_limit
 
 
@@ -316,8 +400,10 @@ def test_outputs_honour_the_umask(umask, mode, tmp_path, capsys):
     save_mesh(tmp_path / "b.stl", GOOD)
     old = os.umask(umask)
     try:
-        code, _, _ = run(["gps", tmp_path / "b.stl", "-o", tmp_path / "out" / "gps.csv", *K, "-q",
-                          "--write-vtp", tmp_path / "out"], capsys)
+        code, _, _ = run(
+            ["gps", tmp_path / "b.stl", "-o", tmp_path / "out" / "gps.csv", *K, "-q", "--write-vtp", tmp_path / "out"],
+            capsys,
+        )
     finally:
         os.umask(old)
     assert code == 0
@@ -368,8 +454,10 @@ def test_obj_corners_with_texture_and_normals_stay_one_vertex(corner, tmp_path):
         text = obj_text(GOOD, "{i}")
         lines = text.decode().splitlines()
         n = GOOD.n_vertices
-        text = "\n".join(ln if not ln.startswith("f ") else
-                         "f " + " ".join(str(int(i) - n - 1) for i in ln.split()[1:]) for ln in lines).encode()
+        text = "\n".join(
+            ln if not ln.startswith("f ") else "f " + " ".join(str(int(i) - n - 1) for i in ln.split()[1:])
+            for ln in lines
+        ).encode()
     (tmp_path / "sphere.obj").write_bytes(text)
     mesh = load_mesh(tmp_path / "sphere.obj")
     np.testing.assert_array_equal(mesh.faces, GOOD.faces)
@@ -386,14 +474,31 @@ def test_a_mesh_of_bits_is_never_a_partial_result(tmp_path):
 
 
 @pytest.mark.parametrize("name", [os.fsdecode(b"latin1_\xe9\xff.stl"), "ünïcödé.stl"], ids=["latin1", "unicode"])
-@pytest.mark.parametrize("argv", [
-    ["render", "-o", "{out}", "--write-vtp", "--modes", "1", "--recon", "3"],
-    ["robustness", *K, "--reductions", "0.5", "-o", "{out}"],
-    ["reconstruct", "-K", "6", "-o", "{out}/r.csv", "--plot", "{out}/r.png", "--write-k", "3", "--format", "vtp",
-     "--write-dir", "{out}"],
-    ["gps", *K, "--write-vtp", "{out}", "-o", "{out}/g.npz"],
-    ["invariance", *K, "-o", "{out}/i.csv"],
-], ids=["render", "robustness", "reconstruct", "gps-vtp", "invariance"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["render", "-o", "{out}", "--write-vtp", "--modes", "1", "--recon", "3"],
+        ["robustness", *K, "--reductions", "0.5", "-o", "{out}"],
+        [
+            "reconstruct",
+            "-K",
+            "6",
+            "-o",
+            "{out}/r.csv",
+            "--plot",
+            "{out}/r.png",
+            "--write-k",
+            "3",
+            "--format",
+            "vtp",
+            "--write-dir",
+            "{out}",
+        ],
+        ["gps", *K, "--write-vtp", "{out}", "-o", "{out}/g.npz"],
+        ["invariance", *K, "-o", "{out}/i.csv"],
+    ],
+    ids=["render", "robustness", "reconstruct", "gps-vtp", "invariance"],
+)
 def test_every_command_takes_names_that_are_not_ascii(name, argv, tmp_path, capsys):
     """Figure titles, VTK string arrays and tables once crashed on such names (surrogates not allowed,
     'non-ASCII characters that are not supported by VTK')."""

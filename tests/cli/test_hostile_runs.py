@@ -23,8 +23,7 @@ from carpalspec.stats import hotelling_t2, manova
 from carpalspec.study.batch import _read_cache
 from carpalspec.study.folder import output_lock
 
-STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5",
-         "--jobs", "1", "-q"]
+STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5", "--jobs", "1", "-q"]
 CARPALSPEC = [sys.executable, "-m", "carpalspec.cli"]
 
 
@@ -58,8 +57,9 @@ def cohort(folder: Path, groups=(("a", 3), ("b", 3)), same=(), mesh=None):
         for j in range(n):
             path = folder / "meshes" / f"{group}{j}.stl"
             save_mesh(path, mesh(i) if mesh else bone_phantom(0 if group in same else i + 1, level=1))
-            rows.append({"path": str(path), "subject": f"{group}{j}", "group": group, "side": "right",
-                         "bone": "lunate"})
+            rows.append(
+                {"path": str(path), "subject": f"{group}{j}", "group": group, "side": "right", "bone": "lunate"}
+            )
             i += 1
     return rows
 
@@ -107,38 +107,62 @@ def _folder_cohort(tmp_path):
 
 def test_pattern_with_a_repeated_field(tmp_path, capsys):
     db = _folder_cohort(tmp_path)
-    code, _, err = run(["study", "--folder", db, "--pattern", "{subject}/{subject}_{side}_{bone}.stl", *STUDY,
-                        "-o", tmp_path / "r"], capsys)
+    code, _, err = run(
+        ["study", "--folder", db, "--pattern", "{subject}/{subject}_{side}_{bone}.stl", *STUDY, "-o", tmp_path / "r"],
+        capsys,
+    )
     assert code == 0, err  # once: re.error: redefinition of group name
     rows = table(tmp_path / "r" / "gps.csv")
     assert sorted(r["subject"] for r in rows) == ["S1", "S2", "S3"]
     assert all(Path(r["path"]).parent.name == r["subject"] for r in rows)  # S3/S1_R_lunate.stl not taken
 
 
-@pytest.mark.parametrize("people, fragment", [
-    ([("S1", "f"), ("S2", "m"), ("S1", "m"), ("S3", "f")], "subject S1 is listed twice, differently, on lines 2 and 4"),
-    ([("S1", "f"), ("S2", "m"), ("S1", "f"), ("S3", "f")], None),  # the same row twice: harmless
-    ([("S1", "f"), ("S2", "m")], "subjects without demographics"),
-])
+@pytest.mark.parametrize(
+    "people, fragment",
+    [
+        (
+            [("S1", "f"), ("S2", "m"), ("S1", "m"), ("S3", "f")],
+            "subject S1 is listed twice, differently, on lines 2 and 4",
+        ),
+        ([("S1", "f"), ("S2", "m"), ("S1", "f"), ("S3", "f")], None),  # the same row twice: harmless
+        ([("S1", "f"), ("S2", "m")], "subjects without demographics"),
+    ],
+)
 def test_demographics_rows_that_conflict(people, fragment, tmp_path, capsys):
     db = _folder_cohort(tmp_path)
     demographics = write_table(tmp_path / "d.csv", [{"subject": s, "sex": g} for s, g in people])
-    code, _, err = run(["study", "--folder", db, "--pattern", "{subject}/{subject}_{side}_{bone}.stl",
-                        "--demographics", demographics, *STUDY, "-o", tmp_path / "r"], capsys)
+    code, _, err = run(
+        [
+            "study",
+            "--folder",
+            db,
+            "--pattern",
+            "{subject}/{subject}_{side}_{bone}.stl",
+            "--demographics",
+            demographics,
+            *STUDY,
+            "-o",
+            tmp_path / "r",
+        ],
+        capsys,
+    )
     if fragment is None:
         assert code == 0, err
     else:  # refused before any mesh is computed
         assert code == 1 and fragment in err and not (tmp_path / "r" / "gps.csv").exists()
 
 
-@pytest.mark.parametrize("content, fragment", [
-    (b'path\n"' + b"a" * 200_000 + b'"\n', "not a CSV table (field larger than field limit"),
-    (b"", "no rows"),
-    (b"path,subject,group,side\n", "no rows"),
-    (b"path,subject,group,side\na.stl,S1,f,R\n", "missing columns bone"),
-    (b"path,subject,group,side,bone\nnowhere.stl,S1,f,R,lunate\n", "mesh file"),
-    (b"path,subject,group,side,bone\nnowhere.stl,S1,f,up,lunate\n", "unknown side 'up'"),
-])
+@pytest.mark.parametrize(
+    "content, fragment",
+    [
+        (b'path\n"' + b"a" * 200_000 + b'"\n', "not a CSV table (field larger than field limit"),
+        (b"", "no rows"),
+        (b"path,subject,group,side\n", "no rows"),
+        (b"path,subject,group,side\na.stl,S1,f,R\n", "missing columns bone"),
+        (b"path,subject,group,side,bone\nnowhere.stl,S1,f,R,lunate\n", "mesh file"),
+        (b"path,subject,group,side,bone\nnowhere.stl,S1,f,up,lunate\n", "unknown side 'up'"),
+    ],
+)
 def test_broken_manifests(content, fragment, tmp_path, capsys):
     (tmp_path / "m.csv").write_bytes(content)
     code, _, err = run(["study", "--manifest", tmp_path / "m.csv", *STUDY, "-o", tmp_path / "r"], capsys)
@@ -151,7 +175,10 @@ def test_every_mesh_failing_writes_no_gps_table_and_says_so(tmp_path, capsys):
         Path(r["path"]).write_bytes(b"solid broken\n")
     manifest = write_table(tmp_path / "m.csv", rows)
     code, out, _ = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
-    assert code == 1 and "0 of 6 meshes computed; wrote failures.csv, cohort.png, study.json, report.html, report.md" in out
+    assert (
+        code == 1
+        and "0 of 6 meshes computed; wrote failures.csv, cohort.png, study.json, report.html, report.md" in out
+    )
     assert not (tmp_path / "r" / "gps.csv").exists() and len(table(tmp_path / "r" / "failures.csv")) == 6
 
 
@@ -183,8 +210,9 @@ def test_torn_cache_entries_are_recomputed_and_replaced(damage, tmp_path, capsys
 def test_a_cache_that_cannot_be_written_costs_the_reuse_not_the_results(tmp_path, capsys):
     manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
     (tmp_path / "cachefile").write_text("not a folder")
-    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r",
-                          "--cache", tmp_path / "cachefile"], capsys)
+    code, out, err = run(
+        ["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r", "--cache", tmp_path / "cachefile"], capsys
+    )
     assert code == 0 and "cannot be written" in err and "computing without it" in err
     assert "6 of 6 meshes computed" in out and len(table(tmp_path / "r" / "gps.csv")) == 6
     # Every shard folder name taken by a file: each entry write fails, each result is kept.
@@ -192,8 +220,7 @@ def test_a_cache_that_cannot_be_written_costs_the_reuse_not_the_results(tmp_path
     cache.mkdir()
     for i in range(256):
         (cache / f"{i:02x}").write_text("")
-    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r2", "--cache", cache],
-                         capsys)
+    code, out, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r2", "--cache", cache], capsys)
     assert code == 0 and err.count("result kept, but cannot write") == 6
     assert len(table(tmp_path / "r2" / "gps.csv")) == 6
 
@@ -236,12 +263,41 @@ def test_a_study_holding_the_folder_refuses_a_second(tmp_path, capsys):
 def test_two_concurrent_studies_on_one_folder(tmp_path):
     """Started together: one runs, the other is refused at once (or both run one after the
     other); either way the folder ends complete, every matrix the report lists present."""
-    subprocess.run(CARPALSPEC + ["study", "--subjects", "3", "--bones", "lunate,scaphoid", "--coordinates", "3",
-                                 "-o", tmp_path / "seed", "-q", "--classifier-permutations", "5", "--no-cache"],
-                   check=True)  # only to write the phantom cohort
+    subprocess.run(
+        CARPALSPEC
+        + [
+            "study",
+            "--subjects",
+            "3",
+            "--bones",
+            "lunate,scaphoid",
+            "--coordinates",
+            "3",
+            "-o",
+            tmp_path / "seed",
+            "-q",
+            "--classifier-permutations",
+            "5",
+            "--no-cache",
+        ],
+        check=True,
+    )  # only to write the phantom cohort
     manifest = tmp_path / "seed" / "phantom_cohort" / "manifest.csv"
-    argv = CARPALSPEC + ["study", "--manifest", str(manifest), "--coordinates", "3", "--jobs", "1", "-q",
-                         "--classifier-permutations", "5", "-o", str(tmp_path / "r"), "--no-cache"]
+    argv = CARPALSPEC + [
+        "study",
+        "--manifest",
+        str(manifest),
+        "--coordinates",
+        "3",
+        "--jobs",
+        "1",
+        "-q",
+        "--classifier-permutations",
+        "5",
+        "-o",
+        str(tmp_path / "r"),
+        "--no-cache",
+    ]
     procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
     codes = sorted(c for c, _ in results)
@@ -270,8 +326,22 @@ def _alive(pid: int) -> bool:
 
 
 def _start_study(out: Path, *extra):
-    argv = CARPALSPEC + ["study", "--subjects", "4", "--jobs", "2", "--coordinates", "3", "--permutations", "50",
-                         "--classifier-permutations", "5", "-o", str(out), *extra]
+    argv = CARPALSPEC + [
+        "study",
+        "--subjects",
+        "4",
+        "--jobs",
+        "2",
+        "--coordinates",
+        "3",
+        "--permutations",
+        "50",
+        "--classifier-permutations",
+        "5",
+        "-o",
+        str(out),
+        *extra,
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (out / "gps.csv").exists() and time.monotonic() < deadline:
@@ -279,8 +349,7 @@ def _start_study(out: Path, *extra):
     return proc, argv
 
 
-@pytest.mark.parametrize("how, code, word", [(signal.SIGTERM, 143, "terminated"),
-                                             (signal.SIGINT, 130, "interrupted")])
+@pytest.mark.parametrize("how, code, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")])
 def test_sigterm_and_sigint_keep_what_was_computed_and_stop_the_workers(how, code, word, tmp_path):
     out = tmp_path / "r"
     proc, argv = _start_study(out)

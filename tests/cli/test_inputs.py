@@ -91,12 +91,15 @@ def test_other_pyvista_data_gives_its_surface():
     assert check_mesh(mesh).closed and mesh.n_faces == 6 * 4 * 2
 
 
-@pytest.mark.parametrize("obj, message", [
-    (42, "got int"),
-    ({"vertices": 1}, "got dict"),
-    ((np.zeros((3, 3)),), "got tuple"),
-    ((np.zeros((3, 2)), np.array([[0, 1, 2]])), r"vertices must have shape \(n, 3\)"),
-])
+@pytest.mark.parametrize(
+    "obj, message",
+    [
+        (42, "got int"),
+        ({"vertices": 1}, "got dict"),
+        ((np.zeros((3, 3)),), "got tuple"),
+        ((np.zeros((3, 2)), np.array([[0, 1, 2]])), r"vertices must have shape \(n, 3\)"),
+    ],
+)
 def test_other_objects_are_refused_saying_what_is_accepted(obj, message):
     with pytest.raises((TypeError, ValueError), match=message):
         spectrum(obj, 5)

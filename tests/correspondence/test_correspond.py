@@ -88,7 +88,7 @@ def test_closest_point_on_triangles_equals_libigl():
     d, bary = _closest_on_triangles(q, A, B, C)
     for i in range(0, 500, 7):
         V = np.array([A[i], B[i], C[i]])
-        d_igl, _, point = igl.point_mesh_squared_distance(q[i:i + 1], V, np.array([[0, 1, 2]]))
+        d_igl, _, point = igl.point_mesh_squared_distance(q[i : i + 1], V, np.array([[0, 1, 2]]))
         # Two formulas of one point in double precision on coordinates of size ~2: 1e-9 is rounding.
         assert d[i] == pytest.approx(d_igl[0], rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(bary[i] @ V, point[0], atol=1e-9)
@@ -118,11 +118,14 @@ def test_command_line(tmp_path, phantom, capsys):
     np.testing.assert_array_equal(mapped.faces, phantom.faces)
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["-o", "map.stl"], "the extension says it is a mesh"),
-    (["-o", "map.txt"], "written as .csv"),
-    (["--mirror", "maybe"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["-o", "map.stl"], "the extension says it is a mesh"),
+        (["-o", "map.txt"], "written as .csv"),
+        (["--mirror", "maybe"], "invalid choice"),
+    ],
+)
 def test_refused_options(tmp_path, phantom, capsys, argv, message):
     path = tmp_path / "a.ply"
     save_mesh(path, phantom)

@@ -38,8 +38,9 @@ def test_procrustes_undoes_similarities():
     _, R, _ = local._similarity(X, shape.mean)
     np.testing.assert_allclose(shape.mean, X @ R.T * size / np.sqrt(np.sum(X**2)), atol=1e-9 * size)
     sized = local.procrustes(copies, scale=False)
-    np.testing.assert_allclose(np.sqrt(np.sum(sized.aligned**2, axis=(1, 2))), np.sqrt(np.sum(X**2)) * scales,
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        np.sqrt(np.sum(sized.aligned**2, axis=(1, 2))), np.sqrt(np.sum(X**2)) * scales, rtol=1e-9
+    )
 
 
 def test_a_local_bump_does_not_move_the_rest():
@@ -102,7 +103,8 @@ def test_welch_t_and_hotelling_against_scipy_and_the_definition(monkeypatch):
         d = x.mean(axis=0) - y.mean(axis=0)
         S = ((len(x) - 1) * np.cov(x.T) + (len(y) - 1) * np.cov(y.T)) / (len(x) + len(y) - 2)
         assert local.hotelling_vertices(A, code)[0, v] == pytest.approx(
-            len(x) * len(y) / (len(x) + len(y)) * d @ np.linalg.solve(S, d), rel=1e-9)  # sums of squares vs centred
+            len(x) * len(y) / (len(x) + len(y)) * d @ np.linalg.solve(S, d), rel=1e-9
+        )  # sums of squares vs centred
 
 
 def test_family_wise_p_values_against_brute_force():
@@ -179,16 +181,37 @@ def planted(tmp_path_factory):
     """``study --local`` of 10 + 10 phantom hamates whose second group has its first bump 20% of
     the radius higher, and no other shape difference."""
     out = tmp_path_factory.mktemp("planted")
-    argv = ["study", "--subjects", "10", "--bones", "hamate", "--shape-effect", "0", "--local-effect", "0.2",
-            "--local", "--coordinates", "5", "--permutations", "99", "--classifier-permutations", "2",
-            "--local-permutations", "200", "-q", "-o", str(out)]
+    argv = [
+        "study",
+        "--subjects",
+        "10",
+        "--bones",
+        "hamate",
+        "--shape-effect",
+        "0",
+        "--local-effect",
+        "0.2",
+        "--local",
+        "--coordinates",
+        "5",
+        "--permutations",
+        "99",
+        "--classifier-permutations",
+        "2",
+        "--local-permutations",
+        "200",
+        "-q",
+        "-o",
+        str(out),
+    ]
     assert main(argv) == 0
     return out
 
 
 def test_study_local_finds_the_planted_bump(planted):
     """Truth: the template's vertices are the phantom sphere's, where the bump's profile exceeds
-    1/2. Measured Dice of the TFCE region 0.78 (right) and 0.79 (left), of max-t 0.80 and 0.82, and no significant vertex where
+    1/2. Measured Dice of the TFCE region 0.78 (right) and 0.79 (left), of max-t 0.80 and 0.82, and no significant
+    vertex where
     the bump is below a tenth of its height; asserted Dice >= 0.5."""
     import pyvista as pv
 
@@ -206,8 +229,16 @@ def test_study_local_finds_the_planted_bump(planted):
         regions = list(csv.DictReader(f))
     assert {r["side"] for r in regions} == {"right", "left"}
     assert all(float(r["area"]) > 0 for r in regions)
-    for name in ("mean_shapes.csv", "subjects.csv", "gps_matched.csv", "table1_matched.csv", "hamate_right.png",
-                 "hamate_right_mean.ply", "hamate_right_female.ply", "hamate_right_male.ply"):
+    for name in (
+        "mean_shapes.csv",
+        "subjects.csv",
+        "gps_matched.csv",
+        "table1_matched.csv",
+        "hamate_right.png",
+        "hamate_right_mean.ply",
+        "hamate_right_female.ply",
+        "hamate_right_male.ply",
+    ):
         assert (planted / "local" / name).stat().st_size > 0, name
     assert "## Where on the bone" in (planted / "report.md").read_text()
 
@@ -216,8 +247,9 @@ def small_cohort(folder, drop=lambda row: False):
     """2 + 2 phantom lunates (42-vertex spheres would be too coarse: 162 vertices), both sides."""
     from carpalspec.phantoms import write_phantom_cohort
 
-    manifest = write_phantom_cohort(folder, n_per_group=2, bones=("lunate",), level=2, shape_effect=0.0,
-                                    local_effect=0.2)
+    manifest = write_phantom_cohort(
+        folder, n_per_group=2, bones=("lunate",), level=2, shape_effect=0.0, local_effect=0.2
+    )
     with open(manifest, newline="") as f:
         rows = [r for r in csv.DictReader(f) if not drop(r)]
     with open(manifest, "w", newline="") as f:
@@ -227,8 +259,20 @@ def small_cohort(folder, drop=lambda row: False):
     return manifest
 
 
-ARGV = ["--local", "--coordinates", "3", "--permutations", "19", "--classifier-permutations", "2", "-k", "10",
-        "--local-permutations", "19", "-q"]
+ARGV = [
+    "--local",
+    "--coordinates",
+    "3",
+    "--permutations",
+    "19",
+    "--classifier-permutations",
+    "2",
+    "-k",
+    "10",
+    "--local-permutations",
+    "19",
+    "-q",
+]
 
 
 def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
@@ -263,10 +307,17 @@ def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real(*args, **kwargs)
+
     monkeypatch.setattr(localstudy, "local_cell", interrupted)
     cohort = cohort_from_manifest(small_cohort(tmp_path / "c"))
-    options = StudyOptions(n_coordinates=3, n_permutations=19, classifier_permutations=2, local=True,
-                           local_permutations=19, prealign="none")
+    options = StudyOptions(
+        n_coordinates=3,
+        n_permutations=19,
+        classifier_permutations=2,
+        local=True,
+        local_permutations=19,
+        prealign="none",
+    )
     with pytest.raises(KeyboardInterrupt):
         run_study(cohort, tmp_path / "out", options=options)
     with open(tmp_path / "out" / "local" / "mean_shapes.csv", newline="") as f:
@@ -274,11 +325,14 @@ def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch
     assert (tmp_path / "out" / "local" / "lunate_right.vtp").exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--local-permutations", "5"], "--local-permutations"),
-    (["--prealign", "pca"], "invalid choice"),
-    (["--local-effect", "0.9"], "--local-effect"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--local-permutations", "5"], "--local-permutations"),
+        (["--prealign", "pca"], "invalid choice"),
+        (["--local-effect", "0.9"], "--local-effect"),
+    ],
+)
 def test_refused_local_options(tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
         main(["study", "--local", *argv, "-o", str(tmp_path / "out")])
@@ -301,8 +355,10 @@ def test_real_bones_give_a_mean_bone(shared_meshes):
 
     bone = load_mesh(shared_meshes / "arm_r_scaphoid.stl")
     rng = np.random.default_rng(8)
-    copies = [moved_copy(bone, rng, reduction=r, scale=s)[0] for r, s in zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45),
-                                                                            (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))]
+    copies = [
+        moved_copy(bone, rng, reduction=r, scale=s)[0]
+        for r, s in zip((0.2, 0.4, 0.5, 0.3, 0.6, 0.45), (1.0, 1.2, 0.8, 1.1, 0.9, 1.3))
+    ]
     cohort = local.on_template(copies[0], copies)
     shape = local.procrustes(cohort.positions)
     s, R, t = local._similarity(shape.aligned[0], cohort.positions[0])  # back into the first copy's frame
@@ -312,8 +368,14 @@ def test_real_bones_give_a_mean_bone(shared_meshes):
     back = correspond(copies[3], copies[0])
     assert cycle_error(cohort.correspondences[3], back, copies[0].vertices, surface_area(copies[0])) < 5e-3
     D = local.normal_displacement(shape, cohort.faces)
-    result = local.vertex_tests(D, shape.aligned - shape.mean, np.array([0, 1, 0, 1, 0, 1]), cohort.faces,
-                                local.vertex_areas(shape.mean, cohort.faces), n_permutations=100)
+    result = local.vertex_tests(
+        D,
+        shape.aligned - shape.mean,
+        np.array([0, 1, 0, 1, 0, 1]),
+        cohort.faces,
+        local.vertex_areas(shape.mean, cohort.faces),
+        n_permutations=100,
+    )
     assert result.exact and result.p_fwe.min() > 0.05
 
 
@@ -340,9 +402,30 @@ def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
         writer.writeheader()
         writer.writerows(rows)
     out = tmp_path / "out"
-    assert main(["study", "--manifest", str(manifest), "--local", "--coordinates", "3", "--permutations", "19",
-                 "--classifier-permutations", "2", "-k", "10", "--local-permutations", "100", "-q",
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--manifest",
+                str(manifest),
+                "--local",
+                "--coordinates",
+                "3",
+                "--permutations",
+                "19",
+                "--classifier-permutations",
+                "2",
+                "-k",
+                "10",
+                "--local-permutations",
+                "100",
+                "-q",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     with open(out / "local" / "mean_shapes.csv", newline="") as f:
         [shape] = list(csv.DictReader(f))
     assert float(shape["correspondence_distance_max"]) < 5e-3 and float(shape["cycle_error_max"]) < 5e-3

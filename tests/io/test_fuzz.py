@@ -24,8 +24,18 @@ from carpalspec import MeshReadError, load_mesh, save_mesh
 from carpalspec.phantoms import icosphere
 
 MESH = icosphere(1)
-HOSTILE_NUMBERS = [b"-1", b"0", b"nan", b"inf", b"1e308", b"-1e308", b"4294967295", b"99999999999999999999",
-                   b"3.5", b""]
+HOSTILE_NUMBERS = [
+    b"-1",
+    b"0",
+    b"nan",
+    b"inf",
+    b"1e308",
+    b"-1e308",
+    b"4294967295",
+    b"99999999999999999999",
+    b"3.5",
+    b"",
+]
 
 
 @functools.lru_cache
@@ -47,9 +57,11 @@ def valid(kind: str) -> bytes:
         else:  # .off, .iv
             save_mesh(path.with_suffix(".ply") if suffix == ".off" else path, MESH)
             if suffix == ".off":
-                path.write_text(f"OFF\n{MESH.n_vertices} {MESH.n_faces} 0\n"
-                                + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in MESH.vertices.tolist())
-                                + "".join(f"3 {a} {b} {c}\n" for a, b, c in MESH.faces.tolist()))
+                path.write_text(
+                    f"OFF\n{MESH.n_vertices} {MESH.n_faces} 0\n"
+                    + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in MESH.vertices.tolist())
+                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in MESH.faces.tolist())
+                )
         return path.read_bytes()
 
 
@@ -68,11 +80,11 @@ def damaged(draw, kind: str) -> bytes:
         elif op == "flip":
             data[i] = draw(st.integers(0, 255))
         elif op == "delete":
-            del data[i:i + draw(st.integers(1, 64))]
+            del data[i : i + draw(st.integers(1, 64))]
         elif op == "insert":
             data[i:i] = draw(st.binary(min_size=1, max_size=16))
         elif op == "repeat":
-            data[i:i] = data[i:i + draw(st.integers(1, 256))]
+            data[i:i] = data[i : i + draw(st.integers(1, 256))]
         else:
             numbers = [m.span() for m in re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?", bytes(data))]
             if numbers:
@@ -94,14 +106,30 @@ def _check(kind: str, data: bytes) -> None:
 
 
 # Examples per format: 11,300 in all, ~15 s.
-CASES = {".stl": 1500, ".stl-ascii": 1200, ".off": 1200, ".obj": 1500, ".ply": 1200, ".ply-ascii": 800,
-         ".vtk": 1000, ".vtk-ascii": 700, ".iv": 700, ".vtp": 1000, ".vtp-ascii": 500}
+CASES = {
+    ".stl": 1500,
+    ".stl-ascii": 1200,
+    ".off": 1200,
+    ".obj": 1500,
+    ".ply": 1200,
+    ".ply-ascii": 800,
+    ".vtk": 1000,
+    ".vtk-ascii": 700,
+    ".iv": 700,
+    ".vtp": 1000,
+    ".vtp-ascii": 500,
+}
 
 
 @pytest.mark.parametrize("kind", CASES)
 def test_reader_survives_damaged_files(kind):
-    @settings(max_examples=CASES[kind], deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @settings(
+        max_examples=CASES[kind],
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
     @given(damaged(kind))
     def case(data):
         _check(kind, data)

@@ -19,13 +19,16 @@ def same_surface(a: Mesh, b: Mesh):
 
     Coordinates are rounded to 1e-5 first: STL stores float32 (~1e-7 relative).
     """
+
     def triangles(m):
         T = np.round(m.vertices[m.faces], 5) + 0.0  # + 0.0 turns -0.0 into 0.0
         start = [min(range(3), key=lambda i: tuple(t[i])) for t in T]
         return sorted(tuple(map(tuple, np.roll(t, -s, axis=0))) for t, s in zip(T, start))
+
     assert a.n_faces == b.n_faces
-    np.testing.assert_allclose(np.array(triangles(a)), np.array(triangles(b)), rtol=0, atol=2e-5,
-                               err_msg="triangles differ")
+    np.testing.assert_allclose(
+        np.array(triangles(a)), np.array(triangles(b)), rtol=0, atol=2e-5, err_msg="triangles differ"
+    )
 
 
 def write_binary_stl(path, mesh: Mesh):
@@ -74,8 +77,11 @@ def test_off_and_quads_are_triangulated(tmp_path):
     cube = load_mesh(tmp_path / "cube.off")
     assert (cube.n_vertices, cube.n_faces) == (8, 12)
     (tmp_path / "cube.obj").write_text(
-        "\n".join(f"v {l}" for l in V.splitlines()) + "\n"
-        + "\n".join("f " + " ".join(str(int(i) + 1) for i in q.split()[1:]) for q in quads) + "\n")
+        "\n".join(f"v {line}" for line in V.splitlines())
+        + "\n"
+        + "\n".join("f " + " ".join(str(int(i) + 1) for i in q.split()[1:]) for q in quads)
+        + "\n"
+    )
     assert load_mesh(tmp_path / "cube.obj").n_faces == 12
 
 
@@ -103,8 +109,9 @@ def test_iv_several_shapes_comments_optional_commas_polygons():
 
 
 def test_iv_last_polygon_without_terminator():
-    V, F = parse_scene("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
-                    "IndexedFaceSet { coordIndex [0, 1, 2] }")
+    V, F = parse_scene(
+        "#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\nIndexedFaceSet { coordIndex [0, 1, 2] }"
+    )
     np.testing.assert_array_equal(F, [[0, 1, 2]])
 
 
@@ -119,15 +126,11 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64, min_value=-1
 
 
 @settings(max_examples=60, deadline=None)
-@given(
-    points=st.lists(st.tuples(finite, finite, finite), min_size=3, max_size=20),
-    data=st.data(),
-)
+@given(points=st.lists(st.tuples(finite, finite, finite), min_size=3, max_size=20), data=st.data())
 def test_iv_round_trip_property(points, data):
     V = np.array(points, dtype=float)
     n_faces = data.draw(st.integers(1, 15))
-    F = np.array(data.draw(st.lists(st.tuples(*[st.integers(0, len(V) - 1)] * 3),
-                                    min_size=n_faces, max_size=n_faces)))
+    F = np.array(data.draw(st.lists(st.tuples(*[st.integers(0, len(V) - 1)] * 3), min_size=n_faces, max_size=n_faces)))
     V2, F2 = parse_scene(format_iv(V, F))
     np.testing.assert_array_equal(V2, V)
     np.testing.assert_array_equal(F2, F)
@@ -146,20 +149,29 @@ def test_iv_reader_never_crashes_on_arbitrary_text(text):
     assert F.min() >= 0 and F.max() < len(V)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("Coordinate3 { point [0 0 0] }", "no '#Inventor' or '#VRML' header"),
-    ("#Inventor V2.1 binary\n", "only ASCII"),
-    ("#Inventor V2.1 ascii\nIndexedFaceSet { coordIndex [0, 1, 2, -1] }", "before any Coordinate3"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0] }", "not a multiple of 3"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 zero] }", "'zero'"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
-     "IndexedFaceSet { coordIndex [0, 1, 7, -1] }", "out of range"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
-     "IndexedFaceSet { coordIndex [0, 1, -1] }", "fewer than 3"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }", "no IndexedFaceSet"),
-    ("#Inventor V2.1 ascii\nSeparator { }", "no Coordinate3"),
-    ("#Inventor V2.1 ascii\nCoordinate3 { }", "without a 'point"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("Coordinate3 { point [0 0 0] }", "no '#Inventor' or '#VRML' header"),
+        ("#Inventor V2.1 binary\n", "only ASCII"),
+        ("#Inventor V2.1 ascii\nIndexedFaceSet { coordIndex [0, 1, 2, -1] }", "before any Coordinate3"),
+        ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0] }", "not a multiple of 3"),
+        ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 zero] }", "'zero'"),
+        (
+            "#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
+            "IndexedFaceSet { coordIndex [0, 1, 7, -1] }",
+            "out of range",
+        ),
+        (
+            "#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }\n"
+            "IndexedFaceSet { coordIndex [0, 1, -1] }",
+            "fewer than 3",
+        ),
+        ("#Inventor V2.1 ascii\nCoordinate3 { point [0 0 0, 1 0 0, 0 1 0] }", "no IndexedFaceSet"),
+        ("#Inventor V2.1 ascii\nSeparator { }", "no Coordinate3"),
+        ("#Inventor V2.1 ascii\nCoordinate3 { }", "without a 'point"),
+    ],
+)
 def test_iv_rejections(tmp_path, text, message):
     (tmp_path / "bad.iv").write_text(text)
     with pytest.raises(MeshReadError, match=message) as info:

@@ -46,10 +46,13 @@ def test_legacy_vtk_as_vtk_reads_it(poly, binary, tmp_path):
 def test_legacy_vtk_version_4_layout(tmp_path):
     """Files of VTK <= 8 store cells as 'count id id id' (no OFFSETS): also read."""
     F = MESH.faces
-    body = (f"# vtk DataFile Version 4.2\nvtk output\nASCII\nDATASET POLYDATA\nPOINTS {MESH.n_vertices} double\n"
-            + "\n".join(" ".join(repr(float(x)) for x in v) for v in MESH.vertices)
-            + f"\nPOLYGONS {len(F)} {4 * len(F)}\n" + "\n".join(f"3 {a} {b} {c}" for a, b, c in F)
-            + "\nPOINT_DATA 3\nSCALARS s float\nLOOKUP_TABLE default\n1 2 3\n")
+    body = (
+        f"# vtk DataFile Version 4.2\nvtk output\nASCII\nDATASET POLYDATA\nPOINTS {MESH.n_vertices} double\n"
+        + "\n".join(" ".join(repr(float(x)) for x in v) for v in MESH.vertices)
+        + f"\nPOLYGONS {len(F)} {4 * len(F)}\n"
+        + "\n".join(f"3 {a} {b} {c}" for a, b, c in F)
+        + "\nPOINT_DATA 3\nSCALARS s float\nLOOKUP_TABLE default\n1 2 3\n"
+    )
     (tmp_path / "v4.vtk").write_text(body)
     mesh = load_mesh(tmp_path / "v4.vtk")
     np.testing.assert_array_equal(mesh.faces, F)
@@ -67,16 +70,24 @@ def test_ply_as_vtk_reads_it(binary, tmp_path):
 
 def test_ply_big_endian_and_quads(tmp_path):
     V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=">f4")
-    header = (b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
-              b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n")
+    header = (
+        b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+        b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     (tmp_path / "q.ply").write_bytes(header + V.tobytes() + b"\x04" + np.arange(4, dtype=">i4").tobytes())
     mesh = load_mesh(tmp_path / "q.ply")
     np.testing.assert_array_equal(mesh.vertices, V.astype(float))
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3]])  # the quad, fan-triangulated
 
 
-LAYOUTS = list(itertools.product(["ascii", "binary", "appended raw", "appended base64"], ["none", "zlib", "lzma"],
-                                 ["UInt32", "UInt64"], ["little", "big"]))
+LAYOUTS = list(
+    itertools.product(
+        ["ascii", "binary", "appended raw", "appended base64"],
+        ["none", "zlib", "lzma"],
+        ["UInt32", "UInt64"],
+        ["little", "big"],
+    )
+)
 
 
 @pytest.mark.parametrize("mode, compressor, header, order", LAYOUTS, ids=["-".join(x) for x in LAYOUTS])
@@ -86,11 +97,13 @@ def test_vtp_in_every_layout_as_vtk_reads_it(poly, mode, compressor, header, ord
     writer = vtkXMLPolyDataWriter()
     writer.SetInputData(poly)
     writer.SetFileName(str(tmp_path / "m.vtp"))
-    {"ascii": writer.SetDataModeToAscii, "binary": writer.SetDataModeToBinary}.get(
-        mode, writer.SetDataModeToAppended)()
+    {"ascii": writer.SetDataModeToAscii, "binary": writer.SetDataModeToBinary}.get(mode, writer.SetDataModeToAppended)()
     writer.SetEncodeAppendedData(mode == "appended base64")
-    {"none": writer.SetCompressorTypeToNone, "zlib": writer.SetCompressorTypeToZLib,
-     "lzma": writer.SetCompressorTypeToLZMA}[compressor]()
+    {
+        "none": writer.SetCompressorTypeToNone,
+        "zlib": writer.SetCompressorTypeToZLib,
+        "lzma": writer.SetCompressorTypeToLZMA,
+    }[compressor]()
     writer.SetBlockSize(4096)  # several compressed blocks per array
     writer.SetHeaderType(writer.UInt32 if header == "UInt32" else writer.UInt64)
     (writer.SetByteOrderToLittleEndian if order == "little" else writer.SetByteOrderToBigEndian)()

@@ -76,12 +76,23 @@ Separator {{
 """
     V, F = parse_scene(text)
     assert F.shape == (4, 3) and V.shape == (12, 3)
-    expected = np.array([
-        [10, 0, 0], [10, 2, 0], [8, 0, 0],   # translate(scale(rotate 90 degrees about z))
-        [10, 0, 0], [11, 0, 0], [10, 1, 0],  # the inner Separator's scale and rotation are gone
-        [0, 0, 5], [1, 0, 5], [0, 1, 5],     # Inventor's row-vector matrix: translation in the last row
-        [0, 0, 0], [1, 0, 0], [0, 1, 0],     # outside every Separator: no transform
-    ], dtype=float)
+    expected = np.array(
+        [
+            [10, 0, 0],
+            [10, 2, 0],
+            [8, 0, 0],  # translate(scale(rotate 90 degrees about z))
+            [10, 0, 0],
+            [11, 0, 0],
+            [10, 1, 0],  # the inner Separator's scale and rotation are gone
+            [0, 0, 5],
+            [1, 0, 5],
+            [0, 1, 5],  # Inventor's row-vector matrix: translation in the last row
+            [0, 0, 0],
+            [1, 0, 0],
+            [0, 1, 0],  # outside every Separator: no transform
+        ],
+        dtype=float,
+    )
     np.testing.assert_allclose(V, expected, atol=1e-12)
 
 
@@ -116,11 +127,12 @@ ROUTE a.b TO c.d
     np.testing.assert_array_equal(points[:n], V)
     # The USEd bone under the Transform: T R S p, R a half-turn about y.
     R = np.diag([-1.0, 1.0, -1.0])
-    np.testing.assert_allclose(points[n:2 * n], 2 * V @ R.T + [100, 0, 0], atol=1e-9)
-    np.testing.assert_allclose(points[2 * n:], 2 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) @ R.T + [100, 0, 0],
-                               atol=1e-9)
-    np.testing.assert_array_equal(faces[:len(F)], F)
-    np.testing.assert_array_equal(faces[len(F):2 * len(F)], F + n)
+    np.testing.assert_allclose(points[n : 2 * n], 2 * V @ R.T + [100, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(
+        points[2 * n :], 2 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) @ R.T + [100, 0, 0], atol=1e-9
+    )
+    np.testing.assert_array_equal(faces[: len(F)], F)
+    np.testing.assert_array_equal(faces[len(F) : 2 * len(F)], F + n)
     np.testing.assert_array_equal(faces[-1], tri[0] + 2 * n)
 
 
@@ -136,7 +148,10 @@ Shape { geometry IndexedFaceSet { coord USE P coordIndex [ 0 3 2 -1 1 2 3 -1 ] }
 
 
 def test_vrml2_ccw_false_and_mirroring_keep_the_outside_out():
-    shape = "Shape {{ geometry IndexedFaceSet {{ {ccw} coord Coordinate {{ point [ 0 0 0, 1 0 0, 0 1 0 ] }} coordIndex [ 0 1 2 -1 ] }} }}"
+    shape = (
+        "Shape {{ geometry IndexedFaceSet {{ {ccw} coord Coordinate {{ point [ 0 0 0, 1 0 0, 0 1 0 ] }} "
+        "coordIndex [ 0 1 2 -1 ] }} }}"
+    )
     _, F = parse_scene(vrml2(shape.format(ccw="ccw FALSE")))
     np.testing.assert_array_equal(F, [[2, 1, 0]])
     _, F = parse_scene(vrml2("Transform { scale -1 1 1 children [ " + shape.format(ccw="") + " ] }"))
@@ -145,27 +160,39 @@ def test_vrml2_ccw_false_and_mirroring_keep_the_outside_out():
 
 def test_load_mesh_reads_vrml2_files(tmp_path, bone):
     path = tmp_path / "bone.wrl"
-    path.write_text(vrml2(f"Shape {{ geometry IndexedFaceSet {{ coord Coordinate {{ point [ "
-                          f"{_coord_text(bone.vertices)} ] }} coordIndex [ {_index_text(bone.faces)} ] }} }}"))
+    path.write_text(
+        vrml2(
+            f"Shape {{ geometry IndexedFaceSet {{ coord Coordinate {{ point [ "
+            f"{_coord_text(bone.vertices)} ] }} coordIndex [ {_index_text(bone.faces)} ] }} }}"
+        )
+    )
     mesh = load_mesh(path)
     np.testing.assert_array_equal(mesh.vertices, bone.vertices)
     np.testing.assert_array_equal(mesh.faces, bone.faces)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("#VRML V1.0 ascii\nSeparator { Coordinate3 { point [ 0 0 0, 1 0 0, 0 1 0 ", "never closed"),
-    ("#VRML V1.0 ascii\nSeparator { Coordinate3 { point [ 0 0 0 ] }", "'}' is missing"),
-    ("#VRML V2.0 utf8\nShape { geometry USE Nothing }", "USE Nothing before any DEF Nothing"),
-    ("#VRML V2.0 utf8\nInline { url \"bone.wrl\" }", "Inline includes another file"),
-    ("#VRML V2.0 utf8\nShape { geometry PointSet { coord Coordinate { point [ 0 0 0 ] } } }",
-     "no Shape with an IndexedFaceSet"),
-    ("#VRML V2.0 utf8\nShape { geometry IndexedFaceSet { coordIndex [ 0 1 2 -1 ] } }", "without a 'coord"),
-    ("#VRML V1.0 ascii\nArray { numElements1 2 Coordinate3 { point [ 0 0 0 ] } }", "Array replicates"),
-    ("#VRML V1.0 ascii\nTranslation { translation 1 2 }", "translation needs 3 numbers"),
-    ("#VRML V1.0 ascii\nCoordinate3 { point [ 0 0 0, 1 0 0, 0 1 0 ] }\n"
-     "IndexedFaceSet { coordIndex [ 0, 1, 3, -1 ] }", "out of range for 3 points"),
-    ("#VRML V3.0 utf8\n", "no '#Inventor' or '#VRML' header"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("#VRML V1.0 ascii\nSeparator { Coordinate3 { point [ 0 0 0, 1 0 0, 0 1 0 ", "never closed"),
+        ("#VRML V1.0 ascii\nSeparator { Coordinate3 { point [ 0 0 0 ] }", "'}' is missing"),
+        ("#VRML V2.0 utf8\nShape { geometry USE Nothing }", "USE Nothing before any DEF Nothing"),
+        ('#VRML V2.0 utf8\nInline { url "bone.wrl" }', "Inline includes another file"),
+        (
+            "#VRML V2.0 utf8\nShape { geometry PointSet { coord Coordinate { point [ 0 0 0 ] } } }",
+            "no Shape with an IndexedFaceSet",
+        ),
+        ("#VRML V2.0 utf8\nShape { geometry IndexedFaceSet { coordIndex [ 0 1 2 -1 ] } }", "without a 'coord"),
+        ("#VRML V1.0 ascii\nArray { numElements1 2 Coordinate3 { point [ 0 0 0 ] } }", "Array replicates"),
+        ("#VRML V1.0 ascii\nTranslation { translation 1 2 }", "translation needs 3 numbers"),
+        (
+            "#VRML V1.0 ascii\nCoordinate3 { point [ 0 0 0, 1 0 0, 0 1 0 ] }\n"
+            "IndexedFaceSet { coordIndex [ 0, 1, 3, -1 ] }",
+            "out of range for 3 points",
+        ),
+        ("#VRML V3.0 utf8\n", "no '#Inventor' or '#VRML' header"),
+    ],
+)
 def test_vrml_rejections_name_the_file(tmp_path, text, message):
     path = tmp_path / "bad bone.wrl"
     path.write_text(text)
@@ -201,15 +228,54 @@ def test_an_empty_result_from_vtk_is_a_read_error(tmp_path):
     assert str(path) in str(info.value)
 
 
-_VOCABULARY = ["Separator", "Transform", "Coordinate3", "Coordinate", "IndexedFaceSet", "Shape", "geometry",
-               "coord", "point", "coordIndex", "children", "translation", "scale", "rotation", "DEF", "USE",
-               "A", "{", "}", "[", "]", "0", "1", "-1", "2.5", "1e3", ",", "\"s\"", "#c\n", "Group", "Switch",
-               "whichChoice", "whichChild", "ccw", "FALSE", "LOD", "level", "MatrixTransform", "matrix"]
+_VOCABULARY = [
+    "Separator",
+    "Transform",
+    "Coordinate3",
+    "Coordinate",
+    "IndexedFaceSet",
+    "Shape",
+    "geometry",
+    "coord",
+    "point",
+    "coordIndex",
+    "children",
+    "translation",
+    "scale",
+    "rotation",
+    "DEF",
+    "USE",
+    "A",
+    "{",
+    "}",
+    "[",
+    "]",
+    "0",
+    "1",
+    "-1",
+    "2.5",
+    "1e3",
+    ",",
+    '"s"',
+    "#c\n",
+    "Group",
+    "Switch",
+    "whichChoice",
+    "whichChild",
+    "ccw",
+    "FALSE",
+    "LOD",
+    "level",
+    "MatrixTransform",
+    "matrix",
+]
 
 
 @settings(max_examples=300, deadline=None)
-@given(header=st.sampled_from(["#VRML V1.0 ascii", "#VRML V2.0 utf8", "#Inventor V2.1 ascii"]),
-       tokens=st.lists(st.sampled_from(_VOCABULARY), max_size=60))
+@given(
+    header=st.sampled_from(["#VRML V1.0 ascii", "#VRML V2.0 utf8", "#Inventor V2.1 ascii"]),
+    tokens=st.lists(st.sampled_from(_VOCABULARY), max_size=60),
+)
 def test_scene_reader_never_crashes_on_grammar_soup(header, tokens):
     """Any sequence of the grammar's own words either parses into consistent arrays or is a
     MeshReadError: never another exception, never indices out of range."""

@@ -6,15 +6,7 @@ from conftest import tetrahedron
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from carpalspec import (
-    Mesh,
-    MeshDefectError,
-    check_mesh,
-    load_mesh,
-    repair,
-    spectrum,
-    surface_area,
-)
+from carpalspec import Mesh, MeshDefectError, check_mesh, load_mesh, repair, spectrum, surface_area
 from carpalspec.phantoms import icosphere
 
 
@@ -101,8 +93,20 @@ def defect(kind):
     raise AssertionError(kind)
 
 
-KINDS = ["nan", "range", "negative", "repeated", "zero_area", "duplicate_face", "duplicate_vertex",
-         "unreferenced", "nonmanifold_edge", "nonmanifold_vertex", "components", "empty"]
+KINDS = [
+    "nan",
+    "range",
+    "negative",
+    "repeated",
+    "zero_area",
+    "duplicate_face",
+    "duplicate_vertex",
+    "unreferenced",
+    "nonmanifold_edge",
+    "nonmanifold_vertex",
+    "components",
+    "empty",
+]
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -291,12 +295,15 @@ def test_duplicate_faces_and_points_match_brute_force(data):
     r = check_mesh(Mesh(V, F, "repeats"))
     assert r.n_duplicate_faces == len(F) - len({tuple(sorted(f)) for f in F})
     used = V[np.unique(F)]
-    assert r.n_duplicate_vertices == len(used) - len({tuple(p) for p in used + 0.0 if np.isfinite(p).all()}) \
-        - int((~np.isfinite(used).all(axis=1)).sum())
+    assert r.n_duplicate_vertices == len(used) - len({tuple(p) for p in used + 0.0 if np.isfinite(p).all()}) - int(
+        (~np.isfinite(used).all(axis=1)).sum()
+    )
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.integers(0, 20), st.lists(st.tuples(st.integers(-3, 25), st.integers(-3, 25), st.integers(-3, 25)), max_size=30))
+@given(
+    st.integers(0, 20), st.lists(st.tuples(st.integers(-3, 25), st.integers(-3, 25), st.integers(-3, 25)), max_size=30)
+)
 def test_validator_never_raises(n, faces):
     """Arbitrary index arrays: check_mesh reports, it does not crash."""
     V = np.random.default_rng(n).standard_normal((n, 3))

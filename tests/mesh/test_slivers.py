@@ -9,8 +9,7 @@ import scipy.sparse.linalg as sla
 from carpalspec import check_mesh, laplace_beltrami, spectrum
 from carpalspec.phantoms import icosphere, marching_cubes_ellipsoid, needle_icosphere
 
-OPTIONS = [("cotan", "full"), ("cotan", "voronoi"), ("intrinsic_delaunay", "full"),
-           ("intrinsic_delaunay", "voronoi")]
+OPTIONS = [("cotan", "full"), ("cotan", "voronoi"), ("intrinsic_delaunay", "full"), ("intrinsic_delaunay", "voronoi")]
 
 
 def _smallest_angle_degrees(mesh):
@@ -60,8 +59,7 @@ def test_needle_icosphere_equals_eigsh():
     mesh = needle_icosphere(4)  # 2563 vertices, stiffness entries 1e8
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
     ours = spectrum(mesh, 20).values  # 20: eigsh misses no copy of the 3-, 5-, 7-fold values below
-    peer = np.sort(sla.eigsh(ops.stiffness, 21, ops.mass, sigma=-1.0 / ops.area, which="LM",
-                             tol=1e-12)[0])[1:]
+    peer = np.sort(sla.eigsh(ops.stiffness, 21, ops.mass, sigma=-1.0 / ops.area, which="LM", tol=1e-12)[0])[1:]
     np.testing.assert_allclose(ours, peer, rtol=1e-8)  # the bar
 
 
@@ -69,8 +67,7 @@ def test_needle_icosphere_equals_eigsh():
 def test_marching_cubes_slivers_solve_and_equal_eigsh(marching_cubes, stiffness, mass):
     ops = laplace_beltrami(marching_cubes.vertices, marching_cubes.faces, stiffness=stiffness, mass=mass)
     s = spectrum(marching_cubes, 30, stiffness=stiffness, mass=mass)
-    peer = np.sort(sla.eigsh(ops.stiffness, 31, ops.mass, sigma=-1.0 / ops.area, which="LM",
-                             tol=1e-12)[0])[1:]
+    peer = np.sort(sla.eigsh(ops.stiffness, 31, ops.mass, sigma=-1.0 / ops.area, which="LM", tol=1e-12)[0])[1:]
     np.testing.assert_allclose(s.values, peer, rtol=1e-8, err_msg=f"{stiffness}/{mass}")
     # The shift-inverted residual is the guard; the backward error (LAPACK's measure) is tiny.
     assert s.backward_errors.max() < 1e-9

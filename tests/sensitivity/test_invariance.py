@@ -5,11 +5,7 @@ import pytest
 from conftest import CLEAN_BONES
 
 from carpalspec import gps_signature, load_mesh, nmse, repair, spectrum
-from carpalspec.sensitivity.invariance import (
-    invariance_experiment,
-    rotation_matrix,
-    transformed_copies,
-)
+from carpalspec.sensitivity.invariance import invariance_experiment, rotation_matrix, transformed_copies
 
 # The GPS of a rigidly moved or scaled copy differs only by rounding in the
 # operators (~1e-16) and the Ritz tolerance (eigenvalues to ~1e-11

@@ -44,6 +44,7 @@ def test_error_grows_on_a_refined_real_bone(shared_meshes):
     import igl
 
     from carpalspec import Mesh
+
     bone = load_mesh(shared_meshes / "scaphoid.stl")
     V, F = igl.loop(bone.vertices, bone.faces, 1)  # 7.3k vertices
     rows, _ = robustness_study(Mesh(V, F, "scaphoid-loop"), 30, reductions=(0.5, 0.8, 0.9, 0.95))
@@ -55,10 +56,12 @@ def test_error_grows_on_a_refined_real_bone(shared_meshes):
 
 def test_intrinsic_delaunay_removes_negative_weights_of_a_decimated_mesh():
     coarse = simplify(bone_phantom(0, level=5), 0.9)  # decimation leaves obtuse triangles
+
     def positive_offdiagonal(stiffness):
         L = laplace_beltrami(coarse.vertices, coarse.faces, stiffness=stiffness).stiffness.tocoo()
         off = L.row != L.col
         return int(np.sum(L.data[off] > 1e-12 * np.abs(L.data).max()))
+
     assert positive_offdiagonal("cotan") > 100  # measured 582 negative cotan weights
     assert positive_offdiagonal("intrinsic_delaunay") == 0
 
@@ -73,6 +76,7 @@ def test_deterministic_for_a_seed(phantom):
 
 def test_jitter_size(phantom):
     from carpalspec.sensitivity.tessellation import mean_edge_length
+
     moved = jitter(phantom, 0.2, seed=0)
     rms = np.sqrt(np.mean(np.sum((moved.vertices - phantom.vertices) ** 2, axis=1)))
     # RMS displacement = 0.2 mean edge lengths, up to sampling error (~1% at 2.5k vertices).
@@ -107,8 +111,21 @@ def test_robustness_command(tmp_path):
     save_mesh(tmp_path / "bone.stl", bone_phantom(1))
     cohort = tmp_path / "cohort.csv"
     save_signatures(cohort, [gps_signature(spectrum(bone_phantom(s), 10, vectors=False)) for s in range(4)])
-    code = main(["robustness", str(tmp_path / "bone.stl"), "-k", "10", "--reductions", "0.5,0.9",
-                 "--cohort", str(cohort), "-o", str(tmp_path / "out"), "-q"])
+    code = main(
+        [
+            "robustness",
+            str(tmp_path / "bone.stl"),
+            "-k",
+            "10",
+            "--reductions",
+            "0.5,0.9",
+            "--cohort",
+            str(cohort),
+            "-o",
+            str(tmp_path / "out"),
+            "-q",
+        ]
+    )
     assert code == 0
     with open(tmp_path / "out" / "robustness.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -126,24 +143,29 @@ def test_every_plot_draws_on_the_axes_it_is_given(tmp_path):
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from carpalspec.viz.plots import (
-        plot_embedding,
-        plot_min_coordinates,
-        plot_reconstruction_curves,
-        plot_robustness,
-    )
+    from carpalspec.viz.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves, plot_robustness
 
     curves = {"a": np.geomspace(1, 1e-3, 20), "b": np.geomspace(1, 1e-1, 20)}
     fig, ax = plt.subplots()
     assert plot_reconstruction_curves(curves, ax=ax) is fig and len(ax.get_lines()) == 3  # 2 curves, 1 level
-    table1 = pd.DataFrame({"bone": ["lunate", "lunate"], "side": ["right", "left"], "min_coordinates": [3, pd.NA],
-                           "permutation_p": [0.01, 0.2], "raw_min_coordinates": [pd.NA, pd.NA],
-                           "raw_permutation_p": [float("nan"), 0.3]})
-    for draw in (lambda f: plot_min_coordinates(table1, max_k=30, fig=f),
-                 lambda f: plot_embedding({"lunate": (np.random.default_rng(0).normal(size=(4, 2)),
-                                                      ["f", "f", "m", "m"], ["right"] * 4, (0.6, 0.3))}, fig=f),
-                 lambda f: plot_robustness(robustness_study(bone_phantom(0, level=2), 5, reductions=(0.5,))[0],
-                                           fig=f)):
+    table1 = pd.DataFrame(
+        {
+            "bone": ["lunate", "lunate"],
+            "side": ["right", "left"],
+            "min_coordinates": [3, pd.NA],
+            "permutation_p": [0.01, 0.2],
+            "raw_min_coordinates": [pd.NA, pd.NA],
+            "raw_permutation_p": [float("nan"), 0.3],
+        }
+    )
+    for draw in (
+        lambda f: plot_min_coordinates(table1, max_k=30, fig=f),
+        lambda f: plot_embedding(
+            {"lunate": (np.random.default_rng(0).normal(size=(4, 2)), ["f", "f", "m", "m"], ["right"] * 4, (0.6, 0.3))},
+            fig=f,
+        ),
+        lambda f: plot_robustness(robustness_study(bone_phantom(0, level=2), 5, reductions=(0.5,))[0], fig=f),
+    ):
         fig = plt.figure()
         assert draw(fig) is fig and fig.axes
     assert not list(tmp_path.iterdir())  # no path, no file
@@ -160,18 +182,18 @@ def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
     import matplotlib.pyplot as plt
 
     from carpalspec.study.analysis import atlas_tables, effect_sizes
-    from carpalspec.viz.plots import (
-        plot_atlas_scores,
-        plot_distance_matrices,
-        plot_effect_sizes,
-        plot_weyl,
-    )
+    from carpalspec.viz.plots import plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_weyl
 
     rows = []
     for i in range(8):
         spec = spectrum(bone_phantom(i, level=2), 6, vectors=False)
-        row = {"subject": f"S{i}", "group": "ab"[i % 2], "side": "right", "bone": "lunate",
-               **{k: v for k, v in gps_signature_row(spec).items()}}
+        row = {
+            "subject": f"S{i}",
+            "group": "ab"[i % 2],
+            "side": "right",
+            "bone": "lunate",
+            **{k: v for k, v in gps_signature_row(spec).items()},
+        }
         rows.append(row)
     fig, ax = plt.subplots()
     assert plot_weyl(rows, ax=ax) is fig and len(ax.get_lines()) == 8 + 1  # a line per mesh, and Weyl's
@@ -204,8 +226,11 @@ def test_cohort_sheet_draws_every_mesh_and_marks_failures():
     from carpalspec.viz.plots import plot_cohort_sheet
 
     a, b = bone_phantom(0, level=2), bone_phantom(1, level=2)
-    cells = [("lunate", "right", "S1", a, ""), ("lunate", "right", "S2", b, ""),
-             ("lunate", "left", "S1", None, "ASCII STL without its closing 'endsolid' line: truncated?")]
+    cells = [
+        ("lunate", "right", "S1", a, ""),
+        ("lunate", "right", "S2", b, ""),
+        ("lunate", "left", "S1", None, "ASCII STL without its closing 'endsolid' line: truncated?"),
+    ]
     fig, ax = plt.subplots()
     assert plot_cohort_sheet(cells, ax=ax) is fig
     (mesh,) = ax.collections  # one drawing of every triangle

@@ -10,11 +10,7 @@ from conftest import oblique_affine, write_nifti
 from scipy import ndimage
 
 from carpalspec.cli import main
-from carpalspec.sensitivity.segmentation import (
-    PERTURBATIONS,
-    perturbed,
-    segmentation_study,
-)
+from carpalspec.sensitivity.segmentation import PERTURBATIONS, perturbed, segmentation_study
 from carpalspec.volumes.read import LabelVolume
 
 
@@ -82,7 +78,7 @@ def test_fixed_voxel_scaling(ellipsoid):
     for factor in (0.8, 1.25):
         mask, a = perturbed(labels > 0, affine, "scale", factor, surface=surface)
         np.testing.assert_allclose(a[:3, :3], affine[:3, :3])  # the same voxels
-        expected = 4 / 3 * np.pi * 7 * 5 * 4 * factor ** 3
+        expected = 4 / 3 * np.pi * 7 * 5 * 4 * factor**3
         assert mask.sum() * 0.125 == pytest.approx(expected, rel=0.03)  # partial volume, measured < 1%
 
 
@@ -92,8 +88,7 @@ def test_study_rows(ellipsoid):
     chosen = {"dilate": (1,), "erode": (1,), "scale": (0.8,)}
     rows, failures = segmentation_study(volume, 1, "e", 10, perturbations=chosen, target_vertices=1500)
     assert not failures
-    assert [(r.perturbation, r.level) for r in rows] == [("none", 0.0), ("dilate", 1.0), ("erode", 1.0),
-                                                          ("scale", 0.8)]
+    assert [(r.perturbation, r.level) for r in rows] == [("none", 0.0), ("dilate", 1.0), ("erode", 1.0), ("scale", 0.8)]
     assert rows[0].nmse == 0.0 and rows[0].max_relative_error == 0.0
     assert all(r.mesh == "ellipsoid.nii [e]" for r in rows)
     # Offsetting an ellipsoid outward makes it rounder, inward less round: GPS_1 (the longest
@@ -111,29 +106,59 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     write_nifti(tmp_path / "e.nii.gz", labels * 3, affine)
     gps = tmp_path / "cohort.csv"
     # Four subjects (area 1): eigenvalues 10 j^2 spread by 5% steps.
-    cohort = pd.DataFrame({"mesh": [f"m{i}" for i in range(4)], "area": 1.0,
-                           **{f"lambda_{j}": 10.0 * j ** 2 * (1 + 0.05 * np.arange(4)) for j in range(1, 11)}})
+    cohort = pd.DataFrame(
+        {
+            "mesh": [f"m{i}" for i in range(4)],
+            "area": 1.0,
+            **{f"lambda_{j}": 10.0 * j**2 * (1 + 0.05 * np.arange(4)) for j in range(1, 11)},
+        }
+    )
     cohort.to_csv(gps, index=False)
     out = tmp_path / "rob"
-    code = main(["robustness", "--segmentation", str(tmp_path / "e.nii.gz"), "-k", "10", "--perturbations",
-                 "erode,voxel", "--reductions", "0.5", "--target-vertices", "1200", "--cohort", str(gps),
-                 "-o", str(out), "-q"])
+    code = main(
+        [
+            "robustness",
+            "--segmentation",
+            str(tmp_path / "e.nii.gz"),
+            "-k",
+            "10",
+            "--perturbations",
+            "erode,voxel",
+            "--reductions",
+            "0.5",
+            "--target-vertices",
+            "1200",
+            "--cohort",
+            str(gps),
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     table = pd.read_csv(out / "robustness.csv")
-    assert list(zip(table["perturbation"], table["level"])) == [("none", 0), ("erode", 1), ("voxel", 2),
-                                                                 ("voxel", 4), ("decimate", 0.5)]
+    assert list(zip(table["perturbation"], table["level"])) == [
+        ("none", 0),
+        ("erode", 1),
+        ("voxel", 2),
+        ("voxel", 4),
+        ("decimate", 0.5),
+    ]
     assert (out / "e_label3_robustness.png").stat().st_size > 10_000
     ratios = pd.read_csv(out / "noise_to_population.csv")
     assert len(ratios) == 5 and ratios["reliable_leading"].iloc[0] == 10  # the reference against itself
     assert "erode 1 -> largest relative error" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv, message", [
-    ([], "needs meshes, or label volumes with --segmentation"),
-    (["--segmentation", "x.nii", "--perturbations", "blur"], "unknown perturbation 'blur'"),
-    (["--segmentation", "x.txt"], "not a label volume"),
-    (["--segmentation", "x.nii", "--target-vertices", "10"], "must be >= 100"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        ([], "needs meshes, or label volumes with --segmentation"),
+        (["--segmentation", "x.nii", "--perturbations", "blur"], "unknown perturbation 'blur'"),
+        (["--segmentation", "x.txt"], "not a label volume"),
+        (["--segmentation", "x.nii", "--target-vertices", "10"], "must be >= 100"),
+    ],
+)
 def test_refused_options(tmp_path, capsys, argv, message):
     (tmp_path / "x.txt").write_text("x")
     argv = [a if not a.startswith("x.") else str(tmp_path / a) for a in argv]
@@ -160,14 +185,34 @@ def test_every_perturbation_has_default_levels():
 def test_study_marks_noisy_coordinates(tmp_path, capsys):
     from carpalspec import read_study
 
-    noise = pd.DataFrame({"mesh": ["m.nii [lunate]"] * 3 + ["m.nii [Scaphoid]"],
-                          "perturbation": ["none", "dilate", "erode", "dilate"], "level": [0, 1, 1, 1],
-                          **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 0.5] for i in range(1, 31)}})
+    noise = pd.DataFrame(
+        {
+            "mesh": ["m.nii [lunate]"] * 3 + ["m.nii [Scaphoid]"],
+            "perturbation": ["none", "dilate", "erode", "dilate"],
+            "level": [0, 1, 1, 1],
+            **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 0.5] for i in range(1, 31)},
+        }
+    )
     noise.to_csv(tmp_path / "robustness.csv", index=False)
     out = tmp_path / "study"
-    code = main(["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
-                 "--classifier-permutations", "2", "--segmentation-noise", str(tmp_path / "robustness.csv"),
-                 "-o", str(out), "-q"])
+    code = main(
+        [
+            "study",
+            "--subjects",
+            "4",
+            "--bones",
+            "lunate,hamate",
+            "--permutations",
+            "20",
+            "--classifier-permutations",
+            "2",
+            "--segmentation-noise",
+            str(tmp_path / "robustness.csv"),
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     study = read_study(out)
     table = study.segmentation_noise
@@ -183,16 +228,36 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
     noisy = ", ".join(str(c) for c in table[(table["side"] == "right") & ~table["reliable"]]["coordinate"]) or "none"
     assert f"| lunate | right | {noisy} |" in report
     # A rerun without the option removes the table, which would no longer describe the study.
-    assert main(["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
-                 "--classifier-permutations", "2", "-o", str(out), "-q"]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--subjects",
+                "4",
+                "--bones",
+                "lunate,hamate",
+                "--permutations",
+                "20",
+                "--classifier-permutations",
+                "2",
+                "-o",
+                str(out),
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert not (out / "segmentation_noise.csv").exists()
     assert "Segmentation noise" not in (out / "report.md").read_text()
 
 
-@pytest.mark.parametrize("content, message", [
-    ("a,b\n1,2\n", "needs columns mesh, perturbation, rel_err_1"),
-    ("mesh,perturbation,level,rel_err_1\nx [lunate],decimate,0.5,0.1\n", "holds no segmentation perturbation"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("a,b\n1,2\n", "needs columns mesh, perturbation, rel_err_1"),
+        ("mesh,perturbation,level,rel_err_1\nx [lunate],decimate,0.5,0.1\n", "holds no segmentation perturbation"),
+    ],
+)
 def test_study_refuses_a_wrong_noise_table(tmp_path, capsys, content, message):
     (tmp_path / "r.csv").write_text(content)
     with pytest.raises(SystemExit) as info:
@@ -207,13 +272,15 @@ def test_a_big_volume_studies_like_the_bone_box(ellipsoid):
     gives the same rows."""
     labels, affine = ellipsoid
     big = np.zeros((80, 64, 60), np.uint8)
-    big[8:8 + labels.shape[0], 12:12 + labels.shape[1], 4:4 + labels.shape[2]] = labels
+    big[8 : 8 + labels.shape[0], 12 : 12 + labels.shape[1], 4 : 4 + labels.shape[2]] = labels
     moved = affine.copy()
     moved[:3, 3] = affine[:3, 3] - affine[:3, :3] @ np.array([8.0, 12.0, 4.0])
     chosen = {"voxel": (2,), "flip": (0.2,), "threshold": (0.4,)}
-    small_rows, _ = segmentation_study(LabelVolume(labels, affine, {}, "e"), 1, "e", 8, perturbations=chosen,
-                                       target_vertices=800)
-    big_rows, _ = segmentation_study(LabelVolume(big, moved, {}, "e"), 1, "e", 8, perturbations=chosen,
-                                     target_vertices=800)
+    small_rows, _ = segmentation_study(
+        LabelVolume(labels, affine, {}, "e"), 1, "e", 8, perturbations=chosen, target_vertices=800
+    )
+    big_rows, _ = segmentation_study(
+        LabelVolume(big, moved, {}, "e"), 1, "e", 8, perturbations=chosen, target_vertices=800
+    )
     for a, b in zip(small_rows, big_rows):
         np.testing.assert_allclose(b.gps, a.gps, rtol=1e-12)

@@ -6,14 +6,7 @@ import scipy.linalg
 
 import carpalspec.spectral._lanczos as lanczos_module
 import carpalspec.spectral.eigen as eigen_module
-from carpalspec import (
-    Mesh,
-    MeshDefectError,
-    eigensolve,
-    laplace_beltrami,
-    load_mesh,
-    spectrum,
-)
+from carpalspec import Mesh, MeshDefectError, eigensolve, laplace_beltrami, load_mesh, spectrum
 from carpalspec.phantoms import bone_phantom, fibonacci_sphere, icosphere, unit_square
 
 # Unit sphere: lambda = l (l + 1) with multiplicity 2 l + 1.
@@ -126,8 +119,7 @@ def test_cholesky_backends_agree_with_superlu(phantom, backend, module):
 
     if importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} is not installed on this platform")
-    out = subprocess.run([sys.executable, "-c", _BACKEND_RUN, backend], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", _BACKEND_RUN, backend], capture_output=True, text=True, check=True)
     ours = np.array(json.loads(out.stdout))  # JSON floats round-trip exactly
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
     reference = eigensolve(ops.stiffness, ops.mass, 20, backend="superlu").values
@@ -192,8 +184,7 @@ def test_bad_k_rejected(phantom):
 
 def test_two_components_refused():
     a, b = bone_phantom(0, level=3), bone_phantom(1, level=3)
-    both = Mesh(np.vstack([a.vertices, b.vertices + 100.0]),
-                np.vstack([a.faces, b.faces + a.n_vertices]), "two")
+    both = Mesh(np.vstack([a.vertices, b.vertices + 100.0]), np.vstack([a.faces, b.faces + a.n_vertices]), "two")
     with pytest.raises(MeshDefectError, match="2 connected components"):
         spectrum(both, 5)
 
@@ -225,8 +216,9 @@ def test_a_factor_that_does_not_solve_falls_back_to_superlu(phantom, monkeypatch
     the solve is redone with SuperLU and says so."""
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
     plain = eigensolve(ops.stiffness, ops.mass, 10)
-    monkeypatch.setattr(eigen_module, "_factorize",
-                        _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy"}))
+    monkeypatch.setattr(
+        eigen_module, "_factorize", _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy"})
+    )
     s = eigensolve(ops.stiffness, ops.mass, 10)
     assert s.backend == "superlu"
     assert "failed its check" in s.solver_note and "solved with superlu" in s.solver_note
@@ -239,8 +231,9 @@ def test_pairs_are_refused_when_no_factor_solves(phantom, monkeypatch):
     from carpalspec import SolverError
 
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
-    monkeypatch.setattr(eigen_module, "_factorize",
-                        _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy", "superlu"}))
+    monkeypatch.setattr(
+        eigen_module, "_factorize", _wrong_factor(ops, eigen_module._factorize, {"cholmod", "cholespy", "superlu"})
+    )
     with pytest.raises(SolverError, match=r"does not solve \(L - sigma M\) x = b"):
         eigensolve(ops.stiffness, ops.mass, 10)
 
@@ -274,8 +267,11 @@ def test_pairs_that_are_not_eigenpairs_are_retried_then_refused(phantom, monkeyp
         eigensolve(ops.stiffness, ops.mass, 10)
 
 
-@pytest.mark.parametrize(("mesh", "k"), [(bone_phantom(3), 30), (icosphere(4), 30), (fibonacci_sphere(8000), 100)],
-                         ids=["phantom", "icosphere", "fibonacci-restarted"])
+@pytest.mark.parametrize(
+    ("mesh", "k"),
+    [(bone_phantom(3), 30), (icosphere(4), 30), (fibonacci_sphere(8000), 100)],
+    ids=["phantom", "icosphere", "fibonacci-restarted"],
+)
 def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch):
     """Full reorthogonalisation on every other Lanczos step only (see _block_lanczos) against
     every step (the loss limit at 0 makes the first full pass switch it on for good)."""

@@ -71,8 +71,12 @@ def test_gps_command_writes_vtp_and_provenance(tmp_path):
     folder = tmp_path / "meshes"
     for s in (1, 2):  # one stem in two folders: the names must not collide
         save_mesh(folder / f"S0{s}" / "lunate.stl", bone_phantom(s, level=3))
-    assert main(["gps", str(folder), "-k", "8", "-o", str(tmp_path / "gps.csv"),
-                 "--write-vtp", str(tmp_path / "vtp"), "-q"]) == 0
+    assert (
+        main(
+            ["gps", str(folder), "-k", "8", "-o", str(tmp_path / "gps.csv"), "--write-vtp", str(tmp_path / "vtp"), "-q"]
+        )
+        == 0
+    )
     assert sorted(p.name for p in (tmp_path / "vtp").iterdir()) == ["S01_lunate.vtp", "S02_lunate.vtp"]
     back = _read(tmp_path / "vtp" / "S01_lunate.vtp")
     assert back.field_data["eigenvalues"].shape == (8,)
@@ -119,9 +123,42 @@ def test_one_table_holds_one_kind_of_signature(bone, tmp_path):
 
 def test_render_and_reconstruct_write_vtp(tmp_path):
     save_mesh(tmp_path / "m" / "b.stl", bone_phantom(5, level=3))
-    assert main(["render", str(tmp_path / "m"), "--modes", "1-2", "--recon", "5", "-o", str(tmp_path / "r"),
-                 "--write-vtp", "-q"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(tmp_path / "m"),
+                "--modes",
+                "1-2",
+                "--recon",
+                "5",
+                "-o",
+                str(tmp_path / "r"),
+                "--write-vtp",
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert "phi_2" in _read(tmp_path / "r" / "b.vtp").point_data
-    assert main(["reconstruct", str(tmp_path / "m"), "-K", "8", "-o", str(tmp_path / "recon.csv"),
-                 "--write-k", "4", "--format", "vtp", "--write-dir", str(tmp_path / "k"), "-q"]) == 0
+    assert (
+        main(
+            [
+                "reconstruct",
+                str(tmp_path / "m"),
+                "-K",
+                "8",
+                "-o",
+                str(tmp_path / "recon.csv"),
+                "--write-k",
+                "4",
+                "--format",
+                "vtp",
+                "--write-dir",
+                str(tmp_path / "k"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert "phi_7" in _read(tmp_path / "k" / "b_k4.vtp").point_data

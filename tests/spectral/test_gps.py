@@ -3,15 +3,7 @@
 import numpy as np
 import pytest
 
-from carpalspec import (
-    gps_embedding,
-    gps_signature,
-    load_signatures,
-    nmse,
-    save_signatures,
-    shape_distance,
-    spectrum,
-)
+from carpalspec import gps_embedding, gps_signature, load_signatures, nmse, save_signatures, shape_distance, spectrum
 from carpalspec.phantoms import bone_phantom
 
 
@@ -34,8 +26,9 @@ def test_normalised_is_scale_invariant_and_raw_scales_linearly(phantom, spec):
     scaled = spectrum(phantom.with_vertices(alpha * phantom.vertices), 30, vectors=False)
     # lambda * A is exactly scale-invariant; the solve adds ~1e-12 relative.
     np.testing.assert_allclose(gps_signature(scaled).values, gps_signature(spec).values, rtol=1e-10)
-    np.testing.assert_allclose(gps_signature(scaled, normalize=False).values,
-                               alpha * gps_signature(spec, normalize=False).values, rtol=1e-10)
+    np.testing.assert_allclose(
+        gps_signature(scaled, normalize=False).values, alpha * gps_signature(spec, normalize=False).values, rtol=1e-10
+    )
     # (1e-10 above and below: the solve's ~1e-11 relative eigenvalue error.)
     # The paper's "square of the surface area" is not invariant: lambda A^2 scales by alpha^2.
     ratio = (scaled.values * scaled.area**2) / (spec.values * spec.area**2)

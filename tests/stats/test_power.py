@@ -36,8 +36,9 @@ def test_the_null_has_power_alpha_and_the_model_is_the_cell():
     pooled = ((len(X) - 1) * np.cov(X, rowvar=False) + (len(Y) - 1) * np.cov(Y, rowvar=False)) / (len(X) + len(Y) - 2)
     np.testing.assert_allclose(covariance, pooled, rtol=1e-12)
     assert mahalanobis(delta, covariance) == pytest.approx(np.sqrt(delta @ np.linalg.solve(pooled, delta)), rel=1e-10)
-    null = power_curve(np.zeros(3), covariance, (8,), tests=("permutation", "shrinkage_hotelling"),
-                       simulations=400, seed=5)
+    null = power_curve(
+        np.zeros(3), covariance, (8,), tests=("permutation", "shrinkage_hotelling"), simulations=400, seed=5
+    )
     for test in null.power:  # size 5% exactly (199 relabellings, p <= 0.05); 3 SE = 0.033
         assert abs(null.power[test][0] - 0.05) <= 0.033
 
@@ -63,13 +64,27 @@ def test_phantom_studies_reject_as_often_as_simulated():
     predicted = power_curve(delta, covariance, (n,), tests=("standardized", "permutation"), simulations=400, seed=3)
     first, second = first[pilot:], second[pilot:]
     for test, statistic in (("standardized", "standardized"), ("permutation", "mean_distance")):
-        rejected = np.mean([permutation_curve([second[n * r:n * r + n], first[n * r:n * r + n]], statistic=statistic,
-                                              n_permutations=199, seed=r, max_exact=0, prefixes=False).p_values[-1]
-                            <= 0.05 for r in range(studies)])
+        rejected = np.mean(
+            [
+                permutation_curve(
+                    [second[n * r : n * r + n], first[n * r : n * r + n]],
+                    statistic=statistic,
+                    n_permutations=199,
+                    seed=r,
+                    max_exact=0,
+                    prefixes=False,
+                ).p_values[-1]
+                <= 0.05
+                for r in range(studies)
+            ]
+        )
         expected, se = predicted.power[test][0], predicted.stderr[test][0]
         assert 0.25 < expected < 0.75  # a rate the comparison can tell apart from 0 and 1
-        assert abs(rejected - expected) <= 3 * np.hypot(se, np.sqrt(rejected * (1 - rejected) / studies)), \
-            (test, rejected, expected)
+        assert abs(rejected - expected) <= 3 * np.hypot(se, np.sqrt(rejected * (1 - rejected) / studies)), (
+            test,
+            rejected,
+            expected,
+        )
 
 
 def test_command_line(tmp_path, capsys):
@@ -78,12 +93,36 @@ def test_command_line(tmp_path, capsys):
     for group, shift in (("f", 0.0), ("m", 0.8)):
         for i in range(6):
             gps = 0.1 * (1 + 0.05 * rng.standard_normal(5)) + 0.005 * shift * np.eye(5)[0]
-            rows.append({"subject": f"{group}{i}", "bone": "lunate", "side": "right", "group": group,
-                         **{f"gps_{j + 1}": v for j, v in enumerate(gps)}})
+            rows.append(
+                {
+                    "subject": f"{group}{i}",
+                    "bone": "lunate",
+                    "side": "right",
+                    "group": group,
+                    **{f"gps_{j + 1}": v for j, v in enumerate(gps)},
+                }
+            )
     pd.DataFrame(rows).to_csv(tmp_path / "gps.csv", index=False)
     out = tmp_path / "power"
-    code = main(["power", str(tmp_path / "gps.csv"), "--bone", "lun", "--effect", "1.5", "--coordinates", "3",
-                 "--sizes", "5,10", "--simulations", "20", "-o", str(out), "-q"])
+    code = main(
+        [
+            "power",
+            str(tmp_path / "gps.csv"),
+            "--bone",
+            "lun",
+            "--effect",
+            "1.5",
+            "--coordinates",
+            "3",
+            "--sizes",
+            "5,10",
+            "--simulations",
+            "20",
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
     assert code == 0
     table = pd.read_csv(out / "power.csv")
     assert set(table["test"]) == {"permutation", "shrinkage_hotelling", "classifier"}
@@ -93,13 +132,16 @@ def test_command_line(tmp_path, capsys):
     assert "permutation: power" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--bone", "femur"], "unknown bone"),
-    (["--bone", "lunate", "--effect", "-1"], "must be in (0, 100]"),
-    (["--bone", "lunate", "--sizes", "2,10"], "must be in [3, 10000]"),
-    (["--bone", "lunate", "--simulations", "5"], "must be >= 20"),
-    (["--bone", "lunate", "--side", "up"], "unknown side"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--bone", "femur"], "unknown bone"),
+        (["--bone", "lunate", "--effect", "-1"], "must be in (0, 100]"),
+        (["--bone", "lunate", "--sizes", "2,10"], "must be in [3, 10000]"),
+        (["--bone", "lunate", "--simulations", "5"], "must be >= 20"),
+        (["--bone", "lunate", "--side", "up"], "unknown side"),
+    ],
+)
 def test_refused_options(tmp_path, capsys, argv, message):
     (tmp_path / "gps.csv").write_text("bone,side,group,gps_1\\nlunate,right,a,0.1\\n")
     with pytest.raises(SystemExit) as info:

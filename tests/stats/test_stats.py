@@ -6,14 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from carpalspec.stats import (
-    benjamini_hochberg,
-    holm,
-    hotelling_t2,
-    manova,
-    min_coordinates,
-    permutation_test,
-)
+from carpalspec.stats import benjamini_hochberg, holm, hotelling_t2, manova, min_coordinates, permutation_test
 
 
 def groups(seed, sizes=(10, 10), p=5, shift=0.0):
@@ -237,8 +230,10 @@ def test_rank_sum_is_exact_at_ten_vs_ten_with_and_without_ties():
     from carpalspec.stats import rank_sum_test
 
     rng = np.random.default_rng(31)
-    for x, y in [(rng.standard_normal(10), rng.standard_normal(10) + 0.6),
-                 (np.round(rng.standard_normal(10), 1), np.round(rng.standard_normal(10) + 0.6, 1))]:
+    for x, y in [
+        (rng.standard_normal(10), rng.standard_normal(10) + 0.6),
+        (np.round(rng.standard_normal(10), 1), np.round(rng.standard_normal(10) + 0.6, 1)),
+    ]:
         ranks = sps.rankdata(np.r_[x, y])
         combos = np.array(list(itertools.combinations(range(20), 10)))
         u = ranks[combos].sum(axis=1) - 55.0  # U of the first sample: its rank sum minus n1 (n1 + 1) / 2
@@ -322,8 +317,11 @@ def test_new_statistics_order_relabellings_as_defined():
     def shrunk(a, b):
         d = (Z[a].mean(0) - Z[b].mean(0)) / sd
         return d @ np.linalg.solve(R, d)
-    for name, f in (("standardized", lambda a, b: np.sum(sps.ttest_ind(Z[a], Z[b]).statistic ** 2)),
-                    ("shrinkage_hotelling", shrunk)):
+
+    for name, f in (
+        ("standardized", lambda a, b: np.sum(sps.ttest_ind(Z[a], Z[b]).statistic ** 2)),
+        ("shrinkage_hotelling", shrunk),
+    ):
         values = np.array([f(a, b) for a, b in zip(splits, rest)])
         curve = permutation_curve([X, Y], statistic=name)
         assert curve.statistic[-1] == pytest.approx(values[0], rel=1e-10)
@@ -369,7 +367,9 @@ def test_hedges_g_interval():
 def gps_like_null(rng, n1=10, n2=10, p=17):
     """Both groups from one distribution shaped like GPS coordinates: SDs falling as 1/j (GPS_1
     dominates the variance) and neighbouring coordinates correlated (AR(1), 0.6)."""
-    C = 0.6 ** np.abs(np.subtract.outer(np.arange(p), np.arange(p))) / np.outer(np.arange(1, p + 1), np.arange(1, p + 1))
+    C = 0.6 ** np.abs(np.subtract.outer(np.arange(p), np.arange(p))) / np.outer(
+        np.arange(1, p + 1), np.arange(1, p + 1)
+    )
     L = np.linalg.cholesky(C)
     return (rng.standard_normal((n1, p)) @ L.T, rng.standard_normal((n2, p)) @ L.T)
 
@@ -451,8 +451,9 @@ def test_paired_equivalence_against_statsmodels():
     for margin in (0.2, 0.8):
         ours = paired_equivalence_test(x, y, margin)
         assert ours.p_value == pytest.approx(ttost_paired(x, y, -margin, margin)[0], rel=1e-12)
-    hits = sum(paired_equivalence_test(rng.standard_normal(20) + 0.5, np.zeros(20), 0.5).p_value < 0.05
-               for _ in range(4000))
+    hits = sum(
+        paired_equivalence_test(rng.standard_normal(20) + 0.5, np.zeros(20), 0.5).p_value < 0.05 for _ in range(4000)
+    )
     assert abs(hits / 4000 - 0.05) <= 0.01
     assert "margin must be positive" in paired_equivalence_test(x, y, 0.0).reason
 
@@ -493,8 +494,12 @@ def test_freedman_lane_removes_a_confounder():
         age = rng.normal(40, 8, 20) + 10 * group  # the second group is older
         Y = 0.3 * age[:, None] * np.array([1.0, 0.5, 0.2]) + rng.standard_normal((20, 3))
         adjusted += freedman_lane(Y, group, age, n_permutations=199, seed=rep).p_value <= 0.05
-        naive += permutation_curve([Y[:10], Y[10:]], statistic="standardized", n_permutations=199, seed=rep,
-                                   max_exact=0).p_values[-1] <= 0.05
+        naive += (
+            permutation_curve(
+                [Y[:10], Y[10:]], statistic="standardized", n_permutations=199, seed=rep, max_exact=0
+            ).p_values[-1]
+            <= 0.05
+        )
     assert abs(adjusted / 400 - 0.05) <= 0.033, adjusted
     assert naive / 400 > 0.5, naive
 
@@ -542,12 +547,16 @@ def test_side_and_dominance_are_not_confused():
         right = subject + 0.5 * s[:, None] + 0.5 * rng.standard_normal((20, 4))  # dominance only
         left = subject - 0.5 * s[:, None] + 0.5 * rng.standard_normal((20, 4))
         naive += paired_sign_flip_test(right, left, n_permutations=199, seed=rep, max_exact=0).p_value <= 0.05
-        side_rejects += side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep,
-                                           max_exact=0)[0].p_value <= 0.05
+        side_rejects += (
+            side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep, max_exact=0)[0].p_value
+            <= 0.05
+        )
         right = subject + 0.5 + 0.5 * rng.standard_normal((20, 4))  # side only
         left = subject + 0.5 * rng.standard_normal((20, 4))
-        dominance_rejects += side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep,
-                                                max_exact=0)[1].p_value <= 0.05
+        dominance_rejects += (
+            side_and_dominance(right, left, dominant_right, n_permutations=199, seed=rep, max_exact=0)[1].p_value
+            <= 0.05
+        )
     assert naive / 1000 > 0.5, naive
     assert 0.035 <= side_rejects / 1000 <= 0.065, side_rejects
     assert 0.035 <= dominance_rejects / 1000 <= 0.065, dominance_rejects

@@ -36,20 +36,22 @@ def test_names_are_canonical():
 def test_manifest(tmp_path):
     touch(tmp_path / "a.stl")
     touch(tmp_path / "b.stl")
-    (tmp_path / "m.csv").write_text("path,subject,group,side,bone,age\n"
-                                    "a.stl,s1,F,R,Cap,24\nb.stl,s1,F,L,capitate,24\n")
+    (tmp_path / "m.csv").write_text("path,subject,group,side,bone,age\na.stl,s1,F,R,Cap,24\nb.stl,s1,F,L,capitate,24\n")
     cohort = cohort_from_manifest(tmp_path / "m.csv")
     assert [r["side"] for r in cohort.rows] == ["right", "left"]
     assert cohort.rows[0]["path"] == str(tmp_path / "a.stl") and cohort.rows[0]["age"] == "24"
     assert cohort.summary() == {("capitate", "left", "F"): 1, ("capitate", "right", "F"): 1}
 
 
-@pytest.mark.parametrize("text, message", [
-    ("path,subject,side,bone\na.stl,s1,R,cap\n", "missing columns group"),
-    ("path,subject,group,side,bone\nmissing.stl,s1,F,R,cap\n", "does not exist"),
-    ("path,subject,group,side,bone\na.stl,s1,F,R,femur\n", "row 1: unknown bone"),
-    ("path,subject,group,side,bone\na.stl,s1,F,R,cap\na.stl,s1,F,R,capitate\n", "two right capitate"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("path,subject,side,bone\na.stl,s1,R,cap\n", "missing columns group"),
+        ("path,subject,group,side,bone\nmissing.stl,s1,F,R,cap\n", "does not exist"),
+        ("path,subject,group,side,bone\na.stl,s1,F,R,femur\n", "row 1: unknown bone"),
+        ("path,subject,group,side,bone\na.stl,s1,F,R,cap\na.stl,s1,F,R,capitate\n", "two right capitate"),
+    ],
+)
 def test_manifest_rejections(tmp_path, text, message):
     touch(tmp_path / "a.stl")
     (tmp_path / "m.csv").write_text(text)

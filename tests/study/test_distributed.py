@@ -23,8 +23,10 @@ def cohort(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as c:
+    with (
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
+        distributed.Client(cluster) as c,
+    ):
         yield c
 
 
@@ -63,8 +65,9 @@ def test_two_workers_writing_one_entry(cohort, client, tmp_path):
     result = next(iter_gps(cohort.rows[:1]))
     entry = tmp_path / "ab" / "entry.npz"
     workers = list(client.scheduler_info()["workers"])
-    futures = [client.submit(_write_repeatedly, entry, result, GpsParameters(), 300, workers=[w], pure=False)
-               for w in workers]
+    futures = [
+        client.submit(_write_repeatedly, entry, result, GpsParameters(), 300, workers=[w], pure=False) for w in workers
+    ]
     reads = 0
     while not all(f.done() for f in futures):
         if entry.exists():
@@ -103,9 +106,11 @@ def test_tasks_that_cannot_finish_are_reported(cohort, tmp_path):
     """With no retries allowed, the dead worker's tasks come back as failures that say so."""
     import dask
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
-            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                     dashboard_address=":0") as cluster, distributed.Client(cluster) as c:
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 0}),
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
+        distributed.Client(cluster) as c,
+    ):
         pids = list(c.run(os.getpid).values())
         seen = []
         for result in iter_gps(list(cohort.rows) * 2, client=c):
@@ -120,8 +125,24 @@ def test_tasks_that_cannot_finish_are_reported(cohort, tmp_path):
 
 
 def test_study_command_on_a_local_cluster(tmp_path, capsys):
-    code = main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3", "--workers", "2",
-                 "--classifier-permutations", "5", "-o", str(tmp_path), "-q"])
+    code = main(
+        [
+            "study",
+            "--subjects",
+            "3",
+            "--bones",
+            "lunate",
+            "--coordinates",
+            "3",
+            "--workers",
+            "2",
+            "--classifier-permutations",
+            "5",
+            "-o",
+            str(tmp_path),
+            "-q",
+        ]
+    )
     assert code == 0
     assert "12 of 12 meshes computed" in capsys.readouterr().out
 
@@ -136,8 +157,24 @@ def test_unreachable_scheduler_is_a_clear_error():
 
 
 def test_study_command_on_a_running_scheduler(client, tmp_path, capsys):
-    code = main(["study", "--subjects", "2", "--bones", "hamate", "--coordinates", "2", "--scheduler",
-                 client.scheduler.address, "--ship-meshes", "--classifier-permutations", "5",
-                 "-o", str(tmp_path), "-q"])
+    code = main(
+        [
+            "study",
+            "--subjects",
+            "2",
+            "--bones",
+            "hamate",
+            "--coordinates",
+            "2",
+            "--scheduler",
+            client.scheduler.address,
+            "--ship-meshes",
+            "--classifier-permutations",
+            "5",
+            "-o",
+            str(tmp_path),
+            "-q",
+        ]
+    )
     assert code == 0 and "8 of 8 meshes computed" in capsys.readouterr().out
     assert len(list((tmp_path / "cache").rglob("*.npz"))) == 8  # written here, from shipped results

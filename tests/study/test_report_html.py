@@ -19,8 +19,31 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
-    assert main(["study", "--subjects", "3", "--bones", "lunate,scaphoid", "--coordinates", "3", "-k", "10",
-                 "--classifier-permutations", "5", "--permutations", "50", "-o", str(out), "-q", "--jobs", "1"]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--subjects",
+                "3",
+                "--bones",
+                "lunate,scaphoid",
+                "--coordinates",
+                "3",
+                "-k",
+                "10",
+                "--classifier-permutations",
+                "5",
+                "--permutations",
+                "50",
+                "-o",
+                str(out),
+                "-q",
+                "--jobs",
+                "1",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -58,9 +81,21 @@ window.addEventListener("load", function () {
 
 
 def _chromium(*args, timeout=120):
-    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                           "--enable-logging=stderr", "--v=0", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--enable-logging=stderr",
+            "--v=0",
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_report_html_in_a_real_browser(study, tmp_path):

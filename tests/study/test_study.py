@@ -49,17 +49,51 @@ def test_study_writes_every_output(cohort_dir, tmp_path):
     cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
     result = run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", synthetic=True)
     assert result.n_meshes == 32 and result.n_failed == 0
-    for name in ("gps.csv", "failures.csv", "table1.csv", "table1.md", "figure4.png", "effect_sizes.csv",
-                 "left_right.csv", "left_right_summary.csv", "atlas.csv", "atlas_distances.csv",
-                 "embedding.png", "report.md", "report.html", "study.json", "cohort.png", "p_curves.png", "weyl.png",
-                 "effect_sizes.png", "atlas_scores.png", "distance_matrices.png", "distance_matrices/lunate_right.csv"):
+    for name in (
+        "gps.csv",
+        "failures.csv",
+        "table1.csv",
+        "table1.md",
+        "figure4.png",
+        "effect_sizes.csv",
+        "left_right.csv",
+        "left_right_summary.csv",
+        "atlas.csv",
+        "atlas_distances.csv",
+        "embedding.png",
+        "report.md",
+        "report.html",
+        "study.json",
+        "cohort.png",
+        "p_curves.png",
+        "weyl.png",
+        "effect_sizes.png",
+        "atlas_scores.png",
+        "distance_matrices.png",
+        "distance_matrices/lunate_right.csv",
+    ):
         assert (tmp_path / name).is_file(), name
     gps = read(tmp_path / "gps.csv")
-    assert len(gps) == 32 and {"path", "subject", "group", "side", "bone", "age", "n_vertices", "area",
-                               "lambda_30", "gps_30", "gps_raw_30"} <= set(gps[0])
+    assert len(gps) == 32 and {
+        "path",
+        "subject",
+        "group",
+        "side",
+        "bone",
+        "age",
+        "n_vertices",
+        "area",
+        "lambda_30",
+        "gps_30",
+        "gps_raw_30",
+    } <= set(gps[0])
     table1 = read(tmp_path / "table1.csv")
-    assert [(r["bone"], r["side"]) for r in table1] == [("lunate", "right"), ("lunate", "left"),
-                                                        ("scaphoid", "right"), ("scaphoid", "left")]
+    assert [(r["bone"], r["side"]) for r in table1] == [
+        ("lunate", "right"),
+        ("lunate", "left"),
+        ("scaphoid", "right"),
+        ("scaphoid", "left"),
+    ]
     # The table holds what the statistics functions give on the GPS table it wrote.
     cell = [r for r in gps if r["bone"] == "scaphoid" and r["side"] == "left"]
     X = gps_matrix([r for r in cell if r["group"] == "female"], "gps", 3)
@@ -78,9 +112,11 @@ def test_study_writes_every_output(cohort_dir, tmp_path):
 
 def test_untestable_cells_say_why(cohort_dir, tmp_path):
     """Ragged cohorts: 17 coordinates for 8 subjects, 1 vs 2 subjects, one group, one side."""
+
     def drop(r):
-        return ((r["bone"] == "lunate" and r["side"] == "right" and r["subject"] not in ("S01", "S05", "S06"))
-                or (r["bone"] == "scaphoid" and r["side"] == "right" and r["group"] == "male"))
+        return (r["bone"] == "lunate" and r["side"] == "right" and r["subject"] not in ("S01", "S05", "S06")) or (
+            r["bone"] == "scaphoid" and r["side"] == "right" and r["group"] == "male"
+        )
 
     cohort = manifest_with(cohort_dir, tmp_path, drop=drop)
     run_study(cohort, tmp_path / "out", options=StudyOptions(classifier_permutations=10))
@@ -100,15 +136,32 @@ def test_untestable_cells_say_why(cohort_dir, tmp_path):
 def test_failures_are_kept_apart_and_the_cache_is_used(cohort_dir, tmp_path):
     (tmp_path / "garbage.stl").write_bytes(b"\x00\x01 not a mesh at all" * 10)
     shutil.copy(cohort_dir / "S01_right_lunate.vtp", tmp_path / "copy.vtp")
-    extra = [{"path": str(tmp_path / "garbage.stl"), "subject": "S09", "group": "male", "side": "right",
-              "bone": "lunate", "age": "30", "synthetic": "yes"},
-             {"path": str(tmp_path / "copy.vtp"), "subject": "S10", "group": "male", "side": "right",
-              "bone": "lunate", "age": "30", "synthetic": "yes"}]
+    extra = [
+        {
+            "path": str(tmp_path / "garbage.stl"),
+            "subject": "S09",
+            "group": "male",
+            "side": "right",
+            "bone": "lunate",
+            "age": "30",
+            "synthetic": "yes",
+        },
+        {
+            "path": str(tmp_path / "copy.vtp"),
+            "subject": "S10",
+            "group": "male",
+            "side": "right",
+            "bone": "lunate",
+            "age": "30",
+            "synthetic": "yes",
+        },
+    ]
     cohort = manifest_with(cohort_dir, tmp_path, extra)
     cache = tmp_path / "cache"
     seen = []
-    result = run_study(cohort, tmp_path / "a", options=QUICK, cache_dir=cache,
-                       on_mesh=lambda done, total, r: seen.append(r))
+    result = run_study(
+        cohort, tmp_path / "a", options=QUICK, cache_dir=cache, on_mesh=lambda done, total, r: seen.append(r)
+    )
     assert result.n_failed == 1
     failures = read(tmp_path / "a" / "failures.csv")
     assert len(failures) == 1 and "garbage.stl" in failures[0]["reason"] and failures[0]["subject"] == "S09"
@@ -165,15 +218,49 @@ def test_mirrored_mesh_has_the_same_spectrum():
 
 def test_study_command(tmp_path, capsys):
     out = tmp_path / "results"
-    code = main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3",
-                 "--classifier-permutations", "10", "-o", str(out), "-q", "--jobs", "1"])
+    code = main(
+        [
+            "study",
+            "--subjects",
+            "3",
+            "--bones",
+            "lunate",
+            "--coordinates",
+            "3",
+            "--classifier-permutations",
+            "10",
+            "-o",
+            str(out),
+            "-q",
+            "--jobs",
+            "1",
+        ]
+    )
     assert code == 0
     assert len(read(out / "gps.csv")) == 12 and (out / "phantom_cohort" / "manifest.csv").is_file()
     assert "SYNTHETIC" in capsys.readouterr().out
     # The phantom manifest given back as data is still labelled synthetic (its 'synthetic' column).
-    assert main(["study", "--manifest", str(out / "phantom_cohort" / "manifest.csv"), "--coordinates", "3",
-                 "--classifier-permutations", "5", "--cache", str(out / "cache"), "-o", str(tmp_path / "again"),
-                 "-q", "--jobs", "1"]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--manifest",
+                str(out / "phantom_cohort" / "manifest.csv"),
+                "--coordinates",
+                "3",
+                "--classifier-permutations",
+                "5",
+                "--cache",
+                str(out / "cache"),
+                "-o",
+                str(tmp_path / "again"),
+                "-q",
+                "--jobs",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert "SYNTHETIC DATA" in (tmp_path / "again" / "report.md").read_text()
     with pytest.raises(SystemExit) as info:
         main(["study", "--folder", str(tmp_path)])
@@ -185,10 +272,28 @@ def test_study_command(tmp_path, capsys):
     manifest = tmp_path / "m.csv"
     rows = read(out / "phantom_cohort" / "manifest.csv")[:4]
     lines = ["path,subject,group,side,bone"] + [
-        f"{out / 'phantom_cohort' / r['path']},{r['subject']},{r['group']},{r['side']},{r['bone']}" for r in rows]
+        f"{out / 'phantom_cohort' / r['path']},{r['subject']},{r['group']},{r['side']},{r['bone']}" for r in rows
+    ]
     manifest.write_text("\n".join(lines + [f"{tmp_path / 'broken.stl'},S99,male,right,lunate"]) + "\n")
-    assert main(["study", "--manifest", str(manifest), "-o", str(tmp_path / "r2"), "-q", "--jobs", "1",
-                 "--coordinates", "2", "--classifier-permutations", "5"]) == 1
+    assert (
+        main(
+            [
+                "study",
+                "--manifest",
+                str(manifest),
+                "-o",
+                str(tmp_path / "r2"),
+                "-q",
+                "--jobs",
+                "1",
+                "--coordinates",
+                "2",
+                "--classifier-permutations",
+                "5",
+            ]
+        )
+        == 1
+    )
     assert "broken.stl" in read(tmp_path / "r2" / "failures.csv")[0]["reason"]
 
 
@@ -202,13 +307,42 @@ def test_study_on_the_moore_layout_and_a_pattern(tmp_path, capsys):
             mesh = phantom_bone("lunate", s, side, level=2)
             save_mesh(tmp_path / "db" / s.subject / folder / f"{s.subject}_lun_{code}.iv", mesh)
             save_mesh(tmp_path / "flat" / f"{s.subject}_{code}_Lunate.stl", mesh)
-    (tmp_path / "people.csv").write_text("subject,sex,age\n" + "".join(
-        f"{s.subject},{s.group},{s.age}\n" for s in subjects))
+    (tmp_path / "people.csv").write_text(
+        "subject,sex,age\n" + "".join(f"{s.subject},{s.group},{s.age}\n" for s in subjects)
+    )
     common = ["--coordinates", "2", "--classifier-permutations", "5", "--jobs", "1", "-q"]
-    assert main(["study", "--moore-db", str(tmp_path / "db"), "--demographics", str(tmp_path / "people.csv"),
-                 "-o", str(tmp_path / "a")] + common) == 0
-    assert main(["study", "--folder", str(tmp_path / "flat"), "--pattern", "{subject}_{side}_{bone}.stl",
-                 "--demographics", str(tmp_path / "people.csv"), "-o", str(tmp_path / "b")] + common) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--moore-db",
+                str(tmp_path / "db"),
+                "--demographics",
+                str(tmp_path / "people.csv"),
+                "-o",
+                str(tmp_path / "a"),
+            ]
+            + common
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "study",
+                "--folder",
+                str(tmp_path / "flat"),
+                "--pattern",
+                "{subject}_{side}_{bone}.stl",
+                "--demographics",
+                str(tmp_path / "people.csv"),
+                "-o",
+                str(tmp_path / "b"),
+            ]
+            + common
+        )
+        == 0
+    )
     a, b = read(tmp_path / "a" / "gps.csv"), read(tmp_path / "b" / "gps.csv")
     assert len(a) == len(b) == 8 and {r["bone"] for r in a} == {"lunate"} and "age" in a[0]
     key = lambda r: (r["subject"], r["side"])  # noqa: E731
@@ -271,8 +405,9 @@ def test_the_wrist_database_as_distributed(tmp_path, capsys):
     gps = {r["mesh"]: r for r in read(tmp_path / "gps.csv")}
     for f in files:
         mesh = load_mesh(f)
-        theirs = lapy.Solver(lapy.TriaMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-                             lump=False).eigs(21)[0][1:]
+        theirs = lapy.Solver(lapy.TriaMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), lump=False).eigs(21)[0][
+            1:
+        ]
         ours = [float(gps[str(f)][f"lambda_{i}"]) for i in range(1, 21)]
         np.testing.assert_allclose(ours, theirs, rtol=1e-8)  # the issue's bar
     common = ["--coordinates", "2", "--classifier-permutations", "5", "--jobs", "1", "-q"]
@@ -291,7 +426,8 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     import pandas as pd
 
     from carpalspec import read_study
-    from carpalspec.study.analysis import atlas_tables, group_comparison, left_right
+    from carpalspec.study.analysis import atlas_tables, group_comparison
+    from carpalspec.study.left_right import left_right
 
     cohort = manifest_with(cohort_dir, tmp_path, drop=lambda r: r["bone"] == "scaphoid" and r["group"] == "male")
     run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)")
@@ -344,8 +480,29 @@ def test_unattainable_is_said_apart_from_not_reached(tmp_path):
     assert fewest_mark({**row, "smallest_possible_p": 0.01}, "", 30, 0.05) == ">30"
     assert fewest_mark({"permutation_p": float("nan")}, "", 30, 0.05) == "n/a"
     out = tmp_path / "r"
-    assert main(["study", "--subjects", "3", "--bones", "lunate", "--coordinates", "3", "-k", "6",
-                 "--classifier-permutations", "5", "-o", str(out), "-q", "--jobs", "1"]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--subjects",
+                "3",
+                "--bones",
+                "lunate",
+                "--coordinates",
+                "3",
+                "-k",
+                "6",
+                "--classifier-permutations",
+                "5",
+                "-o",
+                str(out),
+                "-q",
+                "--jobs",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert "unattainable (p >= 0.1)" in (out / "report.md").read_text()
 
 
@@ -358,17 +515,37 @@ def test_coordinates_auto(tmp_path, capsys):
     from carpalspec import read_study
     from carpalspec.cli import main
 
-    common = ["study", "--subjects", "4", "--bones", "lunate,hamate", "--permutations", "20",
-              "--classifier-permutations", "2", "--coordinates", "auto", "-q"]
+    common = [
+        "study",
+        "--subjects",
+        "4",
+        "--bones",
+        "lunate,hamate",
+        "--permutations",
+        "20",
+        "--classifier-permutations",
+        "2",
+        "--coordinates",
+        "auto",
+        "-q",
+    ]
     assert main(common + ["-o", str(tmp_path / "a")]) == 0
     study = read_study(tmp_path / "a")
     assert set(study.table1["n_coordinates"]) == {3} and set(study.table1["manova_df2"]) == {4}
-    assert "first 3 coordinates (auto: 3 of 30, the most at which Hotelling's test has as many error degrees" \
+    assert (
+        "first 3 coordinates (auto: 3 of 30, the most at which Hotelling's test has as many error degrees"
         in (tmp_path / "a" / "report.md").read_text()
+    )
     assert study.record["options"]["n_coordinates"] == 3
     # Noise: coordinate 2 of the lunate moves by half the spread of any population.
-    noise = pd.DataFrame({"mesh": ["m [lunate]"], "perturbation": ["dilate"], "level": [1],
-                          **{f"rel_err_{i}": [0.5 if i == 2 else 0.0] for i in range(1, 31)}})
+    noise = pd.DataFrame(
+        {
+            "mesh": ["m [lunate]"],
+            "perturbation": ["dilate"],
+            "level": [1],
+            **{f"rel_err_{i}": [0.5 if i == 2 else 0.0] for i in range(1, 31)},
+        }
+    )
     noise.to_csv(tmp_path / "robustness.csv", index=False)
     assert main(common + ["--segmentation-noise", str(tmp_path / "robustness.csv"), "-o", str(tmp_path / "b")]) == 0
     study = read_study(tmp_path / "b")
@@ -380,7 +557,8 @@ def test_left_right_equivalence_columns():
     """Each coordinate's TOST uses the margin in SDs of the right sides; the summary counts the
     coordinates of the first n_coordinates shown equivalent."""
     from carpalspec.stats import paired_equivalence_test
-    from carpalspec.study.analysis import StudyOptions, left_right
+    from carpalspec.study.analysis import StudyOptions
+    from carpalspec.study.left_right import left_right
 
     rng = np.random.default_rng(7)
     rows = []
@@ -388,8 +566,16 @@ def test_left_right_equivalence_columns():
         base = 0.1 * (1 + 0.05 * rng.standard_normal(4))
         for side in ("right", "left"):
             gps = base + 1e-4 * rng.standard_normal(4)
-            rows.append({"subject": f"s{i}", "bone": "lunate", "side": side, "group": "all",
-                         **{f"gps_{j + 1}": v for j, v in enumerate(gps)}, **{f"gps_raw_{j + 1}": v for j, v in enumerate(gps)}})
+            rows.append(
+                {
+                    "subject": f"s{i}",
+                    "bone": "lunate",
+                    "side": side,
+                    "group": "all",
+                    **{f"gps_{j + 1}": v for j, v in enumerate(gps)},
+                    **{f"gps_raw_{j + 1}": v for j, v in enumerate(gps)},
+                }
+            )
     options = StudyOptions(n_coordinates=3, equivalence_margin=0.5)
     per, summary = left_right(rows, options)
     R = np.array([[r[f"gps_{j}"] for j in range(1, 5)] for r in rows if r["side"] == "right"])
@@ -408,8 +594,20 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     from carpalspec.cli import main
     from carpalspec.stats import freedman_lane, mancova
 
-    argv = ["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
-            "--classifier-permutations", "2", "-q"]
+    argv = [
+        "study",
+        "--subjects",
+        "4",
+        "--bones",
+        "lunate",
+        "--coordinates",
+        "3",
+        "--permutations",
+        "99",
+        "--classifier-permutations",
+        "2",
+        "-q",
+    ]
     assert main(argv + ["--covariates", "age", "-o", str(tmp_path / "a")]) == 0
     study = read_study(tmp_path / "a")
     row = study.table1[study.table1["side"] == "right"].iloc[0]
@@ -444,12 +642,23 @@ def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    argv = ["study", "--manifest", str(manifest), "--coordinates", "3", "--permutations", "99",
-            "--classifier-permutations", "2", "-q"]
+    argv = [
+        "study",
+        "--manifest",
+        str(manifest),
+        "--coordinates",
+        "3",
+        "--permutations",
+        "99",
+        "--classifier-permutations",
+        "2",
+        "-q",
+    ]
     assert main(argv + ["--dominance", "hand", "-o", str(tmp_path / "a")]) == 0
     study = read_study(tmp_path / "a")
-    row = study.left_right_summary[(study.left_right_summary["bone"] == "lunate")
-                                   & (study.left_right_summary["group"] == "all")].iloc[0]
+    row = study.left_right_summary[
+        (study.left_right_summary["bone"] == "lunate") & (study.left_right_summary["group"] == "all")
+    ].iloc[0]
     gps = study.gps[study.gps["bone"] == "lunate"].sort_values("subject")
     columns = ["gps_1", "gps_2", "gps_3"]
     right, left = (gps[gps["side"] == side][columns].to_numpy() for side in ("right", "left"))
@@ -486,8 +695,29 @@ def test_continuous_association(tmp_path):
     from carpalspec.cli import main
     from carpalspec.stats import freedman_lane
 
-    assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
-                 "--classifier-permutations", "2", "--continuous", "age", "-q", "-o", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--subjects",
+                "4",
+                "--bones",
+                "lunate",
+                "--coordinates",
+                "3",
+                "--permutations",
+                "99",
+                "--classifier-permutations",
+                "2",
+                "--continuous",
+                "age",
+                "-q",
+                "-o",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     study = read_study(tmp_path)
     table = study.association
     assert set(table["coordinate"]) == {0, 1, 2, 3} and set(table["variable"]) == {"age"}
@@ -510,19 +740,39 @@ def test_table1_power_and_interval_columns(tmp_path):
     from carpalspec.stats import hedges_g_interval
     from carpalspec.stats.power import cell_model, power_curve
 
-    assert main(["study", "--subjects", "4", "--bones", "lunate", "--coordinates", "3", "--permutations", "99",
-                 "--classifier-permutations", "2", "-q", "-o", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "--subjects",
+                "4",
+                "--bones",
+                "lunate",
+                "--coordinates",
+                "3",
+                "--permutations",
+                "99",
+                "--classifier-permutations",
+                "2",
+                "-q",
+                "-o",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     study = read_study(tmp_path)
     row = study.table1[study.table1["side"] == "right"].iloc[0]
     gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
     X, Y = (gps[gps["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in sorted(gps["group"].unique()))
     delta, covariance = cell_model(X, Y)
-    curve = power_curve(delta, covariance, (4,), tests=("permutation", "standardized"), simulations=100,
-                        n_permutations=99, seed=0)
+    curve = power_curve(
+        delta, covariance, (4,), tests=("permutation", "standardized"), simulations=100, n_permutations=99, seed=0
+    )
     assert row["power_permutation"] == curve.power["permutation"][0]
     assert row["power_standardized"] == curve.power["standardized"][0]
     j = int(row["max_t_coordinate"]) - 1
-    _, low, high = hedges_g_interval(X[:, j:j + 1], Y[:, j:j + 1])
+    _, low, high = hedges_g_interval(X[:, j : j + 1], Y[:, j : j + 1])
     assert (row["max_t_hedges_g_ci_low"], row["max_t_hedges_g_ci_high"]) == pytest.approx((low[0], high[0]), rel=1e-12)
     assert "power (paper's / standardised)" in (tmp_path / "report.md").read_text()
 
@@ -533,7 +783,8 @@ def test_equivalence_margin_from_segmentation_noise():
     rows gets 0.5 SD."""
     import pandas as pd
 
-    from carpalspec.study.analysis import StudyOptions, left_right
+    from carpalspec.study.analysis import StudyOptions
+    from carpalspec.study.left_right import left_right
 
     rng = np.random.default_rng(8)
     rows = []
@@ -541,15 +792,34 @@ def test_equivalence_margin_from_segmentation_noise():
         for i in range(8):
             base = 0.1 * (1 + 0.05 * rng.standard_normal(3))
             for side in ("right", "left"):
-                rows.append({"subject": f"s{i}", "bone": bone, "side": side, "group": "all",
-                             **{f"gps_{j + 1}": v for j, v in enumerate(base + 1e-4 * rng.standard_normal(3))}})
-    noise = pd.DataFrame({"mesh": ["x [lunate]", "x [lunate]"], "perturbation": ["dilate", "erode"], "level": [1, 1],
-                          "rel_err_1": [0.01, 0.02], "rel_err_2": [0.03, 0.01], "rel_err_3": [0.0, 0.005],
-                          "bone": ["lunate", "lunate"]})
+                rows.append(
+                    {
+                        "subject": f"s{i}",
+                        "bone": bone,
+                        "side": side,
+                        "group": "all",
+                        **{f"gps_{j + 1}": v for j, v in enumerate(base + 1e-4 * rng.standard_normal(3))},
+                    }
+                )
+    noise = pd.DataFrame(
+        {
+            "mesh": ["x [lunate]", "x [lunate]"],
+            "perturbation": ["dilate", "erode"],
+            "level": [1, 1],
+            "rel_err_1": [0.01, 0.02],
+            "rel_err_2": [0.03, 0.01],
+            "rel_err_3": [0.0, 0.005],
+            "bone": ["lunate", "lunate"],
+        }
+    )
     per, _ = left_right(rows, StudyOptions(n_coordinates=3), noise)
     lunate = per[(per["bone"] == "lunate") & (per["group"] == "all")].sort_values("coordinate")
-    right = np.array([[r[f"gps_{j}"] for j in (1, 2, 3)] for r in rows if r["bone"] == "lunate" and r["side"] == "right"])
-    np.testing.assert_allclose(lunate["equivalence_margin"], np.array([0.02, 0.03, 0.005]) * right.mean(axis=0), rtol=1e-12)
+    right = np.array(
+        [[r[f"gps_{j}"] for j in (1, 2, 3)] for r in rows if r["bone"] == "lunate" and r["side"] == "right"]
+    )
+    np.testing.assert_allclose(
+        lunate["equivalence_margin"], np.array([0.02, 0.03, 0.005]) * right.mean(axis=0), rtol=1e-12
+    )
     assert set(lunate["equivalence_margin_from"]) == {"segmentation noise"}
     hamate = per[(per["bone"] == "hamate") & (per["group"] == "all")]
     assert set(hamate["equivalence_margin_from"]) == {"0.5 SD"}

@@ -7,12 +7,7 @@ from carpalspec.cli import main
 from carpalspec.io import save_mesh
 from carpalspec.phantoms import bone_phantom
 from carpalspec.spectral.reconstruct import eigenbasis
-from carpalspec.viz.render import (
-    mode_scalars,
-    principal_camera,
-    render_bone,
-    scalars_digest,
-)
+from carpalspec.viz.render import mode_scalars, principal_camera, render_bone, scalars_digest
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +17,7 @@ def basis():
 
 def read_png(path):
     import matplotlib.image
+
     return matplotlib.image.imread(str(path))[..., :3]  # float RGB in [0, 1]
 
 

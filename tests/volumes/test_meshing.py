@@ -23,12 +23,7 @@ from carpalspec.volumes.meshing import (
     parse_label_map,
     read_label_table,
 )
-from carpalspec.volumes.read import (
-    RAS_TO_LPS,
-    LabelVolume,
-    read_label_volume,
-    volume_stem,
-)
+from carpalspec.volumes.read import RAS_TO_LPS, LabelVolume, read_label_volume, volume_stem
 
 
 def sphere_mask(radius: float, voxel: float, label: int = 2):
@@ -36,18 +31,19 @@ def sphere_mask(radius: float, voxel: float, label: int = 2):
     n = int(np.ceil(2 * radius / voxel)) + 6
     centre = (n - 1) / 2
     i, j, k = np.meshgrid(*(np.arange(n),) * 3, indexing="ij")
-    inside = ((i - centre) ** 2 + (j - centre) ** 2 + (k - centre) ** 2) * voxel ** 2 <= radius ** 2
+    inside = ((i - centre) ** 2 + (j - centre) ** 2 + (k - centre) ** 2) * voxel**2 <= radius**2
     affine = oblique_affine(voxel, origin=(-centre * voxel, centre * voxel, -centre * voxel))
     return inside.astype(np.int16) * label, affine
 
 
-
-
-
-
 def write_nrrd(path, labels, lps_affine, **extra):
-    header = {"space": "left-posterior-superior", "space directions": lps_affine[:3, :3].T,
-              "space origin": lps_affine[:3, 3], "encoding": "gzip", **extra}
+    header = {
+        "space": "left-posterior-superior",
+        "space directions": lps_affine[:3, :3].T,
+        "space origin": lps_affine[:3, 3],
+        "encoding": "gzip",
+        **extra,
+    }
     nrrd.write(str(path), labels, header, index_order="F")
 
 
@@ -56,11 +52,13 @@ def write_mha(path, labels, lps_affine, *, compressed=False):
     directions = (lps_affine[:3, :3] / spacing).T.ravel()  # triple a: the direction of axis a
     body = np.asfortranarray(labels.astype("<i2")).tobytes(order="F")
     body = zlib.compress(body) if compressed else body
-    header = (f"ObjectType = Image\nNDims = 3\nDimSize = {' '.join(map(str, labels.shape))}\n"
-              f"ElementType = MET_SHORT\nElementSpacing = {' '.join((repr(float(x)) for x in spacing))}\n"
-              f"Offset = {' '.join((repr(float(x)) for x in lps_affine[:3, 3]))}\n"
-              f"TransformMatrix = {' '.join((repr(float(x)) for x in directions))}\n"
-              f"CompressedData = {'True' if compressed else 'False'}\nElementDataFile = LOCAL\n")
+    header = (
+        f"ObjectType = Image\nNDims = 3\nDimSize = {' '.join(map(str, labels.shape))}\n"
+        f"ElementType = MET_SHORT\nElementSpacing = {' '.join(repr(float(x)) for x in spacing)}\n"
+        f"Offset = {' '.join(repr(float(x)) for x in lps_affine[:3, 3])}\n"
+        f"TransformMatrix = {' '.join(repr(float(x)) for x in directions)}\n"
+        f"CompressedData = {'True' if compressed else 'False'}\nElementDataFile = LOCAL\n"
+    )
     path.write_bytes(header.encode() + body)
 
 
@@ -85,6 +83,7 @@ def ball():
 
 # -- readers ------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("fmt", ["nii", "nii.gz", "nrrd", "mha", "mha-zlib"])
 def test_readers_put_voxels_where_the_file_says(tmp_path, ball, fmt):
     labels, affine = ball
@@ -105,8 +104,12 @@ def test_readers_put_voxels_where_the_file_says(tmp_path, ball, fmt):
 def test_nrrd_in_ras_and_nifti_in_metres_come_back_as_lps_mm(tmp_path, ball):
     labels, affine = ball
     ras = RAS_TO_LPS @ affine
-    nrrd.write(str(tmp_path / "ras.nrrd"), labels, {"space": "right-anterior-superior",
-               "space directions": ras[:3, :3].T, "space origin": ras[:3, 3]}, index_order="F")
+    nrrd.write(
+        str(tmp_path / "ras.nrrd"),
+        labels,
+        {"space": "right-anterior-superior", "space directions": ras[:3, :3].T, "space origin": ras[:3, 3]},
+        index_order="F",
+    )
     np.testing.assert_allclose(read_label_volume(tmp_path / "ras.nrrd").affine, affine, atol=1e-12)
     metres = np.diag([1e-3, 1e-3, 1e-3, 1.0]) @ affine
     write_nifti(tmp_path / "m.nii", labels, metres, unit="meter")
@@ -117,9 +120,17 @@ def test_slicer_segment_names_name_the_surfaces(tmp_path):
     labels = np.zeros((14, 14, 14), np.uint8)
     labels[3:7, 3:10, 3:10] = 1
     labels[8:12, 3:10, 3:10] = 4
-    write_nrrd(tmp_path / "wrist.seg.nrrd", labels, oblique_affine(1.0),
-               Segment0_Name="Scaphoid bone", Segment0_LabelValue="1", Segment0_Layer="0",
-               Segment1_Name="lunate", Segment1_LabelValue="4", Segment1_Layer="0")
+    write_nrrd(
+        tmp_path / "wrist.seg.nrrd",
+        labels,
+        oblique_affine(1.0),
+        Segment0_Name="Scaphoid bone",
+        Segment0_LabelValue="1",
+        Segment0_Layer="0",
+        Segment1_Name="lunate",
+        Segment1_LabelValue="4",
+        Segment1_Layer="0",
+    )
     volume = read_label_volume(tmp_path / "wrist.seg.nrrd")
     assert volume.names == {1: "Scaphoid bone", 4: "lunate"}
     assert volume_stem(tmp_path / "wrist.seg.nrrd") == "wrist"
@@ -128,6 +139,7 @@ def test_slicer_segment_names_name_the_surfaces(tmp_path):
 
 
 # -- surfaces -----------------------------------------------------------------------------------
+
 
 def test_sphere_mask_gives_the_sphere(ball):
     labels, affine = ball
@@ -141,20 +153,20 @@ def test_sphere_mask_gives_the_sphere(ball):
     # Within half a voxel everywhere (a 0.5 mm voxel: 0.25 mm), and on average far closer.
     # Measured: largest 0.11 mm, mean +0.007 mm.
     assert np.abs(radii - R).max() < 0.25 and abs(radii.mean() - R) < 0.05
-    assert surface_area(mesh) == pytest.approx(4 * np.pi * R ** 2, rel=0.01)  # measured +0.2%
+    assert surface_area(mesh) == pytest.approx(4 * np.pi * R**2, rel=0.01)  # measured +0.2%
     assert enclosed_volume(mesh) == pytest.approx(surface.row["label_volume"], rel=0.005)  # -0.19%
     # l = 1, 2: l(l+1)/R^2, three and five times; measured within 0.2% at 3000 vertices (the
     # voxel shape and the FEM error of a 3k-vertex sphere, ~0.1%, together).
-    values = spectrum(mesh, 8).values * R ** 2
+    values = spectrum(mesh, 8).values * R**2
     np.testing.assert_allclose(values[:3], 2.0, rtol=0.005)
     np.testing.assert_allclose(values[3:8], 6.0, rtol=0.005)
 
 
 def test_specks_cavities_and_the_image_border(tmp_path):
     labels = np.zeros((20, 20, 20), np.uint8)
-    labels[:12, 2:18, 2:18] = 7          # touches the border i = 0: padded, not left open
-    labels[4:8, 8:12, 8:12] = 0          # a cavity inside: filled
-    labels[16:18, 16:18, 16:18] = 7      # a speck: dropped
+    labels[:12, 2:18, 2:18] = 7  # touches the border i = 0: padded, not left open
+    labels[4:8, 8:12, 8:12] = 0  # a cavity inside: filled
+    labels[16:18, 16:18, 16:18] = 7  # a speck: dropped
     [surface] = label_surfaces(LabelVolume(labels, np.eye(4), {}, "box"), target_vertices=500)
     report = check_mesh(surface.mesh)
     assert report.ok and report.closed and report.n_components == 1
@@ -171,8 +183,17 @@ def test_real_bone_mask_lands_on_the_bone(tmp_path, shared_meshes):
     bone = source.with_vertices(source.vertices * 1000.0)  # metres to mm
     labels, affine = voxelised(bone, 0.25)
     write_nifti(tmp_path / "case 7é.nii.gz", labels, affine)
-    code = main(["labels-to-mesh", str(tmp_path / "case 7é.nii.gz"), "--labels", "3=scaphoid",
-                 "-o", str(tmp_path / "out"), "-q"])
+    code = main(
+        [
+            "labels-to-mesh",
+            str(tmp_path / "case 7é.nii.gz"),
+            "--labels",
+            "3=scaphoid",
+            "-o",
+            str(tmp_path / "out"),
+            "-q",
+        ]
+    )
     assert code == 0
     mesh = load_mesh(tmp_path / "out" / "case 7é_scaphoid.vtp")
     d2, _, _ = igl.point_mesh_squared_distance(mesh.vertices, bone.vertices, bone.faces)
@@ -180,6 +201,7 @@ def test_real_bone_mask_lands_on_the_bone(tmp_path, shared_meshes):
     assert np.sqrt(d2).mean() < 0.125 / 2
     assert surface_area(mesh) == pytest.approx(surface_area(bone), rel=0.02)  # measured -0.7%
     import pandas as pd
+
     row = pd.read_csv(tmp_path / "out" / "meshing.csv").iloc[0]
     # Quadric decimation stops within a few vertices of its target (here 8001 for 8000).
     assert row["vertices"] == mesh.n_vertices and abs(mesh.n_vertices - DEFAULT_TARGET_VERTICES) <= 8
@@ -201,10 +223,18 @@ def test_edge_length_sets_the_resolution(ball):
 
 # -- hostile volumes and options ------------------------------------------------------------------
 
+
 def test_label_maps():
     assert parse_label_map("2=trapezium, 3=scaphoid") == {2: "trapezium", 3: "scaphoid"}
-    for bad, why in [("2", "not LABEL=BONE"), ("x=lunate", "not LABEL=BONE"), ("0=lunate", "background"),
-                     ("2=a,2=b", "twice"), ("2=a,3=a", "two labels"), ("2=../x", "names files"), ("2=", "LABEL=BONE")]:
+    for bad, why in [
+        ("2", "not LABEL=BONE"),
+        ("x=lunate", "not LABEL=BONE"),
+        ("0=lunate", "background"),
+        ("2=a,2=b", "twice"),
+        ("2=a,3=a", "two labels"),
+        ("2=../x", "names files"),
+        ("2=", "LABEL=BONE"),
+    ]:
         with pytest.raises(ValueError, match=why):
             parse_label_map(bad)
 
@@ -217,11 +247,14 @@ def test_label_table(tmp_path):
         read_label_table(tmp_path / "u.csv")
 
 
-@pytest.mark.parametrize("content, message", [
-    (b"", "not a readable"),
-    (b"\x00" * 100, "not a readable"),
-    (gzip.compress(b"not a nifti", mtime=0), "not a readable"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (b"", "not a readable"),
+        (b"\x00" * 100, "not a readable"),
+        (gzip.compress(b"not a nifti", mtime=0), "not a readable"),
+    ],
+)
 def test_damaged_nifti_is_one_sentence(tmp_path, content, message):
     (tmp_path / "bad.nii.gz").write_bytes(content)
     with pytest.raises(VolumeReadError, match=message) as info:
@@ -269,15 +302,18 @@ def test_missing_and_tiny_labels(ball):
         label_surfaces(LabelVolume(np.zeros((5, 5, 5), np.uint8), np.eye(4), {}, "empty"), {1: "x"})
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--labels", "2"], "not LABEL=BONE"),
-    (["--target-vertices", "5"], "must be >= 100"),
-    (["--edge-length", "-1"], "must be in (0, 1000]"),
-    (["--edge-length", "nan"], "must be in (0, 1000]"),
-    (["--labels", "2=a", "--label-table", "t.csv"], "not allowed with argument"),
-    (["--target-vertices", "500", "--edge-length", "1"], "not allowed with argument"),
-    (["--format", "stl"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--labels", "2"], "not LABEL=BONE"),
+        (["--target-vertices", "5"], "must be >= 100"),
+        (["--edge-length", "-1"], "must be in (0, 1000]"),
+        (["--edge-length", "nan"], "must be in (0, 1000]"),
+        (["--labels", "2=a", "--label-table", "t.csv"], "not allowed with argument"),
+        (["--target-vertices", "500", "--edge-length", "1"], "not allowed with argument"),
+        (["--format", "stl"], "invalid choice"),
+    ],
+)
 def test_options_are_refused_before_any_work(tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
         main(["labels-to-mesh", str(tmp_path / "x.nii"), "-o", str(tmp_path / "out"), *argv])
@@ -306,19 +342,33 @@ def test_one_bad_image_keeps_the_others(tmp_path, capsys, ball):
     write_nifti(tmp_path / "a.nii", labels, affine)
     (tmp_path / "b.nii").write_bytes(b"garbage" * 50)
     out = tmp_path / "out"
-    code = main(["labels-to-mesh", str(tmp_path / "a.nii"), str(tmp_path / "b.nii"), "--target-vertices", "500",
-                 "--format", "ply", "-o", str(out), "-q"])
+    code = main(
+        [
+            "labels-to-mesh",
+            str(tmp_path / "a.nii"),
+            str(tmp_path / "b.nii"),
+            "--target-vertices",
+            "500",
+            "--format",
+            "ply",
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
     assert code == 1
     err = capsys.readouterr()
     assert "b.nii: not a readable" in err.err and "1 images failed" in err.out
     assert (out / "a_label2.ply").is_file() and check_mesh(load_mesh(out / "a_label2.ply")).ok
     import pandas as pd
+
     assert list(pd.read_csv(out / "meshing.csv")["mesh"]) == ["a_label2.ply"]
     assert pd.read_csv(out / "meshing_failures.csv")["mesh"].str.endswith("b.nii").all()
     assert sorted(p.name for p in out.iterdir()) == ["a_label2.ply", "meshing.csv", "meshing_failures.csv"]
 
 
 # -- a study from a folder of label volumes ------------------------------------------------------
+
 
 def write_wrist_volumes(folder, subjects, *, drop_lunate_of=None):
     """One NIfTI per subject and side: label 2 a scaphoid-like and label 5 a lunate-like
@@ -334,9 +384,12 @@ def write_wrist_volumes(folder, subjects, *, drop_lunate_of=None):
         scaphoid = bone_phantom(10 + i, level=3, axes=(1.4, 0.7, 0.6), size=6.0 * scale)
         lunate = bone_phantom(20 + i, level=3, axes=(1.0, 0.9, 0.8), size=5.0 * scale)
         lunate = lunate.with_vertices(lunate.vertices + [18.0, 0.0, 0.0])
-        both = (np.vstack([scaphoid.vertices, lunate.vertices]),
-                np.vstack([scaphoid.faces, lunate.faces + scaphoid.n_vertices]))
+        both = (
+            np.vstack([scaphoid.vertices, lunate.vertices]),
+            np.vstack([scaphoid.faces, lunate.faces + scaphoid.n_vertices]),
+        )
         from carpalspec import Mesh
+
         labels, affine = voxelised(Mesh(*both, "wrist"), 0.5)
         index = np.stack(np.meshgrid(*(np.arange(s) for s in labels.shape), indexing="ij"), -1)
         x = (index @ affine[:3, :3].T + affine[:3, 3])[..., 0]
@@ -352,9 +405,25 @@ def test_study_from_label_volumes(tmp_path, capsys):
 
     data, out = tmp_path / "masks", tmp_path / "results"
     write_wrist_volumes(data, ["s1", "s2", "s3", "s4", "s5", "s6"], drop_lunate_of="s6")
-    argv = ["study", "--folder", str(data), "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=sca,5=lunate",
-            "--demographics", str(data / "demographics.csv"), "--target-vertices", "1500",
-            "--permutations", "50", "--classifier-permutations", "5", "-o", str(out)]
+    argv = [
+        "study",
+        "--folder",
+        str(data),
+        "--pattern",
+        "{subject}_{side}.nii.gz",
+        "--labels",
+        "2=sca,5=lunate",
+        "--demographics",
+        str(data / "demographics.csv"),
+        "--target-vertices",
+        "1500",
+        "--permutations",
+        "50",
+        "--classifier-permutations",
+        "5",
+        "-o",
+        str(out),
+    ]
     assert main(argv) == 1  # s6's lunate is missing: a failure, the rest computed
     err = capsys.readouterr().err
     assert "label volumes: meshed at 1500 vertices per bone" in err
@@ -379,13 +448,16 @@ def test_study_from_label_volumes(tmp_path, capsys):
     assert not np.allclose(coarse["gps_1"], gps["gps_1"], rtol=1e-9)
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--labels", "2=sca"], "name the bones of label volumes in --folder"),
-    (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz"], "has no {bone} field (or give --labels"),
-    (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=femur"], "unknown bone 'femur'"),
-    (["--folder", ".", "--pattern", "{subject}_{side}_{bone}.nii.gz", "--labels", "2=sca"], "drop {bone}"),
-    (["--target-vertices", "50"], "must be >= 100"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--labels", "2=sca"], "name the bones of label volumes in --folder"),
+        (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz"], "has no {bone} field (or give --labels"),
+        (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=femur"], "unknown bone 'femur'"),
+        (["--folder", ".", "--pattern", "{subject}_{side}_{bone}.nii.gz", "--labels", "2=sca"], "drop {bone}"),
+        (["--target-vertices", "50"], "must be >= 100"),
+    ],
+)
 def test_study_volume_options_are_refused(tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
         code = main(["study", *argv, "-o", str(tmp_path / "r")])
@@ -420,8 +492,18 @@ def test_mesh_cache_keys_did_not_change():
     from carpalspec.study.batch import CACHE_VERSION, GpsParameters
 
     params = GpsParameters(k=12, tol=1e-7, repair=True, target_vertices=555)
-    before = json.dumps({"k": 12, "stiffness": "cotan", "mass": "full", "tol": 1e-7, "repair": True,
-                         "mirror": False, "cache_version": CACHE_VERSION}, sort_keys=True)
+    before = json.dumps(
+        {
+            "k": 12,
+            "stiffness": "cotan",
+            "mass": "full",
+            "tol": 1e-7,
+            "repair": True,
+            "mirror": False,
+            "cache_version": CACHE_VERSION,
+        },
+        sort_keys=True,
+    )
     assert params.key(b"mesh bytes") == hashlib.sha256(before.encode() + b"\0" + b"mesh bytes").hexdigest()
     # For a label, the label and the resolution count.
     assert params.key(b"v", "2") != params.key(b"v", "3")
@@ -440,8 +522,17 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
     for i in range(6):
         write_nifti(tmp_path / f"m{i}.nii", labels, affine)
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "carpalspec.cli", "labels-to-mesh", *(str(tmp_path / f"m{i}.nii") for i in range(6)),
-            "--target-vertices", "3000", "-o", str(out)]
+    argv = [
+        sys.executable,
+        "-m",
+        "carpalspec.cli",
+        "labels-to-mesh",
+        *(str(tmp_path / f"m{i}.nii") for i in range(6)),
+        "--target-vertices",
+        "3000",
+        "-o",
+        str(out),
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (out / "meshing.csv").exists() and time.monotonic() < deadline:
@@ -450,6 +541,7 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
     assert proc.wait(timeout=60) == 143
     assert "carpalspec: terminated; tables written so far are complete" in proc.stderr.read()
     import pandas as pd
+
     listed = pd.read_csv(out / "meshing.csv")["mesh"].tolist()
     assert 1 <= len(listed) < 6
     for name in listed:

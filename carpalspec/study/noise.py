@@ -1,0 +1,114 @@
+"""Segmentation noise against the population's spread: the robustness table read in, the ratio per
+coordinate, and the coordinates that can be tested (``--coordinates auto``).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from ..tables import coordinate_count, gps_matrix, records
+from .analysis import _frame, cells
+
+
+def read_noise(path):
+    """A ``robustness.csv`` of ``carpalspec robustness --segmentation`` as a DataFrame, with a
+    ``bone`` column (canonical names, from the ``[bone]`` at the end of each ``mesh``);
+    ValueError naming the file when it is not one."""
+    import pandas as pd
+
+    from .cohort import CohortError, canonical_bone
+
+    try:
+        frame = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable CSV ({exc})") from None
+    if not {"mesh", "perturbation", "rel_err_1"} <= set(frame.columns):
+        raise ValueError(
+            f"{path}: not a robustness.csv of 'carpalspec robustness --segmentation' "
+            "(needs columns mesh, perturbation, rel_err_1, ...)"
+        )
+    frame = frame[~frame["perturbation"].isin(["none", "decimate"])].copy()
+    if not len(frame):
+        raise ValueError(f"{path}: holds no segmentation perturbation (only decimation?)")
+
+    def bone(mesh):
+        match = re.search(r"\[([^\]]+)\]$", str(mesh))
+        try:
+            return canonical_bone(match[1]) if match else ""
+        except CohortError:
+            return ""
+
+    frame["bone"] = frame["mesh"].map(bone)
+    return frame
+
+
+def segmentation_noise(rows, noise, n_coordinates: int):
+    """Per bone and side of the study and per GPS coordinate (the first ``n_coordinates``): the
+    segmentation noise against the population's spread, as a DataFrame.
+
+    ``noise``: :func:`read_noise` rows. The noise of a coordinate is its largest relative error
+    over the perturbations of that bone (scale-free, so it carries over to every subject); the
+    spread its between-subject SD over the mean (both groups pooled); ``ratio`` the two's
+    quotient. ``reliable``: ratio below ``RELIABLE_RATIO`` (the noise then adds at most 1% to the
+    coordinate's variance). Bones of the study without noise rows get none.
+    """
+    from ..sensitivity.tessellation import RELIABLE_RATIO
+
+    out = []
+    for (bone, side), members in cells(rows).items():
+        mine = noise[noise["bone"] == bone]
+        if not len(mine) or len(members) < 3:
+            continue
+        values = gps_matrix(members, "gps", n_coordinates)
+        spread = values.std(axis=0, ddof=1) / values.mean(axis=0)
+        for i in range(values.shape[1]):
+            column = f"rel_err_{i + 1}"
+            if column not in mine:
+                break
+            worst = mine.loc[mine[column].idxmax()]
+            ratio = float(worst[column] / spread[i]) if spread[i] > 0 else float("inf")
+            out.append(
+                {
+                    "bone": bone,
+                    "side": side,
+                    "coordinate": i + 1,
+                    "noise": float(worst[column]),
+                    "perturbation": f"{worst['perturbation']} {worst['level']:g}",
+                    "spread": float(spread[i]),
+                    "ratio": ratio,
+                    "reliable": bool(ratio < RELIABLE_RATIO),
+                }
+            )
+    return _frame(out)
+
+
+def auto_coordinates(rows, noise=None) -> tuple[int, str]:
+    """``(N, why)``: the coordinates to test, chosen before testing. The largest N at which
+    Hotelling's test on N coordinates has at least N error degrees of freedom (``n - N - 1 >= N``,
+    ``n`` the subjects of the smallest two-group cell), and, with ``noise``
+    (:func:`read_noise`), no more than the leading coordinates whose segmentation noise is below
+    a tenth of the population's spread in every bone and side it covers."""
+    rows = records(rows)
+    k = coordinate_count(rows)
+    sizes = [len(c) for c in cells(rows).values() if len({r["group"] for r in c}) >= 2]
+    n = min(sizes) if sizes else len(rows)
+    well = max(1, min(k, (n - 1) // 2))
+    why = (
+        f"auto: {well} of {k}, the most at which Hotelling's test has as many error degrees of freedom "
+        f"as coordinates with the {n} subjects of the smallest cell"
+    )
+    if noise is not None:
+        table = segmentation_noise(rows, noise, k)
+        leading = []
+        for _, cell in table.groupby(["bone", "side"], sort=False):
+            bad = np.flatnonzero(~cell.sort_values("coordinate")["reliable"].to_numpy())
+            leading.append(int(bad[0]) if len(bad) else len(cell))
+        if leading and min(leading) < well:
+            well = max(1, min(leading))
+            why += (
+                f"; {well}: the leading coordinates whose segmentation noise stays below a tenth of the "
+                "population's spread in every bone and side"
+            )
+    return well, why

@@ -1,0 +1,276 @@
+"""Sections of ``report.md`` beside the paper's: the reviewer's tests, associations, segmentation
+noise, where on the bone; and the Markdown cells they share.
+"""
+
+from __future__ import annotations
+
+from ..tables import present, records
+from .analysis import StudyOptions
+
+
+def _p(value, spec: str = ".4f") -> str:
+    """A table cell: the number formatted, or ``n/a`` for an untestable (NaN) cell."""
+    return format(float(value), spec) if present(value) else "n/a"
+
+
+def _md_table(rows, columns, headers) -> list[str]:
+    out = ["| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
+    for r in rows:
+        out.append("| " + " | ".join(str(r.get(c, "")) for c in columns) + " |")
+    return out
+
+
+def _local_section(local, options: StudyOptions) -> list[str]:
+    """``study --local``: mean bones, the per-vertex maps' regions, matched modes."""
+    if local is None:
+        return []
+    lines = [
+        "## Where on the bone",
+        "",
+        "Per bone and side, every mesh was mapped onto one template (the subject nearest the atlas mean; "
+        "correspondences pre-aligned by "
+        f"{'principal axes' if options.prealign == 'axes' else 'centroid and size only'}, "
+        "then ICP with scale and closest points), superimposed by resistant generalised Procrustes, and "
+        "mapped once more from that mean bone. Each subject's normal displacement from the mean (size removed, "
+        "mm at the mean size) is tested at every vertex between the first two groups: Welch t (with a floor on "
+        f"the standard error), TFCE on the mesh, and Hotelling's T^2 of the 3-D displacement, with "
+        f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
+        "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
+        f"regions below are TFCE p_FWE < {options.alpha:g}.",
+        "",
+    ]
+    shapes = records(local.mean_shapes)
+    if shapes:
+        lines += _md_table(
+            [
+                {
+                    **r,
+                    "d": f"{float(r['correspondence_distance_mean']):.2%}",
+                    "g": f"{float(r['mean_shape_gps_distance']):.3g} "
+                    f"({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
+                    "a": f"{float(r['significant_area']):.1f}",
+                }
+                for r in shapes
+            ],
+            ["bone", "side", "template", "n_subjects", "d", "g", "a"],
+            [
+                "bone",
+                "side",
+                "template",
+                "subjects",
+                "mean correspondence distance / sqrt(area)",
+                "mean bone's GPS to the atlas mean",
+                "significant area (mm^2)",
+            ],
+        ) + [""]
+    regions = records(local.regions)
+    if regions:
+        lines += _md_table(
+            [
+                {
+                    **r,
+                    "a": f"{float(r['area']):.1f}",
+                    "t": f"{float(r['peak_t']):.1f}",
+                    "at": f"({float(r['peak_x']):.1f}, {float(r['peak_y']):.1f}, {float(r['peak_z']):.1f})",
+                }
+                for r in regions
+            ],
+            ["bone", "side", "region", "vertices", "a", "t", "at"],
+            ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"],
+        ) + [""]
+    else:
+        lines += ["No region is significant.", ""]
+    lines += _matched_modes_lines(records(local.subjects), options.n_coordinates)
+    for r in records(local.failures):
+        lines.append(f"- not mapped: {r['bone']} {r['side']}: {r['reason']}")
+    return lines + [""]
+
+
+def _matched_modes_lines(modes, n: int) -> list[str]:
+    """How many subjects have modes out of the mean bone's order within the first ``n`` coordinates."""
+    if not modes:
+        return []
+    lines, firsts = [], {}
+    for r in modes:
+        firsts.setdefault((r["bone"], r["side"]), []).append(int(r["first_swapped"]))
+    lines += [
+        "Modes matched to the mean bone's (`local/subjects.csv`: each subject's mode for each of the mean "
+        "bone's, by an assignment on the functional map); `local/table1_matched.csv` is Table 1 on the "
+        "GPS of the matched modes (`local/gps_matched.csv`).",
+        "",
+    ]
+    for (bone, side), first in firsts.items():
+        inside = [f for f in first if 0 < f <= n]
+        lines.append(
+            f"- {bone} {side}: {len(inside)} of {len(first)} subjects have modes out of the mean bone's "
+            f"order within the first {n} coordinates" + (f" (the earliest at {min(inside)})" if inside else "")
+        )
+    lines.append("")
+    return lines
+
+
+def _reviewer_section(t1, options: StudyOptions) -> list[str]:
+    """Beside the paper's tests: which are well-posed at this n, and the tests that do not
+    depend on choices made after seeing the data (two-group cells only)."""
+    rows = [r for r in t1 if present(r.get("standardized_p"))]
+    if not rows:
+        return []
+    n = options.n_coordinates
+    lines = [
+        "## Methods a reviewer will ask about",
+        "",
+        "The tables above are the paper's tests. Beside them, on the same relabellings: ",
+        f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom; below "
+        f"{n} of them it is ill-posed here (power ~10% at 2 error df even for a Mahalanobis distance of 2, "
+        "and a pooled covariance near singular), so read its p as the paper's, not as evidence.",
+        f"- **standardised**: the permutation test of the sum of the {n} coordinates' squared t values (each "
+        "on the scale of its own within-group SD; the paper's mean distance is dominated by GPS_1, which "
+        "carries most of the variance); **shrinkage Hotelling**: Hotelling's statistic with the "
+        "Ledoit-Wolf shrunk correlation, well-posed at any n; both by permutation.",
+        f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "
+        "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g).",
+        "- **figure 4, adjusted**: the p of 'the fewest coordinates with p < "
+        f"{options.alpha:g}' that accounts for choosing the prefix (the permutation distribution of the "
+        "smallest prefix p); the raw count is a selected statistic.",
+        f"- **largest |g|**: the largest |Hedges' g| over the {n} coordinates is inflated by the choice; its "
+        "95% point under relabelling is given beside it, and its p equals the smallest max-T p.",
+        "- **power**: of the paper's permutation test and the standardised one at this n, simulated (100 "
+        "studies) from the cell's pooled covariance and observed difference, which chance inflates: an "
+        "upper estimate (`carpalspec power` for other sizes and effects).",
+        "",
+    ]
+    table = [_reviewer_row(r, n) for r in rows]
+    keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g", "pow"]
+    heads = [
+        "bone",
+        "side",
+        "n",
+        "Hotelling",
+        "paper's permutation p",
+        "standardised p",
+        "shrinkage Hotelling p",
+        "smallest max-T p (95% interval of its g)",
+        "figure 4 selection p",
+        "largest abs g",
+        "power (paper's / standardised)",
+    ]
+    if options.covariates:
+        what = ", ".join(options.covariates)
+        lines[-1:-1] = [
+            f"- **adjusted for {what}**: the standardised statistic's group test with the covariates "
+            "in the model, by permutation of the residuals of the model without the group "
+            "(Freedman-Lane), and MANCOVA (Wilks) as its parametric peer."
+        ]
+        for t, r in zip(table, rows):
+            t["adj"] = f"{_p(r.get('adjusted_p'))} (MANCOVA {_p(r.get('mancova_p'))})"
+        keys.append("adj")
+        heads.append(f"adjusted for {what}")
+    return lines + _md_table(table, keys, heads) + [""]
+
+
+def _reviewer_row(r, n: int) -> dict:
+    """One Table 1 row of the reviewer's section, its cells formatted."""
+    df2 = r.get("manova_df2")
+    hotelling = (
+        f"ill-posed ({int(df2)} error df)"
+        if present(df2) and df2 < n
+        else f"{int(df2)} error df"
+        if present(df2)
+        else "not computable"
+    )
+    return {
+        "bone": r["bone"],
+        "side": r["side"],
+        "n": r["n"],
+        "hot": hotelling,
+        "paper": _p(r.get("permutation_p")),
+        "std": _p(r.get("standardized_p")),
+        "shr": _p(r.get("shrinkage_hotelling_p")),
+        "maxt": (
+            f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])}, g in "
+            f"[{float(r['max_t_hedges_g_ci_low']):.2f}, {float(r['max_t_hedges_g_ci_high']):.2f}])"
+            if present(r.get("max_t_coordinate"))
+            else "n/a"
+        ),
+        "pow": (
+            f"{float(r['power_permutation']):.2f} / {float(r['power_standardized']):.2f}"
+            if present(r.get("power_permutation"))
+            else "n/a"
+        ),
+        "sel": _p(r.get("min_coordinates_selection_p")),
+        "g": (
+            f"{float(r['max_abs_hedges_g']):.2f} (null 95%: {float(r['max_abs_hedges_g_null95']):.2f})"
+            if present(r.get("max_abs_hedges_g"))
+            else "n/a"
+        ),
+    }
+
+
+def _association_section(table, options: StudyOptions) -> list[str]:
+    if table is None:
+        return []
+    rows = [r for r in records(table) if r["coordinate"] == 0]
+    adjusted = ", ".join(list(options.covariates) + ["the group"]) if options.covariates else "the group (two groups)"
+    lines = [
+        "## Association with " + ", ".join(options.continuous),
+        "",
+        f"Per bone and side, all subjects: the multivariate test of the first {options.n_coordinates} "
+        f"coordinates (sum of squared t by Freedman-Lane permutation, adjusted for {adjusted}; MANCOVA "
+        "as its peer); every coordinate's t and p in `association.csv`.",
+        "",
+    ]
+    return (
+        lines
+        + _md_table(
+            [{**r, "pp": _p(r.get("p")), "mp": _p(r.get("mancova_p"))} for r in rows],
+            ["bone", "side", "variable", "n", "pp", "mp", "reason"],
+            ["bone", "side", "variable", "n", "permutation p", "MANCOVA p", "reason"],
+        )
+        + [""]
+    )
+
+
+def _noise_section(noise, options: StudyOptions) -> list[str]:
+    """Per bone and side, the coordinates whose segmentation noise is not small against the spread."""
+    from ..sensitivity.tessellation import RELIABLE_RATIO
+
+    if noise is None:
+        return []
+    lines = [
+        "## Segmentation noise against the population's spread",
+        "",
+        f"From `--segmentation-noise` (`carpalspec robustness --segmentation`): per coordinate, the largest "
+        "relative GPS change over the mask perturbations of that bone, over the coordinate's between-subject "
+        f"relative SD in this study. At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
+        f"coordinate by a tenth of the population's spread or more (it adds >= 1% to its variance): such "
+        f"coordinates among the first {options.n_coordinates} tested are listed (`segmentation_noise.csv` "
+        "has every ratio).",
+        "",
+    ]
+    rows = records(noise)
+    if not rows:
+        return lines + ["No bone of the study has segmentation-noise rows (bone names must match).", ""]
+    cells_ = {}
+    for r in rows:
+        cells_.setdefault((r["bone"], r["side"]), []).append(r)
+    table = []
+    for (bone, side), members in cells_.items():
+        noisy = [m for m in members if not m["reliable"]]
+        worst = max(members, key=lambda m: float(m["ratio"]))
+        table.append(
+            {
+                "bone": bone,
+                "side": side,
+                "noisy": ", ".join(str(m["coordinate"]) for m in noisy) or "none",
+                "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']})",
+            }
+        )
+    return (
+        lines
+        + _md_table(
+            table,
+            ["bone", "side", "noisy", "worst"],
+            ["bone", "side", f"coordinates with ratio >= {RELIABLE_RATIO:g}", "largest ratio"],
+        )
+        + [""]
+    )

@@ -13,6 +13,7 @@ import shlex
 import signal
 import sys
 
+from .._version import __version__
 from ..errors import CarpalspecError
 from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
 
@@ -24,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="carpalspec",
         description="Spectral shape analysis of bones: Laplace-Beltrami spectra and Global Point Signatures.",
     )
+    parser.add_argument("--version", action="version", version=f"carpalspec {__version__}")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     common.add_argument(

@@ -9,7 +9,7 @@ from ..errors import CarpalspecError
 from ..io import load_mesh, save_mesh
 from ..mesh import check_mesh, repair
 from .driver import _each_mesh, _mesh_files, _refuse_output, _refuse_overwriting, _say
-from .options import add_meshes
+from .options import add_meshes, add_output
 
 
 def _repair_target(folder, path: Path) -> Path:
@@ -63,6 +63,7 @@ def run(args) -> int:
 def add_parser(sub, common) -> None:
     p = sub.add_parser("check", parents=[common], help="validation table of meshes")
     add_meshes(p)
-    p.add_argument("-o", "--output", help="also write the full report as CSV")
+    add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)",
+               required=False)  # fmt: skip
     p.add_argument("--repair-to", metavar="DIR", help="write repaired copies into DIR")
     p.set_defaults(func=run)

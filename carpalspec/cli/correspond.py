@@ -5,18 +5,21 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .._files import atomic_path, write_table
-from .driver import _load, _refuse_output, _say
+from ..correspondence.dense import correspond
+from .driver import _load, _refuse_output, _refuse_overwriting, _say
+from .options import add_output, add_write_vtp, default_of
 
 
 def run(args) -> int:
-    from ..correspondence.dense import correspond, cycle_error
-    from ..mesh import require_valid, surface_area, to_polydata
+    from ..correspondence.dense import cycle_error
+    from ..mesh import require_valid, surface_area
 
     files = [Path(args.source), Path(args.target)]
     out = _refuse_output("-o", args.output, files, suffixes=(".csv",))
+    if args.write_vtp:
+        _refuse_output("--write-vtp", args.write_vtp, files, folder=True)
+        _refuse_overwriting("--write-vtp", [Path(args.write_vtp) / f"{out.stem}.vtp"], files)
     meshes = []
     for path in files:
         mesh = _load(args, path)
@@ -37,12 +40,10 @@ def run(args) -> int:
         _say(args, f"cycle {files[0].name} -> {files[1].name} -> {files[0].name}: mean error {error:.2e} sqrt(area)")
     write_table(out, forward.table())
     if args.write_vtp:
-        surface = to_polydata(meshes[0], forward.points)
-        surface.point_data["source_vertex"] = np.arange(len(forward.points))
-        surface.point_data["target_triangle"] = forward.triangle
-        with atomic_path(out.with_suffix(".vtp")) as tmp:
-            surface.save(tmp)
-    _say(args, f"wrote {out}" + (f" and {out.with_suffix('.vtp')}" if args.write_vtp else ""))
+        vtp = Path(args.write_vtp) / f"{out.stem}.vtp"
+        with atomic_path(vtp) as tmp:
+            forward.polydata(meshes[0]).save(tmp)
+    _say(args, f"wrote {out}" + (f" and {vtp}" if args.write_vtp else ""))
     return 0
 
 
@@ -54,34 +55,26 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument("source", help="mesh whose vertices are mapped")
     p.add_argument("target", help="mesh they are mapped onto")
-    p.add_argument(
-        "-o",
-        "--output",
-        default="map.csv",
-        help="map.csv: source_vertex, triangle, b0, b1, b2, x, y, z (default map.csv)",
-    )
-    p.add_argument(
-        "--write-vtp",
-        action="store_true",
-        help="also write map.vtp: the source's triangles at the mapped points (ParaView, Slicer)",
-    )
+    add_output(p, "map.csv", folder=False, what="source_vertex, triangle, b0, b1, b2, x, y, z")
+    add_write_vtp(p, "<output stem>.vtp: the source's triangles at the mapped points")
     p.add_argument(
         "--mirror",
         choices=("no", "yes", "auto"),
         default="no",
-        help="mirror the source first: no (same side, default), yes (left against right), auto (the better alignment)",
+        help="mirror the source first: no (same side), yes (left against right), auto (the better alignment) "
+        "(default %(default)s)",
     )
     p.add_argument(
         "--prealign",
         choices=("axes", "none"),
-        default="axes",
-        help="principal axes with every sign choice (default), or none: the meshes share a frame",
+        default=default_of(correspond, "prealign"),
+        help="principal axes with every sign choice, or none: the meshes share a frame (default %(default)s)",
     )
     p.add_argument(
         "--refine",
         choices=("closest", "zoomout"),
-        default="closest",
-        help="closest points after alignment (default), or the ZoomOut functional-map point map",
+        default=default_of(correspond, "refine"),
+        help="closest points after alignment, or the ZoomOut functional-map point map (default %(default)s)",
     )
     p.add_argument(
         "--cycle",

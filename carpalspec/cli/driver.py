@@ -8,9 +8,11 @@ import contextlib
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import write_csv
+from ..errors import CarpalspecError
 from ..io import FORMATS, find_mesh_files, load_mesh
 from ..mesh import REPAIR_REFUSED, repair
 
@@ -85,6 +87,54 @@ def _each_mesh(args, paths):
         _say(args, f"[{i}/{len(files)}] {path} ({time.perf_counter() - start:.2f} s)")
 
 
+@dataclass(frozen=True)
+class MeshOutcome:
+    """What ``compute(args, path)`` gave for one mesh: its ``result``, or the ``error`` (type name)
+    and ``reason`` it failed with (exceptions are carried as text: not every one survives pickling)."""
+
+    path: Path
+    result: object = None
+    error: str = ""
+    reason: str = ""
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+def _outcome(compute, args, path: Path, in_worker: bool) -> MeshOutcome:
+    from ..spectral import one_blas_thread
+
+    start = time.perf_counter()
+    with one_blas_thread() if in_worker else contextlib.nullcontext():  # 2 workers x 2 BLAS threads oversubscribe
+        try:
+            result = compute(args, path)
+        except (CarpalspecError, ValueError) as exc:
+            return MeshOutcome(path, None, type(exc).__name__, str(exc), time.perf_counter() - start)
+    return MeshOutcome(path, result, seconds=time.perf_counter() - start)
+
+
+def mesh_outcomes(args, files, compute):
+    """Yield a :class:`MeshOutcome` per file, in the files' order: ``compute(args, path)`` (a module-level
+    function) in ``--jobs`` worker processes, or here with one job; a progress line per mesh. A failed
+    mesh is an outcome with its reason, and the others go on."""
+    from ..study.batch import worker_count
+
+    jobs = worker_count(getattr(args, "jobs", 1), len(files))
+    if jobs == 1:
+        outcomes = (_outcome(compute, args, path, False) for path in files)
+    else:
+        from joblib import Parallel, delayed
+
+        outcomes = Parallel(n_jobs=jobs, return_as="generator")(
+            delayed(_outcome)(compute, args, path, True) for path in files
+        )
+    for i, outcome in enumerate(outcomes, 1):
+        _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")
+        yield outcome
+
+
 def _load(args, path):
     mesh = load_mesh(path)
     if getattr(args, "repair", False):
@@ -98,6 +148,12 @@ def _load(args, path):
 def _failure(args, failures, path, exc) -> None:
     failures.append({"mesh": str(path), "error": type(exc).__name__, "reason": str(exc)})
     print(f"carpalspec: {exc}", file=sys.stderr, flush=True)
+
+
+def _failed(failures, outcome: MeshOutcome) -> None:
+    """A failed outcome: a row of the failure table and its sentence on stderr."""
+    failures.append({"mesh": str(outcome.path), "error": outcome.error, "reason": outcome.reason})
+    print(f"carpalspec: {outcome.reason}", file=sys.stderr, flush=True)
 
 
 def _write_failures(out: Path, failures) -> None:

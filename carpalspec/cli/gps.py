@@ -4,13 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import CarpalspecError
 from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature
 from ..spectral.signature_files import save_signatures
 from .driver import (
-    _each_mesh,
-    _failure,
+    _failed,
     _load,
     _mesh_files,
     _output_names,
@@ -19,29 +17,34 @@ from .driver import (
     _say,
     _spectrum_options,
     _write_failures,
+    mesh_outcomes,
 )
-from .options import add_boundary, add_meshes, add_solver
+from .options import add_boundary, add_jobs, add_meshes, add_output, add_solver, add_write_vtp
+
+
+def _compute(args, path: Path):
+    """One mesh's spectrum (and its ``.vtp``): in a worker process with ``--jobs``."""
+    mesh = _load(args, path)
+    spec = spectrum(mesh, args.k, vectors=bool(args.write_vtp), boundary=args.boundary, **_spectrum_options(args))
+    if args.write_vtp:
+        spec.write_vtp(Path(args.write_vtp) / f"{args.vtp_names[path]}.vtp", mesh)
+    return spec
 
 
 def run(args) -> int:
     signatures, failures, backends, notes = [], [], {}, {}
     files = _mesh_files(args.meshes)
     out = _refuse_output("-o", args.output, files, suffixes=(".csv", ".npz"))
-    names = _output_names(files)
+    args.vtp_names = _output_names(files)
     if args.write_vtp:
         _refuse_output("--write-vtp", args.write_vtp, files, folder=True)
-        _refuse_overwriting("--write-vtp", [Path(args.write_vtp) / f"{n}.vtp" for n in names.values()], files)
-    for path in _each_mesh(args, files):
-        try:
-            mesh = _load(args, path)
-            spec = spectrum(
-                mesh, args.k, vectors=bool(args.write_vtp), boundary=args.boundary, **_spectrum_options(args)
-            )
-            if args.write_vtp:
-                spec.write_vtp(Path(args.write_vtp) / f"{names[path]}.vtp", mesh)
-        except (CarpalspecError, ValueError) as exc:
-            _failure(args, failures, path, exc)
+        targets = [Path(args.write_vtp) / f"{n}.vtp" for n in args.vtp_names.values()]
+        _refuse_overwriting("--write-vtp", targets, files)
+    for outcome in mesh_outcomes(args, files, _compute):
+        if not outcome.ok:
+            _failed(failures, outcome)
             continue
+        spec, path = outcome.result, outcome.path
         if spec.solver_note:
             notes[str(path)] = spec.solver_note
             _say(args, f"{path}: {spec.solver_note}")
@@ -70,12 +73,8 @@ def add_parser(sub, common) -> None:
     p = sub.add_parser("gps", parents=[common], help="GPS signature of each mesh, one CSV row per mesh")
     add_meshes(p)
     add_solver(p)
-    p.add_argument("-o", "--output", default="gps.csv", help="CSV or .npz (default gps.csv)")
+    add_output(p, "gps.csv", folder=False, what="one row per mesh, .csv or .npz")
     add_boundary(p)
-    p.add_argument(
-        "--write-vtp",
-        metavar="DIR",
-        help="also write each mesh as DIR/<name>.vtp with point arrays phi_1..phi_k and "
-        "gps_embedding_1..k (for ParaView / 3D Slicer)",
-    )
+    add_write_vtp(p, "<name>.vtp: each mesh with point arrays phi_1..k and gps_embedding_1..k")
+    add_jobs(p, default=1)
     p.set_defaults(func=run)

@@ -2,31 +2,33 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .._files import write_csv
-from ..errors import CarpalspecError
-from .driver import _each_mesh, _failure, _load, _mesh_files, _refuse_output, _spectrum_options, _write_failures
-from .options import add_meshes, add_solver
+from ..sensitivity.invariance import invariance_experiment
+from .driver import _failed, _load, _mesh_files, _refuse_output, _spectrum_options, _write_failures, mesh_outcomes
+from .options import add_jobs, add_meshes, add_output, add_solver, default_of
+
+
+def _compute(args, path: Path):
+    """One mesh's transformed copies against it: in a worker process with ``--jobs``."""
+    return invariance_experiment(_load(args, path), args.k, units=args.units, **_spectrum_options(args))
 
 
 def run(args) -> int:
-    from ..sensitivity.invariance import invariance_experiment
-
     rows, failures = [], []
     files = _mesh_files(args.meshes)
     out = _refuse_output("-o", args.output, files)
-    for path in _each_mesh(args, files):
-        try:
-            mesh = _load(args, path)
-            result = invariance_experiment(mesh, args.k, units=args.units, **_spectrum_options(args))
-        except (CarpalspecError, ValueError) as exc:
-            _failure(args, failures, path, exc)
+    for outcome in mesh_outcomes(args, files, _compute):
+        if not outcome.ok:
+            _failed(failures, outcome)
             continue
-        rows += [r.__dict__ for r in result]
+        rows += [r.__dict__ for r in outcome.result]
         write_csv(out, rows)
-        errors = np.array([r.nmse for r in result])
-        print(f"{path}: NMSE mean {errors.mean():.3g}, max {errors.max():.3g} over {len(errors)} copies")
+        errors = np.array([r.nmse for r in outcome.result])
+        print(f"{outcome.path}: NMSE mean {errors.mean():.3g}, max {errors.max():.3g} over {len(errors)} copies")
     _write_failures(out, failures)
     if rows:
         print(f"all meshes: mean NMSE {np.mean([r['nmse'] for r in rows]):.3g} (paper, section 3.2: 5e-5)")
@@ -37,11 +39,12 @@ def add_parser(sub, common) -> None:
     p = sub.add_parser("invariance", parents=[common], help="the paper's scale/rotation/translation experiment")
     add_meshes(p)
     add_solver(p)
-    p.add_argument("-o", "--output", default="invariance.csv")
+    add_output(p, "invariance.csv", folder=False, what="one row per transformed copy")
     p.add_argument(
         "--units",
         choices=("auto", "mm", "m"),
-        default="auto",
-        help="length unit of the meshes, for the mm translations (default: guessed)",
+        default=default_of(invariance_experiment, "units"),
+        help="length unit of the meshes, for the mm translations; auto: guessed from the size (default %(default)s)",
     )
+    add_jobs(p, default=1)
     p.set_defaults(func=run)

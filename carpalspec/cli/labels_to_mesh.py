@@ -8,12 +8,13 @@ import time
 from .._files import write_csv
 from ..errors import CarpalspecError
 from ..io import save_mesh
+from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _failure, _labels_option, _refuse_output, _say, _volume_files
-from .options import _at_least, _fraction, add_labels
+from .options import _at_least, _fraction, add_labels, add_output
 
 
 def run(args) -> int:
-    from ..volumes.meshing import DEFAULT_TARGET_VERTICES, label_surfaces
+    from ..volumes.meshing import label_surfaces
     from ..volumes.read import read_label_volume, volume_stem
 
     images = _volume_files(args.images)
@@ -79,7 +80,10 @@ def add_parser(sub, common) -> None:
     )
     size = p.add_mutually_exclusive_group()
     size.add_argument(
-        "--target-vertices", type=_at_least(100), metavar="N", help="vertices per surface, >= 100 (default 8000)"
+        "--target-vertices",
+        type=_at_least(100),
+        metavar="N",
+        help=f"vertices per surface, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )
     size.add_argument(
         "--edge-length",
@@ -87,6 +91,6 @@ def add_parser(sub, common) -> None:
         metavar="MM",
         help="mean edge length in mm, in (0, 1000]",
     )
-    p.add_argument("--format", choices=("vtp", "ply"), default="vtp", help="mesh files written (default vtp)")
-    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--format", choices=("vtp", "ply"), default="vtp", help="mesh files written (default %(default)s)")
+    add_output(p, None, folder=True, what="<image stem>_<bone>.vtp per surface and meshing.csv", required=True)
     p.set_defaults(func=run)

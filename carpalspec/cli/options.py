@@ -5,10 +5,11 @@ value with a sentence (exit 2, before any work).
 from __future__ import annotations
 
 import argparse
+import inspect
 import re
 
 from ..sensitivity.segmentation import PERTURBATIONS
-from ..spectral.eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, MAX_TOL, MIN_TOL
+from ..spectral.eigen import BOUNDARY_CONDITIONS, MAX_TOL, MIN_TOL, spectrum
 from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
 
 
@@ -137,6 +138,65 @@ def _size_list(text: str) -> tuple[int, ...]:
     return tuple(sorted({_number(x, int, 3, 10_000) for x in text.split(",")}))
 
 
+def default_of(function, name: str):
+    """The library's default of ``function``'s parameter ``name``: the command line shows and uses it,
+    and never holds a copy that could drift from it."""
+    return inspect.signature(function).parameters[name].default
+
+
+class _Renamed(argparse.Action):
+    """An option's old spelling: a usage error naming the new one, before any work."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs):
+        self.new = new
+        super().__init__(option_strings, dest, nargs="?", help=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is now {self.new} (see CHANGELOG.md)")
+
+
+def add_renamed(p, old: str, new: str) -> None:
+    """Answer ``old`` with a sentence naming ``new``."""
+    p.add_argument(old, action=_Renamed, new=new, dest=f"renamed_{old.strip('-').replace('-', '_')}")
+
+
+def add_output(p, default, *, folder: bool, what: str, required: bool = False) -> None:
+    """``-o``: a table (FILE) or a folder (DIR), said the same way in every command."""
+    kind = "folder" if folder else "table"
+    help_text = f"output {kind}: {what}" + ("" if required or default is None else " (default %(default)s)")
+    p.add_argument("-o", "--output", default=default, required=required, metavar="DIR" if folder else "FILE",
+                   help=help_text)  # fmt: skip
+
+
+class _FolderValue(argparse.Action):
+    """``--write-vtp DIR``; the bare flag that render and correspond once took is a usage error naming it."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if not values:
+            parser.error(f"{option_string} now takes a folder: {option_string} DIR (see CHANGELOG.md)")
+        setattr(namespace, self.dest, values)
+
+
+def add_write_vtp(p, what: str) -> None:
+    """``--write-vtp DIR`` in every command that can write ``.vtp`` files."""
+    p.add_argument(
+        "--write-vtp",
+        metavar="DIR",
+        nargs="?",
+        action=_FolderValue,
+        help=f"also write DIR/{what} (ParaView, 3D Slicer)",
+    )
+
+
+def add_jobs(p, default: int = 0) -> None:
+    p.add_argument(
+        "--jobs",
+        type=_at_least(0),
+        default=default,
+        help="worker processes, at most one per core and mesh; 0: one per core (default %(default)s)",
+    )
+
+
 def add_meshes(p):
     p.add_argument(
         "meshes",
@@ -150,7 +210,7 @@ def add_boundary(p):
     p.add_argument(
         "--boundary",
         choices=BOUNDARY_CONDITIONS,
-        default="neumann",
+        default=default_of(spectrum, "boundary"),
         help="condition on the boundary of open surfaces: natural (neumann, the default, as in "
         "the paper) or phi = 0 (dirichlet; closed surfaces are then refused)",
     )
@@ -164,13 +224,30 @@ def add_labels(p, help_text):
 
 def add_solver(p, k=True):
     if k:
-        p.add_argument("-k", type=_at_least(1), default=30, help="number of non-trivial eigenvalues (default 30)")
-    p.add_argument("--stiffness", choices=STIFFNESS_KINDS, default="cotan")
-    p.add_argument("--mass", choices=MASS_KINDS, default="full")
+        p.add_argument(
+            "-k",
+            type=_at_least(1),
+            default=default_of(spectrum, "k"),
+            help="non-trivial eigenpairs (lambda_1 .. lambda_k; the constant mode is not counted; default %(default)s)",
+        )
+    p.add_argument(
+        "--stiffness",
+        choices=STIFFNESS_KINDS,
+        default=default_of(spectrum, "stiffness"),
+        help="stiffness matrix: cotangent weights on the given triangles, or on their intrinsic Delaunay "
+        "triangulation (default %(default)s)",
+    )
+    p.add_argument(
+        "--mass",
+        choices=MASS_KINDS,
+        default=default_of(spectrum, "mass"),
+        help="mass matrix: consistent linear FEM (full, the paper's eq. 8) or lumped (default %(default)s)",
+    )
     p.add_argument(
         "--tol",
         type=_tolerance,
-        default=DEFAULT_TOL,
-        help=f"ARPACK tolerance, in [{MIN_TOL:g}, {MAX_TOL:g}] (default {DEFAULT_TOL:g})",
+        default=default_of(spectrum, "tol"),
+        help=f"eigensolver tolerance (relative residual of each pair), in [{MIN_TOL:g}, {MAX_TOL:g}] "
+        "(default %(default)g)",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")

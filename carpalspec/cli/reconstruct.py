@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._files import write_csv
-from ..errors import CarpalspecError
 from ..io import save_mesh
+from ..spectral.reconstruct import eigenbasis
 from .driver import (
-    _each_mesh,
-    _failure,
+    _failed,
     _load,
     _mesh_files,
     _output_names,
@@ -19,48 +18,61 @@ from .driver import (
     _spectrum_options,
     _usage_error,
     _write_failures,
+    mesh_outcomes,
 )
-from .options import _at_least, _index_list, add_boundary, add_meshes, add_solver
+from .options import (
+    _at_least,
+    _index_list,
+    add_boundary,
+    add_jobs,
+    add_meshes,
+    add_output,
+    add_renamed,
+    add_solver,
+    default_of,
+)
+
+
+def _compute(args, path: Path):
+    """One mesh's NMSE curve, and its rebuilt surfaces written: in a worker process with ``--jobs``."""
+    basis = eigenbasis(_load(args, path), args.eigenfunctions, boundary=args.boundary, **_spectrum_options(args))
+    written = []
+    for k in args.write_k or ():
+        target = Path(args.write_dir) / f"{args.names[path]}_k{k}.{args.format}"
+        if args.format == "vtp":  # the rebuilt surface carrying the eigenfunctions
+            basis.write_vtp(target, k=k)
+        else:
+            save_mesh(target, basis.reconstruct_mesh(k))
+        written.append(target)
+    return basis.reconstruction_error(), written
 
 
 def run(args) -> int:
-    from ..spectral.reconstruct import eigenbasis
     from ..viz.plots import fewest_eigenfunctions, plot_reconstruction_curves
 
-    if args.write_k and max(args.write_k) > args.K:
-        _usage_error(f"--write-k {max(args.write_k)} exceeds -K {args.K}")
+    if args.write_k and max(args.write_k) > args.eigenfunctions:
+        _usage_error(f"--write-k {max(args.write_k)} exceeds --eigenfunctions {args.eigenfunctions}")
     rows, failures, curves = [], [], {}
     files = _mesh_files(args.meshes)
     out = _refuse_output("-o", args.output, files)
     if args.plot:
         _refuse_output("--plot", args.plot, files, suffixes=(".png",))
-    names = _output_names(files)
+    args.names = _output_names(files)
     if args.write_k:
         _refuse_output("--write-dir", args.write_dir, files, folder=True)
-        _refuse_overwriting(
-            "--write-k",
-            [Path(args.write_dir) / f"{n}_k{k}.{args.format}" for n in names.values() for k in args.write_k],
-            files,
-        )
-    for path in _each_mesh(args, files):
-        try:
-            mesh = _load(args, path)
-            basis = eigenbasis(mesh, args.K, boundary=args.boundary, **_spectrum_options(args))
-        except (CarpalspecError, ValueError) as exc:
-            _failure(args, failures, path, exc)
+        targets = [Path(args.write_dir) / f"{n}_k{k}.{args.format}" for n in args.names.values() for k in args.write_k]
+        _refuse_overwriting("--write-k", targets, files)
+    for outcome in mesh_outcomes(args, files, _compute):
+        if not outcome.ok:
+            _failed(failures, outcome)
             continue
-        curve = basis.reconstruction_error()
-        curves[names[path]] = curve
+        (curve, written), path = outcome.result, outcome.path
+        curves[args.names[path]] = curve
         rows += [{"mesh": str(path), "k": k, "nmse": repr(float(e))} for k, e in enumerate(curve, 1)]
         write_csv(out, rows, ["mesh", "k", "nmse"])
         k = fewest_eigenfunctions(curve)
         print(f"{path}: NMSE {curve[-1]:.3g} at k={len(curve)}; below 1% from k = {k if k else '> ' + str(len(curve))}")
-        for k in args.write_k or ():
-            target = Path(args.write_dir) / f"{names[path]}_k{k}.{args.format}"
-            if args.format == "vtp":  # the rebuilt surface carrying the eigenfunctions
-                basis.write_vtp(target, k=k)
-            else:
-                save_mesh(target, basis.reconstruct_mesh(k))
+        for target in written:
             _say(args, f"wrote {target}")
     _write_failures(out, failures)
     if args.plot and curves:
@@ -78,9 +90,14 @@ def add_parser(sub, common) -> None:
     add_meshes(p)
     add_solver(p, k=False)
     p.add_argument(
-        "-K", type=_at_least(2), default=100, help="largest number of eigenfunctions, zero mode included (default 100)"
+        "--eigenfunctions",
+        type=_at_least(2),
+        default=default_of(eigenbasis, "K"),
+        metavar="K",
+        help="largest number of eigenfunctions, the constant one included (the paper's k; default %(default)s)",
     )
-    p.add_argument("-o", "--output", default="recon.csv", help="CSV of mesh, k, nmse (default recon.csv)")
+    add_renamed(p, "-K", "--eigenfunctions")
+    add_output(p, "recon.csv", folder=False, what="CSV of mesh, k, nmse")
     p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
     p.add_argument(
         "--write-k",
@@ -88,12 +105,13 @@ def add_parser(sub, common) -> None:
         metavar="K,...",
         help="write the surfaces rebuilt from these k (PLY, or VTP with the eigenfunctions)",
     )
-    p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default .)")
+    p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default %(default)s)")
     p.add_argument(
         "--format",
         choices=("ply", "vtp"),
         default="ply",
-        help="file format of --write-k: ply (default) or vtp (with point arrays phi_i)",
+        help="file format of --write-k: ply, or vtp with point arrays phi_i (default %(default)s)",
     )
     add_boundary(p)
+    add_jobs(p, default=1)
     p.set_defaults(func=run)

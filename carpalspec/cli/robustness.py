@@ -8,8 +8,10 @@ from pathlib import Path
 from .._files import write_csv
 from ..errors import CarpalspecError
 from ..sensitivity.segmentation import PERTURBATIONS
+from ..sensitivity.tessellation import robustness_study
+from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import (
-    _each_mesh,
+    _failed,
     _failure,
     _labels_option,
     _load,
@@ -20,12 +22,20 @@ from .driver import (
     _usage_error,
     _volume_files,
     _write_failures,
+    mesh_outcomes,
 )
-from .options import _at_least, _float_list, _fraction, _perturbation_list, add_labels
+from .options import _at_least, _float_list, _fraction, _perturbation_list, add_jobs, add_labels, add_output, default_of
+
+
+def _compute(args, path: Path):
+    """One mesh simplified (and jittered) against itself: in a worker process with ``--jobs``."""
+    return robustness_study(
+        _load(args, path), args.k, reductions=args.reductions, jitter_fraction=args.jitter, seed=args.seed
+    )
 
 
 def run(args) -> int:
-    from ..sensitivity.tessellation import noise_to_population, population_spread, robustness_study
+    from ..sensitivity.tessellation import noise_to_population, population_spread
     from ..spectral.signature_files import load_signatures
     from ..viz.plots import plot_robustness
 
@@ -48,15 +58,11 @@ def run(args) -> int:
             ratios += noise_to_population(result, spread)
             write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
 
-    for path in _each_mesh(args, files) if files else ():
-        try:
-            mesh = _load(args, path)
-            result, skipped = robustness_study(
-                mesh, args.k, reductions=args.reductions, jitter_fraction=args.jitter, seed=args.seed
-            )
-        except (CarpalspecError, ValueError) as exc:
-            _failure(args, failures, path, exc)
+    for outcome in mesh_outcomes(args, files, _compute) if files else ():
+        if not outcome.ok:
+            _failed(failures, outcome)
             continue
+        (result, skipped), path = outcome.result, outcome.path
         for variant, reduction, reason in skipped:
             _failure(args, failures, f"{path} [{variant}, reduction {reduction:g}]", ValueError(reason))
         keep(result, f"{names[path]}_robustness.png", path.name, plot_robustness)
@@ -158,22 +164,34 @@ def add_parser(sub, common) -> None:
         "--target-vertices",
         type=_at_least(100),
         metavar="N",
-        help="vertices of the surfaces meshed from --segmentation, >= 100 (default 8000)",
+        help=f"vertices of the surfaces meshed from --segmentation, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )
-    p.add_argument("-k", type=_at_least(1), default=30, help="number of GPS coordinates (default 30)")
+    p.add_argument(
+        "-k",
+        type=_at_least(1),
+        default=default_of(robustness_study, "k"),
+        help="non-trivial eigenpairs, as many GPS coordinates (default %(default)s)",
+    )
     p.add_argument(
         "--reductions",
         type=_float_list,
-        default=(0.5, 0.8, 0.9, 0.95, 0.98, 0.99),
-        help="fractions of faces removed (default 0.5,0.8,0.9,0.95,0.98,0.99)",
+        default=default_of(robustness_study, "reductions"),
+        help="fractions of faces removed (default "
+        + ",".join(f"{r:g}" for r in default_of(robustness_study, "reductions"))
+        + ")",
     )
     p.add_argument(
         "--jitter",
         type=_fraction(0.0, 1.0, open_hi=True),
-        default=0.0,
-        help="also move vertices by noise of this fraction of the mean edge length, in [0, 1)",
+        default=default_of(robustness_study, "jitter_fraction"),
+        help="also move vertices by noise of this fraction of the mean edge length, in [0, 1) (default %(default)s)",
     )
-    p.add_argument("--seed", type=_at_least(0), default=0, help="seed of the jitter")
+    p.add_argument(
+        "--seed",
+        type=_at_least(0),
+        default=default_of(robustness_study, "seed"),
+        help="seed of the jitter (default %(default)s)",
+    )
     p.add_argument(
         "--cohort",
         metavar="GPS_CSV",
@@ -181,5 +199,6 @@ def add_parser(sub, common) -> None:
         "adds the noise-to-population ratio per coordinate",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
-    p.add_argument("-o", "--output", default="robustness", help="output folder (default robustness/)")
+    add_output(p, "robustness", folder=True, what="robustness.csv, noise_to_population.csv, a PNG per mesh")
+    add_jobs(p, default=1)
     p.set_defaults(func=run)

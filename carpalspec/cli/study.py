@@ -7,6 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+from ..phantoms import write_phantom_cohort
+from ..study.analysis import StudyOptions
+from ..study.cohort import cohort_from_moore
+from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _labels_option, _refuse_output, _say, _usage_error
 from .options import (
     _at_least,
@@ -16,9 +20,14 @@ from .options import (
     _fraction,
     _pattern,
     _scheduler,
+    add_jobs,
     add_labels,
+    add_output,
     add_solver,
+    default_of,
 )
+
+OPTIONS = StudyOptions()  # the library's defaults, shown and used by the options
 
 
 def _study_cohort(args):
@@ -244,7 +253,11 @@ def _add_data_options(p) -> None:
     data.add_argument("--pattern", type=_pattern, help="e.g. '{subject}_{side}_{bone}.stl' (relative to --folder)")
     data.add_argument("--moore-db", metavar="DIR", help="the Moore et al. (2007) wrist database folder")
     data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
-    data.add_argument("--group-column", default="sex", help="demographics column of the groups (default sex)")
+    data.add_argument(
+        "--group-column",
+        default=default_of(cohort_from_moore, "group_column"),
+        help="demographics column of the groups (default %(default)s)",
+    )
     data.add_argument("--mirror-left", action="store_true", help="mirror the left bones (x -> -x)")
     add_labels(
         data,
@@ -255,7 +268,7 @@ def _add_data_options(p) -> None:
         "--target-vertices",
         type=_at_least(100),
         metavar="N",
-        help="vertices of each surface meshed from a label volume, >= 100 (default 8000)",
+        help=f"vertices of each surface meshed from a label volume, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )
     data.add_argument(
         "--bones",
@@ -267,23 +280,28 @@ def _add_data_options(p) -> None:
 
 def _add_phantom_options(p) -> None:
     phantom = p.add_argument_group("phantom cohort")
-    phantom.add_argument("--subjects", type=_at_least(2), default=10, help="subjects per group, >= 2 (default 10)")
+    phantom.add_argument(
+        "--subjects",
+        type=_at_least(2),
+        default=default_of(write_phantom_cohort, "n_per_group"),
+        help="subjects per group, >= 2 (default %(default)s)",
+    )
     phantom.add_argument(
         "--size-effect",
         type=_fraction(-0.5, 1.0),
-        default=0.10,
-        help="second group's extra linear size, in [-0.5, 1] (default 0.10)",
+        default=default_of(write_phantom_cohort, "size_effect"),
+        help="second group's extra linear size, in [-0.5, 1] (default %(default)s)",
     )
     phantom.add_argument(
         "--shape-effect",
         type=_fraction(-0.5, 1.0),
-        default=0.05,
-        help="second group's stretch of the long against the short axis, in [-0.5, 1] (default 0.05)",
+        default=default_of(write_phantom_cohort, "shape_effect"),
+        help="second group's stretch of the long against the short axis, in [-0.5, 1] (default %(default)s)",
     )
     phantom.add_argument(
         "--local-effect",
         type=_fraction(-0.5, 0.5),
-        default=0.0,
+        default=default_of(write_phantom_cohort, "local_effect"),
         help="second group's first bump raised by this fraction of the radius, in [-0.5, 0.5] "
         "(default 0): a difference in one place, for --local",
     )
@@ -294,25 +312,33 @@ def _add_statistics_options(p) -> None:
     stats.add_argument(
         "--coordinates",
         type=_coordinates,
-        default=17,
-        help="GPS coordinates tested, at most -k (default 17, the paper's), or 'auto': the most "
+        default=OPTIONS.n_coordinates,
+        help="GPS coordinates tested, at most -k (default %(default)s, the paper's), or 'auto': the most "
         "at which Hotelling's test is well-posed with these subjects (and, with "
         "--segmentation-noise, reliable in every bone)",
     )
     stats.add_argument(
         "--permutations",
         type=_at_least(1),
-        default=1000,
-        help="random relabellings when exact enumeration is too large (default 1000)",
+        default=OPTIONS.n_permutations,
+        help="random relabellings when exact enumeration is too large (default %(default)s)",
     )
     stats.add_argument(
         "--statistic",
         choices=("mean_distance", "hotelling"),
-        default="mean_distance",
-        help="of the permutation test: distance between the group means (the paper's, default) or Hotelling's T^2",
+        default=OPTIONS.statistic,
+        help="of the permutation test: distance between the group means (the paper's) or Hotelling's T^2 "
+        "(default %(default)s)",
     )
-    stats.add_argument("--classifier-permutations", type=_at_least(1), default=100, help="(default 100)")
-    stats.add_argument("--seed", type=_at_least(0), default=0, help="of every random choice (default 0)")
+    stats.add_argument(
+        "--classifier-permutations",
+        type=_at_least(1),
+        default=OPTIONS.classifier_permutations,
+        help="permutations of the classifier's accuracy test (default %(default)s)",
+    )
+    stats.add_argument(
+        "--seed", type=_at_least(0), default=OPTIONS.seed, help="of every random choice (default %(default)s)"
+    )
     stats.add_argument(
         "--covariates",
         type=_column_list,
@@ -360,8 +386,8 @@ def _add_local_options(p) -> None:
     where.add_argument(
         "--local-permutations",
         type=_at_least(19),
-        default=1000,
-        help="relabellings of the per-vertex tests, >= 19 (default 1000)",
+        default=OPTIONS.local_permutations,
+        help="relabellings of the per-vertex tests, >= 19 (default %(default)s)",
     )
     where.add_argument(
         "--prealign",
@@ -372,12 +398,7 @@ def _add_local_options(p) -> None:
 
 
 def _add_run_options(p) -> None:
-    p.add_argument(
-        "--jobs",
-        type=_at_least(0),
-        default=0,
-        help="worker processes, at most one per core and mesh (default 0: one per core)",
-    )
+    add_jobs(p)
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
     dask.add_argument(
         "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster"
@@ -393,4 +414,4 @@ def _add_run_options(p) -> None:
     p.add_argument(
         "--no-figures", action="store_true", help="write the tables and the report without drawing a figure (faster)"
     )
-    p.add_argument("-o", "--output", default="results", help="output folder (default results/)")
+    add_output(p, "results", folder=True, what="every table, figure and the report")

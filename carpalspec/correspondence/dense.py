@@ -75,6 +75,16 @@ class Correspondence:
             }
         )
 
+    def polydata(self, source):
+        """The source's triangles at the mapped points, as pyvista ``PolyData`` with point arrays
+        ``source_vertex`` and ``target_triangle`` (for ParaView and 3D Slicer)."""
+        from ..mesh import to_polydata
+
+        surface = to_polydata(source, self.points)
+        surface.point_data["source_vertex"] = np.arange(len(self.points))
+        surface.point_data["target_triangle"] = self.triangle
+        return surface
+
     def transfer(self, values: np.ndarray) -> np.ndarray:
         """Per-vertex ``values`` of the target (n_target, ...) at the source's points."""
         values = np.asarray(values, float)

@@ -96,3 +96,54 @@ def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float
     )
     p = curve.p_values[-1]
     return 1.0 if np.isnan(p) else float(p)
+
+
+SIZES = (5, 10, 15, 20, 30, 40, 60)  # subjects per group simulated by default (the current n is added)
+
+
+@dataclass(frozen=True)
+class CellPower:
+    """The power of one bone and side of a study (:func:`cell_power`): the ``curve``, the two groups'
+    ``names`` and subject counts, and the subjects per group the study has (``current``)."""
+
+    bone: str
+    side: str
+    names: tuple
+    counts: tuple
+    current: int
+    curve: PowerCurve
+
+    def table(self):
+        """One row per test and size: power, its standard error, the simulated Mahalanobis distance."""
+        import pandas as pd
+
+        c = self.curve
+        rows = [{"bone": self.bone, "side": self.side, "test": t, "n_per_group": m, "power": pw, "stderr": se,
+                 "mahalanobis": c.distance, "n_coordinates": c.n_coordinates, "simulations": c.simulations}
+                for t in c.power for m, pw, se in zip(c.sizes, c.power[t], c.stderr[t])]  # fmt: skip
+        return pd.DataFrame(rows)
+
+
+def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="observed", sizes=SIZES,
+               simulations: int = 200, seed: int = 0, on_size=None) -> CellPower:  # fmt: skip
+    """The power of the group tests for one bone and side of a study's GPS table (``gps.csv``), at
+    the observed difference (``effect="observed"``) or at a Mahalanobis distance ``effect`` in its
+    direction, for ``sizes`` subjects per group and the study's own. A cell that cannot be
+    simulated (not two groups, fewer than 2 subjects in one) is a ``ValueError`` saying why."""
+    from ..tables import coordinate_count, gps_matrix, records
+
+    rows = [r for r in records(gps) if r["bone"] == bone and r["side"] == side]
+    names = tuple(dict.fromkeys(r["group"] for r in rows))
+    if len(names) != 2:
+        raise ValueError(f"{bone} {side} has {len(names)} groups ({', '.join(names) or 'none'}); power compares two")
+    n = min(n_coordinates, coordinate_count(rows))
+    X, Y = (gps_matrix([r for r in rows if r["group"] == g], "gps", n) for g in names)
+    if min(len(X), len(Y)) < 2:
+        raise ValueError(f"{bone} {side}: each group needs >= 2 subjects, has {len(X)} and {len(Y)}")
+    delta, covariance = cell_model(X, Y)
+    if effect != "observed":
+        delta = delta * effect / mahalanobis(delta, covariance)
+    current = min(len(X), len(Y))
+    sizes = tuple(sorted(set(sizes) | {current}))
+    curve = power_curve(delta, covariance, sizes, simulations=simulations, seed=seed, on_size=on_size)
+    return CellPower(bone, side, names, (len(X), len(Y)), current, curve)

@@ -134,7 +134,7 @@ def test_reconstruct_command(folder, tmp_path, capsys):
         [
             "reconstruct",
             str(folder),
-            "-K",
+            "--eigenfunctions",
             "12",
             "-o",
             str(out),
@@ -154,7 +154,7 @@ def test_reconstruct_command(folder, tmp_path, capsys):
     assert sorted(p.name for p in (tmp_path / "surf").iterdir()) == ["bone0_k5.ply", "bone1_k5.ply"]
     assert "below 1% from k" in capsys.readouterr().out
     with pytest.raises(SystemExit) as info:
-        main(["reconstruct", str(folder), "-K", "12", "--write-k", "20"])
+        main(["reconstruct", str(folder), "--eigenfunctions", "12", "--write-k", "20"])
     assert info.value.code == 2
 
 

@@ -240,9 +240,12 @@ BAD_OPTIONS = [
     (["gps", "{mesh}", "--tol", "inf"], "--tol: must be in [1e-14, 0.01]"),
     (["gps", "{mesh}", "--stiffness", "bogus"], "--stiffness: invalid choice"),
     (["gps", "{mesh}", "--boundary", "robin"], "--boundary: invalid choice"),
-    (["reconstruct", "{mesh}", "-K", "1"], "-K: must be >= 2"),
+    (["reconstruct", "{mesh}", "--eigenfunctions", "1"], "--eigenfunctions: must be >= 2"),
     (["reconstruct", "{mesh}", "--write-k", "0"], "--write-k: expected positive numbers"),
-    (["reconstruct", "{mesh}", "-K", "10", "--write-k", "20"], "--write-k 20 exceeds -K 10"),
+    (
+        ["reconstruct", "{mesh}", "--eigenfunctions", "10", "--write-k", "20"],
+        "--write-k 20 exceeds --eigenfunctions 10",
+    ),
     (["reconstruct", "{mesh}", "--format", "xyz"], "--format: invalid choice"),
     (["render", "{mesh}", "--modes", "0"], "--modes: expected positive numbers"),
     (["render", "{mesh}", "--recon", "x"], "--recon: not a list of numbers"),
@@ -337,7 +340,7 @@ def _outputs(tmp):
                 "vtp",
                 "--write-dir",
                 tmp,
-                "-K",
+                "--eigenfunctions",
                 "3",
                 "-o",
                 tmp / "r.csv",
@@ -350,7 +353,7 @@ def _outputs(tmp):
         (["render", mesh, "-o", mesh], "is a file; give a folder"),
         (["robustness", mesh, "-o", tmp / "notes.txt"], "is a file; give a folder"),
         (["study", "-o", tmp / "notes.txt"], "is a file; give a folder"),
-        (["reconstruct", mesh, "--plot", tmp / "curves.pdf", "-K", "3"], "--plot"),
+        (["reconstruct", mesh, "--plot", tmp / "curves.pdf", "--eigenfunctions", "3"], "--plot"),
     ]
 
 
@@ -477,11 +480,11 @@ def test_a_mesh_of_bits_is_never_a_partial_result(tmp_path):
 @pytest.mark.parametrize(
     "argv",
     [
-        ["render", "-o", "{out}", "--write-vtp", "--modes", "1", "--recon", "3"],
+        ["render", "-o", "{out}", "--write-vtp", "{out}", "--modes", "1", "--recon", "3"],
         ["robustness", *K, "--reductions", "0.5", "-o", "{out}"],
         [
             "reconstruct",
-            "-K",
+            "--eigenfunctions",
             "6",
             "-o",
             "{out}/r.csv",

@@ -105,7 +105,9 @@ def test_command_line(tmp_path, phantom, capsys):
     copy, _ = moved_copy(phantom, np.random.default_rng(6), reduction=0.3)
     save_mesh(target, copy)
     out = tmp_path / "out" / "map.csv"
-    assert main(["correspond", str(source), str(target), "-o", str(out), "--write-vtp", "--cycle"]) == 0
+    assert (
+        main(["correspond", str(source), str(target), "-o", str(out), "--write-vtp", str(out.parent), "--cycle"]) == 0
+    )
     err = capsys.readouterr().err
     assert "cycle" in err and "mean error" in err
     with open(out, newline="") as f:

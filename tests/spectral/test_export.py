@@ -135,6 +135,7 @@ def test_render_and_reconstruct_write_vtp(tmp_path):
                 "-o",
                 str(tmp_path / "r"),
                 "--write-vtp",
+                str(tmp_path / "r"),
                 "-q",
             ]
         )
@@ -146,7 +147,7 @@ def test_render_and_reconstruct_write_vtp(tmp_path):
             [
                 "reconstruct",
                 str(tmp_path / "m"),
-                "-K",
+                "--eigenfunctions",
                 "8",
                 "-o",
                 str(tmp_path / "recon.csv"),

@@ -1,5 +1,8 @@
 """Shared fixtures. Real meshes come from ../shared/meshes (never copied here)."""
 
+import contextlib
+import os
+import signal
 from pathlib import Path
 
 import fast_simplification
@@ -78,3 +81,45 @@ def write_nifti(path, labels, lps_affine, unit="mm"):
     image = nibabel.Nifti1Image(labels, RAS_TO_LPS @ lps_affine)  # NIfTI stores RAS
     image.header.set_xyzt_units(unit)
     nibabel.save(image, str(path))
+
+
+def read_until(stream, done) -> list[str]:
+    """Lines of a child's text ``stream`` up to the first one for which ``done(line)`` holds (an
+    event to wait for instead of a clock); the child ending first is a failure saying what it wrote."""
+    lines = []
+    for line in stream:
+        lines.append(line)
+        if done(line):
+            return lines
+    raise AssertionError("the process ended before the awaited line; it wrote:\n" + "".join(lines))
+
+
+def wait_for_exit(pid: int, guard: float = 120.0) -> bool:
+    """Whether process ``pid`` (not necessarily a child) has ended, waiting for the event itself
+    (a pidfd becomes readable at exit); ``guard`` seconds only turn a hang into a failure."""
+    import select
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
+    try:
+        return bool(select.select([fd], [], [], guard)[0])
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def hang_guard(seconds: int):
+    """Turn a hang into a test failure after ``seconds`` (SIGALRM): a guard, not a timing check."""
+
+    def fail(signum, frame):
+        raise AssertionError(f"still running after {seconds} s: a hang")
+
+    previous = signal.signal(signal.SIGALRM, fail)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)

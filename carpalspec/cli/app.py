@@ -13,7 +13,7 @@ import shlex
 import signal
 import sys
 
-from .._version import __version__
+from .. import __version__
 from ..errors import CarpalspecError
 from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
 

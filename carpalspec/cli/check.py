@@ -5,16 +5,35 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._files import write_csv
-from ..errors import CarpalspecError
+from ..errors import CarpalspecError, RepairError
 from ..io import load_mesh, save_mesh
 from ..mesh import check_mesh, repair
-from .driver import _each_mesh, _mesh_files, _refuse_output, _refuse_overwriting, _say
-from .options import add_meshes, add_output
+from .driver import _mesh_files, _refuse_output, _refuse_overwriting, _say, mesh_outcomes
+from .options import add_jobs, add_meshes, add_output
 
 
 def _repair_target(folder, path: Path) -> Path:
     target = Path(folder) / path.name
     return target.with_suffix(".ply") if target.suffix.lower() == ".off" else target  # no OFF writer
+
+
+def _compute(args, path: Path):
+    """One mesh's report, and its repaired copy written with ``--repair-to``."""
+    try:
+        mesh = load_mesh(path)
+    except CarpalspecError as exc:  # unreadable: a row of the table, not a failure of the command
+        raise ValueError(str(exc)) from None
+    said = None
+    if args.repair_to is not None:
+        try:
+            fixed = repair(mesh)
+        except RepairError as exc:  # the repair would remove too much: no copy, the reason said
+            said = f"not repaired: {exc}"
+        else:
+            target = _repair_target(args.repair_to, path)
+            save_mesh(target, fixed.mesh)
+            said = f"wrote {target}: " + "; ".join(fixed.changes)
+    return check_mesh(mesh), said
 
 
 def run(args) -> int:
@@ -30,20 +49,16 @@ def run(args) -> int:
         f"{'mesh':<{width}} {'verts':>7} {'faces':>7} {'comp':>4} {'bdry':>5} {'nm-e':>5} "
         f"{'genus':>5} {'units':>7}  status"
     )
-    for path in _each_mesh(args, files):
-        try:
-            mesh = load_mesh(path)
-        except CarpalspecError as exc:
+    for outcome in mesh_outcomes(args, files, _compute):
+        path = outcome.path
+        if not outcome.ok:
             bad += 1
-            rows.append({"name": str(path), "ok": False, "problems": str(exc)})
-            print(f"{str(path):<{width}} unreadable: {exc}")
+            rows.append({"name": str(path), "ok": False, "problems": outcome.reason})
+            print(f"{str(path):<{width}} unreadable: {outcome.reason}")
             continue
-        report = check_mesh(mesh)
-        if args.repair_to is not None:
-            fixed = repair(mesh)
-            target = _repair_target(args.repair_to, path)
-            save_mesh(target, fixed.mesh)
-            _say(args, f"{path}: wrote {target}: " + "; ".join(fixed.changes))
+        report, said = outcome.result
+        if said is not None:
+            _say(args, f"{path}: {said}")
         bad += not report.ok
         rows.append(report.as_row())
         status = "ok" if report.ok else "; ".join(report.problems)
@@ -63,7 +78,7 @@ def run(args) -> int:
 def add_parser(sub, common) -> None:
     p = sub.add_parser("check", parents=[common], help="validation table of meshes")
     add_meshes(p)
-    add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)",
-               required=False)  # fmt: skip
+    add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)")
     p.add_argument("--repair-to", metavar="DIR", help="write repaired copies into DIR")
+    add_jobs(p, default=1)
     p.set_defaults(func=run)

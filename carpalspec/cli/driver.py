@@ -78,15 +78,6 @@ def _mesh_files(paths) -> list[Path]:
     return files
 
 
-def _each_mesh(args, paths):
-    """Yield each mesh file found in ``paths``, with one progress line per mesh on stderr."""
-    files = _mesh_files(paths)
-    for i, path in enumerate(files, 1):
-        start = time.perf_counter()
-        yield path
-        _say(args, f"[{i}/{len(files)}] {path} ({time.perf_counter() - start:.2f} s)")
-
-
 @dataclass(frozen=True)
 class MeshOutcome:
     """What ``compute(args, path)`` gave for one mesh: its ``result``, or the ``error`` (type name)
@@ -119,7 +110,7 @@ def mesh_outcomes(args, files, compute):
     """Yield a :class:`MeshOutcome` per file, in the files' order: ``compute(args, path)`` (a module-level
     function) in ``--jobs`` worker processes, or here with one job; a progress line per mesh. A failed
     mesh is an outcome with its reason, and the others go on."""
-    from ..study.batch import worker_count
+    from ..study.batch import in_folder, worker_count
 
     jobs = worker_count(getattr(args, "jobs", 1), len(files))
     if jobs == 1:
@@ -127,8 +118,9 @@ def mesh_outcomes(args, files, compute):
     else:
         from joblib import Parallel, delayed
 
+        here = os.getcwd()
         outcomes = Parallel(n_jobs=jobs, return_as="generator")(
-            delayed(_outcome)(compute, args, path, True) for path in files
+            delayed(in_folder)(here, _outcome, compute, args, path, True) for path in files
         )
     for i, outcome in enumerate(outcomes, 1):
         _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")

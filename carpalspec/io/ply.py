@@ -77,7 +77,8 @@ def _parse(data: bytes, source: str):
 
 def _header(text: str, source: str):
     lines = [ln.split() for ln in text.splitlines()[1:] if ln.strip()]
-    order, elements = "missing", []
+    order: str | None = "missing"
+    elements: list = []
     for fields in lines:
         key = fields[0]
         try:
@@ -105,7 +106,7 @@ def _ascii(body: bytes, elements, source: str) -> dict:
     tokens = body.split()
     at, out = 0, {}
     for name, count, props in elements:
-        columns = {p: [] for p, _, _ in props}
+        columns: dict = {p: [] for p, _, _ in props}
         try:
             if all(item is None for _, _, item in props):  # scalar properties only: one block
                 block = np.array(tokens[at : at + count * len(props)], dtype=np.float64)

@@ -72,11 +72,13 @@ class _Parser:
 
     def peek(self, ahead: int = 0):
         pos = self.pos
+        m = None
         for _ in range(ahead + 1):
             m = _TOKEN.match(self.text, pos)
             if m is None or m.end() == pos:
                 return None
             pos = m.end()
+        assert m is not None  # ahead >= 0: the loop ran; for the type checker only
         return m.group(1) or m.group(2) or m.group(3)
 
     def next(self):
@@ -259,7 +261,9 @@ class _Collector:
 
     def __init__(self, source: str):
         self.source = source
-        self.blocks, self.faces, self.offsets = [], [], {}
+        self.blocks: list = []
+        self.faces: list = []
+        self.offsets: dict = {}
         self.n = 0
         self.kinds: set[str] = set()
 
@@ -417,7 +421,7 @@ def polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.n
         raise MeshReadError(f"{source}: a face with fewer than 3 vertices in coordIndex")
     if np.all(sizes == 3):
         return index[np.stack([starts, starts + 1, starts + 2], axis=1)]
-    triangles = []
+    triangles: list = []
     for s, k in zip(starts, sizes):
         poly = index[s : s + k]
         triangles.extend((poly[0], poly[i], poly[i + 1]) for i in range(1, k - 1))
@@ -426,9 +430,9 @@ def polygons_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.n
 
 def strips_to_triangles(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
     index = _checked_index(index, n_points, source)
-    triangles = []
+    triangles: list = []
     start = 0
-    for end in np.flatnonzero(index == -1):
+    for end in map(int, np.flatnonzero(index == -1)):
         strip = index[start:end]
         if len(strip) < 3:
             raise MeshReadError(f"{source}: a triangle strip with fewer than 3 vertices")

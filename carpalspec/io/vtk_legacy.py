@@ -128,7 +128,7 @@ class _Reader:
             out = np.frombuffer(self.data, dtype=">" + kind, count=n, offset=self.at)
             self.at += size
             return out
-        words = []
+        words: list = []
         for _ in range(n):
             word = self.word()
             if word is None:
@@ -166,13 +166,13 @@ class _Reader:
             flat = self.values(b, "i4", what).astype(np.int64)
             if b == 4 * a and np.all(flat[0::4] == 3):  # all triangles: no loop
                 return np.column_stack([flat.reshape(a, 4)[:, 1:], np.full(a, -1)]).ravel()
-            sizes, at = [], 0
+            counts, at = [], 0
             for _ in range(a):
                 if at >= b or flat[at] < 0 or at + 1 + flat[at] > b:
                     raise MeshReadError(f"{self.source}: legacy VTK {what} cell sizes do not add up to {b}")
-                sizes.append(int(flat[at]))
+                counts.append(int(flat[at]))
                 at += 1 + flat[at]
-            sizes = np.array(sizes, dtype=np.int64)
+            sizes = np.array(counts, dtype=np.int64)
             keep = np.ones(b, dtype=bool)
             keep[np.cumsum(np.r_[0, sizes[:-1] + 1]) if a else []] = False
             ids = flat[keep]

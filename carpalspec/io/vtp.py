@@ -13,6 +13,7 @@ import base64
 import binascii
 import lzma
 import zlib
+from collections.abc import Callable
 from xml.etree import ElementTree
 
 import numpy as np
@@ -32,7 +33,10 @@ _TYPES = {
     "Float32": "f4",
     "Float64": "f8",
 }
-_DECOMPRESS = {"vtkZLibDataCompressor": zlib.decompress, "vtkLZMADataCompressor": lzma.decompress}
+_DECOMPRESS: dict[str, Callable[[bytes], bytes]] = {
+    "vtkZLibDataCompressor": zlib.decompress,
+    "vtkLZMADataCompressor": lzma.decompress,
+}
 
 
 def parse_vtp(data: bytes, *, source: str = "<bytes>"):

@@ -174,7 +174,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     basis.append(W)
     # Columns [0, done) have their T-image in H; [done, d) is the open block,
     # whose M-image is MW; `local` holds the blocks with known M-images.
-    done, local = 0, []
+    done = 0
+    local: list = []
     # Full reorthogonalisation on every other step; in between, against the
     # first two blocks only, where the orthogonality is lost (they hold the
     # zero mode and the lowest modes, which converge first). Measured on

@@ -183,14 +183,20 @@ def _signs(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 
 class _Attempt(NamedTuple):
-    theta: np.ndarray  # lambda * A, ascending
-    X: np.ndarray  # M_unit-orthonormal vectors
-    MX: np.ndarray
-    residuals: np.ndarray  # relative residuals, zero mode included (0/0 there)
-    backward: np.ndarray  # normwise backward errors, zero mode included
+    """One solve's pairs (None where it was refused before any: see :meth:`refused`)."""
+
+    theta: np.ndarray | None  # lambda * A, ascending
+    X: np.ndarray | None  # M_unit-orthonormal vectors
+    MX: np.ndarray | None
+    residuals: np.ndarray | None  # relative residuals, zero mode included (0/0 there)
+    backward: np.ndarray | None  # normwise backward errors, zero mode included
     backend: str  # which factorisation solved ("dense" below DENSE_MAX)
     failure: str | None  # why the pairs were refused, or None
     note: str | None  # what was done besides the plain solve (a fallback), or None
+
+    @classmethod
+    def refused(cls, backend: str, failure: str, note: str | None) -> _Attempt:
+        return cls(None, None, None, None, None, backend, failure, note)
 
 
 def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str) -> _Attempt:
@@ -206,8 +212,7 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
         error = _solve_backward_error(K, solve)
         if not error <= FACTOR_GUARD:
             if used == "superlu":
-                return _Attempt(
-                    *([None] * 5),
+                return _Attempt.refused(
                     used,
                     f"the {used} factorisation does not solve (L - sigma M) x = b "
                     f"(backward error {error:.2g} > {FACTOR_GUARD:g})",
@@ -223,7 +228,7 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
         theta, X, LX, MX = theta[order], X[:, order], LX[:, order], MX[:, order]
     if not np.all(np.isfinite(theta)):
-        return _Attempt(*([None] * 5), used, "the eigensolver returned non-finite eigenvalues", note)
+        return _Attempt.refused(used, "the eigensolver returned non-finite eigenvalues", note)
     R = LX - MX * theta
     r = np.linalg.norm(R, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):  # the zero mode's relative residual is 0/0
@@ -336,6 +341,8 @@ def eigensolve(
     if attempt.failure:
         raise SolverError(f"{name}: {attempt.failure}" + (f" ({attempt.note})" if attempt.note else ""))
     theta, X, MX = attempt.theta, attempt.X, attempt.MX
+    assert theta is not None and X is not None and MX is not None  # no failure: the pairs are there (for mypy)
+    assert attempt.residuals is not None and attempt.backward is not None
     if free is not None:
         if theta[0] <= ZERO_MODE_ATOL:
             raise SolverError(
@@ -361,7 +368,7 @@ def eigensolve(
             full[free] = Phi
             Phi = full
         Phi.setflags(write=False)
-    values = theta / A  # in 1/length^2
+    values = np.asarray(theta / A)  # in 1/length^2
     lam = values[z:]
     gaps = np.diff(lam) / lam[1:]
     degenerate = tuple((int(i) + 1, int(i) + 2) for i in np.flatnonzero(gaps < DEGENERACY_RTOL))

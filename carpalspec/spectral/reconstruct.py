@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..mesh import Mesh, as_mesh
 from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
@@ -48,7 +49,7 @@ class EigenBasis:
     mesh: Mesh
     spectrum: Spectrum
     basis: np.ndarray
-    mass: object
+    mass: sp.spmatrix
 
     @property
     def K(self) -> int:

@@ -310,7 +310,8 @@ def iter_gps(
         return
     from joblib import Parallel, delayed
 
-    tasks = (delayed(mesh_gps)(i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
+    here = os.getcwd()
+    tasks = (delayed(in_folder)(here, mesh_gps, i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
     finished = False
     try:
         yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
@@ -318,6 +319,15 @@ def iter_gps(
     finally:
         if not finished:  # interrupted: stop the workers now, not after loky's idle timeout (300 s)
             _stop_workers()
+
+
+def in_folder(folder: str, function, *args, **kwargs):
+    """``function(*args, **kwargs)`` in the caller's working ``folder``: joblib reuses its worker
+    processes, which keep the folder of the call that started them, so relative paths (of meshes,
+    caches, outputs) would be read and written elsewhere."""
+    if os.getcwd() != folder:
+        os.chdir(folder)
+    return function(*args, **kwargs)
 
 
 def _stop_workers() -> None:

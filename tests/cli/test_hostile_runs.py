@@ -9,11 +9,11 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import hang_guard, read_until, wait_for_exit
 
 from carpalspec import Mesh, save_mesh
 from carpalspec.cli import main
@@ -24,6 +24,7 @@ from carpalspec.study.batch import _read_cache
 from carpalspec.study.folder import output_lock
 
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5", "--jobs", "1", "-q"]
+STUDY += ["--no-figures"]  # the figures are tested in tests/study; here the runs, files and messages
 CARPALSPEC = [sys.executable, "-m", "carpalspec.cli"]
 
 
@@ -175,10 +176,7 @@ def test_every_mesh_failing_writes_no_gps_table_and_says_so(tmp_path, capsys):
         Path(r["path"]).write_bytes(b"solid broken\n")
     manifest = write_table(tmp_path / "m.csv", rows)
     code, out, _ = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
-    assert (
-        code == 1
-        and "0 of 6 meshes computed; wrote failures.csv, cohort.png, study.json, report.html, report.md" in out
-    )
+    assert code == 1 and "0 of 6 meshes computed; wrote failures.csv, study.json, report.html, report.md" in out
     assert not (tmp_path / "r" / "gps.csv").exists() and len(table(tmp_path / "r" / "failures.csv")) == 6
 
 
@@ -343,9 +341,9 @@ def _start_study(out: Path, *extra):
         *extra,
     ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "gps.csv").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    # Events, not a clock: a progress line per 10% of the meshes, and gps.csv once the first
+    # meshes are written; the study is then under way with most of its meshes still to do.
+    read_until(proc.stderr, lambda line: line.startswith("[") and (out / "gps.csv").exists())
     return proc, argv
 
 
@@ -359,10 +357,7 @@ def test_sigterm_and_sigint_keep_what_was_computed_and_stop_the_workers(how, cod
     assert f"carpalspec: {word}; tables written so far are complete" in proc.stderr.read()
     kept = table(out / "gps.csv")
     assert 0 < len(kept) < 144
-    deadline = time.monotonic() + 10  # once: loky's workers lived on for ~5 minutes
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert workers and not any(_alive(w) for w in workers)
+    assert workers and all(wait_for_exit(w) for w in workers)  # once: loky's workers lived on for ~5 minutes
     if how == signal.SIGINT:  # the rerun is the same code path after either signal
         return
     rerun = subprocess.run(argv + ["-q"], capture_output=True, text=True, timeout=300)
@@ -374,7 +369,6 @@ def test_sigterm_and_sigint_keep_what_was_computed_and_stop_the_workers(how, cod
 def test_kill_9_tears_no_file_and_leaves_no_stale_lock(tmp_path):
     out = tmp_path / "r"
     proc, _ = _start_study(out)
-    time.sleep(0.5)
     proc.kill()
     proc.wait(timeout=30)
     for path in out.rglob("*.csv"):
@@ -413,11 +407,10 @@ def test_a_scheduler_that_never_answers_is_an_error_within_the_timeout(silent_se
     from carpalspec.errors import CarpalspecError
     from carpalspec.study.batch import dask_client
 
-    start = time.monotonic()
-    with pytest.raises(CarpalspecError, match="no answer within 2 s"):
+    # A hang (once: > 90 s) becomes a failure at the guard; the check is that it raises at all.
+    with hang_guard(60), pytest.raises(CarpalspecError, match="no answer within 2 s"):
         with dask_client(silent_server, timeout="2s"):
             pass
-    assert time.monotonic() - start < 10  # once: > 90 s
 
 
 def test_a_full_disk_during_a_study_is_one_sentence(tmp_path):

@@ -34,3 +34,16 @@ def test_tables_are_byte_identical_to_before_the_move(tmp_path, monkeypatch):
     found = {name: hashlib.sha256((tmp_path / "out" / name).read_bytes()).hexdigest() for name in BEFORE_THE_MOVE}
     assert found == BEFORE_THE_MOVE
     assert not list((tmp_path / "out").glob("*.png"))  # --no-figures drew none
+
+
+def test_relative_paths_hold_after_the_process_changes_folder(tmp_path, monkeypatch):
+    """joblib reuses its workers, which keep the folder they were started in: a second study with
+    relative paths from another folder must read and write in that folder (once: every mesh
+    'No such file')."""
+    argv = ["study", "-q", "-o", "out", "--no-cache", "--no-figures", "--subjects", "2", "--bones", "lunate"]
+    argv += ["--jobs", "2", "--classifier-permutations", "5"]
+    for folder in ("first", "second"):
+        (tmp_path / folder).mkdir()
+        monkeypatch.chdir(tmp_path / folder)
+        assert main(argv) == 0
+        assert len((tmp_path / folder / "out" / "gps.csv").read_text().splitlines()) == 1 + 8

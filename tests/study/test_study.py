@@ -119,7 +119,7 @@ def test_untestable_cells_say_why(cohort_dir, tmp_path):
         )
 
     cohort = manifest_with(cohort_dir, tmp_path, drop=drop)
-    run_study(cohort, tmp_path / "out", options=StudyOptions(classifier_permutations=10))
+    run_study(cohort, tmp_path / "out", options=StudyOptions(classifier_permutations=10), figures=False)
     table1 = {(r["bone"], r["side"]): r for r in read(tmp_path / "out" / "table1.csv")}
     assert (table1[("lunate", "right")]["n_female"], table1[("lunate", "right")]["n_male"]) == ("1", "2")
     assert "n = 1 vs 2" in table1[("lunate", "right")]["reason"] and table1[("lunate", "right")]["manova_p"] == ""
@@ -169,7 +169,9 @@ def test_failures_are_kept_apart_and_the_cache_is_used(cohort_dir, tmp_path):
     # The copy has the same bytes as S01's right lunate: one computation, one cache entry.
     assert sum(r.cached for r in seen) == 1 and len(list(cache.rglob("*.npz"))) == 32
     seen.clear()
-    run_study(cohort, tmp_path / "b", options=QUICK, cache_dir=cache, on_mesh=lambda d, t, r: seen.append(r))
+    run_study(
+        cohort, tmp_path / "b", options=QUICK, cache_dir=cache, on_mesh=lambda d, t, r: seen.append(r), figures=False
+    )
     assert sum(r.cached for r in seen) == 33
     assert (tmp_path / "a" / "gps.csv").read_bytes() == (tmp_path / "b" / "gps.csv").read_bytes()
     # A torn or foreign cache entry is recomputed, never trusted.
@@ -192,7 +194,7 @@ def test_interrupt_keeps_what_was_computed(cohort_dir, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", on_mesh=stop_after_five)
+        run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", on_mesh=stop_after_five, figures=False)
     assert len(read(tmp_path / "gps.csv")) == 5
     rerun = list(iter_gps(cohort.rows, cache_dir=tmp_path / "cache"))
     assert sum(r.cached for r in rerun) == 5
@@ -430,7 +432,7 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     from carpalspec.study.left_right import left_right
 
     cohort = manifest_with(cohort_dir, tmp_path, drop=lambda r: r["bone"] == "scaphoid" and r["group"] == "male")
-    run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)")
+    run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)", figures=False)
     study = read_study(tmp_path / "out")
     gps = pd.read_csv(tmp_path / "out" / "gps.csv", dtype={"subject": str})
     t1 = group_comparison(gps, QUICK)
@@ -484,6 +486,7 @@ def test_unattainable_is_said_apart_from_not_reached(tmp_path):
         main(
             [
                 "study",
+                "--no-figures",
                 "--subjects",
                 "3",
                 "--bones",
@@ -517,6 +520,7 @@ def test_coordinates_auto(tmp_path, capsys):
 
     common = [
         "study",
+        "--no-figures",
         "--subjects",
         "4",
         "--bones",
@@ -596,6 +600,7 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
 
     argv = [
         "study",
+        "--no-figures",
         "--subjects",
         "4",
         "--bones",
@@ -644,6 +649,7 @@ def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
         writer.writerows(rows)
     argv = [
         "study",
+        "--no-figures",
         "--manifest",
         str(manifest),
         "--coordinates",
@@ -699,6 +705,7 @@ def test_continuous_association(tmp_path):
         main(
             [
                 "study",
+                "--no-figures",
                 "--subjects",
                 "4",
                 "--bones",
@@ -744,6 +751,7 @@ def test_table1_power_and_interval_columns(tmp_path):
         main(
             [
                 "study",
+                "--no-figures",
                 "--subjects",
                 "4",
                 "--bones",

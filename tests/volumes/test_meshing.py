@@ -10,7 +10,7 @@ import igl
 import nrrd
 import numpy as np
 import pytest
-from conftest import oblique_affine, write_nifti
+from conftest import oblique_affine, read_until, write_nifti
 
 from carpalspec import check_mesh, load_mesh, spectrum
 from carpalspec.cli import main
@@ -516,7 +516,6 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
     import signal
     import subprocess
     import sys
-    import time
 
     labels, affine = ball
     for i in range(6):
@@ -534,9 +533,7 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
         str(out),
     ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "meshing.csv").exists() and time.monotonic() < deadline:
-        time.sleep(0.02)
+    read_until(proc.stderr, lambda line: line.startswith("[1/6]"))  # the first image's surfaces are listed
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) == 143
     assert "carpalspec: terminated; tables written so far are complete" in proc.stderr.read()

@@ -128,7 +128,17 @@ def _read_cache(path: Path, k: int):
         return None, ""
     except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
         return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
-    if lam.shape != (k,) or not np.all(np.isfinite(lam)) or not area > 0:
+    # What a spectrum must be: k eigenvalues, finite, strictly positive and ascending; a positive area
+    # and vertex count. An entry that is not (torn, edited, from a bug) is never used.
+    if not (
+        lam.shape == (k,)
+        and np.all(np.isfinite(lam))
+        and np.all(lam > 0)
+        and np.all(np.diff(lam) >= 0)
+        and np.isfinite(area)
+        and area > 0
+        and n >= 4
+    ):
         return None, f"cache entry {path} holds no valid result; recomputed"
     return {"eigenvalues": lam, "area": area, "n_vertices": n, **extra}, ""
 
@@ -153,6 +163,18 @@ def cache_entry(cache_dir, params: GpsParameters, content: bytes, label: str | N
     parameters is cached."""
     key = params.key(content, label)
     return Path(cache_dir) / key[:2] / f"{key}.npz"
+
+
+def row_label(row: dict) -> str | None:
+    """The label a cohort row meshes from its label volume (None for a mesh file)."""
+    return str(row["label"]) if row.get("label") not in (None, "") else None
+
+
+def row_cache_entry(cache_dir, params: GpsParameters, row: dict, content: bytes) -> Path:
+    """The cache entry of a cohort row: everything that decides its result (the file's bytes, the
+    label it meshes, the parameters, the cache version). Every backend looks entries up by this one
+    function: the Dask path once used the bytes alone, so the labels of one image shared an entry."""
+    return cache_entry(cache_dir, params, content, row_label(row))
 
 
 def _write_cache(entry: Path, result: MeshGps, params: GpsParameters) -> None:
@@ -196,7 +218,7 @@ def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
     from ..mesh import REPAIR_REFUSED, repair
 
     path = Path(row["path"])
-    label = str(row["label"]) if row.get("label") not in (None, "") else None
+    label = row_label(row)
     mesh = (
         load_mesh(path, content=content)
         if label is None
@@ -234,10 +256,9 @@ def mesh_gps(
     notes = []
     try:
         data = path.read_bytes() if content is None else content
-        label = str(row["label"]) if row.get("label") not in (None, "") else None
         entry = None
         if cache_dir is not None:
-            entry = cache_entry(cache_dir, params, data, label)
+            entry = row_cache_entry(cache_dir, params, row, data)
             hit, problem = _read_cache(entry, params.k)
             if hit is not None:
                 log.debug("%s: from the cache entry %s", path, entry)
@@ -362,7 +383,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 yield _failed(i, row, exc)
                 continue
             if cache_dir is not None:
-                hit, problem = _read_cache(cache_entry(cache_dir, params, content), params.k)
+                hit, problem = _read_cache(row_cache_entry(cache_dir, params, row, content), params.k)
                 if hit is not None:
                     yield MeshGps(i, row, **hit, cached=True)
                     continue
@@ -390,7 +411,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 continue
             if ship_meshes and cache_dir is not None and result.ok:
                 notes = [problem] if problem else []
-                notes += _store(cache_entry(cache_dir, params, content), result, params)
+                notes += _store(row_cache_entry(cache_dir, params, row, content), result, params)
                 result = dataclasses.replace(result, notes=result.notes + tuple(notes))
             yield result
     finally:

@@ -45,9 +45,12 @@ document.querySelectorAll("table").forEach(function (table) {
 """
 
 
-def report_html(lines, folder, *, synthetic: bool, title: str = "carpalspec population study") -> str:
-    """The HTML page of ``lines`` (the report's markdown); figures and files are in ``folder``."""
+def report_html(lines, folder, *, synthetic: bool, files=(), title: str = "carpalspec population study") -> str:
+    """The HTML page of ``lines`` (the report's markdown). Only the figures the study wrote, the
+    ``files`` named, are embedded, and only from inside ``folder`` (a regular file there, not a link):
+    an image line that came in with a name from the data embeds nothing."""
     folder = Path(folder)
+    figures = {f for f in files if f.endswith(".png")}
     lines = [line for chunk in lines for line in chunk.split("\n")]  # a table may come as one chunk
     body, paragraph, items, table = [], [], [], []
 
@@ -84,7 +87,7 @@ def report_html(lines, folder, *, synthetic: bool, title: str = "carpalspec popu
             body.append(f"<h{level}>{_inline(line[level:].strip(), folder)}</h{level}>")
         elif image:
             flush()
-            body.append(_figure(folder / image.group(2), image.group(1)))
+            body.append(_figure(folder, image.group(2), image.group(1), figures))
         elif line.startswith("- "):
             if paragraph:
                 flush()
@@ -107,16 +110,23 @@ def _inline(text: str, folder: Path) -> str:
     def code(match):
         name = match.group(1)
         target = folder / name.rstrip("/")
-        if re.fullmatch(r"[\w./-]+\.(csv|md|json|png)|[\w-]+/", name) and target.exists():
+        inside = not any(part.startswith(".") for part in name.split("/"))  # no ../, no hidden file
+        if re.fullmatch(r"[\w./-]+\.(csv|md|json|png)|[\w-]+/", name) and inside and target.exists():
             return f'<a href="{html.escape(name, quote=True)}"><code>{name}</code></a>'
         return f"<code>{name}</code>"
 
-    text = re.sub(r"`([^`]+)`", code, text)
-    return re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text)
+    text = re.sub(r"(?<!\\)`([^`]+)`", code, text)
+    text = re.sub(r"(?<!\\)\*\*(.+?)(?<!\\)\*\*", r"<strong>\1</strong>", text)
+    return _UNESCAPE.sub(r"\1", text)  # the Markdown escapes of names (report_sections.md), shown as the characters
+
+
+# A backslash before a character that Markdown reads as markup (after html.escape: &lt; &gt;).
+_UNESCAPE = re.compile(r"\\(&lt;|&gt;|[\\`*_\[\]!|#])")
 
 
 def _cells(line: str) -> list[str]:
-    return [c.strip() for c in line.strip().strip("|").split("|")]
+    inner = line.strip()[1:-1] if line.strip().endswith("|") else line.strip()[1:]
+    return [c.strip() for c in re.split(r"(?<!\\)\|", inner)]  # an escaped \| is a character of the cell
 
 
 def _table(lines, folder: Path) -> str:
@@ -126,12 +136,14 @@ def _table(lines, folder: Path) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def _figure(path: Path, alt: str) -> str:
-    if not path.is_file():
-        return f"<p>(figure {html.escape(path.name)} was not written)</p>"
+def _figure(folder: Path, name: str, alt: str, figures) -> str:
+    path = folder / name
+    inside = path.resolve().parent == folder.resolve() and not path.is_symlink()
+    if name not in figures or not inside or not path.is_file():
+        return f"<p>(figure {html.escape(name)} was not written)</p>"
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return (
         f'<figure><img alt="{html.escape(alt, quote=True)}" src="data:image/png;base64,{data}">'
-        f'<figcaption>{html.escape(alt)} (<a href="{html.escape(path.name, quote=True)}">'
-        f"{html.escape(path.name)}</a>)</figcaption></figure>"
+        f'<figcaption>{html.escape(alt)} (<a href="{html.escape(name, quote=True)}">'
+        f"{html.escape(name)}</a>)</figcaption></figure>"
     )

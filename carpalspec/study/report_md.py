@@ -7,6 +7,7 @@ This module only arranges what the earlier stages computed and wrote; it compute
 from __future__ import annotations
 
 import functools
+import re
 from pathlib import Path
 
 from .._files import atomic_write
@@ -14,7 +15,10 @@ from ..provenance import package_versions
 from ..tables import KINDS, present, records
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters
-from .report_sections import _association_section, _local_section, _md_table, _noise_section, _p, _reviewer_section
+from .report_sections import _association_section, _local_section, _md_table, _noise_section, _p, _reviewer_section, md
+
+# A file name shown as code (and linked in the HTML); any other is escaped text.
+_SAFE_NAME = re.compile(r"(?!\.)[\w.-]+(/(?!\.)[\w.-]+)*/?", re.ASCII)
 
 
 def table1_markdown(t1, options: StudyOptions) -> str:
@@ -25,7 +29,7 @@ def table1_markdown(t1, options: StudyOptions) -> str:
     groups = t1[0]["groups"] if t1 else ""
     statistic = {"mean_distance": "distance between the group means", "hotelling": "Hotelling's T^2"}[options.statistic]
     intro = (
-        f"p-values comparing {groups} per bone on the first {options.n_coordinates} normalised GPS "
+        f"p-values comparing {md(groups)} per bone on the first {options.n_coordinates} normalised GPS "
         f"coordinates: MANOVA (Hotelling T^2, exact F) and permutation test ({statistic})."
     )
     if " vs " not in groups:
@@ -49,8 +53,8 @@ def table1_markdown(t1, options: StudyOptions) -> str:
                 continue
             cellsx += [_p(row.get("manova_p")), _p(row.get("permutation_p"))]
             if row.get("reason"):
-                notes.append(f"- {bone}, {side}: {row['reason']}")
-        lines.append(f"| {bone} | " + " | ".join(cellsx) + " |")
+                notes.append(f"- {md(bone)}, {md(side)}: {md(row['reason'])}")
+        lines.append(f"| {md(bone)} | " + " | ".join(cellsx) + " |")
     return "\n".join(lines + ([""] + ["n/a: the test cannot be computed:"] + notes if notes else [])) + "\n"
 
 
@@ -84,7 +88,7 @@ def write_report(
     lines = _header(cohort, table, failures, params, options, synthetic, notes, command)
     if not table:
         lines += ["No mesh could be computed, so there are no statistics.", ""]
-        return _write_md(output, lines, synthetic)
+        return _write_md(output, lines, synthetic, files)
     figure = functools.partial(_figure_lines, files)
     lines += _cohort_section(table, figure)
     lines += _table1_section(stats, options, figure)
@@ -106,8 +110,8 @@ def write_report(
         "",
         "## Files",
         "",
-    ] + [f"- `{f}`" for f in files]
-    return _write_md(output, lines, synthetic)
+    ] + [f"- `{f}`" if _SAFE_NAME.fullmatch(f) else f"- {md(f)}" for f in files]
+    return _write_md(output, lines, synthetic, files)
 
 
 def _figure_lines(files, name: str, alt: str, intro: str = "") -> list[str]:
@@ -127,7 +131,7 @@ def _header(cohort, table, failures, params, options, synthetic, notes, command)
             "",
         ]
     lines += [
-        f"- Data: {cohort.source}",
+        f"- Data: {md(cohort.source)}",
         f"- Meshes: {len(cohort.rows)} in the cohort, {len(table)} computed, {len(failures)} failed"
         + (" (see `failures.csv`)" if failures else ""),
         f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} "
@@ -143,10 +147,10 @@ def _header(cohort, table, failures, params, options, synthetic, notes, command)
         f"- Versions: {_versions()}",
         f"- Solved by (sparse Cholesky backend): {_backends(table)}",
     ]
-    lines += ([f"- Command: `{command}`"] if command else []) + [""]
+    lines += ([f"- Command: {md(command)}"] if command else []) + [""]
     for f in failures:
-        lines.append(f"- failed: `{f.row.get('path')}`: {f.reason}")
-    lines += [f"- note: {n}" for n in notes]
+        lines.append(f"- failed: {md(f.row.get('path'))}: {md(f.reason)}")
+    lines += [f"- note: {md(n)}" for n in notes]
     return lines
 
 
@@ -347,7 +351,7 @@ def _atlas_section(stats, figure) -> list[str]:
         ["bone", "side", "n", "variance", "outliers"],
     )
     lines += [""] + [
-        f"- outlier: {r['bone']} {r['side']} subject {r['subject']} (robust z {float(r['robust_z']):.1f})"
+        f"- outlier: {md(r['bone'])} {md(r['side'])} subject {md(r['subject'])} (robust z {float(r['robust_z']):.1f})"
         for r in outliers
     ]
     lines += [""] + figure("atlas_scores.png", "atlas scores") + figure("distance_matrices.png", "distance matrices")
@@ -355,7 +359,7 @@ def _atlas_section(stats, figure) -> list[str]:
     return lines
 
 
-def _write_md(output: Path, lines, synthetic: bool) -> Path:
+def _write_md(output: Path, lines, synthetic: bool, files=()) -> Path:
     """``report.md``, and ``report.html`` made from the same lines."""
     from .report_html import report_html
 
@@ -363,5 +367,5 @@ def _write_md(output: Path, lines, synthetic: bool) -> Path:
     with atomic_write(path) as handle:
         handle.write("\n".join(lines) + "\n")
     with atomic_write(output / "report.html") as handle:
-        handle.write(report_html(lines, output, synthetic=synthetic))
+        handle.write(report_html(lines, output, synthetic=synthetic, files=files))
     return path

@@ -4,6 +4,8 @@ noise, where on the bone; and the Markdown cells they share.
 
 from __future__ import annotations
 
+import re
+
 from ..tables import present, records
 from .analysis import StudyOptions
 
@@ -13,10 +15,22 @@ def _p(value, spec: str = ".4f") -> str:
     return format(float(value), spec) if present(value) else "n/a"
 
 
+_MARKDOWN = re.compile(r"([\\`*_\[\]!<>|#])")
+
+
+def md(value) -> str:
+    """``value`` as Markdown text that stays text: every character Markdown (or the report's HTML)
+    would read as markup escaped with a backslash, line breaks shown as ``\\n``. Every name that
+    comes from the data (groups, subjects, files, reasons) goes into the report through here, so a
+    name cannot start a line, a table cell or an image of its own."""
+    text = str(value).replace("\r\n", "\n").replace("\r", "\n")
+    return _MARKDOWN.sub(r"\\\1", text).replace("\n", "\\n")
+
+
 def _md_table(rows, columns, headers) -> list[str]:
-    out = ["| " + " | ".join(headers) + " |", "|" + " --- |" * len(headers)]
+    out = ["| " + " | ".join(md(h) for h in headers) + " |", "|" + " --- |" * len(headers)]
     for r in rows:
-        out.append("| " + " | ".join(str(r.get(c, "")) for c in columns) + " |")
+        out.append("| " + " | ".join(md(r.get(c, "")) for c in columns) + " |")
     return out
 
 
@@ -82,7 +96,7 @@ def _local_section(local, options: StudyOptions) -> list[str]:
         lines += ["No region is significant.", ""]
     lines += _matched_modes_lines(records(local.subjects), options.n_coordinates)
     for r in records(local.failures):
-        lines.append(f"- not mapped: {r['bone']} {r['side']}: {r['reason']}")
+        lines.append(f"- not mapped: {md(r['bone'])} {md(r['side'])}: {md(r['reason'])}")
     return lines + [""]
 
 

@@ -205,6 +205,34 @@ def test_torn_cache_entries_are_recomputed_and_replaced(damage, tmp_path, capsys
         assert all(_read_cache(e, 5)[0] is not None for e in _entries(tmp_path / "cache"))
 
 
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda lam: np.zeros_like(lam),
+        lambda lam: -lam,
+        lambda lam: lam[::-1].copy(),
+        lambda lam: np.where(np.arange(len(lam)) == 2, np.nan, lam),
+        lambda lam: lam[:-1],
+    ],
+    ids=["zeros", "negative", "unsorted", "nan", "too-few"],
+)
+def test_entries_that_are_no_spectrum_are_recomputed(edit, tmp_path, capsys):
+    """An entry is checked before use: k finite, strictly positive, ascending eigenvalues (once: zeros
+    were used as they were). What a valid-looking edit does is the trust model's (README)."""
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+    argv = ["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r", "--cache", tmp_path / "cache"]
+    assert run(argv, capsys)[0] == 0
+    first = table(tmp_path / "r" / "gps.csv")
+    for entry in _entries(tmp_path / "cache"):
+        with np.load(entry) as data:
+            fields = {name: data[name] for name in data.files}
+        fields["eigenvalues"] = edit(fields["eigenvalues"])
+        np.savez(entry, **fields)
+    code, out, err = run(argv, capsys)
+    assert code == 0 and err.count("holds no valid result; recomputed") == 6, err
+    assert table(tmp_path / "r" / "gps.csv") == first  # recomputed: the same numbers
+
+
 def test_a_cache_that_cannot_be_written_costs_the_reuse_not_the_results(tmp_path, capsys):
     manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
     (tmp_path / "cachefile").write_text("not a folder")

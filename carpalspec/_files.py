@@ -1,12 +1,17 @@
 """The one guarded layer for files written: atomic writes (a temporary beside the target, renamed
-only on success), CSV tables, and names fit for messages.
+only on success and after a check), confinement to the output folders, CSV tables, safe names.
 
-Every file carpalspec writes goes through :func:`atomic_path` or :func:`atomic_write`.
+Every file carpalspec writes goes through :func:`atomic_path` or :func:`atomic_write`, every file it
+removes through :func:`remove`. Inside :func:`writing_into` (a study, a command), every target must
+lie inside one of the given folders, with no symbolic link between the folder and the file: a link
+in an output folder is never followed, for a write, a lock or a removal. Names that come from the
+data become file names through :func:`safe_name` (and :func:`unique_names` where they may collide).
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import os
 import re
@@ -27,19 +32,88 @@ def _file_mode() -> int:
     return 0o666 & ~mask
 
 
+_ROOTS: contextvars.ContextVar[tuple[Path, ...]] = contextvars.ContextVar("carpalspec_output_roots", default=())
+
+
 @contextlib.contextmanager
-def atomic_path(path):
+def writing_into(*folders):
+    """Confine every write and removal in this block to ``folders`` (and below them, through no link)."""
+    token = _ROOTS.set(tuple(Path(os.path.abspath(f)) for f in folders))
+    try:
+        yield
+    finally:
+        _ROOTS.reset(token)
+
+
+def guarded(path) -> Path:
+    """``path``, after the checks every write and removal passes: not a link itself, and inside the
+    block's output folders (:func:`writing_into`) with no link on the way down from the folder. An
+    :class:`~carpalspec.errors.OutputError` names the path and the problem."""
+    path = Path(path)
+    if path.is_symlink():
+        raise OutputError(f"{path}: is a symbolic link; carpalspec does not write or remove through links")
+    roots = _ROOTS.get()
+    if not roots:
+        return path
+    absolute = Path(os.path.abspath(path))
+    for root in roots:
+        if absolute == root or root in absolute.parents:
+            for part in [root, *reversed([a for a in absolute.parents if root in a.parents])]:
+                if part.is_symlink():
+                    raise OutputError(f"{path}: {part} is a symbolic link inside the output folder; not followed")
+            return path
+    raise OutputError(f"{path}: outside the output folders ({', '.join(map(str, roots))}); not written")
+
+
+def remove(path, *, missing_ok: bool = True) -> None:
+    """Remove a file that carpalspec wrote, through the same guard as a write. A link in its place is
+    removed itself (unlinking a link leaves its target alone); a link on the way to it is refused."""
+    path = Path(path)
+    guarded(path.parent)
+    with contextlib.suppress(*((FileNotFoundError,) if missing_ok else ())):
+        (path if path.is_symlink() else guarded(path)).unlink()
+
+
+def safe_name(text, *, limit: int = 80) -> str:
+    """A name from the data (a group, a subject, a file's stem) as one file-name component: path
+    separators, control characters and a leading dot replaced by ``_``, ``..`` impossible, at most
+    ``limit`` characters. Letters of any script are kept."""
+    name = re.sub(r"[/\\\x00-\x1f\x7f:*?\"<>|]", "_", str(text)).strip()
+    name = re.sub(r"^\.+", lambda m: "_" * len(m.group(0)), name)[:limit]
+    return name or "_"
+
+
+def unique_names(names) -> list[str]:
+    """:func:`safe_name` of each, made unique with ``-2``, ``-3``, ... in order (case-insensitively,
+    as some file systems compare names)."""
+    seen, out = set(), []
+    for name in names:
+        base = safe_name(name)
+        candidate, n = base, 1
+        while candidate.lower() in seen:
+            n += 1
+            candidate = f"{base}-{n}"
+        seen.add(candidate.lower())
+        out.append(candidate)
+    return out
+
+
+@contextlib.contextmanager
+def atomic_path(path, *, verify=None):
     """Yield a fresh temporary path beside ``path`` (same suffix, for writers that pick
     the format from it); move it over ``path`` only if the block succeeds.
 
     The file gets the permissions ``open()`` would give it (``mkstemp`` makes it
     private). A file-system failure (no permission, a full disk, a file where a
     folder should be) is an :class:`~carpalspec.errors.OutputError` naming ``path``;
-    ``path`` then keeps what it held before.
+    ``path`` then keeps what it held before. ``verify(tmp)``, when given, checks the written file
+    before the rename (a writer that fails only through its log, as VTK's do): it raises
+    :class:`~carpalspec.errors.OutputError` with the reason, and the old file stays.
     """
-    path = Path(path)
+    path = guarded(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        guarded(path)  # the folders just made are real ones, but one may have been a link already
         # An ASCII prefix: VTK's writers take UTF-8 names only, and the name stays short.
         prefix = "." + re.sub(r"[^\w-]", "_", path.stem, flags=re.ASCII)[:40] + "."
         fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=f".tmp{path.suffix}", dir=path.parent)
@@ -48,6 +122,8 @@ def atomic_path(path):
         raise OutputError(f"cannot write {path}: {_os_reason(exc)}") from None
     try:
         yield Path(tmp)
+        if verify is not None:
+            verify(Path(tmp))
         os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     except BaseException as exc:
@@ -115,3 +191,35 @@ def write_table(path, frame) -> None:
     """Write a DataFrame as CSV, atomically: full precision, NaN and missing counts as empty cells."""
     with atomic_write(path, newline="") as handle:
         frame.to_csv(handle, index=False)
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, name: str, what: str):
+    """Hold ``folder`` while a ``what`` ("study", "labels-to-mesh run") writes there: a second one is
+    refused with a sentence (it would overwrite and remove this one's files). The lock is the
+    kernel's (``flock``), so a killed run leaves no stale lock; a link in place of the lock file is
+    refused, never followed and truncated."""
+    import fcntl
+
+    from .errors import StudyBusyError
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle = os.fdopen(os.open(guarded(folder / name), os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644), "a+")
+    except OSError as exc:
+        raise OutputError(f"cannot write to {folder}: {exc.strerror or exc}") from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise StudyBusyError(
+                f"{folder}: another carpalspec {what} is writing here (process {holder}); "
+                "wait for it to finish or choose another -o"
+            ) from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield  # the lock goes with the file's closing

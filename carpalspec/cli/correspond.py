@@ -5,8 +5,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .._files import atomic_path, write_table
+from .._files import write_table
 from ..correspondence.dense import correspond
+from ..io import save_polydata
 from .driver import _load, _refuse_output, _refuse_overwriting, _say
 from .options import add_output, add_write_vtp, default_of
 
@@ -41,8 +42,7 @@ def run(args) -> int:
     write_table(out, forward.table())
     if args.write_vtp:
         vtp = Path(args.write_vtp) / f"{out.stem}.vtp"
-        with atomic_path(vtp) as tmp:
-            forward.polydata(meshes[0]).save(tmp)
+        save_polydata(forward.polydata(meshes[0]), vtp)
     _say(args, f"wrote {out}" + (f" and {vtp}" if args.write_vtp else ""))
     return 0
 

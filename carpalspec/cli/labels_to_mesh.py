@@ -5,8 +5,10 @@ from __future__ import annotations
 import sys
 import time
 
-from .._files import write_csv
-from ..errors import CarpalspecError
+import numpy as np
+
+from .._files import folder_lock, unique_names, write_csv, writing_into
+from ..errors import CarpalspecError, MeshingError
 from ..io import save_mesh
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _failure, _labels_option, _refuse_output, _say, _volume_files
@@ -14,8 +16,7 @@ from .options import _at_least, _fraction, add_labels, add_output
 
 
 def run(args) -> int:
-    from ..volumes.meshing import label_surfaces
-    from ..volumes.read import read_label_volume, volume_stem
+    from ..volumes.read import volume_stem
 
     images = _volume_files(args.images)
     out = _refuse_output("-o", args.output, images, folder=True)
@@ -34,31 +35,59 @@ def run(args) -> int:
     else:
         _say(args, f"meshing at edge length {args.edge_length:g} mm")
     rows, failures = [], []
-    out.mkdir(parents=True, exist_ok=True)
-    for i, path in enumerate(images, 1):
-        start = time.perf_counter()
-        try:
-            volume = read_label_volume(path)
-            surfaces = label_surfaces(
-                volume, labels, target_vertices=args.target_vertices, edge_length=args.edge_length
-            )
-        except CarpalspecError as exc:
-            _failure(args, failures, path, exc)
-            write_csv(out / "meshing_failures.csv", failures, ["mesh", "error", "reason"])
-            continue
-        for surface in surfaces:
-            target = out / f"{volume_stem(path)}_{surface.bone}.{args.format}"
-            save_mesh(target, surface.mesh)
-            rows.append({**surface.row, "mesh": target.name})
-            for note in surface.notes:
-                print(f"carpalspec: {path} [{surface.bone}]: {note}", file=sys.stderr, flush=True)
-            write_csv(out / "meshing.csv", rows)  # after each surface: an interrupt loses nothing
-        _say(args, f"[{i}/{len(images)}] {path}: {len(surfaces)} surfaces ({time.perf_counter() - start:.1f} s)")
+    with writing_into(out), folder_lock(out, LOCK_NAME, "labels-to-mesh run"):
+        # Each image's stem made one safe, unique name: two images of one stem never share a file.
+        for i, (path, stem) in enumerate(zip(images, unique_names(volume_stem(p) for p in images)), 1):
+            start = time.perf_counter()
+            written = _mesh_image(args, path, stem, labels, out, rows, failures)
+            _say(args, f"[{i}/{len(images)}] {path}: {written} surfaces ({time.perf_counter() - start:.1f} s)")
     print(
         f"wrote {len(rows)} surfaces and meshing.csv to {out}"
-        + (f"; {len(failures)} images failed (see meshing_failures.csv)" if failures else "")
+        + (f"; {len(failures)} failed (images or labels; see meshing_failures.csv)" if failures else "")
     )
     return 1 if failures else 0
+
+
+LOCK_NAME = ".carpalspec-labels-to-mesh.lock"
+
+
+def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) -> int:
+    """Every label of one image: a surface file and a ``meshing.csv`` row each, or a failure row
+    (a label that cannot be meshed does not cost the others theirs). Returns the surfaces written."""
+    from ..volumes.meshing import default_labels, surface_of_label
+    from ..volumes.read import read_label_volume
+
+    try:
+        volume = read_label_volume(path)
+    except CarpalspecError as exc:
+        _failure(args, failures, path, exc)
+        write_csv(out / "meshing_failures.csv", failures, ["mesh", "error", "reason"])
+        return 0
+    present = [int(v) for v in np.unique(volume.labels) if v != 0]
+    wanted = default_labels(volume, present) if labels is None else labels
+    if not wanted:
+        _failure(args, failures, path, MeshingError(f"{path}: the volume holds no label (every voxel is 0)"))
+    written = 0
+    for (value, bone), name in zip(wanted.items(), unique_names(wanted.values())):
+        try:
+            if value not in present:
+                raise MeshingError(f"{path}: label {value} ({bone}) is not in the volume "
+                                   f"(it holds {', '.join(map(str, present)) or 'no labels'})")  # fmt: skip
+            surface = surface_of_label(volume, value, bone, target_vertices=args.target_vertices,
+                                       edge_length=args.edge_length)  # fmt: skip
+        except CarpalspecError as exc:
+            _failure(args, failures, f"{path} [{bone}]", exc)
+            continue
+        target = out / f"{stem}_{name}.{args.format}"
+        save_mesh(target, surface.mesh)
+        rows.append({**surface.row, "mesh": target.name})
+        written += 1
+        for note in surface.notes:
+            print(f"carpalspec: {path} [{surface.bone}]: {note}", file=sys.stderr, flush=True)
+        write_csv(out / "meshing.csv", rows)  # after each surface: an interrupt loses nothing
+    if failures:
+        write_csv(out / "meshing_failures.csv", failures, ["mesh", "error", "reason"])
+    return written
 
 
 def add_parser(sub, common) -> None:

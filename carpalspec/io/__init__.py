@@ -7,7 +7,7 @@ A file whose first bytes declare its format is read as that format, whatever its
 failure is a :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
-from .meshes import FORMATS, find_mesh_files, load_mesh, save_mesh, sniff_format
+from .meshes import FORMATS, find_mesh_files, load_mesh, save_mesh, save_polydata, sniff_format
 from .text_formats import merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 
@@ -21,5 +21,6 @@ __all__ = [
     "parse_off",
     "parse_scene",
     "save_mesh",
+    "save_polydata",
     "sniff_format",
 ]

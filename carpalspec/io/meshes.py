@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 
 from .._files import _utf8, atomic_path, atomic_write
-from ..errors import MeshReadError
+from ..errors import MeshReadError, OutputError
 from ..mesh import Mesh, as_mesh, to_polydata
 from ._vtk import _read_with_pyvista
 from .ply import parse_ply
@@ -125,8 +125,7 @@ def save_mesh(path, mesh) -> None:
         return
     if suffix not in (".stl", ".obj", ".ply") + PYVISTA_FORMATS:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")
-    with atomic_path(path) as tmp:
-        to_polydata(mesh).save(tmp)
+    save_polydata(to_polydata(mesh), path)
 
 
 def sniff_format(data: bytes) -> str | None:
@@ -161,3 +160,27 @@ def find_mesh_files(paths) -> list[Path]:
         else:
             found.append(p)
     return found
+
+
+def save_polydata(data, path) -> None:
+    """Write pyvista ``PolyData`` (``.vtp``, ``.vtk``, ``.ply``, ``.stl``, ``.obj``) atomically, read back
+    before the rename: VTK's writers report a full disk only in their log, and leave a short file
+    behind. A file that does not read back with every point and cell is an
+    :class:`~carpalspec.errors.OutputError`, and ``path`` keeps what it held."""
+    import pyvista as pv
+    from pyvista.core.utilities.observers import VtkErrorCatcher
+
+    def verify(tmp: Path) -> None:
+        try:
+            again = load_mesh(tmp, name=str(path))
+        except MeshReadError as exc:
+            raise OutputError(f"cannot write {path}: the file written does not read back ({exc})") from None
+        if again.n_vertices != data.n_points and tmp.suffix.lower() not in (".stl", ".obj"):  # soups merge
+            raise OutputError(f"cannot write {path}: {again.n_vertices} of {data.n_points} points read back")
+
+    with atomic_path(path, verify=verify) as tmp:
+        with pv.vtk_verbosity("off"), VtkErrorCatcher(send_to_logging=False) as caught:
+            data.save(tmp)
+        errors = [e.alert.strip().splitlines()[-1] for e in caught.events if e.kind == "ERROR" and e.alert.strip()]
+        if errors:
+            raise OutputError(f"cannot write {path}: {errors[0]}")

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_path, readable
+from .._files import readable
+from ..io import save_polydata
 from ..mesh import as_mesh, to_polydata
 from ..provenance import package_versions, spectrum_parameters
 from .gps import gps_embedding
@@ -51,6 +52,5 @@ def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
     if path.suffix.lower() != ".vtp":
         raise ValueError(f"{path}: eigenfunctions are written as .vtp (VTK XML PolyData)")
     surface = spectrum_polydata(mesh, spec, points)
-    with atomic_path(path) as tmp:
-        surface.save(tmp)
+    save_polydata(surface, path)
     return path

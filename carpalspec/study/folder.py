@@ -9,13 +9,12 @@ earlier run's would look like this one's); ``study.json`` records the files writ
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import CarpalspecError, OutputError, StudyBusyError
+from .._files import folder_lock, guarded, remove
+from ..errors import CarpalspecError
 
 
 @dataclass(frozen=True)
@@ -73,41 +72,18 @@ def remove_stale(output: Path, written, stages=STAGES) -> None:
     for f in FILES:
         if f.stage not in stages or f.name.endswith("/") and f.stage == "local":
             continue
-        target = output / f.name.rstrip("/")
+        target = guarded(output / f.name.rstrip("/"))  # a listed folder that is a link: refused, not walked
         if f.name.endswith("/"):
             for old in target.glob("[!.]*_*.csv") if target.is_dir() else ():
                 if f"{f.name}{old.name}" not in written:
-                    old.unlink(missing_ok=True)
+                    remove(old)
         elif f.name not in written:
-            target.unlink(missing_ok=True)
+            remove(target)
 
 
-@contextlib.contextmanager
 def output_lock(output: Path):
-    """Hold the output folder for this study: a second study writing there is refused
-    (it would overwrite and remove this one's files). The lock is the kernel's
-    (``flock``), so a killed study leaves no stale lock behind."""
-    import fcntl
-
-    try:
-        output.mkdir(parents=True, exist_ok=True)
-        handle = open(output / LOCK_NAME, "a+")
-    except OSError as exc:
-        raise OutputError(f"cannot write to {output}: {exc.strerror or exc}") from None
-    with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
-            raise StudyBusyError(
-                f"{output}: another carpalspec study is writing here (process {holder}); "
-                "wait for it to finish or choose another -o"
-            ) from None
-        handle.truncate(0)
-        handle.write(str(os.getpid()))
-        handle.flush()
-        yield  # the lock goes with the file's closing
+    """Hold the output folder for this study (see :func:`carpalspec._files.folder_lock`)."""
+    return folder_lock(output, LOCK_NAME, "study")
 
 
 _TEXT_COLUMNS = {

@@ -245,15 +245,15 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
     import pandas as pd
 
-    from .._files import write_csv, write_table
+    from .._files import guarded, remove, write_csv, write_table
     from ..errors import CarpalspecError
     from .analysis import cells, group_tests
 
-    folder = Path(output) / LOCAL_DIR
+    folder = guarded(Path(output) / LOCAL_DIR)  # a link there is refused, never walked
     folder.mkdir(parents=True, exist_ok=True)
     for old in folder.glob("[!.]*"):  # an earlier run's maps would look like this one's
-        if old.is_file():
-            old.unlink()
+        if old.is_file() or old.is_symlink():
+            remove(old)
     compared = tuple(groups[:2])
     found, shapes, modes, failures, matched = [], [], [], [], []
     by_cell = cells(table)
@@ -307,16 +307,16 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
 def _write_cell_maps(folder, cell: LocalCell, compared, alpha: float) -> None:
     """A cell's maps on its mean bone (``.vtp``), the mean bones (``.ply``) and the t map (``.png``)."""
-    from .._files import atomic_path
-    from ..io import save_mesh
+    from .._files import unique_names
+    from ..io import save_mesh, save_polydata
     from ..viz.render import render_map
 
     stem = f"{cell.bone}_{cell.side}"
-    with atomic_path(folder / f"{stem}.vtp") as tmp:
-        cell_polydata(cell).save(tmp)
+    save_polydata(cell_polydata(cell), folder / f"{stem}.vtp")
     save_mesh(folder / f"{stem}_mean.ply", Mesh(cell.shape.mean, cell.faces, "mean"))
-    for g in compared:
-        save_mesh(folder / f"{stem}_{g}.ply", group_mean_mesh(cell, g))
+    # Group names come from the data: one safe file-name component each, never a path.
+    for g, name in zip(compared, unique_names(["mean", *compared])[1:]):
+        save_mesh(folder / f"{stem}_{name}.ply", group_mean_mesh(cell, g))
     render_map(
         Mesh(cell.shape.mean, cell.faces, "mean"),
         cell.tests.t,

@@ -23,7 +23,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import atomic_write
+from .._files import atomic_write, writing_into
 from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
@@ -84,7 +84,8 @@ def run_study(
     after each cell.
     """
     output = Path(output)
-    with output_lock(output):
+    roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
+    with writing_into(*roots), output_lock(output):  # every file written or removed: in these, through no link
         return _study(
             cohort,
             output,

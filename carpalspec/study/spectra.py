@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .._files import write_csv
+from .._files import remove, write_csv
 from .batch import GpsParameters, iter_gps
 
 FAILURE_COLUMNS = ["path", "subject", "group", "side", "bone", "error", "reason"]
@@ -57,12 +57,12 @@ def write_gps_tables(output: Path, results: dict) -> list[str]:
         write_csv(output / "gps.csv", ok)
         written.insert(0, "gps.csv")
     else:
-        (output / "gps.csv").unlink(missing_ok=True)
+        remove(output / "gps.csv")
     write_csv(output / "failures.csv", [r.failure_row() for r in ordered if not r.ok], FAILURE_COLUMNS)
     repaired = [r.repair_row() for r in ordered if r.ok and r.repairs]
     if repaired:
         write_csv(output / "repairs.csv", repaired, REPAIR_COLUMNS)
         written.append("repairs.csv")
     else:
-        (output / "repairs.csv").unlink(missing_ok=True)
+        remove(output / "repairs.csv")
     return written

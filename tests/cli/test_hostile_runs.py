@@ -458,3 +458,22 @@ def test_a_full_disk_during_a_study_is_one_sentence(tmp_path):
     assert done.stderr.count("result kept, but cannot write") == 6 and not (tmp_path / "r" / "gps.csv").exists()
     rerun = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0 and "6 of 6 meshes computed" in rerun.stdout
+
+
+@pytest.mark.parametrize("link", [".carpalspec-study.lock", "distance_matrices", "table1.csv"])
+def test_a_link_in_the_study_folder_is_never_followed(link, tmp_path, capsys):
+    """A link in -o, where the study would write, lock or remove: a sentence and exit 1, nothing outside
+    touched (once: the lock's target truncated, an outside folder's *_*.csv deleted)."""
+    manifest = write_table(tmp_path / "m.csv", cohort(tmp_path))
+    outside, out = tmp_path / "outside", tmp_path / "r"
+    outside.mkdir()
+    out.mkdir()
+    (outside / "lunate_right.csv").write_text("precious\n")
+    (outside / "notes.txt").write_text("precious\n")
+    target = outside if link == "distance_matrices" else outside / "notes.txt"
+    (out / link).symlink_to(target, target_is_directory=target.is_dir())
+    code, _, err = run(["study", "--manifest", manifest, *STUDY, "-o", out], capsys)
+    assert code == 1 and "symbolic link" in err and "Traceback" not in err
+    assert (outside / "lunate_right.csv").read_text() == "precious\n"
+    assert (outside / "notes.txt").read_text() == "precious\n"
+    assert sorted(p.name for p in outside.iterdir()) == ["lunate_right.csv", "notes.txt"]

@@ -358,13 +358,14 @@ def test_one_bad_image_keeps_the_others(tmp_path, capsys, ball):
     )
     assert code == 1
     err = capsys.readouterr()
-    assert "b.nii: not a readable" in err.err and "1 images failed" in err.out
+    assert "b.nii: not a readable" in err.err and "1 failed (images or labels" in err.out
     assert (out / "a_label2.ply").is_file() and check_mesh(load_mesh(out / "a_label2.ply")).ok
     import pandas as pd
 
     assert list(pd.read_csv(out / "meshing.csv")["mesh"]) == ["a_label2.ply"]
     assert pd.read_csv(out / "meshing_failures.csv")["mesh"].str.endswith("b.nii").all()
-    assert sorted(p.name for p in out.iterdir()) == ["a_label2.ply", "meshing.csv", "meshing_failures.csv"]
+    listed = sorted(p.name for p in out.iterdir() if p.name != ".carpalspec-labels-to-mesh.lock")
+    assert listed == ["a_label2.ply", "meshing.csv", "meshing_failures.csv"]
 
 
 # -- a study from a folder of label volumes ------------------------------------------------------

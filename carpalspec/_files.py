@@ -223,3 +223,93 @@ def folder_lock(folder: Path, name: str, what: str):
         handle.write(str(os.getpid()))
         handle.flush()
         yield  # the lock goes with the file's closing
+
+
+# -- the bounded input layer ------------------------------------------------------------------------
+
+
+def read_regular(path, *, what: str = "file") -> bytes:
+    """The bytes of ``path`` if it is a regular file (a FIFO, a device or a folder would block or never
+    end); otherwise an ``OSError`` saying what it is."""
+    import stat
+
+    path = Path(path)
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
+        raise OSError(errno.EINVAL, f"{what} {path} is {kind}")
+    return path.read_bytes()
+
+
+def inflate(data: bytes, codec: str, limit: int) -> tuple[bytes, bool]:
+    """``(the first limit bytes of the decompressed data, whether it holds more)``: never more than
+    ``limit + 1`` bytes are produced, whatever the stream announces (a 1 MB stream may inflate to
+    GBs). ``codec``: ``zlib``, ``gzip``, ``bz2`` or ``lzma``."""
+    import bz2
+    import lzma
+    import zlib
+
+    if codec in ("zlib", "gzip"):
+        inflater = zlib.decompressobj(zlib.MAX_WBITS | (16 if codec == "gzip" else 0))
+        out = inflater.decompress(data, limit + 1)
+    elif codec == "lzma":
+        out = lzma.LZMADecompressor().decompress(data, max_length=limit + 1)
+    elif codec == "bz2":
+        out = bz2.BZ2Decompressor().decompress(data, max_length=limit + 1)
+    else:
+        raise ValueError(f"unknown codec {codec!r}")
+    return out[:limit], len(out) > limit
+
+
+def beside(header: Path, name: str, *, what: str) -> Path:
+    """A data file that a header names (MetaImage ``ElementDataFile``, NRRD ``data file``): only a
+    plain file name in the header's own folder, never an absolute path, ``..`` or a link out of it."""
+    candidate = Path(name)
+    if candidate.is_absolute() or len(candidate.parts) != 1 or name in (".", ".."):
+        raise OSError(errno.EINVAL, f"{what} {name!r} is not a file beside {header.name} (it must be one)")
+    target = header.parent / candidate
+    if target.is_symlink() and target.resolve().parent != header.parent.resolve():
+        raise OSError(errno.EINVAL, f"{what} {name!r} is a link out of {header.parent}")
+    return target
+
+
+def save_polydata(data, path) -> None:
+    """Write pyvista ``PolyData`` (``.vtp``, ``.vtk``, ``.ply``, ``.stl``, ``.obj``) atomically, checked
+    before the rename: VTK's writers report a full disk only in their log and leave a short file. An
+    error VTK logs, an empty file, a ``.vtp`` without its closing tag or a binary ``.ply`` shorter than
+    its points and faces is an :class:`~carpalspec.errors.OutputError`, and ``path`` keeps what it held."""
+    import pyvista as pv
+    from pyvista.core.utilities.observers import VtkErrorCatcher
+
+    def verify(tmp: Path) -> None:
+        size = tmp.stat().st_size
+        suffix = tmp.suffix.lower()
+        with open(tmp, "rb") as handle:
+            head = handle.read(4096)
+            handle.seek(max(0, size - 64))
+            tail = handle.read()
+        short = size == 0 or suffix == ".vtp" and b"</VTKFile>" not in tail
+        if suffix == ".ply" and b"binary" in head[:200] and b"end_header" in head:
+            header = head.index(b"end_header") + len(b"end_header\n")
+            short = short or size < header + 12 * data.n_points + 13 * data.n_cells  # float xyz; uchar + 3 int
+        if short:
+            raise OutputError(f"cannot write {path}: the file written is incomplete ({size} bytes; a full disk?)")
+
+    with atomic_path(path, verify=verify) as tmp:
+        with pv.vtk_verbosity("off"), VtkErrorCatcher(send_to_logging=False) as caught:
+            if tmp.suffix.lower() == ".vtp":
+                # VTK's XML writer crashes (SIGSEGV) on a full disk: it writes into memory (base64,
+                # zlib), and Python writes the file, so a full disk is an OSError like any other.
+                from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+                writer = vtkXMLPolyDataWriter()
+                writer.SetInputData(data)
+                writer.SetDataModeToBinary()
+                writer.WriteToOutputStringOn()
+                writer.Write()
+                tmp.write_text(writer.GetOutputString(), encoding="ascii")
+            else:
+                data.save(tmp)
+        errors = [e.alert.strip().splitlines()[-1] for e in caught.events if e.kind == "ERROR" and e.alert.strip()]
+        if errors:
+            raise OutputError(f"cannot write {path}: {errors[0]}")

@@ -14,7 +14,7 @@ import carpalspec
 
 ROOT = Path(carpalspec.__file__).parent
 PACKAGES = ("cli", "correspondence", "io", "mesh", "sensitivity", "spectral", "stats", "study", "viz", "volumes")
-SHARED_INTERNAL = {"carpalspec._files"}  # the one guarded file layer every package writes through
+SHARED_INTERNAL = {"carpalspec._files", "carpalspec._version"}  # the guarded file layer; the one version
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 # Functions longer than MAX_FUNCTION_LINES, and why they stay whole.

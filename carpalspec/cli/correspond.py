@@ -5,9 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .._files import write_table
+from .._files import save_polydata, write_table
 from ..correspondence.dense import correspond
-from ..io import save_polydata
 from .driver import _load, _refuse_output, _refuse_overwriting, _say
 from .options import add_output, add_write_vtp, default_of
 

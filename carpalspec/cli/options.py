@@ -78,11 +78,19 @@ def _float_list(text: str) -> tuple[float, ...]:
     return tuple(_number(x, float, 0.0, 1.0, open_lo=True, open_hi=True) for x in text.split(","))
 
 
-_SCHEDULER = re.compile(r"(tcp|tls|ws|wss|ucx|inproc)://[^\s:/]+(:(\d+))?$")
+# tcp://HOST:PORT with a host name, an IPv4 address or a bracketed IPv6 one. Other protocols are refused
+# by name: tls needs certificates, ucx and ws transports carpalspec does not configure, inproc another
+# process cannot reach.
+_SCHEDULER = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)(:(\d+))?")
 
 
 def _scheduler(text: str) -> str:
-    match = _SCHEDULER.match(text)
+    protocol = text.partition("://")[0] if "://" in text else ""
+    if protocol in ("tls", "ucx", "ws", "wss", "inproc"):
+        raise argparse.ArgumentTypeError(
+            f"{protocol}:// schedulers are not supported (give a tcp://HOST:PORT address): {text!r}"
+        )
+    match = _SCHEDULER.fullmatch(text)
     if not match or (match.group(3) is not None and not 0 < int(match.group(3)) < 65536):
         raise argparse.ArgumentTypeError(f"not a Dask scheduler address like tcp://HOST:PORT: {text!r}")
     return text

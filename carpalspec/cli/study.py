@@ -213,7 +213,7 @@ def _study_options(args, cohort, synthetic: bool):
                 "manifest or the --demographics table)"
             )
     options = StudyOptions(
-        n_coordinates=args.coordinates,
+        n_coordinates=OPTIONS.n_coordinates if args.coordinates is None else args.coordinates,
         n_permutations=args.permutations,
         equivalence_margin=args.equivalence_margin,
         covariates=args.covariates,
@@ -312,8 +312,9 @@ def _add_statistics_options(p) -> None:
     stats.add_argument(
         "--coordinates",
         type=_coordinates,
-        default=OPTIONS.n_coordinates,
-        help="GPS coordinates tested, at most -k (default %(default)s, the paper's), or 'auto': the most "
+        default=None,  # the paper's 17, or -k when that is smaller: a default never makes -k illegal
+        help=f"GPS coordinates tested, at most -k (default {OPTIONS.n_coordinates}, the paper's, or -k when it is "
+        "smaller), or 'auto': the most "
         "at which Hotelling's test is well-posed with these subjects (and, with "
         "--segmentation-noise, reliable in every bone)",
     )

@@ -21,8 +21,8 @@ import struct
 import tempfile
 from pathlib import Path
 
-from .._files import _utf8, atomic_path, atomic_write
-from ..errors import MeshReadError, OutputError
+from .._files import _utf8, atomic_write, save_polydata
+from ..errors import MeshReadError
 from ..mesh import Mesh, as_mesh, to_polydata
 from ._vtk import _read_with_pyvista
 from .ply import parse_ply
@@ -160,27 +160,3 @@ def find_mesh_files(paths) -> list[Path]:
         else:
             found.append(p)
     return found
-
-
-def save_polydata(data, path) -> None:
-    """Write pyvista ``PolyData`` (``.vtp``, ``.vtk``, ``.ply``, ``.stl``, ``.obj``) atomically, read back
-    before the rename: VTK's writers report a full disk only in their log, and leave a short file
-    behind. A file that does not read back with every point and cell is an
-    :class:`~carpalspec.errors.OutputError`, and ``path`` keeps what it held."""
-    import pyvista as pv
-    from pyvista.core.utilities.observers import VtkErrorCatcher
-
-    def verify(tmp: Path) -> None:
-        try:
-            again = load_mesh(tmp, name=str(path))
-        except MeshReadError as exc:
-            raise OutputError(f"cannot write {path}: the file written does not read back ({exc})") from None
-        if again.n_vertices != data.n_points and tmp.suffix.lower() not in (".stl", ".obj"):  # soups merge
-            raise OutputError(f"cannot write {path}: {again.n_vertices} of {data.n_points} points read back")
-
-    with atomic_path(path, verify=verify) as tmp:
-        with pv.vtk_verbosity("off"), VtkErrorCatcher(send_to_logging=False) as caught:
-            data.save(tmp)
-        errors = [e.alert.strip().splitlines()[-1] for e in caught.events if e.kind == "ERROR" and e.alert.strip()]
-        if errors:
-            raise OutputError(f"cannot write {path}: {errors[0]}")

@@ -13,11 +13,11 @@ import base64
 import binascii
 import lzma
 import zlib
-from collections.abc import Callable
 from xml.etree import ElementTree
 
 import numpy as np
 
+from .._files import inflate
 from ..errors import MeshReadError
 from .vrml import polygons_to_triangles, strips_to_triangles
 
@@ -33,10 +33,7 @@ _TYPES = {
     "Float32": "f4",
     "Float64": "f8",
 }
-_DECOMPRESS: dict[str, Callable[[bytes], bytes]] = {
-    "vtkZLibDataCompressor": zlib.decompress,
-    "vtkLZMADataCompressor": lzma.decompress,
-}
+_DECOMPRESS = {"vtkZLibDataCompressor": "zlib", "vtkLZMADataCompressor": "lzma"}  # codecs of _files.inflate
 
 
 def parse_vtp(data: bytes, *, source: str = "<bytes>"):
@@ -129,12 +126,14 @@ class _Layout:
             raise MeshReadError(f"{source}: compressor {compressor} is not supported (zlib and LZMA are)")
         self.decompress = _DECOMPRESS.get(compressor)
         self.appended, self.source = appended, source
+        self.limit = 0  # bytes the array being read needs (set by array())
 
     def array(self, element, count: int, what: str) -> np.ndarray:
         if element is None:
             raise MeshReadError(f"{self.source}: no DataArray for {what}")
         kind = self.order + _TYPES[element.get("type")]
         form = element.get("format", "ascii")
+        self.limit = count * np.dtype(kind).itemsize  # what the array needs: no block inflates past it
         if form == "ascii":
             values = np.array((element.text or "").split(), dtype=np.float64 if "f" in kind else np.int64)
         elif form == "binary":
@@ -201,8 +200,12 @@ class _Layout:
             )
         if self.decompress is None:
             return data[at : at + sizes[0]]
-        out = []
+        out, have = [], 0
         for size in sizes:
-            out.append(self.decompress(data[at : at + size]))
+            if have >= self.limit:  # every byte the array needs is there
+                break
+            block, _ = inflate(data[at : at + size], self.decompress, self.limit - have)
+            out.append(block)
+            have += len(block)
             at += size
         return b"".join(out)

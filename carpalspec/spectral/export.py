@@ -13,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import readable
-from ..io import save_polydata
+from .._files import readable, save_polydata
 from ..mesh import as_mesh, to_polydata
 from ..provenance import package_versions, spectrum_parameters
 from .gps import gps_embedding

@@ -137,10 +137,21 @@ def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="ob
     if len(names) != 2:
         raise ValueError(f"{bone} {side} has {len(names)} groups ({', '.join(names) or 'none'}); power compares two")
     n = min(n_coordinates, coordinate_count(rows))
-    X, Y = (gps_matrix([r for r in rows if r["group"] == g], "gps", n) for g in names)
+    try:
+        X, Y = (gps_matrix([r for r in rows if r["group"] == g], "gps", n) for g in names)
+    except (TypeError, ValueError):
+        raise ValueError(f"{bone} {side}: a gps_1..gps_{n} cell is not a number") from None
     if min(len(X), len(Y)) < 2:
         raise ValueError(f"{bone} {side}: each group needs >= 2 subjects, has {len(X)} and {len(Y)}")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise ValueError(f"{bone} {side}: a gps_1..gps_{n} cell is empty, NaN or infinite")
     delta, covariance = cell_model(X, Y)
+    scale = np.linalg.eigvalsh(covariance)
+    if not scale[0] > 1e-12 * max(scale[-1], np.finfo(float).tiny):  # rounding of a rank-deficient covariance
+        raise ValueError(
+            f"{bone} {side}: the pooled covariance of the {n} coordinates is singular (subjects that repeat one "
+            "another, too few of them, or constant coordinates): no power can be simulated from it"
+        )
     if effect != "observed":
         delta = delta * effect / mahalanobis(delta, covariance)
     current = min(len(X), len(Y))

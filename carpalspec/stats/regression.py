@@ -9,6 +9,9 @@ from .multivariate import _SINGULAR, _singular
 from .resampling import MAX_EXACT_FLIPS, _sign_flip_test
 from .result import TestResult, _not_computable
 
+# The spellings of a missing value in a table (lower case): pandas', R's and spreadsheets' alike.
+MISSING = ("", "na", "n/a", "nan", "null", "none", "<na>", "nat")
+
 
 def covariate_matrix(columns) -> np.ndarray:
     """Covariates as a design block: numeric columns as they are, any other column as 0/1
@@ -17,8 +20,9 @@ def covariate_matrix(columns) -> np.ndarray:
     blocks = []
     for values in columns:
         values = ["" if v is None else str(v).strip() for v in values]
-        if any(v in ("", "nan") for v in values):
-            raise ValueError("a covariate is missing for some subjects")
+        missing = sum(v.lower() in MISSING for v in values)
+        if missing:  # every spelling of "missing": never a category of its own
+            raise ValueError(f"a covariate is missing for {missing} of {len(values)} subjects (empty, NA, NaN or null)")
         try:
             blocks.append(np.array([float(v) for v in values])[:, None])
         except ValueError:

@@ -111,10 +111,21 @@ def mirrored(mesh):
     return Mesh(V, np.asarray(mesh.faces)[:, ::-1], mesh.name)
 
 
+# The largest member a cache entry may announce: k eigenvalues (8 bytes each, k <= a few hundred), the
+# repair record and the parameters take kB; an entry announcing more is not one (a zip bomb inflates GBs).
+ENTRY_MEMBER_LIMIT = 1 << 20
+
+
 def _read_cache(path: Path, k: int):
     """``(hit, problem)``: the cached fields of a :class:`MeshGps` or None, and why an
     entry that exists could not be used ("" when there is none or it is fine)."""
     try:
+        import zipfile
+
+        with zipfile.ZipFile(path) as archive:  # the members' sizes, before any is inflated
+            biggest = max((info.file_size for info in archive.infolist()), default=0)
+        if biggest > ENTRY_MEMBER_LIMIT:
+            return None, f"cache entry {path} announces a {biggest:,}-byte member (a spectrum needs kB); recomputed"
         with np.load(path, allow_pickle=False) as data:
             lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
             extra = (

@@ -307,8 +307,8 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
 def _write_cell_maps(folder, cell: LocalCell, compared, alpha: float) -> None:
     """A cell's maps on its mean bone (``.vtp``), the mean bones (``.ply``) and the t map (``.png``)."""
-    from .._files import unique_names
-    from ..io import save_mesh, save_polydata
+    from .._files import save_polydata, unique_names
+    from ..io import save_mesh
     from ..viz.render import render_map
 
     stem = f"{cell.bone}_{cell.side}"

@@ -19,17 +19,30 @@ the file stored:
 from __future__ import annotations
 
 import re
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .._files import beside, inflate, read_regular
 from ..errors import VolumeReadError
 
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".seg.nrrd", ".mha", ".mhd")
 # Flips RAS to LPS (and back): x and y change sign.
 RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
+# Voxels a header may announce before anything is read: a wrist CT of 10 x 10 x 20 cm at 0.1 mm is
+# 2e9. A 4 MB file that announces 2048^3 would otherwise be read into memory, or inflated, whole.
+MAX_VOXELS = 2_000_000_000
+
+
+def _announced(path, dims, max_voxels: int) -> int:
+    count = int(np.prod([int(d) for d in dims], dtype=object))
+    if count > max_voxels:
+        raise VolumeReadError(
+            f"{path}: the header announces {count:,} voxels ({' x '.join(map(str, dims))}), more than the "
+            f"{max_voxels:,} carpalspec reads (max_voxels raises it)"
+        )
+    return count
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,22 +78,24 @@ def is_volume_path(path) -> bool:
     return any(name.endswith(s) for s in VOLUME_SUFFIXES)
 
 
-def read_label_volume(path) -> LabelVolume:
+def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     """Read a label volume by its suffix (see the module docstring).
 
     Raises :class:`~carpalspec.errors.VolumeReadError` naming the file and the problem: an
     unreadable or truncated file, labels that are not integers, more than three dimensions,
-    a singular or non-finite geometry.
+    a singular or non-finite geometry, a header announcing more than ``max_voxels`` voxels (checked
+    before any voxel is read), compressed data that inflates beyond what the header announces, a
+    detached data file anywhere but beside the header, a FIFO or device in place of a file.
     """
     path = Path(path)
     name = path.name.lower()
     try:
         if name.endswith((".nii", ".nii.gz")):
-            labels, affine, names = _read_nifti(path)
+            labels, affine, names = _read_nifti(path, max_voxels)
         elif name.endswith((".nrrd", ".nhdr")):
-            labels, affine, names = _read_nrrd(path)
+            labels, affine, names = _read_nrrd(path, max_voxels)
         elif name.endswith((".mha", ".mhd")):
-            labels, affine, names = _read_metaimage(path)
+            labels, affine, names = _read_metaimage(path, max_voxels)
         else:
             raise VolumeReadError(f"{path}: not a label volume (expected one of {', '.join(VOLUME_SUFFIXES)})")
     except VolumeReadError:
@@ -111,10 +126,23 @@ def _validated(labels, affine, names, path) -> LabelVolume:
     return LabelVolume(np.ascontiguousarray(labels), affine, dict(names), str(path))
 
 
-def _read_nifti(path: Path):
+def _regular(path: Path) -> None:
+    """A FIFO, device or folder given as a volume: refused before a reader opens (and blocks on) it."""
+    import stat
+
+    mode = path.stat().st_mode
+    if not stat.S_ISREG(mode):
+        raise VolumeReadError(
+            f"{path}: not a regular file ({'a FIFO' if stat.S_ISFIFO(mode) else 'a folder or device'})"
+        )
+
+
+def _read_nifti(path: Path, max_voxels: int):
     import nibabel
 
-    image = nibabel.load(str(path))
+    _regular(path)
+    image = nibabel.load(str(path))  # the header only: the voxels are read below, and only as many as it says
+    _announced(path, image.shape, max_voxels)
     labels = np.asanyarray(image.dataobj)
     unit = image.header.get_xyzt_units()[0]
     scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)  # "mm" and "unknown" stay
@@ -122,9 +150,30 @@ def _read_nifti(path: Path):
     return labels, affine, {}
 
 
-def _read_nrrd(path: Path):
+def _read_nrrd(path: Path, max_voxels: int):
     import nrrd
 
+    _regular(path)
+    with open(path, "rb") as handle:
+        header = nrrd.read_header(handle)
+        attached = handle.read()
+    # What the header needs: its voxels at its type's size (8 bytes, the largest, if pynrrd cannot say).
+    itemsize = getattr(nrrd.reader, "_determine_datatype", lambda header: np.dtype("f8"))(header).itemsize
+    expected = _announced(path, header["sizes"], max_voxels) * itemsize
+    detached = header.get("data file") or header.get("datafile")
+    if detached:
+        if str(detached).startswith("LIST") or "%" in str(detached):
+            raise VolumeReadError(f"{path}: a NRRD 'data file' list or pattern is not supported; give one file")
+        data_file = beside(path, str(detached), what="the NRRD 'data file'")
+        _regular(data_file)
+        attached = data_file.read_bytes()
+    codec = {"gzip": "gzip", "gz": "gzip", "bzip2": "bz2", "bz2": "bz2"}.get(str(header.get("encoding")).lower())
+    if codec is not None:  # inflated once, bounded, before pynrrd inflates it without a bound
+        _, more = inflate(attached, codec, expected + int(header.get("byte skip", 0) or 0))
+        if more:
+            raise VolumeReadError(
+                f"{path}: the compressed voxels inflate beyond the {expected:,} bytes the header announces"
+            )
     data, header = nrrd.read(str(path), index_order="F")
     directions = np.asarray(header.get("space directions", np.eye(3)), dtype=np.float64)
     if data.ndim == 4 and directions.shape[0] == 4 and not np.all(np.isfinite(directions[0])):
@@ -174,8 +223,8 @@ _MET_TYPES = {
 }
 
 
-def _read_metaimage(path: Path):
-    raw = path.read_bytes()
+def _read_metaimage(path: Path, max_voxels: int):
+    raw = read_regular(path, what="label volume")
     header, at = {}, 0
     while True:
         end = raw.find(b"\n", at)
@@ -204,11 +253,17 @@ def _read_metaimage(path: Path):
         raise VolumeReadError(f"{path}: unsupported ElementType {header['ElementType']}")
     msb = header.get("ElementByteOrderMSB", header.get("BinaryDataByteOrderMSB", "False")).lower() == "true"
     dtype = np.dtype((">" if msb else "<") + kind)
+    count = _announced(path, dims, max_voxels)
     source = header["ElementDataFile"]
-    body = raw[at:] if source == "LOCAL" else (path.parent / source).read_bytes()
+    body = (
+        raw[at:] if source == "LOCAL" else read_regular(beside(path, source, what="ElementDataFile"), what="data file")
+    )
     if header.get("CompressedData", "False").lower() == "true":
-        body = zlib.decompress(body)
-    count = int(np.prod(dims))
+        body, more = inflate(body, "zlib", count * dtype.itemsize)
+        if more:
+            raise VolumeReadError(
+                f"{path}: the compressed voxels inflate beyond the {count * dtype.itemsize:,} bytes announced"
+            )
     if len(body) < count * dtype.itemsize:
         raise VolumeReadError(f"{path}: truncated: {len(body)} bytes of voxel data, expected {count * dtype.itemsize}")
     labels = np.frombuffer(body, dtype=dtype, count=count).reshape(dims, order="F")

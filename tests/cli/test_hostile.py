@@ -17,7 +17,7 @@ import pytest
 from carpalspec import save_mesh
 from carpalspec.cli import main
 from carpalspec.io import format_iv
-from carpalspec.phantoms import icosphere
+from carpalspec.phantoms import bone_phantom, icosphere
 
 GOOD = icosphere(1)  # 42 vertices: every solve below takes milliseconds
 K = ["-k", "5"]
@@ -269,6 +269,10 @@ BAD_OPTIONS = [
     (["study", "--scheduler", "garbage://nowhere"], "--scheduler: not a Dask scheduler address"),
     (["study", "--scheduler", "tcp://127.0.0.1:notaport"], "--scheduler: not a Dask scheduler address"),
     (["study", "--scheduler", "tcp://host:70000"], "--scheduler: not a Dask scheduler address"),
+    (["study", "--scheduler", "ucx://host:8786"], "--scheduler: ucx:// schedulers are not supported"),
+    (["study", "--scheduler", "tls://host:8786"], "--scheduler: tls:// schedulers are not supported"),
+    (["study", "--scheduler", "ws://host:8786"], "--scheduler: ws:// schedulers are not supported"),
+    (["study", "--scheduler", "tcp://[::1]:70000"], "--scheduler: not a Dask scheduler address"),
     (["study", "--folder", "{dir}", "--pattern", "{{1x}}_{{side}}_{{bone}}.stl"], "{1x} is not a field name"),
     (["study", "--folder", "{dir}", "--pattern", "{{subject_{{side}}_{{bone}}.stl"], "unbalanced brace"),
     (["study", "--folder", "{dir}", "--pattern", "{{subject}}.stl"], "has no {side} field"),
@@ -396,6 +400,31 @@ def test_full_disk_keeps_the_previous_table(tmp_path):
     assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
     assert {name: (tmp_path / name).read_bytes() for name in before} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b1.stl", "b2.stl", "gps.csv", "gps.json"]
+
+
+@pytest.mark.parametrize(
+    "argv, written",
+    [
+        (["gps", "b.stl", "-o", "out/gps.csv", *K, "--write-vtp", "vtp"], "vtp/b.vtp"),
+        (["render", "b.stl", "-o", "out", "--modes", "1", "--recon", "3", "--write-vtp", "vtp"], "vtp/b.vtp"),
+        (["reconstruct", "b.stl", "-o", "out/r.csv", "--write-k", "3", "--format", "ply", "--write-dir", "vtp"],
+         "vtp/b_k3.ply"),
+    ],
+    ids=["gps-vtp", "render-vtp", "reconstruct-ply"],
+)  # fmt: skip
+def test_a_full_disk_under_vtk_is_one_sentence_and_no_torn_mesh(argv, written, tmp_path):
+    """VTK's writers fail on a full disk only through their log (once: exit 139 or 134, or a truncated
+    .vtp renamed into place with exit 0): every mesh file is checked before its rename."""
+    save_mesh(tmp_path / "b.stl", bone_phantom(2, level=3))
+    (tmp_path / "vtp").mkdir()
+    (tmp_path / "vtp" / Path(written).name).write_bytes(b"the previous file")
+    exe = [sys.executable, "-m", "carpalspec.cli", *argv, "-q"]
+    # 20 kB: the tables fit, a mesh file with its arrays does not
+    done = subprocess.run(exe, cwd=tmp_path, capture_output=True, text=True, preexec_fn=_limited(20_000))
+    assert done.returncode == 1, done.stderr
+    assert "cannot write" in done.stderr and "Traceback" not in done.stderr
+    assert (tmp_path / written).read_bytes() == b"the previous file"  # kept, not torn
+    assert not [p for p in (tmp_path / "vtp").iterdir() if p.name.startswith(".")]  # no temporary left
 
 
 @pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])

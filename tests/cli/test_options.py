@@ -90,12 +90,31 @@ def test_defaults_are_the_librarys():
 
     study = PARSER.parse_args(["study"])
     options = StudyOptions()
-    assert (study.coordinates, study.permutations, study.seed) == (
-        options.n_coordinates,
-        options.n_permutations,
-        options.seed,
-    )
+    assert (study.permutations, study.seed) == (options.n_permutations, options.seed)
+    assert study.coordinates is None and f"default {options.n_coordinates}" in _help(COMMANDS["study"], "--coordinates")
     assert study.subjects == 10 == write_phantom_cohort.__kwdefaults__["n_per_group"]
     gps = PARSER.parse_args(["gps", "m.stl"])
     assert (gps.k, gps.tol, gps.mass) == (30, spectrum.__kwdefaults__["tol"], spectrum.__kwdefaults__["mass"])
     assert PARSER.parse_args(["reconstruct", "m.stl"]).eigenfunctions == eigenbasis.__defaults__[0]
+
+
+def _help(parser, option):
+    return next(a.help for a in parser._actions if option in a.option_strings)
+
+
+def test_a_default_never_makes_a_valid_option_illegal(tmp_path, capsys):
+    """-k 5 with the default 17 coordinates: 5 are tested, and the run says so (once: refused)."""
+    argv = ["study", "-k", "5", "--subjects", "2", "--bones", "lunate", "--no-figures", "--no-cache", "-q"]
+    assert main(argv + ["--classifier-permutations", "5", "-o", str(tmp_path / "r")]) == 0
+    assert "testing 5 GPS coordinates (-k 5; the default is 17)" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # given explicitly, it is still checked
+        main(["study", "-k", "5", "--coordinates", "6", "-o", str(tmp_path / "s")])
+    assert info.value.code == 2 and "--coordinates 6 exceeds -k 5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "address", ["tcp://[::1]:8786", "tcp://[fe80::1%eth0]:8786".replace("%eth0", ""), "tcp://node-7:8786"]
+)
+def test_the_scheduler_addresses_dask_takes_are_accepted(address):
+    """IPv6 in brackets too (once: refused by the parser)."""
+    assert PARSER.parse_args(["study", "--scheduler", address]).scheduler == address

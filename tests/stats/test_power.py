@@ -155,3 +155,37 @@ def test_a_table_with_one_group_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "-o", str(tmp_path / "out")])
     assert info.value.code == 2 and "has 1 groups (a); power compares two" in capsys.readouterr().err
+
+
+def _table(tmp_path, edit):
+    rng = np.random.default_rng(3)
+    rows = [
+        {"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
+         **{f"gps_{j + 1}": float(v) for j, v in enumerate(0.1 + 0.01 * rng.standard_normal(4))}}
+        for g in ("f", "m") for i in range(5)
+    ]  # fmt: skip
+    rows = edit(rows)
+    pd.DataFrame(rows).to_csv(tmp_path / "gps.csv", index=False)
+    return str(tmp_path / "gps.csv")
+
+
+@pytest.mark.parametrize(
+    "edit, said",
+    [
+        (lambda rows: [{**r, "gps_2": "n/a"} if i == 3 else r for i, r in enumerate(rows)], "is not a number"),
+        (lambda rows: [{**r, "gps_2": ""} if i == 3 else r for i, r in enumerate(rows)], "empty, NaN or infinite"),
+        (lambda rows: [{**r, "gps_1": float("inf")} if i == 0 else r for i, r in enumerate(rows)], "NaN or infinite"),
+        (lambda rows: [{**r, **{f"gps_{j}": 0.1 for j in range(1, 5)}} for r in rows], "covariance of the 3"),
+        (lambda rows: [{**rows[0], "subject": r["subject"], "group": r["group"]} for r in rows], "is singular"),
+        (lambda rows: [{k: v for k, v in r.items() if k != "group"} for r in rows], "missing group"),
+    ],
+    ids=["text", "empty", "inf", "constant", "identical", "no-group-column"],
+)
+def test_a_degenerate_table_gets_a_sentence_and_no_number(edit, said, tmp_path, capsys):
+    """Once: tracebacks, or power 0.00 / 0.05 printed from a zero covariance."""
+    argv = ["power", _table(tmp_path, edit), "--bone", "lunate", "--coordinates", "3", "--sizes", "5"]
+    with pytest.raises(SystemExit) as info:
+        main(argv + ["--simulations", "20", "-o", str(tmp_path / "p"), "-q"])
+    captured = capsys.readouterr()
+    assert info.value.code == 2 and said in captured.err and "Traceback" not in captured.err
+    assert "power" not in captured.out and not (tmp_path / "p" / "power.csv").exists()

@@ -569,3 +569,13 @@ def test_side_and_dominance_say_when_they_cannot_be_told_apart():
     for result in side_and_dominance(X, X[::-1], np.ones(6, bool)):
         assert result.p_value is None and "every subject's dominant hand is the right" in result.reason
     assert "needs >= 4" in side_and_dominance(X[:3], X[3:], [True, False, True])[0].reason
+
+
+@pytest.mark.parametrize("spelling", ["", "NA", "N/A", "NaN", "nan", "null", "None", "<NA>", None, float("nan")])
+def test_every_spelling_of_missing_is_missing_not_a_category(spelling):
+    """A missing age is not a level of a categorical 'age' (once: NA made age categorical, silently)."""
+    from carpalspec.stats import covariate_matrix
+
+    with pytest.raises(ValueError, match="missing for 1 of 4 subjects"):
+        covariate_matrix([[31, 45, spelling, 52]])
+    assert covariate_matrix([[31, 45, 38, 52]]).shape == (4, 1)  # numbers stay one column

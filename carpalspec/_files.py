@@ -58,7 +58,8 @@ def guarded(path) -> Path:
     absolute = Path(os.path.abspath(path))
     for root in roots:
         if absolute == root or root in absolute.parents:
-            for part in [root, *reversed([a for a in absolute.parents if root in a.parents])]:
+            # Below the folder the user named (which may itself be a link they made: it is theirs).
+            for part in reversed([a for a in absolute.parents if root in a.parents]):
                 if part.is_symlink():
                     raise OutputError(f"{path}: {part} is a symbolic link inside the output folder; not followed")
             return path

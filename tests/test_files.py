@@ -87,3 +87,11 @@ def test_a_write_that_fails_its_check_keeps_the_old_file(tmp_path):
         with atomic_path(target, verify=refuse) as tmp:
             tmp.write_text("new\n")
     assert target.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["a.csv"]
+
+
+def test_the_output_folder_itself_may_be_a_link_its_user_made(tmp_path):
+    (tmp_path / "disk").mkdir()
+    (tmp_path / "results").symlink_to(tmp_path / "disk", target_is_directory=True)
+    with writing_into(tmp_path / "results"), atomic_write(tmp_path / "results" / "sub" / "t.csv") as handle:
+        handle.write("x\n")
+    assert (tmp_path / "disk" / "sub" / "t.csv").read_text() == "x\n"

@@ -42,7 +42,7 @@ def run(args) -> int:
             written = _mesh_image(args, path, stem, labels, out, rows, failures)
             _say(args, f"[{i}/{len(images)}] {path}: {written} surfaces ({time.perf_counter() - start:.1f} s)")
     print(
-        f"wrote {len(rows)} surfaces and meshing.csv to {out}"
+        (f"wrote {len(rows)} surfaces and meshing.csv to {out}" if rows else f"wrote no surface to {out}")
         + (f"; {len(failures)} failed (images or labels; see meshing_failures.csv)" if failures else "")
     )
     return 1 if failures else 0

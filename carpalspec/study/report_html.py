@@ -121,7 +121,7 @@ def _inline(text: str, folder: Path) -> str:
 
 
 # A backslash before a character that Markdown reads as markup (after html.escape: &lt; &gt;).
-_UNESCAPE = re.compile(r"\\(&lt;|&gt;|[\\`*_\[\]!|#])")
+_UNESCAPE = re.compile(r"\\(&lt;|[\\`*\[\]!|])")
 
 
 def _cells(line: str) -> list[str]:

@@ -15,7 +15,9 @@ def _p(value, spec: str = ".4f") -> str:
     return format(float(value), spec) if present(value) else "n/a"
 
 
-_MARKDOWN = re.compile(r"([\\`*_\[\]!<>|#])")
+# What would make a name markup: a line break (handled apart), a table pipe, a code span, emphasis,
+# a link or image, an HTML tag. (``>`` and ``#`` act only at a line's start, ``_`` not inside a word.)
+_MARKDOWN = re.compile(r"([\\`*\[\]!<|])")
 
 
 def md(value) -> str:

@@ -119,7 +119,14 @@ def _validated(labels, affine, names, path) -> LabelVolume:
                 f"{path}: voxel values are not integer labels ({labels.dtype}, e.g. "
                 f"{labels[np.nonzero(labels != np.round(labels))][:1]}): an image, not a segmentation?"
             )
+        if labels.size and np.max(np.abs(labels)) >= 2**31:  # beyond int32 a float label is not a label
+            raise VolumeReadError(
+                f"{path}: a voxel value of {np.max(np.abs(labels)):.6g} is no label (labels are integers "
+                "below 2^31): an image, not a segmentation?"
+            )
         labels = labels.astype(np.int64)
+    if np.issubdtype(labels.dtype, np.unsignedinteger) and labels.size and labels.max() >= 2**63:
+        raise VolumeReadError(f"{path}: a voxel value of {labels.max()} is no label (labels fit in int64)")
     affine = np.asarray(affine, dtype=np.float64)
     if affine.shape != (4, 4) or not np.all(np.isfinite(affine)) or abs(np.linalg.det(affine[:3, :3])) <= 0:
         raise VolumeReadError(f"{path}: the voxel-to-physical geometry is singular or not finite")

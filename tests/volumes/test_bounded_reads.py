@@ -104,3 +104,18 @@ def test_a_fifo_is_not_read(tmp_path):
     os.mkfifo(tmp_path / "data.raw")
     with pytest.raises(VolumeReadError, match="a FIFO"):
         read_label_volume(header)
+
+
+@pytest.mark.parametrize("value, dtype", [(1e20, np.float64), (3e9, np.float32), (2**63 + 5, np.uint64)])
+def test_a_value_beyond_any_label_is_refused(tmp_path, value, dtype):
+    """Once: a float label beyond int64 wrapped to a negative label name, exit 0."""
+    from conftest import oblique_affine, write_nifti
+
+    labels = np.zeros((8, 8, 8), dtype=dtype)
+    labels[2:6, 2:6, 2:6] = value
+    if dtype is np.uint64:  # nibabel wants it asked for by name
+        nibabel.save(nibabel.Nifti1Image(labels, np.eye(4), dtype=np.uint64), str(tmp_path / "v.nii"))
+    else:
+        write_nifti(tmp_path / "v.nii", labels, oblique_affine(1.0))
+    with pytest.raises(VolumeReadError, match="is no label"):
+        read_label_volume(tmp_path / "v.nii")

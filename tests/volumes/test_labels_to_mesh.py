@@ -52,3 +52,16 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path, capsys):
         code = main(["labels-to-mesh", str(image), "--target-vertices", "400", "-o", str(out), "-q"])
     assert code == 1 and "another carpalspec labels-to-mesh run is writing here" in capsys.readouterr().err
     assert [p.name for p in out.iterdir()] == [LOCK_NAME]  # nothing written
+
+
+def test_an_image_with_no_label_says_so_and_claims_no_table(tmp_path, capsys):
+    """Once: 'wrote ... meshing.csv' and none written."""
+    from conftest import oblique_affine, write_nifti
+
+    write_nifti(tmp_path / "empty.nii.gz", np.zeros((8, 8, 8), dtype=np.int16), oblique_affine(1.0))
+    out = tmp_path / "out"
+    assert main(["labels-to-mesh", str(tmp_path / "empty.nii.gz"), "-o", str(out), "-q"]) == 1
+    captured = capsys.readouterr()
+    assert "the volume holds no label (every voxel is 0)" in captured.err
+    assert "wrote no surface" in captured.out and not (out / "meshing.csv").exists()
+    assert (out / "meshing_failures.csv").is_file()

@@ -110,7 +110,7 @@ def mesh_outcomes(args, files, compute):
     """Yield a :class:`MeshOutcome` per file, in the files' order: ``compute(args, path)`` (a module-level
     function) in ``--jobs`` worker processes, or here with one job; a progress line per mesh. A failed
     mesh is an outcome with its reason, and the others go on."""
-    from ..study.batch import in_folder, worker_count
+    from ..study.batch import in_folder, stop_workers, worker_count
 
     jobs = worker_count(getattr(args, "jobs", 1), len(files))
     if jobs == 1:
@@ -122,9 +122,15 @@ def mesh_outcomes(args, files, compute):
         outcomes = Parallel(n_jobs=jobs, return_as="generator")(
             delayed(in_folder)(here, _outcome, compute, args, path, True) for path in files
         )
-    for i, outcome in enumerate(outcomes, 1):
-        _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")
-        yield outcome
+    finished = False
+    try:
+        for i, outcome in enumerate(outcomes, 1):
+            _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")
+            yield outcome
+        finished = True
+    finally:
+        if not finished and jobs > 1:  # interrupted: stop the workers now, not after loky's idle timeout
+            stop_workers()
 
 
 def _load(args, path):

@@ -350,7 +350,7 @@ def iter_gps(
         finished = True
     finally:
         if not finished:  # interrupted: stop the workers now, not after loky's idle timeout (300 s)
-            _stop_workers()
+            stop_workers()
 
 
 def in_folder(folder: str, function, *args, **kwargs):
@@ -362,7 +362,8 @@ def in_folder(folder: str, function, *args, **kwargs):
     return function(*args, **kwargs)
 
 
-def _stop_workers() -> None:
+def stop_workers() -> None:
+    """Stop joblib's worker processes now (an interrupted batch): loky keeps them 300 s otherwise."""
     from joblib.externals.loky import reusable_executor
 
     executor = reusable_executor._executor  # the pool joblib used, if any; asking for it would start one

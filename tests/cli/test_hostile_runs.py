@@ -305,6 +305,7 @@ def test_two_concurrent_studies_on_one_folder(tmp_path):
             "--classifier-permutations",
             "5",
             "--no-cache",
+            "--no-figures",
         ],
         check=True,
     )  # only to write the phantom cohort
@@ -320,6 +321,7 @@ def test_two_concurrent_studies_on_one_folder(tmp_path):
         "-q",
         "--classifier-permutations",
         "5",
+        "--no-figures",
         "-o",
         str(tmp_path / "r"),
         "--no-cache",
@@ -364,6 +366,7 @@ def _start_study(out: Path, *extra):
         "50",
         "--classifier-permutations",
         "5",
+        "--no-figures",  # the runs, signals and files are under test here, not the figures
         "-o",
         str(out),
         *extra,

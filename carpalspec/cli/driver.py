@@ -167,13 +167,14 @@ def _output_names(files) -> dict:
     """Output name (PNG, VTP) per mesh file: its stem, or, where two stems collide, its path
     below the files' common folder with '_' for '/' (S01/LeftIV/sca.iv -> S01_LeftIV_sca)."""
     stems = [f.stem for f in files]
-    root = Path(os.path.commonpath([str(f.resolve().parent) for f in files])) if files else Path()
+    # Absolute, not resolved: naming follows no link (a link loop among the inputs is that mesh's failure).
+    root = Path(os.path.commonpath([os.path.dirname(os.path.abspath(f)) for f in files])) if files else Path()
     out = {}
     for f in files:
         if stems.count(f.stem) == 1:
             out[f] = f.stem
         else:
-            out[f] = "_".join(f.resolve().relative_to(root).with_suffix("").parts)
+            out[f] = "_".join(Path(os.path.abspath(f)).relative_to(root).with_suffix("").parts)
     return out
 
 

@@ -45,7 +45,10 @@ def run(args) -> int:
     images = _volume_files(args.segmentation, "--segmentation") if args.segmentation else []
     out = _refuse_output("-o", args.output, files + images, folder=True)
     labels = _labels_option(args)
-    spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
+    try:
+        spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
+    except ValueError as exc:
+        _usage_error(f"--cohort {exc}")
     names = _output_names(files) if files else {}
     rows, ratios, failures = [], [], []
 

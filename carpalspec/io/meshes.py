@@ -21,7 +21,7 @@ import struct
 import tempfile
 from pathlib import Path
 
-from .._files import _utf8, atomic_write, save_polydata
+from .._files import _utf8, atomic_write, read_regular, save_polydata
 from ..errors import MeshReadError
 from ..mesh import Mesh, as_mesh, to_polydata
 from ._vtk import _read_with_pyvista
@@ -68,13 +68,15 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     path = Path(path)
     label = name if name is not None else str(path)
     suffix = path.suffix.lower()
-    if content is None and not path.is_file():
+    if content is None and not os.path.lexists(path):
         if suffix not in FORMATS:
             raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
         raise MeshReadError(f"{path}: no such file")
-    try:
-        data = path.read_bytes() if content is None else content
-    except OSError as exc:  # permission denied, an I/O error, a folder of that name
+    if content is None and path.is_symlink() and not path.exists():  # a loop, or a target that is gone
+        raise MeshReadError(f"{path}: a symbolic link that leads to no file (a loop, or its target is gone)")
+    try:  # a regular file only: a FIFO or a device would block or never end
+        data = read_regular(path, what="mesh") if content is None else content
+    except OSError as exc:  # permission denied, an I/O error, a folder or a FIFO of that name
         raise MeshReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -83,21 +84,35 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
     """Read signatures written by :func:`save_signatures` (eigenvalues and areas are stored;
     the operators and boundary condition come from the provenance record when there is one)."""
     path = Path(path)
-    if path.suffix.lower() == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            names, areas, lams = data["mesh"], data["area"], data["eigenvalues"]
-    else:
-        with open(path, newline="", encoding="utf-8-sig", errors="surrogateescape") as handle:
-            rows = list(csv.DictReader(handle))
-        if not rows:
-            raise ValueError(f"{path}: no rows")
-        k = sum(1 for c in rows[0] if c.startswith("lambda_"))
-        names = [r["mesh"] for r in rows]
-        areas = np.array([float(r["area"]) for r in rows])
-        lams = np.array([[float(r[f"lambda_{i}"]) for i in range(1, k + 1)] for r in rows])
+    try:
+        names, areas, lams = _read_table(path)
+    except ValueError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: not a signature table ({exc})") from None
+    except (OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:  # missing, torn, foreign
+        raise ValueError(f"{path}: not a signature table ({type(exc).__name__}: {exc})") from None
+    lams = np.asarray(lams, dtype=np.float64)
+    if lams.ndim != 2 or len(names) != len(lams) or len(areas) != len(lams) or not np.all(lams > 0):
+        raise ValueError(f"{path}: not a signature table (eigenvalues of {lams.shape}, or not all > 0)")
     record = read_provenance(path)
     labels = {what: record.get(what) for what in OPERATOR_FIELDS}
     out = []
     for name, area, lam in zip(names, areas, lams):
         out.append(Signature(gps_values(lam, area, normalize), lam, float(area), normalize, str(name), **labels))
     return out
+
+
+def _read_table(path: Path):
+    """``(names, areas, eigenvalues)`` of a ``.npz`` (never unpickled) or ``.csv`` signature table."""
+    if path.suffix.lower() == ".npz":
+        with np.load(path, allow_pickle=False) as data:
+            return data["mesh"], np.asarray(data["area"], dtype=np.float64), data["eigenvalues"]
+    with open(path, newline="", encoding="utf-8-sig", errors="surrogateescape") as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    k = sum(1 for c in rows[0] if c.startswith("lambda_"))
+    names = [r["mesh"] for r in rows]
+    areas = np.array([float(r["area"]) for r in rows])
+    return names, areas, [[float(r[f"lambda_{i}"]) for i in range(1, k + 1)] for r in rows]

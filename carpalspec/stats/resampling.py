@@ -171,6 +171,8 @@ def permutation_curve(
     if len(groups) > 2 and statistic != "between_groups":
         raise ValueError(f"{statistic!r} compares two groups; use 'between_groups' for {len(groups)}")
     Z = np.vstack(groups)
+    if not np.any(np.ptp(Z, axis=0) > 0):  # the same GPS for every subject: nothing to relabel
+        return PermutationCurve(nan, nan, method, "every subject has the same GPS (one mesh listed for each?)")
     n, counts = len(Z), np.array(sizes, float)
     observed_codes = np.repeat(np.arange(len(groups)), sizes)
     whiten = _whitening(Z, statistic, None if prefixes else [p])

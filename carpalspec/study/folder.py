@@ -142,7 +142,10 @@ def read_study(folder) -> StudyTables:
         frame.columns = frame.columns.astype(str)
         matrices[(bone, side)] = frame
     record_path = folder / "study.json"
-    record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+    try:
+        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+    except (ValueError, RecursionError, UnicodeDecodeError) as exc:  # torn, foreign, or nested beyond reading
+        raise CarpalspecError(f"{record_path}: not a study record ({type(exc).__name__})") from None
     return StudyTables(
         folder, **{f.table: table(f.name) for f in FILES if f.table}, distance_matrices=matrices, record=record
     )

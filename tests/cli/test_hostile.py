@@ -539,3 +539,49 @@ def test_every_command_takes_names_that_are_not_ascii(name, argv, tmp_path, caps
     code, _, err = run([a.replace("{out}", str(out)) for a in argv] + [tmp_path / name, "-q"], capsys)
     assert code == 0, err
     assert any(p.suffix in (".png", ".vtp", ".csv", ".npz") for p in out.iterdir())
+
+
+@pytest.mark.parametrize("kind", ["object-array", "garbage", "empty-csv", "missing", "zero-eigenvalues"])
+def test_a_cohort_table_that_is_none_is_one_sentence(kind, tmp_path, capsys):
+    """robustness --cohort: once a traceback for an object-array .npz."""
+    save_mesh(tmp_path / "b.stl", GOOD)
+    table = tmp_path / ("c.csv" if kind == "empty-csv" else "c.npz")
+    if kind == "object-array":
+        np.savez(table, mesh=np.array([object()], dtype=object), area=np.ones(1), eigenvalues=np.ones((1, 5)))
+    elif kind == "garbage":
+        table.write_bytes(os.urandom(200))
+    elif kind == "empty-csv":
+        table.write_text("")
+    elif kind == "zero-eigenvalues":
+        np.savez(table, mesh=np.array(["a"]), area=np.ones(1), eigenvalues=np.zeros((1, 5)))
+    code, _, err = run(["robustness", tmp_path / "b.stl", "--cohort", table, *K, "--reductions", "0.5",
+                        "-o", tmp_path / "r"], capsys)  # fmt: skip
+    assert code == 2 and f"--cohort {table}" in err and "Traceback" not in err, err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("kind", ["loop", "dangling", "fifo"])
+def test_a_mesh_path_that_is_no_file_fails_alone(kind, tmp_path, capsys):
+    """A link loop, a dangling link or a FIFO among the meshes: that mesh's sentence, the others computed
+    (once: a RuntimeError traceback before any mesh, or a read that blocked for ever)."""
+    save_mesh(tmp_path / "good.stl", GOOD)
+    odd = tmp_path / "odd.stl"
+    if kind == "loop":
+        odd.symlink_to(odd)
+    elif kind == "dangling":
+        odd.symlink_to(tmp_path / "gone.stl")
+    else:
+        os.mkfifo(odd)
+    code, _, err = run(["gps", tmp_path / "good.stl", odd, *K, "-o", tmp_path / "g.csv"], capsys)
+    assert code == 1 and "Traceback" not in err
+    assert {"loop": "leads to no file", "dangling": "leads to no file", "fifo": "is a FIFO"}[kind] in err
+    assert len(open(tmp_path / "g.csv").read().splitlines()) == 2  # the header and the good mesh
+
+
+def test_a_study_record_nested_beyond_reading_is_one_sentence(tmp_path):
+    from carpalspec import CarpalspecError, read_study
+
+    (tmp_path / "report.md").write_text("# x\n")
+    (tmp_path / "study.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(CarpalspecError, match="not a study record"):
+        read_study(tmp_path)

@@ -480,3 +480,16 @@ def test_a_link_in_the_study_folder_is_never_followed(link, tmp_path, capsys):
     assert (outside / "lunate_right.csv").read_text() == "precious\n"
     assert (outside / "notes.txt").read_text() == "precious\n"
     assert sorted(p.name for p in outside.iterdir()) == ["lunate_right.csv", "notes.txt"]
+
+
+def test_a_cohort_of_one_mesh_copied_for_every_subject_is_said(tmp_path, capsys):
+    """Every subject the same mesh: zero covariance in every test, a reason per cell and exit 0
+    (once: LinAlgError 'not positive definite' from the shrinkage test's Cholesky factor)."""
+    rows = cohort(tmp_path)
+    for r in rows:
+        r["path"] = rows[0]["path"]
+    manifest = write_table(tmp_path / "m.csv", rows)
+    code, _, err = run(["study", "--manifest", manifest, *STUDY, "-o", tmp_path / "r"], capsys)
+    assert code == 0 and "Traceback" not in err and "LinAlgError" not in err
+    (row,) = table(tmp_path / "r" / "table1.csv")
+    assert "every subject has the same GPS" in row["reason"] and row["permutation_p"] == ""

@@ -17,7 +17,7 @@ from carpalspec._files import inflate
 from carpalspec.errors import VolumeReadError
 from carpalspec.volumes import read_label_volume
 
-BOMB = 64 << 20  # 64 MB of zeros: compresses to ~60 kB (zlib) and would be inflated whole
+BOMB = 16 << 20  # 16 MB of zeros: compresses to ~16 kB (zlib), 16,000 times what the headers below announce
 
 
 @pytest.mark.parametrize(

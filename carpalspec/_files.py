@@ -229,9 +229,9 @@ def folder_lock(folder: Path, name: str, what: str):
 # -- the bounded input layer ------------------------------------------------------------------------
 
 
-def read_regular(path, *, what: str = "file") -> bytes:
-    """The bytes of ``path`` if it is a regular file (a FIFO, a device or a folder would block or never
-    end); otherwise an ``OSError`` saying what it is."""
+def regular(path, *, what: str = "file") -> Path:
+    """``path``, if it is a regular file (a FIFO, a device or a folder would block a reader or never
+    end); otherwise an ``OSError`` saying what it is. Checked before any reader opens it."""
     import stat
 
     path = Path(path)
@@ -239,7 +239,12 @@ def read_regular(path, *, what: str = "file") -> bytes:
     if not stat.S_ISREG(mode):
         kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
         raise OSError(errno.EINVAL, f"{what} {path} is {kind}")
-    return path.read_bytes()
+    return path
+
+
+def read_regular(path, *, what: str = "file") -> bytes:
+    """The bytes of ``path``, a regular file (:func:`regular`)."""
+    return regular(path, what=what).read_bytes()
 
 
 def inflate(data: bytes, codec: str, limit: int) -> tuple[bytes, bool]:

@@ -15,13 +15,9 @@ import sys
 
 from .._version import __version__
 from ..errors import CarpalspecError
-from ..study.analysis import StudyOptions
 from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
 
 COMMANDS = (check, gps, invariance, reconstruct, render, robustness, power, labels_to_mesh, correspond, study)
-
-
-OPTIONS = StudyOptions()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,13 +56,6 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
-    if args.command == "study" and args.coordinates is None and args.k < OPTIONS.n_coordinates:
-        args.coordinates = args.k  # the default yields to a smaller -k, and says so
-        print(f"carpalspec: testing {args.k} GPS coordinates (-k {args.k}; the default is {OPTIONS.n_coordinates})",
-              file=sys.stderr)  # fmt: skip
-    coordinates = getattr(args, "coordinates", None)
-    if hasattr(args, "k") and coordinates not in (None, "auto") and coordinates > args.k:
-        parser.error(f"--coordinates {coordinates} exceeds -k {args.k}")
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

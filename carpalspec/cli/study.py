@@ -119,6 +119,7 @@ def run(args) -> int:
     from ..study.run import run_study
     from ..volumes.meshing import DEFAULT_TARGET_VERTICES
 
+    _check_coordinates(args)
     _refuse_output("-o", args.output, [], folder=True)
     noise = None
     if args.segmentation_noise:
@@ -185,6 +186,16 @@ def run(args) -> int:
     if result.n_failed:
         print(f"{result.n_failed} meshes failed: see {Path(args.output) / 'failures.csv'}")
     return 1 if result.n_failed else 0
+
+
+def _check_coordinates(args) -> None:
+    """Before any work: an explicit --coordinates must not exceed -k; the default yields to a smaller -k."""
+    if args.coordinates is None and args.k < OPTIONS.n_coordinates:
+        args.coordinates = args.k
+        print(f"carpalspec: testing {args.k} GPS coordinates (-k {args.k}; the default is {OPTIONS.n_coordinates})",
+              file=sys.stderr)  # fmt: skip
+    elif args.coordinates not in (None, "auto") and args.coordinates > args.k:
+        _usage_error(f"--coordinates {args.coordinates} exceeds -k {args.k}")
 
 
 def _say_cohort(args, cohort) -> None:

@@ -70,7 +70,7 @@ def remove_stale(output: Path, written, stages=STAGES) -> None:
     every ``<bone>_<side>.csv`` not written now goes (never a temporary dot file)."""
     written = set(written)
     for f in FILES:
-        if f.stage not in stages or f.name.endswith("/") and f.stage == "local":
+        if f.stage not in stages:
             continue
         target = guarded(output / f.name.rstrip("/"))  # a listed folder that is a link: refused, not walked
         if f.name.endswith("/"):

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import beside, inflate, read_regular
+from .._files import beside, inflate, read_regular, regular
 from ..errors import VolumeReadError
 
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".seg.nrrd", ".mha", ".mhd")
@@ -133,21 +133,10 @@ def _validated(labels, affine, names, path) -> LabelVolume:
     return LabelVolume(np.ascontiguousarray(labels), affine, dict(names), str(path))
 
 
-def _regular(path: Path) -> None:
-    """A FIFO, device or folder given as a volume: refused before a reader opens (and blocks on) it."""
-    import stat
-
-    mode = path.stat().st_mode
-    if not stat.S_ISREG(mode):
-        raise VolumeReadError(
-            f"{path}: not a regular file ({'a FIFO' if stat.S_ISFIFO(mode) else 'a folder or device'})"
-        )
-
-
 def _read_nifti(path: Path, max_voxels: int):
     import nibabel
 
-    _regular(path)
+    regular(path, what="label volume")
     image = nibabel.load(str(path))  # the header only: the voxels are read below, and only as many as it says
     _announced(path, image.shape, max_voxels)
     labels = np.asanyarray(image.dataobj)
@@ -160,7 +149,7 @@ def _read_nifti(path: Path, max_voxels: int):
 def _read_nrrd(path: Path, max_voxels: int):
     import nrrd
 
-    _regular(path)
+    regular(path, what="label volume")
     with open(path, "rb") as handle:
         header = nrrd.read_header(handle)
         attached = handle.read()
@@ -172,7 +161,7 @@ def _read_nrrd(path: Path, max_voxels: int):
         if str(detached).startswith("LIST") or "%" in str(detached):
             raise VolumeReadError(f"{path}: a NRRD 'data file' list or pattern is not supported; give one file")
         data_file = beside(path, str(detached), what="the NRRD 'data file'")
-        _regular(data_file)
+        regular(data_file, what="the NRRD 'data file'")
         attached = data_file.read_bytes()
     codec = {"gzip": "gzip", "gz": "gzip", "bzip2": "bz2", "bz2": "bz2"}.get(str(header.get("encoding")).lower())
     if codec is not None:  # inflated once, bounded, before pynrrd inflates it without a bound

@@ -112,9 +112,7 @@ def test_a_default_never_makes_a_valid_option_illegal(tmp_path, capsys):
     assert info.value.code == 2 and "--coordinates 6 exceeds -k 5" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(
-    "address", ["tcp://[::1]:8786", "tcp://[fe80::1%eth0]:8786".replace("%eth0", ""), "tcp://node-7:8786"]
-)
+@pytest.mark.parametrize("address", ["tcp://[::1]:8786", "tcp://[fe80::1]:8786", "tcp://node-7:8786"])
 def test_the_scheduler_addresses_dask_takes_are_accepted(address):
     """IPv6 in brackets too (once: refused by the parser)."""
     assert PARSER.parse_args(["study", "--scheduler", address]).scheduler == address

@@ -162,9 +162,11 @@ def atomic_write(path, mode: str = "w", **kwargs):
 
 def readable(text: str, *, ascii: bool = False) -> str:
     """``text`` fit for a figure title or a VTK string: the bytes of a file name that is not
-    UTF-8 (held as surrogate escapes) shown as ``\\xNN``; with ``ascii``, every other
-    non-ASCII character too (VTK's string arrays take ASCII only)."""
+    UTF-8 (held as surrogate escapes) and control characters but the line break (no font has
+    them) shown as ``\\xNN``; with ``ascii``, every other non-ASCII character too (VTK's string
+    arrays take ASCII only)."""
     text = os.fsencode(text).decode("utf-8", "backslashreplace")
+    text = re.sub(r"[\x00-\x09\x0b-\x1f\x7f-\x9f]", lambda m: f"\\x{ord(m[0]):02x}", text)
     return text.encode("ascii", "backslashreplace").decode("ascii") if ascii else text
 
 
@@ -274,9 +276,31 @@ def beside(header: Path, name: str, *, what: str) -> Path:
     if candidate.is_absolute() or len(candidate.parts) != 1 or name in (".", ".."):
         raise OSError(errno.EINVAL, f"{what} {name!r} is not a file beside {header.name} (it must be one)")
     target = header.parent / candidate
+    if target.is_symlink() and not target.exists():  # a loop, or a target that is gone
+        raise OSError(errno.ENOENT, f"{what} {name!r} is a link that leads to no file")
     if target.is_symlink() and target.resolve().parent != header.parent.resolve():
         raise OSError(errno.EINVAL, f"{what} {name!r} is a link out of {header.parent}")
     return target
+
+
+def _tag_space(tmp: Path, space: str) -> None:
+    """Name the frame where 3D Slicer reads it (``vtkMRMLModelStorageNode``): ``SPACE=RAS`` in a legacy
+    VTK file's title line, a PLY comment, the STL header, an OBJ comment (a ``.vtp`` has field data)."""
+    suffix, tag = tmp.suffix.lower(), f"SPACE={space}".encode()
+    data = tmp.read_bytes()
+    if suffix == ".vtk":
+        version, _, rest = data.split(b"\n", 2)
+        data = b"\n".join([version, b"vtk output " + tag, rest])
+    elif suffix == ".ply":
+        magic, form, rest = data.split(b"\n", 2)
+        data = b"\n".join([magic, form, b"comment " + tag, rest])
+    elif suffix == ".stl" and not data.startswith(b"solid"):  # binary: an 80-byte free header
+        data = tag.ljust(80, b" ") + data[80:]
+    elif suffix == ".stl":
+        data = b"solid " + tag + data[data.index(b"\n") :]
+    elif suffix == ".obj":
+        data = b"# " + tag + b"\n" + data
+    tmp.write_bytes(data)
 
 
 def save_polydata(data, path) -> None:
@@ -316,6 +340,9 @@ def save_polydata(data, path) -> None:
                 tmp.write_text(writer.GetOutputString(), encoding="ascii")
             else:
                 data.save(tmp)
+                tag = data.field_data.get("SPACE")
+                if tag is not None and len(tag):
+                    _tag_space(tmp, str(tag[0]))
         errors = [e.alert.strip().splitlines()[-1] for e in caught.events if e.kind == "ERROR" and e.alert.strip()]
         if errors:
             raise OutputError(f"cannot write {path}: {errors[0]}")

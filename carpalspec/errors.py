@@ -19,9 +19,10 @@ class MeshDefectError(CarpalspecError, ValueError):
         self.name = name
         self.defects = tuple(defects)
         also = f" (also: {'; '.join(context)})" if context else ""
+        repairable = not all("rescale the mesh" in d for d in self.defects)  # repair cannot rescale
+        hint = " carpalspec.repair() (or the --repair option of the command line) fixes what it can."
         super().__init__(
-            f"{name}: cannot compute a spectrum: {'; '.join(self.defects)}{also}. "
-            "carpalspec.repair() (or the --repair option of the command line) fixes what it can."
+            f"{name}: cannot compute a spectrum: {'; '.join(self.defects)}{also}.{hint if repairable else ''}"
         )
 
 

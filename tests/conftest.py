@@ -3,10 +3,12 @@
 import contextlib
 import os
 import signal
+import zlib
 from pathlib import Path
 
 import fast_simplification
 import nibabel
+import nrrd
 import numpy as np
 import pytest
 
@@ -81,6 +83,53 @@ def write_nifti(path, labels, lps_affine, unit="mm"):
     image = nibabel.Nifti1Image(labels, RAS_TO_LPS @ lps_affine)  # NIfTI stores RAS
     image.header.set_xyzt_units(unit)
     nibabel.save(image, str(path))
+
+
+def write_nrrd(path, labels, lps_affine, **extra):
+    """NRRD; a ``.nhdr`` path gets its voxels in a detached data file beside it (pynrrd's choice of name)."""
+    header = {
+        "space": "left-posterior-superior",
+        "space directions": lps_affine[:3, :3].T,
+        "space origin": lps_affine[:3, 3],
+        "encoding": "gzip",
+        **extra,
+    }
+    nrrd.write(str(path), labels, header, index_order="F", detached_header=str(path).endswith(".nhdr"))
+
+
+def write_volume(path, labels, lps_affine, *, compressed=False):
+    """``labels`` in the format ``path``'s suffix names (``.mhd``: with a ``.raw`` beside it)."""
+    name = str(path)
+    if name.endswith((".nii", ".nii.gz")):
+        write_nifti(path, labels, lps_affine)
+    elif name.endswith((".nrrd", ".nhdr")):
+        write_nrrd(path, labels, lps_affine)
+    else:
+        write_mha(
+            path,
+            labels,
+            lps_affine,
+            compressed=compressed,
+            data_file=path.stem + ".raw" if name.endswith(".mhd") else None,
+        )
+
+
+def write_mha(path, labels, lps_affine, *, compressed=False, data_file=None):
+    """MetaImage; ``data_file``: the voxels go to that file beside the header (``.mhd`` + ``.raw``)."""
+    spacing = np.linalg.norm(lps_affine[:3, :3], axis=0)
+    directions = (lps_affine[:3, :3] / spacing).T.ravel()  # triple a: the direction of axis a
+    body = np.asfortranarray(labels.astype("<i2")).tobytes(order="F")
+    body = zlib.compress(body) if compressed else body
+    header = (
+        f"ObjectType = Image\nNDims = 3\nDimSize = {' '.join(map(str, labels.shape))}\n"
+        f"ElementType = MET_SHORT\nElementSpacing = {' '.join(repr(float(x)) for x in spacing)}\n"
+        f"Offset = {' '.join(repr(float(x)) for x in lps_affine[:3, 3])}\n"
+        f"TransformMatrix = {' '.join(repr(float(x)) for x in directions)}\n"
+        f"CompressedData = {'True' if compressed else 'False'}\nElementDataFile = {data_file or 'LOCAL'}\n"
+    )
+    path.write_bytes(header.encode() + (b"" if data_file else body))
+    if data_file:
+        (path.parent / data_file).write_bytes(body)
 
 
 def read_until(stream, done) -> list[str]:

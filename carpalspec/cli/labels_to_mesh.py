@@ -14,6 +14,8 @@ from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _failure, _labels_option, _refuse_output, _say, _volume_files
 from .options import _at_least, _fraction, add_labels, add_output
 
+_SPACES = {"file": None, "ras": "RAS", "lps": "LPS"}  # --space: None keeps each file's own frame
+
 
 def run(args) -> int:
     from ..volumes.read import volume_stem
@@ -74,7 +76,7 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) 
                 raise MeshingError(f"{path}: label {value} ({bone}) is not in the volume "
                                    f"(it holds {', '.join(map(str, present)) or 'no labels'})")  # fmt: skip
             surface = surface_of_label(volume, value, bone, target_vertices=args.target_vertices,
-                                       edge_length=args.edge_length)  # fmt: skip
+                                       edge_length=args.edge_length, space=_SPACES[args.space])  # fmt: skip
         except CarpalspecError as exc:
             _failure(args, failures, f"{path} [{bone}]", exc)
             continue
@@ -121,5 +123,12 @@ def add_parser(sub, common) -> None:
         help="mean edge length in mm, in (0, 1000]",
     )
     p.add_argument("--format", choices=("vtp", "ply"), default="vtp", help="mesh files written (default %(default)s)")
+    p.add_argument(
+        "--space",
+        choices=tuple(_SPACES),
+        default="file",
+        help="world frame of the surfaces: the file's own (NIfTI RAS, NRRD its 'space', MetaImage LPS), "
+        "ras or lps; written into each mesh as 3D Slicer tags it, and into meshing.csv (default %(default)s)",
+    )
     add_output(p, None, folder=True, what="<image stem>_<bone>.vtp per surface and meshing.csv", required=True)
     p.set_defaults(func=run)

@@ -7,7 +7,7 @@ A file whose first bytes declare its format is read as that format, whatever its
 failure is a :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
-from .meshes import FORMATS, find_mesh_files, load_mesh, save_mesh, save_polydata, sniff_format
+from .meshes import FORMATS, find_mesh_files, load_mesh, mesh_file_bytes, save_mesh, save_polydata, sniff_format
 from .text_formats import merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 
@@ -16,6 +16,7 @@ __all__ = [
     "find_mesh_files",
     "format_iv",
     "load_mesh",
+    "mesh_file_bytes",
     "merge_identical_vertices",
     "parse_obj",
     "parse_off",

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import struct
 import tempfile
 from pathlib import Path
@@ -29,7 +30,7 @@ from .ply import parse_ply
 from .text_formats import _decode, _parse_stl, merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 from .vtk_legacy import is_polydata, parse_vtk_legacy
-from .vtp import parse_vtp
+from .vtp import parse_vtp, vtp_space
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +42,22 @@ SCENE_FORMATS = (".iv", ".wrl", ".vrml")  # Open Inventor, VRML 1.0 and 2.0: the
 
 
 FORMATS = (".stl", ".off", ".obj", ".ply") + SCENE_FORMATS + PYVISTA_FORMATS
+
+
+def mesh_file_bytes(path) -> bytes:
+    """The bytes of the mesh file ``path``, a regular file (a FIFO or a device would block or never
+    end); otherwise a :class:`~carpalspec.errors.MeshReadError` saying what it is instead."""
+    path = Path(path)
+    if not os.path.lexists(path):
+        if path.suffix.lower() not in FORMATS:
+            raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
+        raise MeshReadError(f"{path}: no such file")
+    if path.is_symlink() and not path.exists():  # a loop, or a target that is gone
+        raise MeshReadError(f"{path}: a symbolic link that leads to no file (a loop, or its target is gone)")
+    try:
+        return read_regular(path, what="mesh")
+    except OSError as exc:  # permission denied, an I/O error, a folder or a FIFO of that name
+        raise MeshReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
 def load_mesh(path, *, name: str | None = None, content: bytes | None = None) -> Mesh:
@@ -68,16 +85,7 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     path = Path(path)
     label = name if name is not None else str(path)
     suffix = path.suffix.lower()
-    if content is None and not os.path.lexists(path):
-        if suffix not in FORMATS:
-            raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
-        raise MeshReadError(f"{path}: no such file")
-    if content is None and path.is_symlink() and not path.exists():  # a loop, or a target that is gone
-        raise MeshReadError(f"{path}: a symbolic link that leads to no file (a loop, or its target is gone)")
-    try:  # a regular file only: a FIFO or a device would block or never end
-        data = read_regular(path, what="mesh") if content is None else content
-    except OSError as exc:  # permission denied, an I/O error, a folder or a FIFO of that name
-        raise MeshReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    data = mesh_file_bytes(path) if content is None else content
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")
     kind = sniff_format(data) or suffix
@@ -111,7 +119,20 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     if len(F) == 0:
         raise MeshReadError(f"{path}: no triangles could be read")
     log.info("%s: read %d vertices, %d triangles (%s)", label, len(V), len(F), kind.lstrip("."))
-    return Mesh(V, F, label)
+    return Mesh(V, F, label, file_space(data, kind))
+
+
+# 3D Slicer's tag of a mesh file's frame: in legacy VTK's title line, a PLY or OBJ comment, the STL header.
+_SPACE_TAG = re.compile(rb"SPACE=(RAS|LPS)\b")
+
+
+def file_space(data: bytes, kind: str) -> str:
+    """The frame a mesh file's bytes name (``"RAS"``, ``"LPS"``) as 3D Slicer tags it, else ``""``:
+    a ``.vtp``'s ``SPACE`` field data, or ``SPACE=...`` in the header of the other formats."""
+    if kind == ".vtp":
+        return vtp_space(data)
+    match = _SPACE_TAG.search(data[:1024])  # the header, where the tag is written
+    return match[1].decode() if match else ""
 
 
 def save_mesh(path, mesh) -> None:
@@ -122,8 +143,12 @@ def save_mesh(path, mesh) -> None:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".iv":
+        text = format_iv(mesh.vertices, mesh.faces)
+        if mesh.space:  # a comment after the header line, as Slicer tags its other formats
+            head, rest = text.split("\n", 1)
+            text = f"{head}\n# SPACE={mesh.space}\n{rest}"
         with atomic_write(path) as handle:
-            handle.write(format_iv(mesh.vertices, mesh.faces))
+            handle.write(text)
         return
     if suffix not in (".stl", ".obj", ".ply") + PYVISTA_FORMATS:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}")

@@ -162,6 +162,9 @@ class _Parser:
         while self.peek() != "]":
             if self.peek() is None:
                 self.fail("a '[' is never closed")
+            if _NUMBER.match(self.peek()):  # numbers, then a node: the list of numbers lost its ']'
+                self.pos = start - 1
+                self.fail("a '[' of numbers is never closed (a node begins before its ']')")
             items.append(self.next() if self.peek().startswith('"') else self.node())
         self.next()
         return _List(items=items)

@@ -59,9 +59,15 @@ def _parse(data: bytes, source: str):
         raise MeshReadError(f"{source}: legacy VTK line 3 must say ASCII or BINARY, not {encoding[:20]!r}")
     start = len(b"\n".join(lines[:3])) + 1
     reader = _Reader(data, start, encoding == b"BINARY", source)
-    points, cells = None, {}
+    points, cells, section = None, {}, ""
     while True:
         word = reader.word()
+        if word is not None and word.upper() == b"FIELD" and points is None:  # the data set's field data first
+            at = data.find(b"\nPOINTS ", reader.at)  # (e.g. 3D Slicer's SPACE): metadata, skipped whole
+            if at < 0:
+                break
+            reader.at = at
+            continue
         if word is None or word.upper() in _STOP:
             break
         word = word.upper()
@@ -70,10 +76,18 @@ def _parse(data: bytes, source: str):
         elif word == b"POINTS":
             n, kind = reader.count("POINTS"), reader.kind()
             points = reader.values(3 * n, kind, "POINTS").reshape(n, 3).astype(np.float64)
+            section = f"POINTS {n}"
         elif word in _CELLS:
             cells[word] = reader.cells(word.decode())
+            section = word.decode()
         elif word == b"METADATA":
             reader.skip_metadata()
+        elif section:  # after a section's values: most often its count is wrong, and this is data
+            what = repr(word.decode()) if re.fullmatch(rb"[A-Z_][A-Z0-9_]{0,29}", word) else "data"
+            raise MeshReadError(
+                f"{source}: legacy VTK: after the values of {section} its header announces comes {what}, not a "
+                "POLYDATA keyword (the count is wrong, or the file is damaged)"
+            )
         else:
             raise MeshReadError(f"{source}: legacy VTK keyword {word[:30].decode('latin-1')!r} is not part of POLYDATA")
     if points is None:
@@ -84,6 +98,9 @@ def _parse(data: bytes, source: str):
     if not F:
         raise MeshReadError(f"{source}: the file holds no polygons (only points or lines)")
     return points, np.vstack(F)
+
+
+_SECTION_PARTS = (b"METADATA", b"OFFSETS", b"CONNECTIVITY")
 
 
 class _Reader:
@@ -140,7 +157,7 @@ class _Reader:
         try:
             return np.array(words, dtype=np.float64 if kind[0] == "f" else np.int64)
         except (ValueError, OverflowError):
-            keyword = next((w for w in words if w.upper() in _CELLS + _STOP + (b"METADATA",)), None)
+            keyword = next((w for w in words if w.upper() in _CELLS + _STOP + _SECTION_PARTS), None)
             if keyword is not None:  # the count is larger than what follows it
                 raise MeshReadError(
                     f"{self.source}: legacy VTK {what} announces {n} values, but "
@@ -156,7 +173,10 @@ class _Reader:
         if (self.word() or b"").upper() == b"OFFSETS":  # version 5: offsets, then connectivity
             offsets = self.values(a, self.kind(), f"{what} OFFSETS").astype(np.int64)
             if (self.word() or b"").upper() != b"CONNECTIVITY":
-                raise MeshReadError(f"{self.source}: legacy VTK {what} OFFSETS without CONNECTIVITY")
+                raise MeshReadError(
+                    f"{self.source}: legacy VTK {what}: CONNECTIVITY does not follow the {a} OFFSETS its header "
+                    "announces (the count is wrong, or the file is damaged)"
+                )
             ids = self.values(b, self.kind(), f"{what} CONNECTIVITY").astype(np.int64)
             if a == 0 or offsets[0] != 0 or offsets[-1] != b or np.any(np.diff(offsets) < 0):
                 raise MeshReadError(f"{self.source}: legacy VTK {what} OFFSETS do not fit its CONNECTIVITY")

@@ -56,7 +56,26 @@ def parse_vtp(data: bytes, *, source: str = "<bytes>"):
         raise MeshReadError(f"{source}: truncated or corrupt .vtp file ({type(exc).__name__}: {exc})") from None
 
 
-def _parse(data: bytes, source: str):
+def vtp_space(data: bytes) -> str:
+    """The frame a ``.vtp`` names in its ``SPACE`` field data, as 3D Slicer writes and reads it:
+    ``"RAS"``, ``"LPS"``, or ``""`` (none, or one that cannot be read: the frame is a label, and a
+    damaged one costs only itself)."""
+    try:
+        root, layout = _root(data, "<bytes>")
+        element = root.find("PolyData/FieldData/Array[@Name='SPACE']")
+        if element is None or element.get("type") != "String":
+            return ""
+        layout.limit = 64  # "RAS" and a terminating NUL: a few bytes, never more inflated
+        text = layout.payload(element, "SPACE")
+    except (MeshReadError, ValueError, KeyError, IndexError, OverflowError, TypeError, binascii.Error,
+            zlib.error, lzma.LZMAError, ElementTree.ParseError):  # fmt: skip
+        return ""
+    value = text.split(b"\0")[0].decode("latin-1").strip().upper()
+    return value if value in ("RAS", "LPS") else ""
+
+
+def _root(data: bytes, source: str):
+    """``(the XML root, the array layout)`` of a .vtp's bytes."""
     appended, xml = None, data
     tag = data.find(b"<AppendedData")
     if tag >= 0:  # raw bytes follow '_': not XML, so cut them off before parsing
@@ -68,7 +87,11 @@ def _parse(data: bytes, source: str):
     root = ElementTree.fromstring(xml)
     if root.tag != "VTKFile" or root.get("type") != "PolyData":
         raise MeshReadError(f'{source}: not a VTK PolyData file (<VTKFile type="PolyData"> missing)')
-    layout = _Layout(root, appended, source)
+    return root, _Layout(root, appended, source)
+
+
+def _parse(data: bytes, source: str):
+    root, layout = _root(data, source)
     pieces = root.findall("PolyData/Piece")
     if not pieces:
         raise MeshReadError(f"{source}: .vtp without a Piece")
@@ -132,28 +155,31 @@ class _Layout:
         if element is None:
             raise MeshReadError(f"{self.source}: no DataArray for {what}")
         kind = self.order + _TYPES[element.get("type")]
-        form = element.get("format", "ascii")
         self.limit = count * np.dtype(kind).itemsize  # what the array needs: no block inflates past it
-        if form == "ascii":
+        if element.get("format", "ascii") == "ascii":
             values = np.array((element.text or "").split(), dtype=np.float64 if "f" in kind else np.int64)
-        elif form == "binary":
-            values = np.frombuffer(self._binary((element.text or "").strip().encode()), dtype=kind)
-        elif form == "appended":
-            if self.appended is None:
-                raise MeshReadError(f"{self.source}: {what} is appended, but the file has no AppendedData")
-            block, raw = self.appended
-            offset = int(element.get("offset", "0"))
-            if raw:
-                values = np.frombuffer(self._raw(block, offset), dtype=kind)
-            else:
-                values = np.frombuffer(self._binary(block[offset:]), dtype=kind)
         else:
-            raise MeshReadError(f"{self.source}: DataArray format {form!r} is not known")
+            values = np.frombuffer(self.payload(element, what), dtype=kind)
         if values.size < count:
             raise MeshReadError(
                 f"{self.source}: {what} holds {values.size} values where {count} are announced: truncated?"
             )
         return values[:count]
+
+    def payload(self, element, what: str) -> bytes:
+        """The bytes of an array (at most ``self.limit`` inflated); ASCII: its values as bytes."""
+        form = element.get("format", "ascii")
+        if form == "ascii":
+            return bytes(int(v) & 0xFF for v in (element.text or "").split()[: self.limit])
+        if form == "binary":
+            return self._binary((element.text or "").strip().encode())
+        if form != "appended":
+            raise MeshReadError(f"{self.source}: DataArray format {form!r} is not known")
+        if self.appended is None:
+            raise MeshReadError(f"{self.source}: {what} is appended, but the file has no AppendedData")
+        block, raw = self.appended
+        offset = int(element.get("offset", "0"))
+        return self._raw(block, offset) if raw else self._binary(block[offset:])
 
     def _sizes(self, data: bytes, at: int):
         """The block header at ``at``: ``(payload sizes, header bytes)``."""

@@ -6,7 +6,7 @@ libigl's numerics: the checks are plain numpy/scipy, so that they cannot crash o
 input they exist to detect.
 """
 
-from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid
+from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid, scale_problem
 from .core import Mesh, as_mesh, to_polydata
 from .geometry import ZERO_AREA_RATIO, enclosed_volume, face_areas, surface_area, vertex_areas, vertex_normals
 from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair
@@ -29,6 +29,7 @@ __all__ = [
     "guess_units",
     "repair",
     "require_valid",
+    "scale_problem",
     "surface_area",
     "to_polydata",
     "undirected_edges",

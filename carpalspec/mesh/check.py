@@ -11,9 +11,11 @@ from .core import Mesh, as_mesh
 from .geometry import ZERO_AREA_RATIO, _face_shape
 from .topology import Edges, _n_components, _n_duplicate_points, _nonmanifold_vertices, undirected_edges, unique_rows
 
-# Areas square the coordinates: beyond 1e150 (or extents below 1e-150) double precision
-# overflows (underflows), and every face would look like a zero-area one.
-COORDINATE_LIMITS = (1e-150, 1e150)
+# The smallest extent and the largest coordinate the areas and operators survive in double precision.
+# libigl's areas go through squared areas (lengths^4): on an icosphere 1e77 and 1e-76 work, 1e80 gives
+# an infinite mass matrix and 1e-80 a zero one (every face looks like a zero-area one). 1e70 keeps a
+# margin of seven orders for sums over many faces; bones are 1e-3 m to 1e2 mm.
+COORDINATE_LIMITS = (1e-70, 1e70)
 
 
 # Triangles with an angle below this many degrees are reported as slivers (a note, not a
@@ -100,6 +102,19 @@ class MeshReport:
         row["problems"] = "; ".join(self.problems)
         row["notes"] = "; ".join(self.notes)
         return row
+
+
+def scale_problem(largest: float, extent: float) -> str:
+    """Why coordinates reaching ``largest`` over an ``extent`` (a bounding-box size) are out of
+    :data:`COORDINATE_LIMITS`, or ``""``."""
+    if not largest > COORDINATE_LIMITS[1] and not 0 < extent < COORDINATE_LIMITS[0]:
+        return ""
+    what = (
+        f"as large as {largest:.3g} overflow"
+        if largest > COORDINATE_LIMITS[1]
+        else f"spanning only {extent:.3g} underflow"
+    )
+    return f"coordinates {what} in double precision when areas are computed: rescale the mesh (its units are wrong)"
 
 
 def check_mesh(mesh) -> MeshReport:
@@ -196,15 +211,9 @@ def _check(mesh: Mesh) -> MeshReport:
     if n == 0 or len(F) == 0:
         problems.append("the mesh is empty (no vertices or no faces)")
     largest = float(np.maximum(np.abs(lo), np.abs(hi)).max()) if np.any(finite) else 0.0
-    if largest > COORDINATE_LIMITS[1] or 0 < diagonal < COORDINATE_LIMITS[0]:
-        what = (
-            f"as large as {largest:.3g} overflow"
-            if largest > COORDINATE_LIMITS[1]
-            else f"spanning only {diagonal:.3g} underflow"
-        )
-        problems.append(
-            f"coordinates {what} in double precision when areas are computed: rescale the mesh (its units are wrong)"
-        )
+    scale = scale_problem(largest, diagonal)
+    if scale:
+        problems.append(scale)
         n_zero = 0  # the areas are meaningless, not zero
     counted = [
         (int((~finite).sum()), "vertices with NaN or infinite coordinates"),

@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# World frames a mesh may name: 3D Slicer's and DICOM's (x to the patient's right or left), or none.
+SPACES = ("", "RAS", "LPS")
+
 
 @dataclass(frozen=True, eq=False)
 class Mesh:
@@ -24,11 +27,16 @@ class Mesh:
     faces : (m, 3) int64, vertex indices (0-based)
     name : str
         Used in every message about this mesh (the file path when loaded).
+    space : str
+        The world frame of the coordinates when known: ``"RAS"`` or ``"LPS"`` (a surface of a
+        label volume, or a file tagged as 3D Slicer tags them), else ``""``. Written into every
+        mesh file saved (see :func:`carpalspec.save_mesh`); the spectrum does not depend on it.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     name: str = "mesh"
+    space: str = ""
 
     def __post_init__(self):
         V = np.array(self.vertices, dtype=np.float64, order="C", copy=True)
@@ -42,6 +50,8 @@ class Mesh:
         if not (np.issubdtype(F.dtype, np.integer) or (F.size and np.all(F == np.round(F)))):
             raise TypeError(f"{self.name}: faces must hold integer indices, got {F.dtype}")
         F = np.array(F, dtype=np.int64, order="C", copy=True)
+        if self.space not in SPACES:
+            raise ValueError(f"{self.name}: space must be one of {SPACES}, got {self.space!r}")
         V.setflags(write=False)
         F.setflags(write=False)
         object.__setattr__(self, "vertices", V)
@@ -57,7 +67,7 @@ class Mesh:
 
     def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> Mesh:
         """The same connectivity with new vertex positions (e.g. a rigid motion)."""
-        return Mesh(vertices, self.faces, self.name if name is None else name)
+        return Mesh(vertices, self.faces, self.name if name is None else name, self.space)
 
 
 def as_mesh(obj, *, name: str | None = None) -> Mesh:
@@ -70,7 +80,7 @@ def as_mesh(obj, *, name: str | None = None) -> Mesh:
     ``name`` (default: the Mesh's own, else ``"mesh"``) is used in every message.
     """
     if isinstance(obj, Mesh):
-        return obj if name is None or name == obj.name else Mesh(obj.vertices, obj.faces, name)
+        return obj if name is None or name == obj.name else Mesh(obj.vertices, obj.faces, name, obj.space)
     label = "mesh" if name is None else name
     pv = sys.modules.get("pyvista")  # a pyvista object implies pyvista is imported
     if pv is not None and isinstance(obj, pv.DataSet):
@@ -91,7 +101,10 @@ def to_polydata(mesh, points: np.ndarray | None = None):
 
     mesh = as_mesh(mesh)
     V = mesh.vertices if points is None else points
-    return pv.PolyData.from_regular_faces(np.array(V, dtype=np.float64), np.array(mesh.faces))
+    data = pv.PolyData.from_regular_faces(np.array(V, dtype=np.float64), np.array(mesh.faces))
+    if mesh.space:  # field data "SPACE", where 3D Slicer reads a .vtp's frame
+        data.field_data["SPACE"] = [mesh.space]
+    return data
 
 
 def _from_pyvista(data, name: str, pv) -> Mesh:
@@ -108,4 +121,11 @@ def _from_pyvista(data, name: str, pv) -> Mesh:
             f"were triangulated on the way in ({data.faces.size // 4} triangles)",
             stacklevel=3,
         )
-    return Mesh(np.asarray(data.points, dtype=np.float64), data.faces.reshape(-1, 4)[:, 1:], name)
+    tag = data.field_data.get("SPACE")
+    space = str(tag[0]).upper() if tag is not None and len(tag) else ""
+    return Mesh(
+        np.asarray(data.points, dtype=np.float64),
+        data.faces.reshape(-1, 4)[:, 1:],
+        name,
+        space if space in SPACES else "",
+    )

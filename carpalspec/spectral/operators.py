@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from ..mesh import face_areas
+from ..mesh import face_areas, scale_problem
 
 STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
 MASS_KINDS = ("full", "voronoi", "barycentric")
@@ -102,6 +102,7 @@ def laplace_beltrami(
         raise ValueError(f"mass must be one of {MASS_KINDS}, got {mass!r}")
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.ascontiguousarray(faces, dtype=np.int64)
+    _check_scale(V, name)
     if area is None:
         area = float(face_areas(V, F).sum())
     if stiffness == "cotan":
@@ -116,6 +117,13 @@ def laplace_beltrami(
     M.sort_indices()
     check_operators(L, M, area, n=len(V), name=name)
     return Operators(L, M, area, stiffness, mass)
+
+
+def _check_scale(V: np.ndarray, name: str) -> None:
+    if len(V) and np.all(np.isfinite(V)):  # the mesh checks name the rest
+        problem = scale_problem(float(np.abs(V).max()), float(np.linalg.norm(np.ptp(V, axis=0))))
+        if problem:
+            raise SolverError(f"{name}: {problem}")
 
 
 def check_operators(L, M, area: float, *, n: int, name: str = "mesh") -> None:

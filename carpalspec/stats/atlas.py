@@ -75,5 +75,7 @@ def embed_2d(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     X = np.asarray(X, float)
     if len(X) < 3:
         raise ValueError(f"a 2-D map needs at least 3 meshes, have {len(X)}")
+    if not np.ptp(X, axis=0).any():
+        raise ValueError("every row is the same: there is no spread to map")
     pca = PCA(n_components=2).fit(X)
     return pca.transform(X), pca.explained_variance_ratio_

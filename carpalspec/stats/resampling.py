@@ -262,6 +262,10 @@ def selection_adjusted(
 
     Zf = Z[:, :family]
     t_obs = _t_values(_mean_difference(observed_codes, Zf, counts), Zf, counts)[0]
+    if not np.isfinite(t_obs).any():  # no spread within the groups: no t, so no null of its maximum either
+        return SelectionAdjusted(
+            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", "no coordinate varies within the groups"
+        )
     chunks, exact, count = relabellings([n1, n2], n_permutations, seed, max_exact)
     max_t, curves = [], []
     for codes in chunks:

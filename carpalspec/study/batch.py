@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write
-from ..errors import CarpalspecError
-from ..io import load_mesh
+from .._files import atomic_write, read_regular
+from ..errors import CarpalspecError, VolumeReadError
+from ..io import load_mesh, mesh_file_bytes
 from ..spectral.eigen import DEFAULT_TOL
 from ..spectral.gps import Signature, gps_values
 from ..spectral.signature_files import signature_row
-from ..volumes.meshing import DEFAULT_TARGET_VERTICES, label_file_surface
+from ..volumes import DEFAULT_TARGET_VERTICES, label_file_surface, volume_files
 
 log = logging.getLogger(__name__)
 
@@ -140,9 +140,10 @@ def _read_cache(path: Path, k: int):
     except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
         return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
     # What a spectrum must be: k eigenvalues, finite, strictly positive and ascending; a positive area
-    # and vertex count. An entry that is not (torn, edited, from a bug) is never used.
+    # and vertex count. An entry that is not (torn, edited, from a bug, of text) is never used.
     if not (
         lam.shape == (k,)
+        and np.issubdtype(lam.dtype, np.floating)
         and np.all(np.isfinite(lam))
         and np.all(lam > 0)
         and np.all(np.diff(lam) >= 0)
@@ -181,10 +182,31 @@ def row_label(row: dict) -> str | None:
     return str(row["label"]) if row.get("label") not in (None, "") else None
 
 
-def row_cache_entry(cache_dir, params: GpsParameters, row: dict, content: bytes) -> Path:
-    """The cache entry of a cohort row: everything that decides its result (the file's bytes, the
-    label it meshes, the parameters, the cache version). Every backend looks entries up by this one
-    function: the Dask path once used the bytes alone, so the labels of one image shared an entry."""
+def row_files(row: dict) -> dict[str, bytes]:
+    """The bytes a cohort row's result depends on, by file name: its mesh file, or its label volume
+    and the detached data file the volume's header names (``.mhd`` + ``.raw``, ``.nhdr`` + data).
+    Regular files only; a problem is one sentence naming the file."""
+    path = Path(row["path"])
+    if row_label(row) is None:
+        return {path.name: mesh_file_bytes(path)}
+    files = {}
+    for file in volume_files(path):
+        try:
+            files[file.name] = read_regular(file, what="the label volume" if file == path else "its data file")
+        except OSError as exc:
+            raise VolumeReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    return files
+
+
+def row_cache_entry(cache_dir, params: GpsParameters, row: dict, files: dict[str, bytes]) -> Path:
+    """The cache entry of a cohort row: everything that decides its result (the bytes of its files,
+    the label it meshes, the parameters, the cache version). Every backend looks entries up by this
+    one function: the Dask path once used the bytes alone, so the labels of one image shared an entry,
+    and a volume's detached data file once counted for nothing."""
+    contents = list(files.values())
+    # One file: its bytes, so mesh files keep their keys. A header and its data: each with its length,
+    # so that no two splits of the same bytes share a key.
+    content = contents[0] if len(contents) == 1 else b"".join(len(c).to_bytes(8, "little") + c for c in contents)
     return cache_entry(cache_dir, params, content, row_label(row))
 
 
@@ -222,19 +244,19 @@ def _keep_freed_memory() -> None:
     libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
 
 
-def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
+def study_mesh(row: dict, params: GpsParameters, files: dict[str, bytes] | None = None):
     """``(mesh, repair result or None)``: the surface a study computes for one cohort row: read (or
     meshed from its label volume), repaired with ``params.repair``, a left bone mirrored with
-    ``params.mirror``. ``content``: the file's bytes when already read."""
+    ``params.mirror``. ``files``: the row's :func:`row_files` when already read."""
     from ..mesh import REPAIR_REFUSED, repair
 
     path = Path(row["path"])
     label = row_label(row)
     mesh = (
-        load_mesh(path, content=content)
+        load_mesh(path, content=None if files is None else files[path.name])
         if label is None
         else label_file_surface(
-            path, label, row.get("bone", ""), target_vertices=params.target_vertices, content=content
+            path, label, row.get("bone", ""), target_vertices=params.target_vertices, files=files
         ).mesh
     )
     repaired = None
@@ -247,12 +269,18 @@ def study_mesh(row: dict, params: GpsParameters, content: bytes | None = None):
 
 
 def mesh_gps(
-    index: int, row: dict, params: GpsParameters, *, cache_dir=None, content: bytes | None = None, on_dask: bool = False
+    index: int,
+    row: dict,
+    params: GpsParameters,
+    *,
+    cache_dir=None,
+    files: dict[str, bytes] | None = None,
+    on_dask: bool = False,
 ) -> MeshGps:
     """One task of the batch: never raises for a bad mesh.
 
-    ``content`` is the mesh file's bytes when they were read by the caller
-    (workers that cannot see the path); otherwise the file is read here.
+    ``files`` are the row's :func:`row_files` when they were read by the caller
+    (workers that cannot see the path); otherwise they are read here.
     BLAS gets one thread, in serial runs too: several threads would
     oversubscribe the cores of parallel workers, and they round differently,
     so a serial and a parallel run would not give bit-identical results.
@@ -266,16 +294,16 @@ def mesh_gps(
     path = Path(row["path"])
     notes = []
     try:
-        data = path.read_bytes() if content is None else content
+        files = row_files(row) if files is None else files
         entry = None
         if cache_dir is not None:
-            entry = row_cache_entry(cache_dir, params, row, data)
+            entry = row_cache_entry(cache_dir, params, row, files)
             hit, problem = _read_cache(entry, params.k)
             if hit is not None:
                 log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
-        mesh, repaired = study_mesh(row, params, data)
+        mesh, repaired = study_mesh(row, params, files)
         with one_blas_thread():
             spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness, mass=params.mass, tol=params.tol)
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
@@ -387,15 +415,15 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
 
     futures = {}
     for i, row in enumerate(rows):
-        content, problem = None, ""
+        files, problem = None, ""
         if cache_dir is not None or ship_meshes:
             try:
-                content = Path(row["path"]).read_bytes()
-            except OSError as exc:
+                files = row_files(row)
+            except CarpalspecError as exc:
                 yield _failed(i, row, exc)
                 continue
             if cache_dir is not None:
-                hit, problem = _read_cache(row_cache_entry(cache_dir, params, row, content), params.k)
+                hit, problem = _read_cache(row_cache_entry(cache_dir, params, row, files), params.k)
                 if hit is not None:
                     yield MeshGps(i, row, **hit, cached=True)
                     continue
@@ -406,16 +434,16 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
             row,
             params,
             cache_dir=worker_cache,
-            content=content if ship_meshes else None,
+            files=files if ship_meshes else None,
             on_dask=True,
             pure=False,
             key=f"carpalspec-gps-{i}-{os.getpid()}-{time.time_ns()}",
         )
         # bytes kept only to cache them; a torn entry is reported here when the worker skips the cache
-        futures[future] = (i, row, content if ship_meshes else None, problem if ship_meshes else "")
+        futures[future] = (i, row, files if ship_meshes else None, problem if ship_meshes else "")
     try:
         for future in as_completed(list(futures)):
-            i, row, content, problem = futures[future]
+            i, row, files, problem = futures[future]
             try:
                 result = future.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: report it, keep the rest
@@ -423,7 +451,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 continue
             if ship_meshes and cache_dir is not None and result.ok:
                 notes = [problem] if problem else []
-                notes += _store(row_cache_entry(cache_dir, params, row, content), result, params)
+                notes += _store(row_cache_entry(cache_dir, params, row, files), result, params)
                 result = dataclasses.replace(result, notes=result.notes + tuple(notes))
             yield result
     finally:

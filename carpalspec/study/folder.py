@@ -56,6 +56,7 @@ FILES = (
     StudyFile("report.md", "report"),
 )
 STAGES = ("spectra", "tables", "figures", "local", "report")
+_FOLDER_FILES = {"distance_matrices/": "[!.]*_*.csv", "local/": "[!.]*"}  # what each listed folder holds
 LOCK_NAME = ".carpalspec-study.lock"
 
 
@@ -66,16 +67,17 @@ def names(stage: str | None = None) -> tuple[str, ...]:
 
 def remove_stale(output: Path, written, stages=STAGES) -> None:
     """Remove what an earlier run left of these stages' files and this run did not write: a table or
-    figure from another run would look like this one's. Inside a listed folder (``distance_matrices/``),
-    every ``<bone>_<side>.csv`` not written now goes (never a temporary dot file)."""
+    figure from another run would look like this one's. Inside a listed folder, every file of its
+    kind not written now goes (``distance_matrices/<bone>_<side>.csv``, anything in ``local/``; never a
+    temporary dot file, never a subfolder)."""
     written = set(written)
     for f in FILES:
         if f.stage not in stages:
             continue
         target = guarded(output / f.name.rstrip("/"))  # a listed folder that is a link: refused, not walked
         if f.name.endswith("/"):
-            for old in target.glob("[!.]*_*.csv") if target.is_dir() else ():
-                if f"{f.name}{old.name}" not in written:
+            for old in target.glob(_FOLDER_FILES[f.name]) if target.is_dir() else ():
+                if f"{f.name}{old.name}" not in written and (old.is_symlink() or old.is_file()):
                     remove(old)
         elif f.name not in written:
             remove(target)

@@ -164,7 +164,7 @@ def _study(
         written += write_cohort_sheet(output, rows, results)
     if not figures:
         notes.append("figures not drawn (--no-figures)")
-    remove_stale(output, written, stages=("tables", "figures"))
+    remove_stale(output, written + local_files, stages=("tables", "figures", "local"))
     files = [n for n in names() if n in written] + local_files + ["study.json", "report.html"]
     # report
     record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic, "n_meshes": len(rows),

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .._files import atomic_write, write_table
 from ..stats.atlas import embed_2d
 from ..tables import coordinate_count, gps_matrix
@@ -60,8 +62,9 @@ def compute_statistics(table, options: StudyOptions, noise=None) -> StudyStatist
     embedding = {}
     for bone in dict.fromkeys(b for b, _ in cells(table)):
         members = [r for r in table if r["bone"] == bone]
-        if len(members) >= 3 and k >= 2:  # a plane needs two coordinates
-            xy, explained = embed_2d(gps_matrix(members, "gps", k))
+        X = gps_matrix(members, "gps", k) if k >= 2 else np.zeros((0, 0))  # a plane needs two coordinates
+        if len(members) >= 3 and X.size and np.ptp(X, axis=0).any():  # and meshes that differ
+            xy, explained = embed_2d(X)
             embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
     table1, curves = group_tests(table, options)
     return StudyStatistics(

@@ -31,9 +31,27 @@ def _canvas(fig, **figure):
     return (fig, False) if fig is not None else (_pyplot().figure(**figure), True)
 
 
-def _finish(fig, path, new: bool):
-    """Write ``fig`` to ``path`` (PNG, atomically) when there is one; a figure made here for a
-    file only is closed (a batch of studies must not pile figures up in pyplot)."""
+def _finish(fig, path, new: bool, *, tight: bool = False):
+    """Make every text of ``fig`` one its fonts can draw, lay a new figure out (``tight``), then
+    write it to ``path`` (PNG, atomically) when there is one; a figure made here for a file only
+    is closed (a batch of studies must not pile figures up in pyplot). Names come from the data
+    (groups, subjects, file names): the bytes of a file name that is not UTF-8 (surrogate escapes)
+    crash the font renderer, so every text is shown through :func:`readable`, here, once, for every
+    plot, before anything measures a text."""
+    from matplotlib.category import StrCategoryFormatter
+    from matplotlib.text import Text
+    from matplotlib.ticker import FixedFormatter, FuncFormatter
+
+    for text in fig.findobj(Text):
+        shown = readable(text.get_text())
+        if shown != text.get_text():
+            text.set_text(shown)
+    for axis in (axis for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)):  # tick labels are made when drawn
+        formatter = axis.get_major_formatter()
+        if isinstance(formatter, (FixedFormatter, FuncFormatter, StrCategoryFormatter)):  # text given, not numbers
+            axis.set_major_formatter(FuncFormatter(lambda x, pos, given=formatter: readable(given(x, pos))))
+    if tight and new:
+        fig.tight_layout()
     if path is not None:
         with atomic_path(path) as tmp:
             fig.savefig(tmp)
@@ -64,16 +82,14 @@ def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, 
     for label, curve in sorted(curves.items(), key=order):
         k = fewest_eigenfunctions(curve, level)
         note = f"k = {k}" if k else f"k > {len(curve)}"
-        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{readable(label)} (NMSE < {level:g} at {note})")
+        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{label} (NMSE < {level:g} at {note})")
     ax.axhline(level, color="0.6", lw=0.8, ls="--")
     ax.set_xlabel("number of eigenfunctions k (zero mode included)")
     ax.set_ylabel("NMSE of the reconstructed surface")
     ax.set_title("Reconstruction from the first k Laplace-Beltrami eigenfunctions")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_robustness(rows, path=None, *, title: str = "", fig=None):
@@ -108,10 +124,8 @@ def plot_robustness(rows, path=None, *, title: str = "", fig=None):
         hm.set_ylabel("reduction")
         hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
         fig.colorbar(image, ax=hm)
-    fig.suptitle(readable(title) or "Tessellation sensitivity of the GPS", fontsize=10)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
@@ -151,10 +165,8 @@ def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str =
         hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
         hm.set_xlabel("GPS coordinate")
         fig.colorbar(image, ax=hm)
-    fig.suptitle(readable(title) or "Decimation (grey) and segmentation (red) sensitivity of the GPS", fontsize=10)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    fig.suptitle(title or "Decimation (grey) and segmentation (red) sensitivity of the GPS", fontsize=10)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_power(curve, path=None, *, current: int | None = None, title: str = "", ax=None):
@@ -175,9 +187,7 @@ def plot_power(curve, path=None, *, current: int | None = None, title: str = "",
     ax.set_ylim(0, 1.02)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(
-        readable(title) or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates", fontsize=9
-    )
+    ax.set_title(title or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates", fontsize=9)
     return _finish(fig, path, new)
 
 
@@ -240,7 +250,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     ]
     axes[1].legend(handles, ["right", "left"], loc="upper right")
     if title:
-        fig.suptitle(readable(title))
+        fig.suptitle(title)
     return _finish(fig, path, new)
 
 
@@ -293,7 +303,7 @@ def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     if title:
-        fig.suptitle(readable(title))
+        fig.suptitle(title)
     return _finish(fig, path, new)
 
 
@@ -320,9 +330,7 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
     groups = rows[0]["groups"] if rows else ""
     ax.set_title(f"Hedges' g ({groups}{', unnormalised GPS' if kind.startswith('raw') else ''})", fontsize=10)
     fig.colorbar(image, ax=ax)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_weyl(gps, path=None, *, ax=None):
@@ -344,9 +352,7 @@ def plot_weyl(gps, path=None, *, ax=None):
     ax.set_title(f"Spectra of {len(rows)} meshes against Weyl's law", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
@@ -373,9 +379,7 @@ def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
     ax.set_ylabel("robust z of the distance to the atlas")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    return _finish(fig, path, new, tight=True)
 
 
 def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
@@ -495,9 +499,7 @@ def plot_cohort_sheet(cells, path=None, *, ax=None):
     ax.tick_params(length=0)
     for spine in ax.spines.values():
         spine.set_visible(False)
-    if new:
-        fig.tight_layout()
-    return _finish(fig, path, new)
+    return _finish(fig, path, new, tight=True)
 
 
 def _projection(mesh):

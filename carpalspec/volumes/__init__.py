@@ -20,6 +20,7 @@ from .read import (
     find_volume_files,
     is_volume_path,
     read_label_volume,
+    volume_files,
     volume_stem,
 )
 
@@ -40,5 +41,6 @@ __all__ = [
     "read_label_table",
     "read_label_volume",
     "surface_of_label",
+    "volume_files",
     "volume_stem",
 ]

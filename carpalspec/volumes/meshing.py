@@ -6,11 +6,13 @@ blurred by a Gaussian of ``BLUR_VOXELS`` and contoured at 1/2 by marching cubes 
 in LPS mm through the volume's affine; one offset along the normals restores the label's
 volume (the blur moves a curved boundary inward); then decimated (quadric error,
 fast-simplification) to the target resolution, and relaxed tangentially on the dense contour,
-which removes the sliver triangles of marching cubes and of decimation.
+which removes the sliver triangles of marching cubes and of decimation. The surface is written
+in the file's own frame (NIfTI RAS, NRRD its ``space``, MetaImage LPS) or the one asked.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
@@ -25,6 +27,7 @@ PAD_VOXELS = 3
 # Vertices of each surface unless told otherwise: see the README ("From label volumes to
 # meshes") for the tessellation measurement behind it.
 DEFAULT_TARGET_VERTICES = 8000
+SPACES = ("RAS", "LPS")  # the frames a surface may be written in
 RELAX_STEPS = 8
 RELAX_RATE = 0.5
 
@@ -73,17 +76,24 @@ def read_label_table(path) -> dict[int, str]:
 
 @dataclass(frozen=True, eq=False)
 class LabelSurface:
-    """The surface of one label: the mesh (LPS mm), its ``meshing.csv`` row and notes."""
+    """The surface of one label: the mesh (mm, in the frame ``space`` names, which the mesh carries
+    too), its ``meshing.csv`` row and notes."""
 
     mesh: Mesh
     label: int
     bone: str
     row: dict
     notes: tuple[str, ...]
+    space: str = "LPS"
 
 
 def label_surfaces(
-    source, labels: dict | None = None, *, target_vertices: int | None = None, edge_length: float | None = None
+    source,
+    labels: dict | None = None,
+    *,
+    target_vertices: int | None = None,
+    edge_length: float | None = None,
+    space: str | None = None,
 ) -> list[LabelSurface]:
     """One closed surface per label of a label volume.
 
@@ -91,7 +101,10 @@ def label_surfaces(
     :class:`~carpalspec.volumes.read.LabelVolume`. ``labels``: ``{label value: bone name}``; by
     default every non-zero label, named by the file's segment names or ``label<N>``.
     ``target_vertices`` (default ``DEFAULT_TARGET_VERTICES``) or ``edge_length`` [mm] sets
-    the resolution. A label that is absent from the volume raises :class:`MeshingError`.
+    the resolution. ``space``: the frame of the surfaces, ``"RAS"`` or ``"LPS"``; by default the
+    file's own (:attr:`~carpalspec.volumes.read.LabelVolume.space`: NIfTI RAS, NRRD its ``space``,
+    MetaImage LPS), where every tool of that format puts it. A label that is absent from the volume
+    raises :class:`MeshingError`.
     """
     volume = source if isinstance(source, LabelVolume) else read_label_volume(source)
     present = [int(v) for v in np.unique(volume.labels) if v != 0]
@@ -103,7 +116,7 @@ def label_surfaces(
             f"(it holds {', '.join(map(str, present)) or 'no labels'})"
         )
     return [
-        surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length)
+        surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length, space=space)
         for value, bone in labels.items()
     ]
 
@@ -117,10 +130,21 @@ def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
 
 
 def surface_of_label(
-    volume: LabelVolume, value: int, bone: str, *, target_vertices: int | None = None, edge_length: float | None = None
+    volume: LabelVolume,
+    value: int,
+    bone: str,
+    *,
+    target_vertices: int | None = None,
+    edge_length: float | None = None,
+    space: str | None = None,
 ) -> LabelSurface:
-    """The surface of the voxels labelled ``value`` (see the module docstring)."""
+    """The surface of the voxels labelled ``value`` (see the module docstring), in ``space`` (see
+    :func:`label_surfaces`)."""
     from scipy import ndimage
+
+    frame = (space or volume.space).upper()
+    if frame not in SPACES:
+        raise ValueError(f"space must be one of {', '.join(SPACES)}, got {space!r}")
 
     name = f"{volume.source} [{bone}]"
     notes = []
@@ -153,8 +177,12 @@ def surface_of_label(
         notes.append("decimation left defects, repaired: " + "; ".join(fixed.changes))
         if not (report.ok and report.closed):
             raise MeshingError(f"{name}: the surface is not a closed manifold ({'; '.join(report.problems)})")
+    # Built in LPS (the affine's frame); RAS negates x and y, a rotation about z: faces keep their turn.
+    mesh = Mesh(mesh.vertices * ([-1.0, -1.0, 1.0] if frame == "RAS" else 1.0), mesh.faces, mesh.name, frame)
     row = {
         "image": volume.source,
+        "data_file": volume.data_file,
+        "space": frame,
         "label": value,
         "bone": bone,
         "voxel_size": " ".join(f"{s:.6g}" for s in volume.spacing),
@@ -169,37 +197,41 @@ def surface_of_label(
         "components_dropped": max(n - 1, 0),
         "notes": "; ".join(notes),
     }
-    return LabelSurface(mesh, value, bone, row, tuple(notes))
+    return LabelSurface(mesh, value, bone, row, tuple(notes), frame)
 
 
 def label_file_surface(
-    path, label, bone: str = "", *, target_vertices: int | None = None, content: bytes | None = None
+    path, label, bone: str = "", *, target_vertices: int | None = None, files: dict[str, bytes] | None = None
 ) -> LabelSurface:
     """The surface of ``label`` in the label volume at ``path`` (a cohort row of a study): read
-    from the file, or from a private copy of ``content`` (a worker sent the bytes; the readers
-    need a file), with every message naming ``path``."""
+    from the file, or from private copies of ``files`` (a worker was sent the bytes of the volume
+    and of its detached data file, by file name; the readers need files), with every message
+    naming ``path``."""
     import tempfile
     from pathlib import Path
 
     from ..errors import VolumeReadError
-    from .read import volume_stem
 
     path = Path(path)
     try:
         value = int(label)
     except ValueError:
         raise MeshingError(f"{path}: label {label!r} is not an integer") from None
-    if content is None:
+    if files is None:
         volume = read_label_volume(path)
     else:
         with tempfile.TemporaryDirectory() as folder:
-            copy = Path(folder) / f"volume{path.name[len(volume_stem(path)) :]}"  # the same suffix
-            copy.write_bytes(content)
+            for name, data in files.items():
+                if name in ("", ".", "..") or Path(name).name != name:  # volume_files gives plain names
+                    raise VolumeReadError(f"{path}: {name!r} is not a plain file name")
+                (Path(folder) / name).write_bytes(data)
+            copy = Path(folder) / path.name
             try:
                 volume = read_label_volume(copy)
             except VolumeReadError as exc:
                 raise VolumeReadError(str(exc).replace(str(copy), str(path))) from None
-        volume = LabelVolume(volume.labels, volume.affine, volume.names, str(path))
+        data_file = str(path.parent / Path(volume.data_file).name) if volume.data_file else ""
+        volume = dataclasses.replace(volume, source=str(path), data_file=data_file)
     if not np.any(volume.labels == value):
         raise MeshingError(
             f"{path}: label {value}{f' ({bone})' if bone else ''} is not in the volume "

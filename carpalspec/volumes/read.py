@@ -6,8 +6,9 @@ left, y to posterior, z to superior: the DICOM / ITK / 3D Slicer file convention
 the file stored:
 
 - NIfTI (``.nii``, ``.nii.gz``) through nibabel: its best affine (sform, else qform), which
-  is RAS, turned to LPS by negating x and y; lengths in the header's unit (metres and
-  microns converted to mm). pyvista's NIfTI reader drops the affine's offset, so it is not used.
+  is RAS (the file's own frame, :attr:`LabelVolume.space`), turned to LPS by negating x and y;
+  lengths in the header's unit (metres and microns converted to mm). pyvista's NIfTI reader
+  drops the affine's offset, so it is not used.
 - NRRD (``.nrrd``, ``.nhdr``, Slicer's ``.seg.nrrd``) through pynrrd: ``space directions``
   and ``space origin``, in the file's ``space`` (RAS or LPS, turned to LPS). A Slicer
   segmentation names its segments (``SegmentN_Name`` / ``SegmentN_LabelValue``).
@@ -55,12 +56,18 @@ class LabelVolume:
     affine : (4, 4) float64, voxel index ``(i, j, k, 1)`` -> LPS mm (voxel centres)
     names : dict of int -> str, segment names the file stores (Slicer), else empty
     source : str, the file (used in every message)
+    data_file : str, the detached data file a ``.mhd`` or ``.nhdr`` header names, else empty
+    space : str, the world frame the file itself uses: ``"RAS"`` (NIfTI, as nibabel gives it; NRRD in a
+        right-anterior-superior space) or ``"LPS"`` (MetaImage; NRRD in LPS). Surfaces are written in it
+        by default (:func:`carpalspec.volumes.label_surfaces`); ``affine`` is LPS whatever it is.
     """
 
     labels: np.ndarray
     affine: np.ndarray
     names: dict = field(default_factory=dict)
     source: str = "volume"
+    data_file: str = ""
+    space: str = "LPS"
 
     @property
     def spacing(self) -> np.ndarray:
@@ -78,6 +85,36 @@ def is_volume_path(path) -> bool:
     return any(name.endswith(s) for s in VOLUME_SUFFIXES)
 
 
+def volume_files(path) -> tuple[Path, ...]:
+    """The files a label volume is read from: the file itself, then the detached data file its
+    header names (MetaImage ``ElementDataFile``, NRRD ``data file``), which must lie beside it.
+    What a study hashes for its cache and sends to workers. Raises
+    :class:`~carpalspec.errors.VolumeReadError` as :func:`read_label_volume` does."""
+    path = Path(path)
+    try:
+        detached = _detached(path)
+    except VolumeReadError:
+        raise
+    except OSError as exc:
+        raise VolumeReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except Exception as exc:  # noqa: BLE001 - a damaged header: one sentence
+        raise VolumeReadError(f"{path}: not a readable {path.suffix} header ({type(exc).__name__}: {exc})") from None
+    return (path,) if detached is None else (path, detached)
+
+
+def _detached(path: Path) -> Path | None:
+    name = path.name.lower()
+    if name.endswith((".nrrd", ".nhdr")):
+        import nrrd
+
+        with open(regular(path, what="label volume"), "rb") as handle:
+            return _nrrd_data_file(path, nrrd.read_header(handle))
+    if name.endswith((".mha", ".mhd")):
+        source = _metaimage_header(path, read_regular(path, what="label volume"))[0].get("ElementDataFile", "LOCAL")
+        return None if source == "LOCAL" else beside(path, source, what="ElementDataFile")
+    return None
+
+
 def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     """Read a label volume by its suffix (see the module docstring).
 
@@ -90,24 +127,28 @@ def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     path = Path(path)
     name = path.name.lower()
     try:
-        if name.endswith((".nii", ".nii.gz")):
-            labels, affine, names = _read_nifti(path, max_voxels)
-        elif name.endswith((".nrrd", ".nhdr")):
-            labels, affine, names = _read_nrrd(path, max_voxels)
-        elif name.endswith((".mha", ".mhd")):
-            labels, affine, names = _read_metaimage(path, max_voxels)
-        else:
-            raise VolumeReadError(f"{path}: not a label volume (expected one of {', '.join(VOLUME_SUFFIXES)})")
+        with np.errstate(invalid="ignore", over="ignore"):  # a damaged header's NaN sizes: refused below, not warned
+            labels, affine, names, data_file, space = _read_by_suffix(path, name, max_voxels)
     except VolumeReadError:
         raise
     except OSError as exc:
         raise VolumeReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except Exception as exc:  # the readers' own errors on damaged files: one sentence
         raise VolumeReadError(f"{path}: not a readable {path.suffix} volume ({type(exc).__name__}: {exc})") from None
-    return _validated(labels, affine, names, path)
+    return _validated(labels, affine, names, path, data_file, space)
 
 
-def _validated(labels, affine, names, path) -> LabelVolume:
+def _read_by_suffix(path: Path, name: str, max_voxels: int):
+    if name.endswith((".nii", ".nii.gz")):
+        return _read_nifti(path, max_voxels)
+    if name.endswith((".nrrd", ".nhdr")):
+        return _read_nrrd(path, max_voxels)
+    if name.endswith((".mha", ".mhd")):
+        return _read_metaimage(path, max_voxels)
+    raise VolumeReadError(f"{path}: not a label volume (expected one of {', '.join(VOLUME_SUFFIXES)})")
+
+
+def _validated(labels, affine, names, path, data_file: Path | None, space: str) -> LabelVolume:
     labels = np.asarray(labels)
     if labels.ndim == 4 and labels.shape[3] == 1:
         labels = labels[..., 0]
@@ -130,7 +171,7 @@ def _validated(labels, affine, names, path) -> LabelVolume:
     affine = np.asarray(affine, dtype=np.float64)
     if affine.shape != (4, 4) or not np.all(np.isfinite(affine)) or abs(np.linalg.det(affine[:3, :3])) <= 0:
         raise VolumeReadError(f"{path}: the voxel-to-physical geometry is singular or not finite")
-    return LabelVolume(np.ascontiguousarray(labels), affine, dict(names), str(path))
+    return LabelVolume(np.ascontiguousarray(labels), affine, dict(names), str(path), str(data_file or ""), space)
 
 
 def _read_nifti(path: Path, max_voxels: int):
@@ -143,7 +184,7 @@ def _read_nifti(path: Path, max_voxels: int):
     unit = image.header.get_xyzt_units()[0]
     scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)  # "mm" and "unknown" stay
     affine = RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ image.affine
-    return labels, affine, {}
+    return labels, affine, {}, None, "RAS"
 
 
 def _read_nrrd(path: Path, max_voxels: int):
@@ -156,13 +197,9 @@ def _read_nrrd(path: Path, max_voxels: int):
     # What the header needs: its voxels at its type's size (8 bytes, the largest, if pynrrd cannot say).
     itemsize = getattr(nrrd.reader, "_determine_datatype", lambda header: np.dtype("f8"))(header).itemsize
     expected = _announced(path, header["sizes"], max_voxels) * itemsize
-    detached = header.get("data file") or header.get("datafile")
-    if detached:
-        if str(detached).startswith("LIST") or "%" in str(detached):
-            raise VolumeReadError(f"{path}: a NRRD 'data file' list or pattern is not supported; give one file")
-        data_file = beside(path, str(detached), what="the NRRD 'data file'")
-        regular(data_file, what="the NRRD 'data file'")
-        attached = data_file.read_bytes()
+    data_file = _nrrd_data_file(path, header)
+    if data_file is not None:
+        attached = read_regular(data_file, what="the NRRD 'data file'")
     codec = {"gzip": "gzip", "gz": "gzip", "bzip2": "bz2", "bz2": "bz2"}.get(str(header.get("encoding")).lower())
     if codec is not None:  # inflated once, bounded, before pynrrd inflates it without a bound
         _, more = inflate(attached, codec, expected + int(header.get("byte skip", 0) or 0))
@@ -200,7 +237,16 @@ def _read_nrrd(path: Path, max_voxels: int):
         match = re.fullmatch(r"Segment(\d+)_LabelValue", key)
         if match and f"Segment{match[1]}_Name" in header:
             names[int(value)] = str(header[f"Segment{match[1]}_Name"])
-    return data, affine, names
+    return data, affine, names, data_file, "RAS" if flip else "LPS"
+
+
+def _nrrd_data_file(path: Path, header) -> Path | None:
+    detached = header.get("data file") or header.get("datafile")
+    if not detached:
+        return None
+    if str(detached).startswith("LIST") or "%" in str(detached):
+        raise VolumeReadError(f"{path}: a NRRD 'data file' list or pattern is not supported; give one file")
+    return beside(path, str(detached), what="the NRRD 'data file'")
 
 
 _MET_TYPES = {
@@ -219,8 +265,8 @@ _MET_TYPES = {
 }
 
 
-def _read_metaimage(path: Path, max_voxels: int):
-    raw = read_regular(path, what="label volume")
+def _metaimage_header(path: Path, raw: bytes) -> tuple[dict, int]:
+    """The header's keys up to ``ElementDataFile``, and where the data begins in ``raw``."""
     header, at = {}, 0
     while True:
         end = raw.find(b"\n", at)
@@ -236,6 +282,12 @@ def _read_metaimage(path: Path, max_voxels: int):
         header[key.strip()] = value.strip()
         if key.strip() == "ElementDataFile":
             break
+    return header, at
+
+
+def _read_metaimage(path: Path, max_voxels: int):
+    raw = read_regular(path, what="label volume")
+    header, at = _metaimage_header(path, raw)
     missing = [k for k in ("NDims", "DimSize", "ElementType", "ElementDataFile") if k not in header]
     if missing:
         raise VolumeReadError(f"{path}: MetaImage header lacks {', '.join(missing)}")
@@ -251,9 +303,8 @@ def _read_metaimage(path: Path, max_voxels: int):
     dtype = np.dtype((">" if msb else "<") + kind)
     count = _announced(path, dims, max_voxels)
     source = header["ElementDataFile"]
-    body = (
-        raw[at:] if source == "LOCAL" else read_regular(beside(path, source, what="ElementDataFile"), what="data file")
-    )
+    data_file = None if source == "LOCAL" else beside(path, source, what="ElementDataFile")
+    body = raw[at:] if data_file is None else read_regular(data_file, what="data file")
     if header.get("CompressedData", "False").lower() == "true":
         body, more = inflate(body, "zlib", count * dtype.itemsize)
         if more:
@@ -276,7 +327,7 @@ def _read_metaimage(path: Path, max_voxels: int):
     affine = np.eye(4)
     affine[:3, :3] = axes.T * spacing  # column a: the direction of axis a times its spacing
     affine[:3, 3] = origin
-    return labels, affine, {}
+    return labels, affine, {}, data_file, "LPS"
 
 
 def volume_stem(path) -> str:

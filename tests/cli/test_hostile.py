@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import hang_guard
 
 from carpalspec import save_mesh
 from carpalspec.cli import main
@@ -150,7 +151,7 @@ MALFORMED = [
     (
         "offsets.vtk",
         lambda: valid(".vtk", binary=False).replace(b"POLYGONS 81", b"POLYGONS 80"),
-        "POLYGONS OFFSETS without CONNECTIVITY",
+        "CONNECTIVITY does not follow the 80 OFFSETS",
     ),
     (
         "unknown_type.vtk",
@@ -576,6 +577,38 @@ def test_a_mesh_path_that_is_no_file_fails_alone(kind, tmp_path, capsys):
     assert code == 1 and "Traceback" not in err
     assert {"loop": "leads to no file", "dangling": "leads to no file", "fifo": "is a FIFO"}[kind] in err
     assert len(open(tmp_path / "g.csv").read().splitlines()) == 2  # the header and the good mesh
+
+
+@pytest.mark.parametrize("kind", ["loop", "dangling", "fifo", "folder"])
+@pytest.mark.parametrize("volume", [False, True])
+def test_a_study_row_that_is_no_file_fails_alone(kind, volume, tmp_path):
+    """The same in a study's batch, with and without its cache, for a mesh and for a label volume's
+    detached data file (once: the batch read the FIFO itself and blocked for ever)."""
+    from carpalspec.study.batch import GpsParameters, iter_gps
+
+    odd = tmp_path / ("data.raw" if volume else "odd.stl")
+    if kind == "loop":
+        odd.symlink_to(odd)
+    elif kind == "dangling":
+        odd.symlink_to(tmp_path / "gone.stl")
+    elif kind == "fifo":
+        os.mkfifo(odd)
+    else:
+        odd.mkdir()
+    if volume:
+        dims = "DimSize = 10 10 10\nElementType = MET_UCHAR\n"
+        (tmp_path / "odd.mhd").write_text(f"NDims = 3\n{dims}ElementDataFile = data.raw\n")
+    save_mesh(tmp_path / "good.stl", GOOD)
+    rows = [{"path": str(tmp_path / "good.stl")}, {"path": str(tmp_path / ("odd.mhd" if volume else "odd.stl"))}]
+    rows[1] |= {"label": "1", "bone": "lunate"} if volume else {}
+    for cache in (None, tmp_path / "cache"):
+        with hang_guard(30):  # a guard against the hang, not a clock: the run takes 0.02 s
+            results = sorted(iter_gps(rows, GpsParameters(k=4), cache_dir=cache), key=lambda r: r.index)
+        assert results[0].ok and not results[1].ok
+        reason = results[1].reason
+        assert reason.startswith(rows[1]["path"] + ": ") and ("data" in reason) == volume
+        link = "link that leads to no file" if volume else "link that leads to no file (a loop, or its target is gone)"
+        assert {"loop": link, "dangling": link, "fifo": "is a FIFO", "folder": "is a folder"}[kind] in reason
 
 
 def test_a_study_record_nested_beyond_reading_is_one_sentence(tmp_path):

@@ -482,6 +482,7 @@ def test_a_link_in_the_study_folder_is_never_followed(link, tmp_path, capsys):
     assert sorted(p.name for p in outside.iterdir()) == ["lunate_right.csv", "notes.txt"]
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # once: a quantile of NaNs warned on stderr
 def test_a_cohort_of_one_mesh_copied_for_every_subject_is_said(tmp_path, capsys):
     """Every subject the same mesh: zero covariance in every test, a reason per cell and exit 0
     (once: LinAlgError 'not positive definite' from the shrinkage test's Cholesky factor)."""

@@ -3,6 +3,7 @@ null calibration, matched modes, and the planted bump found by ``study --local``
 
 import csv
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -292,6 +293,13 @@ def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
     assert (out / "local" / "lunate_right.vtp").exists()
     with open(out / "local" / "failures.csv", newline="") as f:
         assert list(csv.DictReader(f)) == []
+    # A run without --local leaves no maps of an earlier run to be taken for its own (once: kept),
+    # and nothing that is not a file of the study's (a hidden file, a subfolder).
+    (out / "local" / ".mine").write_text("kept")
+    (out / "local" / "notes").mkdir()
+    assert main(["study", "--manifest", str(manifest), *ARGV[1:], "--no-figures", "-o", str(out)]) == 0
+    assert sorted(p.name for p in (out / "local").iterdir()) == [".mine", "notes"]
+    assert not any(f.startswith("local/") for f in json.loads((out / "study.json").read_text())["files"])
 
 
 def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch):

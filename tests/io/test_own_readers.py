@@ -109,3 +109,25 @@ def test_vtp_in_every_layout_as_vtk_reads_it(poly, mode, compressor, header, ord
     (writer.SetByteOrderToLittleEndian if order == "little" else writer.SetByteOrderToBigEndian)()
     assert writer.Write() == 1
     assert_same(tmp_path / "m.vtp")
+
+
+@pytest.mark.parametrize("binary", [True, False])
+@pytest.mark.parametrize("section", ["POINTS", "POLYGONS"])
+@pytest.mark.parametrize("delta", [-100, -7, -1, 1, 3, 10**6])
+def test_a_lying_legacy_vtk_count_is_a_sentence_in_plain_words(poly, binary, section, delta, tmp_path):
+    """A POINTS or POLYGONS count off by any amount, in binary and ASCII files: a sentence that names
+    the section and says the count is wrong (or the file short), in printable characters (once: the
+    message quoted the binary bytes after the announced values as a 'keyword')."""
+    from carpalspec import MeshReadError
+
+    poly.save(tmp_path / "m.vtk", binary=binary)
+    data = (tmp_path / "m.vtk").read_bytes()
+    at = data.index(section.encode() + b" ") + len(section) + 1
+    end = data.index(b" ", at)
+    lie = max(int(data[at:end]) + delta, 1)
+    (tmp_path / "lie.vtk").write_bytes(data[:at] + str(lie).encode() + data[end:])
+    with pytest.raises(MeshReadError) as caught:
+        load_mesh(tmp_path / "lie.vtk")
+    message = str(caught.value)
+    assert message.isprintable() and section in message
+    assert any(s in message for s in ("count is wrong", "truncated?", "wrong count", "do not add up", "do not fit"))

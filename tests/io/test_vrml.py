@@ -296,3 +296,18 @@ def test_scene_reader_never_crashes_on_arbitrary_text(text):
         except MeshReadError:
             continue
         assert F.min() >= 0 and F.max() < len(V)
+
+
+def test_every_unclosed_list_is_said_to_be_unclosed():
+    """Each ']' of a valid Inventor file taken away in turn (a point list, an index list): the message
+    says a '[' is never closed, on the line where it opens (once: a point list that ran into the next
+    node said "0 is not followed by '{'")."""
+    text = format_iv(bone_phantom(0, level=1).vertices[:30], np.array([[0, 1, 2], [2, 1, 3]]))
+    text = text.replace("IndexedFaceSet", "Material { diffuseColor [ 1 0 0 ] }\nIndexedFaceSet")
+    closes = [i for i, c in enumerate(text) if c == "]"]
+    assert len(closes) == 3
+    for at in closes:
+        broken = text[:at] + text[at + 1 :]
+        opened = text.rfind("[", 0, at)
+        with pytest.raises(MeshReadError, match=rf"never closed.*\(line {text.count(chr(10), 0, opened) + 1}\)"):
+            parse_scene(broken, source="x.iv")

@@ -125,3 +125,30 @@ def test_real_bone_mass_equals_area(shared_meshes):
     assert ops.mass.sum() == pytest.approx(surface_area(bone), rel=EXACT)
     # Area of a carpal bone in metres: ~5e-4 to 1.6e-3 m^2 (shared/meshes/README.md).
     assert 5e-4 <= ops.area <= 1.6e-3
+
+
+@pytest.mark.parametrize("exponent", range(-120, 121, 15))
+def test_every_scale_is_a_spectrum_or_a_sentence_saying_rescale(exponent):
+    """Across 240 orders of magnitude: inside the coordinate limits lambda * A is the unit mesh's
+    (scale invariance, to rounding), outside them the mesh check and the operators both say
+    "rescale", never an infinite matrix or zero-area faces (once: 1e150 said "mass matrix has NaN",
+    1e-90 "zero-area faces")."""
+    from carpalspec import MeshDefectError, check_mesh, spectrum
+    from carpalspec.mesh import COORDINATE_LIMITS
+    from carpalspec.phantoms import icosphere
+
+    unit = icosphere(2)
+    mesh = unit.with_vertices(unit.vertices * 10.0**exponent)
+    inside = COORDINATE_LIMITS[0] <= 2 * 10.0**exponent and 10.0**exponent <= COORDINATE_LIMITS[1]
+    if inside:
+        assert check_mesh(mesh).ok
+        reference, scaled = spectrum(unit, 5, vectors=False), spectrum(mesh, 5, vectors=False)
+        # lambda * A is scale-invariant exactly; the operators round at each scale: 1e-9 relative.
+        np.testing.assert_allclose(scaled.values * scaled.area, reference.values * reference.area, rtol=1e-9)
+        return
+    assert any("rescale the mesh" in p for p in check_mesh(mesh).problems)
+    with pytest.raises(MeshDefectError, match="rescale the mesh") as caught:
+        spectrum(mesh, 5, vectors=False)
+    assert "repair()" not in str(caught.value)  # repair cannot rescale: no hint that it can
+    with pytest.raises(SolverError, match="rescale the mesh"):
+        laplace_beltrami(mesh.vertices, mesh.faces)

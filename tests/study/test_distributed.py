@@ -180,24 +180,27 @@ def test_study_command_on_a_running_scheduler(client, tmp_path, capsys):
     assert len(list((tmp_path / "cache").rglob("*.npz"))) == 8  # written here, from shipped results
 
 
-def test_labels_of_one_image_have_their_own_entries_on_the_cluster(client, tmp_path):
+@pytest.mark.parametrize("suffix", [".nii.gz", ".mhd", ".nhdr"])
+def test_labels_of_one_image_have_their_own_entries_on_the_cluster(client, tmp_path, suffix):
     """Two labels of one volume, computed on the cluster and read back from its cache: each its own
     spectrum (once: the Dask path keyed entries by the file's bytes alone, and a rerun served the
-    first label's spectrum as the second's, exit 0)."""
-    from conftest import oblique_affine, write_nifti
+    first label's spectrum as the second's, exit 0). A header with its voxels in a data file beside
+    it (.mhd + .raw, .nhdr + .raw) is computed on every backend, its data file counts in the key, and
+    is shipped with it (once: the header alone was hashed and sent, and every row failed)."""
+    from conftest import oblique_affine, write_volume
 
     voxel, grid = 0.5, np.indices((44, 30, 30)).transpose(1, 2, 3, 0) * 0.5
     labels = np.zeros((44, 30, 30), dtype=np.int16)
     labels[np.linalg.norm(grid - (5.5, 7.5, 7.5), axis=-1) < 4.0] = 1  # a ball of radius 4 mm
     labels[np.linalg.norm(grid - (15.5, 7.5, 7.5), axis=-1) < 5.5] = 2  # and one of 5.5 mm
-    write_nifti(tmp_path / "wrist.nii.gz", labels, oblique_affine(voxel))
+    path = tmp_path / f"wrist{suffix}"
+    write_volume(path, labels, oblique_affine(voxel))
     rows = [
-        {"path": str(tmp_path / "wrist.nii.gz"), "subject": "s", "group": "a", "side": "right", "bone": bone,
-         "label": label}
+        {"path": str(path), "subject": "s", "group": "a", "side": "right", "bone": bone, "label": label}
         for label, bone in ((1, "lunate"), (2, "scaphoid"))
-    ]  # fmt: skip
+    ]
     params = GpsParameters(k=6, target_vertices=600)
-    local = {r.index: r.eigenvalues for r in iter_gps(rows, params)}
+    local = {r.index: r.eigenvalues for r in iter_gps(rows, params, cache_dir=tmp_path / "cache-local")}
     assert local[0][0] > 1.5 * local[1][0]  # the small ball's lambda_1 is (5.5 / 4)^2 ~ 1.9 times the large one's
     for ship in (False, True):
         cache = tmp_path / f"cache-{ship}"
@@ -208,3 +211,8 @@ def test_labels_of_one_image_have_their_own_entries_on_the_cluster(client, tmp_p
                 # one-thread BLAS (bit-identical in practice); 1e-9 leaves room for a worker's order.
                 np.testing.assert_allclose(got[i].eigenvalues, local[i], rtol=1e-9, err_msg=f"label {i + 1}")
         assert all(r.cached for r in got.values())
+    if suffix != ".nii.gz":  # new voxels in the data file, the same header: computed anew, not served
+        write_volume(path, np.where(labels == 2, 1, np.where(labels == 1, 2, 0)), oblique_affine(voxel))
+        swapped = by_index(iter_gps(rows, params, cache_dir=tmp_path / "cache-local"))
+        assert not any(r.cached for r in swapped.values())
+        np.testing.assert_allclose(swapped[0].eigenvalues, local[1], rtol=1e-9)

@@ -57,3 +57,44 @@ def test_a_name_stays_a_name(where, name, tmp_path):
     for block in re.findall(r"(?:^\|.*\|\n)+", report, flags=re.M):  # every table keeps its columns
         widths = {len(re.split(r"(?<!\\)\|", line.strip())) for line in block.splitlines()}
         assert len(widths) == 1, block
+
+
+@pytest.mark.filterwarnings("error::UserWarning")  # a glyph missing from the font is one too
+def test_names_from_file_names_no_font_can_draw(tmp_path, capsys):
+    """Subjects and groups taken from file names (``--folder --pattern``) that are not UTF-8, or hold
+    a line break, an escape sequence or a right-to-left override: every figure is drawn (once: the
+    font renderer raised a TypeError on the subject 'S\\udce9' and the study ended in a traceback),
+    and the tables keep the names' exact bytes."""
+    import os
+
+    from carpalspec.cli import main
+
+    manifest = write_phantom_cohort(tmp_path / "c", n_per_group=3, bones=("lunate",), sides=("right",), level=2)
+    with open(manifest, newline="") as f:
+        rows = list(csv.DictReader(f))
+    odd = {"S01": "S\udce9", "S02": "S\n2", "S04": "S\x1b[31m4", "S05": "S\u202e5"}
+    folder = tmp_path / "named"
+    folder.mkdir()
+    for row in rows:
+        group = "gr\udcfcn" if row["group"] == rows[0]["group"] else row["group"]
+        name = f"{group}_{odd.get(row['subject'], row['subject'])}_{row['side']}_{row['bone']}.vtp"
+        shutil.copy(tmp_path / "c" / row["path"], os.fsencode(folder) + b"/" + os.fsencode(name))
+    out = tmp_path / "out"
+    argv = [
+        "study",
+        "--folder",
+        str(folder),
+        "--pattern",
+        "{group}_{subject}_{side}_{bone}.vtp",
+        "-k",
+        "6",
+        "-o",
+        str(out),
+    ]
+    assert main(argv + ["--permutations", "50", "--classifier-permutations", "5", "-q"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    drawn = {p.name for p in out.glob("*.png")}
+    assert {"cohort.png", "p_curves.png", "distance_matrices.png", "embedding.png"} <= drawn
+    table = (out / "gps.csv").read_bytes()
+    for name in [*odd.values(), "gr\udcfcn"]:
+        assert os.fsencode(name) in table  # written as it was read: the bytes of the file name

@@ -3,7 +3,7 @@ there, a second run into the same folder. Each asserts the exit code, the messag
 
 import numpy as np
 import pandas as pd
-from conftest import oblique_affine, write_nifti
+from conftest import oblique_affine, write_volume
 
 from carpalspec._files import folder_lock
 from carpalspec.cli import main
@@ -11,12 +11,13 @@ from carpalspec.cli.labels_to_mesh import LOCK_NAME
 
 
 def two_balls(path, radii=(4.0, 3.0)):
+    """Labels 2 and 3, balls of these radii [mm], at 0.5 mm in the format ``path``'s suffix names."""
     grid = np.indices((40, 24, 24)).transpose(1, 2, 3, 0) * 0.5
     labels = np.zeros((40, 24, 24), dtype=np.int16)
     labels[np.linalg.norm(grid - (5.5, 5.75, 5.75), axis=-1) < radii[0]] = 2
     labels[np.linalg.norm(grid - (14.0, 5.75, 5.75), axis=-1) < radii[1]] = 3
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_nifti(path, labels, oblique_affine(0.5))
+    write_volume(path, labels, oblique_affine(0.5))
     return path
 
 
@@ -56,7 +57,7 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path, capsys):
 
 def test_an_image_with_no_label_says_so_and_claims_no_table(tmp_path, capsys):
     """Once: 'wrote ... meshing.csv' and none written."""
-    from conftest import oblique_affine, write_nifti
+    from conftest import write_nifti
 
     write_nifti(tmp_path / "empty.nii.gz", np.zeros((8, 8, 8), dtype=np.int16), oblique_affine(1.0))
     out = tmp_path / "out"
@@ -65,3 +66,14 @@ def test_an_image_with_no_label_says_so_and_claims_no_table(tmp_path, capsys):
     assert "the volume holds no label (every voxel is 0)" in captured.err
     assert "wrote no surface" in captured.out and not (out / "meshing.csv").exists()
     assert (out / "meshing_failures.csv").is_file()
+
+
+def test_a_detached_data_file_is_named_in_the_table(tmp_path, capsys):
+    """A .mhd header with its voxels in a .raw beside it: meshed, and meshing.csv names the data file
+    (the bytes the surface came from), not only the header."""
+    image = two_balls(tmp_path / "m.mhd")
+    out = tmp_path / "out"
+    argv = [str(image), "--labels", "2=scaphoid", "--target-vertices", "400", "--format", "ply", "-q"]
+    assert main(["labels-to-mesh", *argv, "-o", str(out)]) == 0
+    table = pd.read_csv(out / "meshing.csv")
+    assert list(table["data_file"]) == [str(tmp_path / "m.raw")] and meshed(out) == ["m_scaphoid.ply"]

@@ -4,13 +4,13 @@ shapes the masks were made from, and hostile volumes and options."""
 from __future__ import annotations
 
 import gzip
-import zlib
+import re
 
 import igl
 import nrrd
 import numpy as np
 import pytest
-from conftest import oblique_affine, read_until, write_nifti
+from conftest import oblique_affine, read_until, write_mha, write_nifti, write_nrrd, write_volume
 
 from carpalspec import check_mesh, load_mesh, spectrum
 from carpalspec.cli import main
@@ -36,32 +36,6 @@ def sphere_mask(radius: float, voxel: float, label: int = 2):
     return inside.astype(np.int16) * label, affine
 
 
-def write_nrrd(path, labels, lps_affine, **extra):
-    header = {
-        "space": "left-posterior-superior",
-        "space directions": lps_affine[:3, :3].T,
-        "space origin": lps_affine[:3, 3],
-        "encoding": "gzip",
-        **extra,
-    }
-    nrrd.write(str(path), labels, header, index_order="F")
-
-
-def write_mha(path, labels, lps_affine, *, compressed=False):
-    spacing = np.linalg.norm(lps_affine[:3, :3], axis=0)
-    directions = (lps_affine[:3, :3] / spacing).T.ravel()  # triple a: the direction of axis a
-    body = np.asfortranarray(labels.astype("<i2")).tobytes(order="F")
-    body = zlib.compress(body) if compressed else body
-    header = (
-        f"ObjectType = Image\nNDims = 3\nDimSize = {' '.join(map(str, labels.shape))}\n"
-        f"ElementType = MET_SHORT\nElementSpacing = {' '.join(repr(float(x)) for x in spacing)}\n"
-        f"Offset = {' '.join(repr(float(x)) for x in lps_affine[:3, 3])}\n"
-        f"TransformMatrix = {' '.join(repr(float(x)) for x in directions)}\n"
-        f"CompressedData = {'True' if compressed else 'False'}\nElementDataFile = LOCAL\n"
-    )
-    path.write_bytes(header.encode() + body)
-
-
 def voxelised(mesh_mm, voxel: float):
     """Inside of a closed mesh (winding number > 1/2) at ``voxel`` mm; (labels, LPS affine) so
     that the mask lies where the mesh lies."""
@@ -84,17 +58,13 @@ def ball():
 # -- readers ------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("fmt", ["nii", "nii.gz", "nrrd", "mha", "mha-zlib"])
+@pytest.mark.parametrize("fmt", ["nii", "nii.gz", "nrrd", "nhdr", "mha", "mha-zlib", "mhd"])
 def test_readers_put_voxels_where_the_file_says(tmp_path, ball, fmt):
     labels, affine = ball
     path = tmp_path / f"ball.{fmt.split('-')[0]}"
-    if fmt.startswith("nii"):
-        write_nifti(path, labels, affine)
-    elif fmt == "nrrd":
-        write_nrrd(path, labels, affine)
-    else:
-        write_mha(path, labels, affine, compressed=fmt == "mha-zlib")
+    write_volume(path, labels, affine, compressed=fmt == "mha-zlib")
     volume = read_label_volume(path)
+    assert (volume.data_file != "") == (fmt in ("nhdr", "mhd"))  # a detached data file is named
     np.testing.assert_array_equal(volume.labels, labels)
     # float32 in the NIfTI header: the affine comes back to single precision.
     np.testing.assert_allclose(volume.affine, affine, rtol=0, atol=1e-5 if fmt.startswith("nii") else 0)
@@ -196,6 +166,9 @@ def test_real_bone_mask_lands_on_the_bone(tmp_path, shared_meshes):
     )
     assert code == 0
     mesh = load_mesh(tmp_path / "out" / "case 7é_scaphoid.vtp")
+    # In the NIfTI's own world, RAS: the bone voxelised in LPS lies at (-x, -y, z) there.
+    assert mesh.space == "RAS"
+    bone = bone.with_vertices(bone.vertices * [-1.0, -1.0, 1.0])
     d2, _, _ = igl.point_mesh_squared_distance(mesh.vertices, bone.vertices, bone.faces)
     # Measured: mean 0.017 mm, largest 0.17 mm; half a voxel is 0.125 mm.
     assert np.sqrt(d2).mean() < 0.125 / 2
@@ -467,21 +440,30 @@ def test_study_volume_options_are_refused(tmp_path, capsys, argv, message):
     assert message in capsys.readouterr().err
 
 
-def test_a_worker_sent_the_bytes_meshes_the_same(tmp_path, ball):
+@pytest.mark.parametrize("suffix", [".nii.gz", ".mhd"])
+def test_a_worker_sent_the_bytes_meshes_the_same(tmp_path, ball, suffix):
+    """A worker that cannot see the files meshes from their bytes (a .mhd header and its .raw data
+    file alike), and every message names the file the user gave, never the worker's private copy."""
+    from carpalspec.volumes import volume_files
     from carpalspec.volumes.meshing import label_file_surface
 
     labels, affine = ball
-    write_nifti(tmp_path / "b.nii.gz", labels, affine)
-    content = (tmp_path / "b.nii.gz").read_bytes()
-    here = label_file_surface(tmp_path / "b.nii.gz", "2", "x", target_vertices=800).mesh
-    sent = label_file_surface(tmp_path / "elsewhere" / "b.nii.gz", "2", "x", target_vertices=800, content=content)
+    write_volume(tmp_path / f"b{suffix}", labels, affine)
+    files = {p.name: p.read_bytes() for p in volume_files(tmp_path / f"b{suffix}")}
+    assert len(files) == (2 if suffix == ".mhd" else 1)
+    here = label_file_surface(tmp_path / f"b{suffix}", "2", "x", target_vertices=800).mesh
+    elsewhere = tmp_path / "elsewhere" / f"b{suffix}"
+    sent = label_file_surface(elsewhere, "2", "x", target_vertices=800, files=files)
     np.testing.assert_array_equal(sent.mesh.vertices, here.vertices)
-    assert sent.row["image"] == str(tmp_path / "elsewhere" / "b.nii.gz")
-    with pytest.raises(VolumeReadError, match=r"^.*elsewhere/b\.nii\.gz: not a readable") as info:
-        label_file_surface(tmp_path / "elsewhere" / "b.nii.gz", "2", content=content[:200])
-    assert "volume.nii.gz" not in str(info.value)  # the private copy is never named
+    assert sent.row["image"] == str(elsewhere)
+    assert sent.row["data_file"] == ("" if suffix == ".nii.gz" else str(tmp_path / "elsewhere" / "b.raw"))
+    header = next(iter(files))
+    with pytest.raises(VolumeReadError, match=rf"^{re.escape(str(elsewhere))}: ") as info:
+        label_file_surface(elsewhere, "2", files={**files, header: files[header][:200]} if suffix == ".nii.gz"
+                           else {header: files[header]})  # fmt: skip
+    assert "/tmp" not in str(info.value).replace(str(tmp_path), "")  # the private copy is never named
     with pytest.raises(MeshingError, match="label 'two' is not an integer"):
-        label_file_surface(tmp_path / "b.nii.gz", "two")
+        label_file_surface(tmp_path / f"b{suffix}", "two")
 
 
 def test_mesh_cache_keys_did_not_change():

@@ -1,0 +1,177 @@
+"""Property-based fuzzing of the label-volume readers and of the study's cache reader, as the mesh
+readers are fuzzed (tests/io/test_fuzz.py): about 6,000 generated files per run, derandomised.
+
+Each case starts from a valid file (NIfTI plain and gzip, NRRD raw and gzip with its header attached
+or detached, MetaImage raw and zlib, attached or detached; a cache entry) and damages it as files are
+damaged: cut short, bytes flipped, runs deleted, inserted or repeated, numbers of the header replaced
+by hostile ones (-1, 0, nan, 1e308, huge sizes). The property: a volume is read whole (3-D integer
+labels, a finite non-singular affine) or the reader raises VolumeReadError; a cache entry is used
+only when it holds a valid spectrum, and is otherwise refused with a reason. Never another
+exception, never more memory than the bound (a ceiling of 10^6 voxels here).
+"""
+
+import functools
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import oblique_affine, write_volume
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from carpalspec.errors import VolumeReadError
+from carpalspec.volumes import read_label_volume
+
+HOSTILE_NUMBERS = [b"-1", b"0", b"nan", b"inf", b"1e308", b"4294967295", b"99999999999999999999", b"3.5", b""]
+LABELS = np.zeros((9, 8, 7), dtype=np.int16)
+LABELS[2:6, 2:6, 2:5] = 3
+CEILING = 10**6  # voxels: a damaged size announcing more is refused before anything is read
+
+
+@functools.lru_cache
+def valid(kind: str) -> dict[str, bytes]:
+    """The files of a valid volume of ``kind`` (a suffix, ``-zlib`` for MetaImage's compressed
+    variant), by name: the header first."""
+    suffix, _, variant = kind.partition("-")
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / f"v{suffix}"
+        write_volume(path, LABELS, oblique_affine(0.5), compressed=variant == "zlib")
+        names = [path.name] + sorted(p.name for p in Path(folder).iterdir() if p != path)
+        return {name: (Path(folder) / name).read_bytes() for name in names}
+
+
+@st.composite
+def damaged(draw, data: bytes, numbers_only_in: int | None = None) -> bytes:
+    if draw(st.integers(0, 19)) == 0:  # one case in 20: bytes with no structure at all
+        return draw(st.binary(max_size=400))
+    data = bytearray(data)
+    for _ in range(draw(st.integers(1, 4))):
+        if not data:
+            break
+        i = draw(st.integers(0, len(data) - 1))
+        op = draw(st.sampled_from(["cut", "flip", "delete", "insert", "repeat", "number"]))
+        if op == "cut":
+            del data[i:]
+        elif op == "flip":
+            data[i] = draw(st.integers(0, 255))
+        elif op == "delete":
+            del data[i : i + draw(st.integers(1, 64))]
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=16))
+        elif op == "repeat":
+            data[i:i] = data[i : i + draw(st.integers(1, 256))]
+        else:  # a number of the text header (NRRD, MetaImage) or any 4 bytes (NIfTI's binary header)
+            head = bytes(data[: numbers_only_in or len(data)])
+            numbers = [m.span() for m in re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?", head)]
+            if numbers:
+                a, b = numbers[draw(st.integers(0, len(numbers) - 1))]
+                data[a:b] = draw(st.sampled_from(HOSTILE_NUMBERS))
+            elif len(data) >= 4:
+                at = draw(st.integers(0, min(len(data), 348) - 4))
+                data[at : at + 4] = draw(
+                    st.sampled_from([b"\xff\xff\xff\xff", b"\x00\x00\x00\x00", b"\x7f\xff\xff\xff"])
+                )
+    return bytes(data)
+
+
+def _check_volume(folder: Path, files: dict[str, bytes]) -> None:
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    try:
+        volume = read_label_volume(folder / next(iter(files)), max_voxels=CEILING)
+    except VolumeReadError as exc:
+        assert str(folder / next(iter(files))) in str(exc)  # the message names the file
+        return
+    assert volume.labels.ndim == 3 and np.issubdtype(volume.labels.dtype, np.integer)
+    assert volume.labels.size <= CEILING
+    assert np.all(np.isfinite(volume.affine)) and abs(np.linalg.det(volume.affine[:3, :3])) > 0
+
+
+# Examples per kind (file damaged): 5,000 in all, ~20 s.
+CASES = {
+    ".nii": 500,
+    ".nii.gz": 700,
+    ".nrrd": 700,
+    ".nhdr": 600,
+    ".nhdr+data": 300,
+    ".mha": 700,
+    ".mha-zlib": 700,
+    ".mhd": 500,
+    ".mhd+data": 300,
+}
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a damaged header is refused, not warned about
+@pytest.mark.parametrize("case", CASES)
+def test_volume_readers_survive_damaged_files(case, tmp_path):
+    kind, _, part = case.partition("+")
+    files = valid(kind)
+    target = list(files)[1] if part else list(files)[0]  # the header, or the detached data file
+    header_end = files[target].find(b"\n\n") if kind in (".nrrd", ".nhdr") else files[target].find(b"LOCAL")
+
+    @settings(
+        max_examples=CASES[case],
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture],
+    )
+    @given(damaged(files[target], numbers_only_in=header_end if header_end > 0 else None))
+    def run(data):
+        _check_volume(tmp_path, {**files, target: data})
+
+    run()
+
+
+def test_the_undamaged_volumes_read_back(tmp_path):
+    """The starting points are valid: every damaged case is a damaged *volume*."""
+    for kind in dict.fromkeys(c.partition("+")[0] for c in CASES):
+        folder = tmp_path / kind.strip(".")
+        folder.mkdir()
+        for name, data in valid(kind).items():
+            (folder / name).write_bytes(data)
+        volume = read_label_volume(folder / next(iter(valid(kind))))
+        np.testing.assert_array_equal(volume.labels, LABELS, err_msg=kind)
+
+
+def test_cache_reader_uses_only_a_valid_spectrum(tmp_path):
+    """A cache entry damaged in every way: either the reader returns a spectrum (k finite, positive,
+    ascending eigenvalues, a positive area) or it returns none with a reason; it never raises."""
+    from carpalspec.study.batch import GpsParameters, MeshGps, _read_cache, _write_cache
+
+    k = 6
+    good = MeshGps(0, {"path": "m.stl"}, np.linspace(0.1, 0.6, k), 12.5, 642, backend="dense")
+    entry = tmp_path / "entry.npz"
+    _write_cache(entry, good, GpsParameters(k=k))
+    valid_entry = entry.read_bytes()
+    assert _read_cache(entry, k)[0] is not None  # the starting point is a hit
+
+    @settings(max_examples=1500, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
+    @given(damaged(valid_entry))
+    def run(data):
+        entry.write_bytes(data)
+        hit, problem = _read_cache(entry, k)
+        if hit is None:
+            assert problem.startswith(f"cache entry {entry}") and problem.endswith("recomputed")
+            return
+        lam = hit["eigenvalues"]
+        assert lam.shape == (k,) and np.all(np.isfinite(lam)) and np.all(lam > 0) and np.all(np.diff(lam) >= 0)
+        assert np.isfinite(hit["area"]) and hit["area"] > 0
+
+    run()
+
+
+def test_a_cache_member_of_another_type_is_refused(tmp_path):
+    """Members of the right names but of text, objects' absence or other shapes (an entry written
+    by something else): refused with a reason (once: text eigenvalues raised a TypeError)."""
+    from carpalspec.study.batch import _read_cache
+
+    entry = tmp_path / "e.npz"
+    for eigenvalues, area in [(np.array(list("abcdef")), 1.0), (np.ones((2, 3)), 1.0), (np.arange(1.0, 7), "x"),
+                              (np.arange(1.0, 7), np.ones(3)), (np.array(7.0), 1.0)]:  # fmt: skip
+        np.savez(entry, eigenvalues=eigenvalues, area=area, n_vertices=100)
+        hit, problem = _read_cache(entry, 6)
+        assert hit is None and "recomputed" in problem, (eigenvalues, area)

@@ -137,8 +137,11 @@ def _coordinates(text: str):
 
 
 def _effect(text: str):
+    """``observed``, ``g=X`` (X in (0, 10]: every coordinate shifted by X SDs) or D in (0, 100]."""
     if text == "observed":
         return text
+    if text.startswith("g="):
+        return f"g={_number(text[2:], float, 0.0, 10.0, open_lo=True):g}"
     return _number(text, float, 0.0, 100.0, open_lo=True)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .._files import write_table
 from ..stats.power import SIZES, cell_power
 from .driver import _refuse_output, _say, _usage_error
@@ -42,6 +44,9 @@ def run(args) -> int:
     except ValueError as exc:
         _usage_error(f"{args.gps}: {exc}")
     names, curve, current = result.names, result.curve, result.current
+    if args.effect == "observed":
+        print("carpalspec: power at the observed difference ('observed power') only restates the p and is "
+              "inflated by chance; plan with a stated effect (--effect g=0.5)", file=sys.stderr)  # fmt: skip
     write_table(out / "power.csv", result.table())
     plot_power(curve, out / "power.png", current=current, title=f"{bone} {side}: power of {names[0]} vs {names[1]}")
     for t in curve.power:
@@ -65,8 +70,9 @@ def add_parser(sub, common) -> None:
         "--effect",
         type=_effect,
         default=default_of(cell_power, "effect"),
-        help="'observed' (the observed mean difference) or a Mahalanobis distance D > 0 in its direction "
-        "(default %(default)s)",
+        help="the effect to plan for: g=X (every coordinate shifted by X within-group SDs, X in (0, 10]), "
+        "a Mahalanobis distance D in (0, 100] in the observed difference's direction, or 'observed' "
+        "(post hoc: restates the p, not for planning) (default %(default)s)",
     )
     p.add_argument(
         "--coordinates",

@@ -375,9 +375,10 @@ def _add_statistics_options(p) -> None:
     )
     stats.add_argument(
         "--equivalence-margin",
-        type=_fraction(0.0, 10.0, open_lo=True),
-        help="margin of the left/right equivalence tests, in between-subject SDs, in (0, 10] "
-        "(default: the bone's segmentation noise with --segmentation-noise, else 0.5)",
+        type=_fraction(0.0, 1.0, open_lo=True),
+        metavar="SHARE",
+        help="margin of the left/right equivalence tests, a share of each coordinate's mean, in (0, 1], "
+        "fixed in advance (default: the bone's segmentation noise with --segmentation-noise, else 0.01)",
     )
     stats.add_argument(
         "--segmentation-noise",

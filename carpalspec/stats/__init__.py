@@ -32,6 +32,7 @@ from .univariate import (
     paired_equivalence_test,
     rank_sum_test,
     signed_rank_test,
+    simultaneous_hedges_g_intervals,
 )
 
 __all__ = [
@@ -61,5 +62,6 @@ __all__ = [
     "relabellings",
     "selection_adjusted",
     "side_and_dominance",
+    "simultaneous_hedges_g_intervals",
     "signed_rank_test",
 ]

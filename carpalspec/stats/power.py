@@ -124,11 +124,14 @@ class CellPower:
         return pd.DataFrame(rows)
 
 
-def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="observed", sizes=SIZES,
+def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=0.8", sizes=SIZES,
                simulations: int = 200, seed: int = 0, on_size=None) -> CellPower:  # fmt: skip
-    """The power of the group tests for one bone and side of a study's GPS table (``gps.csv``), at
-    the observed difference (``effect="observed"``) or at a Mahalanobis distance ``effect`` in its
-    direction, for ``sizes`` subjects per group and the study's own. A cell that cannot be
+    """The power of the group tests for one bone and side of a study's GPS table (``gps.csv``), for
+    ``sizes`` subjects per group and the study's own, at a stated effect: ``"g=X"`` (every coordinate
+    shifted by X within-group SDs; the default, g = 0.8), a number D (a Mahalanobis distance D in the
+    observed difference's direction), or ``"observed"`` (the observed difference: "observed power",
+    which chance inflates and which only restates the p; for comparison, not for planning). The
+    cell's pooled covariance is the nuisance every effect is simulated with. A cell that cannot be
     simulated (not two groups, fewer than 2 subjects in one) is a ``ValueError`` saying why."""
     from ..tables import coordinate_count, gps_matrix, records
 
@@ -152,7 +155,9 @@ def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="ob
             f"{bone} {side}: the pooled covariance of the {n} coordinates is singular (subjects that repeat one "
             "another, too few of them, or constant coordinates): no power can be simulated from it"
         )
-    if effect != "observed":
+    if isinstance(effect, str) and effect.startswith("g="):
+        delta = float(effect[2:]) * np.sqrt(np.diag(covariance))
+    elif effect != "observed":
         delta = delta * effect / mahalanobis(delta, covariance)
     current = min(len(X), len(Y))
     sizes = tuple(sorted(set(sizes) | {current}))

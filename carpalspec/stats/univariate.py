@@ -43,6 +43,24 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
     return g, low, high
 
 
+def simultaneous_hedges_g_intervals(X: np.ndarray, Y: np.ndarray, max_abs_g_null95: float):
+    """``(g, low, high)`` per coordinate, intervals that hold for all the coordinates at once at 95%:
+    the max-T null's 95th percentile of the largest ``|g|`` (``max_abs_g_null95``, from
+    :func:`~carpalspec.stats.selection_adjusted` on the same X and Y) turned into the per-coordinate
+    level it implies, each coordinate's then inverted through the noncentral t as
+    :func:`hedges_g_interval` does. So the interval of a coordinate picked for its largest ``|t|``
+    keeps its coverage (a fixed-coordinate 95% interval beside the max covered 72.5% under the null);
+    the noncentral inversion keeps it under an effect too. NaN where undefined."""
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    n1, n2 = len(X), len(Y)
+    if min(n1, n2) < 2 or not np.isfinite(max_abs_g_null95):
+        nan = np.full(X.shape[1], np.nan)
+        return hedges_g(X, Y), nan, nan.copy()
+    scale = (1 - 3 / (4 * (n1 + n2) - 9)) * math.sqrt(1 / n1 + 1 / n2)  # g = scale * t
+    level = 1 - 2 * float(sps.t.sf(max_abs_g_null95 / scale, n1 + n2 - 2))
+    return hedges_g_interval(X, Y, level)
+
+
 # The rank-sum test is exact (its null distribution counted) up to this many subjects in all.
 MAX_EXACT_RANKS = 200
 

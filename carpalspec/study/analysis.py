@@ -222,22 +222,29 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
             "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95),
         }
     )
-    if j is not None:
-        _, low, high = stats.hedges_g_interval(X[:, j : j + 1], Y[:, j : j + 1])
+    if j is not None:  # simultaneous over the n coordinates: j was picked for its largest |t|
+        _, low, high = stats.simultaneous_hedges_g_intervals(X[:, j : j + 1], Y[:, j : j + 1], sel.max_abs_g_null95)
         out.update(max_t_hedges_g_ci_low=_num(low[0]), max_t_hedges_g_ci_high=_num(high[0]))
-    # Power at this n and the observed effect (optimistic: an observed effect is inflated by chance).
-    delta, covariance = cell_model(X[:, :n], Y[:, :n])
-    curve = power_curve(
-        delta,
-        covariance,
-        (min(len(X), len(Y)),),
-        tests=("permutation", "standardized"),
-        simulations=POWER_SIMULATIONS,
-        n_permutations=99,
-        seed=options.seed,
-    )
-    out.update(power_permutation=curve.power["permutation"][0], power_standardized=curve.power["standardized"][0])
+    # Power at stated effects, never at the observed one: "observed power" only restates the p-value
+    # (under the null it averaged 16%, not 5%). Every coordinate shifted by g within-group SDs, at this
+    # cell's n and pooled covariance (a nuisance, not the effect).
+    _, covariance = cell_model(X[:, :n], Y[:, :n])
+    for g in STATED_EFFECTS:
+        curve = power_curve(
+            g * np.sqrt(np.diag(covariance)),
+            covariance,
+            (min(len(X), len(Y)),),
+            tests=("standardized",),
+            simulations=POWER_SIMULATIONS,
+            n_permutations=99,
+            seed=options.seed,
+        )
+        out[f"power_standardized_g{g:g}"] = curve.power["standardized"][0]
     return out
+
+
+# Table 1's power: the standardised test against every coordinate shifted by g SDs (medium, large).
+STATED_EFFECTS = (0.5, 0.8)
 
 
 # Simulated studies behind Table 1's power columns: +-0.05 (one SE at 50%); `carpalspec power`

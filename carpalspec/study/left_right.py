@@ -10,7 +10,11 @@ from .. import stats
 from ..tables import coordinate_count, gps_matrix, records
 from .analysis import StudyOptions, _bone_order, _frame, _num, group_names
 
-DEFAULT_EQUIVALENCE_MARGIN = 0.5  # between-subject SDs, when neither a margin nor the noise is given
+# The left/right equivalence margin when neither a margin nor the segmentation noise is given: a share
+# of each coordinate's cohort mean, fixed before the data are seen. 1%: the change a one-voxel boundary
+# shift makes at 0.25 mm (0.6-1.5%, README). It was 0.5 between-subject SDs of the tested subjects, a
+# margin estimated from the data it tests: 22-24% "equivalent" at a true difference on the margin.
+DEFAULT_EQUIVALENCE_MARGIN = 0.01
 
 
 def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
@@ -23,11 +27,14 @@ def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
     between-subject variation that the rank-sum test leaves in its noise.
     The summary has the smallest p per bone (raw and Holm-adjusted across the
     coordinates) and a multivariate paired sign-flip test on the first
-    ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with the margin
-    ``options.equivalence_margin`` between-subject SDs (of the right sides); without one, the
-    bone's segmentation noise from ``noise`` (:func:`read_noise`: the largest relative change,
-    at the coordinate's mean), else ``DEFAULT_EQUIVALENCE_MARGIN`` SDs; and per bone how many of
-    the first ``n_coordinates`` it shows equivalent at ``alpha``.
+    ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with a margin that
+    is a share of the coordinate's mean (of the right sides): ``options.equivalence_margin``;
+    without one, the bone's segmentation noise from ``noise`` (:func:`read_noise`: the largest
+    relative change), else ``DEFAULT_EQUIVALENCE_MARGIN``; and per bone how many of the first
+    ``n_coordinates`` it shows equivalent at ``alpha``. The share is fixed in advance, and the mean
+    it scales varies little between samples (a GPS coordinate's spread is a few % of its mean), so
+    the test keeps its 5% at the margin (tested); a margin in between-subject SDs of the tested
+    subjects would not.
     """
     rows = records(rows)
     by_bone = defaultdict(list)
@@ -138,6 +145,6 @@ def _equivalence_margins(R: np.ndarray, bone: str, k: int, options: StudyOptions
         columns = [f"rel_err_{i}" for i in range(1, k + 1)]
         if len(mine) and all(c in mine for c in columns) and len(R):
             return mine[columns].max().to_numpy(float) * R.mean(axis=0), "segmentation noise"
-    spread = R.std(axis=0, ddof=1) if len(R) >= 2 else np.full(k, np.nan)
-    sds = DEFAULT_EQUIVALENCE_MARGIN if options.equivalence_margin is None else options.equivalence_margin
-    return sds * spread, f"{sds:g} SD"
+    share = DEFAULT_EQUIVALENCE_MARGIN if options.equivalence_margin is None else options.equivalence_margin
+    mean = R.mean(axis=0) if len(R) else np.full(k, np.nan)
+    return share * mean, f"{share:g} of the mean"

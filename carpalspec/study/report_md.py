@@ -274,10 +274,10 @@ def _left_right_section(stats, options) -> list[str]:
         f"coordinates (of the first {options.n_coordinates}) that a paired equivalence test (TOST) shows "
         f"within its margin at p < {options.alpha:g}: "
         + (
-            f"+-{options.equivalence_margin:g} between-subject SDs."
+            f"+-{options.equivalence_margin:g} of each coordinate's mean."
             if options.equivalence_margin is not None
-            else "the bone's segmentation noise where `--segmentation-noise` gives it, else +-0.5 "
-            "between-subject SDs (`equivalence_margin_from` in `left_right.csv`)."
+            else "the bone's segmentation noise where `--segmentation-noise` gives it, else +-1% of each "
+            "coordinate's mean (`equivalence_margin_from` in `left_right.csv`)."
         ),
         "",
     ]

@@ -144,15 +144,18 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         "carries most of the variance); **shrinkage Hotelling**: Hotelling's statistic with the "
         "Ledoit-Wolf shrunk correlation, well-posed at any n; both by permutation.",
         f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "
-        "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g).",
+        "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g). "
+        f"The interval beside it is simultaneous over the {n} coordinates (the max-T null's 95% point as "
+        "its level), so it covers although the coordinate was picked for its largest |t|.",
         "- **figure 4, adjusted**: the p of 'the fewest coordinates with p < "
         f"{options.alpha:g}' that accounts for choosing the prefix (the permutation distribution of the "
         "smallest prefix p); the raw count is a selected statistic.",
         f"- **largest |g|**: the largest |Hedges' g| over the {n} coordinates is inflated by the choice; its "
         "95% point under relabelling is given beside it, and its p equals the smallest max-T p.",
-        "- **power**: of the paper's permutation test and the standardised one at this n, simulated (100 "
-        "studies) from the cell's pooled covariance and observed difference, which chance inflates: an "
-        "upper estimate (`carpalspec power` for other sizes and effects).",
+        "- **power**: of the standardised test at this n against every coordinate shifted by g = 0.5 and "
+        "by g = 0.8 within-group SDs (stated effects: power at the observed effect would only restate the "
+        "p), simulated (100 studies) from the cell's pooled covariance (`carpalspec power` for other sizes "
+        "and effects).",
         "",
     ]
     table = [_reviewer_row(r, n) for r in rows]
@@ -165,10 +168,10 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         "paper's permutation p",
         "standardised p",
         "shrinkage Hotelling p",
-        "smallest max-T p (95% interval of its g)",
+        "smallest max-T p (simultaneous 95% interval of its g)",
         "figure 4 selection p",
         "largest abs g",
-        "power (paper's / standardised)",
+        "power at g = 0.5 / 0.8",
     ]
     if options.covariates:
         what = ", ".join(options.covariates)
@@ -209,8 +212,8 @@ def _reviewer_row(r, n: int) -> dict:
             else "n/a"
         ),
         "pow": (
-            f"{float(r['power_permutation']):.2f} / {float(r['power_standardized']):.2f}"
-            if present(r.get("power_permutation"))
+            f"{float(r['power_standardized_g0.5']):.2f} / {float(r['power_standardized_g0.8']):.2f}"
+            if present(r.get("power_standardized_g0.5"))
             else "n/a"
         ),
         "sel": _p(r.get("min_coordinates_selection_p")),

@@ -137,6 +137,8 @@ def test_command_line(tmp_path, capsys):
     [
         (["--bone", "femur"], "unknown bone"),
         (["--bone", "lunate", "--effect", "-1"], "must be in (0, 100]"),
+        (["--bone", "lunate", "--effect", "g=0"], "must be in (0, 10]"),
+        (["--bone", "lunate", "--effect", "g=x"], "not a number: 'x'"),
         (["--bone", "lunate", "--sizes", "2,10"], "must be in [3, 10000]"),
         (["--bone", "lunate", "--simulations", "5"], "must be >= 20"),
         (["--bone", "lunate", "--side", "up"], "unknown side"),
@@ -189,3 +191,25 @@ def test_a_degenerate_table_gets_a_sentence_and_no_number(edit, said, tmp_path, 
     captured = capsys.readouterr()
     assert info.value.code == 2 and said in captured.err and "Traceback" not in captured.err
     assert "power" not in captured.out and not (tmp_path / "p" / "power.csv").exists()
+
+
+def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys):
+    """The default effect is stated (every coordinate shifted by 0.8 SDs), not the observed one
+    ("observed power" restates the p: under the null it averaged 16%); asking for the observed one
+    says so."""
+    from carpalspec.stats.power import cell_model, cell_power, mahalanobis
+
+    rng = np.random.default_rng(3)
+    rows = [{"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
+             **{f"gps_{j + 1}": v for j, v in enumerate(0.1 + 0.005 * rng.standard_normal(3))}}
+            for g in "ab" for i in range(6)]  # fmt: skip
+    table = pd.DataFrame(rows)
+    result = cell_power(table, "lunate", "right", n_coordinates=3, sizes=(5,), simulations=20)
+    X, Y = (table[table["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in "ab")
+    _, covariance = cell_model(X, Y)
+    # Exact: the curve's distance is the stated shift's, computed the same way.
+    assert result.curve.distance == pytest.approx(mahalanobis(0.8 * np.sqrt(np.diag(covariance)), covariance))
+    table.to_csv(tmp_path / "gps.csv", index=False)
+    argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "3", "--sizes", "5"]
+    assert main([*argv, "--simulations", "20", "--effect", "observed", "-q", "-o", str(tmp_path / "p")]) == 0
+    assert "only restates the p" in capsys.readouterr().err

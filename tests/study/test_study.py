@@ -580,12 +580,12 @@ def test_left_right_equivalence_columns():
                     **{f"gps_raw_{j + 1}": v for j, v in enumerate(gps)},
                 }
             )
-    options = StudyOptions(n_coordinates=3, equivalence_margin=0.5)
+    options = StudyOptions(n_coordinates=3, equivalence_margin=0.05)
     per, summary = left_right(rows, options)
     R = np.array([[r[f"gps_{j}"] for j in range(1, 5)] for r in rows if r["side"] == "right"])
     L = np.array([[r[f"gps_{j}"] for j in range(1, 5)] for r in rows if r["side"] == "left"])
     row = per[per["coordinate"] == 2].iloc[0]
-    margin = 0.5 * R[:, 1].std(ddof=1)
+    margin = 0.05 * R[:, 1].mean()  # a share of the coordinate's mean
     assert row["equivalence_margin"] == pytest.approx(margin, rel=1e-12)
     assert row["equivalence_p"] == pytest.approx(paired_equivalence_test(R[:, 1], L[:, 1], margin).p_value, rel=1e-12)
     # Sides differ by 1e-4 against a between-subject SD of ~5e-3: every coordinate is equivalent,
@@ -744,7 +744,7 @@ def test_table1_power_and_interval_columns(tmp_path):
     is the max-T coordinate's exact interval of g."""
     from carpalspec import read_study
     from carpalspec.cli import main
-    from carpalspec.stats import hedges_g_interval
+    from carpalspec.stats import simultaneous_hedges_g_intervals
     from carpalspec.stats.power import cell_model, power_curve
 
     assert (
@@ -773,16 +773,16 @@ def test_table1_power_and_interval_columns(tmp_path):
     row = study.table1[study.table1["side"] == "right"].iloc[0]
     gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
     X, Y = (gps[gps["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in sorted(gps["group"].unique()))
-    delta, covariance = cell_model(X, Y)
-    curve = power_curve(
-        delta, covariance, (4,), tests=("permutation", "standardized"), simulations=100, n_permutations=99, seed=0
-    )
-    assert row["power_permutation"] == curve.power["permutation"][0]
-    assert row["power_standardized"] == curve.power["standardized"][0]
+    _, covariance = cell_model(X, Y)
+    for g in (0.5, 0.8):  # stated effects: every coordinate shifted by g SDs (never the observed one)
+        shift = g * np.sqrt(np.diag(covariance))
+        curve = power_curve(shift, covariance, (4,), tests=("standardized",), simulations=100, n_permutations=99)
+        assert row[f"power_standardized_g{g:g}"] == curve.power["standardized"][0]
+    assert "power_permutation" not in row and "power_standardized" not in row
     j = int(row["max_t_coordinate"]) - 1
-    _, low, high = hedges_g_interval(X[:, j : j + 1], Y[:, j : j + 1])
-    assert (row["max_t_hedges_g_ci_low"], row["max_t_hedges_g_ci_high"]) == pytest.approx((low[0], high[0]), rel=1e-12)
-    assert "power (paper's / standardised)" in (tmp_path / "report.md").read_text()
+    _, low, high = simultaneous_hedges_g_intervals(X[:, j : j + 1], Y[:, j : j + 1], row["max_abs_hedges_g_null95"])
+    assert (row["max_t_hedges_g_ci_low"], row["max_t_hedges_g_ci_high"]) == pytest.approx((low[0], high[0]), rel=1e-9)
+    assert "power at g = 0.5 / 0.8" in (tmp_path / "report.md").read_text()
 
 
 def test_equivalence_margin_from_segmentation_noise():
@@ -830,6 +830,6 @@ def test_equivalence_margin_from_segmentation_noise():
     )
     assert set(lunate["equivalence_margin_from"]) == {"segmentation noise"}
     hamate = per[(per["bone"] == "hamate") & (per["group"] == "all")]
-    assert set(hamate["equivalence_margin_from"]) == {"0.5 SD"}
+    assert set(hamate["equivalence_margin_from"]) == {"0.01 of the mean"}
     given, _ = left_right(rows, StudyOptions(n_coordinates=3, equivalence_margin=0.2), noise)
-    assert set(given["equivalence_margin_from"]) == {"0.2 SD"}
+    assert set(given["equivalence_margin_from"]) == {"0.2 of the mean"}

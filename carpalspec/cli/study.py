@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..phantoms import write_phantom_cohort
-from ..study.analysis import StudyOptions
+from ..study.analysis import PRIMARY_TESTS, StudyOptions
 from ..study.cohort import cohort_from_moore
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _labels_option, _refuse_output, _say, _usage_error
@@ -231,6 +231,7 @@ def _study_options(args, cohort, synthetic: bool):
         continuous=args.continuous,
         dominance=args.dominance,
         statistic=args.statistic,
+        primary=args.primary,
         classifier_permutations=args.classifier_permutations,
         seed=args.seed,
         local=args.local,
@@ -334,6 +335,13 @@ def _add_statistics_options(p) -> None:
         type=_at_least(1),
         default=OPTIONS.n_permutations,
         help="random relabellings when exact enumeration is too large (default %(default)s)",
+    )
+    stats.add_argument(
+        "--primary",
+        choices=tuple(PRIMARY_TESTS),
+        default=OPTIONS.primary,
+        help="Table 1's primary test, declared before the data: its p, Holm-adjusted across every bone and "
+        "side, is the study's answer; every other p is secondary (default %(default)s)",
     )
     stats.add_argument(
         "--statistic",

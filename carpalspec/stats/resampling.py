@@ -22,6 +22,9 @@ from .result import TestResult, _not_computable
 MAX_EXACT = 200_000
 
 
+# No quantile of a null (the largest |g|'s 95% point, the simultaneous intervals) is read off fewer
+# relabellings than this: at 2 vs 2 there are 6, and their "95% point" is their largest.
+MIN_RELABELLINGS = 20
 _CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * coordinates)
 
 
@@ -277,6 +280,9 @@ def selection_adjusted(
     if not exact:  # the observed labelling joins the random ones: (b + 1) / (m + 1)
         max_t = np.r_[np.nanmax(np.abs(t_obs)), max_t]
     max_t_p = np.array([np.mean(max_t >= abs(t) * (1 - 1e-12)) if np.isfinite(t) else np.nan for t in t_obs])
+    # A 95% point needs relabellings to read it off: from 6 (2 vs 2) it is one of them, not a quantile.
+    few = len(max_t) < MIN_RELABELLINGS
+    reason = f"{len(max_t)} relabellings: too few (< {MIN_RELABELLINGS}) for a 95% point of the null" if few else ""
     observed_min = prefix_p = np.nan
     if prefixes:
         curves, observed_curve = np.concatenate(curves), curve(observed_codes, None)[0]
@@ -292,8 +298,9 @@ def selection_adjusted(
         prefix_p,
         float(np.nanmax(np.abs(t_obs)) * scale),
         float(np.nanmin(max_t_p)),
-        float(np.quantile(max_t, 0.95) * scale),
+        np.nan if few else float(np.quantile(max_t, 0.95) * scale),
         method,
+        reason,
     )
 
 

@@ -29,9 +29,13 @@ class StudyOptions:
 
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
-    # Of the left/right equivalence tests, in between-subject SDs; None: the bone's segmentation
-    # noise when it is given (a difference re-segmenting makes is no difference), else 0.5.
+    # Of the left/right equivalence tests, a share of each coordinate's mean fixed in advance; None: the
+    # bone's segmentation noise when it is given (a difference re-segmenting makes is no difference),
+    # else carpalspec.study.left_right.DEFAULT_EQUIVALENCE_MARGIN (1%).
     equivalence_margin: float | None = None
+    # Table 1's primary test, declared before the data are seen (a key of PRIMARY_TESTS): its p,
+    # Holm-adjusted across every bone and side, is the study's answer; every other p is secondary.
+    primary: str = "standardized"
     covariates: tuple = ()  # demographics columns the group tests are adjusted for (two groups)
     dominance: str | None = None  # column naming each subject's dominant hand (left/right): left/right adjusted
     continuous: tuple = ()  # numeric columns whose association with the GPS is tested (association.csv)
@@ -43,6 +47,15 @@ class StudyOptions:
     classifier_permutations: int = 100
     alpha: float = 0.05
     seed: int = 0
+
+
+# The tests that may be declared primary, and their Table 1 column.
+PRIMARY_TESTS = {
+    "standardized": "standardized_p",  # sum of squared t: each coordinate on its own scale
+    "permutation": "permutation_p",  # the paper's (--statistic: mean distance or Hotelling)
+    "shrinkage_hotelling": "shrinkage_hotelling_p",
+    "hotelling": "manova_p",  # parametric: Hotelling's T^2 (two groups), Wilks (more)
+}
 
 
 def _frame(rows):
@@ -133,7 +146,16 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
         row["reason"] = "; ".join(reasons)
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
+    _primary(out, options.primary)
     return _frame(out), _frame(list(curves.values()))
+
+
+def _primary(out, primary: str) -> None:
+    """The declared test's p per cell, and Holm across every bone and side: one family, the study."""
+    column = PRIMARY_TESTS[primary]
+    p = np.array([r.get(column, np.nan) for r in out], dtype=float)
+    for r, value, adjusted in zip(out, p, stats.holm(p)):
+        r.update(primary_test=primary, primary_p=_num(value), primary_p_holm=_num(adjusted))
 
 
 _PAPER_COLUMNS = ("manova_statistic", "manova_df1", "manova_df2", "manova_p", "permutation_statistic",
@@ -212,7 +234,9 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
     sel = stats.selection_adjusted(
         X, Y, statistic=options.statistic, family=n, seed=options.seed, n_permutations=options.n_permutations
     )
-    j = int(np.nanargmin(sel.max_t_p)) if np.any(np.isfinite(sel.max_t_p)) else None
+    # The max-T coordinate: the largest |t| (it has the smallest adjusted p). Picked by p, every tie
+    # (all 17 at 1.0 from a few relabellings) named GPS 1.
+    j = int(np.nanargmax(np.abs(sel.t))) if np.any(np.isfinite(sel.t)) else None
     out.update(
         {
             "max_t_min_p": _num(sel.max_t_p[j]) if j is not None else np.nan,

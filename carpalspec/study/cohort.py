@@ -248,7 +248,9 @@ def cohort_from_pattern(
     if labels:
         if re.search(r"\{bone\}", pattern):
             raise CohortError(
-                f"pattern {pattern!r}: with labels, the bones come from the label map; drop {{bone}} from the pattern"
+                f"pattern {pattern!r}: with labels, the bones come from the label map; drop {{bone}} from the "
+                "pattern, or, for one label volume per bone, list the files in a --manifest with columns path, "
+                "subject, side, bone and label (the label of that bone in that file)"
             )
         regex = pattern_regex(pattern, required=("subject", "side"))
         bones = {value: canonical_bone(bone) for value, bone in labels.items()}

@@ -73,7 +73,8 @@ def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
                     "paired_permutation_p": _num(flip.p_value),
                     "paired_permutation_method": flip.method,
                     "n_coordinates": n,
-                    "equivalent_coordinates": int(sum(equivalent)),
+                    # No pairs, no equivalence test: "0 equivalent" would read as a finding.
+                    "equivalent_coordinates": int(sum(equivalent)) if len(paired) >= 2 else np.nan,
                     "reason": flip.reason,
                 }
             )

@@ -105,8 +105,16 @@ def auto_coordinates(rows, noise=None) -> tuple[int, str]:
         for _, cell in table.groupby(["bone", "side"], sort=False):
             bad = np.flatnonzero(~cell.sort_values("coordinate")["reliable"].to_numpy())
             leading.append(int(bad[0]) if len(bad) else len(cell))
-        if leading and min(leading) < well:
-            well = max(1, min(leading))
+        if leading and min(leading) == 0:  # not even GPS_1 is reliable somewhere: say so, test one
+            worst = float(table[table["coordinate"] == 1]["ratio"].max())
+            well = 1
+            why += (
+                "; 1: no coordinate's segmentation noise stays below a tenth of the population's spread in "
+                f"every bone and side (GPS_1's reaches {worst:.2f} of it): these tests read segmentation "
+                "noise along with shape"
+            )
+        elif leading and min(leading) < well:
+            well = min(leading)
             why += (
                 f"; {well}: the leading coordinates whose segmentation noise stays below a tenth of the "
                 "population's spread in every bone and side"

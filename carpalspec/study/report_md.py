@@ -15,7 +15,16 @@ from ..provenance import package_versions
 from ..tables import KINDS, present, records
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters
-from .report_sections import _association_section, _local_section, _md_table, _noise_section, _p, _reviewer_section, md
+from .report_sections import (
+    _association_section,
+    _local_section,
+    _md_table,
+    _noise_section,
+    _p,
+    _reviewer_section,
+    md,
+    permutation_p,
+)
 
 # A file name shown as code (and linked in the HTML); any other is escaped text.
 _SAFE_NAME = re.compile(r"(?!\.)[\w.-]+(/(?!\.)[\w.-]+)*/?", re.ASCII)
@@ -183,8 +192,21 @@ def _cohort_section(table, figure) -> list[str]:
 
 
 def _table1_section(stats, options, figure) -> list[str]:
+    t1 = records(stats.table1)
+    primary = [{**r, "p": _p(r.get("primary_p")), "holm": _p(r.get("primary_p_holm"))} for r in t1 if "primary_p" in r]
     lines = [
-        "## Table 1: group differences per bone and side",
+        "## Primary test",
+        "",
+        f"Declared before the data (`--primary`): **{options.primary}** on the first {options.n_coordinates} "
+        f"coordinates. Its p, Holm-adjusted across all {len(primary)} bones and sides (one family: the "
+        "study), is the study's answer to 'do the groups differ?'; every other p in this report is "
+        "secondary (descriptive, or a check of the primary).",
+        "",
+    ]
+    lines += _md_table(primary, ["bone", "side", "p", "holm"], ["bone", "side", "primary p", "Holm across cells"])
+    lines += [
+        "",
+        "## Table 1: group differences per bone and side (secondary)",
         "",
         table1_markdown(records(stats.table1), options),
         "",
@@ -228,8 +250,8 @@ def _size_section(stats, params, options, figure) -> list[str]:
     size_rows = [
         {
             **r,
-            "p": _p(r.get("permutation_p")),
-            "rp": _p(r.get("raw_permutation_p")),
+            "p": permutation_p(r.get("permutation_p"), r.get("smallest_possible_p"), options.alpha),
+            "rp": permutation_p(r.get("raw_permutation_p"), r.get("raw_smallest_possible_p"), options.alpha),
             "k": fewest(r, ""),
             "rk": fewest(r, "raw_"),
             "g": _p(r.get("max_abs_hedges_g"), ".2f"),
@@ -290,7 +312,7 @@ def _left_right_section(stats, options) -> list[str]:
                 "sr": _p(r.get("signed_rank_min_p")),
                 "srh": _p(r.get("signed_rank_min_p_holm")),
                 "pp": _p(r.get("paired_permutation_p")),
-                "eq": r.get("equivalent_coordinates", ""),
+                "eq": _p(r.get("equivalent_coordinates"), ".0f"),  # n/a: no pairs to test
             }
             for r in lr
         ],

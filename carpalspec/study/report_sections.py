@@ -15,6 +15,15 @@ def _p(value, spec: str = ".4f") -> str:
     return format(float(value), spec) if present(value) else "n/a"
 
 
+def permutation_p(value, smallest, alpha: float) -> str:
+    """A permutation p's cell, marked when the relabellings allow no p below ``alpha`` (``smallest``:
+    the smallest p they can give; 2 vs 2 gives 1/3 at best): such a p could not have been small."""
+    text = _p(value)
+    if present(value) and present(smallest) and float(smallest) >= alpha:
+        return f"{text} (unattainable: p >= {float(smallest):.2g})"
+    return text
+
+
 # What would make a name markup: a line break (handled apart), a table pipe, a code span, emphasis,
 # a link or image, an HTML tag. (``>`` and ``#`` act only at a line's start, ``_`` not inside a word.)
 _MARKDOWN = re.compile(r"([\\`*\[\]!<|])")
@@ -137,12 +146,13 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         "",
         "The tables above are the paper's tests. Beside them, on the same relabellings: ",
         f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom; below "
-        f"{n} of them it is ill-posed here (power ~10% at 2 error df even for a Mahalanobis distance of 2, "
-        "and a pooled covariance near singular), so read its p as the paper's, not as evidence.",
+        f"{n} of them it is valid (an independent check found its size 4.4-5.4% at 2 error df) but weak "
+        "(power ~10% at 2 error df even for a Mahalanobis distance of 2): a large p there says little.",
         f"- **standardised**: the permutation test of the sum of the {n} coordinates' squared t values (each "
-        "on the scale of its own within-group SD; the paper's mean distance is dominated by GPS_1, which "
-        "carries most of the variance); **shrinkage Hotelling**: Hotelling's statistic with the "
-        "Ledoit-Wolf shrunk correlation, well-posed at any n; both by permutation.",
+        "on the scale of its own within-group SD; the paper's mean distance weighs each coordinate by its "
+        "variance, of which GPS_1 carries the largest share, 32-57% on the phantom cells); "
+        "**shrinkage Hotelling**: Hotelling's statistic with the Ledoit-Wolf shrunk correlation, "
+        "well-posed at any n; both by permutation.",
         f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "
         "(Westfall-Young; `effect_sizes.csv` has every coordinate's, with the 95% interval of Hedges' g). "
         f"The interval beside it is simultaneous over the {n} coordinates (the max-T null's 95% point as "
@@ -158,7 +168,7 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         "and effects).",
         "",
     ]
-    table = [_reviewer_row(r, n) for r in rows]
+    table = [_reviewer_row(r, n, options.alpha) for r in rows]
     keys = ["bone", "side", "n", "hot", "paper", "std", "shr", "maxt", "sel", "g", "pow"]
     heads = [
         "bone",
@@ -187,11 +197,11 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
     return lines + _md_table(table, keys, heads) + [""]
 
 
-def _reviewer_row(r, n: int) -> dict:
+def _reviewer_row(r, n: int, alpha: float) -> dict:
     """One Table 1 row of the reviewer's section, its cells formatted."""
     df2 = r.get("manova_df2")
     hotelling = (
-        f"ill-posed ({int(df2)} error df)"
+        f"weak ({int(df2)} error df)"
         if present(df2) and df2 < n
         else f"{int(df2)} error df"
         if present(df2)
@@ -202,9 +212,9 @@ def _reviewer_row(r, n: int) -> dict:
         "side": r["side"],
         "n": r["n"],
         "hot": hotelling,
-        "paper": _p(r.get("permutation_p")),
-        "std": _p(r.get("standardized_p")),
-        "shr": _p(r.get("shrinkage_hotelling_p")),
+        "paper": permutation_p(r.get("permutation_p"), r.get("smallest_possible_p"), alpha),
+        "std": permutation_p(r.get("standardized_p"), r.get("smallest_possible_p"), alpha),
+        "shr": permutation_p(r.get("shrinkage_hotelling_p"), r.get("smallest_possible_p"), alpha),
         "maxt": (
             f"{_p(r.get('max_t_min_p'))} (GPS {int(r['max_t_coordinate'])}, g in "
             f"[{float(r['max_t_hedges_g_ci_low']):.2f}, {float(r['max_t_hedges_g_ci_high']):.2f}])"
@@ -272,24 +282,40 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
     cells_ = {}
     for r in rows:
         cells_.setdefault((r["bone"], r["side"]), []).append(r)
-    table = []
+    table, holds, fails = [], [], []
     for (bone, side), members in cells_.items():
+        members = sorted(members, key=lambda m: int(m["coordinate"]))
         noisy = [m for m in members if not m["reliable"]]
         worst = max(members, key=lambda m: float(m["ratio"]))
+        leading = next((i for i, m in enumerate(members) if not m["reliable"]), len(members))
+        (fails if noisy else holds).append(f"{bone} {side}")
         table.append(
             {
                 "bone": bone,
                 "side": side,
+                "leading": f"{leading} of {len(members)}",
                 "noisy": ", ".join(str(m["coordinate"]) for m in noisy) or "none",
                 "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']})",
             }
         )
+    verdict = (
+        "**The paper's claim for this cohort** (the GPS is robust to segmentation): it holds for "
+        f"{', '.join(holds) or 'no bone and side'} (every tested coordinate below {RELIABLE_RATIO:g} of the "
+        f"spread); it does not for {', '.join(fails) or 'none'} (a re-segmentation moves a coordinate by a "
+        "tenth of the population's spread or more: differences there may be segmentation)."
+    )
     return (
         lines
         + _md_table(
             table,
-            ["bone", "side", "noisy", "worst"],
-            ["bone", "side", f"coordinates with ratio >= {RELIABLE_RATIO:g}", "largest ratio"],
-        )
-        + [""]
+            ["bone", "side", "leading", "noisy", "worst"],
+            [
+                "bone",
+                "side",
+                "leading coordinates below the ratio",
+                f"coordinates with ratio >= {RELIABLE_RATIO:g}",
+                "largest ratio",
+            ],
+        )  # fmt: skip
+        + ["", verdict, ""]
     )

@@ -308,11 +308,14 @@ def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
 
 
 def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
-    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale.
+    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale; a cell
+    that cannot be tested (NaN) is hatched grey and labelled "not testable".
 
     ``effects``: the DataFrame of :func:`carpalspec.study.analysis.effect_sizes`; ``kind``:
     ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
     """
+    from matplotlib.patches import Rectangle
+
     from ..tables import records
 
     rows = records(effects)
@@ -323,7 +326,18 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
         G[cells.index((r["bone"], r["side"])), int(r["coordinate"]) - 1] = r[kind]
     fig, ax, new = _axes(ax, figsize=(max(6, 0.3 * k + 3), 0.35 * len(cells) + 1.5), dpi=110)
     limit = np.nanmax(np.abs(G)) if np.isfinite(G).any() else 1.0
-    image = ax.imshow(G, aspect="auto", cmap="RdBu_r", vmin=-limit, vmax=limit)
+    # An untestable cell (NaN) is hatched grey: in the diverging map's white it would read as g = 0.
+    from matplotlib import colormaps
+    from matplotlib.patches import Patch
+
+    cmap = colormaps["RdBu_r"].with_extremes(bad="#bdbdbd")
+    image = ax.imshow(np.ma.masked_invalid(G), aspect="auto", cmap=cmap, vmin=-limit, vmax=limit)
+    missing = np.argwhere(~np.isfinite(G))
+    for i, j in missing:
+        ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", edgecolor="#7f7f7f", lw=0))
+    if len(missing):
+        ax.legend(handles=[Patch(facecolor="#bdbdbd", hatch="///", edgecolor="#7f7f7f", label="not testable")],
+                  loc="upper right", fontsize=7, framealpha=0.9)  # fmt: skip
     ax.set_yticks(range(len(cells)), [f"{b} {s}" for b, s in cells])
     ax.set_xticks(range(0, k, 5), [str(i + 1) for i in range(0, k, 5)])
     ax.set_xlabel("GPS coordinate")

@@ -170,6 +170,12 @@ def surface_of_label(
     target = _target(dense, target_vertices, edge_length)
     mesh = _decimated(dense, target, name)
     mesh = _relaxed(mesh, dense)
+    if mesh.n_vertices < 0.9 * target:  # the voxels are too coarse for the resolution asked: say so
+        notes.append(
+            f"{mesh.n_vertices} vertices, fewer than the {target} asked: voxels of "
+            f"{' x '.join(f'{s:.3g}' for s in volume.spacing)} mm give no finer contour, and the GPS's "
+            "tessellation error is larger than at the target (README: 0.5% at 2000 vertices)"
+        )
     report = check_mesh(mesh)
     if not (report.ok and report.closed):
         fixed = repair(mesh, max_area_removed=0.01)

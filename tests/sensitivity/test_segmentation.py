@@ -225,8 +225,11 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
     assert row["reliable"] == (row["ratio"] < 0.1)
     report = (out / "report.md").read_text()
     assert "## Segmentation noise against the population's spread" in report
-    noisy = ", ".join(str(c) for c in table[(table["side"] == "right") & ~table["reliable"]]["coordinate"]) or "none"
-    assert f"| lunate | right | {noisy} |" in report
+    right = table[table["side"] == "right"].sort_values("coordinate")
+    noisy = ", ".join(str(c) for c in right[~right["reliable"]]["coordinate"]) or "none"
+    leading = int(np.argmin(right["reliable"].to_numpy())) if not right["reliable"].all() else len(right)
+    assert f"| lunate | right | {leading} of {len(right)} | {noisy} |" in report
+    assert ("it does not for lunate right" if noisy != "none" else "it holds for lunate right") in report
     # A rerun without the option removes the table, which would no longer describe the study.
     assert (
         main(

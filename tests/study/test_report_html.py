@@ -112,9 +112,9 @@ def test_report_html_in_a_real_browser(study, tmp_path):
     result = json.loads(html.unescape(found.group(1)))
     assert result["errors"] == [] and "Uncaught" not in done.stderr
     assert result["images"] == 8 and result["loaded"] == 8  # every figure of report.md, decoded
-    # Cohort (bone x side), Table 1 (bones), the reviewer's tests (bone x side), the size table
-    # (bone x side), left/right (bone x 3 groups), atlas.
-    assert result["rows"] == [4, 2, 4, 4, 6, 4]
+    # Cohort (bone x side), the primary test (bone x side), Table 1 (bones), the reviewer's tests
+    # (bone x side), the size table (bone x side), left/right (bone x 3 groups), atlas.
+    assert result["rows"] == [4, 4, 2, 4, 4, 6, 4]
     assert result["sorted"] == sorted(result["sorted"]) and len(result["sorted"]) == 4  # a click sorts
     shot = tmp_path / "report.png"
     _chromium("--window-size=1200,1800", f"--screenshot={shot}", (study / "report.html").as_uri())

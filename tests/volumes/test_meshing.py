@@ -146,6 +146,18 @@ def test_specks_cavities_and_the_image_border(tmp_path):
     assert surface.mesh.vertices[:, 0].min() < 0  # the surface closes beyond the image's first slice
 
 
+def test_a_mask_too_coarse_for_the_target_is_noted():
+    """A 1 mm mask of a small bone cannot give the 8000 vertices asked: the surface says how many it
+    has and why (once: ~1,100 vertices under the "8000" default, without a word)."""
+    labels = np.zeros((16, 16, 16), np.uint8)
+    labels[3:13, 4:12, 4:11] = 2
+    [surface] = label_surfaces(LabelVolume(labels, np.eye(4), {}, "coarse"))
+    assert surface.mesh.n_vertices < 0.9 * DEFAULT_TARGET_VERTICES
+    assert any(f"fewer than the {DEFAULT_TARGET_VERTICES} asked: voxels of 1 x 1 x 1 mm" in n for n in surface.notes)
+    [fine] = label_surfaces(LabelVolume(labels, np.eye(4), {}, "coarse"), target_vertices=300)
+    assert not any("fewer than" in n for n in fine.notes)  # reached: no note
+
+
 def test_real_bone_mask_lands_on_the_bone(tmp_path, shared_meshes):
     """The MyoSim scaphoid voxelised at 0.25 mm (flipped axis, offset), written as NIfTI and
     meshed by the command line: the surface lies on the bone the mask was made from."""

@@ -1,0 +1,85 @@
+"""One primary test per cell, declared before the data, Holm-adjusted across the study (issue #25, 5).
+
+Each cell had six p-values, none marked primary and none adjusted across bones and sides: under the
+null at least one rejected in 15.4% of cells. Now ``--primary`` (default the standardised permutation
+test) names the one whose p answers the study's question, ``primary_p_holm`` adjusts it across every
+bone and side (checked against statsmodels' Holm), and the report calls every other p secondary.
+"""
+
+import numpy as np
+import pytest
+from statsmodels.stats.multitest import multipletests
+
+from carpalspec.cli import main
+from carpalspec.study import read_study
+from carpalspec.study.analysis import PRIMARY_TESTS, StudyOptions, group_tests
+
+ARGV = ["study", "--subjects", "4", "--bones", "lunate,scaphoid", "--coordinates", "3", "--permutations", "99",
+        "--classifier-permutations", "2", "--no-figures", "--no-cache", "-q"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("primary") / "out"
+    assert main([*ARGV, "-o", str(out)]) == 0
+    return out
+
+
+def test_the_primary_p_is_the_declared_tests_and_holm_spans_the_study(study):
+    t1 = read_study(study).table1
+    assert set(t1["primary_test"]) == {"standardized"}
+    np.testing.assert_array_equal(t1["primary_p"], t1["standardized_p"])
+    expected = multipletests(t1["primary_p"], method="holm")[1]  # one family: all 4 bones and sides
+    np.testing.assert_allclose(t1["primary_p_holm"], expected, rtol=1e-12)
+    report = (study / "report.md").read_text()
+    assert "## Primary test" in report and "every other p in this report is" in report
+    assert "## Table 1: group differences per bone and side (secondary)" in report
+
+
+@pytest.mark.parametrize("primary", sorted(PRIMARY_TESTS))
+def test_each_declared_test_is_the_primary(study, primary):
+    gps = read_study(study).gps
+    t1, _ = group_tests(gps, StudyOptions(n_coordinates=3, n_permutations=99, classifier_permutations=2,
+                                          primary=primary))  # fmt: skip
+    np.testing.assert_array_equal(t1["primary_p"], t1[PRIMARY_TESTS[primary]])
+
+
+def test_an_unknown_primary_is_refused_before_any_work(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([*ARGV, "--primary", "t-test", "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and "invalid choice: 't-test'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_auto_coordinates_says_when_no_coordinate_is_reliable():
+    """With segmentation noise near the population's spread in every coordinate, ``--coordinates auto``
+    tests one and says that none is reliable (once: it called GPS_1, at 0.94 of the spread, one "whose
+    segmentation noise stays below a tenth of the population's spread")."""
+    import pandas as pd
+
+    from carpalspec.study.noise import auto_coordinates
+
+    rng = np.random.default_rng(9)
+    rows = [{"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
+             **{f"gps_{j + 1}": 0.1 * (1 + 0.05 * rng.standard_normal()) for j in range(3)}}
+            for g in "ab" for i in range(8)]  # fmt: skip
+    noise = pd.DataFrame([{"mesh": "x [lunate]", "bone": "lunate", "perturbation": "dilate", "level": 1.0,
+                           "rel_err_1": 0.05, "rel_err_2": 0.05, "rel_err_3": 0.05}])  # fmt: skip
+    chosen, why = auto_coordinates(rows, noise)
+    assert chosen == 1 and "no coordinate's segmentation noise stays below a tenth" in why
+    assert "; 1: the leading coordinates whose" not in why
+
+
+def test_the_report_states_the_verdict_on_the_segmentation_claim():
+    """The segmentation section says, per bone and side, whether the paper's claim holds for this
+    cohort (once: ratios of 0.44-2.02 on real masks, and no verdict)."""
+    from carpalspec.study.report_sections import _noise_section
+
+    noise = [
+        {"bone": b, "side": "right", "coordinate": j, "ratio": r, "reliable": r < 0.1, "perturbation": "dilate 1"}
+        for b, ratios in (("lunate", (0.02, 0.05, 0.08)), ("scaphoid", (0.03, 0.94, 0.2)))
+        for j, r in enumerate(ratios, 1)
+    ]
+    text = "\n".join(_noise_section(noise, StudyOptions(n_coordinates=3)))
+    assert "it holds for lunate right" in text and "it does not for scaphoid right" in text
+    assert "| scaphoid | right | 1 of 3 | 2, 3 | 0.94 (GPS 2, dilate 1) |" in text

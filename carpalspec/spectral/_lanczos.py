@@ -16,10 +16,17 @@ from ..errors import SolverError
 MAX_RESTARTS = 50
 
 
-# Block size of the Lanczos iteration: it finds up to this many copies of a
-# repeated eigenvalue (an icosphere has 5-fold ones; bones have none), and 8
-# right-hand sides per sparse solve cost ~40% of 8 single solves.
-BLOCK = 8
+# Block size of the Lanczos iteration: it finds up to this many copies of a repeated eigenvalue.
+# CHOLMOD's solve costs the same per right-hand side for 4 or 8 columns, and a block of 4 converges
+# in fewer vectors (a 15.6k CT scaphoid at k = 30: 112 right-hand sides, against 160 for 8). Bones
+# have no repeated eigenvalues (the smallest relative gap among the first 31 of 15 CT bones: 2.1e-3);
+# a sphere has (2l + 1)-fold ones, which WIDE_BLOCK solves again (see lanczos_pairs).
+BLOCK = 4
+WIDE_BLOCK = 8
+# A run of BLOCK consecutive Ritz values whose relative gaps are all below this may hide one more
+# copy of a repeated eigenvalue: the pairs are solved again with WIDE_BLOCK. Below the 2.1e-3 of real
+# bones, far above the 1e-12 to which a block-4 run of an icosphere's 5-fold eigenvalue agrees.
+DEGENERACY_GAP = 1e-3
 
 
 # Loss of orthogonality (see _block_lanczos) above which every Lanczos step
@@ -145,6 +152,30 @@ def _random_block(count: int, basis: _Basis, rng):
     return W, MW
 
 
+def lanczos_pairs(L, M_unit, nwant: int, solve, *, tol: float, name: str):
+    """The ``nwant`` lowest M-orthonormal eigenvectors by :func:`_block_lanczos` with ``BLOCK``, solved
+    again with ``WIDE_BLOCK`` when ``BLOCK`` Ritz values in a row are closer than ``DEGENERACY_GAP``: a
+    block of b finds at most b copies of a repeated eigenvalue, and would put the next eigenvalue in
+    place of a missing copy (an icosphere's 5-fold one, relative error 0.5)."""
+    X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
+    theta = np.sort(np.einsum("ij,ij->j", X, L @ X))
+    if longest_cluster(theta, DEGENERACY_GAP) >= BLOCK:
+        X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=WIDE_BLOCK, name=name)
+    return X
+
+
+def longest_cluster(values: np.ndarray, gap: float) -> int:
+    """The most consecutive sorted ``values`` whose neighbours differ by less than ``gap`` relatively."""
+    values = np.asarray(values, float)
+    scale = np.maximum(np.abs(values[1:]), np.finfo(float).tiny)
+    close = np.abs(np.diff(values)) < gap * scale
+    longest = run = 0
+    for c in close:
+        run = run + 1 if c else 0
+        longest = max(longest, run)
+    return longest + 1 if len(values) else 0
+
+
 def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name: str):
     """Thick-restart block Lanczos: M-orthonormal eigenvectors of the ``nwant`` smallest eigenvalues.
 
@@ -161,10 +192,10 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     n = L.shape[0]
     rng = np.random.default_rng(0)  # fixed: bit-for-bit repeatable results
     b = block
-    # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors
-    # (k = 30: 152, k = 100: 304). Checks start a little before that (each
-    # is a dense eigh); the basis is capped a little after it, then restarts.
-    first_check = nwant + int(16 * np.sqrt(nwant))
+    # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors with block 8 (k = 30:
+    # 152, k = 100: 304), ~nwant + 15 sqrt(nwant) with block 4 (k = 30: 112-120). Checks start a little
+    # before that (each is a dense eigh); the basis is capped a little after it, then restarts.
+    first_check = nwant + int((10 if b <= 4 else 16) * np.sqrt(nwant))
     maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
     if maxdim < nwant + 2 * b:
         raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")

@@ -8,7 +8,7 @@ M-weighted third moment positive (``sum_j m_j phi_j**3 > 0``, an intrinsic
 rule, so the same shape in another pose or tessellation gets the same sign;
 when that moment is ~0 the largest-magnitude entry is made positive).
 
-Method: shift-invert block Lanczos with thick restarts (``_block_lanczos``, :mod:`._lanczos`)
+Method: shift-invert block Lanczos with thick restarts (``lanczos_pairs``, :mod:`._lanczos`)
 on a unit-area copy of the problem (``M / A``), so the shift ``-1`` sits
 below the spectrum whatever the length unit, with a sparse Cholesky factor
 of ``L + M / A`` as the inverse operator (:mod:`._factor`): CHOLMOD through sksparse-minimal
@@ -32,7 +32,7 @@ import scipy.sparse as sp
 
 from ..errors import SolverError
 from ._factor import BACKENDS, FACTOR_GUARD, _factorize, _norm1, _solve_backward_error
-from ._lanczos import BLOCK, _block_lanczos, _crossprod, _tall_times
+from ._lanczos import _crossprod, _tall_times, lanczos_pairs
 
 log = logging.getLogger(__name__)
 
@@ -220,7 +220,7 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
                 )
             note = f"the {used} factor failed its check (backward error {error:.2g}); solved with superlu"
             solve, used = _factorize(K, "superlu", name)
-        X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
+        X = lanczos_pairs(L, M_unit, nwant, solve, tol=tol, name=name)
     X = np.ascontiguousarray(X)
     LX, MX = L @ X, M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients (lambda * A): X is M_unit-orthonormal

@@ -244,18 +244,18 @@ def test_pairs_that_are_not_eigenpairs_are_retried_then_refused(phantom, monkeyp
     from carpalspec import SolverError
 
     ops = laplace_beltrami(phantom.vertices, phantom.faces)
-    right = eigen_module._block_lanczos
+    right = eigen_module.lanczos_pairs
     rng = np.random.default_rng(3)
     spoiled_at = []
 
-    def spoiled(L, M_unit, nwant, solve, *, tol, block, name):
-        X = right(L, M_unit, nwant, solve, tol=tol, block=block, name=name)
+    def spoiled(L, M_unit, nwant, solve, *, tol, name):
+        X = right(L, M_unit, nwant, solve, tol=tol, name=name)
         if tol >= spoil_above:
             spoiled_at.append(tol)
             X = X + 1e-2 * rng.standard_normal(X.shape) * np.abs(X).max()
         return X
 
-    monkeypatch.setattr(eigen_module, "_block_lanczos", spoiled)
+    monkeypatch.setattr(eigen_module, "lanczos_pairs", spoiled)
     spoil_above = 1e-6  # the retry at 1e-8 is clean
     s = eigensolve(ops.stiffness, ops.mass, 10)
     assert spoiled_at == [1e-6]
@@ -287,7 +287,10 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
     alternate = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert any(h is not None for h in heads)
-    restarted = bool(np.any(np.diff(sizes) < 0))
+    # A thick restart shrinks the basis to the kept Ritz vectors (> nwant); a fresh solve (the icosphere's
+    # second, with the wide block: its 5-fold eigenvalues) starts again from one block.
+    drops = [b for a, b in zip(sizes, sizes[1:]) if b < a]
+    restarted = any(d > lanczos_module.WIDE_BLOCK for d in drops)
     assert restarted == (k == 100)
     heads.clear()
     monkeypatch.setattr(lanczos_module, "REORTH_LOSS_LIMIT", 0.0)
@@ -418,3 +421,32 @@ def test_a_hopeless_iteration_ends_with_a_solver_error(monkeypatch):
     monkeypatch.setattr(eigen_module, "MIN_TOL", 0.0)  # let an unattainable tolerance through
     with pytest.raises(SolverError, match=f"did not converge to tol 1e-30 in {lanczos_module.MAX_RESTARTS} restarts"):
         eigen_module.spectrum(icosphere(3), 30, tol=1e-30)
+
+
+def test_longest_cluster():
+    assert lanczos_module.longest_cluster(np.array([1.0, 2.0, 3.0]), 1e-3) == 1
+    assert lanczos_module.longest_cluster(np.array([1.0, 2.0, 2.0 + 1e-9, 2.0 + 2e-9, 5.0]), 1e-3) == 3
+    assert lanczos_module.longest_cluster(np.array([0.0, 0.0]), 1e-3) == 2
+    assert lanczos_module.longest_cluster(np.array([]), 1e-3) == 0
+
+
+@pytest.mark.parametrize(("mesh", "blocks"), [(icosphere(4), [4, 8]), (bone_phantom(3), [4])], ids=["sphere", "bone"])
+def test_block_four_and_the_wide_fallback(mesh, blocks, monkeypatch):
+    """Block 4 solves a bone once; on an icosphere (5- and 7-fold eigenvalues among the first 31) a
+    run of 4 equal Ritz values sends it to block 8, and every copy is found: the values equal the
+    dense solver's (block 4 alone put the next eigenvalue in place of a fifth copy: error 0.5)."""
+    used = []
+    real = lanczos_module._block_lanczos
+
+    def spy(*args, block, **kwargs):
+        used.append(block)
+        return real(*args, block=block, **kwargs)
+
+    monkeypatch.setattr(lanczos_module, "_block_lanczos", spy)
+    monkeypatch.setattr(eigen_module, "DENSE_MAX", 0)  # the sparse path even on these small meshes
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    s = eigensolve(ops.stiffness, ops.mass, 30, vectors=False)
+    assert used == blocks
+    dense = scipy.linalg.eigh(ops.stiffness.toarray(), ops.mass.toarray(), eigvals_only=True)[1:31]
+    # tol 1e-6 on the Ritz residual puts eigenvalues within ~tol^2 relative; 1e-9 leaves room.
+    np.testing.assert_allclose(s.values, dense, rtol=1e-9)

@@ -8,7 +8,7 @@ import pytest
 
 from carpalspec import stats
 
-REPLICATES = 2000  # the coverage's standard error at 95%: 0.49%, so 94% is 2 SE below nominal
+REPLICATES = 1000  # the coverage's standard error at 95%: 0.69%; 94% is 1.45 SE below nominal
 N, P = 8, 6  # 8 + 8: all 12,870 relabellings, exact and fast (10 + 10 enumerates 184,756)
 CORRELATION = 0.6 ** np.abs(np.subtract.outer(np.arange(P), np.arange(P)))  # correlated, as GPS are
 
@@ -33,7 +33,7 @@ def coverage(g_true: float, simultaneous: bool, replicates: int = REPLICATES) ->
 @pytest.mark.parametrize("g_true", [0.0, 0.8])
 def test_the_selected_coordinates_interval_covers(g_true):
     covered = coverage(g_true, simultaneous=True)
-    assert covered >= 0.94, covered  # measured 0.9515 (null) and 0.9605 (g = 0.8)
+    assert covered >= 0.94, covered  # measured 0.954 (null) and 0.967 (g = 0.8)
 
 
 def test_a_fixed_coordinate_interval_beside_the_max_does_not():

@@ -193,12 +193,20 @@ def test_a_degenerate_table_gets_a_sentence_and_no_number(edit, said, tmp_path, 
     assert "power" not in captured.out and not (tmp_path / "p" / "power.csv").exists()
 
 
-def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys):
+def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkeypatch):
     """The default effect is stated (every coordinate shifted by 0.8 SDs), not the observed one
     ("observed power" restates the p: under the null it averaged 16%); asking for the observed one
-    says so."""
+    says so. The simulation itself is cut to one quick test: the effect handed to it is under test."""
+    import carpalspec.stats.power as power_module
     from carpalspec.stats.power import cell_model, cell_power, mahalanobis
 
+    real, handed = power_module.power_curve, []
+
+    def quick(delta, covariance, sizes, **kwargs):
+        handed.append(np.asarray(delta))
+        return real(delta, covariance, sizes, tests=("standardized",), simulations=20, n_permutations=19)
+
+    monkeypatch.setattr(power_module, "power_curve", quick)
     rng = np.random.default_rng(3)
     rows = [{"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
              **{f"gps_{j + 1}": v for j, v in enumerate(0.1 + 0.005 * rng.standard_normal(3))}}
@@ -206,10 +214,12 @@ def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys):
     table = pd.DataFrame(rows)
     result = cell_power(table, "lunate", "right", n_coordinates=3, sizes=(5,), simulations=20)
     X, Y = (table[table["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in "ab")
-    _, covariance = cell_model(X, Y)
-    # Exact: the curve's distance is the stated shift's, computed the same way.
-    assert result.curve.distance == pytest.approx(mahalanobis(0.8 * np.sqrt(np.diag(covariance)), covariance))
+    delta, covariance = cell_model(X, Y)
+    np.testing.assert_allclose(handed[0], 0.8 * np.sqrt(np.diag(covariance)), rtol=1e-12)
+    assert result.curve.distance == pytest.approx(mahalanobis(handed[0], covariance), rel=1e-12)
+    assert not np.allclose(handed[0], delta)  # not the observed difference
     table.to_csv(tmp_path / "gps.csv", index=False)
     argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "3", "--sizes", "5"]
     assert main([*argv, "--simulations", "20", "--effect", "observed", "-q", "-o", str(tmp_path / "p")]) == 0
+    np.testing.assert_allclose(handed[-1], delta, rtol=1e-12)  # observed: the observed difference, and said
     assert "only restates the p" in capsys.readouterr().err

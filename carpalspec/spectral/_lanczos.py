@@ -20,9 +20,14 @@ MAX_RESTARTS = 50
 # CHOLMOD's solve costs the same per right-hand side for 4 or 8 columns, and a block of 4 converges
 # in fewer vectors (a 15.6k CT scaphoid at k = 30: 112 right-hand sides, against 160 for 8). Bones
 # have no repeated eigenvalues (the smallest relative gap among the first 31 of 15 CT bones: 2.1e-3);
-# a sphere has (2l + 1)-fold ones, which WIDE_BLOCK solves again (see lanczos_pairs).
+# a sphere has (2l + 1)-fold ones, which WIDE_BLOCK solves again (see lanczos_pairs). The block of 4
+# pays where the solves dominate: measured on bone phantoms (spectrum(), vectors), 10k vertices at
+# k = 30: 263 ms against 372 (20k: 402 against 485); it loses where the basis work and the steps do:
+# 2.5k at k = 60: 225 against 190, 10k at k = 100: 827 against 737, 5k at k = 30: a tie.
 BLOCK = 4
 WIDE_BLOCK = 8
+BLOCK_MIN_VERTICES = 8000  # the block of 4 for meshes of at least this many vertices ...
+BLOCK_MAX_PAIRS = 64  # ... and at most this many pairs; WIDE_BLOCK otherwise
 # A run of BLOCK consecutive Ritz values whose relative gaps are all below this may hide one more
 # copy of a repeated eigenvalue: the pairs are solved again with WIDE_BLOCK. Below the 2.1e-3 of real
 # bones, far above the 1e-12 to which a block-4 run of an icosphere's 5-fold eigenvalue agrees.
@@ -153,10 +158,13 @@ def _random_block(count: int, basis: _Basis, rng):
 
 
 def lanczos_pairs(L, M_unit, nwant: int, solve, *, tol: float, name: str):
-    """The ``nwant`` lowest M-orthonormal eigenvectors by :func:`_block_lanczos` with ``BLOCK``, solved
-    again with ``WIDE_BLOCK`` when ``BLOCK`` Ritz values in a row are closer than ``DEGENERACY_GAP``: a
-    block of b finds at most b copies of a repeated eigenvalue, and would put the next eigenvalue in
-    place of a missing copy (an icosphere's 5-fold one, relative error 0.5)."""
+    """The ``nwant`` lowest M-orthonormal eigenvectors by :func:`_block_lanczos`: with ``BLOCK`` on
+    meshes of ``BLOCK_MIN_VERTICES`` or more and up to ``BLOCK_MAX_PAIRS`` pairs, solved again with
+    ``WIDE_BLOCK`` when ``BLOCK`` Ritz values in a row are closer than ``DEGENERACY_GAP`` (a block of
+    b finds at most b copies of a repeated eigenvalue, and would put the next eigenvalue in place of a
+    missing copy: an icosphere's 5-fold one, relative error 0.5); with ``WIDE_BLOCK`` otherwise."""
+    if L.shape[0] < BLOCK_MIN_VERTICES or nwant > BLOCK_MAX_PAIRS:
+        return _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=WIDE_BLOCK, name=name)
     X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
     theta = np.sort(np.einsum("ij,ij->j", X, L @ X))
     if longest_cluster(theta, DEGENERACY_GAP) >= BLOCK:

@@ -151,11 +151,18 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
 
 
 def _primary(out, primary: str) -> None:
-    """The declared test's p per cell, and Holm across every bone and side: one family, the study."""
-    column = PRIMARY_TESTS[primary]
-    p = np.array([r.get(column, np.nan) for r in out], dtype=float)
-    for r, value, adjusted in zip(out, p, stats.holm(p)):
-        r.update(primary_test=primary, primary_p=_num(value), primary_p_holm=_num(adjusted))
+    """The declared test's p per cell, and Holm across every bone and side: one family, the study.
+    The two-group tests (standardised, shrinkage Hotelling) are declared for two groups; a cell of
+    more groups takes the paper's permutation test (between-group statistic) in their place, and
+    ``primary_test`` says so per cell."""
+    tests = [primary if len(r["groups"].split(" vs ")) <= 2 or primary in TESTS_OF_GROUPS else "permutation"
+             for r in out]  # fmt: skip
+    p = np.array([r.get(PRIMARY_TESTS[t], np.nan) for r, t in zip(out, tests)], dtype=float)
+    for r, test, value, adjusted in zip(out, tests, p, stats.holm(p)):
+        r.update(primary_test=test, primary_p=_num(value), primary_p_holm=_num(adjusted))
+
+
+TESTS_OF_GROUPS = ("permutation", "hotelling")  # the primary tests that take more than two groups
 
 
 _PAPER_COLUMNS = ("manova_statistic", "manova_df1", "manova_df2", "manova_p", "permutation_statistic",

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.sparse as sp
 
 import carpalspec.spectral._lanczos as lanczos_module
 import carpalspec.spectral.eigen as eigen_module
@@ -434,7 +435,9 @@ def test_longest_cluster():
 def test_block_four_and_the_wide_fallback(mesh, blocks, monkeypatch):
     """Block 4 solves a bone once; on an icosphere (5- and 7-fold eigenvalues among the first 31) a
     run of 4 equal Ritz values sends it to block 8, and every copy is found: the values equal the
-    dense solver's (block 4 alone put the next eigenvalue in place of a fifth copy: error 0.5)."""
+    dense solver's (block 4 alone put the next eigenvalue in place of a fifth copy: error 0.5). The
+    size rule is lifted so that these small meshes, which take block 8 by it, take block 4."""
+    monkeypatch.setattr(lanczos_module, "BLOCK_MIN_VERTICES", 0)
     used = []
     real = lanczos_module._block_lanczos
 
@@ -450,3 +453,15 @@ def test_block_four_and_the_wide_fallback(mesh, blocks, monkeypatch):
     dense = scipy.linalg.eigh(ops.stiffness.toarray(), ops.mass.toarray(), eigvals_only=True)[1:31]
     # tol 1e-6 on the Ritz residual puts eigenvalues within ~tol^2 relative; 1e-9 leaves room.
     np.testing.assert_allclose(s.values, dense, rtol=1e-9)
+
+
+@pytest.mark.parametrize(("n_vertices", "k", "block"), [(642, 30, 8), (10242, 30, 4), (10242, 100, 8)])
+def test_the_block_follows_the_size_rule(n_vertices, k, block, monkeypatch):
+    """Block 4 where the solves dominate (large meshes, moderate k), block 8 elsewhere (measured)."""
+    used = []
+    solved = np.zeros((n_vertices, 2))  # what the spy returns: only the block chosen is under test
+    monkeypatch.setattr(lanczos_module, "_block_lanczos", lambda *a, block, **kw: used.append(block) or solved)
+    L = sp.identity(n_vertices, format="csr")
+    monkeypatch.setattr(lanczos_module, "longest_cluster", lambda values, gap: 1)
+    lanczos_module.lanczos_pairs(L, L, k + 1, None, tol=1e-6, name="m")
+    assert used == [block]

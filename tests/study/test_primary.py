@@ -83,3 +83,17 @@ def test_the_report_states_the_verdict_on_the_segmentation_claim():
     text = "\n".join(_noise_section(noise, StudyOptions(n_coordinates=3)))
     assert "it holds for lunate right" in text and "it does not for scaphoid right" in text
     assert "| scaphoid | right | 1 of 3 | 2, 3 | 0.94 (GPS 2, dilate 1) |" in text
+
+
+def test_three_groups_take_the_permutation_test_as_primary():
+    """The standardised test compares two groups: a cell of three takes the paper's permutation test
+    (its between-group statistic) as primary, and says so in ``primary_test``."""
+    rng = np.random.default_rng(5)
+    rows = [{"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
+             **{f"gps_{j + 1}": 0.1 + 0.005 * rng.standard_normal() for j in range(3)},
+             **{f"gps_raw_{j + 1}": 0.1 + 0.005 * rng.standard_normal() for j in range(3)}}
+            for g in "abc" for i in range(4)]  # fmt: skip
+    t1, _ = group_tests(rows, StudyOptions(n_coordinates=3, n_permutations=99, classifier_permutations=2))
+    assert t1["primary_test"].tolist() == ["permutation"]
+    np.testing.assert_array_equal(t1["primary_p"], t1["permutation_p"])
+    assert np.isfinite(t1["primary_p"]).all()

@@ -38,10 +38,13 @@ def test_the_primary_p_is_the_declared_tests_and_holm_spans_the_study(study):
 
 @pytest.mark.parametrize("primary", sorted(PRIMARY_TESTS))
 def test_each_declared_test_is_the_primary(study, primary):
-    gps = read_study(study).gps
-    t1, _ = group_tests(gps, StudyOptions(n_coordinates=3, n_permutations=99, classifier_permutations=2,
-                                          primary=primary))  # fmt: skip
-    np.testing.assert_array_equal(t1["primary_p"], t1[PRIMARY_TESTS[primary]])
+    from carpalspec.study.analysis import _primary
+
+    rows = read_study(study).table1.to_dict("records")
+    _primary(rows, primary)  # the study's own Table 1, the primary declared otherwise
+    assert [r["primary_p"] for r in rows] == [r[PRIMARY_TESTS[primary]] for r in rows]
+    expected = multipletests([r["primary_p"] for r in rows], method="holm")[1]
+    np.testing.assert_allclose([r["primary_p_holm"] for r in rows], expected, rtol=1e-12)
 
 
 def test_an_unknown_primary_is_refused_before_any_work(tmp_path, capsys):

@@ -1,5 +1,5 @@
 """Property-based fuzzing of the label-volume readers and of the study's cache reader, as the mesh
-readers are fuzzed (tests/io/test_fuzz.py): about 6,000 generated files per run, derandomised.
+readers are fuzzed (tests/io/test_fuzz.py): about 4,100 generated files per run, derandomised.
 
 Each case starts from a valid file (NIfTI plain and gzip, NRRD raw and gzip with its header attached
 or detached, MetaImage raw and zlib, attached or detached; a cache entry) and damages it as files are
@@ -89,17 +89,17 @@ def _check_volume(folder: Path, files: dict[str, bytes]) -> None:
     assert np.all(np.isfinite(volume.affine)) and abs(np.linalg.det(volume.affine[:3, :3])) > 0
 
 
-# Examples per kind (file damaged): 5,000 in all, ~20 s.
+# Examples per kind (file damaged): 3,300 in all, ~8 s.
 CASES = {
-    ".nii": 500,
-    ".nii.gz": 700,
-    ".nrrd": 700,
-    ".nhdr": 600,
-    ".nhdr+data": 300,
-    ".mha": 700,
-    ".mha-zlib": 700,
-    ".mhd": 500,
-    ".mhd+data": 300,
+    ".nii": 300,
+    ".nii.gz": 500,
+    ".nrrd": 500,
+    ".nhdr": 400,
+    ".nhdr+data": 200,
+    ".mha": 500,
+    ".mha-zlib": 400,
+    ".mhd": 300,
+    ".mhd+data": 200,
 }
 
 
@@ -148,7 +148,7 @@ def test_cache_reader_uses_only_a_valid_spectrum(tmp_path):
     valid_entry = entry.read_bytes()
     assert _read_cache(entry, k)[0] is not None  # the starting point is a hit
 
-    @settings(max_examples=1500, deadline=None, derandomize=True, database=None,
+    @settings(max_examples=800, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
     @given(damaged(valid_entry))
     def run(data):

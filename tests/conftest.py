@@ -2,6 +2,7 @@
 
 import contextlib
 import os
+import re
 import signal
 import zlib
 from pathlib import Path
@@ -11,6 +12,7 @@ import nibabel
 import nrrd
 import numpy as np
 import pytest
+from hypothesis import strategies as st
 
 from carpalspec import Mesh
 from carpalspec.mesh import repair
@@ -172,3 +174,41 @@ def hang_guard(seconds: int):
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+
+
+@st.composite
+def damaged(draw, data: bytes, numbers, *, numbers_only_in: int | None = None, binary_fields: bool = False) -> bytes:
+    """``data`` damaged as files are damaged (the fuzz tests' strategy): one case in 20 arbitrary bytes,
+    else 1-4 of: cut short, a byte flipped, a run deleted, inserted or repeated, a number replaced by
+    one of ``numbers`` (within the first ``numbers_only_in`` bytes, a text header, when given). With
+    ``binary_fields``, a file without numbers to replace gets 4 hostile bytes in its first 348 (a
+    binary header such as NIfTI's) instead."""
+    if draw(st.integers(0, 19)) == 0:  # one case in 20: bytes with no structure at all
+        return draw(st.binary(max_size=400))
+    data = bytearray(data)
+    for _ in range(draw(st.integers(1, 4))):
+        if not data:
+            break
+        i = draw(st.integers(0, len(data) - 1))
+        op = draw(st.sampled_from(["cut", "flip", "delete", "insert", "repeat", "number"]))
+        if op == "cut":
+            del data[i:]
+        elif op == "flip":
+            data[i] = draw(st.integers(0, 255))
+        elif op == "delete":
+            del data[i : i + draw(st.integers(1, 64))]
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=16))
+        elif op == "repeat":
+            data[i:i] = data[i : i + draw(st.integers(1, 256))]
+        else:
+            found = [
+                m.span() for m in re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?", bytes(data[: numbers_only_in or len(data)]))
+            ]
+            if found:
+                a, b = found[draw(st.integers(0, len(found) - 1))]
+                data[a:b] = draw(st.sampled_from(numbers))
+            elif binary_fields and len(data) >= 4:
+                at = draw(st.integers(0, min(len(data), 348) - 4))
+                data[at : at + 4] = draw(st.sampled_from([b"\xff" * 4, b"\x00" * 4, b"\x7f\xff\xff\xff"]))
+    return bytes(data)

@@ -30,7 +30,7 @@ from .ply import parse_ply
 from .text_formats import _decode, _parse_stl, merge_identical_vertices, parse_obj, parse_off
 from .vrml import format_iv, parse_scene
 from .vtk_legacy import is_polydata, parse_vtk_legacy
-from .vtp import parse_vtp, vtp_space
+from .vtp import parse_vtp
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +89,7 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     if not data.strip():
         raise MeshReadError(f"{path}: the file is empty")
     kind = sniff_format(data) or suffix
+    space = ""
     if kind not in FORMATS:
         raise MeshReadError(f"{path}: unknown mesh format {path.suffix!r} (supported: {', '.join(FORMATS)})")
     if kind == ".stl":
@@ -105,7 +106,7 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     elif kind == ".vtk" and is_polydata(data):
         V, F = parse_vtk_legacy(data, source=str(path))
     elif kind == ".vtp":
-        V, F = parse_vtp(data, source=str(path))
+        V, F, space = parse_vtp(data, source=str(path))
     elif content is None and kind == suffix and _utf8(str(path)):
         V, F = _read_with_pyvista(path)
     else:  # VTK reads files only, by UTF-8 names, and picks the reader by suffix: a scratch copy
@@ -119,18 +120,16 @@ def load_mesh(path, *, name: str | None = None, content: bytes | None = None) ->
     if len(F) == 0:
         raise MeshReadError(f"{path}: no triangles could be read")
     log.info("%s: read %d vertices, %d triangles (%s)", label, len(V), len(F), kind.lstrip("."))
-    return Mesh(V, F, label, file_space(data, kind))
+    return Mesh(V, F, label, space if kind == ".vtp" else header_space(data))
 
 
 # 3D Slicer's tag of a mesh file's frame: in legacy VTK's title line, a PLY or OBJ comment, the STL header.
 _SPACE_TAG = re.compile(rb"SPACE=(RAS|LPS)\b")
 
 
-def file_space(data: bytes, kind: str) -> str:
-    """The frame a mesh file's bytes name (``"RAS"``, ``"LPS"``) as 3D Slicer tags it, else ``""``:
-    a ``.vtp``'s ``SPACE`` field data, or ``SPACE=...`` in the header of the other formats."""
-    if kind == ".vtp":
-        return vtp_space(data)
+def header_space(data: bytes) -> str:
+    """The frame a mesh file's header names (``"RAS"``, ``"LPS"``) as 3D Slicer tags it (``SPACE=...``;
+    a ``.vtp`` has field data instead, read by its parser), else ``""``."""
     match = _SPACE_TAG.search(data[:1024])  # the header, where the tag is written
     return match[1].decode() if match else ""
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .._files import inflate
 from ..errors import MeshReadError
+from ..mesh import FRAMES
 from .vrml import polygons_to_triangles, strips_to_triangles
 
 _TYPES = {
@@ -34,44 +35,36 @@ _TYPES = {
     "Float64": "f8",
 }
 _DECOMPRESS = {"vtkZLibDataCompressor": "zlib", "vtkLZMADataCompressor": "lzma"}  # codecs of _files.inflate
+# What damaged bytes raise on the way through the XML, base64 and the codecs.
+_DAMAGED = (ValueError, KeyError, IndexError, OverflowError, TypeError, binascii.Error, zlib.error, lzma.LZMAError,
+            ElementTree.ParseError)  # fmt: skip
 
 
 def parse_vtp(data: bytes, *, source: str = "<bytes>"):
-    """``(V, F)`` of a ``.vtp`` file's bytes; every defect a :class:`MeshReadError` naming ``source``."""
+    """``(V, F, space)`` of a ``.vtp`` file's bytes, ``space`` the frame its field data names (see
+    :func:`_space`); every defect a :class:`MeshReadError` naming ``source``."""
     try:
         return _parse(data, source)
     except MeshReadError:
         raise
-    except (
-        ValueError,
-        KeyError,
-        IndexError,
-        OverflowError,
-        TypeError,
-        binascii.Error,
-        zlib.error,
-        lzma.LZMAError,
-        ElementTree.ParseError,
-    ) as exc:  # what damaged bytes raise on the way
+    except _DAMAGED as exc:  # what damaged bytes raise on the way
         raise MeshReadError(f"{source}: truncated or corrupt .vtp file ({type(exc).__name__}: {exc})") from None
 
 
-def vtp_space(data: bytes) -> str:
+def _space(root, layout) -> str:
     """The frame a ``.vtp`` names in its ``SPACE`` field data, as 3D Slicer writes and reads it:
     ``"RAS"``, ``"LPS"``, or ``""`` (none, or one that cannot be read: the frame is a label, and a
-    damaged one costs only itself)."""
+    damaged one costs only itself, not the mesh)."""
+    element = root.find("PolyData/FieldData/Array[@Name='SPACE']")
+    if element is None or element.get("type") != "String":
+        return ""
+    layout.limit = 64  # "RAS" and a terminating NUL: a few bytes, never more inflated
     try:
-        root, layout = _root(data, "<bytes>")
-        element = root.find("PolyData/FieldData/Array[@Name='SPACE']")
-        if element is None or element.get("type") != "String":
-            return ""
-        layout.limit = 64  # "RAS" and a terminating NUL: a few bytes, never more inflated
         text = layout.payload(element, "SPACE")
-    except (MeshReadError, ValueError, KeyError, IndexError, OverflowError, TypeError, binascii.Error,
-            zlib.error, lzma.LZMAError, ElementTree.ParseError):  # fmt: skip
+    except _DAMAGED:
         return ""
     value = text.split(b"\0")[0].decode("latin-1").strip().upper()
-    return value if value in ("RAS", "LPS") else ""
+    return value if value in FRAMES else ""
 
 
 def _root(data: bytes, source: str):
@@ -112,7 +105,7 @@ def _parse(data: bytes, source: str):
         raise MeshReadError(f"{source}: no triangles could be read (the file holds no points)")
     if not triangles:
         raise MeshReadError(f"{source}: the file holds no polygons (only points or lines)")
-    return np.vstack(points), np.vstack(triangles)
+    return np.vstack(points), np.vstack(triangles), _space(root, layout)
 
 
 def _count(piece, name: str, source: str) -> int:

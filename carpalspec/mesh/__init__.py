@@ -7,12 +7,13 @@ input they exist to detect.
 """
 
 from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid, scale_problem
-from .core import Mesh, as_mesh, to_polydata
+from .core import FRAMES, Mesh, as_mesh, to_polydata
 from .geometry import ZERO_AREA_RATIO, enclosed_volume, face_areas, surface_area, vertex_areas, vertex_normals
 from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair
 from .topology import boundary_vertices, undirected_edges, unique_rows
 
 __all__ = [
+    "FRAMES",
     "COORDINATE_LIMITS",
     "REPAIR_NOTABLE",
     "REPAIR_REFUSED",

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# World frames a mesh may name: 3D Slicer's and DICOM's (x to the patient's right or left), or none.
-SPACES = ("", "RAS", "LPS")
+# World frames a mesh may name: 3D Slicer's and DICOM's (x to the patient's right or left); "" is none.
+FRAMES = ("RAS", "LPS")
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,8 +50,8 @@ class Mesh:
         if not (np.issubdtype(F.dtype, np.integer) or (F.size and np.all(F == np.round(F)))):
             raise TypeError(f"{self.name}: faces must hold integer indices, got {F.dtype}")
         F = np.array(F, dtype=np.int64, order="C", copy=True)
-        if self.space not in SPACES:
-            raise ValueError(f"{self.name}: space must be one of {SPACES}, got {self.space!r}")
+        if self.space not in ("", *FRAMES):
+            raise ValueError(f"{self.name}: space must be one of {FRAMES} or '', got {self.space!r}")
         V.setflags(write=False)
         F.setflags(write=False)
         object.__setattr__(self, "vertices", V)
@@ -127,5 +127,5 @@ def _from_pyvista(data, name: str, pv) -> Mesh:
         np.asarray(data.points, dtype=np.float64),
         data.faces.reshape(-1, 4)[:, 1:],
         name,
-        space if space in SPACES else "",
+        space if space in FRAMES else "",
     )

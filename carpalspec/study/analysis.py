@@ -118,10 +118,11 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
     names = group_names(rows)
     k_all = coordinate_count(rows)
     n = min(options.n_coordinates, k_all)
-    out, curves = [], {}
+    out, curves, groups_present = [], {}, []
     for (bone, side), cell_rows in cells(rows).items():
         members = _by_group(cell_rows, names)
         present = [m for m in members if m]
+        groups_present.append(len(present))
         row = {
             "bone": bone,
             "side": side,
@@ -146,17 +147,16 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
         row["reason"] = "; ".join(reasons)
         out.append(row)
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
-    _primary(out, options.primary)
+    _primary(out, options.primary, groups_present)
     return _frame(out), _frame(list(curves.values()))
 
 
-def _primary(out, primary: str) -> None:
+def _primary(out, primary: str, groups_present) -> None:
     """The declared test's p per cell, and Holm across every bone and side: one family, the study.
     The two-group tests (standardised, shrinkage Hotelling) are declared for two groups; a cell of
-    more groups takes the paper's permutation test (between-group statistic) in their place, and
-    ``primary_test`` says so per cell."""
-    tests = [primary if len(r["groups"].split(" vs ")) <= 2 or primary in TESTS_OF_GROUPS else "permutation"
-             for r in out]  # fmt: skip
+    more groups (``groups_present``, per cell) takes the paper's permutation test (between-group
+    statistic) in their place, and ``primary_test`` says so per cell."""
+    tests = [primary if g <= 2 or primary in TESTS_OF_GROUPS else "permutation" for g in groups_present]
     p = np.array([r.get(PRIMARY_TESTS[t], np.nan) for r, t in zip(out, tests)], dtype=float)
     for r, test, value, adjusted in zip(out, tests, p, stats.holm(p)):
         r.update(primary_test=test, primary_p=_num(value), primary_p_holm=_num(adjusted))

@@ -48,8 +48,11 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
             text.set_text(shown)
     for axis in (axis for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)):  # tick labels are made when drawn
         formatter = axis.get_major_formatter()
-        if isinstance(formatter, (FixedFormatter, FuncFormatter, StrCategoryFormatter)):  # text given, not numbers
-            axis.set_major_formatter(FuncFormatter(lambda x, pos, given=formatter: readable(given(x, pos))))
+        text_given = isinstance(formatter, (FixedFormatter, FuncFormatter, StrCategoryFormatter))  # not numbers
+        if text_given and not getattr(formatter, "readable", False):  # once: a figure may be finished again
+            shown = FuncFormatter(lambda x, pos, given=formatter: readable(given(x, pos)))
+            shown.readable = True
+            axis.set_major_formatter(shown)
     if tight and new:
         fig.tight_layout()
     if path is not None:
@@ -314,7 +317,8 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
     ``effects``: the DataFrame of :func:`carpalspec.study.analysis.effect_sizes`; ``kind``:
     ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
     """
-    from matplotlib.patches import Rectangle
+    from matplotlib import colormaps
+    from matplotlib.patches import Patch, Rectangle
 
     from ..tables import records
 
@@ -327,9 +331,6 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
     fig, ax, new = _axes(ax, figsize=(max(6, 0.3 * k + 3), 0.35 * len(cells) + 1.5), dpi=110)
     limit = np.nanmax(np.abs(G)) if np.isfinite(G).any() else 1.0
     # An untestable cell (NaN) is hatched grey: in the diverging map's white it would read as g = 0.
-    from matplotlib import colormaps
-    from matplotlib.patches import Patch
-
     cmap = colormaps["RdBu_r"].with_extremes(bad="#bdbdbd")
     image = ax.imshow(np.ma.masked_invalid(G), aspect="auto", cmap=cmap, vmin=-limit, vmax=limit)
     missing = np.argwhere(~np.isfinite(G))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import MeshingError
-from ..mesh import Mesh, check_mesh, enclosed_volume, face_areas, repair
+from ..mesh import FRAMES, Mesh, check_mesh, enclosed_volume, face_areas, repair
 from .read import LabelVolume, read_label_volume
 
 BLUR_VOXELS = 1.0
@@ -27,7 +27,6 @@ PAD_VOXELS = 3
 # Vertices of each surface unless told otherwise: see the README ("From label volumes to
 # meshes") for the tessellation measurement behind it.
 DEFAULT_TARGET_VERTICES = 8000
-SPACES = ("RAS", "LPS")  # the frames a surface may be written in
 RELAX_STEPS = 8
 RELAX_RATE = 0.5
 
@@ -76,15 +75,19 @@ def read_label_table(path) -> dict[int, str]:
 
 @dataclass(frozen=True, eq=False)
 class LabelSurface:
-    """The surface of one label: the mesh (mm, in the frame ``space`` names, which the mesh carries
-    too), its ``meshing.csv`` row and notes."""
+    """The surface of one label: the mesh (mm, in the frame ``space`` names), its ``meshing.csv``
+    row and notes."""
 
     mesh: Mesh
     label: int
     bone: str
     row: dict
     notes: tuple[str, ...]
-    space: str = "LPS"
+
+    @property
+    def space(self) -> str:
+        """The frame of the surface (``"RAS"`` or ``"LPS"``): the mesh's own."""
+        return self.mesh.space
 
 
 def label_surfaces(
@@ -143,8 +146,8 @@ def surface_of_label(
     from scipy import ndimage
 
     frame = (space or volume.space).upper()
-    if frame not in SPACES:
-        raise ValueError(f"space must be one of {', '.join(SPACES)}, got {space!r}")
+    if frame not in FRAMES:
+        raise ValueError(f"space must be one of {', '.join(FRAMES)}, got {space!r}")
 
     name = f"{volume.source} [{bone}]"
     notes = []
@@ -203,7 +206,7 @@ def surface_of_label(
         "components_dropped": max(n - 1, 0),
         "notes": "; ".join(notes),
     }
-    return LabelSurface(mesh, value, bone, row, tuple(notes), frame)
+    return LabelSurface(mesh, value, bone, row, tuple(notes))
 
 
 def label_file_surface(

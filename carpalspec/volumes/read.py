@@ -110,9 +110,17 @@ def _detached(path: Path) -> Path | None:
         with open(regular(path, what="label volume"), "rb") as handle:
             return _nrrd_data_file(path, nrrd.read_header(handle))
     if name.endswith((".mha", ".mhd")):
-        source = _metaimage_header(path, read_regular(path, what="label volume"))[0].get("ElementDataFile", "LOCAL")
+        with open(regular(path, what="label volume"), "rb") as handle:  # the header, not the voxels after it
+            header = _metaimage_header(path, handle.read(METAIMAGE_HEADER_LIMIT))[0]
+        if "ElementDataFile" not in header:
+            raise VolumeReadError(f"{path}: no ElementDataFile in the first {METAIMAGE_HEADER_LIMIT:,} bytes")
+        source = header["ElementDataFile"]
         return None if source == "LOCAL" else beside(path, source, what="ElementDataFile")
     return None
+
+
+# A MetaImage header is a few hundred bytes of text; a study reads this much to find its data file.
+METAIMAGE_HEADER_LIMIT = 1 << 20
 
 
 def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:

@@ -11,14 +11,13 @@ same cases.
 """
 
 import functools
-import re
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import damaged
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from carpalspec import MeshReadError, load_mesh, save_mesh
 from carpalspec.phantoms import icosphere
@@ -65,34 +64,6 @@ def valid(kind: str) -> bytes:
         return path.read_bytes()
 
 
-@st.composite
-def damaged(draw, kind: str) -> bytes:
-    if draw(st.integers(0, 19)) == 0:  # one case in 20: bytes with no structure at all
-        return draw(st.binary(max_size=400))
-    data = bytearray(valid(kind))
-    for _ in range(draw(st.integers(1, 4))):
-        if not data:
-            break
-        i = draw(st.integers(0, len(data) - 1))
-        op = draw(st.sampled_from(["cut", "flip", "delete", "insert", "repeat", "number"]))
-        if op == "cut":
-            del data[i:]
-        elif op == "flip":
-            data[i] = draw(st.integers(0, 255))
-        elif op == "delete":
-            del data[i : i + draw(st.integers(1, 64))]
-        elif op == "insert":
-            data[i:i] = draw(st.binary(min_size=1, max_size=16))
-        elif op == "repeat":
-            data[i:i] = data[i : i + draw(st.integers(1, 256))]
-        else:
-            numbers = [m.span() for m in re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?", bytes(data))]
-            if numbers:
-                a, b = numbers[draw(st.integers(0, len(numbers) - 1))]
-                data[a:b] = draw(st.sampled_from(HOSTILE_NUMBERS))
-    return bytes(data)
-
-
 def _check(kind: str, data: bytes) -> None:
     suffix = kind.partition("-")[0]
     try:
@@ -130,7 +101,7 @@ def test_reader_survives_damaged_files(kind):
         database=None,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     )
-    @given(damaged(kind))
+    @given(damaged(valid(kind), HOSTILE_NUMBERS))
     def case(data):
         _check(kind, data)
 

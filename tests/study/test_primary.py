@@ -41,7 +41,7 @@ def test_each_declared_test_is_the_primary(study, primary):
     from carpalspec.study.analysis import _primary
 
     rows = read_study(study).table1.to_dict("records")
-    _primary(rows, primary)  # the study's own Table 1, the primary declared otherwise
+    _primary(rows, primary, [2] * len(rows))  # the study's own Table 1 (two groups), the primary declared otherwise
     assert [r["primary_p"] for r in rows] == [r[PRIMARY_TESTS[primary]] for r in rows]
     expected = multipletests([r["primary_p"] for r in rows], method="holm")[1]
     np.testing.assert_allclose([r["primary_p_holm"] for r in rows], expected, rtol=1e-12)

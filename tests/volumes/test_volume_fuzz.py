@@ -11,15 +11,13 @@ exception, never more memory than the bound (a ceiling of 10^6 voxels here).
 """
 
 import functools
-import re
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import oblique_affine, write_volume
+from conftest import damaged, oblique_affine, write_volume
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from carpalspec.errors import VolumeReadError
 from carpalspec.volumes import read_label_volume
@@ -40,40 +38,6 @@ def valid(kind: str) -> dict[str, bytes]:
         write_volume(path, LABELS, oblique_affine(0.5), compressed=variant == "zlib")
         names = [path.name] + sorted(p.name for p in Path(folder).iterdir() if p != path)
         return {name: (Path(folder) / name).read_bytes() for name in names}
-
-
-@st.composite
-def damaged(draw, data: bytes, numbers_only_in: int | None = None) -> bytes:
-    if draw(st.integers(0, 19)) == 0:  # one case in 20: bytes with no structure at all
-        return draw(st.binary(max_size=400))
-    data = bytearray(data)
-    for _ in range(draw(st.integers(1, 4))):
-        if not data:
-            break
-        i = draw(st.integers(0, len(data) - 1))
-        op = draw(st.sampled_from(["cut", "flip", "delete", "insert", "repeat", "number"]))
-        if op == "cut":
-            del data[i:]
-        elif op == "flip":
-            data[i] = draw(st.integers(0, 255))
-        elif op == "delete":
-            del data[i : i + draw(st.integers(1, 64))]
-        elif op == "insert":
-            data[i:i] = draw(st.binary(min_size=1, max_size=16))
-        elif op == "repeat":
-            data[i:i] = data[i : i + draw(st.integers(1, 256))]
-        else:  # a number of the text header (NRRD, MetaImage) or any 4 bytes (NIfTI's binary header)
-            head = bytes(data[: numbers_only_in or len(data)])
-            numbers = [m.span() for m in re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?", head)]
-            if numbers:
-                a, b = numbers[draw(st.integers(0, len(numbers) - 1))]
-                data[a:b] = draw(st.sampled_from(HOSTILE_NUMBERS))
-            elif len(data) >= 4:
-                at = draw(st.integers(0, min(len(data), 348) - 4))
-                data[at : at + 4] = draw(
-                    st.sampled_from([b"\xff\xff\xff\xff", b"\x00\x00\x00\x00", b"\x7f\xff\xff\xff"])
-                )
-    return bytes(data)
 
 
 def _check_volume(folder: Path, files: dict[str, bytes]) -> None:
@@ -118,7 +82,11 @@ def test_volume_readers_survive_damaged_files(case, tmp_path):
         database=None,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture],
     )
-    @given(damaged(files[target], numbers_only_in=header_end if header_end > 0 else None))
+    @given(
+        damaged(
+            files[target], HOSTILE_NUMBERS, numbers_only_in=header_end if header_end > 0 else None, binary_fields=True
+        )
+    )
     def run(data):
         _check_volume(tmp_path, {**files, target: data})
 
@@ -150,7 +118,7 @@ def test_cache_reader_uses_only_a_valid_spectrum(tmp_path):
 
     @settings(max_examples=800, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
-    @given(damaged(valid_entry))
+    @given(damaged(valid_entry, HOSTILE_NUMBERS))
     def run(data):
         entry.write_bytes(data)
         hit, problem = _read_cache(entry, k)

@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from .._files import save_polydata, write_table
-from ..correspondence.dense import correspond
+from ..correspondence.dense import REFINEMENTS, correspond
 from .driver import _load, _refuse_output, _refuse_overwriting, _say
 from .options import add_output, add_write_vtp, default_of
 
@@ -71,9 +71,10 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument(
         "--refine",
-        choices=("closest", "zoomout"),
+        choices=REFINEMENTS,
         default=default_of(correspond, "refine"),
-        help="closest points after alignment, or the ZoomOut functional-map point map (default %(default)s)",
+        help="closest points after alignment, points along the source's normals (keeps a local feature's "
+        "height), or the ZoomOut functional-map point map (default %(default)s)",
     )
     p.add_argument(
         "--cycle",

@@ -18,13 +18,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..mesh import as_mesh, face_areas, require_valid, surface_area
+from ..mesh import as_mesh, face_areas, require_valid, surface_area, vertex_normals
 from ..spectral.eigen import mesh_spectrum
 
 K_START = 6  # eigenfunctions (beyond the constant) of the first functional map
 K_FINAL = 40  # ... of the last; ZoomOut adds one a step
 SAMPLES = 2000  # source vertices that drive the ZoomOut steps (the last step uses all)
 ICP_STEPS = 30
+TUKEY = 4.685  # biweight constant, in robust SDs of the residual distances (95% efficiency)
+REFINEMENTS = ("closest", "normal", "zoomout")
+NORMAL_REACH = 3.0  # a ray's hit is taken up to this many times the vertex's closest distance away
 
 
 @dataclass(frozen=True)
@@ -115,9 +118,17 @@ def _similarity(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None)
     return s, R, mq - s * mp @ R.T
 
 
-def _icp(P, Q, tree_q, s, R, t, steps: int):
+def _tukey(r: np.ndarray) -> np.ndarray:
+    """Tukey biweights of residual distances ``r``, at ``TUKEY`` robust SDs (1.4826 x their median)."""
+    c = TUKEY * 1.4826 * np.median(r)
+    return np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0) if c > 0 else np.ones_like(r)
+
+
+def _icp(P, Q, tree_q, s, R, t, steps: int, *, resistant: bool = False):
     """Similarity ICP of points ``P`` onto ``Q``, pairing each way (so the scale cannot shrink onto
-    a part of the target). Returns ``(s, R, t, symmetric mean distance)``; R keeps its determinant."""
+    a part of the target). ``resistant``: the pairs weighted by :func:`_tukey` of their distances,
+    so that a local difference (a bump) does not pull the whole alignment towards it. Returns
+    ``(s, R, t, symmetric mean distance)``; R keeps its determinant."""
     flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(R))])
     P = P @ flip  # ICP on the mirrored copy when R is improper, so the rotation stays proper
     R = R @ flip
@@ -127,7 +138,8 @@ def _icp(P, Q, tree_q, s, R, t, steps: int):
         d_pq, to_q = tree_q.query(moved)
         d_qp, to_p = cKDTree(moved).query(Q)
         previous, distance = distance, 0.5 * (d_pq.mean() + d_qp.mean())
-        s, R, t = _similarity(np.vstack([P, P[to_p]]), np.vstack([Q[to_q], Q]))
+        weights = _tukey(np.concatenate([d_qp, d_pq])) if resistant else None
+        s, R, t = _similarity(np.vstack([P, P[to_p]]), np.vstack([Q[to_q], Q]), weights)
         if previous - distance <= 1e-4 * distance:  # settled: the mean distance moves by < 1e-4 of itself
             break
     return s, R @ flip, t, float(distance)
@@ -149,7 +161,15 @@ def _candidates(Es, ws, Et, wt):
             yield Et[:, order] @ np.diag(signs) @ Es.T
 
 
-def align(source, target, *, mirror: bool | None = False, prealign: str = "axes", steps: int = ICP_STEPS) -> Alignment:
+def align(
+    source,
+    target,
+    *,
+    mirror: bool | None = False,
+    prealign: str = "axes",
+    steps: int = ICP_STEPS,
+    resistant: bool = False,
+) -> Alignment:
     """The similarity taking ``source`` onto ``target``. ``prealign="axes"``: the principal axes under
     every sign choice (and swaps of axes of near-equal variance), proper rotations (``mirror=True``:
     reflections only; ``None``: both), each refined by ICP on a sample, the closest kept;
@@ -177,6 +197,8 @@ def align(source, target, *, mirror: bool | None = False, prealign: str = "axes"
     )
     best = min(trials, key=lambda trial: trial[3])
     s, R, t, distance = _icp(S.vertices, T.vertices, cKDTree(T.vertices), *best[:3], steps)
+    if resistant:  # from the plain fit, which brings the pairs close enough to weigh them
+        s, R, t, distance = _icp(S.vertices, T.vertices, cKDTree(T.vertices), s, R, t, steps, resistant=True)
     return Alignment(s, R, t, bool(np.linalg.det(R) < 0), distance / np.sqrt(At))
 
 
@@ -278,6 +300,58 @@ def _on_triangles(queries, embedding, F, vertex):
     return triangle, bary
 
 
+def _along_normals(P, N, V, F, closest, triangle, bary):
+    """Each point of ``P`` moved along its unit normal ``N`` (either way) to the nearest crossing of
+    the surface ``(V, F)`` whose triangle faces the same way, within ``NORMAL_REACH`` times its
+    closest distance (at least a longest edge); a point with no such crossing keeps its closest
+    point ``closest`` (``triangle``, ``bary``). The crossing is sought first among the triangles
+    nearest the ray's meeting with the closest point's tangent plane (exact on a flat patch), then
+    among all triangles within reach for the rays that found none there."""
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    edge = float(max(np.linalg.norm(X - Y, axis=1).max() for X, Y in ((B, A), (C, B), (A, C))))
+    reach = np.maximum(NORMAL_REACH * np.linalg.norm(closest - P, axis=1), edge)
+    tree = cKDTree((A + B + C) / 3)
+    triangles = (A, B - A, C - A, np.cross(B - A, C - A))
+    triangle, bary = triangle.copy(), bary.copy()
+    estimate = P + np.einsum("ij,ij->i", closest - P, N)[:, None] * N
+    f = tree.query(estimate, k=min(16, len(F)))[1].reshape(len(P), -1)
+    i = np.repeat(np.arange(len(P)), f.shape[1])
+    found = _crossings(P, N, triangles, reach, i, f.ravel(), triangle, bary)
+    missed = np.flatnonzero(~found)
+    for a in range(0, len(missed), 512):
+        rows = missed[a : a + 512]
+        near = tree.query_ball_point(P[rows], reach[rows] + edge)
+        i = np.repeat(rows, [len(n) for n in near])
+        _crossings(P, N, triangles, reach, i, np.concatenate([np.asarray(n, np.int64) for n in near]), triangle, bary)
+    return triangle, bary
+
+
+def _crossings(P, N, triangles, reach, i, f, triangle, bary) -> np.ndarray:
+    """Moller-Trumbore for the pairs (ray ``i``, triangle ``f``): the nearest crossing of each ray
+    within its reach by a triangle facing its way written into ``triangle`` and ``bary``; which
+    rays of ``P`` found one."""
+    A, e1, e2, normal = (X[f] for X in triangles)
+    d = N[i]
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_p = P[i] - A
+        u = np.einsum("ij,ij->i", to_p, h) / det
+        q = np.cross(to_p, e1)
+        v = np.einsum("ij,ij->i", d, q) / det
+        s = np.abs(np.einsum("ij,ij->i", e2, q) / det)
+    hit = (u >= 0) & (v >= 0) & (u + v <= 1) & (s <= reach[i]) & (np.einsum("ij,ij->i", normal, d) > 0)
+    i, f, u, v, s = i[hit], f[hit], u[hit], v[hit], s[hit]
+    order = np.lexsort((s, i))
+    i, f, u, v = i[order], f[order], u[order], v[order]
+    first = np.r_[True, i[1:] != i[:-1]] if len(i) else np.zeros(0, bool)
+    i, f, u, v = i[first], f[first], u[first], v[first]
+    triangle[i], bary[i] = f, np.column_stack([1 - u - v, u, v])
+    found = np.zeros(len(P), bool)
+    found[i] = True
+    return found
+
+
 def correspond(
     source,
     target,
@@ -287,6 +361,7 @@ def correspond(
     refine: str = "closest",
     k_final: int = K_FINAL,
     seed: int = 0,
+    resistant: bool = False,
 ) -> Correspondence:
     """Every source vertex's corresponding point on ``target`` (two bones of one kind).
 
@@ -300,17 +375,20 @@ def correspond(
     """
     import igl
 
-    if refine not in ("closest", "zoomout"):
-        raise ValueError(f"refine must be 'closest' or 'zoomout', got {refine!r}")
+    if refine not in REFINEMENTS:
+        raise ValueError(f"refine must be one of {', '.join(map(repr, REFINEMENTS))}, got {refine!r}")
     S, T = as_mesh(source), as_mesh(target)
     for mesh in (S, T):
         require_valid(mesh)  # MeshDefectError naming the mesh and its defects
-    alignment = align(S, T, mirror=mirror, prealign=prealign)
+    alignment = align(S, T, mirror=mirror, prealign=prealign, resistant=resistant)
     moved = alignment.apply(S.vertices)
-    if refine == "closest":
+    if refine in ("closest", "normal"):
         _, triangle, points = igl.point_mesh_squared_distance(moved, T.vertices, T.faces)
         triangle = np.asarray(triangle, np.int64)
         bary = _closest_on_triangles(points, *(T.vertices[T.faces[triangle, c]] for c in range(3)))[1]
+        if refine == "normal":
+            normals = vertex_normals(moved, S.faces) * (-1.0 if alignment.mirrored else 1.0)  # a mirror turns the faces
+            triangle, bary = _along_normals(moved, normals, T.vertices, T.faces, points, triangle, bary)
     else:
         (Phi_s, mass_s, _), (Phi_t, _, _) = unit_area_basis(S, k_final), unit_area_basis(T, k_final)
         vertex = cKDTree(T.vertices).query(moved)[1]

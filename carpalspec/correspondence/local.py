@@ -21,7 +21,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .. import stats
 from ..mesh import as_mesh, undirected_edges, vertex_areas, vertex_normals
-from .dense import _similarity, correspond
+from .dense import _similarity, _tukey, correspond
 
 PROCRUSTES_STEPS = 20
 TFCE_E, TFCE_H = 1.0, 2.0  # extent and height exponents of TFCE for surfaces (Smith and Nichols 2009)
@@ -55,11 +55,12 @@ class MeanShape:
     scale: bool
 
 
-def on_template(template, meshes, *, names=None, prealign: str = "axes") -> OnTemplate:
-    """Map ``template`` onto each of ``meshes`` (same bone and side): their points per template vertex."""
+def on_template(template, meshes, *, names=None, prealign: str = "axes", refine: str = "normal") -> OnTemplate:
+    """Map ``template`` onto each of ``meshes`` (same bone and side): their points per template vertex
+    (``refine`` as in :func:`~carpalspec.correspondence.dense.correspond`)."""
     template = as_mesh(template)
     names = tuple(names or (as_mesh(m).name for m in meshes))
-    maps = tuple(correspond(template, mesh, prealign=prealign) for mesh in meshes)
+    maps = tuple(correspond(template, mesh, prealign=prealign, refine=refine, resistant=True) for mesh in meshes)
     return OnTemplate(
         template.name,
         template.faces,
@@ -68,9 +69,6 @@ def on_template(template, meshes, *, names=None, prealign: str = "axes") -> OnTe
         np.array([c.distance for c in maps]),
         maps,
     )
-
-
-TUKEY = 4.685  # biweight constant, in robust SDs of the residual distances (95% efficiency)
 
 
 def _resistant_fit(shape, mean, scale: bool, steps: int = 10):
@@ -85,10 +83,9 @@ def _resistant_fit(shape, mean, scale: bool, steps: int = 10):
             t = (w @ mean - w @ shape @ R.T) / w.sum()
         moved = s * shape @ R.T + t
         r = np.linalg.norm(moved - mean, axis=1)
-        c = TUKEY * 1.4826 * np.median(r)
-        if c <= 0:
+        if np.median(r) <= 0:
             break
-        w, previous = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0), w
+        w, previous = _tukey(r), w
         if np.max(np.abs(w - previous)) < 1e-3:  # the weights have settled
             break
     return moved
@@ -118,6 +115,38 @@ def normal_displacement(shape: MeanShape, faces: np.ndarray) -> np.ndarray:
     """Each subject's signed displacement from the mean along the mean's outward normal, (n, m)."""
     normals = vertex_normals(shape.mean, faces)
     return np.einsum("nmk,mk->nm", shape.aligned - shape.mean, normals)
+
+
+RESOLUTION_REDUCTIONS = (0.2, 0.4)  # shares of the mean bone's faces removed in the copies that measure the pipeline
+RESOLUTION_QUANTILE = 0.95
+
+
+def pipeline_resolution(mean: np.ndarray, faces: np.ndarray, *, prealign: str = "axes") -> float:
+    """The pipeline's own reproducibility (mesh units): the ``RESOLUTION_QUANTILE`` quantile over the
+    vertices of the normal displacement that remeshed copies of the mean bone get from the mean bone
+    through the correspondence and the resistant superimposition the subjects go through. The mean
+    bone does not differ from its copies, so a displacement this small may be the pipeline's own
+    change (of the tessellations, the alignment, the fit) rather than the bones'."""
+    from ..sensitivity.tessellation import simplify
+
+    template = as_mesh((mean, faces))
+    normals = vertex_normals(mean, faces)
+    displacements = []
+    for reduction in RESOLUTION_REDUCTIONS:
+        copy = simplify(template, reduction)
+        points = correspond(template, copy, prealign=prealign, refine="normal", resistant=True).points
+        moved = _resistant_fit(points - points.mean(axis=0), mean - mean.mean(axis=0), scale=True)
+        displacements.append(np.einsum("mk,mk->m", moved - (mean - mean.mean(axis=0)), normals))
+    return float(np.quantile(np.abs(np.concatenate(displacements)), RESOLUTION_QUANTILE))
+
+
+def within_group_sd(D: np.ndarray, code: np.ndarray) -> np.ndarray:
+    """The pooled within-group SD of each column of ``D`` (n, m) for 0/1 ``code``: how much the
+    subjects of one group vary at each vertex."""
+    code = np.asarray(code)
+    groups = [D[code == g] for g in (0, 1)]
+    dof = sum(len(x) - 1 for x in groups)
+    return np.sqrt(sum((len(x) - 1) * x.var(axis=0, ddof=1) for x in groups) / dof)
 
 
 def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float = TFCE_DH) -> np.ndarray:
@@ -258,9 +287,7 @@ def vertex_tests(
 
     p_raw = exceed / count if exact else (exceed + 1) / (count + 1)
     n1, n0 = sizes[1], sizes[0]
-    pooled = np.sqrt(
-        ((n1 - 1) * D[code == 1].var(axis=0, ddof=1) + (n0 - 1) * D[code == 0].var(axis=0, ddof=1)) / (n1 + n0 - 2)
-    )
+    pooled = within_group_sd(D, code)
     difference = D[code == 1].mean(axis=0) - D[code == 0].mean(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.nan_to_num(difference / pooled) * (1 - 3 / (4 * (n1 + n0) - 9))
@@ -279,9 +306,11 @@ def vertex_tests(
     )
 
 
-def regions(significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> list[dict]:
+def regions(
+    significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces: np.ndarray, difference=None
+) -> list[dict]:
     """Connected regions of ``significant`` vertices on the mesh: area (of their lumped areas), peak
-    |t|, its vertex and position; largest first."""
+    |t|, its vertex and position (and ``difference``, the groups' mean difference, there); largest first."""
     n = len(vertices)
     edges = undirected_edges(faces).edges
     keep = significant[edges[:, 0]] & significant[edges[:, 1]]
@@ -301,6 +330,7 @@ def regions(significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces:
                 "peak_x": float(vertices[peak, 0]),
                 "peak_y": float(vertices[peak, 1]),
                 "peak_z": float(vertices[peak, 2]),
+                **({} if difference is None else {"peak_difference": float(difference[peak])}),
             }
         )
     return sorted(out, key=lambda r: -r["area"])

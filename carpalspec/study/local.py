@@ -34,7 +34,12 @@ LOCAL_DIR = "local"
 class LocalCell:
     """One bone and side on its mean bone: ``shape`` (size removed) and ``sized`` (size kept) mean
     shapes, ``displacement`` (n, m) normal displacement (size removed, mm at the mean size) and
-    ``sized_displacement``; ``tests`` on the size-removed one; ``matches`` per subject."""
+    ``sized_displacement``; ``tests`` on the size-removed one; ``matches`` per subject;
+    ``resolution`` (mm) the pipeline's own reproducibility on the mean bone
+    (:func:`~carpalspec.correspondence.local.pipeline_resolution`) and ``subject_sd`` (mm) the median
+    over the vertices of the subjects' within-group SD of the displacement;
+    ``within_resolution_area`` (mm^2) the significant area where the groups' mean difference is
+    within that resolution."""
 
     bone: str
     side: str
@@ -55,6 +60,9 @@ class LocalCell:
     mean_gps: np.ndarray
     atlas_gps: np.ndarray
     atlas_sd: float
+    resolution: float
+    subject_sd: float
+    within_resolution_area: float
 
 
 def template_index(G: np.ndarray) -> int:
@@ -96,7 +104,9 @@ def local_cell(
         n_permutations=n_permutations,
         seed=seed,
     )
-    regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces)
+    regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces, tests.mean_difference)
+    resolution = local.pipeline_resolution(shape.mean, faces, prealign=prealign)
+    small = (tests.p_tfce < alpha) & (np.abs(tests.mean_difference) <= resolution)
     k = params.k
     template_basis = unit_area_basis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
     matches, cycles = [], []
@@ -129,6 +139,9 @@ def local_cell(
         mean_gps,
         atlas,
         atlas_sd,
+        resolution,
+        float(np.median(local.within_group_sd(D, code))),
+        float(vertex_areas(shape.mean, faces)[small].sum()),
     )
 
 
@@ -173,6 +186,9 @@ def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
         "relabellings": cell.tests.relabellings,
         "exact": cell.tests.exact,
         "significant_area": float(sum(r["area"] for r in cell.regions)),
+        "significant_area_within_resolution": cell.within_resolution_area,
+        "pipeline_resolution": cell.resolution,
+        "subject_sd": cell.subject_sd,
     }
     modes = [
         {
@@ -207,6 +223,7 @@ def cell_polydata(cell: LocalCell):
         ("p_fdr", t.p_fdr),
         ("hedges_g", t.effect),
         ("mean_difference", t.mean_difference),
+        ("beyond_resolution", np.abs(t.mean_difference) > cell.resolution),
     ):
         surface.point_data[name] = np.ascontiguousarray(values, dtype=float)
     for g in cell.groups:
@@ -338,4 +355,5 @@ REGION_COLUMNS = [
     "peak_x",
     "peak_y",
     "peak_z",
+    "peak_difference",
 ]

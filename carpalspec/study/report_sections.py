@@ -55,13 +55,17 @@ def _local_section(local, options: StudyOptions) -> list[str]:
         "Per bone and side, every mesh was mapped onto one template (the subject nearest the atlas mean; "
         "correspondences pre-aligned by "
         f"{'principal axes' if options.prealign == 'axes' else 'centroid and size only'}, "
-        "then ICP with scale and closest points), superimposed by resistant generalised Procrustes, and "
-        "mapped once more from that mean bone. Each subject's normal displacement from the mean (size removed, "
+        "then resistant ICP with scale, each template vertex taken along its normal to the subject's surface, "
+        "so a local feature is measured at its height, not slid off), superimposed by resistant generalised "
+        "Procrustes, and mapped once more from that mean bone. Each subject's normal displacement from the "
+        "mean (size removed, "
         "mm at the mean size) is tested at every vertex between the first two groups: Welch t (with a floor on "
         f"the standard error), TFCE on the mesh, and Hotelling's T^2 of the 3-D displacement, with "
         f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
         "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
-        f"regions below are TFCE p_FWE < {options.alpha:g}.",
+        f"regions below are TFCE p_FWE < {options.alpha:g}. The pipeline's resolution is the 95th percentile "
+        "of the displacement that remeshed copies of the mean bone get from it through the same steps: "
+        "a difference that small may be the pipeline's own change, not the bones'.",
         "",
     ]
     shapes = records(local.mean_shapes)
@@ -74,10 +78,13 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                     "g": f"{float(r['mean_shape_gps_distance']):.3g} "
                     f"({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
                     "a": f"{float(r['significant_area']):.1f}",
+                    "w": f"{float(r['significant_area_within_resolution']):.1f}",
+                    "r": f"{float(r['pipeline_resolution']):.3g}",
+                    "s": f"{float(r['subject_sd']):.3g}",
                 }
                 for r in shapes
             ],
-            ["bone", "side", "template", "n_subjects", "d", "g", "a"],
+            ["bone", "side", "template", "n_subjects", "d", "g", "r", "s", "a", "w"],
             [
                 "bone",
                 "side",
@@ -85,9 +92,13 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                 "subjects",
                 "mean correspondence distance / sqrt(area)",
                 "mean bone's GPS to the atlas mean",
+                "pipeline resolution (mm)",
+                "subjects' SD (mm)",
                 "significant area (mm^2)",
+                "of it within the resolution (mm^2)",
             ],
         ) + [""]
+        lines += _one_base_lines(shapes)
     regions = records(local.regions)
     if regions:
         lines += _md_table(
@@ -96,12 +107,22 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                     **r,
                     "a": f"{float(r['area']):.1f}",
                     "t": f"{float(r['peak_t']):.1f}",
+                    "m": f"{float(r['peak_difference']):.3g}",
                     "at": f"({float(r['peak_x']):.1f}, {float(r['peak_y']):.1f}, {float(r['peak_z']):.1f})",
                 }
                 for r in regions
             ],
-            ["bone", "side", "region", "vertices", "a", "t", "at"],
-            ["bone", "side", "region", "vertices", "area (mm^2)", "peak t", "peak at (mean bone)"],
+            ["bone", "side", "region", "vertices", "a", "t", "m", "at"],
+            [
+                "bone",
+                "side",
+                "region",
+                "vertices",
+                "area (mm^2)",
+                "peak t",
+                "difference there (mm)",
+                "peak at (mean bone)",
+            ],
         ) + [""]
     else:
         lines += ["No region is significant.", ""]
@@ -109,6 +130,30 @@ def _local_section(local, options: StudyOptions) -> list[str]:
     for r in records(local.failures):
         lines.append(f"- not mapped: {md(r['bone'])} {md(r['side'])}: {md(r['reason'])}")
     return lines + [""]
+
+
+# Subjects varying less than the pipeline reproduces a bone: copies of one bone (measured SD / resolution
+# 0.15-0.23 on such copies, 1.2-1.5 with 1% variation, 2.2 with 3%).
+ONE_BASE_RATIO = 1.0
+
+
+def _one_base_lines(shapes) -> list[str]:
+    """The cells whose subjects vary about as little as the pipeline reproduces a bone: there the
+    pipeline's own systematic changes (which follow the groups when one group's bones carry a
+    difference) are as large as the subjects' spread, and become significant."""
+    out = []
+    for r in shapes:
+        sd, resolution = float(r["subject_sd"]), float(r["pipeline_resolution"])
+        if sd < ONE_BASE_RATIO * resolution:
+            out.append(
+                f"- {md(r['bone'])} {md(r['side'])}: the subjects vary by {sd:.3g} mm (median SD), within "
+                f"{ONE_BASE_RATIO:g} x the pipeline's resolution ({resolution:.3g} mm), as copies of one bone do: "
+                "its map marks the pipeline's own systematic changes as well as the bones' differences "
+                f"({float(r['significant_area_within_resolution']):.1f} mm^2 of the significant area is within "
+                "the resolution). Read only the regions whose difference exceeds it (`beyond_resolution` in the "
+                ".vtp)."
+            )
+    return out + ([""] if out else [])
 
 
 def _matched_modes_lines(modes, n: int) -> list[str]:

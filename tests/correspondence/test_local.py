@@ -226,6 +226,7 @@ def test_study_local_finds_the_planted_bump(planted):
         assert dice >= 0.5, (side, dice)
         assert not np.any(significant & (profile < 0.1)), side
         assert maps.point_data["t"][truth].mean() > 2  # the second group's bone is higher there
+        assert np.all(maps.point_data["beyond_resolution"][truth & significant] == 1)
     with open(planted / "local" / "regions.csv", newline="") as f:
         regions = list(csv.DictReader(f))
     assert {r["side"] for r in regions} == {"right", "left"}
@@ -241,7 +242,11 @@ def test_study_local_finds_the_planted_bump(planted):
         "hamate_right_male.ply",
     ):
         assert (planted / "local" / name).stat().st_size > 0, name
-    assert "## Where on the bone" in (planted / "report.md").read_text()
+    report = (planted / "report.md").read_text()
+    assert "## Where on the bone" in report and "as copies of one bone do" not in report  # subjects vary by 5%
+    with open(planted / "local" / "mean_shapes.csv", newline="") as f:
+        for shape in csv.DictReader(f):
+            assert float(shape["subject_sd"]) > float(shape["pipeline_resolution"]) > 0
 
 
 def small_cohort(folder, drop=lambda row: False):
@@ -439,3 +444,104 @@ def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
     assert float(shape["correspondence_distance_max"]) < 5e-3 and float(shape["cycle_error_max"]) < 5e-3
     assert float(shape["significant_area"]) == 0.0
     assert (out / "local" / "lunate_right.vtp").exists() and (out / "local" / "lunate_right_mean.ply").exists()
+    # Copies of one bone vary by the pipeline's own changes only: said.
+    assert float(shape["subject_sd"]) < float(shape["pipeline_resolution"])
+    assert "as copies of one bone do" in (out / "report.md").read_text()
+
+
+def planted_cohort(mesh, *, n=4, height=0.1, width=0.05, variation=0.01, seed=0, surface=None):
+    """``(meshes, code, apex, height_mm)``: 2n copies of ``mesh`` (mm), each stretched along its
+    axes by ``variation`` (log-normal), the second group's with a Gaussian bump of ``height`` x
+    sqrt(area) and SD ``width`` x sqrt(area) raised along the normals at the vertex farthest along
+    x; then each remeshed (``surface`` given: made into it, e.g. a CT-like surface; else decimated
+    10-40%), turned and moved. ``apex``: the vertex of ``meshes[0]`` at the bump's centre."""
+    from carpalspec.mesh import Mesh, repair, surface_area, vertex_normals
+
+    V0, F0 = np.array(mesh.vertices, float), np.array(mesh.faces)  # writable copies: fast_simplification
+    size = np.sqrt(surface_area(mesh))
+    centre = V0[np.argmax(V0[:, 0])]
+    profile = np.exp(-np.sum((V0 - centre) ** 2, axis=1) / (2 * (width * size) ** 2))
+    rng = np.random.default_rng(seed)
+    meshes, code = [], np.tile([0, 1], n)
+    for i, g in enumerate(code):
+        mid = V0.mean(axis=0)
+        V = mid + (V0 - mid) * np.exp(variation * rng.standard_normal(3))
+        if g:
+            V = V + height * size * profile[:, None] * vertex_normals(V, F0)
+        if surface is None:
+            import fast_simplification
+
+            Vd, Fd = fast_simplification.simplify(V, F0, target_reduction=rng.uniform(0.1, 0.4))
+            remeshed = repair(Mesh(Vd, Fd, f"s{i}")).mesh
+        else:
+            remeshed = surface(Mesh(V, F0, f"s{i}"))
+        R = random_rotation(rng)
+        t = 5 * rng.standard_normal(3)
+        meshes.append(Mesh(remeshed.vertices @ R.T + t, remeshed.faces, f"s{i}"))
+        if i == 0:
+            apex = int(np.argmin(np.linalg.norm(meshes[0].vertices - (centre @ R.T + t), axis=1)))
+    return meshes, code, apex, height * size
+
+
+def local_maps(meshes):
+    """What ``study --local`` computes of a cell, with the first mesh as the first template."""
+    from carpalspec.mesh import Mesh
+
+    cohort = local.on_template(meshes[0], meshes)
+    cohort = local.on_template(Mesh(local.procrustes(cohort.positions).mean, cohort.faces, "mean"), meshes)
+    shape = local.procrustes(cohort.positions)
+    return shape, cohort.faces, local.normal_displacement(shape, cohort.faces)
+
+
+@pytest.mark.parametrize("bone", ["scaphoid", "trapezium", "ct-like hamate"])
+def test_a_planted_bump_keeps_its_height(bone, request):
+    """A narrow, high bump (a tenth of sqrt(area) high, SD a twentieth) on 4 of 8 remeshed copies of
+    a real bone (MyoSim, in mm) or of a CT-like phantom hamate: the groups' mean difference at the
+    bump's centre is its planted height within 20%. Measured 0.95 (scaphoid), 0.96 (trapezium);
+    closest points (the map before) slid off the bump and kept 0.38 and 0.29 of it."""
+    from carpalspec.io import load_mesh
+    from carpalspec.mesh import Mesh
+    from carpalspec.phantoms import ct_like_surface, phantom_bone, phantom_subjects
+
+    if bone == "ct-like hamate":
+        mesh = phantom_bone("hamate", phantom_subjects(1)[0], level=4)
+        meshes, code, apex, height = planted_cohort(mesh, surface=lambda m: ct_like_surface(m, voxel=0.5))
+    else:
+        real = load_mesh(request.getfixturevalue("shared_meshes") / f"{bone}.stl")
+        meshes, code, apex, height = planted_cohort(Mesh(real.vertices * 1000, real.faces, bone))
+    shape, faces, D = local_maps(meshes)
+    difference = D[code == 1].mean(axis=0) - D[code == 0].mean(axis=0)
+    assert 0.8 <= difference[apex] / height <= 1.2, difference[apex] / height
+
+
+def test_a_cohort_of_one_bone_is_said_to_mark_the_pipeline(shared_meshes):
+    """Copies of one real capitate (decimated to half), remeshed, half with a bump: with no other
+    variation the subjects vary less than the pipeline reproduces the mean bone (measured median
+    SD 0.005 mm, resolution 0.031 mm) and TFCE marks 43% of the bone outside the bump, all of it
+    within the resolution: the report says so. With 3% variation (SD 0.067 mm, 2.2 resolutions)
+    nothing outside the bump is significant and nothing is said."""
+    from carpalspec.io import load_mesh
+    from carpalspec.mesh import Mesh
+    from carpalspec.sensitivity.tessellation import simplify
+    from carpalspec.study.report_sections import _one_base_lines
+
+    real = load_mesh(shared_meshes / "capitate.stl")
+    mesh = simplify(Mesh(real.vertices * 1000, real.faces, "capitate"), 0.5)  # half the faces: TFCE's time
+    said = {}
+    for variation in (0.0, 0.03):
+        meshes, code, apex, height = planted_cohort(mesh, height=0.05, width=0.06, variation=variation)
+        shape, faces, D = local_maps(meshes)
+        resolution = local.pipeline_resolution(shape.mean, faces)
+        sd = float(np.median(local.within_group_sd(D, code)))
+        areas = local.vertex_areas(shape.mean, faces)
+        tests = local.vertex_tests(D, shape.aligned - shape.mean, code, faces, areas, n_permutations=70)
+        outside = np.linalg.norm(shape.mean - shape.mean[apex], axis=1) > 3 * 0.06 * np.sqrt(areas.sum())
+        marked = (tests.p_tfce < 0.05) & outside
+        within = areas[marked & (np.abs(tests.mean_difference) <= resolution)].sum()
+        row = {"bone": "capitate", "side": "right", "subject_sd": sd, "pipeline_resolution": resolution}
+        said[variation] = _one_base_lines([{**row, "significant_area_within_resolution": within}])
+        if variation == 0.0:
+            assert sd < resolution and areas[marked].sum() > 0.2 * areas.sum()
+        else:
+            assert sd > resolution and not marked.any()
+    assert "as copies of one bone do" in said[0.0][0] and said[0.03] == []

@@ -56,7 +56,7 @@ LOCK_NAME = ".carpalspec-labels-to-mesh.lock"
 def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) -> int:
     """Every label of one image: a surface file and a ``meshing.csv`` row each, or a failure row
     (a label that cannot be meshed does not cost the others theirs). Returns the surfaces written."""
-    from ..volumes.meshing import default_labels, surface_of_label
+    from ..volumes.meshing import default_labels, overlap_depths, surface_of_label, with_overlap
     from ..volumes.read import read_label_volume
 
     try:
@@ -69,7 +69,7 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) 
     wanted = default_labels(volume, present) if labels is None else labels
     if not wanted:
         _failure(args, failures, path, MeshingError(f"{path}: the volume holds no label (every voxel is 0)"))
-    written = 0
+    written, earlier = 0, []  # (surface, its row) of this image: a later label may touch it
     for (value, bone), name in zip(wanted.items(), unique_names(wanted.values())):
         try:
             if value not in present:
@@ -80,9 +80,17 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) 
         except CarpalspecError as exc:
             _failure(args, failures, f"{path} [{bone}]", exc)
             continue
+        for i, (other, row) in enumerate(earlier):
+            into, back = overlap_depths(volume, surface, other)
+            surface, other = with_overlap(surface, other.bone, into), with_overlap(other, bone, back)
+            row.update(other.row)  # its row already in meshing.csv: rewritten below
+            earlier[i] = (other, row)
+            if back > 0:
+                print(f"carpalspec: {path} [{other.bone}]: {other.notes[-1]}", file=sys.stderr, flush=True)
         target = out / f"{stem}_{name}.{args.format}"
         save_mesh(target, surface.mesh)
         rows.append({**surface.row, "mesh": target.name})
+        earlier.append((surface, rows[-1]))
         written += 1
         for note in surface.notes:
             print(f"carpalspec: {path} [{surface.bone}]: {note}", file=sys.stderr, flush=True)

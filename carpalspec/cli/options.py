@@ -99,6 +99,12 @@ def _scheduler(text: str) -> str:
 def _perturbation_list(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
     unknown = [n for n in names if n not in PERTURBATIONS]
+    if "threshold" in unknown:
+        raise argparse.ArgumentTypeError(
+            "'threshold' is now called 'smooth': the mask blurred by one voxel and cut again leaves a flat "
+            "boundary where it was (a binary mask holds no position finer than a voxel) and moves only "
+            "corners and thin parts"
+        )
     if unknown:
         raise argparse.ArgumentTypeError(
             f"unknown perturbation {', '.join(map(repr, unknown))} (known: {', '.join(PERTURBATIONS)})"

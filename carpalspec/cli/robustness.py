@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 
@@ -52,14 +53,18 @@ def run(args) -> int:
     names = _output_names(files) if files else {}
     rows, ratios, failures = [], [], []
 
-    def keep(result, png, title, plot):
+    def keep(result, png, title, plot) -> list[dict]:
+        """The rows of one mesh written (and its ratios to the population, returned: [] without --cohort)."""
         nonlocal rows, ratios
         rows += [r.as_row() for r in result]
         write_csv(out / "robustness.csv", rows, list(max(rows, key=len).keys()))
         plot(result, out / png, title=title)
-        if spread is not None:
-            ratios += noise_to_population(result, spread)
-            write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
+        if spread is None:
+            return []
+        mine = noise_to_population(result, spread)
+        ratios += mine
+        write_csv(out / "noise_to_population.csv", ratios, list(ratios[0].keys()))
+        return mine
 
     for outcome in mesh_outcomes(args, files, _compute) if files else ():
         if not outcome.ok:
@@ -75,6 +80,11 @@ def run(args) -> int:
                     f"{path.name}: reduction {r.reduction:g} -> {r.n_vertices} vertices, "
                     f"NMSE {r.nmse:.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
                 )
+    if images and spread is None:
+        print(
+            "relative changes mean little without the population's spread: give --cohort GPS_CSV (the same bone "
+            "across your subjects) for the noise in population SDs and the verdict on the GPS's robustness"
+        )
     for image in images:
         failures += _segmentation_robustness(args, image, labels, keep)
     _write_failures(out / "robustness.csv", failures)
@@ -123,19 +133,56 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
         for _, reduction, reason in dskipped:
             _failure(args, failures, f"{image} [{bone}, decimate {reduction:g}]", ValueError(reason))
         decimated = [r for r in decimated if r.level]  # its reference is the unperturbed mask's, already first
-        keep(
+        ratios = keep(
             result + decimated,
             f"{volume_stem(image)}_{bone}_robustness.png",
             f"{image.name} [{bone}]",
             plot_perturbations,
         )
-        for r in result[1:]:
-            print(
-                f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
-                f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
-            )
+        for r, ratio in itertools.zip_longest(result[1:], ratios[1 : len(result)]):
+            if ratio is None:
+                print(
+                    f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
+                    f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
+                )
+            else:
+                print(f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> {_in_population_sds(ratio)}")
+        if ratios:
+            print(f"{image.name} [{bone}]: {_verdict(ratios[1 : len(result)])}")
         _say(args, f"{image} [{bone}]: {len(result) - 1} perturbations ({time.perf_counter() - start:.1f} s)")
     return failures
+
+
+def _in_population_sds(ratio: dict) -> str:
+    """One perturbation's noise against the population's spread, worst coordinate first."""
+    from ..sensitivity.tessellation import RELIABLE_RATIO
+
+    n = sum(1 for key in ratio if key.startswith("ratio_"))
+    noisy = sum(ratio[f"ratio_{i}"] >= RELIABLE_RATIO for i in range(1, n + 1))
+    return (
+        f"moves GPS {ratio['worst_coordinate']} by {ratio['worst_ratio']:.2g} population SDs "
+        f"({ratio['worst_variance_share']:.0%} of its variance); {noisy} of {n} coordinates at "
+        f"{RELIABLE_RATIO:g} SD or more, {ratio['reliable_leading']} leading coordinates below"
+    )
+
+
+def _verdict(ratios: list[dict]) -> str:
+    """The paper's claim (the GPS is robust to segmentation) for this bone against the given cohort."""
+    from ..sensitivity.tessellation import RELIABLE_RATIO
+
+    worst = max(ratios, key=lambda r: r["worst_ratio"])
+    what = f"{worst['perturbation']} {worst['level']:g}"
+    if worst["worst_ratio"] < RELIABLE_RATIO:
+        return (
+            f"the GPS is robust to these re-segmentations against this cohort: every coordinate moves by less "
+            f"than {RELIABLE_RATIO:g} population SDs (at most {worst['worst_ratio']:.2g}, {what})"
+        )
+    leading = min(r["reliable_leading"] for r in ratios)
+    return (
+        f"the GPS is not robust to these re-segmentations against this cohort: {what} moves GPS "
+        f"{worst['worst_coordinate']} by {worst['worst_ratio']:.2g} population SDs; {leading} leading "
+        f"coordinates stay below {RELIABLE_RATIO:g} under every perturbation"
+    )
 
 
 def add_parser(sub, common) -> None:

@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .. import stats
-from ..mesh import as_mesh, undirected_edges, vertex_areas, vertex_normals
+from ..mesh import as_mesh, simplify, undirected_edges, vertex_areas, vertex_normals
 from .dense import _similarity, _tukey, correspond
 
 PROCRUSTES_STEPS = 20
@@ -127,8 +127,6 @@ def pipeline_resolution(mean: np.ndarray, faces: np.ndarray, *, prealign: str = 
     through the correspondence and the resistant superimposition the subjects go through. The mean
     bone does not differ from its copies, so a displacement this small may be the pipeline's own
     change (of the tessellations, the alignment, the fit) rather than the bones'."""
-    from ..sensitivity.tessellation import simplify
-
     template = as_mesh((mean, faces))
     normals = vertex_normals(mean, faces)
     displacements = []

@@ -9,7 +9,7 @@ input they exist to detect.
 from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid, scale_problem
 from .core import FRAMES, Mesh, as_mesh, to_polydata
 from .geometry import ZERO_AREA_RATIO, enclosed_volume, face_areas, surface_area, vertex_areas, vertex_normals
-from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair
+from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
 from .topology import boundary_vertices, undirected_edges, unique_rows
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "repair",
     "require_valid",
     "scale_problem",
+    "simplify",
     "surface_area",
     "to_polydata",
     "undirected_edges",

@@ -147,3 +147,18 @@ def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:
     if flipped:
         changes.append(f"flipped {flipped} faces for a consistent (outward) orientation")
     return np.ascontiguousarray(out, dtype=np.int64)
+
+
+def simplify(mesh, reduction: float) -> Mesh:
+    """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch)."""
+    import fast_simplification
+
+    mesh = as_mesh(mesh)
+    if not 0.0 < reduction < 1.0:
+        raise ValueError(f"reduction must be in (0, 1), got {reduction!r}")
+    V, F = fast_simplification.simplify(
+        np.array(mesh.vertices),
+        np.array(mesh.faces),  # writable copies
+        target_reduction=reduction,
+    )
+    return repair(Mesh(V, F, f"{mesh.name} @{reduction:g}")).mesh

@@ -2,9 +2,10 @@
 of one bone differ, each perturbed mask meshed by the same pipeline (:mod:`carpalspec.volumes.meshing`).
 
 Perturbations (``level`` in brackets): the boundary moved by whole voxels (``dilate``,
-``erode``: voxels, 6-neighbourhood) and by fractions of one (``threshold``: the mask blurred by a
-one-voxel Gaussian and cut at this level; 0.4 grows a flat boundary by 0.25 voxel, 0.6 shrinks it
-alike, 0.25 and 0.75 by 0.67 voxel);
+``erode``: voxels, 6-neighbourhood); the boundary smoothed as a segmentation tool's smoothing
+does (``smooth``: the mask blurred by a one-voxel Gaussian and cut at this level; a flat boundary
+stays where it is, since a binary mask holds no position finer than a voxel, while 0.4 fills
+concave corners and grooves and 0.6 cuts convex corners and thin parts);
 a coarser acquisition (``voxel``: the mask averaged over blocks of this many voxels per axis,
 the partial volume cut at 1/2); ``flip``: this fraction of the boundary voxels (inside or
 outside) flipped, seeded; and the fixed-voxel size test (``scale``: the bone's surface scaled by
@@ -26,7 +27,7 @@ from .tessellation import compared_row
 PERTURBATIONS = {
     "dilate": (1,),
     "erode": (1,),
-    "threshold": (0.4, 0.6),
+    "smooth": (0.4, 0.6),
     "voxel": (2, 4),
     "flip": (0.1, 0.3),
     "scale": (0.8, 1.25),
@@ -43,7 +44,7 @@ def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: fl
         return ndimage.binary_dilation(np.pad(mask, int(level)), iterations=int(level)), _shifted(affine, int(level))
     if perturbation == "erode":
         return ndimage.binary_erosion(mask, iterations=int(level)), affine
-    if perturbation == "threshold":
+    if perturbation == "smooth":
         return ndimage.gaussian_filter(np.pad(mask, 3).astype(np.float64), 1.0) >= level, _shifted(affine, 3)
     if perturbation == "voxel":
         f = int(level)

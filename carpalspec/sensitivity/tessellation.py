@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CarpalspecError
-from ..mesh import Mesh, as_mesh, repair, surface_area
+from ..mesh import Mesh, as_mesh, simplify, surface_area
 from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature, nmse
 
@@ -34,6 +34,13 @@ COORDINATE_RTOL = 1e-3
 # coordinate unreliable: at 0.1 the noise adds at most 1% (0.1^2) to the
 # coordinate's variance, too little to move group statistics.
 RELIABLE_RATIO = 0.1
+
+
+def variance_share(ratio):
+    """The share of a coordinate's observed variance that noise of ``ratio`` population SDs takes
+    when it adds independently: ``ratio^2 / (1 + ratio^2)`` (1% at 0.1, 50% at 1)."""
+    ratio = np.asarray(ratio, dtype=float)
+    return ratio**2 / (1.0 + ratio**2)
 
 
 @dataclass(frozen=True)
@@ -62,21 +69,6 @@ class RobustnessRow:
         row = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("relative_errors", "gps")}
         row.update({f"rel_err_{i}": e for i, e in enumerate(self.relative_errors, 1)})
         return row
-
-
-def simplify(mesh, reduction: float) -> Mesh:
-    """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch)."""
-    import fast_simplification
-
-    mesh = as_mesh(mesh)
-    if not 0.0 < reduction < 1.0:
-        raise ValueError(f"reduction must be in (0, 1), got {reduction!r}")
-    V, F = fast_simplification.simplify(
-        np.array(mesh.vertices),
-        np.array(mesh.faces),  # writable copies
-        target_reduction=reduction,
-    )
-    return repair(Mesh(V, F, f"{mesh.name} @{reduction:g}")).mesh
 
 
 def mean_edge_length(mesh) -> float:
@@ -192,7 +184,8 @@ def population_spread(signatures) -> np.ndarray:
 
 
 def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
-    """Per row: the ratio |GPS - GPS_full| / population SD per coordinate, and the reliable count.
+    """Per row: the ratio |GPS - GPS_full| / population SD per coordinate, the largest ratio (its
+    coordinate and :func:`variance_share`), and the reliable count.
 
     A coordinate is reliable when its ratio is below ``RELIABLE_RATIO``;
     ``reliable_leading`` counts the leading reliable coordinates (the ones a
@@ -204,6 +197,7 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
         ref = full[(r.mesh, r.variant)]
         n = min(len(ref), len(spread))
         ratio = np.abs(np.array(r.gps)[:n] - ref[:n]) / spread[:n]
+        worst = int(np.argmax(ratio))
         row = {
             "mesh": r.mesh,
             "variant": r.variant,
@@ -211,6 +205,9 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
             "level": r.level,
             "reduction": r.reduction,
             "n_vertices": r.n_vertices,
+            "worst_ratio": float(ratio[worst]),
+            "worst_coordinate": worst + 1,
+            "worst_variance_share": float(variance_share(ratio[worst])),
             "reliable_leading": leading_within(ratio, RELIABLE_RATIO),
             "reliable_total": int(np.sum(ratio < RELIABLE_RATIO)),
         }

@@ -10,6 +10,7 @@ rejection rate at ``alpha`` is the power, with its binomial standard error.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,9 +64,7 @@ def power_curve(
     the same draws for every test). ``on_size(n)`` is called before each size (progress)."""
     delta, covariance = np.asarray(delta, float), np.asarray(covariance, float)
     p = len(delta)
-    # A covariance of rank < p (more coordinates than subjects) still draws: through eigh.
-    w, V = np.linalg.eigh(0.5 * (covariance + covariance.T))
-    root = V * np.sqrt(np.maximum(w, 0.0))
+    root = _root(covariance)  # a covariance of rank < p (more coordinates than subjects) still draws
     rng = np.random.default_rng(seed)
     power, stderr = {t: [] for t in tests}, {t: [] for t in tests}
     for n in sizes:
@@ -83,6 +82,108 @@ def power_curve(
             stderr[test].append(float(np.sqrt(rate * (1 - rate) / simulations)))
     needed = {t: next((n for n, pw in zip(sizes, power[t]) if pw >= TARGET), None) for t in tests}
     return PowerCurve(tuple(sizes), power, stderr, needed, mahalanobis(delta, covariance), p, simulations)
+
+
+def _root(covariance: np.ndarray) -> np.ndarray:
+    """A square root of a covariance (of any rank: through eigh)."""
+    w, V = np.linalg.eigh(0.5 * (covariance + covariance.T))
+    return V * np.sqrt(np.maximum(w, 0.0))
+
+
+def attainable_level(n1: int, n2: int, alpha: float, max_exact: int = stats.MAX_EXACT) -> float:
+    """The largest level <= ``alpha`` the exact permutation test of two groups of ``n1`` and ``n2``
+    can have: with ``M = C(n1 + n2, n1)`` relabellings enumerated its p takes multiples of ``1/M``,
+    of ``2/M`` when ``n1 == n2`` (swapping the groups leaves a symmetric statistic, such as the
+    standardised one, as it was). Beyond ``max_exact`` relabellings (drawn at random): ``alpha``."""
+    M = math.comb(n1 + n2, n1)
+    if M > max_exact:
+        return alpha
+    step = (2.0 if n1 == n2 else 1.0) / M
+    return math.floor(alpha / step + 1e-9) * step
+
+
+def standardized_power(
+    delta: np.ndarray, covariance: np.ndarray, sizes, *, simulations: int = 4000, alpha: float = 0.05, seed: int = 0
+) -> np.ndarray:
+    """Power of the standardised permutation test (the sum over the coordinates of the squared
+    pooled two-sample t) for two groups of ``n`` subjects each, for every ``n`` in ``sizes``, under
+    the normal model (:func:`_standardized_draws`), at the level the exact test attains
+    (:func:`attainable_level`): the statistic's null quantile comes from draws of its own, so its
+    rejection rate at ``delta = 0`` is that level to Monte-Carlo error. No data are drawn and no
+    relabellings run, so the cost does not grow with ``n``. Measured against the exact permutation
+    test run on 400 simulated studies each (5 correlated coordinates shifted by 0.8 SD): 0.177 /
+    0.17, 0.42 / 0.39, 0.55 / 0.57 at 4, 5, 6 per group.
+    ``simulations`` = 4000: a standard error of 0.6% at 80%."""
+    draws = _standardized_draws(covariance, simulations, seed)
+    g = np.asarray(delta, float) / np.sqrt(np.maximum(np.diag(covariance), 1e-300))
+    return np.array([draws(int(n), g, alpha) for n in sizes])
+
+
+def _standardized_draws(covariance: np.ndarray, simulations: int, seed: int):
+    """``power(n, g, alpha)`` of the standardised statistic for ``n`` per group and effect ``g`` (in
+    within-group SDs), from one set of draws shared by every ``n`` and effect. The statistic does
+    not depend on the coordinates' scales: with ``R`` the correlation, ``r`` a root of it, the
+    mean difference in SDs is ``g + sqrt(2/n) u``, ``u ~ N(0, R)``, and the pooled variances in
+    SDs are ``q_i = |r_i A|^2 / df``, ``A A^T ~ Wishart(df, I)`` (Bartlett: chi roots on the
+    diagonal, normals below it), ``df = 2n - 2``, independent of ``u``; the null's draws have
+    their own ``u``."""
+    covariance = np.asarray(covariance, float)
+    sd = np.sqrt(np.maximum(np.diag(covariance), 1e-300))
+    r = _root(covariance / np.outer(sd, sd))
+    p = len(r)
+    rng = np.random.default_rng([seed, 0])
+    u0, u = (rng.standard_normal((simulations, p)) @ r.T for _ in range(2))
+    rL = r @ np.tril(rng.standard_normal((simulations, p, p)), -1)  # r times Bartlett's normals
+    below = np.sum(rL**2, axis=2)
+    cross = rL * r[None]  # the (i, k) terms of 2 r_ik D_k (r L)_ik
+
+    def power(n: int, g: np.ndarray, alpha: float) -> float:
+        df, level = 2 * n - 2, attainable_level(n, n, alpha)
+        if df < 1:
+            return float("nan")
+        if level == 0:  # no relabelling gives p <= alpha (3 + 3: p >= 2/20): the test never rejects
+            return 0.0
+        draws = np.random.default_rng([seed, n])
+        if df < p:  # a singular Wishart: from its df normal rows
+            G = draws.standard_normal((simulations, df, p)) @ r.T
+            q = np.sum(G**2, axis=1) / df
+        else:
+            D = np.sqrt(draws.chisquare(df - np.arange(p), (simulations, p)))
+            q = (below + 2 * np.einsum("sik,sk->si", cross, D) + D**2 @ (r**2).T) / df
+        q = np.maximum(q, 1e-300)
+        null = np.sum(u0**2 / q, axis=1)
+        effect = np.sum((g * np.sqrt(n / 2.0) + u) ** 2 / q, axis=1)
+        return float(np.mean(effect > np.quantile(null, 1.0 - level)))
+
+    return power
+
+
+N_NEEDED_MAX = 2000  # subjects per group searched for the target power
+
+
+def subjects_needed(
+    delta: np.ndarray,
+    covariance: np.ndarray,
+    *,
+    target: float = TARGET,
+    simulations: int = 4000,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> float:
+    """The fewest subjects per group at which :func:`standardized_power` reaches ``target``: doubling
+    from 2, then bisection (the power grows with n; the draws are shared by every n); NaN when not
+    even ``N_NEEDED_MAX`` does."""
+    draws = _standardized_draws(covariance, simulations, seed)
+    g = np.asarray(delta, float) / np.sqrt(np.maximum(np.diag(covariance), 1e-300))
+    lo, hi = 1, 2
+    while draws(hi, g, alpha) < target:
+        if hi >= N_NEEDED_MAX:
+            return float("nan")
+        lo, hi = hi, min(2 * hi, N_NEEDED_MAX)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if draws(mid, g, alpha) >= target else (mid, hi)
+    return float(hi)
 
 
 def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float:

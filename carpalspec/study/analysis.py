@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import stats
 from ..stats.atlas import distance_matrix, shape_atlas
-from ..stats.power import cell_model, power_curve
+from ..stats.power import cell_model, standardized_power, subjects_needed
 from ..tables import coordinate_count, gps_matrix, records, typed
 from .cohort import BONES
 
@@ -258,29 +258,18 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
         out.update(max_t_hedges_g_ci_low=_num(low[0]), max_t_hedges_g_ci_high=_num(high[0]))
     # Power at stated effects, never at the observed one: "observed power" only restates the p-value
     # (under the null it averaged 16%, not 5%). Every coordinate shifted by g within-group SDs, at this
-    # cell's n and pooled covariance (a nuisance, not the effect).
+    # cell's n and pooled covariance (a nuisance, not the effect), and the subjects per group for 80%.
     _, covariance = cell_model(X[:, :n], Y[:, :n])
     for g in STATED_EFFECTS:
-        curve = power_curve(
-            g * np.sqrt(np.diag(covariance)),
-            covariance,
-            (min(len(X), len(Y)),),
-            tests=("standardized",),
-            simulations=POWER_SIMULATIONS,
-            n_permutations=99,
-            seed=options.seed,
-        )
-        out[f"power_standardized_g{g:g}"] = curve.power["standardized"][0]
+        shift = g * np.sqrt(np.diag(covariance))
+        power = standardized_power(shift, covariance, (min(len(X), len(Y)),), alpha=options.alpha, seed=options.seed)
+        out[f"power_standardized_g{g:g}"] = float(power[0])
+        out[f"n_for_80_g{g:g}"] = subjects_needed(shift, covariance, alpha=options.alpha, seed=options.seed)
     return out
 
 
 # Table 1's power: the standardised test against every coordinate shifted by g SDs (medium, large).
 STATED_EFFECTS = (0.5, 0.8)
-
-
-# Simulated studies behind Table 1's power columns: +-0.05 (one SE at 50%); `carpalspec power`
-# simulates more, and at other sizes.
-POWER_SIMULATIONS = 100
 
 
 def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:
@@ -289,7 +278,7 @@ def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:
     members = present[0] + present[1]
     Y = np.vstack([gps_matrix(m, "gps", n) for m in present])
     group = np.repeat([0.0, 1.0], [len(present[0]), len(present[1])])
-    out = {"covariates": ",".join(options.covariates), "adjusted_p": np.nan, "mancova_p": np.nan}
+    out = {"covariates": ",".join(options.covariates), "adjusted_p": np.nan, "mancova_p": np.nan, "mancova_df2": np.nan}
     try:
         C = stats.covariate_matrix([[r.get(c) for r in members] for c in options.covariates])
     except ValueError as exc:
@@ -298,8 +287,13 @@ def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:
     fl = stats.freedman_lane(Y, group, C, n_permutations=options.n_permutations, seed=options.seed)
     mc = stats.mancova(Y, group, C)
     reasons += [f"covariates: {r}" for r in (fl.reason, mc.reason) if r]
-    out.update(adjusted_p=_num(fl.p_value), mancova_p=_num(mc.p_value))
+    out.update(adjusted_p=_num(fl.p_value), mancova_p=_num(mc.p_value), mancova_df2=_df2(mc))
     return out
+
+
+def _df2(result) -> float:
+    """A parametric test's error degrees of freedom (its F's second), NaN when it has none."""
+    return float(result.df[1]) if len(result.df) > 1 else np.nan
 
 
 def _parametric(*groups):
@@ -439,6 +433,7 @@ def association(rows, options: StudyOptions = StudyOptions()):
                     "statistic": _num(whole.statistic),
                     "p": _num(whole.p_value),
                     "mancova_p": _num(mc.p_value),
+                    "mancova_df2": _df2(mc),
                     "reason": "; ".join(r for r in (whole.reason, mc.reason) if r),
                 }
             )

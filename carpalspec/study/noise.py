@@ -51,10 +51,12 @@ def segmentation_noise(rows, noise, n_coordinates: int):
     ``noise``: :func:`read_noise` rows. The noise of a coordinate is its largest relative error
     over the perturbations of that bone (scale-free, so it carries over to every subject); the
     spread its between-subject SD over the mean (both groups pooled); ``ratio`` the two's
-    quotient. ``reliable``: ratio below ``RELIABLE_RATIO`` (the noise then adds at most 1% to the
+    quotient, ``variance_share`` the share of the coordinate's variance such noise takes;
+    ``size_test_ratio`` the same ratio for the fixed-voxel size test alone (``scale`` rows; NaN
+    without them). ``reliable``: ratio below ``RELIABLE_RATIO`` (the noise then adds at most 1% to the
     coordinate's variance). Bones of the study without noise rows get none.
     """
-    from ..sensitivity.tessellation import RELIABLE_RATIO
+    from ..sensitivity.tessellation import RELIABLE_RATIO, variance_share
 
     out = []
     for (bone, side), members in cells(rows).items():
@@ -69,6 +71,8 @@ def segmentation_noise(rows, noise, n_coordinates: int):
                 break
             worst = mine.loc[mine[column].idxmax()]
             ratio = float(worst[column] / spread[i]) if spread[i] > 0 else float("inf")
+            sized = mine[mine["perturbation"] == "scale"]
+            size_ratio = float(sized[column].max() / spread[i]) if len(sized) and spread[i] > 0 else float("nan")
             out.append(
                 {
                     "bone": bone,
@@ -78,6 +82,8 @@ def segmentation_noise(rows, noise, n_coordinates: int):
                     "perturbation": f"{worst['perturbation']} {worst['level']:g}",
                     "spread": float(spread[i]),
                     "ratio": ratio,
+                    "variance_share": float(variance_share(ratio)),
+                    "size_test_ratio": size_ratio,
                     "reliable": bool(ratio < RELIABLE_RATIO),
                 }
             )

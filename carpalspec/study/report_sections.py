@@ -68,37 +68,7 @@ def _local_section(local, options: StudyOptions) -> list[str]:
         "a difference that small may be the pipeline's own change, not the bones'.",
         "",
     ]
-    shapes = records(local.mean_shapes)
-    if shapes:
-        lines += _md_table(
-            [
-                {
-                    **r,
-                    "d": f"{float(r['correspondence_distance_mean']):.2%}",
-                    "g": f"{float(r['mean_shape_gps_distance']):.3g} "
-                    f"({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
-                    "a": f"{float(r['significant_area']):.1f}",
-                    "w": f"{float(r['significant_area_within_resolution']):.1f}",
-                    "r": f"{float(r['pipeline_resolution']):.3g}",
-                    "s": f"{float(r['subject_sd']):.3g}",
-                }
-                for r in shapes
-            ],
-            ["bone", "side", "template", "n_subjects", "d", "g", "r", "s", "a", "w"],
-            [
-                "bone",
-                "side",
-                "template",
-                "subjects",
-                "mean correspondence distance / sqrt(area)",
-                "mean bone's GPS to the atlas mean",
-                "pipeline resolution (mm)",
-                "subjects' SD (mm)",
-                "significant area (mm^2)",
-                "of it within the resolution (mm^2)",
-            ],
-        ) + [""]
-        lines += _one_base_lines(shapes)
+    lines += _mean_shapes_lines(records(local.mean_shapes))
     regions = records(local.regions)
     if regions:
         lines += _md_table(
@@ -130,6 +100,44 @@ def _local_section(local, options: StudyOptions) -> list[str]:
     for r in records(local.failures):
         lines.append(f"- not mapped: {md(r['bone'])} {md(r['side'])}: {md(r['reason'])}")
     return lines + [""]
+
+
+def _mean_shapes_lines(shapes) -> list[str]:
+    """The table of the cells' mean bones, and the cells whose subjects vary as copies of one bone."""
+    if not shapes:
+        return []
+    return (
+        _md_table(
+            [
+                {
+                    **r,
+                    "d": f"{float(r['correspondence_distance_mean']):.2%}",
+                    "g": f"{float(r['mean_shape_gps_distance']):.3g} "
+                    f"({float(r['mean_shape_gps_distance']) / float(r['atlas_sd']):.2f} SD)",
+                    "a": f"{float(r['significant_area']):.1f}",
+                    "w": f"{float(r['significant_area_within_resolution']):.1f}",
+                    "r": f"{float(r['pipeline_resolution']):.3g}",
+                    "s": f"{float(r['subject_sd']):.3g}",
+                }
+                for r in shapes
+            ],
+            ["bone", "side", "template", "n_subjects", "d", "g", "r", "s", "a", "w"],
+            [
+                "bone",
+                "side",
+                "template",
+                "subjects",
+                "mean correspondence distance / sqrt(area)",
+                "mean bone's GPS to the atlas mean",
+                "pipeline resolution (mm)",
+                "subjects' SD (mm)",
+                "significant area (mm^2)",
+                "of it within the resolution (mm^2)",
+            ],
+        )
+        + [""]
+        + _one_base_lines(shapes)
+    )
 
 
 # Subjects varying less than the pipeline reproduces a bone: copies of one bone (measured SD / resolution
@@ -209,8 +217,9 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
         "95% point under relabelling is given beside it, and its p equals the smallest max-T p.",
         "- **power**: of the standardised test at this n against every coordinate shifted by g = 0.5 and "
         "by g = 0.8 within-group SDs (stated effects: power at the observed effect would only restate the "
-        "p), simulated (100 studies) from the cell's pooled covariance (`carpalspec power` for other sizes "
-        "and effects).",
+        "p), from the cell's pooled covariance under the normal model (4,000 simulated studies, at the level "
+        "the exact test attains), and the subjects per group that reach 80% (`carpalspec power` for other "
+        "tests and effects).",
         "",
     ]
     table = [_reviewer_row(r, n, options.alpha) for r in rows]
@@ -236,7 +245,7 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
             "(Freedman-Lane), and MANCOVA (Wilks) as its parametric peer."
         ]
         for t, r in zip(table, rows):
-            t["adj"] = f"{_p(r.get('adjusted_p'))} (MANCOVA {_p(r.get('mancova_p'))})"
+            t["adj"] = f"{_p(r.get('adjusted_p'))} (MANCOVA {_mancova(r, n)})"
         keys.append("adj")
         heads.append(f"adjusted for {what}")
     return lines + _md_table(table, keys, heads) + [""]
@@ -267,7 +276,8 @@ def _reviewer_row(r, n: int, alpha: float) -> dict:
             else "n/a"
         ),
         "pow": (
-            f"{float(r['power_standardized_g0.5']):.2f} / {float(r['power_standardized_g0.8']):.2f}"
+            f"{float(r['power_standardized_g0.5']):.2f} / {float(r['power_standardized_g0.8']):.2f} "
+            f"(80% at {_subjects(r.get('n_for_80_g0.5'))} / {_subjects(r.get('n_for_80_g0.8'))} per group)"
             if present(r.get("power_standardized_g0.5"))
             else "n/a"
         ),
@@ -278,6 +288,22 @@ def _reviewer_row(r, n: int, alpha: float) -> dict:
             else "n/a"
         ),
     }
+
+
+def _mancova(r, n: int) -> str:
+    """MANCOVA's p, flagged where it has fewer error degrees of freedom than coordinates: valid (its
+    F is exact) but weak, as Hotelling's is there."""
+    df2 = r.get("mancova_df2")
+    if present(df2) and float(df2) < n:
+        return f"{_p(r.get('mancova_p'))}, at {int(float(df2))} error df: valid but weak"
+    return _p(r.get("mancova_p"))
+
+
+def _subjects(n) -> str:
+    """Subjects per group for 80% power, or that not even the most searched reach it."""
+    from ..stats.power import N_NEEDED_MAX
+
+    return f"{int(float(n))}" if present(n) else f"> {N_NEEDED_MAX}"
 
 
 def _association_section(table, options: StudyOptions) -> list[str]:
@@ -296,12 +322,21 @@ def _association_section(table, options: StudyOptions) -> list[str]:
     return (
         lines
         + _md_table(
-            [{**r, "pp": _p(r.get("p")), "mp": _p(r.get("mancova_p"))} for r in rows],
+            [{**r, "pp": _p(r.get("p")), "mp": _mancova(r, options.n_coordinates)} for r in rows],
             ["bone", "side", "variable", "n", "pp", "mp", "reason"],
             ["bone", "side", "variable", "n", "permutation p", "MANCOVA p", "reason"],
         )
         + [""]
     )
+
+
+def _size_test(members) -> str:
+    """The fixed-voxel size test's largest ratio over the coordinates, or why there is none."""
+    sized = [m for m in members if float(m["size_test_ratio"]) == float(m["size_test_ratio"])]  # NaN: none
+    if not sized:
+        return "not in the noise table"
+    worst = max(sized, key=lambda m: float(m["size_test_ratio"]))
+    return f"{float(worst['size_test_ratio']):.2g} (GPS {worst['coordinate']})"
 
 
 def _noise_section(noise, options: StudyOptions) -> list[str]:
@@ -315,7 +350,10 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
         "",
         f"From `--segmentation-noise` (`carpalspec robustness --segmentation`): per coordinate, the largest "
         "relative GPS change over the mask perturbations of that bone, over the coordinate's between-subject "
-        f"relative SD in this study. At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
+        "relative SD in this study: the noise in population SDs, and the share of the coordinate's variance "
+        "noise of that size takes. The fixed-voxel size test (the bone re-voxelised 20-25% smaller and larger) "
+        'is the error bar on "size removed". '
+        f"At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
         f"coordinate by a tenth of the population's spread or more (it adds >= 1% to its variance): such "
         f"coordinates among the first {options.n_coordinates} tested are listed (`segmentation_noise.csv` "
         "has every ratio).",
@@ -340,7 +378,9 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
                 "side": side,
                 "leading": f"{leading} of {len(members)}",
                 "noisy": ", ".join(str(m["coordinate"]) for m in noisy) or "none",
-                "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']})",
+                "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']}; "
+                f"{float(worst['variance_share']):.0%} of its variance)",
+                "size": _size_test(members),
             }
         )
     verdict = (
@@ -353,13 +393,14 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
         lines
         + _md_table(
             table,
-            ["bone", "side", "leading", "noisy", "worst"],
+            ["bone", "side", "worst", "size", "leading", "noisy"],
             [
                 "bone",
                 "side",
+                "largest noise in population SDs",
+                "fixed-voxel size test (20-25% smaller/larger bone), largest",
                 "leading coordinates below the ratio",
                 f"coordinates with ratio >= {RELIABLE_RATIO:g}",
-                "largest ratio",
             ],
         )  # fmt: skip
         + ["", verdict, ""]

@@ -118,10 +118,54 @@ def label_surfaces(
             f"{volume.source}: label {', '.join(map(str, missing))} not in the volume "
             f"(it holds {', '.join(map(str, present)) or 'no labels'})"
         )
-    return [
+    surfaces = [
         surface_of_label(volume, value, bone, target_vertices=target_vertices, edge_length=edge_length, space=space)
         for value, bone in labels.items()
     ]
+    return _with_overlaps(volume, surfaces)
+
+
+def _with_overlaps(volume: LabelVolume, surfaces: list[LabelSurface]) -> list[LabelSurface]:
+    """Each surface with :func:`overlap_depths` against every other one."""
+    for i in range(len(surfaces)):
+        for j in range(i + 1, len(surfaces)):
+            ij, ji = overlap_depths(volume, surfaces[i], surfaces[j])
+            surfaces[i], surfaces[j] = (
+                with_overlap(surfaces[i], surfaces[j].bone, ij),
+                with_overlap(surfaces[j], surfaces[i].bone, ji),
+            )
+    return surfaces
+
+
+def overlap_depths(volume: LabelVolume, a: LabelSurface, b: LabelSurface) -> tuple[float, float]:
+    """How deep ``a``'s surface reaches into ``b``'s and ``b``'s into ``a``'s (mm; 0 where it does
+    not, and both 0 when the labels' voxels do not touch). Each label is blurred and contoured
+    alone, so two bones whose voxels touch get surfaces that cross by a fraction of a voxel where
+    they meet."""
+    import igl
+    from scipy import ndimage
+
+    if not np.any(ndimage.binary_dilation(volume.labels == a.label) & (volume.labels == b.label)):
+        return 0.0, 0.0
+    depths = []
+    for one, other in ((a, b), (b, a)):
+        V, W, G = one.mesh.vertices, other.mesh.vertices, other.mesh.faces
+        inside = igl.fast_winding_number(W, G, V) > 0.5
+        reach = np.sqrt(igl.point_mesh_squared_distance(V[inside], W, G)[0]) if inside.any() else [0.0]
+        depths.append(float(np.max(reach)))
+    return depths[0], depths[1]
+
+
+def with_overlap(surface: LabelSurface, other: str, depth: float) -> LabelSurface:
+    """``surface`` with its reach into bone ``other`` (``depth`` mm, from :func:`overlap_depths`) in
+    its ``meshing.csv`` row (``overlap_depth``: the deepest, ``overlap_with``) and notes."""
+    row = {"overlap_depth": 0.0, "overlap_with": "", **surface.row}
+    if depth <= 0:
+        return dataclasses.replace(surface, row=row)
+    row["overlap_depth"] = max(float(row["overlap_depth"]), depth)
+    row["overlap_with"] = "; ".join(filter(None, [row["overlap_with"], f"{other} {depth:.3g} mm"]))
+    notes = (*surface.notes, f"reaches {depth:.3g} mm into {other} where the labels touch (each label is meshed alone)")
+    return dataclasses.replace(surface, row={**row, "notes": "; ".join(notes)}, notes=notes)
 
 
 def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
@@ -204,6 +248,8 @@ def surface_of_label(
         "smallest_angle": report.min_angle_degrees,
         "genus": report.genus,
         "components_dropped": max(n - 1, 0),
+        "overlap_depth": 0.0,
+        "overlap_with": "",
         "notes": "; ".join(notes),
     }
     return LabelSurface(mesh, value, bone, row, tuple(notes))

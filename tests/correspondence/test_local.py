@@ -521,8 +521,7 @@ def test_a_cohort_of_one_bone_is_said_to_mark_the_pipeline(shared_meshes):
     within the resolution: the report says so. With 3% variation (SD 0.067 mm, 2.2 resolutions)
     nothing outside the bump is significant and nothing is said."""
     from carpalspec.io import load_mesh
-    from carpalspec.mesh import Mesh
-    from carpalspec.sensitivity.tessellation import simplify
+    from carpalspec.mesh import Mesh, simplify
     from carpalspec.study.report_sections import _one_base_lines
 
     real = load_mesh(shared_meshes / "capitate.stl")

@@ -35,10 +35,34 @@ def test_boundary_moves(ellipsoid):
     np.testing.assert_allclose(a[:3, :3] @ np.ones(3) + a[:3, 3], affine[:3, 3])
     shrunk, _ = perturbed(mask, affine, "erode", 1)
     assert shrunk.sum() == ndimage.binary_erosion(mask).sum()
-    low, _ = perturbed(mask, affine, "threshold", 0.4)
-    high, _ = perturbed(mask, affine, "threshold", 0.6)
-    assert high.sum() < mask.sum() < low.sum()  # a quarter voxel each way: between erode and dilate
+    low, _ = perturbed(mask, affine, "smooth", 0.4)
+    high, _ = perturbed(mask, affine, "smooth", 0.6)
+    assert high.sum() < mask.sum() < low.sum()  # the staircase's corners: between erode and dilate
     assert shrunk.sum() < high.sum() and low.sum() < grown.sum()
+
+
+def test_smoothing_leaves_a_flat_boundary_and_moves_corners():
+    """``smooth`` does what its name says: a box's flat faces stay where they are (a binary mask
+    holds no finer position; the perturbation was called ``threshold`` and said it moved them by a
+    quarter voxel), 0.6 cuts the box's edges and corners and 0.4 fills a groove."""
+    box = np.zeros((20, 20, 20), bool)
+    box[5:15, 5:15, 5:15] = True
+    affine = np.eye(4)
+    faces = np.zeros_like(box)
+    faces[6:14, 6:14, 5:15] = faces[6:14, 5:15, 6:14] = faces[5:15, 6:14, 6:14] = True
+    cut = {}
+    for level in (0.4, 0.6):
+        smoothed, a = perturbed(box, affine, "smooth", level)
+        smoothed = smoothed[3:-3, 3:-3, 3:-3]  # padded by 3 voxels: back on the box's grid
+        np.testing.assert_allclose(a[:3, 3], -3.0)
+        assert np.array_equal(smoothed & faces, faces) and not np.any(smoothed & ~box)
+        assert not smoothed[5, 5, 5]  # a corner is cut
+        cut[level] = int(box.sum() - smoothed.sum())
+    assert cut == {0.4: 8, 0.6: 104}  # 0.4: the 8 corners; 0.6: the edges as well (12 x 8)
+    grooved = box.copy()
+    grooved[9:11, 9:11, 10:15] = False  # a groove of 2 x 2 voxels into the top
+    filled, _ = perturbed(grooved, affine, "smooth", 0.4)
+    assert filled[3:-3, 3:-3, 3:-3].sum() > grooved.sum()
 
 
 def test_coarser_voxels_keep_the_volume_and_the_place(ellipsoid):
@@ -147,7 +171,42 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     assert (out / "e_label3_robustness.png").stat().st_size > 10_000
     ratios = pd.read_csv(out / "noise_to_population.csv")
     assert len(ratios) == 5 and ratios["reliable_leading"].iloc[0] == 10  # the reference against itself
-    assert "erode 1 -> largest relative error" in capsys.readouterr().out
+    each = ratios[[f"ratio_{i}" for i in range(1, 11)]].to_numpy()
+    np.testing.assert_array_equal(ratios["worst_ratio"], each.max(axis=1))
+    np.testing.assert_array_equal(ratios["worst_coordinate"], each.argmax(axis=1) + 1)
+    r = ratios["worst_ratio"].to_numpy()
+    np.testing.assert_allclose(ratios["worst_variance_share"], r**2 / (1 + r**2), rtol=1e-12)
+    # The noise is said in population SDs first, then the verdict for this cohort.
+    printed = capsys.readouterr().out
+    erode = ratios[ratios["perturbation"] == "erode"].iloc[0]
+    assert f"erode 1 -> moves GPS {erode['worst_coordinate']} by {erode['worst_ratio']:.2g} population SDs" in printed
+    worst = ratios[ratios["perturbation"] != "decimate"]["worst_ratio"].max()
+    assert ("the GPS is robust" if worst < 0.1 else "the GPS is not robust") in printed
+    # Without a cohort: the relative changes, and what they lack.
+    assert (
+        main(
+            [
+                "robustness",
+                "--segmentation",
+                str(tmp_path / "e.nii.gz"),
+                "-k",
+                "10",
+                "--perturbations",
+                "erode",
+                "--reductions",
+                "0.5",
+                "--target-vertices",
+                "1200",
+                "-o",
+                str(tmp_path / "alone"),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "erode 1 -> largest relative error" in printed and "give --cohort GPS_CSV" in printed
+    assert not (tmp_path / "alone" / "noise_to_population.csv").exists()
 
 
 @pytest.mark.parametrize(
@@ -155,6 +214,7 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     [
         ([], "needs meshes, or label volumes with --segmentation"),
         (["--segmentation", "x.nii", "--perturbations", "blur"], "unknown perturbation 'blur'"),
+        (["--segmentation", "x.nii", "--perturbations", "threshold"], "'threshold' is now called 'smooth'"),
         (["--segmentation", "x.txt"], "not a label volume"),
         (["--segmentation", "x.nii", "--target-vertices", "10"], "must be >= 100"),
     ],
@@ -178,7 +238,7 @@ def test_a_bad_volume_is_a_failure_row(tmp_path, capsys):
 
 
 def test_every_perturbation_has_default_levels():
-    assert set(PERTURBATIONS) == {"dilate", "erode", "threshold", "voxel", "flip", "scale"}
+    assert set(PERTURBATIONS) == {"dilate", "erode", "smooth", "voxel", "flip", "scale"}
     assert all(len(levels) for levels in PERTURBATIONS.values())
 
 
@@ -187,10 +247,10 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
 
     noise = pd.DataFrame(
         {
-            "mesh": ["m.nii [lunate]"] * 3 + ["m.nii [Scaphoid]"],
-            "perturbation": ["none", "dilate", "erode", "dilate"],
-            "level": [0, 1, 1, 1],
-            **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 0.5] for i in range(1, 31)},
+            "mesh": ["m.nii [lunate]"] * 4 + ["m.nii [Scaphoid]"],
+            "perturbation": ["none", "dilate", "erode", "scale", "dilate"],
+            "level": [0, 1, 1, 0.8, 1],
+            **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 5e-5 * i, 0.5] for i in range(1, 31)},
         }
     )
     noise.to_csv(tmp_path / "robustness.csv", index=False)
@@ -223,12 +283,16 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
     assert row["noise"] == 1e-3 and row["perturbation"] == "erode 1"  # the larger of the two
     assert row["ratio"] == pytest.approx(1e-3 / spread, rel=1e-12)
     assert row["reliable"] == (row["ratio"] < 0.1)
+    assert row["variance_share"] == pytest.approx(row["ratio"] ** 2 / (1 + row["ratio"] ** 2), rel=1e-12)
+    assert row["size_test_ratio"] == pytest.approx(2.5e-4 / spread, rel=1e-12)  # the scale row alone (5e-5 x 5)
     report = (out / "report.md").read_text()
     assert "## Segmentation noise against the population's spread" in report
+    worst = table[table["side"] == "right"]["size_test_ratio"].idxmax()
+    assert f"{table.loc[worst, 'size_test_ratio']:.2g} (GPS {table.loc[worst, 'coordinate']})" in report
     right = table[table["side"] == "right"].sort_values("coordinate")
     noisy = ", ".join(str(c) for c in right[~right["reliable"]]["coordinate"]) or "none"
     leading = int(np.argmin(right["reliable"].to_numpy())) if not right["reliable"].all() else len(right)
-    assert f"| lunate | right | {leading} of {len(right)} | {noisy} |" in report
+    assert f"| {leading} of {len(right)} | {noisy} |" in report
     assert ("it does not for lunate right" if noisy != "none" else "it holds for lunate right") in report
     # A rerun without the option removes the table, which would no longer describe the study.
     assert (
@@ -278,7 +342,7 @@ def test_a_big_volume_studies_like_the_bone_box(ellipsoid):
     big[8 : 8 + labels.shape[0], 12 : 12 + labels.shape[1], 4 : 4 + labels.shape[2]] = labels
     moved = affine.copy()
     moved[:3, 3] = affine[:3, 3] - affine[:3, :3] @ np.array([8.0, 12.0, 4.0])
-    chosen = {"voxel": (2,), "flip": (0.2,), "threshold": (0.4,)}
+    chosen = {"voxel": (2,), "flip": (0.2,), "smooth": (0.4,)}
     small_rows, _ = segmentation_study(
         LabelVolume(labels, affine, {}, "e"), 1, "e", 8, perturbations=chosen, target_vertices=800
     )

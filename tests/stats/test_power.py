@@ -8,7 +8,14 @@ import pytest
 from scipy import stats as sps
 
 from carpalspec.cli import main
-from carpalspec.stats.power import cell_model, mahalanobis, power_curve
+from carpalspec.stats.power import (
+    attainable_level,
+    cell_model,
+    mahalanobis,
+    power_curve,
+    standardized_power,
+    subjects_needed,
+)
 
 
 def t_test_power(distance: float, n: int, alpha: float = 0.05) -> float:
@@ -26,6 +33,56 @@ def test_one_coordinate_matches_the_noncentral_t():
         # 3 SE of the simulation (~0.06), and 0.01 for the 199 relabellings' coarser p-values.
         assert abs(simulated - t_test_power(1.0, n)) <= 3 * se + 0.01, (n, simulated, t_test_power(1.0, n))
     assert curve.needed["permutation"] == 20 and curve.distance == pytest.approx(1.0)
+
+
+def test_one_coordinate_standardized_power_is_the_noncentral_t():
+    """On one coordinate the standardised statistic is t^2: its power is the two-sided t test's
+    (analytic), to the simulation's error (4000 draws: SE <= 0.008; 3 SE asserted)."""
+    for n in (10, 20, 40):
+        simulated = standardized_power(np.array([0.5]), np.eye(1), (n,))[0]
+        assert abs(simulated - t_test_power(0.5, n)) <= 0.025, (n, simulated, t_test_power(0.5, n))
+
+
+def test_standardized_power_is_the_exact_permutation_tests():
+    """Against the exact permutation test run on simulated studies (every relabelling of 4 + 4, 5 + 5
+    and 6 + 6; 400 studies each, SE <= 0.025), 5 correlated coordinates shifted by 0.8 SD: within
+    3 SE (measured 0.177 / 0.17, 0.42 / 0.39, 0.55 / 0.57). The exact test's p takes multiples of
+    2/C(2n, n) (the statistic is symmetric in the groups), so its level at 4 + 4 is 2/70, and so is
+    the power's (at 5% it was 0.27 against 0.17). At no effect: measured 5.35% and 5.6%."""
+    from carpalspec import stats
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((5, 5))
+    C = A @ A.T + 5 * np.eye(5)
+    delta = 0.8 * np.sqrt(np.diag(C))
+    w, V = np.linalg.eigh(C)
+    root = V * np.sqrt(w)
+    assert attainable_level(4, 4, 0.05) == pytest.approx(2 / 70) and attainable_level(4, 5, 0.05) == 6 / 126
+    assert attainable_level(10, 11, 0.05) == 0.05  # 352,716 relabellings: drawn, not enumerated
+    for n in (4, 5, 6):
+        draws = np.random.default_rng(n)
+        hits = 0
+        for s in range(400):
+            X, Y = draws.standard_normal((n, 5)) @ root.T + delta, draws.standard_normal((n, 5)) @ root.T
+            p = stats.permutation_curve([X, Y], statistic="standardized", seed=s, prefixes=False).p_values[-1]
+            hits += p <= 0.05
+        exact = hits / 400
+        se = np.sqrt(exact * (1 - exact) / 400)
+        assert abs(standardized_power(delta, C, (n,))[0] - exact) <= 3 * se + 0.01, (n, exact)
+    # At no effect: the attained level, to the simulation's error (SE 0.0035 at 5%).
+    for n in (6, 15):
+        assert abs(standardized_power(np.zeros(5), C, (n,))[0] - attainable_level(n, n, 0.05)) <= 0.011
+
+
+def test_subjects_needed_is_the_first_size_that_reaches_80_percent():
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((17, 17))
+    C = A @ A.T + 17 * np.eye(17)
+    for g in (0.3, 0.5, 0.8):
+        delta = g * np.sqrt(np.diag(C))
+        n = int(subjects_needed(delta, C))
+        assert standardized_power(delta, C, (n - 1,))[0] < 0.8 <= standardized_power(delta, C, (n,))[0]
+    assert np.isnan(subjects_needed(np.zeros(17), C))  # no effect: no n reaches it
 
 
 def test_the_null_has_power_alpha_and_the_model_is_the_cell():

@@ -79,13 +79,16 @@ def test_the_report_states_the_verdict_on_the_segmentation_claim():
     from carpalspec.study.report_sections import _noise_section
 
     noise = [
-        {"bone": b, "side": "right", "coordinate": j, "ratio": r, "reliable": r < 0.1, "perturbation": "dilate 1"}
+        {"bone": b, "side": "right", "coordinate": j, "ratio": r, "reliable": r < 0.1, "perturbation": "dilate 1",
+         "variance_share": r**2 / (1 + r**2), "size_test_ratio": r / 2 if b == "scaphoid" else float("nan")}
         for b, ratios in (("lunate", (0.02, 0.05, 0.08)), ("scaphoid", (0.03, 0.94, 0.2)))
         for j, r in enumerate(ratios, 1)
-    ]
+    ]  # fmt: skip
     text = "\n".join(_noise_section(noise, StudyOptions(n_coordinates=3)))
     assert "it holds for lunate right" in text and "it does not for scaphoid right" in text
-    assert "| scaphoid | right | 1 of 3 | 2, 3 | 0.94 (GPS 2, dilate 1) |" in text
+    # It leads with the noise in population SDs and its share of the variance, then the size test.
+    assert "| scaphoid | right | 0.94 (GPS 2, dilate 1; 47% of its variance) | 0.47 (GPS 2) | 1 of 3 | 2, 3 |" in text
+    assert "| lunate | right | 0.08 (GPS 3, dilate 1; 1% of its variance) | not in the noise table |" in text
 
 
 def test_three_groups_take_the_permutation_test_as_primary():

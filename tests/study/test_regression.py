@@ -4,7 +4,9 @@ The hashes were taken with the flat-module code (commit c28fc81) on the same com
 none, byte for byte: moving code between modules must not change one digit; a change that is
 meant to change a number updates these hashes in its own commit and says why. Changed since:
 table1.csv (#25: power at stated effects g = 0.5, 0.8 instead of the observed one; the max-T
-coordinate's interval simultaneous, the coordinate the largest |t|; the primary test's columns),
+coordinate's interval simultaneous, the coordinate the largest |t|; the primary test's columns;
+the power at stated effects from the normal model at the exact test's attainable level, and the
+subjects per group for 80%),
 left_right.csv and left_right_summary.csv (#25: the default equivalence margin 1% of the mean,
 fixed in advance, instead of 0.5 SD of the tested subjects). The eigensolver's block of 4 (#26) is
 for meshes of 8000 vertices or more: these phantoms keep the block of 8, and their bytes.
@@ -23,7 +25,7 @@ BEFORE_THE_MOVE = {
     "left_right.csv": "d9b2eee286e07b50f16aa2e1688c85f14824e3798baf02f4f370cb493fded124",
     "left_right_summary.csv": "9e0674d34a31b91f8f934d66c379fe134c4654b73530b5bca5ede72c3a7b248f",
     "p_curves.csv": "5b7364d11f28732c01ca73d7c02ac0887b745c306df671deabbebf911bbb39ac",
-    "table1.csv": "44cffb4c0208e17e78b8152e3b64322b7bf4a1acfef8ff80a75d8481b05855cc",
+    "table1.csv": "bd73a471ec8a427f33da525762d16da64805125da2d54841b198c1ae7106c452",
     "table1.md": "6d21ec537bfea7e97acdd0ad39a04b778df8f737691c658a487a6782d35dd181",
     "distance_matrices/lunate_left.csv": "b387c60fdd09b23c5554b6a4f942865147b50d5d1fbdf691bbf91b5c0452eac4",
     "distance_matrices/lunate_right.csv": "f7aff285bba7fcd3706fd00d43fef0274379f5c3ae00620adcd89b63662fe7e1",

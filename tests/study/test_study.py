@@ -606,7 +606,7 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
         "--bones",
         "lunate",
         "--coordinates",
-        "3",
+        "5",
         "--permutations",
         "99",
         "--classifier-permutations",
@@ -619,13 +619,16 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
     names = sorted(gps["group"].unique())
     cell = [gps[gps["group"] == g] for g in names]
-    Y = np.vstack([c[["gps_1", "gps_2", "gps_3"]].to_numpy() for c in cell])
+    Y = np.vstack([c[[f"gps_{j}" for j in range(1, 6)]].to_numpy() for c in cell])
     group = np.repeat([0.0, 1.0], [len(cell[0]), len(cell[1])])
     age = np.concatenate([c["age"].to_numpy(float) for c in cell])
     assert row["covariates"] == "age"
     assert row["adjusted_p"] == freedman_lane(Y, group, age, n_permutations=99, seed=0).p_value
     assert row["mancova_p"] == pytest.approx(mancova(Y, group, age).p_value, rel=1e-12)
-    assert "adjusted for age" in (tmp_path / "a" / "report.md").read_text()
+    # 8 subjects, 3 terms, 5 coordinates: F on (5, 1) df, flagged as Hotelling is below n coordinates.
+    assert mancova(Y, group, age).df == (5, 1) and row["mancova_df2"] == 1
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "adjusted for age" in report and "at 1 error df: valid but weak" in report
     with pytest.raises(SystemExit) as info:
         main(argv + ["--covariates", "height", "-o", str(tmp_path / "b")])
     assert info.value.code == 2 and "--covariates: no column 'height' in the cohort" in capsys.readouterr().err
@@ -745,7 +748,7 @@ def test_table1_power_and_interval_columns(tmp_path):
     from carpalspec import read_study
     from carpalspec.cli import main
     from carpalspec.stats import simultaneous_hedges_g_intervals
-    from carpalspec.stats.power import cell_model, power_curve
+    from carpalspec.stats.power import cell_model, standardized_power, subjects_needed
 
     assert (
         main(
@@ -776,8 +779,8 @@ def test_table1_power_and_interval_columns(tmp_path):
     _, covariance = cell_model(X, Y)
     for g in (0.5, 0.8):  # stated effects: every coordinate shifted by g SDs (never the observed one)
         shift = g * np.sqrt(np.diag(covariance))
-        curve = power_curve(shift, covariance, (4,), tests=("standardized",), simulations=100, n_permutations=99)
-        assert row[f"power_standardized_g{g:g}"] == curve.power["standardized"][0]
+        assert row[f"power_standardized_g{g:g}"] == standardized_power(shift, covariance, (4,))[0]
+        assert row[f"n_for_80_g{g:g}"] == subjects_needed(shift, covariance)
     assert "power_permutation" not in row and "power_standardized" not in row
     j = int(row["max_t_coordinate"]) - 1
     _, low, high = simultaneous_hedges_g_intervals(X[:, j : j + 1], Y[:, j : j + 1], row["max_abs_hedges_g_null95"])

@@ -541,3 +541,41 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
     # A surface written in the instant before its row may be there unlisted, whole; nothing else.
     extra = [p for p in out.iterdir() if p.name not in listed + ["meshing.csv"] and not p.name.startswith(".")]
     assert len(extra) <= 1 and all(check_mesh(load_mesh(p)).closed for p in extra)
+
+
+def test_touching_labels_say_how_far_their_surfaces_cross(tmp_path, capsys):
+    """Two half-balls whose voxels touch across a flat plane (two bones in one joint) and a third,
+    separate ball: each label is blurred and contoured alone, so the touching pair's surfaces cross
+    where they meet (measured 0.125 mm each way at 0.5 mm voxels, a quarter voxel); each row of
+    meshing.csv says how deep and into which bone, the separate one says none, and labels-to-mesh
+    writes the same."""
+    n, voxel = 48, 0.5
+    i, j, k = np.meshgrid(*(np.arange(n),) * 3, indexing="ij")
+    ball = (i - 20) ** 2 + (j - 20) ** 2 + (k - 20) ** 2 <= 12**2
+    labels = np.zeros((n, n, n), np.uint8)
+    labels[ball & (i < 20)] = 1
+    labels[ball & (i >= 20)] = 2
+    labels[(i - 40) ** 2 + (j - 40) ** 2 + (k - 40) ** 2 <= 5**2] = 3
+    affine = oblique_affine(voxel)
+    volume = LabelVolume(labels, affine, {}, "joint")
+    surfaces = {s.bone: s for s in label_surfaces(volume, {1: "lunate", 2: "scaphoid", 3: "pisiform"})}
+    for bone, other in (("lunate", "scaphoid"), ("scaphoid", "lunate")):
+        row = surfaces[bone].row
+        # The crossing is real: the vertices inside the other surface, as deep as said.
+        V, W, G = surfaces[bone].mesh.vertices, surfaces[other].mesh.vertices, surfaces[other].mesh.faces
+        inside = igl.fast_winding_number(W, G, V) > 0.5
+        depth = np.sqrt(igl.point_mesh_squared_distance(V[inside], W, G)[0]).max()
+        assert row["overlap_depth"] == pytest.approx(depth, rel=1e-12) and 0 < depth < voxel
+        assert row["overlap_with"] == f"{other} {depth:.3g} mm" and f"into {other} where" in row["notes"]
+    assert surfaces["pisiform"].row["overlap_depth"] == 0.0 and surfaces["pisiform"].row["overlap_with"] == ""
+    write_nifti(tmp_path / "joint.nii.gz", labels, affine)
+    out = tmp_path / "meshes"
+    assert main(["labels-to-mesh", str(tmp_path / "joint.nii.gz"), "--labels", "1=lunate,2=scaphoid,3=pisiform",
+                 "-o", str(out), "-q"]) == 0  # fmt: skip
+    import pandas as pd
+
+    table = pd.read_csv(out / "meshing.csv", keep_default_na=False).set_index("bone")
+    for bone in surfaces:
+        assert table.loc[bone, "overlap_depth"] == pytest.approx(surfaces[bone].row["overlap_depth"], rel=1e-9)
+        assert table.loc[bone, "overlap_with"] == surfaces[bone].row["overlap_with"]
+    assert "reaches" in capsys.readouterr().err

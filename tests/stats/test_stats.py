@@ -211,6 +211,35 @@ def test_classifier_matches_scikit_learn():
     assert "needs >= 2 groups" in classifier_test(X, ["F"] * 10).reason
 
 
+def test_the_batched_classifier_fits_what_scikit_learn_fits():
+    """Every fold of every relabelling is one Newton solve of liblinear's objective: on 15 random
+    studies (4-11 per group, 1-17 coordinates, 20 relabellings) the accuracy of every relabelling
+    equals scikit-learn's liblinear fit, fold by fold (measured: all equal, on 60 studies with p too)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import StratifiedKFold
+
+    from carpalspec.stats.classifier import _standardiser, _two_group_accuracies
+
+    rng = np.random.default_rng(7)
+    for trial in range(15):
+        n1, n2, p = rng.integers(4, 12), rng.integers(4, 12), rng.integers(1, 18)
+        X = rng.standard_normal((n1 + n2, p)) + 0.5 * np.r_[np.zeros(n1), np.ones(n2)][:, None] * rng.standard_normal(p)
+        labels = np.array(["f"] * n1 + ["m"] * n2)
+        relabelled = [labels] + [rng.permutation(labels) for _ in range(20)]
+        cv = StratifiedKFold(min(5, n1, n2), shuffle=True, random_state=trial)
+        splits = [list(cv.split(X, y)) for y in relabelled]
+        ours = _two_group_accuracies(X, relabelled, splits, np.array(["f", "m"]))
+        peer = []
+        for y, folds in zip(relabelled, splits):
+            scores = []
+            for train, test in folds:
+                centre, spread = _standardiser(X[train])
+                model = LogisticRegression(solver="liblinear").fit((X[train] - centre) / spread, y[train])
+                scores.append(np.mean(model.predict((X[test] - centre) / spread) == y[test]))
+            peer.append(np.mean(scores))
+        np.testing.assert_array_equal(ours, peer)  # fractions of correct predictions: equal or a flip
+
+
 def test_hotelling_prefixes_beyond_the_subjects_are_not_computable():
     from carpalspec.stats import permutation_curve
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -114,9 +115,21 @@ def standardized_power(
     test run on 400 simulated studies each (5 correlated coordinates shifted by 0.8 SD): 0.177 /
     0.17, 0.42 / 0.39, 0.55 / 0.57 at 4, 5, 6 per group.
     ``simulations`` = 4000: a standard error of 0.6% at 80%."""
-    draws = _standardized_draws(covariance, simulations, seed)
+    draws = _shared_draws(covariance, simulations, seed)
     g = np.asarray(delta, float) / np.sqrt(np.maximum(np.diag(covariance), 1e-300))
     return np.array([draws(int(n), g, alpha) for n in sizes])
+
+
+def _shared_draws(covariance, simulations: int, seed: int):
+    """:func:`_standardized_draws`, made once for the calls on one covariance (Table 1 asks the
+    power and the subjects needed at two effects of each cell: six calls, one set of draws)."""
+    covariance = np.ascontiguousarray(covariance, dtype=float)
+    return _cached_draws(covariance.tobytes(), covariance.shape, simulations, seed)
+
+
+@lru_cache(maxsize=2)
+def _cached_draws(data: bytes, shape: tuple, simulations: int, seed: int):
+    return _standardized_draws(np.frombuffer(data).reshape(shape), simulations, seed)
 
 
 def _standardized_draws(covariance: np.ndarray, simulations: int, seed: int):
@@ -173,7 +186,7 @@ def subjects_needed(
     """The fewest subjects per group at which :func:`standardized_power` reaches ``target``: doubling
     from 2, then bisection (the power grows with n; the draws are shared by every n); NaN when not
     even ``N_NEEDED_MAX`` does."""
-    draws = _standardized_draws(covariance, simulations, seed)
+    draws = _shared_draws(covariance, simulations, seed)
     g = np.asarray(delta, float) / np.sqrt(np.maximum(np.diag(covariance), 1e-300))
     lo, hi = 1, 2
     while draws(hi, g, alpha) < target:

@@ -216,9 +216,8 @@ def test_the_batched_classifier_fits_what_scikit_learn_fits():
     studies (4-11 per group, 1-17 coordinates, 20 relabellings) the accuracy of every relabelling
     equals scikit-learn's liblinear fit, fold by fold (measured: all equal, on 60 studies with p too)."""
     from sklearn.linear_model import LogisticRegression
-    from sklearn.model_selection import StratifiedKFold
 
-    from carpalspec.stats.classifier import _standardiser, _two_group_accuracies
+    from carpalspec.stats.classifier import _accuracies, _standardiser, stratified_folds
 
     rng = np.random.default_rng(7)
     for trial in range(15):
@@ -226,9 +225,8 @@ def test_the_batched_classifier_fits_what_scikit_learn_fits():
         X = rng.standard_normal((n1 + n2, p)) + 0.5 * np.r_[np.zeros(n1), np.ones(n2)][:, None] * rng.standard_normal(p)
         labels = np.array(["f"] * n1 + ["m"] * n2)
         relabelled = [labels] + [rng.permutation(labels) for _ in range(20)]
-        cv = StratifiedKFold(min(5, n1, n2), shuffle=True, random_state=trial)
-        splits = [list(cv.split(X, y)) for y in relabelled]
-        ours = _two_group_accuracies(X, relabelled, splits, np.array(["f", "m"]))
+        splits = [stratified_folds(y, min(5, n1, n2), trial) for y in relabelled]
+        ours = _accuracies(X, relabelled, splits, np.array(["f", "m"]))
         peer = []
         for y, folds in zip(relabelled, splits):
             scores = []
@@ -238,6 +236,59 @@ def test_the_batched_classifier_fits_what_scikit_learn_fits():
                 scores.append(np.mean(model.predict((X[test] - centre) / spread) == y[test]))
             peer.append(np.mean(scores))
         np.testing.assert_array_equal(ours, peer)  # fractions of correct predictions: equal or a flip
+
+
+def test_the_batched_multinomial_fits_are_scikit_learns_optimum():
+    """Three groups: every fold's multinomial fit (lbfgs's objective, by batched Newton) reaches an
+    objective at most scikit-learn's (which stops at lbfgs's tolerance; measured up to 2e-6 above
+    ours), and predicts as it does on all but a few folds (measured: 1 relabelling of 930 on 30
+    studies changed its accuracy, and there ours had the lower objective)."""
+    from sklearn.linear_model import LogisticRegression
+
+    from carpalspec.stats.classifier import _multinomial_fits, _standardiser, stratified_folds
+
+    rng = np.random.default_rng(2)
+    names = np.array(["a", "b", "c"])
+    same = total = 0
+    for trial in range(8):
+        sizes, p = rng.integers(4, 11, size=3), int(rng.integers(1, 18))
+        X = np.vstack([rng.standard_normal((m, p)) + 0.6 * rng.standard_normal(p) for m in sizes])
+        labels = rng.permutation(np.repeat(names, sizes))
+        for train, test in stratified_folds(labels, 4, trial):
+            centre, spread = _standardiser(X[train])
+            Xt, y = (X[train] - centre) / spread, np.searchsorted(names, labels[train])
+            W = _multinomial_fits(np.c_[Xt, np.ones(len(Xt))][None], y[None], np.ones((1, len(Xt))), 3)[0]
+            peer = LogisticRegression(solver="lbfgs").fit(Xt, labels[train])
+
+            def objective(coef, intercept):
+                scores = Xt @ coef + intercept
+                log_p = scores - np.log(np.exp(scores - scores.max(1, keepdims=True)).sum(1, keepdims=True))
+                log_p -= scores.max(1, keepdims=True)
+                return 0.5 * np.sum(coef**2) - log_p[np.arange(len(y)), y].sum()
+
+            assert objective(W[:-1], W[-1]) <= objective(peer.coef_.T, peer.intercept_) + 1e-9
+            ours = names[np.argmax((X[test] - centre) / spread @ W[:-1] + W[-1], axis=1)]
+            same += np.array_equal(ours, peer.predict((X[test] - centre) / spread))
+            total += 1
+    assert same >= 0.95 * total, (same, total)
+
+
+def test_the_folds_are_scikit_learns():
+    """``stratified_folds`` is StratifiedKFold(shuffle=True)'s algorithm without its per-call checks:
+    the same train and test indices for 300 labellings of 2 and 3 groups, 2-5 folds, seeds 0-299."""
+    from sklearn.model_selection import StratifiedKFold
+
+    from carpalspec.stats.classifier import stratified_folds
+
+    rng = np.random.default_rng(11)
+    for seed in range(300):
+        sizes = rng.integers(5, 12, size=rng.integers(2, 4))
+        labels = rng.permutation(np.repeat(np.array(["b", "a", "c"])[: len(sizes)], sizes))
+        folds = int(rng.integers(2, 6))
+        peer = StratifiedKFold(folds, shuffle=True, random_state=seed).split(np.zeros(len(labels)), labels)
+        for (train, test), (peer_train, peer_test) in zip(stratified_folds(labels, folds, seed), peer, strict=True):
+            np.testing.assert_array_equal(train, peer_train)
+            np.testing.assert_array_equal(test, peer_test)
 
 
 def test_hotelling_prefixes_beyond_the_subjects_are_not_computable():

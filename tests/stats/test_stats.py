@@ -238,6 +238,14 @@ def test_the_batched_classifier_fits_what_scikit_learn_fits():
         np.testing.assert_array_equal(ours, peer)  # fractions of correct predictions: equal or a flip
 
 
+def multinomial_objective(X, y, coef, intercept):
+    """lbfgs's multinomial objective: half the squared coefficients minus the log-likelihood."""
+    scores = X @ coef + intercept
+    top = scores.max(axis=1, keepdims=True)
+    log_p = scores - top - np.log(np.exp(scores - top).sum(axis=1, keepdims=True))
+    return 0.5 * np.sum(coef**2) - log_p[np.arange(len(y)), y].sum()
+
+
 def test_the_batched_multinomial_fits_are_scikit_learns_optimum():
     """Three groups: every fold's multinomial fit (lbfgs's objective, by batched Newton) reaches an
     objective at most scikit-learn's (which stops at lbfgs's tolerance; measured up to 2e-6 above
@@ -259,14 +267,8 @@ def test_the_batched_multinomial_fits_are_scikit_learns_optimum():
             Xt, y = (X[train] - centre) / spread, np.searchsorted(names, labels[train])
             W = _multinomial_fits(np.c_[Xt, np.ones(len(Xt))][None], y[None], np.ones((1, len(Xt))), 3)[0]
             peer = LogisticRegression(solver="lbfgs").fit(Xt, labels[train])
-
-            def objective(coef, intercept):
-                scores = Xt @ coef + intercept
-                log_p = scores - np.log(np.exp(scores - scores.max(1, keepdims=True)).sum(1, keepdims=True))
-                log_p -= scores.max(1, keepdims=True)
-                return 0.5 * np.sum(coef**2) - log_p[np.arange(len(y)), y].sum()
-
-            assert objective(W[:-1], W[-1]) <= objective(peer.coef_.T, peer.intercept_) + 1e-9
+            ours_objective = multinomial_objective(Xt, y, W[:-1], W[-1])
+            assert ours_objective <= multinomial_objective(Xt, y, peer.coef_.T, peer.intercept_) + 1e-9
             ours = names[np.argmax((X[test] - centre) / spread @ W[:-1] + W[-1], axis=1)]
             same += np.array_equal(ours, peer.predict((X[test] - centre) / spread))
             total += 1

@@ -4,37 +4,54 @@ when given a ``path``. matplotlib is imported inside the functions."""
 
 from __future__ import annotations
 
+import io
+from functools import lru_cache
+
 import numpy as np
 
 from .._files import atomic_path, readable
 
 
-def _pyplot():
-    import matplotlib
+def _figure(**figure):
+    """A new Figure of its own, outside pyplot: no backend chosen, no current figure changed, so a
+    notebook's inline figures and a user's ``plt`` calls go on as before. It shows as the value of
+    a notebook cell (its PNG) and writes any format matplotlib knows."""
+    return _shown_figure()(**figure)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    return plt
+@lru_cache(maxsize=1)
+def _shown_figure():
+    """The Figure class of :func:`_figure` (made once: matplotlib is imported when first needed)."""
+    from matplotlib.figure import Figure
+
+    class ShownFigure(Figure):
+        """A matplotlib Figure that Jupyter shows as its PNG, pyplot or not."""
+
+        def _repr_png_(self) -> bytes:
+            buffer = io.BytesIO()
+            self.savefig(buffer, format="png")
+            return buffer.getvalue()
+
+    return ShownFigure
 
 
 def _axes(ax, **figure):
     """``(fig, ax)``: the given Axes and its Figure, or a new pair; and whether it is new."""
     if ax is not None:
         return ax.figure, ax, False
-    fig = _pyplot().figure(**figure)
+    fig = _figure(**figure)
     return fig, fig.add_subplot(), True
 
 
 def _canvas(fig, **figure):
     """The given Figure, or a new one; and whether it is new."""
-    return (fig, False) if fig is not None else (_pyplot().figure(**figure), True)
+    return (fig, False) if fig is not None else (_figure(**figure), True)
 
 
 def _finish(fig, path, new: bool, *, tight: bool = False):
     """Make every text of ``fig`` one its fonts can draw, lay a new figure out (``tight``), then
-    write it to ``path`` (PNG, atomically) when there is one; a figure made here for a file only
-    is closed (a batch of studies must not pile figures up in pyplot). Names come from the data
+    write it to ``path`` (PNG, atomically) when there is one (a figure made here is not pyplot's,
+    so a batch of studies piles nothing up there). Names come from the data
     (groups, subjects, file names): the bytes of a file name that is not UTF-8 (surrogate escapes)
     crash the font renderer, so every text is shown through :func:`readable`, here, once, for every
     plot, before anything measures a text."""
@@ -58,8 +75,6 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
     if path is not None:
         with atomic_path(path) as tmp:
             fig.savefig(tmp)
-        if new:
-            _pyplot().close(fig)
     return fig
 
 
@@ -203,9 +218,10 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
     coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
     """
+    from matplotlib.patches import Rectangle
+
     from ..tables import present, records
 
-    plt = _pyplot()
     table1 = records(table1)
     bones = list(dict.fromkeys(r["bone"] for r in table1))
     fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
@@ -248,8 +264,8 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
     handles = [
-        plt.Rectangle((0, 0), 1, 1, color="tab:blue"),
-        plt.Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue"),
+        Rectangle((0, 0), 1, 1, color="tab:blue"),
+        Rectangle((0, 0), 1, 1, facecolor="white", edgecolor="tab:blue"),
     ]
     axes[1].legend(handles, ["right", "left"], loc="upper right")
     if title:
@@ -276,14 +292,15 @@ def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
     ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
     with ``explained`` the variance fraction of the two axes.
     """
-    plt = _pyplot()
+    from matplotlib import colormaps
+
     bones = list(maps)
     cols = min(3, len(bones))
     rows = -(-len(bones) // cols)
     fig, new = _canvas(fig, figsize=(4 * cols, 3.6 * rows), constrained_layout=True)
     axes = fig.subplots(rows, cols, squeeze=False)
     names = sorted({g for _, groups, _, _ in maps.values() for g in groups})
-    colours = {g: plt.get_cmap("tab10")(i % 10) for i, g in enumerate(names)}
+    colours = {g: colormaps["tab10"](i % 10) for i, g in enumerate(names)}
     for ax, bone in zip(axes.flat, bones):
         xy, groups, sides, explained = maps[bone]
         for g in names:
@@ -425,12 +442,13 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
 
     ``curves``: the second DataFrame of :func:`carpalspec.study.analysis.group_tests`."""
+    from matplotlib import colormaps
+
     from ..tables import present, records
 
-    plt = _pyplot()
     rows = records(curves)
     bones = list(dict.fromkeys(r["bone"] for r in rows))
-    colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(bones)}
+    colours = {b: colormaps["tab10"](i % 10) for i, b in enumerate(bones)}
     fig, new = _canvas(fig, figsize=(12, 4.5), constrained_layout=True)
     axes = fig.subplots(1, 2, sharey=True)
     for ax, column, label in (

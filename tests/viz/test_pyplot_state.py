@@ -1,0 +1,72 @@
+"""carpalspec's figures leave matplotlib's global state alone: no backend chosen, no figure
+registered with pyplot, the user's current figure still current (in a notebook, one plot call
+used to turn inline figures off for the rest of the session)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import carpalspec
+
+PACKAGE = Path(carpalspec.__file__).parent
+
+
+def test_no_module_imports_pyplot_or_chooses_a_backend():
+    """The class at its root: a figure made outside pyplot cannot change pyplot's state."""
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [f"{node.module}.{a.name}" for a in node.names]
+                if isinstance(node, ast.ImportFrom) and node.module
+                else []
+            )
+            found += [f"{path.name}: import {n}" for n in names if n.startswith("matplotlib.pyplot")]
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "use":
+                if isinstance(node.func.value, ast.Name) and node.func.value.id == "matplotlib":
+                    found.append(f"{path.name}: matplotlib.use")
+    assert not found, found
+
+
+SCRIPT = """
+import sys
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from carpalspec.viz.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves
+
+mine = plt.figure()
+plt.plot([0, 1], [0, 1])
+table1 = pd.DataFrame({"bone": ["lunate"], "side": ["right"], "min_coordinates": [3], "permutation_p": [0.01],
+                       "raw_min_coordinates": [pd.NA], "raw_permutation_p": [0.3]})
+figures = [
+    plot_reconstruction_curves({"a": np.geomspace(1, 1e-3, 20)}),
+    plot_reconstruction_curves({"a": np.geomspace(1, 1e-3, 20)}, sys.argv[1]),
+    plot_min_coordinates(table1, max_k=30),
+    plot_embedding({"lunate": (np.arange(8.0).reshape(4, 2), list("ffmm"), ["right"] * 4, (0.6, 0.3))}),
+]
+plt.plot([0, 1], [1, 0])  # the user's next call
+print(matplotlib.get_backend(), plt.get_fignums(), plt.gcf() is mine, len(mine.axes[0].get_lines()),
+      all(f.axes and f is not mine for f in figures))
+"""
+
+
+def test_plots_leave_pyplot_as_the_user_had_it(tmp_path):
+    """In a fresh interpreter on a backend of the user's (svg), with a figure of the user's current:
+    after carpalspec's plots (new figures, with and without a file) the backend is the user's,
+    pyplot holds only the user's figure, and the user's next ``plt.plot`` draws into it."""
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(tmp_path / "c.png")],
+        capture_output=True,
+        text=True,
+        env={"MPLBACKEND": "svg", "PATH": "", "HOME": str(tmp_path)},
+        check=True,
+    )
+    assert out.stdout.split() == ["svg", "[1]", "True", "2", "True"], out.stdout + out.stderr
+    assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import MeshingError
 from ..mesh import FRAMES, Mesh, check_mesh, enclosed_volume, face_areas, repair
-from .read import LabelVolume, read_label_volume
+from .read import LabelVolume, as_label_volume, read_label_volume
 
 BLUR_VOXELS = 1.0
 PAD_VOXELS = 3
@@ -100,8 +100,9 @@ def label_surfaces(
 ) -> list[LabelSurface]:
     """One closed surface per label of a label volume.
 
-    ``source``: a path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`) or a
-    :class:`~carpalspec.volumes.read.LabelVolume`. ``labels``: ``{label value: bone name}``; by
+    ``source``: a path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`), a
+    :class:`~carpalspec.volumes.read.LabelVolume`, a nibabel image, or ``(labels, affine)`` in
+    memory (:func:`~carpalspec.volumes.read.as_label_volume`). ``labels``: ``{label value: bone name}``; by
     default every non-zero label, named by the file's segment names or ``label<N>``.
     ``target_vertices`` (default ``DEFAULT_TARGET_VERTICES``) or ``edge_length`` [mm] sets
     the resolution. ``space``: the frame of the surfaces, ``"RAS"`` or ``"LPS"``; by default the
@@ -109,7 +110,7 @@ def label_surfaces(
     MetaImage LPS), where every tool of that format puts it. A label that is absent from the volume
     raises :class:`MeshingError`.
     """
-    volume = source if isinstance(source, LabelVolume) else read_label_volume(source)
+    volume = as_label_volume(source)
     present = [int(v) for v in np.unique(volume.labels) if v != 0]
     labels = default_labels(volume, present) if labels is None else labels
     missing = sorted(set(labels) - set(present))

@@ -146,6 +146,40 @@ def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     return _validated(labels, affine, names, path, data_file, space)
 
 
+def as_label_volume(source, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
+    """A :class:`LabelVolume` from what a user holds: a path (:func:`read_label_volume`), a
+    LabelVolume, a nibabel image (its affine is RAS, as nibabel gives it, in the header's units),
+    or ``(labels, affine)`` with a RAS affine as nibabel's (``(image.get_fdata(), image.affine)``)
+    or ``(labels, affine, "LPS")`` with an LPS one (ITK's, scikit-image's with
+    ``np.diag([*spacing, 1])``). The frame rules are those of the files: surfaces come in the
+    volume's own frame unless another is asked; the same checks (integer labels, 3-D, a
+    non-singular geometry, at most ``max_voxels``) with ``source`` named in every message."""
+    if isinstance(source, LabelVolume):
+        return source
+    if isinstance(source, (str, Path)):
+        return read_label_volume(source, max_voxels=max_voxels)
+    if hasattr(source, "affine") and hasattr(source, "dataobj") and hasattr(source, "header"):  # nibabel
+        name = (source.get_filename() if hasattr(source, "get_filename") else None) or "nibabel image"
+        _announced(name, source.shape, max_voxels)
+        unit = source.header.get_xyzt_units()[0] if hasattr(source.header, "get_xyzt_units") else "mm"
+        scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)
+        affine = RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ np.asarray(source.affine, float)
+        return _validated(np.asanyarray(source.dataobj), affine, {}, name, None, "RAS")
+    if isinstance(source, tuple) and len(source) in (2, 3):
+        frame = str(source[2]).upper() if len(source) == 3 else "RAS"
+        if frame not in ("RAS", "LPS"):
+            raise ValueError(f"the frame of (labels, affine, frame) must be 'RAS' or 'LPS', got {source[2]!r}")
+        labels = np.asarray(source[0])
+        _announced("(labels, affine)", labels.shape, max_voxels)
+        affine = np.asarray(source[1], float)
+        affine = RAS_TO_LPS @ affine if frame == "RAS" and affine.shape == (4, 4) else affine
+        return _validated(labels, affine, {}, "(labels, affine)", None, frame)
+    raise TypeError(
+        f"a label volume is a path, a LabelVolume, a nibabel image or (labels, affine[, frame]), "
+        f"not {type(source).__name__}"
+    )
+
+
 def _read_by_suffix(path: Path, name: str, max_voxels: int):
     if name.endswith((".nii", ".nii.gz")):
         return _read_nifti(path, max_voxels)

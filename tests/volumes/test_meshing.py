@@ -579,3 +579,35 @@ def test_touching_labels_say_how_far_their_surfaces_cross(tmp_path, capsys):
         assert table.loc[bone, "overlap_depth"] == pytest.approx(surfaces[bone].row["overlap_depth"], rel=1e-9)
         assert table.loc[bone, "overlap_with"] == surfaces[bone].row["overlap_with"]
     assert "reaches" in capsys.readouterr().err
+
+
+def test_volumes_in_memory_mesh_as_their_files(tmp_path, ball):
+    """``label_surfaces`` takes what a user holds: a nibabel image, ``(labels, affine)`` with
+    nibabel's RAS affine, or ``(labels, affine, "LPS")``; each gives the surface its file gives,
+    vertex for vertex, in the same frame (NIfTI: RAS; an LPS affine: LPS). Anything else is one
+    sentence naming what it got."""
+    import nibabel
+
+    from carpalspec.volumes.read import as_label_volume
+
+    labels, affine = ball  # LPS
+    write_nifti(tmp_path / "b.nii.gz", labels, affine)
+    write_mha(tmp_path / "b.mha", labels, affine)
+    from_file = label_surfaces(tmp_path / "b.nii.gz", {2: "ball"}, target_vertices=600)[0]
+    image = nibabel.load(str(tmp_path / "b.nii.gz"))
+    for held in (image, (np.asarray(image.dataobj), image.affine)):
+        surface = label_surfaces(held, {2: "ball"}, target_vertices=600)[0]
+        assert surface.space == from_file.space == "RAS"
+        np.testing.assert_array_equal(surface.mesh.vertices, from_file.mesh.vertices)
+    lps = label_surfaces((labels, affine, "LPS"), {2: "ball"}, target_vertices=600)[0]
+    mha = label_surfaces(tmp_path / "b.mha", {2: "ball"}, target_vertices=600)[0]
+    assert lps.space == mha.space == "LPS"
+    np.testing.assert_array_equal(lps.mesh.vertices, mha.mesh.vertices)
+    with pytest.raises(TypeError, match=r"a nibabel image or \(labels, affine\[, frame\]\), not list"):
+        label_surfaces([labels, affine])
+    with pytest.raises(ValueError, match="must be 'RAS' or 'LPS', got 'xyz'"):
+        as_label_volume((labels, affine, "xyz"))
+    with pytest.raises(VolumeReadError, match=r"\(labels, affine\): voxel values are not integer labels"):
+        as_label_volume((labels + 0.5, affine))
+    with pytest.raises(VolumeReadError, match=r"\(labels, affine\): a label volume must be 3-D"):
+        as_label_volume((labels[0], affine))

@@ -79,3 +79,21 @@ def embed_2d(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("every row is the same: there is no spread to map")
     pca = PCA(n_components=2).fit(X)
     return pca.transform(X), pca.explained_variance_ratio_
+
+
+def bone_embeddings(rows, n_coordinates: int) -> dict:
+    """Per bone of a GPS table (``gps.csv`` rows or its DataFrame), the 2-D map of its meshes on the
+    first ``n_coordinates`` coordinates (:func:`embed_2d`): ``bone -> (xy (n, 2), groups, sides,
+    explained)``; a bone of fewer than 3 meshes, or whose meshes do not differ, has none."""
+    from ..tables import coordinate_count, gps_matrix, records
+
+    rows = records(rows)
+    k = min(n_coordinates, coordinate_count(rows)) if rows else 0
+    out = {}
+    for bone in dict.fromkeys(r["bone"] for r in rows):
+        members = [r for r in rows if r["bone"] == bone]
+        X = gps_matrix(members, "gps", k) if k >= 2 else np.zeros((0, 0))  # a plane needs two coordinates
+        if len(members) >= 3 and X.size and np.ptp(X, axis=0).any():
+            xy, explained = embed_2d(X)
+            out[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
+    return out

@@ -10,12 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .._files import atomic_write, write_table
-from ..stats.atlas import embed_2d
-from ..tables import coordinate_count, gps_matrix
-from .analysis import StudyOptions, association, atlas_tables, cells, effect_sizes, group_tests
+from ..stats.atlas import bone_embeddings
+from .analysis import StudyOptions, association, atlas_tables, effect_sizes, group_tests
 from .left_right import left_right
 from .noise import segmentation_noise
 
@@ -58,14 +55,7 @@ def compute_statistics(table, options: StudyOptions, noise=None) -> StudyStatist
     (:func:`carpalspec.study.analysis.read_noise`), the segmentation noise against the spread."""
     per_coordinate, summary = left_right(table, options, noise)
     atlas, distances, matrices = atlas_tables(table, options)
-    k = min(options.n_coordinates, coordinate_count(table))
-    embedding = {}
-    for bone in dict.fromkeys(b for b, _ in cells(table)):
-        members = [r for r in table if r["bone"] == bone]
-        X = gps_matrix(members, "gps", k) if k >= 2 else np.zeros((0, 0))  # a plane needs two coordinates
-        if len(members) >= 3 and X.size and np.ptp(X, axis=0).any():  # and meshes that differ
-            xy, explained = embed_2d(X)
-            embedding[bone] = (xy, [r["group"] for r in members], [r["side"] for r in members], explained)
+    embedding = bone_embeddings(table, options.n_coordinates)
     table1, curves = group_tests(table, options)
     return StudyStatistics(
         table1=table1,

@@ -209,14 +209,18 @@ def plot_power(curve, path=None, *, current: int | None = None, title: str = "",
     return _finish(fig, path, new)
 
 
-def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, title: str = "", fig=None):
+def plot_min_coordinates(
+    table1, path=None, *, max_k: int | None = None, alpha: float = 0.05, title: str = "", fig=None
+):
     """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
 
     ``table1``: the DataFrame of :func:`carpalspec.study.analysis.group_comparison` (or its
     records). One panel for the normalised GPS, one for the unnormalised
     (size-inclusive) GPS; per bone a solid bar for the right side and an unfilled
     bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
-    coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``.
+    coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``. Without
+    ``max_k`` (a Table 1 read back holds no count of the coordinates searched) the unreached are
+    marked ``not reached`` and the axis ends above the highest bar.
     """
     from matplotlib.patches import Rectangle
 
@@ -260,7 +264,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
         ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
         ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
         ax.set_title(label)
-        ax.set_ylim(0, max_k + 1)
+        ax.set_ylim(0, (max_k if max_k is not None else _highest_bar(table1)) + 1)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
     handles = [
@@ -273,7 +277,7 @@ def plot_min_coordinates(table1, path=None, *, max_k: int, alpha: float = 0.05, 
     return _finish(fig, path, new)
 
 
-def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
+def fewest_mark(row, prefix: str, max_k: int | None, alpha: float) -> str:
     """What Figure 4 says of a cell without a bar: ``n/a`` (untestable), ``unattainable``
     (the subjects allow no p below ``alpha``: 3 vs 3 give 0.1 at best) or ``> max_k``."""
     from ..tables import present
@@ -283,17 +287,31 @@ def fewest_mark(row, prefix: str, max_k: int, alpha: float) -> str:
     smallest = row.get(f"{prefix}smallest_possible_p")
     if present(smallest) and smallest >= alpha:
         return f"unattainable (p >= {smallest:.2g})"
-    return f">{max_k}"
+    return f">{max_k}" if max_k is not None else "not reached"
 
 
-def plot_embedding(maps: dict, path=None, *, title: str = "", fig=None):
+def _highest_bar(table1) -> int:
+    """The largest fewest-coordinates count of a Table 1 (either kind), at least 2."""
+    from ..tables import present
+
+    counts = [int(r[c]) for r in table1 for c in ("min_coordinates", "raw_min_coordinates") if present(r.get(c))]
+    return max(counts + [2])
+
+
+def plot_embedding(maps, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
     """2-D maps of the GPS vectors, one panel per bone, coloured by group, marked by side.
 
     ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
-    with ``explained`` the variance fraction of the two axes.
+    with ``explained`` the variance fraction of the two axes; or it is a GPS table (``gps.csv``,
+    ``read_study(folder).gps``), mapped here on its first ``n_coordinates`` coordinates as the
+    study maps it (:func:`carpalspec.stats.atlas.bone_embeddings`).
     """
     from matplotlib import colormaps
 
+    if not isinstance(maps, dict):
+        from ..stats.atlas import bone_embeddings
+
+        maps = bone_embeddings(maps, n_coordinates)
     bones = list(maps)
     cols = min(3, len(bones))
     rows = -(-len(bones) // cols)
@@ -417,7 +435,8 @@ def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
 def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
     """Heat maps of the pairwise GPS distances, one panel per bone and side.
 
-    ``matrices`` maps ``(bone, side)`` to ``(subjects, D)`` (:func:`carpalspec.study.analysis.atlas_tables`)."""
+    ``matrices`` maps ``(bone, side)`` to ``(subjects, D)`` (:func:`carpalspec.study.analysis.atlas_tables`)
+    or to a DataFrame indexed and labelled by subject (``read_study(folder).distance_matrices``)."""
     cells = list(matrices)
     cols = min(4, len(cells))
     rows = -(-len(cells) // cols)
@@ -425,7 +444,8 @@ def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
     axes = fig.subplots(rows, cols, squeeze=False)
     fig.subplots_adjust(left=0.06, right=0.97, bottom=0.06, top=0.95, wspace=0.45, hspace=0.45)
     for ax, (bone, side) in zip(axes.flat, cells):
-        subjects, D = matrices[(bone, side)]
+        cell = matrices[(bone, side)]
+        subjects, D = (list(cell.index), cell.to_numpy()) if hasattr(cell, "to_numpy") else cell
         image = ax.imshow(D, cmap="viridis")
         ax.set_title(f"{bone} {side}", fontsize=9)
         ticks = range(0, len(subjects), max(1, len(subjects) // 8))

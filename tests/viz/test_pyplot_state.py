@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 import carpalspec
 
 PACKAGE = Path(carpalspec.__file__).parent
@@ -70,3 +72,33 @@ def test_plots_leave_pyplot_as_the_user_had_it(tmp_path):
     )
     assert out.stdout.split() == ["svg", "[1]", "True", "2", "True"], out.stdout + out.stderr
     assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plots_take_what_read_study_returns(tmp_path):
+    """Every study figure drawn again from ``read_study``'s tables as they are, with defaults for
+    what the tables hold (Figure 4 without ``max_k``, the embedding from the GPS table, the
+    distance matrices as DataFrames): each returns a Figure with as many panels as the study's,
+    and the embedding's points are the study's (the same PCA on the same coordinates)."""
+    from carpalspec import read_study
+    from carpalspec.cli import main
+    from carpalspec.stats.atlas import bone_embeddings
+    from carpalspec.viz import plots
+
+    argv = ["study", "--subjects", "3", "--bones", "lunate", "--permutations", "19", "--no-figures"]
+    assert main([*argv, "--classifier-permutations", "2", "-q", "-o", str(tmp_path / "s")]) == 0
+    study = read_study(tmp_path / "s")
+    drawn = {
+        "figure4": plots.plot_min_coordinates(study.table1),
+        "p_curves": plots.plot_p_curves(study.p_curves),
+        "effect_sizes": plots.plot_effect_sizes(study.effect_sizes),
+        "weyl": plots.plot_weyl(study.gps),
+        "atlas_scores": plots.plot_atlas_scores(study.atlas_distances),
+        "distance_matrices": plots.plot_distance_matrices(study.distance_matrices),
+        "embedding": plots.plot_embedding(study.gps),
+    }
+    assert all(fig.axes for fig in drawn.values())
+    assert sum(len(ax.images) for ax in drawn["distance_matrices"].axes) == len(study.distance_matrices)  # 2 cells
+    maps = bone_embeddings(study.gps, 17)
+    for ax, bone in zip(drawn["embedding"].axes, maps):
+        points = np.vstack([c.get_offsets() for c in ax.collections])
+        np.testing.assert_allclose(np.sort(points, axis=0), np.sort(maps[bone][0], axis=0), rtol=1e-12)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._repr import summarised
 from .mesh import Mesh
 
 
@@ -193,6 +194,7 @@ PHANTOM_BONES = {
 _N_BUMPS = 8
 
 
+@summarised
 @dataclass(frozen=True)
 class PhantomSubject:
     """One synthetic subject: id, group (and its position), age, the scale shared by its bones."""

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import write_csv
+from .._repr import summarised
 from ..errors import CarpalspecError
 from ..io import FORMATS, find_mesh_files, load_mesh
 from ..mesh import REPAIR_REFUSED, repair
@@ -78,6 +79,7 @@ def _mesh_files(paths) -> list[Path]:
     return files
 
 
+@summarised
 @dataclass(frozen=True)
 class MeshOutcome:
     """What ``compute(args, path)`` gave for one mesh: its ``result``, or the ``error`` (type name)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .._repr import summarised
 from ..mesh import as_mesh, face_areas, require_valid, surface_area, vertex_normals
 from ..spectral.eigen import mesh_spectrum
 
@@ -30,6 +31,7 @@ REFINEMENTS = ("closest", "normal", "zoomout")
 NORMAL_REACH = 3.0  # a ray's hit is taken up to this many times the vertex's closest distance away
 
 
+@summarised
 @dataclass(frozen=True)
 class Alignment:
     """``target ~ scale * source @ rotation.T + translation``; ``mirrored``: ``det(rotation) < 0``;
@@ -45,6 +47,7 @@ class Alignment:
         return self.scale * points @ self.rotation.T + self.translation
 
 
+@summarised
 @dataclass(frozen=True)
 class Correspondence:
     """Each source vertex's point on the target: ``triangle`` (index into the target's faces),

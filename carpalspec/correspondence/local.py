@@ -20,6 +20,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .. import stats
+from .._repr import summarised
 from ..mesh import as_mesh, simplify, undirected_edges, vertex_areas, vertex_normals
 from .dense import _similarity, _tukey, correspond
 
@@ -29,6 +30,7 @@ TFCE_DH = 0.2  # threshold step of TFCE, in t: one for every relabelling, so the
 LOCAL_PERMUTATIONS = 1000
 
 
+@summarised
 @dataclass(frozen=True)
 class OnTemplate:
     """A cohort of one bone in template connectivity: ``positions[i]`` (n_vertices, 3) is subject
@@ -43,6 +45,7 @@ class OnTemplate:
     correspondences: tuple
 
 
+@summarised
 @dataclass(frozen=True)
 class MeanShape:
     """Generalised Procrustes of corresponded positions: ``aligned`` (n, m, 3) superimposed on
@@ -221,6 +224,7 @@ def hotelling_vertices(A: np.ndarray, codes: np.ndarray) -> np.ndarray:
     return (n1 * n0 / n)[..., 0] * np.einsum("bmi,bmi->bm", d, np.linalg.solve(S, d[..., None])[..., 0])
 
 
+@summarised
 @dataclass(frozen=True)
 class VertexTests:
     """Per-vertex group maps on the mean shape: ``t`` (Welch, group 2 minus group 1), ``p_fwe``

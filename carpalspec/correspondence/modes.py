@@ -15,9 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .._repr import summarised
 from ..spectral.gps import gps_values
 
 
+@summarised
 @dataclass(frozen=True)
 class ModeMatch:
     """``match[i]``: the subject's mode (1-based) for template mode ``i + 1``; ``weight[i]``: its

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._repr import summarised
 from ..errors import MeshDefectError
 from .core import Mesh, as_mesh
 from .geometry import ZERO_AREA_RATIO, _face_shape
@@ -52,6 +53,7 @@ def guess_units(bbox_diagonal: float) -> str:
     return "unknown"
 
 
+@summarised
 @dataclass(frozen=True)
 class MeshReport:
     """What :func:`check_mesh` found. ``problems`` block a spectrum; ``notes`` do not."""

@@ -13,10 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
+
 # World frames a mesh may name: 3D Slicer's and DICOM's (x to the patient's right or left); "" is none.
 FRAMES = ("RAS", "LPS")
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """A triangle surface mesh.

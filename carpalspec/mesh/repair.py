@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
 from ..errors import RepairError
 from .check import MeshReport, check_mesh
 from .core import Mesh, as_mesh
@@ -13,6 +14,7 @@ from .geometry import _areas_and_zero_area, enclosed_volume, face_areas
 from .topology import _n_components, _nonmanifold_vertices, undirected_edges, unique_rows
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class RepairResult:
     """The repaired mesh, one line per change :func:`repair` made, and the share of the

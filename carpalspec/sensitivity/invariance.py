@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
 from ..mesh import as_mesh, check_mesh
 from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature, nmse
@@ -23,6 +24,7 @@ SHIFTS_MM = (-50.0, -20.0, 20.0, 50.0)
 MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 
 
+@summarised
 @dataclass(frozen=True)
 class InvarianceRow:
     """One transformed copy: what was done and how far its GPS moved."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
 from ..errors import CarpalspecError
 from ..mesh import Mesh, as_mesh, simplify, surface_area
 from ..spectral.eigen import spectrum
@@ -43,6 +44,7 @@ def variance_share(ratio):
     return ratio**2 / (1.0 + ratio**2)
 
 
+@summarised
 @dataclass(frozen=True)
 class RobustnessRow:
     """One (mesh, variant, perturbation, level) of a study; ``level`` 0 is the reference (the

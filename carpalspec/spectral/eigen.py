@@ -30,6 +30,7 @@ import scipy.linalg
 import scipy.linalg.blas
 import scipy.sparse as sp
 
+from .._repr import summarised
 from ..errors import SolverError
 from ._factor import BACKENDS, FACTOR_GUARD, _factorize, _norm1, _solve_backward_error
 from ._lanczos import _crossprod, _tall_times, lanczos_pairs
@@ -95,6 +96,7 @@ DENSE_MAX = 400
 DEGENERACY_RTOL = 1e-3
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class Spectrum:
     """The first ``k`` non-trivial Laplace-Beltrami eigenpairs of a mesh.

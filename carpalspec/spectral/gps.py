@@ -17,12 +17,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._repr import summarised
 from ..tables import OPERATOR_FIELDS
 
 if TYPE_CHECKING:
     from .eigen import Spectrum
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class Signature:
     """The GPS shape signature of one mesh.

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .._repr import summarised
 from ..errors import SolverError
 from ..mesh import face_areas, scale_problem
 
@@ -34,6 +35,7 @@ ROW_SUM_RTOL = 1e-9
 AREA_RTOL = 1e-9
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class Operators:
     """Stiffness and mass matrices of one mesh.

@@ -26,10 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .._repr import summarised
 from ..mesh import Mesh, as_mesh
 from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class EigenBasis:
     """The eigenbasis of one mesh, computed once, for projections at many k.

@@ -11,11 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
+
 # A mesh is flagged as an outlier when its robust z-score of the distance to
 # the atlas exceeds this (Iglewicz & Hoaglin's 3.5 for the modified z-score).
 OUTLIER_SCORE = 3.5
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class Atlas:
     """The atlas of ``n`` GPS vectors of one bone.

@@ -17,11 +17,13 @@ from functools import lru_cache
 import numpy as np
 
 from .. import stats
+from .._repr import summarised
 
 TESTS = ("permutation", "shrinkage_hotelling", "classifier")  # "standardized" too (see _p_value)
 TARGET = 0.8
 
 
+@summarised
 @dataclass(frozen=True)
 class PowerCurve:
     """Power per test and subjects per group: ``power[test][i]`` at ``sizes[i]``, ``stderr`` its
@@ -215,6 +217,7 @@ def _p_value(test, X, Y, n_permutations, classifier_permutations, seed) -> float
 SIZES = (5, 10, 15, 20, 30, 40, 60)  # subjects per group simulated by default (the current n is added)
 
 
+@summarised
 @dataclass(frozen=True)
 class CellPower:
     """The power of one bone and side of a study (:func:`cell_power`): the ``curve``, the two groups'

@@ -14,6 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._repr import summarised
 from .multivariate import _whitening
 from .result import TestResult, _not_computable
 
@@ -28,6 +29,7 @@ MIN_RELABELLINGS = 20
 _CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * coordinates)
 
 
+@summarised
 @dataclass(frozen=True)
 class PermutationCurve:
     """Permutation p-values of every leading-coordinate prefix, from one set of relabellings.
@@ -200,6 +202,7 @@ def permutation_curve(
     return PermutationCurve(observed, p_values, method + f", {count} random", smallest_p=1 / (count + 1))
 
 
+@summarised
 @dataclass(frozen=True)
 class SelectionAdjusted:
     """Results that account for choosing among coordinates or prefixes, from one set of

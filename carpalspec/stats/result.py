@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .._repr import summarised
 
+
+@summarised
 @dataclass(frozen=True)
 class TestResult:
     """A test's outcome, or why it could not be computed (``p_value`` is then None)."""

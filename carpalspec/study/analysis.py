@@ -17,12 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import stats
+from .._repr import summarised
 from ..stats.atlas import distance_matrix, shape_atlas
 from ..stats.power import cell_model, standardized_power, subjects_needed
 from ..tables import coordinate_count, gps_matrix, records, typed
 from .cohort import BONES
 
 
+@summarised
 @dataclass(frozen=True)
 class StudyOptions:
     """Parameters of the statistics (the paper's choices are the defaults)."""

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .._files import atomic_write, read_regular
+from .._repr import summarised
 from ..errors import CarpalspecError, VolumeReadError
 from ..io import load_mesh, mesh_file_bytes
 from ..spectral.eigen import DEFAULT_TOL
@@ -40,6 +41,7 @@ CACHE_VERSION = 2  # 2: purified Lanczos vectors and a Rayleigh-Ritz step (eigen
 MESHING_VERSION = 1
 
 
+@summarised
 @dataclass(frozen=True)
 class GpsParameters:
     """What a cached result depends on, besides the mesh file's bytes."""
@@ -63,6 +65,7 @@ class GpsParameters:
         return hashlib.sha256(text.encode() + b"\0" + content).hexdigest()
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class MeshGps:
     """The outcome for one cohort row: eigenvalues and area, or the reason it failed."""

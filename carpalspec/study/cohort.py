@@ -19,6 +19,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._repr import summarised
 from ..errors import CohortError
 from ..io import FORMATS
 
@@ -66,6 +67,7 @@ def canonical_side(name: str) -> str:
     return _SIDE_LOOKUP[key]
 
 
+@summarised
 @dataclass(frozen=True)
 class Cohort:
     """Rows with ``path, subject, group, side, bone`` and covariates; where they came from."""

@@ -14,9 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import folder_lock, guarded, remove
+from .._repr import summarised
 from ..errors import CarpalspecError
 
 
+@summarised
 @dataclass(frozen=True)
 class StudyFile:
     """One output of a study: ``name`` in the folder, the ``stage`` that writes it and, for a table
@@ -93,6 +95,7 @@ _TEXT_COLUMNS = {
 }
 
 
+@summarised
 @dataclass(frozen=True)
 class StudyTables:
     """A finished study folder read back (:func:`read_study`): every table a DataFrame (None

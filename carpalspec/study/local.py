@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
 from ..correspondence import local
 from ..correspondence.dense import correspond, cycle_error, functional_map, unit_area_basis
 from ..correspondence.local import MeanShape, VertexTests
@@ -30,6 +31,7 @@ from .batch import GpsParameters, study_mesh
 LOCAL_DIR = "local"
 
 
+@summarised
 @dataclass(frozen=True)
 class LocalCell:
     """One bone and side on its mean bone: ``shape`` (size removed) and ``sized`` (size kept) mean
@@ -240,6 +242,7 @@ def group_mean_mesh(cell: LocalCell, group: str, *, sized: bool = False) -> Mesh
     return Mesh(shape.aligned[members].mean(axis=0), cell.faces, f"{cell.bone} {cell.side} {group} mean")
 
 
+@summarised
 @dataclass(frozen=True)
 class LocalTables:
     """The tables of ``study --local`` (DataFrames): per cell its mean bone (``mean_shapes``), the

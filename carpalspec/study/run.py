@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import atomic_write, writing_into
+from .._repr import summarised
 from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
@@ -40,6 +41,7 @@ from .statistics import compute_statistics, write_tables
 __all__ = ["StudyBusyError", "StudyResult", "run_study"]
 
 
+@summarised
 @dataclass(frozen=True)
 class StudyResult:
     """What a study run wrote: the folder, mesh counts and the files."""

@@ -11,12 +11,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import atomic_write, write_table
+from .._repr import summarised
 from ..stats.atlas import bone_embeddings
 from .analysis import StudyOptions, association, atlas_tables, effect_sizes, group_tests
 from .left_right import left_right
 from .noise import segmentation_noise
 
 
+@summarised
 @dataclass(frozen=True)
 class StudyStatistics:
     """Every statistic of a study, as computed (the tables are pandas DataFrames).

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._repr import summarised
 from ..errors import MeshingError
 from ..mesh import FRAMES, Mesh, check_mesh, enclosed_volume, face_areas, repair
 from .read import LabelVolume, as_label_volume, read_label_volume
@@ -73,6 +74,7 @@ def read_label_table(path) -> dict[int, str]:
         raise ValueError(f"{path}: {exc}") from None
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class LabelSurface:
     """The surface of one label: the mesh (mm, in the frame ``space`` names), its ``meshing.csv``

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .._files import beside, inflate, read_regular, regular
+from .._repr import summarised
 from ..errors import VolumeReadError
 
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".seg.nrrd", ".mha", ".mhd")
@@ -46,6 +47,7 @@ def _announced(path, dims, max_voxels: int) -> int:
     return count
 
 
+@summarised
 @dataclass(frozen=True, eq=False)
 class LabelVolume:
     """Integer labels on a voxel grid and where the grid lies.

@@ -178,6 +178,7 @@ def run(args) -> int:
             command=args.command_line,
             noise=noise,
             on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"),
+            on_step=_StatisticsProgress(args),
         )
     print(
         ("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
@@ -186,6 +187,22 @@ def run(args) -> int:
     if result.n_failed:
         print(f"{result.n_failed} meshes failed: see {Path(args.output) / 'failures.csv'}")
     return 1 if result.n_failed else 0
+
+
+class _StatisticsProgress:
+    """The statistics phase said as it goes (stderr, not with -q): each step's time, and for
+    Table 1's cells the count and the time left at the pace so far."""
+
+    def __init__(self, args):
+        self.args, self.cells = args, 0.0
+
+    def __call__(self, what: str, done: int, total: int, seconds: float) -> None:
+        if total > 1:
+            self.cells = self.cells + seconds if done > 1 else seconds
+            left = self.cells / done * (total - done)
+            _say(self.args, f"statistics: {what} ({done} of {total}, {seconds:.1f} s, about {left:.0f} s left)")
+        else:
+            _say(self.args, f"statistics: {what} ({seconds:.1f} s)")
 
 
 def _check_coordinates(args) -> None:

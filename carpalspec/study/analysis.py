@@ -100,7 +100,7 @@ def group_comparison(rows, options: StudyOptions = StudyOptions()):
     return group_tests(rows, options)[0]
 
 
-def group_tests(rows, options: StudyOptions = StudyOptions()):
+def group_tests(rows, options: StudyOptions = StudyOptions(), *, on_cell=None):
     """``(table1, curves)``. ``table1``: one row per bone and side comparing the groups.
     ``curves``: the permutation p-value of every number of leading coordinates, per bone
     and side (columns ``bone, side, coordinates, permutation_p, raw_permutation_p``), from
@@ -115,13 +115,15 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
     the fewest leading coordinates reaching ``p < alpha`` by each. Then Holm
     and Benjamini-Hochberg adjusted p-values across the bones of each side,
     the largest Hedges' g, and a cross-validated classifier's accuracy.
+    ``on_cell(bone, side, done, total)`` is called after each cell (progress).
     """
     rows = records(rows)
     names = group_names(rows)
     k_all = coordinate_count(rows)
     n = min(options.n_coordinates, k_all)
     out, curves, groups_present = [], {}, []
-    for (bone, side), cell_rows in cells(rows).items():
+    by_cell = cells(rows)
+    for done, ((bone, side), cell_rows) in enumerate(by_cell.items(), 1):
         members = _by_group(cell_rows, names)
         present = [m for m in members if m]
         groups_present.append(len(present))
@@ -148,6 +150,8 @@ def group_tests(rows, options: StudyOptions = StudyOptions()):
             row.update(_classifier(present, n, options, reasons))
         row["reason"] = "; ".join(reasons)
         out.append(row)
+        if on_cell is not None:
+            on_cell(bone, side, done, len(by_cell))
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
     _primary(out, options.primary, groups_present)
     return _frame(out), _frame(list(curves.values()))

@@ -70,6 +70,7 @@ def run_study(
     command: str = "",
     noise=None,
     on_local=None,
+    on_step=None,
 ) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
@@ -83,7 +84,8 @@ def run_study(
     the segmentation study of the bones (:func:`carpalspec.study.analysis.read_noise`), for
     ``segmentation_noise.csv`` and its report section. With ``options.local``: the per-vertex maps
     under ``local/`` (:mod:`carpalspec.study.local`), ``on_local(bone, side, seconds)`` called
-    after each cell.
+    after each cell. ``on_step(what, done, total, seconds)``: the statistics' progress
+    (:func:`carpalspec.study.statistics.compute_statistics`).
     """
     output = Path(output)
     roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
@@ -103,6 +105,7 @@ def run_study(
             command=command,
             noise=noise,
             on_local=on_local,
+            on_step=on_step,
         )
 
 
@@ -122,6 +125,7 @@ def _study(
     command: str,
     noise,
     on_local,
+    on_step,
 ) -> StudyResult:
     rows = list(cohort.rows)
     cache_dir, cache_note = usable_cache(cache_dir)
@@ -148,7 +152,7 @@ def _study(
             options = dataclasses.replace(options, n_coordinates=chosen, coordinates_reason=why)
             notes.append(f"coordinates tested: {why}")
         # tables, then figures
-        stats = compute_statistics(table, options, noise)
+        stats = compute_statistics(table, options, noise, on_step=on_step)
         written += write_tables(output, stats, options)
         if figures:
             written += write_figures(

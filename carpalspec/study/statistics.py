@@ -7,6 +7,7 @@ The figures are drawn from the same result by :mod:`carpalspec.study.figures`, a
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,13 +53,27 @@ class StudyStatistics:
     local: object = None
 
 
-def compute_statistics(table, options: StudyOptions, noise=None) -> StudyStatistics:
+def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None) -> StudyStatistics:
     """Every statistic of the study on a GPS table (records or a DataFrame); with ``noise``
-    (:func:`carpalspec.study.analysis.read_noise`), the segmentation noise against the spread."""
+    (:func:`carpalspec.study.analysis.read_noise`), the segmentation noise against the spread.
+    ``on_step(what, done, total, seconds)`` is called as the work goes (progress), with the seconds
+    since the previous call: after left/right and the atlas, and after each bone and side of Table 1."""
+    clock = [time.perf_counter()]
+
+    def say(what, done, total):
+        now = time.perf_counter()
+        if on_step is not None:
+            on_step(what, done, total, now - clock[0])
+        clock[0] = now
+
     per_coordinate, summary = left_right(table, options, noise)
+    say("left and right", 1, 1)
     atlas, distances, matrices = atlas_tables(table, options)
     embedding = bone_embeddings(table, options.n_coordinates)
-    table1, curves = group_tests(table, options)
+    say("the atlas", 1, 1)
+    table1, curves = group_tests(
+        table, options, on_cell=lambda bone, side, done, total: say(f"Table 1: {bone} {side}", done, total)
+    )
     return StudyStatistics(
         table1=table1,
         p_curves=curves,

@@ -167,3 +167,21 @@ def test_verbose_and_quiet_set_what_the_library_logs(folder, capsys):
     assert "eigenpairs in" not in capsys.readouterr().err  # the default: warnings only
     assert main(["gps", mesh, "-k", "5", "-o", str(folder / "g.csv"), "-q"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_the_statistics_phase_says_how_far_it_is(tmp_path, capsys):
+    """After the last mesh the study used to be silent through the statistics (minutes on a loaded
+    machine): each step is said on stderr, each bone and side of Table 1 with its count and the
+    time left; -q says nothing."""
+    argv = ["study", "--subjects", "3", "--bones", "lunate,scaphoid", "--permutations", "19",
+            "--classifier-permutations", "2", "--no-figures", "--no-cache"]  # fmt: skip
+    assert main([*argv, "-o", str(tmp_path / "a")]) == 0
+    said = [line for line in capsys.readouterr().err.splitlines() if line.startswith("statistics: ")]
+    assert said[:2] == [s for s in said if "left and right" in s or "the atlas" in s]
+    cells = [line for line in said if line.startswith("statistics: Table 1: ")]
+    assert [c.split(" (")[0].removeprefix("statistics: Table 1: ") for c in cells] == [
+        "lunate right", "lunate left", "scaphoid right", "scaphoid left"]  # fmt: skip
+    assert [c.split(" (")[1].split(",")[0] for c in cells] == ["1 of 4", "2 of 4", "3 of 4", "4 of 4"]
+    assert all(c.endswith("s left)") for c in cells)
+    assert main([*argv, "-q", "-o", str(tmp_path / "b")]) == 0
+    assert "statistics:" not in capsys.readouterr().err

@@ -177,7 +177,7 @@ def align(
     every sign choice (and swaps of axes of near-equal variance), proper rotations (``mirror=True``:
     reflections only; ``None``: both), each refined by ICP on a sample, the closest kept;
     ``"none"``: the meshes are already in one frame (centroids and scale only). Then ICP with
-    scale on all vertices."""
+    scale on all vertices; ``resistant``: then again with Tukey weights on the pair distances."""
     if prealign not in PREALIGN:
         raise ValueError(f"prealign must be one of {PREALIGN}, got {prealign!r}")
     S, T = as_mesh(source), as_mesh(target)
@@ -370,9 +370,12 @@ def correspond(
 
     ``mirror``: False (same side), True (a left bone against a right one: the source is
     mirrored first) or None (both tried, the better alignment kept; ``alignment.mirrored`` says
-    which). ``prealign``: see :func:`align`. ``refine``: ``"closest"`` (each aligned vertex's closest point on the
-    target) or
-    ``"zoomout"`` (the functional-map point map of ``k_final`` eigenfunctions, see :func:`zoomout`).
+    which). ``prealign``: see :func:`align`. ``refine``: ``"closest"`` (each aligned vertex's
+    closest point on the target), ``"normal"`` (the nearest crossing of the target along the
+    source vertex's normal, see :func:`_along_normals`: a local feature keeps its height, where
+    closest points slide off its flanks) or ``"zoomout"`` (the functional-map point map of
+    ``k_final`` eigenfunctions, see :func:`zoomout`). ``resistant``: the alignment's ICP with Tukey
+    weights (:func:`align`), so a local difference does not pull it.
     Meshes: :class:`Mesh`, PolyData or ``(V, F)``, each checked as for a spectrum (a defective
     one raises :class:`~carpalspec.errors.MeshDefectError`; :func:`carpalspec.repair` first).
     """

@@ -142,13 +142,15 @@ def _with_overlaps(volume: LabelVolume, surfaces: list[LabelSurface]) -> list[La
 
 def overlap_depths(volume: LabelVolume, a: LabelSurface, b: LabelSurface) -> tuple[float, float]:
     """How deep ``a``'s surface reaches into ``b``'s and ``b``'s into ``a``'s (mm; 0 where it does
-    not, and both 0 when the labels' voxels do not touch). Each label is blurred and contoured
-    alone, so two bones whose voxels touch get surfaces that cross by a fraction of a voxel where
-    they meet."""
+    not). Each label is blurred and contoured alone, so two bones whose voxels touch get surfaces
+    that cross by a fraction of a voxel where they meet. Surfaces whose boxes, grown by a voxel, do
+    not meet are not looked into (a CT volume of 15 bones: 105 pairs, most of them apart)."""
     import igl
-    from scipy import ndimage
 
-    if not np.any(ndimage.binary_dilation(volume.labels == a.label) & (volume.labels == b.label)):
+    grow = float(np.max(volume.spacing))
+    lo = np.maximum(a.mesh.vertices.min(axis=0), b.mesh.vertices.min(axis=0)) - grow
+    hi = np.minimum(a.mesh.vertices.max(axis=0), b.mesh.vertices.max(axis=0)) + grow
+    if np.any(lo > hi):
         return 0.0, 0.0
     depths = []
     for one, other in ((a, b), (b, a)):

@@ -17,9 +17,12 @@ from .statistics import StudyStatistics
 SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch
 
 
-def write_figures(output: Path, stats: StudyStatistics, options: StudyOptions, *, gps, groups, max_k: int) -> list[str]:
+def write_figures(
+    output: Path, stats: StudyStatistics, options: StudyOptions, *, gps, groups, max_k: int, synthetic: bool = False
+) -> list[str]:
     """Draw the figures of ``stats`` (and of the spectra in the ``gps`` table against Weyl's law)
-    into ``output``; returns the names written. A figure with nothing to show is not written."""
+    into ``output``; returns the names written. A figure with nothing to show is not written;
+    ``synthetic``: each says so on itself."""
     from ..viz.plots import (
         plot_atlas_scores,
         plot_distance_matrices,
@@ -30,35 +33,40 @@ def write_figures(output: Path, stats: StudyStatistics, options: StudyOptions, *
         plot_weyl,
     )
 
-    plot_min_coordinates(
-        stats.table1,
-        output / "figure4.png",
-        max_k=max_k,
-        alpha=options.alpha,
-        title="Fewest leading GPS coordinates separating " + " and ".join(groups),
-    )
-    written = ["figure4.png"]
+    written = []
+
+    def save(fig, name):
+        _save(fig, output / name, synthetic)
+        written.append(name)
+
+    title = "Fewest leading GPS coordinates separating " + " and ".join(groups)
+    save(plot_min_coordinates(stats.table1, max_k=max_k, alpha=options.alpha, title=title), "figure4.png")
     if len(stats.p_curves):
-        plot_p_curves(stats.p_curves, output / "p_curves.png", alpha=options.alpha)
-        written.append("p_curves.png")
+        save(plot_p_curves(stats.p_curves, alpha=options.alpha), "p_curves.png")
     if len(stats.effect_sizes):
-        plot_effect_sizes(stats.effect_sizes, output / "effect_sizes.png")
-        written.append("effect_sizes.png")
-    plot_weyl(gps, output / "weyl.png")
-    plot_atlas_scores(stats.atlas_distances, output / "atlas_scores.png")
-    plot_distance_matrices(stats.distance_matrices, output / "distance_matrices.png")
-    written += ["weyl.png", "atlas_scores.png", "distance_matrices.png"]
+        save(plot_effect_sizes(stats.effect_sizes), "effect_sizes.png")
+    save(plot_weyl(gps), "weyl.png")
+    save(plot_atlas_scores(stats.atlas_distances), "atlas_scores.png")
+    save(plot_distance_matrices(stats.distance_matrices), "distance_matrices.png")
     if stats.embedding:
-        plot_embedding(stats.embedding, output / "embedding.png", title="GPS shape space (PCA), per bone")
-        written.append("embedding.png")
+        save(plot_embedding(stats.embedding, title="GPS shape space (PCA), per bone"), "embedding.png")
     return written
 
 
-def write_cohort_sheet(output: Path, rows, results: dict) -> list[str]:
+def _save(fig, path: Path, synthetic: bool) -> None:
+    """One study figure written (marked synthetic when it is)."""
+    from ..viz.plots import mark_synthetic, save_figure
+
+    if synthetic:
+        mark_synthetic(fig)
+    save_figure(fig, path)
+
+
+def write_cohort_sheet(output: Path, rows, results: dict, *, synthetic: bool = False) -> list[str]:
     """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
     from ..viz.plots import plot_cohort_sheet
 
-    plot_cohort_sheet(cohort_sheet_cells(rows, results), output / "cohort.png")
+    _save(plot_cohort_sheet(cohort_sheet_cells(rows, results)), output / "cohort.png", synthetic)
     return ["cohort.png"]
 
 

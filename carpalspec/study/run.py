@@ -156,7 +156,13 @@ def _study(
         written += write_tables(output, stats, options)
         if figures:
             written += write_figures(
-                output, stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table)
+                output,
+                stats,
+                options,
+                gps=table,
+                groups=group_names(table),
+                max_k=coordinate_count(table),
+                synthetic=synthetic,
             )
         if options.local:
             from .local import write_local
@@ -167,7 +173,7 @@ def _study(
             stats = dataclasses.replace(stats, local=local)
             notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
     if results and figures:
-        written += write_cohort_sheet(output, rows, results)
+        written += write_cohort_sheet(output, rows, results, synthetic=synthetic)
     if not figures:
         notes.append("figures not drawn (--no-figures)")
     remove_stale(output, written + local_files, stages=("tables", "figures", "local"))

@@ -78,6 +78,20 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
     return fig
 
 
+def save_figure(fig, path) -> None:
+    """Write ``fig`` to ``path`` (its format from the suffix), atomically."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=str(path).rsplit(".", 1)[-1])
+
+
+SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"
+
+
+def mark_synthetic(fig) -> None:
+    """Say on the figure itself that its data are synthetic (a PNG travels without its report)."""
+    fig.text(0.995, 0.005, SYNTHETIC_MARK, ha="right", va="bottom", color="tab:red", fontsize=9, weight="bold")
+
+
 def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
     """The smallest k with NMSE(k) below ``level`` (None if never)."""
     below = np.flatnonzero(np.asarray(curve) < level)
@@ -463,6 +477,7 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
 
     ``curves``: the second DataFrame of :func:`carpalspec.study.analysis.group_tests`."""
     from matplotlib import colormaps
+    from matplotlib.lines import Line2D
 
     from ..tables import present, records
 
@@ -489,7 +504,9 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("permutation p")
     if axes[0].get_legend_handles_labels()[0]:
-        axes[0].legend(fontsize=7, ncol=2)
+        axes[0].legend(fontsize=7, ncol=2, title="bone", title_fontsize=7)
+    styles = [Line2D([], [], color="0.3", ls=ls, lw=1.2) for ls in ("-", "--", ":")]
+    axes[1].legend(styles, ["right", "left", f"p = {alpha:g}"], fontsize=7, title="line", title_fontsize=7)
     return _finish(fig, path, new)
 
 

@@ -102,3 +102,38 @@ def test_plots_take_what_read_study_returns(tmp_path):
     for ax, bone in zip(drawn["embedding"].axes, maps):
         points = np.vstack([c.get_offsets() for c in ax.collections])
         np.testing.assert_allclose(np.sort(points, axis=0), np.sort(maps[bone][0], axis=0), rtol=1e-12)
+
+
+def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
+    """A PNG travels without its report: every figure of a study of the built-in phantoms carries
+    the synthetic mark, and the p-curves say which line is which side; a study of a manifest's
+    meshes (the same phantoms, not listed as synthetic) carries no mark."""
+    import pandas as pd
+
+    from carpalspec.cli import main
+    from carpalspec.phantoms import write_phantom_cohort
+    from carpalspec.viz import plots
+
+    saved = {}
+    real = plots.save_figure
+
+    def recording(fig, path):
+        saved[Path(path).name] = [t.get_text() for t in fig.texts]
+        if Path(path).name == "p_curves.png":
+            saved["p_curves legends"] = [
+                t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
+            ]
+        real(fig, path)
+
+    monkeypatch.setattr(plots, "save_figure", recording)
+    argv = ["--subjects", "3", "--bones", "lunate", "--permutations", "19", "--classifier-permutations", "2", "-q"]
+    assert main(["study", *argv, "-o", str(tmp_path / "phantoms")]) == 0
+    pngs = sorted(p.name for p in (tmp_path / "phantoms").glob("*.png"))
+    assert pngs and sorted(k for k in saved if k.endswith(".png")) == pngs
+    assert all(plots.SYNTHETIC_MARK in saved[name] for name in pngs)
+    assert {"right", "left", "p = 0.05"} <= set(saved["p_curves legends"])
+    saved.clear()
+    manifest = write_phantom_cohort(tmp_path / "meshes", n_per_group=3, bones=("lunate",), level=2)
+    pd.read_csv(manifest).drop(columns="synthetic").to_csv(manifest, index=False)  # a user's own cohort
+    assert main(["study", "--manifest", str(manifest), *argv[4:], "-o", str(tmp_path / "manifest")]) == 0
+    assert saved and not any(plots.SYNTHETIC_MARK in texts for name, texts in saved.items() if name.endswith(".png"))

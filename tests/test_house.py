@@ -194,3 +194,8 @@ def test_every_result_object_has_a_short_repr_and_an_html_one():
         assert "\n" not in text and len(text) <= 600 and "array(10242, 3)" in repr(mesh), text
         assert value._repr_html_().startswith("<table>") and type(value).__name__ in value._repr_html_()
     assert len(repr(small)) == len(repr(mesh)) - 3  # only the counts' extra digits (10242: 2, 20480: 1)
+
+
+def test_the_citation_names_the_version_the_package_has():
+    cff = (Path(carpalspec.__file__).parents[1] / "CITATION.cff").read_text()
+    assert f'version: "{carpalspec.__version__}"' in cff.splitlines()

@@ -465,3 +465,29 @@ def test_the_block_follows_the_size_rule(n_vertices, k, block, monkeypatch):
     monkeypatch.setattr(lanczos_module, "longest_cluster", lambda values, gap: 1)
     lanczos_module.lanczos_pairs(L, L, k + 1, None, tol=1e-6, name="m")
     assert used == [block]
+
+
+def test_without_either_cholesky_wheel_superlu_takes_over():
+    """The permissive route of the README: with sksparse-minimal and cholespy not importable (never
+    installed, or uninstalled for their GPL CHOLMOD Supernodal module), ``spectrum`` factorises with
+    scipy's SuperLU and finds the same eigenvalues (1e-9 relative: the solver tolerance's order)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('sksparse_minimal', 'cholespy'): raise ImportError(name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import carpalspec as cs\n"
+        "from carpalspec.phantoms import icosphere\n"
+        "s = cs.spectrum(icosphere(3), 8)\n"
+        "print(s.backend, *s.values)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.split()
+    from carpalspec import spectrum
+    from carpalspec.phantoms import icosphere
+
+    assert out[0] == "superlu"
+    np.testing.assert_allclose([float(x) for x in out[1:]], spectrum(icosphere(3), 8).values, rtol=1e-9)

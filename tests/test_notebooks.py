@@ -57,6 +57,8 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
     assert not [o for c in code for o in c.outputs if o.output_type == "error"]
     # Every figure shows inline: a cell ending in a carpalspec plot and every plt.show() after one
     # (a plot call once chose the Agg backend, and inline figures stopped for the session).
-    showing = [c for c in code if c.source.strip().splitlines()[-1].startswith(("plot_", "plt.show()"))]
+    showing = [
+        c for c in code if c.source.strip() and c.source.strip().splitlines()[-1].startswith(("plot_", "plt.show()"))
+    ]
     blank = [c.source.splitlines()[-1] for c in showing if not any("image/png" in o.get("data", {}) for o in c.outputs)]
     assert not blank, f"{path.name}: no figure shown by {blank}"

@@ -332,7 +332,7 @@ def _association_section(table, options: StudyOptions) -> list[str]:
 
 def _size_test(members) -> str:
     """The fixed-voxel size test's largest ratio over the coordinates, or why there is none."""
-    sized = [m for m in members if float(m["size_test_ratio"]) == float(m["size_test_ratio"])]  # NaN: none
+    sized = [m for m in members if present(m["size_test_ratio"])]
     if not sized:
         return "not in the noise table"
     worst = max(sized, key=lambda m: float(m["size_test_ratio"]))

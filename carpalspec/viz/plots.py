@@ -73,15 +73,14 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
     if tight and new:
         fig.tight_layout()
     if path is not None:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp)
+        save_figure(fig, path)
     return fig
 
 
 def save_figure(fig, path) -> None:
-    """Write ``fig`` to ``path`` (its format from the suffix), atomically."""
+    """Write ``fig`` to ``path`` (its format from the suffix, which the temporary file keeps), atomically."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=str(path).rsplit(".", 1)[-1])
+        fig.savefig(tmp)
 
 
 SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"

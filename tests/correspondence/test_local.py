@@ -539,7 +539,7 @@ def test_a_cohort_of_one_bone_is_said_to_mark_the_pipeline(shared_meshes):
         within = areas[marked & (np.abs(tests.mean_difference) <= resolution)].sum()
         row = {"bone": "capitate", "side": "right", "subject_sd": sd, "pipeline_resolution": resolution}
         said[variation] = _one_base_lines([{**row, "significant_area_within_resolution": within}])
-        if variation == 0.0:
+        if variation == 0.0:  # the fault is there to be said: a fifth of the bone marked (measured 43%)
             assert sd < resolution and areas[marked].sum() > 0.2 * areas.sum()
         else:
             assert sd > resolution and not marked.any()

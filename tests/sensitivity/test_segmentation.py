@@ -139,26 +139,9 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     )
     cohort.to_csv(gps, index=False)
     out = tmp_path / "rob"
-    code = main(
-        [
-            "robustness",
-            "--segmentation",
-            str(tmp_path / "e.nii.gz"),
-            "-k",
-            "10",
-            "--perturbations",
-            "erode,voxel",
-            "--reductions",
-            "0.5",
-            "--target-vertices",
-            "1200",
-            "--cohort",
-            str(gps),
-            "-o",
-            str(out),
-            "-q",
-        ]
-    )
+    argv = ["robustness", "--segmentation", str(tmp_path / "e.nii.gz"), "-k", "10", "--reductions", "0.5",
+            "--target-vertices", "1200", "-q"]  # fmt: skip
+    code = main([*argv, "--perturbations", "erode,voxel", "--cohort", str(gps), "-o", str(out)])
     assert code == 0, capsys.readouterr().err
     table = pd.read_csv(out / "robustness.csv")
     assert list(zip(table["perturbation"], table["level"])) == [
@@ -183,27 +166,7 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     worst = ratios[ratios["perturbation"] != "decimate"]["worst_ratio"].max()
     assert ("the GPS is robust" if worst < 0.1 else "the GPS is not robust") in printed
     # Without a cohort: the relative changes, and what they lack.
-    assert (
-        main(
-            [
-                "robustness",
-                "--segmentation",
-                str(tmp_path / "e.nii.gz"),
-                "-k",
-                "10",
-                "--perturbations",
-                "erode",
-                "--reductions",
-                "0.5",
-                "--target-vertices",
-                "1200",
-                "-o",
-                str(tmp_path / "alone"),
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main([*argv, "--perturbations", "erode", "-o", str(tmp_path / "alone")]) == 0
     printed = capsys.readouterr().out
     assert "erode 1 -> largest relative error" in printed and "give --cohort GPS_CSV" in printed
     assert not (tmp_path / "alone" / "noise_to_population.csv").exists()

@@ -68,9 +68,10 @@ def test_standardized_power_is_the_exact_permutation_tests():
             hits += p <= 0.05
         exact = hits / 400
         se = np.sqrt(exact * (1 - exact) / 400)
+        # 3 SE of the 400 permutation studies, and 0.01 for the model's own 4000 draws (SE <= 0.008)
         assert abs(standardized_power(delta, C, (n,))[0] - exact) <= 3 * se + 0.01, (n, exact)
     # At no effect: the attained level, to the simulation's error (SE 0.0035 at 5%).
-    for n in (6, 15):
+    for n in (6, 15):  # 3 SE of 4000 draws at 5% (0.0035 each)
         assert abs(standardized_power(np.zeros(5), C, (n,))[0] - attainable_level(n, n, 0.05)) <= 0.011
 
 

@@ -268,10 +268,12 @@ def test_the_batched_multinomial_fits_are_scikit_learns_optimum():
             W = _multinomial_fits(np.c_[Xt, np.ones(len(Xt))][None], y[None], np.ones((1, len(Xt))), 3)[0]
             peer = LogisticRegression(solver="lbfgs").fit(Xt, labels[train])
             ours_objective = multinomial_objective(Xt, y, W[:-1], W[-1])
+            # 1e-9: the rounding of two sums of ~30 logs of order 1, not a looser optimum
             assert ours_objective <= multinomial_objective(Xt, y, peer.coef_.T, peer.intercept_) + 1e-9
             ours = names[np.argmax((X[test] - centre) / spread @ W[:-1] + W[-1], axis=1)]
             same += np.array_equal(ours, peer.predict((X[test] - centre) / spread))
             total += 1
+    # lbfgs's tolerance flips a test prediction now and then (1 in 930 measured): 5% allows that, not a wrong fit
     assert same >= 0.95 * total, (same, total)
 
 

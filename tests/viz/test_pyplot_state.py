@@ -101,6 +101,7 @@ def test_plots_take_what_read_study_returns(tmp_path):
     maps = bone_embeddings(study.gps, 17)
     for ax, bone in zip(drawn["embedding"].axes, maps):
         points = np.vstack([c.get_offsets() for c in ax.collections])
+        # the same PCA of the same numbers, drawn: rounding only
         np.testing.assert_allclose(np.sort(points, axis=0), np.sort(maps[bone][0], axis=0), rtol=1e-12)
 
 

@@ -576,6 +576,7 @@ def test_touching_labels_say_how_far_their_surfaces_cross(tmp_path, capsys):
 
     table = pd.read_csv(out / "meshing.csv", keep_default_na=False).set_index("bone")
     for bone in surfaces:
+        # 1e-9: the CSV's printed digits (the same surfaces, meshed again by the command)
         assert table.loc[bone, "overlap_depth"] == pytest.approx(surfaces[bone].row["overlap_depth"], rel=1e-9)
         assert table.loc[bone, "overlap_with"] == surfaces[bone].row["overlap_with"]
     assert "reaches" in capsys.readouterr().err

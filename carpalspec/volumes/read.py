@@ -163,10 +163,7 @@ def as_label_volume(source, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     if hasattr(source, "affine") and hasattr(source, "dataobj") and hasattr(source, "header"):  # nibabel
         name = (source.get_filename() if hasattr(source, "get_filename") else None) or "nibabel image"
         _announced(name, source.shape, max_voxels)
-        unit = source.header.get_xyzt_units()[0] if hasattr(source.header, "get_xyzt_units") else "mm"
-        scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)
-        affine = RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ np.asarray(source.affine, float)
-        return _validated(np.asanyarray(source.dataobj), affine, {}, name, None, "RAS")
+        return _validated(np.asanyarray(source.dataobj), _nifti_affine(source), {}, name, None, "RAS")
     if isinstance(source, tuple) and len(source) in (2, 3):
         frame = str(source[2]).upper() if len(source) == 3 else "RAS"
         if frame not in ("RAS", "LPS"):
@@ -224,11 +221,15 @@ def _read_nifti(path: Path, max_voxels: int):
     regular(path, what="label volume")
     image = nibabel.load(str(path))  # the header only: the voxels are read below, and only as many as it says
     _announced(path, image.shape, max_voxels)
-    labels = np.asanyarray(image.dataobj)
-    unit = image.header.get_xyzt_units()[0]
+    return np.asanyarray(image.dataobj), _nifti_affine(image), {}, None, "RAS"
+
+
+def _nifti_affine(image) -> np.ndarray:
+    """A nibabel image's voxel-to-LPS-mm affine: its RAS affine in the header's units."""
+    header = image.header
+    unit = header.get_xyzt_units()[0] if hasattr(header, "get_xyzt_units") else "mm"
     scale = {"meter": 1000.0, "micron": 1e-3}.get(unit, 1.0)  # "mm" and "unknown" stay
-    affine = RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ image.affine
-    return labels, affine, {}, None, "RAS"
+    return RAS_TO_LPS @ np.diag([scale, scale, scale, 1.0]) @ np.asarray(image.affine, float)
 
 
 def _read_nrrd(path: Path, max_voxels: int):

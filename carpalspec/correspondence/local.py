@@ -153,7 +153,7 @@ def within_group_sd(D: np.ndarray, code: np.ndarray) -> np.ndarray:
 def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float = TFCE_DH) -> np.ndarray:
     """Threshold-free cluster enhancement of per-vertex maps ``values`` ((n,) or (b, n): b maps at
     once), signed: for positive and negative values apart, ``sum_h e(h)^E h^H dh`` over thresholds
-    ``h = dh, 2 dh, ...`` up to each map's largest |value|, ``e(h)`` the area of the vertex's
+    ``h = dh, 2 dh, ...`` up to each map's largest ``|value|``, ``e(h)`` the area of the vertex's
     connected region above ``h``. ``dh`` is fixed, not a share of the observed map's largest value:
     a step that depended on the labelling would make the observed and the relabelled maps'
     statistics different functions, and the permutation test inexact. The b maps are one
@@ -228,7 +228,7 @@ def hotelling_vertices(A: np.ndarray, codes: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class VertexTests:
     """Per-vertex group maps on the mean shape: ``t`` (Welch, group 2 minus group 1), ``p_fwe``
-    (max-|t| over vertices), ``tfce`` and ``p_tfce`` (max-|TFCE|), ``hotelling`` and ``p_hotelling``
+    (max-``|t|`` over vertices), ``tfce`` and ``p_tfce`` (max-``|TFCE|``), ``hotelling`` and ``p_hotelling``
     (max-T^2 of the 3-D displacement), ``p_fdr`` (Benjamini-Hochberg of each vertex's own
     permutation p), ``effect`` (Hedges' g per vertex), ``mean_difference`` (mm);
     ``relabellings`` and ``exact`` as in the global tests."""
@@ -312,7 +312,7 @@ def regions(
     significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces: np.ndarray, difference=None
 ) -> list[dict]:
     """Connected regions of ``significant`` vertices on the mesh: area (of their lumped areas), peak
-    |t|, its vertex and position (and ``difference``, the groups' mean difference, there); largest first."""
+    ``|t|``, its vertex and position (and ``difference``, the groups' mean difference, there); largest first."""
     n = len(vertices)
     edges = undirected_edges(faces).edges
     keep = significant[edges[:, 0]] & significant[edges[:, 1]]

@@ -186,7 +186,7 @@ def population_spread(signatures) -> np.ndarray:
 
 
 def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
-    """Per row: the ratio |GPS - GPS_full| / population SD per coordinate, the largest ratio (its
+    """Per row: the ratio ``|GPS - GPS_full|`` / population SD per coordinate, the largest ratio (its
     coordinate and :func:`variance_share`), and the reliable count.
 
     A coordinate is reliable when its ratio is below ``RELIABLE_RATIO``;

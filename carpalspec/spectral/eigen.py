@@ -284,7 +284,7 @@ def eigensolve(
     area : float, optional
         Surface area (``M.sum()`` if omitted); sets the scale of the shift.
     tol : float
-        ARPACK tolerance (see ``DEFAULT_TOL``).
+        Convergence tolerance: the relative residual of each pair (see ``DEFAULT_TOL``).
     vectors : bool
         Keep the eigenvectors in the result (residuals are computed either way).
     backend : {"auto", "cholmod", "cholespy", "superlu"}

@@ -240,10 +240,10 @@ def selection_adjusted(
     family: int | None = None,
     prefixes: bool = True,
 ) -> SelectionAdjusted:
-    """Max-T adjusted coordinates, the prefix-selection p and the max-|g| null of two groups
+    """Max-T adjusted coordinates, the prefix-selection p and the max-``|g|`` null of two groups
     (see :class:`SelectionAdjusted`); ``statistic`` is the prefix curve's (see
     :func:`permutation_curve`, two groups), over every coordinate of ``X`` and ``Y``;
-    ``family``: the leading coordinates the max-T adjustment and max-|g| cover (default all;
+    ``family``: the leading coordinates the max-T adjustment and max-``|g|`` cover (default all;
     ``t`` and ``max_t_p`` have that many). ``prefixes=False`` skips the prefix-selection p
     (NaN), the costly part."""
     X, Y = np.asarray(X, float), np.asarray(Y, float)

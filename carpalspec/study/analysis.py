@@ -233,7 +233,7 @@ def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
     """Table 1's columns beside the paper's tests (two groups, the relabellings of the paper's
     permutation test): the standardised and the shrinkage-Hotelling permutation tests on the first
     ``n`` coordinates, the smallest max-T adjusted coordinate p, figure 4's selection-adjusted p
-    (over every prefix up to all coordinates), and the null of the largest |g|."""
+    (over every prefix up to all coordinates), and the null of the largest ``|g|``."""
     out = {}
     for name in ("standardized", "shrinkage_hotelling"):
         curve = stats.permutation_curve(

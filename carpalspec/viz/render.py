@@ -135,7 +135,7 @@ def render_bone(
 
 
 def render_map(mesh, values, path=None, *, significant=None, label: str = "t", title: str | None = None):
-    """A per-vertex map on a bone from two opposite sides (facing its largest |value| and away), on a
+    """A per-vertex map on a bone from two opposite sides (facing its largest ``|value|`` and away), on a
     diverging colour map symmetric about 0, with the ``significant`` vertices' region outlined
     in black. Written as PNG to ``path`` (atomically) and the path returned, or the image array."""
     import pyvista as pv

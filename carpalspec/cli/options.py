@@ -11,6 +11,7 @@ import re
 from ..sensitivity.segmentation import PERTURBATIONS
 from ..spectral.eigen import BOUNDARY_CONDITIONS, MAX_TOL, MIN_TOL, spectrum
 from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
+from ..viz.plots import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 
 
 def _index_list(text: str) -> tuple[int, ...]:
@@ -110,6 +111,34 @@ def _perturbation_list(text: str) -> tuple[str, ...]:
             f"unknown perturbation {', '.join(map(repr, unknown))} (known: {', '.join(PERTURBATIONS)})"
         )
     return names
+
+
+def _figure_formats(text: str) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(t.strip().lower().lstrip(".") for t in text.split(",")))
+    unknown = [n for n in names if n not in FIGURE_FORMATS]
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown figure format {', '.join(map(repr, unknown))} (known: {', '.join(FIGURE_FORMATS)})"
+        )
+    return names
+
+
+def add_figure_options(p) -> None:
+    """``--figure-format`` and ``--dpi``, checked by the parser (before any work)."""
+    p.add_argument(
+        "--figure-format",
+        type=_figure_formats,
+        default=("png",),
+        metavar="png,pdf,svg",
+        help="the figures' formats, comma-separated (PNG is always written: the report shows it)",
+    )
+    p.add_argument(
+        "--dpi",
+        type=_fraction(MIN_DPI, MAX_DPI),
+        default=DEFAULT_DPI,
+        help=f"resolution of the PNGs (and of the images inside PDF and SVG), in [{MIN_DPI}, {MAX_DPI}] "
+        "(default: %(default)s)",
+    )
 
 
 def _pattern(text: str) -> str:

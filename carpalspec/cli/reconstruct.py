@@ -48,7 +48,7 @@ def _compute(args, path: Path):
 
 
 def run(args) -> int:
-    from ..viz.plots import fewest_eigenfunctions, plot_reconstruction_curves
+    from ..viz.plots import FIGURE_FORMATS, fewest_eigenfunctions, plot_reconstruction_curves
 
     if args.write_k and max(args.write_k) > args.eigenfunctions:
         _usage_error(f"--write-k {max(args.write_k)} exceeds --eigenfunctions {args.eigenfunctions}")
@@ -56,7 +56,7 @@ def run(args) -> int:
     files = _mesh_files(args.meshes)
     out = _refuse_output("-o", args.output, files)
     if args.plot:
-        _refuse_output("--plot", args.plot, files, suffixes=(".png",))
+        _refuse_output("--plot", args.plot, files, suffixes=tuple(f".{f}" for f in FIGURE_FORMATS))
     args.names = _output_names(files)
     if args.write_k:
         _refuse_output("--write-dir", args.write_dir, files, folder=True)
@@ -98,7 +98,9 @@ def add_parser(sub, common) -> None:
     )
     add_renamed(p, "-K", "--eigenfunctions")
     add_output(p, "recon.csv", folder=False, what="CSV of mesh, k, nmse")
-    p.add_argument("--plot", metavar="PNG", help="also plot all curves on one log-scale figure")
+    p.add_argument(
+        "--plot", metavar="FIGURE", help="also plot all curves on one log-scale figure (.png, .pdf or .svg, 300 dpi)"
+    )
     p.add_argument(
         "--write-k",
         type=_index_list,

@@ -20,6 +20,7 @@ from .options import (
     _fraction,
     _pattern,
     _scheduler,
+    add_figure_options,
     add_jobs,
     add_labels,
     add_output,
@@ -174,6 +175,8 @@ def run(args) -> int:
             ship_meshes=args.ship_meshes,
             synthetic=synthetic,
             figures=not args.no_figures,
+            figure_formats=args.figure_format,
+            dpi=args.dpi,
             on_mesh=_Progress(args),
             command=args.command_line,
             noise=noise,
@@ -452,4 +455,5 @@ def _add_run_options(p) -> None:
     p.add_argument(
         "--no-figures", action="store_true", help="write the tables and the report without drawing a figure (faster)"
     )
+    add_figure_options(p)
     add_output(p, "results", folder=True, what="every table, figure and the report")

@@ -1,4 +1,4 @@
-"""The study's figures stage: every PNG of the study, drawn from the tables stage's result.
+"""The study's figures stage: every figure (PNG; PDF, SVG on request), drawn from the tables stage's result.
 
 A stage of its own so that tables can be computed and checked without drawing
 (``run_study(figures=False)``, ``carpalspec study --no-figures``).
@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CarpalspecError
+from ..viz.plots import DEFAULT_DPI  # no matplotlib yet: it is imported when a figure is drawn
 from .analysis import StudyOptions
 from .statistics import StudyStatistics
 
@@ -18,11 +19,21 @@ SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline a
 
 
 def write_figures(
-    output: Path, stats: StudyStatistics, options: StudyOptions, *, gps, groups, max_k: int, synthetic: bool = False
-) -> list[str]:
+    output: Path,
+    stats: StudyStatistics,
+    options: StudyOptions,
+    *,
+    gps,
+    groups,
+    max_k: int,
+    synthetic: bool = False,
+    formats=("png",),
+    dpi: float = DEFAULT_DPI,
+) -> tuple[list[str], list[str]]:
     """Draw the figures of ``stats`` (and of the spectra in the ``gps`` table against Weyl's law)
-    into ``output``; returns the names written. A figure with nothing to show is not written;
-    ``synthetic``: each says so on itself."""
+    into ``output``, each in every one of ``formats`` at ``dpi``; returns the names written and, for
+    each figure with nothing to show (not written), a note ``"<name>.png not drawn: <why>"``.
+    ``synthetic``: each figure says so on itself."""
     from ..viz.plots import (
         plot_atlas_scores,
         plot_distance_matrices,
@@ -33,41 +44,56 @@ def write_figures(
         plot_weyl,
     )
 
-    written = []
+    written: list[str] = []
+    notes: list[str] = []
 
-    def save(fig, name):
-        _save(fig, output / name, synthetic)
-        written.append(name)
+    def save(draw, stem, empty_because=None):
+        if empty_because:
+            notes.append(f"{stem}.png not drawn: {empty_because}")
+        else:
+            written.extend(_save(draw(), output, stem, synthetic, formats, dpi))
 
+    tested = stats.table1["permutation_p"].notna().any() if len(stats.table1) else False
     title = "Fewest leading GPS coordinates separating " + " and ".join(groups)
-    save(plot_min_coordinates(stats.table1, max_k=max_k, alpha=options.alpha, title=title), "figure4.png")
-    if len(stats.p_curves):
-        save(plot_p_curves(stats.p_curves, alpha=options.alpha), "p_curves.png")
+    save(
+        lambda: plot_min_coordinates(stats.table1, max_k=max_k, alpha=options.alpha, title=title),
+        "figure4",
+        None if tested else "no bone and side could be tested (see Table 1's reasons)",
+    )
+    if tested and len(stats.p_curves):
+        save(lambda: plot_p_curves(stats.p_curves, alpha=options.alpha), "p_curves")
     if len(stats.effect_sizes):
-        save(plot_effect_sizes(stats.effect_sizes), "effect_sizes.png")
-    save(plot_weyl(gps), "weyl.png")
-    save(plot_atlas_scores(stats.atlas_distances), "atlas_scores.png")
-    save(plot_distance_matrices(stats.distance_matrices), "distance_matrices.png")
+        save(lambda: plot_effect_sizes(stats.effect_sizes), "effect_sizes")
+    save(lambda: plot_weyl(gps), "weyl")
+    no_atlas = None if len(stats.atlas_distances) else "no bone and side has enough meshes for an atlas"
+    save(lambda: plot_atlas_scores(stats.atlas_distances), "atlas_scores", no_atlas)
+    save(lambda: plot_distance_matrices(stats.distance_matrices), "distance_matrices",
+         None if stats.distance_matrices else "no bone and side has two meshes to compare")  # fmt: skip
     if stats.embedding:
-        save(plot_embedding(stats.embedding, title="GPS shape space (PCA), per bone"), "embedding.png")
-    return written
+        save(lambda: plot_embedding(stats.embedding, title="GPS shape space (PCA), per bone"), "embedding")
+    return written, notes
 
 
-def _save(fig, path: Path, synthetic: bool) -> None:
-    """One study figure written (marked synthetic when it is)."""
+def _save(fig, output: Path, stem: str, synthetic: bool, formats, dpi: float) -> list[str]:
+    """One study figure written in each format (PNG always: the report shows it), marked synthetic
+    when it is; returns the names written."""
     from ..viz.plots import mark_synthetic, save_figure
 
     if synthetic:
         mark_synthetic(fig)
-    save_figure(fig, path)
+    names = [f"{stem}.{suffix}" for suffix in dict.fromkeys(("png", *formats))]
+    for name in names:
+        save_figure(fig, output / name, dpi=dpi)
+    return names
 
 
-def write_cohort_sheet(output: Path, rows, results: dict, *, synthetic: bool = False) -> list[str]:
+def write_cohort_sheet(
+    output: Path, rows, results: dict, *, synthetic: bool = False, formats=("png",), dpi: float = DEFAULT_DPI
+) -> list[str]:
     """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
     from ..viz.plots import plot_cohort_sheet
 
-    _save(plot_cohort_sheet(cohort_sheet_cells(rows, results)), output / "cohort.png", synthetic)
-    return ["cohort.png"]
+    return _save(plot_cohort_sheet(cohort_sheet_cells(rows, results)), output, "cohort", synthetic, formats, dpi)
 
 
 def cohort_sheet_cells(rows, results: dict) -> list:

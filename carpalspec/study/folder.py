@@ -16,6 +16,7 @@ from pathlib import Path
 from .._files import folder_lock, guarded, remove
 from .._repr import summarised
 from ..errors import CarpalspecError
+from ..viz.plots import FIGURE_FORMATS
 
 
 @summarised
@@ -29,6 +30,7 @@ class StudyFile:
     table: str | None = None
 
 
+FIGURES = ("figure4", "p_curves", "effect_sizes", "weyl", "atlas_scores", "distance_matrices", "embedding", "cohort")
 FILES = (
     StudyFile("gps.csv", "spectra", "gps"),
     StudyFile("failures.csv", "spectra", "failures"),
@@ -44,14 +46,7 @@ FILES = (
     StudyFile("segmentation_noise.csv", "tables", "segmentation_noise"),
     StudyFile("association.csv", "tables", "association"),
     StudyFile("distance_matrices/", "tables"),
-    StudyFile("figure4.png", "figures"),
-    StudyFile("p_curves.png", "figures"),
-    StudyFile("effect_sizes.png", "figures"),
-    StudyFile("weyl.png", "figures"),
-    StudyFile("atlas_scores.png", "figures"),
-    StudyFile("distance_matrices.png", "figures"),
-    StudyFile("embedding.png", "figures"),
-    StudyFile("cohort.png", "figures"),
+    *(StudyFile(f"{stem}.{suffix}", "figures") for stem in FIGURES for suffix in FIGURE_FORMATS),
     StudyFile("local/", "local"),
     StudyFile("study.json", "report"),
     StudyFile("report.html", "report"),

@@ -98,7 +98,7 @@ def write_report(
     if not table:
         lines += ["No mesh could be computed, so there are no statistics.", ""]
         return _write_md(output, lines, synthetic, files)
-    figure = functools.partial(_figure_lines, files)
+    figure = functools.partial(_figure_lines, files, notes)
     lines += _cohort_section(table, figure)
     lines += _table1_section(stats, options, figure)
     lines += _reviewer_section(records(stats.table1), options)
@@ -123,10 +123,11 @@ def write_report(
     return _write_md(output, lines, synthetic, files)
 
 
-def _figure_lines(files, name: str, alt: str, intro: str = "") -> list[str]:
-    """A figure of the report with its introduction, or nothing when the study did not draw it."""
+def _figure_lines(files, notes, name: str, alt: str, intro: str = "") -> list[str]:
+    """A figure of the report with its introduction; where the study did not draw it, why (its note)."""
     if name not in files:
-        return []
+        why = [f"*{md(n)}.*" for n in notes if n.startswith(f"{name} not drawn:")]
+        return why + [""] if why else []
     return ([intro, ""] if intro else []) + [f"![{alt}]({name})", ""]
 
 

@@ -6,7 +6,7 @@ stage         computes                                            writes (see :d
 cohort        who is who (:mod:`.cohort`)                         (nothing)
 spectra       the GPS of every mesh (:mod:`.spectra`, cached)     gps.csv, failures.csv, repairs.csv
 tables        every statistic (:mod:`.statistics`)                table1.csv ... distance_matrices/
-figures       every PNG (:mod:`.figures`; ``figures=False``       figure4.png ... cohort.png
+figures       every figure (:mod:`.figures`; ``figures=False``    figure4.png ... cohort.png
               skips it)
 local         per-vertex maps (:mod:`.local`, ``options.local``)  local/
 report        what was done and found (:mod:`.report_md`)         study.json, report.md, report.html
@@ -29,6 +29,7 @@ from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
 from ..tables import coordinate_count
+from ..viz.plots import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters, usable_cache
 from .figures import write_cohort_sheet, write_figures
@@ -66,6 +67,8 @@ def run_study(
     ship_meshes: bool = False,
     synthetic: bool = False,
     figures: bool = True,
+    figure_formats=("png",),
+    dpi: float = DEFAULT_DPI,
     on_mesh=None,
     command: str = "",
     noise=None,
@@ -74,20 +77,22 @@ def run_study(
 ) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
-    ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are computed (and each result
-    is in the cache as soon as it is computed), so an interrupted run keeps what it had.
-    ``on_mesh(done, total, result)`` is called after each mesh. ``client`` (a
-    ``dask.distributed.Client``) runs the meshes on its cluster (see
-    :func:`carpalspec.study.batch.iter_gps_dask`). ``figures=False``: the tables and the report
-    without a single PNG (faster; the report says the figures were not drawn). ``command``: the
-    command line that asked for the study, recorded in ``study.json`` and the report. ``noise``:
-    the segmentation study of the bones (:func:`carpalspec.study.analysis.read_noise`), for
-    ``segmentation_noise.csv`` and its report section. With ``options.local``: the per-vertex maps
-    under ``local/`` (:mod:`carpalspec.study.local`), ``on_local(bone, side, seconds)`` called
-    after each cell. ``on_step(what, done, total, seconds)``: the statistics' progress
-    (:func:`carpalspec.study.statistics.compute_statistics`).
+        ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are computed (and each result
+        is in the cache as soon as it is computed), so an interrupted run keeps what it had.
+        ``on_mesh(done, total, result)`` is called after each mesh. ``client`` (a
+        ``dask.distributed.Client``) runs the meshes on its cluster (see
+        :func:`carpalspec.study.batch.iter_gps_dask`). ``figures=False``: the tables and the report
+        without a single figure (faster; the report says the figures were not drawn). ``figure_formats``:
+    any of ``"png"``, ``"pdf"``, ``"svg"`` (PNG is always written: the report shows it), at ``dpi``. ``command``: the
+        command line that asked for the study, recorded in ``study.json`` and the report. ``noise``:
+        the segmentation study of the bones (:func:`carpalspec.study.analysis.read_noise`), for
+        ``segmentation_noise.csv`` and its report section. With ``options.local``: the per-vertex maps
+        under ``local/`` (:mod:`carpalspec.study.local`), ``on_local(bone, side, seconds)`` called
+        after each cell. ``on_step(what, done, total, seconds)``: the statistics' progress
+        (:func:`carpalspec.study.statistics.compute_statistics`).
     """
     output = Path(output)
+    _check_figure_options(figure_formats, dpi)
     roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
     with writing_into(*roots), output_lock(output):  # every file written or removed: in these, through no link
         return _study(
@@ -101,6 +106,8 @@ def run_study(
             ship_meshes=ship_meshes,
             synthetic=synthetic,
             figures=figures,
+            figure_formats=tuple(figure_formats),
+            dpi=dpi,
             on_mesh=on_mesh,
             command=command,
             noise=noise,
@@ -121,6 +128,8 @@ def _study(
     ship_meshes: bool,
     synthetic: bool,
     figures: bool,
+    figure_formats: tuple,
+    dpi: float,
     on_mesh,
     command: str,
     noise,
@@ -155,15 +164,11 @@ def _study(
         stats = compute_statistics(table, options, noise, on_step=on_step)
         written += write_tables(output, stats, options)
         if figures:
-            written += write_figures(
-                output,
-                stats,
-                options,
-                gps=table,
-                groups=group_names(table),
-                max_k=coordinate_count(table),
-                synthetic=synthetic,
-            )
+            drawn, not_drawn = write_figures(
+                output, stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table),
+                synthetic=synthetic, formats=figure_formats, dpi=dpi,
+            )  # fmt: skip
+            written, notes = written + drawn, notes + not_drawn
         if options.local:
             from .local import write_local
 
@@ -173,7 +178,7 @@ def _study(
             stats = dataclasses.replace(stats, local=local)
             notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
     if results and figures:
-        written += write_cohort_sheet(output, rows, results, synthetic=synthetic)
+        written += write_cohort_sheet(output, rows, results, synthetic=synthetic, formats=figure_formats, dpi=dpi)
     if not figures:
         notes.append("figures not drawn (--no-figures)")
     remove_stale(output, written + local_files, stages=("tables", "figures", "local"))
@@ -188,6 +193,15 @@ def _study(
         handle.write("\n")
     write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+def _check_figure_options(formats, dpi) -> None:
+    """Refused before any work: a format matplotlib would guess from a typo, a dpi that is no resolution."""
+    unknown = [f for f in formats if f not in FIGURE_FORMATS]
+    if unknown:
+        raise ValueError(f"figure formats are {', '.join(FIGURE_FORMATS)}, not {', '.join(map(repr, unknown))}")
+    if not MIN_DPI <= dpi <= MAX_DPI:
+        raise ValueError(f"dpi must be in [{MIN_DPI}, {MAX_DPI}], not {dpi!r}")
 
 
 def _mesh_notes(results: dict) -> list[str]:

@@ -50,8 +50,8 @@ def _canvas(fig, **figure):
 
 def _finish(fig, path, new: bool, *, tight: bool = False):
     """Make every text of ``fig`` one its fonts can draw, lay a new figure out (``tight``), then
-    write it to ``path`` (PNG, atomically) when there is one (a figure made here is not pyplot's,
-    so a batch of studies piles nothing up there). Names come from the data
+    write it to ``path`` (atomically, its format from the suffix, at ``DEFAULT_DPI``) when there is
+    one (a figure made here is not pyplot's, so a batch of studies piles nothing up there). Names come from the data
     (groups, subjects, file names): the bytes of a file name that is not UTF-8 (surrogate escapes)
     crash the font renderer, so every text is shown through :func:`readable`, here, once, for every
     plot, before anything measures a text."""
@@ -73,14 +73,21 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
     if tight and new:
         fig.tight_layout()
     if path is not None:
-        save_figure(fig, path)
+        save_figure(fig, path, dpi=DEFAULT_DPI)
     return fig
 
 
-def save_figure(fig, path) -> None:
-    """Write ``fig`` to ``path`` (its format from the suffix, which the temporary file keeps), atomically."""
+FIGURE_FORMATS = ("png", "pdf", "svg")  # raster for reports and slides, vector for papers
+DEFAULT_DPI = 300  # journals' resolution for line art and halftones; the figures are drawn at ~100
+MIN_DPI, MAX_DPI = 50, 1200  # below 50 text is unreadable; above 1200 a cohort sheet is gigapixels
+
+
+def save_figure(fig, path, *, dpi: float | None = None) -> None:
+    """Write ``fig`` to ``path`` (its format from the suffix, which the temporary file keeps), atomically.
+
+    ``dpi``: the resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp)
+        fig.savefig(tmp, dpi="figure" if dpi is None else dpi)
 
 
 SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"

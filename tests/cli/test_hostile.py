@@ -281,6 +281,11 @@ BAD_OPTIONS = [
     (["study", "-k", "0"], "-k: must be >= 1"),
     (["study", "--manifest", "{mesh}", "--folder", "{dir}"], "give one of --manifest, --folder or --moore-db"),
     (["study", "--folder", "{dir}"], "--folder needs --pattern"),
+    (["study", "--figure-format", "jpg"], "--figure-format: unknown figure format 'jpg' (known: png, pdf, svg)"),
+    (["study", "--figure-format", "png,"], "--figure-format: unknown figure format ''"),
+    (["study", "--dpi", "5"], "--dpi: must be in [50, 1200], got 5"),
+    (["study", "--dpi", "nan"], "--dpi: must be in [50, 1200], got nan"),
+    (["study", "--dpi", "300dpi"], "--dpi: not a number: '300dpi'"),
 ]
 
 
@@ -358,7 +363,7 @@ def _outputs(tmp):
         (["render", mesh, "-o", mesh], "is a file; give a folder"),
         (["robustness", mesh, "-o", tmp / "notes.txt"], "is a file; give a folder"),
         (["study", "-o", tmp / "notes.txt"], "is a file; give a folder"),
-        (["reconstruct", mesh, "--plot", tmp / "curves.pdf", "--eigenfunctions", "3"], "--plot"),
+        (["reconstruct", mesh, "--plot", tmp / "curves.jpg", "--eigenfunctions", "3"], "--plot"),
     ]
 
 

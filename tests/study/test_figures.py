@@ -1,0 +1,63 @@
+"""The study's figures as files for papers: every asked format at the asked resolution, stale
+formats of an earlier run removed, and no empty figure (the report says why it is missing)."""
+
+import xml.etree.ElementTree as ET
+
+import pytest
+from PIL import Image
+
+from carpalspec.phantoms import write_phantom_cohort
+from carpalspec.study import StudyOptions, cohort_from_manifest, run_study
+from carpalspec.study.folder import FIGURES
+
+QUICK = StudyOptions(n_coordinates=3, n_permutations=50, classifier_permutations=5)
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory):
+    """3 + 3 phantom subjects, one bone, both sides, 162-vertex meshes."""
+    folder = tmp_path_factory.mktemp("cohort")
+    return cohort_from_manifest(write_phantom_cohort(folder, n_per_group=3, bones=("lunate",), level=2))
+
+
+def test_every_figure_in_every_asked_format_at_the_asked_dpi(cohort, tmp_path):
+    result = run_study(cohort, tmp_path, options=QUICK, figure_formats=("svg", "pdf"), dpi=150)
+    drawn = [stem for stem in FIGURES if (tmp_path / f"{stem}.png").is_file()]
+    assert {"figure4", "p_curves", "weyl", "atlas_scores", "distance_matrices", "cohort"} <= set(drawn)
+    for stem in drawn:
+        assert {f"{stem}.png", f"{stem}.pdf", f"{stem}.svg"} <= set(result.files)  # PNG too: the report shows it
+        with Image.open(tmp_path / f"{stem}.png") as png:
+            # PNG stores whole dots per metre: 150 dpi is 5905.5, stored 5906, read 150.012.
+            assert png.info["dpi"] == pytest.approx((150, 150), abs=0.02)
+        assert (tmp_path / f"{stem}.pdf").read_bytes().startswith(b"%PDF-")
+        assert ET.parse(tmp_path / f"{stem}.svg").getroot().tag.endswith("svg")
+    # The default run of the same folder: PNG only, at 300 dpi, and the other formats of the earlier
+    # run removed (they would look like this run's).
+    with Image.open(tmp_path / "figure4.png") as png:
+        width = png.width
+    run_study(cohort, tmp_path, options=QUICK)
+    assert not list(tmp_path.glob("*.pdf")) and not list(tmp_path.glob("*.svg"))
+    with Image.open(tmp_path / "figure4.png") as png:
+        assert png.info["dpi"] == pytest.approx((300, 300), abs=0.02) and png.width == 2 * width  # the same inches
+
+
+def test_unknown_formats_and_resolutions_are_refused_before_any_work(cohort, tmp_path):
+    for formats, dpi, message in ((("jpg",), 300, "not 'jpg'"), (("png",), 1e6, "dpi must be in [50, 1200]")):
+        with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+            run_study(cohort, tmp_path / "out", options=QUICK, figure_formats=formats, dpi=dpi)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_pilot_with_nothing_to_test_gets_no_empty_figure(tmp_path):
+    """One group only: Table 1 has nothing to compare, so figure 4 and the p-curves would be empty
+    axes. They are not written, and the report says why where the figure would be."""
+    folder = tmp_path / "cohort"
+    manifest = write_phantom_cohort(folder, n_per_group=3, groups=("all",), bones=("lunate",), level=2)
+    out = tmp_path / "out"
+    result = run_study(cohort_from_manifest(manifest), out, options=QUICK)
+    assert not (out / "figure4.png").exists() and not (out / "p_curves.png").exists()
+    assert (out / "weyl.png").is_file() and (out / "atlas_scores.png").is_file()  # these have something to show
+    assert "figure4.png not drawn: no bone and side could be tested (see Table 1's reasons)" in result.notes
+    report = (out / "report.md").read_text()
+    assert "*figure4.png not drawn: no bone and side could be tested (see Table 1's reasons).*" in report
+    assert "](figure4.png)" not in report

@@ -18,6 +18,7 @@ atomically; :func:`carpalspec.study.read_study` reads the folder back.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from .batch import GpsParameters, usable_cache
 from .figures import write_cohort_sheet, write_figures
 from .folder import names, output_lock, remove_stale
 from .noise import auto_coordinates
+from .progress import StudyBars, chained
 from .report_md import write_report
 from .spectra import compute_spectra, write_gps_tables
 from .statistics import compute_statistics, write_tables
@@ -74,6 +76,7 @@ def run_study(
     noise=None,
     on_local=None,
     on_step=None,
+    progress: bool = False,
 ) -> StudyResult:
     """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
 
@@ -89,12 +92,17 @@ def run_study(
         ``segmentation_noise.csv`` and its report section. With ``options.local``: the per-vertex maps
         under ``local/`` (:mod:`carpalspec.study.local`), ``on_local(bone, side, seconds)`` called
         after each cell. ``on_step(what, done, total, seconds)``: the statistics' progress
-        (:func:`carpalspec.study.statistics.compute_statistics`).
+        (:func:`carpalspec.study.statistics.compute_statistics`). ``progress=True``: progress bars
+    (``tqdm.auto``: a widget in a notebook, a bar on stderr in a terminal) over the meshes and the
+    cells of Table 1, beside any callbacks given.
     """
     output = Path(output)
     _check_figure_options(figure_formats, dpi)
     roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
-    with writing_into(*roots), output_lock(output):  # every file written or removed: in these, through no link
+    bars = StudyBars() if progress else None
+    if bars is not None:
+        on_mesh, on_step = chained(on_mesh, bars.on_mesh), chained(on_step, bars.on_step)
+    with writing_into(*roots), output_lock(output), _closing(bars):  # files: in these roots, through no link
         return _study(
             cohort,
             output,
@@ -193,6 +201,16 @@ def _study(
         handle.write("\n")
     write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+@contextlib.contextmanager
+def _closing(bars):
+    """The bars closed however the study ends (an error, Ctrl-C), so a notebook's widget stops."""
+    try:
+        yield
+    finally:
+        if bars is not None:
+            bars.close()
 
 
 def _check_figure_options(formats, dpi) -> None:

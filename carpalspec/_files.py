@@ -304,10 +304,22 @@ def _tag_space(tmp: Path, space: str) -> None:
 
 
 def save_polydata(data, path) -> None:
-    """Write pyvista ``PolyData`` (``.vtp``, ``.vtk``, ``.ply``, ``.stl``, ``.obj``) atomically, checked
-    before the rename: VTK's writers report a full disk only in their log and leave a short file. An
-    error VTK logs, an empty file, a ``.vtp`` without its closing tag or a binary ``.ply`` shorter than
-    its points and faces is an :class:`~carpalspec.errors.OutputError`, and ``path`` keeps what it held."""
+    """Write pyvista ``PolyData`` atomically, checked before the rename.
+
+    VTK's writers report a full disk only in their log and leave a short file: an error VTK logs,
+    an empty file, a ``.vtp`` without its closing tag or a binary ``.ply`` shorter than its points
+    and faces is an error, and ``path`` keeps what it held.
+
+    Parameters
+    ----------
+    data : pyvista.PolyData
+    path : str or Path
+        ``.vtp``, ``.vtk``, ``.ply``, ``.stl`` or ``.obj``.
+
+    Raises
+    ------
+    OutputError
+    """
     import pyvista as pv
     from pyvista.core.utilities.observers import VtkErrorCatcher
 

@@ -6,6 +6,8 @@ appears in results.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -17,9 +19,17 @@ from .mesh import Mesh
 
 
 def icosphere(level: int = 4, *, radius: float = 1.0) -> Mesh:
-    """Unit icosphere: an icosahedron split ``level`` times, projected to the sphere.
+    """An icosphere: an icosahedron split ``level`` times, projected to the sphere.
 
-    ``10 * 4**level + 2`` vertices (level 5: 10242).
+    Parameters
+    ----------
+    level : int
+        ``10 * 4**level + 2`` vertices (level 5: 10242).
+    radius : float
+
+    Returns
+    -------
+    Mesh
     """
     if not (isinstance(level, (int, np.integer)) and 0 <= level <= 8):
         raise ValueError(f"level must be an integer in [0, 8], got {level!r}")
@@ -30,8 +40,16 @@ def icosphere(level: int = 4, *, radius: float = 1.0) -> Mesh:
 def fibonacci_sphere(n_vertices: int) -> Mesh:
     """Unit sphere with exactly ``n_vertices`` near-uniform vertices (Fibonacci lattice, convex hull).
 
-    For phantoms of any size (the icosphere only has ``10 * 4**level + 2``);
-    faces are oriented outward.
+    For phantoms of any size (the icosphere only has ``10 * 4**level + 2``); faces are oriented
+    outward.
+
+    Parameters
+    ----------
+    n_vertices : int
+
+    Returns
+    -------
+    Mesh
     """
     if not (isinstance(n_vertices, (int, np.integer)) and n_vertices >= 12):
         raise ValueError(f"n_vertices must be an integer >= 12, got {n_vertices!r}")
@@ -40,9 +58,20 @@ def fibonacci_sphere(n_vertices: int) -> Mesh:
 
 
 def unit_square(m: int) -> Mesh:
-    """The unit square in the plane z = 0 as an (m + 1) x (m + 1) grid, each cell cut into two
-    triangles: an open surface whose spectra are known (``pi^2 (i^2 + j^2)``; i, j >= 1 under a
-    Dirichlet condition, i, j >= 0 under the natural one)."""
+    """The unit square in the plane z = 0 as an (m + 1) x (m + 1) grid, each cell cut into two triangles.
+
+    An open surface whose spectra are known: ``pi^2 (i^2 + j^2)``, i, j >= 1 under a Dirichlet
+    condition, i, j >= 0 under the natural one.
+
+    Parameters
+    ----------
+    m : int
+        Cells per side.
+
+    Returns
+    -------
+    Mesh
+    """
     x, y = np.meshgrid(np.linspace(0, 1, m + 1), np.linspace(0, 1, m + 1), indexing="ij")
     V = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
     idx = np.arange((m + 1) ** 2).reshape(m + 1, m + 1)
@@ -51,9 +80,21 @@ def unit_square(m: int) -> Mesh:
 
 
 def needle_icosphere(level: int = 3, *, split: float = 1e-8) -> Mesh:
-    """An icosphere one of whose edges is split at ``split`` of its length from one end: the
-    same surface (the new vertex lies on the old edge) with two needle triangles, whose
-    cotangent weights reach ~1/split. Its spectrum equals the icosphere's up to rounding."""
+    """An icosphere one of whose edges is split very near one end: two needle triangles.
+
+    The same surface (the new vertex lies on the old edge), whose cotangent weights reach
+    ~1/split; its spectrum equals the icosphere's up to rounding.
+
+    Parameters
+    ----------
+    level : int
+    split : float
+        Where the edge is split, as a share of its length from one end.
+
+    Returns
+    -------
+    Mesh
+    """
     V, F = (np.array(a) for a in _unit_icosphere(int(level)))
     a, b = F[0, 0], F[0, 1]
     new = len(V)
@@ -75,11 +116,22 @@ def marching_cubes_ellipsoid(
 ) -> Mesh:
     """The marching-cubes surface of a blurred voxelised ellipsoid, as segmented CT masks give.
 
-    The ellipsoid (semi-axes ``axes``) is voxelised on an ``n``-cubed grid spanning
-    [-1.3, 1.3], smoothed by a Gaussian of ``blur`` voxels and contoured at ``level``
-    (off 0.5, as a threshold between bone and background is). Where the surface passes
-    close to a voxel centre, marching cubes leaves sliver triangles: at the defaults,
-    smallest angle 6e-4 degrees and stiffness entries of 5e4.
+    The ellipsoid (semi-axes ``axes``) is voxelised on an ``n``-cubed grid spanning [-1.3, 1.3],
+    smoothed by a Gaussian of ``blur`` voxels and contoured at ``level`` (off 0.5, as a threshold
+    between bone and background is). Where the surface passes close to a voxel centre, marching
+    cubes leaves sliver triangles: at the defaults, smallest angle 6e-4 degrees and stiffness
+    entries of 5e4.
+
+    Parameters
+    ----------
+    n : int
+    level : float
+    blur : float
+    axes : (3,) tuple of float
+
+    Returns
+    -------
+    Mesh
     """
     x = np.linspace(-1.3, 1.3, n)
     X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
@@ -95,9 +147,24 @@ def marching_cubes_ellipsoid(
 
 
 def ct_like_surface(mesh: Mesh, *, voxel: float = 0.25, level: float = 0.4, blur: float = 1.0) -> Mesh:
-    """What a CT segmentation of ``mesh`` gives: its inside (winding number > 1/2) on a grid of
-    ``voxel`` [mesh units], blurred by ``blur`` voxels, contoured at ``level`` by marching cubes.
-    Sliver triangles included, as in real marching-cubes surfaces of CT masks."""
+    """What a CT segmentation of a mesh gives, sliver triangles included.
+
+    Its inside (winding number > 1/2) on a grid of ``voxel``, blurred by ``blur`` voxels, contoured
+    at ``level`` by marching cubes, as in real marching-cubes surfaces of CT masks.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    voxel : float
+        [mesh units].
+    level : float
+    blur : float
+        Voxels.
+
+    Returns
+    -------
+    Mesh
+    """
     import igl
 
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
@@ -161,9 +228,23 @@ def bone_phantom(
 ) -> Mesh:
     """A seeded bone-like closed surface without symmetries.
 
-    An ellipsoid with semi-axes ``size * axes`` [mm], its radius modulated by
-    ``n_bumps`` smooth Gaussian bumps of relative height up to ``roughness``
-    at random directions. Genus 0, a few thousand vertices at ``level`` 4.
+    An ellipsoid with semi-axes ``size * axes`` [mm], its radius modulated by ``n_bumps`` smooth
+    Gaussian bumps of relative height up to ``roughness`` at random directions. Genus 0.
+
+    Parameters
+    ----------
+    seed : int
+    level : int
+        Of the icosphere it is made from (2562 vertices at 4).
+    axes : (3,) tuple of float
+    roughness : float
+    n_bumps : int
+    size : float
+        mm.
+
+    Returns
+    -------
+    Mesh
     """
     rng = np.random.default_rng(seed)
     sphere = icosphere(level)
@@ -197,7 +278,21 @@ _N_BUMPS = 8
 @summarised
 @dataclass(frozen=True)
 class PhantomSubject:
-    """One synthetic subject: id, group (and its position), age, the scale shared by its bones."""
+    """One synthetic subject.
+
+    Parameters
+    ----------
+    subject : str
+        ``S01``, ``S02``, ...
+    group : str
+    group_index : int
+        The group's position (0: the first group, whose bones carry no effect).
+    age : int
+    scale : float
+        The overall scale shared by the subject's bones.
+    index : int
+        The subject's position, which seeds its bones.
+    """
 
     subject: str
     group: str
@@ -212,9 +307,20 @@ def phantom_subjects(
 ) -> list[PhantomSubject]:
     """Subjects ``S01, S02, ...``, ``n_per_group`` in each group.
 
-    Each subject's bones share one overall scale, log-normal with 7% spread;
-    every group after the first is ``1 + size_effect`` times larger on average
-    (``size_effect=0.10``: 10% larger linear size, 21% larger area).
+    Each subject's bones share one overall scale, log-normal with 7% spread; every group after the
+    first is ``1 + size_effect`` times larger on average (``size_effect=0.10``: 10% larger linear
+    size, 21% larger area).
+
+    Parameters
+    ----------
+    n_per_group : int
+    groups : sequence of str
+    size_effect : float
+    seed : int
+
+    Returns
+    -------
+    list of PhantomSubject
     """
     if n_per_group < 1:
         raise ValueError(f"n_per_group must be at least 1, got {n_per_group}")
@@ -237,9 +343,21 @@ def _bumps(b: int, seed: int):
 
 
 def local_bump(bone: str, directions: np.ndarray, seed: int = 0) -> np.ndarray:
-    """The profile (0 to 1) of the bump that ``local_effect`` raises, at unit sphere ``directions``
-    (n, 3): the template sphere's vertices of a phantom mesh. Where it exceeds 1/2 is the region
-    a local test should find."""
+    """The profile (0 to 1) of the bump that ``local_effect`` raises on a phantom bone.
+
+    Where it exceeds 1/2 is the region a local test should find.
+
+    Parameters
+    ----------
+    bone : str
+    directions : (n, 3) float array
+        Unit-sphere directions: the template sphere's vertices of a phantom mesh.
+    seed : int
+
+    Returns
+    -------
+    (n,) float64 array
+    """
     centres, _, widths = _bumps(list(PHANTOM_BONES).index(bone), seed)
     return np.exp(-(1.0 - directions @ centres[0]) / widths[0] ** 2)
 
@@ -258,19 +376,35 @@ def phantom_bone(
 ) -> Mesh:
     """One synthetic bone of one subject: a bone-typical ellipsoid deformed by a smooth field.
 
-    The base shape of ``bone`` is an ellipsoid with :data:`PHANTOM_BONES`
-    semi-axes whose radius carries ``8`` Gaussian bumps at bone-specific
-    directions. Each subject varies each semi-axis (5% log-normal) and each
-    bump height (0.03 of the radius); the two sides of one subject differ by
-    a tenth of that (left bones are generated as already mirrored, like the
-    Moore et al. database). Every group after the first has its semi-axes
-    stretched by ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape
-    effect, unlike the subject's overall scale. ``side_effect`` stretches the
-    left bones the same way. ``local_effect`` raises the first bump of every group after the
-    first by that fraction of the radius (a difference in one place; :func:`local_bump` says where).
+    The base shape of ``bone`` is an ellipsoid with :data:`PHANTOM_BONES` semi-axes whose radius
+    carries 8 Gaussian bumps at bone-specific directions. Each subject varies each semi-axis (5%
+    log-normal) and each bump height (0.03 of the radius); the two sides of one subject differ by a
+    tenth of that (left bones are generated as already mirrored, like the Moore et al. database).
     Deterministic in ``(seed, subject, bone, side)``.
-    The mesh is an icosphere of ``level`` (2562 vertices at 4), or a
-    Fibonacci sphere of ``n_vertices`` when that is given.
+
+    Parameters
+    ----------
+    bone : str
+    subject : PhantomSubject
+    side : {"right", "left"}
+    shape_effect : float
+        Every group after the first has its semi-axes stretched by
+        ``(1 + shape_effect, 1, 1 / (1 + shape_effect))``: a shape effect, unlike the subject's
+        overall scale.
+    side_effect : float
+        Stretches the left bones the same way.
+    local_effect : float
+        Raises the first bump of every group after the first by this fraction of the radius (a
+        difference in one place; :func:`local_bump` says where).
+    level : int
+        Of the icosphere (2562 vertices at 4).
+    n_vertices : int, optional
+        A Fibonacci sphere of this many vertices instead.
+    seed : int
+
+    Returns
+    -------
+    Mesh
     """
     names = list(PHANTOM_BONES)
     if bone not in PHANTOM_BONES:
@@ -319,14 +453,36 @@ def write_phantom_cohort(
 ) -> Path:
     """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
 
-    The manifest has ``path, subject, group, side, bone, age, synthetic``
-    (``synthetic`` is ``yes`` on every row). ``size_effect=0, shape_effect=0``
-    gives a null cohort. Returns the manifest's path.
+    The manifest has ``path, subject, group, side, bone, age, synthetic`` (``synthetic`` is ``yes``
+    on every row). ``size_effect=0, shape_effect=0`` gives a null cohort.
+
+    Parameters
+    ----------
+    folder : str or Path
+    n_per_group : int
+    groups : sequence of str
+    size_effect, shape_effect, side_effect, local_effect : float
+        See :func:`phantom_subjects` and :func:`phantom_bone`.
+    bones : sequence of str
+    sides : sequence of {"right", "left"}
+    level : int
+    n_vertices : int, optional
+    seed : int
+
+    Returns
+    -------
+    Path
+        The manifest.
     """
-    from ._files import write_csv
+    from ._files import atomic_write, write_csv
     from .io import save_mesh
 
     folder = Path(folder)
+    parameters = dict(n_per_group=n_per_group, groups=list(groups), size_effect=size_effect, shape_effect=shape_effect,
+                      side_effect=side_effect, local_effect=local_effect, bones=list(bones), sides=list(sides),
+                      level=level, n_vertices=n_vertices, seed=seed, generator=PHANTOM_VERSION)  # fmt: skip
+    if _written_before(folder, parameters):
+        return folder / "manifest.csv"
     rows = []
     for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
         for bone in bones:
@@ -357,4 +513,36 @@ def write_phantom_cohort(
                 )
     manifest = folder / "manifest.csv"
     write_csv(manifest, rows)
+    names = [r["path"] for r in rows] + ["manifest.csv"]
+    with atomic_write(folder / COHORT_STAMP) as handle:  # last: a cohort cut short has no stamp
+        json.dump({"parameters": parameters, "files": {n: _sha256(folder / n) for n in names}}, handle)
     return manifest
+
+
+# Bumped whenever phantom_bone or phantom_subjects change what they generate: a cohort written by
+# another generator is written again.
+PHANTOM_VERSION = 1
+COHORT_STAMP = ".phantom_cohort.json"
+
+
+def _sha256(path: Path) -> str:
+    from ._files import read_regular
+
+    return hashlib.sha256(read_regular(path)).hexdigest()
+
+
+def _written_before(folder: Path, parameters: dict) -> bool:
+    """Whether ``folder`` holds the cohort of ``parameters`` as written, every file unchanged
+    (a rerun of the main job need not generate and write 360 meshes again)."""
+    from ._files import read_regular
+
+    try:
+        stamp = json.loads(read_regular(folder / COHORT_STAMP))
+        files = stamp["files"]
+        return (
+            stamp["parameters"] == parameters
+            and all(Path(name).name == name for name in files)  # names in the folder, nothing beyond it
+            and all(_sha256(folder / name) == digest for name, digest in files.items())
+        )
+    except (OSError, ValueError, KeyError, TypeError):  # no stamp, another run's, a file gone or edited
+        return False

@@ -14,8 +14,7 @@ from pathlib import Path
 import carpalspec as cs
 from carpalspec.phantoms import write_phantom_cohort
 from carpalspec.study import StudyOptions, cohort_from_manifest
-from carpalspec.viz import plot_embedding, plot_min_coordinates, plot_p_curves
-from carpalspec.viz.plots import mark_synthetic
+from carpalspec.viz import mark_synthetic, plot_embedding, plot_min_coordinates, plot_p_curves
 
 work = Path(tempfile.mkdtemp(prefix="carpalspec-gallery-"))
 manifest = write_phantom_cohort(work / "cohort", n_per_group=8, bones=("capitate", "lunate", "scaphoid"))

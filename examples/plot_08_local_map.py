@@ -19,8 +19,7 @@ from carpalspec.phantoms import icosphere, local_bump, write_phantom_cohort
 from carpalspec.study.batch import GpsParameters, iter_gps
 from carpalspec.study.cohort import cohort_from_manifest
 from carpalspec.study.local import local_cell
-from carpalspec.viz import render_map
-from carpalspec.viz.plots import mark_synthetic
+from carpalspec.viz import mark_synthetic, render_map
 
 folder = Path(tempfile.mkdtemp(prefix="carpalspec-gallery-"))
 manifest = write_phantom_cohort(

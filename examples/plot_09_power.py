@@ -17,8 +17,7 @@ from carpalspec.stats.power import cell_model, power_curve
 from carpalspec.study.batch import GpsParameters, iter_gps
 from carpalspec.study.cohort import cohort_from_manifest
 from carpalspec.tables import gps_matrix
-from carpalspec.viz import plot_power
-from carpalspec.viz.plots import mark_synthetic
+from carpalspec.viz import mark_synthetic, plot_power
 
 work = Path(tempfile.mkdtemp(prefix="carpalspec-gallery-"))
 manifest = write_phantom_cohort(work, n_per_group=6, bones=("capitate",), sides=("right",))

@@ -165,7 +165,11 @@ def test_modules_and_functions_stay_small():
     for name, (path, _) in MODULES.items():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                if node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES:
+                # Code lines: the signature and body, not the docstring (numpydoc sections are long
+                # by design and say what the function does; they do not make it do more).
+                doc = ast.get_docstring(node, clean=False) is not None
+                docstring_lines = node.body[0].end_lineno - node.body[0].lineno + 1 if doc else 0
+                if node.end_lineno - node.lineno + 1 - docstring_lines > MAX_FUNCTION_LINES:
                     long_functions.add(f"{name}.{node.name}")
     assert long_functions == set(LONG_FUNCTIONS), long_functions ^ set(LONG_FUNCTIONS)
 

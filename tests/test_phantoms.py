@@ -121,3 +121,32 @@ def test_fibonacci_sphere():
     np.testing.assert_allclose(values, degree * (degree + 1), rtol=5e-3)
     with pytest.raises(ValueError, match="n_vertices"):
         fibonacci_sphere(5)
+
+
+def test_a_cohort_is_written_once_and_again_when_it_changed(tmp_path, monkeypatch):
+    """A rerun of the main job finds its phantom cohort as written and does not generate or write
+    it again; other parameters, an edited or a missing file, or a torn stamp write it again."""
+    import carpalspec.phantoms as phantoms
+
+    kwargs = dict(n_per_group=2, bones=("lunate",), level=2)
+    manifest = write_phantom_cohort(tmp_path, **kwargs)
+    first = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    generated = []
+    real = phantoms.phantom_bone
+    monkeypatch.setattr(phantoms, "phantom_bone", lambda *a, **k: generated.append(a) or real(*a, **k))
+    changes = {
+        "another seed": lambda: write_phantom_cohort(tmp_path, **kwargs, seed=1),
+        "an edited mesh": lambda: (tmp_path / "S01_left_lunate.vtp").write_bytes(b"edited"),
+        "a missing mesh": lambda: (tmp_path / "S02_right_lunate.vtp").unlink(),
+        "an edited manifest": lambda: (tmp_path / "manifest.csv").write_text("path\n"),
+        "a torn stamp": lambda: (tmp_path / phantoms.COHORT_STAMP).write_text('{"parameters": '),
+    }
+    for what, change in changes.items():
+        generated.clear()
+        assert write_phantom_cohort(tmp_path, **kwargs) == manifest and generated == [], what  # as written
+        assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == first
+        change()
+        generated.clear()
+        write_phantom_cohort(tmp_path, **kwargs)
+        assert len(generated) == 8, what  # 4 subjects x 2 sides, generated and written again
+        assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == first  # the same bytes as the first time

@@ -21,6 +21,15 @@ COMMANDS = (check, gps, invariance, reconstruct, render, robustness, power, labe
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser: every command, its options and their checks.
+
+    Every numeric option is checked by its type, so a value out of range is refused (exit 2) before
+    any work.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
     parser = argparse.ArgumentParser(
         prog="carpalspec",
         description="Spectral shape analysis of bones: Laplace-Beltrami spectra and Global Point Signatures.",
@@ -50,6 +59,19 @@ def _on_sigterm(signum, frame):
 
 
 def main(argv=None) -> int:
+    """Run the command line (``carpalspec ...``, ``python -m carpalspec ...``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 success; 1 some inputs failed (the rest written) or an output could not be
+        used; 2 a bad command line; 130 interrupted (Ctrl-C); 143 terminated (SIGTERM).
+    """
     for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")

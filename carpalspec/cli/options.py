@@ -11,7 +11,7 @@ import re
 from ..sensitivity.segmentation import PERTURBATIONS
 from ..spectral.eigen import BOUNDARY_CONDITIONS, MAX_TOL, MIN_TOL, spectrum
 from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
-from ..viz.plots import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
+from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 
 
 def _index_list(text: str) -> tuple[int, ...]:
@@ -130,7 +130,7 @@ def add_figure_options(p) -> None:
         type=_figure_formats,
         default=("png",),
         metavar="png,pdf,svg",
-        help="the figures' formats, comma-separated (PNG is always written: the report shows it)",
+        help="the figures' formats, comma-separated (PNG is always written: the report shows it; default: png)",
     )
     p.add_argument(
         "--dpi",

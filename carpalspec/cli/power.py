@@ -14,7 +14,7 @@ def run(args) -> int:
     import pandas as pd
 
     from ..study.cohort import CohortError, canonical_bone, canonical_side
-    from ..viz.plots import plot_power
+    from ..viz.curves import plot_power
 
     try:
         bone, side = canonical_bone(args.bone), canonical_side(args.side)

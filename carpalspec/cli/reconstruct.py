@@ -48,7 +48,8 @@ def _compute(args, path: Path):
 
 
 def run(args) -> int:
-    from ..viz.plots import FIGURE_FORMATS, fewest_eigenfunctions, plot_reconstruction_curves
+    from ..viz.curves import fewest_eigenfunctions, plot_reconstruction_curves
+    from ..viz.figure import FIGURE_FORMATS
 
     if args.write_k and max(args.write_k) > args.eigenfunctions:
         _usage_error(f"--write-k {max(args.write_k)} exceeds --eigenfunctions {args.eigenfunctions}")

@@ -38,7 +38,7 @@ def _compute(args, path: Path):
 def run(args) -> int:
     from ..sensitivity.tessellation import noise_to_population, population_spread
     from ..spectral.signature_files import load_signatures
-    from ..viz.plots import plot_robustness
+    from ..viz.curves import plot_robustness
 
     if not args.meshes and not args.segmentation:
         _usage_error("robustness needs meshes, or label volumes with --segmentation")
@@ -95,7 +95,7 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
     """The segmentation study of each label of one volume, beside the decimation of its surface."""
     from ..sensitivity.segmentation import VARIANT, segmentation_study
     from ..sensitivity.tessellation import robustness_study
-    from ..viz.plots import plot_perturbations
+    from ..viz.curves import plot_perturbations
     from ..volumes.meshing import default_labels, surface_of_label
     from ..volumes.read import read_label_volume, volume_stem
 

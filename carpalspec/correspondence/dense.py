@@ -34,8 +34,19 @@ NORMAL_REACH = 3.0  # a ray's hit is taken up to this many times the vertex's cl
 @summarised
 @dataclass(frozen=True)
 class Alignment:
-    """``target ~ scale * source @ rotation.T + translation``; ``mirrored``: ``det(rotation) < 0``;
-    ``distance``: symmetric mean closest-vertex distance after alignment, over sqrt(target area)."""
+    """The similarity ``target ~ scale * source @ rotation.T + translation``.
+
+    Parameters
+    ----------
+    scale : float
+    rotation : (3, 3) float array
+        Orthogonal; a reflection when ``mirrored``.
+    translation : (3,) float array
+    mirrored : bool
+        ``det(rotation) < 0``.
+    distance : float
+        Symmetric mean closest-vertex distance after alignment, over sqrt(target area).
+    """
 
     scale: float
     rotation: np.ndarray
@@ -50,10 +61,25 @@ class Alignment:
 @summarised
 @dataclass(frozen=True)
 class Correspondence:
-    """Each source vertex's point on the target: ``triangle`` (index into the target's faces),
-    ``barycentric`` (n, 3) and ``points`` (n, 3, target coordinates); ``alignment``: the
-    similarity that pre-aligned the source; ``distance``: mean distance from the aligned source
-    vertices to their points, over sqrt(target area)."""
+    """Each source vertex's point on the target.
+
+    Parameters
+    ----------
+    source, target : str
+        The meshes' names.
+    triangle : (n,) int array
+        Index into the target's faces.
+    barycentric : (n, 3) float array
+        Coordinates in that triangle.
+    points : (n, 3) float array
+        The points, in target coordinates.
+    alignment : Alignment
+        The similarity that pre-aligned the source.
+    distance : float
+        Mean distance from the aligned source vertices to their points, over sqrt(target area).
+    target_faces : (f, 3) int array
+        The target's faces (``triangle`` indexes them).
+    """
 
     source: str
     target: str
@@ -173,11 +199,28 @@ def align(
     steps: int = ICP_STEPS,
     resistant: bool = False,
 ) -> Alignment:
-    """The similarity taking ``source`` onto ``target``. ``prealign="axes"``: the principal axes under
-    every sign choice (and swaps of axes of near-equal variance), proper rotations (``mirror=True``:
-    reflections only; ``None``: both), each refined by ICP on a sample, the closest kept;
-    ``"none"``: the meshes are already in one frame (centroids and scale only). Then ICP with
-    scale on all vertices; ``resistant``: then again with Tukey weights on the pair distances."""
+    """The similarity taking ``source`` onto ``target``.
+
+    ``prealign="axes"``: the principal axes under every sign choice (and swaps of axes of near-equal
+    variance), each refined by ICP on a sample, the closest kept; ``"none"``: the meshes are already
+    in one frame (centroids and scale only). Then ICP with scale on all vertices.
+
+    Parameters
+    ----------
+    source, target : Mesh, pyvista.PolyData or (V, F)
+    mirror : bool or None
+        False: proper rotations; True: reflections only; None: both.
+    prealign : {"axes", "none"}
+    steps : int
+        ICP iterations.
+    resistant : bool
+        Then ICP again with Tukey weights on the pair distances, so a local difference does not
+        pull the fit.
+
+    Returns
+    -------
+    Alignment
+    """
     if prealign not in PREALIGN:
         raise ValueError(f"prealign must be one of {PREALIGN}, got {prealign!r}")
     S, T = as_mesh(source), as_mesh(target)
@@ -219,10 +262,31 @@ def _nearest(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
 def zoomout(
     Phi_s, Phi_t, mass_s, vertex, *, k_start: int = K_START, k_final: int = K_FINAL, samples: np.ndarray | None = None
 ):
-    """ZoomOut: from the point map ``vertex`` (a target vertex per source vertex), the functional
-    map of ``k_start`` eigenfunctions, then one more eigenfunction a step up to ``k_final``, the
-    point map recomputed each step (on ``samples`` of the source vertices, all at the end).
-    Returns ``(C, vertex)`` with ``C`` of size ``k_final + 1``."""
+    """ZoomOut (Melzi et al. 2019): a point map refined through functional maps of growing size.
+
+    From the point map ``vertex``, the functional map of ``k_start`` eigenfunctions, then one more
+    eigenfunction a step up to ``k_final``, the point map recomputed each step (on ``samples`` of
+    the source vertices, all at the end).
+
+    Parameters
+    ----------
+    Phi_s : (n_s, K) float array
+        The source's basis (:func:`unit_area_basis`).
+    Phi_t : (n_t, K) float array
+        The target's.
+    mass_s : (n_s, n_s) sparse matrix
+        The source's mass.
+    vertex : (n_s,) int array
+        A target vertex per source vertex.
+    k_start, k_final : int
+    samples : (s,) int array, optional
+        Source vertices the steps use.
+
+    Returns
+    -------
+    C : (k_final + 1, k_final + 1) float64 array
+    vertex : (n_s,) int array
+    """
     rows = np.arange(len(Phi_s)) if samples is None else samples
     for k in range(k_start, k_final + 1):
         m = k + 1
@@ -368,16 +432,35 @@ def correspond(
 ) -> Correspondence:
     """Every source vertex's corresponding point on ``target`` (two bones of one kind).
 
-    ``mirror``: False (same side), True (a left bone against a right one: the source is
-    mirrored first) or None (both tried, the better alignment kept; ``alignment.mirrored`` says
-    which). ``prealign``: see :func:`align`. ``refine``: ``"closest"`` (each aligned vertex's
-    closest point on the target), ``"normal"`` (the nearest crossing of the target along the
-    source vertex's normal, see :func:`_along_normals`: a local feature keeps its height, where
-    closest points slide off its flanks) or ``"zoomout"`` (the functional-map point map of
-    ``k_final`` eigenfunctions, see :func:`zoomout`). ``resistant``: the alignment's ICP with Tukey
-    weights (:func:`align`), so a local difference does not pull it.
-    Meshes: :class:`Mesh`, PolyData or ``(V, F)``, each checked as for a spectrum (a defective
-    one raises :class:`~carpalspec.errors.MeshDefectError`; :func:`carpalspec.repair` first).
+    Parameters
+    ----------
+    source, target : Mesh, pyvista.PolyData or (V, F)
+        Each checked as for a spectrum (:func:`carpalspec.repair` a defective one first).
+    mirror : bool or None
+        False (same side), True (a left bone against a right one: the source is mirrored first)
+        or None (both tried, the better alignment kept; ``alignment.mirrored`` says which).
+    prealign : {"axes", "none"}
+        See :func:`align`.
+    refine : {"closest", "normal", "zoomout"}
+        ``"closest"``: each aligned vertex's closest point on the target; ``"normal"``: the nearest
+        crossing of the target along the source vertex's normal (a local feature keeps its height,
+        where closest points slide off its flanks); ``"zoomout"``: the functional-map point map of
+        ``k_final`` eigenfunctions (:func:`zoomout`).
+    k_final : int
+        Eigenfunctions of ``"zoomout"``.
+    seed : int
+        Of the samples ICP and ZoomOut use.
+    resistant : bool
+        The alignment's ICP with Tukey weights (:func:`align`).
+
+    Returns
+    -------
+    Correspondence
+
+    Raises
+    ------
+    MeshDefectError
+        For a mesh whose spectrum would not be well defined.
     """
     import igl
 
@@ -407,10 +490,22 @@ def correspond(
 
 
 def functional_map(correspondence: Correspondence, source_basis, target_basis) -> np.ndarray:
-    """``C`` with ``Phi_target o map ~ Phi_source @ C``: each target eigenfunction carried to the
-    source through the correspondence and expanded in the source's eigenbasis (bases from
-    :func:`unit_area_basis`: row/column 0 the constant, then mode 1, 2, ...). Near an isometry ``C`` is
-    near orthogonal; ``|C[i, j]|`` large: source mode i is target mode j."""
+    """The functional map ``C`` of a correspondence: ``Phi_target o map ~ Phi_source @ C``.
+
+    Each target eigenfunction is carried to the source through the correspondence and expanded in
+    the source's eigenbasis. Near an isometry ``C`` is near orthogonal; ``|C[i, j]|`` large: source
+    mode i is target mode j.
+
+    Parameters
+    ----------
+    correspondence : Correspondence
+    source_basis, target_basis : tuple
+        ``(Phi, M, values)`` of :func:`unit_area_basis`: row/column 0 the constant, then mode 1, 2, ...
+
+    Returns
+    -------
+    (k + 1, k + 1) float64 array
+    """
     Phi_s, mass_s = source_basis[:2]
     Phi_t = target_basis[0]
     return (mass_s @ Phi_s).T @ correspondence.transfer(Phi_t)
@@ -419,16 +514,43 @@ def functional_map(correspondence: Correspondence, source_basis, target_basis) -
 def cycle_error(
     forward: Correspondence, backward: Correspondence, source_vertices: np.ndarray, source_area: float
 ) -> float:
-    """Mean distance between each source vertex and its image under source -> target -> source,
-    over sqrt(source area): 0 for a bijective pair of maps."""
+    """Mean distance between each source vertex and its image under source, target, source again.
+
+    Parameters
+    ----------
+    forward, backward : Correspondence
+        Source to target, and target to source.
+    source_vertices : (n, 3) float array
+    source_area : float
+
+    Returns
+    -------
+    float
+        Over sqrt(source area): 0 for a bijective pair of maps.
+    """
     back = forward.transfer(backward.points)
     return float(np.linalg.norm(back - source_vertices, axis=1).mean() / np.sqrt(source_area))
 
 
 def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan"):
-    """``(Phi, M, values)`` of :func:`correspond` and :func:`functional_map`: the constant and the
-    first ``k`` eigenfunctions, orthonormal under the mass ``M`` of the mesh scaled to unit area (so
-    that bases of bones of any size compare), and their eigenvalues."""
+    """The constant and the first ``k`` eigenfunctions of a mesh scaled to unit area.
+
+    Orthonormal under the mass ``M`` of the unit-area mesh, so that bases of bones of any size
+    compare (:func:`correspond`, :func:`functional_map`).
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    k : int
+    mass : {"voronoi", "full", "barycentric"}
+    stiffness : {"cotan", "intrinsic_delaunay"}
+
+    Returns
+    -------
+    Phi : (n, k + 1) float64 array
+    M : (n, n) sparse matrix
+    values : (k + 1,) float64 array
+    """
     spec, ops = mesh_spectrum(as_mesh(mesh), k, mass=mass, stiffness=stiffness)
     Phi = np.column_stack([np.ones(len(spec.vectors)), spec.vectors * np.sqrt(spec.area)])
     return Phi, ops.mass / spec.area, np.asarray(spec.values)

@@ -33,9 +33,21 @@ LOCAL_PERMUTATIONS = 1000
 @summarised
 @dataclass(frozen=True)
 class OnTemplate:
-    """A cohort of one bone in template connectivity: ``positions[i]`` (n_vertices, 3) is subject
-    ``subjects[i]``'s point for each template vertex, in its own frame; ``distances`` (over
-    sqrt(area)) and ``correspondences`` (:class:`~carpalspec.correspondence.dense.Correspondence`) per subject."""
+    """A cohort of one bone in template connectivity.
+
+    Parameters
+    ----------
+    template : str
+        The template mesh's name.
+    faces : (f, 3) int array
+        The template's faces.
+    positions : (n, m, 3) float array
+        ``positions[i]``: subject ``subjects[i]``'s point for each template vertex, in its own frame.
+    subjects : tuple of str
+    distances : (n,) float array
+        Each correspondence's mean distance, over sqrt(area).
+    correspondences : tuple of Correspondence
+    """
 
     template: str
     faces: np.ndarray
@@ -48,9 +60,19 @@ class OnTemplate:
 @summarised
 @dataclass(frozen=True)
 class MeanShape:
-    """Generalised Procrustes of corresponded positions: ``aligned`` (n, m, 3) superimposed on
-    ``mean`` (m, 3); ``sizes``: each subject's centroid size; with ``scale=True`` every shape is
-    brought to the mean size (size removed, in mm at the mean size)."""
+    """Generalised Procrustes of corresponded positions.
+
+    Parameters
+    ----------
+    mean : (m, 3) float array
+        The mean shape (the template's connectivity).
+    aligned : (n, m, 3) float array
+        Each subject superimposed on it.
+    sizes : (n,) float array
+        Each subject's centroid size.
+    scale : bool
+        Whether every shape was brought to the mean size (size removed, mm at the mean size).
+    """
 
     mean: np.ndarray
     aligned: np.ndarray
@@ -59,8 +81,22 @@ class MeanShape:
 
 
 def on_template(template, meshes, *, names=None, prealign: str = "axes", refine: str = "normal") -> OnTemplate:
-    """Map ``template`` onto each of ``meshes`` (same bone and side): their points per template vertex
-    (``refine`` as in :func:`~carpalspec.correspondence.dense.correspond`)."""
+    """Map a template onto each of ``meshes`` (same bone and side): their points per template vertex.
+
+    Parameters
+    ----------
+    template : Mesh, pyvista.PolyData or (V, F)
+    meshes : sequence of Mesh, pyvista.PolyData or (V, F)
+    names : sequence of str, optional
+        The subjects (default the meshes' names).
+    prealign : {"axes", "none"}
+    refine : {"closest", "normal", "zoomout"}
+        As in :func:`~carpalspec.correspondence.dense.correspond`.
+
+    Returns
+    -------
+    OnTemplate
+    """
     template = as_mesh(template)
     names = tuple(names or (as_mesh(m).name for m in meshes))
     maps = tuple(correspond(template, mesh, prealign=prealign, refine=refine, resistant=True) for mesh in meshes)
@@ -95,9 +131,22 @@ def _resistant_fit(shape, mean, scale: bool, steps: int = 10):
 
 
 def procrustes(positions: np.ndarray, *, scale: bool = True, steps: int = PROCRUSTES_STEPS) -> MeanShape:
-    """Generalised Procrustes analysis of ``positions`` (n, m, 3): each shape superimposed on the
-    running mean (rotation and translation; and scale with ``scale``) by a resistant fit
-    (:func:`_resistant_fit`) until the mean settles; the mean keeps the mean centroid size."""
+    """Generalised Procrustes analysis of corresponded positions.
+
+    Each shape is superimposed on the running mean (rotation and translation, and scale with
+    ``scale``) by a resistant fit until the mean settles; the mean keeps the mean centroid size.
+
+    Parameters
+    ----------
+    positions : (n, m, 3) float array
+    scale : bool
+    steps : int
+        Iterations at most.
+
+    Returns
+    -------
+    MeanShape
+    """
     X = np.asarray(positions, float) - positions.mean(axis=1, keepdims=True)
     sizes = np.sqrt(np.sum(X**2, axis=(1, 2)))
     size = sizes.mean()
@@ -115,7 +164,17 @@ def procrustes(positions: np.ndarray, *, scale: bool = True, steps: int = PROCRU
 
 
 def normal_displacement(shape: MeanShape, faces: np.ndarray) -> np.ndarray:
-    """Each subject's signed displacement from the mean along the mean's outward normal, (n, m)."""
+    """Each subject's signed displacement from the mean along the mean's outward normal.
+
+    Parameters
+    ----------
+    shape : MeanShape
+    faces : (f, 3) int array
+
+    Returns
+    -------
+    (n, m) float64 array
+    """
     normals = vertex_normals(shape.mean, faces)
     return np.einsum("nmk,mk->nm", shape.aligned - shape.mean, normals)
 
@@ -151,13 +210,29 @@ def within_group_sd(D: np.ndarray, code: np.ndarray) -> np.ndarray:
 
 
 def tfce(values: np.ndarray, edges: np.ndarray, areas: np.ndarray, *, dh: float = TFCE_DH) -> np.ndarray:
-    """Threshold-free cluster enhancement of per-vertex maps ``values`` ((n,) or (b, n): b maps at
-    once), signed: for positive and negative values apart, ``sum_h e(h)^E h^H dh`` over thresholds
+    """Threshold-free cluster enhancement of per-vertex maps, signed.
+
+    For positive and negative values apart, ``sum_h e(h)^E h^H dh`` over thresholds
     ``h = dh, 2 dh, ...`` up to each map's largest ``|value|``, ``e(h)`` the area of the vertex's
     connected region above ``h``. ``dh`` is fixed, not a share of the observed map's largest value:
     a step that depended on the labelling would make the observed and the relabelled maps'
     statistics different functions, and the permutation test inexact. The b maps are one
-    block-diagonal graph per threshold."""
+    block-diagonal graph per threshold.
+
+    Parameters
+    ----------
+    values : (m,) or (b, m) float array
+        One map, or b maps at once.
+    edges : (e, 2) int array
+    areas : (m,) float array
+        Each vertex's area.
+    dh : float
+        The threshold step.
+
+    Returns
+    -------
+    (m,) or (b, m) float64 array
+    """
     X = np.atleast_2d(np.asarray(values, float))
     b, n = X.shape
     top = float(np.max(np.abs(X)))
@@ -186,12 +261,23 @@ SE_FLOOR_QUANTILE = 0.5  # of the standard errors over the vertices, added to ea
 
 
 def welch_t(D: np.ndarray, codes: np.ndarray) -> np.ndarray:
-    """Welch t per column of ``D`` (n, m) for every row of 0/1 ``codes`` (b, n), group 1 minus group 0,
-    with a floor on the standard error: ``(m1 - m0) / sqrt(se^2 + s0^2)``, ``s0`` the
-    ``SE_FLOOR_QUANTILE`` quantile of the map's standard errors (Tusher et al. 2001's fudge
-    factor). Where the subjects barely vary (a node of the shape variation) a tiny difference
-    would otherwise give an enormous t, and the largest t would be found there, not where the
-    groups differ most."""
+    """Welch t per column for every relabelling, group 1 minus group 0, with a floor on the standard error.
+
+    ``(m1 - m0) / sqrt(se^2 + s0^2)``, ``s0`` the ``SE_FLOOR_QUANTILE`` quantile of the map's
+    standard errors (Tusher et al. 2001's fudge factor). Where the subjects barely vary (a node of
+    the shape variation) a tiny difference would otherwise give an enormous t, and the largest t
+    would be found there, not where the groups differ most.
+
+    Parameters
+    ----------
+    D : (n, m) float array
+    codes : (b, n) int array
+        0/1 group codes, a relabelling per row.
+
+    Returns
+    -------
+    (b, m) float64 array
+    """
     codes = np.atleast_2d(codes).astype(float)
     n1 = codes.sum(axis=1, keepdims=True)
     n0 = codes.shape[1] - n1
@@ -206,8 +292,21 @@ def welch_t(D: np.ndarray, codes: np.ndarray) -> np.ndarray:
 
 
 def hotelling_vertices(A: np.ndarray, codes: np.ndarray) -> np.ndarray:
-    """Two-sample Hotelling T^2 per vertex of 3-D displacements ``A`` (n, m, 3) with pooled covariance,
-    for every row of 0/1 ``codes`` (b, n): (b, m). The total cross-products are shared by all rows."""
+    """Two-sample Hotelling T^2 per vertex of 3-D displacements with pooled covariance, per relabelling.
+
+    The total cross-products are shared by all rows of ``codes``.
+
+    Parameters
+    ----------
+    A : (n, m, 3) float array
+        Each subject's displacement at each vertex.
+    codes : (b, n) int array
+        0/1 group codes, a relabelling per row.
+
+    Returns
+    -------
+    (b, m) float64 array
+    """
     codes = np.atleast_2d(codes).astype(float)
     n = A.shape[0]
     n1 = codes.sum(axis=1)[:, None, None]
@@ -227,11 +326,32 @@ def hotelling_vertices(A: np.ndarray, codes: np.ndarray) -> np.ndarray:
 @summarised
 @dataclass(frozen=True)
 class VertexTests:
-    """Per-vertex group maps on the mean shape: ``t`` (Welch, group 2 minus group 1), ``p_fwe``
-    (max-``|t|`` over vertices), ``tfce`` and ``p_tfce`` (max-``|TFCE|``), ``hotelling`` and ``p_hotelling``
-    (max-T^2 of the 3-D displacement), ``p_fdr`` (Benjamini-Hochberg of each vertex's own
-    permutation p), ``effect`` (Hedges' g per vertex), ``mean_difference`` (mm);
-    ``relabellings`` and ``exact`` as in the global tests."""
+    """Per-vertex group maps on the mean shape.
+
+    Parameters
+    ----------
+    t : (m,) float array
+        Welch t, group 2 minus group 1.
+    p_fwe : (m,) float array
+        Family-wise p against the maximum ``|t|`` over vertices.
+    tfce : (m,) float array
+        Threshold-free cluster enhancement of t.
+    p_tfce : (m,) float array
+        Against the maximum ``|TFCE|``.
+    hotelling : (m,) float array
+        T^2 of the 3-D displacement.
+    p_hotelling : (m,) float array
+        Against the maximum T^2.
+    p_fdr : (m,) float array
+        Benjamini-Hochberg of each vertex's own permutation p.
+    effect : (m,) float array
+        Hedges' g per vertex.
+    mean_difference : (m,) float array
+        The groups' mean difference of normal displacement, mm.
+    relabellings : int
+    exact : bool
+        As in the global tests.
+    """
 
     t: np.ndarray
     p_fwe: np.ndarray
@@ -256,10 +376,29 @@ def vertex_tests(
     n_permutations: int = LOCAL_PERMUTATIONS,
     seed: int = 0,
 ) -> VertexTests:
-    """Group tests at every vertex of normal displacements ``D`` (n, m) and 3-D displacements ``A``
-    (n, m, 3); ``code`` 0/1 per subject. Relabellings as :func:`carpalspec.stats.permutation_test`
-    draws them (all when there are at most ``n_permutations``); FWE p-values are ``(b + 1) / (m + 1)``
-    against the maximum over vertices (the identity counted once when exact)."""
+    """Group tests at every vertex of normal and 3-D displacements.
+
+    Relabellings as :func:`carpalspec.stats.permutation_test` draws them (all when there are at
+    most ``n_permutations``); FWE p-values are ``(b + 1) / (m + 1)`` against the maximum over
+    vertices (the identity counted once when exact).
+
+    Parameters
+    ----------
+    D : (n, m) float array
+        Normal displacements.
+    A : (n, m, 3) float array
+        3-D displacements.
+    code : (n,) int array
+        0/1 per subject.
+    faces : (f, 3) int array
+    areas : (m,) float array
+    n_permutations : int
+    seed : int
+
+    Returns
+    -------
+    VertexTests
+    """
     code = np.asarray(code, int)
     sizes = (int(np.sum(code == 0)), int(np.sum(code == 1)))
     if min(sizes) < 2:
@@ -311,8 +450,23 @@ def vertex_tests(
 def regions(
     significant: np.ndarray, t: np.ndarray, vertices: np.ndarray, faces: np.ndarray, difference=None
 ) -> list[dict]:
-    """Connected regions of ``significant`` vertices on the mesh: area (of their lumped areas), peak
-    ``|t|``, its vertex and position (and ``difference``, the groups' mean difference, there); largest first."""
+    """Connected regions of significant vertices on the mesh, largest first.
+
+    Parameters
+    ----------
+    significant : (m,) bool array
+    t : (m,) float array
+    vertices : (m, 3) float array
+    faces : (f, 3) int array
+    difference : (m,) float array, optional
+        The groups' mean difference, reported at each peak.
+
+    Returns
+    -------
+    list of dict
+        Per region: its vertices, area (of their lumped areas), peak ``|t|``, its vertex and
+        position, and the difference there.
+    """
     n = len(vertices)
     edges = undirected_edges(faces).edges
     keep = significant[edges[:, 0]] & significant[edges[:, 1]]

@@ -22,9 +22,17 @@ from ..spectral.gps import gps_values
 @summarised
 @dataclass(frozen=True)
 class ModeMatch:
-    """``match[i]``: the subject's mode (1-based) for template mode ``i + 1``; ``weight[i]``: its
-    ``|C|`` (1 for a mode carried over whole, lower when it mixes with others); ``swapped``: how
-    many of the modes are not the subject's own i-th."""
+    """The subject's mode for each template mode.
+
+    ``swapped`` (a property): how many of the modes are not the subject's own i-th.
+
+    Parameters
+    ----------
+    match : (k,) int array
+        ``match[i]``: the subject's mode (1-based) for template mode ``i + 1``.
+    weight : (k,) float array
+        Its ``|C|``: 1 for a mode carried over whole, lower when it mixes with others.
+    """
 
     match: np.ndarray
     weight: np.ndarray
@@ -35,8 +43,19 @@ class ModeMatch:
 
 
 def match_modes(C: np.ndarray, k: int | None = None) -> ModeMatch:
-    """Match the template's modes 1..k to the subject's by maximising ``sum |C[i, match[i]]|``
-    (``C``: rows the template's basis, columns the subject's, the constant first)."""
+    """Match the template's modes 1..k to the subject's by maximising ``sum |C[i, match[i]]|``.
+
+    Parameters
+    ----------
+    C : (K, K) float array
+        Rows the template's basis, columns the subject's, the constant first.
+    k : int, optional
+        Modes matched (default all but the constant).
+
+    Returns
+    -------
+    ModeMatch
+    """
     W = np.abs(np.asarray(C)[1:, 1:])
     k = len(W) if k is None else k
     rows, cols = linear_sum_assignment(W[:k, :k], maximize=True)
@@ -46,5 +65,17 @@ def match_modes(C: np.ndarray, k: int | None = None) -> ModeMatch:
 
 
 def matched_gps(values: np.ndarray, area: float, match: ModeMatch) -> np.ndarray:
-    """GPS ``1/sqrt(lambda A)`` with coordinate i from the subject's mode ``match[i]``."""
+    """GPS ``1/sqrt(lambda A)`` with coordinate i from the subject's mode ``match[i]``.
+
+    Parameters
+    ----------
+    values : (K,) float array
+        The subject's eigenvalues.
+    area : float
+    match : ModeMatch
+
+    Returns
+    -------
+    (k,) float64 array
+    """
     return gps_values(np.asarray(values, float)[match.match - 1], area)

@@ -45,8 +45,21 @@ FORMATS = (".stl", ".off", ".obj", ".ply") + SCENE_FORMATS + PYVISTA_FORMATS
 
 
 def mesh_file_bytes(path) -> bytes:
-    """The bytes of the mesh file ``path``, a regular file (a FIFO or a device would block or never
-    end); otherwise a :class:`~carpalspec.errors.MeshReadError` saying what it is instead."""
+    """The bytes of a mesh file, which must be a regular file (a FIFO or a device would block or never end).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    MeshReadError
+        Saying what the path is instead of a regular file, or why it cannot be read.
+    """
     path = Path(path)
     if not os.path.lexists(path):
         if path.suffix.lower() not in FORMATS:
@@ -135,9 +148,21 @@ def header_space(data: bytes) -> str:
 
 
 def save_mesh(path, mesh) -> None:
-    """Write a mesh (``.iv`` by the own writer, other formats through pyvista), atomically.
+    """Write a mesh, atomically: its format from the suffix (``.iv`` by the own writer, others through pyvista).
 
-    ``mesh``: anything :func:`carpalspec.mesh.as_mesh` takes."""
+    Parameters
+    ----------
+    path : str or Path
+        ``.vtp``, ``.vtk``, ``.ply``, ``.stl``, ``.obj`` or ``.iv``. The mesh's frame
+        (``Mesh.space``) is written as 3D Slicer writes it.
+    mesh : Mesh, pyvista.PolyData or (V, F)
+        Anything :func:`carpalspec.mesh.as_mesh` takes.
+
+    Raises
+    ------
+    OutputError
+        When the file could not be written whole (``path`` keeps what it held).
+    """
     mesh = as_mesh(mesh)
     path = Path(path)
     suffix = path.suffix.lower()
@@ -155,11 +180,21 @@ def save_mesh(path, mesh) -> None:
 
 
 def sniff_format(data: bytes) -> str | None:
-    """The format a file's first bytes declare (as a suffix), or None when they declare none.
+    """The format a file's first bytes declare, as a suffix.
 
-    Formats with a signature are read by it, whatever the file is called: an ``.iv`` file
-    that is VRML 1.0, a ``.wrl`` that is Open Inventor, a ``.stl`` that is a PLY. OBJ has
-    none and is known by its suffix only.
+    Formats with a signature are read by it, whatever the file is called: an ``.iv`` file that is
+    VRML 1.0, a ``.wrl`` that is Open Inventor, a ``.stl`` that is a PLY. OBJ has none and is known
+    by its suffix only.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's content (its first kilobytes are enough).
+
+    Returns
+    -------
+    str or None
+        E.g. ``".ply"``; None when the bytes declare no format.
     """
     head = data[:256].lstrip(b"\xef\xbb\xbf \t\r\n")
     if head.startswith((b"#Inventor", b"#VRML")):
@@ -178,7 +213,17 @@ def sniff_format(data: bytes) -> str | None:
 
 
 def find_mesh_files(paths) -> list[Path]:
-    """Expand folders to the mesh files inside them (recursively, sorted); keep files as given."""
+    """Expand folders to the mesh files inside them (recursively, sorted); keep files as given.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Files and folders.
+
+    Returns
+    -------
+    list of Path
+    """
     found = []
     for p in map(Path, paths):
         if p.is_dir():

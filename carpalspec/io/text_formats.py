@@ -17,7 +17,20 @@ from .vrml import polygons_to_triangles
 
 
 def merge_identical_vertices(V: np.ndarray, F: np.ndarray):
-    """Merge vertices with bit-identical coordinates (STL stores each corner separately)."""
+    """Merge vertices with bit-identical coordinates (STL stores each corner separately).
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    V : (u, 3) float array
+        The distinct vertices, sorted.
+    F : (m, 3) int array
+        The faces on them.
+    """
     unique, inverse = np.unique(V, axis=0, return_inverse=True)
     return unique, inverse.reshape(-1)[F]
 
@@ -65,7 +78,23 @@ def _parse_stl(data: bytes, path):
 
 
 def parse_off(text: str, *, source: str = "<string>"):
-    """Parse OFF text (``OFF`` header optional, ``#`` comments, polygons fan-triangulated)."""
+    """Parse OFF text (``OFF`` header optional, ``#`` comments, polygons fan-triangulated).
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        The file, named in every error with its line.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+
+    Raises
+    ------
+    MeshReadError
+    """
     lines = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln]
     if lines and lines[0][0].upper().endswith("OFF"):
@@ -89,12 +118,27 @@ def parse_off(text: str, *, source: str = "<string>"):
 
 
 def parse_obj(text: str, *, source: str = "<string>"):
-    """Parse Wavefront OBJ: ``v`` lines and ``f`` polygons, whose corners may be ``i``,
-    ``i/t``, ``i//n`` or ``i/t/n`` (1-based, negative = counted back from the last ``v``).
+    """Parse Wavefront OBJ: ``v`` lines and ``f`` polygons (fan-triangulated).
 
-    A corner is its position index only, so a closed surface stays closed (VTK's reader
-    splits every vertex whose texture or normal index differs). Other statements
-    (``vt``, ``vn``, ``g``, ``usemtl``, ...) are skipped.
+    A corner ``i``, ``i/t``, ``i//n`` or ``i/t/n`` is its position index only (1-based, negative
+    counted back from the last ``v``), so a closed surface stays closed (VTK's reader splits every
+    vertex whose texture or normal index differs). Other statements (``vt``, ``vn``, ``g``,
+    ``usemtl``, ...) are skipped.
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        The file, named in every error with its line.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+
+    Raises
+    ------
+    MeshReadError
     """
     points, index = [], []
     for number, line in enumerate(text.splitlines(), 1):

@@ -393,7 +393,25 @@ def scene_dialect(text: str) -> str | None:
 
 
 def parse_scene(text: str, *, source: str = "<string>"):
-    """Parse Open Inventor 2.1 / VRML 1.0 / VRML 2.0 text into ``(V, F)`` (see the module docstring)."""
+    """Parse Open Inventor 2.1, VRML 1.0 or VRML 2.0 text (see the module docstring).
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        The file, named in every error with its line.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+        Every shape's points, transformed, in one array.
+    F : (m, 3) int64 array
+        Every shape's faces, oriented with the outside out.
+
+    Raises
+    ------
+    MeshReadError
+    """
     dialect = scene_dialect(text)
     header = text.lstrip("\ufeff \t\r\n").splitlines()[0] if text.strip() else ""
     if dialect is None:
@@ -457,7 +475,19 @@ def _checked_index(index: np.ndarray, n_points: int, source: str) -> np.ndarray:
 
 
 def format_iv(V: np.ndarray, F: np.ndarray) -> str:
-    """Open Inventor ASCII text for one shape; ``repr`` floats so a round trip is exact."""
+    """Open Inventor ASCII text for one shape; ``repr`` floats, so a round trip is exact.
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+        Vertices.
+    F : (m, 3) int array
+        Faces.
+
+    Returns
+    -------
+    str
+    """
     points = ",\n".join(" ".join(repr(float(x)) for x in row) for row in V)
     index = ",\n".join(f"{a}, {b}, {c}, -1" for a, b, c in F)
     return (

@@ -45,7 +45,17 @@ def _angle_quality(cot: np.ndarray, edges: Edges):
 
 
 def guess_units(bbox_diagonal: float) -> str:
-    """Guess the length unit of a bone-sized object (1-20 cm across) from its size."""
+    """Guess the length unit of a bone-sized object (1-20 cm across) from its size.
+
+    Parameters
+    ----------
+    bbox_diagonal : float
+        The bounding box's diagonal, in the file's units.
+
+    Returns
+    -------
+    {"m", "mm", "unknown"}
+    """
     if 0.005 <= bbox_diagonal <= 0.5:
         return "m"
     if 5.0 <= bbox_diagonal <= 500.0:
@@ -56,7 +66,57 @@ def guess_units(bbox_diagonal: float) -> str:
 @summarised
 @dataclass(frozen=True)
 class MeshReport:
-    """What :func:`check_mesh` found. ``problems`` block a spectrum; ``notes`` do not."""
+    """What :func:`check_mesh` found: every defect counted. ``problems`` block a spectrum; ``notes`` do not.
+
+    Parameters
+    ----------
+    name : str
+        The mesh's name (its file path when loaded).
+    n_vertices, n_faces : int
+        Counts as given, defects included.
+    n_nonfinite_vertices : int
+        Vertices with a NaN or infinite coordinate.
+    n_out_of_range_faces : int
+        Faces with an index outside ``[0, n_vertices)``.
+    n_degenerate_faces : int
+        Faces repeating a vertex index.
+    n_zero_area_faces : int
+        Faces of (numerically) zero area.
+    n_duplicate_faces : int
+        Faces on the same three vertices as an earlier face.
+    n_duplicate_vertices : int
+        Vertices with the same coordinates as an earlier one.
+    n_unreferenced_vertices : int
+        Vertices no face uses.
+    n_components : int
+        Connected components (by shared edges).
+    n_boundary_edges, n_boundary_loops : int
+        Edges of one face only, and the loops they form (0 for a closed surface).
+    n_nonmanifold_edges, n_nonmanifold_vertices : int
+        Edges of more than two faces; vertices whose faces do not form one fan.
+    n_inconsistent_edges : int
+        Edges whose two faces traverse them in the same direction.
+    euler_characteristic : int
+        ``V - E + F``.
+    genus : int or None
+        Of a closed, connected, manifold surface; None otherwise.
+    area : float
+        Surface area, ``[length units]**2``.
+    bbox_min, bbox_max : (3,) tuple of float
+        Corners of the bounding box, ``[length units]``.
+    unit_guess : {"mm", "m", "unknown"}
+        From the bounding-box diagonal (:func:`guess_units`).
+    min_angle_degrees : float
+        The smallest triangle angle (NaN without valid faces).
+    n_sliver_faces : int
+        Triangles with an angle under :data:`SLIVER_DEGREES`.
+    n_negative_cotan_weights : int
+        Edges whose opposite angles sum to more than 180 degrees.
+    problems : tuple of str
+        The blocking defects, one sentence each.
+    notes : tuple of str
+        What is allowed but worth knowing (boundary, orientation, genus, slivers, units).
+    """
 
     name: str
     n_vertices: int
@@ -107,8 +167,20 @@ class MeshReport:
 
 
 def scale_problem(largest: float, extent: float) -> str:
-    """Why coordinates reaching ``largest`` over an ``extent`` (a bounding-box size) are out of
-    :data:`COORDINATE_LIMITS`, or ``""``."""
+    """Why coordinates reaching ``largest`` over an ``extent`` are out of :data:`COORDINATE_LIMITS`.
+
+    Parameters
+    ----------
+    largest : float
+        The largest absolute coordinate.
+    extent : float
+        A bounding-box size.
+
+    Returns
+    -------
+    str
+        The reason, or ``""`` when the scale is usable.
+    """
     if not largest > COORDINATE_LIMITS[1] and not 0 < extent < COORDINATE_LIMITS[0]:
         return ""
     what = (
@@ -120,18 +192,25 @@ def scale_problem(largest: float, extent: float) -> str:
 
 
 def check_mesh(mesh) -> MeshReport:
-    """Validate a mesh for spectral analysis.
+    """Validate a mesh for spectral analysis; never raises on a defective mesh.
 
-    Never raises on a defective mesh: every defect is counted in the report.
-    Blocking defects (``report.problems``): empty mesh, non-finite
-    coordinates, out-of-range indices, repeated indices in a face, zero-area
-    faces, duplicate faces, duplicate or unreferenced vertices, non-manifold
-    edges or vertices, more than one connected component. Notes (allowed):
-    boundary (an open surface gets the natural Neumann condition, as in the
-    paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the
-    mass matrix do not depend on it), genus > 0, sliver triangles and negative
-    cotangent weights (with the smallest angle), the unit guess.
-    ``mesh``: anything :func:`as_mesh` takes.
+    Blocking defects (``report.problems``): empty mesh, non-finite coordinates, out-of-range
+    indices, repeated indices in a face, zero-area faces, duplicate faces, duplicate or
+    unreferenced vertices, non-manifold edges or vertices, more than one connected component.
+    Notes (allowed): boundary (an open surface gets the natural Neumann condition, as in the
+    paper's eq. 1), inconsistent orientation (the cotangent Laplacian and the mass matrix do not
+    depend on it), genus > 0, sliver triangles and negative cotangent weights (with the smallest
+    angle), the unit guess.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+        Anything :func:`as_mesh` takes.
+
+    Returns
+    -------
+    MeshReport
+        ``report.ok`` is True when nothing blocks a spectrum.
     """
     mesh = as_mesh(mesh)
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # huge or tiny coordinates are
@@ -284,7 +363,21 @@ def _check(mesh: Mesh) -> MeshReport:
 
 
 def require_valid(mesh: Mesh) -> MeshReport:
-    """Return the report, or raise :class:`MeshDefectError` naming every blocking defect."""
+    """The report of a mesh that a spectrum can be computed on.
+
+    Parameters
+    ----------
+    mesh : Mesh
+
+    Returns
+    -------
+    MeshReport
+
+    Raises
+    ------
+    MeshDefectError
+        Naming the mesh and every blocking defect.
+    """
     mesh = as_mesh(mesh)
     report = check_mesh(mesh)
     if not report.ok:

@@ -76,11 +76,25 @@ class Mesh:
 def as_mesh(obj, *, name: str | None = None) -> Mesh:
     """The one conversion of every mesh-like input to a :class:`Mesh`.
 
-    Accepts a ``Mesh``; a ``pyvista.PolyData`` (polygons and triangle strips triangulated
-    on the way in, with a warning saying how many cells were not triangles; lines and
-    points dropped) or any other pyvista data set (its outer surface); anything with
-    ``.vertices`` and ``.faces`` arrays (a ``trimesh.Trimesh``, ...); or a ``(V, F)`` pair.
-    ``name`` (default: the Mesh's own, else ``"mesh"``) is used in every message.
+    Parameters
+    ----------
+    obj : Mesh, pyvista.DataSet, object with ``vertices`` and ``faces``, or (V, F)
+        A ``Mesh`` as it is; a ``pyvista.PolyData`` (polygons and triangle strips triangulated on
+        the way in, with a warning saying how many cells were not triangles; lines and points
+        dropped) or any other pyvista data set (its outer surface); anything with ``.vertices``
+        (n, 3) and ``.faces`` (m, 3) arrays (a ``trimesh.Trimesh``, ...); or a ``(V, F)`` pair of
+        an (n, 3) float array and an (m, 3) integer array (arrays or lists).
+    name : str, optional
+        Used in every message (default: the Mesh's own, else ``"mesh"``).
+
+    Returns
+    -------
+    Mesh
+
+    Raises
+    ------
+    TypeError
+        For anything else, saying what is accepted.
     """
     if isinstance(obj, Mesh):
         return obj if name is None or name == obj.name else Mesh(obj.vertices, obj.faces, name, obj.space)
@@ -99,7 +113,18 @@ def as_mesh(obj, *, name: str | None = None) -> Mesh:
 
 
 def to_polydata(mesh, points: np.ndarray | None = None):
-    """The mesh as a ``pyvista.PolyData`` (``points`` replaces its vertices, e.g. a reconstruction)."""
+    """The mesh as a ``pyvista.PolyData``.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    points : (n, 3) float array, optional
+        Replaces the vertices (e.g. a reconstruction).
+
+    Returns
+    -------
+    pyvista.PolyData
+    """
     import pyvista as pv
 
     mesh = as_mesh(mesh)

@@ -15,7 +15,18 @@ ZERO_AREA_RATIO = 1e-12
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Triangle areas, ``(m,) float64, [length units]**2``."""
+    """Triangle areas.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (m,) float64 array
+        ``[length units]**2``.
+    """
     a, b, c = (vertices[faces[:, i]] for i in range(3))
     return 0.5 * _cross_norm(b - a, c - a)
 
@@ -54,21 +65,51 @@ def _areas_and_zero_area(V: np.ndarray, F: np.ndarray):
 
 
 def surface_area(mesh) -> float:
-    """Total surface area, ``[length units]**2``."""
+    """Total surface area.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+
+    Returns
+    -------
+    float
+        ``[length units]**2``.
+    """
     mesh = as_mesh(mesh)
     return float(face_areas(mesh.vertices, mesh.faces).sum())
 
 
 def enclosed_volume(mesh) -> float:
-    """Signed volume a closed surface encloses, ``[length units]**3`` (positive when its faces
-    are oriented outward): the divergence theorem, a sum of signed tetrahedra."""
+    """Signed volume a closed surface encloses: a sum of signed tetrahedra (the divergence theorem).
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+
+    Returns
+    -------
+    float
+        ``[length units]**3``, positive when the faces are oriented outward.
+    """
     mesh = as_mesh(mesh)
     a, b, c = (mesh.vertices[mesh.faces[:, i]] for i in range(3))
     return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals, ``(n, 3) float64`` (outward for an outward-oriented closed surface)."""
+    """Unit area-weighted vertex normals.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (n, 3) float64 array
+        Outward for an outward-oriented closed surface.
+    """
     n = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     out = np.zeros_like(vertices)
     for c in range(3):
@@ -77,6 +118,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """A third of the area of the triangles around each vertex (the barycentric lumped mass),
-    ``(n,) float64, [length units]**2``."""
+    """A third of the area of the triangles around each vertex (the barycentric lumped mass).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (n,) float64 array
+        ``[length units]**2``.
+    """
     return np.bincount(faces.ravel(), np.repeat(face_areas(vertices, faces) / 3, 3), minlength=len(vertices))

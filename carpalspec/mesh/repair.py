@@ -17,8 +17,20 @@ from .topology import _n_components, _nonmanifold_vertices, undirected_edges, un
 @summarised
 @dataclass(frozen=True, eq=False)
 class RepairResult:
-    """The repaired mesh, one line per change :func:`repair` made, and the share of the
-    surface it removed (of the area the file's valid, distinct faces describe)."""
+    """The repaired mesh and what :func:`repair` did to it.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The repaired mesh.
+    changes : tuple of str
+        One line per change made, in the order made.
+    report : MeshReport
+        :func:`check_mesh` of the repaired mesh: what remains.
+    area_removed : float
+        The share (0 to 1) of the surface removed, of the area the file's valid, distinct faces
+        describe.
+    """
 
     mesh: Mesh
     changes: tuple[str, ...]
@@ -45,17 +57,38 @@ def repair(
 ) -> RepairResult:
     """Fix what can be fixed without inventing geometry, and say what changed.
 
-    In order: drop faces with out-of-range indices or non-finite vertices;
-    merge vertices closer than ``merge_tolerance`` (0: identical coordinates);
-    drop faces with a repeated index, zero area, or duplicating another face;
-    drop every face on a non-manifold edge (``remove_nonmanifold``; this opens
-    small holes, which the Neumann condition then treats as boundary); keep the
-    component with the largest area; drop unreferenced vertices; orient faces
-    consistently, outward for a closed surface. Holes are not filled: that
-    would invent surface. Read ``result.report`` to see what remains.
-    ``mesh``: anything :func:`as_mesh` takes. ``max_area_removed`` (a fraction,
-    e.g. :data:`REPAIR_REFUSED`): raise :class:`~carpalspec.errors.MeshDefectError`
-    rather than return a repair that removes more of the area than that.
+    In order: drop faces with out-of-range indices or non-finite vertices; merge vertices closer
+    than ``merge_tolerance`` (0: identical coordinates); drop faces with a repeated index, zero
+    area, or duplicating another face; drop every face on a non-manifold edge (this opens small
+    holes, which the Neumann condition then treats as boundary); keep the component with the
+    largest area; drop unreferenced vertices; orient faces consistently, outward for a closed
+    surface. Holes are not filled: that would invent surface.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+        Anything :func:`as_mesh` takes.
+    merge_tolerance : float
+        Vertices closer than this (``[length units]``) are merged; 0 merges identical ones only.
+    remove_nonmanifold : bool
+        Drop the faces on non-manifold edges and at non-manifold vertices.
+    keep_largest_component : bool
+        Keep only the component of the largest area.
+    orient : bool
+        Orient the faces consistently (outward when closed).
+    max_area_removed : float, optional
+        A share (e.g. :data:`REPAIR_REFUSED`): refuse a repair that would remove more of the area.
+
+    Returns
+    -------
+    RepairResult
+        ``result.report`` says what remains.
+
+    Raises
+    ------
+    RepairError
+        When the repair would remove more than ``max_area_removed`` of the area (a fragment, not
+        the bone).
     """
     mesh = as_mesh(mesh)
     V = np.array(mesh.vertices)
@@ -152,7 +185,18 @@ def _orient(V: np.ndarray, F: np.ndarray, changes: list) -> np.ndarray:
 
 
 def simplify(mesh, reduction: float) -> Mesh:
-    """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch)."""
+    """Quadric decimation removing ``reduction`` of the faces, then :func:`repair` (decimation can pinch).
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    reduction : float
+        The share of the faces to remove, in (0, 1).
+
+    Returns
+    -------
+    Mesh
+    """
     import fast_simplification
 
     mesh = as_mesh(mesh)

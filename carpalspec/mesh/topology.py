@@ -13,11 +13,25 @@ from scipy.sparse.csgraph import connected_components
 
 
 def unique_rows(A: np.ndarray):
-    """Unique rows of a non-negative integer array: ``(rows, first_index, inverse, counts)``.
+    """Unique rows of a non-negative integer array, fast.
 
-    Through one int64 key per row, since 1-D ``np.unique`` is ~10x faster
-    than ``axis=0``; the key is exact while ``base ** ncols`` fits in int64,
-    else this falls back to ``axis=0``.
+    Through one int64 key per row, since 1-D ``np.unique`` is ~10x faster than ``axis=0``; the key
+    is exact while ``base ** ncols`` fits in int64, else this falls back to ``axis=0``.
+
+    Parameters
+    ----------
+    A : (r, c) non-negative int array
+
+    Returns
+    -------
+    rows : (u, c) array
+        The unique rows, sorted.
+    first_index : (u,) int array
+        Where each first occurs in ``A``.
+    inverse : (r,) int array
+        The unique row of each row of ``A``.
+    counts : (u,) int array
+        How often each occurs.
     """
     A = np.asarray(A, dtype=np.int64)
     if len(A) == 0:
@@ -51,6 +65,21 @@ class Edges(NamedTuple):
 
 
 def undirected_edges(F: np.ndarray) -> Edges:
+    """The edges of a triangle mesh, each once, with the map from the faces' half-edges.
+
+    Parameters
+    ----------
+    F : (m, 3) int array
+        Faces.
+
+    Returns
+    -------
+    Edges
+        ``half`` (3m, 2) the half-edges (face edges 01, 12, 20 of every face in turn), ``edges``
+        (e, 2) each edge once with its smaller index first, ``inverse`` (3m,) the edge of each
+        half-edge, ``counts`` (e,) the faces on each edge, ``order`` (3m,) the half-edges sorted
+        by edge.
+    """
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64)
     lo, hi = np.minimum(half[:, 0], half[:, 1]), np.maximum(half[:, 0], half[:, 1])
     # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x
@@ -68,7 +97,17 @@ def undirected_edges(F: np.ndarray) -> Edges:
 
 
 def boundary_vertices(faces: np.ndarray) -> np.ndarray:
-    """Sorted indices of the vertices on a boundary edge (an edge of one face only)."""
+    """Sorted indices of the vertices on a boundary edge (an edge of one face only).
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (b,) int64 array
+        Empty for a closed surface.
+    """
     F = np.asarray(faces, dtype=np.int64)
     if len(F) == 0:
         return np.zeros(0, dtype=np.int64)

@@ -27,7 +27,20 @@ MM_PER_UNIT = {"mm": 1.0, "m": 1000.0}
 @summarised
 @dataclass(frozen=True)
 class InvarianceRow:
-    """One transformed copy: what was done and how far its GPS moved."""
+    """One transformed copy of the invariance experiment: what was done and how far its GPS moved.
+
+    Parameters
+    ----------
+    mesh : str
+        The mesh's name.
+    transform : {"scale", "rotate", "translate"}
+    axis : {"x", "y", "z", ""}
+        The axis of a rotation or translation ("" for a scale).
+    amount : float
+        The factor, the degrees, or the millimetres.
+    nmse : float
+        ``||GPS_o - GPS_w||^2 / ||GPS_o||^2`` of the normalised GPS.
+    """
 
     mesh: str
     transform: str  # "scale", "rotate" or "translate"
@@ -37,7 +50,17 @@ class InvarianceRow:
 
 
 def rotation_matrix(axis: int, degrees: float) -> np.ndarray:
-    """Rotation about coordinate axis ``axis`` (0, 1, 2) by ``degrees``."""
+    """Rotation about a coordinate axis.
+
+    Parameters
+    ----------
+    axis : {0, 1, 2}
+    degrees : float
+
+    Returns
+    -------
+    (3, 3) float64 array
+    """
     t = np.deg2rad(degrees)
     c, s = np.cos(t), np.sin(t)
     i, j = [a for a in range(3) if a != axis]
@@ -47,10 +70,21 @@ def rotation_matrix(axis: int, degrees: float) -> np.ndarray:
 
 
 def transformed_copies(mesh, *, units: str = "auto"):
-    """Yield ``(transform, axis, amount, Mesh)`` for every copy of the experiment.
+    """Every transformed copy of the invariance experiment, one at a time.
 
-    ``units`` ("mm", "m" or "auto": the unit guess of :func:`check_mesh`)
-    converts the millimetre translations to the mesh's unit.
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    units : {"auto", "mm", "m"}
+        Converts the millimetre translations to the mesh's unit (``"auto"``: the unit guess of
+        :func:`check_mesh`).
+
+    Yields
+    ------
+    transform : str
+    axis : str
+    amount : float
+    copy : Mesh
     """
     mesh = as_mesh(mesh)
     if units == "auto":
@@ -72,7 +106,23 @@ def transformed_copies(mesh, *, units: str = "auto"):
 
 
 def invariance_experiment(mesh, k: int = 30, *, units: str = "auto", **spectrum_options) -> list[InvarianceRow]:
-    """Run the experiment on one mesh; ``spectrum_options`` go to :func:`carpalspec.spectrum`."""
+    """The paper's invariance experiment on one mesh: scaled, rotated and translated copies.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    k : int
+        GPS coordinates compared.
+    units : {"auto", "mm", "m"}
+        The mesh's unit, for the millimetre translations (``"auto"``: :func:`check_mesh`'s guess).
+    **spectrum_options
+        Passed to :func:`carpalspec.spectrum` (``stiffness``, ``mass``, ``tol``, ...).
+
+    Returns
+    -------
+    list of InvarianceRow
+        One per copy: 3 scales, 7 angles about each of 3 axes, 4 shifts along each.
+    """
     mesh = as_mesh(mesh)
     reference = gps_signature(spectrum(mesh, k, vectors=False, **spectrum_options))
     rows = []

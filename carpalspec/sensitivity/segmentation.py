@@ -36,8 +36,28 @@ VARIANT = "cotan, consistent mass"
 
 
 def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0, surface=None):
-    """``(mask, affine)`` of one perturbation of a boolean mask (see the module docstring).
-    ``surface`` (the mask's own mesh, LPS mm) is needed by ``scale`` only."""
+    """One perturbation of a boolean mask (see the module docstring).
+
+    Parameters
+    ----------
+    mask : (ni, nj, nk) bool array
+    affine : (4, 4) float array
+        Voxel index to LPS mm.
+    perturbation : str
+        One of :data:`PERTURBATIONS`.
+    level : float
+        Its level (voxels, a cut level, a block size, a fraction or a scale factor).
+    seed : int
+        For ``flip``.
+    surface : Mesh, optional
+        The mask's own surface (LPS mm); needed by ``scale`` only.
+
+    Returns
+    -------
+    mask : (mi, mj, mk) bool array
+    affine : (4, 4) float array
+        Of the returned grid: padded for ``dilate`` and ``smooth``, coarser for ``voxel``.
+    """
     from scipy import ndimage
 
     if perturbation == "dilate":
@@ -107,13 +127,32 @@ def segmentation_study(
     base=None,
     on_level=None,
 ):
-    """Each perturbation of one label's mask against the unperturbed mask.
+    """Each perturbation of one label's mask against the unperturbed mask, meshed by the same pipeline.
 
-    Returns ``(rows, failures)``: :class:`~carpalspec.sensitivity.tessellation.RobustnessRow` s with
-    ``perturbation`` and ``level`` (the unperturbed mask first, ``perturbation="none"``, level 0),
-    and ``(perturbation, level, reason)`` for those that could not be meshed or solved.
-    ``base``: the unperturbed surface when the caller has meshed it already.
-    ``on_level(perturbation, level)`` is called before each (progress).
+    Parameters
+    ----------
+    volume : LabelVolume
+    label : int
+    bone : str
+    k : int
+        Eigenpairs per surface.
+    perturbations : dict of str to tuple of float, optional
+        Name to levels (default :data:`PERTURBATIONS`).
+    target_vertices : int, optional
+        Of every surface (default that of :func:`carpalspec.volumes.label_surfaces`).
+    seed : int
+        Of ``flip``.
+    base : Mesh, optional
+        The unperturbed surface when the caller has meshed it already.
+    on_level : callable, optional
+        ``on_level(perturbation, level)`` before each (progress).
+
+    Returns
+    -------
+    rows : list of RobustnessRow
+        With ``perturbation`` and ``level``; the unperturbed mask first (``perturbation="none"``).
+    failures : list of (str, float, str)
+        ``(perturbation, level, reason)`` for those that could not be meshed or solved.
     """
     from ..errors import CarpalspecError
 

@@ -47,10 +47,38 @@ def variance_share(ratio):
 @summarised
 @dataclass(frozen=True)
 class RobustnessRow:
-    """One (mesh, variant, perturbation, level) of a study; ``level`` 0 is the reference (the
-    full-resolution mesh; the unperturbed mask in :mod:`carpalspec.sensitivity.segmentation`).
-    ``perturbation``: ``decimate`` (``level`` = ``reduction``), or one of the segmentation
-    perturbations (``reduction`` 0)."""
+    """One (mesh, variant, perturbation, level) of a tessellation or segmentation study.
+
+    Parameters
+    ----------
+    mesh : str
+    variant : str
+        The operators (e.g. ``"cotan, consistent mass"``).
+    reduction : float
+        The share of the faces removed (0 for a segmentation perturbation).
+    jitter : float
+        The vertex noise, in mean edge lengths.
+    n_vertices : int
+    nmse : float
+        Of the normalised GPS against the reference.
+    max_relative_error : float
+        The largest relative change of a GPS coordinate.
+    area_change : float
+        Relative change of the surface area.
+    eigenvalue_drift : float
+        The largest relative change of an eigenvalue.
+    leading_within_tolerance : int
+        Leading coordinates whose relative error stays below 0.1%.
+    relative_errors : tuple of float
+        Per GPS coordinate.
+    gps : tuple of float
+        The normalised GPS at this level.
+    perturbation : str
+        ``"decimate"`` (``level`` is ``reduction``), ``"none"`` (the unperturbed mask) or one of
+        :data:`PERTURBATIONS`.
+    level : float
+        0 is the reference (the full-resolution mesh, or the unperturbed mask).
+    """
 
     mesh: str
     variant: str
@@ -74,13 +102,36 @@ class RobustnessRow:
 
 
 def mean_edge_length(mesh) -> float:
+    """The mean length of the faces' edges (interior edges counted twice, as each face has them).
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+
+    Returns
+    -------
+    float
+        ``[length units]``.
+    """
     mesh = as_mesh(mesh)
     V, F = mesh.vertices, mesh.faces
     return float(np.mean([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)]))
 
 
 def jitter(mesh, fraction: float, *, seed: int = 0) -> Mesh:
-    """Move every vertex by Gaussian noise of RMS length ``fraction`` of the mean edge length."""
+    """Move every vertex by Gaussian noise of RMS length ``fraction`` of the mean edge length.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    fraction : float
+        In [0, 1).
+    seed : int
+
+    Returns
+    -------
+    Mesh
+    """
     mesh = as_mesh(mesh)
     rng = np.random.default_rng(seed)
     sigma = fraction * mean_edge_length(mesh) / np.sqrt(3.0)
@@ -88,7 +139,17 @@ def jitter(mesh, fraction: float, *, seed: int = 0) -> Mesh:
 
 
 def leading_within(errors: np.ndarray, tol: float) -> int:
-    """How many leading entries are below ``tol`` before the first that is not."""
+    """How many leading entries are below ``tol`` before the first that is not.
+
+    Parameters
+    ----------
+    errors : (k,) float array
+    tol : float
+
+    Returns
+    -------
+    int
+    """
     bad = np.flatnonzero(~(np.asarray(errors) < tol))
     return int(bad[0]) if bad.size else len(errors)
 
@@ -96,13 +157,30 @@ def leading_within(errors: np.ndarray, tol: float) -> int:
 def robustness_study(
     mesh, k: int = 30, *, reductions=REDUCTIONS, variants=None, jitter_fraction: float = 0.0, seed: int = 0
 ):
-    """Run the study on one mesh.
+    """The tessellation study of one mesh: its GPS at fewer vertices, under each operator variant.
 
-    Returns ``(rows, failures)``: a :class:`RobustnessRow` per variant and
-    level (the full-resolution mesh first, level 0), and a list of
-    ``(variant, reduction, reason)`` for levels that could not be computed
-    (e.g. too few vertices left for ``k`` eigenpairs). Deterministic for a
-    given ``seed`` (used only by the jitter).
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    k : int
+        Eigenpairs per level.
+    reductions : sequence of float
+        Shares of the faces removed by quadric decimation, each in (0, 1).
+    variants : dict of str to dict, optional
+        Label to :func:`carpalspec.spectrum` options (default: consistent and lumped mass, and
+        intrinsic Delaunay).
+    jitter_fraction : float
+        Vertex noise added after decimation, in mean edge lengths.
+    seed : int
+        Of the jitter; the study is deterministic for a given seed.
+
+    Returns
+    -------
+    rows : list of RobustnessRow
+        Per variant and level, the full-resolution mesh first (level 0).
+    failures : list of (str, float, str)
+        ``(variant, reduction, reason)`` for levels that could not be computed (e.g. too few
+        vertices left for ``k`` eigenpairs).
     """
     variants = VARIANTS if variants is None else variants
     mesh = as_mesh(mesh)
@@ -178,7 +256,17 @@ def compared_row(
 
 
 def population_spread(signatures) -> np.ndarray:
-    """Between-subject standard deviation (ddof=1) of each normalised GPS coordinate."""
+    """Between-subject standard deviation (ddof=1) of each normalised GPS coordinate.
+
+    Parameters
+    ----------
+    signatures : sequence of Signature
+        One per subject, of one bone.
+
+    Returns
+    -------
+    (k,) float64 array
+    """
     values = np.array([s.values for s in signatures])
     if len(values) < 3:
         raise ValueError(f"a population needs at least 3 meshes for a spread, got {len(values)}")
@@ -186,12 +274,25 @@ def population_spread(signatures) -> np.ndarray:
 
 
 def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
-    """Per row: the ratio ``|GPS - GPS_full|`` / population SD per coordinate, the largest ratio (its
-    coordinate and :func:`variance_share`), and the reliable count.
+    """A study's GPS changes in units of the population's spread, per row.
 
-    A coordinate is reliable when its ratio is below ``RELIABLE_RATIO``;
-    ``reliable_leading`` counts the leading reliable coordinates (the ones a
-    study can use at that resolution).
+    A coordinate is reliable when its ratio is below :data:`RELIABLE_RATIO`; ``reliable_leading``
+    counts the leading reliable coordinates (the ones a study can use at that resolution).
+
+    Parameters
+    ----------
+    rows : sequence of RobustnessRow
+        Of :func:`robustness_study` or :func:`segmentation_study`, their references at level 0.
+    spread : (k,) float array
+        The between-subject SD per coordinate (:func:`population_spread`).
+
+    Returns
+    -------
+    list of dict
+        Per row: ``mesh, variant, perturbation, level, reduction, n_vertices``, ``worst_ratio``
+        (the largest ``|GPS - GPS_full|`` / SD), ``worst_coordinate``, ``worst_variance_share``
+        (:func:`variance_share` of it), ``reliable_leading``, ``reliable_total`` and the ratio per
+        coordinate.
     """
     full = {(r.mesh, r.variant): np.array(r.gps) for r in rows if r.level == 0.0}
     out = []

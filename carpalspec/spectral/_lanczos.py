@@ -48,10 +48,13 @@ def _blas_controller() -> ThreadpoolController:
 def one_blas_thread():
     """A context manager limiting BLAS (and OpenMP) pools to one thread.
 
-    threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on
-    each call: 1.2 ms once pyvista's VTK libraries are loaded, as much as
-    the eigh it wraps. The controller is built once, at the first call,
-    which comes after this module has loaded numpy's and scipy's BLAS.
+    threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on each call: 1.2 ms once
+    pyvista's VTK libraries are loaded, as much as the eigh it wraps. The controller is built once,
+    at the first call, which comes after this module has loaded numpy's and scipy's BLAS.
+
+    Returns
+    -------
+    context manager
     """
     return _blas_controller().limit(limits=1)
 

@@ -101,7 +101,7 @@ DEGENERACY_RTOL = 1e-3
 class Spectrum:
     """The first ``k`` non-trivial Laplace-Beltrami eigenpairs of a mesh.
 
-    Attributes
+    Parameters
     ----------
     values : (k,) float64, [length units]**-2
         ``lambda_1 <= ... <= lambda_k``.
@@ -292,11 +292,19 @@ def eigensolve(
     stiffness_label, mass_label : str
         Recorded in the Spectrum as the operators ``L`` and ``M`` were built with;
         they select nothing (:func:`spectrum` builds and labels them).
-    dirichlet : array of int, optional
+    name : str
+        The mesh, named in every error and recorded in the Spectrum.
+    dirichlet : (d,) int array, optional
         Vertices held at ``phi = 0`` (a Dirichlet condition; e.g. the
         boundary of an open surface). The problem is then solved on the
         other vertices: there is no zero mode, ``values`` are its first ``k``
         eigenvalues and the vectors are 0 on these vertices.
+
+    Returns
+    -------
+    Spectrum
+        ``values`` (k,), ``vectors`` (n, k) M-orthonormal (None with ``vectors=False``), the
+        zero mode's value, residuals and backward errors per pair.
 
     Raises
     ------
@@ -405,19 +413,45 @@ def spectrum(
     backend: str = "auto",
     boundary: str = "neumann",
 ) -> Spectrum:
-    """Validate ``mesh`` and compute its first ``k`` non-trivial eigenpairs.
+    """Validate a mesh and compute its first ``k`` non-trivial Laplace-Beltrami eigenpairs.
 
-    ``mesh``: a :class:`~carpalspec.Mesh`, a ``pyvista.PolyData``, anything with
-    ``.vertices`` and ``.faces`` (e.g. a ``trimesh.Trimesh``) or a ``(V, F)`` pair
-    (see :func:`carpalspec.mesh.as_mesh`).
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+        A :class:`~carpalspec.Mesh`, a ``pyvista.PolyData``, anything with ``.vertices`` and
+        ``.faces`` (e.g. a ``trimesh.Trimesh``) or a ``(V, F)`` pair of an (n, 3) float array and
+        an (m, 3) integer array (see :func:`carpalspec.mesh.as_mesh`).
+    k : int
+        Non-trivial pairs, ``1 <= k <= n - 2``.
+    stiffness : {"cotan", "intrinsic_delaunay"}
+        The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
+        negative weights; for meshes with slivers).
+    mass : {"full", "voronoi", "barycentric"}
+        The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
+    tol : float
+        Convergence tolerance: the relative residual of each pair, in [1e-14, 0.01].
+    backend : {"auto", "cholmod", "cholespy", "superlu"}
+        The sparse Cholesky factorisation; ``"auto"``: the first installed.
+    boundary : {"neumann", "dirichlet"}
+        ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
+        surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
+    vectors : bool
+        Keep the eigenvectors (False saves their memory; the GPS needs only the values).
 
-    ``boundary``: ``"neumann"`` (the natural condition of the paper's eq. 1)
-    or ``"dirichlet"`` (``phi = 0`` on the boundary vertices of an open
-    surface; a closed surface has none and is refused with ValueError).
+    Returns
+    -------
+    Spectrum
+        ``values`` (k,) ascending, ``vectors`` (n, k) M-orthonormal with an intrinsic sign.
 
-    Raises :class:`~carpalspec.errors.MeshDefectError` (naming the mesh and
-    each defect) for a mesh whose spectrum is not well defined; see
-    :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
+    Raises
+    ------
+    MeshDefectError
+        Naming the mesh and each defect, for a mesh whose spectrum is not well defined; see
+        :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
+    ValueError
+        For ``boundary="dirichlet"`` on a closed surface, which has no boundary.
+    SolverError
+        When the eigensolver cannot deliver pairs it can vouch for.
     """
     return mesh_spectrum(
         mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors, backend=backend, boundary=boundary
@@ -435,7 +469,33 @@ def mesh_spectrum(
     backend: str = "auto",
     boundary: str = "neumann",
 ):
-    """``(Spectrum, Operators)``: the one validate -> operators -> solve path (see :func:`spectrum`)."""
+    """The one validate, operators, solve path (see :func:`spectrum`), with the operators it built.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    k : int
+        Non-trivial pairs.
+    stiffness : {"cotan", "intrinsic_delaunay"}
+        The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
+        negative weights; for meshes with slivers).
+    mass : {"full", "voronoi", "barycentric"}
+        The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
+    tol : float
+        Convergence tolerance: the relative residual of each pair, in [1e-14, 0.01].
+    backend : {"auto", "cholmod", "cholespy", "superlu"}
+        The sparse Cholesky factorisation; ``"auto"``: the first installed.
+    boundary : {"neumann", "dirichlet"}
+        ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
+        surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
+    vectors : bool
+        Keep the eigenvectors.
+
+    Returns
+    -------
+    spectrum : Spectrum
+    operators : Operators
+    """
     from ..mesh import as_mesh, boundary_vertices, require_valid
     from .operators import laplace_beltrami
 

@@ -20,7 +20,22 @@ from .gps import gps_embedding
 
 
 def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
-    """A ``pyvista.PolyData`` of ``mesh`` (or of ``points`` on its faces) carrying ``spec``."""
+    """A ``pyvista.PolyData`` of a mesh carrying its eigenfunctions and GPS embedding as point arrays.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    spec : Spectrum
+        With vectors, one entry per vertex.
+    points : (n, 3) float array, optional
+        Other positions of the same vertices (e.g. a reconstruction).
+
+    Returns
+    -------
+    pyvista.PolyData
+        Point arrays ``phi_1..phi_k`` and ``gps_embedding_1..k``, field data ``eigenvalues``,
+        ``area``, ``zero_value`` and the provenance fields.
+    """
     mesh = as_mesh(mesh)
     if spec.vectors is None:
         raise ValueError(f"{spec.name}: the spectrum was computed without eigenvectors (vectors=False)")
@@ -46,7 +61,20 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
 
 
 def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
-    """Write :func:`spectrum_polydata` to ``path`` (``.vtp``), atomically."""
+    """Write :func:`spectrum_polydata` to a ``.vtp`` file (ParaView, 3D Slicer), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Ending in ``.vtp``.
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    spec : Spectrum
+    points : (n, 3) float array, optional
+
+    Returns
+    -------
+    Path
+    """
     path = Path(path)
     if path.suffix.lower() != ".vtp":
         raise ValueError(f"{path}: eigenfunctions are written as .vtp (VTK XML PolyData)")

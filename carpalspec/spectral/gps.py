@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 class Signature:
     """The GPS shape signature of one mesh.
 
-    Attributes
+    Parameters
     ----------
     values : (k,) float64
         GPS coordinates: ``1/sqrt(lambda_i * A)`` (dimensionless) if
@@ -77,7 +77,20 @@ def gps_values(eigenvalues, area: float, normalize: bool = True) -> np.ndarray:
 
 
 def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
-    """The GPS shape signature (paper eq. 3) of a spectrum."""
+    """The GPS shape signature (the paper's eq. 3) of a spectrum.
+
+    Parameters
+    ----------
+    spec : Spectrum
+    normalize : bool
+        ``1/sqrt(lambda_i * A)``, dimensionless and scale-invariant (True), or
+        ``1/sqrt(lambda_i)`` in [length units], which keeps the size (False).
+
+    Returns
+    -------
+    Signature
+        ``values`` (k,), with the eigenvalues, the area and the operators it came from.
+    """
     lam = np.asarray(spec.values, dtype=np.float64)
     return Signature(
         gps_values(lam, spec.area, normalize),
@@ -92,10 +105,19 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
 
 
 def gps_embedding(spec: Spectrum) -> np.ndarray:
-    """Point-wise GPS embedding (paper eq. 2): ``phi_i(s) / sqrt(lambda_i)``, shape ``(n, k)``.
+    """Point-wise GPS embedding (the paper's eq. 2): ``phi_i(s) / sqrt(lambda_i)``.
 
-    With M-orthonormal ``phi`` this is in [length units]; its squared
-    Euclidean distances sum the Green's-function expansion of the paper.
+    With M-orthonormal ``phi`` this is in [length units]; its squared Euclidean distances sum the
+    Green's-function expansion of the paper.
+
+    Parameters
+    ----------
+    spec : Spectrum
+        With vectors.
+
+    Returns
+    -------
+    (n, k) float64 array
     """
     if spec.vectors is None:
         raise ValueError(f"{spec.name}: the spectrum was computed without eigenvectors")
@@ -103,7 +125,23 @@ def gps_embedding(spec: Spectrum) -> np.ndarray:
 
 
 def shape_distance(a: Signature, b: Signature, *, n: int | None = None) -> float:
-    """The l2 distance between two signatures over their first ``n`` coordinates."""
+    """The l2 distance between two signatures over their first ``n`` coordinates.
+
+    Parameters
+    ----------
+    a, b : Signature
+    n : int, optional
+        Coordinates compared (default all they share).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        For signatures whose recorded operators or boundary conditions differ, saying which.
+    """
     if a.normalized != b.normalized:
         raise ValueError("cannot compare a normalised with an unnormalised signature")
     differ = [
@@ -123,7 +161,16 @@ def shape_distance(a: Signature, b: Signature, *, n: int | None = None) -> float
 
 
 def nmse(reference, other) -> float:
-    """``||ref - other||^2 / ||ref||^2`` (the paper's section 2.4.1), on arrays or signatures."""
+    """Normalised mean squared error ``||ref - other||^2 / ||ref||^2`` (the paper's section 2.4.1).
+
+    Parameters
+    ----------
+    reference, other : (k,) float array or Signature
+
+    Returns
+    -------
+    float
+    """
     ref = np.asarray(getattr(reference, "values", reference), dtype=np.float64)
     oth = np.asarray(getattr(other, "values", other), dtype=np.float64)
     if ref.shape != oth.shape:

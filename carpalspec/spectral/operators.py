@@ -40,7 +40,7 @@ AREA_RTOL = 1e-9
 class Operators:
     """Stiffness and mass matrices of one mesh.
 
-    Attributes
+    Parameters
     ----------
     stiffness : (n, n) scipy.sparse.csc_matrix, positive semi-definite, [dimensionless]
     mass : (n, n) scipy.sparse.csc_matrix, [length units]**2
@@ -88,6 +88,11 @@ def laplace_beltrami(
         The surface area when the caller has it (check_mesh's report); else computed here.
         ``M.sum()`` is checked against it.
 
+    Returns
+    -------
+    Operators
+        ``stiffness`` L (n, n) and ``mass`` M (n, n), CSC, with the area and their kinds.
+
     Raises
     ------
     ValueError
@@ -129,7 +134,26 @@ def _check_scale(V: np.ndarray, name: str) -> None:
 
 
 def check_operators(L, M, area: float, *, n: int, name: str = "mesh") -> None:
-    """Raise :class:`SolverError` unless ``L`` and ``M`` look like what they claim to be."""
+    """Check that ``L`` and ``M`` are what they claim to be, before a solve trusts them.
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+        Stiffness: symmetric, rows summing to zero.
+    M : (n, n) sparse matrix
+        Mass: symmetric, summing to ``area``.
+    area : float
+        The surface area.
+    n : int
+        The number of vertices.
+    name : str
+        Named in the error.
+
+    Raises
+    ------
+    SolverError
+        Naming the first check that fails (shape, finiteness, symmetry, row sums, total mass).
+    """
 
     def fail(what):
         raise SolverError(f"{name}: the Laplace-Beltrami operators are wrong: {what}")

@@ -36,7 +36,7 @@ from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
 class EigenBasis:
     """The eigenbasis of one mesh, computed once, for projections at many k.
 
-    Attributes
+    Parameters
     ----------
     mesh : Mesh
     spectrum : Spectrum
@@ -119,9 +119,38 @@ def eigenbasis(
     backend: str = "auto",
     boundary: str = "neumann",
 ) -> EigenBasis:
-    """Validate ``mesh`` (anything :func:`carpalspec.mesh.as_mesh` takes) and compute its first
-    ``K`` eigenfunctions (the zero mode and K - 1 more; under ``boundary="dirichlet"`` the K
-    lowest Dirichlet modes), by the path :func:`carpalspec.spectrum` takes."""
+    """Validate a mesh and compute its first ``K`` eigenfunctions, by the path :func:`carpalspec.spectrum` takes.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+        Anything :func:`carpalspec.mesh.as_mesh` takes.
+    K : int
+        Eigenfunctions in the basis: the zero mode and ``K - 1`` more (under
+        ``boundary="dirichlet"`` the ``K`` lowest Dirichlet modes).
+    stiffness : {"cotan", "intrinsic_delaunay"}
+        The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
+        negative weights; for meshes with slivers).
+    mass : {"full", "voronoi", "barycentric"}
+        The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
+    tol : float
+        Convergence tolerance: the relative residual of each pair, in [1e-14, 0.01].
+    backend : {"auto", "cholmod", "cholespy", "superlu"}
+        The sparse Cholesky factorisation; ``"auto"``: the first installed.
+    boundary : {"neumann", "dirichlet"}
+        ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
+        surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
+
+    Returns
+    -------
+    EigenBasis
+        ``basis`` (n, K); ``reconstruct(k)``, ``reconstruction_error()`` and ``write_vtp``.
+
+    Raises
+    ------
+    MeshDefectError
+        For a mesh whose spectrum is not well defined.
+    """
     if not (isinstance(K, (int, np.integer)) and K >= 2):
         raise ValueError(f"K must be an integer >= 2 (the zero mode and at least one more), got {K!r}")
     mesh = as_mesh(mesh)

@@ -16,8 +16,18 @@ from .gps import Signature, gps_values
 
 
 def signature_row(sig: Signature) -> dict:
-    """One table row: eigenvalues, normalised and unnormalised GPS (both from the same solve), as
-    Python floats (a CSV writer gives each its shortest exact text)."""
+    """One table row of a signature, as Python floats (a CSV writer gives each its shortest exact text).
+
+    Parameters
+    ----------
+    sig : Signature
+
+    Returns
+    -------
+    dict
+        ``mesh``, ``area``, ``lambda_1..k``, ``gps_1..k`` (normalised) and ``gps_raw_1..k``
+        (unnormalised), both from the same solve.
+    """
     lam = sig.eigenvalues
     row = {"mesh": sig.name, "area": float(sig.area)}
     row.update({f"lambda_{i}": float(x) for i, x in enumerate(lam, 1)})
@@ -29,11 +39,25 @@ def signature_row(sig: Signature) -> dict:
 def save_signatures(path, signatures, *, provenance: dict | None = None) -> None:
     """Write signatures to ``.csv`` (one row per mesh, full precision) or ``.npz``, atomically.
 
-    With the table goes its provenance: the operators and boundary condition of the
-    signatures, package versions, and any ``provenance`` entries given (k, tol, the
-    Cholesky backend, ...). A ``.csv`` gets it in a sidecar ``.json`` of the same name
-    (``gps.csv`` -> ``gps.json``), which pandas and spreadsheets need not know about; an
-    ``.npz`` holds it as the JSON string ``provenance``. :func:`load_signatures` reads both.
+    With the table goes its provenance: the operators and boundary condition of the signatures,
+    package versions, and any ``provenance`` entries given (k, tol, the Cholesky backend, ...). A
+    ``.csv`` gets it in a sidecar ``.json`` of the same name (``gps.csv``: ``gps.json``), which
+    pandas and spreadsheets need not know about; an ``.npz`` holds it as the JSON string
+    ``provenance``. :func:`load_signatures` reads both.
+
+    Parameters
+    ----------
+    path : str or Path
+    signatures : sequence of Signature
+        Of one kind of operators and boundary condition (mixing them is refused).
+    provenance : dict, optional
+        More entries for the record.
+
+    Raises
+    ------
+    ValueError
+        For signatures of different operators or boundary conditions.
+    OutputError
     """
     path = Path(path)
     signatures = list(signatures)
@@ -68,7 +92,18 @@ def save_signatures(path, signatures, *, provenance: dict | None = None) -> None
 
 
 def read_provenance(path) -> dict:
-    """The provenance :func:`save_signatures` wrote beside or into ``path`` (empty if none)."""
+    """The provenance :func:`save_signatures` wrote beside or into a table.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.csv`` (its ``.json`` beside it is read) or the ``.npz``.
+
+    Returns
+    -------
+    dict
+        Empty if there is none.
+    """
     path = Path(path)
     try:
         if path.suffix.lower() == ".npz":
@@ -81,8 +116,22 @@ def read_provenance(path) -> dict:
 
 
 def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
-    """Read signatures written by :func:`save_signatures` (eigenvalues and areas are stored;
-    the operators and boundary condition come from the provenance record when there is one)."""
+    """Read signatures written by :func:`save_signatures` (``.csv`` with its ``.json``, or ``.npz``).
+
+    Eigenvalues and areas are stored; the operators and boundary condition come from the provenance
+    record when there is one.
+
+    Parameters
+    ----------
+    path : str or Path
+    normalize : bool
+        Give the normalised (True) or the unnormalised GPS.
+
+    Returns
+    -------
+    list of Signature
+        One per row.
+    """
     path = Path(path)
     try:
         names, areas, lams = _read_table(path)

@@ -14,12 +14,28 @@ def classifier_test(
 
     Logistic regression (scikit-learn's objectives: for two groups liblinear's, for more lbfgs's
     multinomial; every fold of every relabelling fitted at once by Newton's method, to the exact
-    optimum where scikit-learn stops at a tolerance: the same predictions, tested) on
-    coordinates standardised with the training fold's mean and SD, stratified ``n_splits``-fold
+    optimum where scikit-learn stops at a tolerance: the same predictions, tested) on coordinates
+    standardised with the training fold's mean and SD, stratified ``n_splits``-fold
     cross-validation (fewer folds when a group is smaller); the same is repeated on
     ``n_permutations`` seeded relabellings, and ``p = (b + 1) / (m + 1)`` with ``b`` the
-    relabellings scoring at least the observed accuracy (scikit-learn's
-    ``permutation_test_score``). ``statistic`` is the mean accuracy over the folds.
+    relabellings scoring at least the observed accuracy (scikit-learn's ``permutation_test_score``).
+
+    Parameters
+    ----------
+    X : (n, p) float array
+    labels : (n,) array
+        The group of each subject.
+    n_splits : int
+        Folds (at most the smallest group's size).
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+
+    Returns
+    -------
+    TestResult
+        ``statistic``: the mean accuracy over the folds.
     """
     X, labels = np.asarray(X, float), np.asarray(labels)
     names, sizes = np.unique(labels, return_counts=True)

@@ -30,10 +30,28 @@ def _bh(q: np.ndarray) -> np.ndarray:
 
 
 def holm(p_values) -> np.ndarray:
-    """Holm's step-down adjusted p-values (family-wise error), NaN kept as NaN."""
+    """Holm's step-down adjusted p-values (family-wise error), NaN kept as NaN.
+
+    Parameters
+    ----------
+    p_values : (m,) float array
+
+    Returns
+    -------
+    (m,) float64 array
+    """
     return _adjust_finite(p_values, _holm)
 
 
 def benjamini_hochberg(p_values) -> np.ndarray:
-    """Benjamini-Hochberg adjusted p-values (false discovery rate), NaN kept as NaN."""
+    """Benjamini-Hochberg adjusted p-values (false discovery rate), NaN kept as NaN.
+
+    Parameters
+    ----------
+    p_values : (m,) float array
+
+    Returns
+    -------
+    (m,) float64 array
+    """
     return _adjust_finite(p_values, _bh)

@@ -17,9 +17,20 @@ from .result import TestResult, _not_computable
 def hotelling_t2(X: np.ndarray, Y: np.ndarray) -> TestResult:
     """Two-sample Hotelling T^2 with its exact F p-value (equal covariances assumed).
 
-    ``F = (n - p - 1) / (p (n - 2)) T^2 ~ F(p, n - p - 1)``, ``n = n1 + n2``.
-    Not computable when ``n - p - 1 < 1`` (fewer subjects than coordinates
-    allow) or a group has fewer than 2 subjects.
+    ``F = (n - p - 1) / (p (n - 2)) T^2 ~ F(p, n - p - 1)``, ``n = n1 + n2``. Not computable when
+    ``n - p - 1 < 1`` (fewer subjects than coordinates allow) or a group has fewer than 2 subjects.
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+
+    Returns
+    -------
+    TestResult
+        ``statistic`` T^2, ``df`` ``(p, n - p - 1)``.
     """
     X, Y = np.asarray(X, float), np.asarray(Y, float)
     n1, n2, p = len(X), len(Y), X.shape[1]
@@ -63,8 +74,18 @@ def _singular(S: np.ndarray) -> bool:
 def manova(groups, statistic: str = "wilks") -> TestResult:
     """One-way MANOVA across groups: Wilks' lambda or Pillai's trace with F approximations.
 
-    The F approximations are Rao's (Wilks) and Pillai's, as in statsmodels;
-    for two groups Wilks' F is exact and equals Hotelling's.
+    The F approximations are Rao's (Wilks) and Pillai's, as in statsmodels; for two groups Wilks'
+    F is exact and equals Hotelling's.
+
+    Parameters
+    ----------
+    groups : sequence of (n_g, p) float arrays
+        One array per group.
+    statistic : {"wilks", "pillai"}
+
+    Returns
+    -------
+    TestResult
     """
     groups = [np.asarray(g, float) for g in groups]
     p = groups[0].shape[1]
@@ -130,9 +151,20 @@ def _shrunk_whitenings(Z: np.ndarray, only=None) -> list:
 
 
 def ledoit_wolf_covariance(U: np.ndarray) -> np.ndarray:
-    """Ledoit-Wolf (2004) shrinkage of the covariance of centred rows ``U`` towards ``mu I``, as
-    scikit-learn's ``ledoit_wolf(U, assume_centered=True)`` (tested equal), without its overhead
-    (17 prefixes of one cell: 1 ms instead of 20)."""
+    """Ledoit-Wolf (2004) shrinkage of the covariance of centred rows towards ``mu I``.
+
+    As scikit-learn's ``ledoit_wolf(U, assume_centered=True)`` (tested equal), without its overhead
+    (17 prefixes of one cell: 1 ms instead of 20).
+
+    Parameters
+    ----------
+    U : (n, p) float array
+        Centred rows.
+
+    Returns
+    -------
+    (p, p) float64 array
+    """
     n, p = U.shape
     S = U.T @ U / n
     mu = np.trace(S) / p

@@ -14,9 +14,25 @@ MISSING = ("", "na", "n/a", "nan", "null", "none", "<na>", "nat")
 
 
 def covariate_matrix(columns) -> np.ndarray:
-    """Covariates as a design block: numeric columns as they are, any other column as 0/1
-    indicators of its values but the first (e.g. dominant side: left/right -> one column).
-    ``columns``: a list of per-subject value lists. ValueError for a missing value."""
+    """Covariates as a design block: numeric columns as they are, others as 0/1 indicators.
+
+    A non-numeric column becomes indicators of its values but the first (e.g. dominant side:
+    left/right gives one column).
+
+    Parameters
+    ----------
+    columns : list of list
+        One list of per-subject values per covariate.
+
+    Returns
+    -------
+    (n, c) float64 array
+
+    Raises
+    ------
+    ValueError
+        For a missing value.
+    """
     blocks = []
     for values in columns:
         values = ["" if v is None else str(v).strip() for v in values]
@@ -44,11 +60,28 @@ def _group_t(Y, design, column: int):
 def freedman_lane(
     Y: np.ndarray, group: np.ndarray, covariates: np.ndarray, *, n_permutations: int = 1000, seed: int = 0
 ) -> TestResult:
-    """The group effect on ``Y`` (n, p) adjusted for ``covariates`` (n, c), by permutation of the
-    residuals of the reduced model ``Y ~ 1 + covariates`` (Freedman and Lane 1983): each
-    permuted data set is its fitted values plus permuted residuals, refitted with the group.
-    The statistic is the sum over the coordinates of the squared t of the group coefficient
-    (each coordinate on its own scale); ``p = (b + 1) / (m + 1)``. ``group``: 0/1 per subject."""
+    """The group effect on ``Y`` adjusted for covariates, by permutation of the reduced model's residuals.
+
+    Freedman and Lane (1983): each permuted data set is the fitted values of ``Y ~ 1 + covariates``
+    plus its permuted residuals, refitted with the group. The statistic is the sum over the
+    coordinates of the squared t of the group coefficient (each coordinate on its own scale);
+    ``p = (b + 1) / (m + 1)``.
+
+    Parameters
+    ----------
+    Y : (n, p) float array
+    group : (n,) int array
+        0/1 per subject.
+    covariates : (n, c) float array
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+
+    Returns
+    -------
+    TestResult
+    """
     Y, group = np.asarray(Y, float), np.asarray(group, float)
     covariates = np.asarray(covariates, float).reshape(len(Y), -1)
     n, p = Y.shape
@@ -75,9 +108,23 @@ def freedman_lane(
 
 
 def mancova(Y: np.ndarray, group: np.ndarray, covariates: np.ndarray) -> TestResult:
-    """The parametric peer of :func:`freedman_lane`: Wilks' lambda of the group term in the
-    multivariate regression ``Y ~ 1 + group + covariates``, with its exact F (one-degree-of-
-    freedom term: ``F = (1 - L) / L (df_e - p + 1) / p`` on ``(p, df_e - p + 1)``)."""
+    """The parametric peer of :func:`freedman_lane`: Wilks' lambda of the group term, exact F.
+
+    The multivariate regression ``Y ~ 1 + group + covariates``; for a one-degree-of-freedom term
+    ``F = (1 - L) / L (df_e - p + 1) / p`` on ``(p, df_e - p + 1)``.
+
+    Parameters
+    ----------
+    Y : (n, p) float array
+    group : (n,) int array
+        0/1 per subject.
+    covariates : (n, c) float array
+
+    Returns
+    -------
+    TestResult
+        Not computable when the error degrees of freedom do not exceed the coordinates.
+    """
     Y, group = np.asarray(Y, float), np.asarray(group, float)
     covariates = np.asarray(covariates, float).reshape(len(Y), -1)
     n, p = Y.shape
@@ -141,13 +188,28 @@ def side_and_dominance(
 ) -> tuple[TestResult, TestResult]:
     """Right vs left adjusted for hand dominance, and dominant vs non-dominant adjusted for side.
 
-    Rows of ``right`` and ``left`` are the same subjects; ``dominant_right`` is True where the
-    subject's dominant hand is the right. With ``s = +1`` (right dominant) or ``-1`` the paired
-    differences are modelled as ``right - left = a + b s``: ``a`` is the side effect, ``b`` the
-    dominance effect. Each is tested adjusted for the other by sign flips of the residuals of the
-    model without it (all ``2^n`` when at most ``max_exact``), statistic the sum of squared t over
-    the coordinates. When every subject has the same dominant hand the two cannot be told apart
-    and both are not computable.
+    With ``s = +1`` (right dominant) or ``-1`` the paired differences are modelled as
+    ``right - left = a + b s``: ``a`` is the side effect, ``b`` the dominance effect. Each is tested
+    adjusted for the other by sign flips of the residuals of the model without it (all ``2^n`` when
+    at most ``max_exact``), statistic the sum of squared t over the coordinates. When every subject
+    has the same dominant hand the two cannot be told apart and both are not computable.
+
+    Parameters
+    ----------
+    right, left : (n, p) float arrays
+        The same subjects in the same rows.
+    dominant_right : (n,) bool array
+        True where the subject's dominant hand is the right.
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+    max_exact : int
+
+    Returns
+    -------
+    side : TestResult
+    dominance : TestResult
     """
     D = np.atleast_2d(np.asarray(right, float) - np.asarray(left, float))
     s = np.where(np.asarray(dominant_right, bool), 1.0, -1.0)

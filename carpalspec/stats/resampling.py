@@ -34,9 +34,18 @@ _CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * 
 class PermutationCurve:
     """Permutation p-values of every leading-coordinate prefix, from one set of relabellings.
 
-    ``statistic[j]`` and ``p_values[j]`` belong to the first ``j + 1``
-    coordinates; a prefix that cannot be tested (Hotelling with more
-    coordinates than the subjects allow) has NaN.
+    Parameters
+    ----------
+    statistic : (p,) float array
+        ``statistic[j]`` of the first ``j + 1`` coordinates (NaN for a prefix that cannot be
+        tested, e.g. Hotelling with more coordinates than the subjects allow).
+    p_values : (p,) float array
+        Its permutation p.
+    method : str
+    reason : str
+        Why nothing could be tested, else "".
+    smallest_p : float
+        The smallest p the relabellings allow (``1 / C(n1 + n2, n1)`` when all are enumerated).
     """
 
     statistic: np.ndarray
@@ -112,10 +121,28 @@ def _all_splits(n: int, n_first: int) -> np.ndarray:
 
 
 def relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
-    """``(chunks, exact, count)``: the relabellings of subjects in groups of ``sizes`` as code
-    chunks (all of them for two groups when there are at most ``max_exact``, else
-    ``n_permutations`` seeded random ones), whether they are exact, and how many there are.
-    Every test of one cell that takes the same arguments sees the same relabellings."""
+    """The relabellings of subjects in groups, as chunks of group codes.
+
+    All of them for two groups when there are at most ``max_exact``, else ``n_permutations``
+    seeded random ones. Every test of one cell that takes the same arguments sees the same.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        The groups' sizes.
+    n_permutations : int
+    seed : int
+    max_exact : int
+
+    Returns
+    -------
+    chunks : iterator of (b, n) int arrays
+        Each row a relabelling: the group code of each subject.
+    exact : bool
+        Whether every relabelling is enumerated.
+    count : int
+        How many there are in all.
+    """
     n = int(sum(sizes))
     n_total = math.comb(n, sizes[0]) if len(sizes) == 2 else max_exact + 1
     if n_total <= max_exact:
@@ -143,21 +170,36 @@ def permutation_curve(
 ) -> PermutationCurve:
     """Permutation tests of "the groups have the same distribution" for every prefix of coordinates.
 
-    ``statistic``: ``"mean_distance"``, the Euclidean distance between the two
-    group mean vectors (the paper's choice); ``"hotelling"``, T^2 (the
-    relabellings keep the total scatter ``T`` fixed, so T^2 is a monotone
-    function of ``d^T T^-1 d``, computed for all prefixes at once from the
-    Cholesky factor of ``T``); ``"between_groups"``, the between-group sum of
-    squares ``sum_g n_g |mean_g - mean|^2`` (any number of groups; for two it
-    orders relabellings exactly like ``mean_distance``).
+    ``statistic``: ``"mean_distance"``, the Euclidean distance between the two group mean vectors
+    (the paper's choice); ``"hotelling"``, T^2 (the relabellings keep the total scatter ``T`` fixed,
+    so T^2 is a monotone function of ``d^T T^-1 d``, computed for all prefixes at once from the
+    Cholesky factor of ``T``); ``"between_groups"``, the between-group sum of squares
+    ``sum_g n_g |mean_g - mean|^2`` (any number of groups; for two it orders relabellings exactly
+    like ``mean_distance``); ``"standardized"``, the sum of the coordinates' squared pooled t
+    (each coordinate on its own scale); ``"shrinkage_hotelling"``, T^2 with the Ledoit-Wolf
+    covariance of each prefix (:func:`ledoit_wolf_covariance`), defined beyond n - 2 coordinates.
 
-    Two groups with at most ``max_exact`` relabellings ``C(n1 + n2, n1)``:
-    all are enumerated and the p-value is exact, the fraction of relabellings
-    (the observed one included) whose statistic is at least the observed.
-    Otherwise ``n_permutations`` random relabellings (seeded, the same for every
-    prefix) give the Monte Carlo p-value ``(b + 1) / (m + 1)``. ``prefixes=False``: only the
-    test of all coordinates is needed (``shrinkage_hotelling`` then skips the shorter prefixes,
-    NaN; the other statistics give every prefix at no extra cost).
+    Two groups with at most ``max_exact`` relabellings ``C(n1 + n2, n1)``: all are enumerated and
+    the p-value is exact, the fraction of relabellings (the observed one included) whose statistic
+    is at least the observed. Otherwise ``n_permutations`` random relabellings (seeded, the same for
+    every prefix) give the Monte Carlo p-value ``(b + 1) / (m + 1)``.
+
+    Parameters
+    ----------
+    groups : sequence of (n_g, p) float arrays
+    statistic : {"mean_distance", "hotelling", "between_groups", "standardized", "shrinkage_hotelling"}
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+    max_exact : int
+    prefixes : bool
+        False: only the test of all coordinates is needed (``shrinkage_hotelling`` then skips the
+        shorter prefixes, NaN; the other statistics give every prefix at no extra cost).
+
+    Returns
+    -------
+    PermutationCurve
     """
     groups = [np.asarray(g, float) for g in groups]
     sizes = [len(g) for g in groups]
@@ -205,17 +247,30 @@ def permutation_curve(
 @summarised
 @dataclass(frozen=True)
 class SelectionAdjusted:
-    """Results that account for choosing among coordinates or prefixes, from one set of
-    relabellings (the same ones :func:`permutation_curve` uses with the same arguments).
+    """Results that account for choosing among coordinates or prefixes, from one set of relabellings.
 
-    ``t``: the pooled two-sample t of each coordinate; ``max_t_p``: its Westfall-Young
-    single-step max-T adjusted p (the share of relabellings whose largest ``|t|`` over all the
-    coordinates reaches this one's; family-wise error control over the coordinates);
-    ``prefix_min_p``: the smallest p over the leading-coordinate prefixes of ``statistic`` (what
-    figure 4 picks from) and ``prefix_p`` the p of that minimum (the share of relabellings whose
-    own smallest prefix p is as small); ``max_abs_g``: the largest ``|Hedges' g|``,
-    ``max_abs_g_p`` its p (equal to the smallest ``max_t_p``: g is t times one constant), and
-    ``max_abs_g_null95`` the 95th percentile of the largest ``|g|`` under relabelling.
+    The relabellings are those :func:`permutation_curve` uses with the same arguments.
+
+    Parameters
+    ----------
+    t : (q,) float array
+        The pooled two-sample t of each coordinate of the family.
+    max_t_p : (q,) float array
+        Its Westfall-Young single-step max-T adjusted p: the share of relabellings whose largest
+        ``|t|`` over the family reaches this one's (family-wise error control).
+    prefix_min_p : float
+        The smallest p over the leading-coordinate prefixes (what figure 4 picks from).
+    prefix_p : float
+        The p of that minimum: the share of relabellings whose own smallest prefix p is as small.
+    max_abs_g : float
+        The largest ``|Hedges' g|`` of the family.
+    max_abs_g_p : float
+        Its p (the smallest ``max_t_p``: g is t times one constant).
+    max_abs_g_null95 : float
+        The 95th percentile of the largest ``|g|`` under relabelling.
+    method : str
+    reason : str
+        Why nothing could be computed, else "".
     """
 
     t: np.ndarray
@@ -240,12 +295,33 @@ def selection_adjusted(
     family: int | None = None,
     prefixes: bool = True,
 ) -> SelectionAdjusted:
-    """Max-T adjusted coordinates, the prefix-selection p and the max-``|g|`` null of two groups
-    (see :class:`SelectionAdjusted`); ``statistic`` is the prefix curve's (see
-    :func:`permutation_curve`, two groups), over every coordinate of ``X`` and ``Y``;
-    ``family``: the leading coordinates the max-T adjustment and max-``|g|`` cover (default all;
-    ``t`` and ``max_t_p`` have that many). ``prefixes=False`` skips the prefix-selection p
-    (NaN), the costly part."""
+    """Max-T adjusted coordinates, the prefix-selection p and the max-``|g|`` null of two groups.
+
+    See :class:`SelectionAdjusted`; ``statistic`` is the prefix curve's (see
+    :func:`permutation_curve`, two groups), over every coordinate of ``X`` and ``Y``.
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+    statistic : str
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+    max_exact : int
+    family : int, optional
+        The leading coordinates the max-T adjustment and max-``|g|`` cover (default all; ``t`` and
+        ``max_t_p`` have that many).
+    prefixes : bool
+        False skips the prefix-selection p (NaN), the costly part.
+
+    Returns
+    -------
+    SelectionAdjusted
+    """
     X, Y = np.asarray(X, float), np.asarray(Y, float)
     n1, n2, p = len(X), len(Y), X.shape[1]
     family = p if family is None else min(int(family), p)
@@ -335,16 +411,45 @@ def permutation_test(
     seed: int = 0,
     max_exact: int = MAX_EXACT,
 ) -> TestResult:
-    """Permutation test of two groups on all their coordinates (see :func:`permutation_curve`)."""
+    """Permutation test of two groups on all their coordinates (see :func:`permutation_curve`).
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+    statistic : {"mean_distance", "hotelling", "between_groups", "standardized", "shrinkage_hotelling"}
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+    max_exact : int
+        Enumerate every relabelling up to this many.
+
+    Returns
+    -------
+    TestResult
+    """
     return permutation_curve(
         [X, Y], statistic=statistic, n_permutations=n_permutations, seed=seed, max_exact=max_exact
     ).result()
 
 
 def min_coordinates(*groups: np.ndarray, test, alpha: float = 0.05):
-    """The fewest leading coordinates whose test reaches ``p < alpha`` (paper fig. 4), or None.
+    """The fewest leading coordinates whose test reaches ``p < alpha`` (the paper's figure 4).
 
-    ``test(*[g[:, :k] for g in groups])`` must return a :class:`TestResult`.
+    Parameters
+    ----------
+    *groups : (n_g, p) float arrays
+    test : callable
+        ``test(*[g[:, :k] for g in groups])`` returns a :class:`TestResult`.
+    alpha : float
+
+    Returns
+    -------
+    int or None
+        None when no prefix reaches it.
     """
     for k in range(1, groups[0].shape[1] + 1):
         result = test(*[g[:, :k] for g in groups])
@@ -362,11 +467,23 @@ def paired_sign_flip_test(
 ) -> TestResult:
     """Multivariate paired permutation test: are the mean paired differences zero?
 
-    Rows of ``X`` and ``Y`` are the same subjects (e.g. right and left bone).
-    Under the null each difference ``x_i - y_i`` is as likely as its negative;
-    the statistic is the norm of the mean difference, and all ``2^n`` sign
-    flips are enumerated when that is at most ``max_exact`` (20 pairs; else Monte Carlo,
-    ``(b + 1) / (m + 1)``).
+    Under the null each difference ``x_i - y_i`` is as likely as its negative; the statistic is the
+    norm of the mean difference. All ``2^n`` sign flips are enumerated when that is at most
+    ``max_exact`` (20 pairs); else Monte Carlo, ``(b + 1) / (m + 1)``.
+
+    Parameters
+    ----------
+    X, Y : (n, p) float arrays
+        The same subjects in the same rows (e.g. right and left bone).
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings (the same for every test of a cell given the same arguments).
+    max_exact : int
+
+    Returns
+    -------
+    TestResult
     """
     D = np.asarray(X, float) - np.asarray(Y, float)
     n = len(D)

@@ -11,10 +11,25 @@ from .result import TestResult, _not_computable
 
 
 def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
-    """``(g, low, high)`` per coordinate: Hedges' g and the exact confidence interval of the
-    standardised mean difference, from the noncentral t distribution of the pooled t (its
-    noncentrality ``delta / sqrt(1/n1 + 1/n2)``, inverted at ``(1 -+ level) / 2``); NaN where
-    undefined."""
+    """Hedges' g and the exact confidence interval of the standardised mean difference, per coordinate.
+
+    From the noncentral t distribution of the pooled t (its noncentrality
+    ``delta / sqrt(1/n1 + 1/n2)``, inverted at ``(1 -+ level) / 2``).
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+    level : float
+        Coverage of each interval.
+
+    Returns
+    -------
+    g, low, high : (p,) float64 arrays
+        NaN where undefined.
+    """
     from scipy.optimize import brentq
 
     X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
@@ -44,13 +59,28 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
 
 
 def simultaneous_hedges_g_intervals(X: np.ndarray, Y: np.ndarray, max_abs_g_null95: float):
-    """``(g, low, high)`` per coordinate, intervals that hold for all the coordinates at once at 95%:
-    the max-T null's 95th percentile of the largest ``|g|`` (``max_abs_g_null95``, from
-    :func:`~carpalspec.stats.selection_adjusted` on the same X and Y) turned into the per-coordinate
-    level it implies, each coordinate's then inverted through the noncentral t as
+    """Intervals of Hedges' g per coordinate that hold for all the coordinates at once at 95%.
+
+    The max-T null's 95th percentile of the largest ``|g|`` is turned into the per-coordinate level
+    it implies, and each coordinate's interval is inverted through the noncentral t as
     :func:`hedges_g_interval` does. So the interval of a coordinate picked for its largest ``|t|``
-    keeps its coverage (a fixed-coordinate 95% interval beside the max covered 72.5% under the null);
-    the noncentral inversion keeps it under an effect too. NaN where undefined."""
+    keeps its coverage (a fixed-coordinate 95% interval beside the max covered 72.5% under the
+    null); the noncentral inversion keeps it under an effect too.
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+    max_abs_g_null95 : float
+        From :func:`~carpalspec.stats.selection_adjusted` on the same X and Y.
+
+    Returns
+    -------
+    g, low, high : (p,) float64 arrays
+        NaN where undefined.
+    """
     X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
     n1, n2 = len(X), len(Y)
     if min(n1, n2) < 2 or not np.isfinite(max_abs_g_null95):
@@ -68,12 +98,21 @@ MAX_EXACT_RANKS = 200
 def rank_sum_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     """Wilcoxon rank-sum (Mann-Whitney U) test of one coordinate, two-sided.
 
-    Exact up to ``MAX_EXACT_RANKS`` subjects: the share of all ``C(n1 + n2, n1)`` splits of the
-    ranks whose U is at least as far from its mean as the observed, mid-ranks for tied values
-    (the exact conditional p), counted by the subset-sum recursion rather than listed. scipy's
+    Exact up to ``MAX_EXACT_RANKS`` subjects: the share of all ``C(n1 + n2, n1)`` splits of the ranks
+    whose U is at least as far from its mean as the observed, mid-ranks for tied values (the exact
+    conditional p), counted by the subset-sum recursion rather than listed. scipy's
     ``method="auto"`` is exact only up to 8 per group without ties (up to 0.009 off at 10 + 10).
-    Beyond: the normal approximation with the tie correction. ``statistic`` is U of ``x``;
-    the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
+    Beyond: the normal approximation with the tie correction.
+
+    Parameters
+    ----------
+    x : (n1,) float array
+    y : (n2,) float array
+
+    Returns
+    -------
+    TestResult
+        ``statistic``: U of ``x``; the rank-biserial effect size is ``2 U / (n1 n2) - 1``.
     """
     x, y = np.asarray(x, float), np.asarray(y, float)
     method = "Wilcoxon rank-sum"
@@ -105,8 +144,15 @@ def _subset_sums(values: np.ndarray, size: int) -> np.ndarray:
 def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     """Wilcoxon signed-rank test of paired ``x - y`` (same subjects), two-sided.
 
-    ``statistic`` is the sum of the ranks of the positive differences; its
-    matched-pairs rank-biserial effect size is ``2 W+ / (n (n + 1) / 2) - 1``.
+    Parameters
+    ----------
+    x, y : (n,) float arrays
+
+    Returns
+    -------
+    TestResult
+        ``statistic``: the sum of the ranks of the positive differences; its matched-pairs
+        rank-biserial effect size is ``2 W+ / (n (n + 1) / 2) - 1``.
     """
     d = np.asarray(x, float) - np.asarray(y, float)
     method = "Wilcoxon signed-rank (paired)"
@@ -121,10 +167,23 @@ def signed_rank_test(x: np.ndarray, y: np.ndarray) -> TestResult:
 
 
 def paired_equivalence_test(x: np.ndarray, y: np.ndarray, margin: float) -> TestResult:
-    """Two one-sided paired t tests (TOST) of equivalence: is the mean of ``x - y`` within
-    ``(-margin, margin)``? ``p`` is the larger of the two one-sided p-values; ``p < alpha``
-    concludes equivalence (non-significance of a difference test does not). ``statistic`` is the
-    mean difference."""
+    """Two one-sided paired t tests (TOST) of equivalence: is the mean of ``x - y`` within the margin?
+
+    ``p`` is the larger of the two one-sided p-values; ``p < alpha`` concludes equivalence
+    (non-significance of a difference test does not).
+
+    Parameters
+    ----------
+    x, y : (n,) float arrays
+        The same subjects, paired.
+    margin : float
+        The equivalence interval is ``(-margin, margin)``, fixed in advance.
+
+    Returns
+    -------
+    TestResult
+        ``statistic``: the mean difference.
+    """
     d = np.asarray(x, float) - np.asarray(y, float)
     method = f"paired TOST, margin {margin:.3g}"
     if len(d) < 2:
@@ -141,8 +200,22 @@ def paired_equivalence_test(x: np.ndarray, y: np.ndarray, margin: float) -> Test
 
 
 def hedges_g(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """Standardised mean difference per coordinate, ``(mean_x - mean_y) / pooled SD``,
-    with Hedges' small-sample correction ``1 - 3 / (4 (n1 + n2) - 9)``; NaN where undefined."""
+    """Standardised mean difference per coordinate, ``(mean_x - mean_y) / pooled SD``, Hedges-corrected.
+
+    Hedges' small-sample correction is ``1 - 3 / (4 (n1 + n2) - 9)``.
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+
+    Returns
+    -------
+    (p,) float64 array
+        NaN where undefined (a group of one, no spread).
+    """
     X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
     n1, n2 = len(X), len(Y)
     if min(n1, n2) < 2:

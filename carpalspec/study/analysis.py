@@ -27,7 +27,43 @@ from .cohort import BONES
 @summarised
 @dataclass(frozen=True)
 class StudyOptions:
-    """Parameters of the statistics (the paper's choices are the defaults)."""
+    """Parameters of the statistics (the paper's choices are the defaults).
+
+    Parameters
+    ----------
+    n_coordinates : int or "auto"
+        GPS coordinates of Table 1 (the paper's section 3.3); ``"auto"``: :func:`auto_coordinates`.
+    coordinates_reason : str
+        Why ``n_coordinates`` is what it is, when it was chosen.
+    equivalence_margin : float, optional
+        Of the left/right equivalence tests: a share of each coordinate's mean, fixed in advance;
+        None: the bone's segmentation noise when it is given, else 1%.
+    primary : {"standardized", "permutation", "shrinkage_hotelling", "hotelling"}
+        Table 1's primary test, declared before the data are seen: its p, Holm-adjusted across
+        every bone and side, is the study's answer; every other p is secondary.
+    covariates : tuple of str
+        Demographics columns the group tests are adjusted for (two groups).
+    dominance : str, optional
+        The column naming each subject's dominant hand: left/right adjusted for it.
+    continuous : tuple of str
+        Numeric columns whose association with the GPS is tested (``association.csv``).
+    n_permutations : int
+        Monte Carlo relabellings when exact enumeration is too large.
+    local : bool
+        The per-vertex maps and mean bones (:mod:`carpalspec.study.local`).
+    local_permutations : int
+        Relabellings of the per-vertex tests (all when there are fewer).
+    prealign : {"axes", "none"}
+        Of the correspondences: principal axes, or none (the meshes share a frame).
+    statistic : {"mean_distance", "hotelling"}
+        Of the two-group permutation test.
+    classifier_permutations : int
+        Relabellings of the classifier's permutation p.
+    alpha : float
+        The level of the fewest-coordinates counts and of the equivalence tests.
+    seed : int
+        Of every random relabelling.
+    """
 
     n_coordinates: int = 17  # coordinates of Table 1 (paper section 3.3); "auto": see auto_coordinates
     coordinates_reason: str = ""  # why n_coordinates is what it is, when it was chosen
@@ -74,15 +110,37 @@ def _bone_order(bone: str):
 
 
 def cells(rows) -> dict:
-    """Rows grouped by ``(bone, side)``, bones in the vocabulary's order, right before left."""
+    """Rows grouped by ``(bone, side)``, bones in the vocabulary's order, right before left.
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+
+    Returns
+    -------
+    dict
+        ``(bone, side)`` to the list of its rows.
+    """
     out = defaultdict(list)
-    for r in rows:
+    for r in records(rows):
         out[(r["bone"], r["side"])].append(r)
     return dict(sorted(out.items(), key=lambda kv: (_bone_order(kv[0][0]), kv[0][1] != "right")))
 
 
 def group_names(rows) -> list[str]:
-    return sorted({r["group"] for r in rows})
+    """The groups of a GPS table, sorted.
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+
+    Returns
+    -------
+    list of str
+    """
+    return sorted({r["group"] for r in records(rows)})
 
 
 def _num(x) -> float:
@@ -95,27 +153,48 @@ def _by_group(cell_rows, names):
 
 
 def group_comparison(rows, options: StudyOptions = StudyOptions()):
-    """Table 1 (and Figure 4), a DataFrame: one row per bone and side comparing the groups
-    (see :func:`group_tests`, which also gives the p-value of every prefix)."""
+    """Table 1 (and Figure 4): one row per bone and side comparing the groups.
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+
+    Returns
+    -------
+    DataFrame
+        See :func:`group_tests`, which also gives the p-value of every prefix.
+    """
     return group_tests(rows, options)[0]
 
 
 def group_tests(rows, options: StudyOptions = StudyOptions(), *, on_cell=None):
-    """``(table1, curves)``. ``table1``: one row per bone and side comparing the groups.
-    ``curves``: the permutation p-value of every number of leading coordinates, per bone
-    and side (columns ``bone, side, coordinates, permutation_p, raw_permutation_p``), from
-    the same relabellings as Table 1 and Figure 4.
+    """Table 1 and the permutation p of every number of leading coordinates.
 
-    For both the normalised and (prefix ``raw_``) the unnormalised GPS: the
-    parametric test on the first ``n_coordinates`` (Hotelling T^2 for two
-    groups, whose exact F p-value equals Wilks' MANOVA; Wilks' lambda for
-    more), the permutation test on the same coordinates (``options.statistic``:
-    the distance between the group means, or Hotelling's T^2; the
-    between-group sum of squares for more than two groups), and
-    the fewest leading coordinates reaching ``p < alpha`` by each. Then Holm
-    and Benjamini-Hochberg adjusted p-values across the bones of each side,
-    the largest Hedges' g, and a cross-validated classifier's accuracy.
-    ``on_cell(bone, side, done, total)`` is called after each cell (progress).
+    For both the normalised and (prefix ``raw_``) the unnormalised GPS: the parametric test on the
+    first ``n_coordinates`` (Hotelling T^2 for two groups, whose exact F p-value equals Wilks'
+    MANOVA; Wilks' lambda for more), the permutation test on the same coordinates
+    (``options.statistic``: the distance between the group means, or Hotelling's T^2; the
+    between-group sum of squares for more than two groups), and the fewest leading coordinates
+    reaching ``p < alpha`` by each. Then Holm and Benjamini-Hochberg adjusted p-values across the
+    bones of each side, the largest Hedges' g, and a cross-validated classifier's accuracy.
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+    on_cell : callable, optional
+        ``on_cell(bone, side, done, total)`` after each cell (progress).
+
+    Returns
+    -------
+    table1 : DataFrame
+        One row per bone and side comparing the groups.
+    curves : DataFrame
+        ``bone, side, coordinates, permutation_p, raw_permutation_p``: from the same relabellings
+        as Table 1 and Figure 4.
     """
     rows = records(rows)
     names = group_names(rows)
@@ -319,10 +398,23 @@ def _adjust(out, columns):
 
 
 def effect_sizes(rows, options: StudyOptions = StudyOptions()):
-    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS),
-    with the exact 95% interval of the standardised difference (noncentral t) and, for the first
+    """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS).
+
+    With the exact 95% interval of the standardised difference (noncentral t) and, for the first
     ``options.n_coordinates``, the Westfall-Young max-T adjusted p of the coordinate (on the
-    relabellings of Table 1); an empty DataFrame when there are fewer than two groups."""
+    relabellings of Table 1).
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+
+    Returns
+    -------
+    DataFrame
+        Empty when there are fewer than two groups.
+    """
     rows = records(rows)
     names = group_names(rows)
     out = []
@@ -362,12 +454,22 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions()):
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):
-    """The atlas (eq. 9) per bone and side, pooled over the groups, on the first ``n_coordinates``.
+    """The atlas (the paper's eq. 9) per bone and side, pooled over the groups, on the first coordinates.
 
-    Returns ``(atlas, distances, matrices)``: one row per bone and side (n,
-    variance, mean and per-coordinate variance); one row per mesh (distance to
-    its atlas, robust z-score, outlier flag); and per cell ``(subjects,
-    distance matrix)``.
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+
+    Returns
+    -------
+    atlas : DataFrame
+        One row per bone and side: n, variance, the mean and per-coordinate variance.
+    distances : DataFrame
+        One row per mesh: its distance to its atlas, robust z-score, outlier flag.
+    matrices : dict
+        ``(bone, side)`` to ``(subjects, D)``, ``D`` the (n, n) distance matrix.
     """
     rows = records(rows)
     n = min(options.n_coordinates, coordinate_count(rows))
@@ -405,12 +507,25 @@ def atlas_tables(rows, options: StudyOptions = StudyOptions()):
 
 
 def association(rows, options: StudyOptions = StudyOptions()):
-    """Per bone, side and variable of ``options.continuous`` (e.g. age): its association with the
-    first ``n_coordinates`` GPS coordinates, over all subjects of the cell, adjusted for
-    ``options.covariates`` (and for the group when there are two). Per coordinate (``coordinate``
-    1..n) the t of the variable's coefficient with its Freedman-Lane permutation p; then the
-    multivariate test (``coordinate`` 0: the sum of squared t by permutation, and MANCOVA's
-    Wilks p as its parametric peer). A DataFrame; ``reason`` says why a cell could not be tested."""
+    """Each continuous variable's association with the GPS, per bone and side.
+
+    Over all subjects of the cell, adjusted for ``options.covariates`` (and for the group when there
+    are two). Per coordinate (``coordinate`` 1..n) the t of the variable's coefficient with its
+    Freedman-Lane permutation p; then the multivariate test (``coordinate`` 0: the sum of squared t
+    by permutation, and MANCOVA's Wilks p as its parametric peer).
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+        ``continuous`` names the variables (e.g. age).
+
+    Returns
+    -------
+    DataFrame
+        ``reason`` says why a cell could not be tested.
+    """
     rows = records(rows)
     names = group_names(rows)
     n = min(options.n_coordinates, coordinate_count(rows))

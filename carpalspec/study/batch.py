@@ -44,7 +44,23 @@ MESHING_VERSION = 1
 @summarised
 @dataclass(frozen=True)
 class GpsParameters:
-    """What a cached result depends on, besides the mesh file's bytes."""
+    """What a cached result depends on, besides the mesh file's bytes.
+
+    Parameters
+    ----------
+    k : int
+        Eigenpairs per mesh.
+    stiffness : {"cotan", "intrinsic_delaunay"}
+    mass : {"full", "voronoi", "barycentric"}
+    tol : float
+        The eigensolver's tolerance.
+    repair : bool
+        Repair each mesh first (refusing a repair that would leave a fragment).
+    mirror : bool
+        Mirror the left bones.
+    target_vertices : int
+        Of the surfaces meshed from label volumes.
+    """
 
     k: int = 30
     stiffness: str = "cotan"
@@ -68,7 +84,37 @@ class GpsParameters:
 @summarised
 @dataclass(frozen=True, eq=False)
 class MeshGps:
-    """The outcome for one cohort row: eigenvalues and area, or the reason it failed."""
+    """The outcome for one cohort row: eigenvalues and area, or the reason it failed.
+
+    ``ok`` (a property) is True when there are eigenvalues; ``table_row()`` is its ``gps.csv`` row.
+
+    Parameters
+    ----------
+    index : int
+        The row's position in the cohort.
+    row : dict
+        The cohort row.
+    eigenvalues : (k,) float64 array or None
+        None when the mesh failed.
+    area : float or None
+    n_vertices : int or None
+    cached : bool
+        Read from the cache.
+    seconds : float
+        The time it took.
+    error : str
+        The exception's type when it failed.
+    reason : str
+        Why it failed (the file and the problem).
+    notes : tuple of str
+        What the user should know about a result that is kept (cache trouble).
+    repairs : str
+        What ``repair`` changed, if anything.
+    backend : str
+        The sparse Cholesky backend that solved it.
+    area_removed : float
+        The share of the surface area the repair removed.
+    """
 
     index: int
     row: dict
@@ -280,14 +326,27 @@ def mesh_gps(
     files: dict[str, bytes] | None = None,
     on_dask: bool = False,
 ) -> MeshGps:
-    """One task of the batch: never raises for a bad mesh.
+    """One task of the batch: the spectrum of one cohort row; never raises for a bad mesh.
 
-    ``files`` are the row's :func:`row_files` when they were read by the caller
-    (workers that cannot see the path); otherwise they are read here.
-    BLAS gets one thread, in serial runs too: several threads would
-    oversubscribe the cores of parallel workers, and they round differently,
-    so a serial and a parallel run would not give bit-identical results.
-    ``on_dask``: the task runs in a Dask worker (see :func:`_keep_freed_memory`).
+    BLAS gets one thread, in serial runs too: several threads would oversubscribe the cores of
+    parallel workers, and they round differently, so a serial and a parallel run would not give
+    bit-identical results.
+
+    Parameters
+    ----------
+    index : int
+    row : dict
+    params : GpsParameters
+    cache_dir : str or Path, optional
+    files : dict of str to bytes, optional
+        The row's files when the caller read them (workers that cannot see the path); otherwise
+        they are read here.
+    on_dask : bool
+        The task runs in a Dask worker.
+
+    Returns
+    -------
+    MeshGps
     """
     from ..spectral import one_blas_thread, spectrum
 
@@ -356,11 +415,26 @@ def iter_gps(
     client=None,
     ship_meshes: bool = False,
 ):
-    """Yield a :class:`MeshGps` per cohort row, as each finishes (not in row order).
+    """The spectrum of every cohort row, yielded as each finishes (not in row order).
 
-    ``n_jobs > 1`` runs the rows in that many joblib worker processes (``-1``:
-    one per core). ``client``, a ``dask.distributed.Client``, sends them to
-    its cluster instead (see :func:`iter_gps_dask`).
+    Parameters
+    ----------
+    rows : sequence of dict
+        Cohort rows.
+    params : GpsParameters
+    n_jobs : int
+        Worker processes (joblib); ``-1``: one per core.
+    cache_dir : str or Path, optional
+        A result is read from and written to it, keyed by the file's bytes and ``params``.
+    client : dask.distributed.Client, optional
+        Sends the rows to its cluster instead (see :func:`iter_gps_dask`).
+    ship_meshes : bool
+        Send the files' bytes to the workers (they need not see the paths).
+
+    Yields
+    ------
+    MeshGps
+        Never raises for a bad mesh: its reason is in the result.
     """
     rows = list(rows)
     if client is not None:

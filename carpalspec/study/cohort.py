@@ -49,7 +49,21 @@ ONE_GROUP = "all"  # the group of every subject when no demographics give groups
 
 
 def canonical_bone(name: str) -> str:
-    """``'Cap'``, ``'capitate'``, ``'1mc'`` ... -> ``'capitate'``, ``'metacarpal1'``."""
+    """A bone's name in the vocabulary: ``'Cap'``, ``'capitate'``, ``'1mc'`` give ``'capitate'``, ``'metacarpal1'``.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    CohortError
+        For a name that is no known bone.
+    """
     key = str(name).strip().lower().replace("-", " ")
     if key not in _BONE_LOOKUP:
         raise CohortError(
@@ -60,7 +74,21 @@ def canonical_bone(name: str) -> str:
 
 
 def canonical_side(name: str) -> str:
-    """``'R'``, ``'right'``, ``'Lt'`` ... -> ``'right'`` / ``'left'``."""
+    """A side's name in the vocabulary: ``'R'``, ``'right'``, ``'Lt'`` give ``'right'`` or ``'left'``.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    {"right", "left"}
+
+    Raises
+    ------
+    CohortError
+        For anything else.
+    """
     key = str(name).strip().lower()
     if key not in _SIDE_LOOKUP:
         raise CohortError(f"unknown side {name!r} (use R/right or L/left)")
@@ -70,7 +98,19 @@ def canonical_side(name: str) -> str:
 @summarised
 @dataclass(frozen=True)
 class Cohort:
-    """Rows with ``path, subject, group, side, bone`` and covariates; where they came from."""
+    """The meshes of a study, and where they came from.
+
+    Parameters
+    ----------
+    rows : tuple of dict
+        ``path, subject, group, side, bone`` and any covariates (``label`` for a label volume).
+    source : str
+        Where the rows came from (a manifest, a folder and pattern, the Moore layout).
+    mirror_left : bool
+        Mirror the left bones (``x -> -x``) before the spectra.
+    notes : tuple of str
+        What the user should know about how the tables were read.
+    """
 
     rows: tuple
     source: str
@@ -178,7 +218,23 @@ def _join(rows, demographics, group_column: str, source: str, notes: list) -> li
 
 
 def cohort_from_manifest(path, *, mirror_left: bool = False) -> Cohort:
-    """A CSV with at least ``path, subject, group, side, bone``; paths relative to the CSV's folder."""
+    """A cohort from a CSV with at least ``path, subject, group, side, bone``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Paths in it are relative to its folder; a ``label`` column makes a row a label volume's.
+    mirror_left : bool
+
+    Returns
+    -------
+    Cohort
+
+    Raises
+    ------
+    CohortError
+        Naming the file and row: missing columns or files, unknown bones or sides, duplicates.
+    """
     path = Path(path)
     notes = []
     rows = _read_table(path, notes)
@@ -231,16 +287,30 @@ def cohort_from_pattern(
     mirror_left: bool = False,
     labels: dict | None = None,
 ) -> Cohort:
-    """Mesh files under ``folder`` whose relative path matches ``pattern``.
+    """Mesh files (or label volumes) under a folder whose relative path matches a pattern.
 
-    ``pattern`` uses ``{subject}``, ``{side}``, ``{bone}`` (and any other
-    ``{field}``), e.g. ``"{subject}_{side}_{bone}.stl"`` or
-    ``"{subject}/{side}/{bone}.vtk"``. Subjects are joined to the
-    ``demographics`` CSV (column ``subject``), whose ``group_column`` gives the group.
+    Parameters
+    ----------
+    folder : str or Path
+    pattern : str
+        With ``{subject}``, ``{side}``, ``{bone}`` (and any other ``{field}``), e.g.
+        ``"{subject}_{side}_{bone}.stl"`` or ``"{subject}/{side}/{bone}.vtk"``.
+    demographics : str or Path, optional
+        A CSV joined on ``subject``.
+    group_column : str
+        Its column giving the group.
+    mirror_left : bool
+    labels : dict of int to str, optional
+        ``{label value: bone}``: the files are label volumes (e.g. ``"{subject}_{side}.nii.gz"``,
+        no ``{bone}``), each giving one row per label with a ``label`` column; the batch meshes them.
 
-    ``labels`` (``{label value: bone}``): the files are label volumes (NIfTI, NRRD,
-    MetaImage; e.g. ``"{subject}_{side}.nii.gz"``, no ``{bone}``), and each gives one row per
-    label, with a ``label`` column; the batch meshes it (:mod:`carpalspec.volumes.meshing`).
+    Returns
+    -------
+    Cohort
+
+    Raises
+    ------
+    CohortError
     """
     from ..volumes.read import is_volume_path
 
@@ -286,10 +356,25 @@ def cohort_from_moore(folder, demographics=None, *, group_column: str = "sex") -
     """The Moore et al. (2007) layout ``<subject>/RightIV/<subject>_<bone>_R.iv`` (and LeftIV, _L).
 
     Subjects may have one side only; names are matched case-insensitively (``_SCA_L.iv``,
-    ``leftiv``). Without ``demographics`` every subject is in one unnamed group (no group
-    comparison; left vs right and the atlas still run). The files are VRML 1.0 despite
-    their suffix, which :func:`carpalspec.load_mesh` reads by content. Left bones in that
-    database are already mirrored, so ``mirror_left`` is False.
+    ``leftiv``). The files are VRML 1.0 despite their suffix, which :func:`carpalspec.load_mesh`
+    reads by content. Left bones in that database are already mirrored, so they are not mirrored.
+
+    Parameters
+    ----------
+    folder : str or Path
+    demographics : str or Path, optional
+        A CSV with a ``subject`` column; without it every subject is in one group (no group
+        comparison; left vs right and the atlas still run).
+    group_column : str
+        The demographics column giving the groups.
+
+    Returns
+    -------
+    Cohort
+
+    Raises
+    ------
+    CohortError
     """
     cohort = cohort_from_pattern(
         folder, "{subject}/{folder}/{name}_{bone}_{side}.iv", demographics=demographics, group_column=group_column

@@ -11,11 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CarpalspecError
-from ..viz.plots import DEFAULT_DPI  # no matplotlib yet: it is imported when a figure is drawn
+from ..viz.figure import DEFAULT_DPI  # no matplotlib yet: it is imported when a figure is drawn
 from .analysis import StudyOptions
 from .statistics import StudyStatistics
 
 SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline at 0.75 inch
+# The sheet's resolution at most: a contact sheet of 0.7-inch thumbnails of 1500-face meshes has no
+# detail beyond ~100 pixels a bone, and at 300 dpi the main job's sheet is 18 megapixels (3 s more).
+SHEET_DPI = 150
 
 
 def write_figures(
@@ -77,7 +80,7 @@ def write_figures(
 def _save(fig, output: Path, stem: str, synthetic: bool, formats, dpi: float) -> list[str]:
     """One study figure written in each format (PNG always: the report shows it), marked synthetic
     when it is; returns the names written."""
-    from ..viz.plots import mark_synthetic, save_figure
+    from ..viz.figure import mark_synthetic, save_figure
 
     if synthetic:
         mark_synthetic(fig)
@@ -93,7 +96,8 @@ def write_cohort_sheet(
     """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
     from ..viz.plots import plot_cohort_sheet
 
-    return _save(plot_cohort_sheet(cohort_sheet_cells(rows, results)), output, "cohort", synthetic, formats, dpi)
+    sheet = plot_cohort_sheet(cohort_sheet_cells(rows, results))
+    return _save(sheet, output, "cohort", synthetic, formats, min(dpi, SHEET_DPI))
 
 
 def cohort_sheet_cells(rows, results: dict) -> list:

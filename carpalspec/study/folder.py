@@ -16,14 +16,23 @@ from pathlib import Path
 from .._files import folder_lock, guarded, remove
 from .._repr import summarised
 from ..errors import CarpalspecError
-from ..viz.plots import FIGURE_FORMATS
+from ..viz.figure import FIGURE_FORMATS
 
 
 @summarised
 @dataclass(frozen=True)
 class StudyFile:
-    """One output of a study: ``name`` in the folder, the ``stage`` that writes it and, for a table
-    that :func:`read_study` reads back, the ``table`` attribute of :class:`StudyTables`."""
+    """One output of a study.
+
+    Parameters
+    ----------
+    name : str
+        Its name in the folder (a folder's ends in ``/``).
+    stage : {"spectra", "tables", "figures", "local", "report"}
+        The stage that writes it.
+    table : str, optional
+        For a table that :func:`read_study` reads back, the :class:`StudyTables` attribute.
+    """
 
     name: str
     stage: str  # "spectra", "tables", "figures", "local" or "report"
@@ -93,8 +102,29 @@ _TEXT_COLUMNS = {
 @summarised
 @dataclass(frozen=True)
 class StudyTables:
-    """A finished study folder read back (:func:`read_study`): every table a DataFrame (None
-    where the folder has none, e.g. no statistics when no mesh was computed)."""
+    """A finished study folder read back (:func:`read_study`): every table a DataFrame.
+
+    A table the folder does not have is None (e.g. no statistics when no mesh was computed).
+
+    Parameters
+    ----------
+    folder : Path
+    gps, failures, repairs : DataFrame
+        The spectra stage's tables.
+    table1, effect_sizes, p_curves : DataFrame
+        Table 1, Hedges' g per coordinate, and the permutation p of every number of leading
+        coordinates, per bone and side.
+    left_right, left_right_summary : DataFrame
+    atlas, atlas_distances : DataFrame
+    segmentation_noise : DataFrame or None
+        With ``--segmentation-noise``: noise against the spread per coordinate.
+    association : DataFrame or None
+        With ``--continuous``: each variable's association with the GPS.
+    distance_matrices : dict
+        ``(bone, side)`` to a DataFrame of distances, indexed and labelled by subject.
+    record : dict
+        ``study.json``: parameters, options, versions, command, notes, files.
+    """
 
     folder: Path
     gps: object
@@ -114,9 +144,24 @@ class StudyTables:
 
 
 def read_study(folder) -> StudyTables:
-    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames:
-    p-values and statistics as floats (NaN where a cell could not be tested), counts as
-    integers, names as text (``subject`` "007" stays "007")."""
+    """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames.
+
+    p-values and statistics are floats (NaN where a cell could not be tested), counts integers,
+    names text (``subject`` "007" stays "007").
+
+    Parameters
+    ----------
+    folder : str or Path
+
+    Returns
+    -------
+    StudyTables
+
+    Raises
+    ------
+    CarpalspecError
+        When the folder holds no study.
+    """
     import pandas as pd
 
     from ..tables import typed

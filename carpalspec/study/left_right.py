@@ -20,21 +20,29 @@ DEFAULT_EQUIVALENCE_MARGIN = 0.01
 def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
     """Right vs left per bone, in each group and all subjects together.
 
-    Returns ``(per_coordinate, summary)``. Per coordinate: the Wilcoxon
-    rank-sum test of the paper (right and left as two samples) and the
-    Wilcoxon signed-rank test on the subjects who have both sides. The data
-    are paired (one subject, two hands), so the signed-rank test removes the
-    between-subject variation that the rank-sum test leaves in its noise.
-    The summary has the smallest p per bone (raw and Holm-adjusted across the
-    coordinates) and a multivariate paired sign-flip test on the first
-    ``n_coordinates``. Equivalence, beside them: per coordinate a paired TOST with a margin that
-    is a share of the coordinate's mean (of the right sides): ``options.equivalence_margin``;
-    without one, the bone's segmentation noise from ``noise`` (:func:`read_noise`: the largest
-    relative change), else ``DEFAULT_EQUIVALENCE_MARGIN``; and per bone how many of the first
-    ``n_coordinates`` it shows equivalent at ``alpha``. The share is fixed in advance, and the mean
-    it scales varies little between samples (a GPS coordinate's spread is a few % of its mean), so
-    the test keeps its 5% at the margin (tested); a margin in between-subject SDs of the tested
-    subjects would not.
+    Per coordinate: the Wilcoxon rank-sum test of the paper (right and left as two samples) and the
+    Wilcoxon signed-rank test on the subjects who have both sides. The data are paired (one subject,
+    two hands), so the signed-rank test removes the between-subject variation that the rank-sum
+    test leaves in its noise. The summary has the smallest p per bone (raw and Holm-adjusted across
+    the coordinates) and a multivariate paired sign-flip test on the first ``n_coordinates``.
+    Equivalence, beside them: per coordinate a paired TOST with a margin that is a share of the
+    coordinate's mean (of the right sides), fixed in advance, and per bone how many of the first
+    ``n_coordinates`` it shows equivalent at ``alpha``; the test keeps its 5% at the margin (tested).
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
+    options : StudyOptions
+        ``equivalence_margin``: the share; without one, the bone's segmentation noise from
+        ``noise`` (the largest relative change), else ``DEFAULT_EQUIVALENCE_MARGIN``.
+    noise : DataFrame, optional
+        :func:`read_noise`.
+
+    Returns
+    -------
+    per_coordinate : DataFrame
+    summary : DataFrame
     """
     rows = records(rows)
     by_bone = defaultdict(list)

@@ -13,9 +13,22 @@ from .analysis import _frame, cells
 
 
 def read_noise(path):
-    """A ``robustness.csv`` of ``carpalspec robustness --segmentation`` as a DataFrame, with a
-    ``bone`` column (canonical names, from the ``[bone]`` at the end of each ``mesh``);
-    ValueError naming the file when it is not one."""
+    """A ``robustness.csv`` of ``carpalspec robustness --segmentation`` as a DataFrame.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    DataFrame
+        With a ``bone`` column (canonical names, from the ``[bone]`` at the end of each ``mesh``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it is not one.
+    """
     import pandas as pd
 
     from .cohort import CohortError, canonical_bone
@@ -45,16 +58,27 @@ def read_noise(path):
 
 
 def segmentation_noise(rows, noise, n_coordinates: int):
-    """Per bone and side of the study and per GPS coordinate (the first ``n_coordinates``): the
-    segmentation noise against the population's spread, as a DataFrame.
+    """Per bone and side and per GPS coordinate: the segmentation noise against the population's spread.
 
-    ``noise``: :func:`read_noise` rows. The noise of a coordinate is its largest relative error
-    over the perturbations of that bone (scale-free, so it carries over to every subject); the
-    spread its between-subject SD over the mean (both groups pooled); ``ratio`` the two's
-    quotient, ``variance_share`` the share of the coordinate's variance such noise takes;
-    ``size_test_ratio`` the same ratio for the fixed-voxel size test alone (``scale`` rows; NaN
-    without them). ``reliable``: ratio below ``RELIABLE_RATIO`` (the noise then adds at most 1% to the
-    coordinate's variance). Bones of the study without noise rows get none.
+    The noise of a coordinate is its largest relative error over the perturbations of that bone
+    (scale-free, so it carries over to every subject); the spread its between-subject SD over the
+    mean (both groups pooled); ``ratio`` the two's quotient, ``variance_share`` the share of the
+    coordinate's variance such noise takes; ``size_test_ratio`` the same ratio for the fixed-voxel
+    size test alone (``scale`` rows; NaN without them). ``reliable``: ratio below
+    ``RELIABLE_RATIO`` (the noise then adds at most 1% to the coordinate's variance).
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table.
+    noise : DataFrame
+        :func:`read_noise`.
+    n_coordinates : int
+
+    Returns
+    -------
+    DataFrame
+        Bones of the study without noise rows get none.
     """
     from ..sensitivity.tessellation import RELIABLE_RATIO, variance_share
 
@@ -91,11 +115,26 @@ def segmentation_noise(rows, noise, n_coordinates: int):
 
 
 def auto_coordinates(rows, noise=None) -> tuple[int, str]:
-    """``(N, why)``: the coordinates to test, chosen before testing. The largest N at which
-    Hotelling's test on N coordinates has at least N error degrees of freedom (``n - N - 1 >= N``,
-    ``n`` the subjects of the smallest two-group cell), and, with ``noise``
-    (:func:`read_noise`), no more than the leading coordinates whose segmentation noise is below
-    a tenth of the population's spread in every bone and side it covers."""
+    """The coordinates to test, chosen before testing.
+
+    The largest N at which Hotelling's test on N coordinates has at least N error degrees of freedom
+    (``n - N - 1 >= N``, ``n`` the subjects of the smallest two-group cell), and, with ``noise``, no
+    more than the leading coordinates whose segmentation noise is below a tenth of the population's
+    spread in every bone and side it covers.
+
+    Parameters
+    ----------
+    rows : sequence of dict or DataFrame
+        The GPS table.
+    noise : DataFrame, optional
+        :func:`read_noise`.
+
+    Returns
+    -------
+    n : int
+    why : str
+        The reason, as the report says it.
+    """
     rows = records(rows)
     k = coordinate_count(rows)
     sizes = [len(c) for c in cells(rows).values() if len({r["group"] for r in c}) >= 2]

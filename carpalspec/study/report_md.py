@@ -226,7 +226,13 @@ def _table1_section(stats, options, figure) -> list[str]:
         "relabellings (`p_curves.csv`): Figure 4 reads off where each line first falls below "
         f"{options.alpha:g}.",
     )
-    return lines
+    effects = figure(
+        "effect_sizes.png",
+        "effect sizes",
+        "Hedges' g of the normalised GPS per bone, side and coordinate (`effect_sizes.csv`, with its "
+        "exact intervals and max-T p; its `raw_hedges_g` is the unnormalised GPS's):",
+    )
+    return lines + (["## Effect sizes per coordinate", "", *effects] if effects else [])
 
 
 def _size_section(stats, params, options, figure) -> list[str]:
@@ -240,7 +246,6 @@ def _size_section(stats, params, options, figure) -> list[str]:
         "0.1 at best), so the test could not have found a difference.",
         "",
     ]
-    lines += figure("effect_sizes.png", "effect sizes", "Hedges' g per bone, side and coordinate (`effect_sizes.csv`):")
 
     def fewest(r, prefix):
         from ..viz.plots import fewest_mark

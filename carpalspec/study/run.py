@@ -30,7 +30,7 @@ from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
 from ..tables import coordinate_count
-from ..viz.plots import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
+from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters, usable_cache
 from .figures import write_cohort_sheet, write_figures
@@ -47,7 +47,20 @@ __all__ = ["StudyBusyError", "StudyResult", "run_study"]
 @summarised
 @dataclass(frozen=True)
 class StudyResult:
-    """What a study run wrote: the folder, mesh counts and the files."""
+    """What a study run wrote.
+
+    Parameters
+    ----------
+    output : Path
+        The folder.
+    n_meshes, n_failed : int
+    files : tuple of str
+        The files written, in :data:`FILES` order.
+    notes : tuple of str
+        What the user should know about the results kept (cache trouble, figures not drawn).
+    statistics : StudyStatistics or None
+        The tables stage's result (None when no mesh was computed).
+    """
 
     output: Path
     n_meshes: int
@@ -78,23 +91,60 @@ def run_study(
     on_step=None,
     progress: bool = False,
 ) -> StudyResult:
-    """GPS of every mesh of ``cohort``, the statistics, and all output files in ``output``.
+    """The population study: the GPS of every mesh of a cohort, the statistics, and every output file.
 
-        ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are computed (and each result
-        is in the cache as soon as it is computed), so an interrupted run keeps what it had.
-        ``on_mesh(done, total, result)`` is called after each mesh. ``client`` (a
-        ``dask.distributed.Client``) runs the meshes on its cluster (see
-        :func:`carpalspec.study.batch.iter_gps_dask`). ``figures=False``: the tables and the report
-        without a single figure (faster; the report says the figures were not drawn). ``figure_formats``:
-    any of ``"png"``, ``"pdf"``, ``"svg"`` (PNG is always written: the report shows it), at ``dpi``. ``command``: the
-        command line that asked for the study, recorded in ``study.json`` and the report. ``noise``:
-        the segmentation study of the bones (:func:`carpalspec.study.analysis.read_noise`), for
-        ``segmentation_noise.csv`` and its report section. With ``options.local``: the per-vertex maps
-        under ``local/`` (:mod:`carpalspec.study.local`), ``on_local(bone, side, seconds)`` called
-        after each cell. ``on_step(what, done, total, seconds)``: the statistics' progress
-        (:func:`carpalspec.study.statistics.compute_statistics`). ``progress=True``: progress bars
-    (``tqdm.auto``: a widget in a notebook, a bar on stderr in a terminal) over the meshes and the
-    cells of Table 1, beside any callbacks given.
+    ``gps.csv`` and ``failures.csv`` are rewritten while the meshes are computed (and each result is
+    in the cache as soon as it is computed), so an interrupted run keeps what it had.
+
+    Parameters
+    ----------
+    cohort : Cohort
+    output : str or Path
+        The folder (made if needed; held by a lock while the study runs).
+    params : GpsParameters
+    options : StudyOptions
+    n_jobs : int
+        Worker processes for the spectra.
+    cache_dir : str or Path, optional
+    client : dask.distributed.Client, optional
+        Runs the meshes on its cluster (see :func:`carpalspec.study.batch.iter_gps_dask`).
+    ship_meshes : bool
+        Send the files' bytes to the workers.
+    synthetic : bool
+        The meshes are phantoms: every table, figure and the report say so.
+    figures : bool
+        False: the tables and the report without a single figure (faster; the report says so).
+    figure_formats : sequence of {"png", "pdf", "svg"}
+        PNG is always written: the report shows it.
+    dpi : float
+        Of the PNGs (and of the images inside PDF and SVG), in [50, 1200].
+    on_mesh : callable, optional
+        ``on_mesh(done, total, result)`` after each mesh.
+    command : str
+        The command line that asked for the study, recorded in ``study.json`` and the report.
+    noise : DataFrame, optional
+        The segmentation study of the bones (:func:`carpalspec.study.analysis.read_noise`), for
+        ``segmentation_noise.csv`` and its report section.
+    on_local : callable, optional
+        With ``options.local`` (the per-vertex maps under ``local/``): ``on_local(bone, side,
+        seconds)`` after each cell.
+    on_step : callable, optional
+        ``on_step(what, done, total, seconds)``: the statistics' progress
+        (:func:`carpalspec.study.statistics.compute_statistics`).
+    progress : bool
+        Progress bars (``tqdm.auto``: a widget in a notebook, a bar on stderr in a terminal) over
+        the meshes and the cells of Table 1, beside any callbacks given.
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    StudyBusyError
+        When another study holds the folder.
+    ValueError
+        For a figure format or dpi out of range, before any work.
     """
     output = Path(output)
     _check_figure_options(figure_formats, dpi)

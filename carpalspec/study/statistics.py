@@ -24,13 +24,14 @@ from .noise import segmentation_noise
 class StudyStatistics:
     """Every statistic of a study, as computed (the tables are pandas DataFrames).
 
-    Attributes
+    Parameters
     ----------
     table1, p_curves, effect_sizes, left_right, left_right_summary, atlas, atlas_distances : DataFrame
     distance_matrices : dict
-        ``(bone, side) -> (subjects, D)``, ``D`` the ``(n, n)`` distances between the subjects' GPS.
+        ``(bone, side)`` to ``(subjects, D)``, ``D`` the (n, n) distances between the subjects' GPS.
     embedding : dict
-        Per bone with 3 or more meshes: ``(xy (n, 2), groups, sides, explained)`` of the 2-D PCA.
+        Per bone with 3 or more meshes: ``(xy, groups, sides, explained)`` of the 2-D PCA, ``xy``
+        an (n, 2) array.
     segmentation_noise : DataFrame or None
         With the segmentation study of the bones: noise against the spread per coordinate.
     association : DataFrame or None
@@ -54,10 +55,23 @@ class StudyStatistics:
 
 
 def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None) -> StudyStatistics:
-    """Every statistic of the study on a GPS table (records or a DataFrame); with ``noise``
-    (:func:`carpalspec.study.analysis.read_noise`), the segmentation noise against the spread.
-    ``on_step(what, done, total, seconds)`` is called as the work goes (progress), with the seconds
-    since the previous call: after left/right and the atlas, and after each bone and side of Table 1."""
+    """Every statistic of the study on a GPS table.
+
+    Parameters
+    ----------
+    table : sequence of dict or DataFrame
+        The GPS table.
+    options : StudyOptions
+    noise : DataFrame, optional
+        :func:`carpalspec.study.analysis.read_noise`: the segmentation noise against the spread.
+    on_step : callable, optional
+        ``on_step(what, done, total, seconds)`` as the work goes (progress), with the seconds since
+        the previous call: after left/right and the atlas, and after each bone and side of Table 1.
+
+    Returns
+    -------
+    StudyStatistics
+    """
     clock = [time.perf_counter()]
 
     def say(what, done, total):

@@ -1,11 +1,13 @@
-"""Figures: matplotlib plots of the tables (:mod:`~.plots`) and pyvista renders on the bone (:mod:`~.render`).
+"""Figures: the study's plots (:mod:`~.plots`), one mesh's curves (:mod:`~.curves`), on the canvas of
+:mod:`~.figure`, and pyvista renders on the bone (:mod:`~.render`).
 
 Every function draws on the Axes or Figure it is given (or a new one), returns the Figure, and
 writes a file only when given a path. matplotlib and pyvista are imported inside the functions.
 """
 
+from .curves import fewest_eigenfunctions, plot_perturbations, plot_power, plot_reconstruction_curves, plot_robustness
+from .figure import mark_synthetic, save_figure
 from .plots import (
-    fewest_eigenfunctions,
     plot_atlas_scores,
     plot_cohort_sheet,
     plot_distance_matrices,
@@ -13,16 +15,13 @@ from .plots import (
     plot_embedding,
     plot_min_coordinates,
     plot_p_curves,
-    plot_perturbations,
-    plot_power,
-    plot_reconstruction_curves,
-    plot_robustness,
     plot_weyl,
 )
 from .render import render_bone, render_map
 
 __all__ = [
     "fewest_eigenfunctions",
+    "mark_synthetic",
     "plot_atlas_scores",
     "plot_cohort_sheet",
     "plot_distance_matrices",
@@ -37,4 +36,5 @@ __all__ = [
     "plot_weyl",
     "render_bone",
     "render_map",
+    "save_figure",
 ]

@@ -1,246 +1,43 @@
-"""matplotlib figures. Each ``plot_*`` draws on the ``ax`` (one panel) or ``fig`` (several)
-it is given, or on a new figure, returns the Figure, and writes a PNG (atomically) only
-when given a ``path``. matplotlib is imported inside the functions."""
+"""The population study's figures: Table 1's figure 4, p-curves, effect sizes, Weyl's law, the atlas,
+distance matrices, the shape space and the cohort sheet. Each ``plot_*`` draws on the ``ax`` (one
+panel) or ``fig`` (several) it is given, or on a new Figure, returns the Figure, and writes a file
+(atomically) only when given a ``path``. matplotlib is imported inside the functions."""
 
 from __future__ import annotations
 
-import io
-from functools import lru_cache
-
 import numpy as np
 
-from .._files import atomic_path, readable
-
-
-def _figure(**figure):
-    """A new Figure of its own, outside pyplot: no backend chosen, no current figure changed, so a
-    notebook's inline figures and a user's ``plt`` calls go on as before. It shows as the value of
-    a notebook cell (its PNG) and writes any format matplotlib knows."""
-    return _shown_figure()(**figure)
-
-
-@lru_cache(maxsize=1)
-def _shown_figure():
-    """The Figure class of :func:`_figure` (made once: matplotlib is imported when first needed)."""
-    from matplotlib.figure import Figure
-
-    class ShownFigure(Figure):
-        """A matplotlib Figure that Jupyter shows as its PNG, pyplot or not."""
-
-        def _repr_png_(self) -> bytes:
-            buffer = io.BytesIO()
-            self.savefig(buffer, format="png")
-            return buffer.getvalue()
-
-    return ShownFigure
-
-
-def _axes(ax, **figure):
-    """``(fig, ax)``: the given Axes and its Figure, or a new pair; and whether it is new."""
-    if ax is not None:
-        return ax.figure, ax, False
-    fig = _figure(**figure)
-    return fig, fig.add_subplot(), True
-
-
-def _canvas(fig, **figure):
-    """The given Figure, or a new one; and whether it is new."""
-    return (fig, False) if fig is not None else (_figure(**figure), True)
-
-
-def _finish(fig, path, new: bool, *, tight: bool = False):
-    """Make every text of ``fig`` one its fonts can draw, lay a new figure out (``tight``), then
-    write it to ``path`` (atomically, its format from the suffix, at ``DEFAULT_DPI``) when there is
-    one (a figure made here is not pyplot's, so a batch of studies piles nothing up there). Names come from the data
-    (groups, subjects, file names): the bytes of a file name that is not UTF-8 (surrogate escapes)
-    crash the font renderer, so every text is shown through :func:`readable`, here, once, for every
-    plot, before anything measures a text."""
-    from matplotlib.category import StrCategoryFormatter
-    from matplotlib.text import Text
-    from matplotlib.ticker import FixedFormatter, FuncFormatter
-
-    for text in fig.findobj(Text):
-        shown = readable(text.get_text())
-        if shown != text.get_text():
-            text.set_text(shown)
-    for axis in (axis for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)):  # tick labels are made when drawn
-        formatter = axis.get_major_formatter()
-        text_given = isinstance(formatter, (FixedFormatter, FuncFormatter, StrCategoryFormatter))  # not numbers
-        if text_given and not getattr(formatter, "readable", False):  # once: a figure may be finished again
-            shown = FuncFormatter(lambda x, pos, given=formatter: readable(given(x, pos)))
-            shown.readable = True
-            axis.set_major_formatter(shown)
-    if tight and new:
-        fig.tight_layout()
-    if path is not None:
-        save_figure(fig, path, dpi=DEFAULT_DPI)
-    return fig
-
-
-FIGURE_FORMATS = ("png", "pdf", "svg")  # raster for reports and slides, vector for papers
-DEFAULT_DPI = 300  # journals' resolution for line art and halftones; the figures are drawn at ~100
-MIN_DPI, MAX_DPI = 50, 1200  # below 50 text is unreadable; above 1200 a cohort sheet is gigapixels
-
-
-def save_figure(fig, path, *, dpi: float | None = None) -> None:
-    """Write ``fig`` to ``path`` (its format from the suffix, which the temporary file keeps), atomically.
-
-    ``dpi``: the resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi="figure" if dpi is None else dpi)
-
-
-SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"
-
-
-def mark_synthetic(fig) -> None:
-    """Say on the figure itself that its data are synthetic (a PNG travels without its report)."""
-    fig.text(0.995, 0.005, SYNTHETIC_MARK, ha="right", va="bottom", color="tab:red", fontsize=9, weight="bold")
-
-
-def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
-    """The smallest k with NMSE(k) below ``level`` (None if never)."""
-    below = np.flatnonzero(np.asarray(curve) < level)
-    return int(below[0]) + 1 if below.size else None
-
-
-def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, ax=None):
-    """One NMSE-vs-k curve per bone on a log axis (paper fig. 3), legend ordered by fewest k.
-
-    ``curves`` maps a label to NMSE(k) for k = 1..K. The legend gives, per
-    bone, the fewest eigenfunctions that bring the NMSE below ``level``, and
-    lists the bones in that order.
-    """
-
-    def order(item):
-        k = fewest_eigenfunctions(item[1], level)
-        return (k is None, k or 0, item[1][-1])
-
-    fig, ax, new = _axes(ax, figsize=(8, 5), dpi=120)
-    for label, curve in sorted(curves.items(), key=order):
-        k = fewest_eigenfunctions(curve, level)
-        note = f"k = {k}" if k else f"k > {len(curve)}"
-        ax.semilogy(np.arange(1, len(curve) + 1), curve, label=f"{label} (NMSE < {level:g} at {note})")
-    ax.axhline(level, color="0.6", lw=0.8, ls="--")
-    ax.set_xlabel("number of eigenfunctions k (zero mode included)")
-    ax.set_ylabel("NMSE of the reconstructed surface")
-    ax.set_title("Reconstruction from the first k Laplace-Beltrami eigenfunctions")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    return _finish(fig, path, new, tight=True)
-
-
-def plot_robustness(rows, path=None, *, title: str = "", fig=None):
-    """Left: GPS NMSE vs vertex count (log-log), one line per operator variant.
-    Right: relative error per GPS coordinate and level (first variant), log colour scale."""
-    from matplotlib.colors import LogNorm
-
-    variants = list(dict.fromkeys(r.variant for r in rows))
-    fig, new = _canvas(fig, figsize=(13, 4.8), dpi=110)
-    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
-    for v in variants:
-        pts = sorted((r.n_vertices, r.nmse) for r in rows if r.variant == v and r.reduction > 0)
-        if pts:
-            ax.loglog(*zip(*pts), marker="o", label=v)
-    ax.set_xlabel("vertices after simplification")
-    ax.set_ylabel("GPS NMSE vs full resolution")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    levels = sorted((r for r in rows if r.variant == variants[0] and r.reduction > 0), key=lambda r: r.reduction)
-    if levels:
-        errors = np.array([r.relative_errors for r in levels])
-        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
-        image = hm.imshow(
-            np.maximum(errors, floor),
-            aspect="auto",
-            cmap="viridis",
-            norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)),
-        )
-        hm.set_yticks(range(len(levels)), [f"{r.reduction:g} ({r.n_vertices} v)" for r in levels])
-        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
-        hm.set_xlabel("GPS coordinate")
-        hm.set_ylabel("reduction")
-        hm.set_title(f"relative error per coordinate ({variants[0]})", fontsize=9)
-        fig.colorbar(image, ax=hm)
-    fig.suptitle(title or "Tessellation sensitivity of the GPS", fontsize=10)
-    return _finish(fig, path, new, tight=True)
-
-
-def plot_perturbations(rows, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
-    """Decimation and segmentation perturbations side by side (``carpalspec robustness``).
-
-    Left: the mean and the largest relative error of the first ``n_coordinates`` GPS
-    coordinates per perturbation and level (log scale; decimation in grey, segmentation in
-    colour). Right: the relative error of every coordinate per row (log colour scale).
-    ``rows``: :class:`~carpalspec.sensitivity.tessellation.RobustnessRow` s of one mesh and variant.
-    """
-    from matplotlib.colors import LogNorm
-
-    shown = [r for r in rows if r.level != 0.0]
-    fig, new = _canvas(fig, figsize=(13, 0.9 + 0.32 * max(len(shown), 4)), dpi=110)
-    ax, hm = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
-    if shown:
-        errors = np.array([r.relative_errors for r in shown])
-        labels = [f"{r.perturbation} {r.level:g} ({r.n_vertices} v)" for r in shown]
-        y = np.arange(len(shown))
-        lead = errors[:, :n_coordinates]
-        floor = max(errors[errors > 0].min(), 1e-12) if np.any(errors > 0) else 1e-12
-        colours = ["0.6" if r.perturbation == "decimate" else "tab:red" for r in shown]
-        ax.barh(y, np.maximum(lead.max(axis=1), floor), color=colours, alpha=0.45, label="largest")
-        ax.scatter(np.maximum(lead.mean(axis=1), floor), y, color=colours, marker="o", zorder=3, label="mean")
-        ax.set_xscale("log")
-        ax.set_yticks(y, labels, fontsize=8)
-        ax.invert_yaxis()
-        ax.set_xlabel(f"relative error of GPS 1-{min(n_coordinates, errors.shape[1])} (bar: largest, dot: mean)")
-        ax.grid(True, axis="x", which="both", alpha=0.3)
-        image = hm.imshow(
-            np.maximum(errors, floor),
-            aspect="auto",
-            cmap="viridis",
-            norm=LogNorm(vmin=floor, vmax=max(errors.max(), floor * 10)),
-        )
-        hm.set_yticks(y, labels, fontsize=8)
-        hm.set_xticks(range(0, errors.shape[1], 5), [str(i + 1) for i in range(0, errors.shape[1], 5)])
-        hm.set_xlabel("GPS coordinate")
-        fig.colorbar(image, ax=hm)
-    fig.suptitle(title or "Decimation (grey) and segmentation (red) sensitivity of the GPS", fontsize=10)
-    return _finish(fig, path, new, tight=True)
-
-
-def plot_power(curve, path=None, *, current: int | None = None, title: str = "", ax=None):
-    """Power against subjects per group, one line per test (:class:`carpalspec.stats.power.PowerCurve`),
-    with +-2 standard errors, the 80% target and the current ``n``."""
-    from ..stats.power import TARGET
-
-    fig, ax, new = _axes(ax, figsize=(6.5, 4.2), dpi=110)
-    for test, values in curve.power.items():
-        values, err = np.array(values), 2 * np.array(curve.stderr[test])
-        ax.plot(curve.sizes, values, marker="o", label=test)
-        ax.fill_between(curve.sizes, values - err, values + err, alpha=0.15)
-    ax.axhline(TARGET, color="0.4", ls="--", lw=1)
-    if current is not None:
-        ax.axvline(current, color="0.4", ls=":", lw=1, label=f"current n = {current}")
-    ax.set_xlabel("subjects per group")
-    ax.set_ylabel(f"power (alpha 0.05, {curve.simulations} simulations)")
-    ax.set_ylim(0, 1.02)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title or f"Mahalanobis distance {curve.distance:.2f} on {curve.n_coordinates} coordinates", fontsize=9)
-    return _finish(fig, path, new)
+from .figure import _axes, _canvas, _finish
 
 
 def plot_min_coordinates(
     table1, path=None, *, max_k: int | None = None, alpha: float = 0.05, title: str = "", fig=None
 ):
-    """The paper's figure 4: fewest leading GPS coordinates with permutation ``p < alpha``.
+    """The paper's figure 4: the fewest leading GPS coordinates with permutation ``p < alpha``.
 
-    ``table1``: the DataFrame of :func:`carpalspec.study.analysis.group_comparison` (or its
-    records). One panel for the normalised GPS, one for the unnormalised
-    (size-inclusive) GPS; per bone a solid bar for the right side and an unfilled
-    bar for the left. A bone that never reaches ``p < alpha`` within ``max_k``
-    coordinates has no bar and is marked ``>max_k``; an untestable cell ``n/a``. Without
-    ``max_k`` (a Table 1 read back holds no count of the coordinates searched) the unreached are
-    marked ``not reached`` and the axis ends above the highest bar.
+    One panel for the normalised GPS, one for the unnormalised (size-inclusive) GPS; per bone a
+    solid bar for the right side and an unfilled bar for the left. A bone that never reaches
+    ``p < alpha`` within ``max_k`` coordinates has no bar and is marked ``>max_k``; an untestable
+    cell ``n/a``; an unattainable one says so.
+
+    Parameters
+    ----------
+    table1 : DataFrame
+        :func:`carpalspec.study.analysis.group_comparison`, ``read_study(folder).table1``, or its
+        records.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    max_k : int, optional
+        The coordinates searched. Without it (a Table 1 read back holds no count of them) the
+        unreached are marked ``not reached`` and the axis ends above the highest bar.
+    alpha : float
+    title : str
+    fig : matplotlib.figure.Figure, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     from matplotlib.patches import Rectangle
 
@@ -321,10 +118,23 @@ def _highest_bar(table1) -> int:
 def plot_embedding(maps, path=None, *, n_coordinates: int = 17, title: str = "", fig=None):
     """2-D maps of the GPS vectors, one panel per bone, coloured by group, marked by side.
 
-    ``maps`` maps a bone to ``(coordinates (n, 2), groups, sides, explained)``
-    with ``explained`` the variance fraction of the two axes; or it is a GPS table (``gps.csv``,
-    ``read_study(folder).gps``), mapped here on its first ``n_coordinates`` coordinates as the
-    study maps it (:func:`carpalspec.stats.atlas.bone_embeddings`).
+    Parameters
+    ----------
+    maps : dict or DataFrame
+        A bone to ``(xy, groups, sides, explained)``, ``xy`` an (n, 2) array and ``explained`` the
+        variance fraction of the two axes; or a GPS table (``gps.csv``, ``read_study(folder).gps``),
+        mapped here as the study maps it (:func:`carpalspec.stats.atlas.bone_embeddings`).
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    n_coordinates : int
+        Of a GPS table: the coordinates mapped.
+    title : str
+    fig : matplotlib.figure.Figure, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     from matplotlib import colormaps
 
@@ -366,11 +176,24 @@ def plot_embedding(maps, path=None, *, n_coordinates: int = 17, title: str = "",
 
 
 def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
-    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale; a cell
-    that cannot be tested (NaN) is hatched grey and labelled "not testable".
+    """Hedges' g per bone and side (rows) and GPS coordinate (columns), on a diverging scale.
 
-    ``effects``: the DataFrame of :func:`carpalspec.study.analysis.effect_sizes`; ``kind``:
-    ``hedges_g`` (normalised GPS) or ``raw_hedges_g``.
+    A cell that cannot be tested (NaN) is hatched grey and labelled "not testable".
+
+    Parameters
+    ----------
+    effects : DataFrame
+        :func:`carpalspec.study.analysis.effect_sizes`, or ``read_study(folder).effect_sizes``.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    ax : matplotlib.axes.Axes, optional
+        Draw on it; else on a new Figure made outside pyplot.
+    kind : {"hedges_g", "raw_hedges_g"}
+        Of the normalised or the unnormalised GPS.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     from matplotlib import colormaps
     from matplotlib.patches import Patch, Rectangle
@@ -404,10 +227,23 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
 
 
 def plot_weyl(gps, path=None, *, ax=None):
-    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``: a mesh whose
-    spectrum leaves the band of the others (a defect, a wrong bone) stands out.
+    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``.
 
-    ``gps``: the GPS table (a DataFrame of ``gps.csv``, or its records)."""
+    A mesh whose spectrum leaves the band of the others (a defect, a wrong bone) stands out.
+
+    Parameters
+    ----------
+    gps : DataFrame
+        The GPS table (``gps.csv``, ``read_study(folder).gps``, or its records).
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    ax : matplotlib.axes.Axes, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from ..tables import coordinate_count, records
 
     rows = records(gps)
@@ -426,10 +262,26 @@ def plot_weyl(gps, path=None, *, ax=None):
 
 
 def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
-    """Each mesh's robust z-score of its distance to its atlas, per bone and side, with the
-    outlier line at ``threshold``; outliers are labelled with their subject.
+    """Each mesh's robust z-score of its distance to its atlas, per bone and side, with the outlier line.
 
-    ``distances``: the DataFrame of :func:`carpalspec.study.analysis.atlas_tables` (its second)."""
+    Outliers are labelled with their subject.
+
+    Parameters
+    ----------
+    distances : DataFrame
+        The second table of :func:`carpalspec.study.analysis.atlas_tables`, or
+        ``read_study(folder).atlas_distances``.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    ax : matplotlib.axes.Axes, optional
+        Draw on it; else on a new Figure made outside pyplot.
+    threshold : float
+        The outlier line.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from ..tables import records
 
     rows = records(distances)
@@ -455,8 +307,21 @@ def plot_atlas_scores(distances, path=None, *, ax=None, threshold: float = 3.5):
 def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
     """Heat maps of the pairwise GPS distances, one panel per bone and side.
 
-    ``matrices`` maps ``(bone, side)`` to ``(subjects, D)`` (:func:`carpalspec.study.analysis.atlas_tables`)
-    or to a DataFrame indexed and labelled by subject (``read_study(folder).distance_matrices``)."""
+    Parameters
+    ----------
+    matrices : dict
+        ``(bone, side)`` to ``(subjects, D)`` with ``D`` an (n, n) array
+        (:func:`carpalspec.study.analysis.atlas_tables`), or to a DataFrame indexed and labelled by
+        subject (``read_study(folder).distance_matrices``).
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    fig : matplotlib.figure.Figure, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     cells = list(matrices)
     cols = min(4, len(cells))
     rows = -(-len(cells) // cols)
@@ -478,10 +343,26 @@ def plot_distance_matrices(matrices: dict, path=None, *, fig=None):
 
 
 def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
-    """Permutation p against the number of leading coordinates, one line per bone (right solid,
-    left dashed), normalised and unnormalised GPS side by side, with the ``alpha`` line.
+    """Permutation p against the number of leading coordinates, one line per bone and side.
 
-    ``curves``: the second DataFrame of :func:`carpalspec.study.analysis.group_tests`."""
+    Right solid, left dashed (a legend says so), normalised and unnormalised GPS side by side, with
+    the ``alpha`` line dotted.
+
+    Parameters
+    ----------
+    curves : DataFrame
+        The second table of :func:`carpalspec.study.analysis.group_tests`, or
+        ``read_study(folder).p_curves``.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    alpha : float
+    fig : matplotlib.figure.Figure, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from matplotlib import colormaps
     from matplotlib.lines import Line2D
 
@@ -517,14 +398,25 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
 
 
 def plot_cohort_sheet(cells, path=None, *, ax=None):
-    """The cohort at a glance: a small shaded view of every mesh, a row per bone and side,
-    a column per subject; a mesh that failed is a red cell with its reason.
+    """The cohort at a glance: a small shaded view of every mesh, a row per bone and side, a column per subject.
 
-    ``cells``: ``(bone, side, subject, mesh or None, reason)`` per cohort row, ``mesh`` a
-    :class:`~carpalspec.mesh.Mesh` (a few thousand triangles draw fast; see
-    :func:`carpalspec.study.run.cohort_sheet_cells`), seen along its smallest principal axis
-    and scaled to its cell. All cells are one drawing on one Axes (hundreds of Axes would
-    take most of a study's time to lay out).
+    A mesh that failed is a red cell with its reason. Each mesh is seen along its smallest principal
+    axis and scaled to its cell; all cells are one drawing on one Axes (hundreds of Axes would take
+    most of a study's time to lay out).
+
+    Parameters
+    ----------
+    cells : sequence of (bone, side, subject, mesh or None, reason)
+        Per cohort row; ``mesh`` a :class:`~carpalspec.mesh.Mesh` (a few thousand triangles draw
+        fast; see :func:`carpalspec.study.figures.cohort_sheet_cells`).
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
+    ax : matplotlib.axes.Axes, optional
+        Draw on it; else on a new Figure made outside pyplot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import textwrap
 

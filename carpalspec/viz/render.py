@@ -64,21 +64,34 @@ def render_bone(
     title: str | None = None,
     plotter: bool = False,
 ):
-    """One picture: the bone, its reconstructions from ``recon`` eigenfunctions, ``modes``.
+    """One picture: the bone, its reconstructions from ``recon`` eigenfunctions, and its ``modes``.
 
-    With ``path``: written there as PNG (atomically), and the path returned. Without:
-    the image is returned as an ``(height, width, 3)`` uint8 array (``plt.imshow`` shows
-    it). With ``plotter=True``: the (offscreen) ``pyvista.Plotter`` itself, not closed,
-    for a notebook to show (``.show()`` with a Jupyter backend); closing it is then the caller's.
+    Panels of 400 x 400 pixels, ``columns`` per row (default layout 2 x 4 at 1600 x 800 for the
+    paper's figure 2), all seen by the same camera from the bone's principal axes. Each mode is
+    normalised to [-1, 1] on one diverging colour map, with a colour bar. Rendered off screen.
 
-    ``basis``: an :class:`~carpalspec.spectral.reconstruct.EigenBasis`, or a mesh (anything
-    :func:`carpalspec.mesh.as_mesh` takes), whose basis is then computed with as many
-    eigenfunctions as the panels need.
+    Parameters
+    ----------
+    basis : EigenBasis, Mesh, pyvista.PolyData or (V, F)
+        An :class:`~carpalspec.spectral.reconstruct.EigenBasis`, or a mesh whose basis is then
+        computed with as many eigenfunctions as the panels need.
+    path : str or Path, optional
+        Write the PNG there (atomically) and return the path.
+    modes : sequence of int
+        Eigenfunctions shown.
+    recon : sequence of int
+        Reconstructions shown, by their number of eigenfunctions.
+    columns : int
+    title : str, optional
+    plotter : bool
+        Return the (offscreen) ``pyvista.Plotter`` itself, not closed, for a notebook to show
+        (``.show()`` with a Jupyter backend); closing it is then the caller's.
 
-    Panels of 400 x 400 pixels, ``columns`` per row (default layout 2 x 4 at
-    1600 x 800 for the paper's figure 2), all seen by the same camera from
-    the bone's principal axes. Each mode is normalised to [-1, 1] on one
-    diverging colour map, with a colour bar. Written atomically.
+    Returns
+    -------
+    Path, (height, width, 3) uint8 array, or pyvista.Plotter
+        The path with ``path``; else the image (``ax.imshow`` shows it); the plotter with
+        ``plotter=True``.
     """
     import pyvista as pv
 
@@ -135,9 +148,27 @@ def render_bone(
 
 
 def render_map(mesh, values, path=None, *, significant=None, label: str = "t", title: str | None = None):
-    """A per-vertex map on a bone from two opposite sides (facing its largest ``|value|`` and away), on a
-    diverging colour map symmetric about 0, with the ``significant`` vertices' region outlined
-    in black. Written as PNG to ``path`` (atomically) and the path returned, or the image array."""
+    """A per-vertex map on a bone from two opposite sides, with the significant region outlined.
+
+    Seen facing its largest ``|value|`` and from the opposite side, on a diverging colour map
+    symmetric about 0; the ``significant`` vertices' region outlined in black.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    values : (n,) float array
+        One value per vertex.
+    path : str or Path, optional
+        Write the PNG there (atomically) and return the path.
+    significant : (n,) bool array, optional
+    label : str
+        Of the colour bar.
+    title : str, optional
+
+    Returns
+    -------
+    Path or (height, width, 3) uint8 array
+    """
     import pyvista as pv
 
     from ..mesh import as_mesh

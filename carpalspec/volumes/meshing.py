@@ -33,7 +33,21 @@ RELAX_RATE = 0.5
 
 
 def parse_label_map(text: str) -> dict[int, str]:
-    """``"2=trapezium,3=scaphoid"`` -> ``{2: "trapezium", 3: "scaphoid"}``; ValueError on a bad map."""
+    """A label map from its text: ``"2=trapezium,3=scaphoid"`` gives ``{2: "trapezium", 3: "scaphoid"}``.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    dict of int to str
+
+    Raises
+    ------
+    ValueError
+        For a map that is not ``N=NAME,...`` with non-zero integer labels, each once.
+    """
     out = {}
     for item in text.split(","):
         value, sep, bone = item.partition("=")
@@ -57,7 +71,21 @@ def parse_label_map(text: str) -> dict[int, str]:
 
 
 def read_label_table(path) -> dict[int, str]:
-    """A CSV with columns ``label`` and ``bone`` -> ``{label: bone}`` (ValueError naming the file)."""
+    """A label map from a CSV with columns ``label`` and ``bone``.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict of int to str
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the row.
+    """
     import pandas as pd
 
     try:
@@ -77,8 +105,21 @@ def read_label_table(path) -> dict[int, str]:
 @summarised
 @dataclass(frozen=True, eq=False)
 class LabelSurface:
-    """The surface of one label: the mesh (mm, in the frame ``space`` names), its ``meshing.csv``
-    row and notes."""
+    """The surface of one label of a label volume.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Closed, in mm, in the frame its ``space`` names.
+    label : int
+        The label value.
+    bone : str
+        The name it was given.
+    row : dict
+        Its ``meshing.csv`` row (voxels, volumes, area, vertices, smallest angle, genus, ...).
+    notes : tuple of str
+        What the meshing did that is worth knowing (specks dropped, cavities filled, repairs).
+    """
 
     mesh: Mesh
     label: int
@@ -102,15 +143,35 @@ def label_surfaces(
 ) -> list[LabelSurface]:
     """One closed surface per label of a label volume.
 
-    ``source``: a path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`), a
-    :class:`~carpalspec.volumes.read.LabelVolume`, a nibabel image, or ``(labels, affine)`` in
-    memory (:func:`~carpalspec.volumes.read.as_label_volume`). ``labels``: ``{label value: bone name}``; by
-    default every non-zero label, named by the file's segment names or ``label<N>``.
-    ``target_vertices`` (default ``DEFAULT_TARGET_VERTICES``) or ``edge_length`` [mm] sets
-    the resolution. ``space``: the frame of the surfaces, ``"RAS"`` or ``"LPS"``; by default the
-    file's own (:attr:`~carpalspec.volumes.read.LabelVolume.space`: NIfTI RAS, NRRD its ``space``,
-    MetaImage LPS), where every tool of that format puts it. A label that is absent from the volume
-    raises :class:`MeshingError`.
+    Each label is meshed alone: its largest component, cavities filled, blurred by a voxel and
+    contoured at 1/2, its volume restored, decimated and relaxed (see the module docstring).
+
+    Parameters
+    ----------
+    source : str, Path, LabelVolume, nibabel image or (labels, affine)
+        A path (NIfTI, NRRD, MetaImage; see :mod:`carpalspec.volumes.read`), a
+        :class:`~carpalspec.volumes.read.LabelVolume`, a nibabel image, or an (ni, nj, nk) label
+        array with its (4, 4) affine (:func:`~carpalspec.volumes.read.as_label_volume`).
+    labels : dict of int to str, optional
+        ``{label value: bone name}``; by default every non-zero label, named by the file's
+        segment names or ``label<N>``.
+    target_vertices : int, optional
+        Vertices per surface (default :data:`DEFAULT_TARGET_VERTICES`).
+    edge_length : float, optional
+        Or the resolution as a mean edge length, mm.
+    space : {"RAS", "LPS"}, optional
+        The frame of the surfaces; by default the file's own (NIfTI RAS, NRRD its ``space``,
+        MetaImage LPS), where every tool of that format puts it.
+
+    Returns
+    -------
+    list of LabelSurface
+        In the order of ``labels``.
+
+    Raises
+    ------
+    MeshingError
+        For a label absent from the volume, or a surface that cannot be made closed.
     """
     volume = as_label_volume(source)
     present = [int(v) for v in np.unique(volume.labels) if v != 0]
@@ -174,8 +235,18 @@ def with_overlap(surface: LabelSurface, other: str, depth: float) -> LabelSurfac
 
 
 def default_labels(volume: LabelVolume, present=None) -> dict[int, str]:
-    """Every non-zero label (``present``, when the caller has listed them), named by the file's
-    segment names (made safe for file names) or ``label<N>``."""
+    """Every non-zero label, named by the file's segment names (made safe for file names) or ``label<N>``.
+
+    Parameters
+    ----------
+    volume : LabelVolume
+    present : iterable of int, optional
+        The labels present, when the caller has listed them already.
+
+    Returns
+    -------
+    dict of int to str
+    """
     if present is None:
         present = [int(v) for v in np.unique(volume.labels) if v != 0]
     return {v: re.sub(r"[^\w.-]+", "_", volume.names.get(v, "")).strip("_") or f"label{v}" for v in present}
@@ -190,8 +261,28 @@ def surface_of_label(
     edge_length: float | None = None,
     space: str | None = None,
 ) -> LabelSurface:
-    """The surface of the voxels labelled ``value`` (see the module docstring), in ``space`` (see
-    :func:`label_surfaces`)."""
+    """The surface of the voxels labelled ``value`` (see the module docstring).
+
+    Parameters
+    ----------
+    volume : LabelVolume
+    value : int
+        The label.
+    bone : str
+        Its name, in the surface's name and messages.
+    target_vertices : int, optional
+    edge_length : float, optional
+    space : {"RAS", "LPS"}, optional
+        As in :func:`label_surfaces`.
+
+    Returns
+    -------
+    LabelSurface
+
+    Raises
+    ------
+    MeshingError
+    """
     from scipy import ndimage
 
     frame = (space or volume.space).upper()
@@ -263,10 +354,28 @@ def surface_of_label(
 def label_file_surface(
     path, label, bone: str = "", *, target_vertices: int | None = None, files: dict[str, bytes] | None = None
 ) -> LabelSurface:
-    """The surface of ``label`` in the label volume at ``path`` (a cohort row of a study): read
-    from the file, or from private copies of ``files`` (a worker was sent the bytes of the volume
-    and of its detached data file, by file name; the readers need files), with every message
-    naming ``path``."""
+    """The surface of one label of the label volume at ``path`` (a cohort row of a study).
+
+    Parameters
+    ----------
+    path : str or Path
+        The volume, named in every message.
+    label : int
+    bone : str
+    target_vertices : int, optional
+        Default :data:`DEFAULT_TARGET_VERTICES`.
+    files : dict of str to bytes, optional
+        The bytes of the volume and of its detached data file, by file name (a worker was sent
+        them); read from private copies, since the readers need files.
+
+    Returns
+    -------
+    LabelSurface
+
+    Raises
+    ------
+    VolumeReadError, MeshingError
+    """
     import tempfile
     from pathlib import Path
 
@@ -301,9 +410,23 @@ def label_file_surface(
 
 
 def cropped(mask: np.ndarray, pad: int, multiple: int = 1):
-    """``(box, first)``: the mask within its bounding box grown by ``pad`` voxels (zeros beyond the
-    image border), the box's first voxel a multiple of ``multiple`` in every index; ``first``: that
-    voxel's index in the volume (float, for the affine). An empty mask gives one empty voxel."""
+    """The mask within its bounding box grown by ``pad`` voxels (zeros beyond the image border).
+
+    Parameters
+    ----------
+    mask : (ni, nj, nk) bool array
+    pad : int
+        Voxels of background around the mask.
+    multiple : int
+        The box's first voxel is a multiple of this in every index.
+
+    Returns
+    -------
+    box : (bi, bj, bk) bool array
+        One empty voxel for an empty mask.
+    first : (3,) float64 array
+        The index in the volume of the box's first voxel (float, for the affine).
+    """
     hit = np.argwhere(mask)
     if not len(hit):
         return np.zeros((1, 1, 1), dtype=bool), np.zeros(3)

@@ -52,16 +52,22 @@ def _announced(path, dims, max_voxels: int) -> int:
 class LabelVolume:
     """Integer labels on a voxel grid and where the grid lies.
 
-    Attributes
+    Parameters
     ----------
-    labels : (ni, nj, nk) integer array, the label of each voxel (0: background)
-    affine : (4, 4) float64, voxel index ``(i, j, k, 1)`` -> LPS mm (voxel centres)
-    names : dict of int -> str, segment names the file stores (Slicer), else empty
-    source : str, the file (used in every message)
-    data_file : str, the detached data file a ``.mhd`` or ``.nhdr`` header names, else empty
-    space : str, the world frame the file itself uses: ``"RAS"`` (NIfTI, as nibabel gives it; NRRD in a
-        right-anterior-superior space) or ``"LPS"`` (MetaImage; NRRD in LPS). Surfaces are written in it
-        by default (:func:`carpalspec.volumes.label_surfaces`); ``affine`` is LPS whatever it is.
+    labels : (ni, nj, nk) integer array
+        The label of each voxel (0: background).
+    affine : (4, 4) float64 array
+        Voxel index ``(i, j, k, 1)`` to LPS millimetres (voxel centres), whatever ``space`` is.
+    names : dict of int to str
+        Segment names the file stores (Slicer), else empty.
+    source : str
+        The file, named in every message.
+    data_file : str
+        The detached data file a ``.mhd`` or ``.nhdr`` header names, else empty.
+    space : {"RAS", "LPS"}
+        The world frame the file itself uses: ``"RAS"`` (NIfTI, as nibabel gives it; NRRD in a
+        right-anterior-superior space) or ``"LPS"`` (MetaImage; NRRD in LPS). Surfaces are written
+        in it by default (:func:`carpalspec.volumes.label_surfaces`).
     """
 
     labels: np.ndarray
@@ -83,15 +89,39 @@ class LabelVolume:
 
 
 def is_volume_path(path) -> bool:
+    """Whether a file name ends in a label volume's suffix (:data:`VOLUME_SUFFIXES`, any case).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    bool
+    """
     name = Path(path).name.lower()
     return any(name.endswith(s) for s in VOLUME_SUFFIXES)
 
 
 def volume_files(path) -> tuple[Path, ...]:
-    """The files a label volume is read from: the file itself, then the detached data file its
-    header names (MetaImage ``ElementDataFile``, NRRD ``data file``), which must lie beside it.
-    What a study hashes for its cache and sends to workers. Raises
-    :class:`~carpalspec.errors.VolumeReadError` as :func:`read_label_volume` does."""
+    """The files a label volume is read from: the file, then the detached data file its header names.
+
+    The data file (MetaImage ``ElementDataFile``, NRRD ``data file``) must lie beside the header.
+    What a study hashes for its cache and sends to workers.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    tuple of Path
+
+    Raises
+    ------
+    VolumeReadError
+        As :func:`read_label_volume` does.
+    """
     path = Path(path)
     try:
         detached = _detached(path)
@@ -128,11 +158,24 @@ METAIMAGE_HEADER_LIMIT = 1 << 20
 def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
     """Read a label volume by its suffix (see the module docstring).
 
-    Raises :class:`~carpalspec.errors.VolumeReadError` naming the file and the problem: an
-    unreadable or truncated file, labels that are not integers, more than three dimensions,
-    a singular or non-finite geometry, a header announcing more than ``max_voxels`` voxels (checked
-    before any voxel is read), compressed data that inflates beyond what the header announces, a
-    detached data file anywhere but beside the header, a FIFO or device in place of a file.
+    Parameters
+    ----------
+    path : str or Path
+        ``.nii``, ``.nii.gz``, ``.nrrd``, ``.nhdr``, ``.seg.nrrd``, ``.mha`` or ``.mhd``.
+    max_voxels : int
+        A header announcing more is refused before any voxel is read.
+
+    Returns
+    -------
+    LabelVolume
+
+    Raises
+    ------
+    VolumeReadError
+        Naming the file and the problem: unreadable or truncated, labels that are not integers,
+        more than three dimensions, a singular or non-finite geometry, too many voxels, compressed
+        data that inflates beyond what the header announces, a detached data file anywhere but
+        beside the header, a FIFO or device in place of a file.
     """
     path = Path(path)
     name = path.name.lower()
@@ -149,13 +192,34 @@ def read_label_volume(path, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
 
 
 def as_label_volume(source, *, max_voxels: int = MAX_VOXELS) -> LabelVolume:
-    """A :class:`LabelVolume` from what a user holds: a path (:func:`read_label_volume`), a
-    LabelVolume, a nibabel image (its affine is RAS, as nibabel gives it, in the header's units),
-    or ``(labels, affine)`` with a RAS affine as nibabel's (``(image.get_fdata(), image.affine)``)
-    or ``(labels, affine, "LPS")`` with an LPS one (ITK's, scikit-image's with
-    ``np.diag([*spacing, 1])``). The frame rules are those of the files: surfaces come in the
-    volume's own frame unless another is asked; the same checks (integer labels, 3-D, a
-    non-singular geometry, at most ``max_voxels``) with ``source`` named in every message."""
+    """A :class:`LabelVolume` from what a user holds, path or memory.
+
+    The frame rules are those of the files: surfaces come in the volume's own frame unless another
+    is asked; the same checks (integer labels, 3-D, a non-singular geometry, at most ``max_voxels``)
+    with the source named in every message.
+
+    Parameters
+    ----------
+    source : str, Path, LabelVolume, nibabel image, (labels, affine) or (labels, affine, "LPS")
+        A path (:func:`read_label_volume`); a LabelVolume; a nibabel image (its affine RAS, as
+        nibabel gives it, in the header's units); ``(labels, affine)`` with ``labels`` a 3-D
+        (ni, nj, nk) integer array and ``affine`` a (4, 4) RAS affine as nibabel's
+        (``(image.get_fdata(), image.affine)``); or ``(labels, affine, "LPS")`` with an LPS one
+        (ITK's, or scikit-image's ``np.diag([*spacing, 1])``).
+    max_voxels : int
+        Larger volumes are refused.
+
+    Returns
+    -------
+    LabelVolume
+
+    Raises
+    ------
+    TypeError
+        For anything else, saying what is accepted.
+    VolumeReadError
+        For a volume that cannot be used, saying why.
+    """
     if isinstance(source, LabelVolume):
         return source
     if isinstance(source, (str, Path)):
@@ -376,7 +440,16 @@ def _read_metaimage(path: Path, max_voxels: int):
 
 
 def volume_stem(path) -> str:
-    """The file name without its volume suffix (``a.nii.gz`` -> ``a``, ``b.seg.nrrd`` -> ``b``)."""
+    """The file name without its volume suffix (``a.nii.gz`` gives ``a``, ``b.seg.nrrd`` gives ``b``).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    str
+    """
     name = Path(path).name
     for suffix in sorted(VOLUME_SUFFIXES, key=len, reverse=True):
         if name.lower().endswith(suffix):
@@ -385,7 +458,16 @@ def volume_stem(path) -> str:
 
 
 def find_volume_files(paths) -> list[Path]:
-    """Expand folders to the label volumes inside them (recursively, sorted); keep files as given."""
+    """Expand folders to the label volumes inside them (recursively, sorted); keep files as given.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+
+    Returns
+    -------
+    list of Path
+    """
     found = []
     for p in map(Path, paths):
         if p.is_dir():

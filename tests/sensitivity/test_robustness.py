@@ -143,7 +143,7 @@ def test_every_plot_draws_on_the_axes_it_is_given(tmp_path):
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from carpalspec.viz.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves, plot_robustness
+    from carpalspec.viz import plot_embedding, plot_min_coordinates, plot_reconstruction_curves, plot_robustness
 
     curves = {"a": np.geomspace(1, 1e-3, 20), "b": np.geomspace(1, 1e-1, 20)}
     fig, ax = plt.subplots()
@@ -182,7 +182,7 @@ def test_the_study_figures_draw_what_their_tables_hold(tmp_path):
     import matplotlib.pyplot as plt
 
     from carpalspec.study.analysis import atlas_tables, effect_sizes
-    from carpalspec.viz.plots import plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_weyl
+    from carpalspec.viz import plot_atlas_scores, plot_distance_matrices, plot_effect_sizes, plot_weyl
 
     rows = []
     for i in range(8):
@@ -223,7 +223,7 @@ def test_cohort_sheet_draws_every_mesh_and_marks_failures():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from carpalspec.viz.plots import plot_cohort_sheet
+    from carpalspec.viz import plot_cohort_sheet
 
     a, b = bone_phantom(0, level=2), bone_phantom(1, level=2)
     cells = [

@@ -39,6 +39,8 @@ def test_every_figure_in_every_asked_format_at_the_asked_dpi(cohort, tmp_path):
     assert not list(tmp_path.glob("*.pdf")) and not list(tmp_path.glob("*.svg"))
     with Image.open(tmp_path / "figure4.png") as png:
         assert png.info["dpi"] == pytest.approx((300, 300), abs=0.02) and png.width == 2 * width  # the same inches
+    with Image.open(tmp_path / "cohort.png") as png:  # a contact sheet of thumbnails: capped at SHEET_DPI
+        assert png.info["dpi"] == pytest.approx((150, 150), abs=0.02)
 
 
 def test_unknown_formats_and_resolutions_are_refused_before_any_work(cohort, tmp_path):
@@ -61,3 +63,19 @@ def test_a_pilot_with_nothing_to_test_gets_no_empty_figure(tmp_path):
     report = (out / "report.md").read_text()
     assert "*figure4.png not drawn: no bone and side could be tested (see Table 1's reasons).*" in report
     assert "](figure4.png)" not in report
+
+
+def test_each_figure_sits_under_its_own_heading(cohort, tmp_path):
+    """The effect-size heat map (of the normalised GPS) sat under the report's heading of the size
+    tests (the unnormalised GPS): each figure now sits under the heading that says what it shows."""
+    run_study(cohort, tmp_path, options=QUICK)
+    heading, under = "", {}
+    for line in (tmp_path / "report.md").read_text().splitlines():
+        if line.startswith("## "):
+            heading = line
+        for name in ("figure4", "p_curves", "effect_sizes", "weyl", "atlas_scores"):
+            if f"]({name}.png)" in line:
+                under[name] = heading
+    assert under["effect_sizes"] == "## Effect sizes per coordinate"
+    assert under["figure4"].startswith("## Figure 4") and under["p_curves"].startswith("## Figure 4")
+    assert under["weyl"] == "## Spectra against Weyl's law" and under["atlas_scores"] == "## Shape atlas (eq. 9)"

@@ -41,7 +41,7 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from carpalspec.viz.plots import plot_embedding, plot_min_coordinates, plot_reconstruction_curves
+from carpalspec.viz import plot_embedding, plot_min_coordinates, plot_reconstruction_curves
 
 mine = plt.figure()
 plt.plot([0, 1], [0, 1])
@@ -113,28 +113,28 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
 
     from carpalspec.cli import main
     from carpalspec.phantoms import write_phantom_cohort
-    from carpalspec.viz import plots
+    from carpalspec.viz import figure
 
     saved = {}
-    real = plots.save_figure
+    real = figure.save_figure
 
-    def recording(fig, path):
+    def recording(fig, path, **options):
         saved[Path(path).name] = [t.get_text() for t in fig.texts]
         if Path(path).name == "p_curves.png":
             saved["p_curves legends"] = [
                 t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
             ]
-        real(fig, path)
+        real(fig, path, **options)
 
-    monkeypatch.setattr(plots, "save_figure", recording)
+    monkeypatch.setattr(figure, "save_figure", recording)
     argv = ["--subjects", "3", "--bones", "lunate", "--permutations", "19", "--classifier-permutations", "2", "-q"]
     assert main(["study", *argv, "-o", str(tmp_path / "phantoms")]) == 0
     pngs = sorted(p.name for p in (tmp_path / "phantoms").glob("*.png"))
     assert pngs and sorted(k for k in saved if k.endswith(".png")) == pngs
-    assert all(plots.SYNTHETIC_MARK in saved[name] for name in pngs)
+    assert all(figure.SYNTHETIC_MARK in saved[name] for name in pngs)
     assert {"right", "left", "p = 0.05"} <= set(saved["p_curves legends"])
     saved.clear()
     manifest = write_phantom_cohort(tmp_path / "meshes", n_per_group=3, bones=("lunate",), level=2)
     pd.read_csv(manifest).drop(columns="synthetic").to_csv(manifest, index=False)  # a user's own cohort
     assert main(["study", "--manifest", str(manifest), *argv[4:], "-o", str(tmp_path / "manifest")]) == 0
-    assert saved and not any(plots.SYNTHETIC_MARK in texts for name, texts in saved.items() if name.endswith(".png"))
+    assert saved and not any(figure.SYNTHETIC_MARK in texts for name, texts in saved.items() if name.endswith(".png"))

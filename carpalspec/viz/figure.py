@@ -1,0 +1,111 @@
+"""The canvas every carpalspec figure is drawn on: a matplotlib Figure made outside pyplot, laid
+out, written atomically in the format its suffix names, marked when its data are synthetic.
+
+Nothing here changes matplotlib's global state (no backend chosen, no current figure), so a
+notebook's inline figures and a user's ``plt`` calls go on as before.
+"""
+
+from __future__ import annotations
+
+import io
+from functools import lru_cache
+
+from .._files import atomic_path, readable
+
+
+def _figure(**figure):
+    """A new Figure of its own, outside pyplot: no backend chosen, no current figure changed, so a
+    notebook's inline figures and a user's ``plt`` calls go on as before. It shows as the value of
+    a notebook cell (its PNG) and writes any format matplotlib knows."""
+    return _shown_figure()(**figure)
+
+
+@lru_cache(maxsize=1)
+def _shown_figure():
+    """The Figure class of :func:`_figure` (made once: matplotlib is imported when first needed)."""
+    from matplotlib.figure import Figure
+
+    class ShownFigure(Figure):
+        """A matplotlib Figure that Jupyter shows as its PNG, pyplot or not."""
+
+        def _repr_png_(self) -> bytes:
+            buffer = io.BytesIO()
+            self.savefig(buffer, format="png")
+            return buffer.getvalue()
+
+    return ShownFigure
+
+
+def _axes(ax, **figure):
+    """``(fig, ax)``: the given Axes and its Figure, or a new pair; and whether it is new."""
+    if ax is not None:
+        return ax.figure, ax, False
+    fig = _figure(**figure)
+    return fig, fig.add_subplot(), True
+
+
+def _canvas(fig, **figure):
+    """The given Figure, or a new one; and whether it is new."""
+    return (fig, False) if fig is not None else (_figure(**figure), True)
+
+
+def _finish(fig, path, new: bool, *, tight: bool = False):
+    """Make every text of ``fig`` one its fonts can draw, lay a new figure out (``tight``), then
+    write it to ``path`` (atomically, its format from the suffix, at ``DEFAULT_DPI``) when there is
+    one (a figure made here is not pyplot's, so a batch of studies piles nothing up there). Names come from the data
+    (groups, subjects, file names): the bytes of a file name that is not UTF-8 (surrogate escapes)
+    crash the font renderer, so every text is shown through :func:`readable`, here, once, for every
+    plot, before anything measures a text."""
+    from matplotlib.category import StrCategoryFormatter
+    from matplotlib.text import Text
+    from matplotlib.ticker import FixedFormatter, FuncFormatter
+
+    for text in fig.findobj(Text):
+        shown = readable(text.get_text())
+        if shown != text.get_text():
+            text.set_text(shown)
+    for axis in (axis for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)):  # tick labels are made when drawn
+        formatter = axis.get_major_formatter()
+        text_given = isinstance(formatter, (FixedFormatter, FuncFormatter, StrCategoryFormatter))  # not numbers
+        if text_given and not getattr(formatter, "readable", False):  # once: a figure may be finished again
+            shown = FuncFormatter(lambda x, pos, given=formatter: readable(given(x, pos)))
+            shown.readable = True
+            axis.set_major_formatter(shown)
+    if tight and new:
+        fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path, dpi=DEFAULT_DPI)
+    return fig
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg")  # raster for reports and slides, vector for papers
+DEFAULT_DPI = 300  # journals' resolution for line art and halftones; the figures are drawn at ~100
+MIN_DPI, MAX_DPI = 50, 1200  # below 50 text is unreadable; above 1200 a cohort sheet is gigapixels
+
+
+def save_figure(fig, path, *, dpi: float | None = None) -> None:
+    """Write a figure atomically, its format from the suffix (which the temporary file keeps).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+        ``.png``, ``.pdf``, ``.svg`` or any other format matplotlib writes.
+    dpi : float, optional
+        The resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own.
+    """
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi="figure" if dpi is None else dpi)
+
+
+SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"
+
+
+def mark_synthetic(fig) -> None:
+    """Say on the figure itself that its data are synthetic (a PNG travels without its report).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    """
+    fig.text(0.995, 0.005, SYNTHETIC_MARK, ha="right", va="bottom", color="tab:red", fontsize=9, weight="bold")

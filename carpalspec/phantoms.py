@@ -17,6 +17,22 @@ import numpy as np
 from ._repr import summarised
 from .mesh import Mesh
 
+__all__ = [
+    "PHANTOM_BONES",
+    "PhantomSubject",
+    "bone_phantom",
+    "ct_like_surface",
+    "fibonacci_sphere",
+    "icosphere",
+    "local_bump",
+    "marching_cubes_ellipsoid",
+    "needle_icosphere",
+    "phantom_bone",
+    "phantom_subjects",
+    "unit_square",
+    "write_phantom_cohort",
+]
+
 
 def icosphere(level: int = 4, *, radius: float = 1.0) -> Mesh:
     """An icosphere: an icosahedron split ``level`` times, projected to the sphere.

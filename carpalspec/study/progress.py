@@ -14,15 +14,14 @@ class StudyBars:
     """Two bars: the meshes, then the cells of Table 1 (with the cell being tested); the steps
     before Table 1 (left and right, the atlas) are written above them with their seconds."""
 
-    def __init__(self, file=None) -> None:
-        self._file = file  # None: tqdm's default, stderr
+    def __init__(self) -> None:
         self._bars: dict = {}
 
     def _bar(self, name: str, total: int, unit: str):
         from tqdm.auto import tqdm
 
         if name not in self._bars:
-            self._bars[name] = tqdm(total=total, desc=name, unit=unit, file=self._file, dynamic_ncols=True)
+            self._bars[name] = tqdm(total=total, desc=name, unit=unit, file=sys.stderr, dynamic_ncols=True)
         return self._bars[name]
 
     def on_mesh(self, done: int, total: int, result) -> None:
@@ -39,7 +38,7 @@ class StudyBars:
         else:
             from tqdm.auto import tqdm
 
-            tqdm.write(f"statistics: {what} ({seconds:.1f} s)", file=self._file or sys.stderr)  # as the bars
+            tqdm.write(f"statistics: {what} ({seconds:.1f} s)", file=sys.stderr)  # where the bars are
 
     def close(self) -> None:
         for bar in self._bars.values():

@@ -26,31 +26,13 @@ PACKAGES = (
     ("carpalspec.phantoms", "The built-in synthetic data: phantom bones and cohorts, analytic surfaces."),
     ("carpalspec.cli", "The command line's entry point."),
 )
-PHANTOMS = (
-    "bone_phantom",
-    "phantom_bone",
-    "phantom_subjects",
-    "write_phantom_cohort",
-    "icosphere",
-    "fibonacci_sphere",
-    "unit_square",
-    "ct_like_surface",
-    "marching_cubes_ellipsoid",
-    "needle_icosphere",
-    "local_bump",
-    "PhantomSubject",
-    "PHANTOM_BONES",
-)
 
 
 def public_names(package: str) -> list[str]:
     import importlib
 
     module = importlib.import_module(package)
-    names = getattr(module, "__all__", None)
-    if names is None:  # carpalspec.phantoms has no __all__: its documented names are listed above
-        names = [n for n in PHANTOMS if hasattr(module, n)]
-    return sorted(n for n in names if not n.startswith("__"))
+    return sorted(n for n in module.__all__ if not n.startswith("__"))
 
 
 def write_api(folder: Path) -> None:

@@ -13,11 +13,20 @@ import nrrd
 import numpy as np
 import pytest
 from hypothesis import strategies as st
+from threadpoolctl import threadpool_limits
 
 from carpalspec import Mesh
 from carpalspec.mesh import repair
 from carpalspec.phantoms import bone_phantom, icosphere
 from carpalspec.volumes.read import RAS_TO_LPS
+
+# One BLAS thread per test process. The suite runs a worker on each of the two cores (-n 2), so
+# more BLAS threads only fight over the cores, and OpenBLAS's spin-waiting threads made the CPU-heavy
+# tests 2-3x slower (the statistics tests: 77 s -> 28 s, measured). threadpoolctl limits the BLAS
+# libraries loaded by now; the variables, those loaded later and the CLI subprocesses the tests start.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+_ONE_THREAD = threadpool_limits(limits=1)  # BLAS and OpenMP pools alike
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
 BONES = ("capitate", "hamate", "lunate", "pisiform", "scaphoid", "trapezium", "trapezoid", "triquetrum", "1mc")

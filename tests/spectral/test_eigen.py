@@ -318,15 +318,17 @@ def test_subtract_product_in_place(order):
 
 
 def test_one_blas_thread_limits_and_restores():
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     def blas_threads():
         return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
 
-    before = blas_threads()
-    with lanczos_module.one_blas_thread():
-        assert blas_threads() and all(n == 1 for n in blas_threads())
-    assert blas_threads() == before
+    with threadpool_limits(limits=2, user_api="blas"):  # the suite runs on one thread (conftest)
+        before = blas_threads()
+        assert before and all(n == 2 for n in before)
+        with lanczos_module.one_blas_thread():
+            assert all(n == 1 for n in blas_threads())
+        assert blas_threads() == before
 
 
 def square_eigenvalues(boundary: str, k: int) -> np.ndarray:

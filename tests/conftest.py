@@ -3,7 +3,9 @@
 import contextlib
 import os
 import re
+import shutil
 import signal
+import subprocess
 import zlib
 from pathlib import Path
 
@@ -221,3 +223,23 @@ def damaged(draw, data: bytes, numbers, *, numbers_only_in: int | None = None, b
                 at = draw(st.integers(0, min(len(data), 348) - 4))
                 data[at : at + 4] = draw(st.sampled_from([b"\xff" * 4, b"\x00" * 4, b"\x7f\xff\xff\xff"]))
     return bytes(data)
+
+
+@pytest.fixture
+def chromium():
+    """Run headless Chromium (Debian's package) with these arguments; skips, with the reason, where
+    it is not installed, and fails in CI, where ``.ci/run`` installs it. The flags keep it off the
+    network this machine does not have (background updates, sync) and off a sandbox root lacks."""
+    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    if binary is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing: .ci/run installs Debian's chromium package")
+        pytest.skip("chromium is not installed (Debian: apt-get install chromium; .ci/run installs it in CI)")
+
+    def run(*args, timeout=120):
+        flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--enable-logging=stderr", "--v=0"]  # fmt: skip
+        return subprocess.run([binary, *flags, *args], capture_output=True, text=True, timeout=timeout)
+
+    return run

@@ -9,8 +9,6 @@ import html
 import json
 import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILT = Path(os.environ.get("CARPALSPEC_DOCS_HTML", ROOT / "docs" / "_build" / "html"))
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 GALLERY_PAGE = "auto_examples/plot_07_population_study.html"
 
 # Injected into a copy of a page (with a <base> to the build, so its own files load): records
@@ -77,40 +74,14 @@ def test_every_page_is_built_and_nothing_loads_from_a_network(built):
         assert f"carpalspec {command}" in cli
 
 
-def _chromium(*args, timeout=120):
-    return subprocess.run(
-        [
-            CHROMIUM,
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--enable-logging=stderr",
-            "--v=0",
-            *args,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
 @pytest.mark.parametrize("page, min_images", [("index.html", 0), (GALLERY_PAGE, 3)])
-def test_docs_pages_in_a_real_browser(built, tmp_path, page, min_images):
-    if CHROMIUM is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is missing: .ci/run installs Debian's chromium package")
-        pytest.skip("chromium is not installed (Debian: apt-get install chromium; .ci/run installs it in CI)")
+def test_docs_pages_in_a_real_browser(built, chromium, tmp_path, page, min_images):
     source = built / page
     text = source.read_text()
     base = f'<base href="{source.parent.as_uri()}/">'
     probe = tmp_path / "probe.html"
     probe.write_text(text.replace("<head>", "<head>" + base + PROBE, 1))
-    done = _chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    done = chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
     found = re.search(r'data-probe="([^"]*)"', done.stdout)
     assert found, done.stderr[-2000:]
     seen = json.loads(html.unescape(found.group(1)))
@@ -118,7 +89,7 @@ def test_docs_pages_in_a_real_browser(built, tmp_path, page, min_images):
     assert "carpalspec" in seen["title"] and seen["navigation"] >= 10 and seen["text"] > 500
     assert seen["images"] >= min_images and seen["decoded"] == seen["images"]  # every figure decoded
     shot = tmp_path / "page.png"
-    _chromium("--window-size=1200,1400", f"--screenshot={shot}", source.as_uri())
+    chromium("--window-size=1200,1400", f"--screenshot={shot}", source.as_uri())
     import matplotlib.image
 
     pixels = matplotlib.image.imread(shot)[..., :3]

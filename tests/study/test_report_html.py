@@ -3,17 +3,12 @@ loaded, no script error, every table has its rows, the tables sort, the page is 
 
 import html
 import json
-import os
 import re
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
 
 from carpalspec.cli import main
-
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.fixture(scope="module")
@@ -80,33 +75,11 @@ window.addEventListener("load", function () {
 </script>"""
 
 
-def _chromium(*args, timeout=120):
-    return subprocess.run(
-        [
-            CHROMIUM,
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--enable-logging=stderr",
-            "--v=0",
-            *args,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
-def test_report_html_in_a_real_browser(study, tmp_path):
-    if CHROMIUM is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is missing: .ci/run installs Debian's chromium package")
-        pytest.skip("chromium is not installed (Debian: apt-get install chromium; .ci/run installs it in CI)")
+def test_report_html_in_a_real_browser(study, chromium, tmp_path):
     page = (study / "report.html").read_text()
     probe = study / "probe.html"  # beside the report, so its links resolve the same
     probe.write_text(page.replace("<head>", "<head>" + PROBE, 1))
-    done = _chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    done = chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
     found = re.search(r'data-probe="([^"]*)"', done.stdout)
     assert found, done.stderr[-2000:]
     result = json.loads(html.unescape(found.group(1)))
@@ -117,7 +90,7 @@ def test_report_html_in_a_real_browser(study, tmp_path):
     assert result["rows"] == [4, 4, 2, 4, 4, 6, 4]
     assert result["sorted"] == sorted(result["sorted"]) and len(result["sorted"]) == 4  # a click sorts
     shot = tmp_path / "report.png"
-    _chromium("--window-size=1200,1800", f"--screenshot={shot}", (study / "report.html").as_uri())
+    chromium("--window-size=1200,1800", f"--screenshot={shot}", (study / "report.html").as_uri())
     import matplotlib.image
 
     pixels = matplotlib.image.imread(shot)[..., :3]

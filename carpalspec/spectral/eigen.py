@@ -476,20 +476,8 @@ def mesh_spectrum(
     mesh : Mesh, pyvista.PolyData or (V, F)
     k : int
         Non-trivial pairs.
-    stiffness : {"cotan", "intrinsic_delaunay"}
-        The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
-        negative weights; for meshes with slivers).
-    mass : {"full", "voronoi", "barycentric"}
-        The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
-    tol : float
-        Convergence tolerance: the relative residual of each pair, in [1e-14, 0.01].
-    backend : {"auto", "cholmod", "cholespy", "superlu"}
-        The sparse Cholesky factorisation; ``"auto"``: the first installed.
-    boundary : {"neumann", "dirichlet"}
-        ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
-        surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
-    vectors : bool
-        Keep the eigenvectors.
+    stiffness, mass, tol, vectors, backend, boundary
+        As in :func:`spectrum`.
 
     Returns
     -------

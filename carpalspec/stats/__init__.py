@@ -2,7 +2,7 @@
 
 ``X`` and ``Y`` are ``(n_subjects, n_coordinates)`` GPS matrices of two groups; ``groups`` is a
 list of such matrices. Modules: :mod:`~.multivariate` (Hotelling, MANOVA, shrinkage),
-:mod:`~.resampling` (the relabelling engine, permutation and sign-flip tests),
+:mod:`~.relabelling` (the relabelling engine), :mod:`~.resampling` (permutation and sign-flip tests),
 :mod:`~.univariate` (rank tests, equivalence, Hedges' g), :mod:`~.corrections` (Holm, BH),
 :mod:`~.regression` (covariates, hand dominance), :mod:`~.classifier`, :mod:`~.power`,
 :mod:`~.atlas` (mean shape, outliers, distances).
@@ -12,17 +12,17 @@ from .classifier import classifier_test
 from .corrections import benjamini_hochberg, holm
 from .multivariate import hotelling_t2, ledoit_wolf_covariance, manova
 from .regression import covariate_matrix, freedman_lane, mancova, side_and_dominance
+from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, relabellings
 from .resampling import (
-    MAX_EXACT,
-    MAX_EXACT_FLIPS,
     PermutationCurve,
     SelectionAdjusted,
+    TwoGroupTests,
     min_coordinates,
     paired_sign_flip_test,
     permutation_curve,
     permutation_test,
-    relabellings,
     selection_adjusted,
+    two_group_tests,
 )
 from .result import TestResult
 from .univariate import (
@@ -42,6 +42,7 @@ __all__ = [
     "PermutationCurve",
     "SelectionAdjusted",
     "TestResult",
+    "TwoGroupTests",
     "benjamini_hochberg",
     "classifier_test",
     "covariate_matrix",
@@ -64,4 +65,5 @@ __all__ = [
     "side_and_dominance",
     "simultaneous_hedges_g_intervals",
     "signed_rank_test",
+    "two_group_tests",
 ]

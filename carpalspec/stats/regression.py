@@ -6,7 +6,8 @@ import numpy as np
 from scipy import stats as sps
 
 from .multivariate import _SINGULAR, _singular
-from .resampling import MAX_EXACT_FLIPS, _sign_flip_test
+from .relabelling import MAX_EXACT_FLIPS
+from .resampling import _sign_flip_test
 from .result import TestResult, _not_computable
 
 # The spellings of a missing value in a table (lower case): pandas', R's and spreadsheets' alike.

@@ -1,32 +1,23 @@
-"""Permutation and sign-flip tests: the relabelling engine, p-curves over leading coordinates,
-the selection-adjusted test and the fewest coordinates that separate groups.
-
-Every relabelling is enumerated when there are at most ``MAX_EXACT`` (sign flips:
-``MAX_EXACT_FLIPS``), else random ones are drawn from ``seed``.
+"""Permutation and sign-flip tests: p-curves over leading coordinates, the selection-adjusted
+test, the two-group tests of one cell from one set of relabellings, and the fewest coordinates
+that separate groups. The relabellings are :mod:`~.relabelling`'s.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from .._repr import summarised
-from .multivariate import _whitening
+from .multivariate import _shrunk_whitenings, _whitening
+from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, Null, mean_difference, relabelled, sign_flip_p
 from .result import TestResult, _not_computable
-
-# Permutation tests enumerate every relabelling when there are at most this
-# many (10 vs 10 subjects: 184,756), else draw random ones.
-MAX_EXACT = 200_000
-
 
 # No quantile of a null (the largest |g|'s 95% point, the simultaneous intervals) is read off fewer
 # relabellings than this: at 2 vs 2 there are 6, and their "95% point" is their largest.
 MIN_RELABELLINGS = 20
-_CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * coordinates)
 
 
 @summarised
@@ -72,12 +63,6 @@ class PermutationCurve:
 _STATISTICS = ("mean_distance", "hotelling", "between_groups", "standardized", "shrinkage_hotelling")
 
 
-def _mean_difference(codes, Z, counts):
-    """Group 0's mean minus group 1's for each relabelling, (m, p)."""
-    sum_first = (codes == 0).astype(float) @ Z  # one product for all relabellings
-    return sum_first / counts[0] - (Z.sum(axis=0) - sum_first) / counts[1]
-
-
 def _t_values(d, Z, counts):
     """Pooled two-sample t of every coordinate for each relabelling's mean difference ``d``: the
     within-group sum of squares is the total's (fixed) minus the between-group part."""
@@ -88,75 +73,34 @@ def _t_values(d, Z, counts):
         return d / np.sqrt(within * (1 / n1 + 1 / n2))
 
 
+def _prefix_sums(x):
+    """``np.cumsum(x, axis=1)`` bit for bit (the same additions in the same order), 3x faster on a
+    block of relabellings: a row-major cumsum along its short axis walks it element by element,
+    this adds contiguous rows of the transpose; the result is column-major."""
+    out = np.array(x.T, order="C")
+    for j in range(1, len(out)):
+        out[j] += out[j - 1]
+    return out.T
+
+
 def _prefix_statistic(codes, Z, counts, statistic, whiten=None, d=None):
     """Statistic of every prefix for each relabelling; ``codes`` (m, n) group labels 0..g-1;
     ``d``: their mean differences when the caller has them (two groups)."""
     if statistic == "between_groups":
         onehot = (codes[:, None, :] == np.arange(len(counts))[None, :, None]).astype(float)
         spread = onehot @ Z / counts[None, :, None] - Z.mean(axis=0)  # (m, g, p)
-        return np.cumsum(np.einsum("g,mgp->mp", counts, spread**2), axis=1)
-    d = _mean_difference(codes, Z, counts) if d is None else d
+        return _prefix_sums(np.einsum("g,mgp->mp", counts, spread**2))
+    d = mean_difference(codes, Z, counts) if d is None else d
     if statistic == "mean_distance":
-        return np.sqrt(np.cumsum(d**2, axis=1))
+        return np.sqrt(_prefix_sums(d**2))
     if statistic == "standardized":
-        return np.cumsum(_t_values(d, Z, counts) ** 2, axis=1)
+        return _prefix_sums(_t_values(d, Z, counts) ** 2)
     if statistic == "shrinkage_hotelling":  # one whitening per prefix: the shrinkage depends on it
         return np.stack(
             [np.full(len(d), np.nan) if w is None else np.sum((d[:, : len(w)] @ w.T) ** 2, axis=1) for w in whiten],
             axis=1,
         )
-    return np.cumsum((d[:, : whiten.shape[0]] @ whiten.T) ** 2, axis=1)  # d_k^T T_k^-1 d_k
-
-
-@lru_cache(maxsize=8)
-def _all_splits(n: int, n_first: int) -> np.ndarray:
-    """Every relabelling of ``n`` subjects with ``n_first`` in group 0, as (C(n, n_first), n) codes."""
-    combos = np.fromiter(
-        itertools.chain.from_iterable(itertools.combinations(range(n), n_first)), dtype=np.int64
-    ).reshape(-1, n_first)
-    codes = np.ones((len(combos), n), dtype=np.int8)
-    np.put_along_axis(codes, combos, 0, axis=1)
-    codes.flags.writeable = False
-    return codes
-
-
-def relabellings(sizes, n_permutations: int, seed: int, max_exact: int):
-    """The relabellings of subjects in groups, as chunks of group codes.
-
-    All of them for two groups when there are at most ``max_exact``, else ``n_permutations``
-    seeded random ones. Every test of one cell that takes the same arguments sees the same.
-
-    Parameters
-    ----------
-    sizes : sequence of int
-        The groups' sizes.
-    n_permutations : int
-    seed : int
-    max_exact : int
-
-    Returns
-    -------
-    chunks : iterator of (b, n) int arrays
-        Each row a relabelling: the group code of each subject.
-    exact : bool
-        Whether every relabelling is enumerated.
-    count : int
-        How many there are in all.
-    """
-    n = int(sum(sizes))
-    n_total = math.comb(n, sizes[0]) if len(sizes) == 2 else max_exact + 1
-    if n_total <= max_exact:
-        splits = _all_splits(n, sizes[0])
-        return (splits[start : start + _CHUNK] for start in range(0, n_total, _CHUNK)), True, n_total
-    observed_codes = np.repeat(np.arange(len(sizes)), sizes)
-
-    def draws():
-        rng = np.random.default_rng(seed)
-        for start in range(0, n_permutations, _CHUNK):
-            m = min(_CHUNK, n_permutations - start)
-            yield rng.permuted(np.broadcast_to(observed_codes, (m, n)), axis=1)
-
-    return draws(), False, n_permutations
+    return _prefix_sums((d[:, : whiten.shape[0]] @ whiten.T) ** 2)  # d_k^T T_k^-1 d_k
 
 
 def permutation_curve(
@@ -220,28 +164,39 @@ def permutation_curve(
     Z = np.vstack(groups)
     if not np.any(np.ptp(Z, axis=0) > 0):  # the same GPS for every subject: nothing to relabel
         return PermutationCurve(nan, nan, method, "every subject has the same GPS (one mesh listed for each?)")
-    n, counts = len(Z), np.array(sizes, float)
-    observed_codes = np.repeat(np.arange(len(groups)), sizes)
     whiten = _whitening(Z, statistic, None if prefixes else [p])
     if statistic == "hotelling" and whiten is None:
-        return PermutationCurve(nan, nan, method, f"{p} coordinates need more than {n} subjects")
+        return PermutationCurve(nan, nan, method, f"{p} coordinates need more than {len(Z)} subjects")
+    null = relabelled(
+        Z,
+        sizes,
+        {"curve": _curve_statistic(Z, sizes, statistic, whiten)},
+        n_permutations=n_permutations,
+        seed=seed,
+        max_exact=max_exact,
+    )
+    return _curve(null, "curve", method, sizes)
 
-    def stat(codes):
-        values = _prefix_statistic(codes, Z, counts, statistic, whiten)
-        return np.pad(values, ((0, 0), (0, p - values.shape[1])), constant_values=np.nan)
 
-    observed = stat(observed_codes[None])[0]
-    threshold = observed * (1 - 1e-12)  # relabellings equal to the observed up to rounding count
-    hits = np.zeros(p)
-    chunks, exact, count = relabellings(sizes, n_permutations, seed, max_exact)
-    for codes in chunks:
-        hits += np.sum(stat(codes) >= threshold, axis=0)
-    if exact:
-        p_values = np.where(np.isnan(observed), np.nan, hits / count)
-        smallest = (2 if sizes[0] == sizes[1] else 1) / count
-        return PermutationCurve(observed, p_values, method + ", exact", smallest_p=smallest)
-    p_values = np.where(np.isnan(observed), np.nan, (hits + 1) / (count + 1))
-    return PermutationCurve(observed, p_values, method + f", {count} random", smallest_p=1 / (count + 1))
+def _curve_statistic(Z, sizes, statistic: str, whiten):
+    """``f(codes, d)`` of :func:`~.relabelling.relabelled`: ``statistic`` of every prefix of ``Z``'s
+    coordinates, NaN beyond those it can test."""
+    counts, p = np.array(sizes, float), Z.shape[1]
+
+    def values(codes, d):
+        v = _prefix_statistic(codes, Z, counts, statistic, whiten, d)
+        return v if v.shape[1] == p else np.pad(v, ((0, 0), (0, p - v.shape[1])), constant_values=np.nan)
+
+    return values
+
+
+def _curve(null: Null, name: str, method: str, sizes) -> PermutationCurve:
+    """The :class:`PermutationCurve` of statistic ``name`` of ``null``."""
+    if null.exact:
+        smallest = (2 if sizes[0] == sizes[1] else 1) / null.count
+        return PermutationCurve(null.observed[name], null.p_values(name), method + ", exact", smallest_p=smallest)
+    method += f", {null.count} random"
+    return PermutationCurve(null.observed[name], null.p_values(name), method, smallest_p=1 / (null.count + 1))
 
 
 @summarised
@@ -323,53 +278,66 @@ def selection_adjusted(
     SelectionAdjusted
     """
     X, Y = np.asarray(X, float), np.asarray(Y, float)
-    n1, n2, p = len(X), len(Y), X.shape[1]
+    sizes, p = (len(X), len(Y)), X.shape[1]
     family = p if family is None else min(int(family), p)
+    Z = np.vstack([X, Y])
+    whiten, t_obs, reason = _selection_inputs(Z, sizes, statistic, family)
+    if reason:
+        return _no_selection(p, reason)
+    Zf = Z if prefixes else Z[:, :family]  # without the prefixes, only the family's differences
+    statistics = {"max_t": _max_t_statistic(Zf, sizes, family)}
+    if prefixes:
+        statistics["curve"] = _curve_statistic(Z, sizes, statistic, whiten)
+    null = relabelled(
+        Zf, sizes, statistics, keep=statistics, n_permutations=n_permutations, seed=seed, max_exact=max_exact
+    )
+    return _selection(null, t_obs, sizes, statistic)
+
+
+def _no_selection(p: int, reason: str) -> SelectionAdjusted:
     nan = np.full(p, np.nan)
+    return SelectionAdjusted(nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", reason)
+
+
+def _selection_inputs(Z, sizes, statistic: str, family: int):
+    """``(whiten, t, reason)`` of a selection-adjusted test of the two groups of ``Z``: the curve's
+    whitening, the observed t of the family's coordinates, and why nothing can be computed ("")."""
+    n1, n2 = sizes
     if min(n1, n2) < 2:
-        return SelectionAdjusted(
-            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", f"n = {n1} vs {n2}: each group needs >= 2 subjects"
-        )
-    Z, counts = np.vstack([X, Y]), np.array([n1, n2], float)
-    observed_codes = np.repeat([0, 1], [n1, n2])[None]
+        return None, None, f"n = {n1} vs {n2}: each group needs >= 2 subjects"
     whiten = _whitening(Z, statistic)
     if statistic == "hotelling" and whiten is None:
-        return SelectionAdjusted(
-            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", f"{p} coordinates need more than {n1 + n2} subjects"
-        )
-
-    def curve(codes, d):
-        values = _prefix_statistic(codes, Z, counts, statistic, whiten, d)
-        return np.pad(values, ((0, 0), (0, p - values.shape[1])), constant_values=np.nan)
-
-    Zf = Z[:, :family]
-    t_obs = _t_values(_mean_difference(observed_codes, Zf, counts), Zf, counts)[0]
+        return None, None, f"{Z.shape[1]} coordinates need more than {n1 + n2} subjects"
+    Zf, counts = Z[:, :family], np.array(sizes, float)
+    t_obs = _t_values(mean_difference(np.repeat([0, 1], sizes)[None], Zf, counts), Zf, counts)[0]
     if not np.isfinite(t_obs).any():  # no spread within the groups: no t, so no null of its maximum either
-        return SelectionAdjusted(
-            nan, nan, np.nan, np.nan, np.nan, np.nan, np.nan, "", "no coordinate varies within the groups"
-        )
-    chunks, exact, count = relabellings([n1, n2], n_permutations, seed, max_exact)
-    max_t, curves = [], []
-    for codes in chunks:
-        d = _mean_difference(codes, Z if prefixes else Zf, counts)
-        max_t.append(np.nanmax(np.abs(_t_values(d[:, :family], Zf, counts)), axis=1))
-        if prefixes:
-            curves.append(curve(codes, d))
-    max_t = np.concatenate(max_t)
-    if not exact:  # the observed labelling joins the random ones: (b + 1) / (m + 1)
-        max_t = np.r_[np.nanmax(np.abs(t_obs)), max_t]
-    max_t_p = np.array([np.mean(max_t >= abs(t) * (1 - 1e-12)) if np.isfinite(t) else np.nan for t in t_obs])
+        return None, None, "no coordinate varies within the groups"
+    return whiten, t_obs, ""
+
+
+def _max_t_statistic(Z, sizes, family: int):
+    """``f(codes, d)``: the largest ``|t|`` over the first ``family`` coordinates of ``Z``."""
+    Zf, counts = Z[:, :family], np.array(sizes, float)
+    return lambda codes, d: np.nanmax(np.abs(_t_values(d[:, :family], Zf, counts)), axis=1)[:, None]
+
+
+def _selection(null: Null, t_obs, sizes, statistic: str) -> SelectionAdjusted:
+    """The :class:`SelectionAdjusted` of ``null``'s ``max_t`` (and ``curve``, when kept)."""
+    n1, n2 = sizes
+    max_t = null.kept["max_t"][:, 0]  # the observed labelling among them: (b + 1) / (m + 1) when drawn
+    # |t_j| is at most the observed max |t|, also in rounding: so the observed labelling reaches each.
+    reach = np.minimum(np.abs(t_obs), null.observed["max_t"][0])
+    max_t_p = np.array([np.mean(max_t >= a * (1 - 1e-12)) if np.isfinite(a) else np.nan for a in reach])
     # A 95% point needs relabellings to read it off: from 6 (2 vs 2) it is one of them, not a quantile.
-    few = len(max_t) < MIN_RELABELLINGS
-    reason = f"{len(max_t)} relabellings: too few (< {MIN_RELABELLINGS}) for a 95% point of the null" if few else ""
+    labellings = len(max_t) * null.weight
+    few = labellings < MIN_RELABELLINGS
+    reason = f"{labellings} relabellings: too few (< {MIN_RELABELLINGS}) for a 95% point of the null" if few else ""
     observed_min = prefix_p = np.nan
-    if prefixes:
-        curves, observed_curve = np.concatenate(curves), curve(observed_codes, None)[0]
-        if not exact:
-            curves = np.vstack([observed_curve, curves])
-        observed_min, prefix_p = _prefix_selection(curves, observed_curve)
+    if "curve" in null.kept:  # the observed labelling reaches itself: one more when it is not among the hits
+        reaching = (null.hits["curve"] + (0 if null.exact else 1)) // null.weight
+        observed_min, prefix_p = _prefix_selection(null.kept["curve"], null.observed["curve"], reaching)
     scale = (1 - 3 / (4 * (n1 + n2) - 9)) * math.sqrt(1 / n1 + 1 / n2)  # g = J d / s = scale * t
-    method = f"permutation ({statistic}), {'exact' if exact else f'{count} random'}"
+    method = f"permutation ({statistic}), {'exact' if null.exact else f'{null.count} random'}"
     return SelectionAdjusted(
         t_obs,
         max_t_p,
@@ -377,29 +345,135 @@ def selection_adjusted(
         prefix_p,
         float(np.nanmax(np.abs(t_obs)) * scale),
         float(np.nanmin(max_t_p)),
-        np.nan if few else float(np.quantile(max_t, 0.95) * scale),
+        np.nan if few else float(np.quantile(np.repeat(max_t, null.weight), 0.95) * scale),
         method,
         reason,
     )
 
 
-def _prefix_selection(curves: np.ndarray, observed: np.ndarray):
+@summarised
+@dataclass(frozen=True)
+class TwoGroupTests:
+    """The permutation tests of two groups that Table 1 reports, from one pass over one set of relabellings.
+
+    Each is what its own function gives on the same arguments (tested equal).
+
+    Parameters
+    ----------
+    curve : PermutationCurve
+        :func:`permutation_curve` with ``statistic``, every prefix of all the coordinates.
+    standardized : TestResult
+        The standardised test (sum of squared t) on the first ``n`` coordinates.
+    shrinkage_hotelling : TestResult
+        The shrinkage-Hotelling test on the first ``n`` coordinates.
+    selection : SelectionAdjusted
+        :func:`selection_adjusted` with ``family=n``.
+    """
+
+    curve: PermutationCurve
+    standardized: TestResult
+    shrinkage_hotelling: TestResult
+    selection: SelectionAdjusted
+
+
+def two_group_tests(
+    X: np.ndarray,
+    Y: np.ndarray,
+    *,
+    n: int | None = None,
+    statistic: str = "mean_distance",
+    n_permutations: int = 1000,
+    seed: int = 0,
+    max_exact: int = MAX_EXACT,
+) -> TwoGroupTests:
+    """Every permutation test of two groups in Table 1, the relabellings evaluated once for all.
+
+    The same as :func:`permutation_curve` (with ``statistic``, and with ``"standardized"`` and
+    ``"shrinkage_hotelling"`` on the first ``n``) and :func:`selection_adjusted` (``family=n``)
+    called one by one, at the cost of one of them: the mean differences of each relabelling are
+    computed once and every statistic is read off them.
+
+    Parameters
+    ----------
+    X : (n1, p) float array
+        The first group, a row per subject.
+    Y : (n2, p) float array
+        The second group.
+    n : int, optional
+        The leading coordinates of the standardised, shrinkage and max-T tests (default all).
+    statistic : {"mean_distance", "hotelling"}
+        Of the prefix curve.
+    n_permutations : int
+        Random relabellings when they are not all enumerated.
+    seed : int
+        Of the random relabellings.
+    max_exact : int
+        Enumerate every relabelling up to this many.
+
+    Returns
+    -------
+    TwoGroupTests
+    """
+    X, Y = np.asarray(X, float), np.asarray(Y, float)
+    sizes, p = (len(X), len(Y)), X.shape[1]
+    n = p if n is None else min(int(n), p)
+    Z = np.vstack([X, Y])
+    whiten, t_obs, reason = _selection_inputs(Z, sizes, statistic, n)
+    if reason or not np.any(np.ptp(Z, axis=0) > 0):  # each test says why on its own
+        args = {"n_permutations": n_permutations, "seed": seed, "max_exact": max_exact}
+        one = {"prefixes": False, **args}
+        return TwoGroupTests(
+            permutation_curve([X, Y], statistic=statistic, **args),
+            permutation_curve([X[:, :n], Y[:, :n]], statistic="standardized", **one).result(),
+            permutation_curve([X[:, :n], Y[:, :n]], statistic="shrinkage_hotelling", **one).result(),
+            selection_adjusted(X, Y, statistic=statistic, family=n, **args),
+        )
+    Zn, counts = Z[:, :n], np.array(sizes, float)
+    shrink = _shrunk_whitenings(Zn, [n])[-1]
+    last: dict = {}
+
+    def t_of(d):  # the t of a chunk's differences, once for the standardised and the max-T statistic
+        if last.get("d") is not d:
+            last.update(d=d, t=_t_values(d[:, :n], Zn, counts))
+        return last["t"]
+
+    statistics = {
+        "curve": _curve_statistic(Z, sizes, statistic, whiten),
+        "standardized": lambda codes, d: _prefix_sums(t_of(d) ** 2)[:, -1:],
+        "shrinkage_hotelling": lambda codes, d: np.sum((d[:, :n] @ shrink.T) ** 2, axis=1)[:, None],
+        "max_t": lambda codes, d: np.nanmax(np.abs(t_of(d)), axis=1)[:, None],
+    }
+    null = relabelled(
+        Z, sizes, statistics, keep=("curve", "max_t"), n_permutations=n_permutations, seed=seed, max_exact=max_exact
+    )
+    return TwoGroupTests(
+        _curve(null, "curve", f"permutation ({statistic})", sizes),
+        _curve(null, "standardized", "permutation (standardized)", sizes).result(),
+        _curve(null, "shrinkage_hotelling", "permutation (shrinkage_hotelling)", sizes).result(),
+        _selection(null, t_obs, sizes, statistic),
+    )
+
+
+def _prefix_selection(curves: np.ndarray, observed: np.ndarray, reaching: np.ndarray):
     """``(smallest observed prefix p, its p)``: the share of labellings (rows of ``curves``, the
     observed among them) whose own smallest prefix p, against all the labellings, is at most the
-    observed smallest. A labelling's p for prefix j is at most that ``p_min`` exactly when its
-    statistic exceeds the ``(K + 1)``-th largest of column j, ``K = p_min m``: one partial sort
-    per column instead of ranking every labelling (30 prefixes of 184,756: 40 ms, not 600)."""
+    observed smallest. ``reaching[j]``: the labellings whose prefix j reaches the observed one's.
+    A labelling's p for prefix j is at most that ``p_min`` exactly when its statistic exceeds the
+    ``(K + 1)``-th largest of column j, ``K = p_min m``: one partial sort per column instead of
+    ranking every labelling, and only the K rows above it tested (the statistics are >= 0)."""
     m = len(curves)
     usable = np.flatnonzero(~np.isnan(observed))
     if not len(usable):  # no prefix could be tested
         return np.nan, np.nan
-    counts = [int(np.sum(curves[:, j] >= observed[j] * (1 - 1e-12))) for j in usable]
-    observed_min = min(counts) / m
-    if min(counts) >= m:
-        return observed_min, 1.0
-    thresholds = np.array([np.partition(curves[:, j], m - min(counts) - 1)[m - min(counts) - 1] for j in usable])
-    beyond = curves[:, usable] * (1 - 1e-12) > thresholds  # more than K labellings at or above: not beyond
-    return observed_min, float(np.mean(beyond.any(axis=1)))
+    K = int(np.min(reaching[usable]))
+    if K >= m:
+        return K / m, 1.0
+    beyond = np.zeros(m, dtype=bool)
+    for j in usable:
+        order = np.argpartition(curves[:, j], m - K - 1)
+        threshold, above = curves[order[m - K - 1], j], order[m - K :]
+        beyond[above[curves[above, j] * (1 - 1e-12) > threshold]] = True  # more than K at or above: not beyond
+    return K / m, float(np.mean(beyond))
 
 
 def permutation_test(
@@ -458,10 +532,6 @@ def min_coordinates(*groups: np.ndarray, test, alpha: float = 0.05):
     return None
 
 
-# Sign flips of paired tests are enumerated up to this many (20 pairs: 2^20, ~0.3 s).
-MAX_EXACT_FLIPS = 2**20
-
-
 def paired_sign_flip_test(
     X: np.ndarray, Y: np.ndarray, *, n_permutations: int = 1000, seed: int = 0, max_exact: int = MAX_EXACT_FLIPS
 ) -> TestResult:
@@ -490,31 +560,13 @@ def paired_sign_flip_test(
     method = "paired sign-flip permutation (mean difference)"
     if n < 2:
         return _not_computable(method, f"{n} pairs: needs >= 2")
+    # A norm of signs @ D: -s gives -(s @ D) bit for bit, so half the sign vectors are evaluated.
     return _sign_flip_test(
-        lambda signs: np.linalg.norm(signs @ D / n, axis=1), n, n_permutations, seed, max_exact, method
+        lambda signs: np.linalg.norm(signs @ D / n, axis=1), n, n_permutations, seed, max_exact, method, even=True
     )
 
 
-def _sign_flip_test(statistic, n: int, n_permutations: int, seed: int, max_exact: int, method: str):
-    """p of ``statistic(signs)`` (a value per row of a ``(m, n)`` block of +-1) against the all-plus
-    row: over all ``2^n`` sign vectors when at most ``max_exact``, else ``n_permutations`` random
-    ones with ``p = (b + 1) / (m + 1)``."""
-    observed = float(statistic(np.ones((1, n)))[0])
-    if 2**n <= max_exact:
-        step = 2**14
-        chunks = (
-            (1.0 - 2.0 * ((np.arange(a, min(a + step, 2**n))[:, None] >> np.arange(n)) & 1))
-            for a in range(0, 2**n, step)
-        )
-    else:
-        rng = np.random.default_rng(seed)
-        chunks = (
-            rng.choice([-1.0, 1.0], size=(min(2000, n_permutations - a), n)) for a in range(0, n_permutations, 2000)
-        )
-    hits = total = 0
-    for signs in chunks:
-        hits += int(np.sum(statistic(signs) >= observed * (1 - 1e-12)))
-        total += len(signs)
-    if 2**n <= max_exact:
-        return TestResult(observed, hits / total, (), method + ", exact")
-    return TestResult(observed, (hits + 1) / (total + 1), (), method + f", {n_permutations} random")
+def _sign_flip_test(statistic, n: int, n_permutations: int, seed: int, max_exact: int, method: str, even=False):
+    """The :class:`TestResult` of :func:`~.relabelling.sign_flip_p`."""
+    observed, p, exact = sign_flip_p(statistic, n, n_permutations, seed, max_exact, even=even)
+    return TestResult(observed, p, (), method + (", exact" if exact else f", {n_permutations} random"))

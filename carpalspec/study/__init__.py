@@ -1,22 +1,13 @@
 """The population study, in stages: cohort -> spectra -> tables -> figures -> report.
 
 :mod:`~.cohort` reads who is who (a manifest, a file-name pattern, the wrist database);
-:mod:`~.batch` computes every mesh's spectrum (joblib or Dask, cached); :mod:`~.analysis`
-computes the statistics tables per bone and side; :mod:`~.report_md` and :mod:`~.report_html`
-write the report; :mod:`~.local` the per-vertex maps; :mod:`~.run` holds :func:`run_study`,
+:mod:`~.batch` computes every mesh's spectrum (joblib or Dask, cached); :mod:`~.table1` the
+group tests per bone and side, :mod:`~.analysis` the other statistics tables; :mod:`~.report_md`
+and :mod:`~.report_html` write the report; :mod:`~.local` the per-vertex maps; :mod:`~.run` holds :func:`run_study`,
 which runs the stages and writes the folder that :func:`read_study` reads back.
 """
 
-from .analysis import (
-    StudyOptions,
-    association,
-    atlas_tables,
-    cells,
-    effect_sizes,
-    group_comparison,
-    group_names,
-    group_tests,
-)
+from .analysis import StudyOptions, association, atlas_tables, cells, effect_sizes, group_names
 from .batch import CACHE_VERSION, GpsParameters, MeshGps, iter_gps, mesh_gps
 from .cohort import (
     BONES,
@@ -33,6 +24,7 @@ from .left_right import left_right
 from .noise import auto_coordinates, read_noise, segmentation_noise
 from .run import StudyBusyError, StudyResult, run_study
 from .statistics import StudyStatistics, compute_statistics
+from .table1 import group_comparison, group_tests
 
 __all__ = [
     "BONES",

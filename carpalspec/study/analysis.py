@@ -19,7 +19,6 @@ import numpy as np
 from .. import stats
 from .._repr import summarised
 from ..stats.atlas import distance_matrix, shape_atlas
-from ..stats.power import cell_model, standardized_power, subjects_needed
 from ..tables import coordinate_count, gps_matrix, records, typed
 from .cohort import BONES
 
@@ -152,252 +151,12 @@ def _by_group(cell_rows, names):
     return [[r for r in cell_rows if r["group"] == g] for g in names]
 
 
-def group_comparison(rows, options: StudyOptions = StudyOptions()):
-    """Table 1 (and Figure 4): one row per bone and side comparing the groups.
-
-    Parameters
-    ----------
-    rows : sequence of dict or DataFrame
-        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
-    options : StudyOptions
-
-    Returns
-    -------
-    DataFrame
-        See :func:`group_tests`, which also gives the p-value of every prefix.
-    """
-    return group_tests(rows, options)[0]
-
-
-def group_tests(rows, options: StudyOptions = StudyOptions(), *, on_cell=None):
-    """Table 1 and the permutation p of every number of leading coordinates.
-
-    For both the normalised and (prefix ``raw_``) the unnormalised GPS: the parametric test on the
-    first ``n_coordinates`` (Hotelling T^2 for two groups, whose exact F p-value equals Wilks'
-    MANOVA; Wilks' lambda for more), the permutation test on the same coordinates
-    (``options.statistic``: the distance between the group means, or Hotelling's T^2; the
-    between-group sum of squares for more than two groups), and the fewest leading coordinates
-    reaching ``p < alpha`` by each. Then Holm and Benjamini-Hochberg adjusted p-values across the
-    bones of each side, the largest Hedges' g, and a cross-validated classifier's accuracy.
-
-    Parameters
-    ----------
-    rows : sequence of dict or DataFrame
-        The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
-    options : StudyOptions
-    on_cell : callable, optional
-        ``on_cell(bone, side, done, total)`` after each cell (progress).
-
-    Returns
-    -------
-    table1 : DataFrame
-        One row per bone and side comparing the groups.
-    curves : DataFrame
-        ``bone, side, coordinates, permutation_p, raw_permutation_p``: from the same relabellings
-        as Table 1 and Figure 4.
-    """
-    rows = records(rows)
-    names = group_names(rows)
-    k_all = coordinate_count(rows)
-    n = min(options.n_coordinates, k_all)
-    out, curves, groups_present = [], {}, []
-    by_cell = cells(rows)
-    for done, ((bone, side), cell_rows) in enumerate(by_cell.items(), 1):
-        members = _by_group(cell_rows, names)
-        present = [m for m in members if m]
-        groups_present.append(len(present))
-        row = {
-            "bone": bone,
-            "side": side,
-            "groups": " vs ".join(names),
-            "n": len(cell_rows),
-            **{f"n_{g}": len(m) for g, m in zip(names, members)},
-            "n_coordinates": n,
-        }
-        reasons = []
-        for kind, prefix in (("gps", ""), ("gps_raw", "raw_")):
-            row.update(_paper_tests(present, kind, prefix, k_all, n, options, reasons, curves, (bone, side)))
-        if len(present) == 2 and min(len(m) for m in present) >= 2:
-            g = stats.hedges_g(*(gps_matrix(m, "gps", n) for m in present))
-            j = int(np.nanargmax(np.abs(g))) if np.any(np.isfinite(g)) else None
-            row["max_abs_hedges_g"] = _num(abs(g[j])) if j is not None else np.nan
-            row["max_abs_hedges_g_coordinate"] = j + 1 if j is not None else np.nan
-            row.update(_defensible(*(gps_matrix(m, "gps", k_all) for m in present), n, options))
-            if options.covariates:
-                row.update(_adjusted(present, n, options, reasons))
-        if len(present) >= 2:
-            row.update(_classifier(present, n, options, reasons))
-        row["reason"] = "; ".join(reasons)
-        out.append(row)
-        if on_cell is not None:
-            on_cell(bone, side, done, len(by_cell))
-    _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
-    _primary(out, options.primary, groups_present)
-    return _frame(out), _frame(list(curves.values()))
-
-
-def _primary(out, primary: str, groups_present) -> None:
-    """The declared test's p per cell, and Holm across every bone and side: one family, the study.
-    The two-group tests (standardised, shrinkage Hotelling) are declared for two groups; a cell of
-    more groups (``groups_present``, per cell) takes the paper's permutation test (between-group
-    statistic) in their place, and ``primary_test`` says so per cell."""
-    tests = [primary if g <= 2 or primary in TESTS_OF_GROUPS else "permutation" for g in groups_present]
-    p = np.array([r.get(PRIMARY_TESTS[t], np.nan) for r, t in zip(out, tests)], dtype=float)
-    for r, test, value, adjusted in zip(out, tests, p, stats.holm(p)):
-        r.update(primary_test=test, primary_p=_num(value), primary_p_holm=_num(adjusted))
-
-
-TESTS_OF_GROUPS = ("permutation", "hotelling")  # the primary tests that take more than two groups
-
-
-_PAPER_COLUMNS = ("manova_statistic", "manova_df1", "manova_df2", "manova_p", "permutation_statistic",
-                  "permutation_p", "min_coordinates", "smallest_possible_p", "min_coordinates_manova")  # fmt: skip
-
-
-def _paper_tests(present, kind: str, prefix: str, k_all: int, n: int, options, reasons: list, curves: dict, cell):
-    """The paper's tests of one cell on ``kind`` (columns with ``prefix``): the parametric and the
-    permutation test on the first ``n`` coordinates, the fewest coordinates reaching alpha by each;
-    the cell's p-curve added to ``curves``, its reasons (normalised GPS only) to ``reasons``."""
-    groups = [gps_matrix(m, kind, k_all) for m in present]
-    if len(groups) < 2:
-        if kind == "gps":
-            reasons.append(f"only one group ({present[0][0]['group']}) present" if present else "no meshes")
-        return {f"{prefix}{c}": np.nan for c in _PAPER_COLUMNS}
-    parametric = _parametric(*[g[:, :n] for g in groups])
-    statistic = options.statistic if len(groups) == 2 else "between_groups"
-    curve = stats.permutation_curve(
-        groups, statistic=statistic, seed=options.seed, n_permutations=options.n_permutations
-    )
-    bone, side = cell
-    for j, p in enumerate(curve.p_values, 1):
-        curves.setdefault((bone, side, j), {"bone": bone, "side": side, "coordinates": j})[f"{prefix}permutation_p"] = (
-            float(p)
-        )
-    perm = curve.result(n)
-    if kind == "gps":
-        for reason in (parametric.reason, perm.reason):
-            if reason and reason not in reasons:
-                reasons.append(reason)
-    fewest_manova = stats.min_coordinates(*groups, test=_parametric, alpha=options.alpha)
-    return {
-        f"{prefix}manova_method": parametric.method,
-        f"{prefix}manova_statistic": _num(parametric.statistic),
-        f"{prefix}manova_df1": _num(parametric.df[0]) if parametric.df else np.nan,
-        f"{prefix}manova_df2": _num(parametric.df[1]) if parametric.df else np.nan,
-        f"{prefix}manova_p": _num(parametric.p_value),
-        f"{prefix}permutation_method": perm.method,
-        f"{prefix}permutation_statistic": _num(perm.statistic),
-        f"{prefix}permutation_p": _num(perm.p_value),
-        f"{prefix}min_coordinates": _num(curve.min_coordinates(options.alpha)),
-        f"{prefix}smallest_possible_p": curve.smallest_p,
-        f"{prefix}min_coordinates_manova": _num(fewest_manova),
-    }
-
-
-def _classifier(present, n: int, options, reasons: list) -> dict:
-    """A cross-validated classifier's accuracy between the groups, with its permutation p-value."""
-    labels = [r["group"] for m in present for r in m]
-    X = np.vstack([gps_matrix(m, "gps", n) for m in present])
-    clf = stats.classifier_test(X, labels, n_permutations=options.classifier_permutations, seed=options.seed)
-    if clf.reason:
-        reasons.append(f"classifier: {clf.reason}")
-    return {
-        "classifier_accuracy": _num(clf.statistic),
-        "classifier_p": _num(clf.p_value),
-        "classifier_method": clf.method,
-    }
-
-
-def _defensible(X, Y, n: int, options: StudyOptions) -> dict:
-    """Table 1's columns beside the paper's tests (two groups, the relabellings of the paper's
-    permutation test): the standardised and the shrinkage-Hotelling permutation tests on the first
-    ``n`` coordinates, the smallest max-T adjusted coordinate p, figure 4's selection-adjusted p
-    (over every prefix up to all coordinates), and the null of the largest ``|g|``."""
-    out = {}
-    for name in ("standardized", "shrinkage_hotelling"):
-        curve = stats.permutation_curve(
-            [X[:, :n], Y[:, :n]],
-            statistic=name,
-            seed=options.seed,
-            n_permutations=options.n_permutations,
-            prefixes=False,
-        )
-        out[f"{name}_p"] = _num(curve.result(n).p_value)
-    sel = stats.selection_adjusted(
-        X, Y, statistic=options.statistic, family=n, seed=options.seed, n_permutations=options.n_permutations
-    )
-    # The max-T coordinate: the largest |t| (it has the smallest adjusted p). Picked by p, every tie
-    # (all 17 at 1.0 from a few relabellings) named GPS 1.
-    j = int(np.nanargmax(np.abs(sel.t))) if np.any(np.isfinite(sel.t)) else None
-    out.update(
-        {
-            "max_t_min_p": _num(sel.max_t_p[j]) if j is not None else np.nan,
-            "max_t_coordinate": j + 1 if j is not None else np.nan,
-            "min_coordinates_selection_p": _num(sel.prefix_p),
-            "max_abs_hedges_g_p": _num(sel.max_abs_g_p),
-            "max_abs_hedges_g_null95": _num(sel.max_abs_g_null95),
-        }
-    )
-    if j is not None:  # simultaneous over the n coordinates: j was picked for its largest |t|
-        _, low, high = stats.simultaneous_hedges_g_intervals(X[:, j : j + 1], Y[:, j : j + 1], sel.max_abs_g_null95)
-        out.update(max_t_hedges_g_ci_low=_num(low[0]), max_t_hedges_g_ci_high=_num(high[0]))
-    # Power at stated effects, never at the observed one: "observed power" only restates the p-value
-    # (under the null it averaged 16%, not 5%). Every coordinate shifted by g within-group SDs, at this
-    # cell's n and pooled covariance (a nuisance, not the effect), and the subjects per group for 80%.
-    _, covariance = cell_model(X[:, :n], Y[:, :n])
-    for g in STATED_EFFECTS:
-        shift = g * np.sqrt(np.diag(covariance))
-        power = standardized_power(shift, covariance, (min(len(X), len(Y)),), alpha=options.alpha, seed=options.seed)
-        out[f"power_standardized_g{g:g}"] = float(power[0])
-        out[f"n_for_80_g{g:g}"] = subjects_needed(shift, covariance, alpha=options.alpha, seed=options.seed)
-    return out
-
-
-# Table 1's power: the standardised test against every coordinate shifted by g SDs (medium, large).
-STATED_EFFECTS = (0.5, 0.8)
-
-
-def _adjusted(present, n: int, options: StudyOptions, reasons: list) -> dict:
-    """Table 1's group test adjusted for ``options.covariates``: Freedman-Lane by permutation,
-    MANCOVA as its parametric peer, on the first ``n`` coordinates."""
-    members = present[0] + present[1]
-    Y = np.vstack([gps_matrix(m, "gps", n) for m in present])
-    group = np.repeat([0.0, 1.0], [len(present[0]), len(present[1])])
-    out = {"covariates": ",".join(options.covariates), "adjusted_p": np.nan, "mancova_p": np.nan, "mancova_df2": np.nan}
-    try:
-        C = stats.covariate_matrix([[r.get(c) for r in members] for c in options.covariates])
-    except ValueError as exc:
-        reasons.append(f"covariates: {exc}")
-        return out
-    fl = stats.freedman_lane(Y, group, C, n_permutations=options.n_permutations, seed=options.seed)
-    mc = stats.mancova(Y, group, C)
-    reasons += [f"covariates: {r}" for r in (fl.reason, mc.reason) if r]
-    out.update(adjusted_p=_num(fl.p_value), mancova_p=_num(mc.p_value), mancova_df2=_df2(mc))
-    return out
-
-
 def _df2(result) -> float:
     """A parametric test's error degrees of freedom (its F's second), NaN when it has none."""
     return float(result.df[1]) if len(result.df) > 1 else np.nan
 
 
-def _parametric(*groups):
-    """Hotelling T^2 for two groups (its exact F p-value equals Wilks'), Wilks' lambda for more."""
-    return stats.hotelling_t2(*groups) if len(groups) == 2 else stats.manova(groups, "wilks")
-
-
-def _adjust(out, columns):
-    """Holm and BH adjusted p-values across the bones of each side (one family per side)."""
-    for column in columns:
-        for side in {r["side"] for r in out}:
-            idx = [i for i, r in enumerate(out) if r["side"] == side]
-            p = np.array([out[i].get(column, np.nan) for i in idx], dtype=float)
-            for name, adjusted in (("holm", stats.holm(p)), ("bh", stats.benjamini_hochberg(p))):
-                for i, value in zip(idx, adjusted):
-                    out[i][f"{column}_{name}"] = _num(value)
-
-
-def effect_sizes(rows, options: StudyOptions = StudyOptions()):
+def effect_sizes(rows, options: StudyOptions = StudyOptions(), *, threads: int = 1):
     """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS).
 
     With the exact 95% interval of the standardised difference (noncentral t) and, for the first
@@ -409,20 +168,25 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions()):
     rows : sequence of dict or DataFrame
         The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
     options : StudyOptions
+    threads : int
+        Bones and sides computed at once on parallel threads (the numbers are the same as on one).
 
     Returns
     -------
     DataFrame
         Empty when there are fewer than two groups.
     """
+    from .threads import ordered_map
+
     rows = records(rows)
     names = group_names(rows)
-    out = []
     if len(names) < 2:
-        return _frame(out)
+        return _frame([])
     k = coordinate_count(rows)
     n = min(options.n_coordinates, k)
-    for (bone, side), cell_rows in cells(rows).items():
+
+    def cell(item):
+        (bone, side), cell_rows = item
         a, b = _by_group(cell_rows, names[:2])
         nan = np.full(k, np.nan)
         g, low, high, raw, adjusted = nan, nan, nan, nan, nan
@@ -436,21 +200,14 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions()):
                 ).max_t_p,
                 np.full(k - n, np.nan),
             ]
-        for i in range(k):
-            out.append(
-                {
-                    "bone": bone,
-                    "side": side,
-                    "groups": f"{names[0]} vs {names[1]}",
-                    "coordinate": i + 1,
-                    "hedges_g": _num(g[i]),
-                    "ci_low": _num(low[i]),
-                    "ci_high": _num(high[i]),
-                    "max_t_p": _num(adjusted[i]),
-                    "raw_hedges_g": _num(raw[i]),
-                }
-            )
-    return _frame(out)
+        columns = {"hedges_g": g, "ci_low": low, "ci_high": high, "max_t_p": adjusted, "raw_hedges_g": raw}
+        return [
+            {"bone": bone, "side": side, "groups": f"{names[0]} vs {names[1]}", "coordinate": i + 1}
+            | {name: _num(values[i]) for name, values in columns.items()}
+            for i in range(k)
+        ]
+
+    return _frame([row for cell_rows in ordered_map(cell, cells(rows).items(), threads) for row in cell_rows])
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):

@@ -267,7 +267,8 @@ def write_local(output, table, params: GpsParameters, options, *, groups, preali
 
     from .._files import guarded, remove, write_csv, write_table
     from ..errors import CarpalspecError
-    from .analysis import cells, group_tests
+    from .analysis import cells
+    from .table1 import group_tests
 
     folder = guarded(Path(output) / LOCAL_DIR)  # a link there is refused, never walked
     folder.mkdir(parents=True, exist_ok=True)

@@ -32,7 +32,7 @@ from ..provenance import package_versions
 from ..tables import coordinate_count
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
-from .batch import GpsParameters, usable_cache
+from .batch import GpsParameters, usable_cache, worker_count
 from .figures import write_cohort_sheet, write_figures
 from .folder import names, output_lock, remove_stale
 from .noise import auto_coordinates
@@ -104,7 +104,7 @@ def run_study(
     params : GpsParameters
     options : StudyOptions
     n_jobs : int
-        Worker processes for the spectra.
+        Worker processes for the spectra, and threads for the statistics (0 or -1: one per core).
     cache_dir : str or Path, optional
     client : dask.distributed.Client, optional
         Runs the meshes on its cluster (see :func:`carpalspec.study.batch.iter_gps_dask`).
@@ -219,7 +219,8 @@ def _study(
             options = dataclasses.replace(options, n_coordinates=chosen, coordinates_reason=why)
             notes.append(f"coordinates tested: {why}")
         # tables, then figures
-        stats = compute_statistics(table, options, noise, on_step=on_step)
+        threads = worker_count(n_jobs, len(table))  # as many as the spectra's workers
+        stats = compute_statistics(table, options, noise, on_step=on_step, threads=threads)
         written += write_tables(output, stats, options)
         if figures:
             drawn, not_drawn = write_figures(

@@ -14,9 +14,10 @@ from pathlib import Path
 from .._files import atomic_write, write_table
 from .._repr import summarised
 from ..stats.atlas import bone_embeddings
-from .analysis import StudyOptions, association, atlas_tables, effect_sizes, group_tests
+from .analysis import StudyOptions, association, atlas_tables, effect_sizes
 from .left_right import left_right
 from .noise import segmentation_noise
+from .table1 import group_tests
 
 
 @summarised
@@ -54,7 +55,7 @@ class StudyStatistics:
     local: object = None
 
 
-def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None) -> StudyStatistics:
+def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None, threads: int = 1) -> StudyStatistics:
     """Every statistic of the study on a GPS table.
 
     Parameters
@@ -67,6 +68,8 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
     on_step : callable, optional
         ``on_step(what, done, total, seconds)`` as the work goes (progress), with the seconds since
         the previous call: after left/right and the atlas, and after each bone and side of Table 1.
+    threads : int
+        Bones and sides computed at once on parallel threads (the numbers are the same as on one).
 
     Returns
     -------
@@ -86,12 +89,15 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
     embedding = bone_embeddings(table, options.n_coordinates)
     say("the atlas", 1, 1)
     table1, curves = group_tests(
-        table, options, on_cell=lambda bone, side, done, total: say(f"Table 1: {bone} {side}", done, total)
+        table,
+        options,
+        on_cell=lambda bone, side, done, total: say(f"Table 1: {bone} {side}", done, total),
+        threads=threads,
     )
     return StudyStatistics(
         table1=table1,
         p_curves=curves,
-        effect_sizes=effect_sizes(table, options),
+        effect_sizes=effect_sizes(table, options, threads=threads),
         left_right=per_coordinate,
         left_right_summary=summary,
         atlas=atlas,

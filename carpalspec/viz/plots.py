@@ -23,7 +23,7 @@ def plot_min_coordinates(
     Parameters
     ----------
     table1 : DataFrame
-        :func:`carpalspec.study.analysis.group_comparison`, ``read_study(folder).table1``, or its
+        :func:`carpalspec.study.group_comparison`, ``read_study(folder).table1``, or its
         records.
     path : str or Path, optional
         Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
@@ -351,7 +351,7 @@ def plot_p_curves(curves, path=None, *, alpha: float = 0.05, fig=None):
     Parameters
     ----------
     curves : DataFrame
-        The second table of :func:`carpalspec.study.analysis.group_tests`, or
+        The second table of :func:`carpalspec.study.group_tests`, or
         ``read_study(folder).p_curves``.
     path : str or Path, optional
         Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).

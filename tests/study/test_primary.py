@@ -12,7 +12,8 @@ from statsmodels.stats.multitest import multipletests
 
 from carpalspec.cli import main
 from carpalspec.study import read_study
-from carpalspec.study.analysis import PRIMARY_TESTS, StudyOptions, group_tests
+from carpalspec.study.analysis import PRIMARY_TESTS, StudyOptions
+from carpalspec.study.table1 import group_tests
 
 ARGV = ["study", "--subjects", "4", "--bones", "lunate,scaphoid", "--coordinates", "3", "--permutations", "99",
         "--classifier-permutations", "2", "--no-figures", "--no-cache", "-q"]  # fmt: skip
@@ -38,7 +39,7 @@ def test_the_primary_p_is_the_declared_tests_and_holm_spans_the_study(study):
 
 @pytest.mark.parametrize("primary", sorted(PRIMARY_TESTS))
 def test_each_declared_test_is_the_primary(study, primary):
-    from carpalspec.study.analysis import _primary
+    from carpalspec.study.table1 import _primary
 
     rows = read_study(study).table1.to_dict("records")
     _primary(rows, primary, [2] * len(rows))  # the study's own Table 1 (two groups), the primary declared otherwise

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from carpalspec import stats
-from carpalspec.study.analysis import StudyOptions, _defensible
+from carpalspec.study.analysis import StudyOptions
+from carpalspec.study.table1 import _defensible
 
 
 def two_vs_two(seed=0, p=5):

@@ -370,7 +370,7 @@ def test_a_run_where_everything_fails_leaves_no_stale_tables(cohort_dir, tmp_pat
 
 
 def test_hotelling_as_the_permutation_statistic(cohort_dir):
-    from carpalspec.study.analysis import group_comparison
+    from carpalspec.study.table1 import group_comparison
 
     cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
     table = [r.table_row() for r in sorted(iter_gps(cohort.rows), key=lambda r: r.index)]
@@ -428,8 +428,9 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     import pandas as pd
 
     from carpalspec import read_study
-    from carpalspec.study.analysis import atlas_tables, group_comparison
+    from carpalspec.study.analysis import atlas_tables
     from carpalspec.study.left_right import left_right
+    from carpalspec.study.table1 import group_comparison
 
     cohort = manifest_with(cohort_dir, tmp_path, drop=lambda r: r["bone"] == "scaphoid" and r["group"] == "male")
     run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)", figures=False)
@@ -442,7 +443,7 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     scaphoid = t1[t1["bone"] == "scaphoid"]
     assert scaphoid["permutation_p"].isna().all() and (scaphoid["reason"] == "only one group (female) present").all()
     assert (t1.loc[t1["bone"] == "lunate", "permutation_p"] < 1).all()  # numbers: filter them as numbers
-    from carpalspec.study.analysis import group_tests
+    from carpalspec.study.table1 import group_tests
 
     curves = group_tests(gps, QUICK)[1]
     at_n = curves[curves["coordinates"] == QUICK.n_coordinates].set_index(["bone", "side"])["permutation_p"]

@@ -6,12 +6,16 @@ A stage of its own so that tables can be computed and checked without drawing
 
 from __future__ import annotations
 
+import functools
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import CarpalspecError
-from ..viz.figure import DEFAULT_DPI  # no matplotlib yet: it is imported when a figure is drawn
+from ..viz.figure import DEFAULT_DPI, MAX_DPI  # no matplotlib yet: it is imported when a figure is drawn
 from .analysis import StudyOptions
 from .statistics import StudyStatistics
 
@@ -21,22 +25,21 @@ SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline a
 SHEET_DPI = 150
 
 
-def write_figures(
-    output: Path,
-    stats: StudyStatistics,
-    options: StudyOptions,
-    *,
-    gps,
-    groups,
-    max_k: int,
-    synthetic: bool = False,
-    formats=("png",),
-    dpi: float = DEFAULT_DPI,
-) -> tuple[list[str], list[str]]:
-    """Draw the figures of ``stats`` (and of the spectra in the ``gps`` table against Weyl's law)
-    into ``output``, each in every one of ``formats`` at ``dpi``; returns the names written and, for
-    each figure with nothing to show (not written), a note ``"<name>.png not drawn: <why>"``.
-    ``synthetic``: each figure says so on itself."""
+@dataclass(frozen=True)
+class FigureJob:
+    """One figure to draw: ``plot(*args, **kwargs)`` (a module-level function, so that a worker
+    process can be sent it) written as ``stem`` in every format, at most at ``max_dpi``."""
+
+    stem: str
+    plot: Callable
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    max_dpi: float = MAX_DPI
+
+
+def figure_jobs(stats: StudyStatistics, options: StudyOptions, *, gps, groups, max_k: int):
+    """The figures of ``stats`` (and of the spectra in the ``gps`` table against Weyl's law), and
+    for each figure with nothing to show (not drawn), a note ``"<name>.png not drawn: <why>"``."""
     from ..viz.plots import (
         plot_atlas_scores,
         plot_distance_matrices,
@@ -47,57 +50,88 @@ def write_figures(
         plot_weyl,
     )
 
-    written: list[str] = []
+    jobs: list[FigureJob] = []
     notes: list[str] = []
 
-    def save(draw, stem, empty_because=None):
+    def add(job, empty_because=None):
         if empty_because:
-            notes.append(f"{stem}.png not drawn: {empty_because}")
+            notes.append(f"{job.stem}.png not drawn: {empty_because}")
         else:
-            written.extend(_save(draw(), output, stem, synthetic, formats, dpi))
+            jobs.append(job)
 
     tested = stats.table1["permutation_p"].notna().any() if len(stats.table1) else False
     title = "Fewest leading GPS coordinates separating " + " and ".join(groups)
-    save(
-        lambda: plot_min_coordinates(stats.table1, max_k=max_k, alpha=options.alpha, title=title),
-        "figure4",
+    add(
+        FigureJob(
+            "figure4", plot_min_coordinates, (stats.table1,), {"max_k": max_k, "alpha": options.alpha, "title": title}
+        ),
         None if tested else "no bone and side could be tested (see Table 1's reasons)",
     )
     if tested and len(stats.p_curves):
-        save(lambda: plot_p_curves(stats.p_curves, alpha=options.alpha), "p_curves")
+        add(FigureJob("p_curves", plot_p_curves, (stats.p_curves,), {"alpha": options.alpha}))
     if len(stats.effect_sizes):
-        save(lambda: plot_effect_sizes(stats.effect_sizes), "effect_sizes")
-    save(lambda: plot_weyl(gps), "weyl")
+        add(FigureJob("effect_sizes", plot_effect_sizes, (stats.effect_sizes,)))
+    add(FigureJob("weyl", plot_weyl, (gps,)))
     no_atlas = None if len(stats.atlas_distances) else "no bone and side has enough meshes for an atlas"
-    save(lambda: plot_atlas_scores(stats.atlas_distances), "atlas_scores", no_atlas)
-    save(lambda: plot_distance_matrices(stats.distance_matrices), "distance_matrices",
-         None if stats.distance_matrices else "no bone and side has two meshes to compare")  # fmt: skip
+    add(FigureJob("atlas_scores", plot_atlas_scores, (stats.atlas_distances,)), no_atlas)
+    add(FigureJob("distance_matrices", plot_distance_matrices, (stats.distance_matrices,)),
+        None if stats.distance_matrices else "no bone and side has two meshes to compare")  # fmt: skip
     if stats.embedding:
-        save(lambda: plot_embedding(stats.embedding, title="GPS shape space (PCA), per bone"), "embedding")
-    return written, notes
+        add(FigureJob("embedding", plot_embedding, (stats.embedding,), {"title": "GPS shape space (PCA), per bone"}))
+    return jobs, notes
 
 
-def _save(fig, output: Path, stem: str, synthetic: bool, formats, dpi: float) -> list[str]:
-    """One study figure written in each format (PNG always: the report shows it), marked synthetic
-    when it is; returns the names written."""
-    from ..viz.figure import mark_synthetic, save_figure
-
-    if synthetic:
-        mark_synthetic(fig)
-    names = [f"{stem}.{suffix}" for suffix in dict.fromkeys(("png", *formats))]
-    for name in names:
-        save_figure(fig, output / name, dpi=dpi)
-    return names
+def cohort_sheet_job(rows, results: dict) -> FigureJob:
+    """``cohort``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
+    return FigureJob("cohort", _cohort_sheet, (rows, results), max_dpi=SHEET_DPI)
 
 
-def write_cohort_sheet(
-    output: Path, rows, results: dict, *, synthetic: bool = False, formats=("png",), dpi: float = DEFAULT_DPI
-) -> list[str]:
-    """``cohort.png``: every mesh of the cohort at a glance (see :func:`carpalspec.viz.plots.plot_cohort_sheet`)."""
+def _cohort_sheet(rows, results: dict):
     from ..viz.plots import plot_cohort_sheet
 
-    sheet = plot_cohort_sheet(cohort_sheet_cells(rows, results))
-    return _save(sheet, output, "cohort", synthetic, formats, min(dpi, SHEET_DPI))
+    return plot_cohort_sheet(cohort_sheet_cells(rows, results))
+
+
+def draw_figures(
+    output: Path, jobs, *, synthetic: bool = False, formats=("png",), dpi: float = DEFAULT_DPI, workers: int = 1
+) -> list[str]:
+    """Draw and write every job into ``output``, each in every one of ``formats`` at ``dpi`` (at
+    most its own ``max_dpi``); returns the names written. ``synthetic``: each figure says so on
+    itself. With ``workers`` > 1 the figures are drawn on the worker processes the spectra used
+    (joblib's loky pool: matplotlib holds the GIL while it draws, so threads would not help), the
+    longest first; a figure's error is raised here, as it would be drawn here."""
+    jobs = sorted(jobs, key=lambda job: job.stem != "cohort")  # the cohort sheet takes longest
+    draw = functools.partial(_draw, output=Path(os.path.abspath(output)), synthetic=synthetic, formats=formats, dpi=dpi)
+    if workers <= 1 or len(jobs) < 2:
+        return [name for job in jobs for name in draw(job)]
+    from joblib import Parallel, delayed
+
+    from .batch import in_folder, stop_workers
+
+    here, finished = os.getcwd(), False  # a cohort's relative paths: the workers read them from here
+    try:
+        drawn = Parallel(n_jobs=min(workers, len(jobs)))(delayed(in_folder)(here, draw, job) for job in jobs)
+        finished = True
+    finally:
+        if not finished:  # interrupted or failed: no worker goes on writing into the folder
+            stop_workers()
+    return [name for names in drawn for name in names]
+
+
+def _draw(job: FigureJob, *, output: Path, synthetic: bool, formats, dpi: float) -> list[str]:
+    """One figure drawn and written (here or in a worker process, whose files go through the same
+    guarded layer, confined to ``output``), marked synthetic when it is; returns the names written."""
+    from .._files import writing_into
+    from ..viz.figure import mark_synthetic, save_figure
+
+    with writing_into(output):
+        fig = job.plot(*job.args, **job.kwargs)
+        if synthetic:
+            mark_synthetic(fig)
+        names = [f"{job.stem}.{suffix}" for suffix in dict.fromkeys(("png", *formats))]
+        for name in names:
+            save_figure(fig, output / name, dpi=min(dpi, job.max_dpi))
+    return names
 
 
 def cohort_sheet_cells(rows, results: dict) -> list:

@@ -33,7 +33,7 @@ from ..tables import coordinate_count
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters, usable_cache, worker_count
-from .figures import write_cohort_sheet, write_figures
+from .figures import cohort_sheet_job, draw_figures, figure_jobs
 from .folder import names, output_lock, remove_stale
 from .noise import auto_coordinates
 from .progress import StudyBars, chained
@@ -212,7 +212,7 @@ def _study(
     table = [r.table_row() for _, r in sorted(results.items()) if r.ok]
     failures = [r for r in results.values() if not r.ok]
     notes += _mesh_notes(results)
-    stats, local_files = None, []
+    stats, local_files, jobs = None, [], []
     if table:
         if options.n_coordinates == "auto":
             chosen, why = auto_coordinates(table, noise)
@@ -223,21 +223,23 @@ def _study(
         stats = compute_statistics(table, options, noise, on_step=on_step, threads=threads)
         written += write_tables(output, stats, options)
         if figures:
-            drawn, not_drawn = write_figures(
-                output, stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table),
-                synthetic=synthetic, formats=figure_formats, dpi=dpi,
-            )  # fmt: skip
-            written, notes = written + drawn, notes + not_drawn
-        if options.local:
-            from .local import write_local
-
-            local_files, local = write_local(
-                output, table, params, options, groups=group_names(table), prealign=options.prealign, on_cell=on_local
+            jobs, not_drawn = figure_jobs(
+                stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table)
             )
-            stats = dataclasses.replace(stats, local=local)
-            notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
-    if results and figures:
-        written += write_cohort_sheet(output, rows, results, synthetic=synthetic, formats=figure_formats, dpi=dpi)
+            notes += not_drawn
+    if results and figures:  # every figure at once, on the spectra's workers when there are some
+        jobs.append(cohort_sheet_job(rows, results))
+        written += draw_figures(
+            output, jobs, synthetic=synthetic, formats=figure_formats, dpi=dpi, workers=worker_count(n_jobs, len(jobs))
+        )
+    if table and options.local:
+        from .local import write_local
+
+        local_files, local = write_local(
+            output, table, params, options, groups=group_names(table), prealign=options.prealign, on_cell=on_local
+        )
+        stats = dataclasses.replace(stats, local=local)
+        notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
     if not figures:
         notes.append("figures not drawn (--no-figures)")
     remove_stale(output, written + local_files, stages=("tables", "figures", "local"))

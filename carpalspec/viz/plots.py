@@ -421,11 +421,12 @@ def plot_cohort_sheet(cells, path=None, *, ax=None):
     import textwrap
 
     from matplotlib.patches import Rectangle
+    from matplotlib.tri import Triangulation
 
     rows = list(dict.fromkeys((c[0], c[1]) for c in cells))
     subjects = sorted({c[2] for c in cells})
     fig, ax, new = _axes(ax, figsize=(0.7 * len(subjects) + 1.4, 0.7 * len(rows) + 0.6), dpi=100)
-    points, triangles, shades, offset = [], [], [], 0
+    points, shades = [], []
     for bone, side, subject, mesh, reason in cells:
         x0, y0 = subjects.index(subject), -rows.index((bone, side))
         if mesh is None:
@@ -442,22 +443,16 @@ def plot_cohort_sheet(cells, path=None, *, ax=None):
             continue
         x, y, shade, order = _projection(mesh)
         scale = 0.9 / max(np.ptp(x), np.ptp(y), 1e-300)
-        points.append(np.column_stack([x0 + x * scale, y0 + y * scale]))
-        triangles.append(np.asarray(mesh.faces)[order] + offset)
-        shades.append(shade[order])
-        offset += len(x)
+        corners = np.asarray(mesh.faces)[order]  # back to front
+        points.append(np.stack([x0 + x[corners] * scale, y0 + y[corners] * scale], axis=-1).reshape(-1, 2))
+        shades.append(np.repeat(shade[order], 3))
     if points:
+        # Each face its own three corners, all of its shade: Gouraud triangles that look flat. Agg draws
+        # them in one call, in order (the painter's), where a face-coloured tripcolor makes a Path per
+        # face (the main job's 540k faces: 2.4 s to build, 2.3 s to draw; now 0.7 s in all).
         P = np.vstack(points)
-        ax.tripcolor(
-            P[:, 0],
-            P[:, 1],
-            np.vstack(triangles),
-            facecolors=np.concatenate(shades),
-            cmap="bone",
-            vmin=0,
-            vmax=1,
-            edgecolors="none",
-        )
+        corner_triangles = Triangulation(P[:, 0], P[:, 1], np.arange(len(P)).reshape(-1, 3))
+        ax.tripcolor(corner_triangles, np.concatenate(shades), shading="gouraud", cmap="bone", vmin=0, vmax=1)
     ax.set_xticks(range(len(subjects)), [str(s) for s in subjects], fontsize=6, rotation=90)
     ax.xaxis.set_ticks_position("top")
     ax.set_yticks([-r for r in range(len(rows))], [f"{b} {s}" for b, s in rows], fontsize=6)

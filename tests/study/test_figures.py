@@ -79,3 +79,43 @@ def test_each_figure_sits_under_its_own_heading(cohort, tmp_path):
     assert under["effect_sizes"] == "## Effect sizes per coordinate"
     assert under["figure4"].startswith("## Figure 4") and under["p_curves"].startswith("## Figure 4")
     assert under["weyl"] == "## Spectra against Weyl's law" and under["atlas_scores"] == "## Shape atlas (eq. 9)"
+
+
+def test_figures_drawn_on_workers_are_the_bytes_drawn_here(tmp_path, monkeypatch):
+    """``n_jobs=2``: the figures are drawn on the spectra's worker processes, the same files as one
+    process draws (Agg is deterministic); the cohort sheet reads the meshes by their relative paths
+    from the caller's folder, not from the one the workers started in."""
+    monkeypatch.chdir(tmp_path)
+    cohort = cohort_from_manifest(write_phantom_cohort("c", n_per_group=3, bones=("lunate",), level=2))
+    assert not cohort.rows[0]["path"].startswith("/")
+    run_study(cohort, "one", options=QUICK, synthetic=True)  # a mesh not found would be a red cell on the sheet
+    run_study(cohort, "two", options=QUICK, synthetic=True, n_jobs=2)
+    stems = [stem for stem in FIGURES if (tmp_path / "one" / f"{stem}.png").is_file()]
+    assert "cohort" in stems and len(stems) >= 6
+    for stem in stems:
+        assert (tmp_path / "one" / f"{stem}.png").read_bytes() == (tmp_path / "two" / f"{stem}.png").read_bytes(), stem
+
+
+def test_a_figure_that_fails_on_a_worker_fails_here_and_stops_the_workers(tmp_path):
+    from joblib.externals.loky import reusable_executor
+
+    from carpalspec.study.figures import FigureJob, draw_figures
+
+    jobs = [FigureJob("first", _a_figure), FigureJob("broken", _a_broken_figure), FigureJob("third", _a_figure)]
+    with pytest.raises(ZeroDivisionError, match="no figure"):
+        draw_figures(tmp_path, jobs, workers=2)
+    executor = reusable_executor._executor
+    assert executor is not None and executor._flags.shutdown  # no worker left writing into the folder
+    assert not list(tmp_path.glob("broken*"))
+
+
+def _a_figure():
+    from carpalspec.viz.figure import _figure
+
+    fig = _figure(figsize=(1, 1))
+    fig.add_subplot().plot([0, 1])
+    return fig
+
+
+def _a_broken_figure():
+    raise ZeroDivisionError("no figure for you")

@@ -33,7 +33,8 @@ def test_threads_give_the_tables_of_one():
     one = group_tests(table, options)
     two = group_tests(table, options, threads=2, on_cell=lambda *a: seen.append(a))
     assert one[0].equals(two[0]) and one[1].equals(two[1])
-    assert [(b, s, d) for b, s, d, _ in seen] == [(b, s, i) for i, (b, s) in enumerate(zip(one[0].bone, one[0].side), 1)]
+    cells = list(zip(one[0].bone, one[0].side))
+    assert [(b, s, d) for b, s, d, _ in seen] == [(b, s, i) for i, (b, s) in enumerate(cells, 1)]
     assert effect_sizes(table, options).equals(effect_sizes(table, options, threads=2))
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._repr import summarised
 from ..errors import CarpalspecError
 from ..viz.figure import DEFAULT_DPI, MAX_DPI  # no matplotlib yet: it is imported when a figure is drawn
 from .analysis import StudyOptions
@@ -25,6 +26,7 @@ SHEET_FACES = 1500  # triangles per mesh on the cohort sheet: a bone's outline a
 SHEET_DPI = 150
 
 
+@summarised
 @dataclass(frozen=True)
 class FigureJob:
     """One figure to draw: ``plot(*args, **kwargs)`` (a module-level function, so that a worker

@@ -233,7 +233,7 @@ def test_cohort_sheet_draws_every_mesh_and_marks_failures():
     ]
     fig, ax = plt.subplots()
     assert plot_cohort_sheet(cells, ax=ax) is fig
-    (mesh,) = ax.collections  # one drawing of every triangle
-    assert len(mesh.get_array()) == a.n_faces + b.n_faces
+    (mesh,) = ax.collections  # one drawing of every triangle, each face its own three corners
+    assert len(mesh.get_array()) == 3 * (a.n_faces + b.n_faces)
     assert len(ax.patches) == 1 and any(t.get_text().startswith("failed\nASCII STL") for t in ax.texts)
     assert [t.get_text() for t in ax.get_yticklabels()] == ["lunate right", "lunate left"]

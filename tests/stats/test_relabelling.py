@@ -127,3 +127,18 @@ def test_power_shares_its_draws_and_not_its_answers():
     assert [cached(n, 0.8 * g / 0.5, 0.05) for n in (5, 10, 20)] != first  # another effect, another power
     assert [cached(n, g, 0.05) for n in (5, 10, 20)] == first
     assert [_standardized_draws(covariance, 2000, 0)(n, g, 0.05) for n in (20, 10, 5)] == first[::-1]
+
+
+@pytest.mark.parametrize("statistic", STATISTICS)
+def test_monte_carlo_is_within_its_stated_error_of_the_enumeration(statistic):
+    """Beyond MAX_EXACT the relabellings are drawn: the p of 20,000 draws is within 4 standard
+    errors, sqrt(p (1 - p) / m) (+ 1/m for the observed one), of the exact p of all 184,756; a
+    99.99% bound per prefix, so a failure is a bug, not bad luck."""
+    X, Y = gps_like(7, (10, 10), p=8, shift=0.06)  # p from 0.02 to 0.6
+    exact = stats.permutation_curve([X, Y], statistic=statistic)
+    drawn = stats.permutation_curve([X, Y], statistic=statistic, n_permutations=20_000, max_exact=0, seed=3)
+    assert "exact" in exact.method and "20000 random" in drawn.method
+    p, m = exact.p_values, 20_000
+    ok = ~np.isnan(p)
+    assert ok.sum() >= 4 and np.any((p[ok] > 0.01) & (p[ok] < 0.99))  # p-values the draws must estimate
+    assert np.all(np.abs(drawn.p_values[ok] - p[ok]) <= 4 * np.sqrt(p[ok] * (1 - p[ok]) / m) + 1 / m)

@@ -127,7 +127,9 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
         real(fig, path, **options)
 
     monkeypatch.setattr(figure, "save_figure", recording)
+    # --jobs 1: the figures drawn in this process, where save_figure is recorded (not on workers)
     argv = ["--subjects", "3", "--bones", "lunate", "--permutations", "19", "--classifier-permutations", "2", "-q"]
+    argv += ["--jobs", "1"]
     assert main(["study", *argv, "-o", str(tmp_path / "phantoms")]) == 0
     pngs = sorted(p.name for p in (tmp_path / "phantoms").glob("*.png"))
     assert pngs and sorted(k for k in saved if k.endswith(".png")) == pngs

@@ -32,6 +32,7 @@ from .univariate import (
     paired_equivalence_test,
     rank_sum_test,
     signed_rank_test,
+    signed_rank_tests,
     simultaneous_hedges_g_intervals,
 )
 
@@ -65,5 +66,6 @@ __all__ = [
     "side_and_dominance",
     "simultaneous_hedges_g_intervals",
     "signed_rank_test",
+    "signed_rank_tests",
     "two_group_tests",
 ]

@@ -61,7 +61,10 @@ def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
             PR = gps_matrix([right[s] for s in paired], "gps", k)
             PL = gps_matrix([left[s] for s in paired], "gps", k)
             margins, margin_from = _equivalence_margins(R, bone, k, options, noise)
-            coordinate_rows = [_coordinate_row(bone, group, i, R, L, PR, PL, margins[i], margin_from) for i in range(k)]
+            signed = stats.signed_rank_tests(PR, PL)  # every coordinate in one call
+            coordinate_rows = [
+                _coordinate_row(bone, group, i, R, L, PR, PL, signed[i], margins[i], margin_from) for i in range(k)
+            ]
             per_coordinate += coordinate_rows
             rank_p = [r["rank_sum_p"] for r in coordinate_rows]
             signed_p = [r["signed_rank_p"] for r in coordinate_rows]
@@ -92,11 +95,10 @@ def left_right(rows, options: StudyOptions = StudyOptions(), noise=None):
     return _frame(per_coordinate), _frame(summary)
 
 
-def _coordinate_row(bone, group, i: int, R, L, PR, PL, margin: float, margin_from: str) -> dict:
+def _coordinate_row(bone, group, i: int, R, L, PR, PL, sr, margin: float, margin_from: str) -> dict:
     """Coordinate ``i`` of a bone and group: the rank-sum test (right and left as two samples), the
-    signed-rank test and the paired equivalence test (the subjects with both sides)."""
+    signed-rank test ``sr`` and the paired equivalence test (the subjects with both sides)."""
     rs = stats.rank_sum_test(R[:, i], L[:, i])
-    sr = stats.signed_rank_test(PR[:, i], PL[:, i])
     tost = stats.paired_equivalence_test(PR[:, i], PL[:, i], margin)
     n_pairs = len(PR)
     return {

@@ -142,3 +142,19 @@ def test_monte_carlo_is_within_its_stated_error_of_the_enumeration(statistic):
     ok = ~np.isnan(p)
     assert ok.sum() >= 4 and np.any((p[ok] > 0.01) & (p[ok] < 0.99))  # p-values the draws must estimate
     assert np.all(np.abs(drawn.p_values[ok] - p[ok]) <= 4 * np.sqrt(p[ok] * (1 - p[ok]) / m) + 1 / m)
+
+
+def test_signed_rank_tests_are_each_column_s_test():
+    """All the coordinates in one call of scipy: the same statistic, p, method and reason as one
+    call per coordinate, with ties, zero differences, a column of zeros, and too few pairs."""
+    rng = np.random.default_rng(5)
+    X, Y = rng.standard_normal((12, 6)), rng.standard_normal((12, 6))
+    X[:, 1] = np.round(X[:, 1], 1)  # ties
+    Y[:, 1] = np.round(Y[:, 1], 1)
+    X[:3, 2] = Y[:3, 2]  # some differences zero
+    X[:, 3] = Y[:, 3]  # every difference zero: not computable
+    for A, B in ((X, Y), (X[:1], Y[:1]), (X[:, 3:4], Y[:, 3:4])):
+        together = stats.signed_rank_tests(A, B)
+        alone = [stats.signed_rank_test(A[:, j], B[:, j]) for j in range(A.shape[1])]
+        assert together == alone
+    assert "all paired differences are zero" in stats.signed_rank_tests(X, Y)[3].reason

@@ -234,12 +234,12 @@ def add_write_vtp(p, what: str) -> None:
     )
 
 
-def add_jobs(p, default: int = 0) -> None:
+def add_jobs(p, default: int = 0, what: str = "worker processes") -> None:
     p.add_argument(
         "--jobs",
         type=_at_least(0),
         default=default,
-        help="worker processes, at most one per core and mesh; 0: one per core (default %(default)s)",
+        help=f"{what}, at most one per core and mesh; 0: one per core (default %(default)s)",
     )
 
 

@@ -439,7 +439,7 @@ def _add_local_options(p) -> None:
 
 
 def _add_run_options(p) -> None:
-    add_jobs(p)
+    add_jobs(p, what="worker processes for the spectra and the figures, threads for the statistics")
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
     dask.add_argument(
         "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster"

@@ -119,3 +119,37 @@ def _a_figure():
 
 def _a_broken_figure():
     raise ZeroDivisionError("no figure for you")
+
+
+def test_an_interrupt_while_workers_draw_stops_them_and_keeps_no_half_figure(tmp_path):
+    """Ctrl-C in the caller while the workers draw: KeyboardInterrupt here, the workers stopped (a
+    slow figure is not written after the study has let go of its folder), nothing half-written."""
+    import time
+
+    from joblib.externals.loky import reusable_executor
+
+    from carpalspec.study.figures import FigureJob, draw_figures
+
+    jobs = [FigureJob("interrupting", _an_interrupting_figure), FigureJob("slow", _a_slow_figure)]
+    with pytest.raises(KeyboardInterrupt):
+        draw_figures(tmp_path, jobs, workers=2)
+    executor = reusable_executor._executor
+    assert executor is not None and executor._flags.shutdown
+    time.sleep(3)  # longer than the slow figure would take
+    assert not list(tmp_path.iterdir())
+
+
+def _an_interrupting_figure():
+    import os
+    import signal
+    import time
+
+    os.kill(os.getppid(), signal.SIGINT)  # the caller's Ctrl-C
+    time.sleep(5)
+
+
+def _a_slow_figure():
+    import time
+
+    time.sleep(1.5)
+    return _a_figure()

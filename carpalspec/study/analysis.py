@@ -156,7 +156,7 @@ def _df2(result) -> float:
     return float(result.df[1]) if len(result.df) > 1 else np.nan
 
 
-def effect_sizes(rows, options: StudyOptions = StudyOptions(), *, threads: int = 1):
+def effect_sizes(rows, options: StudyOptions = StudyOptions()):
     """Hedges' g of the first two groups per bone, side and coordinate (normalised and raw GPS).
 
     With the exact 95% interval of the standardised difference (noncentral t) and, for the first
@@ -168,16 +168,12 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions(), *, threads: int =
     rows : sequence of dict or DataFrame
         The GPS table (``gps.csv``'s rows: ``subject, group, side, bone, gps_1..k, gps_raw_1..k``, ...).
     options : StudyOptions
-    threads : int
-        Bones and sides computed at once on parallel threads (the numbers are the same as on one).
 
     Returns
     -------
     DataFrame
         Empty when there are fewer than two groups.
     """
-    from .threads import ordered_map
-
     rows = records(rows)
     names = group_names(rows)
     if len(names) < 2:
@@ -207,7 +203,8 @@ def effect_sizes(rows, options: StudyOptions = StudyOptions(), *, threads: int =
             for i in range(k)
         ]
 
-    return _frame([row for cell_rows in ordered_map(cell, cells(rows).items(), threads) for row in cell_rows])
+    # One thread: the noncentral-t intervals are root-finding in Python, which threads do not speed up.
+    return _frame([row for cell_rows in map(cell, cells(rows).items()) for row in cell_rows])
 
 
 def atlas_tables(rows, options: StudyOptions = StudyOptions()):

@@ -69,7 +69,7 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
         ``on_step(what, done, total, seconds)`` as the work goes (progress), with the seconds since
         the previous call: after left/right and the atlas, and after each bone and side of Table 1.
     threads : int
-        Bones and sides computed at once on parallel threads (the numbers are the same as on one).
+        Table 1's bones and sides computed at once on parallel threads (the numbers are the same as on one).
 
     Returns
     -------
@@ -97,7 +97,7 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
     return StudyStatistics(
         table1=table1,
         p_curves=curves,
-        effect_sizes=effect_sizes(table, options, threads=threads),
+        effect_sizes=effect_sizes(table, options),
         left_right=per_coordinate,
         left_right_summary=summary,
         atlas=atlas,

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from carpalspec.study.analysis import StudyOptions, effect_sizes
+from carpalspec.study.analysis import StudyOptions
 from carpalspec.study.table1 import group_tests
 from carpalspec.study.threads import ordered_map
 
@@ -35,7 +35,6 @@ def test_threads_give_the_tables_of_one():
     assert one[0].equals(two[0]) and one[1].equals(two[1])
     cells = list(zip(one[0].bone, one[0].side))
     assert [(b, s, d) for b, s, d, _ in seen] == [(b, s, i) for i, (b, s) in enumerate(cells, 1)]
-    assert effect_sizes(table, options).equals(effect_sizes(table, options, threads=2))
 
 
 def test_ordered_map_keeps_the_order_of_its_items():

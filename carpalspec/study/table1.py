@@ -74,14 +74,16 @@ def group_tests(rows, options: StudyOptions = StudyOptions(), *, on_cell=None, t
         (bone, side), cell_rows = item
         return _cell(bone, side, cell_rows, names, k_all, n, options)
 
-    for done, ((bone, side), (row, cell_curves, present)) in enumerate(
-        zip(by_cell, ordered_map(cell, by_cell.items(), threads)), 1
-    ):
-        out.append(row)
-        curves.update(cell_curves)
-        groups_present.append(present)
-        if on_cell is not None:
-            on_cell(bone, side, done, len(by_cell))
+    computed = ordered_map(cell, by_cell.items(), threads)
+    try:  # a callback that raises (an interrupted progress bar) stops the threads' queue too
+        for done, ((bone, side), (row, cell_curves, present)) in enumerate(zip(by_cell, computed), 1):
+            out.append(row)
+            curves.update(cell_curves)
+            groups_present.append(present)
+            if on_cell is not None:
+                on_cell(bone, side, done, len(by_cell))
+    finally:
+        computed.close()
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
     _primary(out, options.primary, groups_present)
     return _frame(out), _frame(list(curves.values()))

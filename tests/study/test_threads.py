@@ -76,3 +76,26 @@ def test_blas_is_on_one_thread_inside_and_as_before_after():
         assert before and all(n == 2 for n in before)
         assert all(n == 1 for counts in inside for n in counts)
         assert blas_threads() == before
+
+
+def test_a_callback_that_raises_stops_the_cells_still_queued(monkeypatch):
+    """An interrupted progress bar (the callback raises) ends the threads' work: no cell is
+    computed after it (each of the 6 cells here takes ~0.1 s)."""
+    import carpalspec.study.table1 as table1
+
+    computed = []
+    real = table1._cell
+
+    def counting(*args, **kwargs):
+        computed.append(args[:2])
+        return real(*args, **kwargs)
+
+    def interrupt(bone, side, done, total):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(table1, "_cell", counting)
+    options = StudyOptions(n_coordinates=8, classifier_permutations=9)
+    with pytest.raises(KeyboardInterrupt) as raised:
+        group_tests(gps_table(), options, threads=2, on_cell=interrupt)
+    time.sleep(0.5)
+    assert len(computed) <= 3, raised  # the first, the one beside it, at most one started as it ended

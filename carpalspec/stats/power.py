@@ -152,10 +152,12 @@ def _standardized_draws(covariance: np.ndarray, simulations: int, seed: int):
     below = np.sum(rL**2, axis=2)
     cross = rL * r[None]  # the (i, k) terms of 2 r_ik D_k (r L)_ik
 
-    at_n: dict = {}  # n: its pooled variances (they depend on n alone); (n, alpha): the null's critical value
+    # Once per n: the pooled variances (they depend on n alone) and, per level, the null's critical value.
+    variances_at: dict = {}
+    critical_at: dict = {}
 
     def variances(n: int) -> np.ndarray:
-        if n not in at_n:
+        if n not in variances_at:
             df, draws = 2 * n - 2, np.random.default_rng([seed, n])
             if df < p:  # a singular Wishart: from its df normal rows
                 G = draws.standard_normal((simulations, df, p)) @ r.T
@@ -163,8 +165,8 @@ def _standardized_draws(covariance: np.ndarray, simulations: int, seed: int):
             else:
                 D = np.sqrt(draws.chisquare(df - np.arange(p), (simulations, p)))
                 q = (below + 2 * np.einsum("sik,sk->si", cross, D) + D**2 @ (r**2).T) / df
-            at_n[n] = np.maximum(q, 1e-300)
-        return at_n[n]
+            variances_at[n] = np.maximum(q, 1e-300)
+        return variances_at[n]
 
     def power(n: int, g: np.ndarray, alpha: float) -> float:
         df, level = 2 * n - 2, attainable_level(n, n, alpha)
@@ -173,10 +175,10 @@ def _standardized_draws(covariance: np.ndarray, simulations: int, seed: int):
         if level == 0:  # no relabelling gives p <= alpha (3 + 3: p >= 2/20): the test never rejects
             return 0.0
         q = variances(n)
-        if (n, alpha) not in at_n:
-            at_n[n, alpha] = np.quantile(np.sum(u0**2 / q, axis=1), 1.0 - level)
+        if (n, alpha) not in critical_at:
+            critical_at[n, alpha] = np.quantile(np.sum(u0**2 / q, axis=1), 1.0 - level)
         effect = np.sum((g * np.sqrt(n / 2.0) + u) ** 2 / q, axis=1)
-        return float(np.mean(effect > at_n[n, alpha]))
+        return float(np.mean(effect > critical_at[n, alpha]))
 
     return power
 

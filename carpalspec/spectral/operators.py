@@ -10,6 +10,11 @@ Stiffness: ``"cotan"`` on the given triangles, or ``"intrinsic_delaunay"``,
 the cotangent Laplacian of the intrinsic Delaunay triangulation of the same
 surface (no negative weights; robust to poor triangulations), whose mass is
 then built on the intrinsic triangles too.
+
+The default pair (``"cotan"``, ``"full"``) is assembled here in numpy (:func:`cotan_and_full_mass`)
+with libigl's formulas, entry for entry within a few ulps of ``igl.cotmatrix`` and
+``igl.massmatrix`` (tested), in half their time: one edge list gives both matrices' common
+pattern. The other kinds are libigl's.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import scipy.sparse as sp
 
 from .._repr import summarised
 from ..errors import SolverError
-from ..mesh import face_areas, scale_problem
+from ..mesh import face_areas, scale_problem, undirected_edges
 
 STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
 MASS_KINDS = ("full", "voronoi", "barycentric")
@@ -112,7 +117,9 @@ def laplace_beltrami(
     _check_scale(V, name)
     if area is None:
         area = float(face_areas(V, F).sum())
-    if stiffness == "cotan":
+    if stiffness == "cotan" and mass == "full":
+        L, M = cotan_and_full_mass(V, F)
+    elif stiffness == "cotan":
         L = -igl.cotmatrix(V, F)
         M = igl.massmatrix(V, F, _mass_type(mass))
     else:
@@ -124,6 +131,65 @@ def laplace_beltrami(
     M.sort_indices()
     check_operators(L, M, area, n=len(V), name=name)
     return Operators(L, M, area, stiffness, mass)
+
+
+def cotan_and_full_mass(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """The cotangent stiffness (positive semi-definite) and the consistent mass of a triangle mesh.
+
+    libigl's formulas (``cotmatrix_entries``, ``massmatrix`` FULL): squared edge lengths, twice
+    the area by Kahan's stable Heron formula from the lengths, half the cotangent of a corner as
+    ``(b^2 + c^2 - a^2) / (8 A)``; a face adds ``A / 12`` to each edge of the mass and ``A / 6`` to
+    each diagonal entry. Both matrices share one pattern: the diagonal and each edge both ways.
+
+    Parameters
+    ----------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+        Faces with indices in ``[0, n)``.
+
+    Returns
+    -------
+    stiffness : (n, n) scipy.sparse.csc_matrix
+        Sorted indices; a zero-area face gives infinite or NaN entries (which
+        :func:`check_operators` refuses).
+    mass : (n, n) scipy.sparse.csc_matrix
+        The same pattern.
+    """
+    n = len(V)
+    P = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    # Edge k is opposite corner k, from corner k + 1 to corner k + 2.
+    edge = [P[(k + 2) % 3] - P[(k + 1) % 3] for k in range(3)]
+    l2 = np.stack([np.einsum("ij,ij->i", e, e) for e in edge], axis=1)
+    c, b, a = np.sort(np.sqrt(l2), axis=1).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        twice_area = 0.5 * np.sqrt(np.maximum((a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c)), 0.0))
+        half_cot = (np.roll(l2, -1, axis=1) + np.roll(l2, -2, axis=1) - l2) / twice_area[:, None] / 4.0
+    # Half-edge j * m + f runs from F[f, j] to F[f, j + 1], opposite corner j + 2.
+    topology = undirected_edges(F)
+    lo, hi = topology.edges[:, 0], topology.edges[:, 1]
+    weight = np.bincount(topology.inverse, np.roll(half_cot, 1, axis=1).T.ravel(), minlength=len(lo))
+    mass = np.bincount(topology.inverse, np.tile(twice_area / 24.0, 3), minlength=len(lo))
+    # Column j (CSC; the matrices are symmetric): the edges (i, j) with i < j, ascending in i,
+    # then the diagonal, then the edges (j, i) with i > j, ascending in i.
+    below = np.bincount(hi, minlength=n)  # entries above the diagonal in column j: edges with hi == j
+    above = np.bincount(lo, minlength=n)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(below + above + 1, out=indptr[1:])
+    diagonal = indptr[:-1] + below
+    by_hi = np.argsort(hi, kind="stable")  # edges are sorted by (lo, hi): lo ascends within each hi
+    rank = np.arange(len(lo))
+    upper = indptr[hi[by_hi]] + rank - (np.cumsum(below) - below)[hi[by_hi]]
+    lower = diagonal[lo] + 1 + rank - (np.cumsum(above) - above)[lo]
+    indices = np.empty(indptr[-1], dtype=np.int32)
+    indices[upper], indices[diagonal], indices[lower] = lo[by_hi], np.arange(n), hi
+    L = np.empty(indptr[-1])
+    L[upper], L[lower] = -weight[by_hi], -weight
+    L[diagonal] = np.bincount(lo, weight, n) + np.bincount(hi, weight, n)
+    M = np.empty(indptr[-1])
+    M[upper], M[lower] = mass[by_hi], mass
+    M[diagonal] = np.bincount(F.reshape(-1), np.repeat(twice_area / 12.0, 3), n)
+    indptr32 = indptr.astype(np.int32)
+    return sp.csc_matrix((L, indices, indptr32), shape=(n, n)), sp.csc_matrix((M, indices, indptr32), shape=(n, n))
 
 
 def _check_scale(V: np.ndarray, name: str) -> None:

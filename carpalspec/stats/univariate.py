@@ -30,8 +30,6 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
     g, low, high : (p,) float64 arrays
         NaN where undefined.
     """
-    from scipy.optimize import brentq
-
     X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
     n1, n2 = len(X), len(Y)
     g = hedges_g(X, Y)
@@ -41,21 +39,39 @@ def hedges_g_interval(X: np.ndarray, Y: np.ndarray, level: float = 0.95):
     df, root = n1 + n2 - 2, math.sqrt(1 / n1 + 1 / n2)
     t = g / (1 - 3 / (4 * (n1 + n2) - 9)) / root
     tail = (1 - level) / 2
-    for j, tj in enumerate(t):
-        if not np.isfinite(tj):
-            continue
-        # sf(t; nc) grows with nc, cdf(t; nc) falls: step out from t by about the interval's
-        # half-width until the sign changes (far out scipy's nct is NaN), then Brent.
-        step = math.sqrt(1 + tj * tj / (2 * df))
-        for k, f in (
-            (0, lambda nc, tj=tj: sps.nct.sf(tj, df, nc) - tail),
-            (1, lambda nc, tj=tj: sps.nct.cdf(tj, df, nc) - tail),
-        ):
-            a, b = tj, tj - step if k == 0 else tj + step
-            while f(b) * f(a) > 0:
-                a, b = b, b - step if k == 0 else b + step
-            (low if k == 0 else high)[j] = brentq(f, min(a, b), max(a, b), xtol=1e-12) * root
+    finite = np.isfinite(t)
+    low[finite] = _noncentrality(t[finite], df, tail, lower=True) * root
+    high[finite] = _noncentrality(t[finite], df, tail, lower=False) * root
     return g, low, high
+
+
+def _noncentrality(t: np.ndarray, df: int, tail: float, *, lower: bool) -> np.ndarray:
+    """The noncentrality putting ``tail`` of the noncentral t above ``t`` (``lower``) or below it.
+
+    All coordinates at once: sf(t; nc) grows with nc, cdf(t; nc) falls. Each bracket steps out
+    from t by about the interval's half-width until the sign changes (far out scipy's nct is
+    NaN), then Chandrupatla's method to 1e-12 (as Brent's, coordinate by coordinate, before).
+    """
+    from scipy.optimize import elementwise
+
+    if lower:
+
+        def f(nc, t):
+            return sps.nct.sf(t, df, nc) - tail
+    else:
+
+        def f(nc, t):
+            return sps.nct.cdf(t, df, nc) - tail
+
+    step = np.sqrt(1 + t * t / (2 * df)) * (-1.0 if lower else 1.0)
+    a, b = t.copy(), t + step
+    fa, fb = f(a, t), f(b, t)
+    while np.any(same := fa * fb > 0):
+        a[same], fa[same] = b[same], fb[same]
+        b[same] += step[same]
+        fb[same] = f(b[same], t[same])
+    found = elementwise.find_root(f, (np.minimum(a, b), np.maximum(a, b)), args=(t,), tolerances={"xatol": 1e-12})
+    return found.x
 
 
 def simultaneous_hedges_g_intervals(X: np.ndarray, Y: np.ndarray, max_abs_g_null95: float):

@@ -448,6 +448,31 @@ def test_hedges_g_interval():
     assert 0.935 <= covered / 2000 <= 0.965
 
 
+@pytest.mark.parametrize(("n1", "n2", "level"), [(2, 2, 0.95), (6, 5, 0.99), (10, 10, 0.5), (24, 3, 0.999)])
+def test_hedges_g_intervals_of_every_coordinate_at_once(n1, n2, level):
+    """All coordinates are inverted together (one bracket and root search over the array): every
+    end still satisfies its defining equation, from no effect to t of ~1e3 (brackets stepped out
+    far), and a coordinate without variance gets NaN. 1e-9 on the tail probability: the roots are
+    found to 1e-12 in the noncentrality, the nct's slope there is below 0.5."""
+    from scipy import stats as sps
+
+    from carpalspec.stats import hedges_g_interval
+
+    rng = np.random.default_rng(n1 * 100 + n2)
+    shift = np.array([0.0, 0.3, 1.0, 3.0, 10.0, 40.0, 150.0, -80.0, 0.0])
+    X = rng.standard_normal((n1, len(shift))) * 0.5 + shift
+    Y = rng.standard_normal((n2, len(shift))) * 0.5
+    X[:, -1], Y[:, -1] = 2.0, 2.0  # no variance: no t
+    g, low, high = hedges_g_interval(X, Y, level)
+    df, root = n1 + n2 - 2, np.sqrt(1 / n1 + 1 / n2)
+    t = g / (1 - 3 / (4 * (n1 + n2) - 9)) / root
+    tail = (1 - level) / 2
+    assert np.isnan(low[-1]) and np.isnan(high[-1])
+    np.testing.assert_allclose(sps.nct.sf(t[:-1], df, low[:-1] / root), tail, atol=1e-9)
+    np.testing.assert_allclose(sps.nct.cdf(t[:-1], df, high[:-1] / root), tail, atol=1e-9)
+    assert np.all(low[:-1] < g[:-1]) and np.all(g[:-1] < high[:-1])
+
+
 def gps_like_null(rng, n1=10, n2=10, p=17):
     """Both groups from one distribution shaped like GPS coordinates: SDs falling as 1/j (GPS_1
     dominates the variance) and neighbouring coordinates correlated (AR(1), 0.6)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -140,21 +141,29 @@ def rank_sum_test(x: np.ndarray, y: np.ndarray) -> TestResult:
     if n1 + n2 > MAX_EXACT_RANKS:
         result = sps.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic", use_continuity=True)
         return TestResult(u, float(result.pvalue), (), method + ", normal approximation")
-    doubled = np.rint(2 * ranks).astype(np.int64)  # mid-ranks are multiples of 1/2
-    counts = _subset_sums(doubled, n1)  # counts[s]: splits whose first group's doubled rank sum is s
+    doubled = np.sort(np.rint(2 * ranks).astype(np.int64))  # mid-ranks are multiples of 1/2
+    counts = _subset_sums(doubled.tobytes(), n1)  # counts[s]: splits whose first group's doubled rank sum is s
     u_of = np.arange(len(counts)) / 2 - n1 * (n1 + 1) / 2
     far = np.abs(u_of - n1 * n2 / 2) >= abs(u - n1 * n2 / 2) - 1e-9
     return TestResult(u, float(counts[far].sum() / counts.sum()), (), method + ", exact")
 
 
-def _subset_sums(values: np.ndarray, size: int) -> np.ndarray:
-    """How many ``size``-element subsets of the non-negative integers ``values`` have each sum
-    (index = sum); float counts (exact below 2^53, relative rounding ~1e-16 beyond)."""
+@functools.lru_cache(maxsize=64)
+def _subset_sums(values_bytes: bytes, size: int) -> np.ndarray:
+    """How many ``size``-element subsets of the non-negative integers ``values`` (int64 bytes)
+    have each sum (index = sum); float counts (exact below 2^53, relative rounding ~1e-16 beyond).
+
+    Cached: without ties every coordinate of a comparison has the same ranks, 1 to n, so a study
+    counts one null per pair of group sizes (27 for the left/right tests of 810 coordinates).
+    """
+    values = np.frombuffer(values_bytes, dtype=np.int64)
     table = np.zeros((size + 1, int(values.sum()) + 1))
     table[0, 0] = 1.0
     for v in values:  # add one element: subsets of k elements now also come from k - 1 and v
         table[1:, v:] += table[:-1, : len(table[0]) - v].copy()
-    return table[size]
+    counts = table[size].copy()  # not a view: the cache keeps only this row
+    counts.setflags(write=False)
+    return counts
 
 
 SIGNED_RANK = "Wilcoxon signed-rank (paired)"

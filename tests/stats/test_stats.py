@@ -317,6 +317,7 @@ def test_rank_sum_is_exact_at_ten_vs_ten_with_and_without_ties():
     for x, y in [
         (rng.standard_normal(10), rng.standard_normal(10) + 0.6),
         (np.round(rng.standard_normal(10), 1), np.round(rng.standard_normal(10) + 0.6, 1)),
+        (3 * rng.standard_normal(10), rng.standard_normal(10) - 0.4),  # the first's null, from the cache
     ]:
         ranks = sps.rankdata(np.r_[x, y])
         combos = np.array(list(itertools.combinations(range(20), 10)))

@@ -79,18 +79,25 @@ def test_blas_is_on_one_thread_inside_and_as_before_after():
 
 
 def test_a_callback_that_raises_stops_the_cells_still_queued(monkeypatch):
-    """An interrupted progress bar (the callback raises) ends the threads' work: no cell is
-    computed after it (each of the 6 cells here takes ~0.1 s)."""
+    """An interrupted progress bar (the callback raises) ends the threads' work: no cell is started
+    after it. Every cell but the first waits until the callback has raised and then 0.3 s more, so
+    the threads cannot run ahead of the caller however the machine schedules them (under a loaded
+    suite they once computed a fourth cell before the caller took the first result)."""
     import carpalspec.study.table1 as table1
 
     computed = []
     real = table1._cell
+    stopped = threading.Event()
 
     def counting(*args, **kwargs):
         computed.append(args[:2])
+        if len(computed) > 1:
+            assert stopped.wait(30)
+            time.sleep(0.3)
         return real(*args, **kwargs)
 
     def interrupt(bone, side, done, total):
+        stopped.set()
         raise KeyboardInterrupt
 
     monkeypatch.setattr(table1, "_cell", counting)

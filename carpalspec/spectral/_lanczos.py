@@ -34,6 +34,13 @@ BLOCK_MAX_PAIRS = 64  # ... and at most this many pairs; WIDE_BLOCK otherwise
 DEGENERACY_GAP = 1e-3
 
 
+# Cholesky-QR of a block whose Gram matrix has a condition number below this leaves its columns
+# orthonormal to ~this many ulps, and is not repeated: the Gram matrices of Lanczos blocks on bones
+# and spheres have a median condition of 2.5 (the largest 2e4, a start or fresh block). Above it,
+# or with a direction dropped, a second pass.
+CHOLQR_ONCE_BELOW = 100.0
+
+
 # Loss of orthogonality (see _block_lanczos) above which every Lanczos step
 # reorthogonalises fully: 25x what bone meshes show, far below the sqrt(eps)
 # at which Lanczos starts to produce spurious copies of eigenvalues.
@@ -138,7 +145,7 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
             break
     R = np.eye(W.shape[1])
     size = None
-    for _ in range(2):  # Cholesky-QR twice, through eigh to survive rank deficiency
+    for _ in range(2):  # Cholesky-QR, through eigh to survive rank deficiency; twice where needed
         G = _gemm(W, MW, trans_a=True)
         if size is None:
             # Squared M-norm of the input columns (Pythagoras: Q is M-orthonormal).
@@ -150,6 +157,8 @@ def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
         T = np.asfortranarray(U[:, keep] / np.sqrt(w[keep]))
         W, MW = _gemm(W, T), _gemm(MW, T)
         R = (np.sqrt(w[keep])[:, None] * U[:, keep].T) @ R
+        if keep.all() and w.max() < CHOLQR_ONCE_BELOW * w.min():
+            break
     return W, MW, C, R, loss
 
 
@@ -226,7 +235,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     # <= 1.4e-13, and a solve is 6-9% faster. The first step after a restart
     # is full (the open block is coupled to every kept Ritz vector). Should a
     # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
-    every_step, cheap, restarts, worst = False, False, 0, np.inf
+    every_step, cheap, restarts, restarted, worst = False, False, 0, False, np.inf
     while restarts <= MAX_RESTARTS:  # converging runs restart 0-3 times
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
@@ -238,7 +247,10 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         W, MW, C, R, loss = _orthonormal_block(
             np.asfortranarray(TW), np.asfortranarray(M_unit @ TW), basis, local, head
         )
-        every_step |= head is None and loss > REORTH_LOSS_LIMIT
+        # Not on the step after a restart: the open block's image along the kept Ritz vectors is
+        # the recurrence there (their coupling), not lost orthogonality.
+        every_step |= head is None and loss > REORTH_LOSS_LIMIT and not restarted
+        restarted = False
         H[:d, done:d] = C
         H[d : d + W.shape[1], done:d] = R
         basis.append(W)
@@ -283,7 +295,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             basis.d = 0
             basis.append(Y)
             basis.append(open_block)
-            done, local, cheap = p, [], False
+            done, local, cheap, restarted = p, [], False, True
             restarts += 1
     raise SolverError(
         f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "

@@ -293,6 +293,11 @@ def test_reorthogonalising_every_other_step_changes_nothing(mesh, k, monkeypatch
     drops = [b for a, b in zip(sizes, sizes[1:]) if b < a]
     restarted = any(d > lanczos_module.WIDE_BLOCK for d in drops)
     assert restarted == (k == 100)
+    if restarted:
+        # The step after a restart finds the kept Ritz vectors' coupling to the open block, which is
+        # the recurrence, not a loss: the steps after it still alternate (they had all gone full).
+        after = heads[[i for i, (a, b) in enumerate(zip(sizes, sizes[1:])) if b < a][0] + 1 :]
+        assert after[0] is None and any(h is not None for h in after)
     heads.clear()
     monkeypatch.setattr(lanczos_module, "REORTH_LOSS_LIMIT", 0.0)
     full = eigensolve(ops.stiffness, ops.mass, k, vectors=False)

@@ -154,6 +154,21 @@ def test_the_top_level_lists_its_lazy_names():
     assert carpalspec.read_study.__module__ == "carpalspec.study.folder"
 
 
+def test_importing_carpalspec_leaves_the_heavy_packages_unloaded():
+    """``import carpalspec`` (a script's first line, every worker process's) loads the spectra's
+    code only: the study, the statistics, the correspondence and the plotting libraries come with
+    their first use (with correspondence imported eagerly it took 1.1 s, against 0.3 s)."""
+    import subprocess
+    import sys
+
+    heavy = ("carpalspec.correspondence", "carpalspec.study", "carpalspec.stats", "scipy.spatial", "scipy.stats",
+             "matplotlib", "pandas", "sklearn", "pyvista")  # fmt: skip
+    code = f"import carpalspec, sys; print(sorted(m for m in sys.modules if m.startswith({heavy!r})))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
+    assert carpalspec.correspond.__module__ == "carpalspec.correspondence.dense"
+
+
 def test_modules_and_functions_stay_small():
     too_long = [
         f"{n}: {len(p.read_text().splitlines())} lines"

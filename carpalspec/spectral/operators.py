@@ -12,9 +12,9 @@ surface (no negative weights; robust to poor triangulations), whose mass is
 then built on the intrinsic triangles too.
 
 The default pair (``"cotan"``, ``"full"``) is assembled here in numpy (:func:`cotan_and_full_mass`)
-with libigl's formulas, entry for entry within a few ulps of ``igl.cotmatrix`` and
-``igl.massmatrix`` (tested), in half their time: one edge list gives both matrices' common
-pattern. The other kinds are libigl's.
+with libigl's formulas, equal to ``igl.cotmatrix`` and ``igl.massmatrix`` within 1e-12 of the
+largest entry (a few ulps on most meshes; tested), in half their time: one edge list gives both
+matrices' common pattern. The other kinds are libigl's.
 """
 
 from __future__ import annotations

@@ -127,8 +127,12 @@ def laplace_beltrami(
         L = -Lneg
         M = igl.massmatrix_intrinsic(lengths, F_intrinsic, _mass_type(mass))
     L, M = sp.csc_matrix(L), sp.csc_matrix(M)
-    L.sort_indices()
-    M.sort_indices()
+    for A in (L, M):
+        if A.shape[0] < len(V) and A.shape[0] == A.shape[1]:
+            # libigl sizes a mass matrix by the largest index in F: vertices after it, on no face,
+            # get the empty rows they have (as in cotan_and_full_mass).
+            A.resize((len(V), len(V)))
+        A.sort_indices()
     check_operators(L, M, area, n=len(V), name=name)
     return Operators(L, M, area, stiffness, mass)
 

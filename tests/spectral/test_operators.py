@@ -210,6 +210,19 @@ def test_an_unreferenced_vertex_gets_an_empty_row():
     assert L.shape == M.shape == (4, 4) and not M[3].toarray().any()
 
 
+@pytest.mark.parametrize("stiffness", STIFFNESS_KINDS)
+@pytest.mark.parametrize("mass", MASS_KINDS)
+def test_every_kind_keeps_a_row_for_a_last_vertex_on_no_face(stiffness, mass):
+    """Every operator kind is n by n with an empty row for a vertex on no face, the last one too
+    (libigl's mass matrices stop at the largest index in F; the check refused them as misshapen)."""
+    V = np.vstack([RIGHT_TRIANGLE[0], [[5.0, 5, 5]]])
+    ops = laplace_beltrami(V, RIGHT_TRIANGLE[1], stiffness=stiffness, mass=mass)
+    assert ops.stiffness.shape == ops.mass.shape == (4, 4)
+    assert not ops.stiffness[3].toarray().any() and not ops.mass[3].toarray().any()
+    alone = laplace_beltrami(*RIGHT_TRIANGLE, stiffness=stiffness, mass=mass)
+    np.testing.assert_allclose(ops.mass[:3, :3].toarray(), alone.mass.toarray(), rtol=0, atol=EXACT)
+
+
 def test_a_zero_area_face_is_refused_by_the_operator_check():
     """Collinear corners: the cotangents are infinite; the check names it, with no floating-point
     warning on the way (the suite turns RuntimeWarnings into errors)."""

@@ -55,14 +55,10 @@ def _noncentrality(t: np.ndarray, df: int, tail: float, *, lower: bool) -> np.nd
     """
     from scipy.optimize import elementwise
 
-    if lower:
+    tail_of = sps.nct.sf if lower else sps.nct.cdf
 
-        def f(nc, t):
-            return sps.nct.sf(t, df, nc) - tail
-    else:
-
-        def f(nc, t):
-            return sps.nct.cdf(t, df, nc) - tail
+    def f(nc, t):
+        return tail_of(t, df, nc) - tail
 
     step = np.sqrt(1 + t * t / (2 * df)) * (-1.0 if lower else 1.0)
     a, b = t.copy(), t + step

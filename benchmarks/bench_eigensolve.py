@@ -5,13 +5,14 @@ Laplace-Beltrami operator (cotan stiffness, consistent mass) on bone meshes
 of ~15k, ~21k and ~62k vertices: a real MyoSim first metacarpal
 (../shared/meshes) refined by Loop subdivision and decimated back with
 fast-simplification to the target size, or a generated bone phantom when the
-shared meshes are absent. Each repetition runs the three solvers one after
-the other (so machine noise hits all of them alike); the table gives medians,
-the per-run ratios' median, the largest relative eigenvalue difference to
-LaPy, and peak memory, measured in one extra run per solver (tracemalloc:
-Python-side allocations, which include numpy/scipy arrays but not memory
-inside cholespy or SuperLU; tracemalloc slows allocation, so timed runs go
-without it).
+shared meshes are absent. Each repetition runs the solvers one after the other
+(so machine noise hits all of them alike); the table gives medians, the
+per-repetition ratios' median in wall time and in CPU time (a process's CPU
+time counts every thread, BLAS's included), the largest relative eigenvalue
+difference to LaPy, and peak memory, measured in one extra run per solver
+(tracemalloc: Python-side allocations, which include numpy/scipy arrays but
+not memory inside cholespy or SuperLU; tracemalloc slows allocation, so timed
+runs go without it).
 
 Then the same on CT-like meshes (``--ct``, default on): MyoSim bones (in mm) voxelised at
 0.25 mm, blurred and contoured by marching cubes at levels off 0.5
@@ -117,9 +118,10 @@ SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked, "lapy":
 
 
 def timed(fn, mesh, k):
-    start = time.perf_counter()
+    """``(wall s, CPU s, values)``: CPU time is the process's, every thread (BLAS's included)."""
+    start, cpu = time.perf_counter(), time.process_time()
     values = fn(mesh, k)
-    return time.perf_counter() - start, values
+    return time.perf_counter() - start, time.process_time() - cpu, values
 
 
 def peak_memory(fn, mesh, k) -> int:
@@ -137,7 +139,10 @@ def main():
     parser.add_argument("-k", type=int, default=30)
     parser.add_argument("--no-ct", dest="ct", action="store_false", help="skip the CT-like meshes")
     args = parser.parse_args()
-    print(f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} {'max rel diff':>13} {'peak MB':>8}")
+    print(
+        f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} {'CPU s':>7} {'CPU x':>6} "
+        f"{'max rel diff':>13} {'peak MB':>8}"
+    )
     meshes = [bench_mesh(target) for target in map(int, args.sizes.split(",")) if target]
     for mesh in meshes + (ct_meshes() if args.ct else []):
         mesh = (
@@ -148,19 +153,22 @@ def main():
         for fn in SOLVERS.values():  # warm-up: imports, caches
             fn(mesh, args.k)
         times = {name: [] for name in SOLVERS}
+        cpu = {name: [] for name in SOLVERS}
         values = {}
         for _ in range(args.repeats):
             for name, fn in SOLVERS.items():
-                seconds, values[name] = timed(fn, mesh, args.k)
+                seconds, cpu_seconds, values[name] = timed(fn, mesh, args.k)
                 times[name].append(seconds)
+                cpu[name].append(cpu_seconds)
         peaks = {name: peak_memory(fn, mesh, args.k) for name, fn in SOLVERS.items()}
         ref = values["lapy"]
         for name in SOLVERS:
             ratio = np.median(np.array(times["lapy"]) / np.array(times[name]))
+            cpu_ratio = np.median(np.array(cpu["lapy"]) / np.array(cpu[name]))
             diff = np.max(np.abs(values[name] - ref) / ref)
             print(
                 f"{mesh.name:<40} {name:<17} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
-                f"{diff:>13.1e} {peaks[name] / 2**20:>8.0f}",
+                f"{np.median(cpu[name]):>7.3f} {cpu_ratio:>6.2f} {diff:>13.1e} {peaks[name] / 2**20:>8.0f}",
                 flush=True,
             )
 

@@ -6,11 +6,29 @@ libigl's numerics: the checks are plain numpy/scipy, so that they cannot crash o
 input they exist to detect.
 """
 
-from .check import COORDINATE_LIMITS, SLIVER_DEGREES, MeshReport, check_mesh, guess_units, require_valid, scale_problem
+from .check import (
+    COORDINATE_LIMITS,
+    SLIVER_DEGREES,
+    MeshReport,
+    check_mesh,
+    guess_units,
+    require_valid,
+    scale_problem,
+    valid_edges,
+)
 from .core import FRAMES, Mesh, as_mesh, to_polydata
-from .geometry import ZERO_AREA_RATIO, enclosed_volume, face_areas, surface_area, vertex_areas, vertex_normals
+from .geometry import (
+    ZERO_AREA_RATIO,
+    coordinate_range,
+    corners,
+    enclosed_volume,
+    face_areas,
+    surface_area,
+    vertex_areas,
+    vertex_normals,
+)
 from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
-from .topology import boundary_vertices, undirected_edges, unique_rows
+from .topology import Edges, boundary_vertices, undirected_edges, unique_rows
 
 __all__ = [
     "FRAMES",
@@ -19,12 +37,15 @@ __all__ = [
     "REPAIR_REFUSED",
     "SLIVER_DEGREES",
     "ZERO_AREA_RATIO",
+    "Edges",
     "Mesh",
     "MeshReport",
     "RepairResult",
     "as_mesh",
     "boundary_vertices",
     "check_mesh",
+    "coordinate_range",
+    "corners",
     "enclosed_volume",
     "face_areas",
     "guess_units",
@@ -36,6 +57,7 @@ __all__ = [
     "to_polydata",
     "undirected_edges",
     "unique_rows",
+    "valid_edges",
     "vertex_areas",
     "vertex_normals",
 ]

@@ -9,7 +9,7 @@ import numpy as np
 from .._repr import summarised
 from ..errors import MeshDefectError
 from .core import Mesh, as_mesh
-from .geometry import ZERO_AREA_RATIO, _face_shape
+from .geometry import ZERO_AREA_RATIO, _face_shape, coordinate_range
 from .topology import Edges, _n_components, _n_duplicate_points, _nonmanifold_vertices, undirected_edges, unique_rows
 
 # The smallest extent and the largest coordinate the areas and operators survive in double precision.
@@ -33,11 +33,11 @@ def _angle_quality(cot: np.ndarray, edges: Edges):
     """
     # The smallest angle of a face is at its largest cotangent (always positive): the angle
     # decreases as the cotangent grows, so the thresholds compare cotangents.
-    largest = cot.max(axis=1)
+    largest = np.maximum(np.maximum(cot[:, 0], cot[:, 1]), cot[:, 2])  # 20x faster than max(axis=1)
     smallest = float(np.degrees(np.arctan2(1.0, largest.max())))
     n_slivers = int(np.sum(largest > 1.0 / np.tan(np.radians(SLIVER_DEGREES))))
     # Half-edge j*m + f runs from corner j to corner j+1 of face f: corner j+2 is opposite it.
-    opposite = np.roll(cot, -2, axis=1).T.reshape(-1)
+    opposite = np.concatenate([cot[:, 2], cot[:, 0], cot[:, 1]])
     weights = np.bincount(edges.inverse, weights=opposite, minlength=len(edges.edges))
     scale = np.abs(weights).mean() if len(weights) else 0.0
     n_negative = int(np.sum(weights < -1e-12 * scale))  # rounding of an exact 0 (right angles) is not negative
@@ -212,24 +212,31 @@ def check_mesh(mesh) -> MeshReport:
     MeshReport
         ``report.ok`` is True when nothing blocks a spectrum.
     """
-    mesh = as_mesh(mesh)
-    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # huge or tiny coordinates are
-        return _check(mesh)  # reported as such, not as floating-point warnings
+    return _check(as_mesh(mesh))[0]
 
 
-def _check(mesh: Mesh) -> MeshReport:
+# Huge or tiny coordinates are reported as such, not as floating-point warnings.
+@np.errstate(over="ignore", under="ignore", invalid="ignore")
+def _check(mesh: Mesh) -> tuple[MeshReport, Edges | None]:
+    """The report, and the edges of the mesh's faces when every face entered the edge checks."""
     V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
-    finite = np.isfinite(V).all(axis=1)
-    in_range = ((F >= 0) & (F < n)).all(axis=1)
-    Fv = F[in_range]
+    # The whole-array tests first (row-wise all(axis=1) on (n, 3) costs 20x more, and only counts
+    # the rows that fail), and no mask that keeps every row (its copy costs as much as the test).
+    finite = np.ones(n, dtype=bool) if np.isfinite(V).all() else np.isfinite(V).all(axis=1)
+    in_range = (
+        np.ones(len(F), dtype=bool)
+        if not F.size or (F.min() >= 0 and F.max() < n)
+        else ((F >= 0) & (F < n)).all(axis=1)
+    )
+    Fv = F if in_range.all() else F[in_range]
     degenerate = (Fv[:, 0] == Fv[:, 1]) | (Fv[:, 1] == Fv[:, 2]) | (Fv[:, 2] == Fv[:, 0])
-    Fg = Fv[~degenerate]  # faces with three distinct valid indices
+    Fg = Fv[~degenerate] if degenerate.any() else Fv  # faces with three distinct valid indices
 
     n_zero = 0
     area = float("nan")
     if len(Fg):
-        good = finite[Fg].all(axis=1)
-        areas, longest_squared, cot = _face_shape(V, Fg[good])
+        good = np.ones(len(Fg), dtype=bool) if finite.all() else finite[Fg].all(axis=1)
+        areas, longest_squared, cot = _face_shape(V, Fg if good.all() else Fg[good])
         n_zero = int(np.sum(areas <= ZERO_AREA_RATIO * longest_squared))
         area = float(areas.sum()) if good.all() else float("nan")
     elif n and len(F) == 0:
@@ -241,6 +248,7 @@ def _check(mesh: Mesh) -> MeshReport:
     n_dup_vertices = _n_duplicate_points(Vr)
 
     n_dup_faces = 0
+    topology = None
     if len(Fg):
         topology = undirected_edges(Fg)
         half, edges, counts = topology.half, topology.edges, topology.counts
@@ -255,7 +263,7 @@ def _check(mesh: Mesh) -> MeshReport:
         # Two faces on the same three vertices share each of their edges: on an edge of two
         # faces, their third vertices are then equal. Only then (or on an edge of more than
         # two faces) is the sort of all faces needed to count them.
-        third = np.roll(Fg, -2, axis=1).T.reshape(-1)  # the vertex opposite half-edge j*m + f
+        third = np.concatenate([Fg[:, 2], Fg[:, 0], Fg[:, 1]])  # the vertex opposite half-edge j*m + f
         if n_nm_edges or np.any(third[h1] == third[h2]):
             n_dup_faces = len(Fg) - len(unique_rows(np.sort(Fg, axis=1))[0])
         _, label = _n_components(n, edges)
@@ -272,7 +280,7 @@ def _check(mesh: Mesh) -> MeshReport:
         n_boundary = n_nm_edges = n_inconsistent = n_loops = n_nm_vertices = 0
         n_components, chi = 0, 0
     min_angle, n_slivers, n_negative = float("nan"), 0, 0
-    if len(Fg) and finite.all() and n_zero == 0:
+    if topology is not None and finite.all() and n_zero == 0:
         min_angle, n_slivers, n_negative = _angle_quality(cot, topology)
 
     manifold = n_nm_edges == 0 and n_nm_vertices == 0
@@ -283,7 +291,7 @@ def _check(mesh: Mesh) -> MeshReport:
 
     if np.any(finite):
         Vf = V if finite.all() else V[finite]
-        lo, hi = Vf.min(axis=0), Vf.max(axis=0)
+        lo, hi = coordinate_range(Vf)
     else:
         lo = hi = np.full(3, np.nan)
     diagonal = float(np.linalg.norm(hi - lo))
@@ -331,7 +339,7 @@ def _check(mesh: Mesh) -> MeshReport:
     units = guess_units(diagonal)
     notes.append(f"units look like {units} (bounding-box diagonal {diagonal:.4g})")
 
-    return MeshReport(
+    report = MeshReport(
         name=mesh.name,
         n_vertices=n,
         n_faces=len(F),
@@ -360,6 +368,7 @@ def _check(mesh: Mesh) -> MeshReport:
         problems=tuple(problems),
         notes=tuple(notes),
     )
+    return report, (topology if len(Fg) == len(F) else None)
 
 
 def require_valid(mesh: Mesh) -> MeshReport:
@@ -378,9 +387,31 @@ def require_valid(mesh: Mesh) -> MeshReport:
     MeshDefectError
         Naming the mesh and every blocking defect.
     """
+    return valid_edges(mesh)[0]
+
+
+def valid_edges(mesh: Mesh) -> tuple[MeshReport, Edges]:
+    """:func:`require_valid`'s report and the mesh's edges, which the check sorts anyway.
+
+    Parameters
+    ----------
+    mesh : Mesh
+
+    Returns
+    -------
+    report : MeshReport
+    edges : Edges
+        ``undirected_edges(mesh.faces)``, for :func:`carpalspec.laplace_beltrami` to reuse.
+
+    Raises
+    ------
+    MeshDefectError
+        Naming the mesh and every blocking defect.
+    """
     mesh = as_mesh(mesh)
-    report = check_mesh(mesh)
+    report, edges = _check(mesh)
     if not report.ok:
         context = tuple(n for n in report.notes if not n.startswith("units"))
         raise MeshDefectError(mesh.name, report.problems, context)
-    return report
+    assert edges is not None  # a valid mesh has faces, all of them good (for mypy)
+    return report, edges

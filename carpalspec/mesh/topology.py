@@ -49,12 +49,20 @@ def unique_rows(A: np.ndarray):
 
 
 class Edges(NamedTuple):
-    """The undirected edges of a face array, from one sort of its half-edges.
+    """The undirected edges of a face array, from one sort of its half-edges (:func:`undirected_edges`).
 
-    Half-edge ``h = j * m + f`` is ``(F[f, j], F[f, (j + 1) % 3])``.
-    ``edges`` (e, 2) are sorted rows ``(lo, hi)``; ``inverse`` (3m,) maps
-    each half-edge to its edge; ``counts`` (e,) is the number of faces per
-    edge; ``order`` (3m,) lists the half-edges edge by edge.
+    Parameters
+    ----------
+    half : (3m, 2) int64
+        Half-edge ``h = j * m + f`` is ``(F[f, j], F[f, (j + 1) % 3])``.
+    edges : (e, 2) int64
+        Each edge once, as a row ``(lo, hi)`` with ``lo <= hi``, the rows sorted.
+    inverse : (3m,) int64
+        The edge of each half-edge.
+    counts : (e,) int64
+        The number of faces on each edge.
+    order : (3m,) int64
+        The half-edges, edge by edge.
     """
 
     half: np.ndarray
@@ -70,7 +78,7 @@ def undirected_edges(F: np.ndarray) -> Edges:
     Parameters
     ----------
     F : (m, 3) int array
-        Faces.
+        Faces (indices >= 0).
 
     Returns
     -------
@@ -80,18 +88,28 @@ def undirected_edges(F: np.ndarray) -> Edges:
         half-edge, ``counts`` (e,) the faces on each edge, ``order`` (3m,) the half-edges sorted
         by edge.
     """
-    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]).astype(np.int64)
+    m = len(F)
+    half = np.empty((3 * m, 2), dtype=np.int64)
+    for j in range(3):  # slice copies: fancy indexing (F[:, [0, 1]]) takes 15x as long
+        half[j * m : (j + 1) * m, 0], half[j * m : (j + 1) * m, 1] = F[:, j], F[:, (j + 1) % 3]
     lo, hi = np.minimum(half[:, 0], half[:, 1]), np.maximum(half[:, 0], half[:, 1])
-    # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x
-    # faster than np.unique(axis=0); the order within an edge does not matter, so the sort need
-    # not be stable (introsort: 2-3x faster than timsort here).
+    # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x faster than
+    # np.unique(axis=0). With each half-edge's index in its low bits, one in-place sort of the
+    # keys gives the order too, 3x faster than argsort and a gather (ties go by index).
     key = lo * (int(hi.max(initial=0)) + 1) + hi
-    order = np.argsort(key)
-    sorted_key = key[order]
-    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    shift = len(key).bit_length()
+    if key.max(initial=0) < 2 ** (62 - shift):
+        packed = (key << shift) | np.arange(len(key))
+        packed.sort()
+        order, sorted_key = packed & ((1 << shift) - 1), packed >> shift
+    else:  # keys too large to share 62 bits with the index
+        order = np.argsort(key, kind="stable")
+        sorted_key = key[order]
+    first_of_edge = np.r_[True, sorted_key[1:] != sorted_key[:-1]] if len(key) else np.zeros(0, dtype=bool)
+    start = np.flatnonzero(first_of_edge)
     counts = np.diff(np.r_[start, len(key)])
     inverse = np.empty(len(key), dtype=np.int64)
-    inverse[order] = np.repeat(np.arange(len(start)), counts)
+    inverse[order] = np.cumsum(first_of_edge) - 1
     first = order[start]
     return Edges(half, np.stack([lo[first], hi[first]], axis=1), inverse, counts, order)
 

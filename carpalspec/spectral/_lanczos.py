@@ -178,14 +178,19 @@ def lanczos_pairs(L, M_unit, nwant: int, solve, *, tol: float, name: str):
     meshes of ``BLOCK_MIN_VERTICES`` or more and up to ``BLOCK_MAX_PAIRS`` pairs, solved again with
     ``WIDE_BLOCK`` when ``BLOCK`` Ritz values in a row are closer than ``DEGENERACY_GAP`` (a block of
     b finds at most b copies of a repeated eigenvalue, and would put the next eigenvalue in place of a
-    missing copy: an icosphere's 5-fold one, relative error 0.5); with ``WIDE_BLOCK`` otherwise."""
+    missing copy: an icosphere's 5-fold one, relative error 0.5); with ``WIDE_BLOCK`` otherwise.
+    Returns ``(X, L X)``, both row-major (the caller's residuals need ``L X`` too)."""
+
+    def pairs(block):
+        X = np.ascontiguousarray(_block_lanczos(L, M_unit, nwant, solve, tol=tol, block=block, name=name))
+        return X, L @ X  # scipy's sparse @ dense is ~3x slower on a column-major X
+
     if L.shape[0] < BLOCK_MIN_VERTICES or nwant > BLOCK_MAX_PAIRS:
-        return _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=WIDE_BLOCK, name=name)
-    X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=BLOCK, name=name)
-    theta = np.sort(np.einsum("ij,ij->j", X, L @ X))
-    if longest_cluster(theta, DEGENERACY_GAP) >= BLOCK:
-        X = _block_lanczos(L, M_unit, nwant, solve, tol=tol, block=WIDE_BLOCK, name=name)
-    return X
+        return pairs(WIDE_BLOCK)
+    X, LX = pairs(BLOCK)
+    if longest_cluster(np.sort(np.einsum("ij,ij->j", X, LX)), DEGENERACY_GAP) >= BLOCK:
+        return pairs(WIDE_BLOCK)
+    return X, LX
 
 
 def longest_cluster(values: np.ndarray, gap: float) -> int:
@@ -198,6 +203,21 @@ def longest_cluster(values: np.ndarray, gap: float) -> int:
         run = run + 1 if c else 0
         longest = max(longest, run)
     return longest + 1 if len(values) else 0
+
+
+def _next_check(done: int, worst: float, last_check, tol: float, b: int) -> int:
+    """Where the next convergence check of :func:`_block_lanczos` comes (each is a dense eigh).
+
+    The largest Ritz residual falls geometrically, a little faster as it goes (4-5x a step on bones
+    at k = 30). Extrapolated from the last two checks, the steps still needed came out up to 2.5x
+    too many (the 19.2k scaphoid at k = 60: 25 predicted, 10 left), so the next check comes after
+    a third of them: one step where fewer than six are predicted, as before.
+    """
+    if last_check is None or not 0.0 < worst < last_check[1]:
+        return done + b
+    per_step = (worst / last_check[1]) ** (b / (done - last_check[0]))
+    steps = np.log(tol / worst) / np.log(per_step)
+    return done + b * max(1, int(steps / 3))
 
 
 def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name: str):
@@ -218,7 +238,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     b = block
     # Measured on bone meshes: convergence at ~nwant + 20 sqrt(nwant) vectors with block 8 (k = 30:
     # 152, k = 100: 304), ~nwant + 15 sqrt(nwant) with block 4 (k = 30: 112-120). Checks start a little
-    # before that (each is a dense eigh); the basis is capped a little after it, then restarts.
+    # before that (each is a dense eigh), spaced by _next_check; the basis is capped a little after
+    # it, then restarts.
     first_check = nwant + int((10 if b <= 4 else 16) * np.sqrt(nwant))
     maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
     if maxdim < nwant + 2 * b:
@@ -240,6 +261,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     # is full (the open block is coupled to every kept Ritz vector). Should a
     # full pass find more than REORTH_LOSS_LIMIT, every later step is full.
     every_step, cheap, restarts, restarted, worst = False, False, 0, False, np.inf
+    next_check, last_check = first_check, None  # last_check: (done, worst) of the previous check
     while restarts <= MAX_RESTARTS:  # converging runs restart 0-3 times
         d = basis.d
         local = local[-1:] + [(done, d, MW)]
@@ -263,7 +285,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             basis.append(fresh)
             MW = np.column_stack([MW, Mfresh])
         done = d
-        if done < min(first_check, maxdim - b):
+        if done < next_check and basis.d + b <= maxdim:  # no check due, and no restart
             continue
         # One BLAS thread: OpenBLAS's threads make eigh of this size slower.
         with one_blas_thread():
@@ -271,6 +293,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
         mu, Z = mu[::-1], Z[:, ::-1]
         residual = np.linalg.norm(H[done : basis.d, :done] @ Z[:, :nwant], axis=0)
         worst = float(np.max(residual / np.abs(mu[:nwant])))
+        next_check, last_check = _next_check(done, worst, last_check, tol, b), (done, worst)
         if worst <= tol:
             # Ericsson-Ruhe purification, free of extra solves: T y = mu y + Q_open H_open z, so
             # x = T y / mu. A Ritz vector y may keep components of size ~tol along the
@@ -300,6 +323,7 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
             basis.append(Y)
             basis.append(open_block)
             done, local, cheap, restarted = p, [], False, True
+            next_check, last_check = first_check, None
             restarts += 1
     raise SolverError(
         f"{name}: the eigensolver did not converge to tol {tol:g} in {MAX_RESTARTS} restarts "

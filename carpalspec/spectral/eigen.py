@@ -207,7 +207,8 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     note = None
     K = (L - UNIT_AREA_SHIFT * M_unit).tocsc()
     if n <= DENSE_MAX:
-        X, used = _dense_eigh(L, M_unit, name)[1][:, :nwant], "dense"
+        X, used = np.ascontiguousarray(_dense_eigh(L, M_unit, name)[1][:, :nwant]), "dense"
+        LX = L @ X
         solve = functools.partial(scipy.linalg.cho_solve, scipy.linalg.cho_factor(K.toarray()))
     else:
         solve, used = _factorize(K, backend, name)
@@ -222,9 +223,8 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
                 )
             note = f"the {used} factor failed its check (backward error {error:.2g}); solved with superlu"
             solve, used = _factorize(K, "superlu", name)
-        X = lanczos_pairs(L, M_unit, nwant, solve, tol=tol, name=name)
-    X = np.ascontiguousarray(X)
-    LX, MX = L @ X, M_unit @ X
+        X, LX = lanczos_pairs(L, M_unit, nwant, solve, tol=tol, name=name)
+    MX = M_unit @ X
     theta = np.einsum("ij,ij->j", X, LX)  # Rayleigh quotients (lambda * A): X is M_unit-orthonormal
     order = np.argsort(theta)
     if np.any(order != np.arange(len(order))):  # the Ritz order almost always holds: skip three n-by-k copies
@@ -484,20 +484,22 @@ def mesh_spectrum(
     spectrum : Spectrum
     operators : Operators
     """
-    from ..mesh import as_mesh, boundary_vertices, require_valid
+    from ..mesh import as_mesh, boundary_vertices, valid_edges
     from .operators import laplace_beltrami
 
     if boundary not in BOUNDARY_CONDITIONS:
         raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
     mesh = as_mesh(mesh)
-    report = require_valid(mesh)
+    report, edges = valid_edges(mesh)
     dirichlet = None
     if boundary == "dirichlet":
         dirichlet = boundary_vertices(mesh.faces)
         if not len(dirichlet):
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     start = time.perf_counter()
-    ops = laplace_beltrami(mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name, area=report.area)
+    ops = laplace_beltrami(
+        mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name, area=report.area, edges=edges
+    )
     spec = eigensolve(
         ops.stiffness,
         ops.mass,

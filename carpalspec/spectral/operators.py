@@ -26,7 +26,7 @@ import scipy.sparse as sp
 
 from .._repr import summarised
 from ..errors import SolverError
-from ..mesh import face_areas, scale_problem, undirected_edges
+from ..mesh import Edges, coordinate_range, corners, face_areas, scale_problem, undirected_edges
 
 STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
 MASS_KINDS = ("full", "voronoi", "barycentric")
@@ -78,6 +78,7 @@ def laplace_beltrami(
     mass: str = "full",
     name: str = "mesh",
     area: float | None = None,
+    edges: Edges | None = None,
 ) -> Operators:
     """Build and check ``(L, M)`` for a valid triangle mesh.
 
@@ -92,6 +93,9 @@ def laplace_beltrami(
     area : float, optional
         The surface area when the caller has it (check_mesh's report); else computed here.
         ``M.sum()`` is checked against it.
+    edges : Edges, optional
+        ``undirected_edges(faces)`` when the caller has it (:func:`carpalspec.mesh.valid_edges`
+        returns it with the report); the default operators reuse it.
 
     Returns
     -------
@@ -101,7 +105,7 @@ def laplace_beltrami(
     Raises
     ------
     ValueError
-        Unknown ``stiffness`` or ``mass``.
+        Unknown ``stiffness`` or ``mass``; ``edges`` of other faces.
     SolverError
         The matrices fail a check (shape, finiteness, symmetry, zero row sums
         of ``L``, ``M.sum()`` equal to the surface area).
@@ -118,7 +122,7 @@ def laplace_beltrami(
     if area is None:
         area = float(face_areas(V, F).sum())
     if stiffness == "cotan" and mass == "full":
-        L, M = cotan_and_full_mass(V, F)
+        L, M = cotan_and_full_mass(V, F, edges)
     elif stiffness == "cotan":
         L = -igl.cotmatrix(V, F)
         M = igl.massmatrix(V, F, _mass_type(mass))
@@ -137,7 +141,9 @@ def laplace_beltrami(
     return Operators(L, M, area, stiffness, mass)
 
 
-def cotan_and_full_mass(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+def cotan_and_full_mass(
+    V: np.ndarray, F: np.ndarray, edges: Edges | None = None
+) -> tuple[sp.csc_matrix, sp.csc_matrix]:
     """The cotangent stiffness (positive semi-definite) and the consistent mass of a triangle mesh.
 
     libigl's formulas (``cotmatrix_entries``, ``massmatrix`` FULL): squared edge lengths, twice
@@ -150,6 +156,9 @@ def cotan_and_full_mass(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, sp
     V : (n, 3) float64 array
     F : (m, 3) int64 array
         Faces with indices in ``[0, n)``.
+    edges : Edges, optional
+        ``undirected_edges(F)`` when the caller has it (check_mesh sorts the same edges);
+        computed here otherwise.
 
     Returns
     -------
@@ -160,19 +169,27 @@ def cotan_and_full_mass(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, sp
         The same pattern.
     """
     n = len(V)
-    P = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    # Edge k is opposite corner k, from corner k + 1 to corner k + 2.
+    P = corners(V, F)
+    # Edge k is opposite corner k, from corner k + 1 to corner k + 2. Per-corner columns: numpy's
+    # sort and roll along the short rows of an (m, 3) array cost 15-20x more.
     edge = [P[(k + 2) % 3] - P[(k + 1) % 3] for k in range(3)]
-    l2 = np.stack([np.einsum("ij,ij->i", e, e) for e in edge], axis=1)
-    c, b, a = np.sort(np.sqrt(l2), axis=1).T
+    l2 = [np.einsum("ij,ij->i", e, e) for e in edge]
+    c, b, a = _sorted3(*(np.sqrt(x) for x in l2))
     with np.errstate(divide="ignore", invalid="ignore"):
         twice_area = 0.5 * np.sqrt(np.maximum((a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c)), 0.0))
-        half_cot = (np.roll(l2, -1, axis=1) + np.roll(l2, -2, axis=1) - l2) / twice_area[:, None] / 4.0
+        half_cot = [(l2[(k + 1) % 3] + l2[(k + 2) % 3] - l2[k]) / twice_area / 4.0 for k in range(3)]
     # Half-edge j * m + f runs from F[f, j] to F[f, j + 1], opposite corner j + 2.
-    topology = undirected_edges(F)
-    lo, hi = topology.edges[:, 0], topology.edges[:, 1]
-    weight = np.bincount(topology.inverse, np.roll(half_cot, 1, axis=1).T.ravel(), minlength=len(lo))
-    mass = np.bincount(topology.inverse, np.tile(twice_area / 24.0, 3), minlength=len(lo))
+    if edges is None:
+        edges = undirected_edges(F)
+    elif not (
+        edges.half.shape == (3 * len(F), 2)
+        and np.array_equal(edges.half[: len(F)], F[:, :2])
+        and np.array_equal(edges.half[len(F) : 2 * len(F), 1], F[:, 2])
+    ):
+        raise ValueError("edges must be undirected_edges(F) of these faces")
+    lo, hi = edges.edges[:, 0], edges.edges[:, 1]
+    weight = np.bincount(edges.inverse, np.concatenate([half_cot[2], half_cot[0], half_cot[1]]), minlength=len(lo))
+    mass = np.bincount(edges.inverse, np.tile(twice_area / 24.0, 3), minlength=len(lo))
     # Column j (CSC; the matrices are symmetric): the edges (i, j) with i < j, ascending in i,
     # then the diagonal, then the edges (j, i) with i > j, ascending in i.
     below = np.bincount(hi, minlength=n)  # entries above the diagonal in column j: edges with hi == j
@@ -196,9 +213,16 @@ def cotan_and_full_mass(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, sp
     return sp.csc_matrix((L, indices, indptr32), shape=(n, n)), sp.csc_matrix((M, indices, indptr32), shape=(n, n))
 
 
+def _sorted3(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Element-wise ascending ``(smallest, middle, largest)`` of three arrays: a selection, exact."""
+    lo, hi = np.minimum(x, y), np.maximum(x, y)
+    return np.minimum(lo, z), np.maximum(lo, np.minimum(hi, z)), np.maximum(hi, z)
+
+
 def _check_scale(V: np.ndarray, name: str) -> None:
     if len(V) and np.all(np.isfinite(V)):  # the mesh checks name the rest
-        problem = scale_problem(float(np.abs(V).max()), float(np.linalg.norm(np.ptp(V, axis=0))))
+        lo, hi = coordinate_range(V)
+        problem = scale_problem(float(np.maximum(-lo, hi).max()), float(np.linalg.norm(hi - lo)))
         if problem:
             raise SolverError(f"{name}: {problem}")
 

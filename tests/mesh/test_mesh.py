@@ -301,6 +301,28 @@ def test_duplicate_faces_and_points_match_brute_force(data):
 
 
 @settings(max_examples=80, deadline=None)
+@pytest.mark.parametrize("huge", [False, True])
+@given(st.lists(st.tuples(st.integers(0, 12), st.integers(0, 12), st.integers(0, 12)), max_size=25))
+def test_undirected_edges_match_brute_force(huge, faces):
+    """Every half-edge maps to its edge, each edge once with its face count, and ``order`` sorts the
+    half-edges by edge: on any index array, on none, and with an index of 4e8 (its keys do not fit
+    the packed sort: the argsort path)."""
+    from carpalspec.mesh import undirected_edges
+
+    F = np.array(faces, dtype=np.int64).reshape(-1, 3)
+    if huge and len(F):
+        F[0, 0] = 400_000_000
+    e = undirected_edges(F)
+    half = [(f[j], f[(j + 1) % 3]) for j in range(3) for f in F]  # half-edge j*m + f
+    assert [tuple(h) for h in e.half] == half
+    want = sorted({tuple(sorted(h)) for h in half})
+    assert [tuple(x) for x in e.edges] == want
+    assert [tuple(e.edges[i]) for i in e.inverse] == [tuple(sorted(h)) for h in half]
+    assert list(e.counts) == [sum(tuple(sorted(h)) == w for h in half) for w in want]
+    assert sorted(e.order) == list(range(len(half))) and np.all(np.diff(e.inverse[e.order]) >= 0)
+
+
+@settings(max_examples=80, deadline=None)
 @given(
     st.integers(0, 20), st.lists(st.tuples(st.integers(-3, 25), st.integers(-3, 25), st.integers(-3, 25)), max_size=30)
 )

@@ -250,11 +250,12 @@ def test_pairs_that_are_not_eigenpairs_are_retried_then_refused(phantom, monkeyp
     spoiled_at = []
 
     def spoiled(L, M_unit, nwant, solve, *, tol, name):
-        X = right(L, M_unit, nwant, solve, tol=tol, name=name)
+        X, LX = right(L, M_unit, nwant, solve, tol=tol, name=name)
         if tol >= spoil_above:
             spoiled_at.append(tol)
             X = X + 1e-2 * rng.standard_normal(X.shape) * np.abs(X).max()
-        return X
+            LX = L @ X
+        return X, LX
 
     monkeypatch.setattr(eigen_module, "lanczos_pairs", spoiled)
     spoil_above = 1e-6  # the retry at 1e-8 is clean
@@ -498,3 +499,54 @@ def test_without_either_cholesky_wheel_superlu_takes_over():
 
     assert out[0] == "superlu"
     np.testing.assert_allclose([float(x) for x in out[1:]], spectrum(icosphere(3), 8).values, rtol=1e-9)
+
+
+def test_the_norms_of_the_backward_errors_equal_scipys():
+    """The row sums of magnitudes come from the CSC arrays (bincount over row indices) instead of a
+    second matrix ``abs(A)``: equal to scipy's sums to rounding (bincount adds in another order),
+    and ``_norm1`` of a symmetric matrix, with negative entries, is its largest column sum."""
+    from carpalspec.spectral._factor import _norm1, _row_sums_of_magnitudes
+
+    rng = np.random.default_rng(5)
+    A = sp.random(300, 300, density=0.03, random_state=6, data_rvs=lambda k: rng.standard_normal(k)).tocsc()
+    np.testing.assert_allclose(_row_sums_of_magnitudes(A), np.asarray(abs(A).sum(axis=1)).ravel(), rtol=1e-14)
+    S = (A + A.T).tocsc()
+    assert _norm1(S) == pytest.approx(float(abs(S).sum(axis=0).max()), rel=1e-14)
+
+
+def test_the_next_check_comes_after_a_third_of_the_extrapolated_steps():
+    """Residual 1e-2 then 1e-3 a step later: a tenth a step, 3 more steps to 1e-6, so the next
+    step is checked; 2e-3 then 1e-3: half a step, 10 more, so 3 steps on. No history or no
+    decrease: the next step."""
+    from carpalspec.spectral._lanczos import _next_check
+
+    assert _next_check(92, 1e-3, (88, 1e-2), 1e-6, 4) == 96
+    assert _next_check(92, 1e-3, (88, 2e-3), 1e-6, 4) == 104
+    assert _next_check(92, 1e-3, (84, 4e-3), 1e-6, 4) == 104  # two steps apart: the same rate
+    assert _next_check(92, 1e-3, None, 1e-6, 4) == 96
+    assert _next_check(92, 1e-3, (88, 1e-3), 1e-6, 4) == 96
+
+
+@pytest.mark.parametrize(
+    ("mesh", "k"), [(bone_phantom(0, level=5), 30), (bone_phantom(1, level=5), 60), (fibonacci_sphere(3000), 100)]
+)
+def test_fewer_convergence_checks_stop_where_every_step_checked(mesh, k, monkeypatch):
+    """The checks skipped by the extrapolation are checks that would have failed: on these meshes
+    (10k vertices, block 4; 3k, block 8 with a restart) the iteration stops at the same step as with
+    a check on every step, so the eigenvalues are the same bits, with fewer dense eighs."""
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    eighs = []
+    real_eigh = np.linalg.eigh
+
+    def counted(a, *args, **kwargs):
+        eighs.append(a.shape[0])
+        return real_eigh(a, *args, **kwargs)
+
+    monkeypatch.setattr(lanczos_module.np.linalg, "eigh", counted)
+    skipping = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
+    skipped = len([n for n in eighs if n > 2 * k])
+    eighs.clear()
+    monkeypatch.setattr(lanczos_module, "_next_check", lambda done, worst, last, tol, b: done + b)
+    every = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
+    assert np.array_equal(skipping.values, every.values)
+    assert skipped < len([n for n in eighs if n > 2 * k])

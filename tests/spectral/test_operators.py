@@ -230,3 +230,46 @@ def test_a_zero_area_face_is_refused_by_the_operator_check():
     F = np.array([[0, 1, 2], [0, 1, 3]])
     with pytest.raises(SolverError, match="NaN or infinite"):
         laplace_beltrami(V, F, area=1.0)
+
+
+@pytest.mark.parametrize("case", ["phantom", "ct-like slivers", "open cap"])
+def test_the_checks_edges_give_the_same_operators_bit_for_bit(case):
+    """spectrum() hands the edges check_mesh sorted to the operators instead of sorting them again:
+    the matrices are the same to the bit, and edges of other faces are refused (they would give a
+    wrong stiffness that every later check passes: symmetry and row sums hold by construction)."""
+    from carpalspec import Mesh
+    from carpalspec.mesh import undirected_edges, valid_edges
+
+    V, F = (np.ascontiguousarray(a) for a in _default_operator_meshes()[case])
+    mesh = Mesh(V.astype(np.float64), F.astype(np.int64), case)
+    report, edges = valid_edges(mesh)
+    fresh = undirected_edges(mesh.faces)
+    for got, want in zip(edges, fresh):
+        assert np.array_equal(got, want)
+    shared = laplace_beltrami(mesh.vertices, mesh.faces, area=report.area, edges=edges)
+    alone = laplace_beltrami(mesh.vertices, mesh.faces)
+    for A, B in ((shared.stiffness, alone.stiffness), (shared.mass, alone.mass)):
+        assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices)
+        assert np.array_equal(A.data, B.data)
+    flipped = mesh.faces[:, [0, 2, 1]]  # the same triangles, other half-edges
+    for other in (flipped, mesh.faces[1:], np.roll(mesh.faces, 1, axis=0)):
+        with pytest.raises(ValueError, match="edges must be undirected_edges"):
+            laplace_beltrami(mesh.vertices, np.ascontiguousarray(other), edges=edges)
+
+
+def test_the_three_way_selection_is_a_sort():
+    """_sorted3 (min/max network) against np.sort along rows, ties and zeros included: exact."""
+    from carpalspec.spectral.operators import _sorted3
+
+    rng = np.random.default_rng(3)
+    x = np.round(rng.random((5000, 3)) * 4) / 4  # many ties
+    got = np.stack(_sorted3(x[:, 0], x[:, 1], x[:, 2]), axis=1)
+    assert np.array_equal(got, np.sort(x, axis=1))
+
+
+def test_the_coordinate_range_is_min_and_max():
+    from carpalspec.mesh import coordinate_range
+
+    V = np.random.default_rng(4).standard_normal((777, 3)) * [1.0, 1e3, 1e-3]
+    lo, hi = coordinate_range(V)
+    assert np.array_equal(lo, V.min(axis=0)) and np.array_equal(hi, V.max(axis=0))

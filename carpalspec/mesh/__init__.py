@@ -28,7 +28,7 @@ from .geometry import (
     vertex_normals,
 )
 from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
-from .topology import Edges, boundary_vertices, undirected_edges, unique_rows
+from .topology import Edges, boundary_vertices, stable_sort, undirected_edges, unique_rows
 
 __all__ = [
     "FRAMES",
@@ -53,6 +53,7 @@ __all__ = [
     "require_valid",
     "scale_problem",
     "simplify",
+    "stable_sort",
     "surface_area",
     "to_polydata",
     "undirected_edges",

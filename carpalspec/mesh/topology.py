@@ -72,6 +72,34 @@ class Edges(NamedTuple):
     order: np.ndarray
 
 
+def stable_sort(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(order, key[order])``: the stable sort of non-negative integer keys.
+
+    With each key's index in its low bits, one in-place sort of 64-bit values gives the order and
+    the sorted keys together: 3-4x faster than ``np.argsort(kind="stable")`` and a gather. Keys too
+    large to share 62 bits with the index take the ``argsort`` path.
+
+    Parameters
+    ----------
+    key : (k,) int64 array
+        Non-negative.
+
+    Returns
+    -------
+    order : (k,) int64 array
+        The indices that sort ``key``, ties in index order.
+    sorted_key : (k,) int64 array
+    """
+    key = np.asarray(key, dtype=np.int64)
+    shift = len(key).bit_length()
+    if key.max(initial=0) < 2 ** (62 - shift):
+        packed = (key << shift) | np.arange(len(key))
+        packed.sort()
+        return packed & ((1 << shift) - 1), packed >> shift
+    order = np.argsort(key, kind="stable")
+    return order, key[order]
+
+
 def undirected_edges(F: np.ndarray) -> Edges:
     """The edges of a triangle mesh, each once, with the map from the faces' half-edges.
 
@@ -94,17 +122,9 @@ def undirected_edges(F: np.ndarray) -> Edges:
         half[j * m : (j + 1) * m, 0], half[j * m : (j + 1) * m, 1] = F[:, j], F[:, (j + 1) % 3]
     lo, hi = np.minimum(half[:, 0], half[:, 1]), np.maximum(half[:, 0], half[:, 1])
     # One int64 key per edge (exact below ~3e9 vertices): a 1-D sort is ~10x faster than
-    # np.unique(axis=0). With each half-edge's index in its low bits, one in-place sort of the
-    # keys gives the order too, 3x faster than argsort and a gather (ties go by index).
+    # np.unique(axis=0).
     key = lo * (int(hi.max(initial=0)) + 1) + hi
-    shift = len(key).bit_length()
-    if key.max(initial=0) < 2 ** (62 - shift):
-        packed = (key << shift) | np.arange(len(key))
-        packed.sort()
-        order, sorted_key = packed & ((1 << shift) - 1), packed >> shift
-    else:  # keys too large to share 62 bits with the index
-        order = np.argsort(key, kind="stable")
-        sorted_key = key[order]
+    order, sorted_key = stable_sort(key)
     first_of_edge = np.r_[True, sorted_key[1:] != sorted_key[:-1]] if len(key) else np.zeros(0, dtype=bool)
     start = np.flatnonzero(first_of_edge)
     counts = np.diff(np.r_[start, len(key)])

@@ -26,7 +26,7 @@ import scipy.sparse as sp
 
 from .._repr import summarised
 from ..errors import SolverError
-from ..mesh import Edges, coordinate_range, corners, face_areas, scale_problem, undirected_edges
+from ..mesh import Edges, coordinate_range, corners, face_areas, scale_problem, stable_sort, undirected_edges
 
 STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
 MASS_KINDS = ("full", "voronoi", "barycentric")
@@ -197,7 +197,7 @@ def cotan_and_full_mass(
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(below + above + 1, out=indptr[1:])
     diagonal = indptr[:-1] + below
-    by_hi = np.argsort(hi, kind="stable")  # edges are sorted by (lo, hi): lo ascends within each hi
+    by_hi = stable_sort(hi)[0]  # edges are sorted by (lo, hi): lo ascends within each hi
     rank = np.arange(len(lo))
     upper = indptr[hi[by_hi]] + rank - (np.cumsum(below) - below)[hi[by_hi]]
     lower = diagonal[lo] + 1 + rank - (np.cumsum(above) - above)[lo]

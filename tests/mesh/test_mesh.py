@@ -301,6 +301,19 @@ def test_duplicate_faces_and_points_match_brute_force(data):
 
 
 @settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 15), max_size=60), st.sampled_from([1, 2**40, 2**59]))
+def test_stable_sort_is_numpys_stable_argsort(keys, scale):
+    """The packed sort (keys with their index in the low bits) and its argsort fallback (keys of
+    2**59 leave no room for the index) against numpy's stable argsort: the same order, ties by
+    index, and the sorted keys; also on no keys."""
+    from carpalspec.mesh import stable_sort
+
+    key = np.array(keys, dtype=np.int64) * scale
+    order, sorted_key = stable_sort(key)
+    assert np.array_equal(order, np.argsort(key, kind="stable"))
+    assert np.array_equal(sorted_key, np.sort(key))
+
+
 @pytest.mark.parametrize("huge", [False, True])
 @given(st.lists(st.tuples(st.integers(0, 12), st.integers(0, 12), st.integers(0, 12)), max_size=25))
 def test_undirected_edges_match_brute_force(huge, faces):

@@ -95,7 +95,7 @@ def laplace_beltrami(
         ``M.sum()`` is checked against it.
     edges : Edges, optional
         ``undirected_edges(faces)`` when the caller has it (:func:`carpalspec.mesh.valid_edges`
-        returns it with the report); the default operators reuse it.
+        returns it with the report); the default operators reuse it, the other kinds ignore it.
 
     Returns
     -------
@@ -182,11 +182,12 @@ def cotan_and_full_mass(
     if edges is None:
         edges = undirected_edges(F)
     elif not (
-        edges.half.shape == (3 * len(F), 2)
+        isinstance(edges, Edges)
+        and edges.half.shape == (3 * len(F), 2)
         and np.array_equal(edges.half[: len(F)], F[:, :2])
         and np.array_equal(edges.half[len(F) : 2 * len(F), 1], F[:, 2])
     ):
-        raise ValueError("edges must be undirected_edges(F) of these faces")
+        raise ValueError(f"edges must be undirected_edges(F) of these faces, got {type(edges).__name__}")
     lo, hi = edges.edges[:, 0], edges.edges[:, 1]
     weight = np.bincount(edges.inverse, np.concatenate([half_cot[2], half_cot[0], half_cot[1]]), minlength=len(lo))
     mass = np.bincount(edges.inverse, np.tile(twice_area / 24.0, 3), minlength=len(lo))

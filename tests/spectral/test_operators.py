@@ -255,6 +255,9 @@ def test_the_checks_edges_give_the_same_operators_bit_for_bit(case):
     for other in (flipped, mesh.faces[1:], np.roll(mesh.faces, 1, axis=0)):
         with pytest.raises(ValueError, match="edges must be undirected_edges"):
             laplace_beltrami(mesh.vertices, np.ascontiguousarray(other), edges=edges)
+    for wrong in (tuple(edges), edges.edges, "edges"):  # not an Edges: the same sentence, no AttributeError
+        with pytest.raises(ValueError, match="edges must be undirected_edges.* got (tuple|ndarray|str)"):
+            laplace_beltrami(mesh.vertices, mesh.faces, edges=wrong)
 
 
 def test_the_three_way_selection_is_a_sort():

@@ -544,6 +544,8 @@ def test_fewer_convergence_checks_stop_where_every_step_checked(mesh, k, monkeyp
 
     monkeypatch.setattr(lanczos_module.np.linalg, "eigh", counted)
     skipping = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
+    # Only the checks' eighs are larger than 2k: they start at nwant + 10 sqrt(nwant) (block 4) or
+    # + 16 sqrt(nwant) (block 8); Cholesky-QR's are block-sized and the purification's k + 1.
     skipped = len([n for n in eighs if n > 2 * k])
     eighs.clear()
     monkeypatch.setattr(lanczos_module, "_next_check", lambda done, worst, last, tol, b: done + b)

@@ -2,7 +2,7 @@
 
 30 non-trivial eigenpairs (31 with the zero mode) of the linear-FEM
 Laplace-Beltrami operator (cotan stiffness, consistent mass) on bone meshes
-of ~15k, ~21k and ~62k vertices: a real MyoSim first metacarpal
+of ~15k, ~21k, 25k and ~62k vertices: a real MyoSim first metacarpal
 (../shared/meshes) refined by Loop subdivision and decimated back with
 fast-simplification to the target size, or a generated bone phantom when the
 shared meshes are absent. Each repetition runs the solvers one after the other
@@ -19,7 +19,7 @@ Then the same on CT-like meshes (``--ct``, default on): MyoSim bones (in mm) vox
 (``carpalspec.phantoms.ct_like_surface``), 15k-21k vertices with sliver triangles
 (smallest angles 1e-3 degrees, stiffness entries up to 3e4), as segmented CT masks give.
 
-    python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,62000] [--no-ct]
+    python benchmarks/bench_eigensolve.py [--repeats 7] [--sizes 15600,21000,25000,62000] [--no-ct]
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def peak_memory(fn, mesh, k) -> int:
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--sizes", default="15600,21000,62000")
+    parser.add_argument("--sizes", default="15600,21000,25000,62000")
     parser.add_argument("-k", type=int, default=30)
     parser.add_argument("--no-ct", dest="ct", action="store_false", help="skip the CT-like meshes")
     args = parser.parse_args()

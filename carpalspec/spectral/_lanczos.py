@@ -102,16 +102,27 @@ class _Basis:
     Only ``Q`` is stored, not ``M Q``: at 60k vertices the first touch of
     each page of a new array costs as much as the arithmetic, so one sparse
     product per block is cheaper than twice the memory.
+
+    ``Q`` starts with room for ``expected`` columns and grows to ``capacity`` only when a solve needs
+    more. glibc reuses freed arrays of up to 32 MB from its heap and maps larger ones afresh on every
+    call: at 25k vertices the whole capacity (180 columns, 36 MB) was mapped and faulted in anew each
+    call (6,000 page faults, 10% of it), the 139 columns where bones converge (28 MB) are not.
     """
 
-    def __init__(self, n: int, capacity: int, M):
-        self.Q = np.empty((n, capacity), order="F")
+    def __init__(self, n: int, expected: int, capacity: int, M):
+        self.Q = np.empty((n, min(expected, capacity)), order="F")
+        self.capacity = capacity
         self.M = M
         self.d = 0
 
     def append(self, W):
-        self.Q[:, self.d : self.d + W.shape[1]] = W
-        self.d += W.shape[1]
+        end = self.d + W.shape[1]
+        if end > self.Q.shape[1]:
+            grown = np.empty((self.Q.shape[0], self.capacity), order="F")
+            grown[:, : self.d] = self.Q[:, : self.d]
+            self.Q = grown
+        self.Q[:, self.d : end] = W
+        self.d = end
 
 
 def _orthonormal_block(W, MW, basis: _Basis, local=(), head=None):
@@ -244,7 +255,9 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
     if maxdim < nwant + 2 * b:
         raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
-    basis = _Basis(n, maxdim + 2 * b, M_unit)
+    # Room for the vectors where bones converge, and the blocks beyond them (see _Basis).
+    expected = nwant + int((18 if b <= 4 else 22) * np.sqrt(nwant)) + 2 * b
+    basis = _Basis(n, expected, maxdim + 2 * b, M_unit)
     H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))
     W, MW = _random_block(b, basis, rng)
     basis.append(W)

@@ -552,3 +552,63 @@ def test_fewer_convergence_checks_stop_where_every_step_checked(mesh, k, monkeyp
     every = eigensolve(ops.stiffness, ops.mass, k, vectors=False)
     assert np.array_equal(skipping.values, every.values)
     assert skipped < len([n for n in eighs if n > 2 * k])
+
+
+def test_the_basis_grows_to_its_capacity_keeping_its_columns():
+    M = sp.identity(50, format="csc")
+    basis = lanczos_module._Basis(50, 8, 20, M)
+    blocks = [np.asfortranarray(np.random.default_rng(i).standard_normal((50, 4))) for i in range(4)]
+    for block in blocks[:2]:
+        basis.append(block)
+    assert basis.Q.shape == (50, 8)  # the expected room, not the capacity
+    for block in blocks[2:]:
+        basis.append(block)
+    assert basis.Q.shape == (50, 20)
+    assert np.array_equal(basis.Q[:, : basis.d], np.hstack(blocks))
+
+
+def _basis_growths(monkeypatch):
+    grown = []
+    real = lanczos_module._Basis.append
+
+    def append(self, W):
+        before = self.Q.shape[1]
+        real(self, W)
+        if self.Q.shape[1] != before:
+            grown.append((before, self.Q.shape[1]))
+
+    monkeypatch.setattr(lanczos_module._Basis, "append", append)
+    return grown
+
+
+def test_bones_converge_within_the_basis_first_room(monkeypatch):
+    """The basis is sized for where bones converge (see _Basis: a larger array costs page faults on
+    every call at 25k vertices); a 10k-vertex bone at k = 30 (block 4) never grows it."""
+    grown = _basis_growths(monkeypatch)
+    mesh = bone_phantom(0, level=5)
+    spectrum(mesh, 30, vectors=False)
+    assert grown == []
+
+
+@pytest.mark.parametrize(("mesh", "k"), [(bone_phantom(0, level=5), 30), (fibonacci_sphere(3000), 100)])
+def test_a_grown_basis_gives_the_same_bits(mesh, k, monkeypatch):
+    """Started with room for 12 columns, the basis grows early (block 4 after three blocks, block 8
+    after one; the 3k sphere restarts too), and the pairs are the same bits as with the whole
+    capacity from the start: growing copies the columns and changes no arithmetic."""
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    real = lanczos_module._Basis.__init__
+
+    def room(expected):
+        def init(self, n, _expected, capacity, M):
+            real(self, n, expected(capacity), capacity, M)
+
+        return init
+
+    grown = _basis_growths(monkeypatch)
+    monkeypatch.setattr(lanczos_module._Basis, "__init__", room(lambda capacity: 12))
+    early = eigensolve(ops.stiffness, ops.mass, k)
+    assert grown and grown[0][0] == 12
+    monkeypatch.setattr(lanczos_module._Basis, "__init__", room(lambda capacity: capacity))
+    whole = eigensolve(ops.stiffness, ops.mass, k)
+    assert np.array_equal(early.values, whole.values)
+    assert np.array_equal(early.vectors, whole.vectors)

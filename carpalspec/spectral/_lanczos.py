@@ -255,7 +255,8 @@ def _block_lanczos(L, M_unit, nwant: int, solve, *, tol: float, block: int, name
     maxdim = min(n - b, nwant + int(24 * np.sqrt(nwant)) + 2 * b)
     if maxdim < nwant + 2 * b:
         raise SolverError(f"{name}: too few vertices ({n}) for {nwant} eigenpairs with block {b}")
-    # Room for the vectors where bones converge, and the blocks beyond them (see _Basis).
+    # Room for the vectors where bones converge (see _Basis): 3 sqrt(nwant) past the 15 (block 4)
+    # and 2 past the 20 (block 8) measured above, and the open block with one more.
     expected = nwant + int((18 if b <= 4 else 22) * np.sqrt(nwant)) + 2 * b
     basis = _Basis(n, expected, maxdim + 2 * b, M_unit)
     H = np.zeros((maxdim + 2 * b, maxdim + 2 * b))

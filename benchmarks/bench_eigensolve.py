@@ -30,6 +30,7 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from blas_kernels import describe
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo_sim"
 
@@ -139,6 +140,7 @@ def main():
     parser.add_argument("-k", type=int, default=30)
     parser.add_argument("--no-ct", dest="ct", action="store_false", help="skip the CT-like meshes")
     args = parser.parse_args()
+    print(describe())
     print(
         f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} {'CPU s':>7} {'CPU x':>6} "
         f"{'max rel diff':>13} {'peak MB':>8}"

@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from blas_kernels import describe
+
 
 def timed(argv) -> float:
     start = time.perf_counter()
@@ -36,6 +38,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--work", type=Path, default=Path("/tmp/carpalspec-bench-study"))
     args = parser.parse_args()
+    print(describe())
     work = args.work
     shutil.rmtree(work, ignore_errors=True)
     manifest = write_phantom_cohort(work / "three", groups=("a", "b", "c"), bones=("lunate", "scaphoid"))

@@ -8,11 +8,13 @@ fast-simplification to the target size, or a generated bone phantom when the
 shared meshes are absent. Each repetition runs the solvers one after the other
 (so machine noise hits all of them alike); the table gives medians, the
 per-repetition ratios' median in wall time and in CPU time (a process's CPU
-time counts every thread, BLAS's included), the largest relative eigenvalue
+time counts every thread, BLAS's included; each call is charged with the spin
+its BLAS threads keep up after it, see ``SETTLE``), the largest relative eigenvalue
 difference to LaPy, and peak memory, measured in one extra run per solver
 (tracemalloc: Python-side allocations, which include numpy/scipy arrays but
 not memory inside cholespy or SuperLU; tracemalloc slows allocation, so timed
-runs go without it).
+runs go without it). ``carpalspec+check, 1 thr`` is ``spectrum()`` inside
+``carpalspec.spectral.one_blas_thread()``.
 
 Then the same on CT-like meshes (``--ct``, default on): MyoSim bones (in mm) voxelised at
 0.25 mm, blurred and contoured by marching cubes at levels off 0.5
@@ -115,14 +117,38 @@ def run_eigsh(mesh, k):
     return np.sort(values)[1:]
 
 
-SOLVERS = {"carpalspec": run_ours, "carpalspec+check": run_ours_checked, "lapy": run_lapy, "eigsh+superlu": run_eigsh}
+def run_ours_one_thread(mesh, k):
+    """``spectrum()`` with its BLAS on one thread, as the study's workers run it."""
+    from carpalspec.spectral import one_blas_thread
+
+    with one_blas_thread():
+        return run_ours_checked(mesh, k)
+
+
+SOLVERS = {
+    "carpalspec": run_ours,
+    "carpalspec+check": run_ours_checked,
+    "carpalspec+check, 1 thr": run_ours_one_thread,
+    "lapy": run_lapy,
+    "eigsh+superlu": run_eigsh,
+}
+
+
+# OpenBLAS's idle threads spin for ~0.1 s after each call before they sleep (0.100-0.105 s of CPU
+# in a sleep after one product, on these machines). A pause before each timed call keeps the spin
+# of the solver before out of it, and one after it charges the call with its own.
+SETTLE = 0.2
 
 
 def timed(fn, mesh, k):
-    """``(wall s, CPU s, values)``: CPU time is the process's, every thread (BLAS's included)."""
+    """``(wall s, CPU s, values)``: CPU time is the process's, every thread (BLAS's included),
+    up to ``SETTLE`` after the call."""
+    time.sleep(SETTLE)
     start, cpu = time.perf_counter(), time.process_time()
     values = fn(mesh, k)
-    return time.perf_counter() - start, time.process_time() - cpu, values
+    wall = time.perf_counter() - start
+    time.sleep(SETTLE)
+    return wall, time.process_time() - cpu, values
 
 
 def peak_memory(fn, mesh, k) -> int:
@@ -142,7 +168,7 @@ def main():
     args = parser.parse_args()
     print(describe())
     print(
-        f"{'mesh':<40} {'solver':<17} {'median s':>9} {'x vs lapy':>10} {'CPU s':>7} {'CPU x':>6} "
+        f"{'mesh':<40} {'solver':<24} {'median s':>9} {'x vs lapy':>10} {'CPU s':>7} {'CPU x':>6} "
         f"{'max rel diff':>13} {'peak MB':>8}"
     )
     meshes = [bench_mesh(target) for target in map(int, args.sizes.split(",")) if target]
@@ -169,7 +195,7 @@ def main():
             cpu_ratio = np.median(np.array(cpu["lapy"]) / np.array(cpu[name]))
             diff = np.max(np.abs(values[name] - ref) / ref)
             print(
-                f"{mesh.name:<40} {name:<17} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
+                f"{mesh.name:<40} {name:<24} {np.median(times[name]):>9.3f} {ratio:>10.2f} "
                 f"{np.median(cpu[name]):>7.3f} {cpu_ratio:>6.2f} {diff:>13.1e} {peaks[name] / 2**20:>8.0f}",
                 flush=True,
             )

@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import dataclasses
 import errno
 import os
 import re
+import stat
 import tempfile
 import threading
 from pathlib import Path
 
+from ._repr import summarised
 from .errors import OutputError
 
 _UMASK_LOCK = threading.Lock()
@@ -32,38 +35,131 @@ def _file_mode() -> int:
     return 0o666 & ~mask
 
 
-_ROOTS: contextvars.ContextVar[tuple[Path, ...]] = contextvars.ContextVar("carpalspec_output_roots", default=())
+@summarised
+@dataclasses.dataclass(frozen=True)
+class Confinement:
+    """Where a block may write (:func:`writing_into`), and whether what it writes derives from
+    synthetic data."""
+
+    folders: tuple[Path, ...] = ()
+    tables: tuple[Path, ...] = ()  # output files named by the user: each with its companions
+    synthetic: bool = False
+
+
+_ROOTS: contextvars.ContextVar[Confinement | None] = contextvars.ContextVar("carpalspec_output_roots", default=None)
 
 
 @contextlib.contextmanager
-def writing_into(*folders):
-    """Confine every write and removal in this block to ``folders`` (and below them, through no link)."""
-    token = _ROOTS.set(tuple(Path(os.path.abspath(f)) for f in folders))
+def writing_into(*folders, tables=(), synthetic: bool | None = None):
+    """Confine every write and removal in this block to ``folders`` (and below them, through no link)
+    and to the output files ``tables`` with their companions (``gps.csv``: ``gps.json``,
+    ``gps_failures.csv``).
+
+    ``synthetic``: what the block writes derives from synthetic data, and every table
+    (:func:`write_table`, :func:`write_csv`: a ``synthetic`` column), figure and mesh written through
+    this layer carries the mark; None keeps the enclosing block's.
+    """
+    outer = _ROOTS.get()
+    mark = (outer.synthetic if outer else False) if synthetic is None else bool(synthetic)
+    absolute = lambda paths: tuple(Path(os.path.abspath(p)) for p in paths)  # noqa: E731
+    token = _ROOTS.set(Confinement(absolute(folders), absolute(tables), mark))
     try:
         yield
     finally:
         _ROOTS.reset(token)
 
 
+def synthetic_output() -> bool:
+    """Whether the enclosing :func:`writing_into` block writes results of synthetic data."""
+    confinement = _ROOTS.get()
+    return bool(confinement and confinement.synthetic)
+
+
+@contextlib.contextmanager
+def marked_synthetic(synthetic: bool = True):
+    """Within the enclosing block's confinement, mark what is written as derived from synthetic data
+    (once a run has read synthetic input, nothing it writes can shed the mark: False changes nothing)."""
+    outer = _ROOTS.get() or Confinement()
+    token = _ROOTS.set(dataclasses.replace(outer, synthetic=outer.synthetic or bool(synthetic)))
+    try:
+        yield
+    finally:
+        _ROOTS.reset(token)
+
+
+SYNTHETIC_COLUMN = "synthetic"  # True on every row of a table derived from synthetic data
+
+
+def truthy(value) -> bool:
+    """A table cell's yes (``True``, ``true``, ``yes``, ``1``), as carpalspec and spreadsheets write it."""
+    return str(value).strip().lower() in ("true", "yes", "1", "1.0")
+
+
+def _companion(name: str, table: Path) -> bool:
+    """``name`` is the output file ``table`` or one written beside it under its stem."""
+    return name == table.name or name.startswith((table.stem + "_", table.stem + "."))
+
+
 def guarded(path) -> Path:
     """``path``, after the checks every write and removal passes: not a link itself, and inside the
     block's output folders (:func:`writing_into`) with no link on the way down from the folder. An
-    :class:`~carpalspec.errors.OutputError` names the path and the problem."""
+    output folder the user named may itself be a link (theirs); a link below it is never followed.
+    An :class:`~carpalspec.errors.OutputError` names the path and the problem."""
     path = Path(path)
+    confinement = _ROOTS.get()
+    absolute = Path(os.path.abspath(path))
+    if confinement and absolute in confinement.folders:
+        return path
     if path.is_symlink():
         raise OutputError(f"{path}: is a symbolic link; carpalspec does not write or remove through links")
-    roots = _ROOTS.get()
-    if not roots:
+    if not confinement or not (confinement.folders or confinement.tables):
         return path
-    absolute = Path(os.path.abspath(path))
-    for root in roots:
-        if absolute == root or root in absolute.parents:
+    for root in confinement.folders:
+        if root in absolute.parents:
             # Below the folder the user named (which may itself be a link they made: it is theirs).
             for part in reversed([a for a in absolute.parents if root in a.parents]):
                 if part.is_symlink():
                     raise OutputError(f"{path}: {part} is a symbolic link inside the output folder; not followed")
             return path
-    raise OutputError(f"{path}: outside the output folders ({', '.join(map(str, roots))}); not written")
+    if any(absolute.parent == t.parent and _companion(absolute.name, t) for t in confinement.tables):
+        return path
+    allowed = [str(f) for f in confinement.folders] + [str(t) for t in confinement.tables]
+    raise OutputError(f"{path}: outside the outputs this run was given ({', '.join(allowed)}); not written")
+
+
+def _leads_to_output(absolute: Path, confinement: Confinement) -> bool:
+    """``absolute`` is an output folder, the folder of an output table, or a folder on the way to one."""
+    places = confinement.folders + tuple(t.parent for t in confinement.tables)
+    return any(absolute == place or absolute in place.parents for place in places)
+
+
+def make_folder(path) -> Path:
+    """Make the folder ``path`` (and its missing parents) without following a link: each missing
+    folder is made by itself, never through a link planted inside an output folder; a link or a
+    file where a folder should be is an :class:`~carpalspec.errors.OutputError`. Inside a run's block
+    (:func:`writing_into`) only folders inside its outputs, or on the way to them, are made."""
+    path = Path(path)
+    confinement = _ROOTS.get()
+    absolute = Path(os.path.abspath(path))
+    # Outside a run's block, or on the way to the outputs the user named, links are the user's own.
+    theirs = confinement is None or _leads_to_output(absolute, confinement)
+    if not theirs:
+        guarded(path)
+    missing, part = [], absolute
+    while not os.path.lexists(part):
+        missing.append(part)
+        part = part.parent
+    try:
+        for folder in reversed(missing):
+            with contextlib.suppress(FileExistsError):  # a concurrent run made it: checked below
+                os.mkdir(folder)
+        if not theirs:
+            guarded(path)  # no link appeared on the way while the folders were made
+        if not os.path.isdir(path):
+            raise OSError(errno.ENOTDIR, "a file is where a folder should be", str(path))
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {_os_reason(exc)}") from None
+    return path
 
 
 def remove(path, *, missing_ok: bool = True) -> None:
@@ -112,9 +208,8 @@ def atomic_path(path, *, verify=None):
     :class:`~carpalspec.errors.OutputError` with the reason, and the old file stays.
     """
     path = guarded(path)
+    make_folder(path.parent)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        guarded(path)  # the folders just made are real ones, but one may have been a link already
         # An ASCII prefix: VTK's writers take UTF-8 names only, and the name stays short.
         prefix = "." + re.sub(r"[^\w-]", "_", path.stem, flags=re.ASCII)[:40] + "."
         fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=f".tmp{path.suffix}", dir=path.parent)
@@ -179,11 +274,17 @@ def _utf8(text: str) -> bool:
 
 
 def write_csv(path, rows, columns=None) -> None:
-    """Write a list of dicts as CSV, atomically (``columns`` defaults to the first row's keys)."""
+    """Write a list of dicts as CSV, atomically (``columns`` defaults to the first row's keys).
+
+    Inside a block writing synthetic results (:func:`writing_into`), every row gets
+    ``synthetic = True``, whatever the caller's table holds."""
     import csv
 
     rows = list(rows)
     columns = list(columns if columns is not None else (rows[0].keys() if rows else []))
+    if synthetic_output():
+        columns += [] if SYNTHETIC_COLUMN in columns else [SYNTHETIC_COLUMN]
+        rows = [{**row, SYNTHETIC_COLUMN: True} for row in rows]
     with atomic_write(path, newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
@@ -191,25 +292,41 @@ def write_csv(path, rows, columns=None) -> None:
 
 
 def write_table(path, frame) -> None:
-    """Write a DataFrame as CSV, atomically: full precision, NaN and missing counts as empty cells."""
+    """Write a DataFrame as CSV, atomically: full precision, NaN and missing counts as empty cells;
+    with ``synthetic = True`` on every row inside a block writing synthetic results."""
+    if synthetic_output():
+        frame = frame.assign(**{SYNTHETIC_COLUMN: True})
     with atomic_write(path, newline="") as handle:
         frame.to_csv(handle, index=False)
+
+
+def open_new_or_own(path, flags: int) -> int:
+    """A descriptor of ``path`` opened for writing (made if missing), checked after opening: a regular
+    file with one name. ``O_NOFOLLOW`` stops a symbolic link but not a hard link, and a hard link to
+    an input (a manifest, a mesh) would be truncated or written through; so would a FIFO or a device."""
+    fd = os.open(path, flags | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        what = "not a regular file" if not stat.S_ISREG(info.st_mode) else f"a hard link ({info.st_nlink} names)"
+        raise OSError(errno.EINVAL, f"{path} is {what}; carpalspec does not write through it")
+    os.set_blocking(fd, True)
+    return fd
 
 
 @contextlib.contextmanager
 def folder_lock(folder: Path, name: str, what: str):
     """Hold ``folder`` while a ``what`` ("study", "labels-to-mesh run") writes there: a second one is
     refused with a sentence (it would overwrite and remove this one's files). The lock is the
-    kernel's (``flock``), so a killed run leaves no stale lock; a link in place of the lock file is
-    refused, never followed and truncated."""
+    kernel's (``flock``), so a killed run leaves no stale lock; a link in place of the lock file, of
+    either kind, is refused, never followed and truncated."""
     import fcntl
 
     from .errors import StudyBusyError
 
-    folder = Path(folder)
+    folder = make_folder(folder)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        handle = os.fdopen(os.open(guarded(folder / name), os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644), "a+")
+        handle = os.fdopen(open_new_or_own(guarded(folder / name), os.O_RDWR), "a+")
     except OSError as exc:
         raise OutputError(f"cannot write to {folder}: {exc.strerror or exc}") from None
     with handle:
@@ -234,14 +351,32 @@ def folder_lock(folder: Path, name: str, what: str):
 def regular(path, *, what: str = "file") -> Path:
     """``path``, if it is a regular file (a FIFO, a device or a folder would block a reader or never
     end); otherwise an ``OSError`` saying what it is. Checked before any reader opens it."""
-    import stat
-
     path = Path(path)
     mode = os.stat(path).st_mode
     if not stat.S_ISREG(mode):
         kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
         raise OSError(errno.EINVAL, f"{what} {path} is {kind}")
     return path
+
+
+def read_own(path, *, limit: int, what: str = "file") -> bytes:
+    """The bytes of ``path``, a regular file of at most ``limit`` bytes reached through no symbolic link
+    at its end: for files a run finds in its own folders (cache entries), where a link planted there,
+    a FIFO (which would block the reader) or a file grown beyond any entry's size is refused with an
+    ``OSError`` saying which. ``FileNotFoundError`` when there is none."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OSError(errno.ELOOP, f"{what} {path} is a symbolic link (not followed)") from None
+        raise
+    with os.fdopen(fd, "rb") as handle:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise OSError(errno.EINVAL, f"{what} {path} is not a regular file")
+        if info.st_size > limit:
+            raise OSError(errno.EFBIG, f"{what} {path} holds {info.st_size:,} bytes (at most {limit:,} expected)")
+        return handle.read(limit + 1)
 
 
 def read_regular(path, *, what: str = "file") -> bytes:
@@ -283,10 +418,11 @@ def beside(header: Path, name: str, *, what: str) -> Path:
     return target
 
 
-def _tag_space(tmp: Path, space: str) -> None:
-    """Name the frame where 3D Slicer reads it (``vtkMRMLModelStorageNode``): ``SPACE=RAS`` in a legacy
-    VTK file's title line, a PLY comment, the STL header, an OBJ comment (a ``.vtp`` has field data)."""
-    suffix, tag = tmp.suffix.lower(), f"SPACE={space}".encode()
+def _tag_header(tmp: Path, text: str) -> None:
+    """Say ``text`` in a mesh file's header: the frame where 3D Slicer reads it
+    (``vtkMRMLModelStorageNode``: ``SPACE=RAS``), and ``SYNTHETIC``: in a legacy VTK file's title line,
+    a PLY comment, the STL header, an OBJ comment (a ``.vtp`` has field data)."""
+    suffix, tag = tmp.suffix.lower(), text.encode()
     data = tmp.read_bytes()
     if suffix == ".vtk":
         version, _, rest = data.split(b"\n", 2)
@@ -301,6 +437,20 @@ def _tag_space(tmp: Path, space: str) -> None:
     elif suffix == ".obj":
         data = b"# " + tag + b"\n" + data
     tmp.write_bytes(data)
+
+
+def _save_with_vtk(data, tmp: Path) -> None:
+    """``data.save(tmp)``; VTK's writers take UTF-8 file names only, so under a name that is not
+    (bytes held as surrogate escapes) VTK writes into a scratch folder and Python copies the bytes."""
+    import shutil
+
+    if _utf8(str(tmp)):
+        data.save(tmp)
+        return
+    with tempfile.TemporaryDirectory() as scratch:
+        written = Path(scratch) / f"mesh{tmp.suffix}"
+        data.save(written)
+        shutil.copyfile(written, tmp)
 
 
 def save_polydata(data, path) -> None:
@@ -320,6 +470,7 @@ def save_polydata(data, path) -> None:
     ------
     OutputError
     """
+    import numpy as np
     import pyvista as pv
     from pyvista.core.utilities.observers import VtkErrorCatcher
 
@@ -337,6 +488,9 @@ def save_polydata(data, path) -> None:
         if short:
             raise OutputError(f"cannot write {path}: the file written is incomplete ({size} bytes; a full disk?)")
 
+    if synthetic_output():  # said in the file: a mesh travels without its report
+        data = data.copy(deep=False)
+        data.field_data[SYNTHETIC_COLUMN] = np.array([1], dtype=np.int8)
     with atomic_path(path, verify=verify) as tmp:
         with pv.vtk_verbosity("off"), VtkErrorCatcher(send_to_logging=False) as caught:
             if tmp.suffix.lower() == ".vtp":
@@ -351,10 +505,11 @@ def save_polydata(data, path) -> None:
                 writer.Write()
                 tmp.write_text(writer.GetOutputString(), encoding="ascii")
             else:
-                data.save(tmp)
+                _save_with_vtk(data, tmp)
                 tag = data.field_data.get("SPACE")
-                if tag is not None and len(tag):
-                    _tag_space(tmp, str(tag[0]))
+                tags = [f"SPACE={tag[0]}"] if tag is not None and len(tag) else []
+                if tags or synthetic_output():
+                    _tag_header(tmp, " ".join(tags + (["SYNTHETIC"] if synthetic_output() else [])))
         errors = [e.alert.strip().splitlines()[-1] for e in caught.events if e.kind == "ERROR" and e.alert.strip()]
         if errors:
             raise OutputError(f"cannot write {path}: {errors[0]}")

@@ -469,8 +469,9 @@ def write_phantom_cohort(
 ) -> Path:
     """Write a synthetic cohort (``<subject>_<side>_<bone>.vtp``) and its ``manifest.csv``.
 
-    The manifest has ``path, subject, group, side, bone, age, synthetic`` (``synthetic`` is ``yes``
-    on every row). ``size_effect=0, shape_effect=0`` gives a null cohort.
+    The manifest has ``path, subject, group, side, bone, age, synthetic`` (``synthetic`` is ``True``
+    on every row), and every file written carries the mark. ``size_effect=0, shape_effect=0`` gives a
+    null cohort.
 
     Parameters
     ----------
@@ -490,54 +491,56 @@ def write_phantom_cohort(
     Path
         The manifest.
     """
-    from ._files import atomic_write, write_csv
+    from ._files import atomic_write, marked_synthetic, write_csv
     from .io import save_mesh
 
     folder = Path(folder)
     parameters = dict(n_per_group=n_per_group, groups=list(groups), size_effect=size_effect, shape_effect=shape_effect,
                       side_effect=side_effect, local_effect=local_effect, bones=list(bones), sides=list(sides),
                       level=level, n_vertices=n_vertices, seed=seed, generator=PHANTOM_VERSION)  # fmt: skip
-    if _written_before(folder, parameters):
-        return folder / "manifest.csv"
-    rows = []
-    for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
-        for bone in bones:
-            for side in sides:
-                mesh = phantom_bone(
-                    bone,
-                    subject,
-                    side,
-                    shape_effect=shape_effect,
-                    side_effect=side_effect,
-                    local_effect=local_effect,
-                    level=level,
-                    n_vertices=n_vertices,
-                    seed=seed,
-                )
-                name = f"{subject.subject}_{side}_{bone}.vtp"
-                save_mesh(folder / name, mesh)
-                rows.append(
-                    {
-                        "path": name,
-                        "subject": subject.subject,
-                        "group": subject.group,
-                        "side": side,
-                        "bone": bone,
-                        "age": subject.age,
-                        "synthetic": "yes",
-                    }
-                )
-    manifest = folder / "manifest.csv"
-    write_csv(manifest, rows)
-    names = [r["path"] for r in rows] + ["manifest.csv"]
-    with atomic_write(folder / COHORT_STAMP) as handle:  # last: a cohort cut short has no stamp
-        json.dump({"parameters": parameters, "files": {n: _sha256(folder / n) for n in names}}, handle)
-    return manifest
+    with marked_synthetic():  # every mesh, the manifest and the stamp say synthetic
+        if _written_before(folder, parameters):
+            return folder / "manifest.csv"
+        rows = []
+        for subject in phantom_subjects(n_per_group, groups=groups, size_effect=size_effect, seed=seed):
+            for bone in bones:
+                for side in sides:
+                    mesh = phantom_bone(
+                        bone,
+                        subject,
+                        side,
+                        shape_effect=shape_effect,
+                        side_effect=side_effect,
+                        local_effect=local_effect,
+                        level=level,
+                        n_vertices=n_vertices,
+                        seed=seed,
+                    )
+                    name = f"{subject.subject}_{side}_{bone}.vtp"
+                    save_mesh(folder / name, mesh)
+                    rows.append(
+                        {
+                            "path": name,
+                            "subject": subject.subject,
+                            "group": subject.group,
+                            "side": side,
+                            "bone": bone,
+                            "age": subject.age,
+                            "synthetic": True,
+                        }
+                    )
+        manifest = folder / "manifest.csv"
+        write_csv(manifest, rows)
+        names = [r["path"] for r in rows] + ["manifest.csv"]
+        with atomic_write(folder / COHORT_STAMP) as handle:  # last: a cohort cut short has no stamp
+            json.dump({"synthetic": True, "parameters": parameters, "files": {n: _sha256(folder / n) for n in names}},
+                      handle)  # fmt: skip
+        return manifest
 
 
 # Bumped whenever phantom_bone or phantom_subjects change what they generate: a cohort written by
 # another generator is written again.
-PHANTOM_VERSION = 1
+PHANTOM_VERSION = 2  # 2: every file carries the synthetic mark
 COHORT_STAMP = ".phantom_cohort.json"
 
 

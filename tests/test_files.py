@@ -70,7 +70,7 @@ def test_a_link_in_place_of_a_file_is_removed_itself(layout):
 @pytest.mark.parametrize("name", ["../escaped.csv", "sub/../../escaped.csv", "/tmp/absolute-escape.csv"])
 def test_a_target_outside_the_output_folders_is_refused(layout, name):
     out, _ = layout
-    with writing_into(out), pytest.raises(OutputError, match="outside the output folders"):
+    with writing_into(out), pytest.raises(OutputError, match="outside the outputs this run was given"):
         with atomic_write(out / name if not name.startswith("/") else name) as handle:
             handle.write("x")
     assert not (out.parent / "escaped.csv").exists() and not os.path.exists("/tmp/absolute-escape.csv")

@@ -100,7 +100,7 @@ def test_write_phantom_cohort(tmp_path):
     manifest = write_phantom_cohort(tmp_path, n_per_group=2, bones=("lunate", "pisiform"), level=1)
     cohort = cohort_from_manifest(manifest)
     assert len(cohort.rows) == 2 * 2 * 2 * 2
-    assert {r["synthetic"] for r in cohort.rows} == {"yes"}
+    assert {r["synthetic"] for r in cohort.rows} == {"True"} and cohort.synthetic
     assert cohort.summary()[("lunate", "left", "female")] == 2
     assert set(PHANTOM_BONES) >= {r["bone"] for r in cohort.rows}
 

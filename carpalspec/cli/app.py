@@ -13,6 +13,7 @@ import shlex
 import signal
 import sys
 
+from .._files import writing_into
 from .._version import __version__
 from ..errors import CarpalspecError
 from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
@@ -50,6 +51,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_parsers(parser: argparse.ArgumentParser) -> dict:
+    """Each command's own parser, by name."""
+    (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(sub.choices)
+
+
+def outputs(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
+    """``(folders, tables)``: the outputs the command line names, found by their options' type
+    (:class:`~carpalspec.cli.options.PathValue`); the command writes there and nowhere else."""
+    folders, tables = [], []
+    for action in command_parsers(parser)[args.command]._actions:
+        role, value = getattr(action.type, "role", None), getattr(args, action.dest, None)
+        if role in ("folder", "table") and value:
+            (folders if role == "folder" else tables).append(value)
+    return folders, tables
+
+
+def _open_standard_streams() -> None:
+    """Give each of the standard descriptors 0-2 that is closed ``/dev/null``: a command started with
+    stderr closed would otherwise find the next file it opens at descriptor 2, and its progress lines
+    would go into that file (a table, the lock)."""
+    import os
+
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:  # the lowest free descriptor is the closed one
+                os.dup2(null, fd)
+                os.close(null)
+    # Python makes a stream it found closed None, and print(file=None) writes to stdout.
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - the process's stream, for its lifetime
+    if sys.stdout is None:
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (a job scheduler, ``docker stop``): handled like Ctrl-C."""
 
@@ -72,11 +111,13 @@ def main(argv=None) -> int:
         The exit code: 0 success; 1 some inputs failed (the rest written) or an output could not be
         used; 2 a bad command line; 130 interrupted (Ctrl-C); 143 terminated (SIGTERM).
     """
+    _open_standard_streams()
     for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.folders, args.tables = outputs(parser, args)
     args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
@@ -88,7 +129,8 @@ def main(argv=None) -> int:
     verbosity = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logger.setLevel(logging.ERROR if args.quiet else verbosity)
     try:
-        return args.func(args)
+        with writing_into(*args.folders, tables=args.tables):  # nothing outside the outputs named
+            return args.func(args)
     except CarpalspecError as exc:
         print(f"carpalspec: {exc}", file=sys.stderr)
         return 1

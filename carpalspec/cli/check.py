@@ -9,7 +9,7 @@ from ..errors import CarpalspecError, RepairError
 from ..io import load_mesh, save_mesh
 from ..mesh import check_mesh, repair
 from .driver import _mesh_files, _refuse_output, _refuse_overwriting, _say, mesh_outcomes
-from .options import add_jobs, add_meshes, add_output
+from .options import OUTPUT_FOLDER, add_jobs, add_meshes, add_output
 
 
 def _repair_target(folder, path: Path) -> Path:
@@ -79,6 +79,6 @@ def add_parser(sub, common) -> None:
     p = sub.add_parser("check", parents=[common], help="validation table of meshes")
     add_meshes(p)
     add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)")
-    p.add_argument("--repair-to", metavar="DIR", help="write repaired copies into DIR")
+    p.add_argument("--repair-to", metavar="DIR", type=OUTPUT_FOLDER, help="write repaired copies into DIR")
     add_jobs(p, default=1)
     p.set_defaults(func=run)

@@ -8,7 +8,7 @@ from pathlib import Path
 from .._files import save_polydata, write_table
 from ..correspondence.dense import REFINEMENTS, correspond
 from .driver import _load, _refuse_output, _refuse_overwriting, _say
-from .options import add_output, add_write_vtp, default_of
+from .options import INPUT, add_output, add_write_vtp, default_of
 
 
 def run(args) -> int:
@@ -52,8 +52,8 @@ def add_parser(sub, common) -> None:
         parents=[common],
         help="each vertex of one bone's point on another bone of the same kind (map.csv)",
     )
-    p.add_argument("source", help="mesh whose vertices are mapped")
-    p.add_argument("target", help="mesh they are mapped onto")
+    p.add_argument("source", type=INPUT, help="mesh whose vertices are mapped")
+    p.add_argument("target", type=INPUT, help="mesh they are mapped onto")
     add_output(p, "map.csv", folder=False, what="source_vertex, triangle, b0, b1, b2, x, y, z")
     add_write_vtp(p, "<output stem>.vtp: the source's triangles at the mapped points")
     p.add_argument(

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import write_csv
+from .._files import write_csv, writing_into
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..io import FORMATS, find_mesh_files, load_mesh
@@ -100,7 +100,10 @@ def _outcome(compute, args, path: Path, in_worker: bool) -> MeshOutcome:
     from ..spectral import one_blas_thread
 
     start = time.perf_counter()
-    with one_blas_thread() if in_worker else contextlib.nullcontext():  # 2 workers x 2 BLAS threads oversubscribe
+    # A worker writes where the command may (its outputs), on one BLAS thread (2 workers x 2 threads
+    # oversubscribe the cores).
+    confined = writing_into(*args.folders, tables=args.tables) if in_worker else contextlib.nullcontext()
+    with confined, one_blas_thread() if in_worker else contextlib.nullcontext():
         try:
             result = compute(args, path)
         except (CarpalspecError, ValueError) as exc:

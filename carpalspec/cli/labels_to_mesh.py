@@ -12,7 +12,7 @@ from ..errors import CarpalspecError, MeshingError
 from ..io import save_mesh
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _failure, _labels_option, _refuse_output, _say, _volume_files
-from .options import _at_least, _fraction, add_labels, add_output
+from .options import INPUT, MAX_VERTICES, _at_least, _fraction, add_labels, add_output
 
 _SPACES = {"file": None, "ras": "RAS", "lps": "LPS"}  # --space: None keeps each file's own frame
 
@@ -109,6 +109,7 @@ def add_parser(sub, common) -> None:
     p.add_argument(
         "images",
         nargs="+",
+        type=INPUT,
         metavar="IMAGE",
         help="label volumes (.nii .nii.gz .nrrd .seg.nrrd .mha .mhd) or folders of them",
     )
@@ -120,7 +121,7 @@ def add_parser(sub, common) -> None:
     size = p.add_mutually_exclusive_group()
     size.add_argument(
         "--target-vertices",
-        type=_at_least(100),
+        type=_at_least(100, MAX_VERTICES),
         metavar="N",
         help=f"vertices per surface, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )

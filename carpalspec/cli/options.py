@@ -7,11 +7,23 @@ from __future__ import annotations
 import argparse
 import inspect
 import re
+from dataclasses import dataclass
 
+from .._repr import summarised
 from ..sensitivity.segmentation import PERTURBATIONS
 from ..spectral.eigen import BOUNDARY_CONDITIONS, MAX_TOL, MIN_TOL, spectrum
 from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
+
+# Ceilings of the size-like options, each from the work it sizes. Eigenpairs: a dense block of
+# MAX_EIGENPAIRS vectors of a 100k-vertex bone is 1.6 GB, and no study of shapes uses more than a few
+# hundred; workers: a machine's cores (capped at run time to the cores and meshes, with a sentence);
+# permutations and simulations: a million relabellings of a 20-subject table take minutes, more take
+# hours and answer nothing a million does not.
+MAX_EIGENPAIRS = 2000
+MAX_WORKERS = 1024
+MAX_PERMUTATIONS = 1_000_000
+MAX_VERTICES = 2_000_000  # a meshed label surface: ~1 GB of operators and eigenvectors at k = 30
 
 
 def _index_list(text: str) -> tuple[int, ...]:
@@ -20,12 +32,35 @@ def _index_list(text: str) -> tuple[int, ...]:
     for part in text.split(","):
         lo, _, hi = part.strip().partition("-")
         try:
-            out += range(int(lo), int(hi or lo) + 1)
+            lo, hi = int(lo), int(hi or lo)
+            if hi - lo > MAX_EIGENPAIRS:  # a range of a billion is refused before it is listed
+                raise argparse.ArgumentTypeError(f"each must be at most {MAX_EIGENPAIRS}, got {text!r}")
+            out += range(lo, hi + 1)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a list of numbers or ranges: {text!r}") from None
     if not out or min(out) < 1:
         raise argparse.ArgumentTypeError(f"expected positive numbers, got {text!r}")
+    if max(out) > MAX_EIGENPAIRS:
+        raise argparse.ArgumentTypeError(f"each must be at most {MAX_EIGENPAIRS}, got {text!r}")
     return tuple(out)
+
+
+def bone_value(text: str) -> str:
+    from ..study.cohort import CohortError, canonical_bone
+
+    try:
+        return canonical_bone(text)
+    except CohortError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def side_value(text: str) -> str:
+    from ..study.cohort import CohortError, canonical_side
+
+    try:
+        return canonical_side(text)
+    except CohortError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _bone_list(text: str) -> tuple[str, ...]:
@@ -50,17 +85,50 @@ def _number(text: str, kind, lo=None, hi=None, *, open_lo=False, open_hi=False):
     below = lo is not None and (value <= lo if open_lo else value < lo)
     above = hi is not None and (value >= hi if open_hi else value > hi)
     if below or above or value != value:  # NaN compares false with everything
+        shown = (lambda x: str(x)) if kind is int else (lambda x: f"{x:g}")  # noqa: E731 - 1000000, not 1e+06
         if hi is None:
-            allowed = f"must be {'>' if open_lo else '>='} {lo:g}"
+            allowed = f"must be {'>' if open_lo else '>='} {shown(lo)}"
         else:
-            allowed = f"must be in {'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}"
+            allowed = f"must be in {'(' if open_lo else '['}{shown(lo)}, {shown(hi)}{')' if open_hi else ']'}"
         raise argparse.ArgumentTypeError(f"{allowed}, got {text}")
     return value
 
 
-def _at_least(lo: int):
+@summarised
+@dataclass(frozen=True)
+class PathValue:
+    """The type of every option that names a file or folder, and what it is to the command: ``"input"``
+    (read, never written), ``"folder"`` (an output folder) or ``"table"`` (an output file, with its
+    companions beside it: ``gps.csv`` and ``gps.json``). :func:`carpalspec.cli.app.main` confines each
+    command's writes to the outputs its options name, found by this type, so a new output option is
+    confined by being declared, and tests/test_invariants.py checks every option of every command by it."""
+
+    role: str  # "input", "folder" or "table"
+
+    __name__ = "path"  # argparse names the type in its messages
+
+    def __call__(self, text: str) -> str:
+        if not text or "\0" in text:
+            raise argparse.ArgumentTypeError(f"not a file or folder name: {text!r}")
+        return text
+
+
+INPUT, OUTPUT_FOLDER, OUTPUT_TABLE = PathValue("input"), PathValue("folder"), PathValue("table")
+
+
+def name_value(text: str) -> str:
+    """A column or group name: any non-empty text without control characters."""
+    if not text.strip() or re.search(r"[\x00-\x1f\x7f]", text):
+        raise argparse.ArgumentTypeError(f"not a column name: {text!r}")
+    return text.strip()
+
+
+def _at_least(lo: int, hi: int | None = None):
+    """An integer in ``[lo, hi]``: ``hi`` a ceiling from the work (a count of permutations, workers or
+    vertices beyond it would exhaust the machine before saying anything)."""
+
     def parse(text):
-        return _number(text, int, lo)
+        return _number(text, int, lo, hi)
 
     parse.__name__ = "integer"  # argparse names the type in its messages
     return parse
@@ -161,14 +229,14 @@ def _label_map(text: str) -> dict:
 
 
 def _column_list(text: str) -> tuple[str, ...]:
-    names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
-    if not all(names):
-        raise argparse.ArgumentTypeError(f"not a list of column names: {text!r}")
-    return names
+    try:
+        return tuple(dict.fromkeys(name_value(t) for t in text.split(",")))
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"not a list of column names: {text!r}") from None
 
 
 def _coordinates(text: str):
-    return "auto" if text == "auto" else _number(text, int, 1)
+    return "auto" if text == "auto" else _number(text, int, 1, MAX_EIGENPAIRS)
 
 
 def _effect(text: str):
@@ -211,7 +279,7 @@ def add_output(p, default, *, folder: bool, what: str, required: bool = False) -
     kind = "folder" if folder else "table"
     help_text = f"output {kind}: {what}" + ("" if required or default is None else " (default %(default)s)")
     p.add_argument("-o", "--output", default=default, required=required, metavar="DIR" if folder else "FILE",
-                   help=help_text)  # fmt: skip
+                   type=OUTPUT_FOLDER if folder else OUTPUT_TABLE, help=help_text)  # fmt: skip
 
 
 class _FolderValue(argparse.Action):
@@ -229,6 +297,7 @@ def add_write_vtp(p, what: str) -> None:
         "--write-vtp",
         metavar="DIR",
         nargs="?",
+        type=OUTPUT_FOLDER,
         action=_FolderValue,
         help=f"also write DIR/{what} (ParaView, 3D Slicer)",
     )
@@ -237,7 +306,7 @@ def add_write_vtp(p, what: str) -> None:
 def add_jobs(p, default: int = 0, what: str = "worker processes") -> None:
     p.add_argument(
         "--jobs",
-        type=_at_least(0),
+        type=_at_least(0, MAX_WORKERS),
         default=default,
         help=f"{what}, at most one per core and mesh; 0: one per core (default %(default)s)",
     )
@@ -247,6 +316,7 @@ def add_meshes(p):
     p.add_argument(
         "meshes",
         nargs="+",
+        type=INPUT,
         metavar="MESH",
         help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them",
     )
@@ -265,14 +335,14 @@ def add_boundary(p):
 def add_labels(p, help_text):
     which = p.add_mutually_exclusive_group()
     which.add_argument("--labels", type=_label_map, metavar="N=BONE,...", help=help_text)
-    which.add_argument("--label-table", metavar="CSV", help="the same as a table with columns label, bone")
+    which.add_argument("--label-table", metavar="CSV", type=INPUT, help="the same as a table with columns label, bone")
 
 
 def add_solver(p, k=True):
     if k:
         p.add_argument(
             "-k",
-            type=_at_least(1),
+            type=_at_least(1, MAX_EIGENPAIRS),
             default=default_of(spectrum, "k"),
             help="non-trivial eigenpairs (lambda_1 .. lambda_k; the constant mode is not counted; default %(default)s)",
         )

@@ -4,30 +4,39 @@ from __future__ import annotations
 
 import sys
 
-from .._files import write_table
+from .._files import marked_synthetic, write_table
 from ..stats.power import SIZES, cell_power
 from .driver import _refuse_output, _say, _usage_error
-from .options import _at_least, _effect, _size_list, add_output, default_of
+from .options import (
+    INPUT,
+    MAX_EIGENPAIRS,
+    MAX_PERMUTATIONS,
+    _at_least,
+    _effect,
+    _size_list,
+    add_output,
+    bone_value,
+    default_of,
+    side_value,
+)
 
 
 def run(args) -> int:
-    import pandas as pd
+    from ..study.gps_table import read_gps_table
 
-    from ..study.cohort import CohortError, canonical_bone, canonical_side
-    from ..viz.curves import plot_power
-
-    try:
-        bone, side = canonical_bone(args.bone), canonical_side(args.side)
-    except CohortError as exc:
-        _usage_error(str(exc))
+    bone, side = args.bone, args.side  # canonical names: the parser's types
     out = _refuse_output("-o", args.output, [args.gps], folder=True)
     try:
-        table = pd.read_csv(args.gps, dtype={"subject": str}, keep_default_na=False, na_values=[""])
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        _usage_error(f"{args.gps}: not a readable CSV ({exc})")
-    missing = [c for c in ("bone", "side", "group", "gps_1") if c not in table.columns]
-    if missing:
-        _usage_error(f"{args.gps}: needs the columns of a study's gps.csv (missing {', '.join(missing)})")
+        table, synthetic = read_gps_table(args.gps)
+    except ValueError as exc:
+        _usage_error(str(exc))
+    with marked_synthetic(synthetic):  # power of phantoms says so in every file
+        return _simulate(args, table, bone, side, out, synthetic)
+
+
+def _simulate(args, table, bone: str, side: str, out, synthetic: bool) -> int:
+    from ..viz.curves import plot_power
+
     _say(args, f"{bone} {side}: simulating {args.simulations} studies per size")
     try:
         result = cell_power(
@@ -53,7 +62,8 @@ def run(args) -> int:
         now = curve.power[t][curve.sizes.index(current)]
         need = curve.needed[t]
         print(
-            f"{t}: power {now:.2f} at {current} per group; 80% "
+            ("SYNTHETIC data: " if synthetic else "")
+            + f"{t}: power {now:.2f} at {current} per group; 80% "
             + (f"from {need} per group" if need else f"not reached up to {max(curve.sizes)} per group")
         )
     return 0
@@ -63,9 +73,9 @@ def add_parser(sub, common) -> None:
     p = sub.add_parser(
         "power", parents=[common], help="power and subjects needed of the group tests, simulated from a study's gps.csv"
     )
-    p.add_argument("gps", metavar="GPS_CSV", help="gps.csv of a study (columns bone, side, group, gps_1..)")
-    p.add_argument("--bone", required=True, help="e.g. scaphoid or sca")
-    p.add_argument("--side", default="right", help="right or left (default %(default)s)")
+    p.add_argument("gps", metavar="GPS_CSV", type=INPUT, help="gps.csv of a study (columns bone, side, group, gps_1..)")
+    p.add_argument("--bone", required=True, type=bone_value, help="e.g. scaphoid or sca")
+    p.add_argument("--side", default="right", type=side_value, help="right or left, R or L (default %(default)s)")
     p.add_argument(
         "--effect",
         type=_effect,
@@ -76,7 +86,7 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument(
         "--coordinates",
-        type=_at_least(1),
+        type=_at_least(1, MAX_EIGENPAIRS),
         default=default_of(cell_power, "n_coordinates"),
         help="GPS coordinates tested (default %(default)s)",
     )
@@ -90,7 +100,7 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument(
         "--simulations",
-        type=_at_least(20),
+        type=_at_least(20, MAX_PERMUTATIONS),
         default=default_of(cell_power, "simulations"),
         help="simulated studies per size, >= 20 (default %(default)s: power to +-0.03)",
     )

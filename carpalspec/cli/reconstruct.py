@@ -21,6 +21,9 @@ from .driver import (
     mesh_outcomes,
 )
 from .options import (
+    MAX_EIGENPAIRS,
+    OUTPUT_FOLDER,
+    OUTPUT_TABLE,
     _at_least,
     _index_list,
     add_boundary,
@@ -92,7 +95,7 @@ def add_parser(sub, common) -> None:
     add_solver(p, k=False)
     p.add_argument(
         "--eigenfunctions",
-        type=_at_least(2),
+        type=_at_least(2, MAX_EIGENPAIRS),
         default=default_of(eigenbasis, "K"),
         metavar="K",
         help="largest number of eigenfunctions, the constant one included (the paper's k; default %(default)s)",
@@ -100,7 +103,10 @@ def add_parser(sub, common) -> None:
     add_renamed(p, "-K", "--eigenfunctions")
     add_output(p, "recon.csv", folder=False, what="CSV of mesh, k, nmse")
     p.add_argument(
-        "--plot", metavar="FIGURE", help="also plot all curves on one log-scale figure (.png, .pdf or .svg, 300 dpi)"
+        "--plot",
+        metavar="FIGURE",
+        type=OUTPUT_TABLE,
+        help="also plot all curves on one log-scale figure (.png, .pdf or .svg, 300 dpi)",
     )
     p.add_argument(
         "--write-k",
@@ -108,7 +114,9 @@ def add_parser(sub, common) -> None:
         metavar="K,...",
         help="write the surfaces rebuilt from these k (PLY, or VTP with the eigenfunctions)",
     )
-    p.add_argument("--write-dir", default=".", metavar="DIR", help="folder for --write-k (default %(default)s)")
+    p.add_argument(
+        "--write-dir", default=".", metavar="DIR", type=OUTPUT_FOLDER, help="folder for --write-k (default %(default)s)"
+    )
     p.add_argument(
         "--format",
         choices=("ply", "vtp"),

@@ -25,7 +25,19 @@ from .driver import (
     _write_failures,
     mesh_outcomes,
 )
-from .options import _at_least, _float_list, _fraction, _perturbation_list, add_jobs, add_labels, add_output, default_of
+from .options import (
+    INPUT,
+    MAX_EIGENPAIRS,
+    MAX_VERTICES,
+    _at_least,
+    _float_list,
+    _fraction,
+    _perturbation_list,
+    add_jobs,
+    add_labels,
+    add_output,
+    default_of,
+)
 
 
 def _compute(args, path: Path):
@@ -194,12 +206,14 @@ def add_parser(sub, common) -> None:
     p.add_argument(
         "meshes",
         nargs="*",
+        type=INPUT,
         metavar="MESH",
         help="mesh files (.stl .iv .wrl .obj .ply .off .vtk .vtp) or folders of them",
     )
     p.add_argument(
         "--segmentation",
         nargs="+",
+        type=INPUT,
         metavar="IMAGE",
         help="label volumes: each label's mask perturbed as segmentations differ and meshed again",
     )
@@ -212,13 +226,13 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument(
         "--target-vertices",
-        type=_at_least(100),
+        type=_at_least(100, MAX_VERTICES),
         metavar="N",
         help=f"vertices of the surfaces meshed from --segmentation, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )
     p.add_argument(
         "-k",
-        type=_at_least(1),
+        type=_at_least(1, MAX_EIGENPAIRS),
         default=default_of(robustness_study, "k"),
         help="non-trivial eigenpairs, as many GPS coordinates (default %(default)s)",
     )
@@ -245,6 +259,7 @@ def add_parser(sub, common) -> None:
     p.add_argument(
         "--cohort",
         metavar="GPS_CSV",
+        type=INPUT,
         help="GPS table of the same bone across subjects (carpalspec gps): "
         "adds the noise-to-population ratio per coordinate",
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from pathlib import Path
@@ -13,6 +14,11 @@ from ..study.cohort import cohort_from_moore
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _labels_option, _refuse_output, _say, _usage_error
 from .options import (
+    INPUT,
+    MAX_PERMUTATIONS,
+    MAX_VERTICES,
+    MAX_WORKERS,
+    OUTPUT_FOLDER,
     _at_least,
     _bone_list,
     _column_list,
@@ -26,9 +32,11 @@ from .options import (
     add_output,
     add_solver,
     default_of,
+    name_value,
 )
 
 OPTIONS = StudyOptions()  # the library's defaults, shown and used by the options
+MAX_PHANTOM_SUBJECTS = 500  # 18 meshes a subject: 18,000 phantoms, hours of spectra and 10 GB of files
 
 
 def _study_cohort(args):
@@ -86,7 +94,7 @@ def _study_cohort(args):
     if args.bones:
         cohort = cohort.restricted(bones=args.bones)
     # A manifest written by carpalspec.phantoms marks its rows: keep saying so.
-    return cohort, any(r.get("synthetic") == "yes" for r in cohort.rows)
+    return cohort, cohort.synthetic
 
 
 class _Progress:
@@ -116,7 +124,8 @@ class _Progress:
 
 def run(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from ..study.batch import GpsParameters, dask_client, usable_cache, worker_count
+    from ..study.batch import GpsParameters, dask_client, worker_count
+    from ..study.cache import usable_cache
     from ..study.run import run_study
     from ..volumes.meshing import DEFAULT_TARGET_VERTICES
 
@@ -153,7 +162,7 @@ def run(args) -> int:
             "--local: the phantoms share one frame, so the correspondences align centroids and size only "
             "(--prealign none; their smooth near-symmetric shapes cannot be oriented by principal axes)",
         )
-    cache, problem = usable_cache(None if args.no_cache else Path(args.cache or Path(args.output) / "cache").resolve())
+    cache, problem = usable_cache(None if args.no_cache else os.path.abspath(args.cache or Path(args.output) / "cache"))
     if problem:  # a warning, shown with --quiet too
         print(f"carpalspec: {problem}", file=sys.stderr, flush=True)
     jobs = worker_count(args.jobs, len(cohort.rows))
@@ -280,13 +289,16 @@ def add_parser(sub, common) -> None:
 
 def _add_data_options(p) -> None:
     data = p.add_argument_group("data (one of; none: the phantom cohort)")
-    data.add_argument("--manifest", metavar="CSV", help="cohort table: path, subject, group, side, bone, ...")
-    data.add_argument("--folder", metavar="DIR", help="folder of meshes named by --pattern")
+    data.add_argument(
+        "--manifest", metavar="CSV", type=INPUT, help="cohort table: path, subject, group, side, bone, ..."
+    )
+    data.add_argument("--folder", metavar="DIR", type=INPUT, help="folder of meshes named by --pattern")
     data.add_argument("--pattern", type=_pattern, help="e.g. '{subject}_{side}_{bone}.stl' (relative to --folder)")
-    data.add_argument("--moore-db", metavar="DIR", help="the Moore et al. (2007) wrist database folder")
-    data.add_argument("--demographics", metavar="CSV", help="subject table joined on 'subject'")
+    data.add_argument("--moore-db", metavar="DIR", type=INPUT, help="the Moore et al. (2007) wrist database folder")
+    data.add_argument("--demographics", metavar="CSV", type=INPUT, help="subject table joined on 'subject'")
     data.add_argument(
         "--group-column",
+        type=name_value,
         default=default_of(cohort_from_moore, "group_column"),
         help="demographics column of the groups (default %(default)s)",
     )
@@ -298,7 +310,7 @@ def _add_data_options(p) -> None:
     )
     data.add_argument(
         "--target-vertices",
-        type=_at_least(100),
+        type=_at_least(100, MAX_VERTICES),
         metavar="N",
         help=f"vertices of each surface meshed from a label volume, >= 100 (default {DEFAULT_TARGET_VERTICES})",
     )
@@ -314,9 +326,9 @@ def _add_phantom_options(p) -> None:
     phantom = p.add_argument_group("phantom cohort")
     phantom.add_argument(
         "--subjects",
-        type=_at_least(2),
+        type=_at_least(2, MAX_PHANTOM_SUBJECTS),
         default=default_of(write_phantom_cohort, "n_per_group"),
-        help="subjects per group, >= 2 (default %(default)s)",
+        help=f"subjects per group, in [2, {MAX_PHANTOM_SUBJECTS}] (default %(default)s)",
     )
     phantom.add_argument(
         "--size-effect",
@@ -352,7 +364,7 @@ def _add_statistics_options(p) -> None:
     )
     stats.add_argument(
         "--permutations",
-        type=_at_least(1),
+        type=_at_least(1, MAX_PERMUTATIONS),
         default=OPTIONS.n_permutations,
         help="random relabellings when exact enumeration is too large (default %(default)s)",
     )
@@ -372,7 +384,7 @@ def _add_statistics_options(p) -> None:
     )
     stats.add_argument(
         "--classifier-permutations",
-        type=_at_least(1),
+        type=_at_least(1, MAX_PERMUTATIONS),
         default=OPTIONS.classifier_permutations,
         help="permutations of the classifier's accuracy test (default %(default)s)",
     )
@@ -397,6 +409,7 @@ def _add_statistics_options(p) -> None:
     )
     stats.add_argument(
         "--dominance",
+        type=name_value,
         metavar="COLUMN",
         help="demographics column of each subject's dominant hand (left/right): the left/right "
         "summary adds right vs left adjusted for it, and dominant vs non-dominant",
@@ -411,6 +424,7 @@ def _add_statistics_options(p) -> None:
     stats.add_argument(
         "--segmentation-noise",
         metavar="CSV",
+        type=INPUT,
         help="robustness.csv of 'carpalspec robustness --segmentation' for the study's bones: "
         "marks the coordinates whose segmentation noise is not small against the spread",
     )
@@ -426,7 +440,7 @@ def _add_local_options(p) -> None:
     )
     where.add_argument(
         "--local-permutations",
-        type=_at_least(19),
+        type=_at_least(19, MAX_PERMUTATIONS),
         default=OPTIONS.local_permutations,
         help="relabellings of the per-vertex tests, >= 19 (default %(default)s)",
     )
@@ -444,13 +458,17 @@ def _add_run_options(p) -> None:
     dask.add_argument(
         "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster"
     )
-    dask.add_argument("--workers", type=_at_least(1), help="start a local Dask cluster of N worker processes")
+    dask.add_argument(
+        "--workers",
+        type=_at_least(1, MAX_WORKERS),
+        help="start a local Dask cluster of N worker processes (at most one per core and mesh)",
+    )
     dask.add_argument(
         "--ship-meshes",
         action="store_true",
         help="send the mesh bytes to the workers (they need not see the files or the cache)",
     )
-    p.add_argument("--cache", metavar="DIR", help="result cache (default OUTPUT/cache)")
+    p.add_argument("--cache", metavar="DIR", type=OUTPUT_FOLDER, help="result cache (default OUTPUT/cache)")
     p.add_argument("--no-cache", action="store_true", help="compute every mesh afresh, store nothing")
     p.add_argument(
         "--no-figures", action="store_true", help="write the tables and the report without drawing a figure (faster)"

@@ -17,14 +17,13 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write, read_regular
+from .._files import read_regular
 from .._repr import summarised
 from ..errors import CarpalspecError, VolumeReadError
 from ..io import load_mesh, mesh_file_bytes
@@ -32,6 +31,7 @@ from ..spectral.eigen import DEFAULT_TOL
 from ..spectral.gps import Signature, gps_values
 from ..spectral.signature_files import signature_row
 from ..volumes import DEFAULT_TARGET_VERTICES, label_file_surface, volume_files
+from .cache import read_entry, row_cache_entry, row_label, store
 
 log = logging.getLogger(__name__)
 
@@ -160,77 +160,6 @@ def mirrored(mesh):
     return Mesh(V, np.asarray(mesh.faces)[:, ::-1], mesh.name)
 
 
-# The largest member a cache entry may announce: k eigenvalues (8 bytes each, k <= a few hundred), the
-# repair record and the parameters take kB; an entry announcing more is not one (a zip bomb inflates GBs).
-ENTRY_MEMBER_LIMIT = 1 << 20
-
-
-def _read_cache(path: Path, k: int):
-    """``(hit, problem)``: the cached fields of a :class:`MeshGps` or None, and why an
-    entry that exists could not be used ("" when there is none or it is fine)."""
-    try:
-        import zipfile
-
-        with zipfile.ZipFile(path) as archive:  # the members' sizes, before any is inflated
-            biggest = max((info.file_size for info in archive.infolist()), default=0)
-        if biggest > ENTRY_MEMBER_LIMIT:
-            return None, f"cache entry {path} announces a {biggest:,}-byte member (a spectrum needs kB); recomputed"
-        with np.load(path, allow_pickle=False) as data:
-            lam, area, n = data["eigenvalues"], float(data["area"]), int(data["n_vertices"])
-            extra = (
-                {"repairs": str(data["repairs"]), "area_removed": float(data["area_removed"])}
-                if "repairs" in data.files
-                else {}
-            )
-            if "backend" in data.files:
-                extra["backend"] = str(data["backend"])
-    except FileNotFoundError:
-        return None, ""
-    except Exception as exc:  # noqa: BLE001 - torn, truncated or foreign: zipfile, OSError, KeyError, ...
-        return None, f"cache entry {path} is unreadable ({type(exc).__name__}: {exc}); recomputed"
-    # What a spectrum must be: k eigenvalues, finite, strictly positive and ascending; a positive area
-    # and vertex count. An entry that is not (torn, edited, from a bug, of text) is never used.
-    if not (
-        lam.shape == (k,)
-        and np.issubdtype(lam.dtype, np.floating)
-        and np.all(np.isfinite(lam))
-        and np.all(lam > 0)
-        and np.all(np.diff(lam) >= 0)
-        and np.isfinite(area)
-        and area > 0
-        and n >= 4
-    ):
-        return None, f"cache entry {path} holds no valid result; recomputed"
-    return {"eigenvalues": lam, "area": area, "n_vertices": n, **extra}, ""
-
-
-def usable_cache(cache_dir):
-    """``(cache_dir, "")`` when entries can be written there, else ``(None, why not)``:
-    a cache that cannot be written means computing without it, not failing."""
-    if cache_dir is None:
-        return None, ""
-    cache_dir = Path(cache_dir)
-    try:
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=cache_dir):
-            pass
-    except OSError as exc:
-        return None, f"the cache {cache_dir} cannot be written ({exc.strerror or exc}): computing without it"
-    return cache_dir, ""
-
-
-def cache_entry(cache_dir, params: GpsParameters, content: bytes, label: str | None = None) -> Path:
-    """Where the result for a mesh file (or a label of a label volume) with these bytes and
-    parameters is cached."""
-    key = params.key(content, label)
-    return Path(cache_dir) / key[:2] / f"{key}.npz"
-
-
-def row_label(row: dict) -> str | None:
-    """The label a cohort row meshes from its label volume (None for a mesh file)."""
-    return str(row["label"]) if row.get("label") not in (None, "") else None
-
-
 def row_files(row: dict) -> dict[str, bytes]:
     """The bytes a cohort row's result depends on, by file name: its mesh file, or its label volume
     and the detached data file the volume's header names (``.mhd`` + ``.raw``, ``.nhdr`` + data).
@@ -245,33 +174,6 @@ def row_files(row: dict) -> dict[str, bytes]:
         except OSError as exc:
             raise VolumeReadError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     return files
-
-
-def row_cache_entry(cache_dir, params: GpsParameters, row: dict, files: dict[str, bytes]) -> Path:
-    """The cache entry of a cohort row: everything that decides its result (the bytes of its files,
-    the label it meshes, the parameters, the cache version). Every backend looks entries up by this
-    one function: the Dask path once used the bytes alone, so the labels of one image shared an entry,
-    and a volume's detached data file once counted for nothing."""
-    contents = list(files.values())
-    # One file: its bytes, so mesh files keep their keys. A header and its data: each with its length,
-    # so that no two splits of the same bytes share a key.
-    content = contents[0] if len(contents) == 1 else b"".join(len(c).to_bytes(8, "little") + c for c in contents)
-    return cache_entry(cache_dir, params, content, row_label(row))
-
-
-def _write_cache(entry: Path, result: MeshGps, params: GpsParameters) -> None:
-    with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
-        np.savez(
-            handle,
-            eigenvalues=result.eigenvalues,
-            area=result.area,
-            n_vertices=result.n_vertices,
-            repairs=result.repairs,
-            area_removed=result.area_removed,
-            backend=result.backend,
-            source=str(result.row["path"]),
-            parameters=json.dumps(params.__dict__),
-        )
 
 
 def _keep_freed_memory() -> None:
@@ -360,7 +262,7 @@ def mesh_gps(
         entry = None
         if cache_dir is not None:
             entry = row_cache_entry(cache_dir, params, row, files)
-            hit, problem = _read_cache(entry, params.k)
+            hit, problem = read_entry(entry, params.k)
             if hit is not None:
                 log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
@@ -381,7 +283,7 @@ def mesh_gps(
         **_repair_record(repaired),
     )
     if entry is not None:
-        notes += _store(entry, result, params)
+        notes += store(entry, result, params)
     return dataclasses.replace(result, notes=tuple(notes)) if notes else result
 
 
@@ -389,15 +291,6 @@ def _repair_record(repaired) -> dict:
     if repaired is None or repaired.changes == ("nothing to repair",):
         return {}
     return {"repairs": "; ".join(repaired.changes), "area_removed": repaired.area_removed}
-
-
-def _store(entry: Path, result: MeshGps, params: GpsParameters) -> list[str]:
-    """Write the cache entry; a cache that cannot be written costs the reuse, never the result."""
-    try:
-        _write_cache(entry, result, params)
-    except OSError as exc:
-        return [f"{result.row['path']}: result kept, but {exc}"]
-    return []
 
 
 def _failed(index, row, exc, seconds=0.0) -> MeshGps:
@@ -500,7 +393,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 yield _failed(i, row, exc)
                 continue
             if cache_dir is not None:
-                hit, problem = _read_cache(row_cache_entry(cache_dir, params, row, files), params.k)
+                hit, problem = read_entry(row_cache_entry(cache_dir, params, row, files), params.k)
                 if hit is not None:
                     yield MeshGps(i, row, **hit, cached=True)
                     continue
@@ -528,7 +421,7 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 continue
             if ship_meshes and cache_dir is not None and result.ok:
                 notes = [problem] if problem else []
-                notes += _store(row_cache_entry(cache_dir, params, row, files), result, params)
+                notes += store(row_cache_entry(cache_dir, params, row, files), result, params)
                 result = dataclasses.replace(result, notes=result.notes + tuple(notes))
             yield result
     finally:

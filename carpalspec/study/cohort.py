@@ -19,6 +19,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._files import SYNTHETIC_COLUMN, truthy
 from .._repr import summarised
 from ..errors import CohortError
 from ..io import FORMATS
@@ -116,6 +117,11 @@ class Cohort:
     source: str
     mirror_left: bool = False
     notes: tuple = ()  # what the user should know about how the tables were read
+
+    @property
+    def synthetic(self) -> bool:
+        """Whether any row is marked synthetic (``synthetic`` true or yes: the phantom cohort's manifest)."""
+        return any(truthy(r.get(SYNTHETIC_COLUMN, "")) for r in self.rows)
 
     def summary(self) -> dict:
         """Mesh counts per ``(bone, side, group)``."""

@@ -124,12 +124,10 @@ def _draw(job: FigureJob, *, output: Path, synthetic: bool, formats, dpi: float)
     """One figure drawn and written (here or in a worker process, whose files go through the same
     guarded layer, confined to ``output``), marked synthetic when it is; returns the names written."""
     from .._files import writing_into
-    from ..viz.figure import mark_synthetic, save_figure
+    from ..viz.figure import save_figure
 
-    with writing_into(output):
+    with writing_into(output, synthetic=synthetic):  # save_figure marks a synthetic figure
         fig = job.plot(*job.args, **job.kwargs)
-        if synthetic:
-            mark_synthetic(fig)
         names = [f"{job.stem}.{suffix}" for suffix in dict.fromkeys(("png", *formats))]
         for name in names:
             save_figure(fig, output / name, dpi=min(dpi, job.max_dpi))

@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import folder_lock, guarded, remove
+from .._files import SYNTHETIC_COLUMN, folder_lock, guarded, remove
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..viz.figure import FIGURE_FORMATS
@@ -184,6 +184,7 @@ def read_study(folder) -> StudyTables:
     for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
         bone, _, side = path.stem.rpartition("_")
         frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
+        frame = frame.drop(columns=[SYNTHETIC_COLUMN], errors="ignore")  # the mark, not a subject
         frame.columns = frame.columns.astype(str)
         matrices[(bone, side)] = frame
     record_path = folder / "study.json"

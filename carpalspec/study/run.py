@@ -32,7 +32,8 @@ from ..provenance import package_versions
 from ..tables import coordinate_count
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
-from .batch import GpsParameters, usable_cache, worker_count
+from .batch import GpsParameters, worker_count
+from .cache import usable_cache
 from .figures import cohort_sheet_job, draw_figures, figure_jobs
 from .folder import names, output_lock, remove_stale
 from .noise import auto_coordinates
@@ -80,7 +81,7 @@ def run_study(
     cache_dir=None,
     client=None,
     ship_meshes: bool = False,
-    synthetic: bool = False,
+    synthetic: bool | None = None,
     figures: bool = True,
     figure_formats=("png",),
     dpi: float = DEFAULT_DPI,
@@ -110,8 +111,10 @@ def run_study(
         Runs the meshes on its cluster (see :func:`carpalspec.study.batch.iter_gps_dask`).
     ship_meshes : bool
         Send the files' bytes to the workers.
-    synthetic : bool
-        The meshes are phantoms: every table, figure and the report say so.
+    synthetic : bool, optional
+        The meshes are phantoms: every table, figure, mesh and the report say so. By default, as the
+        cohort says (:attr:`~carpalspec.study.cohort.Cohort.synthetic`: the phantom cohort's manifest
+        marks its rows); a synthetic cohort cannot be declared real.
     figures : bool
         False: the tables and the report without a single figure (faster; the report says so).
     figure_formats : sequence of {"png", "pdf", "svg"}
@@ -148,11 +151,13 @@ def run_study(
     """
     output = Path(output)
     _check_figure_options(figure_formats, dpi)
+    synthetic = bool(synthetic) or cohort.synthetic
     roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
     bars = StudyBars() if progress else None
     if bars is not None:
         on_mesh, on_step = chained(on_mesh, bars.on_mesh), chained(on_step, bars.on_step)
-    with writing_into(*roots), output_lock(output), _closing(bars):  # files: in these roots, through no link
+    # Every file in these roots, through no link, marked synthetic when the data are.
+    with writing_into(*roots, synthetic=synthetic), output_lock(output), _closing(bars):
         return _study(
             cohort,
             output,

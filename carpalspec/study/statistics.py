@@ -11,9 +11,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import atomic_write, write_table
+from .._files import atomic_write, synthetic_output, write_table
 from .._repr import summarised
 from ..stats.atlas import bone_embeddings
+from ..viz.figure import SYNTHETIC_MARK
 from .analysis import StudyOptions, association, atlas_tables, effect_sizes
 from .left_right import left_right
 from .noise import segmentation_noise
@@ -118,6 +119,8 @@ def write_tables(output: Path, stats: StudyStatistics, options: StudyOptions) ->
     written = ["table1.csv", "table1.md", "p_curves.csv", "effect_sizes.csv"]
     write_table(output / "table1.csv", stats.table1)
     with atomic_write(output / "table1.md") as handle:
+        if synthetic_output():  # the table travels without its report
+            handle.write(f"**{SYNTHETIC_MARK}**\n\n")
         handle.write(table1_markdown(stats.table1, options))
     write_table(output / "p_curves.csv", stats.p_curves)
     effects = stats.effect_sizes

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import io
 from functools import lru_cache
+from pathlib import Path
 
-from .._files import atomic_path, readable
+from .._files import atomic_path, readable, synthetic_output
 
 
 def _figure(**figure):
@@ -93,9 +94,20 @@ def save_figure(fig, path, *, dpi: float | None = None) -> None:
         ``.png``, ``.pdf``, ``.svg`` or any other format matplotlib writes.
     dpi : float, optional
         The resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own.
+
+    Notes
+    -----
+    Inside a block writing synthetic results (a study of phantoms), the figure is marked on its face
+    (:func:`mark_synthetic`) and in the file's metadata, whatever drew it.
     """
+    metadata = None
+    if synthetic_output():
+        if not getattr(fig, "marked_synthetic", False):
+            mark_synthetic(fig)
+        key = {".png": "Description", ".pdf": "Subject", ".svg": "Description"}.get(Path(path).suffix.lower())
+        metadata = {key: SYNTHETIC_MARK} if key else None
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi="figure" if dpi is None else dpi)
+        fig.savefig(tmp, dpi="figure" if dpi is None else dpi, metadata=metadata)
 
 
 SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"
@@ -109,3 +121,4 @@ def mark_synthetic(fig) -> None:
     fig : matplotlib.figure.Figure
     """
     fig.text(0.995, 0.005, SYNTHETIC_MARK, ha="right", va="bottom", color="tab:red", fontsize=9, weight="bold")
+    fig.marked_synthetic = True

@@ -20,7 +20,7 @@ from carpalspec.cli import main
 from carpalspec.mesh import face_areas
 from carpalspec.phantoms import bone_phantom, icosphere
 from carpalspec.stats import hotelling_t2, manova
-from carpalspec.study.batch import _read_cache
+from carpalspec.study.cache import read_entry
 from carpalspec.study.folder import output_lock
 
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5", "--jobs", "1", "-q"]
@@ -202,7 +202,7 @@ def test_torn_cache_entries_are_recomputed_and_replaced(damage, tmp_path, capsys
     assert table(tmp_path / "r" / "gps.csv") == first  # the same numbers, none lost
     assert "note: cache entry" in (tmp_path / "r" / "report.md").read_text()
     if damage != "folder":  # replaced: the next run reads them
-        assert all(_read_cache(e, 5)[0] is not None for e in _entries(tmp_path / "cache"))
+        assert all(read_entry(e, 5)[0] is not None for e in _entries(tmp_path / "cache"))
 
 
 @pytest.mark.parametrize(

@@ -179,7 +179,7 @@ def test_command_line(tmp_path, capsys, ellipsoid):
         (["--segmentation", "x.nii", "--perturbations", "blur"], "unknown perturbation 'blur'"),
         (["--segmentation", "x.nii", "--perturbations", "threshold"], "'threshold' is now called 'smooth'"),
         (["--segmentation", "x.txt"], "not a label volume"),
-        (["--segmentation", "x.nii", "--target-vertices", "10"], "must be >= 100"),
+        (["--segmentation", "x.nii", "--target-vertices", "10"], "must be in [100, 2000000]"),
     ],
 )
 def test_refused_options(tmp_path, capsys, argv, message):

@@ -198,7 +198,7 @@ def test_command_line(tmp_path, capsys):
         (["--bone", "lunate", "--effect", "g=0"], "must be in (0, 10]"),
         (["--bone", "lunate", "--effect", "g=x"], "not a number: 'x'"),
         (["--bone", "lunate", "--sizes", "2,10"], "must be in [3, 10000]"),
-        (["--bone", "lunate", "--simulations", "5"], "must be >= 20"),
+        (["--bone", "lunate", "--simulations", "5"], "must be in [20, 1000000]"),
         (["--bone", "lunate", "--side", "up"], "unknown side"),
     ],
 )
@@ -232,9 +232,18 @@ def _table(tmp_path, edit):
 @pytest.mark.parametrize(
     "edit, said",
     [
-        (lambda rows: [{**r, "gps_2": "n/a"} if i == 3 else r for i, r in enumerate(rows)], "is not a number"),
-        (lambda rows: [{**r, "gps_2": ""} if i == 3 else r for i, r in enumerate(rows)], "empty, NaN or infinite"),
-        (lambda rows: [{**r, "gps_1": float("inf")} if i == 0 else r for i, r in enumerate(rows)], "NaN or infinite"),
+        (
+            lambda rows: [{**r, "gps_2": "n/a"} if i == 3 else r for i, r in enumerate(rows)],
+            "column gps_2: 'n/a' is not a finite number",
+        ),
+        (
+            lambda rows: [{**r, "gps_2": ""} if i == 3 else r for i, r in enumerate(rows)],
+            "line 5, column gps_2: an empty cell is not",
+        ),
+        (
+            lambda rows: [{**r, "gps_1": float("inf")} if i == 0 else r for i, r in enumerate(rows)],
+            "line 2, column gps_1: 'inf' is not a finite number",
+        ),
         (lambda rows: [{**r, **{f"gps_{j}": 0.1 for j in range(1, 5)}} for r in rows], "covariance of the 3"),
         (lambda rows: [{**rows[0], "subject": r["subject"], "group": r["group"]} for r in rows], "is singular"),
         (lambda rows: [{k: v for k, v in r.items() if k != "group"} for r in rows], "missing group"),

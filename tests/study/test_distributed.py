@@ -9,7 +9,8 @@ import pytest
 
 from carpalspec.cli import main
 from carpalspec.phantoms import write_phantom_cohort
-from carpalspec.study.batch import GpsParameters, cache_entry, iter_gps
+from carpalspec.study.batch import GpsParameters, iter_gps
+from carpalspec.study.cache import cache_entry
 from carpalspec.study.cohort import cohort_from_manifest
 
 distributed = pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
@@ -50,17 +51,17 @@ def test_cluster_results_equal_local(cohort, client, tmp_path):
 
 
 def _write_repeatedly(entry, result, params, times):
-    from carpalspec.study.batch import _write_cache
+    from carpalspec.study.cache import write_entry
 
     for _ in range(times):
-        _write_cache(entry, result, params)
+        write_entry(entry, result, params)
     return times
 
 
 def test_two_workers_writing_one_entry(cohort, client, tmp_path):
     """Both workers rewrite one cache entry 300 times at once while this process reads it:
     every read finds a complete entry (or none yet), and no temporary file is left behind."""
-    from carpalspec.study.batch import _read_cache
+    from carpalspec.study.cache import read_entry
 
     result = next(iter_gps(cohort.rows[:1]))
     entry = tmp_path / "ab" / "entry.npz"
@@ -71,7 +72,7 @@ def test_two_workers_writing_one_entry(cohort, client, tmp_path):
     reads = 0
     while not all(f.done() for f in futures):
         if entry.exists():
-            hit, problem = _read_cache(entry, 30)
+            hit, problem = read_entry(entry, 30)
             assert hit is not None and not problem, f"a reader saw a torn cache entry: {problem}"
             np.testing.assert_array_equal(hit["eigenvalues"], result.eigenvalues)
             reads += 1

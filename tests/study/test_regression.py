@@ -82,7 +82,12 @@ def test_tables_are_the_stored_numbers(tmp_path, monkeypatch):
     assert main(ARGV) == 0
     for name in TABLES:
         rtol = GPS_RTOL if name == "gps.csv" else STATISTICS_RTOL
-        differences = numbers_differ(as_values(tmp_path / "out" / name), as_values(STORED / name), rtol)
+        computed = as_values(tmp_path / "out" / name)
+        # The phantoms' tables carry the synthetic mark on every row; the stored numbers predate it.
+        assert (computed.pop("synthetic") == "True").all(), name
+        differences = numbers_differ(
+            computed, as_values(STORED / name).drop(columns="synthetic", errors="ignore"), rtol
+        )
         assert not differences, f"{name}: " + "; ".join(differences[:5])
     assert not list((tmp_path / "out").glob("*.png"))  # --no-figures drew none
 

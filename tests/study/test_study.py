@@ -436,9 +436,14 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     run_study(cohort, tmp_path / "out", options=QUICK, command="carpalspec study (test)", figures=False)
     study = read_study(tmp_path / "out")
     gps = pd.read_csv(tmp_path / "out" / "gps.csv", dtype={"subject": str})
+
+    def unmarked(frame):  # every table of the phantoms says synthetic on each row, and holds what it computed
+        assert frame.pop("synthetic").all()
+        return frame
+
     t1 = group_comparison(gps, QUICK)
     pd.testing.assert_frame_equal(t1, group_comparison(gps.to_dict("records"), QUICK))
-    pd.testing.assert_frame_equal(study.table1, t1)  # CSV keeps full precision: equal, not close
+    pd.testing.assert_frame_equal(unmarked(study.table1), t1)  # CSV keeps full precision: equal, not close
     assert t1["permutation_p"].dtype == float and t1["n_female"].dtype == "Int64"
     scaphoid = t1[t1["bone"] == "scaphoid"]
     assert scaphoid["permutation_p"].isna().all() and (scaphoid["reason"] == "only one group (female) present").all()
@@ -451,10 +456,10 @@ def test_tables_are_dataframes_of_numbers_and_read_back_exactly(cohort_dir, tmp_
     table_p = t1.set_index(["bone", "side"])["permutation_p"]
     pd.testing.assert_series_equal(at_n, table_p.loc[at_n.index], check_names=False)
     assert sorted(set(table_p.index) - set(at_n.index)) == [("scaphoid", "left"), ("scaphoid", "right")]
-    pd.testing.assert_frame_equal(study.p_curves, curves)
-    pd.testing.assert_frame_equal(study.left_right_summary, left_right(gps, QUICK)[1])
+    pd.testing.assert_frame_equal(unmarked(study.p_curves), curves)
+    pd.testing.assert_frame_equal(unmarked(study.left_right_summary), left_right(gps, QUICK)[1])
     atlas, distances, matrices = atlas_tables(gps, QUICK)
-    pd.testing.assert_frame_equal(study.atlas_distances, distances)
+    pd.testing.assert_frame_equal(unmarked(study.atlas_distances), distances)
     subjects, D = matrices[("lunate", "right")]
     np.testing.assert_array_equal(study.distance_matrices[("lunate", "right")].loc[subjects, subjects].to_numpy(), D)
     assert study.record["command"] == "carpalspec study (test)" and study.record["options"]["n_coordinates"] == 3

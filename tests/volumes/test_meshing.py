@@ -291,7 +291,7 @@ def test_missing_and_tiny_labels(ball):
     "argv, message",
     [
         (["--labels", "2"], "not LABEL=BONE"),
-        (["--target-vertices", "5"], "must be >= 100"),
+        (["--target-vertices", "5"], "must be in [100, 2000000]"),
         (["--edge-length", "-1"], "must be in (0, 1000]"),
         (["--edge-length", "nan"], "must be in (0, 1000]"),
         (["--labels", "2=a", "--label-table", "t.csv"], "not allowed with argument"),
@@ -441,7 +441,7 @@ def test_study_from_label_volumes(tmp_path, capsys):
         (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz"], "has no {bone} field (or give --labels"),
         (["--folder", ".", "--pattern", "{subject}_{side}.nii.gz", "--labels", "2=femur"], "unknown bone 'femur'"),
         (["--folder", ".", "--pattern", "{subject}_{side}_{bone}.nii.gz", "--labels", "2=sca"], "drop {bone}"),
-        (["--target-vertices", "50"], "must be >= 100"),
+        (["--target-vertices", "50"], "must be in [100, 2000000]"),
     ],
 )
 def test_study_volume_options_are_refused(tmp_path, capsys, argv, message):

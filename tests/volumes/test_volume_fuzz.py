@@ -107,21 +107,22 @@ def test_the_undamaged_volumes_read_back(tmp_path):
 def test_cache_reader_uses_only_a_valid_spectrum(tmp_path):
     """A cache entry damaged in every way: either the reader returns a spectrum (k finite, positive,
     ascending eigenvalues, a positive area) or it returns none with a reason; it never raises."""
-    from carpalspec.study.batch import GpsParameters, MeshGps, _read_cache, _write_cache
+    from carpalspec.study.batch import GpsParameters, MeshGps
+    from carpalspec.study.cache import read_entry, write_entry
 
     k = 6
     good = MeshGps(0, {"path": "m.stl"}, np.linspace(0.1, 0.6, k), 12.5, 642, backend="dense")
     entry = tmp_path / "entry.npz"
-    _write_cache(entry, good, GpsParameters(k=k))
+    write_entry(entry, good, GpsParameters(k=k))
     valid_entry = entry.read_bytes()
-    assert _read_cache(entry, k)[0] is not None  # the starting point is a hit
+    assert read_entry(entry, k)[0] is not None  # the starting point is a hit
 
     @settings(max_examples=800, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
     @given(damaged(valid_entry, HOSTILE_NUMBERS))
     def run(data):
         entry.write_bytes(data)
-        hit, problem = _read_cache(entry, k)
+        hit, problem = read_entry(entry, k)
         if hit is None:
             assert problem.startswith(f"cache entry {entry}") and problem.endswith("recomputed")
             return
@@ -135,11 +136,11 @@ def test_cache_reader_uses_only_a_valid_spectrum(tmp_path):
 def test_a_cache_member_of_another_type_is_refused(tmp_path):
     """Members of the right names but of text, objects' absence or other shapes (an entry written
     by something else): refused with a reason (once: text eigenvalues raised a TypeError)."""
-    from carpalspec.study.batch import _read_cache
+    from carpalspec.study.cache import read_entry
 
     entry = tmp_path / "e.npz"
     for eigenvalues, area in [(np.array(list("abcdef")), 1.0), (np.ones((2, 3)), 1.0), (np.arange(1.0, 7), "x"),
                               (np.arange(1.0, 7), np.ones(3)), (np.array(7.0), 1.0)]:  # fmt: skip
         np.savez(entry, eigenvalues=eigenvalues, area=area, n_vertices=100)
-        hit, problem = _read_cache(entry, 6)
+        hit, problem = read_entry(entry, 6)
         assert hit is None and "recomputed" in problem, (eigenvalues, area)

@@ -5,7 +5,8 @@ Every file carpalspec writes goes through :func:`atomic_path` or :func:`atomic_w
 removes through :func:`remove`. Inside :func:`writing_into` (a study, a command), every target must
 lie inside one of the given folders, with no symbolic link between the folder and the file: a link
 in an output folder is never followed, for a write, a lock or a removal. Names that come from the
-data become file names through :func:`safe_name` (and :func:`unique_names` where they may collide).
+data become file names through :func:`safe_name`, and through one :class:`RunNames` per run where
+they may collide.
 """
 
 from __future__ import annotations
@@ -166,7 +167,9 @@ def remove(path, *, missing_ok: bool = True) -> None:
     """Remove a file that carpalspec wrote, through the same guard as a write. A link in its place is
     removed itself (unlinking a link leaves its target alone); a link on the way to it is refused."""
     path = Path(path)
-    guarded(path.parent)
+    confinement = _ROOTS.get()
+    if not (confinement and _leads_to_output(Path(os.path.abspath(path.parent)), confinement)):
+        guarded(path.parent)  # (the folder of an output, or one on the way to it, is the user's own)
     with contextlib.suppress(*((FileNotFoundError,) if missing_ok else ())):
         (path if path.is_symlink() else guarded(path)).unlink()
 
@@ -180,19 +183,30 @@ def safe_name(text, *, limit: int = 80) -> str:
     return name or "_"
 
 
-def unique_names(names) -> list[str]:
-    """:func:`safe_name` of each, made unique with ``-2``, ``-3``, ... in order (case-insensitively,
-    as some file systems compare names)."""
-    seen, out = set(), []
-    for name in names:
-        base = safe_name(name)
+class RunNames:
+    """File names unique across a whole run, whatever their sources (an image's stem and a label, a
+    mesh's stem and its format, a mesh and a volume): :meth:`claim` gives :func:`safe_name` of a text,
+    made unique with ``-2``, ``-3``, ... against every name claimed before in the run and the
+    ``reserved`` ones (case-insensitively, as some file systems compare names)."""
+
+    def __init__(self, reserved=()):
+        self._taken = {name.lower() for name in reserved}
+
+    def claim(self, text, suffix: str = "") -> str:
+        """A name for ``text`` (with ``suffix``, e.g. ``.vtp``) that no other in the run has."""
+        base = safe_name(text)
         candidate, n = base, 1
-        while candidate.lower() in seen:
+        while (candidate + suffix).lower() in self._taken:
             n += 1
             candidate = f"{base}-{n}"
-        seen.add(candidate.lower())
-        out.append(candidate)
-    return out
+        self._taken.add((candidate + suffix).lower())
+        return candidate + suffix
+
+
+def unique_names(names) -> list[str]:
+    """:func:`safe_name` of each, made unique with ``-2``, ``-3``, ... in order (:class:`RunNames`)."""
+    run = RunNames()
+    return [run.claim(name) for name in names]
 
 
 @contextlib.contextmanager
@@ -503,7 +517,8 @@ def save_polydata(data, path) -> None:
                 writer.SetDataModeToBinary()
                 writer.WriteToOutputStringOn()
                 writer.Write()
-                tmp.write_text(writer.GetOutputString(), encoding="ascii")
+                # UTF-8, as XML is: names of groups and arrays in any script
+                tmp.write_text(writer.GetOutputString(), encoding="utf-8", errors="surrogateescape")
             else:
                 _save_with_vtk(data, tmp)
                 tag = data.field_data.get("SPACE")

@@ -8,6 +8,8 @@ pandas DataFrames or lists of dicts; these helpers take both.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 1/sqrt(lambda)"}
@@ -23,6 +25,15 @@ def signature_columns(k: int) -> list[str]:
         + [f"gps_{i}" for i in range(1, k + 1)]
         + [f"gps_raw_{i}" for i in range(1, k + 1)]
     )
+
+
+_COMPUTED = re.compile(r"(lambda|gps|gps_raw)_\d+|area|n_vertices|backend")
+
+
+def computed_column(name: str) -> bool:
+    """Whether ``name`` is a column carpalspec computes for each mesh (``gps_3``, ``lambda_1``, ``area``):
+    one that an input table must not bring in."""
+    return _COMPUTED.fullmatch(name) is not None
 
 
 def records(table) -> list[dict]:

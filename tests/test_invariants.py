@@ -355,16 +355,16 @@ def test_a_run_changes_nothing_outside_its_outputs(command, tmp_path):
 
 
 @pytest.mark.parametrize("command", CHEAP)
-def test_a_closed_stderr_sends_nothing_into_stdout(command, tmp_path):
+def test_a_closed_stderr_sends_nothing_into_stdout(command, tmp_path, capsys):
     """Started with stderr closed (a daemon, a cron job), a command's stdout holds what it holds
     with stderr open: its progress lines go nowhere, never into a table printed or a file opened."""
     make_inputs(tmp_path / "a")
     make_inputs(tmp_path / "b")
     argv = RECIPES[command].argv
-    normal, _ = run_child(argv, tmp_path / "a")
+    code, stdout, _ = run_here(argv, tmp_path / "a", capsys)  # what stdout holds with stderr open
     closed, _ = run_child(argv, tmp_path / "b", close_stderr=True)
-    assert closed.returncode == normal.returncode == 0
-    assert closed.stdout == normal.stdout
+    assert closed.returncode == code == 0
+    assert closed.stdout == stdout
     roots = output_paths(argv, tmp_path / "b")
     for path in written(roots):
         if path.suffix == ".csv":  # no progress line in a table either

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import write_csv, writing_into
+from .._files import RunNames, remove, write_csv, writing_into
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..io import FORMATS, find_mesh_files, load_mesh
@@ -160,26 +160,34 @@ def _failed(failures, outcome: MeshOutcome) -> None:
 
 
 def _write_failures(out: Path, failures) -> None:
+    """``<out stem>_failures.csv``, or none: a failure table an earlier run left beside ``out`` is
+    removed, never left to describe this run."""
+    table = out.with_name(out.stem + "_failures.csv")
     if failures:
-        write_csv(out.with_name(out.stem + "_failures.csv"), failures, ["mesh", "error", "reason"])
+        write_csv(table, failures, ["mesh", "error", "reason"])
+    else:
+        remove(table)
 
 
 def _spectrum_options(args) -> dict:
     return {"stiffness": args.stiffness, "mass": args.mass, "tol": args.tol}
 
 
-def _output_names(files) -> dict:
-    """Output name (PNG, VTP) per mesh file: its stem, or, where two stems collide, its path
-    below the files' common folder with '_' for '/' (S01/LeftIV/sca.iv -> S01_LeftIV_sca)."""
+def _output_names(files, names: RunNames | None = None) -> dict:
+    """Output name (PNG, VTP) per mesh file, unique across the run (``names``, when the run names other
+    files too): its stem, or, where two stems collide, its path below the files' common folder with
+    '_' for '/' (S01/LeftIV/sca.iv -> S01_LeftIV_sca), and ``-2``, ``-3`` where even those collide
+    (``sca.stl`` beside ``sca.ply``)."""
+    names = RunNames() if names is None else names
     stems = [f.stem for f in files]
     # Absolute, not resolved: naming follows no link (a link loop among the inputs is that mesh's failure).
     root = Path(os.path.commonpath([os.path.dirname(os.path.abspath(f)) for f in files])) if files else Path()
     out = {}
     for f in files:
         if stems.count(f.stem) == 1:
-            out[f] = f.stem
+            out[f] = names.claim(f.stem)
         else:
-            out[f] = "_".join(Path(os.path.abspath(f)).relative_to(root).with_suffix("").parts)
+            out[f] = names.claim("_".join(Path(os.path.abspath(f)).relative_to(root).with_suffix("").parts))
     return out
 
 

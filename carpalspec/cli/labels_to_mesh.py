@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .._files import folder_lock, unique_names, write_csv, writing_into
+from .._files import RunNames, folder_lock, remove, write_csv, writing_into
 from ..errors import CarpalspecError, MeshingError
 from ..io import save_mesh
 from ..volumes import DEFAULT_TARGET_VERTICES
@@ -38,11 +38,15 @@ def run(args) -> int:
         _say(args, f"meshing at edge length {args.edge_length:g} mm")
     rows, failures = [], []
     with writing_into(out), folder_lock(out, LOCK_NAME, "labels-to-mesh run"):
-        # Each image's stem made one safe, unique name: two images of one stem never share a file.
-        for i, (path, stem) in enumerate(zip(images, unique_names(volume_stem(p) for p in images)), 1):
+        # One name per surface, unique across the run: two images of one stem, or the image w with
+        # label a_b and the image w_a with label b, never share a file.
+        names = RunNames(reserved=("meshing.csv", "meshing_failures.csv", LOCK_NAME))
+        for i, path in enumerate(images, 1):
             start = time.perf_counter()
-            written = _mesh_image(args, path, stem, labels, out, rows, failures)
+            written = _mesh_image(args, path, volume_stem(path), labels, out, rows, failures, names)
             _say(args, f"[{i}/{len(images)}] {path}: {written} surfaces ({time.perf_counter() - start:.1f} s)")
+        if not failures:  # an earlier run's failures never describe this one
+            remove(out / "meshing_failures.csv")
     print(
         (f"wrote {len(rows)} surfaces and meshing.csv to {out}" if rows else f"wrote no surface to {out}")
         + (f"; {len(failures)} failed (images or labels; see meshing_failures.csv)" if failures else "")
@@ -53,7 +57,7 @@ def run(args) -> int:
 LOCK_NAME = ".carpalspec-labels-to-mesh.lock"
 
 
-def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) -> int:
+def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list, names: RunNames) -> int:
     """Every label of one image: a surface file and a ``meshing.csv`` row each, or a failure row
     (a label that cannot be meshed does not cost the others theirs). Returns the surfaces written."""
     from ..volumes.meshing import default_labels, overlap_depths, surface_of_label, with_overlap
@@ -70,7 +74,7 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) 
     if not wanted:
         _failure(args, failures, path, MeshingError(f"{path}: the volume holds no label (every voxel is 0)"))
     written, earlier = 0, []  # (surface, its row) of this image: a later label may touch it
-    for (value, bone), name in zip(wanted.items(), unique_names(wanted.values())):
+    for value, bone in wanted.items():
         try:
             if value not in present:
                 raise MeshingError(f"{path}: label {value} ({bone}) is not in the volume "
@@ -87,7 +91,7 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list) 
             earlier[i] = (other, row)
             if back > 0:
                 print(f"carpalspec: {path} [{other.bone}]: {other.notes[-1]}", file=sys.stderr, flush=True)
-        target = out / f"{stem}_{name}.{args.format}"
+        target = out / names.claim(f"{stem}_{bone}", f".{args.format}")
         save_mesh(target, surface.mesh)
         rows.append({**surface.row, "mesh": target.name})
         earlier.append((surface, rows[-1]))

@@ -6,7 +6,7 @@ import itertools
 import time
 from pathlib import Path
 
-from .._files import write_csv
+from .._files import RunNames, write_csv
 from ..errors import CarpalspecError
 from ..sensitivity.segmentation import PERTURBATIONS
 from ..sensitivity.tessellation import robustness_study
@@ -62,7 +62,8 @@ def run(args) -> int:
         spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
     except ValueError as exc:
         _usage_error(f"--cohort {exc}")
-    names = _output_names(files) if files else {}
+    run_names = RunNames(reserved=("robustness.csv", "noise_to_population.csv", "robustness_failures.csv"))
+    pngs = {path: run_names.claim(f"{name}_robustness", ".png") for path, name in _output_names(files).items()}
     rows, ratios, failures = [], [], []
 
     def keep(result, png, title, plot) -> list[dict]:
@@ -85,7 +86,7 @@ def run(args) -> int:
         (result, skipped), path = outcome.result, outcome.path
         for variant, reduction, reason in skipped:
             _failure(args, failures, f"{path} [{variant}, reduction {reduction:g}]", ValueError(reason))
-        keep(result, f"{names[path]}_robustness.png", path.name, plot_robustness)
+        keep(result, pngs[path], path.name, plot_robustness)
         for r in result:
             if r.variant == result[0].variant and r.reduction:
                 print(
@@ -98,12 +99,12 @@ def run(args) -> int:
             "across your subjects) for the noise in population SDs and the verdict on the GPS's robustness"
         )
     for image in images:
-        failures += _segmentation_robustness(args, image, labels, keep)
+        failures += _segmentation_robustness(args, image, labels, keep, run_names)
     _write_failures(out / "robustness.csv", failures)
     return 1 if failures else 0
 
 
-def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
+def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -> list[dict]:
     """The segmentation study of each label of one volume, beside the decimation of its surface."""
     from ..sensitivity.segmentation import VARIANT, segmentation_study
     from ..sensitivity.tessellation import robustness_study
@@ -147,7 +148,7 @@ def _segmentation_robustness(args, image: Path, labels, keep) -> list[dict]:
         decimated = [r for r in decimated if r.level]  # its reference is the unperturbed mask's, already first
         ratios = keep(
             result + decimated,
-            f"{volume_stem(image)}_{bone}_robustness.png",
+            names.claim(f"{volume_stem(image)}_{bone}_robustness", ".png"),
             f"{image.name} [{bone}]",
             plot_perturbations,
         )

@@ -11,6 +11,7 @@ from pathlib import Path
 from ..phantoms import write_phantom_cohort
 from ..study.analysis import PRIMARY_TESTS, StudyOptions
 from ..study.cohort import cohort_from_moore
+from ..study.folder import INCOMPLETE_NAME
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import _labels_option, _refuse_output, _say, _usage_error
 from .options import (
@@ -129,16 +130,7 @@ def run(args) -> int:
     from ..study.run import run_study
     from ..volumes.meshing import DEFAULT_TARGET_VERTICES
 
-    _check_coordinates(args)
-    _refuse_output("-o", args.output, [], folder=True)
-    noise = None
-    if args.segmentation_noise:
-        from ..study.noise import read_noise
-
-        try:
-            noise = read_noise(args.segmentation_noise)
-        except ValueError as exc:
-            _usage_error(f"--segmentation-noise {exc}")
+    noise = _checked_before_any_work(args)
     cohort, synthetic = _study_cohort(args)
     _say_cohort(args, cohort)
     params = GpsParameters(
@@ -170,8 +162,11 @@ def run(args) -> int:
         _say(args, f"--jobs {args.jobs}: using {jobs} (one per core and mesh)")
     with contextlib.ExitStack() as stack:
         client = None
-        if args.scheduler or args.workers:
-            client = stack.enter_context(dask_client(args.scheduler, args.workers))
+        workers = args.workers and worker_count(args.workers, len(cohort.rows))  # more only cost memory
+        if args.workers and workers < args.workers:
+            _say(args, f"--workers {args.workers}: starting {workers} (one per core and mesh)")
+        if args.scheduler or workers:
+            client = stack.enter_context(dask_client(args.scheduler, workers))
             _say(args, f"Dask cluster: {len(client.scheduler_info()['workers'])} workers")
         result = run_study(
             cohort,
@@ -199,6 +194,25 @@ def run(args) -> int:
     if result.n_failed:
         print(f"{result.n_failed} meshes failed: see {Path(args.output) / 'failures.csv'}")
     return 1 if result.n_failed else 0
+
+
+def _checked_before_any_work(args):
+    """What can be checked before the first spectrum: the options together, the output, the noise
+    table (returned), and whether the folder holds a run that stopped before its end."""
+    _check_coordinates(args)
+    _refuse_output("-o", args.output, [], folder=True)
+    noise = None
+    if args.segmentation_noise:
+        from ..study.noise import read_noise
+
+        try:
+            noise = read_noise(args.segmentation_noise)
+        except ValueError as exc:
+            _usage_error(f"--segmentation-noise {exc}")
+    if (Path(args.output) / INCOMPLETE_NAME).is_file():
+        print(f"carpalspec: {args.output} holds a study that stopped before its end: its files are replaced",
+              file=sys.stderr)  # fmt: skip
+    return noise
 
 
 class _StatisticsProgress:

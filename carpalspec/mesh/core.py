@@ -42,7 +42,10 @@ class Mesh:
     space: str = ""
 
     def __post_init__(self):
-        V = np.array(self.vertices, dtype=np.float64, order="C", copy=True)
+        given = np.asarray(self.vertices)
+        if given.dtype.kind not in "biuf":  # complex (the imaginary part would be dropped), text, objects
+            raise TypeError(f"{self.name}: vertices must be real numbers, got {given.dtype}")
+        V = np.array(given, dtype=np.float64, order="C", copy=True)
         F = np.asarray(self.faces)
         if V.ndim != 2 or V.shape[1] != 3:
             raise ValueError(f"{self.name}: vertices must have shape (n, 3), got {V.shape}")

@@ -91,6 +91,8 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
     Signature
         ``values`` (k,), with the eigenvalues, the area and the operators it came from.
     """
+    if not all(hasattr(spec, field) for field in ("values", "area", "stiffness")):  # a Mesh, a path, an array
+        raise TypeError(f"gps_signature takes a Spectrum (carpalspec.spectrum(mesh, k)), not a {type(spec).__name__}")
     lam = np.asarray(spec.values, dtype=np.float64)
     return Signature(
         gps_values(lam, spec.area, normalize),

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write, write_csv
+from .._files import atomic_write, read_regular, write_csv
 from ..provenance import package_versions
 from ..tables import OPERATOR_FIELDS, signature_columns
 from .gps import Signature, gps_values
@@ -139,11 +140,21 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
         if str(exc).startswith(str(path)):
             raise
         raise ValueError(f"{path}: not a signature table ({exc})") from None
-    except (OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:  # missing, torn, foreign
+    except (OSError, KeyError, TypeError, zipfile.BadZipFile, EOFError) as exc:  # missing, torn, foreign, short rows
         raise ValueError(f"{path}: not a signature table ({type(exc).__name__}: {exc})") from None
-    lams = np.asarray(lams, dtype=np.float64)
-    if lams.ndim != 2 or len(names) != len(lams) or len(areas) != len(lams) or not np.all(lams > 0):
-        raise ValueError(f"{path}: not a signature table (eigenvalues of {lams.shape}, or not all > 0)")
+    lams, areas = np.asarray(lams, dtype=np.float64), np.asarray(areas, dtype=np.float64)
+    if lams.ndim != 2 or lams.shape[1] == 0 or len(names) != len(lams) or areas.shape != (len(lams),):
+        raise ValueError(f"{path}: not a signature table (eigenvalues of shape {lams.shape}, {len(areas)} areas)")
+    # A spectrum: finite, positive, ascending eigenvalues of a surface of finite, positive area. NaN
+    # passes no comparison, so each bad row is found by what it is not.
+    bad = ~(np.all(np.isfinite(lams), axis=1) & np.all(lams > 0, axis=1) & np.all(np.diff(lams, axis=1) >= 0, axis=1))
+    bad |= ~(np.isfinite(areas) & (areas > 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{path}: row {i + 1} ({names[i]}) holds no spectrum: eigenvalues must be finite, positive and "
+            "ascending, the area finite and positive"
+        )
     record = read_provenance(path)
     labels = {what: record.get(what) for what in OPERATOR_FIELDS}
     out = []
@@ -157,8 +168,8 @@ def _read_table(path: Path):
     if path.suffix.lower() == ".npz":
         with np.load(path, allow_pickle=False) as data:
             return data["mesh"], np.asarray(data["area"], dtype=np.float64), data["eigenvalues"]
-    with open(path, newline="", encoding="utf-8-sig", errors="surrogateescape") as handle:
-        rows = list(csv.DictReader(handle))
+    text = read_regular(path, what="the signature table").decode("utf-8-sig", errors="surrogateescape")
+    rows = list(csv.DictReader(io.StringIO(text, newline="")))
     if not rows:
         raise ValueError(f"{path}: no rows")
     k = sum(1 for c in rows[0] if c.startswith("lambda_"))

@@ -23,6 +23,7 @@ from .._files import SYNTHETIC_COLUMN, truthy
 from .._repr import summarised
 from ..errors import CohortError
 from ..io import FORMATS
+from ..tables import computed_column
 
 _BONE_ALIASES = {
     "capitate": ("cap", "capitate", "os capitatum"),
@@ -161,6 +162,12 @@ def read_text(path) -> tuple[str, str]:
 
 
 def _read_table(path, notes=None) -> list[dict]:
+    """The rows of a manifest or demographics table, column names stripped and in lower case.
+
+    A name that two columns share once so written (``group`` and ``Group``) is refused: which one is
+    meant cannot be known. A column that carpalspec computes (``gps_7``, ``lambda_3``, ``area``: a
+    ``gps.csv`` used as a manifest) is dropped with a note: a coordinate of another run, taken for
+    this one's, would be a silently wrong number."""
     path = Path(path)
     if not path.is_file():
         raise CohortError(f"{path}: no such file")
@@ -172,11 +179,30 @@ def _read_table(path, notes=None) -> list[dict]:
         notes.append(note)
     reader = csv.DictReader(io.StringIO(text, newline=""))
     try:
-        rows = [{k.strip().lower(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+        header = [name.strip().lower() for name in (reader.fieldnames or []) if name]
+        twice = sorted({n for n in header if header.count(n) > 1})
+        if twice:
+            spellings = [name for name in reader.fieldnames or [] if name and name.strip().lower() in twice]
+            raise CohortError(
+                f"{path}: the columns {', '.join(map(repr, spellings))} are one name in another case or spacing; "
+                "keep one"
+            )
+        computed = [n for n in header if computed_column(n)]
+        rows = [
+            {
+                k.strip().lower(): (v or "").strip()
+                for k, v in row.items()
+                if k and not computed_column(k.strip().lower())
+            }
+            for row in reader
+        ]
     except csv.Error as exc:
         raise CohortError(f"{path}: line {reader.line_num}: not a CSV table ({exc})") from None
     if not rows:
         raise CohortError(f"{path}: no rows")
+    if computed and notes is not None:
+        shown = ", ".join(computed[:6]) + (f" and {len(computed) - 6} more" if len(computed) > 6 else "")
+        notes.append(f"{path}: ignored the columns that carpalspec computes ({shown}): each run computes its own")
     return rows
 
 
@@ -214,6 +240,11 @@ def _join(rows, demographics, group_column: str, source: str, notes: list) -> li
     missing = sorted({r["subject"] for r in rows} - set(table))
     if missing:
         raise CohortError(f"{source}: subjects without demographics in {demographics}: {', '.join(missing)}")
+    own = sorted(set(people[0]) & {"path", "side", "bone", "label"})
+    if own:  # the mesh's own side or bone, replaced by a person's: every row silently another mesh's
+        raise CohortError(
+            f"{demographics}: the column {', '.join(own)} would replace the meshes' own; rename it (e.g. dominant_side)"
+        )
     out = []
     for row in rows:
         extra = {k: v for k, v in table[row["subject"]].items() if k != "subject"}

@@ -7,6 +7,7 @@ A stage of its own so that tables can be computed and checked without drawing
 from __future__ import annotations
 
 import functools
+import gc
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,7 +17,7 @@ import numpy as np
 
 from .._repr import summarised
 from ..errors import CarpalspecError
-from ..viz.figure import DEFAULT_DPI, MAX_DPI  # no matplotlib yet: it is imported when a figure is drawn
+from ..viz.figure import DEFAULT_DPI, MAX_DPI, MAX_PIXELS  # no matplotlib yet: it is imported when a figure is drawn
 from .analysis import StudyOptions
 from .statistics import StudyStatistics
 
@@ -105,7 +106,8 @@ def draw_figures(
     jobs = sorted(jobs, key=lambda job: job.stem != "cohort")  # the cohort sheet takes longest
     draw = functools.partial(_draw, output=Path(os.path.abspath(output)), synthetic=synthetic, formats=formats, dpi=dpi)
     if workers <= 1 or len(jobs) < 2:
-        return [name for job in jobs for name in draw(job)]
+        drawn = [draw(job) for job in jobs]
+        return [n for names, _ in drawn for n in names], [n for _, notes in drawn for n in notes]
     from joblib import Parallel, delayed
 
     from .batch import in_folder, stop_workers
@@ -117,21 +119,28 @@ def draw_figures(
     finally:
         if not finished:  # interrupted or failed: no worker goes on writing into the folder
             stop_workers()
-    return [name for names in drawn for name in names]
+    return [n for names, _ in drawn for n in names], [n for _, notes in drawn for n in notes]
 
 
-def _draw(job: FigureJob, *, output: Path, synthetic: bool, formats, dpi: float) -> list[str]:
+def _draw(job: FigureJob, *, output: Path, synthetic: bool, formats, dpi: float) -> tuple[list[str], list[str]]:
     """One figure drawn and written (here or in a worker process, whose files go through the same
-    guarded layer, confined to ``output``), marked synthetic when it is; returns the names written."""
+    guarded layer, confined to ``output``), marked synthetic when it is; returns the names written
+    and a note when its resolution had to be lowered."""
     from .._files import writing_into
     from ..viz.figure import save_figure
 
     with writing_into(output, synthetic=synthetic):  # save_figure marks a synthetic figure
         fig = job.plot(*job.args, **job.kwargs)
         names = [f"{job.stem}.{suffix}" for suffix in dict.fromkeys(("png", *formats))]
-        for name in names:
-            save_figure(fig, output / name, dpi=min(dpi, job.max_dpi))
-    return names
+        asked = min(dpi, job.max_dpi)
+        used = min(save_figure(fig, output / name, dpi=asked) for name in names)
+        # A figure holds its raster (up to 0.2 GB at 1200 dpi) in reference cycles, freed only when the
+        # collector runs: a study's eight figures held together took 1.1 GB.
+        fig.clear()
+        del fig
+        gc.collect()
+    note = f"{job.stem}: drawn at {used:.0f} dpi, not {asked:g}: its raster holds at most {MAX_PIXELS / 1e6:.0f} Mpx"
+    return names, ([note] if used < asked - 0.5 else [])
 
 
 def cohort_sheet_cells(rows, results: dict) -> list:

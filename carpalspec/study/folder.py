@@ -9,11 +9,13 @@ earlier run's would look like this one's); ``study.json`` records the files writ
 
 from __future__ import annotations
 
+import io
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import SYNTHETIC_COLUMN, folder_lock, guarded, remove
+from .._files import SYNTHETIC_COLUMN, folder_lock, guarded, read_regular, remove
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..viz.figure import FIGURE_FORMATS
@@ -64,6 +66,32 @@ FILES = (
 STAGES = ("spectra", "tables", "figures", "local", "report")
 _FOLDER_FILES = {"distance_matrices/": "[!.]*_*.csv", "local/": "[!.]*"}  # what each listed folder holds
 LOCK_NAME = ".carpalspec-study.lock"
+INCOMPLETE_NAME = "study.incomplete.json"  # a run in progress, or one that stopped before its end
+FINISHED = ("study.json", "report.md", "report.html")  # written last: a folder with them is a finished study
+
+
+def begin_run(output: Path, command: str) -> str:
+    """Mark ``output`` as holding a run in progress, before any file of it is written: the earlier
+    run's record and report go (they would describe a folder whose tables change now), and
+    ``study.incomplete.json`` says what runs. Returns a note when the earlier run had itself stopped
+    before its end (its files are replaced), else ""."""
+    import time
+
+    from .._files import atomic_write, synthetic_output
+
+    marker = output / INCOMPLETE_NAME
+    earlier = marker.is_file() and not marker.is_symlink()
+    for name in FINISHED:
+        remove(output / name)
+    with atomic_write(marker) as handle:
+        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        json.dump({"command": command, "started": started, "synthetic": synthetic_output()}, handle)
+    return f"{output} held a study that had stopped before its end; its files are replaced" if earlier else ""
+
+
+def end_run(output: Path) -> None:
+    """The run finished: its record and report are written, the marker goes."""
+    remove(output / INCOMPLETE_NAME)
 
 
 def names(stage: str | None = None) -> tuple[str, ...]:
@@ -143,7 +171,7 @@ class StudyTables:
     record: dict  # study.json: parameters, options, versions, command, notes
 
 
-def read_study(folder) -> StudyTables:
+def read_study(folder, *, allow_incomplete: bool = False) -> StudyTables:
     """Load a study folder written by ``carpalspec study`` (or :func:`run_study`) into DataFrames.
 
     p-values and statistics are floats (NaN where a cell could not be tested), counts integers,
@@ -152,6 +180,9 @@ def read_study(folder) -> StudyTables:
     Parameters
     ----------
     folder : str or Path
+    allow_incomplete : bool
+        Read the tables of a study that stopped before its end (an interrupt, a full disk): what its
+        spectra stage kept (``gps.csv`` is written as the meshes finish), without its record.
 
     Returns
     -------
@@ -160,22 +191,34 @@ def read_study(folder) -> StudyTables:
     Raises
     ------
     CarpalspecError
-        When the folder holds no study.
+        When the folder holds no study, or one that stopped before its end (unless allowed).
     """
     import pandas as pd
 
     from ..tables import typed
 
     folder = Path(folder)
-    if not (folder / "report.md").is_file():
+    if (folder / INCOMPLETE_NAME).is_file() and not allow_incomplete:
+        raise CarpalspecError(
+            f"{folder}: the study that writes here stopped before its end (or is still running): its tables "
+            "may mix two runs. Run it again, or read what it wrote with read_study(folder, allow_incomplete=True)"
+        )
+    if not (folder / "report.md").is_file() and not (allow_incomplete and (folder / INCOMPLETE_NAME).is_file()):
         raise CarpalspecError(f"{folder}: not a carpalspec study folder (no report.md)")
+
+    def csv(path, **options):
+        """A table of the folder, a regular file parsed whole, or a sentence naming it."""
+        try:
+            data = read_regular(path, what="the table")
+            return pd.read_csv(io.BytesIO(data), encoding="utf-8", encoding_errors="surrogateescape", **options)
+        except (OSError, ValueError, UnicodeDecodeError) as exc:  # a FIFO, torn, foreign, not CSV
+            raise CarpalspecError(f"{path}: not a table of a study ({getattr(exc, 'strerror', None) or exc})") from None
 
     def table(name):
         path = folder / name
-        if not path.is_file():
+        if not os.path.lexists(path):
             return None
-        with open(path, newline="", encoding="utf-8", errors="surrogateescape") as handle:
-            frame = pd.read_csv(handle, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
+        frame = csv(path, dtype=_TEXT_COLUMNS, keep_default_na=False, na_values=[""])
         for c in frame.columns.intersection(list(_TEXT_COLUMNS)):
             frame[c] = frame[c].fillna("")
         return typed(frame)
@@ -183,15 +226,20 @@ def read_study(folder) -> StudyTables:
     matrices = {}
     for path in sorted((folder / "distance_matrices").glob("[!.]*_*.csv")):
         bone, _, side = path.stem.rpartition("_")
-        frame = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False).set_index("subject")
+        frame = csv(path, dtype={"subject": str}, keep_default_na=False)
         frame = frame.drop(columns=[SYNTHETIC_COLUMN], errors="ignore")  # the mark, not a subject
+        if "subject" not in frame or list(frame.columns[1:].astype(str)) != list(frame["subject"]):
+            raise CarpalspecError(f"{path}: not a distance matrix (its columns are not its rows' subjects)")
+        frame = frame.set_index("subject")
         frame.columns = frame.columns.astype(str)
         matrices[(bone, side)] = frame
     record_path = folder / "study.json"
     try:
-        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
-    except (ValueError, RecursionError, UnicodeDecodeError) as exc:  # torn, foreign, or nested beyond reading
+        record = json.loads(read_regular(record_path, what="the study record")) if record_path.exists() else {}
+    except (OSError, ValueError, RecursionError, UnicodeDecodeError) as exc:  # torn, foreign, nested beyond reading
         raise CarpalspecError(f"{record_path}: not a study record ({type(exc).__name__})") from None
+    if not isinstance(record, dict):
+        raise CarpalspecError(f"{record_path}: not a study record (a JSON {type(record).__name__}, not an object)")
     return StudyTables(
         folder, **{f.table: table(f.name) for f in FILES if f.table}, distance_matrices=matrices, record=record
     )

@@ -43,6 +43,17 @@ def read_noise(path):
             "(needs columns mesh, perturbation, rel_err_1, ...)"
         )
     frame = frame[~frame["perturbation"].isin(["none", "decimate"])].copy()
+    errors = [c for c in frame.columns if re.fullmatch(r"rel_err_\d+", str(c))]
+    for (
+        column
+    ) in errors:  # a relative error is a finite number >= 0: inf or text would make every coordinate "equivalent"
+        values = pd.to_numeric(frame[column], errors="coerce")
+        bad = ~(np.isfinite(values.to_numpy(dtype=float)) & (values.to_numpy(dtype=float) >= 0))
+        if bad.any():
+            line = int(frame.index[np.flatnonzero(bad)[0]]) + 2  # line 1 is the header
+            raise ValueError(f"{path}: line {line}, column {column}: {frame[column].iloc[np.flatnonzero(bad)[0]]!s} "
+                             "is not a relative error (a finite number >= 0)")  # fmt: skip
+        frame[column] = values
     if not len(frame):
         raise ValueError(f"{path}: holds no segmentation perturbation (only decimation?)")
 

@@ -34,8 +34,9 @@ from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
 from .batch import GpsParameters, worker_count
 from .cache import usable_cache
+from .cohort import Cohort
 from .figures import cohort_sheet_job, draw_figures, figure_jobs
-from .folder import names, output_lock, remove_stale
+from .folder import begin_run, end_run, names, output_lock, remove_stale
 from .noise import auto_coordinates
 from .progress import StudyBars, chained
 from .report_md import write_report
@@ -144,11 +145,18 @@ def run_study(
 
     Raises
     ------
+    TypeError
+        When ``cohort`` is not a :class:`~carpalspec.study.cohort.Cohort`.
     StudyBusyError
         When another study holds the folder.
     ValueError
         For a figure format or dpi out of range, before any work.
     """
+    if not isinstance(cohort, Cohort):
+        raise TypeError(
+            "run_study takes a Cohort (carpalspec.study.cohort_from_manifest(path), cohort_from_pattern, "
+            f"cohort_from_moore), not a {type(cohort).__name__}"
+        )
     output = Path(output)
     _check_figure_options(figure_formats, dpi)
     synthetic = bool(synthetic) or cohort.synthetic
@@ -200,9 +208,9 @@ def _study(
     on_step,
 ) -> StudyResult:
     rows = list(cohort.rows)
+    earlier = begin_run(output, command)  # until end_run: the folder says a run is in progress
     cache_dir, cache_note = usable_cache(cache_dir)
-    notes = list(cohort.notes) + ([cache_note] if cache_note else [])
-    # spectra
+    notes = list(cohort.notes) + [n for n in (earlier, cache_note) if n]
     results = compute_spectra(
         rows,
         params,
@@ -234,9 +242,11 @@ def _study(
             notes += not_drawn
     if results and figures:  # every figure at once, on the spectra's workers when there are some
         jobs.append(cohort_sheet_job(rows, results))
-        written += draw_figures(
-            output, jobs, synthetic=synthetic, formats=figure_formats, dpi=dpi, workers=worker_count(n_jobs, len(jobs))
+        workers = worker_count(n_jobs, len(jobs))
+        drawn, lowered = draw_figures(
+            output, jobs, synthetic=synthetic, formats=figure_formats, dpi=dpi, workers=workers
         )
+        written, notes = written + drawn, notes + lowered
     if table and options.local:
         from .local import write_local
 
@@ -249,16 +259,20 @@ def _study(
         notes.append("figures not drawn (--no-figures)")
     remove_stale(output, written + local_files, stages=("tables", "figures", "local"))
     files = [n for n in names() if n in written] + local_files + ["study.json", "report.html"]
-    # report
     record = {"format": "carpalspec study", "cohort": cohort.source, "synthetic": synthetic, "n_meshes": len(rows),
               "n_failed": len(failures), "parameters": dataclasses.asdict(params),
               "options": dataclasses.asdict(options), "versions": package_versions(), "command": command,
               "notes": notes, "files": files + ["report.md"]}  # fmt: skip
+    _write_record(output, record)
+    write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
+    end_run(output)
+    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+def _write_record(output: Path, record: dict) -> None:
     with atomic_write(output / "study.json") as handle:
         json.dump(record, handle, indent=1)
         handle.write("\n")
-    write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
-    return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
 
 
 @contextlib.contextmanager

@@ -82,9 +82,19 @@ def _finish(fig, path, new: bool, *, tight: bool = False):
 FIGURE_FORMATS = ("png", "pdf", "svg")  # raster for reports and slides, vector for papers
 DEFAULT_DPI = 300  # journals' resolution for line art and halftones; the figures are drawn at ~100
 MIN_DPI, MAX_DPI = 50, 1200  # below 50 text is unreadable; above 1200 a cohort sheet is gigapixels
+# A raster's pixels at most: matplotlib draws it whole in memory (4 bytes a pixel, and as much again
+# to encode the PNG), so 50 Mpx is ~0.4 GB at the peak. A page-wide figure (7 in) at 1200 dpi is 8400
+# px wide: 50 Mpx holds it at any height a page has; a wider figure is drawn at the dpi that fits.
+MAX_PIXELS = 50e6
 
 
-def save_figure(fig, path, *, dpi: float | None = None) -> None:
+def raster_dpi(fig, dpi: float) -> float:
+    """``dpi``, or the largest at which ``fig`` stays within :data:`MAX_PIXELS`."""
+    width, height = fig.get_size_inches()
+    return min(dpi, (MAX_PIXELS / (width * height)) ** 0.5)
+
+
+def save_figure(fig, path, *, dpi: float | None = None) -> float:
     """Write a figure atomically, its format from the suffix (which the temporary file keeps).
 
     Parameters
@@ -93,7 +103,13 @@ def save_figure(fig, path, *, dpi: float | None = None) -> None:
     path : str or Path
         ``.png``, ``.pdf``, ``.svg`` or any other format matplotlib writes.
     dpi : float, optional
-        The resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own.
+        The resolution of a PNG (and of the images inside a PDF or SVG); None: the figure's own. At
+        most the resolution at which the raster holds :data:`MAX_PIXELS`.
+
+    Returns
+    -------
+    float
+        The resolution written.
 
     Notes
     -----
@@ -106,8 +122,10 @@ def save_figure(fig, path, *, dpi: float | None = None) -> None:
             mark_synthetic(fig)
         key = {".png": "Description", ".pdf": "Subject", ".svg": "Description"}.get(Path(path).suffix.lower())
         metadata = {key: SYNTHETIC_MARK} if key else None
+    dpi = raster_dpi(fig, fig.get_dpi() if dpi is None else dpi)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi="figure" if dpi is None else dpi, metadata=metadata)
+        fig.savefig(tmp, dpi=dpi, metadata=metadata)
+    return dpi
 
 
 SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"

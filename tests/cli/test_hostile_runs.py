@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import hang_guard, read_until, wait_for_exit
 
-from carpalspec import Mesh, save_mesh
+from carpalspec import CarpalspecError, Mesh, read_study, save_mesh
 from carpalspec.cli import main
 from carpalspec.mesh import face_areas
 from carpalspec.phantoms import bone_phantom, icosphere
@@ -393,6 +393,8 @@ def test_sigterm_and_sigint_keep_what_was_computed_and_stop_the_workers(how, cod
         return
     rerun = subprocess.run(argv + ["-q"], capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0 and "144 of 144 meshes computed" in rerun.stdout
+    assert "holds a study that stopped before its end: its files are replaced" in rerun.stderr
+    assert read_study(out).record["n_meshes"] == 144  # finished: the mark of the stopped run is gone
     again = {r["path"]: r for r in table(out / "gps.csv")}
     assert all(again[r["path"]] == r for r in kept)  # the kept rows, bit for bit
 
@@ -409,6 +411,10 @@ def test_kill_9_tears_no_file_and_leaves_no_stale_lock(tmp_path):
             assert rows and len({len(r) for r in rows}) == 1, path
     with output_lock(out):  # taken at once: the killed study left no lock behind
         pass
+    # The folder says it holds a run that stopped: read_study refuses it, or reads what was kept.
+    with pytest.raises(CarpalspecError, match="stopped before its end .* may mix two runs"):
+        read_study(out)
+    assert len(read_study(out, allow_incomplete=True).gps) == len(table(out / "gps.csv")) > 0
 
 
 @pytest.fixture

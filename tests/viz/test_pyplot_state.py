@@ -119,12 +119,13 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     real = figure.save_figure
 
     def recording(fig, path, **options):
-        real(fig, path, **options)  # which marks a figure of synthetic data, whatever drew it
+        dpi = real(fig, path, **options)  # which marks a figure of synthetic data, whatever drew it
         saved[Path(path).name] = [t.get_text() for t in fig.texts]
         if Path(path).name == "p_curves.png":
             saved["p_curves legends"] = [
                 t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
             ]
+        return dpi
 
     monkeypatch.setattr(figure, "save_figure", recording)
     # --jobs 1: the figures drawn in this process, where save_figure is recorded (not on workers)

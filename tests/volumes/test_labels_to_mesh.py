@@ -31,7 +31,7 @@ def test_one_stem_in_two_folders_gives_two_files(tmp_path, capsys):
     argv = [str(a), str(b), "--labels", "2=scaphoid", "--target-vertices", "400", "--format", "ply", "-q"]
     assert main(["labels-to-mesh", *argv, "-o", str(out)]) == 0
     table = pd.read_csv(out / "meshing.csv")
-    assert meshed(out) == ["wrist-2_scaphoid.ply", "wrist_scaphoid.ply"]  # once: one file for both
+    assert meshed(out) == ["wrist_scaphoid-2.ply", "wrist_scaphoid.ply"]  # once: one file for both
     assert sorted(table["mesh"]) == meshed(out) and len(set(table["image"])) == 2
 
 

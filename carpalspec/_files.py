@@ -91,6 +91,45 @@ def marked_synthetic(synthetic: bool = True):
 SYNTHETIC_COLUMN = "synthetic"  # True on every row of a table derived from synthetic data
 
 
+_MESH_MARKS = {".vtp": b'Name="synthetic"', ".ply": b"SYNTHETIC", ".stl": b"SYNTHETIC", ".vtk": b"SYNTHETIC",
+               ".obj": b"SYNTHETIC"}  # fmt: skip
+_TABLE_LIMIT = 256 << 20  # a table read to find the mark: a GPS table of 100,000 meshes is ~100 MB
+
+
+def carries_synthetic_mark(path) -> bool:
+    """Whether a file says that it derives from synthetic data, as carpalspec marks what it writes: a
+    table with ``synthetic`` true on a row, a mesh with the ``synthetic`` field data (``.vtp``) or
+    ``SYNTHETIC`` in its header. A file that cannot be read carries none (its reader says why)."""
+    import csv
+    import io
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    try:
+        if suffix in _MESH_MARKS:
+            with open(regular(path), "rb") as handle:
+                return _MESH_MARKS[suffix] in handle.read(4096)  # the header, or the field data before the points
+        if suffix == ".csv":
+            text = read_own(path, limit=_TABLE_LIMIT).decode("utf-8-sig", errors="replace")
+            rows = csv.DictReader(io.StringIO(text, newline=""))
+            names = [n for n in rows.fieldnames or [] if n and n.strip().lower() == SYNTHETIC_COLUMN]
+            return bool(names) and any(truthy(row.get(names[0], "")) for row in rows)
+    except (OSError, csv.Error):
+        return False
+    return False
+
+
+def synthetic_inputs(paths) -> bool:
+    """Whether any file given, or any mesh or table inside a folder given, carries the synthetic mark."""
+    for path in map(Path, paths):
+        if path.is_dir():
+            if any(carries_synthetic_mark(p) for p in path.rglob("*") if p.suffix.lower() in (*_MESH_MARKS, ".csv")):
+                return True
+        elif carries_synthetic_mark(path):
+            return True
+    return False
+
+
 def truthy(value) -> bool:
     """A table cell's yes (``True``, ``true``, ``yes``, ``1``), as carpalspec and spreadsheets write it."""
     return str(value).strip().lower() in ("true", "yes", "1", "1.0")

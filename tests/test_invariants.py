@@ -30,8 +30,8 @@ import pandas as pd
 import pytest
 from conftest import hang_guard, oblique_affine, write_volume
 
-from carpalspec import save_mesh
-from carpalspec._files import SYNTHETIC_COLUMN, truthy
+from carpalspec import load_mesh, save_mesh
+from carpalspec._files import SYNTHETIC_COLUMN, marked_synthetic, truthy
 from carpalspec.cli import build_parser, main
 from carpalspec.cli.app import command_parsers, outputs
 from carpalspec.cli.options import PathValue
@@ -52,6 +52,9 @@ def make_inputs(root: Path) -> None:
     save_mesh(meshes / "a.stl", icosphere(1))  # 42 vertices: milliseconds a solve
     save_mesh(meshes / "b.stl", bone_phantom(1, level=2))
     save_mesh(meshes / "c.stl", bone_phantom(2, level=2))
+    with marked_synthetic():  # the same shapes as phantoms say they are (write_phantom_cohort's files)
+        for name in ("a", "b", "c"):
+            save_mesh(root / "in" / "phantoms" / f"{name}.vtp", load_mesh(meshes / f"{name}.stl"))
     labels = np.zeros((24, 20, 20), dtype=np.int16)
     grid = np.indices(labels.shape).transpose(1, 2, 3, 0) * 0.5
     labels[np.linalg.norm(grid - (5.5, 5.0, 5.0), axis=-1) < 3.5] = 2
@@ -124,6 +127,18 @@ RECIPES = {
     "study": Recipe(("study", *STUDY, "--jobs", "1", "-o", "out/results"), synthetic=True),
 }
 CHEAP = sorted(set(RECIPES) - {"study"})  # the study's link cases have their own test (it takes seconds)
+
+
+def on_phantoms(recipe: Recipe) -> Recipe | None:
+    """The recipe on the phantoms' files instead of plain meshes (None where it reads no mesh)."""
+    if not any(a.startswith("in/meshes") for a in recipe.argv):
+        return None
+    argv = tuple(a.replace("in/meshes", "in/phantoms").replace(".stl", ".vtp") for a in recipe.argv)
+    return Recipe(argv, synthetic=True)
+
+
+RUNS = {**{(c, "as given"): r for c, r in RECIPES.items()},
+        **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)}}  # fmt: skip
 
 
 def output_paths(argv, root: Path) -> list[Path]:
@@ -335,9 +350,9 @@ def test_hostile_values_are_refused_before_any_work(command, option, tmp_path, c
 MEMORY_CEILING = 1.5 * 2**30
 
 
-@pytest.mark.parametrize("command", sorted(RECIPES))
-def test_a_run_changes_nothing_outside_its_outputs(command, tmp_path):
-    recipe = RECIPES[command]
+@pytest.mark.parametrize("command, inputs", sorted(RUNS))
+def test_a_run_changes_nothing_outside_its_outputs(command, inputs, tmp_path):
+    recipe = RUNS[(command, inputs)]
     make_inputs(tmp_path)
     roots = output_paths(recipe.argv, tmp_path)
     before = snapshot(tmp_path, roots)
@@ -348,9 +363,13 @@ def test_a_run_changes_nothing_outside_its_outputs(command, tmp_path):
     files = written(roots)
     assert files, f"{command} wrote nothing into {roots}"
     assert not [p for p in files if ".tmp" in p.name], "a temporary file was left behind"
+    results = [p for p in files if not own_file(p, roots)]
     if recipe.synthetic:
-        unmarked = [str(p.relative_to(tmp_path)) for p in files if not own_file(p, roots) and not marked(p)]
+        unmarked = [str(p.relative_to(tmp_path)) for p in results if not marked(p)]
         assert not unmarked, f"{command}: results of synthetic input without the mark: {unmarked}"
+    else:  # and only those: real data are never called synthetic
+        wrongly = [str(p.relative_to(tmp_path)) for p in results if marked(p)]
+        assert not wrongly, f"{command}: results of real input marked synthetic: {wrongly}"
     assert peak < MEMORY_CEILING, f"{command}: {peak / 2**30:.2f} GB resident"
 
 
@@ -507,3 +526,130 @@ def test_outputs_of_odd_names(command, kind, tmp_path, capsys):
     assert code == 0, err[-1000:]
     assert_unchanged(before, snapshot(tmp_path, roots))
     assert written(roots)
+
+
+@pytest.mark.parametrize("kind", sorted(ODD_NAMES))
+@pytest.mark.parametrize("command", sorted(RECIPES))
+def test_inputs_of_odd_names(command, kind, tmp_path, capsys):
+    """Inputs in a folder named in any script, or with bytes that are not UTF-8, are read, and every
+    name they give (a table's path column, a figure's title) is said, never a crash."""
+    argv = RECIPES[command].argv
+    if command == "study":  # the study's inputs are its phantoms, written into -o: an odd -o is the case
+        argv = _with_output((*argv, "--no-figures", "-q"), lambda o: str(Path(ODD_NAMES[kind]) / Path(o).name))
+    make_inputs(tmp_path)
+    (tmp_path / "in").rename(tmp_path / ODD_NAMES[kind])
+    argv = tuple(a.replace("in/", ODD_NAMES[kind] + "/", 1) if a.startswith("in/") else a for a in argv)
+    code, out, err = run_here(argv, tmp_path, capsys)
+    assert code == 0, err[-1000:]
+    assert written(output_paths(argv, tmp_path))
+
+
+# -- properties: any value, any name, any table --------------------------------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+PROPERTY = settings(max_examples=40, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
+ANY_TEXT = st.one_of(
+    st.text(max_size=12),  # any script, control characters included
+    st.sampled_from(["nan", "NaN", "inf", "-inf", "1e999", "-0", "0x10", "1_000", " 3 ", "1e-400", "2,", ",", "-"]),
+    st.integers(-(10**15), 10**15).map(str),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+)
+
+
+@pytest.mark.parametrize("command, option", list(_hostile_cases()))
+def test_any_value_is_refused_by_the_parser_or_is_a_finite_value_in_range(command, option):
+    """Whatever text an option is given, the parser refuses it (exit 2) or parses a value: a number
+    parsed is finite, and a text one has no control character. Never another exception."""
+    action = next(a for a in COMMANDS[command]._actions if option in a.option_strings)
+
+    @PROPERTY
+    @given(ANY_TEXT)
+    def check(text):
+        try:
+            value = action.type(text)
+        except (argparse.ArgumentTypeError, ValueError, TypeError):  # what argparse turns into exit 2
+            return
+        values = value if isinstance(value, tuple) else tuple(value.values()) if isinstance(value, dict) else (value,)
+        for v in values:
+            if isinstance(v, float):
+                assert np.isfinite(v), (option, text, value)
+            elif isinstance(v, str):
+                assert not any(ord(c) < 32 or ord(c) == 127 for c in v), (option, text, value)
+
+    check()
+
+
+NAMES = st.text(st.characters(exclude_categories=("Cs",)), min_size=1, max_size=10).filter(
+    lambda t: t.strip() == t and t.strip()
+)
+
+
+def test_any_names_in_a_manifest_are_kept_and_land_inside_the_output(tmp_path, capsys):
+    """Subjects and groups named in any script, with separators, quotes, commas and dots: the study runs,
+    its tables hold the names exactly (read back), and nothing is written outside -o."""
+    meshes = tmp_path / "meshes"
+    for i in range(4):
+        save_mesh(meshes / f"m{i}.stl", bone_phantom(i + 1, level=1))
+
+    @settings(max_examples=8, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
+    @given(
+        st.lists(NAMES, min_size=4, max_size=4, unique_by=lambda t: t.casefold()),
+        st.lists(NAMES, min_size=2, max_size=2, unique=True),
+    )
+    def check(subjects, groups):
+        from carpalspec import read_study
+
+        run = tmp_path / "run"
+        if run.exists():
+            import shutil
+
+            shutil.rmtree(run)
+        run.mkdir()
+        rows = [{"path": str(meshes / f"m{i}.stl"), "subject": s, "group": groups[i % 2], "side": "right",
+                 "bone": "lunate"} for i, s in enumerate(subjects)]  # fmt: skip
+        pd.DataFrame(rows).to_csv(run / "m.csv", index=False)
+        before = snapshot(tmp_path, [run / "out"])
+        argv = ["study", "--manifest", str(run / "m.csv"), *STUDY, "--jobs", "1", "--no-figures", "--no-cache", "-q"]
+        code, out, err = run_here([*argv, "-o", str(run / "out")], tmp_path, capsys)
+        assert code == 0, err[-800:]
+        assert_unchanged(before, snapshot(tmp_path, [run / "out"]))
+        gps = read_study(run / "out").gps
+        assert sorted(gps["subject"]) == sorted(subjects) and set(gps["group"]) == set(groups)
+
+    check()
+
+
+CELLS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=6), st.sampled_from(["", "RIGHT", "R", "l"])
+)
+
+
+def test_any_gps_table_gives_power_or_one_sentence(tmp_path, capsys):
+    """A GPS table damaged cell by cell (numbers of every kind, text, empty cells, sides spelled any
+    way): power answers, or exits 2 with one sentence naming the table; never a traceback."""
+    rng = np.random.default_rng(0)
+    rows = [{"subject": f"{g}{i}", "group": g, "side": "right", "bone": "lunate",
+             **{f"gps_{j}": 0.1 + 0.01 * rng.standard_normal() for j in (1, 2, 3)}}
+            for g in "fm" for i in range(6)]  # fmt: skip
+
+    columns = st.sampled_from(["gps_1", "gps_3", "side", "bone", "subject"])
+
+    @settings(max_examples=25, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
+    @given(st.lists(st.tuples(st.integers(0, 11), columns, CELLS), min_size=1, max_size=3))
+    def check(damage):
+        table = pd.DataFrame(rows).astype(object)
+        for row, column, value in damage:
+            table.loc[row, column] = value
+        table.to_csv(tmp_path / "gps.csv", index=False)
+        argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "3", "--sizes", "5"]
+        code, out, err = run_here([*argv, "--simulations", "20", "-q", "-o", str(tmp_path / "p")], tmp_path, capsys)
+        assert code in (0, 2), err
+        if code == 2:
+            assert err.startswith("carpalspec: ") and "gps.csv" in err and err.count("\n") == 1, err
+
+    check()

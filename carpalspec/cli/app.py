@@ -13,7 +13,7 @@ import shlex
 import signal
 import sys
 
-from .._files import writing_into
+from .._files import synthetic_inputs, writing_into
 from .._version import __version__
 from ..errors import CarpalspecError
 from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
@@ -57,15 +57,22 @@ def command_parsers(parser: argparse.ArgumentParser) -> dict:
     return dict(sub.choices)
 
 
-def outputs(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
-    """``(folders, tables)``: the outputs the command line names, found by their options' type
-    (:class:`~carpalspec.cli.options.PathValue`); the command writes there and nowhere else."""
-    folders, tables = [], []
+def paths_named(parser: argparse.ArgumentParser, args) -> dict[str, list]:
+    """The files and folders the command line names, by their role (``input``, ``folder``, ``table``),
+    found by their options' type (:class:`~carpalspec.cli.options.PathValue`)."""
+    named: dict[str, list] = {"input": [], "folder": [], "table": []}
     for action in command_parsers(parser)[args.command]._actions:
         role, value = getattr(action.type, "role", None), getattr(args, action.dest, None)
-        if role in ("folder", "table") and value:
-            (folders if role == "folder" else tables).append(value)
-    return folders, tables
+        if role in named and value:
+            named[role] += value if isinstance(value, list) else [value]
+    return named
+
+
+def outputs(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
+    """``(folders, tables)``: the outputs the command line names; the command writes there and
+    nowhere else."""
+    named = paths_named(parser, args)
+    return named["folder"], named["table"]
 
 
 def _open_standard_streams() -> None:
@@ -117,7 +124,11 @@ def main(argv=None) -> int:
             stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.folders, args.tables = outputs(parser, args)
+    named = paths_named(parser, args)
+    args.folders, args.tables = named["folder"], named["table"]
+    # Results of synthetic input say so in every file, whatever the command (a phantom mesh, a table
+    # of phantoms' GPS).
+    args.synthetic = synthetic_inputs(named["input"])
     args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
@@ -129,7 +140,7 @@ def main(argv=None) -> int:
     verbosity = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logger.setLevel(logging.ERROR if args.quiet else verbosity)
     try:
-        with writing_into(*args.folders, tables=args.tables):  # nothing outside the outputs named
+        with writing_into(*args.folders, tables=args.tables, synthetic=args.synthetic):  # nothing outside them
             return args.func(args)
     except CarpalspecError as exc:
         print(f"carpalspec: {exc}", file=sys.stderr)

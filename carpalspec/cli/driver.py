@@ -102,7 +102,11 @@ def _outcome(compute, args, path: Path, in_worker: bool) -> MeshOutcome:
     start = time.perf_counter()
     # A worker writes where the command may (its outputs), on one BLAS thread (2 workers x 2 threads
     # oversubscribe the cores).
-    confined = writing_into(*args.folders, tables=args.tables) if in_worker else contextlib.nullcontext()
+    confined = (
+        writing_into(*args.folders, tables=args.tables, synthetic=args.synthetic)
+        if in_worker
+        else contextlib.nullcontext()
+    )
     with confined, one_blas_thread() if in_worker else contextlib.nullcontext():
         try:
             result = compute(args, path)

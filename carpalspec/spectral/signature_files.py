@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write, read_regular, write_csv
+from .._files import SYNTHETIC_COLUMN, atomic_write, read_regular, synthetic_output, write_csv
 from ..provenance import package_versions
 from ..tables import OPERATOR_FIELDS, signature_columns
 from .gps import Signature, gps_values
@@ -73,7 +73,10 @@ def save_signatures(path, signatures, *, provenance: dict | None = None) -> None
         if len(values) > 1:
             raise ValueError(f"one table holds signatures of different {what}: {', '.join(sorted(values))}")
         labels[what] = values.pop() if values else None
-    record = json.dumps({"k": k, **labels, **(provenance or {}), "versions": package_versions()}, indent=1, default=str)
+    fields = {"k": k, **labels, **(provenance or {}), "versions": package_versions()}
+    if synthetic_output():  # the table of phantoms says so in its record too
+        fields[SYNTHETIC_COLUMN] = True
+    record = json.dumps(fields, indent=1, default=str)
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".npz"):
         raise ValueError(f"{path}: signatures are saved as .csv or .npz")

@@ -13,13 +13,14 @@ trapezoid triquetrum metacarpal1 .. metacarpal5 radius ulna``, sides
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import SYNTHETIC_COLUMN, truthy
+from .._files import SYNTHETIC_COLUMN, carries_synthetic_mark, truthy
 from .._repr import summarised
 from ..errors import CohortError
 from ..io import FORMATS
@@ -119,10 +120,13 @@ class Cohort:
     mirror_left: bool = False
     notes: tuple = ()  # what the user should know about how the tables were read
 
-    @property
+    @functools.cached_property
     def synthetic(self) -> bool:
-        """Whether any row is marked synthetic (``synthetic`` true or yes: the phantom cohort's manifest)."""
-        return any(truthy(r.get(SYNTHETIC_COLUMN, "")) for r in self.rows)
+        """Whether any row is marked synthetic (``synthetic`` true or yes: the phantom cohort's manifest),
+        or any mesh file says so itself (the phantoms carry the mark, whatever table lists them)."""
+        return any(truthy(r.get(SYNTHETIC_COLUMN, "")) for r in self.rows) or any(
+            carries_synthetic_mark(r["path"]) for r in self.rows
+        )
 
     def summary(self) -> dict:
         """Mesh counts per ``(bone, side, group)``."""

@@ -16,6 +16,11 @@ from .cohort import canonical_bone, canonical_side
 
 __all__ = ["read_gps_table"]
 
+# A GPS coordinate is 1/sqrt(lambda_i A) > 0. One of 1e6 would mean lambda A = 1e-12: a surface a
+# million times longer than wide, no bone; beyond it a cell is a typo or another quantity (and its
+# square overflows the statistics' covariance long before the largest float).
+GPS_CEILING = 1e6
+
 
 def read_gps_table(path, *, required=("bone", "side", "group")):
     """A GPS table (a study's ``gps.csv``) read with its schema checked, and whether it is synthetic.
@@ -23,8 +28,8 @@ def read_gps_table(path, *, required=("bone", "side", "group")):
     Checked, each refusal a ``ValueError`` naming the file, the line and the column: a readable CSV
     with no column named twice and the ``required`` ones present; coordinates ``gps_1 .. gps_k`` with
     none missing between them (a ``gps_7`` beside ``gps_1 .. gps_5`` is not a coordinate of the same
-    solve), every one a finite number; bones and sides in the vocabulary (``RIGHT``, ``R`` and ``right``
-    are one side); no subject with two rows of one bone and side.
+    solve), every one a number in (0, :data:`GPS_CEILING`); bones and sides in the vocabulary
+    (``RIGHT``, ``R`` and ``right`` are one side); no subject with two rows of one bone and side.
 
     Parameters
     ----------
@@ -60,11 +65,13 @@ def read_gps_table(path, *, required=("bone", "side", "group")):
     for i in numbers:
         column = f"gps_{i}"
         values = pd.to_numeric(cells[column], errors="coerce").to_numpy(dtype=float)
-        bad = np.flatnonzero(~np.isfinite(values))
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(~(np.isfinite(values) & (values > 0) & (values < GPS_CEILING)))
         if len(bad):
             text = cells[column].iloc[bad[0]]
             what = f"{text!r} is" if text.strip() else "an empty cell is"
-            raise ValueError(f"{path}: line {bad[0] + 2}, column {column}: {what} not a finite number")  # 1: header
+            line, allowed = bad[0] + 2, f"a number in (0, {GPS_CEILING:g})"  # line 1 is the header
+            raise ValueError(f"{path}: line {line}, column {column}: {what} not a GPS coordinate ({allowed})")
         table[column] = values
     for column, canonical in (("bone", canonical_bone), ("side", canonical_side)):
         if column not in table.columns:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_path, readable
+from .._files import atomic_path, readable, synthetic_output
 from ..mesh import to_polydata
 from ..spectral.reconstruct import EigenBasis, eigenbasis
 
@@ -139,8 +139,7 @@ def render_bone(
             return scene
         if path is None:
             return np.asarray(scene.screenshot(return_img=True))[..., :3]
-        with atomic_path(path) as tmp:
-            scene.screenshot(str(tmp))
+        _write_png(scene, path)
     finally:
         if not plotter:
             scene.close()
@@ -210,8 +209,24 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
             scene.add_text(readable(title), font_size=8, position="upper_left")
         if path is None:
             return np.asarray(scene.screenshot(return_img=True))[..., :3]
-        with atomic_path(path) as tmp:
-            scene.screenshot(str(tmp))
+        _write_png(scene, path)
     finally:
         scene.close()
     return Path(path)
+
+
+def _write_png(scene, path) -> None:
+    """The scene's picture as a PNG, atomically. Python writes the file (VTK's writers take UTF-8
+    names only); a render of synthetic data says so on its face and in the PNG's metadata."""
+    from matplotlib.image import imsave
+
+    from ..viz.figure import SYNTHETIC_MARK
+
+    metadata = None
+    if synthetic_output():
+        scene.subplot(0, 0)
+        scene.add_text(SYNTHETIC_MARK, font_size=9, color="red", position="lower_right")
+        metadata = {"Description": SYNTHETIC_MARK}
+    image = np.asarray(scene.screenshot(return_img=True))[..., :3]
+    with atomic_path(path) as tmp:
+        imsave(tmp, image, format="png", metadata=metadata)

@@ -234,7 +234,7 @@ def _table(tmp_path, edit):
     [
         (
             lambda rows: [{**r, "gps_2": "n/a"} if i == 3 else r for i, r in enumerate(rows)],
-            "column gps_2: 'n/a' is not a finite number",
+            "column gps_2: 'n/a' is not a GPS coordinate",
         ),
         (
             lambda rows: [{**r, "gps_2": ""} if i == 3 else r for i, r in enumerate(rows)],
@@ -242,7 +242,7 @@ def _table(tmp_path, edit):
         ),
         (
             lambda rows: [{**r, "gps_1": float("inf")} if i == 0 else r for i, r in enumerate(rows)],
-            "line 2, column gps_1: 'inf' is not a finite number",
+            "line 2, column gps_1: 'inf' is not a GPS coordinate",
         ),
         (lambda rows: [{**r, **{f"gps_{j}": 0.1 for j in range(1, 5)}} for r in rows], "covariance of the 3"),
         (lambda rows: [{**rows[0], "subject": r["subject"], "group": r["group"]} for r in rows], "is singular"),

@@ -653,3 +653,27 @@ def test_any_gps_table_gives_power_or_one_sentence(tmp_path, capsys):
             assert err.startswith("carpalspec: ") and "gps.csv" in err and err.count("\n") == 1, err
 
     check()
+
+
+def test_the_threat_model_states_the_ceilings_the_parser_holds():
+    """The docs' table of ceilings is the parser's: each option's largest value passes, one more is
+    refused, as the page says."""
+    from carpalspec.cli.options import MAX_EIGENPAIRS, MAX_PERMUTATIONS, MAX_VERTICES, MAX_WORKERS
+    from carpalspec.cli.study import MAX_PHANTOM_SUBJECTS
+    from carpalspec.viz.figure import MAX_DPI, MAX_PIXELS
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "guide" / "threat_model.md").read_text()
+    stated = {"-k": MAX_EIGENPAIRS, "--jobs": MAX_WORKERS, "--permutations": MAX_PERMUTATIONS,
+              "--target-vertices": MAX_VERTICES, "--subjects": MAX_PHANTOM_SUBJECTS, "--dpi": MAX_DPI}  # fmt: skip
+    for option, ceiling in stated.items():
+        row = next(line for line in page.splitlines() if line.startswith(f"| `{option}`"))
+        assert f"{ceiling:,}" in row or str(ceiling) in row, (option, ceiling, row)
+        argv = ["study", option] if option != "-k" else ["study", "-k"]
+        assert getattr(PARSER.parse_args([*argv, str(ceiling)]), PARSER_DEST[option]) == ceiling
+        with pytest.raises(SystemExit):
+            PARSER.parse_args([*argv, str(ceiling + 1)])
+    assert f"{MAX_PIXELS / 1e6:.0f} Mpx" in page
+
+
+PARSER_DEST = {"-k": "k", "--jobs": "jobs", "--permutations": "permutations", "--target-vertices": "target_vertices",
+               "--subjects": "subjects", "--dpi": "dpi"}  # fmt: skip

@@ -111,6 +111,7 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     meshes (the same phantoms, not listed as synthetic) carries no mark."""
     import pandas as pd
 
+    from carpalspec import load_mesh, save_mesh
     from carpalspec.cli import main
     from carpalspec.phantoms import write_phantom_cohort
     from carpalspec.viz import figure
@@ -138,6 +139,16 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     assert {"right", "left", "p = 0.05"} <= set(saved["p_curves legends"])
     saved.clear()
     manifest = write_phantom_cohort(tmp_path / "meshes", n_per_group=3, bones=("lunate",), level=2)
-    pd.read_csv(manifest).drop(columns="synthetic").to_csv(manifest, index=False)  # a user's own cohort
+    table = pd.read_csv(manifest)
+    table.drop(columns="synthetic").to_csv(manifest, index=False)
+    for name in table["path"]:  # the same shapes saved as a user's own meshes: no mark in the files either
+        path = tmp_path / "meshes" / name
+        save_mesh(path, load_mesh(path))
     assert main(["study", "--manifest", str(manifest), *argv[4:], "-o", str(tmp_path / "manifest")]) == 0
     assert saved and not any(figure.SYNTHETIC_MARK in texts for name, texts in saved.items() if name.endswith(".png"))
+    # and the phantoms' own files keep the mark whatever table lists them
+    saved.clear()
+    phantoms = write_phantom_cohort(tmp_path / "again", n_per_group=3, bones=("lunate",), level=2)
+    pd.read_csv(phantoms).drop(columns="synthetic").to_csv(phantoms, index=False)
+    assert main(["study", "--manifest", str(phantoms), *argv[4:], "-o", str(tmp_path / "laundered")]) == 0
+    assert all(figure.SYNTHETIC_MARK in saved[name] for name in saved if name.endswith(".png"))

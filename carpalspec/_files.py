@@ -62,8 +62,8 @@ def writing_into(*folders, tables=(), synthetic: bool | None = None):
     """
     outer = _ROOTS.get()
     mark = (outer.synthetic if outer else False) if synthetic is None else bool(synthetic)
-    absolute = lambda paths: tuple(Path(os.path.abspath(p)) for p in paths)  # noqa: E731
-    token = _ROOTS.set(Confinement(absolute(folders), absolute(tables), mark))
+    folders, tables = (tuple(Path(os.path.abspath(p)) for p in paths) for paths in (folders, tables))
+    token = _ROOTS.set(Confinement(folders, tables, mark))
     try:
         yield
     finally:
@@ -109,8 +109,8 @@ def carries_synthetic_mark(path) -> bool:
         if suffix in _MESH_MARKS:
             with open(regular(path), "rb") as handle:
                 return _MESH_MARKS[suffix] in handle.read(4096)  # the header, or the field data before the points
-        if suffix == ".csv":
-            text = read_own(path, limit=_TABLE_LIMIT).decode("utf-8-sig", errors="replace")
+        if suffix == ".csv" and os.stat(regular(path)).st_size <= _TABLE_LIMIT:
+            text = read_regular(path).decode("utf-8-sig", errors="replace")
             rows = csv.DictReader(io.StringIO(text, newline=""))
             names = [n for n in rows.fieldnames or [] if n and n.strip().lower() == SYNTHETIC_COLUMN]
             return bool(names) and any(truthy(row.get(names[0], "")) for row in rows)
@@ -120,10 +120,11 @@ def carries_synthetic_mark(path) -> bool:
 
 
 def synthetic_inputs(paths) -> bool:
-    """Whether any file given, or any mesh or table inside a folder given, carries the synthetic mark."""
+    """Whether any file given, or any mesh inside a folder given (what a command reads of a folder),
+    carries the synthetic mark."""
     for path in map(Path, paths):
         if path.is_dir():
-            if any(carries_synthetic_mark(p) for p in path.rglob("*") if p.suffix.lower() in (*_MESH_MARKS, ".csv")):
+            if any(carries_synthetic_mark(p) for p in path.rglob("*") if p.suffix.lower() in _MESH_MARKS):
                 return True
         elif carries_synthetic_mark(path):
             return True

@@ -677,3 +677,14 @@ def test_the_threat_model_states_the_ceilings_the_parser_holds():
 
 PARSER_DEST = {"-k": "k", "--jobs": "jobs", "--permutations": "permutations", "--target-vertices": "target_vertices",
                "--subjects": "subjects", "--dpi": "dpi"}  # fmt: skip
+
+
+def test_the_largest_dpi_stays_within_memory(tmp_path):
+    """--dpi 1200, the documented maximum, on the smallest study: each figure at most 50 Mpx and freed
+    once written (once: 1.23 GB resident for eight figures held together)."""
+    argv = ("study", *STUDY, "--jobs", "1", "--no-cache", "-q", "--dpi", "1200", "-o", "out")
+    run, peak = run_child(argv, tmp_path)
+    assert run.returncode == 0, run.stderr[-1000:]
+    assert peak < 1 * 2**30, f"{peak / 2**30:.2f} GB resident"  # 0.68 GB measured
+    notes = json.loads((tmp_path / "out" / "study.json").read_text())["notes"]
+    assert any(n.startswith("figure4: drawn at") and "at most 50 Mpx" in n for n in notes), notes

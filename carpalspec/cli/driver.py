@@ -177,12 +177,11 @@ def _spectrum_options(args) -> dict:
     return {"stiffness": args.stiffness, "mass": args.mass, "tol": args.tol}
 
 
-def _output_names(files, names: RunNames | None = None) -> dict:
-    """Output name (PNG, VTP) per mesh file, unique across the run (``names``, when the run names other
-    files too): its stem, or, where two stems collide, its path below the files' common folder with
-    '_' for '/' (S01/LeftIV/sca.iv -> S01_LeftIV_sca), and ``-2``, ``-3`` where even those collide
-    (``sca.stl`` beside ``sca.ply``)."""
-    names = RunNames() if names is None else names
+def _output_names(files) -> dict:
+    """Output name (PNG, VTP) per mesh file, unique across the run: its stem, or, where two stems
+    collide, its path below the files' common folder with '_' for '/' (S01/LeftIV/sca.iv ->
+    S01_LeftIV_sca), and ``-2``, ``-3`` where even those collide (``sca.stl`` beside ``sca.ply``)."""
+    names = RunNames()
     stems = [f.stem for f in files]
     # Absolute, not resolved: naming follows no link (a link loop among the inputs is that mesh's failure).
     root = Path(os.path.commonpath([os.path.dirname(os.path.abspath(f)) for f in files])) if files else Path()

@@ -136,16 +136,21 @@ def test_study_command_on_a_local_cluster(tmp_path, capsys):
             "--coordinates",
             "3",
             "--workers",
-            "2",
+            "48",
             "--classifier-permutations",
             "5",
             "-o",
             str(tmp_path),
-            "-q",
         ]
     )
     assert code == 0
-    assert "12 of 12 meshes computed" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "12 of 12 meshes computed" in out.out
+    from carpalspec.study.batch import default_jobs
+
+    started = min(48, default_jobs(), 12)  # once: 48 workers started for 12 meshes on 2 cores
+    assert f"--workers 48: starting {started} (one per core and mesh)" in out.err
+    assert f"Dask cluster: {started} workers" in out.err
 
 
 def test_unreachable_scheduler_is_a_clear_error():

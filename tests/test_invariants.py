@@ -344,9 +344,10 @@ def test_hostile_values_are_refused_before_any_work(command, option, tmp_path, c
 
 # -- every command's run: nothing outside its outputs, honest, marked, bounded ----------------------------
 
-# Peak resident memory of one command on the sandbox's small inputs: 0.4-0.6 GB measured (numpy,
-# scipy, VTK and matplotlib loaded); 1.5 GB leaves room for the libraries' growth and catches a run
-# that sizes something by an option instead of by its work (the 1200-dpi figures once took 1.3 GB).
+# Peak resident memory of one command on the sandbox's small inputs: 0.25-0.41 GB measured (numpy,
+# scipy, VTK and matplotlib loaded; render's off-screen VTK the most); 1.5 GB leaves room for the
+# libraries' growth and catches a run that sizes something by an option instead of by its work (the
+# 1200-dpi figures once took 1.2 GB).
 MEMORY_CEILING = 1.5 * 2**30
 
 

@@ -145,6 +145,19 @@ def write_mha(path, labels, lps_affine, *, compressed=False, data_file=None):
         (path.parent / data_file).write_bytes(body)
 
 
+def run_cli(argv, capsys) -> tuple[int, str, str]:
+    """Exit code, stdout and stderr of the command line run in this process (argparse's usage
+    errors are exit 2)."""
+    from carpalspec.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
 def read_until(stream, done) -> list[str]:
     """Lines of a child's text ``stream`` up to the first one for which ``done(line)`` holds (an
     event to wait for instead of a clock); the child ending first is a failure saying what it wrote."""

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import oblique_affine, write_volume
+from conftest import run_cli as run
 
 from carpalspec import CarpalspecError, read_study, save_mesh
-from carpalspec.cli import main
 from carpalspec.phantoms import bone_phantom
 from carpalspec.study.batch import GpsParameters, MeshGps
 from carpalspec.study.cache import read_entry, write_entry
@@ -18,15 +18,6 @@ from carpalspec.study.gps_table import read_gps_table
 
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5", "--jobs", "1"]
 STUDY += ["--no-figures", "--no-cache", "-q"]
-
-
-def run(argv, capsys):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def manifest(folder, **extra):

@@ -399,6 +399,28 @@ def folder_lock(folder: Path, name: str, what: str):
         yield  # the lock goes with the file's closing
 
 
+def begin_marked_run(folder: Path, marker: str, command: str, finished=()) -> bool:
+    """Mark ``folder`` as holding a run in progress, before the run writes anything else: the
+    ``finished`` files of the earlier run go (they would describe a folder whose files change now)
+    and ``marker`` says what runs; :func:`end_marked_run` removes it when the run is done. Returns
+    whether the earlier run had itself stopped before its end (its marker was still there)."""
+    import json
+    import time
+
+    earlier = (folder / marker).is_file() and not (folder / marker).is_symlink()
+    for name in finished:
+        remove(folder / name)
+    with atomic_write(folder / marker) as handle:
+        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        json.dump({"command": command, "started": started, SYNTHETIC_COLUMN: synthetic_output()}, handle)
+    return earlier
+
+
+def end_marked_run(folder: Path, marker: str) -> None:
+    """The run is done: its marker goes."""
+    remove(folder / marker)
+
+
 # -- the bounded input layer ------------------------------------------------------------------------
 
 

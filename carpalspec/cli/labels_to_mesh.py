@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .._files import RunNames, folder_lock, remove, write_csv, writing_into
+from .._files import RunNames, begin_marked_run, end_marked_run, folder_lock, remove, write_csv, writing_into
 from ..errors import CarpalspecError, MeshingError
 from ..io import save_mesh
 from ..volumes import DEFAULT_TARGET_VERTICES
@@ -40,13 +40,17 @@ def run(args) -> int:
     with writing_into(out), folder_lock(out, LOCK_NAME, "labels-to-mesh run"):
         # One name per surface, unique across the run: two images of one stem, or the image w with
         # label a_b and the image w_a with label b, never share a file.
-        names = RunNames(reserved=("meshing.csv", "meshing_failures.csv", LOCK_NAME))
+        names = RunNames(reserved=("meshing.csv", "meshing_failures.csv", LOCK_NAME, INCOMPLETE_NAME))
+        if begin_marked_run(out, INCOMPLETE_NAME, args.command_line, finished=("meshing.csv",)):
+            print(f"carpalspec: {out} holds a labels-to-mesh run that stopped before its end; meshing.csv lists "
+                  "this run's surfaces only", file=sys.stderr)  # fmt: skip
         for i, path in enumerate(images, 1):
             start = time.perf_counter()
             written = _mesh_image(args, path, volume_stem(path), labels, out, rows, failures, names)
             _say(args, f"[{i}/{len(images)}] {path}: {written} surfaces ({time.perf_counter() - start:.1f} s)")
         if not failures:  # an earlier run's failures never describe this one
             remove(out / "meshing_failures.csv")
+        end_marked_run(out, INCOMPLETE_NAME)
     print(
         (f"wrote {len(rows)} surfaces and meshing.csv to {out}" if rows else f"wrote no surface to {out}")
         + (f"; {len(failures)} failed (images or labels; see meshing_failures.csv)" if failures else "")
@@ -55,6 +59,7 @@ def run(args) -> int:
 
 
 LOCK_NAME = ".carpalspec-labels-to-mesh.lock"
+INCOMPLETE_NAME = "meshing.incomplete.json"  # a run in progress, or one that stopped before its end
 
 
 def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list, names: RunNames) -> int:

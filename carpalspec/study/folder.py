@@ -15,7 +15,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import SYNTHETIC_COLUMN, folder_lock, guarded, read_regular, remove
+from .._files import SYNTHETIC_COLUMN, begin_marked_run, end_marked_run, folder_lock, guarded, read_regular, remove
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..viz.figure import FIGURE_FORMATS
@@ -71,27 +71,16 @@ FINISHED = ("study.json", "report.md", "report.html")  # written last: a folder 
 
 
 def begin_run(output: Path, command: str) -> str:
-    """Mark ``output`` as holding a run in progress, before any file of it is written: the earlier
-    run's record and report go (they would describe a folder whose tables change now), and
-    ``study.incomplete.json`` says what runs. Returns a note when the earlier run had itself stopped
+    """Mark ``output`` as holding a study in progress (:func:`carpalspec._files.begin_marked_run`):
+    the earlier run's record and report go. Returns a note when the earlier run had itself stopped
     before its end (its files are replaced), else ""."""
-    import time
-
-    from .._files import atomic_write, synthetic_output
-
-    marker = output / INCOMPLETE_NAME
-    earlier = marker.is_file() and not marker.is_symlink()
-    for name in FINISHED:
-        remove(output / name)
-    with atomic_write(marker) as handle:
-        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        json.dump({"command": command, "started": started, "synthetic": synthetic_output()}, handle)
+    earlier = begin_marked_run(output, INCOMPLETE_NAME, command, FINISHED)
     return f"{output} held a study that had stopped before its end; its files are replaced" if earlier else ""
 
 
 def end_run(output: Path) -> None:
-    """The run finished: its record and report are written, the marker goes."""
-    remove(output / INCOMPLETE_NAME)
+    """The study finished: its record and report are written, the marker goes."""
+    end_marked_run(output, INCOMPLETE_NAME)
 
 
 def names(stage: str | None = None) -> tuple[str, ...]:

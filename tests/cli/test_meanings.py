@@ -283,3 +283,15 @@ def test_public_entry_points_say_what_they_take():
         run_study("folder", "out")  # once: AttributeError
     with pytest.raises(TypeError, match="gps_signature takes a Spectrum .* not a Mesh"):
         gps_signature(icosphere(1))  # once: AttributeError
+
+
+def test_a_labels_to_mesh_run_that_stopped_is_said_by_the_next(tmp_path, capsys):
+    _labels(tmp_path / "w.nii.gz")
+    argv = ["labels-to-mesh", tmp_path / "w.nii.gz", "--labels", "2=lunate", "--target-vertices", "200", "-q"]
+    assert run([*argv, "-o", tmp_path / "o"], capsys)[0] == 0
+    assert not (tmp_path / "o" / "meshing.incomplete.json").exists()  # a finished run leaves no mark
+    (tmp_path / "o" / "meshing.incomplete.json").write_text("{}")  # as a run killed half-way leaves it
+    code, _, err = run([*argv, "-o", tmp_path / "o"], capsys)
+    assert code == 0 and "holds a labels-to-mesh run that stopped before its end" in err
+    assert not (tmp_path / "o" / "meshing.incomplete.json").exists()
+    assert list(pd.read_csv(tmp_path / "o" / "meshing.csv")["mesh"]) == ["w_lunate.vtp"]

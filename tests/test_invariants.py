@@ -29,6 +29,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import hang_guard, oblique_affine, write_volume
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from carpalspec import load_mesh, save_mesh
 from carpalspec._files import SYNTHETIC_COLUMN, marked_synthetic, truthy
@@ -98,7 +100,7 @@ RECIPES = {
             "--write-dir",
             "out/surfaces",
         )
-    ),  # fmt: skip
+    ),
     "render": Recipe(("render", "in/meshes/b.stl", "--modes", "1", "--recon", "5", "-o", "out/renders")),
     "robustness": Recipe(("robustness", "in/meshes/b.stl", "-k", "5", "--reductions", "0.5", "-o", "out/rob")),
     "power": Recipe(
@@ -117,13 +119,13 @@ RECIPES = {
             "out/power",
         ),
         synthetic=True,
-    ),  # fmt: skip
+    ),
     "labels-to-mesh": Recipe(
         ("labels-to-mesh", "in/volumes/w.nii.gz", "--target-vertices", "200", "--format", "ply", "-o", "out/meshes")
-    ),  # fmt: skip
+    ),
     "correspond": Recipe(
         ("correspond", "in/meshes/b.stl", "in/meshes/c.stl", "-o", "out/map.csv", "--write-vtp", "out/vtp")
-    ),  # fmt: skip
+    ),
     "study": Recipe(("study", *STUDY, "--jobs", "1", "-o", "out/results"), synthetic=True),
 }
 CHEAP = sorted(set(RECIPES) - {"study"})  # the study's link cases have their own test (it takes seconds)
@@ -154,9 +156,8 @@ def is_output(path: Path, roots) -> bool:
     for root in roots:
         if path == root or root in path.parents or (path in root.parents and path.is_dir()):
             return True
-        if path.parent == root.parent and (
-            path.name == root.name or path.name.startswith((root.stem + "_", root.stem + "."))
-        ):
+        companion = path.name == root.name or path.name.startswith((root.stem + "_", root.stem + "."))
+        if root.suffix and path.parent == root.parent and companion:  # a table (the recipes' have suffixes)
             return True
     return False
 
@@ -547,9 +548,6 @@ def test_inputs_of_odd_names(command, kind, tmp_path, capsys):
 
 # -- properties: any value, any name, any table --------------------------------------------------------
 
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
 PROPERTY = settings(max_examples=40, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
 ANY_TEXT = st.one_of(
@@ -595,8 +593,7 @@ def test_any_names_in_a_manifest_are_kept_and_land_inside_the_output(tmp_path, c
     for i in range(4):
         save_mesh(meshes / f"m{i}.stl", bone_phantom(i + 1, level=1))
 
-    @settings(max_examples=8, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
+    @settings(PROPERTY, max_examples=8)  # a study each
     @given(
         st.lists(NAMES, min_size=4, max_size=4, unique_by=lambda t: t.casefold()),
         st.lists(NAMES, min_size=2, max_size=2, unique=True),
@@ -639,8 +636,7 @@ def test_any_gps_table_gives_power_or_one_sentence(tmp_path, capsys):
 
     columns = st.sampled_from(["gps_1", "gps_3", "side", "bone", "subject"])
 
-    @settings(max_examples=25, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])  # fmt: skip
+    @settings(PROPERTY, max_examples=25)  # a power simulation each
     @given(st.lists(st.tuples(st.integers(0, 11), columns, CELLS), min_size=1, max_size=3))
     def check(damage):
         table = pd.DataFrame(rows).astype(object)

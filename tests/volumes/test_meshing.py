@@ -538,8 +538,11 @@ def test_terminated_meshing_keeps_whole_files(tmp_path, ball):
     assert 1 <= len(listed) < 6
     for name in listed:
         assert check_mesh(load_mesh(out / name)).closed
-    # A surface written in the instant before its row may be there unlisted, whole; nothing else.
-    extra = [p for p in out.iterdir() if p.name not in listed + ["meshing.csv"] and not p.name.startswith(".")]
+    # The folder says its run stopped before its end; a surface written in the instant before its row
+    # may be there unlisted, whole; nothing else.
+    assert (out / "meshing.incomplete.json").is_file()
+    known = listed + ["meshing.csv", "meshing.incomplete.json"]
+    extra = [p for p in out.iterdir() if p.name not in known and not p.name.startswith(".")]
     assert len(extra) <= 1 and all(check_mesh(load_mesh(p)).closed for p in extra)
 
 

@@ -44,15 +44,16 @@ def read_noise(path):
         )
     frame = frame[~frame["perturbation"].isin(["none", "decimate"])].copy()
     errors = [c for c in frame.columns if re.fullmatch(r"rel_err_\d+", str(c))]
-    for (
-        column
-    ) in errors:  # a relative error is a finite number >= 0: inf or text would make every coordinate "equivalent"
-        values = pd.to_numeric(frame[column], errors="coerce")
-        bad = ~(np.isfinite(values.to_numpy(dtype=float)) & (values.to_numpy(dtype=float) >= 0))
-        if bad.any():
-            line = int(frame.index[np.flatnonzero(bad)[0]]) + 2  # line 1 is the header
-            raise ValueError(f"{path}: line {line}, column {column}: {frame[column].iloc[np.flatnonzero(bad)[0]]!s} "
-                             "is not a relative error (a finite number >= 0)")  # fmt: skip
+    # A relative error is a finite number >= 0: an inf or a text would make every coordinate "equivalent".
+    for column in errors:
+        values = pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
+        with np.errstate(invalid="ignore"):  # NaN is refused below, not warned about
+            bad = np.flatnonzero(~(np.isfinite(values) & (values >= 0)))
+        if len(bad):
+            line, text = int(frame.index[bad[0]]) + 2, frame[column].iloc[bad[0]]  # line 1 is the header
+            raise ValueError(
+                f"{path}: line {line}, column {column}: {text!s} is not a relative error (a finite number >= 0)"
+            )
         frame[column] = values
     if not len(frame):
         raise ValueError(f"{path}: holds no segmentation perturbation (only decimation?)")

@@ -14,24 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import hang_guard
+from conftest import run_cli as run
 
 from carpalspec import save_mesh
-from carpalspec.cli import main
 from carpalspec.io import format_iv
 from carpalspec.phantoms import bone_phantom, icosphere
 
 GOOD = icosphere(1)  # 42 vertices: every solve below takes milliseconds
 K = ["-k", "5"]
-
-
-def run(argv, capsys):
-    """Exit code, stdout and stderr of the command line run in this process."""
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse's usage errors
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def table(path):

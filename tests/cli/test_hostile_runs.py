@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import hang_guard, read_until, wait_for_exit
+from conftest import run_cli as run
 
 from carpalspec import CarpalspecError, Mesh, read_study, save_mesh
-from carpalspec.cli import main
 from carpalspec.mesh import face_areas
 from carpalspec.phantoms import bone_phantom, icosphere
 from carpalspec.stats import hotelling_t2, manova
@@ -26,15 +26,6 @@ from carpalspec.study.folder import output_lock
 STUDY = ["-k", "5", "--coordinates", "3", "--permutations", "50", "--classifier-permutations", "5", "--jobs", "1", "-q"]
 STUDY += ["--no-figures"]  # the figures are tested in tests/study; here the runs, files and messages
 CARPALSPEC = [sys.executable, "-m", "carpalspec.cli"]
-
-
-def run(argv, capsys):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def table(path):

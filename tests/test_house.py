@@ -14,7 +14,12 @@ import carpalspec
 
 ROOT = Path(carpalspec.__file__).parent
 PACKAGES = ("cli", "correspondence", "io", "mesh", "sensitivity", "spectral", "stats", "study", "viz", "volumes")
-SHARED_INTERNAL = {"carpalspec._files", "carpalspec._version", "carpalspec._repr"}  # the file layer; the version; reprs
+SHARED_INTERNAL = {
+    "carpalspec._files",
+    "carpalspec._version",
+    "carpalspec._repr",
+    "carpalspec._lazy",
+}  # files; version; reprs; lazy names
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 # Functions longer than MAX_FUNCTION_LINES, and why they stay whole.

@@ -8,24 +8,48 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import shlex
 import signal
 import sys
 
-from .._files import synthetic_inputs, writing_into
 from .._version import __version__
 from ..errors import CarpalspecError
-from . import check, correspond, gps, invariance, labels_to_mesh, power, reconstruct, render, robustness, study
 
-COMMANDS = (check, gps, invariance, reconstruct, render, robustness, power, labels_to_mesh, correspond, study)
+# Each command, in the order --help lists them (the main job first), with its line there. A command's
+# module (cli/<name>.py) declares its options and runs it; it is imported only when that command is
+# asked for, so `carpalspec --version` and each command load nothing the command does not use.
+COMMANDS = {
+    "study": "the population study (paper's Table 1, Figure 4, left vs right, atlas)",
+    "gps": "GPS signature of each mesh, one CSV row per mesh",
+    "check": "validation table of meshes",
+    "labels-to-mesh": "one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)",
+    "power": "power and subjects needed of the group tests, simulated from a study's gps.csv",
+    "invariance": "the paper's scale/rotation/translation experiment",
+    "reconstruct": "NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)",
+    "render": "PNG per bone: reconstructions and eigenfunctions (paper fig. 2)",
+    "robustness": "how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented",
+    "correspond": "each vertex of one bone's point on another bone of the same kind (map.csv)",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_module(name: str):
+    """The module of the command ``name`` (``labels-to-mesh``: :mod:`~.labels_to_mesh`)."""
+    return importlib.import_module(f".{name.replace('-', '_')}", __package__)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser: every command, its options and their checks.
 
     Every numeric option is checked by its type, so a value out of range is refused (exit 2) before
     any work.
+
+    Parameters
+    ----------
+    command : str, optional
+        Declare the options of this command only (the others are listed, without options): what
+        :func:`main` parses with. Default: every command's.
 
     Returns
     -------
@@ -46,8 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="also what each step did (-v: files read, solves; -vv: cache hits)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for command in COMMANDS:
-        command.add_parser(sub, common)
+    for name, line in COMMANDS.items():
+        p = sub.add_parser(name, parents=[common], help=line)
+        if command in (None, name):
+            command_module(name).add_options(p)
     return parser
 
 
@@ -122,14 +148,17 @@ def main(argv=None) -> int:
     for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else "")
     args = parser.parse_args(argv)
+    from .._files import synthetic_inputs, writing_into
+
     named = paths_named(parser, args)
     args.folders, args.tables = named["folder"], named["table"]
     # Results of synthetic input say so in every file, whatever the command (a phantom mesh, a table
     # of phantoms' GPS).
     args.synthetic = synthetic_inputs(named["input"])
-    args.command_line = shlex.join(["carpalspec", *(sys.argv[1:] if argv is None else argv)])
+    args.command_line = shlex.join(["carpalspec", *argv])
     previous = None
     with contextlib.suppress(ValueError):  # not the main thread: no handler, no change
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -75,8 +75,7 @@ def run(args) -> int:
     return 1 if bad else 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser("check", parents=[common], help="validation table of meshes")
+def add_options(p) -> None:
     add_meshes(p)
     add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)")
     p.add_argument("--repair-to", metavar="DIR", type=OUTPUT_FOLDER, help="write repaired copies into DIR")

@@ -46,12 +46,7 @@ def run(args) -> int:
     return 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "correspond",
-        parents=[common],
-        help="each vertex of one bone's point on another bone of the same kind (map.csv)",
-    )
+def add_options(p) -> None:
     p.add_argument("source", type=INPUT, help="mesh whose vertices are mapped")
     p.add_argument("target", type=INPUT, help="mesh they are mapped onto")
     add_output(p, "map.csv", folder=False, what="source_vertex, triangle, b0, b1, b2, x, y, z")

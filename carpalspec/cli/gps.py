@@ -69,8 +69,7 @@ def run(args) -> int:
     return 1 if failures else 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser("gps", parents=[common], help="GPS signature of each mesh, one CSV row per mesh")
+def add_options(p) -> None:
     add_meshes(p)
     add_solver(p)
     add_output(p, "gps.csv", folder=False, what="one row per mesh, .csv or .npz")

@@ -35,8 +35,7 @@ def run(args) -> int:
     return 1 if failures else 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser("invariance", parents=[common], help="the paper's scale/rotation/translation experiment")
+def add_options(p) -> None:
     add_meshes(p)
     add_solver(p)
     add_output(p, "invariance.csv", folder=False, what="one row per transformed copy")

@@ -109,12 +109,7 @@ def _mesh_image(args, path, stem: str, labels, out, rows: list, failures: list, 
     return written
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "labels-to-mesh",
-        parents=[common],
-        help="one closed surface per label of segmentation volumes (NIfTI, NRRD, MetaImage)",
-    )
+def add_options(p) -> None:
     p.add_argument(
         "images",
         nargs="+",

@@ -10,10 +10,9 @@ import re
 from dataclasses import dataclass
 
 from .._repr import summarised
-from ..sensitivity.segmentation import PERTURBATIONS
-from ..spectral.eigen import BOUNDARY_CONDITIONS, MAX_TOL, MIN_TOL, spectrum
-from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
-from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
+
+# The library's own constants and defaults are imported where an option is declared: a command's
+# parser loads its own command's modules and no other's.
 
 # Ceilings of the size-like options, each from the work it sizes. Eigenpairs: a dense block of
 # MAX_EIGENPAIRS vectors of a 100k-vertex bone is 1.6 GB, and no study of shapes uses more than a few
@@ -73,6 +72,8 @@ def _bone_list(text: str) -> tuple[str, ...]:
 
 
 def _tolerance(text: str) -> float:
+    from ..spectral.eigen import MAX_TOL, MIN_TOL
+
     return _number(text, float, MIN_TOL, MAX_TOL)
 
 
@@ -166,6 +167,8 @@ def _scheduler(text: str) -> str:
 
 
 def _perturbation_list(text: str) -> tuple[str, ...]:
+    from ..sensitivity.segmentation import PERTURBATIONS
+
     names = tuple(dict.fromkeys(t.strip() for t in text.split(",")))
     unknown = [n for n in names if n not in PERTURBATIONS]
     if "threshold" in unknown:
@@ -182,6 +185,8 @@ def _perturbation_list(text: str) -> tuple[str, ...]:
 
 
 def _figure_formats(text: str) -> tuple[str, ...]:
+    from ..viz.figure import FIGURE_FORMATS
+
     names = tuple(dict.fromkeys(t.strip().lower().lstrip(".") for t in text.split(",")))
     unknown = [n for n in names if n not in FIGURE_FORMATS]
     if unknown:
@@ -193,6 +198,8 @@ def _figure_formats(text: str) -> tuple[str, ...]:
 
 def add_figure_options(p) -> None:
     """``--figure-format`` and ``--dpi``, checked by the parser (before any work)."""
+    from ..viz.figure import DEFAULT_DPI, MAX_DPI, MIN_DPI
+
     p.add_argument(
         "--figure-format",
         type=_figure_formats,
@@ -323,6 +330,8 @@ def add_meshes(p):
 
 
 def add_boundary(p):
+    from ..spectral.eigen import BOUNDARY_CONDITIONS, spectrum
+
     p.add_argument(
         "--boundary",
         choices=BOUNDARY_CONDITIONS,
@@ -339,6 +348,9 @@ def add_labels(p, help_text):
 
 
 def add_solver(p, k=True):
+    from ..spectral.eigen import MAX_TOL, MIN_TOL, spectrum
+    from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
+
     if k:
         p.add_argument(
             "-k",

@@ -69,10 +69,7 @@ def _simulate(args, table, bone: str, side: str, out, synthetic: bool) -> int:
     return 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "power", parents=[common], help="power and subjects needed of the group tests, simulated from a study's gps.csv"
-    )
+def add_options(p) -> None:
     p.add_argument("gps", metavar="GPS_CSV", type=INPUT, help="gps.csv of a study (columns bone, side, group, gps_1..)")
     p.add_argument("--bone", required=True, type=bone_value, help="e.g. scaphoid or sca")
     p.add_argument("--side", default="right", type=side_value, help="right or left, R or L (default %(default)s)")

@@ -85,12 +85,7 @@ def run(args) -> int:
     return 1 if failures else 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "reconstruct",
-        parents=[common],
-        help="NMSE of the surface rebuilt from the first k eigenfunctions (paper fig. 3)",
-    )
+def add_options(p) -> None:
     add_meshes(p)
     add_solver(p, k=False)
     p.add_argument(

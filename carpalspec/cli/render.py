@@ -47,10 +47,7 @@ def run(args) -> int:
     return 1 if failures else 0
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "render", parents=[common], help="PNG per bone: reconstructions and eigenfunctions (paper fig. 2)"
-    )
+def add_options(p) -> None:
     add_meshes(p)
     add_solver(p, k=False)
     p.add_argument(

@@ -198,12 +198,7 @@ def _verdict(ratios: list[dict]) -> str:
     )
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "robustness",
-        parents=[common],
-        help="how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented",
-    )
+def add_options(p) -> None:
     p.add_argument(
         "meshes",
         nargs="*",

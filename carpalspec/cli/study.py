@@ -284,13 +284,10 @@ def _study_options(args, cohort, synthetic: bool):
     return options
 
 
-def add_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "study",
-        parents=[common],
-        help="the population study (paper's Table 1, Figure 4, left vs right, atlas)",
-        description="Without --manifest, --folder or --moore-db: the built-in SYNTHETIC "
-        "phantom cohort (9 bones, 2 sides, 2 groups).",
+def add_options(p) -> None:
+    p.description = (
+        "Without --manifest, --folder or --moore-db: the built-in SYNTHETIC "
+        "phantom cohort (9 bones, 2 sides, 2 groups)."
     )
     _add_data_options(p)
     _add_phantom_options(p)

@@ -7,9 +7,16 @@ A file whose first bytes declare its format is read as that format, whatever its
 failure is a :class:`~carpalspec.errors.MeshReadError` naming the file.
 """
 
-from .meshes import FORMATS, find_mesh_files, load_mesh, mesh_file_bytes, save_mesh, save_polydata, sniff_format
-from .text_formats import merge_identical_vertices, parse_obj, parse_off
-from .vrml import format_iv, parse_scene
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from .meshes import FORMATS, find_mesh_files, load_mesh, mesh_file_bytes, save_mesh, save_polydata, sniff_format
+    from .text_formats import merge_identical_vertices, parse_obj, parse_off
+    from .vrml import format_iv, parse_scene
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "FORMATS",

@@ -6,29 +6,36 @@ libigl's numerics: the checks are plain numpy/scipy, so that they cannot crash o
 input they exist to detect.
 """
 
-from .check import (
-    COORDINATE_LIMITS,
-    SLIVER_DEGREES,
-    MeshReport,
-    check_mesh,
-    guess_units,
-    require_valid,
-    scale_problem,
-    valid_edges,
-)
-from .core import FRAMES, Mesh, as_mesh, to_polydata
-from .geometry import (
-    ZERO_AREA_RATIO,
-    coordinate_range,
-    corners,
-    enclosed_volume,
-    face_areas,
-    surface_area,
-    vertex_areas,
-    vertex_normals,
-)
-from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
-from .topology import Edges, boundary_vertices, stable_sort, undirected_edges, unique_rows
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from .check import (
+        COORDINATE_LIMITS,
+        SLIVER_DEGREES,
+        MeshReport,
+        check_mesh,
+        guess_units,
+        require_valid,
+        scale_problem,
+        valid_edges,
+    )
+    from .core import FRAMES, Mesh, as_mesh, to_polydata
+    from .geometry import (
+        ZERO_AREA_RATIO,
+        coordinate_range,
+        corners,
+        enclosed_volume,
+        face_areas,
+        surface_area,
+        vertex_areas,
+        vertex_normals,
+    )
+    from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
+    from .topology import Edges, boundary_vertices, stable_sort, undirected_edges, unique_rows
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "FRAMES",

@@ -8,23 +8,30 @@ projects the surface onto the eigenbasis; :mod:`~.signature_files` and :mod:`~.e
 signature tables and ``.vtp`` files.
 """
 
-from ._lanczos import one_blas_thread
-from .eigen import (
-    BOUNDARY_CONDITIONS,
-    DEFAULT_TOL,
-    DENSE_MAX,
-    MAX_TOL,
-    MIN_TOL,
-    Spectrum,
-    eigensolve,
-    mesh_spectrum,
-    spectrum,
-)
-from .export import spectrum_polydata, write_vtp
-from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
-from .operators import MASS_KINDS, STIFFNESS_KINDS, Operators, check_operators, laplace_beltrami
-from .reconstruct import EigenBasis, eigenbasis
-from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from ._lanczos import one_blas_thread
+    from .eigen import (
+        BOUNDARY_CONDITIONS,
+        DEFAULT_TOL,
+        DENSE_MAX,
+        MAX_TOL,
+        MIN_TOL,
+        Spectrum,
+        eigensolve,
+        mesh_spectrum,
+        spectrum,
+    )
+    from .export import spectrum_polydata, write_vtp
+    from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
+    from .operators import MASS_KINDS, STIFFNESS_KINDS, Operators, check_operators, laplace_beltrami
+    from .reconstruct import EigenBasis, eigenbasis
+    from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "BOUNDARY_CONDITIONS",

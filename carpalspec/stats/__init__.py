@@ -8,33 +8,40 @@ list of such matrices. Modules: :mod:`~.multivariate` (Hotelling, MANOVA, shrink
 :mod:`~.atlas` (mean shape, outliers, distances).
 """
 
-from .classifier import classifier_test
-from .corrections import benjamini_hochberg, holm
-from .multivariate import hotelling_t2, ledoit_wolf_covariance, manova
-from .regression import covariate_matrix, freedman_lane, mancova, side_and_dominance
-from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, relabellings
-from .resampling import (
-    PermutationCurve,
-    SelectionAdjusted,
-    TwoGroupTests,
-    min_coordinates,
-    paired_sign_flip_test,
-    permutation_curve,
-    permutation_test,
-    selection_adjusted,
-    two_group_tests,
-)
-from .result import TestResult
-from .univariate import (
-    MAX_EXACT_RANKS,
-    hedges_g,
-    hedges_g_interval,
-    paired_equivalence_test,
-    rank_sum_test,
-    signed_rank_test,
-    signed_rank_tests,
-    simultaneous_hedges_g_intervals,
-)
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from .classifier import classifier_test
+    from .corrections import benjamini_hochberg, holm
+    from .multivariate import hotelling_t2, ledoit_wolf_covariance, manova
+    from .regression import covariate_matrix, freedman_lane, mancova, side_and_dominance
+    from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, relabellings
+    from .resampling import (
+        PermutationCurve,
+        SelectionAdjusted,
+        TwoGroupTests,
+        min_coordinates,
+        paired_sign_flip_test,
+        permutation_curve,
+        permutation_test,
+        selection_adjusted,
+        two_group_tests,
+    )
+    from .result import TestResult
+    from .univariate import (
+        MAX_EXACT_RANKS,
+        hedges_g,
+        hedges_g_interval,
+        paired_equivalence_test,
+        rank_sum_test,
+        signed_rank_test,
+        signed_rank_tests,
+        simultaneous_hedges_g_intervals,
+    )
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "MAX_EXACT",

@@ -5,19 +5,32 @@ Every function draws on the Axes or Figure it is given (or a new one), returns t
 writes a file only when given a path. matplotlib and pyvista are imported inside the functions.
 """
 
-from .curves import fewest_eigenfunctions, plot_perturbations, plot_power, plot_reconstruction_curves, plot_robustness
-from .figure import mark_synthetic, save_figure
-from .plots import (
-    plot_atlas_scores,
-    plot_cohort_sheet,
-    plot_distance_matrices,
-    plot_effect_sizes,
-    plot_embedding,
-    plot_min_coordinates,
-    plot_p_curves,
-    plot_weyl,
-)
-from .render import render_bone, render_map
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from .curves import (
+        fewest_eigenfunctions,
+        plot_perturbations,
+        plot_power,
+        plot_reconstruction_curves,
+        plot_robustness,
+    )
+    from .figure import mark_synthetic, save_figure
+    from .plots import (
+        plot_atlas_scores,
+        plot_cohort_sheet,
+        plot_distance_matrices,
+        plot_effect_sizes,
+        plot_embedding,
+        plot_min_coordinates,
+        plot_p_curves,
+        plot_weyl,
+    )
+    from .render import render_bone, render_map
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "fewest_eigenfunctions",

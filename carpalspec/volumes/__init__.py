@@ -1,29 +1,36 @@
 """Label volumes in, bone surfaces out: :func:`read_label_volume` (NIfTI, NRRD, MetaImage) and
 :func:`label_surfaces` (one closed surface per label, in physical millimetres)."""
 
-from .meshing import (
-    DEFAULT_TARGET_VERTICES,
-    LabelSurface,
-    MeshingError,
-    cropped,
-    default_labels,
-    label_file_surface,
-    label_surfaces,
-    parse_label_map,
-    read_label_table,
-    surface_of_label,
-)
-from .read import (
-    RAS_TO_LPS,
-    VOLUME_SUFFIXES,
-    LabelVolume,
-    as_label_volume,
-    find_volume_files,
-    is_volume_path,
-    read_label_volume,
-    volume_files,
-    volume_stem,
-)
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
+
+if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
+    from .meshing import (
+        DEFAULT_TARGET_VERTICES,
+        LabelSurface,
+        MeshingError,
+        cropped,
+        default_labels,
+        label_file_surface,
+        label_surfaces,
+        parse_label_map,
+        read_label_table,
+        surface_of_label,
+    )
+    from .read import (
+        RAS_TO_LPS,
+        VOLUME_SUFFIXES,
+        LabelVolume,
+        as_label_volume,
+        find_volume_files,
+        is_volume_path,
+        read_label_volume,
+        volume_files,
+        volume_stem,
+    )
+
+__getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "DEFAULT_TARGET_VERTICES",

@@ -6,6 +6,8 @@ import itertools
 import numpy as np
 import pytest
 import pyvista as pv
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from carpalspec import load_mesh
 from carpalspec.phantoms import bone_phantom
@@ -131,3 +133,32 @@ def test_a_lying_legacy_vtk_count_is_a_sentence_in_plain_words(poly, binary, sec
     message = str(caught.value)
     assert message.isprintable() and section in message
     assert any(s in message for s in ("count is wrong", "truncated?", "wrong count", "do not add up", "do not fit"))
+
+
+@given(
+    corners=st.lists(
+        st.tuples(*[st.sampled_from([-1.5, -0.0, 0.0, 0.25, 2.0, 1e300, -np.inf])] * 3), min_size=1, max_size=60
+    )
+)
+@settings(max_examples=200, deadline=None)
+def test_merging_stl_corners_equals_numpy_unique_on_rows(corners):
+    """The STL reader's corner merging is np.unique(axis=0) by a faster route: the same distinct rows in
+    the same order, and every face on the same coordinates (values drawn from a few, so that rows
+    repeat; -0.0 and 0.0 merge, as numpy's row comparison has them). NaN rows: numpy merges two or
+    not by where its sort leaves them; here a NaN corner merges with none (the mesh is refused for it)."""
+    from carpalspec.io import merge_identical_vertices
+
+    V = np.array(corners, dtype=np.float64)
+    F = np.arange(len(V) - len(V) % 3).reshape(-1, 3)
+    unique, inverse = np.unique(V, axis=0, return_inverse=True)
+    merged, faces = merge_identical_vertices(V, F)
+    np.testing.assert_array_equal(merged, unique)  # NaN equal NaN here; -0.0 equal 0.0
+    np.testing.assert_array_equal(faces, inverse.reshape(-1)[F])
+
+
+def test_a_nan_corner_merges_with_no_other():
+    from carpalspec.io import merge_identical_vertices
+
+    V = np.array([[np.nan, 0, 0], [0, 0, 0], [np.nan, 0, 0], [0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    merged, faces = merge_identical_vertices(V, np.arange(6).reshape(2, 3))
+    assert len(merged) == 5 and faces[0, 0] != faces[0, 2] and faces[0, 1] == faces[1, 0]

@@ -96,29 +96,37 @@ def folder(data: Path, count: int) -> Path:
     return where
 
 
-def timed(argv, env=None) -> tuple[float, float]:
-    """(wall, CPU) seconds of one child process."""
+def timed(commands, env=None) -> tuple[float, float]:
+    """(wall, CPU) seconds of child processes started together, until the last ends."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    children = [
+        subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env) for argv in commands
+    ]
+    if any(child.wait() for child in children):
+        sys.exit(f"failed: {commands}")
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def configurations(where: Path, work: Path) -> dict:
+    """Each configuration's commands (run together) and environment."""
     script = work / "lapy_folder.py"
     script.write_text(LAPY)
     one_thread = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    ours = [sys.executable, "-m", "carpalspec", "gps", str(where), "-k", "30", "-q", "-o"]
+    gps = [sys.executable, "-m", "carpalspec", "gps", "-k", "30", "-q"]
+    files = sorted(str(f) for f in where.glob("*.stl"))
+    halves = [gps + files[0::2] + ["-o", str(work / "c.csv"), "--jobs", "1"],
+              gps + files[1::2] + ["-o", str(work / "c2.csv"), "--jobs", "1"]]  # fmt: skip
+    lapy = [sys.executable, str(script), str(where)]
     return {
-        "carpalspec gps (default)": (ours + [str(work / "a.csv")], None),
-        "carpalspec gps --jobs 1": (ours + [str(work / "b.csv"), "--jobs", "1"], None),
-        "LaPy, a plain loop": ([sys.executable, str(script), str(where), "1", str(work / "d.csv")], None),
-        "LaPy, 2 processes of 1 thread": (
-            [sys.executable, str(script), str(where), "2", str(work / "e.csv")],
-            one_thread,
-        ),
+        "carpalspec gps (default)": ([gps + [str(where), "-o", str(work / "a.csv")]], None),
+        "carpalspec gps --jobs 1": ([gps + [str(where), "-o", str(work / "b.csv"), "--jobs", "1"]], None),
+        # The ceiling of any scheduler on this machine: the folder's halves in two independent processes.
+        "2 x carpalspec gps --jobs 1, half each": (halves, None),
+        "LaPy, a plain loop": ([lapy + ["1", str(work / "d.csv")]], None),
+        "LaPy, 2 processes of 1 thread": ([lapy + ["2", str(work / "e.csv")]], one_thread),
     }
 
 
@@ -136,8 +144,8 @@ def main():
     wall = {name: [] for name in configs}
     cpu = {name: [] for name in configs}
     for _ in range(args.repeats):
-        for name, (argv, env) in configs.items():
-            w, c = timed(argv, env)
+        for name, (commands, env) in configs.items():
+            w, c = timed(commands, env)
             wall[name].append(w)
             cpu[name].append(c)
     ours = "carpalspec gps (default)"

@@ -70,6 +70,22 @@ def writing_into(*folders, tables=(), synthetic: bool | None = None):
         _ROOTS.reset(token)
 
 
+def current_confinement() -> Confinement | None:
+    """The enclosing :func:`writing_into` block's confinement (None: writes go anywhere), to hand to a
+    worker process (:func:`confined_as`): what it writes is confined and marked as the caller's."""
+    return _ROOTS.get()
+
+
+@contextlib.contextmanager
+def confined_as(confinement: Confinement | None):
+    """A block confined as :func:`current_confinement` was where it was taken."""
+    token = _ROOTS.set(confinement)
+    try:
+        yield
+    finally:
+        _ROOTS.reset(token)
+
+
 def synthetic_output() -> bool:
     """Whether the enclosing :func:`writing_into` block writes results of synthetic data."""
     confinement = _ROOTS.get()

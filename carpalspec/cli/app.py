@@ -115,11 +115,14 @@ def _open_standard_streams() -> None:
             if null != fd:  # the lowest free descriptor is the closed one
                 os.dup2(null, fd)
                 os.close(null)
+            # os.open's descriptors close on exec: a worker process would start with it closed, no
+            # sys.stderr, and die at its first line.
+            os.set_inheritable(fd, True)
     # Python makes a stream it found closed None, and print(file=None) writes to stdout.
     if sys.stderr is None:
-        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - the process's stream, for its lifetime
+        sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115 - the process's stream (on /dev/null)
     if sys.stdout is None:
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+        sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
 
 
 class Terminated(KeyboardInterrupt):

@@ -79,5 +79,5 @@ def add_options(p) -> None:
     add_meshes(p)
     add_output(p, None, folder=False, what="the full report as CSV (default: none, the table on stdout only)")
     p.add_argument("--repair-to", metavar="DIR", type=OUTPUT_FOLDER, help="write repaired copies into DIR")
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._files import RunNames, remove, write_csv, writing_into
+from .._files import RunNames, remove, write_csv
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..io import FORMATS, find_mesh_files, load_mesh
@@ -96,50 +96,29 @@ class MeshOutcome:
         return not self.error
 
 
-def _outcome(compute, args, path: Path, in_worker: bool) -> MeshOutcome:
-    from ..spectral import one_blas_thread
-
+def _outcome(compute, args, path: Path) -> MeshOutcome:
     start = time.perf_counter()
-    # A worker writes where the command may (its outputs), on one BLAS thread (2 workers x 2 threads
-    # oversubscribe the cores).
-    confined = (
-        writing_into(*args.folders, tables=args.tables, synthetic=args.synthetic)
-        if in_worker
-        else contextlib.nullcontext()
-    )
-    with confined, one_blas_thread() if in_worker else contextlib.nullcontext():
-        try:
-            result = compute(args, path)
-        except (CarpalspecError, ValueError) as exc:
-            return MeshOutcome(path, None, type(exc).__name__, str(exc), time.perf_counter() - start)
+    try:
+        result = compute(args, path)
+    except (CarpalspecError, ValueError) as exc:
+        return MeshOutcome(path, None, type(exc).__name__, str(exc), time.perf_counter() - start)
     return MeshOutcome(path, result, seconds=time.perf_counter() - start)
 
 
 def mesh_outcomes(args, files, compute):
     """Yield a :class:`MeshOutcome` per file, in the files' order: ``compute(args, path)`` (a module-level
-    function) in ``--jobs`` worker processes, or here with one job; a progress line per mesh. A failed
-    mesh is an outcome with its reason, and the others go on."""
-    from ..study.batch import in_folder, stop_workers, worker_count
+    function) on ``--jobs`` processes, this one among them, each on one BLAS thread
+    (:func:`carpalspec._pool.spread`); a progress line per mesh. A failed mesh is an outcome with its
+    reason, and the others go on."""
+    from .._pool import spread, worker_count
 
     jobs = worker_count(getattr(args, "jobs", 1), len(files))
-    if jobs == 1:
-        outcomes = (_outcome(compute, args, path, False) for path in files)
-    else:
-        from joblib import Parallel, delayed
-
-        here = os.getcwd()
-        outcomes = Parallel(n_jobs=jobs, return_as="generator")(
-            delayed(in_folder)(here, _outcome, compute, args, path, True) for path in files
-        )
-    finished = False
-    try:
-        for i, outcome in enumerate(outcomes, 1):
-            _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")
-            yield outcome
-        finished = True
-    finally:
-        if not finished and jobs > 1:  # interrupted: stop the workers now, not after loky's idle timeout
-            stop_workers()
+    if len(files) > 1:
+        _say(args, f"{len(files)} meshes on {jobs} process{'es' if jobs > 1 else ''}, one BLAS thread each")
+    outcomes = spread(_outcome, [(compute, args, path) for path in files], jobs)
+    for i, outcome in enumerate(outcomes, 1):
+        _say(args, f"[{i}/{len(files)}] {outcome.path} ({outcome.seconds:.2f} s)")
+        yield outcome
 
 
 def _load(args, path):

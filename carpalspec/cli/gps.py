@@ -75,5 +75,5 @@ def add_options(p) -> None:
     add_output(p, "gps.csv", folder=False, what="one row per mesh, .csv or .npz")
     add_boundary(p)
     add_write_vtp(p, "<name>.vtp: each mesh with point arrays phi_1..k and gps_embedding_1..k")
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

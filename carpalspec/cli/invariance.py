@@ -45,5 +45,5 @@ def add_options(p) -> None:
         default=default_of(invariance_experiment, "units"),
         help="length unit of the meshes, for the mm translations; auto: guessed from the size (default %(default)s)",
     )
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

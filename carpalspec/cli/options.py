@@ -310,12 +310,13 @@ def add_write_vtp(p, what: str) -> None:
     )
 
 
-def add_jobs(p, default: int = 0, what: str = "worker processes") -> None:
+def add_jobs(p, what: str = "processes (this one among them), each on one BLAS thread") -> None:
+    """``--jobs``: every command that works mesh by mesh uses every core unless told otherwise."""
     p.add_argument(
         "--jobs",
         type=_at_least(0, MAX_WORKERS),
-        default=default,
-        help=f"{what}, at most one per core and mesh; 0: one per core (default %(default)s)",
+        default=0,
+        help=f"{what}, at most one per core and mesh; 0: one per core (the default)",
     )
 
 

@@ -119,5 +119,5 @@ def add_options(p) -> None:
         help="file format of --write-k: ply, or vtp with point arrays phi_i (default %(default)s)",
     )
     add_boundary(p)
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

@@ -69,5 +69,5 @@ def add_options(p) -> None:
     add_output(p, "renders", folder=True, what="<name>.png per mesh")
     add_write_vtp(p, "<name>.vtp: each mesh with point arrays phi_i")
     add_boundary(p)
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

@@ -134,6 +134,7 @@ def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -
                 seed=args.seed,
                 base=base,
                 on_level=lambda p, lv, image=image, bone=bone: _say(args, f"{image} [{bone}]: {p} {lv:g}"),
+                n_jobs=args.jobs,
             )
             decimated, dskipped = robustness_study(
                 base, args.k, reductions=args.reductions, variants={VARIANT: {}}, seed=args.seed
@@ -261,5 +262,5 @@ def add_options(p) -> None:
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     add_output(p, "robustness", folder=True, what="robustness.csv, noise_to_population.csv, a PNG per mesh")
-    add_jobs(p, default=1)
+    add_jobs(p)
     p.set_defaults(func=run)

@@ -125,7 +125,8 @@ class _Progress:
 
 def run(args) -> int:
     """The main job: GPS of a cohort, group and left/right statistics, atlas, report."""
-    from ..study.batch import GpsParameters, dask_client, worker_count
+    from .._pool import worker_count
+    from ..study.batch import GpsParameters, dask_client
     from ..study.cache import usable_cache
     from ..study.run import run_study
     from ..volumes.meshing import DEFAULT_TARGET_VERTICES
@@ -464,7 +465,10 @@ def _add_local_options(p) -> None:
 
 
 def _add_run_options(p) -> None:
-    add_jobs(p, what="worker processes for the spectra and the figures, threads for the statistics")
+    add_jobs(
+        p,
+        what="processes for the spectra and figures (this one among them, one BLAS thread each), threads for the tests",
+    )
     dask = p.add_argument_group("Dask (pip install 'carpalspec[distributed]')")
     dask.add_argument(
         "--scheduler", type=_scheduler, metavar="tcp://HOST:PORT", help="run the meshes on this Dask cluster"

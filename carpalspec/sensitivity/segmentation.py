@@ -115,6 +115,20 @@ def _revoxelised(surface, affine: np.ndarray, factor: float):
     return inside, moved
 
 
+def _perturbed_signature(mask, affine, perturbation, level, seed, base, source, bone, target_vertices, k):
+    """``(signature, vertices, "")`` of one perturbed mask's surface, or ``(None, 0, reason)``: a task
+    of :func:`segmentation_study`, here or in a worker process."""
+    from ..errors import CarpalspecError
+
+    try:
+        moved, moved_affine = perturbed(mask, affine, perturbation, level, seed=seed, surface=base)
+        other = LabelVolume(moved.astype(np.uint8), moved_affine, {}, source)
+        surface = surface_of_label(other, 1, bone, target_vertices=target_vertices)
+        return gps_signature(spectrum(surface.mesh, k, vectors=False)), surface.mesh.n_vertices, ""
+    except (CarpalspecError, ValueError) as exc:
+        return None, 0, str(exc)
+
+
 def segmentation_study(
     volume: LabelVolume,
     label: int,
@@ -126,6 +140,7 @@ def segmentation_study(
     seed: int = 0,
     base=None,
     on_level=None,
+    n_jobs: int = 1,
 ):
     """Each perturbation of one label's mask against the unperturbed mask, meshed by the same pipeline.
 
@@ -145,7 +160,9 @@ def segmentation_study(
     base : Mesh, optional
         The unperturbed surface when the caller has meshed it already.
     on_level : callable, optional
-        ``on_level(perturbation, level)`` before each (progress).
+        ``on_level(perturbation, level)`` as each is done (progress).
+    n_jobs : int
+        Processes for the perturbed masks, this one among them (``0``: one per core).
 
     Returns
     -------
@@ -154,7 +171,7 @@ def segmentation_study(
     failures : list of (str, float, str)
         ``(perturbation, level, reason)`` for those that could not be meshed or solved.
     """
-    from ..errors import CarpalspecError
+    from .._pool import spread
 
     perturbations = PERTURBATIONS if perturbations is None else perturbations
     name = f"{volume.source} [{bone}]"
@@ -171,28 +188,28 @@ def segmentation_study(
         )
     ]
     failures = []
-    for perturbation, levels in perturbations.items():
-        for level in levels:
-            if on_level is not None:
-                on_level(perturbation, level)
-            try:
-                moved, moved_affine = perturbed(mask, affine, perturbation, level, seed=seed, surface=base)
-                other = LabelVolume(moved.astype(np.uint8), moved_affine, {}, volume.source)
-                surface = surface_of_label(other, 1, bone, target_vertices=target_vertices)
-                sig = gps_signature(spectrum(surface.mesh, k, vectors=False))
-            except (CarpalspecError, ValueError) as exc:
-                failures.append((perturbation, level, str(exc)))
-                continue
-            rows.append(
-                compared_row(
-                    name,
-                    surface.mesh.n_vertices,
-                    sig,
-                    reference,
-                    reference.area,
-                    variant=VARIANT,
-                    perturbation=perturbation,
-                    level=float(level),
-                )
-            )
+    tasks = [
+        (mask, affine, perturbation, level, seed, base, volume.source, bone, target_vertices, k)
+        for perturbation, levels in perturbations.items()
+        for level in levels
+    ]
+    for (_, _, perturbation, level, *_), (sig, n_vertices, problem) in zip(
+        tasks, spread(_perturbed_signature, tasks, n_jobs)
+    ):
+        if on_level is not None:
+            on_level(perturbation, level)
+        if problem:
+            failures.append((perturbation, level, problem))
+            continue
+        row = compared_row(
+            name,
+            n_vertices,
+            sig,
+            reference,
+            reference.area,
+            variant=VARIANT,
+            perturbation=perturbation,
+            level=float(level),
+        )
+        rows.append(row)
     return rows, failures

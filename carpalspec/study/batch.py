@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .._files import read_regular
+from .._pool import default_jobs, spread
 from .._repr import summarised
 from ..errors import CarpalspecError, VolumeReadError
 from ..io import load_mesh, mesh_file_bytes
@@ -316,7 +318,7 @@ def iter_gps(
         Cohort rows.
     params : GpsParameters
     n_jobs : int
-        Worker processes (joblib); ``-1``: one per core.
+        Processes, this one among them (:func:`carpalspec._pool.spread`); ``0`` or ``-1``: one per core.
     cache_dir : str or Path, optional
         A result is read from and written to it, keyed by the file's bytes and ``params``.
     client : dask.distributed.Client, optional
@@ -333,40 +335,8 @@ def iter_gps(
     if client is not None:
         yield from iter_gps_dask(rows, params, client, cache_dir=cache_dir, ship_meshes=ship_meshes)
         return
-    n_jobs = worker_count(n_jobs, len(rows))
-    if n_jobs == 1:
-        for i, row in enumerate(rows):
-            yield mesh_gps(i, row, params, cache_dir=cache_dir)
-        return
-    from joblib import Parallel, delayed
-
-    here = os.getcwd()
-    tasks = (delayed(in_folder)(here, mesh_gps, i, row, params, cache_dir=cache_dir) for i, row in enumerate(rows))
-    finished = False
-    try:
-        yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
-        finished = True
-    finally:
-        if not finished:  # interrupted: stop the workers now, not after loky's idle timeout (300 s)
-            stop_workers()
-
-
-def in_folder(folder: str, function, *args, **kwargs):
-    """``function(*args, **kwargs)`` in the caller's working ``folder``: joblib reuses its worker
-    processes, which keep the folder of the call that started them, so relative paths (of meshes,
-    caches, outputs) would be read and written elsewhere."""
-    if os.getcwd() != folder:
-        os.chdir(folder)
-    return function(*args, **kwargs)
-
-
-def stop_workers() -> None:
-    """Stop joblib's worker processes now (an interrupted batch): loky keeps them 300 s otherwise."""
-    from joblib.externals.loky import reusable_executor
-
-    executor = reusable_executor._executor  # the pool joblib used, if any; asking for it would start one
-    if executor is not None:
-        executor.shutdown(wait=False, kill_workers=True)
+    solve = functools.partial(mesh_gps, cache_dir=cache_dir)
+    yield from spread(solve, [(i, row, params) for i, row in enumerate(rows)], n_jobs, ordered=False)
 
 
 def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_meshes: bool = False):
@@ -426,21 +396,6 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
             yield result
     finally:
         client.cancel(list(futures))
-
-
-def default_jobs() -> int:
-    """Worker processes to use: the cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-def worker_count(n_jobs: int, n_tasks: int) -> int:
-    """Worker processes for ``n_tasks`` meshes: ``n_jobs`` (0 or -1: one per core), never more than
-    the cores or the meshes (a process per requested job would only cost memory)."""
-    cores = default_jobs()
-    wanted = cores if n_jobs in (0, -1) else n_jobs
-    if wanted < 1:
-        raise ValueError(f"n_jobs must be >= 1, or 0 / -1 for one per core, got {n_jobs}")
-    return max(1, min(wanted, cores, n_tasks))
 
 
 def _answers(scheduler: str, timeout: str) -> None:

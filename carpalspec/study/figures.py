@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._pool import spread
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..viz.figure import DEFAULT_DPI, MAX_DPI, MAX_PIXELS  # no matplotlib yet: it is imported when a figure is drawn
@@ -100,25 +101,12 @@ def draw_figures(
 ) -> list[str]:
     """Draw and write every job into ``output``, each in every one of ``formats`` at ``dpi`` (at
     most its own ``max_dpi``); returns the names written. ``synthetic``: each figure says so on
-    itself. With ``workers`` > 1 the figures are drawn on the worker processes the spectra used
-    (joblib's loky pool: matplotlib holds the GIL while it draws, so threads would not help), the
-    longest first; a figure's error is raised here, as it would be drawn here."""
+    itself. With ``workers`` > 1 the figures are drawn here and on the worker processes the spectra
+    used (:func:`carpalspec._pool.spread`: matplotlib holds the GIL while it draws, so threads would
+    not help), the longest first; a figure's error is raised here, as it would be drawn here."""
     jobs = sorted(jobs, key=lambda job: job.stem != "cohort")  # the cohort sheet takes longest
     draw = functools.partial(_draw, output=Path(os.path.abspath(output)), synthetic=synthetic, formats=formats, dpi=dpi)
-    if workers <= 1 or len(jobs) < 2:
-        drawn = [draw(job) for job in jobs]
-        return [n for names, _ in drawn for n in names], [n for _, notes in drawn for n in notes]
-    from joblib import Parallel, delayed
-
-    from .batch import in_folder, stop_workers
-
-    here, finished = os.getcwd(), False  # a cohort's relative paths: the workers read them from here
-    try:
-        drawn = Parallel(n_jobs=min(workers, len(jobs)))(delayed(in_folder)(here, draw, job) for job in jobs)
-        finished = True
-    finally:
-        if not finished:  # interrupted or failed: no worker goes on writing into the folder
-            stop_workers()
+    drawn = list(spread(draw, [(job,) for job in jobs], max(1, min(workers, len(jobs)))))
     return [n for names, _ in drawn for n in names], [n for _, notes in drawn for n in notes]
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import atomic_write, writing_into
+from .._pool import worker_count
 from .._repr import summarised
 from ..errors import StudyBusyError
 from ..mesh import REPAIR_NOTABLE
@@ -32,7 +33,7 @@ from ..provenance import package_versions
 from ..tables import coordinate_count
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
 from .analysis import StudyOptions, group_names
-from .batch import GpsParameters, worker_count
+from .batch import GpsParameters
 from .cache import usable_cache
 from .cohort import Cohort
 from .figures import cohort_sheet_job, draw_figures, figure_jobs

@@ -291,7 +291,7 @@ def test_bad_option_is_refused_before_any_work(argv, fragment, tmp_path, capsys)
 
 
 def test_jobs_beyond_the_cores_are_capped_and_said(tmp_path, capsys):
-    from carpalspec.study.batch import default_jobs, worker_count
+    from carpalspec._pool import default_jobs, worker_count
 
     assert worker_count(1000, 8) == min(default_jobs(), 8) and worker_count(0, 1) == 1
     with pytest.raises(ValueError, match="n_jobs must be"):

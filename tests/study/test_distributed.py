@@ -146,7 +146,7 @@ def test_study_command_on_a_local_cluster(tmp_path, capsys):
     assert code == 0
     out = capsys.readouterr()
     assert "12 of 12 meshes computed" in out.out
-    from carpalspec.study.batch import default_jobs
+    from carpalspec._pool import default_jobs
 
     started = min(48, default_jobs(), 12)  # once: 48 workers started for 12 meshes on 2 cores
     assert f"--workers 48: starting {started} (one per core and mesh)" in out.err

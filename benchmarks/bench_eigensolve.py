@@ -13,8 +13,8 @@ its BLAS threads keep up after it, see ``SETTLE``), the largest relative eigenva
 difference to LaPy, and peak memory, measured in one extra run per solver
 (tracemalloc: Python-side allocations, which include numpy/scipy arrays but
 not memory inside cholespy or SuperLU; tracemalloc slows allocation, so timed
-runs go without it). ``carpalspec+check, 1 thr`` is ``spectrum()`` inside
-``carpalspec.spectral.one_blas_thread()``.
+runs go without it). ``carpalspec`` and ``carpalspec+check`` run on the BLAS's threads (``threads=None``),
+``carpalspec+check, 1 thr`` is ``spectrum()`` at its default (one BLAS thread).
 
 Then the same on CT-like meshes (``--ct``, default on): MyoSim bones (in mm) voxelised at
 0.25 mm, blurred and contoured by marching cubes at levels off 0.5
@@ -80,14 +80,14 @@ def run_ours(mesh, k):
     from carpalspec import eigensolve, laplace_beltrami
 
     ops = laplace_beltrami(mesh.vertices, mesh.faces)
-    return eigensolve(ops.stiffness, ops.mass, k, area=ops.area).values
+    return eigensolve(ops.stiffness, ops.mass, k, area=ops.area, threads=None).values  # the BLAS's threads
 
 
 def run_ours_checked(mesh, k):
-    """The public one-call path: validation (check_mesh) + operators + eigensolve."""
+    """The public one-call path: validation (check_mesh) + operators + eigensolve, on the BLAS's threads."""
     from carpalspec import spectrum
 
-    return spectrum(mesh, k).values
+    return spectrum(mesh, k, threads=None).values
 
 
 def run_lapy(mesh, k):
@@ -118,11 +118,10 @@ def run_eigsh(mesh, k):
 
 
 def run_ours_one_thread(mesh, k):
-    """``spectrum()`` with its BLAS on one thread, as the study's workers run it."""
-    from carpalspec.spectral import one_blas_thread
+    """``spectrum()`` at its default: one BLAS thread."""
+    from carpalspec import spectrum
 
-    with one_blas_thread():
-        return run_ours_checked(mesh, k)
+    return spectrum(mesh, k).values
 
 
 SOLVERS = {

@@ -63,22 +63,18 @@ def writing_into(*folders, tables=(), synthetic: bool | None = None):
     outer = _ROOTS.get()
     mark = (outer.synthetic if outer else False) if synthetic is None else bool(synthetic)
     folders, tables = (tuple(Path(os.path.abspath(p)) for p in paths) for paths in (folders, tables))
-    token = _ROOTS.set(Confinement(folders, tables, mark))
-    try:
+    with confined_as(Confinement(folders, tables, mark)):
         yield
-    finally:
-        _ROOTS.reset(token)
 
 
 def current_confinement() -> Confinement | None:
-    """The enclosing :func:`writing_into` block's confinement (None: writes go anywhere), to hand to a
-    worker process (:func:`confined_as`): what it writes is confined and marked as the caller's."""
+    """The enclosing block's confinement (None: anywhere), for a worker's task (:func:`confined_as`)."""
     return _ROOTS.get()
 
 
 @contextlib.contextmanager
 def confined_as(confinement: Confinement | None):
-    """A block confined as :func:`current_confinement` was where it was taken."""
+    """A block confined as :func:`current_confinement` was where it was taken (a worker's task)."""
     token = _ROOTS.set(confinement)
     try:
         yield
@@ -97,18 +93,14 @@ def marked_synthetic(synthetic: bool = True):
     """Within the enclosing block's confinement, mark what is written as derived from synthetic data
     (once a run has read synthetic input, nothing it writes can shed the mark: False changes nothing)."""
     outer = _ROOTS.get() or Confinement()
-    token = _ROOTS.set(dataclasses.replace(outer, synthetic=outer.synthetic or bool(synthetic)))
-    try:
+    with confined_as(dataclasses.replace(outer, synthetic=outer.synthetic or bool(synthetic))):
         yield
-    finally:
-        _ROOTS.reset(token)
 
 
 SYNTHETIC_COLUMN = "synthetic"  # True on every row of a table derived from synthetic data
 
 
-_MESH_MARKS = {".vtp": b'Name="synthetic"', ".ply": b"SYNTHETIC", ".stl": b"SYNTHETIC", ".vtk": b"SYNTHETIC",
-               ".obj": b"SYNTHETIC"}  # fmt: skip
+_MESH_MARKS = {".vtp": b'Name="synthetic"', **dict.fromkeys((".ply", ".stl", ".vtk", ".obj"), b"SYNTHETIC")}
 _TABLE_LIMIT = 256 << 20  # a table read to find the mark: a GPS table of 100,000 meshes is ~100 MB
 
 

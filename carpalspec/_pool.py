@@ -3,9 +3,10 @@
 A worker process spends 0.4-0.5 s importing numpy and scipy before its first task, and the caller
 has them already: so the caller computes tasks itself while ``jobs - 1`` workers start and take
 theirs. The workers are joblib's reusable loky pool, so in a notebook or a server the next batch
-finds them warm. Every task runs on one BLAS thread (two BLAS threads in each of two workers
-oversubscribe two cores, and even alone one thread was as fast at half the CPU), in the caller's
-working folder, confined to where the caller may write.
+finds them warm. A task runs in the caller's working folder, confined to where the caller may
+write. The workers' BLAS has one thread, and the caller's solves run on one, as every solve does by
+default (:func:`carpalspec.spectrum`'s ``threads``): two BLAS threads in each of two processes
+would oversubscribe two cores.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from ._files import confined_as, current_confinement
 # the caller is busy with its own task finds the next one, few enough that the caller, done with
 # its own, does not wait long for the queue to drain.
 QUEUED_PER_WORKER = 1
+
+# The workers' BLAS and OpenMP pools hold one thread from the start, whatever a task does.
+ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
 
 
 def default_jobs() -> int:
@@ -37,20 +41,13 @@ def worker_count(n_jobs: int, n_tasks: int) -> int:
     return max(1, min(wanted, cores, n_tasks))
 
 
-def _one_thread(function, args):
-    from .spectral import one_blas_thread
-
-    with one_blas_thread():
-        return function(*args)
-
-
 def _in_worker(folder: str, confinement, function, args):
     """A task in a worker: in the caller's working folder (loky's workers keep the folder of the call
     that started them, and relative paths would be read and written elsewhere) and confinement."""
     if os.getcwd() != folder:
         os.chdir(folder)
     with confined_as(confinement):
-        return _one_thread(function, args)
+        return function(*args)
 
 
 def spread(function, tasks, jobs: int = 0, *, ordered: bool = True):
@@ -65,11 +62,11 @@ def spread(function, tasks, jobs: int = 0, *, ordered: bool = True):
     jobs = worker_count(jobs, len(tasks))
     if jobs == 1:
         for task in tasks:
-            yield _one_thread(function, task)
+            yield function(*task)
         return
     from joblib.externals.loky import get_reusable_executor
 
-    pool = get_reusable_executor(max_workers=jobs - 1)
+    pool = get_reusable_executor(max_workers=jobs - 1, env=ONE_THREAD)
     folder, confinement = os.getcwd(), current_confinement()
     waiting, running, results, next_out = deque(enumerate(tasks)), {}, {}, 0
     try:
@@ -87,7 +84,7 @@ def spread(function, tasks, jobs: int = 0, *, ordered: bool = True):
                 yield from (results.pop(i) for i in list(results))
             if waiting:  # this process's own share
                 i, task = waiting.popleft()
-                results[i] = _one_thread(function, task)
+                results[i] = function(*task)
             elif running:
                 wait(running, return_when=FIRST_COMPLETED)
     except Exception:  # a task failed: the few handed out end, and the pool stays warm

@@ -14,12 +14,14 @@ import carpalspec
 
 ROOT = Path(carpalspec.__file__).parent
 PACKAGES = ("cli", "correspondence", "io", "mesh", "sensitivity", "spectral", "stats", "study", "viz", "volumes")
+# The file layer, the version, reprs, lazy names, the process pool.
 SHARED_INTERNAL = {
     "carpalspec._files",
     "carpalspec._version",
     "carpalspec._repr",
     "carpalspec._lazy",
-}  # files; version; reprs; lazy names
+    "carpalspec._pool",
+}
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 # Functions longer than MAX_FUNCTION_LINES, and why they stay whole.

@@ -1,6 +1,7 @@
 """The pool every per-mesh command and the study run their tasks on (carpalspec._pool.spread): the
-caller is one of the processes, each task runs on one BLAS thread, in the caller's working folder and
-confined where the caller may write; a failure stops everything at once."""
+caller is one of the processes, the workers' BLAS has one thread, every task runs in the caller's
+working folder and confined where the caller may write; a failure is raised once the tasks handed out
+have ended, an interrupt stops the workers at once."""
 
 import os
 import time
@@ -43,14 +44,14 @@ needs_two_cores = pytest.mark.skipif(worker_count(2, 2) < 2, reason="one core: e
 
 
 @needs_two_cores
-def test_the_caller_works_too_each_task_on_one_blas_thread_in_the_callers_folder(tmp_path, monkeypatch):
+def test_the_caller_works_too_in_its_folder_and_the_workers_on_one_blas_thread(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     results = list(spread(where_and_threads, [(i,) for i in range(8)], 2))
     assert [r[0] for r in results] == list(range(8))  # in the tasks' order
     processes = {r[1] for r in results}
     assert os.getpid() in processes and len(processes) == 2  # this process and one worker
     assert {r[2] for r in results} == {str(tmp_path)}
-    assert all(r[3] == {1} for r in results)
+    assert all(r[3] == {1} for r in results if r[1] != os.getpid())  # the caller's solves limit themselves
 
 
 @needs_two_cores

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from .._files import marked_synthetic, write_table
-from ..stats.power import SIZES, cell_power
+from ..stats.power import METHODS, N_NEEDED_MAX, SIMULATIONS, SIZES, cell_power
 from .driver import _refuse_output, _say, _usage_error
 from .options import (
     INPUT,
@@ -37,7 +37,9 @@ def run(args) -> int:
 def _simulate(args, table, bone: str, side: str, out, synthetic: bool) -> int:
     from ..viz.curves import plot_power
 
-    _say(args, f"{bone} {side}: simulating {args.simulations} studies per size")
+    simulations = args.simulations or SIMULATIONS[args.method]
+    what = "draws of the standardised test's statistic" if args.method == "normal" else "studies by permutation"
+    _say(args, f"{bone} {side}: {simulations} {what} per size")
     try:
         result = cell_power(
             table,
@@ -46,7 +48,8 @@ def _simulate(args, table, bone: str, side: str, out, synthetic: bool) -> int:
             n_coordinates=args.coordinates,
             effect=args.effect,
             sizes=args.sizes,
-            simulations=args.simulations,
+            method=args.method,
+            simulations=simulations,
             seed=args.seed,
             on_size=lambda m: _say(args, f"  {m} subjects per group"),
         )
@@ -61,10 +64,12 @@ def _simulate(args, table, bone: str, side: str, out, synthetic: bool) -> int:
     for t in curve.power:
         now = curve.power[t][curve.sizes.index(current)]
         need = curve.needed[t]
+        beyond = f"up to {max(curve.sizes)}" if args.method == "permutation" else f"up to {N_NEEDED_MAX}"
         print(
             ("SYNTHETIC data: " if synthetic else "")
             + f"{t}: power {now:.2f} at {current} per group; 80% "
-            + (f"from {need} per group" if need else f"not reached up to {max(curve.sizes)} per group")
+            + (f"from {need} per group" if need else f"not reached {beyond} per group")
+            + f" (Mahalanobis distance {curve.distance:.3g})"
         )
     return 0
 
@@ -96,10 +101,19 @@ def add_options(p) -> None:
         + "; the current n is added)",
     )
     p.add_argument(
+        "--method",
+        choices=METHODS,
+        default=default_of(cell_power, "method"),
+        help="normal: the standardised test under the normal model, as Table 1's power columns (the same "
+        "numbers, in a second); permutation: studies drawn from that model and each test run by its "
+        "permutations (minutes) (default %(default)s)",
+    )
+    p.add_argument(
         "--simulations",
         type=_at_least(20, MAX_PERMUTATIONS),
-        default=default_of(cell_power, "simulations"),
-        help="simulated studies per size, >= 20 (default %(default)s: power to +-0.03)",
+        default=None,
+        help=f"draws per size, >= 20 (default: {SIMULATIONS['normal']} under the normal model, power to "
+        f"+-0.006; {SIMULATIONS['permutation']} studies by permutation, to +-0.03)",
     )
     p.add_argument("--seed", type=_at_least(0), default=default_of(cell_power, "seed"), help="(default %(default)s)")
     add_output(p, "power", folder=True, what="power.csv and power.png")

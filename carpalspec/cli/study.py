@@ -186,7 +186,7 @@ def run(args) -> int:
             command=args.command_line,
             noise=noise,
             on_local=lambda bone, side, seconds: _say(args, f"local maps: {bone} {side} ({seconds:.1f} s)"),
-            on_step=_StatisticsProgress(args),
+            on_step=_StepProgress(args),
         )
     print(
         ("SYNTHETIC data: " if synthetic else "") + f"{result.n_meshes - result.n_failed} of "
@@ -216,20 +216,20 @@ def _checked_before_any_work(args):
     return noise
 
 
-class _StatisticsProgress:
-    """The statistics phase said as it goes (stderr, not with -q): each step's time, and for
-    Table 1's cells the count and the time left at the pace so far."""
+class _StepProgress:
+    """The phases after the spectra said as they go (stderr, not with -q): each step's time, and for
+    Table 1's cells and the figures the count and the time left at the pace so far."""
 
     def __init__(self, args):
-        self.args, self.cells = args, 0.0
+        self.args, self.spent = args, 0.0
 
     def __call__(self, what: str, done: int, total: int, seconds: float) -> None:
         if total > 1:
-            self.cells = self.cells + seconds if done > 1 else seconds
-            left = self.cells / done * (total - done)
-            _say(self.args, f"statistics: {what} ({done} of {total}, {seconds:.1f} s, about {left:.0f} s left)")
+            self.spent = self.spent + seconds if done > 1 else seconds
+            left = self.spent / done * (total - done)
+            _say(self.args, f"{what} ({done} of {total}, {seconds:.1f} s, about {left:.0f} s left)")
         else:
-            _say(self.args, f"statistics: {what} ({seconds:.1f} s)")
+            _say(self.args, f"{what} ({seconds:.1f} s)")
 
 
 def _check_coordinates(args) -> None:

@@ -19,6 +19,7 @@ densely.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import time
@@ -33,7 +34,7 @@ import scipy.sparse as sp
 from .._repr import summarised
 from ..errors import SolverError
 from ._factor import BACKENDS, FACTOR_GUARD, _factorize, _norm1, _solve_backward_error
-from ._lanczos import _crossprod, _tall_times, lanczos_pairs
+from ._lanczos import _blas_controller, _crossprod, _tall_times, lanczos_pairs
 
 log = logging.getLogger(__name__)
 
@@ -258,6 +259,18 @@ def _solve_checked(L, M_unit, nwant: int, *, tol: float, backend: str, name: str
     return _Attempt(theta, X, MX, residuals, backward, used, failure, note)
 
 
+def _solve(L, M_unit, pairs: int, tol: float, backend: str, name: str) -> _Attempt:
+    """The checked solve, and one retry at a tolerance 100x tighter before refusing: a pair that is not
+    an eigenpair at ``tol`` is a sign of an iteration stopped too early, not of the mesh."""
+    attempt = _solve_checked(L, M_unit, pairs, tol=tol, backend=backend, name=name)
+    if attempt.failure and L.shape[0] > DENSE_MAX:
+        tighter = max(tol * 1e-2, MIN_TOL)
+        retry = _solve_checked(L, M_unit, pairs, tol=tighter, backend=attempt.backend, name=name)
+        note = f"{attempt.failure}; retried at tol = {tighter:.0e}"
+        attempt = retry._replace(note="; ".join(filter(None, [attempt.note, note])))
+    return attempt
+
+
 def eigensolve(
     L: sp.spmatrix,
     M: sp.spmatrix,
@@ -271,6 +284,7 @@ def eigensolve(
     stiffness_label: str = "cotan",
     mass_label: str = "full",
     dirichlet=None,
+    threads: int | None = 1,
 ) -> Spectrum:
     """Solve ``L phi = lambda M phi`` for the zero mode and ``k`` non-trivial pairs.
 
@@ -299,6 +313,12 @@ def eigensolve(
         boundary of an open surface). The problem is then solved on the
         other vertices: there is no zero mode, ``values`` are its first ``k``
         eigenvalues and the vectors are 0 on these vertices.
+    threads : int or None
+        BLAS threads of the solve. 1, the default: on an idle 2-core machine within 6% of two
+        threads' time (9% at 62k vertices, k = 100), beside one other busy process 1.16-1.65x
+        faster, always at half the CPU or less, and the same numbers, bit for bit, as the study's
+        and the command line's processes give. None: the BLAS as the caller set it (e.g. with
+        threadpoolctl).
 
     Returns
     -------
@@ -315,6 +335,8 @@ def eigensolve(
         holds no fixed vertex).
     """
     n_all = L.shape[0]
+    if threads is not None and not (isinstance(threads, (int, np.integer)) and threads >= 1):
+        raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if not (isinstance(tol, (float, int)) and MIN_TOL <= tol <= MAX_TOL):  # NaN fails too
@@ -340,14 +362,8 @@ def eigensolve(
     if not (isinstance(k, (int, np.integer)) and 1 <= k <= n - 2):
         raise ValueError(f"{name}: k must be an integer in [1, {n - 2}] for {n} free vertices, got {k!r}")
     M_unit = M / A
-    attempt = _solve_checked(L, M_unit, k + z, tol=tol, backend=backend, name=name)
-    if attempt.failure and n > DENSE_MAX:
-        # One retry, at a tolerance 100x tighter, before refusing: a pair that is not an
-        # eigenpair at tol is a sign of an iteration stopped too early, not of the mesh.
-        tighter = max(tol * 1e-2, MIN_TOL)
-        retry = _solve_checked(L, M_unit, k + z, tol=tighter, backend=attempt.backend, name=name)
-        note = f"{attempt.failure}; retried at tol = {tighter:.0e}"
-        attempt = retry._replace(note="; ".join(filter(None, [attempt.note, note])))
+    with contextlib.nullcontext() if threads is None else _blas_controller().limit(limits=int(threads)):
+        attempt = _solve(L, M_unit, k + z, tol, backend, name)
     if attempt.failure:
         raise SolverError(f"{name}: {attempt.failure}" + (f" ({attempt.note})" if attempt.note else ""))
     theta, X, MX = attempt.theta, attempt.X, attempt.MX
@@ -412,6 +428,7 @@ def spectrum(
     vectors: bool = True,
     backend: str = "auto",
     boundary: str = "neumann",
+    threads: int | None = 1,
 ) -> Spectrum:
     """Validate a mesh and compute its first ``k`` non-trivial Laplace-Beltrami eigenpairs.
 
@@ -437,6 +454,8 @@ def spectrum(
         surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
     vectors : bool
         Keep the eigenvectors (False saves their memory; the GPS needs only the values).
+    threads : int or None
+        BLAS threads of the solve (1; None: as the caller set the BLAS); see :func:`eigensolve`.
 
     Returns
     -------
@@ -454,7 +473,15 @@ def spectrum(
         When the eigensolver cannot deliver pairs it can vouch for.
     """
     return mesh_spectrum(
-        mesh, k, stiffness=stiffness, mass=mass, tol=tol, vectors=vectors, backend=backend, boundary=boundary
+        mesh,
+        k,
+        stiffness=stiffness,
+        mass=mass,
+        tol=tol,
+        vectors=vectors,
+        backend=backend,
+        boundary=boundary,
+        threads=threads,
     )[0]
 
 
@@ -468,6 +495,7 @@ def mesh_spectrum(
     vectors: bool = True,
     backend: str = "auto",
     boundary: str = "neumann",
+    threads: int | None = 1,
 ):
     """The one validate, operators, solve path (see :func:`spectrum`), with the operators it built.
 
@@ -476,7 +504,7 @@ def mesh_spectrum(
     mesh : Mesh, pyvista.PolyData or (V, F)
     k : int
         Non-trivial pairs.
-    stiffness, mass, tol, vectors, backend, boundary
+    stiffness, mass, tol, vectors, backend, boundary, threads
         As in :func:`spectrum`.
 
     Returns
@@ -512,6 +540,7 @@ def mesh_spectrum(
         stiffness_label=stiffness,
         mass_label=mass,
         dirichlet=dirichlet,
+        threads=threads,
     )
     log.info(
         "%s: %d eigenpairs in %.2f s (%s)%s",

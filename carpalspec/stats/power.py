@@ -1,11 +1,12 @@
 """Power and sample size of the group tests, by simulation from an observed GPS table.
 
-Two groups are drawn from multivariate normals with the pooled within-group covariance of the
+Two groups are modelled as multivariate normals with the pooled within-group covariance of the
 observed cell (the first ``n_coordinates`` GPS coordinates of one bone and side) and means
-apart by the observed difference (``effect="observed"``) or by that difference's direction
-scaled to a Mahalanobis distance ``D``. Each test is run on every draw (permutation tests on
-``n_permutations`` seeded relabellings, the classifier with its own permutations) and its
-rejection rate at ``alpha`` is the power, with its binomial standard error.
+apart by a stated effect. Under that normal model the standardised test's power comes from draws
+of its statistic alone (:func:`standardized_power`: what Table 1 reports and ``carpalspec power``
+gives by default); :func:`power_curve` instead draws whole studies and runs each test on them (permutation
+tests on ``n_permutations`` seeded relabellings, the classifier with its own permutations), the
+rejection rate at ``alpha`` being the power, with its binomial standard error.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ TARGET = 0.8
 @dataclass(frozen=True)
 class PowerCurve:
     """Power per test and subjects per group: ``power[test][i]`` at ``sizes[i]``, ``stderr`` its
-    binomial standard error; ``needed[test]``: the fewest subjects per group in ``sizes`` with power
-    >= ``TARGET`` (None when none reaches it); ``distance``: the Mahalanobis distance simulated."""
+    binomial standard error; ``needed[test]``: the fewest subjects per group with power >= ``TARGET``
+    (among ``sizes`` for simulated studies, any n under the normal model; None when none reaches it);
+    ``distance``: the Mahalanobis distance simulated."""
 
     sizes: tuple
     power: dict
@@ -251,15 +253,27 @@ class CellPower:
         return pd.DataFrame(rows)
 
 
+METHODS = ("normal", "permutation")
+SIMULATIONS = {"normal": 4000, "permutation": 200}  # Table 1's draws; studies run by permutation
+
+
 def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=0.8", sizes=SIZES,
-               simulations: int = 200, seed: int = 0, on_size=None) -> CellPower:  # fmt: skip
+               method: str = "normal", simulations: int | None = None, alpha: float = 0.05, seed: int = 0,
+               on_size=None) -> CellPower:  # fmt: skip
     """The power of the group tests for one bone and side of a study's GPS table (``gps.csv``), for
     ``sizes`` subjects per group and the study's own, at a stated effect: ``"g=X"`` (every coordinate
     shifted by X within-group SDs; the default, g = 0.8), a number D (a Mahalanobis distance D in the
     observed difference's direction), or ``"observed"`` (the observed difference: "observed power",
     which chance inflates and which only restates the p; for comparison, not for planning). The
     cell's pooled covariance is the nuisance every effect is simulated with. A cell that cannot be
-    simulated (not two groups, fewer than 2 subjects in one) is a ``ValueError`` saying why."""
+    simulated (not two groups, fewer than 2 subjects in one) is a ``ValueError`` saying why.
+
+    ``method="normal"`` (the default): the standardised test under the normal model, as Table 1's
+    power columns (:func:`standardized_power`; the same draws, so the same numbers at the same n,
+    effect, ``alpha`` and ``seed``), and the subjects needed for 80% searched beyond ``sizes``
+    (:func:`subjects_needed`); milliseconds per size. ``"permutation"``: studies drawn from that
+    normal model and each test of :data:`TESTS` run on them by its permutations (minutes).
+    ``simulations``: 4000 and 200 by default."""
     from ..tables import coordinate_count, gps_matrix, records
 
     rows = [r for r in records(gps) if r["bone"] == bone and r["side"] == side]
@@ -288,5 +302,29 @@ def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=
         delta = delta * effect / mahalanobis(delta, covariance)
     current = min(len(X), len(Y))
     sizes = tuple(sorted(set(sizes) | {current}))
-    curve = power_curve(delta, covariance, sizes, simulations=simulations, seed=seed, on_size=on_size)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    simulations = SIMULATIONS[method] if simulations is None else simulations
+    if method == "normal":
+        curve = normal_power_curve(delta, covariance, sizes, simulations=simulations, alpha=alpha, seed=seed)
+    else:
+        curve = power_curve(delta, covariance, sizes, simulations=simulations, alpha=alpha, seed=seed, on_size=on_size)
     return CellPower(bone, side, names, (len(X), len(Y)), current, curve)
+
+
+def normal_power_curve(delta, covariance, sizes, *, simulations: int = 4000, alpha: float = 0.05, seed: int = 0):
+    """The :class:`PowerCurve` of the standardised test under the normal model (the test
+    ``"standardized"``): :func:`standardized_power` at each size, and the subjects needed for
+    ``TARGET`` by :func:`subjects_needed` (any n, not only those of ``sizes``)."""
+    power = standardized_power(delta, covariance, sizes, simulations=simulations, alpha=alpha, seed=seed)
+    needed = subjects_needed(delta, covariance, simulations=simulations, alpha=alpha, seed=seed)
+    stderr = np.sqrt(power * (1 - power) / simulations)
+    return PowerCurve(
+        tuple(sizes),
+        {"standardized": [float(x) for x in power]},
+        {"standardized": [float(x) for x in stderr]},
+        {"standardized": None if math.isnan(needed) else int(needed)},
+        mahalanobis(delta, covariance),
+        len(delta),
+        simulations,
+    )

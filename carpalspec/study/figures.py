@@ -97,16 +97,28 @@ def _cohort_sheet(rows, results: dict):
 
 
 def draw_figures(
-    output: Path, jobs, *, synthetic: bool = False, formats=("png",), dpi: float = DEFAULT_DPI, workers: int = 1
+    output: Path,
+    jobs,
+    *,
+    synthetic: bool = False,
+    formats=("png",),
+    dpi: float = DEFAULT_DPI,
+    workers: int = 1,
+    on_figure=None,
 ) -> list[str]:
     """Draw and write every job into ``output``, each in every one of ``formats`` at ``dpi`` (at
     most its own ``max_dpi``); returns the names written. ``synthetic``: each figure says so on
     itself. With ``workers`` > 1 the figures are drawn here and on the worker processes the spectra
     used (:func:`carpalspec._pool.spread`: matplotlib holds the GIL while it draws, so threads would
-    not help), the longest first; a figure's error is raised here, as it would be drawn here."""
+    not help), the longest first; a figure's error is raised here, as it would be drawn here.
+    ``on_figure(name, done, total)`` as each is written (progress; ``name`` its first file)."""
     jobs = sorted(jobs, key=lambda job: job.stem != "cohort")  # the cohort sheet takes longest
     draw = functools.partial(_draw, output=Path(os.path.abspath(output)), synthetic=synthetic, formats=formats, dpi=dpi)
-    drawn = list(spread(draw, [(job,) for job in jobs], max(1, min(workers, len(jobs)))))
+    drawn = []
+    for names, notes in spread(draw, [(job,) for job in jobs], max(1, min(workers, len(jobs))), ordered=False):
+        drawn.append((names, notes))
+        if on_figure is not None:
+            on_figure(names[0], len(drawn), len(jobs))
     return [n for names, _ in drawn for n in names], [n for _, notes in drawn for n in notes]
 
 

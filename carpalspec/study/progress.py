@@ -11,8 +11,9 @@ import sys
 
 
 class StudyBars:
-    """Two bars: the meshes, then the cells of Table 1 (with the cell being tested); the steps
-    before Table 1 (left and right, the atlas) are written above them with their seconds."""
+    """A bar for the meshes, the cells of Table 1 (with the cell being tested) and the figures; the
+    single steps (left and right, the atlas, the effect sizes, the report) are written above them
+    with their seconds."""
 
     def __init__(self) -> None:
         self._bars: dict = {}
@@ -31,14 +32,17 @@ class StudyBars:
             bar.close()
 
     def on_step(self, what: str, done: int, total: int, seconds: float) -> None:
-        if total > 1 or what.startswith("Table 1"):
-            bar = self._bar("Table 1", total, "cell")
-            bar.set_postfix_str(what.removeprefix("Table 1: "), refresh=False)
+        phase, _, step = what.rpartition(": ")
+        if total > 1:  # the cells of Table 1, the figures: a bar each
+            bar = self._bar(phase.removeprefix("statistics: "), total, "cell" if "Table 1" in phase else "figure")
+            bar.set_postfix_str(step, refresh=False)
             bar.update(done - bar.n)
+            if done == total:
+                bar.close()
         else:
             from tqdm.auto import tqdm
 
-            tqdm.write(f"statistics: {what} ({seconds:.1f} s)", file=sys.stderr)  # where the bars are
+            tqdm.write(f"{what} ({seconds:.1f} s)", file=sys.stderr)  # where the bars are
 
     def close(self) -> None:
         for bar in self._bars.values():

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,8 +135,10 @@ def run_study(
         With ``options.local`` (the per-vertex maps under ``local/``): ``on_local(bone, side,
         seconds)`` after each cell.
     on_step : callable, optional
-        ``on_step(what, done, total, seconds)``: the statistics' progress
-        (:func:`carpalspec.study.statistics.compute_statistics`).
+        ``on_step(what, done, total, seconds)`` after each step of the phases after the spectra, with
+        the seconds it took: ``statistics: ...`` (those of
+        :func:`carpalspec.study.statistics.compute_statistics`), ``figures: <name>``, ``local maps``
+        and ``the report``.
     progress : bool
         Progress bars (``tqdm.auto``: a widget in a notebook, a bar on stderr in a terminal) over
         the meshes and the cells of Table 1, beside any callbacks given.
@@ -209,6 +212,7 @@ def _study(
     on_step,
 ) -> StudyResult:
     rows = list(cohort.rows)
+    step = _steps(on_step)
     earlier = begin_run(output, command)  # until end_run: the folder says a run is in progress
     cache_dir, cache_note = usable_cache(cache_dir)
     notes = list(cohort.notes) + [n for n in (earlier, cache_note) if n]
@@ -234,7 +238,8 @@ def _study(
             notes.append(f"coordinates tested: {why}")
         # tables, then figures
         threads = worker_count(n_jobs, len(table))  # as many as the spectra's workers
-        stats = compute_statistics(table, options, noise, on_step=on_step, threads=threads)
+        statistics_step = (lambda what, *rest: step(f"statistics: {what}", *rest)) if on_step else None
+        stats = compute_statistics(table, options, noise, on_step=statistics_step, threads=threads)
         written += write_tables(output, stats, options)
         if figures:
             jobs, not_drawn = figure_jobs(
@@ -245,7 +250,13 @@ def _study(
         jobs.append(cohort_sheet_job(rows, results))
         workers = worker_count(n_jobs, len(jobs))
         drawn, lowered = draw_figures(
-            output, jobs, synthetic=synthetic, formats=figure_formats, dpi=dpi, workers=workers
+            output,
+            jobs,
+            synthetic=synthetic,
+            formats=figure_formats,
+            dpi=dpi,
+            workers=workers,
+            on_figure=lambda name, done, total: step(f"figures: {name}", done, total),
         )
         written, notes = written + drawn, notes + lowered
     if table and options.local:
@@ -255,6 +266,7 @@ def _study(
             output, table, params, options, groups=group_names(table), prealign=options.prealign, on_cell=on_local
         )
         stats = dataclasses.replace(stats, local=local)
+        step("local maps", 1, 1)
         notes += [f"local maps: {r['bone']} {r['side']}: {r['reason']}" for r in local.failures.to_dict("records")]
     if not figures:
         notes.append("figures not drawn (--no-figures)")
@@ -266,8 +278,23 @@ def _study(
               "notes": notes, "files": files + ["report.md"]}  # fmt: skip
     _write_record(output, record)
     write_report(output, cohort, table, failures, stats, params, options, synthetic, files, notes, command)
+    step("the report", 1, 1)
     end_run(output)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+def _steps(on_step):
+    """``step(what, done, total, seconds=None)``: ``on_step`` told of a step and the seconds since the
+    previous one (or those given)."""
+    clock = [time.perf_counter()]
+
+    def step(what, done, total, seconds=None):
+        now = time.perf_counter()
+        if on_step is not None:
+            on_step(what, done, total, now - clock[0] if seconds is None else seconds)
+        clock[0] = now
+
+    return step
 
 
 def _write_record(output: Path, record: dict) -> None:

@@ -68,7 +68,8 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
         :func:`carpalspec.study.analysis.read_noise`: the segmentation noise against the spread.
     on_step : callable, optional
         ``on_step(what, done, total, seconds)`` as the work goes (progress), with the seconds since
-        the previous call: after left/right and the atlas, and after each bone and side of Table 1.
+        the previous call: after left/right and the atlas, after each bone and side of Table 1, and
+        after the effect sizes.
     threads : int
         Table 1's bones and sides computed at once on parallel threads (the numbers are the same as on one).
 
@@ -95,10 +96,12 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
         on_cell=lambda bone, side, done, total: say(f"Table 1: {bone} {side}", done, total),
         threads=threads,
     )
+    effects = effect_sizes(table, options)
+    say("effect sizes", 1, 1)
     return StudyStatistics(
         table1=table1,
         p_curves=curves,
-        effect_sizes=effect_sizes(table, options),
+        effect_sizes=effects,
         left_right=per_coordinate,
         left_right_summary=summary,
         atlas=atlas,

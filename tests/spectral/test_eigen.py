@@ -612,3 +612,28 @@ def test_a_grown_basis_gives_the_same_bits(mesh, k, monkeypatch):
     whole = eigensolve(ops.stiffness, ops.mass, k)
     assert np.array_equal(early.values, whole.values)
     assert np.array_equal(early.vectors, whole.vectors)
+
+
+def test_the_solve_runs_on_one_blas_thread_unless_told_otherwise(phantom, monkeypatch):
+    """spectrum() solves on one BLAS thread by default (the numbers the study's and the command line's
+    processes give), on the caller's setting with threads=None, on N with threads=N."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    seen = []
+    solve = eigen_module._solve_checked
+
+    def recording(*args, **kwargs):
+        seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(eigen_module, "_solve_checked", recording)
+    with threadpool_limits(limits=2, user_api="blas"):
+        one = spectrum(phantom, 5)
+        callers = spectrum(phantom, 5, threads=None)
+        two = spectrum(phantom, 5, threads=2)
+    assert seen == [{1}, {2}, {2}]
+    np.testing.assert_allclose(one.values, callers.values, rtol=1e-12)  # the BLAS adds in another order
+    np.testing.assert_allclose(two.values, callers.values, rtol=1e-12)
+    for bad in (0, -1, 1.5, "2"):
+        with pytest.raises(ValueError, match="threads must be None or an integer >= 1"):
+            spectrum(phantom, 5, threads=bad)

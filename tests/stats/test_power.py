@@ -176,6 +176,8 @@ def test_command_line(tmp_path, capsys):
             "5,10",
             "--simulations",
             "20",
+            "--method",
+            "permutation",
             "-o",
             str(out),
             "-q",
@@ -279,7 +281,7 @@ def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkey
              **{f"gps_{j + 1}": v for j, v in enumerate(0.1 + 0.005 * rng.standard_normal(3))}}
             for g in "ab" for i in range(6)]  # fmt: skip
     table = pd.DataFrame(rows)
-    result = cell_power(table, "lunate", "right", n_coordinates=3, sizes=(5,), simulations=20)
+    result = cell_power(table, "lunate", "right", n_coordinates=3, sizes=(5,), simulations=20, method="permutation")
     X, Y = (table[table["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in "ab")
     delta, covariance = cell_model(X, Y)
     np.testing.assert_allclose(handed[0], 0.8 * np.sqrt(np.diag(covariance)), rtol=1e-12)
@@ -287,6 +289,34 @@ def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkey
     assert not np.allclose(handed[0], delta)  # not the observed difference
     table.to_csv(tmp_path / "gps.csv", index=False)
     argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "3", "--sizes", "5"]
+    argv += ["--method", "permutation"]
     assert main([*argv, "--simulations", "20", "--effect", "observed", "-q", "-o", str(tmp_path / "p")]) == 0
     np.testing.assert_allclose(handed[-1], delta, rtol=1e-12)  # observed: the observed difference, and said
     assert "only restates the p" in capsys.readouterr().err
+
+
+def test_power_by_default_is_table_1s_normal_model_with_its_numbers(tmp_path, capsys):
+    """``carpalspec power`` at its defaults gives, at the cell's own n and g = 0.8, the power and the
+    subjects needed that Table 1 reports for that cell (the same model, the same draws), for every
+    size of its grid, and the power grows with n."""
+    from carpalspec.study.analysis import StudyOptions
+    from carpalspec.study.table1 import group_tests
+
+    rng = np.random.default_rng(5)
+    rows = [{"subject": f"{g}{i}", "bone": "lunate", "side": "right", "group": g,
+             **{f"gps_{j + 1}": float(v) for j, v in enumerate(0.1 + 0.01 * rng.standard_normal(4))}}
+            for g in ("f", "m") for i in range(7)]  # fmt: skip
+    rows = [{**r, **{f"gps_raw_{j}": 20 * r[f"gps_{j}"] for j in range(1, 5)}} for r in rows]  # with size
+    pd.DataFrame(rows).to_csv(tmp_path / "gps.csv", index=False)
+    table1, _ = group_tests(
+        pd.DataFrame(rows), StudyOptions(n_coordinates=4, n_permutations=50, classifier_permutations=5)
+    )
+    argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "4", "-o", str(tmp_path / "p")]
+    assert main(argv) == 0
+    power = pd.read_csv(tmp_path / "p" / "power.csv")
+    assert set(power["test"]) == {"standardized"} and set(power["simulations"]) == {4000}
+    at_n = power.loc[power["n_per_group"] == 7, "power"].item()
+    assert at_n == table1["power_standardized_g0.8"].item()  # the same draws: equal, not close
+    needed = int(table1["n_for_80_g0.8"].item())
+    assert f"80% from {needed} per group" in capsys.readouterr().out
+    assert power["power"].is_monotonic_increasing and power["n_per_group"].is_monotonic_increasing

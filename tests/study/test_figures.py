@@ -96,17 +96,20 @@ def test_figures_drawn_on_workers_are_the_bytes_drawn_here(tmp_path, monkeypatch
         assert (tmp_path / "one" / f"{stem}.png").read_bytes() == (tmp_path / "two" / f"{stem}.png").read_bytes(), stem
 
 
-def test_a_figure_that_fails_on_a_worker_fails_here_and_stops_the_workers(tmp_path):
-    from joblib.externals.loky import reusable_executor
+def test_a_figure_that_fails_on_a_worker_fails_here_and_nothing_is_written_after(tmp_path):
+    """The error is raised here once the figures already handed out have ended: no worker is left
+    writing into the folder after the study has let go of it."""
+    import time
 
     from carpalspec.study.figures import FigureJob, draw_figures
 
-    jobs = [FigureJob("first", _a_figure), FigureJob("broken", _a_broken_figure), FigureJob("third", _a_figure)]
+    jobs = [FigureJob("first", _a_figure), FigureJob("broken", _a_broken_figure), FigureJob("third", _a_slow_figure)]
     with pytest.raises(ZeroDivisionError, match="no figure"):
         draw_figures(tmp_path, jobs, workers=2)
-    executor = reusable_executor._executor
-    assert executor is not None and executor._flags.shutdown  # no worker left writing into the folder
-    assert not list(tmp_path.glob("broken*"))
+    written = sorted(p.name for p in tmp_path.iterdir())
+    time.sleep(2)  # longer than the slow figure takes
+    assert sorted(p.name for p in tmp_path.iterdir()) == written
+    assert not list(tmp_path.glob("broken*")) and not list(tmp_path.glob("*.tmp*"))
 
 
 def _a_figure():

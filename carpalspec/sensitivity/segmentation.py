@@ -140,7 +140,7 @@ def segmentation_study(
     seed: int = 0,
     base=None,
     on_level=None,
-    n_jobs: int = 1,
+    n_jobs: int = 0,
 ):
     """Each perturbation of one label's mask against the unperturbed mask, meshed by the same pipeline.
 
@@ -162,7 +162,7 @@ def segmentation_study(
     on_level : callable, optional
         ``on_level(perturbation, level)`` as each is done (progress).
     n_jobs : int
-        Processes for the perturbed masks, this one among them (``0``: one per core).
+        Processes for the perturbed masks, this one among them (``0``, the default: one per core).
 
     Returns
     -------

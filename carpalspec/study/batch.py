@@ -305,7 +305,7 @@ def iter_gps(
     rows,
     params: GpsParameters = GpsParameters(),
     *,
-    n_jobs: int = 1,
+    n_jobs: int = 0,
     cache_dir=None,
     client=None,
     ship_meshes: bool = False,
@@ -318,7 +318,8 @@ def iter_gps(
         Cohort rows.
     params : GpsParameters
     n_jobs : int
-        Processes, this one among them (:func:`carpalspec._pool.spread`); ``0`` or ``-1``: one per core.
+        Processes, this one among them (:func:`carpalspec._pool.spread`); ``0`` (the default) or ``-1``: one
+        per core.
     cache_dir : str or Path, optional
         A result is read from and written to it, keyed by the file's bytes and ``params``.
     client : dask.distributed.Client, optional

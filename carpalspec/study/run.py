@@ -80,7 +80,7 @@ def run_study(
     *,
     params: GpsParameters = GpsParameters(),
     options: StudyOptions = StudyOptions(),
-    n_jobs: int = 1,
+    n_jobs: int = 0,
     cache_dir=None,
     client=None,
     ship_meshes: bool = False,
@@ -108,7 +108,8 @@ def run_study(
     params : GpsParameters
     options : StudyOptions
     n_jobs : int
-        Worker processes for the spectra, and threads for the statistics (0 or -1: one per core).
+        Processes for the spectra and the figures, this one among them, and threads for the
+        statistics (0, the default, or -1: one per core).
     cache_dir : str or Path, optional
     client : dask.distributed.Client, optional
         Runs the meshes on its cluster (see :func:`carpalspec.study.batch.iter_gps_dask`).
@@ -232,32 +233,14 @@ def _study(
     notes += _mesh_notes(results)
     stats, local_files, jobs = None, [], []
     if table:
-        if options.n_coordinates == "auto":
-            chosen, why = auto_coordinates(table, noise)
-            options = dataclasses.replace(options, n_coordinates=chosen, coordinates_reason=why)
-            notes.append(f"coordinates tested: {why}")
-        # tables, then figures
-        threads = worker_count(n_jobs, len(table))  # as many as the spectra's workers
-        statistics_step = (lambda what, *rest: step(f"statistics: {what}", *rest)) if on_step else None
-        stats = compute_statistics(table, options, noise, on_step=statistics_step, threads=threads)
-        written += write_tables(output, stats, options)
-        if figures:
-            jobs, not_drawn = figure_jobs(
-                stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table)
-            )
-            notes += not_drawn
-    if results and figures:  # every figure at once, on the spectra's workers when there are some
+        options, stats, tables, jobs, said = _statistics(output, table, options, noise, n_jobs, figures, step)
+        written, notes = written + tables, notes + said
+    if results and figures:  # every figure at once, on the spectra's processes
         jobs.append(cohort_sheet_job(rows, results))
-        workers = worker_count(n_jobs, len(jobs))
         drawn, lowered = draw_figures(
-            output,
-            jobs,
-            synthetic=synthetic,
-            formats=figure_formats,
-            dpi=dpi,
-            workers=workers,
+            output, jobs, synthetic=synthetic, formats=figure_formats, dpi=dpi, workers=worker_count(n_jobs, len(jobs)),
             on_figure=lambda name, done, total: step(f"figures: {name}", done, total),
-        )
+        )  # fmt: skip
         written, notes = written + drawn, notes + lowered
     if table and options.local:
         from .local import write_local
@@ -281,6 +264,26 @@ def _study(
     step("the report", 1, 1)
     end_run(output)
     return StudyResult(output, len(rows), len(failures), tuple(files + ["report.md"]), tuple(notes), stats)
+
+
+def _statistics(output: Path, table, options: StudyOptions, noise, n_jobs: int, figures: bool, step):
+    """``(options, statistics, tables written, figure jobs, notes)`` of a GPS table: the coordinates
+    chosen (``auto``), the statistics on as many threads as the spectra had processes, their tables."""
+    notes = []
+    if options.n_coordinates == "auto":
+        chosen, why = auto_coordinates(table, noise)
+        options = dataclasses.replace(options, n_coordinates=chosen, coordinates_reason=why)
+        notes.append(f"coordinates tested: {why}")
+    said = lambda what, *rest: step(f"statistics: {what}", *rest)  # noqa: E731
+    stats = compute_statistics(table, options, noise, on_step=said, threads=worker_count(n_jobs, len(table)))
+    written = write_tables(output, stats, options)
+    jobs = []
+    if figures:
+        jobs, not_drawn = figure_jobs(
+            stats, options, gps=table, groups=group_names(table), max_k=coordinate_count(table)
+        )
+        notes += not_drawn
+    return options, stats, written, jobs, notes
 
 
 def _steps(on_step):

@@ -24,7 +24,7 @@ def compute_spectra(
     params: GpsParameters,
     output: Path,
     *,
-    n_jobs: int = 1,
+    n_jobs: int = 0,
     cache_dir=None,
     client=None,
     ship_meshes: bool = False,

@@ -162,18 +162,39 @@ def test_the_top_level_lists_its_lazy_names():
 
 
 def test_importing_carpalspec_leaves_the_heavy_packages_unloaded():
-    """``import carpalspec`` (a script's first line, every worker process's) loads the spectra's
-    code only: the study, the statistics, the correspondence and the plotting libraries come with
-    their first use (with correspondence imported eagerly it took 1.1 s, against 0.3 s)."""
+    """``import carpalspec`` (a script's first line, every worker process's) loads none of the
+    package's modules: each name comes with its first use (carpalspec._lazy; with correspondence
+    imported eagerly it took 1.1 s, against 0.3 s with the spectra's modules, 0.05 s with none)."""
     import subprocess
     import sys
 
-    heavy = ("carpalspec.correspondence", "carpalspec.study", "carpalspec.stats", "scipy.spatial", "scipy.stats",
+    heavy = ("carpalspec.correspondence", "carpalspec.study", "carpalspec.stats", "carpalspec.spectral", "scipy",
              "matplotlib", "pandas", "sklearn", "pyvista")  # fmt: skip
     code = f"import carpalspec, sys; print(sorted(m for m in sys.modules if m.startswith({heavy!r})))"
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert loaded.strip() == "[]"
     assert carpalspec.correspond.__module__ == "carpalspec.correspondence.dense"
+
+
+@pytest.mark.parametrize(
+    "command, unloaded",
+    [
+        ("", ("numpy", "scipy", "carpalspec.mesh", "carpalspec.spectral")),  # --version, --help
+        ("gps", ("carpalspec.study", "carpalspec.stats", "carpalspec.viz", "matplotlib", "pandas", "pyvista")),
+        ("check", ("carpalspec.spectral", "carpalspec.study", "matplotlib", "pandas", "pyvista")),
+    ],
+)
+def test_the_command_line_loads_only_the_command_asked_for(command, unloaded):
+    """The parser of one command imports that command's modules (its options' defaults are theirs)
+    and no other's: ``carpalspec --version`` loaded every command's, scipy and matplotlib among them
+    (0.9-1.0 s), a ``gps`` worker the statistics."""
+    import subprocess
+    import sys
+
+    code = (f"import sys; from carpalspec.cli.app import build_parser; build_parser({command!r}); "
+            f"print(sorted(m for m in sys.modules if m.startswith({unloaded!r})))")  # fmt: skip
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
 
 
 def test_modules_and_functions_stay_small():

@@ -95,3 +95,20 @@ def test_a_worker_writes_only_where_its_caller_may(tmp_path):
         with pytest.raises(OutputError):
             list(spread(writes, [(outside / f"{i}.txt",) for i in range(4)], 2))
     assert not list(outside.iterdir())
+
+
+@needs_two_cores
+def test_a_folder_gives_the_same_bits_on_one_process_and_on_every_core(tmp_path, monkeypatch):
+    """Every solve runs on one BLAS thread wherever it runs, so the table does not depend on --jobs."""
+    import pandas as pd
+
+    from carpalspec import save_mesh
+    from carpalspec.cli import main
+    from carpalspec.phantoms import bone_phantom
+
+    monkeypatch.chdir(tmp_path)
+    for i in range(5):
+        save_mesh(tmp_path / "in" / f"bone{i}.stl", bone_phantom(i, level=3))
+    assert main(["gps", "in", "-k", "8", "-q", "-o", "one.csv", "--jobs", "1"]) == 0
+    assert main(["gps", "in", "-k", "8", "-q", "-o", "all.csv"]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv("one.csv"), pd.read_csv("all.csv"), check_exact=True)

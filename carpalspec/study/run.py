@@ -138,8 +138,8 @@ def run_study(
     on_step : callable, optional
         ``on_step(what, done, total, seconds)`` after each step of the phases after the spectra, with
         the seconds it took: ``statistics: ...`` (those of
-        :func:`carpalspec.study.statistics.compute_statistics`), ``figures: <name>``, ``local maps``
-        and ``the report``.
+        :func:`carpalspec.study.statistics.compute_statistics`), ``the tables``, ``figures: <name>``,
+        ``local maps`` and ``the report``.
     progress : bool
         Progress bars (``tqdm.auto``: a widget in a notebook, a bar on stderr in a terminal) over
         the meshes and the cells of Table 1, beside any callbacks given.
@@ -277,6 +277,7 @@ def _statistics(output: Path, table, options: StudyOptions, noise, n_jobs: int, 
     said = lambda what, *rest: step(f"statistics: {what}", *rest)  # noqa: E731
     stats = compute_statistics(table, options, noise, on_step=said, threads=worker_count(n_jobs, len(table)))
     written = write_tables(output, stats, options)
+    step("the tables", 1, 1)
     jobs = []
     if figures:
         jobs, not_drawn = figure_jobs(

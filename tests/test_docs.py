@@ -68,10 +68,19 @@ def test_every_page_is_built_and_nothing_loads_from_a_network(built):
     external = re.compile(r"""<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)=["']?(?:https?:)?//""", re.I)
     offenders = [p.name for p in pages if external.search(p.read_text(errors="replace"))]
     assert offenders == []
-    # The CLI reference is the parser's own help: every command is there.
+    # The CLI reference is generated from the parser: every command listed, the study first, and a page
+    # per command with each of its options in a table.
+    from carpalspec.cli.app import COMMANDS, build_parser, command_parsers
+
     cli = (built / "cli_reference.html").read_text()
-    for command in ("check", "gps", "study", "power", "labels-to-mesh", "correspond", "robustness"):
-        assert f"carpalspec {command}" in cli
+    assert [c for c in COMMANDS if f"carpalspec {c}" in cli] == list(COMMANDS) and next(iter(COMMANDS)) == "study"
+    assert cli.index("carpalspec study") < cli.index("carpalspec gps")
+    for command, sub in command_parsers(build_parser()).items():
+        page = html.unescape((built / "cli_commands" / f"{command}.html").read_text())
+        assert "<table" in page
+        options = [o for a in sub._actions for o in a.option_strings if o.startswith("--") and a.help != "==SUPPRESS=="]
+        missing = [o for o in options if o not in ("--help", "--quiet", "--verbose") and f"{o}<" not in page]
+        assert not missing, (command, missing)
 
 
 @pytest.mark.parametrize("page, min_images", [("index.html", 0), (GALLERY_PAGE, 3)])

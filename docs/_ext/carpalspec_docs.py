@@ -1,9 +1,10 @@
 """Build-time pieces of the docs: the API and CLI references generated from the package, and the
 gallery's figure scraper.
 
-The references are written into the source tree at ``config-inited`` (``docs/api/`` and
-``docs/cli_reference.md``, both ignored by git), from the package's ``__all__`` lists and from
-``carpalspec.cli.build_parser()``, so a public name or an option cannot be missing from them.
+The references are written into the source tree at ``config-inited`` (``docs/api/``,
+``docs/cli_reference.md`` and ``docs/cli_commands/``, all ignored by git), from the package's
+``__all__`` lists and from ``carpalspec.cli.build_parser()``, so a public name or an option cannot be
+missing from them.
 """
 
 import os
@@ -87,25 +88,65 @@ def _short(value) -> str:
     return text if len(text) <= 100 else text[:97] + "..."
 
 
-def write_cli(path: Path) -> None:
-    from carpalspec.cli import build_parser
+def write_cli(path: Path, folder: Path) -> None:
+    """``path``: the commands in a table, the study first (the parser's order); ``folder``: a page per
+    command, its usage and its options in a table (flag, value, default, what it does)."""
+    import argparse
 
-    os.environ["COLUMNS"] = "100"  # argparse wraps at the terminal's width: one width for every build
+    from carpalspec.cli import build_parser
+    from carpalspec.cli.app import COMMANDS, command_parsers
+
+    os.environ["COLUMNS"] = "100"  # argparse wraps the usage at the terminal's width: one width for every build
     parser = build_parser()
-    commands = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction").choices
+    folder.mkdir(exist_ok=True)
     lines = [
         "# Command-line reference",
         "",
-        "Generated from the argument parser at build time: each command's `--help`, as printed.",
+        "Generated from the argument parser at build time, so that no option can be missing.",
+        "Every command also takes `-q` (no progress lines), `-v`/`-vv` (what each step did) and `-h`.",
         "",
-        "```text",
-        parser.format_help().rstrip(),
+        "| command | what it does |",
+        "| --- | --- |",
+        *(f"| [`carpalspec {name}`]({folder.name}/{name}.md) | {_cell(line)} |" for name, line in COMMANDS.items()),
+        "",
+        "```{toctree}",
+        ":hidden:",
+        "",
+        *(f"{folder.name}/{name}" for name in COMMANDS),
         "```",
         "",
     ]
-    for name, sub in commands.items():
-        lines += [f"## carpalspec {name}", "", "```text", sub.format_help().rstrip(), "```", ""]
     _write(path, "\n".join(lines))
+    for name, sub in command_parsers(parser).items():
+        page = [f"# carpalspec {name}", "", _cell(COMMANDS[name]) + ".", ""]
+        if sub.description:
+            page += [sub.description, ""]
+        page += ["```text", sub.format_usage().strip().removeprefix("usage: "), "```", ""]
+        rows, formatter = [], sub._get_formatter()
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction) or action.help == argparse.SUPPRESS:
+                continue
+            if action.dest in ("quiet", "verbose"):
+                continue
+            flags = ", ".join(f"`{f}`" for f in action.option_strings) or f"`{action.metavar or action.dest}`"
+            takes = action.nargs != 0 and action.option_strings  # a flag takes nothing; a positional is its name
+            value = f"`{action.metavar or action.dest.upper()}`" if takes else ""
+            if action.choices:
+                value = " \\| ".join(f"`{c}`" for c in action.choices)
+            default = action.default
+            if isinstance(default, tuple):
+                default = ",".join(map(str, default))
+            unset = default is None or default is False or default == argparse.SUPPRESS or action.required
+            default = "" if unset else f"`{default}`"
+            meaning = formatter._expand_help(action) if action.help else ""  # %(default)s as --help says it
+            rows.append(f"| {flags} | {value} | {default} | {_cell(meaning)} |")
+        page += ["| option | value | default | what it does |", "| --- | --- | --- | --- |", *rows, ""]
+        _write(folder / f"{name}.md", "\n".join(page))
+
+
+def _cell(text: str) -> str:
+    """Text that stays inside one cell of a Markdown table."""
+    return " ".join(str(text).split()).replace("|", "\\|")
 
 
 def _write(path: Path, text: str) -> None:
@@ -117,7 +158,7 @@ def _write(path: Path, text: str) -> None:
 def _generate(app, config) -> None:
     source = Path(app.srcdir)
     write_api(source / "api")
-    write_cli(source / "cli_reference.md")
+    write_cli(source / "cli_reference.md", source / "cli_commands")
 
 
 class FigureScraper:

@@ -197,7 +197,11 @@ def test_interrupt_keeps_what_was_computed(cohort_dir, tmp_path):
         run_study(cohort, tmp_path, options=QUICK, cache_dir=tmp_path / "cache", on_mesh=stop_after_five, figures=False)
     assert len(read(tmp_path / "gps.csv")) == 5
     rerun = list(iter_gps(cohort.rows, cache_dir=tmp_path / "cache"))
-    assert sum(r.cached for r in rerun) == 5
+    # The 5 reported, and those the processes had finished (the tasks handed out: one each, one queued).
+    from carpalspec._pool import QUEUED_PER_WORKER, worker_count
+
+    workers = worker_count(0, len(cohort.rows)) - 1
+    assert 5 <= sum(r.cached for r in rerun) <= 5 + 1 + workers * (1 + QUEUED_PER_WORKER)
 
 
 def test_parallel_equals_serial(cohort_dir):

@@ -129,14 +129,32 @@ def save_figure(fig, path, *, dpi: float | None = None) -> float:
 
 
 SYNTHETIC_MARK = "SYNTHETIC DATA (phantom cohort)"
+MARK_STRIP = 0.22  # inches added below a marked figure for the mark, which then covers nothing of it
 
 
 def mark_synthetic(fig) -> None:
-    """Say on the figure itself that its data are synthetic (a PNG travels without its report).
+    """Say on the figure itself that its data are synthetic (a PNG travels without its report): in a
+    strip added below it (the figure grows by :data:`MARK_STRIP`), so that the mark covers no label.
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
     """
-    fig.text(0.995, 0.005, SYNTHETIC_MARK, ha="right", va="bottom", color="tab:red", fontsize=9, weight="bold")
+    width, height = fig.get_size_inches()
+    fig.set_size_inches(width, height + MARK_STRIP)
+    below = MARK_STRIP / (height + MARK_STRIP)  # the strip, as a share of the new height
+    engine = fig.get_layout_engine()
+    if engine is not None and hasattr(engine, "set") and "rect" in engine.get():
+        engine.set(rect=(0, below, 1, 1 - below))  # constrained or tight: laid out above the strip
+    else:  # laid out already: everything on the figure moves up by the strip, at its own size
+        for ax in fig.axes:
+            box = ax.get_position()
+            ax.set_position([box.x0, below + box.y0 * (1 - below), box.width, box.height * (1 - below)])
+        from matplotlib.text import Text
+
+        for text in fig.findobj(Text):  # the figure's own texts (a suptitle), placed in its fractions
+            if text.axes is None and text.get_transform() == fig.transSubfigure:
+                x, y = text.get_position()
+                text.set_position((x, below + y * (1 - below)))
+    fig.text(0.995, below / 2, SYNTHETIC_MARK, ha="right", va="center", color="tab:red", fontsize=9, weight="bold")
     fig.marked_synthetic = True

@@ -28,8 +28,8 @@ def plot_min_coordinates(
     path : str or Path, optional
         Also write the figure there (PNG, PDF or SVG by the suffix, 300 dpi, atomically).
     max_k : int, optional
-        The coordinates searched. Without it (a Table 1 read back holds no count of them) the
-        unreached are marked ``not reached`` and the axis ends above the highest bar.
+        The coordinates searched: the unreached are marked ``>max_k`` (without it, as a Table 1 read
+        back holds no count of them, ``not reached``). The axis ends above the highest bar.
     alpha : float
     title : str
     fig : matplotlib.figure.Figure, optional
@@ -40,6 +40,7 @@ def plot_min_coordinates(
     matplotlib.figure.Figure
     """
     from matplotlib.patches import Rectangle
+    from matplotlib.ticker import MaxNLocator
 
     from ..tables import present, records
 
@@ -81,7 +82,10 @@ def plot_min_coordinates(
         ax.set_xticks(range(len(bones)), bones, rotation=40, ha="right")
         ax.set_xlim(-0.6, len(bones) - 0.4)  # the ">k" and "n/a" marks stay inside, bars or none
         ax.set_title(label)
-        ax.set_ylim(0, (max_k if max_k is not None else _highest_bar(table1)) + 1)
+        # Up to the highest bar (bars of 1-3 on an axis to max_k = 30 were slivers); the unreached say
+        # ">max_k" in their own marks.
+        ax.set_ylim(0, _highest_bar(table1) + 1)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(f"fewest GPS coordinates with p < {alpha:g}")
     handles = [

@@ -105,10 +105,28 @@ def test_plots_take_what_read_study_returns(tmp_path):
         np.testing.assert_allclose(np.sort(points, axis=0), np.sort(maps[bone][0], axis=0), rtol=1e-12)
 
 
+def texts_under_the_mark(fig) -> list[str]:
+    """The texts of a figure (tick labels, axis labels, titles, legends) that its synthetic mark's box
+    overlaps, as drawn."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+
+    from carpalspec.viz.figure import SYNTHETIC_MARK
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+    marks = [t.get_window_extent(renderer) for t in texts if t.get_text() == SYNTHETIC_MARK]
+    return [t.get_text() for t in texts if t.get_text() != SYNTHETIC_MARK
+            for box in marks if box.overlaps(t.get_window_extent(renderer))]  # fmt: skip
+
+
 def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     """A PNG travels without its report: every figure of a study of the built-in phantoms carries
-    the synthetic mark, and the p-curves say which line is which side; a study of a manifest's
-    meshes (the same phantoms, not listed as synthetic) carries no mark."""
+    the synthetic mark, in a strip of its own that covers none of the figure's texts, and the p-curves
+    say which line is which side; a study of a manifest's meshes (the same phantoms, not listed as
+    synthetic) carries no mark."""
     import pandas as pd
 
     from carpalspec import load_mesh, save_mesh
@@ -122,6 +140,7 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     def recording(fig, path, **options):
         dpi = real(fig, path, **options)  # which marks a figure of synthetic data, whatever drew it
         saved[Path(path).name] = [t.get_text() for t in fig.texts]
+        saved[f"{Path(path).name} covered"] = texts_under_the_mark(fig)
         if Path(path).name == "p_curves.png":
             saved["p_curves legends"] = [
                 t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
@@ -136,6 +155,7 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     pngs = sorted(p.name for p in (tmp_path / "phantoms").glob("*.png"))
     assert pngs and sorted(k for k in saved if k.endswith(".png")) == pngs
     assert all(figure.SYNTHETIC_MARK in saved[name] for name in pngs)
+    assert {name: saved[f"{name} covered"] for name in pngs} == dict.fromkeys(pngs, [])  # the mark covers no text
     assert {"right", "left", "p = 0.05"} <= set(saved["p_curves legends"])
     saved.clear()
     manifest = write_phantom_cohort(tmp_path / "meshes", n_per_group=3, bones=("lunate",), level=2)
@@ -152,3 +172,21 @@ def test_synthetic_figures_say_so_on_themselves(tmp_path, monkeypatch):
     pd.read_csv(phantoms).drop(columns="synthetic").to_csv(phantoms, index=False)
     assert main(["study", "--manifest", str(phantoms), *argv[4:], "-o", str(tmp_path / "laundered")]) == 0
     assert all(figure.SYNTHETIC_MARK in saved[name] for name in saved if name.endswith(".png"))
+
+
+def test_figure_4s_axis_ends_above_its_highest_bar_whatever_was_searched():
+    """Bars of 1-3 coordinates on an axis to max_k = 30 were slivers: the axis ends one above the
+    highest bar, with whole-number ticks, and an unreached cell says ">30" in its own mark."""
+    import pandas as pd
+
+    from carpalspec.viz import plot_min_coordinates
+
+    table1 = pd.DataFrame({"bone": ["lunate", "scaphoid"], "side": ["right", "right"], "min_coordinates": [3, pd.NA],
+                           "permutation_p": [0.01, 0.2], "raw_min_coordinates": [1, 2],
+                           "raw_permutation_p": [0.01, 0.02]})  # fmt: skip
+    fig = plot_min_coordinates(table1, max_k=30)
+    fig.draw_without_rendering()
+    for ax in fig.axes:
+        assert ax.get_ylim() == (0, 4)
+        assert all(float(t).is_integer() for t in ax.get_yticks())
+    assert ">30" in [t.get_text() for t in fig.axes[0].texts]

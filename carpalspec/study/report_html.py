@@ -3,8 +3,9 @@
 The page is made from the same lines as ``report.md`` (the markdown the report
 writes: headings, paragraphs, lists, tables, images, ``code`` and **bold**), so
 the two never disagree. Figures are embedded (base64 PNG), tables sort on a
-click of their header, a synthetic study carries a banner at the top, and the
-CSV files are links to the files beside the page. No network, no external script.
+click of their header, a synthetic study carries a banner at the top, the
+sections are listed under the title with links, and the CSV files are links to
+the files beside the page. No network, no external script.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ tr:nth-child(even) td { background: #fafafa; }
 img { max-width: 100%; border: 1px solid #ddd; }
 code { background: #f3f3f3; padding: 0 3px; }
 .synthetic { background: #b00020; color: white; font-size: 1.2rem; padding: 1rem; margin: 1rem 0; }
+nav.contents { background: #f7f7f7; border: 1px solid #ddd; padding: 0.5rem 1rem; margin: 1rem 0; }
+nav.contents ul { columns: 2; margin: 0.3rem 0; } nav.contents li { break-inside: avoid; }
 """
 
 # Click a header: sort the rows by that column, numbers as numbers, "n/a" last; again: reversed.
@@ -52,7 +55,7 @@ def report_html(lines, folder, *, synthetic: bool, files=(), title: str = "carpa
     folder = Path(folder)
     figures = {f for f in files if f.endswith(".png")}
     lines = [line for chunk in lines for line in chunk.split("\n")]  # a table may come as one chunk
-    body, paragraph, items, table = [], [], [], []
+    body, paragraph, items, table, sections = [], [], [], [], []
 
     def flush():
         if paragraph:
@@ -84,7 +87,11 @@ def report_html(lines, folder, *, synthetic: bool, files=(), title: str = "carpa
         elif line.startswith("#"):
             flush()
             level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{_inline(line[level:].strip(), folder)}</h{level}>")
+            text, anchor = _inline(line[level:].strip(), folder), ""
+            if level == 2:  # a section: listed in the contents
+                sections.append((f"section-{len(sections) + 1}", text))
+                anchor = f' id="{sections[-1][0]}"'
+            body.append(f"<h{level}{anchor}>{text}</h{level}>")
         elif image:
             flush()
             body.append(_figure(folder, image.group(2), image.group(1), figures))
@@ -95,6 +102,10 @@ def report_html(lines, folder, *, synthetic: bool, files=(), title: str = "carpa
         else:
             paragraph.append(line)
     flush()
+    if sections:  # after the title: a long page (13,000 px for the main job) is read by its sections
+        links = "".join(f'<li><a href="#{anchor}">{text}</a></li>' for anchor, text in sections)
+        first = next((i + 1 for i, part in enumerate(body) if part.startswith("<h1")), 0)
+        body.insert(first, f'<nav class="contents"><strong>Contents</strong><ul>{links}</ul></nav>')
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head>\n<body>\n"

@@ -51,8 +51,11 @@ def test_report_html_is_self_contained_and_says_what_report_md_says(study):
     for name in ("gps.csv", "table1.csv", "left_right.csv", "atlas.csv", "atlas_distances.csv", "study.json"):
         assert f'href="{name}"' in page and (study / name).is_file()
     assert 'class="synthetic"' in page and "SYNTHETIC DATA" in page
-    for heading in re.findall(r"^## (.+)$", markdown, flags=re.MULTILINE):
-        assert f"<h2>{html.escape(heading, quote=False)}</h2>" in page
+    headings = re.findall(r"^## (.+)$", markdown, flags=re.MULTILINE)
+    for i, heading in enumerate(headings, 1):  # each section listed in the contents, which link to it
+        shown = html.escape(heading, quote=False)
+        assert f'<h2 id="section-{i}">{shown}</h2>' in page and f'<li><a href="#section-{i}">{shown}</a></li>' in page
+    assert page.index('<nav class="contents">') < page.index('<h2 id="section-1">') and len(headings) > 5
     assert "Solved by (sparse Cholesky backend)" in page and "carpalspec study --subjects 3" in page
 
 

@@ -7,7 +7,10 @@ back to a headless OpenGL context), on servers and in CI.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,29 @@ from ..spectral.reconstruct import EigenBasis, eigenbasis
 CMAP = "coolwarm"  # diverging: negative blue, zero white, positive red
 BONE_COLOUR = "#e3dac9"
 PANEL_SIZE = (400, 400)
+
+
+@contextlib.contextmanager
+def _offscreen_scene(*, keep: bool = False, **options):
+    """An off-screen ``pyvista.Plotter``, closed at the end unless ``keep``. On Linux without a
+    display VTK first tries X and prints a red "bad X server connection" line before it renders off
+    screen without it: its log to stderr is off meanwhile there (and only there, where that line
+    says nothing)."""
+    import pyvista as pv
+    from vtkmodules.vtkCommonCore import vtkLogger
+
+    headless = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    before = vtkLogger.GetCurrentVerbosityCutoff()
+    if headless:
+        vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    scene = pv.Plotter(off_screen=True, **options)
+    try:
+        yield scene
+    finally:
+        if not keep:
+            scene.close()
+        if headless:
+            vtkLogger.SetStderrVerbosity(before)
 
 
 def mode_scalars(basis: EigenBasis, modes) -> dict[int, np.ndarray]:
@@ -93,7 +119,6 @@ def render_bone(
         The path with ``path``; else the image (``ax.imshow`` shows it); the plotter with
         ``plotter=True``.
     """
-    import pyvista as pv
 
     if not isinstance(basis, EigenBasis):
         basis = eigenbasis(basis, K=max([2, *recon, *(i + 1 for i in modes)]))
@@ -107,8 +132,7 @@ def render_bone(
     size = (PANEL_SIZE[0] * shape[1], PANEL_SIZE[1] * rows)
     camera = principal_camera(basis.mesh.vertices)
 
-    scene = pv.Plotter(off_screen=True, shape=shape, window_size=size, border=False)
-    try:
+    with _offscreen_scene(keep=plotter, shape=shape, window_size=size, border=False) as scene:
         for index, (label, k, mode) in enumerate(panels):
             scene.subplot(index // shape[1], index % shape[1])
             points = basis.reconstruct_mesh(k).vertices if k else basis.mesh.vertices
@@ -140,9 +164,6 @@ def render_bone(
         if path is None:
             return np.asarray(scene.screenshot(return_img=True))[..., :3]
         _write_png(scene, path)
-    finally:
-        if not plotter:
-            scene.close()
     return Path(path)
 
 
@@ -168,7 +189,6 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
     -------
     Path or (height, width, 3) uint8 array
     """
-    import pyvista as pv
 
     from ..mesh import as_mesh
 
@@ -188,8 +208,7 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
     if significant is not None and np.any(significant) and not np.all(significant):
         surface.point_data["significant"] = np.asarray(significant, dtype=float)
         outline = surface.contour([0.5], scalars="significant")
-    scene = pv.Plotter(off_screen=True, shape=(1, 2), window_size=(2 * PANEL_SIZE[0], PANEL_SIZE[1]), border=False)
-    try:
+    with _offscreen_scene(shape=(1, 2), window_size=(2 * PANEL_SIZE[0], PANEL_SIZE[1]), border=False) as scene:
         for column, eye in enumerate((position, behind)):
             scene.subplot(0, column)
             scene.add_mesh(
@@ -210,8 +229,6 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
         if path is None:
             return np.asarray(scene.screenshot(return_img=True))[..., :3]
         _write_png(scene, path)
-    finally:
-        scene.close()
     return Path(path)
 
 

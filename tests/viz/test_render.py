@@ -1,5 +1,9 @@
 """Offscreen renders: written, sized, not blank, coloured; the scalars fed to them are stable."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -94,3 +98,21 @@ def test_render_returns_the_image_or_the_plotter_for_notebooks(basis, tmp_path):
         assert scene.shape == (1, 3) and len(scene.renderers) == 3
     finally:
         scene.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the headless X warning is VTK's on Linux")
+def test_a_render_without_a_display_prints_nothing(tmp_path):
+    """Without a display VTK tried X first and printed a red "bad X server connection" line before
+    rendering off screen; the render is made, and stderr stays empty (VTK's log restored after)."""
+    code = (
+        "from carpalspec.phantoms import bone_phantom\n"
+        "from carpalspec.viz.render import render_bone\n"
+        f"render_bone(bone_phantom(0, level=2), {str(tmp_path / 'bone.png')!r}, modes=(1,), recon=())\n"
+        "from vtkmodules.vtkCommonCore import vtkLogger\n"
+        "print(vtkLogger.GetCurrentVerbosityCutoff())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0 and done.stderr == "", done.stderr[-2000:]
+    assert done.stdout.strip() == "0"  # VTK's own setting again (INFO), for the user's later renders
+    assert (tmp_path / "bone.png").stat().st_size > 10_000

@@ -16,6 +16,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     from .classifier import classifier_test
     from .corrections import benjamini_hochberg, holm
     from .multivariate import hotelling_t2, ledoit_wolf_covariance, manova
+    from .power import CellPower, cell_power
     from .regression import covariate_matrix, freedman_lane, mancova, side_and_dominance
     from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, relabellings
     from .resampling import (
@@ -47,11 +48,13 @@ __all__ = [
     "MAX_EXACT",
     "MAX_EXACT_FLIPS",
     "MAX_EXACT_RANKS",
+    "CellPower",
     "PermutationCurve",
     "SelectionAdjusted",
     "TestResult",
     "TwoGroupTests",
     "benjamini_hochberg",
+    "cell_power",
     "classifier_test",
     "covariate_matrix",
     "freedman_lane",

@@ -232,8 +232,20 @@ SIZES = (5, 10, 15, 20, 30, 40, 60)  # subjects per group simulated by default (
 @summarised
 @dataclass(frozen=True)
 class CellPower:
-    """The power of one bone and side of a study (:func:`cell_power`): the ``curve``, the two groups'
-    ``names`` and subject counts, and the subjects per group the study has (``current``)."""
+    """The power of one bone and side of a study (:func:`cell_power`).
+
+    Parameters
+    ----------
+    bone, side : str
+    names : tuple of str
+        The two groups, in the table's order.
+    counts : tuple of int
+        Their subjects.
+    current : int
+        The subjects per group the study has (the smaller group's).
+    curve : PowerCurve
+        Power per test and subjects per group.
+    """
 
     bone: str
     side: str
@@ -260,20 +272,50 @@ SIMULATIONS = {"normal": 4000, "permutation": 200}  # Table 1's draws; studies r
 def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=0.8", sizes=SIZES,
                method: str = "normal", simulations: int | None = None, alpha: float = 0.05, seed: int = 0,
                on_size=None) -> CellPower:  # fmt: skip
-    """The power of the group tests for one bone and side of a study's GPS table (``gps.csv``), for
-    ``sizes`` subjects per group and the study's own, at a stated effect: ``"g=X"`` (every coordinate
-    shifted by X within-group SDs; the default, g = 0.8), a number D (a Mahalanobis distance D in the
-    observed difference's direction), or ``"observed"`` (the observed difference: "observed power",
-    which chance inflates and which only restates the p; for comparison, not for planning). The
-    cell's pooled covariance is the nuisance every effect is simulated with. A cell that cannot be
-    simulated (not two groups, fewer than 2 subjects in one) is a ``ValueError`` saying why.
+    """The power of the group tests for one bone and side of a study's GPS table, for ``sizes``
+    subjects per group and the study's own, at a stated effect.
 
-    ``method="normal"`` (the default): the standardised test under the normal model, as Table 1's
-    power columns (:func:`standardized_power`; the same draws, so the same numbers at the same n,
-    effect, ``alpha`` and ``seed``), and the subjects needed for 80% searched beyond ``sizes``
-    (:func:`subjects_needed`); milliseconds per size. ``"permutation"``: studies drawn from that
-    normal model and each test of :data:`TESTS` run on them by its permutations (minutes).
-    ``simulations``: 4000 and 200 by default."""
+    The cell's pooled covariance is the nuisance every effect is simulated with.
+
+    Parameters
+    ----------
+    gps : DataFrame or sequence of dict
+        A study's GPS table (``gps.csv``, ``read_study(folder).gps``): columns ``bone``, ``side``,
+        ``group``, ``gps_1..``.
+    bone, side : str
+        The cell (canonical names).
+    n_coordinates : int
+        The leading GPS coordinates tested (at most those the table has).
+    effect : str or float
+        ``"g=X"``: every coordinate shifted by X within-group SDs (the default, g = 0.8); a number D:
+        a Mahalanobis distance D in the observed difference's direction; ``"observed"``: the observed
+        difference ("observed power", which chance inflates and which only restates the p; for
+        comparison, not for planning).
+    sizes : sequence of int
+        Subjects per group; the study's own is added.
+    method : {"normal", "permutation"}
+        ``"normal"`` (the default): the standardised test under the normal model, as Table 1's power
+        columns (:func:`standardized_power`; the same draws, so the same numbers at the same n,
+        effect, ``alpha`` and ``seed``), and the subjects needed for 80% searched beyond ``sizes``
+        (:func:`subjects_needed`); milliseconds per size. ``"permutation"``: studies drawn from that
+        normal model and each test of :data:`TESTS` run on them by its permutations (minutes).
+    simulations : int, optional
+        Draws per size: 4000 (normal) and 200 (permutation) by default.
+    alpha : float
+    seed : int
+    on_size : callable, optional
+        ``on_size(n)`` before each size (progress of the permutation method).
+
+    Returns
+    -------
+    CellPower
+
+    Raises
+    ------
+    ValueError
+        For a cell that cannot be simulated (not two groups, fewer than 2 subjects in one, a cell
+        that is not a number, a singular pooled covariance), saying why.
+    """
     from ..tables import coordinate_count, gps_matrix, records
 
     rows = [r for r in records(gps) if r["bone"] == bone and r["side"] == side]

@@ -50,7 +50,7 @@ def bench_mesh(target: int):
     else:
         base = bone_phantom(0, level=5)
         label = "synthetic bone phantom"
-    V, F = base.vertices, base.faces
+    V, F = np.array(base.vertices), np.array(base.faces)  # writable, C-ordered: fast_simplification's types
     while len(V) < 1.2 * target:
         V, F = igl.loop(V, F, 1)
     V, F = fast_simplification.simplify(V, F, target_reduction=1 - target / len(V))

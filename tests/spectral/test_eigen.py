@@ -1,5 +1,7 @@
 """The eigensolver against analytic truth (spheres), a dense solver, LaPy, and its own invariants."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -637,3 +639,38 @@ def test_the_solve_runs_on_one_blas_thread_unless_told_otherwise(phantom, monkey
     for bad in (0, -1, 1.5, "2"):
         with pytest.raises(ValueError, match="threads must be None or an integer >= 1"):
             spectrum(phantom, 5, threads=bad)
+
+
+def _resident_mb() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the resident size from /proc (Linux)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="upstream: sksparse-minimal 0.3 (and cholespy 2.2) keep the dense workspace of a factor's first solve "
+    "(n x columns doubles) when the factor is freed; see the benchmarks page. When this passes, the leak is fixed.",
+)
+def test_a_factor_and_its_solve_leave_no_memory_behind():
+    """The CHOLMOD backend's memory per factorisation, measured: 100 factors of a 10k-vertex bone's matrix,
+    each solving one block of 4, may leave at most 5 MB (n x 4 doubles, 0.33 MB, were kept of each)."""
+    import gc
+
+    import carpalspec.spectral._factor as factor_module
+
+    mesh = bone_phantom(1, level=5)  # 10242 vertices
+    ops = laplace_beltrami(mesh.vertices, mesh.faces)
+    K = sp.csc_matrix(ops.stiffness + ops.mass / ops.area)
+    make = factor_module._cholmod_solver
+    if make(K) is None:
+        pytest.skip("sksparse-minimal is not installed: the CHOLMOD backend is not used")
+    block = np.ones((K.shape[0], 4))
+    for _ in range(10):  # the allocator's and the library's own first allocations
+        make(K)(block)
+    gc.collect()
+    before = _resident_mb()
+    for _ in range(100):
+        make(K)(block)
+    gc.collect()
+    assert _resident_mb() - before < 5

@@ -55,10 +55,10 @@ def _blas_controller() -> ThreadpoolController:
 def one_blas_thread():
     """A context manager limiting BLAS (and OpenMP) pools to one thread.
 
-    Around :func:`carpalspec.spectrum` on a busy machine: OpenBLAS's two threads wait for each
-    other whenever one is descheduled, and one thread was 1.2-1.6x faster with one other busy
-    process on 2 cores (0-6% slower on an idle machine, at less than half the CPU). The study's
-    workers run this way.
+    :func:`carpalspec.spectrum` solves on one thread by default (its ``threads``): OpenBLAS's two
+    threads wait for each other whenever one is descheduled, and one thread was 1.2-1.6x faster
+    with one other busy process on 2 cores (0-6% slower on an idle machine, at less than half the
+    CPU). This is for the caller's own BLAS work around it, and for the solver's dense steps.
 
     threadpoolctl's ``threadpool_limits(1)`` scans every loaded library on each call: 1.2 ms once
     pyvista's VTK libraries are loaded, as much as the eigh it wraps. The controller is built once,

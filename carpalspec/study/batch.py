@@ -232,9 +232,9 @@ def mesh_gps(
 ) -> MeshGps:
     """One task of the batch: the spectrum of one cohort row; never raises for a bad mesh.
 
-    BLAS gets one thread, in serial runs too: several threads would oversubscribe the cores of
-    parallel workers, and they round differently, so a serial and a parallel run would not give
-    bit-identical results.
+    The solve runs on one BLAS thread (:func:`carpalspec.spectrum`'s default), in serial runs too:
+    several threads would oversubscribe the cores of parallel workers, and they round differently,
+    so a serial and a parallel run would not give bit-identical results.
 
     Parameters
     ----------
@@ -252,7 +252,7 @@ def mesh_gps(
     -------
     MeshGps
     """
-    from ..spectral import one_blas_thread, spectrum
+    from ..spectral import spectrum
 
     start = time.perf_counter()
     if on_dask:
@@ -270,8 +270,7 @@ def mesh_gps(
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
         mesh, repaired = study_mesh(row, params, files)
-        with one_blas_thread():
-            spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness, mass=params.mass, tol=params.tol)
+        spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness, mass=params.mass, tol=params.tol)
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
     result = MeshGps(

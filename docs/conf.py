@@ -30,8 +30,13 @@ extensions = [
     "sphinx.ext.doctest",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
+    "sphinx_copybutton",  # a copy button on every code block (its script is local: nothing fetched)
     "carpalspec_docs",
 ]
+# The copy button copies the prompted lines of a doctest without their prompts or output (so what is
+# copied runs), and a block with no prompt whole.
+copybutton_prompt_text = r">>> |\.\.\. |\$ "
+copybutton_prompt_is_regexp = True
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "api/generated/*.examples", "**.ipynb_checkpoints", "auto_examples/*.ipynb"]
 myst_heading_anchors = 3  # "#what-carpalspec-promises" links resolve as on GitHub
@@ -54,7 +59,8 @@ html_theme_options = {
     "footer_start": ["copyright"],
     "footer_end": [],
 }
-html_static_path: list[str] = []
+html_static_path = ["_static"]
+html_css_files = ["carpalspec.css"]
 html_last_updated_fmt = None
 
 sphinx_gallery_conf = {

@@ -68,6 +68,12 @@ def test_every_page_is_built_and_nothing_loads_from_a_network(built):
     external = re.compile(r"""<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)=["']?(?:https?:)?//""", re.I)
     offenders = [p.name for p in pages if external.search(p.read_text(errors="replace"))]
     assert offenders == []
+    # Code wraps at the column and has a copy button (both local files); the long guide has headings.
+    for page in ("getting_started.html", "guide/study.html"):
+        text = (built / page).read_text()
+        assert "_static/copybutton.js" in text and "_static/carpalspec.css" in text
+    assert "white-space: pre-wrap" in (built / "_static" / "carpalspec.css").read_text()
+    assert (built / "guide" / "study.html").read_text().count("<h2") >= 5
     # The CLI reference is generated from the parser: every command listed, the study first, and a page
     # per command with each of its options in a table.
     from carpalspec.cli.app import COMMANDS, build_parser, command_parsers

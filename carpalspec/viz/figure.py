@@ -143,9 +143,13 @@ def mark_synthetic(fig) -> None:
     width, height = fig.get_size_inches()
     fig.set_size_inches(width, height + MARK_STRIP)
     below = MARK_STRIP / (height + MARK_STRIP)  # the strip, as a share of the new height
+    from matplotlib.layout_engine import ConstrainedLayoutEngine, TightLayoutEngine
+
     engine = fig.get_layout_engine()
-    if engine is not None and hasattr(engine, "set") and "rect" in engine.get():
-        engine.set(rect=(0, below, 1, 1 - below))  # constrained or tight: laid out above the strip
+    if isinstance(engine, ConstrainedLayoutEngine):  # laid out above the strip when drawn
+        engine.set(rect=(0, below, 1, 1 - below))  # left, bottom, width, height
+    elif isinstance(engine, TightLayoutEngine):
+        engine.set(rect=(0, below, 1, 1))  # left, bottom, right, top
     else:  # laid out already: everything on the figure moves up by the strip, at its own size
         for ax in fig.axes:
             box = ax.get_position()

@@ -121,7 +121,15 @@ def render_bone(
     """
 
     if not isinstance(basis, EigenBasis):
-        basis = eigenbasis(basis, K=max([2, *recon, *(i + 1 for i in modes)]))
+        from ..mesh import as_mesh
+
+        mesh, needed = as_mesh(basis), max([2, *recon, *(i + 1 for i in modes)])
+        if needed > mesh.n_vertices - 1:  # say which panels ask for more than the mesh has
+            raise ValueError(
+                f"{mesh.name}: the panels need {needed} eigenfunctions (recon={tuple(recon)}, modes={tuple(modes)}), "
+                f"and a mesh of {mesh.n_vertices} vertices has at most {mesh.n_vertices - 1}: ask for fewer"
+            )
+        basis = eigenbasis(mesh, K=needed)
     for k in recon:
         basis._check_k(k)
     scalars = mode_scalars(basis, modes)

@@ -116,3 +116,16 @@ def test_a_render_without_a_display_prints_nothing(tmp_path):
     assert done.returncode == 0 and done.stderr == "", done.stderr[-2000:]
     assert done.stdout.strip() == "0"  # VTK's own setting again (INFO), for the user's later renders
     assert (tmp_path / "bone.png").stat().st_size > 10_000
+
+
+def test_a_mesh_too_small_for_the_default_panels_is_told_which_panels_ask_for_what():
+    """render_bone's defaults ask for 50 eigenfunctions: a 42-vertex mesh was refused with "k must be
+    ... got 49", a k the caller never gave; now the sentence names the panels and the mesh's limit."""
+    from carpalspec.phantoms import icosphere
+
+    with pytest.raises(
+        ValueError, match=r"panels need 50 eigenfunctions \(recon=\(5, 20, 50\), modes=\(1, 2, 3, 4\)\)"
+    ) as info:
+        render_bone(icosphere(1))
+    assert "at most 41" in str(info.value) and "k must" not in str(info.value)
+    assert render_bone(icosphere(1), recon=(5, 41), modes=(1,)).shape == (400, 1600, 3)  # at the limit: 4 panels

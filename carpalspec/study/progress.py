@@ -8,6 +8,7 @@ library itself stays silent unless asked.
 from __future__ import annotations
 
 import sys
+import time
 
 
 class StudyBars:
@@ -60,3 +61,17 @@ def chained(*callbacks):
             callback(*args)
 
     return call
+
+
+def step_timer(on_step):
+    """``step(what, done, total, seconds=None)``: ``on_step`` told of a step and the seconds since the
+    previous one (or those given); nothing when ``on_step`` is None."""
+    clock = [time.perf_counter()]
+
+    def step(what, done, total, seconds=None):
+        now = time.perf_counter()
+        if on_step is not None:
+            on_step(what, done, total, now - clock[0] if seconds is None else seconds)
+        clock[0] = now
+
+    return step

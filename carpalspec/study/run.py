@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +39,7 @@ from .cohort import Cohort
 from .figures import cohort_sheet_job, draw_figures, figure_jobs
 from .folder import begin_run, end_run, names, output_lock, remove_stale
 from .noise import auto_coordinates
-from .progress import StudyBars, chained
+from .progress import StudyBars, chained, step_timer
 from .report_md import write_report
 from .spectra import compute_spectra, write_gps_tables
 from .statistics import compute_statistics, write_tables
@@ -213,7 +212,7 @@ def _study(
     on_step,
 ) -> StudyResult:
     rows = list(cohort.rows)
-    step = _steps(on_step)
+    step = step_timer(on_step)
     earlier = begin_run(output, command)  # until end_run: the folder says a run is in progress
     cache_dir, cache_note = usable_cache(cache_dir)
     notes = list(cohort.notes) + [n for n in (earlier, cache_note) if n]
@@ -285,20 +284,6 @@ def _statistics(output: Path, table, options: StudyOptions, noise, n_jobs: int, 
         )
         notes += not_drawn
     return options, stats, written, jobs, notes
-
-
-def _steps(on_step):
-    """``step(what, done, total, seconds=None)``: ``on_step`` told of a step and the seconds since the
-    previous one (or those given)."""
-    clock = [time.perf_counter()]
-
-    def step(what, done, total, seconds=None):
-        now = time.perf_counter()
-        if on_step is not None:
-            on_step(what, done, total, now - clock[0] if seconds is None else seconds)
-        clock[0] = now
-
-    return step
 
 
 def _write_record(output: Path, record: dict) -> None:

@@ -7,7 +7,6 @@ The figures are drawn from the same result by :mod:`carpalspec.study.figures`, a
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from ..viz.figure import SYNTHETIC_MARK
 from .analysis import StudyOptions, association, atlas_tables, effect_sizes
 from .left_right import left_right
 from .noise import segmentation_noise
+from .progress import step_timer
 from .table1 import group_tests
 
 
@@ -77,14 +77,7 @@ def compute_statistics(table, options: StudyOptions, noise=None, *, on_step=None
     -------
     StudyStatistics
     """
-    clock = [time.perf_counter()]
-
-    def say(what, done, total):
-        now = time.perf_counter()
-        if on_step is not None:
-            on_step(what, done, total, now - clock[0])
-        clock[0] = now
-
+    say = step_timer(on_step)
     per_coordinate, summary = left_right(table, options, noise)
     say("left and right", 1, 1)
     atlas, distances, matrices = atlas_tables(table, options)

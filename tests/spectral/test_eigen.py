@@ -673,4 +673,6 @@ def test_a_factor_and_its_solve_leave_no_memory_behind():
     for _ in range(100):
         make(K)(block)
     gc.collect()
+    # 5 MB: the allocator's own growth over 100 factors (glibc keeps freed chunks in its arenas), a tenth
+    # of the 33 MB the kept workspaces add.
     assert _resident_mb() - before < 5

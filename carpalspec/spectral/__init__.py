@@ -1,6 +1,7 @@
 """The spectrum of a surface: FEM operators, the eigensolver, GPS, reconstruction, files.
 
-``laplace_beltrami`` (:mod:`~.operators`) builds ``(L, M)``; :func:`eigensolve` solves
+``laplace_beltrami`` (:mod:`~.operators`) builds ``(L, M)``, the anisotropic stiffness by
+:mod:`~.anisotropy`; :func:`eigensolve` solves
 ``L phi = lambda M phi`` (:mod:`~.eigen`, on the private :mod:`~._factor` and :mod:`~._lanczos`);
 :func:`spectrum` does both for a mesh; :mod:`~.gps` turns eigenvalues into Global Point
 Signatures (:func:`gps_values`, the one place the formula is written); :mod:`~.reconstruct`
@@ -14,6 +15,7 @@ from .._lazy import attach
 
 if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     from ._lanczos import one_blas_thread
+    from .anisotropy import CURVATURES, PSI, Anisotropy, FaceDiffusion, anisotropic_stiffness, face_diffusion
     from .eigen import (
         BOUNDARY_CONDITIONS,
         DEFAULT_TOL,
@@ -35,6 +37,12 @@ __getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
     "BOUNDARY_CONDITIONS",
+    "CURVATURES",
+    "PSI",
+    "Anisotropy",
+    "FaceDiffusion",
+    "anisotropic_stiffness",
+    "face_diffusion",
     "DEFAULT_TOL",
     "DENSE_MAX",
     "MASS_KINDS",

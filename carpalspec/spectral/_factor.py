@@ -20,7 +20,7 @@ FACTOR_GUARD = 1e-10
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
 
 
-def _cholmod_solver(K: sp.csc_matrix):
+def _cholmod_solver(K: sp.csc_matrix, simplicial: bool = True):
     """CHOLMOD (sksparse-minimal), or None when that package is not installed.
 
     Its private core is used because the public wrapper copies both arrays on
@@ -29,7 +29,7 @@ def _cholmod_solver(K: sp.csc_matrix):
     is then converted to a simplicial one, which solves 8 right-hand sides
     2.5x faster (the wheel's BLAS is the reference one). Measured against
     cholespy, operators + eigensolve: 1.3x faster at 15.6k vertices and 1.5x
-    at 62k.
+    at 62k. ``simplicial=False`` keeps the supernodal factor, for a single solve.
     """
     try:
         from sksparse_minimal._cholespy_core import CholeskySolver
@@ -41,7 +41,7 @@ def _cholmod_solver(K: sp.csc_matrix):
         K.indices.astype(np.int32),
         np.ascontiguousarray(K.data, dtype=np.float64),
     )
-    if chol.is_super():
+    if simplicial and chol.is_super():
         chol.change_factor(True, False)  # to a simplicial LL'
 
     def solve(b):

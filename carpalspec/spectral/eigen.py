@@ -20,11 +20,12 @@ densely.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -35,6 +36,9 @@ from .._repr import summarised
 from ..errors import SolverError
 from ._factor import BACKENDS, FACTOR_GUARD, _factorize, _norm1, _solve_backward_error
 from ._lanczos import _blas_controller, _crossprod, _tall_times, lanczos_pairs
+
+if TYPE_CHECKING:
+    from .anisotropy import Anisotropy
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +139,8 @@ class Spectrum:
     solver_note : str or None
         What was done besides one plain solve (a fallback factorisation, a retry at a
         tighter tolerance, and why), else None.
+    anisotropy : Anisotropy or None
+        The anisotropic operator's settings (``stiffness == "anisotropic"``), else None.
     """
 
     values: np.ndarray
@@ -152,10 +158,16 @@ class Spectrum:
     tol: float = DEFAULT_TOL
     backend: str = "dense"
     solver_note: str | None = None
+    anisotropy: Anisotropy | None = None
 
     @property
     def k(self) -> int:
         return len(self.values)
+
+    @property
+    def operator(self) -> str:
+        """``"isotropic"``, or the anisotropic operator's :attr:`~carpalspec.spectral.Anisotropy.label`."""
+        return "isotropic" if self.anisotropy is None else self.anisotropy.label
 
     def write_vtp(self, path, mesh):
         """Write ``mesh`` with these eigenfunctions for ParaView / 3D Slicer (see :mod:`carpalspec.spectral.export`)."""
@@ -429,6 +441,8 @@ def spectrum(
     backend: str = "auto",
     boundary: str = "neumann",
     threads: int | None = 1,
+    anisotropy: Anisotropy | None = None,
+    curvature=None,
 ) -> Spectrum:
     """Validate a mesh and compute its first ``k`` non-trivial Laplace-Beltrami eigenpairs.
 
@@ -440,9 +454,10 @@ def spectrum(
         an (m, 3) integer array (see :func:`carpalspec.mesh.as_mesh`).
     k : int
         Non-trivial pairs, ``1 <= k <= n - 2``.
-    stiffness : {"cotan", "intrinsic_delaunay"}
+    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
         The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
-        negative weights; for meshes with slivers).
+        negative weights; for meshes with slivers), or the anisotropic operator ``anisotropy``
+        defines (diffusion slowed by curvature; :mod:`carpalspec.spectral.anisotropy`).
     mass : {"full", "voronoi", "barycentric"}
         The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
     tol : float
@@ -456,6 +471,11 @@ def spectrum(
         Keep the eigenvectors (False saves their memory; the GPS needs only the values).
     threads : int or None
         BLAS threads of the solve (1; None: as the caller set the BLAS); see :func:`eigensolve`.
+    anisotropy : Anisotropy, optional
+        The anisotropic operator's settings (``stiffness="anisotropic"``; default ``Anisotropy()``).
+    curvature : (PD1, PD2, PV1, PV2), optional
+        Per-vertex principal directions and curvatures in place of the estimator (see
+        :func:`carpalspec.spectral.laplace_beltrami`).
 
     Returns
     -------
@@ -482,6 +502,8 @@ def spectrum(
         backend=backend,
         boundary=boundary,
         threads=threads,
+        anisotropy=anisotropy,
+        curvature=curvature,
     )[0]
 
 
@@ -496,6 +518,8 @@ def mesh_spectrum(
     backend: str = "auto",
     boundary: str = "neumann",
     threads: int | None = 1,
+    anisotropy: Anisotropy | None = None,
+    curvature=None,
 ):
     """The one validate, operators, solve path (see :func:`spectrum`), with the operators it built.
 
@@ -504,7 +528,7 @@ def mesh_spectrum(
     mesh : Mesh, pyvista.PolyData or (V, F)
     k : int
         Non-trivial pairs.
-    stiffness, mass, tol, vectors, backend, boundary, threads
+    stiffness, mass, tol, vectors, backend, boundary, threads, anisotropy, curvature
         As in :func:`spectrum`.
 
     Returns
@@ -526,7 +550,15 @@ def mesh_spectrum(
             raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
     start = time.perf_counter()
     ops = laplace_beltrami(
-        mesh.vertices, mesh.faces, stiffness=stiffness, mass=mass, name=mesh.name, area=report.area, edges=edges
+        mesh.vertices,
+        mesh.faces,
+        stiffness=stiffness,
+        mass=mass,
+        name=mesh.name,
+        area=report.area,
+        edges=edges,
+        anisotropy=anisotropy,
+        curvature=curvature,
     )
     spec = eigensolve(
         ops.stiffness,
@@ -542,6 +574,8 @@ def mesh_spectrum(
         dirichlet=dirichlet,
         threads=threads,
     )
+    if ops.anisotropy is not None:
+        spec = dataclasses.replace(spec, anisotropy=ops.anisotropy)
     log.info(
         "%s: %d eigenpairs in %.2f s (%s)%s",
         mesh.name,

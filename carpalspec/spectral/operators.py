@@ -9,7 +9,8 @@ eq. 8 (default); ``"voronoi"`` and ``"barycentric"`` are lumped (diagonal).
 Stiffness: ``"cotan"`` on the given triangles, or ``"intrinsic_delaunay"``,
 the cotangent Laplacian of the intrinsic Delaunay triangulation of the same
 surface (no negative weights; robust to poor triangulations), whose mass is
-then built on the intrinsic triangles too.
+then built on the intrinsic triangles too, or ``"anisotropic"``: diffusion
+slowed by curvature on the given triangles (:mod:`~.anisotropy`).
 
 The default pair (``"cotan"``, ``"full"``) is assembled here in numpy (:func:`cotan_and_full_mass`)
 with libigl's formulas, equal to ``igl.cotmatrix`` and ``igl.massmatrix`` within 1e-12 of the
@@ -19,7 +20,9 @@ matrices' common pattern. The other kinds are libigl's.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,7 +31,10 @@ from .._repr import summarised
 from ..errors import SolverError
 from ..mesh import Edges, coordinate_range, corners, face_areas, scale_problem, stable_sort, undirected_edges
 
-STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay")
+if TYPE_CHECKING:
+    from .anisotropy import Anisotropy, FaceDiffusion
+
+STIFFNESS_KINDS = ("cotan", "intrinsic_delaunay", "anisotropic")
 MASS_KINDS = ("full", "voronoi", "barycentric")
 
 # Relative tolerances of the sanity checks. libigl assembles each diagonal as
@@ -51,6 +57,10 @@ class Operators:
     mass : (n, n) scipy.sparse.csc_matrix, [length units]**2
     area : float, [length units]**2, equal to ``mass.sum()``
     stiffness_kind, mass_kind : str
+    anisotropy : Anisotropy or None
+        The anisotropic operator's settings (``stiffness_kind == "anisotropic"``).
+    diffusion : FaceDiffusion or None
+        Its per-face tensors and curvatures (None at ``alpha = 0``, which is the cotangent stiffness).
     """
 
     stiffness: sp.csc_matrix
@@ -58,6 +68,8 @@ class Operators:
     area: float
     stiffness_kind: str
     mass_kind: str
+    anisotropy: Anisotropy | None = None
+    diffusion: FaceDiffusion | None = None
 
 
 def _mass_type(kind: str):
@@ -79,6 +91,8 @@ def laplace_beltrami(
     name: str = "mesh",
     area: float | None = None,
     edges: Edges | None = None,
+    anisotropy: Anisotropy | None = None,
+    curvature=None,
 ) -> Operators:
     """Build and check ``(L, M)`` for a valid triangle mesh.
 
@@ -86,7 +100,7 @@ def laplace_beltrami(
     ----------
     vertices : (n, 3) float64
     faces : (m, 3) int64
-    stiffness : {"cotan", "intrinsic_delaunay"}
+    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
     mass : {"full", "voronoi", "barycentric"}
     name : str
         Named in the error if a check fails.
@@ -96,6 +110,11 @@ def laplace_beltrami(
     edges : Edges, optional
         ``undirected_edges(faces)`` when the caller has it (:func:`carpalspec.mesh.valid_edges`
         returns it with the report); the default operators reuse it, the other kinds ignore it.
+    anisotropy : Anisotropy, optional
+        The anisotropic operator (``stiffness="anisotropic"``; default ``Anisotropy()``).
+    curvature : (PD1, PD2, PV1, PV2), optional
+        Per-vertex principal directions (n, 3) and curvatures (n,) to use in place of the
+        estimator (``stiffness="anisotropic"``): e.g. exact ones, or another tool's.
 
     Returns
     -------
@@ -105,7 +124,8 @@ def laplace_beltrami(
     Raises
     ------
     ValueError
-        Unknown ``stiffness`` or ``mass``; ``edges`` of other faces.
+        Unknown ``stiffness`` or ``mass``; ``edges`` of other faces; ``anisotropy`` or
+        ``curvature`` without ``stiffness="anisotropic"``, or of the wrong kind or shape.
     SolverError
         The matrices fail a check (shape, finiteness, symmetry, zero row sums
         of ``L``, ``M.sum()`` equal to the surface area).
@@ -121,7 +141,17 @@ def laplace_beltrami(
     _check_scale(V, name)
     if area is None:
         area = float(face_areas(V, F).sum())
-    if stiffness == "cotan" and mass == "full":
+    anisotropy, curvature = _anisotropy_arguments(stiffness, anisotropy, curvature, len(V), name)
+    diffusion = None
+    if stiffness == "anisotropic":
+        from .anisotropy import anisotropic_stiffness, face_diffusion
+
+        L, M_full = cotan_and_full_mass(V, F, edges)
+        M = M_full if mass == "full" else igl.massmatrix(V, F, _mass_type(mass))
+        if anisotropy.alpha > 0:  # alpha = 0: the cotangent stiffness, exactly, whatever the rest
+            diffusion = face_diffusion(V, F, anisotropy, area, L, M_full, curvature)
+            L = anisotropic_stiffness(V, F, diffusion.direction, diffusion.along, diffusion.across, name=name)
+    elif stiffness == "cotan" and mass == "full":
         L, M = cotan_and_full_mass(V, F, edges)
     elif stiffness == "cotan":
         L = -igl.cotmatrix(V, F)
@@ -138,7 +168,36 @@ def laplace_beltrami(
             A.resize((len(V), len(V)))
         A.sort_indices()
     check_operators(L, M, area, n=len(V), name=name)
-    return Operators(L, M, area, stiffness, mass)
+    return Operators(L, M, area, stiffness, mass, anisotropy, diffusion)
+
+
+def _anisotropy_arguments(stiffness, anisotropy, curvature, n: int, name: str):
+    """``(anisotropy, curvature)`` checked: the default settings for an anisotropic stiffness, and
+    the caller's curvature as float64 arrays of the right shapes."""
+    from .anisotropy import Anisotropy
+
+    if stiffness != "anisotropic":
+        if anisotropy is not None or curvature is not None:
+            raise ValueError(f'anisotropy and curvature need stiffness="anisotropic", got stiffness={stiffness!r}')
+        return None, None
+    anisotropy = Anisotropy() if anisotropy is None else anisotropy
+    if not isinstance(anisotropy, Anisotropy):
+        raise TypeError(f"anisotropy must be a carpalspec.spectral.Anisotropy, got {type(anisotropy).__name__}")
+    if curvature is None:
+        return anisotropy, None
+    anisotropy = dataclasses.replace(anisotropy, estimator="given")  # what the provenance says
+    try:
+        PD1, PD2, PV1, PV2 = (np.asarray(x, dtype=np.float64) for x in curvature)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: curvature must be four arrays (PD1, PD2, PV1, PV2)") from None
+    if PD1.shape != (n, 3) or PD2.shape != (n, 3) or PV1.shape != (n,) or PV2.shape != (n,):
+        raise ValueError(
+            f"{name}: curvature must be PD1, PD2 of shape ({n}, 3) and PV1, PV2 of shape ({n},), got "
+            f"{PD1.shape}, {PD2.shape}, {PV1.shape}, {PV2.shape}"
+        )
+    if not all(np.all(np.isfinite(x)) for x in (PD1, PD2, PV1, PV2)):
+        raise ValueError(f"{name}: curvature holds NaN or infinite values")
+    return anisotropy, (PD1, PD2, PV1, PV2)
 
 
 def cotan_and_full_mass(

@@ -31,4 +31,6 @@ def spectrum_parameters(spec) -> dict:
         "boundary": spec.boundary,
         "tol": spec.tol,
         "backend": spec.backend,
+        "operator": spec.operator,
+        **{f"anisotropy_{k}": v for k, v in (spec.anisotropy.settings() if spec.anisotropy else {}).items()},
     }

@@ -14,7 +14,7 @@ import numpy as np
 
 KINDS = {"gps": "normalised GPS 1/sqrt(lambda A)", "gps_raw": "unnormalised GPS 1/sqrt(lambda)"}
 
-OPERATOR_FIELDS = ("stiffness", "mass", "boundary")
+OPERATOR_FIELDS = ("stiffness", "mass", "boundary", "operator")
 
 
 def signature_columns(k: int) -> list[str]:

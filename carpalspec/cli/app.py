@@ -154,6 +154,10 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else "")
     args = parser.parse_args(argv)
+    if hasattr(args, "operator"):
+        from .options import check_operator
+
+        check_operator(command_parsers(parser)[args.command], args)
     from .._files import synthetic_inputs, writing_into
 
     named = paths_named(parser, args)

@@ -153,6 +153,8 @@ def _write_failures(out: Path, failures) -> None:
 
 
 def _spectrum_options(args) -> dict:
+    if args.anisotropy is not None:
+        return {"stiffness": "anisotropic", "mass": args.mass, "tol": args.tol, "anisotropy": args.anisotropy}
     return {"stiffness": args.stiffness, "mass": args.mass, "tol": args.tol}
 
 

@@ -56,6 +56,7 @@ def run(args) -> int:
             "backends": backends,
             "solver_notes": notes,
             "command": args.command_line,
+            **({"anisotropy": args.anisotropy.settings()} if args.anisotropy else {}),
         }
         # Rewritten after each mesh: an interrupt loses nothing.
         save_signatures(out, signatures, provenance=provenance)

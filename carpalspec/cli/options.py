@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import re
+import sys
 from dataclasses import dataclass
 
 from .._repr import summarised
@@ -361,7 +362,7 @@ def add_solver(p, k=True):
         )
     p.add_argument(
         "--stiffness",
-        choices=STIFFNESS_KINDS,
+        choices=tuple(kind for kind in STIFFNESS_KINDS if kind != "anisotropic"),  # --operator builds that one
         default=default_of(spectrum, "stiffness"),
         help="stiffness matrix: cotangent weights on the given triangles, or on their intrinsic Delaunay "
         "triangulation (default %(default)s)",
@@ -380,3 +381,102 @@ def add_solver(p, k=True):
         "(default %(default)g)",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
+    add_operator(p)
+
+
+OPERATOR_OPTIONS = {  # option: the Anisotropy field it sets
+    "--alpha": "alpha",
+    "--theta": "theta",
+    "--psi": "psi",
+    "--curvature-estimator": "estimator",
+    "--curvature-smoothing": "smoothing",
+    "--curvature-rings": "rings",
+    "--curvature-scale": "scale",
+}
+
+
+def _scale_value(text: str):
+    # A length in the meshes' units: above 1e9 (a million km in mm) is no bone's scale.
+    return "area" if text == "area" else _number(text, float, 0, 1e9, open_lo=True)
+
+
+def add_operator(p):
+    """``--operator`` and the anisotropic operator's settings; :func:`check_operator` builds them."""
+    from ..mesh.curvature import ESTIMATORS
+    from ..spectral.anisotropy import CURVATURES, DEFAULT_RINGS, DEFAULT_SMOOTHING, PSI
+
+    group = p.add_argument_group("operator (carpalspec.spectral.Anisotropy)")
+    group.add_argument(
+        "--operator",
+        choices=("isotropic", *CURVATURES),
+        default="isotropic",
+        help="the Laplace-Beltrami operator: isotropic (the paper's), or diffusion slowed by the principal "
+        "curvatures along their directions, or by the mean curvature (default %(default)s)",
+    )
+    finite = lambda text: _number(text, float, -1e6, 1e6)  # noqa: E731 - radians; NaN and infinities refused
+    group.add_argument(
+        "--alpha", type=lambda t: _number(t, float, 0, 1e6), help="anisotropy strength, >= 0 (default 1)"
+    )
+    group.add_argument(
+        "--theta",
+        type=finite,
+        help="--operator principal: turn its frame by this angle about the normal, in radians (default 0)",
+    )
+    group.add_argument(
+        "--psi", choices=PSI, help="how curvature slows diffusion: 1/(1 + alpha|x|) or exp(-alpha|x|) (default inverse)"
+    )
+    group.add_argument(
+        "--curvature-estimator", choices=ESTIMATORS, help="the principal curvatures' estimator (default libigl)"
+    )
+    group.add_argument(
+        "--curvature-smoothing",
+        type=lambda t: _number(t, float, 0, 10),
+        help=f"smoothing length of the curvature, in units of the scale c (default {DEFAULT_SMOOTHING:g})",
+    )
+    group.add_argument(
+        "--curvature-rings",
+        type=lambda t: _number(t, int, 2, 50),
+        help=f"--curvature-estimator libigl: its k-ring (default {DEFAULT_RINGS})",
+    )
+    group.add_argument(
+        "--curvature-scale",
+        type=_scale_value,
+        metavar="area|LENGTH",
+        help="c, which makes curvature dimensionless: the radius of the sphere of the bone's area (area, the default: "
+        "the GPS stays scale-invariant) or a length in the meshes' units (the GPS then depends on size)",
+    )  # fmt: skip
+
+
+def check_operator(parser, args) -> None:
+    """``args.anisotropy``: the Anisotropy the operator options give (None for the isotropic operator),
+    or a usage error for options that do not go together."""
+    import warnings
+
+    from ..spectral.anisotropy import Anisotropy
+
+    given = {option: getattr(args, field.replace("-", "_")) for option, field in _operator_dests().items()}
+    given = {option: value for option, value in given.items() if value is not None}
+    args.anisotropy = None
+    if args.operator == "isotropic":
+        if given:
+            parser.error(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --operator principal or mean")
+        return
+    if args.stiffness != "cotan":
+        parser.error(
+            f"--operator {args.operator} is built on the given triangles: --stiffness {args.stiffness} does not apply"
+        )
+    if args.operator == "mean" and "--theta" in given:
+        parser.error("--theta turns the principal frame: it needs --operator principal")
+    fields = {OPERATOR_OPTIONS[option]: value for option, value in given.items()}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            args.anisotropy = Anisotropy(curvature=args.operator, **fields)
+        except ValueError as exc:
+            parser.error(str(exc))
+    for warning in caught:
+        print(f"carpalspec: warning: {warning.message}", file=sys.stderr)
+
+
+def _operator_dests() -> dict:
+    return {option: option.lstrip("-") for option in OPERATOR_OPTIONS}

@@ -136,7 +136,8 @@ def run(args) -> int:
     _say_cohort(args, cohort)
     params = GpsParameters(
         k=args.k,
-        stiffness=args.stiffness,
+        stiffness="anisotropic" if args.anisotropy else args.stiffness,
+        anisotropy=args.anisotropy,
         mass=args.mass,
         tol=args.tol,
         repair=args.repair,

@@ -532,7 +532,7 @@ def cycle_error(
     return float(np.linalg.norm(back - source_vertices, axis=1).mean() / np.sqrt(source_area))
 
 
-def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan"):
+def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness: str = "cotan", anisotropy=None):
     """The constant and the first ``k`` eigenfunctions of a mesh scaled to unit area.
 
     Orthonormal under the mass ``M`` of the unit-area mesh, so that bases of bones of any size
@@ -543,7 +543,9 @@ def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness:
     mesh : Mesh, pyvista.PolyData or (V, F)
     k : int
     mass : {"voronoi", "full", "barycentric"}
-    stiffness : {"cotan", "intrinsic_delaunay"}
+    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
+    anisotropy : Anisotropy, optional
+        The anisotropic operator's settings (``stiffness="anisotropic"``).
 
     Returns
     -------
@@ -551,6 +553,6 @@ def unit_area_basis(mesh, k: int = K_FINAL, *, mass: str = "voronoi", stiffness:
     M : (n, n) sparse matrix
     values : (k + 1,) float64 array
     """
-    spec, ops = mesh_spectrum(as_mesh(mesh), k, mass=mass, stiffness=stiffness)
+    spec, ops = mesh_spectrum(as_mesh(mesh), k, mass=mass, stiffness=stiffness, anisotropy=anisotropy)
     Phi = np.column_stack([np.ones(len(spec.vectors)), spec.vectors * np.sqrt(spec.area)])
     return Phi, ops.mass / spec.area, np.asarray(spec.values)

@@ -5,7 +5,7 @@ A tensor ``T = k1 d1 d1^T + k2 d2 d2^T`` holds the principal curvatures ``k1, k2
 
 Estimators:
 
-- ``"tensor"`` (default): the second fundamental form of each face from the change of the vertex
+- ``"tensor"``: the second fundamental form of each face from the change of the vertex
   normals along its edges (Rusinkiewicz 2004, least squares over the three edges), averaged over the
   faces around each vertex by area, each rotated into the vertex's tangent plane first.
 - ``"libigl"``: ``igl.principal_curvature`` (a quadric fitted to a k-ring of ``rings`` rings),
@@ -21,7 +21,7 @@ import numpy as np
 
 from .geometry import face_areas, vertex_normals
 
-ESTIMATORS = ("tensor", "libigl")
+ESTIMATORS = ("libigl", "tensor")
 
 
 def face_frames(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,7 +124,7 @@ def rotate_between(T: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.
     return out
 
 
-def curvature_tensors(V: np.ndarray, F: np.ndarray, *, estimator: str = "tensor", rings: int = 5):
+def curvature_tensors(V: np.ndarray, F: np.ndarray, *, estimator: str = "libigl", rings: int = 5):
     """Per-vertex curvature tensors ``k1 d1 d1^T + k2 d2 d2^T`` (see the module's estimators).
 
     Parameters
@@ -132,7 +132,7 @@ def curvature_tensors(V: np.ndarray, F: np.ndarray, *, estimator: str = "tensor"
     V : (n, 3) float64 array
     F : (m, 3) int64 array
         A valid mesh (:func:`carpalspec.check_mesh`).
-    estimator : {"tensor", "libigl"}
+    estimator : {"libigl", "tensor"}
     rings : int
         ``"libigl"``: the k-ring of the fitted quadric, at least 2.
 

@@ -33,6 +33,7 @@ LaPy has it) makes the GPS depend on the bone's size; :attr:`Anisotropy.size_dep
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -116,6 +117,13 @@ class Anisotropy:
             number("scale", self.scale, 0, closed=False)
         if not (isinstance(self.rings, (int, np.integer)) and not isinstance(self.rings, bool) and self.rings >= 2):
             raise ValueError(f"Anisotropy: rings must be an integer >= 2, got {self.rings!r}")
+        if self.size_dependent:
+            warnings.warn(
+                f"a curvature scale of {self.scale:g} in the meshes' units: lambda * A and the GPS of this "
+                "operator depend on each bone's size (scale='area' keeps them scale-invariant)",
+                UserWarning,
+                stacklevel=3,
+            )
 
     @property
     def size_dependent(self) -> bool:

@@ -42,6 +42,9 @@ class Signature:
         The operators and boundary condition of the spectrum (None: not recorded, e.g. a
         table written without them). :func:`shape_distance` refuses to compare signatures
         whose recorded values differ.
+    operator : str or None
+        ``"isotropic"`` or the anisotropic operator's settings
+        (:attr:`carpalspec.spectral.Anisotropy.label`); compared in the same way.
     """
 
     values: np.ndarray
@@ -52,6 +55,7 @@ class Signature:
     stiffness: str | None = None
     mass: str | None = None
     boundary: str | None = None
+    operator: str | None = None
 
     @property
     def k(self) -> int:
@@ -103,6 +107,7 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
         spec.stiffness,
         spec.mass,
         spec.boundary,
+        spec.operator,
     )
 
 

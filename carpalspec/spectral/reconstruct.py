@@ -118,6 +118,7 @@ def eigenbasis(
     tol: float = DEFAULT_TOL,
     backend: str = "auto",
     boundary: str = "neumann",
+    anisotropy=None,
 ) -> EigenBasis:
     """Validate a mesh and compute its first ``K`` eigenfunctions, by the path :func:`carpalspec.spectrum` takes.
 
@@ -128,9 +129,10 @@ def eigenbasis(
     K : int
         Eigenfunctions in the basis: the zero mode and ``K - 1`` more (under
         ``boundary="dirichlet"`` the ``K`` lowest Dirichlet modes).
-    stiffness : {"cotan", "intrinsic_delaunay"}
+    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
         The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
-        negative weights; for meshes with slivers).
+        negative weights; for meshes with slivers), or the anisotropic operator (see
+        :func:`carpalspec.spectrum`).
     mass : {"full", "voronoi", "barycentric"}
         The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
     tol : float
@@ -140,6 +142,8 @@ def eigenbasis(
     boundary : {"neumann", "dirichlet"}
         ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
         surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
+    anisotropy : Anisotropy, optional
+        The anisotropic operator's settings (``stiffness="anisotropic"``).
 
     Returns
     -------
@@ -156,7 +160,14 @@ def eigenbasis(
     mesh = as_mesh(mesh)
     dirichlet = boundary == "dirichlet"
     spec, ops = mesh_spectrum(
-        mesh, K if dirichlet else K - 1, stiffness=stiffness, mass=mass, tol=tol, backend=backend, boundary=boundary
+        mesh,
+        K if dirichlet else K - 1,
+        stiffness=stiffness,
+        mass=mass,
+        tol=tol,
+        backend=backend,
+        boundary=boundary,
+        anisotropy=anisotropy,
     )
     basis = spec.vectors.copy()
     if not dirichlet:

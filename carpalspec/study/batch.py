@@ -29,6 +29,7 @@ from .._pool import default_jobs, spread
 from .._repr import summarised
 from ..errors import CarpalspecError, VolumeReadError
 from ..io import load_mesh, mesh_file_bytes
+from ..spectral.anisotropy import Anisotropy
 from ..spectral.eigen import DEFAULT_TOL
 from ..spectral.gps import Signature, gps_values
 from ..spectral.signature_files import signature_row
@@ -52,10 +53,12 @@ class GpsParameters:
     ----------
     k : int
         Eigenpairs per mesh.
-    stiffness : {"cotan", "intrinsic_delaunay"}
+    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
     mass : {"full", "voronoi", "barycentric"}
     tol : float
         The eigensolver's tolerance.
+    anisotropy : Anisotropy or None
+        The anisotropic operator's settings (``stiffness="anisotropic"``; None: its defaults).
     repair : bool
         Repair each mesh first (refusing a repair that would leave a fragment).
     mirror : bool
@@ -71,12 +74,15 @@ class GpsParameters:
     repair: bool = False
     mirror: bool = False
     target_vertices: int = DEFAULT_TARGET_VERTICES  # of surfaces meshed from label volumes
+    anisotropy: Anisotropy | None = None
 
     def key(self, content: bytes, label: str | None = None) -> str:
         """The cache key of a file's bytes; ``label``: the file is a label volume and this label
         is meshed, so the meshing parameters count too (they do not for mesh files, whose keys
         are the same as before label volumes existed)."""
-        fields = {k: v for k, v in self.__dict__.items() if k != "target_vertices"}
+        fields = {k: v for k, v in self.__dict__.items() if k not in ("target_vertices", "anisotropy")}
+        if self.stiffness == "anisotropic":  # every setting of the operator; isotropic keys stay as they were
+            fields["anisotropy"] = (self.anisotropy or Anisotropy()).settings()
         if label is not None:
             fields.update(label=label, target_vertices=self.target_vertices, meshing_version=MESHING_VERSION)
         text = json.dumps({**fields, "cache_version": CACHE_VERSION}, sort_keys=True)
@@ -270,7 +276,15 @@ def mesh_gps(
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
         mesh, repaired = study_mesh(row, params, files)
-        spec = spectrum(mesh, params.k, vectors=False, stiffness=params.stiffness, mass=params.mass, tol=params.tol)
+        spec = spectrum(
+            mesh,
+            params.k,
+            vectors=False,
+            stiffness=params.stiffness,
+            mass=params.mass,
+            tol=params.tol,
+            anisotropy=params.anisotropy,
+        )
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
     result = MeshGps(

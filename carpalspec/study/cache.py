@@ -9,6 +9,7 @@ checks keep out torn, foreign, copied, edited and planted entries, not a forger.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tempfile
 from pathlib import Path
@@ -132,7 +133,7 @@ def write_entry(entry: Path, result, params) -> None:
             backend=result.backend,
             source=str(result.row["path"]),
             key=entry.stem,  # the entry names its own key: a copy under another name is refused
-            parameters=json.dumps(params.__dict__),
+            parameters=json.dumps(dataclasses.asdict(params)),
         )
 
 

@@ -110,10 +110,14 @@ def local_cell(
     resolution = local.pipeline_resolution(shape.mean, faces, prealign=prealign)
     small = (tests.p_tfce < alpha) & (np.abs(tests.mean_difference) <= resolution)
     k = params.k
-    template_basis = unit_area_basis(Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness)
+    template_basis = unit_area_basis(
+        Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness, anisotropy=params.anisotropy
+    )
     matches, cycles = [], []
     for mesh, corr in zip(meshes, cohort.correspondences):
-        subject_basis = unit_area_basis(mesh, k, mass=params.mass, stiffness=params.stiffness)
+        subject_basis = unit_area_basis(
+            mesh, k, mass=params.mass, stiffness=params.stiffness, anisotropy=params.anisotropy
+        )
         matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
         back = correspond(mesh, template, prealign=prealign)  # the cycle mean -> subject -> mean
         cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))

@@ -6,7 +6,9 @@ This module only arranges what the earlier stages computed and wrote; it compute
 
 from __future__ import annotations
 
+
 import functools
+import math
 import re
 from pathlib import Path
 
@@ -28,6 +30,17 @@ from .report_sections import (
 
 # A file name shown as code (and linked in the HTML); any other is escaped text.
 _SAFE_NAME = re.compile(r"(?!\.)[\w.-]+(/(?!\.)[\w.-]+)*/?", re.ASCII)
+
+
+def _mirroring(params) -> str:
+    """What mirroring does to the spectra of this study's operator."""
+    a = params.anisotropy
+    if a is not None and a.curvature == "principal" and a.theta % (math.pi / 2) != 0:
+        return (
+            f"(with the principal frame turned by theta = {a.theta:g}, a mirrored bone's operator is the "
+            "original's at -theta: mirroring changes its eigenvalues)"
+        )
+    return "(mirroring changes no eigenvalue, so no GPS value; it matters only for point-wise use)"
 
 
 def table1_markdown(t1, options: StudyOptions) -> str:
@@ -144,9 +157,10 @@ def _header(cohort, table, failures, params, options, synthetic, notes, command)
         f"- Data: {md(cohort.source)}",
         f"- Meshes: {len(cohort.rows)} in the cohort, {len(table)} computed, {len(failures)} failed"
         + (" (see `failures.csv`)" if failures else ""),
-        f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} "
-        "(mirroring changes no eigenvalue, so no GPS value; it matters only for point-wise use)",
-        f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}, "
+        f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} " + _mirroring(params),
+        f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}"
+        + (f" ({md(params.anisotropy.label)})" if params.anisotropy else "")
+        + ", "
         f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
         f"- Statistics: first {options.n_coordinates} coordinates"
         + (f" ({options.coordinates_reason})" if options.coordinates_reason else "")

@@ -119,7 +119,8 @@ def test_rigid_motion_mirror_and_scale_leave_lambda_area_unchanged(settings):
 
 def test_a_scale_in_mesh_units_depends_on_size():
     """The LaPy convention (c in the mesh's units): the GPS then changes with size, and says so."""
-    settings = Anisotropy(alpha=1.0, scale=1.0)
+    with pytest.warns(UserWarning, match="depend on each bone's size"):
+        settings = Anisotropy(alpha=1.0, scale=1.0)
     assert settings.size_dependent and not Anisotropy().size_dependent
     mesh = bone_phantom(4, level=2)
     big = Mesh(mesh.vertices * 3, mesh.faces, "big")
@@ -225,7 +226,7 @@ def test_degenerate_faces_and_bad_frames_are_refused_by_name(phantom):
 @pytest.mark.parametrize(
     "field, value",
     [("alpha", -0.1), ("alpha", math.nan), ("alpha", math.inf), ("theta", math.inf), ("smoothing", -1.0),
-     ("scale", 0.0), ("scale", "volume"), ("psi", "gauss"), ("curvature", "gaussian"), ("estimator", "quadric"),
+     ("scale", 0.0), ("scale", "volume"), ("scale", math.nan), ("psi", "gauss"), ("curvature", "gaussian"), ("estimator", "quadric"),
      ("rings", 1), ("rings", 2.5), ("alpha", True)],
 )  # fmt: skip
 def test_settings_out_of_range_are_refused(field, value):

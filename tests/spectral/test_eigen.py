@@ -641,9 +641,33 @@ def test_the_solve_runs_on_one_blas_thread_unless_told_otherwise(phantom, monkey
             spectrum(phantom, 5, threads=bad)
 
 
-def _resident_mb() -> float:
+LEAK_SCRIPT = """
+import gc, sys
+import numpy as np, scipy.sparse as sp
+import carpalspec.spectral._factor as factor_module
+from carpalspec.phantoms import bone_phantom
+from carpalspec.spectral import laplace_beltrami
+
+def resident_mb():
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024
+
+mesh = bone_phantom(1, level=5)  # 10242 vertices
+ops = laplace_beltrami(mesh.vertices, mesh.faces)
+K = sp.csc_matrix(ops.stiffness + ops.mass / ops.area)
+make = factor_module._cholmod_solver
+if make(K) is None:
+    sys.exit(3)
+block = np.ones((K.shape[0], 4))
+for _ in range(10):  # the allocator's and the library's own first allocations
+    make(K)(block)
+gc.collect()
+before = resident_mb()
+for _ in range(100):
+    make(K)(block)
+gc.collect()
+print(resident_mb() - before)
+"""
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the resident size from /proc (Linux)")
@@ -653,26 +677,16 @@ def _resident_mb() -> float:
     "(n x columns doubles) when the factor is freed; see the benchmarks page. When this passes, the leak is fixed.",
 )
 def test_a_factor_and_its_solve_leave_no_memory_behind():
-    """The CHOLMOD backend's memory per factorisation, measured: 100 factors of a 10k-vertex bone's matrix,
-    each solving one block of 4, may leave at most 5 MB (n x 4 doubles, 0.33 MB, were kept of each)."""
-    import gc
+    """The CHOLMOD backend's memory per factorisation, measured in a fresh process (memory other tests
+    freed would hide the growth): 100 factors of a 10k-vertex bone's matrix, each solving one block of
+    4, may leave at most 5 MB (n x 4 doubles, 0.33 MB, were kept of each)."""
+    import subprocess
+    import sys
 
-    import carpalspec.spectral._factor as factor_module
-
-    mesh = bone_phantom(1, level=5)  # 10242 vertices
-    ops = laplace_beltrami(mesh.vertices, mesh.faces)
-    K = sp.csc_matrix(ops.stiffness + ops.mass / ops.area)
-    make = factor_module._cholmod_solver
-    if make(K) is None:
+    done = subprocess.run([sys.executable, "-c", LEAK_SCRIPT], capture_output=True, text=True, timeout=300)
+    if done.returncode == 3:
         pytest.skip("sksparse-minimal is not installed: the CHOLMOD backend is not used")
-    block = np.ones((K.shape[0], 4))
-    for _ in range(10):  # the allocator's and the library's own first allocations
-        make(K)(block)
-    gc.collect()
-    before = _resident_mb()
-    for _ in range(100):
-        make(K)(block)
-    gc.collect()
+    assert done.returncode == 0, done.stderr
     # 5 MB: the allocator's own growth over 100 factors (glibc keeps freed chunks in its arenas), a tenth
     # of the 33 MB the kept workspaces add.
-    assert _resident_mb() - before < 5
+    assert float(done.stdout) < 5

@@ -6,7 +6,6 @@ This module only arranges what the earlier stages computed and wrote; it compute
 
 from __future__ import annotations
 
-
 import functools
 import math
 import re

@@ -226,8 +226,8 @@ def test_degenerate_faces_and_bad_frames_are_refused_by_name(phantom):
 @pytest.mark.parametrize(
     "field, value",
     [("alpha", -0.1), ("alpha", math.nan), ("alpha", math.inf), ("theta", math.inf), ("smoothing", -1.0),
-     ("scale", 0.0), ("scale", "volume"), ("scale", math.nan), ("psi", "gauss"), ("curvature", "gaussian"), ("estimator", "quadric"),
-     ("rings", 1), ("rings", 2.5), ("alpha", True)],
+     ("scale", 0.0), ("scale", "volume"), ("scale", math.nan), ("psi", "gauss"), ("curvature", "gaussian"),
+     ("estimator", "quadric"), ("rings", 1), ("rings", 2.5), ("alpha", True)],
 )  # fmt: skip
 def test_settings_out_of_range_are_refused(field, value):
     with pytest.raises(ValueError, match=f"Anisotropy: {field} must be"):

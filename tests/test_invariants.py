@@ -127,6 +127,9 @@ RECIPES = {
         ("correspond", "in/meshes/b.stl", "in/meshes/c.stl", "-o", "out/map.csv", "--write-vtp", "out/vtp")
     ),
     "study": Recipe(("study", *STUDY, "--jobs", "1", "-o", "out/results"), synthetic=True),
+    "operators": Recipe(
+        ("operators", "in/meshes", "-k", "4", "--eigenfunctions", "8", "--alphas", "1", "-o", "out/ops")
+    ),
 }
 CHEAP = sorted(set(RECIPES) - {"study"})  # the study's link cases have their own test (it takes seconds)
 

@@ -31,6 +31,7 @@ COMMANDS = {
     "render": "PNG per bone: reconstructions and eigenfunctions (paper fig. 2)",
     "robustness": "how the GPS moves when the mesh is simplified (or jittered), or the mask re-segmented",
     "correspond": "each vertex of one bone's point on another bone of the same kind (map.csv)",
+    "operators": "the isotropic and anisotropic operators compared: eigenfunctions needed, separation, verdict",
 }
 
 

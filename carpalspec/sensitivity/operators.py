@@ -172,6 +172,7 @@ def summarise(results, labels, grid: dict, *, k: int):
                 "eigenfunctions_for_1pct_median": float(np.nanmedian(mine)) if np.isfinite(mine).any() else math.nan,
                 "meshes_needing_fewer": int(np.sum(mine < iso)),
                 "meshes_needing_more": int(np.sum(mine > iso)),
+                "fewer_sign_test_p": _sign_test(int(np.sum(mine < iso)), int(np.sum(mine > iso))),
                 **{f"separation_{key}": value for key, value in separation(1 / np.sqrt(scaled), labels).items()},
                 "within_label_spread": spread,
                 "estimator_shift": shift,
@@ -179,6 +180,13 @@ def summarise(results, labels, grid: dict, *, k: int):
             }
         )
     return pd.DataFrame(rows)
+
+
+def _sign_test(fewer: int, more: int) -> float:
+    """Two-sided sign test of fewer against more (ties dropped); 1 when nothing differs."""
+    from scipy.stats import binomtest
+
+    return float(binomtest(fewer, fewer + more).pvalue) if fewer + more else 1.0
 
 
 def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
@@ -197,6 +205,7 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
     for _, row in summary.iloc[1:].iterrows():
         less = (
             row["meshes_needing_fewer"] > row["meshes_needing_more"]
+            and row["fewer_sign_test_p"] <= 0.05
             and row["eigenfunctions_for_1pct_median"] < iso["eigenfunctions_for_1pct_median"]
         )
         if less:
@@ -207,7 +216,8 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
             better.append(row["operator"])
         lines.append(
             f"- **{row['operator']}**: {_count(row['eigenfunctions_for_1pct_median'])} eigenfunctions "
-            f"(fewer on {row['meshes_needing_fewer']}, more on {row['meshes_needing_more']} of {n_meshes} meshes); "
+            f"(fewer on {row['meshes_needing_fewer']}, more on {row['meshes_needing_more']} of {n_meshes} meshes, "
+            f"sign test p = {row['fewer_sign_test_p']:.2g}); "
             f"ratio {_number(row['separation_ratio'])}, accuracy {_number(row['separation_nn_accuracy'])}, "
             f"p = {_number(row['separation_p'])}; "
             + (
@@ -224,7 +234,12 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         "## What the numbers support",
         "",
         "- Fewer eigenfunctions: "
-        + (f"supported for {', '.join(fewer)}." if fewer else "not supported by any operator of the grid."),
+        + (
+            f"supported for {', '.join(fewer)} (a lower median, and fewer on more meshes than more, sign test "
+            "p <= 0.05)."
+            if fewer
+            else "not supported by any operator of the grid (a lower median with a sign test p <= 0.05)."
+        ),
         "- Better separation: "
         + (
             f"supported for {', '.join(better)} (a higher ratio, p <= 0.05, and an estimator shift below the spread)."
@@ -234,8 +249,9 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         ),
         "",
         "What they do not support: a claim about other bones, other resolutions or other estimator settings "
-        "than these; with few meshes per label the ratio and the accuracy are coarse, and the p-values "
-        "test the labels, not the operators against each other.",
+        "than these; with few meshes per label the ratio and the accuracy are coarse; the sign test counts "
+        "meshes as independent (copies of one bone are not), and the permutation p-values test the labels, "
+        "not the operators against each other.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -69,7 +69,7 @@ def _summary(ratios, needed, shifts, spread=0.01):
     names = ["isotropic", "principal alpha=1", "mean alpha=1"]
     return pd.DataFrame({
         "operator": names, "eigenfunctions_for_1pct_median": needed,
-        "meshes_needing_fewer": [0, 5, 0], "meshes_needing_more": [0, 1, 4],
+        "meshes_needing_fewer": [0, 9, 0], "meshes_needing_more": [0, 0, 4], "fewer_sign_test_p": [1.0, 0.004, 0.125],
         "separation_ratio": ratios, "separation_nn_accuracy": [1.0] * 3, "separation_p": [0.01] * 3,
         "within_label_spread": [spread] * 3, "estimator_shift": shifts,
         "estimator_shift_over_spread": [s / spread for s in shifts],
@@ -78,11 +78,18 @@ def _summary(ratios, needed, shifts, spread=0.01):
 
 def test_the_verdict_says_what_is_supported_and_what_rests_on_the_estimator():
     text = verdict(_summary([2.0, 3.0, 1.5], [9, 7, 11], [math.nan, 0.002, 0.001]), n_meshes=6, label_kind="bones")
-    assert "Fewer eigenfunctions: supported for principal alpha=1." in text
+    assert "Fewer eigenfunctions: supported for principal alpha=1 (" in text
     assert "Better separation: supported for principal alpha=1" in text
     shaky = verdict(_summary([2.0, 3.0, 1.5], [9, 9, 11], [math.nan, 0.05, 0.001]), n_meshes=6, label_kind="bones")
     assert "Fewer eigenfunctions: not supported" in shaky
     assert "Better separation: not supported" in shaky and "its numbers rest on the estimator" in shaky
+
+
+def test_fewer_on_a_few_more_meshes_is_not_enough():
+    """A lower median from 5 meshes against 3 (sign test p = 0.73) supports nothing."""
+    table = _summary([2.0, 1.0, 1.0], [9, 8, 11], [math.nan, 0.001, 0.001])
+    table.loc[1, ["meshes_needing_fewer", "meshes_needing_more", "fewer_sign_test_p"]] = [5, 3, 0.727]
+    assert "Fewer eigenfunctions: not supported" in verdict(table, n_meshes=8, label_kind="bones")
 
 
 def test_file_labels_are_the_bone_a_name_names():

@@ -51,7 +51,8 @@ def _compute(args, path: Path):
 
 
 def run(args) -> int:
-    from ..viz.curves import fewest_eigenfunctions, plot_reconstruction_curves
+    from ..spectral.reconstruct import fewest_eigenfunctions
+    from ..viz.curves import plot_reconstruction_curves
     from ..viz.figure import FIGURE_FORMATS
 
     if args.write_k and max(args.write_k) > args.eigenfunctions:

@@ -18,6 +18,7 @@ import numpy as np
 
 from .._repr import summarised
 from ..spectral.anisotropy import Anisotropy
+from ..spectral.reconstruct import fewest_eigenfunctions
 
 NMSE_TARGET = 0.01  # the paper's "1% NMSE"
 DEFAULT_ALPHAS = (0.5, 1.0, 2.0)
@@ -34,7 +35,18 @@ ESTIMATOR_VARIANTS = {
 
 
 def operator_grid(alphas=DEFAULT_ALPHAS) -> dict:
-    """``{name: Anisotropy or None}``: the isotropic operator, then each form at each ``alpha``."""
+    """The operators compared: the isotropic one, then each anisotropic form at each ``alpha``.
+
+    Parameters
+    ----------
+    alphas : sequence of float
+        Strengths, each > 0.
+
+    Returns
+    -------
+    dict of str to Anisotropy or None
+        ``{"isotropic": None, "principal alpha=0.5": Anisotropy(...), ...}``.
+    """
     grid = {"isotropic": None}
     for kind in ("principal", "mean"):
         for alpha in alphas:
@@ -65,7 +77,22 @@ class MeshOperators:
 
 
 def mesh_operators(mesh, grid: dict, *, k: int = 30, eigenfunctions: int = 100) -> MeshOperators:
-    """Every operator of ``grid`` on one mesh (see :class:`MeshOperators`)."""
+    """Every operator of ``grid`` on one mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh, pyvista.PolyData or (V, F)
+    grid : dict
+        :func:`operator_grid`.
+    k : int
+        ``lambda_i * A`` kept per operator (the GPS coordinates compared).
+    eigenfunctions : int
+        Of each reconstruction curve, the constant included.
+
+    Returns
+    -------
+    MeshOperators
+    """
     from ..mesh import as_mesh
     from ..spectral import eigenbasis, spectrum
 
@@ -94,14 +121,17 @@ def _middle_operators(grid: dict) -> list[str]:
     return out
 
 
-def eigenfunctions_needed(curve: np.ndarray, target: float = NMSE_TARGET) -> float:
-    """The fewest eigenfunctions (the constant included) whose reconstruction reaches ``target``; NaN if none."""
-    reached = np.flatnonzero(np.asarray(curve) <= target)
-    return float(reached[0] + 1) if len(reached) else math.nan
-
-
 def separation(X: np.ndarray, labels, *, permutations: int = PERMUTATIONS, seed: int = 0) -> dict:
     """How well points ``X`` (one row per mesh) separate ``labels``.
+
+    Parameters
+    ----------
+    X : (n, d) float array
+        E.g. each mesh's GPS.
+    labels : (n,) sequence
+    permutations : int
+        Random relabellings of the p-value.
+    seed : int
 
     Returns
     -------
@@ -147,11 +177,29 @@ def within_spread(scaled: np.ndarray, labels) -> float:
 
 
 def summarise(results, labels, grid: dict, *, k: int):
-    """The table the command writes: one row per operator (see the module)."""
+    """The table ``carpalspec operators`` writes: one row per operator (see the module).
+
+    Parameters
+    ----------
+    results : sequence of MeshOperators
+    labels : sequence of str
+        One per result: what the GPS should separate.
+    grid : dict
+        :func:`operator_grid`.
+    k : int
+        GPS coordinates compared.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``operator``, its settings, ``eigenfunctions_for_1pct_median``, ``meshes_needing_fewer`` /
+        ``_more`` than the isotropic operator with ``fewer_sign_test_p``, ``separation_*``
+        (:func:`separation` of the GPS), ``within_label_spread``, ``estimator_shift`` and their ratio.
+    """
     import pandas as pd
 
     rows = []
-    needed = {name: np.array([eigenfunctions_needed(r.nmse[name]) for r in results]) for name in grid}
+    needed = {name: np.array([_needed(r.nmse[name]) for r in results]) for name in grid}
     for name, anisotropy in grid.items():
         scaled = np.array([r.scaled[name][:k] for r in results])
         shifts = [
@@ -182,6 +230,12 @@ def summarise(results, labels, grid: dict, *, k: int):
     return pd.DataFrame(rows)
 
 
+def _needed(curve) -> float:
+    """The fewest eigenfunctions below NMSE_TARGET, NaN when none."""
+    k = fewest_eigenfunctions(curve, NMSE_TARGET)
+    return math.nan if k is None else float(k)
+
+
 def _sign_test(fewer: int, more: int) -> float:
     """Two-sided sign test of fewer against more (ties dropped); 1 when nothing differs."""
     from scipy.stats import binomtest
@@ -190,7 +244,21 @@ def _sign_test(fewer: int, more: int) -> float:
 
 
 def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
-    """What the numbers support and what they do not, in plain words (markdown)."""
+    """What the numbers support and what they do not, in plain words.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        :func:`summarise`, the isotropic operator first.
+    n_meshes : int
+    label_kind : str
+        What the labels are, in words.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     iso = summary.iloc[0]
     lines = [
         f"# Does an anisotropic operator help? ({n_meshes} meshes, labels: {label_kind})",

@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     from .export import spectrum_polydata, write_vtp
     from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
     from .operators import MASS_KINDS, STIFFNESS_KINDS, Operators, check_operators, laplace_beltrami
-    from .reconstruct import EigenBasis, eigenbasis
+    from .reconstruct import EigenBasis, eigenbasis, fewest_eigenfunctions
     from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
 
 __getattr__, __dir__ = attach(__name__, __file__)
@@ -43,6 +43,7 @@ __all__ = [
     "FaceDiffusion",
     "anisotropic_stiffness",
     "face_diffusion",
+    "fewest_eigenfunctions",
     "DEFAULT_TOL",
     "DENSE_MAX",
     "MASS_KINDS",

@@ -174,3 +174,21 @@ def eigenbasis(
         basis = np.hstack([np.full((mesh.n_vertices, 1), 1.0 / np.sqrt(spec.area)), basis])
     basis.setflags(write=False)
     return EigenBasis(mesh, spec, basis, ops.mass)
+
+
+def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
+    """The smallest k with NMSE(k) below ``level``.
+
+    Parameters
+    ----------
+    curve : (K,) float array
+        NMSE(k) for k = 1..K.
+    level : float
+
+    Returns
+    -------
+    int or None
+        None if never.
+    """
+    below = np.flatnonzero(np.asarray(curve) < level)
+    return int(below[0]) + 1 if below.size else None

@@ -18,6 +18,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         plot_robustness,
     )
     from .figure import mark_synthetic, save_figure
+    from .operators import plot_operators
     from .plots import (
         plot_atlas_scores,
         plot_cohort_sheet,
@@ -41,6 +42,7 @@ __all__ = [
     "plot_effect_sizes",
     "plot_embedding",
     "plot_min_coordinates",
+    "plot_operators",
     "plot_p_curves",
     "plot_perturbations",
     "plot_power",

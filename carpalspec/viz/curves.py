@@ -6,25 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..spectral.reconstruct import fewest_eigenfunctions
 from .figure import _axes, _canvas, _finish
-
-
-def fewest_eigenfunctions(curve: np.ndarray, level: float = 0.01) -> int | None:
-    """The smallest k with NMSE(k) below ``level``.
-
-    Parameters
-    ----------
-    curve : (K,) float array
-        NMSE(k) for k = 1..K.
-    level : float
-
-    Returns
-    -------
-    int or None
-        None if never.
-    """
-    below = np.flatnonzero(np.asarray(curve) < level)
-    return int(below[0]) + 1 if below.size else None
 
 
 def plot_reconstruction_curves(curves: dict, path=None, *, level: float = 0.01, ax=None):

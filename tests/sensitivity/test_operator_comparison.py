@@ -11,14 +11,8 @@ from conftest import run_cli
 from carpalspec import Mesh, save_mesh
 from carpalspec.cli.operators import file_label
 from carpalspec.phantoms import bone_phantom, icosphere
-from carpalspec.sensitivity.operators import (
-    eigenfunctions_needed,
-    mesh_operators,
-    operator_grid,
-    separation,
-    verdict,
-    within_spread,
-)
+from carpalspec.sensitivity.operators import mesh_operators, operator_grid, separation, verdict, within_spread
+from carpalspec.spectral.reconstruct import fewest_eigenfunctions
 
 
 def test_separation_of_clear_clusters_and_its_size_under_the_null():
@@ -41,9 +35,9 @@ def test_no_repeated_label_gives_no_separation_numbers():
     assert math.isnan(within_spread(np.ones((3, 2)), ["a", "b", "c"]))
 
 
-def test_eigenfunctions_needed_and_within_spread():
-    assert eigenfunctions_needed([1.0, 0.2, 0.011, 0.01, 0.001]) == 4
-    assert math.isnan(eigenfunctions_needed([1.0, 0.5, 0.02]))
+def test_fewest_eigenfunctions_and_within_spread():
+    assert fewest_eigenfunctions([1.0, 0.2, 0.011, 0.009, 0.001]) == 4
+    assert fewest_eigenfunctions([1.0, 0.5, 0.02]) is None
     scaled = np.array([[1.0, 2.0], [3.0, 2.0], [5.0, 5.0]])
     # label a: CVs of (1, 3) and (2, 2): sqrt(2) / 2 and 0; the lone c counts for nothing
     assert within_spread(scaled, ["a", "a", "c"]) == pytest.approx(np.median([math.sqrt(2) / 2, 0.0]))

@@ -23,6 +23,9 @@ from ..spectral.reconstruct import fewest_eigenfunctions
 NMSE_TARGET = 0.01  # the paper's "1% NMSE"
 DEFAULT_ALPHAS = (0.5, 1.0, 2.0)
 PERMUTATIONS = 999
+# A separation ratio counts as better than the isotropic one from a tenth higher: no test compares two
+# operators' ratios on the same meshes, so smaller differences are not read as anything.
+CLEARLY_HIGHER = 1.1
 # Variants of the curvature estimator's settings around the defaults: the spread of lambda * A they
 # cause is part of what the operator's numbers mean.
 ESTIMATOR_VARIANTS = {
@@ -67,7 +70,7 @@ class MeshOperators:
     nmse : dict of str to (K,) float64
         The reconstruction NMSE with 1 .. K eigenfunctions (the constant included).
     variants : dict of (str, str) to (k,) float64
-        ``lambda_i * A`` per (operator, estimator variant), for the middle ``alpha`` of each form.
+        ``lambda_i * A`` per (anisotropic operator, estimator variant).
     """
 
     name: str
@@ -104,21 +107,11 @@ def mesh_operators(mesh, grid: dict, *, k: int = 30, eigenfunctions: int = 100) 
         spec = basis.spectrum
         scaled[name] = np.asarray(spec.values[:k] * spec.area)
         nmse[name] = basis.reconstruction_error()
-    for name in _middle_operators(grid):
+    for name in (n for n, a in grid.items() if a is not None):
         for variant, change in ESTIMATOR_VARIANTS.items():
             spec = spectrum(mesh, k, vectors=False, stiffness="anisotropic", anisotropy=replace(grid[name], **change))
             variants[name, variant] = np.asarray(spec.values * spec.area)
     return MeshOperators(mesh.name, scaled, nmse, variants)
-
-
-def _middle_operators(grid: dict) -> list[str]:
-    """The operator of each anisotropic form at the middle of its alphas."""
-    out = []
-    for kind in ("principal", "mean"):
-        names = [n for n, a in grid.items() if a is not None and a.curvature == kind]
-        if names:
-            out.append(names[len(names) // 2])
-    return out
 
 
 def separation(X: np.ndarray, labels, *, permutations: int = PERMUTATIONS, seed: int = 0) -> dict:
@@ -278,8 +271,8 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         )
         if less:
             fewer.append(row["operator"])
-        sharper = row["separation_ratio"] > iso["separation_ratio"] and row["separation_p"] <= 0.05
-        trusted = not (row["estimator_shift_over_spread"] >= 1)
+        sharper = row["separation_ratio"] >= CLEARLY_HIGHER * iso["separation_ratio"] and row["separation_p"] <= 0.05
+        trusted = bool(row["estimator_shift_over_spread"] < 1)
         if sharper and trusted:
             better.append(row["operator"])
         lines.append(
@@ -291,9 +284,6 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
             + (
                 f"the estimator's settings move lambda*A by {_percent(row['estimator_shift'])} against a "
                 f"within-label spread of {_percent(row['within_label_spread'])}"
-                if np.isfinite(row["estimator_shift"])
-                else f"within-label spread of lambda*A {_percent(row['within_label_spread'])} (the estimator's "
-                "settings are varied at the middle alpha only)"
             )
             + (" (more than the spread: its numbers rest on the estimator)" if not trusted else "")
         )
@@ -310,10 +300,11 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         ),
         "- Better separation: "
         + (
-            f"supported for {', '.join(better)} (a higher ratio, p <= 0.05, and an estimator shift below the spread)."
+            f"supported for {', '.join(better)} (a ratio a tenth or more above the isotropic one, p <= 0.05, "
+            "and an estimator shift below the within-label spread; descriptive: no test compares two operators)."
             if better
-            else "not supported: no operator has a higher ratio with p <= 0.05 whose estimator shift stays below "
-            "the within-label spread."
+            else "not supported: no operator has a ratio a tenth or more above the isotropic one, with p <= 0.05 "
+            "and an estimator shift below the within-label spread."
         ),
         "",
         "What they do not support: a claim about other bones, other resolutions or other estimator settings "

@@ -54,7 +54,8 @@ def test_on_a_sphere_every_operator_scales_the_spectrum_by_psi_of_one():
         if anisotropy is not None:
             ratio = result.scaled[name] / result.scaled["isotropic"]
             assert np.abs(ratio * (1 + anisotropy.alpha) - 1).max() < 0.03, name
-    assert set(result.variants) == {(n, v) for n in ("principal alpha=2", "mean alpha=2")
+    assert set(result.variants) == {(n, v) for n in ("principal alpha=0.5", "principal alpha=2", "mean alpha=0.5",
+                                                     "mean alpha=2")
                                     for v in ("smoothing x0.5", "smoothing x2", "rings 3", "rings 7",
                                               "tensor estimator")}  # fmt: skip
 

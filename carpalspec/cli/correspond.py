@@ -8,7 +8,7 @@ from pathlib import Path
 from .._files import save_polydata, write_table
 from ..correspondence.dense import REFINEMENTS, correspond
 from .driver import _load, _refuse_output, _refuse_overwriting, _say
-from .options import INPUT, add_output, add_write_vtp, default_of
+from .options import INPUT, add_operator, add_output, add_write_vtp, default_of
 
 
 def run(args) -> int:
@@ -27,7 +27,7 @@ def run(args) -> int:
         meshes.append(mesh)
     mirror = {"no": False, "yes": True, "auto": None}[args.mirror]
     start = time.perf_counter()
-    forward = correspond(*meshes, mirror=mirror, prealign=args.prealign, refine=args.refine)
+    forward = correspond(*meshes, mirror=mirror, prealign=args.prealign, refine=args.refine, anisotropy=args.anisotropy)
     _say(
         args,
         f"{files[0].name} -> {files[1].name}: scale {forward.alignment.scale:.4g}"
@@ -35,7 +35,9 @@ def run(args) -> int:
         + f", mean distance {forward.distance:.2e} sqrt(area) ({time.perf_counter() - start:.2f} s)",
     )
     if args.cycle:
-        backward = correspond(meshes[1], meshes[0], mirror=mirror, prealign=args.prealign, refine=args.refine)
+        backward = correspond(
+            meshes[1], meshes[0], mirror=mirror, prealign=args.prealign, refine=args.refine, anisotropy=args.anisotropy
+        )
         error = cycle_error(forward, backward, meshes[0].vertices, surface_area(meshes[0]))
         _say(args, f"cycle {files[0].name} -> {files[1].name} -> {files[0].name}: mean error {error:.2e} sqrt(area)")
     write_table(out, forward.table())
@@ -77,4 +79,5 @@ def add_options(p) -> None:
         help="also map target -> source and report the cycle error source -> target -> source",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first (carpalspec.repair)")
+    add_operator(p)
     p.set_defaults(func=run)

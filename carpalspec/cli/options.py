@@ -461,7 +461,9 @@ def check_operator(parser, args) -> None:
         if given:
             parser.error(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --operator principal or mean")
         return
-    if args.stiffness != "cotan":
+    if getattr(args, "refine", "zoomout") != "zoomout":
+        parser.error(f"--operator {args.operator} changes only --refine zoomout (its eigenfunctions)")
+    if getattr(args, "stiffness", "cotan") != "cotan":
         parser.error(
             f"--operator {args.operator} is built on the given triangles: --stiffness {args.stiffness} does not apply"
         )

@@ -429,6 +429,7 @@ def correspond(
     k_final: int = K_FINAL,
     seed: int = 0,
     resistant: bool = False,
+    anisotropy=None,
 ) -> Correspondence:
     """Every source vertex's corresponding point on ``target`` (two bones of one kind).
 
@@ -452,6 +453,8 @@ def correspond(
         Of the samples ICP and ZoomOut use.
     resistant : bool
         The alignment's ICP with Tukey weights (:func:`align`).
+    anisotropy : Anisotropy, optional
+        ``"zoomout"``'s eigenfunctions of this anisotropic operator instead of the isotropic one.
 
     Returns
     -------
@@ -466,6 +469,8 @@ def correspond(
 
     if refine not in REFINEMENTS:
         raise ValueError(f"refine must be one of {', '.join(map(repr, REFINEMENTS))}, got {refine!r}")
+    if anisotropy is not None and refine != "zoomout":
+        raise ValueError(f'anisotropy changes only refine="zoomout" (its eigenfunctions), got refine={refine!r}')
     S, T = as_mesh(source), as_mesh(target)
     for mesh in (S, T):
         require_valid(mesh)  # MeshDefectError naming the mesh and its defects
@@ -479,7 +484,8 @@ def correspond(
             normals = vertex_normals(moved, S.faces) * (-1.0 if alignment.mirrored else 1.0)  # a mirror turns the faces
             triangle, bary = _along_normals(moved, normals, T.vertices, T.faces, points, triangle, bary)
     else:
-        (Phi_s, mass_s, _), (Phi_t, _, _) = unit_area_basis(S, k_final), unit_area_basis(T, k_final)
+        operator = {"stiffness": "anisotropic", "anisotropy": anisotropy} if anisotropy is not None else {}
+        (Phi_s, mass_s, _), (Phi_t, _, _) = (unit_area_basis(m, k_final, **operator) for m in (S, T))
         vertex = cKDTree(T.vertices).query(moved)[1]
         samples = np.random.default_rng(seed).choice(len(moved), min(SAMPLES, len(moved)), replace=False)
         C, vertex = zoomout(Phi_s, Phi_t, mass_s, vertex, k_final=k_final, samples=samples)

@@ -99,3 +99,16 @@ def test_a_study_with_an_anisotropic_operator_recomputes_what_an_isotropic_one_c
     record = json.loads((tmp_path / "aniso" / "study.json").read_text())
     assert record["parameters"]["anisotropy"]["curvature"] == "principal"
     assert "stiffness anisotropic (principal alpha=1" in (tmp_path / "aniso" / "report.md").read_text()
+
+
+def test_correspond_takes_an_operator_only_where_it_uses_eigenfunctions(meshes, tmp_path, capsys):
+    from carpalspec.correspondence import correspond
+    from carpalspec.phantoms import bone_phantom
+
+    a, b = meshes / "b1.stl", meshes / "b2.stl"
+    code, _, err = run_cli(["correspond", a, b, "-o", tmp_path / "map.csv", "--operator", "mean"], capsys)
+    assert code == 2 and "changes only --refine zoomout" in err and not (tmp_path / "map.csv").exists()
+    argv = ["correspond", a, b, "-o", tmp_path / "map.csv", "--operator", "mean", "--refine", "zoomout"]
+    assert run_cli(argv, capsys)[0] == 0
+    with pytest.raises(ValueError, match='anisotropy changes only refine="zoomout"'):
+        correspond(bone_phantom(1, level=2), bone_phantom(2, level=2), anisotropy=Anisotropy())

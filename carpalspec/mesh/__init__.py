@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         valid_edges,
     )
     from .core import FRAMES, Mesh, as_mesh, to_polydata
+    from .curvature import ESTIMATORS, curvature_tensors, tensors_from_principal
     from .geometry import (
         ZERO_AREA_RATIO,
         coordinate_range,
@@ -38,6 +39,9 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
 __getattr__, __dir__ = attach(__name__, __file__)
 
 __all__ = [
+    "ESTIMATORS",
+    "curvature_tensors",
+    "tensors_from_principal",
     "FRAMES",
     "COORDINATE_LIMITS",
     "REPAIR_NOTABLE",

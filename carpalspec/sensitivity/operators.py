@@ -23,6 +23,7 @@ from ..spectral.reconstruct import fewest_eigenfunctions
 NMSE_TARGET = 0.01  # the paper's "1% NMSE"
 DEFAULT_ALPHAS = (0.5, 1.0, 2.0)
 PERMUTATIONS = 999
+STUDY_COORDINATES = 17  # the study's default n_coordinates (Table 1)
 # A separation ratio counts as better than the isotropic one from a tenth higher: no test compares two
 # operators' ratios on the same meshes, so smaller differences are not read as anything.
 CLEARLY_HIGHER = 1.1
@@ -157,6 +158,37 @@ def separation(X: np.ndarray, labels, *, permutations: int = PERMUTATIONS, seed:
             "n_repeated": int(repeated.sum())}  # fmt: skip
 
 
+def primary_test(X: np.ndarray, labels, *, n_coordinates: int = STUDY_COORDINATES) -> dict:
+    """The study's primary group test on these GPS vectors: with two labels Table 1's default
+    (the standardised permutation test, the sum of squared t), with more the permutation test of the
+    between-groups statistic (what Table 1 runs for more than two groups), on the first
+    ``n_coordinates`` coordinates.
+
+    Parameters
+    ----------
+    X : (n, k) float array
+        GPS, a row per mesh.
+    labels : (n,) sequence
+    n_coordinates : int
+
+    Returns
+    -------
+    dict
+        ``primary_test`` (its name, or why none ran) and ``primary_p`` (NaN when none ran).
+    """
+    from ..stats.resampling import permutation_curve
+
+    labels = np.asarray(labels)
+    groups = [X[labels == g, :n_coordinates] for g in np.unique(labels)]
+    if len(groups) < 2 or min(len(g) for g in groups) < 2:
+        return {"primary_test": "none: needs two labels of two meshes or more", "primary_p": math.nan}
+    statistic = "standardized" if len(groups) == 2 else "between_groups"
+    result = permutation_curve(groups, statistic=statistic, n_permutations=PERMUTATIONS, seed=0).result()
+    p = math.nan if result.p_value is None else float(result.p_value)
+    used = X[:, :n_coordinates].shape[1]
+    return {"primary_test": f"{statistic} permutation, {used} coordinates", "primary_p": p}
+
+
 def within_spread(scaled: np.ndarray, labels) -> float:
     """The median, over labels with two or more meshes and over coordinates, of the coefficient of
     variation of ``lambda_i * A`` within a label; NaN when no label repeats."""
@@ -187,7 +219,8 @@ def summarise(results, labels, grid: dict, *, k: int):
     pandas.DataFrame
         ``operator``, its settings, ``eigenfunctions_for_1pct_median``, ``meshes_needing_fewer`` /
         ``_more`` than the isotropic operator with ``fewer_sign_test_p``, ``separation_*``
-        (:func:`separation` of the GPS), ``within_label_spread``, ``estimator_shift`` and their ratio.
+        (:func:`separation` of the GPS), ``primary_test`` and ``primary_p`` (:func:`primary_test`),
+        ``within_label_spread``, ``estimator_shift`` and their ratio.
     """
     import pandas as pd
 
@@ -215,6 +248,7 @@ def summarise(results, labels, grid: dict, *, k: int):
                 "meshes_needing_more": int(np.sum(mine > iso)),
                 "fewer_sign_test_p": _sign_test(int(np.sum(mine < iso)), int(np.sum(mine > iso))),
                 **{f"separation_{key}": value for key, value in separation(1 / np.sqrt(scaled), labels).items()},
+                **primary_test(1 / np.sqrt(scaled), labels),
                 "within_label_spread": spread,
                 "estimator_shift": shift,
                 "estimator_shift_over_spread": shift / spread if spread and np.isfinite(spread) else math.nan,
@@ -259,7 +293,8 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         f"The isotropic operator needs a median of {_count(iso['eigenfunctions_for_1pct_median'])} eigenfunctions "
         f"for {NMSE_TARGET:.0%} NMSE and separates the labels with a between/within distance ratio of "
         f"{_number(iso['separation_ratio'])} (nearest-neighbour accuracy {_number(iso['separation_nn_accuracy'])}, "
-        f"permutation p = {_number(iso['separation_p'])}).",
+        f"permutation p = {_number(iso['separation_p'])}; the study's primary test, {iso['primary_test']}: "
+        f"p = {_number(iso['primary_p'])}).",
         "",
     ]
     fewer, better = [], []
@@ -280,7 +315,7 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
             f"(fewer on {row['meshes_needing_fewer']}, more on {row['meshes_needing_more']} of {n_meshes} meshes, "
             f"sign test p = {row['fewer_sign_test_p']:.2g}); "
             f"ratio {_number(row['separation_ratio'])}, accuracy {_number(row['separation_nn_accuracy'])}, "
-            f"p = {_number(row['separation_p'])}; "
+            f"p = {_number(row['separation_p'])}, the study's primary test p = {_number(row['primary_p'])}; "
             + (
                 f"the estimator's settings move lambda*A by {_percent(row['estimator_shift'])} against a "
                 f"within-label spread of {_percent(row['within_label_spread'])}"

@@ -11,7 +11,14 @@ from conftest import run_cli
 from carpalspec import Mesh, save_mesh
 from carpalspec.cli.operators import file_label
 from carpalspec.phantoms import bone_phantom, icosphere
-from carpalspec.sensitivity.operators import mesh_operators, operator_grid, separation, verdict, within_spread
+from carpalspec.sensitivity.operators import (
+    mesh_operators,
+    operator_grid,
+    primary_test,
+    separation,
+    verdict,
+    within_spread,
+)
 from carpalspec.spectral.reconstruct import fewest_eigenfunctions
 
 
@@ -27,6 +34,22 @@ def test_separation_of_clear_clusters_and_its_size_under_the_null():
     rejected = np.mean([separation(rng.normal(size=(12, 5)), labels, permutations=99, seed=s)["p"] <= 0.05
                         for s in range(400)])  # fmt: skip
     assert 0.015 <= rejected <= 0.09
+
+
+def test_the_primary_test_is_the_studys_and_calibrated():
+    """Two labels: the standardised permutation test, the study's default; three: the between-groups
+    statistic. Under the null, p <= 0.05 in 5% of 300 data sets (bounds 5% +- 3.1 binomial SEs)."""
+    from carpalspec.stats.resampling import permutation_test
+
+    rng = np.random.default_rng(4)
+    X, labels = rng.normal(size=(12, 20)), np.repeat(["f", "m"], 6)
+    out = primary_test(X, labels)
+    reference = permutation_test(X[:6, :17], X[6:, :17], statistic="standardized", n_permutations=999, seed=0)
+    assert out == {"primary_test": "standardized permutation, 17 coordinates", "primary_p": reference.p_value}
+    assert primary_test(X, np.repeat(["a", "b", "c"], 4))["primary_test"].startswith("between_groups")
+    assert math.isnan(primary_test(X, np.arange(12))["primary_p"])
+    rejected = np.mean([primary_test(rng.normal(size=(12, 5)), labels)["primary_p"] <= 0.05 for _ in range(300)])
+    assert 0.012 <= rejected <= 0.088
 
 
 def test_no_repeated_label_gives_no_separation_numbers():
@@ -66,6 +89,7 @@ def _summary(ratios, needed, shifts, spread=0.01):
         "operator": names, "eigenfunctions_for_1pct_median": needed,
         "meshes_needing_fewer": [0, 9, 0], "meshes_needing_more": [0, 0, 4], "fewer_sign_test_p": [1.0, 0.004, 0.125],
         "separation_ratio": ratios, "separation_nn_accuracy": [1.0] * 3, "separation_p": [0.01] * 3,
+        "primary_test": ["standardized permutation, 17 coordinates"] * 3, "primary_p": [0.02] * 3,
         "within_label_spread": [spread] * 3, "estimator_shift": shifts,
         "estimator_shift_over_spread": [s / spread for s in shifts],
     })  # fmt: skip

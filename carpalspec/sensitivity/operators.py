@@ -320,7 +320,7 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
                 f"the estimator's settings move lambda*A by {_percent(row['estimator_shift'])} against a "
                 f"within-label spread of {_percent(row['within_label_spread'])}"
             )
-            + (" (more than the spread: its numbers rest on the estimator)" if not trusted else "")
+            + _shift_note(row["estimator_shift_over_spread"])
         )
     lines += [
         "",
@@ -348,6 +348,12 @@ def verdict(summary, *, n_meshes: int, label_kind: str) -> str:
         "not the operators against each other.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _shift_note(ratio) -> str:
+    if ratio >= 1:
+        return " (more than the spread: its numbers rest on the estimator)"
+    return "" if ratio < 1 else " (no within-label spread to compare it with)"
 
 
 def _count(x) -> str:

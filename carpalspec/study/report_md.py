@@ -111,7 +111,7 @@ def write_report(
         lines += ["No mesh could be computed, so there are no statistics.", ""]
         return _write_md(output, lines, synthetic, files)
     figure = functools.partial(_figure_lines, files, notes)
-    lines += _cohort_section(table, figure)
+    lines += _cohort_section(table, figure, params)
     lines += _table1_section(stats, options, figure)
     lines += _reviewer_section(records(stats.table1), options)
     lines += _size_section(stats, params, options, figure)
@@ -177,7 +177,7 @@ def _header(cohort, table, failures, params, options, synthetic, notes, command)
     return lines
 
 
-def _cohort_section(table, figure) -> list[str]:
+def _cohort_section(table, figure, params) -> list[str]:
     counts = {}
     for r in table:
         counts.setdefault((r["bone"], r["side"]), {}).setdefault(r["group"], 0)
@@ -202,6 +202,13 @@ def _cohort_section(table, figure) -> list[str]:
         "`lambda_i A` of every mesh against `i`, with Weyl's asymptote "
         "`4 pi i`: a mesh outside the band of the others (a defect, a mislabelled bone) stands out.",
     )
+    if params.anisotropy is not None and params.anisotropy.alpha > 0:
+        lines += [
+            "Weyl's asymptote is the isotropic operator's. Under this study's anisotropic operator the "
+            "eigenvalues are lower by about the bones' mean diffusivity, so the spectra lie below the line; "
+            "the band of the meshes, not the line, is what to read.",
+            "",
+        ]
     return lines
 
 

@@ -98,7 +98,10 @@ def test_a_study_with_an_anisotropic_operator_recomputes_what_an_isotropic_one_c
     assert not np.allclose(iso["lambda_1"], aniso["lambda_1"], rtol=1e-3)
     record = json.loads((tmp_path / "aniso" / "study.json").read_text())
     assert record["parameters"]["anisotropy"]["curvature"] == "principal"
-    assert "stiffness anisotropic (principal alpha=1" in (tmp_path / "aniso" / "report.md").read_text()
+    report = (tmp_path / "aniso" / "report.md").read_text()
+    assert "stiffness anisotropic (principal alpha=1" in report
+    assert "Weyl's asymptote is the isotropic operator's" in report
+    assert "Weyl's asymptote is the isotropic operator's" not in (tmp_path / "iso" / "report.md").read_text()
 
 
 def test_correspond_takes_an_operator_only_where_it_uses_eigenfunctions(meshes, tmp_path, capsys):

@@ -104,6 +104,13 @@ def test_the_verdict_says_what_is_supported_and_what_rests_on_the_estimator():
     assert "Better separation: not supported" in shaky and "its numbers rest on the estimator" in shaky
 
 
+def test_without_a_spread_the_estimator_shift_is_not_called_larger():
+    table = _summary([2.0, 3.0, 1.5], [9, 9, 11], [math.nan, 0.05, 0.001], spread=math.nan)
+    text = verdict(table, n_meshes=3, label_kind="files")
+    assert "no within-label spread to compare it with" in text and "rest on the estimator" not in text
+    assert "Better separation: not supported" in text  # an unmeasured shift is not a small one
+
+
 def test_fewer_on_a_few_more_meshes_is_not_enough():
     """A lower median from 5 meshes against 3 (sign test p = 0.73) supports nothing."""
     table = _summary([2.0, 1.0, 1.0], [9, 8, 11], [math.nan, 0.001, 0.001])

@@ -4,7 +4,8 @@
 :mod:`~.anisotropy`; :func:`eigensolve` solves
 ``L phi = lambda M phi`` (:mod:`~.eigen`, on the private :mod:`~._factor` and :mod:`~._lanczos`);
 :func:`spectrum` does both for a mesh; :mod:`~.gps` turns eigenvalues into Global Point
-Signatures (:func:`gps_values`, the one place the formula is written); :mod:`~.reconstruct`
+Signatures (:func:`gps_values`, the one place the formula is written), :mod:`~.kernels` into heat
+and wave kernel signatures and ShapeDNA; :mod:`~.reconstruct`
 projects the surface onto the eigenbasis; :mod:`~.signature_files` and :mod:`~.export` write
 signature tables and ``.vtp`` files.
 """
@@ -29,6 +30,16 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     )
     from .export import spectrum_polydata, write_vtp
     from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
+    from .kernels import (
+        NORMALIZATIONS,
+        heat_kernel_signature,
+        hks_times,
+        scale_invariant_hks,
+        shapedna,
+        shapedna_distance,
+        wave_kernel_signature,
+        wks_energies,
+    )
     from .operators import MASS_KINDS, STIFFNESS_KINDS, Operators, check_operators, laplace_beltrami
     from .reconstruct import EigenBasis, eigenbasis, fewest_eigenfunctions
     from .signature_files import load_signatures, read_provenance, save_signatures, signature_row
@@ -44,6 +55,14 @@ __all__ = [
     "anisotropic_stiffness",
     "face_diffusion",
     "fewest_eigenfunctions",
+    "NORMALIZATIONS",
+    "heat_kernel_signature",
+    "hks_times",
+    "scale_invariant_hks",
+    "shapedna",
+    "shapedna_distance",
+    "wave_kernel_signature",
+    "wks_energies",
     "DEFAULT_TOL",
     "DENSE_MAX",
     "MASS_KINDS",

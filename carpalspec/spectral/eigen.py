@@ -169,11 +169,12 @@ class Spectrum:
         """``"isotropic"``, or the anisotropic operator's :attr:`~carpalspec.spectral.Anisotropy.label`."""
         return "isotropic" if self.anisotropy is None else self.anisotropy.label
 
-    def write_vtp(self, path, mesh):
-        """Write ``mesh`` with these eigenfunctions for ParaView / 3D Slicer (see :mod:`carpalspec.spectral.export`)."""
+    def write_vtp(self, path, mesh, *, signatures: dict | None = None):
+        """Write ``mesh`` with these eigenfunctions (and per-vertex ``signatures``) for ParaView / 3D Slicer
+        (see :mod:`carpalspec.spectral.export`)."""
         from .export import write_vtp
 
-        return write_vtp(path, mesh, self)
+        return write_vtp(path, mesh, self, signatures=signatures)
 
 
 def _dense_eigh(L, M_unit, name):

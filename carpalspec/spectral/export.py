@@ -19,7 +19,7 @@ from ..provenance import package_versions, spectrum_parameters
 from .gps import gps_embedding
 
 
-def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
+def spectrum_polydata(mesh, spec, points: np.ndarray | None = None, *, signatures: dict | None = None):
     """A ``pyvista.PolyData`` of a mesh carrying its eigenfunctions and GPS embedding as point arrays.
 
     Parameters
@@ -29,12 +29,15 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
         With vectors, one entry per vertex.
     points : (n, 3) float array, optional
         Other positions of the same vertices (e.g. a reconstruction).
+    signatures : dict of str to (n, T) float array, optional
+        Per-vertex signatures to add as point arrays ``<name>_1 .. <name>_T``, e.g.
+        ``{"hks": heat_kernel_signature(spec, times)}`` (:mod:`carpalspec.spectral.kernels`).
 
     Returns
     -------
     pyvista.PolyData
-        Point arrays ``phi_1..phi_k`` and ``gps_embedding_1..k``, field data ``eigenvalues``,
-        ``area``, ``zero_value`` and the provenance fields.
+        Point arrays ``phi_1..phi_k`` and ``gps_embedding_1..k`` (and the signatures'), field data
+        ``eigenvalues``, ``area``, ``zero_value`` and the provenance fields.
     """
     mesh = as_mesh(mesh)
     if spec.vectors is None:
@@ -49,6 +52,15 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
         surface.point_data[f"phi_{i + 1}"] = np.ascontiguousarray(spec.vectors[:, i])
     for i in range(spec.k):
         surface.point_data[f"gps_embedding_{i + 1}"] = np.ascontiguousarray(embedding[:, i])
+    for name, values in (signatures or {}).items():
+        values = np.asarray(values, dtype=np.float64)
+        if values.ndim != 2 or values.shape[0] != mesh.n_vertices or not str(name).isidentifier():
+            raise ValueError(
+                f"{spec.name}: signature {name!r} must be named like a variable and be an array of "
+                f"({mesh.n_vertices}, T) values, got shape {values.shape}"
+            )
+        for i in range(values.shape[1]):
+            surface.point_data[f"{name}_{i + 1}"] = np.ascontiguousarray(values[:, i])
     surface.field_data["eigenvalues"] = np.asarray(spec.values, dtype=np.float64)
     surface.field_data["area"] = np.array([spec.area])
     if spec.zero_value is not None:
@@ -60,7 +72,7 @@ def spectrum_polydata(mesh, spec, points: np.ndarray | None = None):
     return surface
 
 
-def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
+def write_vtp(path, mesh, spec, points: np.ndarray | None = None, *, signatures: dict | None = None) -> Path:
     """Write :func:`spectrum_polydata` to a ``.vtp`` file (ParaView, 3D Slicer), atomically.
 
     Parameters
@@ -70,6 +82,8 @@ def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
     mesh : Mesh, pyvista.PolyData or (V, F)
     spec : Spectrum
     points : (n, 3) float array, optional
+    signatures : dict of str to (n, T) float array, optional
+        Per-vertex signatures, as in :func:`spectrum_polydata`.
 
     Returns
     -------
@@ -78,6 +92,6 @@ def write_vtp(path, mesh, spec, points: np.ndarray | None = None) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".vtp":
         raise ValueError(f"{path}: eigenfunctions are written as .vtp (VTK XML PolyData)")
-    surface = spectrum_polydata(mesh, spec, points)
+    surface = spectrum_polydata(mesh, spec, points, signatures=signatures)
     save_polydata(surface, path)
     return path

@@ -127,3 +127,20 @@ def test_bad_arguments_are_refused_by_name(bone):
         shapedna(spec, "mass")
     with pytest.raises(ValueError, match="different lengths"):
         shapedna_distance([1.0, 2.0], [1.0])
+
+
+def test_signatures_go_into_the_vtp(bone, tmp_path):
+    import pyvista as pv
+
+    from carpalspec.spectral import write_vtp
+
+    mesh, spec = bone
+    hks = heat_kernel_signature(spec, hks_times(spec, 3))
+    path = write_vtp(tmp_path / "bone.vtp", mesh, spec, signatures={"hks": hks, "wks": wave_kernel_signature(spec)})
+    data = pv.read(path)
+    assert np.array_equal(data.point_data["hks_3"], hks[:, 2]) and "wks_100" in data.point_data
+    with pytest.raises(ValueError, match="signature 'bad name' must be named like a variable"):
+        write_vtp(tmp_path / "x.vtp", mesh, spec, signatures={"bad name": hks})
+    with pytest.raises(ValueError, match=r"must be .* an array of \(642, T\) values, got shape \(3,\)"):
+        write_vtp(tmp_path / "x.vtp", mesh, spec, signatures={"hks": hks[0]})
+    assert not (tmp_path / "x.vtp").exists()

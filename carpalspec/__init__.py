@@ -11,10 +11,12 @@ if TYPE_CHECKING:  # imported at first use
     from .correspondence.dense import correspond
     from .io import load_mesh, save_mesh
     from .mesh import Mesh, MeshReport, RepairResult, as_mesh, boundary_vertices, check_mesh, repair, surface_area
-    from .spectral.eigen import Spectrum, eigensolve, spectrum
+    from .spectral.eigen import Spectrum, eigensolve
     from .spectral.gps import Signature, gps_embedding, gps_signature, nmse, shape_distance
     from .spectral.operators import Operators, laplace_beltrami
     from .spectral.signature_files import load_signatures, save_signatures
+    from .spectral.solid import solid_spectrum
+    from .spectral.surface import spectrum
     from .study.folder import read_study
     from .study.run import run_study
 
@@ -59,6 +61,7 @@ __all__ = [
     "save_mesh",
     "save_signatures",
     "shape_distance",
+    "solid_spectrum",
     "spectrum",
     "surface_area",
 ]

@@ -12,14 +12,16 @@ class MeshReadError(CarpalspecError, ValueError):
 class MeshDefectError(CarpalspecError, ValueError):
     """A mesh was read but has defects that make its spectrum wrong or undefined.
 
-    ``defects`` holds one human-readable line per defect.
+    ``defects`` holds one human-readable line per defect; ``repairable=False`` leaves out the hint
+    to :func:`carpalspec.repair` (which repairs surfaces, not tetrahedra).
     """
 
-    def __init__(self, name: str, defects: tuple[str, ...], context: tuple[str, ...] = ()):
+    def __init__(self, name: str, defects: tuple[str, ...], context: tuple[str, ...] = (), repairable=None):
         self.name = name
         self.defects = tuple(defects)
         also = f" (also: {'; '.join(context)})" if context else ""
-        repairable = not all("rescale the mesh" in d for d in self.defects)  # repair cannot rescale
+        if repairable is None:  # a surface's defects: repair cannot rescale
+            repairable = not all("rescale the mesh" in d for d in self.defects)
         hint = " carpalspec.repair() (or the --repair option of the command line) fixes what it can."
         super().__init__(
             f"{name}: cannot compute a spectrum: {'; '.join(self.defects)}{also}.{hint if repairable else ''}"

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature
 from ..spectral.signature_files import save_signatures
+from ..spectral.surface import spectrum
 from .driver import (
     _failed,
     _load,

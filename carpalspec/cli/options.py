@@ -332,7 +332,8 @@ def add_meshes(p):
 
 
 def add_boundary(p):
-    from ..spectral.eigen import BOUNDARY_CONDITIONS, spectrum
+    from ..spectral.eigen import BOUNDARY_CONDITIONS
+    from ..spectral.surface import spectrum
 
     p.add_argument(
         "--boundary",
@@ -350,8 +351,9 @@ def add_labels(p, help_text):
 
 
 def add_solver(p, k=True):
-    from ..spectral.eigen import MAX_TOL, MIN_TOL, spectrum
+    from ..spectral.eigen import MAX_TOL, MIN_TOL
     from ..spectral.operators import MASS_KINDS, STIFFNESS_KINDS
+    from ..spectral.surface import spectrum
 
     if k:
         p.add_argument(

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from .._repr import summarised
 from ..mesh import as_mesh, face_areas, require_valid, surface_area, vertex_normals
-from ..spectral.eigen import mesh_spectrum
+from ..spectral.surface import mesh_spectrum
 
 K_START = 6  # eigenfunctions (beyond the constant) of the first functional map
 K_FINAL = 40  # ... of the last; ZoomOut adds one a step

@@ -1,4 +1,5 @@
-"""The triangle mesh: the :class:`Mesh` value, its geometry and topology, its validation and repair.
+"""The triangle mesh: the :class:`Mesh` value, its geometry and topology, its validation and repair;
+the tetrahedral mesh of a solid (:mod:`~.tetrahedra`).
 
 Conventions: ``vertices`` is ``(n, 3) float64``, ``faces`` is ``(m, 3) int64`` (indices into
 ``vertices``), both C-contiguous and read-only once inside a :class:`Mesh`. Nothing here touches
@@ -34,6 +35,16 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         vertex_normals,
     )
     from .repair import REPAIR_NOTABLE, REPAIR_REFUSED, RepairResult, repair, simplify
+    from .tetrahedra import (
+        FLAT_QUALITY,
+        SLIVER_QUALITY,
+        TetMesh,
+        boundary_faces,
+        cell_quality,
+        cell_volumes,
+        check_tetrahedra,
+        tetrahedralize,
+    )
     from .topology import Edges, boundary_vertices, stable_sort, undirected_edges, unique_rows
 
 __getattr__, __dir__ = attach(__name__, __file__)
@@ -48,6 +59,14 @@ __all__ = [
     "REPAIR_REFUSED",
     "SLIVER_DEGREES",
     "ZERO_AREA_RATIO",
+    "FLAT_QUALITY",
+    "SLIVER_QUALITY",
+    "TetMesh",
+    "boundary_faces",
+    "cell_quality",
+    "cell_volumes",
+    "check_tetrahedra",
+    "tetrahedralize",
     "Edges",
     "Mesh",
     "MeshReport",

@@ -115,8 +115,8 @@ def rotate_between(T: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.
     ww = w[0] ** 2 + w[1] ** 2 + w[2] ** 2
     cross = [[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]]
     R = [[float(i == j) + cross[i][j] + h * (w[i] * w[j] - (i == j) * ww) for j in range(3)] for i in range(3)]
-    t = [[np.ascontiguousarray(T[:, i, j]) for j in range(3)] for i in range(3)]
-    RT = [[R[i][0] * t[0][j] + R[i][1] * t[1][j] + R[i][2] * t[2][j] for j in range(3)] for i in range(3)]
+    Tc = [[np.ascontiguousarray(T[:, i, j]) for j in range(3)] for i in range(3)]
+    RT = [[R[i][0] * Tc[0][j] + R[i][1] * Tc[1][j] + R[i][2] * Tc[2][j] for j in range(3)] for i in range(3)]
     out = np.empty_like(T)
     for i in range(3):
         for j in range(i, 3):

@@ -15,8 +15,8 @@ import numpy as np
 
 from .._repr import summarised
 from ..mesh import as_mesh, check_mesh
-from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature, nmse
+from ..spectral.surface import spectrum
 
 SCALES = (0.1, 1.0, 100.0)
 ANGLES_DEG = (0, 30, 60, 90, 120, 150, 180)

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature
+from ..spectral.surface import spectrum
 from ..volumes.meshing import cropped, surface_of_label
 from ..volumes.read import LabelVolume
 from .tessellation import compared_row

@@ -18,8 +18,8 @@ import numpy as np
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..mesh import Mesh, as_mesh, simplify, surface_area
-from ..spectral.eigen import spectrum
 from ..spectral.gps import gps_signature, nmse
+from ..spectral.surface import spectrum
 
 REDUCTIONS = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99)
 VARIANTS = {

@@ -20,10 +20,7 @@ densely.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
-import logging
-import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -39,9 +36,6 @@ from ._lanczos import _blas_controller, _crossprod, _tall_times, lanczos_pairs
 
 if TYPE_CHECKING:
     from .anisotropy import Anisotropy
-
-log = logging.getLogger(__name__)
-
 
 # Shift in unit-area eigenvalue units (lambda * A, dimensionless). The
 # spectrum is >= 0 and lambda_1 * A <= 8 pi on a genus-0 surface (Hersch), so
@@ -141,6 +135,11 @@ class Spectrum:
         tighter tolerance, and why), else None.
     anisotropy : Anisotropy or None
         The anisotropic operator's settings (``stiffness == "anisotropic"``), else None.
+    volume : float or None, [length units]**3
+        Of a solid's spectrum (``stiffness == "tetrahedral"``, :func:`~carpalspec.spectral.solid_spectrum`),
+        whose ``area`` is then its bounding surface's; None for a surface's.
+    points, tetrahedra : (n, 3) float64 and (m, 4) int64, or None
+        Where a solid's vectors live (a surface's live on its mesh's vertices).
     """
 
     values: np.ndarray
@@ -159,10 +158,28 @@ class Spectrum:
     backend: str = "dense"
     solver_note: str | None = None
     anisotropy: Anisotropy | None = None
+    volume: float | None = None
+    points: np.ndarray | None = None
+    tetrahedra: np.ndarray | None = None
 
     @property
     def k(self) -> int:
         return len(self.values)
+
+    @property
+    def domain(self) -> str:
+        """``"solid"`` (tetrahedra) or ``"surface"``."""
+        return "surface" if self.volume is None else "solid"
+
+    @property
+    def measure(self) -> float:
+        """The domain's size: the volume of a solid, the area of a surface (``phi_0^2 = 1 / measure``)."""
+        return self.area if self.volume is None else self.volume
+
+    @property
+    def size(self) -> float:
+        """What ``lambda`` is multiplied by to be scale-invariant: ``A``, or ``V^(2/3)`` for a solid."""
+        return self.area if self.volume is None else self.volume ** (2.0 / 3.0)
 
     @property
     def operator(self) -> str:
@@ -429,160 +446,3 @@ def eigensolve(
         backend=attempt.backend,
         solver_note=attempt.note,
     )
-
-
-def spectrum(
-    mesh,
-    k: int = 30,
-    *,
-    stiffness: str = "cotan",
-    mass: str = "full",
-    tol: float = DEFAULT_TOL,
-    vectors: bool = True,
-    backend: str = "auto",
-    boundary: str = "neumann",
-    threads: int | None = 1,
-    anisotropy: Anisotropy | None = None,
-    curvature=None,
-) -> Spectrum:
-    """Validate a mesh and compute its first ``k`` non-trivial Laplace-Beltrami eigenpairs.
-
-    Parameters
-    ----------
-    mesh : Mesh, pyvista.PolyData or (V, F)
-        A :class:`~carpalspec.Mesh`, a ``pyvista.PolyData``, anything with ``.vertices`` and
-        ``.faces`` (e.g. a ``trimesh.Trimesh``) or a ``(V, F)`` pair of an (n, 3) float array and
-        an (m, 3) integer array (see :func:`carpalspec.mesh.as_mesh`).
-    k : int
-        Non-trivial pairs, ``1 <= k <= n - 2``.
-    stiffness : {"cotan", "intrinsic_delaunay", "anisotropic"}
-        The cotangent Laplacian of the mesh, or of its intrinsic Delaunay triangulation (no
-        negative weights; for meshes with slivers), or the anisotropic operator ``anisotropy``
-        defines (diffusion slowed by curvature; :mod:`carpalspec.spectral.anisotropy`).
-    mass : {"full", "voronoi", "barycentric"}
-        The consistent linear-FEM mass matrix (the paper's eq. 8), or a lumped one.
-    tol : float
-        Convergence tolerance: the relative residual of each pair, in [1e-14, 0.01].
-    backend : {"auto", "cholmod", "cholespy", "superlu"}
-        The sparse Cholesky factorisation; ``"auto"``: the first installed.
-    boundary : {"neumann", "dirichlet"}
-        ``"neumann"``, the natural condition of the paper's eq. 1 (the only one on a closed
-        surface), or ``"dirichlet"``: ``phi = 0`` on the boundary vertices of an open surface.
-    vectors : bool
-        Keep the eigenvectors (False saves their memory; the GPS needs only the values).
-    threads : int or None
-        BLAS threads of the solve (1; None: as the caller set the BLAS); see :func:`eigensolve`.
-    anisotropy : Anisotropy, optional
-        The anisotropic operator's settings (``stiffness="anisotropic"``; default ``Anisotropy()``).
-    curvature : (PD1, PD2, PV1, PV2), optional
-        Per-vertex principal directions and curvatures in place of the estimator (see
-        :func:`carpalspec.spectral.laplace_beltrami`).
-
-    Returns
-    -------
-    Spectrum
-        ``values`` (k,) ascending, ``vectors`` (n, k) M-orthonormal with an intrinsic sign.
-
-    Raises
-    ------
-    MeshDefectError
-        Naming the mesh and each defect, for a mesh whose spectrum is not well defined; see
-        :func:`carpalspec.check_mesh` and :func:`carpalspec.repair`.
-    ValueError
-        For ``boundary="dirichlet"`` on a closed surface, which has no boundary.
-    SolverError
-        When the eigensolver cannot deliver pairs it can vouch for.
-    """
-    return mesh_spectrum(
-        mesh,
-        k,
-        stiffness=stiffness,
-        mass=mass,
-        tol=tol,
-        vectors=vectors,
-        backend=backend,
-        boundary=boundary,
-        threads=threads,
-        anisotropy=anisotropy,
-        curvature=curvature,
-    )[0]
-
-
-def mesh_spectrum(
-    mesh,
-    k: int,
-    *,
-    stiffness: str = "cotan",
-    mass: str = "full",
-    tol: float = DEFAULT_TOL,
-    vectors: bool = True,
-    backend: str = "auto",
-    boundary: str = "neumann",
-    threads: int | None = 1,
-    anisotropy: Anisotropy | None = None,
-    curvature=None,
-):
-    """The one validate, operators, solve path (see :func:`spectrum`), with the operators it built.
-
-    Parameters
-    ----------
-    mesh : Mesh, pyvista.PolyData or (V, F)
-    k : int
-        Non-trivial pairs.
-    stiffness, mass, tol, vectors, backend, boundary, threads, anisotropy, curvature
-        As in :func:`spectrum`.
-
-    Returns
-    -------
-    spectrum : Spectrum
-    operators : Operators
-    """
-    from ..mesh import as_mesh, boundary_vertices, valid_edges
-    from .operators import laplace_beltrami
-
-    if boundary not in BOUNDARY_CONDITIONS:
-        raise ValueError(f"boundary must be one of {BOUNDARY_CONDITIONS}, got {boundary!r}")
-    mesh = as_mesh(mesh)
-    report, edges = valid_edges(mesh)
-    dirichlet = None
-    if boundary == "dirichlet":
-        dirichlet = boundary_vertices(mesh.faces)
-        if not len(dirichlet):
-            raise ValueError(f"{mesh.name}: a Dirichlet condition needs an open surface; this one is closed")
-    start = time.perf_counter()
-    ops = laplace_beltrami(
-        mesh.vertices,
-        mesh.faces,
-        stiffness=stiffness,
-        mass=mass,
-        name=mesh.name,
-        area=report.area,
-        edges=edges,
-        anisotropy=anisotropy,
-        curvature=curvature,
-    )
-    spec = eigensolve(
-        ops.stiffness,
-        ops.mass,
-        k,
-        area=ops.area,
-        tol=tol,
-        vectors=vectors,
-        backend=backend,
-        name=mesh.name,
-        stiffness_label=stiffness,
-        mass_label=mass,
-        dirichlet=dirichlet,
-        threads=threads,
-    )
-    if ops.anisotropy is not None:
-        spec = dataclasses.replace(spec, anisotropy=ops.anisotropy)
-    log.info(
-        "%s: %d eigenpairs in %.2f s (%s)%s",
-        mesh.name,
-        k,
-        time.perf_counter() - start,
-        spec.backend,
-        f"; {spec.solver_note}" if spec.solver_note else "",
-    )
-    return spec, ops

@@ -7,7 +7,9 @@ normalised signature is ``1 / sqrt(lambda_i * A)`` (default). The paper's
 section 2.2 says the eigenvalues were "multiplied by the square of the surface
 area"; ``lambda * A**2`` scales as ``alpha**2`` and is *not* scale-invariant,
 so carpalspec does not offer it. ``normalize=False`` gives the size-inclusive
-signature ``1 / sqrt(lambda_i)`` [length units] of the paper's section 3.3.
+signature ``1 / sqrt(lambda_i)`` [length units] of the paper's section 3.3. A solid's spectrum
+(:func:`~carpalspec.spectral.solid_spectrum`) gives the volume signature ``1 / sqrt(lambda_i
+V^(2/3))``, scale-invariant in the same way.
 """
 
 from __future__ import annotations
@@ -32,10 +34,11 @@ class Signature:
     Parameters
     ----------
     values : (k,) float64
-        GPS coordinates: ``1/sqrt(lambda_i * A)`` (dimensionless) if
-        ``normalized``, else ``1/sqrt(lambda_i)`` [length units].
+        GPS coordinates: ``1/sqrt(lambda_i * A)`` (dimensionless; a solid's ``1/sqrt(lambda_i *
+        V^(2/3))``) if ``normalized``, else ``1/sqrt(lambda_i)`` [length units].
     eigenvalues : (k,) float64, [length units]**-2
     area : float, [length units]**2
+        The surface's (a solid's: its bounding surface's).
     normalized : bool
     name : str
     stiffness, mass, boundary : str or None
@@ -45,6 +48,8 @@ class Signature:
     operator : str or None
         ``"isotropic"`` or the anisotropic operator's settings
         (:attr:`carpalspec.spectral.Anisotropy.label`); compared in the same way.
+    volume : float or None, [length units]**3
+        A solid's volume (its spectrum's ``stiffness`` is ``"tetrahedral"``), else None.
     """
 
     values: np.ndarray
@@ -56,6 +61,7 @@ class Signature:
     mass: str | None = None
     boundary: str | None = None
     operator: str | None = None
+    volume: float | None = None
 
     @property
     def k(self) -> int:
@@ -87,7 +93,8 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
     ----------
     spec : Spectrum
     normalize : bool
-        ``1/sqrt(lambda_i * A)``, dimensionless and scale-invariant (True), or
+        ``1/sqrt(lambda_i * A)`` (a solid's ``1/sqrt(lambda_i * V^(2/3))``), dimensionless and
+        scale-invariant (True), or
         ``1/sqrt(lambda_i)`` in [length units], which keeps the size (False).
 
     Returns
@@ -98,8 +105,9 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
     if not all(hasattr(spec, field) for field in ("values", "area", "stiffness")):  # a Mesh, a path, an array
         raise TypeError(f"gps_signature takes a Spectrum (carpalspec.spectrum(mesh, k)), not a {type(spec).__name__}")
     lam = np.asarray(spec.values, dtype=np.float64)
+    volume = getattr(spec, "volume", None)
     return Signature(
-        gps_values(lam, spec.area, normalize),
+        gps_values(lam, spec.area if volume is None else volume ** (2.0 / 3.0), normalize),
         lam,
         spec.area,
         normalize,
@@ -108,6 +116,7 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
         spec.mass,
         spec.boundary,
         spec.operator,
+        volume,
     )
 
 

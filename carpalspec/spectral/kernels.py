@@ -78,8 +78,8 @@ def heat_kernel_signature(spectrum, times=None, *, n_times: int = 100, scaled: b
     weights = np.exp(-np.outer(t, values))  # (T, k)
     out = np.square(vectors) @ weights.T
     trace = weights.sum(axis=1)
-    if spectrum.zero_value is not None:  # the constant mode: exp(0) / A at every vertex
-        out += 1.0 / spectrum.area
+    if spectrum.zero_value is not None:  # the constant mode: exp(0) / A (a solid: / V) at every vertex
+        out += 1.0 / getattr(spectrum, "measure", spectrum.area)
         trace = trace + 1.0
     return out / trace if scaled else out
 
@@ -169,7 +169,8 @@ def shapedna(spectrum, normalization: str | None = "area", *, reweight: bool = F
     reweight : bool
         Divide the ``i``-th value by ``i`` (1-based, over the non-trivial values).
     volume : float, optional
-        The enclosed volume (``"volume"``; :func:`carpalspec.mesh.enclosed_volume` of the mesh).
+        The enclosed volume (``"volume"``; :func:`carpalspec.mesh.enclosed_volume` of the mesh);
+        default a solid spectrum's own.
 
     Returns
     -------
@@ -181,6 +182,7 @@ def shapedna(spectrum, normalization: str | None = "area", *, reweight: bool = F
     if normalization == "area":
         values = values * spectrum.area
     elif normalization == "volume":
+        volume = getattr(spectrum, "volume", None) if volume is None else volume
         if volume is None or not (math.isfinite(volume) and volume > 0):
             raise ValueError(f'normalization="volume" needs the enclosed volume (> 0), got volume={volume!r}')
         values = values * volume ** (2.0 / 3.0)

@@ -28,7 +28,8 @@ import scipy.sparse as sp
 
 from .._repr import summarised
 from ..mesh import Mesh, as_mesh
-from .eigen import DEFAULT_TOL, Spectrum, mesh_spectrum
+from .eigen import DEFAULT_TOL, Spectrum
+from .surface import mesh_spectrum
 
 
 @summarised

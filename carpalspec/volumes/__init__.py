@@ -1,5 +1,6 @@
 """Label volumes in, bone surfaces out: :func:`read_label_volume` (NIfTI, NRRD, MetaImage) and
-:func:`label_surfaces` (one closed surface per label, in physical millimetres)."""
+:func:`label_surfaces` (one closed surface per label, in physical millimetres), :func:`label_tetrahedra`
+(the solid of one label, from its voxels)."""
 
 from typing import TYPE_CHECKING
 
@@ -10,6 +11,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         DEFAULT_TARGET_VERTICES,
         LabelSurface,
         MeshingError,
+        bone_mask,
         cropped,
         default_labels,
         label_file_surface,
@@ -29,6 +31,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         volume_files,
         volume_stem,
     )
+    from .tetrahedra import kuhn_tetrahedra, label_tetrahedra
 
 __getattr__, __dir__ = attach(__name__, __file__)
 
@@ -39,6 +42,7 @@ __all__ = [
     "LabelSurface",
     "LabelVolume",
     "MeshingError",
+    "bone_mask",
     "as_label_volume",
     "cropped",
     "default_labels",
@@ -46,6 +50,8 @@ __all__ = [
     "is_volume_path",
     "label_file_surface",
     "label_surfaces",
+    "label_tetrahedra",
+    "kuhn_tetrahedra",
     "parse_label_map",
     "read_label_table",
     "read_label_volume",

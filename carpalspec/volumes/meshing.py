@@ -283,28 +283,9 @@ def surface_of_label(
     ------
     MeshingError
     """
-    from scipy import ndimage
-
-    frame = (space or volume.space).upper()
-    if frame not in FRAMES:
-        raise ValueError(f"space must be one of {', '.join(FRAMES)}, got {space!r}")
-
+    frame = _frame(volume, space)
     name = f"{volume.source} [{bone}]"
-    notes = []
-    mask, offset = cropped(volume.labels == value, PAD_VOXELS)
-    components, n = ndimage.label(mask)
-    if n > 1:
-        sizes = np.bincount(components.ravel())[1:]
-        keep = int(np.argmax(sizes)) + 1
-        notes.append(
-            f"{n - 1} specks dropped ({int(sizes.sum() - sizes.max())} voxels, "
-            f"{(sizes.sum() - sizes.max()) / sizes.sum():.2%} of the label)"
-        )
-        mask = components == keep
-    filled = ndimage.binary_fill_holes(mask)
-    if filled.sum() > mask.sum():
-        notes.append(f"{int(filled.sum() - mask.sum())} voxels of cavities filled")
-        mask = filled
+    mask, offset, notes, dropped = bone_mask(volume, value, name)
     n_voxels = int(mask.sum())
     if n_voxels < 8:
         raise MeshingError(f"{name}: {n_voxels} voxels, too few for a surface")
@@ -343,12 +324,61 @@ def surface_of_label(
         "faces": mesh.n_faces,
         "smallest_angle": report.min_angle_degrees,
         "genus": report.genus,
-        "components_dropped": max(n - 1, 0),
+        "components_dropped": dropped,
         "overlap_depth": 0.0,
         "overlap_with": "",
         "notes": "; ".join(notes),
     }
     return LabelSurface(mesh, value, bone, row, tuple(notes))
+
+
+def _frame(volume: LabelVolume, space: str | None) -> str:
+    frame = (space or volume.space).upper()
+    if frame not in FRAMES:
+        raise ValueError(f"space must be one of {', '.join(FRAMES)}, got {space!r}")
+    return frame
+
+
+def bone_mask(volume: LabelVolume, value: int, name: str):
+    """The voxels of one bone: the label's largest 6-connected component, its cavities filled.
+
+    Parameters
+    ----------
+    volume : LabelVolume
+    value : int
+        The label.
+    name : str
+        The bone, in the notes.
+
+    Returns
+    -------
+    mask : (bi, bj, bk) bool array
+        Within the label's bounding box grown by ``PAD_VOXELS`` (see :func:`cropped`).
+    offset : (3,) float64 array
+        The index in the volume of the box's first voxel.
+    notes : list of str
+        Specks dropped, cavities filled.
+    dropped : int
+        Components dropped.
+    """
+    from scipy import ndimage
+
+    notes = []
+    mask, offset = cropped(volume.labels == value, PAD_VOXELS)
+    components, n = ndimage.label(mask)
+    if n > 1:
+        sizes = np.bincount(components.ravel())[1:]
+        keep = int(np.argmax(sizes)) + 1
+        notes.append(
+            f"{n - 1} specks dropped ({int(sizes.sum() - sizes.max())} voxels, "
+            f"{(sizes.sum() - sizes.max()) / sizes.sum():.2%} of the label)"
+        )
+        mask = components == keep
+    filled = ndimage.binary_fill_holes(mask)
+    if filled.sum() > mask.sum():
+        notes.append(f"{int(filled.sum() - mask.sum())} voxels of cavities filled")
+        mask = filled
+    return mask, offset, notes, max(n - 1, 0)
 
 
 def label_file_surface(

@@ -17,8 +17,8 @@ from carpalspec.sensitivity.tessellation import (
     robustness_study,
     simplify,
 )
-from carpalspec.spectral.eigen import spectrum
 from carpalspec.spectral.gps import gps_signature
+from carpalspec.spectral.surface import spectrum
 
 COTAN = {"cotan, consistent mass": {"stiffness": "cotan", "mass": "full"}}
 

@@ -431,7 +431,7 @@ def test_a_hopeless_iteration_ends_with_a_solver_error(monkeypatch):
 
     monkeypatch.setattr(eigen_module, "MIN_TOL", 0.0)  # let an unattainable tolerance through
     with pytest.raises(SolverError, match=f"did not converge to tol 1e-30 in {lanczos_module.MAX_RESTARTS} restarts"):
-        eigen_module.spectrum(icosphere(3), 30, tol=1e-30)
+        spectrum(icosphere(3), 30, tol=1e-30)
 
 
 def test_longest_cluster():

@@ -108,8 +108,8 @@ def test_phantom_studies_reject_as_often_as_simulated():
     observed; the paper's permutation 0.42, 0.43). Bound: 3 SE of the two binomial rates, both
     ~0.03. One seed for all subjects, so pilot and studies share the bones' base shape."""
     from carpalspec.phantoms import phantom_bone, phantom_subjects
-    from carpalspec.spectral.eigen import spectrum
     from carpalspec.spectral.gps import gps_signature
+    from carpalspec.spectral.surface import spectrum
     from carpalspec.stats import permutation_curve
 
     pilot, n, studies = 400, 5, 300

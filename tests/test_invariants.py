@@ -142,8 +142,16 @@ def on_phantoms(recipe: Recipe) -> Recipe | None:
     return Recipe(argv, synthetic=True)
 
 
+# The solid domain's runs: each surface tetrahedralised (coarsely, for the suite's time) and solved.
+SOLID = ("--domain", "solid", "--tet-edge", "0.2")
+SOLID_RUNS = {
+    "gps": Recipe(("gps", "in/meshes", "-k", "5", *SOLID, "-o", "out/gps.csv")),
+    "invariance": Recipe(("invariance", "in/meshes/a.stl", "-k", "5", *SOLID, "-o", "out/invariance.csv")),
+}
 RUNS = {**{(c, "as given"): r for c, r in RECIPES.items()},
-        **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)}}  # fmt: skip
+        **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)},
+        **{(c, "solid"): r for c, r in SOLID_RUNS.items()},
+        **{(c, "solid on phantoms"): on_phantoms(r) for c, r in SOLID_RUNS.items()}}  # fmt: skip
 
 
 def output_paths(argv, root: Path) -> list[Path]:

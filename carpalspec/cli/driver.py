@@ -152,6 +152,20 @@ def _write_failures(out: Path, failures) -> None:
         remove(table)
 
 
+def _spectrum_function(args, **surface_only):
+    """``compute(mesh, k, vectors=...)`` as the options ask: :func:`~carpalspec.spectrum` with the
+    surface's operators (and ``surface_only`` settings), or :func:`~carpalspec.solid_spectrum`."""
+    import functools
+
+    if getattr(args, "domain", "surface") == "solid":
+        from ..spectral.solid import solid_spectrum
+
+        return functools.partial(solid_spectrum, tol=args.tol, edge_fraction=args.tet_edge)
+    from ..spectral.surface import spectrum
+
+    return functools.partial(spectrum, **_spectrum_options(args), **surface_only)
+
+
 def _spectrum_options(args) -> dict:
     if args.anisotropy is not None:
         return {"stiffness": "anisotropic", "mass": args.mass, "tol": args.tol, "anisotropy": args.anisotropy}

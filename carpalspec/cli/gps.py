@@ -6,7 +6,6 @@ from pathlib import Path
 
 from ..spectral.gps import gps_signature
 from ..spectral.signature_files import save_signatures
-from ..spectral.surface import spectrum
 from .driver import (
     _failed,
     _load,
@@ -15,17 +14,17 @@ from .driver import (
     _refuse_output,
     _refuse_overwriting,
     _say,
-    _spectrum_options,
+    _spectrum_function,
     _write_failures,
     mesh_outcomes,
 )
-from .options import add_boundary, add_jobs, add_meshes, add_output, add_solver, add_write_vtp
+from .options import add_boundary, add_domain, add_jobs, add_meshes, add_output, add_solver, add_write_vtp
 
 
 def _compute(args, path: Path):
     """One mesh's spectrum (and its ``.vtp``): in a worker process with ``--jobs``."""
     mesh = _load(args, path)
-    spec = spectrum(mesh, args.k, vectors=bool(args.write_vtp), boundary=args.boundary, **_spectrum_options(args))
+    spec = _spectrum_function(args, boundary=args.boundary)(mesh, args.k, vectors=bool(args.write_vtp))
     if args.write_vtp:
         spec.write_vtp(Path(args.write_vtp) / f"{args.vtp_names[path]}.vtp", mesh)
     return spec
@@ -56,6 +55,7 @@ def run(args) -> int:
             "backends": backends,
             "solver_notes": notes,
             "command": args.command_line,
+            "domain": args.domain,
             **({"anisotropy": args.anisotropy.settings()} if args.anisotropy else {}),
         }
         # Rewritten after each mesh: an interrupt loses nothing.
@@ -75,6 +75,7 @@ def add_options(p) -> None:
     add_solver(p)
     add_output(p, "gps.csv", folder=False, what="one row per mesh, .csv or .npz")
     add_boundary(p)
+    add_domain(p)
     add_write_vtp(p, "<name>.vtp: each mesh with point arrays phi_1..k and gps_embedding_1..k")
     add_jobs(p)
     p.set_defaults(func=run)

@@ -9,12 +9,13 @@ import numpy as np
 from .._files import write_csv
 from ..sensitivity.invariance import invariance_experiment
 from .driver import _failed, _load, _mesh_files, _refuse_output, _spectrum_options, _write_failures, mesh_outcomes
-from .options import add_jobs, add_meshes, add_output, add_solver, default_of
+from .options import add_domain, add_jobs, add_meshes, add_output, add_solver, default_of
 
 
 def _compute(args, path: Path):
     """One mesh's transformed copies against it: in a worker process with ``--jobs``."""
-    return invariance_experiment(_load(args, path), args.k, units=args.units, **_spectrum_options(args))
+    options = {"tol": args.tol, "edge_fraction": args.tet_edge} if args.domain == "solid" else _spectrum_options(args)
+    return invariance_experiment(_load(args, path), args.k, units=args.units, domain=args.domain, **options)
 
 
 def run(args) -> int:
@@ -38,6 +39,7 @@ def run(args) -> int:
 def add_options(p) -> None:
     add_meshes(p)
     add_solver(p)
+    add_domain(p)
     add_output(p, "invariance.csv", folder=False, what="one row per transformed copy")
     p.add_argument(
         "--units",

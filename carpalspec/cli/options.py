@@ -449,6 +449,61 @@ def add_operator(p):
     )  # fmt: skip
 
 
+DOMAINS = ("surface", "solid")
+
+
+def add_domain(p):
+    """``--domain``: the spectrum of the bone's surface or of its solid (:func:`check_domain`)."""
+    from ..mesh.tetrahedra import EDGE_FRACTION
+
+    p.add_argument(
+        "--domain",
+        choices=DOMAINS,
+        default="surface",
+        help="the spectrum of the bone's surface (the paper's) or of the solid it bounds: linear tetrahedral "
+        "FEM on the surface filled by gmsh (pip install 'carpalspec[solid]'); its signature is "
+        "1/sqrt(lambda V^(2/3)) (default %(default)s)",
+    )
+    p.add_argument(
+        "--tet-edge",
+        type=lambda t: _number(t, float, 0.002, 0.5),
+        default=EDGE_FRACTION,
+        metavar="FRACTION",
+        help="--domain solid: the largest edge inside, as a fraction of each surface's bounding-box diagonal, "
+        "in [0.002, 0.5] (default %(default).4g: the 30th eigenvalue within 1%% of a finer mesh's)",
+    )
+
+
+def check_domain(parser, args) -> None:
+    """A usage error for ``--domain solid`` with options of the surface's operators, or without gmsh."""
+    import importlib.util
+
+    if getattr(args, "domain", "surface") != "solid":
+        if getattr(args, "tet_edge", None) not in (None, parser.get_default("tet_edge")):
+            parser.error("--tet-edge sets the tetrahedra of --domain solid")
+        return
+    surface_only = {
+        "--operator": ("operator", "isotropic"),
+        "--stiffness": ("stiffness", "cotan"),
+        "--mass": ("mass", "full"),
+        "--boundary": ("boundary", "neumann"),
+    }
+    for option, (dest, plain) in surface_only.items():
+        value = getattr(args, dest, plain)
+        if value != plain:
+            parser.error(
+                "--domain solid has one operator (tetrahedral stiffness, consistent mass, Neumann): "
+                f"{option} {value} does not apply"
+            )
+    if getattr(args, "write_vtp", None):
+        parser.error("--write-vtp writes eigenfunctions on the surface's vertices: it needs --domain surface")
+    if importlib.util.find_spec("gmsh") is None:
+        parser.error(
+            "--domain solid tetrahedralises each surface with gmsh, which is not installed: "
+            "pip install 'carpalspec[solid]'"
+        )
+
+
 def check_operator(parser, args) -> None:
     """``args.anisotropy``: the Anisotropy the operator options give (None for the isotropic operator),
     or a usage error for options that do not go together."""

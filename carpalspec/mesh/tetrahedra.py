@@ -213,7 +213,7 @@ def check_tetrahedra(points, tetrahedra, name: str = "tetrahedra") -> TetMesh:
     if slivers:
         notes.append(
             f"{slivers} sliver cells (quality below {SLIVER_QUALITY:g}, smallest {quality.min():.2g}): "
-            "their gradients are ill-conditioned, the spectrum still converges"
+            "their stiffness is ill-conditioned, the eigensolver's checks hold it to account"
         )
     P.setflags(write=False)
     T.setflags(write=False)
@@ -278,16 +278,16 @@ def _face_problems(T: np.ndarray) -> tuple[str, ...]:
     return tuple(problems)
 
 
-def tetrahedralize(mesh, *, edge_length: float | None = None) -> TetMesh:
+def tetrahedralize(mesh, *, edge_fraction: float = EDGE_FRACTION) -> TetMesh:
     """Fill a closed surface with tetrahedra (gmsh; the surface's triangles are kept as the boundary).
 
     Parameters
     ----------
     mesh : Mesh, pyvista.PolyData or (V, F)
         A closed, connected, manifold surface (checked first, as for a spectrum).
-    edge_length : float, optional
-        Largest edge inside, in the mesh's units; default ``EDGE_FRACTION`` of the bounding-box
-        diagonal.
+    edge_fraction : float
+        Largest edge inside, as a fraction of the surface's bounding-box diagonal (so that a bone
+        gets the same cells in any unit and size), in (0, 0.5]; default ``EDGE_FRACTION``.
 
     Returns
     -------
@@ -309,10 +309,10 @@ def tetrahedralize(mesh, *, edge_length: float | None = None) -> TetMesh:
         raise MeshDefectError(
             mesh.name, (f"the surface does not close ({report.n_boundary_edges} boundary edges): it bounds no solid",)
         )
-    if edge_length is not None and not (isinstance(edge_length, (int, float)) and 0 < edge_length < math.inf):
-        raise ValueError(f"edge_length must be a positive number, got {edge_length!r}")
+    if not (isinstance(edge_fraction, (int, float)) and 0 < edge_fraction <= 0.5):  # NaN fails too
+        raise ValueError(f"edge_fraction must be a number in (0, 0.5], got {edge_fraction!r}")
     diagonal = float(np.linalg.norm(np.subtract(report.bbox_max, report.bbox_min)))
-    h = float(edge_length) if edge_length else EDGE_FRACTION * diagonal
+    h = float(edge_fraction) * diagonal
     P, T = _gmsh_fill(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), h, mesh.name)
     return check_tetrahedra(P, T, mesh.name)
 

@@ -16,6 +16,7 @@ import numpy as np
 from .._repr import summarised
 from ..mesh import as_mesh, check_mesh
 from ..spectral.gps import gps_signature, nmse
+from ..spectral.solid import solid_spectrum
 from ..spectral.surface import spectrum
 
 SCALES = (0.1, 1.0, 100.0)
@@ -39,7 +40,8 @@ class InvarianceRow:
     amount : float
         The factor, the degrees, or the millimetres.
     nmse : float
-        ``||GPS_o - GPS_w||^2 / ||GPS_o||^2`` of the normalised GPS.
+        ``||GPS_o - GPS_w||^2 / ||GPS_o||^2`` of the normalised GPS (a solid's: the volume signature).
+    domain : {"surface", "solid"}
     """
 
     mesh: str
@@ -47,6 +49,7 @@ class InvarianceRow:
     axis: str  # "x", "y", "z", or "" for a scale
     amount: float  # factor, degrees, or mm
     nmse: float
+    domain: str = "surface"
 
 
 def rotation_matrix(axis: int, degrees: float) -> np.ndarray:
@@ -105,7 +108,9 @@ def transformed_copies(mesh, *, units: str = "auto"):
             yield "translate", "xyz"[axis], mm, mesh.with_vertices(V + shift)
 
 
-def invariance_experiment(mesh, k: int = 30, *, units: str = "auto", **spectrum_options) -> list[InvarianceRow]:
+def invariance_experiment(
+    mesh, k: int = 30, *, units: str = "auto", domain: str = "surface", **spectrum_options
+) -> list[InvarianceRow]:
     """The paper's invariance experiment on one mesh: scaled, rotated and translated copies.
 
     Parameters
@@ -115,18 +120,25 @@ def invariance_experiment(mesh, k: int = 30, *, units: str = "auto", **spectrum_
         GPS coordinates compared.
     units : {"auto", "mm", "m"}
         The mesh's unit, for the millimetre translations (``"auto"``: :func:`check_mesh`'s guess).
+    domain : {"surface", "solid"}
+        The surface's spectrum, or the solid's (:func:`carpalspec.solid_spectrum`: each copy is
+        tetrahedralised anew, so the experiment checks the whole path).
     **spectrum_options
-        Passed to :func:`carpalspec.spectrum` (``stiffness``, ``mass``, ``tol``, ...).
+        Passed to :func:`carpalspec.spectrum` (``stiffness``, ``mass``, ``tol``, ...) or
+        :func:`carpalspec.solid_spectrum` (``tol``, ``edge_fraction``).
 
     Returns
     -------
     list of InvarianceRow
         One per copy: 3 scales, 7 angles about each of 3 axes, 4 shifts along each.
     """
+    if domain not in ("surface", "solid"):
+        raise ValueError(f"domain must be 'surface' or 'solid', got {domain!r}")
+    compute = solid_spectrum if domain == "solid" else spectrum
     mesh = as_mesh(mesh)
-    reference = gps_signature(spectrum(mesh, k, vectors=False, **spectrum_options))
+    reference = gps_signature(compute(mesh, k, vectors=False, **spectrum_options))
     rows = []
     for transform, axis, amount, copy in transformed_copies(mesh, units=units):
-        sig = gps_signature(spectrum(copy, k, vectors=False, **spectrum_options))
-        rows.append(InvarianceRow(mesh.name, transform, axis, amount, nmse(reference, sig)))
+        sig = gps_signature(compute(copy, k, vectors=False, **spectrum_options))
+        rows.append(InvarianceRow(mesh.name, transform, axis, amount, nmse(reference, sig), domain))
     return rows

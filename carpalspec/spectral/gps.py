@@ -67,6 +67,11 @@ class Signature:
     def k(self) -> int:
         return len(self.values)
 
+    @property
+    def size(self) -> float:
+        """What the eigenvalues are multiplied by to be scale-invariant: ``A``, a solid's ``V^(2/3)``."""
+        return self.area if self.volume is None else self.volume ** (2.0 / 3.0)
+
 
 def gps_values(eigenvalues, area: float, normalize: bool = True) -> np.ndarray:
     """The GPS coordinates of eigenvalues (paper eq. 3): ``1 / sqrt(lambda_i * A)``, dimensionless and

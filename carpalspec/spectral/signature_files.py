@@ -26,13 +26,15 @@ def signature_row(sig: Signature) -> dict:
     Returns
     -------
     dict
-        ``mesh``, ``area``, ``lambda_1..k``, ``gps_1..k`` (normalised) and ``gps_raw_1..k``
-        (unnormalised), both from the same solve.
+        ``mesh``, ``area`` (a solid's also ``volume``), ``lambda_1..k``, ``gps_1..k`` (normalised:
+        a solid's ``1/sqrt(lambda V^(2/3))``) and ``gps_raw_1..k`` (unnormalised), from one solve.
     """
     lam = sig.eigenvalues
     row = {"mesh": sig.name, "area": float(sig.area)}
+    if sig.volume is not None:
+        row["volume"] = float(sig.volume)
     row.update({f"lambda_{i}": float(x) for i, x in enumerate(lam, 1)})
-    row.update({f"gps_{i}": float(x) for i, x in enumerate(gps_values(lam, sig.area), 1)})
+    row.update({f"gps_{i}": float(x) for i, x in enumerate(gps_values(lam, sig.size), 1)})
     row.update({f"gps_raw_{i}": float(x) for i, x in enumerate(gps_values(lam, sig.area, normalize=False), 1)})
     return row
 
@@ -80,19 +82,25 @@ def save_signatures(path, signatures, *, provenance: dict | None = None) -> None
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".npz"):
         raise ValueError(f"{path}: signatures are saved as .csv or .npz")
+    solid = labels["stiffness"] == "tetrahedral"
+    if solid and any(s.volume is None for s in signatures):
+        raise ValueError("signatures of solids (stiffness tetrahedral) need their volumes")
     if suffix == ".npz":
+        arrays = {
+            "mesh": np.array([s.name for s in signatures]),
+            "area": np.array([s.area for s in signatures]),
+            "eigenvalues": np.stack([s.eigenvalues for s in signatures]),
+            "provenance": np.array(record),
+        }
+        if solid:
+            arrays["volume"] = np.array([s.volume for s in signatures], dtype=np.float64)
         with atomic_write(path, "wb") as handle:
-            np.savez(
-                handle,
-                mesh=np.array([s.name for s in signatures]),
-                area=np.array([s.area for s in signatures]),
-                eigenvalues=np.stack([s.eigenvalues for s in signatures]),
-                provenance=np.array(record),
-            )
+            np.savez(handle, **arrays)  # type: ignore[arg-type]  # numpy's stub types only allow_pickle
         return
     with atomic_write(path.with_suffix(".json")) as handle:
         handle.write(record + "\n")
-    write_csv(path, [signature_row(s) for s in signatures], signature_columns(k))
+    columns = signature_columns(k)
+    write_csv(path, [signature_row(s) for s in signatures], columns[:2] + ["volume"] * solid + columns[2:])
 
 
 def read_provenance(path) -> dict:
@@ -138,7 +146,7 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
     """
     path = Path(path)
     try:
-        names, areas, lams = _read_table(path)
+        names, areas, lams, volumes = _read_table(path)
     except ValueError as exc:
         if str(exc).startswith(str(path)):
             raise
@@ -160,17 +168,34 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
         )
     record = read_provenance(path)
     labels = {what: record.get(what) for what in OPERATOR_FIELDS}
+    if labels["stiffness"] is not None and (labels["stiffness"] == "tetrahedral") != (volumes is not None):
+        raise ValueError(
+            f"{path}: a table of solids (stiffness tetrahedral) has a volume column, and only it; "
+            f"this one's record says stiffness {labels['stiffness']} and its volumes are "
+            f"{'there' if volumes is not None else 'missing'}"
+        )
+    if volumes is not None:
+        volumes = np.asarray(volumes, dtype=np.float64)
+        bad = ~(np.isfinite(volumes) & (volumes > 0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{path}: row {i + 1} ({names[i]}): the volume must be finite and positive")
     out = []
-    for name, area, lam in zip(names, areas, lams):
-        out.append(Signature(gps_values(lam, area, normalize), lam, float(area), normalize, str(name), **labels))
+    for i, (name, area, lam) in enumerate(zip(names, areas, lams)):
+        volume = None if volumes is None else float(volumes[i])
+        size = area if volume is None else volume ** (2.0 / 3.0)
+        out.append(
+            Signature(gps_values(lam, size, normalize), lam, float(area), normalize, str(name), **labels, volume=volume)
+        )
     return out
 
 
 def _read_table(path: Path):
-    """``(names, areas, eigenvalues)`` of a ``.npz`` (never unpickled) or ``.csv`` signature table."""
+    """``(names, areas, eigenvalues, volumes or None)`` of a ``.npz`` (never unpickled) or ``.csv`` table."""
     if path.suffix.lower() == ".npz":
         with np.load(path, allow_pickle=False) as data:
-            return data["mesh"], np.asarray(data["area"], dtype=np.float64), data["eigenvalues"]
+            volumes = data["volume"] if "volume" in data.files else None
+            return data["mesh"], np.asarray(data["area"], dtype=np.float64), data["eigenvalues"], volumes
     text = read_regular(path, what="the signature table").decode("utf-8-sig", errors="surrogateescape")
     rows = list(csv.DictReader(io.StringIO(text, newline="")))
     if not rows:
@@ -178,4 +203,5 @@ def _read_table(path: Path):
     k = sum(1 for c in rows[0] if c.startswith("lambda_"))
     names = [r["mesh"] for r in rows]
     areas = np.array([float(r["area"]) for r in rows])
-    return names, areas, [[float(r[f"lambda_{i}"]) for i in range(1, k + 1)] for r in rows]
+    volumes = np.array([float(r["volume"]) for r in rows]) if "volume" in rows[0] else None
+    return names, areas, [[float(r[f"lambda_{i}"]) for i in range(1, k + 1)] for r in rows], volumes

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from ..mesh.tetrahedra import TetMesh, check_tetrahedra, tetrahedralize
+from ..mesh.tetrahedra import EDGE_FRACTION, TetMesh, check_tetrahedra, tetrahedralize
 from .eigen import DEFAULT_TOL, Spectrum, eigensolve
 
 log = logging.getLogger(__name__)
@@ -102,7 +102,7 @@ def solid_spectrum(
     k: int = 30,
     *,
     tetrahedra=None,
-    edge_length: float | None = None,
+    edge_fraction: float = EDGE_FRACTION,
     tol: float = DEFAULT_TOL,
     vectors: bool = True,
     backend: str = "auto",
@@ -120,8 +120,9 @@ def solid_spectrum(
     tetrahedra : TetMesh, pyvista.UnstructuredGrid or (points, tetrahedra), optional
         Your own cells (checked and repaired by :func:`carpalspec.mesh.check_tetrahedra`), e.g.
         :func:`carpalspec.volumes.label_tetrahedra` of a label volume.
-    edge_length : float, optional
-        Of the tetrahedralisation (see :func:`carpalspec.mesh.tetrahedralize`).
+    edge_fraction : float
+        The tetrahedralisation's largest edge inside, as a fraction of the surface's bounding-box
+        diagonal (see :func:`carpalspec.mesh.tetrahedralize`).
     tol, vectors, backend, threads
         As in :func:`carpalspec.spectrum`.
 
@@ -143,7 +144,7 @@ def solid_spectrum(
     if tetrahedra is not None:
         solid = as_tetmesh(tetrahedra, None if mesh is None else as_mesh(mesh).name)
     elif mesh is not None:
-        solid = tetrahedralize(mesh, edge_length=edge_length)
+        solid = tetrahedralize(mesh, edge_fraction=edge_fraction)
     else:
         raise TypeError("solid_spectrum needs a closed surface (mesh) or tetrahedra")
     start = time.perf_counter()

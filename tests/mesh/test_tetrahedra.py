@@ -153,18 +153,19 @@ def _two_cells():
 def test_closed_surface_is_filled_keeping_its_triangles_and_deterministic():
     pytest.importorskip("gmsh")
     sphere = icosphere(3)
-    first = tetrahedralize(sphere, edge_length=0.3)
-    again = tetrahedralize(sphere, edge_length=0.3)
+    first = tetrahedralize(sphere, edge_fraction=0.1)
+    again = tetrahedralize(sphere, edge_fraction=0.1)
     assert np.array_equal(first.points, again.points) and np.array_equal(first.tetrahedra, again.tetrahedra)
     assert first.volume == pytest.approx(enclosed_volume(sphere), rel=1e-12)
     # The boundary is the surface's own triangles (gmsh keeps the input points first).
     surface = {tuple(sorted(f)) for f in np.asarray(sphere.faces)}
     assert {tuple(sorted(f)) for f in boundary_faces(first.tetrahedra)} == surface
     assert np.array_equal(first.points[: sphere.n_vertices], sphere.vertices)
-    finer = tetrahedralize(sphere, edge_length=0.15)
+    finer = tetrahedralize(sphere, edge_fraction=0.02)
     assert finer.n_points > first.n_points
-    with pytest.raises(ValueError, match="edge_length must be a positive number"):
-        tetrahedralize(sphere, edge_length=-1.0)
+    for bad in (-1.0, 0.0, 0.6, float("nan"), "0.1"):
+        with pytest.raises(ValueError, match=r"edge_fraction must be a number in \(0, 0.5\]"):
+            tetrahedralize(sphere, edge_fraction=bad)
 
 
 def test_surfaces_that_bound_no_solid_are_refused():
@@ -186,7 +187,7 @@ def test_real_bones(shared_meshes):
     with pytest.raises(MeshDefectError, match="pisiform.stl: .*non-manifold edges"):
         tetrahedralize(load_mesh(shared_meshes / "pisiform.stl"))
     bone = load_mesh(shared_meshes / "lunate.stl")
-    solid = tetrahedralize(bone, edge_length=0.002)  # metres: coarse, for the suite's time
+    solid = tetrahedralize(bone, edge_fraction=0.05)  # coarse, for the suite's time
     assert solid.volume == pytest.approx(enclosed_volume(bone), rel=1e-9)
     spec = solid_spectrum(tetrahedra=solid, k=10)
     assert spec.domain == "solid" and np.all(np.diff(spec.values) >= 0) and spec.values[0] > 0

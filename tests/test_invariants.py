@@ -147,11 +147,13 @@ SOLID = ("--domain", "solid", "--tet-edge", "0.2")
 SOLID_RUNS = {
     "gps": Recipe(("gps", "in/meshes", "-k", "5", *SOLID, "-o", "out/gps.csv")),
     "invariance": Recipe(("invariance", "in/meshes/a.stl", "-k", "5", *SOLID, "-o", "out/invariance.csv")),
+    "robustness": Recipe(("robustness", "in/meshes/b.stl", "-k", "5", "--reductions", "0.5", *SOLID, "-o", "out/rob")),
+    "study": Recipe(("study", *STUDY, "--jobs", "1", *SOLID, "-o", "out/results"), synthetic=True),
 }
 RUNS = {**{(c, "as given"): r for c, r in RECIPES.items()},
         **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)},
         **{(c, "solid"): r for c, r in SOLID_RUNS.items()},
-        **{(c, "solid on phantoms"): on_phantoms(r) for c, r in SOLID_RUNS.items()}}  # fmt: skip
+        **{(c, "solid on phantoms"): on_phantoms(r) for c, r in SOLID_RUNS.items() if on_phantoms(r)}}  # fmt: skip
 
 
 def output_paths(argv, root: Path) -> list[Path]:

@@ -156,9 +156,12 @@ def main(argv=None) -> int:
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else "")
     args = parser.parse_args(argv)
     if hasattr(args, "operator"):
-        from .options import check_domain, check_operator
+        from .options import check_operator
 
         check_operator(command_parsers(parser)[args.command], args)
+    if hasattr(args, "domain"):
+        from .options import check_domain
+
         check_domain(command_parsers(parser)[args.command], args)
     from .._files import synthetic_inputs, writing_into
 

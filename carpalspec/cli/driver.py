@@ -157,13 +157,16 @@ def _spectrum_function(args, **surface_only):
     surface's operators (and ``surface_only`` settings), or :func:`~carpalspec.solid_spectrum`."""
     import functools
 
+    from ..spectral.domain import domain_spectrum
+
+    return functools.partial(domain_spectrum, **_domain_options(args, **surface_only))
+
+
+def _domain_options(args, **surface_only) -> dict:
+    """:func:`~carpalspec.spectral.domain_spectrum`'s options from the command line's."""
     if getattr(args, "domain", "surface") == "solid":
-        from ..spectral.solid import solid_spectrum
-
-        return functools.partial(solid_spectrum, tol=args.tol, edge_fraction=args.tet_edge)
-    from ..spectral.surface import spectrum
-
-    return functools.partial(spectrum, **_spectrum_options(args), **surface_only)
+        return {"domain": "solid", "tol": args.tol, "edge_fraction": args.tet_edge}
+    return {"domain": "surface", **_spectrum_options(args), **surface_only}
 
 
 def _spectrum_options(args) -> dict:

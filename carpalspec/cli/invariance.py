@@ -8,14 +8,13 @@ import numpy as np
 
 from .._files import write_csv
 from ..sensitivity.invariance import invariance_experiment
-from .driver import _failed, _load, _mesh_files, _refuse_output, _spectrum_options, _write_failures, mesh_outcomes
+from .driver import _domain_options, _failed, _load, _mesh_files, _refuse_output, _write_failures, mesh_outcomes
 from .options import add_domain, add_jobs, add_meshes, add_output, add_solver, default_of
 
 
 def _compute(args, path: Path):
     """One mesh's transformed copies against it: in a worker process with ``--jobs``."""
-    options = {"tol": args.tol, "edge_fraction": args.tet_edge} if args.domain == "solid" else _spectrum_options(args)
-    return invariance_experiment(_load(args, path), args.k, units=args.units, domain=args.domain, **options)
+    return invariance_experiment(_load(args, path), args.k, units=args.units, **_domain_options(args))
 
 
 def run(args) -> int:

@@ -449,12 +449,10 @@ def add_operator(p):
     )  # fmt: skip
 
 
-DOMAINS = ("surface", "solid")
-
-
 def add_domain(p):
     """``--domain``: the spectrum of the bone's surface or of its solid (:func:`check_domain`)."""
     from ..mesh.tetrahedra import EDGE_FRACTION
+    from ..spectral.domain import DOMAINS
 
     p.add_argument(
         "--domain",
@@ -497,6 +495,8 @@ def check_domain(parser, args) -> None:
             )
     if getattr(args, "write_vtp", None):
         parser.error("--write-vtp writes eigenfunctions on the surface's vertices: it needs --domain surface")
+    if getattr(args, "local", False):
+        parser.error("--local maps the surfaces' eigenfunctions vertex by vertex: it needs --domain surface")
     if importlib.util.find_spec("gmsh") is None:
         parser.error(
             "--domain solid tetrahedralises each surface with gmsh, which is not installed: "

@@ -33,6 +33,7 @@ from .options import (
     _float_list,
     _fraction,
     _perturbation_list,
+    add_domain,
     add_jobs,
     add_labels,
     add_output,
@@ -43,8 +44,22 @@ from .options import (
 def _compute(args, path: Path):
     """One mesh simplified (and jittered) against itself: in a worker process with ``--jobs``."""
     return robustness_study(
-        _load(args, path), args.k, reductions=args.reductions, jitter_fraction=args.jitter, seed=args.seed
+        _load(args, path),
+        args.k,
+        reductions=args.reductions,
+        jitter_fraction=args.jitter,
+        seed=args.seed,
+        variants=_solid_variant(args),
     )
+
+
+def _solid_variant(args) -> dict | None:
+    """The solid's one operator with ``--domain solid``, else None (the surface's variants)."""
+    from ..sensitivity.segmentation import SOLID_VARIANT
+
+    if args.domain != "solid":
+        return None
+    return {SOLID_VARIANT: {"domain": "solid", "edge_fraction": args.tet_edge}}
 
 
 def run(args) -> int:
@@ -59,9 +74,18 @@ def run(args) -> int:
     out = _refuse_output("-o", args.output, files + images, folder=True)
     labels = _labels_option(args)
     try:
-        spread = population_spread(load_signatures(args.cohort)) if args.cohort else None
+        cohort = load_signatures(args.cohort) if args.cohort else None
     except ValueError as exc:
         _usage_error(f"--cohort {exc}")
+    spread = None
+    if cohort:
+        solids = {s.volume is not None for s in cohort}
+        if solids != {args.domain == "solid"}:
+            _usage_error(
+                f"--cohort {args.cohort} holds {'solids' if True in solids else 'surfaces'}' signatures: "
+                f"with --domain {args.domain} it must hold {args.domain}s' (carpalspec gps --domain {args.domain})"
+            )
+        spread = population_spread(cohort)
     run_names = RunNames(reserved=("robustness.csv", "noise_to_population.csv", "robustness_failures.csv"))
     pngs = {path: run_names.claim(f"{name}_robustness", ".png") for path, name in _output_names(files).items()}
     rows, ratios, failures = [], [], []
@@ -135,9 +159,11 @@ def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -
                 base=base,
                 on_level=lambda p, lv, image=image, bone=bone: _say(args, f"{image} [{bone}]: {p} {lv:g}"),
                 n_jobs=args.jobs,
+                domain=args.domain,
+                edge_fraction=args.tet_edge,
             )
             decimated, dskipped = robustness_study(
-                base, args.k, reductions=args.reductions, variants={VARIANT: {}}, seed=args.seed
+                base, args.k, reductions=args.reductions, variants=_solid_variant(args) or {VARIANT: {}}, seed=args.seed
             )
         except (CarpalspecError, ValueError) as exc:
             _failure(args, failures, f"{image} [{bone}]", exc)
@@ -262,5 +288,6 @@ def add_options(p) -> None:
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     add_output(p, "robustness", folder=True, what="robustness.csv, noise_to_population.csv, a PNG per mesh")
+    add_domain(p)
     add_jobs(p)
     p.set_defaults(func=run)

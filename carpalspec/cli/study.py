@@ -27,6 +27,7 @@ from .options import (
     _fraction,
     _pattern,
     _scheduler,
+    add_domain,
     add_figure_options,
     add_jobs,
     add_labels,
@@ -142,7 +143,11 @@ def run(args) -> int:
         tol=args.tol,
         repair=args.repair,
         target_vertices=args.target_vertices or DEFAULT_TARGET_VERTICES,
+        domain=args.domain,
+        edge_fraction=args.tet_edge,
     )
+    if args.domain == "solid" and any("volume" in row for row in cohort.rows):
+        _usage_error(f"--domain solid writes each bone's volume in the column 'volume': {cohort.source} has one")
     if any(r.get("label") for r in cohort.rows):
         _say(
             args,
@@ -294,6 +299,7 @@ def add_options(p) -> None:
     _add_data_options(p)
     _add_phantom_options(p)
     add_solver(p)
+    add_domain(p)
     _add_statistics_options(p)
     _add_local_options(p)
     _add_run_options(p)

@@ -15,9 +15,8 @@ import numpy as np
 
 from .._repr import summarised
 from ..mesh import as_mesh, check_mesh
+from ..spectral.domain import domain_spectrum
 from ..spectral.gps import gps_signature, nmse
-from ..spectral.solid import solid_spectrum
-from ..spectral.surface import spectrum
 
 SCALES = (0.1, 1.0, 100.0)
 ANGLES_DEG = (0, 30, 60, 90, 120, 150, 180)
@@ -132,13 +131,10 @@ def invariance_experiment(
     list of InvarianceRow
         One per copy: 3 scales, 7 angles about each of 3 axes, 4 shifts along each.
     """
-    if domain not in ("surface", "solid"):
-        raise ValueError(f"domain must be 'surface' or 'solid', got {domain!r}")
-    compute = solid_spectrum if domain == "solid" else spectrum
     mesh = as_mesh(mesh)
-    reference = gps_signature(compute(mesh, k, vectors=False, **spectrum_options))
+    reference = gps_signature(domain_spectrum(mesh, k, domain=domain, vectors=False, **spectrum_options))
     rows = []
     for transform, axis, amount, copy in transformed_copies(mesh, units=units):
-        sig = gps_signature(compute(copy, k, vectors=False, **spectrum_options))
+        sig = gps_signature(domain_spectrum(copy, k, domain=domain, vectors=False, **spectrum_options))
         rows.append(InvarianceRow(mesh.name, transform, axis, amount, nmse(reference, sig), domain))
     return rows

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..spectral.domain import domain_spectrum
 from ..spectral.gps import gps_signature
-from ..spectral.surface import spectrum
 from ..volumes.meshing import cropped, surface_of_label
 from ..volumes.read import LabelVolume
 from .tessellation import compared_row
@@ -33,6 +33,7 @@ PERTURBATIONS = {
     "scale": (0.8, 1.25),
 }
 VARIANT = "cotan, consistent mass"
+SOLID_VARIANT = "tetrahedral, consistent mass"
 
 
 def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0, surface=None):
@@ -115,7 +116,7 @@ def _revoxelised(surface, affine: np.ndarray, factor: float):
     return inside, moved
 
 
-def _perturbed_signature(mask, affine, perturbation, level, seed, base, source, bone, target_vertices, k):
+def _perturbed_signature(mask, affine, perturbation, level, seed, base, source, bone, target_vertices, k, options):
     """``(signature, vertices, "")`` of one perturbed mask's surface, or ``(None, 0, reason)``: a task
     of :func:`segmentation_study`, here or in a worker process."""
     from ..errors import CarpalspecError
@@ -124,7 +125,7 @@ def _perturbed_signature(mask, affine, perturbation, level, seed, base, source, 
         moved, moved_affine = perturbed(mask, affine, perturbation, level, seed=seed, surface=base)
         other = LabelVolume(moved.astype(np.uint8), moved_affine, {}, source)
         surface = surface_of_label(other, 1, bone, target_vertices=target_vertices)
-        return gps_signature(spectrum(surface.mesh, k, vectors=False)), surface.mesh.n_vertices, ""
+        return gps_signature(domain_spectrum(surface.mesh, k, vectors=False, **options)), surface.mesh.n_vertices, ""
     except (CarpalspecError, ValueError) as exc:
         return None, 0, str(exc)
 
@@ -141,6 +142,8 @@ def segmentation_study(
     base=None,
     on_level=None,
     n_jobs: int = 0,
+    domain: str = "surface",
+    edge_fraction: float | None = None,
 ):
     """Each perturbation of one label's mask against the unperturbed mask, meshed by the same pipeline.
 
@@ -163,6 +166,11 @@ def segmentation_study(
         ``on_level(perturbation, level)`` as each is done (progress).
     n_jobs : int
         Processes for the perturbed masks, this one among them (``0``, the default: one per core).
+    domain : {"surface", "solid"}
+        The GPS of each surface, or the volume signature of the solid it bounds (each surface
+        tetrahedralised by :func:`carpalspec.mesh.tetrahedralize`).
+    edge_fraction : float, optional
+        Of the tetrahedralisation (``domain="solid"``; default its own).
 
     Returns
     -------
@@ -181,15 +189,19 @@ def segmentation_study(
     affine = volume.affine.copy()
     affine[:3, 3] = volume.affine[:3, :3] @ offset + volume.affine[:3, 3]
     base = surface_of_label(volume, label, bone, target_vertices=target_vertices).mesh if base is None else base
-    reference = gps_signature(spectrum(base, k, vectors=False))
+    options: dict = {"domain": domain}
+    if domain == "solid" and edge_fraction is not None:
+        options["edge_fraction"] = edge_fraction
+    variant = SOLID_VARIANT if domain == "solid" else VARIANT
+    reference = gps_signature(domain_spectrum(base, k, vectors=False, **options))
     rows = [
         compared_row(
-            name, base.n_vertices, reference, reference, reference.area, variant=VARIANT, perturbation="none", level=0.0
+            name, base.n_vertices, reference, reference, reference.area, variant=variant, perturbation="none", level=0.0
         )
     ]
     failures = []
     tasks = [
-        (mask, affine, perturbation, level, seed, base, volume.source, bone, target_vertices, k)
+        (mask, affine, perturbation, level, seed, base, volume.source, bone, target_vertices, k, options)
         for perturbation, levels in perturbations.items()
         for level in levels
     ]
@@ -207,7 +219,7 @@ def segmentation_study(
             sig,
             reference,
             reference.area,
-            variant=VARIANT,
+            variant=variant,
             perturbation=perturbation,
             level=float(level),
         )

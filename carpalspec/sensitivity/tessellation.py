@@ -18,8 +18,8 @@ import numpy as np
 from .._repr import summarised
 from ..errors import CarpalspecError
 from ..mesh import Mesh, as_mesh, simplify, surface_area
+from ..spectral.domain import domain_spectrum
 from ..spectral.gps import gps_signature, nmse
-from ..spectral.surface import spectrum
 
 REDUCTIONS = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99)
 VARIANTS = {
@@ -167,8 +167,8 @@ def robustness_study(
     reductions : sequence of float
         Shares of the faces removed by quadric decimation, each in (0, 1).
     variants : dict of str to dict, optional
-        Label to :func:`carpalspec.spectrum` options (default: consistent and lumped mass, and
-        intrinsic Delaunay).
+        Label to :func:`carpalspec.spectral.domain_spectrum` options (default: consistent and lumped
+        mass, and intrinsic Delaunay, of the surface; ``{"domain": "solid"}`` for the solid's).
     jitter_fraction : float
         Vertex noise added after decimation, in mean edge lengths.
     seed : int
@@ -196,7 +196,7 @@ def robustness_study(
         reference = None
         for r, m in levels:
             try:
-                sig = gps_signature(spectrum(m, k, vectors=False, **options))
+                sig = gps_signature(domain_spectrum(m, k, vectors=False, **options))
             except (CarpalspecError, ValueError) as exc:
                 if reference is None:  # the full-resolution mesh itself fails: nothing to compare
                     raise

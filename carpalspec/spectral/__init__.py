@@ -17,6 +17,7 @@ from .._lazy import attach
 if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     from ._lanczos import one_blas_thread
     from .anisotropy import CURVATURES, PSI, Anisotropy, FaceDiffusion, anisotropic_stiffness, face_diffusion
+    from .domain import DOMAINS, domain_spectrum
     from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, DENSE_MAX, MAX_TOL, MIN_TOL, Spectrum, eigensolve
     from .export import spectrum_polydata, write_vtp
     from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
@@ -82,6 +83,8 @@ __all__ = [
     "signature_row",
     "spectrum",
     "spectrum_polydata",
+    "DOMAINS",
+    "domain_spectrum",
     "as_tetmesh",
     "solid_spectrum",
     "tetrahedral_operators",

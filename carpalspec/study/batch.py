@@ -29,6 +29,7 @@ from .._pool import default_jobs, spread
 from .._repr import summarised
 from ..errors import CarpalspecError, VolumeReadError
 from ..io import load_mesh, mesh_file_bytes
+from ..mesh.tetrahedra import EDGE_FRACTION
 from ..spectral.anisotropy import Anisotropy
 from ..spectral.eigen import DEFAULT_TOL
 from ..spectral.gps import Signature, gps_values
@@ -65,6 +66,10 @@ class GpsParameters:
         Mirror the left bones.
     target_vertices : int
         Of the surfaces meshed from label volumes.
+    domain : {"surface", "solid"}
+        The surface's spectrum, or the solid's (:func:`carpalspec.solid_spectrum`; the volume signature).
+    edge_fraction : float
+        The solid's tetrahedralisation (:func:`carpalspec.mesh.tetrahedralize`).
     """
 
     k: int = 30
@@ -75,12 +80,16 @@ class GpsParameters:
     mirror: bool = False
     target_vertices: int = DEFAULT_TARGET_VERTICES  # of surfaces meshed from label volumes
     anisotropy: Anisotropy | None = None
+    domain: str = "surface"
+    edge_fraction: float = EDGE_FRACTION
 
     def key(self, content: bytes, label: str | None = None) -> str:
         """The cache key of a file's bytes; ``label``: the file is a label volume and this label
         is meshed, so the meshing parameters count too (they do not for mesh files, whose keys
         are the same as before label volumes existed)."""
-        fields = {k: v for k, v in self.__dict__.items() if k not in ("target_vertices", "anisotropy")}
+        # The surface's keys stay as they were before solids: the solid's settings count for solids only.
+        skipped = ("target_vertices", "anisotropy") + (("domain", "edge_fraction") if self.domain == "surface" else ())
+        fields = {k: v for k, v in self.__dict__.items() if k not in skipped}
         if self.stiffness == "anisotropic":  # every setting of the operator; isotropic keys stay as they were
             fields["anisotropy"] = (self.anisotropy or Anisotropy()).settings()
         if label is not None:
@@ -122,6 +131,8 @@ class MeshGps:
         The sparse Cholesky backend that solved it.
     area_removed : float
         The share of the surface area the repair removed.
+    volume : float or None
+        The solid's volume (``domain="solid"``), else None.
     """
 
     index: int
@@ -137,14 +148,16 @@ class MeshGps:
     repairs: str = ""  # what --repair changed, if anything
     backend: str = ""  # the sparse Cholesky backend that solved it (carpalspec.spectral.eigen)
     area_removed: float = 0.0  # share of the surface area the repair removed
+    volume: float | None = None  # the solid's (domain "solid"), whose GPS is 1/sqrt(lambda V^(2/3))
 
     @property
     def ok(self) -> bool:
         return self.eigenvalues is not None
 
     def table_row(self) -> dict:
-        """The ``gps.csv`` row: cohort columns, vertex count, area, eigenvalues, GPS, raw GPS."""
-        sig = Signature(gps_values(self.eigenvalues, self.area), self.eigenvalues, self.area)
+        """The ``gps.csv`` row: cohort columns, vertex count, area (a solid's volume), eigenvalues, GPS, raw GPS."""
+        size = self.area if self.volume is None else self.volume ** (2.0 / 3.0)
+        sig = Signature(gps_values(self.eigenvalues, size), self.eigenvalues, self.area, volume=self.volume)
         values = signature_row(sig)
         del values["mesh"]
         return {**self.row, "n_vertices": self.n_vertices, "backend": self.backend, **values}
@@ -258,7 +271,7 @@ def mesh_gps(
     -------
     MeshGps
     """
-    from ..spectral import spectrum
+    from ..spectral import domain_spectrum
 
     start = time.perf_counter()
     if on_dask:
@@ -270,21 +283,18 @@ def mesh_gps(
         entry = None
         if cache_dir is not None:
             entry = row_cache_entry(cache_dir, params, row, files)
-            hit, problem = read_entry(entry, params.k)
+            hit, problem = read_entry(entry, params.k, solid=params.domain == "solid")
             if hit is not None:
                 log.debug("%s: from the cache entry %s", path, entry)
                 return MeshGps(index, row, **hit, cached=True, seconds=time.perf_counter() - start)
             notes += [problem] if problem else []
         mesh, repaired = study_mesh(row, params, files)
-        spec = spectrum(
-            mesh,
-            params.k,
-            vectors=False,
-            stiffness=params.stiffness,
-            mass=params.mass,
-            tol=params.tol,
-            anisotropy=params.anisotropy,
+        options = (
+            {"edge_fraction": params.edge_fraction}
+            if params.domain == "solid"
+            else {"stiffness": params.stiffness, "mass": params.mass, "anisotropy": params.anisotropy}
         )
+        spec = domain_spectrum(mesh, params.k, domain=params.domain, vectors=False, tol=params.tol, **options)
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not end the batch; the reason is kept
         return _failed(index, row, exc, time.perf_counter() - start)
     result = MeshGps(
@@ -295,6 +305,7 @@ def mesh_gps(
         mesh.n_vertices,
         seconds=time.perf_counter() - start,
         backend=spec.backend,
+        volume=spec.volume,
         **_repair_record(repaired),
     )
     if entry is not None:
@@ -377,7 +388,9 @@ def iter_gps_dask(rows, params: GpsParameters, client, *, cache_dir=None, ship_m
                 yield _failed(i, row, exc)
                 continue
             if cache_dir is not None:
-                hit, problem = read_entry(row_cache_entry(cache_dir, params, row, files), params.k)
+                hit, problem = read_entry(
+                    row_cache_entry(cache_dir, params, row, files), params.k, solid=params.domain == "solid"
+                )
                 if hit is not None:
                     yield MeshGps(i, row, **hit, cached=True)
                     continue

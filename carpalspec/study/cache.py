@@ -25,13 +25,14 @@ ENTRY_MEMBER_LIMIT = 1 << 20
 ENTRY_FILE_LIMIT = 4 << 20  # the whole entry, read before it is opened: a few kB in practice
 
 
-def read_entry(path: Path, k: int):
+def read_entry(path: Path, k: int, solid: bool = False):
     """``(hit, problem)``: the cached fields of a :class:`MeshGps` or None, and why an
     entry that exists could not be used ("" when there is none or it is fine).
 
     An entry is used only if it is a regular file (no link, no FIFO) of bounded size, it names the key
     it is filed under (an entry copied from another mesh's name is not this mesh's), and it holds k
-    float64 eigenvalues, finite, positive and ascending, with a positive float64 area."""
+    float64 eigenvalues, finite, positive and ascending, with a positive float64 area, and a solid's
+    (``solid``) its positive volume, a surface's none."""
     import io
     import zipfile
 
@@ -51,6 +52,8 @@ def read_entry(path: Path, k: int):
             )
             if "backend" in entry.files:
                 extra["backend"] = str(entry["backend"])
+            if "volume" in entry.files:  # a solid's (its key says so: domain "solid")
+                extra["volume"] = float(entry["volume"])
     except FileNotFoundError:
         return None, ""
     except Exception as exc:  # noqa: BLE001 - torn, truncated, foreign, a link: zipfile, OSError, KeyError, ...
@@ -74,6 +77,8 @@ def read_entry(path: Path, k: int):
         and np.isfinite(area)
         and area > 0
         and n >= 4
+        and ("volume" in extra) == solid  # a solid's entry holds its volume, a surface's none
+        and (not solid or (np.isfinite(extra["volume"]) and extra["volume"] > 0))
     ):
         return None, f"cache entry {path} holds no valid result; recomputed"
     return {"eigenvalues": lam, "area": float(area), "n_vertices": n, **extra}, ""
@@ -122,9 +127,11 @@ def row_cache_entry(cache_dir, params, row: dict, files: dict[str, bytes]) -> Pa
 
 
 def write_entry(entry: Path, result, params) -> None:
+    solid = {} if result.volume is None else {"volume": result.volume}
     with atomic_write(entry, "wb") as handle:  # a unique temporary name, then a rename
         np.savez(
             handle,
+            **solid,
             eigenvalues=result.eigenvalues,
             area=result.area,
             n_vertices=result.n_vertices,

@@ -157,10 +157,17 @@ def _header(cohort, table, failures, params, options, synthetic, notes, command)
         f"- Meshes: {len(cohort.rows)} in the cohort, {len(table)} computed, {len(failures)} failed"
         + (" (see `failures.csv`)" if failures else ""),
         f"- Left bones mirrored by carpalspec: {'yes' if cohort.mirror_left else 'no'} " + _mirroring(params),
-        f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}"
-        + (f" ({md(params.anisotropy.label)})" if params.anisotropy else "")
-        + ", "
-        f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}",
+        (
+            f"- Spectra: k = {params.k} non-trivial eigenvalues of the solid bones (each surface filled with "
+            f"tetrahedra by gmsh, largest edge {params.edge_fraction:g} of its bounding-box diagonal; linear "
+            "tetrahedral FEM, consistent mass), the volume signature 1/sqrt(lambda V^(2/3)), "
+            f"tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}"
+            if params.domain == "solid"
+            else f"- Spectra: k = {params.k} non-trivial eigenvalues, stiffness {params.stiffness}"
+            + (f" ({md(params.anisotropy.label)})" if params.anisotropy else "")
+            + ", "
+            f"mass {params.mass}, tolerance {params.tol:g}, repair {'on' if params.repair else 'off'}"
+        ),
         f"- Statistics: first {options.n_coordinates} coordinates"
         + (f" ({options.coordinates_reason})" if options.coordinates_reason else "")
         + f", alpha {options.alpha:g}, "
@@ -199,8 +206,12 @@ def _cohort_section(table, figure, params) -> list[str]:
     lines += figure(
         "weyl.png",
         "spectra",
-        "`lambda_i A` of every mesh against `i`, with Weyl's asymptote "
-        "`4 pi i`: a mesh outside the band of the others (a defect, a mislabelled bone) stands out.",
+        (
+            "`lambda_i V^(2/3)` of every solid against `i`, with Weyl's asymptote `(6 pi^2 i)^(2/3)`"
+            if params.domain == "solid"
+            else "`lambda_i A` of every mesh against `i`, with Weyl's asymptote `4 pi i`"
+        )
+        + ": a mesh outside the band of the others (a defect, a mislabelled bone) stands out.",
     )
     if params.anisotropy is not None and params.anisotropy.alpha > 0:
         lines += [

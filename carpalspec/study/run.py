@@ -154,7 +154,8 @@ def run_study(
     StudyBusyError
         When another study holds the folder.
     ValueError
-        For a figure format or dpi out of range, before any work.
+        For a figure format or dpi out of range, or a study of solids whose cohort has a column
+        ``volume`` (the solids' own), before any work.
     """
     if not isinstance(cohort, Cohort):
         raise TypeError(
@@ -163,6 +164,11 @@ def run_study(
         )
     output = Path(output)
     _check_figure_options(figure_formats, dpi)
+    if params.domain == "solid" and any("volume" in row for row in cohort.rows):
+        raise ValueError(
+            f"{cohort.source}: a study of solids writes each bone's volume in the column 'volume'; "
+            "the cohort has one of its own: rename it"
+        )
     synthetic = bool(synthetic) or cohort.synthetic
     roots = [output] + ([Path(cache_dir)] if cache_dir is not None else [])
     bars = StudyBars() if progress else None

@@ -231,7 +231,8 @@ def plot_effect_sizes(effects, path=None, *, ax=None, kind: str = "hedges_g"):
 
 
 def plot_weyl(gps, path=None, *, ax=None):
-    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``.
+    """``lambda_i A`` against ``i`` for every mesh, with Weyl's law ``4 pi i``; for a table of solids
+    (a ``volume`` column) ``lambda_i V^(2/3)`` with the solid's law ``(6 pi^2 i)^(2/3)``.
 
     A mesh whose spectrum leaves the band of the others (a defect, a wrong bone) stands out.
 
@@ -254,11 +255,16 @@ def plot_weyl(gps, path=None, *, ax=None):
     k = coordinate_count(rows, "lambda")
     i = np.arange(1, k + 1)
     fig, ax, new = _axes(ax, figsize=(7, 4.5), dpi=110)
+    solid = bool(rows) and all(str(r.get("volume", "")) not in ("", "nan") for r in rows)
     for r in rows:
-        ax.plot(i, [float(r[f"lambda_{j}"]) * float(r["area"]) for j in i], color="tab:blue", alpha=0.25, lw=0.8)
-    ax.plot(i, 4 * np.pi * i, color="black", ls="--", lw=1.2, label="Weyl: 4 pi i")
+        size = float(r["volume"]) ** (2 / 3) if solid else float(r["area"])
+        ax.plot(i, [float(r[f"lambda_{j}"]) * size for j in i], color="tab:blue", alpha=0.25, lw=0.8)
+    if solid:  # Weyl's law in three dimensions: lambda_i ~ (6 pi^2 i / V)^(2/3)
+        ax.plot(i, (6 * np.pi**2 * i) ** (2 / 3), color="black", ls="--", lw=1.2, label="Weyl: (6 pi^2 i)^(2/3)")
+    else:
+        ax.plot(i, 4 * np.pi * i, color="black", ls="--", lw=1.2, label="Weyl: 4 pi i")
     ax.set_xlabel("i")
-    ax.set_ylabel("lambda_i A")
+    ax.set_ylabel("lambda_i V^(2/3)" if solid else "lambda_i A")
     ax.set_title(f"Spectra of {len(rows)} meshes against Weyl's law", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)

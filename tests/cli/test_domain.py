@@ -95,3 +95,17 @@ def test_invariance_of_the_solid_through_its_tetrahedralisation(meshes, tmp_path
     # Each copy is tetrahedralised anew: gmsh's cells follow the surface's frame to its own
     # tolerances (NMSE 1e-9-2e-8 observed on a phantom bone), not to rounding as the surface's.
     assert table.nmse.max() < 1e-6
+
+
+def test_robustness_of_the_solid_and_its_cohort(meshes, tmp_path, capsys):
+    out = tmp_path / "rob"
+    argv = ["robustness", meshes / "bone.stl", "-k", "4", "--reductions", "0.5", "--domain", "solid", "--tet-edge", "0.2"]
+    code, _, err = run_cli([*argv, "-o", out], capsys)
+    assert code == 0, err
+    assert set(pd.read_csv(out / "robustness.csv").variant) == {"tetrahedral, consistent mass"}
+    # A cohort of surfaces' GPS is no yardstick for the solid's noise: refused, before any work.
+    surfaces = tmp_path / "surfaces.csv"
+    assert run_cli(["gps", meshes, "-k", "4", "-o", surfaces], capsys)[0] == 0
+    code, _, err = run_cli([*argv, "--cohort", surfaces, "-o", tmp_path / "rob2"], capsys)
+    assert code == 2 and "holds surfaces' signatures: with --domain solid it must hold solids'" in err
+    assert not (tmp_path / "rob2").exists()

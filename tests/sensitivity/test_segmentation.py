@@ -314,3 +314,24 @@ def test_a_big_volume_studies_like_the_bone_box(ellipsoid):
     )
     for a, b in zip(small_rows, big_rows):
         np.testing.assert_allclose(b.gps, a.gps, rtol=1e-12)
+
+
+def test_study_of_the_solid_domain(ellipsoid):
+    """The same masks and surfaces, solved as solids: the volume signature against its own reference."""
+    pytest.importorskip("gmsh")
+    from carpalspec.spectral import domain_spectrum, gps_signature
+    from carpalspec.volumes.meshing import surface_of_label
+
+    labels, affine = ellipsoid
+    volume = LabelVolume(labels, affine, {}, "ellipsoid.nii")
+    chosen = {"dilate": (1,)}
+    rows, failures = segmentation_study(
+        volume, 1, "e", 6, perturbations=chosen, target_vertices=600, domain="solid", edge_fraction=0.1
+    )
+    assert not failures and [r.variant for r in rows] == ["tetrahedral, consistent mass"] * 2
+    base = surface_of_label(volume, 1, "e", target_vertices=600).mesh
+    reference = gps_signature(domain_spectrum(base, 6, domain="solid", edge_fraction=0.1, vectors=False))
+    assert np.allclose(rows[0].gps, reference.values, rtol=1e-12)  # the solid's signature, not the surface's
+    surface = gps_signature(domain_spectrum(base, 6, vectors=False))
+    assert not np.allclose(rows[0].gps, surface.values, rtol=1e-2)
+    assert 0 < rows[1].max_relative_error < 0.2  # one voxel out moves the solid too

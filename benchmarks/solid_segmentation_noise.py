@@ -3,7 +3,9 @@ voxelised at 0.25 mm (../shared/meshes; see meshing_resolution.py), every pertur
 carpalspec.sensitivity.segmentation on the same masks, each perturbed mask meshed by the same
 pipeline and then solved twice: the surface's GPS 1/sqrt(lambda A) and the solid's volume
 signature 1/sqrt(lambda V^(2/3)) (the surface filled by gmsh). Printed per bone and perturbation:
-the largest relative change over coordinates 1-17 in each domain and their ratio (solid / surface).
+the largest relative change over coordinates 1-17 in each domain and their ratio (solid / surface);
+and the solid's own yardstick: the unperturbed surface filled at the default edge against 2/3 of it
+(what the tetrahedra alone move).
 
     python benchmarks/solid_segmentation_noise.py [--bones lunate,scaphoid] [--perturbations dilate,voxel]
 """
@@ -17,7 +19,9 @@ from meshing_resolution import voxelised
 
 
 def main():
+    from carpalspec.mesh.tetrahedra import EDGE_FRACTION
     from carpalspec.sensitivity.segmentation import PERTURBATIONS, segmentation_study
+    from carpalspec.spectral import gps_signature, solid_spectrum
     from carpalspec.volumes.meshing import surface_of_label
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -32,10 +36,23 @@ def main():
     for bone in args.bones.split(","):
         volume = voxelised(bone, args.voxel)
         base = surface_of_label(volume, 1, bone, target_vertices=args.target_vertices).mesh
+        default, finer = (
+            gps_signature(solid_spectrum(base, 30, vectors=False, edge_fraction=f)).values[:17]
+            for f in (EDGE_FRACTION, EDGE_FRACTION * 2 / 3)
+        )
+        tets = np.abs(default - finer) / finer
+        print(f"{bone:<11} {'tetrahedra':<14} {'':>9} {tets.max():>9.2e}", flush=True)
         results = {}
         for domain in ("surface", "solid"):
             rows, failures = segmentation_study(
-                volume, 1, bone, 30, perturbations=chosen, base=base, domain=domain, target_vertices=args.target_vertices
+                volume,
+                1,
+                bone,
+                30,
+                perturbations=chosen,
+                base=base,
+                domain=domain,
+                target_vertices=args.target_vertices,
             )
             results[domain] = {(r.perturbation, r.level): max(r.relative_errors[:17]) for r in rows[1:]}
             for f in failures:

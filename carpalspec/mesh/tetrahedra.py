@@ -325,7 +325,9 @@ def _gmsh_fill(V: np.ndarray, F: np.ndarray, h: float, name: str):
             "tetrahedralising a surface needs gmsh (GPL-2.0+): pip install 'carpalspec[solid]', "
             "or pass your own tetrahedra"
         ) from None
-    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    # Not interruptible: gmsh's own SIGINT handler would kill the process outright; with Python's, a
+    # Ctrl-C waits for the filling to end (seconds) and is a KeyboardInterrupt like any other.
+    gmsh.initialize(["-noenv"], readConfigFiles=False, interruptible=False)
     try:
         for option, value in (("General.Terminal", 0), ("General.NumThreads", 1), ("Mesh.MeshSizeMax", h)):
             gmsh.option.setNumber(option, value)

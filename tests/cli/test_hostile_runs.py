@@ -491,3 +491,19 @@ def test_a_cohort_of_one_mesh_copied_for_every_subject_is_said(tmp_path, capsys)
     assert code == 0 and "Traceback" not in err and "LinAlgError" not in err
     (row,) = table(tmp_path / "r" / "table1.csv")
     assert "every subject has the same GPS" in row["reason"] and row["permutation_p"] == ""
+
+
+def test_sigint_while_gmsh_fills_a_solid_is_an_interrupt_not_a_kill(tmp_path):
+    """gmsh's API would put SIGINT back to its default (death, nothing cleaned up) while it fills a
+    surface; carpalspec keeps Python's handler, so the run ends as any interrupted run does."""
+    pytest.importorskip("gmsh")
+    for i in range(6):
+        save_mesh(tmp_path / "in" / f"s{i}.stl", icosphere(3))
+    out = tmp_path / "gps.csv"
+    argv = CARPALSPEC + ["gps", str(tmp_path / "in"), "-k", "5", "--domain", "solid", "--tet-edge", "0.02"]
+    proc = subprocess.Popen([*argv, "--jobs", "1", "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    read_until(proc.stderr, lambda line: line.startswith("[") and out.exists())  # a mesh written, more to go
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130  # a kill by the signal would be -2
+    assert "carpalspec: interrupted; tables written so far are complete" in proc.stderr.read()
+    assert 1 <= len(table(out)) < 6

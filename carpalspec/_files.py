@@ -538,17 +538,17 @@ def _save_with_vtk(data, tmp: Path) -> None:
 
 
 def save_polydata(data, path) -> None:
-    """Write pyvista ``PolyData`` atomically, checked before the rename.
+    """Write pyvista ``PolyData`` (or an ``UnstructuredGrid`` as ``.vtu``) atomically, checked before the rename.
 
     VTK's writers report a full disk only in their log and leave a short file: an error VTK logs,
-    an empty file, a ``.vtp`` without its closing tag or a binary ``.ply`` shorter than its points
-    and faces is an error, and ``path`` keeps what it held.
+    an empty file, a ``.vtp`` or ``.vtu`` without its closing tag or a binary ``.ply`` shorter than
+    its points and faces is an error, and ``path`` keeps what it held.
 
     Parameters
     ----------
-    data : pyvista.PolyData
+    data : pyvista.PolyData or pyvista.UnstructuredGrid
     path : str or Path
-        ``.vtp``, ``.vtk``, ``.ply``, ``.stl`` or ``.obj``.
+        ``.vtp``, ``.vtk``, ``.ply``, ``.stl`` or ``.obj``; ``.vtu`` for a grid.
 
     Raises
     ------
@@ -565,7 +565,7 @@ def save_polydata(data, path) -> None:
             head = handle.read(4096)
             handle.seek(max(0, size - 64))
             tail = handle.read()
-        short = size == 0 or suffix == ".vtp" and b"</VTKFile>" not in tail
+        short = size == 0 or suffix in (".vtp", ".vtu") and b"</VTKFile>" not in tail
         if suffix == ".ply" and b"binary" in head[:200] and b"end_header" in head:
             header = head.index(b"end_header") + len(b"end_header\n")
             short = short or size < header + 12 * data.n_points + 13 * data.n_cells  # float xyz; uchar + 3 int
@@ -577,12 +577,12 @@ def save_polydata(data, path) -> None:
         data.field_data[SYNTHETIC_COLUMN] = np.array([1], dtype=np.int8)
     with atomic_path(path, verify=verify) as tmp:
         with pv.vtk_verbosity("off"), VtkErrorCatcher(send_to_logging=False) as caught:
-            if tmp.suffix.lower() == ".vtp":
+            if tmp.suffix.lower() in (".vtp", ".vtu"):
                 # VTK's XML writer crashes (SIGSEGV) on a full disk: it writes into memory (base64,
                 # zlib), and Python writes the file, so a full disk is an OSError like any other.
-                from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+                from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
 
-                writer = vtkXMLPolyDataWriter()
+                writer = vtkXMLPolyDataWriter() if tmp.suffix.lower() == ".vtp" else vtkXMLUnstructuredGridWriter()
                 writer.SetInputData(data)
                 writer.SetDataModeToBinary()
                 writer.WriteToOutputStringOn()

@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
     from .anisotropy import CURVATURES, PSI, Anisotropy, FaceDiffusion, anisotropic_stiffness, face_diffusion
     from .domain import DOMAINS, domain_spectrum
     from .eigen import BOUNDARY_CONDITIONS, DEFAULT_TOL, DENSE_MAX, MAX_TOL, MIN_TOL, Spectrum, eigensolve
-    from .export import spectrum_polydata, write_vtp
+    from .export import spectrum_polydata, write_vtp, write_vtu
     from .gps import Signature, gps_embedding, gps_signature, gps_values, nmse, shape_distance
     from .kernels import (
         NORMALIZATIONS,
@@ -89,4 +89,5 @@ __all__ = [
     "solid_spectrum",
     "tetrahedral_operators",
     "write_vtp",
+    "write_vtu",
 ]

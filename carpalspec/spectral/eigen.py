@@ -188,7 +188,7 @@ class Spectrum:
 
     def write_vtp(self, path, mesh, *, signatures: dict | None = None):
         """Write ``mesh`` with these eigenfunctions (and per-vertex ``signatures``) for ParaView / 3D Slicer
-        (see :mod:`carpalspec.spectral.export`)."""
+        (see :mod:`carpalspec.spectral.export`; a solid's: :func:`~carpalspec.spectral.write_vtu`)."""
         from .export import write_vtp
 
         return write_vtp(path, mesh, self, signatures=signatures)

@@ -613,3 +613,26 @@ def test_a_study_record_nested_beyond_reading_is_one_sentence(tmp_path):
     (tmp_path / "study.json").write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(CarpalspecError, match="not a study record"):
         read_study(tmp_path)
+
+
+def test_a_full_disk_under_write_vtu_keeps_the_previous_file(tmp_path):
+    """The solid's writer goes through the same guarded layer: a short .vtu is never renamed into place."""
+    pytest.importorskip("gmsh")
+    (tmp_path / "solid.vtu").write_bytes(b"the previous file")
+    code = (
+        "import sys\n"
+        "from carpalspec import solid_spectrum, OutputError\n"
+        "from carpalspec.phantoms import icosphere\n"
+        "from carpalspec.spectral import write_vtu\n"
+        "spec = solid_spectrum(icosphere(2), 5, edge_fraction=0.1)\n"
+        "try:\n"
+        "    write_vtu('solid.vtu', spec)\n"
+        "except OutputError as exc:\n"
+        "    print(exc, file=sys.stderr)\n"
+        "    sys.exit(1)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                          preexec_fn=_limited(20_000))  # fmt: skip
+    assert done.returncode == 1 and "cannot write solid.vtu" in done.stderr, done.stderr
+    assert (tmp_path / "solid.vtu").read_bytes() == b"the previous file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["solid.vtu"]  # no temporary left

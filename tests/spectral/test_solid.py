@@ -150,3 +150,25 @@ def test_unstructured_grid_in(ellipsoid):
     mixed = grid.merge(pv.Cube().triangulate().cast_to_unstructured_grid())
     with pytest.raises(TypeError, match="tetrahedra only"):
         solid_spectrum(tetrahedra=mixed, k=5)
+
+
+def test_write_vtu_opens_with_the_eigenfunctions_on_the_tetrahedra(ellipsoid, tmp_path):
+    pv = pytest.importorskip("pyvista")
+    from carpalspec.spectral import write_vtu
+
+    solid, spec = ellipsoid
+    hks = heat_kernel_signature(spec, [1.0, 2.0])
+    path = write_vtu(tmp_path / "solid.vtu", spec, signatures={"hks": hks})
+    grid = pv.read(path)
+    assert grid.n_points == solid.n_points and set(grid.cells_dict) == {pv.CellType.TETRA}
+    assert np.array_equal(grid.cells_dict[pv.CellType.TETRA], solid.tetrahedra)
+    assert np.array_equal(grid.point_data["phi_3"], spec.vectors[:, 2])
+    assert np.array_equal(grid.point_data["hks_2"], hks[:, 1])
+    assert grid.field_data["volume"][0] == spec.volume and str(grid.field_data["stiffness"][0]) == "tetrahedral"
+    with pytest.raises(ValueError, match=r"written as \.vtu"):
+        write_vtu(tmp_path / "solid.vtp", spec)
+    with pytest.raises(ValueError, match="not a solid's spectrum"):
+        write_vtu(tmp_path / "surface.vtu", spectrum(icosphere(2), 5))
+    with pytest.raises(ValueError, match="without eigenvectors"):
+        write_vtu(tmp_path / "novectors.vtu", solid_spectrum(tetrahedra=solid, k=3, vectors=False))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["solid.vtu"]  # nothing else written

@@ -99,7 +99,18 @@ def test_invariance_of_the_solid_through_its_tetrahedralisation(meshes, tmp_path
 
 def test_robustness_of_the_solid_and_its_cohort(meshes, tmp_path, capsys):
     out = tmp_path / "rob"
-    argv = ["robustness", meshes / "bone.stl", "-k", "4", "--reductions", "0.5", "--domain", "solid", "--tet-edge", "0.2"]
+    argv = [
+        "robustness",
+        meshes / "bone.stl",
+        "-k",
+        "4",
+        "--reductions",
+        "0.5",
+        "--domain",
+        "solid",
+        "--tet-edge",
+        "0.2",
+    ]
     code, _, err = run_cli([*argv, "-o", out], capsys)
     assert code == 0, err
     assert set(pd.read_csv(out / "robustness.csv").variant) == {"tetrahedral, consistent mass"}

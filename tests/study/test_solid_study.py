@@ -42,7 +42,9 @@ def test_study_of_solids(cohort_dir, tmp_path):
     lam = np.array([float(first[f"lambda_{i}"]) for i in range(1, 7)])
     volume = float(first["volume"])
     # The volume signature, and the same numbers as the API's solve of the same file.
-    assert np.allclose([float(first[f"gps_{i}"]) for i in range(1, 7)], 1 / np.sqrt(lam * volume ** (2 / 3)), rtol=1e-15)
+    assert np.allclose(
+        [float(first[f"gps_{i}"]) for i in range(1, 7)], 1 / np.sqrt(lam * volume ** (2 / 3)), rtol=1e-15
+    )
     mesh = load_mesh(cohort_dir / first["path"]) if not first["path"].startswith("/") else load_mesh(first["path"])
     direct = gps_signature(solid_spectrum(mesh, 6, edge_fraction=0.2))
     assert np.array_equal(lam, direct.eigenvalues) and volume == direct.volume

@@ -15,6 +15,8 @@ come from ``carpalspec operators`` on the nine bones of ``myo_sim`` (the pisifor
 two decimated copies of each.
 """
 
+import pandas as pd
+
 from carpalspec.phantoms import bone_phantom
 from carpalspec.sensitivity import mesh_operators, operator_grid, summarise, verdict
 from carpalspec.viz import plot_operators
@@ -34,8 +36,6 @@ print(verdict(summary, n_meshes=len(meshes), label_kind="two phantom shapes (SYN
 
 # %%
 # The four panels: median NMSE curves, eigenfunctions for 1%, separation, estimator shift.
-import pandas as pd
-
 nmse = pd.DataFrame(
     [{"mesh": m.name, "operator": op, "eigenfunctions": i, "nmse": x}
      for m, r in zip(meshes, results) for op, curve in r.nmse.items() for i, x in enumerate(curve, 1)]

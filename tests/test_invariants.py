@@ -148,7 +148,7 @@ SOLID_RUNS = {
     "gps": Recipe(("gps", "in/meshes", "-k", "5", *SOLID, "-o", "out/gps.csv")),
     "invariance": Recipe(("invariance", "in/meshes/a.stl", "-k", "5", *SOLID, "-o", "out/invariance.csv")),
     "robustness": Recipe(("robustness", "in/meshes/b.stl", "-k", "5", "--reductions", "0.5", *SOLID, "-o", "out/rob")),
-    "study": Recipe(("study", *STUDY, "--jobs", "1", *SOLID, "-o", "out/results"), synthetic=True),
+    "study": Recipe(("study", *STUDY, "--jobs", "1", *SOLID, "--no-figures", "-o", "out/results"), synthetic=True),
 }
 RUNS = {**{(c, "as given"): r for c, r in RECIPES.items()},
         **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)},

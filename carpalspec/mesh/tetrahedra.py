@@ -240,8 +240,9 @@ def _unique_points(P: np.ndarray):
 
 
 def _shape_problem(P: np.ndarray, T: np.ndarray) -> str:
-    if P.ndim != 2 or P.shape[1] != 3 or not np.issubdtype(P.dtype, np.number) or not len(P):
-        return f"points must be an (n, 3) array of numbers, got shape {P.shape} of {P.dtype}"
+    real = np.issubdtype(P.dtype, np.floating) or np.issubdtype(P.dtype, np.integer)  # not complex, not text
+    if P.ndim != 2 or P.shape[1] != 3 or not real or not len(P):
+        return f"points must be an (n, 3) array of real numbers, got shape {P.shape} of {P.dtype}"
     if T.ndim != 2 or T.shape[1] != 4 or not len(T) or not np.issubdtype(T.dtype, np.integer):
         return f"tetrahedra must be an (m, 4) integer array of point indices, got shape {T.shape} of {T.dtype}"
     if not np.all(np.isfinite(P)):

@@ -90,6 +90,7 @@ def test_sliver_is_noted():
         ("shape", r"tetrahedra must be an \(m, 4\) integer array"),
         ("float cells", r"tetrahedra must be an \(m, 4\) integer array"),
         ("points shape", r"points must be an \(n, 3\) array"),
+        ("complex points", r"points must be an \(n, 3\) array of real numbers"),
         ("nan", "1 points with non-finite coordinates"),
         ("index", r"point indices must be in \[0, 64\)"),
         ("negative index", r"point indices must be in \[0, 64\)"),
@@ -110,6 +111,8 @@ def test_bad_cells_are_refused_naming_the_mesh(damage, message):
         T = T.astype(float)
     elif damage == "points shape":
         P = P[:, :2]
+    elif damage == "complex points":
+        P = P + 1j
     elif damage == "nan":
         P = P.copy()
         P[5, 1] = np.nan

@@ -59,6 +59,11 @@ def test_study_of_solids(cohort_dir, tmp_path):
     run_study(cohort, tmp_path / "c", params=GpsParameters(k=6), options=QUICK, cache_dir=cache, figures=False,
               on_mesh=lambda d, t, r: seen.append(r))  # fmt: skip
     assert not any(r.cached for r in seen) and "volume" not in read(tmp_path / "c" / "gps.csv")[0]
+    seen.clear()  # another tetrahedralisation is another entry
+    coarser = GpsParameters(k=6, domain="solid", edge_fraction=0.3)
+    run_study(cohort, tmp_path / "d", params=coarser, options=QUICK, cache_dir=cache, figures=False,
+              on_mesh=lambda d, t, r: seen.append(r))  # fmt: skip
+    assert not any(r.cached for r in seen)
 
 
 def test_a_cohort_column_named_volume_is_refused_before_any_work(cohort_dir, tmp_path):

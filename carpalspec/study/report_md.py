@@ -322,14 +322,15 @@ def _left_right_section(stats, options) -> list[str]:
     lines = [
         "## Left vs right",
         "",
-        "Per bone and group, the smallest p over the coordinates of the Wilcoxon rank-sum "
-        "test (right and left as two samples, the paper's test) and of the Wilcoxon "
-        "signed-rank test (paired by subject), raw and Holm-adjusted over the coordinates, and "
-        "a paired sign-flip permutation test on the first "
-        f"{options.n_coordinates} coordinates. Each subject contributes both hands, so the "
-        "data are paired: the signed-rank test compares each bone with its own other side and "
-        "is not blurred by the differences between subjects. Per-coordinate results: "
-        "`left_right.csv`. 'No difference' is not shown by a large p: the last column counts the "
+        "Per bone and group, the paired tests, which carry the conclusion: the smallest p over the "
+        "coordinates of the Wilcoxon signed-rank test (each bone against its own other side), raw and "
+        "Holm-adjusted over the coordinates, and a paired sign-flip permutation test on the first "
+        f"{options.n_coordinates} coordinates. Each subject contributes both hands, so the data are "
+        "paired. The last two p columns are the paper's Wilcoxon rank-sum test, which treats right and "
+        "left as two independent samples: on paired sides it rejects far less often than its nominal "
+        "level when there is no difference (it is conservative), so it is shown only to compare with the "
+        "paper, never as evidence either way. Per-coordinate results: "
+        "`left_right.csv`. 'No difference' is not shown by a large p: the `equivalent` column counts the "
         f"coordinates (of the first {options.n_coordinates}) that a paired equivalence test (TOST) shows "
         f"within its margin at p < {options.alpha:g}: "
         + (
@@ -353,17 +354,17 @@ def _left_right_section(stats, options) -> list[str]:
             }
             for r in lr
         ],
-        ["bone", "group", "n_pairs", "rs", "rsh", "sr", "srh", "pp", "eq"],
+        ["bone", "group", "n_pairs", "sr", "srh", "pp", "eq", "rs", "rsh"],
         [
             "bone",
             "group",
             "pairs",
-            "rank-sum min p",
-            "Holm",
             "signed-rank min p",
             "Holm",
             "paired permutation p",
             "equivalent",
+            "paper's rank-sum min p (unpaired)",
+            "Holm",
         ],
     ) + [""]
     if options.dominance:

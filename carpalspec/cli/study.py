@@ -207,6 +207,13 @@ def _checked_before_any_work(args):
     """What can be checked before the first spectrum: the options together, the output, the noise
     table (returned), and whether the folder holds a run that stopped before its end."""
     _check_coordinates(args)
+    if args.covariates and args.primary not in (None, "adjusted"):
+        _usage_error(
+            f"--primary {args.primary}: with --covariates the primary test is the group effect adjusted for "
+            "them (adjusted); an unadjusted test of confounded groups answers another question"
+        )
+    if args.primary == "adjusted" and not args.covariates:
+        _usage_error("--primary adjusted tests the group effect adjusted for --covariates: give them")
     _refuse_output("-o", args.output, [], folder=True)
     noise = None
     if args.segmentation_noise:
@@ -281,7 +288,7 @@ def _study_options(args, cohort, synthetic: bool):
         continuous=args.continuous,
         dominance=args.dominance,
         statistic=args.statistic,
-        primary=args.primary,
+        primary=args.primary or ("adjusted" if args.covariates else OPTIONS.primary),
         classifier_permutations=args.classifier_permutations,
         seed=args.seed,
         local=args.local,
@@ -390,9 +397,9 @@ def _add_statistics_options(p) -> None:
     stats.add_argument(
         "--primary",
         choices=tuple(PRIMARY_TESTS),
-        default=OPTIONS.primary,
         help="Table 1's primary test, declared before the data: its p, Holm-adjusted across every bone and "
-        "side, is the study's answer; every other p is secondary (default %(default)s)",
+        f"side, is the study's answer; every other p is secondary (default {OPTIONS.primary}; with "
+        "--covariates the group effect adjusted for them, adjusted, and no other)",
     )
     stats.add_argument(
         "--statistic",

@@ -39,9 +39,12 @@ class StudyOptions:
         None: the bone's segmentation noise when it is given, else 1%.
     primary : {"standardized", "permutation", "shrinkage_hotelling", "hotelling"}
         Table 1's primary test, declared before the data are seen: its p, Holm-adjusted across
-        every bone and side, is the study's answer; every other p is secondary.
+        every bone and side, is the study's answer; every other p is secondary. With
+        ``covariates`` the primary test is the adjusted one whatever this says
+        (:func:`primary_test`).
     covariates : tuple of str
-        Demographics columns the group tests are adjusted for (two groups).
+        Demographics columns the group tests are adjusted for (two groups); they make the
+        Freedman-Lane test of the group effect adjusted for them the primary test.
     dominance : str, optional
         The column naming each subject's dominant hand: left/right adjusted for it.
     continuous : tuple of str
@@ -92,7 +95,28 @@ PRIMARY_TESTS = {
     "permutation": "permutation_p",  # the paper's (--statistic: mean distance or Hotelling)
     "shrinkage_hotelling": "shrinkage_hotelling_p",
     "hotelling": "manova_p",  # parametric: Hotelling's T^2 (two groups), Wilks (more)
+    "adjusted": "adjusted_p",  # Freedman-Lane, adjusted for the covariates (two groups): with covariates only
 }
+
+
+def primary_test(options: StudyOptions) -> str:
+    """The primary test a study's options declare: with covariates the adjusted one (an unadjusted
+    test of confounded groups answers another question), else ``options.primary``.
+
+    Parameters
+    ----------
+    options : StudyOptions
+
+    Returns
+    -------
+    str
+        A key of :data:`PRIMARY_TESTS`.
+    """
+    if options.covariates:
+        return "adjusted"
+    if options.primary == "adjusted":
+        raise ValueError("the adjusted primary test needs covariates (--covariates)")
+    return options.primary
 
 
 def _frame(rows):

@@ -229,8 +229,16 @@ def _table1_section(stats, options, figure) -> list[str]:
     lines = [
         "## Primary test",
         "",
-        f"Declared before the data (`--primary`): **{options.primary}** on the first {options.n_coordinates} "
-        f"coordinates. Its p, Holm-adjusted across all {len(primary)} bones and sides (one family: the "
+        (
+            "Declared before the data (`--covariates`): **the group effect "
+            f"adjusted for {md(', '.join(options.covariates))}** (Freedman-Lane: the residuals of the model "
+            "without the group permuted, the statistic the sum of the group coefficient's squared t) on the "
+            f"first {options.n_coordinates} coordinates; the unadjusted tests of Table 1 are secondary. Its p,"
+            if options.covariates
+            else f"Declared before the data (`--primary`): **{options.primary}** on the first "
+            f"{options.n_coordinates} coordinates. Its p,"
+        )
+        + f" Holm-adjusted across all {len(primary)} bones and sides (one family: the "
         "study), is the study's answer to 'do the groups differ?'; every other p in this report is "
         "secondary (descriptive, or a check of the primary).",
         "",

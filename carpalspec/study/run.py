@@ -32,7 +32,7 @@ from ..mesh import REPAIR_NOTABLE
 from ..provenance import package_versions
 from ..tables import coordinate_count
 from ..viz.figure import DEFAULT_DPI, FIGURE_FORMATS, MAX_DPI, MIN_DPI
-from .analysis import StudyOptions, group_names
+from .analysis import StudyOptions, group_names, primary_test
 from .batch import GpsParameters
 from .cache import usable_cache
 from .cohort import Cohort
@@ -154,7 +154,8 @@ def run_study(
     StudyBusyError
         When another study holds the folder.
     ValueError
-        For a figure format or dpi out of range, or a study of solids whose cohort has a column
+        For a figure format or dpi out of range, ``options.primary="adjusted"`` without covariates,
+        or a study of solids whose cohort has a column
         ``volume`` (the solids' own), before any work.
     """
     if not isinstance(cohort, Cohort):
@@ -164,6 +165,8 @@ def run_study(
         )
     output = Path(output)
     _check_figure_options(figure_formats, dpi)
+    # The primary test the study reports and records: with covariates the adjusted one.
+    options = dataclasses.replace(options, primary=primary_test(options))
     if params.domain == "solid" and any("volume" in row for row in cohort.rows):
         raise ValueError(
             f"{cohort.source}: a study of solids writes each bone's volume in the column 'volume'; "

@@ -13,7 +13,7 @@ import numpy as np
 from .. import stats
 from ..stats.power import cell_model, standardized_power, subjects_needed
 from ..tables import coordinate_count, gps_matrix, records
-from .analysis import PRIMARY_TESTS, StudyOptions, _by_group, _df2, _frame, _num, cells, group_names
+from .analysis import PRIMARY_TESTS, StudyOptions, _by_group, _df2, _frame, _num, cells, group_names, primary_test
 from .threads import ordered_map
 
 
@@ -85,7 +85,7 @@ def group_tests(rows, options: StudyOptions = StudyOptions(), *, on_cell=None, t
     finally:
         computed.close()
     _adjust(out, ("manova_p", "permutation_p", "raw_manova_p", "raw_permutation_p"))
-    _primary(out, options.primary, groups_present)
+    _primary(out, primary_test(options), groups_present)
     return _frame(out), _frame(list(curves.values()))
 
 
@@ -133,8 +133,16 @@ def _primary(out, primary: str, groups_present) -> None:
     """The declared test's p per cell, and Holm across every bone and side: one family, the study.
     The two-group tests (standardised, shrinkage Hotelling) are declared for two groups; a cell of
     more groups (``groups_present``, per cell) takes the paper's permutation test (between-group
-    statistic) in their place, and ``primary_test`` says so per cell."""
+    statistic) in their place, and ``primary_test`` says so per cell; the adjusted test has no
+    such stand-in (an unadjusted p would answer another question), so such a cell's primary p is
+    missing and its ``reason`` says why."""
     tests = [primary if g <= 2 or primary in TESTS_OF_GROUPS else "permutation" for g in groups_present]
+    if primary == "adjusted":
+        tests = [primary] * len(out)
+        for r, g in zip(out, groups_present):
+            if g > 2:
+                why = f"the primary test adjusted for the covariates takes two groups, this cell has {g}"
+                r["reason"] = "; ".join(filter(None, [r.get("reason", ""), why]))
     p = np.array([r.get(PRIMARY_TESTS[t], np.nan) for r, t in zip(out, tests)], dtype=float)
     for r, test, value, adjusted in zip(out, tests, p, stats.holm(p)):
         r.update(primary_test=test, primary_p=_num(value), primary_p_holm=_num(adjusted))

@@ -639,9 +639,22 @@ def test_covariates_adjust_the_group_tests(tmp_path, capsys):
     assert mancova(Y, group, age).df == (5, 1) and row["mancova_df2"] == 1
     report = (tmp_path / "a" / "report.md").read_text()
     assert "adjusted for age" in report and "at 1 error df: valid but weak" in report
+    # With covariates the study's answer is the adjusted test: primary p, record and report say so.
+    assert (study.table1["primary_test"] == "adjusted").all()
+    assert np.array_equal(study.table1["primary_p"], study.table1["adjusted_p"], equal_nan=True)
+    assert study.record["options"]["primary"] == "adjusted"
+    assert "**the group effect adjusted for age** (Freedman-Lane" in report
     with pytest.raises(SystemExit) as info:
         main(argv + ["--covariates", "height", "-o", str(tmp_path / "b")])
     assert info.value.code == 2 and "--covariates: no column 'height' in the cohort" in capsys.readouterr().err
+    for extra, message in (
+        (["--covariates", "age", "--primary", "standardized"], "--primary standardized: with --covariates the"),
+        (["--primary", "adjusted"], "--primary adjusted tests the group effect adjusted for --covariates"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            main(argv + extra + ["-o", str(tmp_path / "c")])
+        assert info.value.code == 2 and message in capsys.readouterr().err
+        assert not (tmp_path / "c").exists()
 
 
 def test_dominance_adjusts_left_right(cohort_dir, tmp_path, capsys):
@@ -846,3 +859,10 @@ def test_equivalence_margin_from_segmentation_noise():
     assert set(hamate["equivalence_margin_from"]) == {"0.01 of the mean"}
     given, _ = left_right(rows, StudyOptions(n_coordinates=3, equivalence_margin=0.2), noise)
     assert set(given["equivalence_margin_from"]) == {"0.2 of the mean"}
+
+
+def test_an_adjusted_primary_without_covariates_is_refused_before_any_work(cohort_dir, tmp_path):
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+    with pytest.raises(ValueError, match=r"the adjusted primary test needs covariates \(--covariates\)"):
+        run_study(cohort, tmp_path / "out", options=StudyOptions(primary="adjusted"))
+    assert not (tmp_path / "out").exists()

@@ -37,7 +37,8 @@ def test_the_primary_p_is_the_declared_tests_and_holm_spans_the_study(study):
     assert "## Table 1: group differences per bone and side (secondary)" in report
 
 
-@pytest.mark.parametrize("primary", sorted(PRIMARY_TESTS))
+# "adjusted" needs a study with covariates: tests/study/test_study.py::test_covariates_adjust_the_group_tests.
+@pytest.mark.parametrize("primary", sorted(set(PRIMARY_TESTS) - {"adjusted"}))
 def test_each_declared_test_is_the_primary(study, primary):
     from carpalspec.study.table1 import _primary
 

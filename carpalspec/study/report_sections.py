@@ -194,16 +194,19 @@ def _reviewer_section(t1, options: StudyOptions) -> list[str]:
     if not rows:
         return []
     n = options.n_coordinates
+    # Every number here is this study's: the error degrees of freedom of its own cells.
+    df = sorted({int(float(r["n"])) - n - 1 for r in rows if present(r.get("n"))})
+    span = (f"{df[0]}" if df[0] == df[-1] else f"{df[0]} to {df[-1]}") if df else "no"
     lines = [
         "## Methods a reviewer will ask about",
         "",
         "The tables above are the paper's tests. Beside them, on the same relabellings: ",
-        f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom; below "
-        f"{n} of them it is valid (an independent check found its size 4.4-5.4% at 2 error df) but weak "
-        "(power ~10% at 2 error df even for a Mahalanobis distance of 2): a large p there says little.",
+        f"- **Hotelling / MANOVA on {n} coordinates** has `n - {n} - 1` error degrees of freedom, {span} in "
+        "this study's cells. Its F test is exact under normality at any number of them, but with fewer error "
+        "degrees of freedom than coordinates it has little power: a large p there says little.",
         f"- **standardised**: the permutation test of the sum of the {n} coordinates' squared t values (each "
         "on the scale of its own within-group SD; the paper's mean distance weighs each coordinate by its "
-        "variance, of which GPS_1 carries the largest share, 32-57% on the phantom cells); "
+        "variance, so the coordinates of largest variance dominate it); "
         "**shrinkage Hotelling**: Hotelling's statistic with the Ledoit-Wolf shrunk correlation, "
         "well-posed at any n; both by permutation.",
         f"- **max-T**: the smallest per-coordinate p adjusted for the maximum over the {n} coordinates "

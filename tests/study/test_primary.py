@@ -105,3 +105,17 @@ def test_three_groups_take_the_permutation_test_as_primary():
     assert t1["primary_test"].tolist() == ["permutation"]
     np.testing.assert_array_equal(t1["primary_p"], t1["permutation_p"])
     assert np.isfinite(t1["primary_p"]).all()
+
+
+def test_the_reviewer_section_prints_this_studys_degrees_of_freedom_not_canned_numbers():
+    """Once it carried numbers from the phantom cohort into every study ("below 1 of them it is
+    valid", "32-57% on the phantom cells"); now its only numbers are the study's own."""
+    from carpalspec.study.analysis import StudyOptions
+    from carpalspec.study.report_sections import _reviewer_section
+
+    rows = [{"bone": "lunate", "side": s, "n": n, "standardized_p": 0.5} for s, n in (("right", 10), ("left", 8))]
+    text = "\n".join(_reviewer_section(rows, StudyOptions(n_coordinates=3)))
+    assert "error degrees of freedom, 4 to 6 in this study's cells" in text
+    assert "phantom" not in text and "independent check" not in text
+    one = "\n".join(_reviewer_section(rows[:1], StudyOptions(n_coordinates=1)))
+    assert "error degrees of freedom, 8 in this study's cells" in one and "below 1 of them" not in one

@@ -116,6 +116,10 @@ def _coordinate_row(bone, group, i: int, R, L, PR, PL, sr, margin: float, margin
         ),
         "mean_right_minus_left": _num(np.mean(PR[:, i] - PL[:, i])) if n_pairs else np.nan,
         "equivalence_margin": _num(margin),
+        # The margin in between-subject SDs of the right sides: what a reader can judge it by.
+        "equivalence_margin_sd": _num(margin / np.std(R[:, i], ddof=1))
+        if len(R) >= 2 and np.std(R[:, i]) > 0
+        else np.nan,
         "equivalence_margin_from": margin_from,
         "equivalence_p": _num(tost.p_value),
         "reason": "; ".join(x for x in (rs.reason, sr.reason) if x),

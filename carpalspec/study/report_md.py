@@ -325,6 +325,21 @@ def _size_section(stats, params, options, figure) -> list[str]:
     return lines
 
 
+def _margin_in_sds(per_coordinate, n: int) -> str:
+    """The equivalence margins of the first ``n`` coordinates in between-subject SDs, this study's range."""
+    sds = [
+        float(r["equivalence_margin_sd"])
+        for r in records(per_coordinate)
+        if int(r["coordinate"]) <= n and present(r.get("equivalence_margin_sd"))
+    ]
+    if not sds:
+        return ""
+    return (
+        f" In this study the margins are {min(sds):.2g}-{max(sds):.2g} between-subject SDs of the right sides "
+        "(`equivalence_margin_sd`): a margin of several SDs calls large differences equivalent."
+    )
+
+
 def _left_right_section(stats, options) -> list[str]:
     lr = records(stats.left_right_summary)
     lines = [
@@ -346,7 +361,8 @@ def _left_right_section(stats, options) -> list[str]:
             if options.equivalence_margin is not None
             else "the bone's segmentation noise where `--segmentation-noise` gives it, else +-1% of each "
             "coordinate's mean (`equivalence_margin_from` in `left_right.csv`)."
-        ),
+        )
+        + _margin_in_sds(stats.left_right, options.n_coordinates),
         "",
     ]
     lines += _md_table(

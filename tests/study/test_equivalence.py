@@ -44,3 +44,21 @@ def test_the_default_margin_keeps_the_level_at_the_margin(ratio):
     # At the phantom's ratio the margin is several standard errors wide and the TOST is at its level;
     # with noisier sides (a margin of 1-2 SE) it is conservative, as a TOST is: valid, and weak.
     assert rate >= 0.035 or ratio > 0.1, (margin_from, rate)
+
+
+def test_the_margin_is_reported_in_between_subject_sds(tmp_path):
+    """``equivalence_margin_sd`` is the margin over the right sides' SD, and the report gives its range."""
+    import numpy as np
+
+    from carpalspec import read_study
+    from carpalspec.cli import main
+
+    out = tmp_path / "out"
+    argv = ["study", "-q", "-o", str(out), "--no-cache", "--no-figures", "--subjects", "3", "--bones", "lunate"]
+    assert main([*argv, "--permutations", "50", "--classifier-permutations", "5"]) == 0
+    study = read_study(out)
+    row = study.left_right[(study.left_right["group"] == "all") & (study.left_right["coordinate"] == 2)].iloc[0]
+    right = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]["gps_2"].to_numpy(float)
+    assert row["equivalence_margin_sd"] == pytest.approx(row["equivalence_margin"] / np.std(right, ddof=1), rel=1e-12)
+    first = study.left_right[study.left_right["coordinate"] <= 17]["equivalence_margin_sd"]
+    assert f"the margins are {first.min():.2g}-{first.max():.2g} between-subject SDs" in (out / "report.md").read_text()

@@ -177,11 +177,6 @@ class Spectrum:
         return self.area if self.volume is None else self.volume
 
     @property
-    def size(self) -> float:
-        """What ``lambda`` is multiplied by to be scale-invariant: ``A``, or ``V^(2/3)`` for a solid."""
-        return self.area if self.volume is None else self.volume ** (2.0 / 3.0)
-
-    @property
     def operator(self) -> str:
         """``"isotropic"``, or the anisotropic operator's :attr:`~carpalspec.spectral.Anisotropy.label`."""
         return "isotropic" if self.anisotropy is None else self.anisotropy.label

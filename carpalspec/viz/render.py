@@ -130,6 +130,12 @@ def render_bone(
                 f"and a mesh of {mesh.n_vertices} vertices has at most {mesh.n_vertices - 1}: ask for fewer"
             )
         basis = eigenbasis(mesh, K=needed)
+    needed = max([1, *recon, *(i + 1 for i in modes)])
+    if needed > basis.K:  # name the panels that ask for more, not a k the caller never gave
+        raise ValueError(
+            f"{basis.mesh.name}: the panels need {needed} eigenfunctions (recon={tuple(recon)}, "
+            f"modes={tuple(modes)}), the basis holds {basis.K}: pass fewer, or an eigenbasis(mesh, K={needed})"
+        )
     for k in recon:
         basis._check_k(k)
     scalars = mode_scalars(basis, modes)

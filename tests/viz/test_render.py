@@ -129,3 +129,9 @@ def test_a_mesh_too_small_for_the_default_panels_is_told_which_panels_ask_for_wh
         render_bone(icosphere(1))
     assert "at most 41" in str(info.value) and "k must" not in str(info.value)
     assert render_bone(icosphere(1), recon=(5, 41), modes=(1,)).shape == (400, 1600, 3)  # at the limit: 4 panels
+    # A basis given with fewer eigenfunctions than the default panels need: the same sentence, not "k must".
+    from carpalspec.spectral import eigenbasis
+
+    with pytest.raises(ValueError, match=r"panels need 50 eigenfunctions .* the basis holds 30") as info:
+        render_bone(eigenbasis(icosphere(2), 30))
+    assert "k must" not in str(info.value)

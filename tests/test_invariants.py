@@ -218,15 +218,19 @@ def run_here(argv, root: Path, capsys) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
+# The child's own peak: VmHWM of its address space. Not getrusage's ru_maxrss, which Linux carries
+# across execve from the forking parent: under a parent of 1.2 GB a child that holds 10 MB reads 1.17 GB.
 CHILD = """
-import os, resource, sys
+import os, re, sys
 from carpalspec.cli import main
 try:
     code = main(sys.argv[1:])
 except SystemExit as exc:
     code = exc.code
+with open("/proc/self/status") as status:
+    peak = re.search(r"VmHWM:\\s+(\\d+) kB", status.read()).group(1)
 with open(os.environ["CARPALSPEC_TEST_RSS"], "w") as f:
-    f.write(str(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss))
+    f.write(peak)
 sys.exit(code)
 """
 

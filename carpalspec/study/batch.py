@@ -155,7 +155,7 @@ class MeshGps:
         return self.eigenvalues is not None
 
     def table_row(self) -> dict:
-        """The ``gps.csv`` row: cohort columns, vertex count, area (a solid's volume), eigenvalues, GPS, raw GPS."""
+        """The ``gps.csv`` row: cohort columns, vertex count, area (and a solid's volume), eigenvalues, GPS, raw GPS."""
         size = self.area if self.volume is None else self.volume ** (2.0 / 3.0)
         sig = Signature(gps_values(self.eigenvalues, size), self.eigenvalues, self.area, volume=self.volume)
         values = signature_row(sig)

@@ -145,7 +145,7 @@ def on_phantoms(recipe: Recipe) -> Recipe | None:
 # The solid domain's runs: each surface tetrahedralised (coarsely, for the suite's time) and solved.
 SOLID = ("--domain", "solid", "--tet-edge", "0.2")
 SOLID_RUNS = {
-    "gps": Recipe(("gps", "in/meshes", "-k", "5", *SOLID, "-o", "out/gps.csv")),
+    "gps": Recipe(("gps", "in/meshes", "-k", "5", *SOLID, "-o", "out/gps.csv", "--write-vtp", "out/vtp")),
     "invariance": Recipe(("invariance", "in/meshes/a.stl", "-k", "5", *SOLID, "-o", "out/invariance.csv")),
     "robustness": Recipe(("robustness", "in/meshes/b.stl", "-k", "5", "--reductions", "0.5", *SOLID, "-o", "out/rob")),
     "study": Recipe(("study", *STUDY, "--jobs", "1", *SOLID, "--no-figures", "-o", "out/results"), synthetic=True),
@@ -270,7 +270,7 @@ def marked(path: Path) -> bool:
             return image.text.get("Description") == SYNTHETIC_MARK
     if suffix in (".pdf", ".svg"):
         return SYNTHETIC_MARK.encode() in data
-    if suffix == ".vtp":
+    if suffix in (".vtp", ".vtu"):
         return b'Name="synthetic"' in data
     if suffix in (".ply", ".stl", ".vtk", ".obj"):
         return b"SYNTHETIC" in data[:1024]

@@ -25,7 +25,11 @@ def _compute(args, path: Path):
     """One mesh's spectrum (and its ``.vtp``): in a worker process with ``--jobs``."""
     mesh = _load(args, path)
     spec = _spectrum_function(args, boundary=args.boundary)(mesh, args.k, vectors=bool(args.write_vtp))
-    if args.write_vtp:
+    if args.write_vtp and spec.tetrahedra is not None:  # a solid's eigenfunctions live on its tetrahedra
+        from ..spectral.export import write_vtu
+
+        write_vtu(Path(args.write_vtp) / f"{args.vtp_names[path]}.vtu", spec)
+    elif args.write_vtp:
         spec.write_vtp(Path(args.write_vtp) / f"{args.vtp_names[path]}.vtp", mesh)
     return spec
 
@@ -37,7 +41,8 @@ def run(args) -> int:
     args.vtp_names = _output_names(files)
     if args.write_vtp:
         _refuse_output("--write-vtp", args.write_vtp, files, folder=True)
-        targets = [Path(args.write_vtp) / f"{n}.vtp" for n in args.vtp_names.values()]
+        suffix = ".vtu" if args.domain == "solid" else ".vtp"
+        targets = [Path(args.write_vtp) / f"{n}{suffix}" for n in args.vtp_names.values()]
         _refuse_overwriting("--write-vtp", targets, files)
     for outcome in mesh_outcomes(args, files, _compute):
         if not outcome.ok:
@@ -76,6 +81,10 @@ def add_options(p) -> None:
     add_output(p, "gps.csv", folder=False, what="one row per mesh, .csv or .npz")
     add_boundary(p)
     add_domain(p)
-    add_write_vtp(p, "<name>.vtp: each mesh with point arrays phi_1..k and gps_embedding_1..k")
+    add_write_vtp(
+        p,
+        "<name>.vtp: each mesh with point arrays phi_1..k and gps_embedding_1..k "
+        "(with --domain solid <name>.vtu: the tetrahedra with them)",
+    )
     add_jobs(p)
     p.set_defaults(func=run)

@@ -493,8 +493,6 @@ def check_domain(parser, args) -> None:
                 "--domain solid has one operator (tetrahedral stiffness, consistent mass, Neumann): "
                 f"{option} {value} does not apply"
             )
-    if getattr(args, "write_vtp", None):
-        parser.error("--write-vtp writes eigenfunctions on the surface's vertices: it needs --domain surface")
     if getattr(args, "local", False):
         parser.error("--local maps the surfaces' eigenfunctions vertex by vertex: it needs --domain surface")
     if importlib.util.find_spec("gmsh") is None:

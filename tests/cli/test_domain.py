@@ -60,13 +60,12 @@ def test_a_table_of_solids_without_volumes_is_refused(meshes, tmp_path, capsys):
         (["--stiffness", "intrinsic_delaunay"], "--stiffness intrinsic_delaunay does not apply"),
         (["--mass", "voronoi"], "--mass voronoi does not apply"),
         (["--boundary", "dirichlet"], "--boundary dirichlet does not apply"),
-        (["--write-vtp", "vtp"], "--write-vtp writes eigenfunctions on the surface's vertices"),
     ],
 )
 def test_surface_options_are_refused_with_the_solid(meshes, tmp_path, capsys, options, message):
     code, _, err = run_cli(["gps", meshes, "--domain", "solid", *options, "-o", tmp_path / "out" / "gps.csv"], capsys)
     assert code == 2 and message in err
-    assert not (tmp_path / "out").exists() and not (tmp_path / "vtp").exists()
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("command", ["gps", "invariance"])
@@ -120,3 +119,16 @@ def test_robustness_of_the_solid_and_its_cohort(meshes, tmp_path, capsys):
     code, _, err = run_cli([*argv, "--cohort", surfaces, "-o", tmp_path / "rob2"], capsys)
     assert code == 2 and "holds surfaces' signatures: with --domain solid it must hold solids'" in err
     assert not (tmp_path / "rob2").exists()
+
+
+def test_write_vtp_of_solids_writes_their_tetrahedra(meshes, tmp_path, capsys):
+    pv = pytest.importorskip("pyvista")
+    argv = ["gps", meshes / "bone.stl", "-k", "4", "--domain", "solid", "--tet-edge", "0.2"]
+    code, _, err = run_cli([*argv, "-o", tmp_path / "gps.csv", "--write-vtp", tmp_path / "vtp"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "vtp").iterdir()) == ["bone.vtu"]
+    grid = pv.read(tmp_path / "vtp" / "bone.vtu")
+    direct = solid_spectrum(load_mesh(meshes / "bone.stl"), 4, edge_fraction=0.2)
+    assert set(grid.cells_dict) == {pv.CellType.TETRA} and grid.n_points == len(direct.points)
+    assert np.array_equal(grid.point_data["phi_2"], direct.vectors[:, 1])
+    assert grid.field_data["volume"][0] == direct.volume

@@ -451,7 +451,6 @@ def add_operator(p):
 
 def add_domain(p):
     """``--domain``: the spectrum of the bone's surface or of its solid (:func:`check_domain`)."""
-    from ..mesh.tetrahedra import EDGE_FRACTION
     from ..spectral.domain import DOMAINS
 
     p.add_argument(
@@ -465,10 +464,10 @@ def add_domain(p):
     p.add_argument(
         "--tet-edge",
         type=lambda t: _number(t, float, 0.002, 0.5),
-        default=EDGE_FRACTION,
         metavar="FRACTION",
+        # The default is set by check_domain: importing the tetrahedra here would cost every --help 0.3 s.
         help="--domain solid: the largest edge inside, as a fraction of each surface's bounding-box diagonal, "
-        "in [0.002, 0.5] (default %(default).4g: the 30th eigenvalue within 1%% of a finer mesh's)",
+        "in [0.002, 0.5] (default 1/80 = 0.0125: the 30th eigenvalue within 1%% of a finer mesh's)",
     )
 
 
@@ -477,9 +476,13 @@ def check_domain(parser, args) -> None:
     import importlib.util
 
     if getattr(args, "domain", "surface") != "solid":
-        if getattr(args, "tet_edge", None) not in (None, parser.get_default("tet_edge")):
+        if getattr(args, "tet_edge", None) is not None:
             parser.error("--tet-edge sets the tetrahedra of --domain solid")
         return
+    if getattr(args, "tet_edge", None) is None:
+        from ..mesh.tetrahedra import EDGE_FRACTION
+
+        args.tet_edge = EDGE_FRACTION
     surface_only = {
         "--operator": ("operator", "isotropic"),
         "--stiffness": ("stiffness", "cotan"),

@@ -173,7 +173,7 @@ def check_tetrahedra(points, tetrahedra, name: str = "tetrahedra") -> TetMesh:
         raise MeshDefectError(name, (shape,), repairable=False)
     P, T = np.array(P, dtype=np.float64), np.array(T, dtype=np.int64)
     notes = []
-    unique_points, _, merge, _ = _unique_points(P)
+    unique_points, merge = _unique_points(P)
     if len(unique_points) < len(P):
         notes.append(f"{len(P) - len(unique_points)} coincident points merged")
         P, T = unique_points, merge[T]
@@ -221,7 +221,8 @@ def check_tetrahedra(points, tetrahedra, name: str = "tetrahedra") -> TetMesh:
 
 
 def _unique_points(P: np.ndarray):
-    """Unique rows of a float array (exact equality), with ``(rows, first, inverse, counts)``.
+    """``(rows, inverse)``: the distinct rows of a float array (exact equality) in their order of
+    first occurrence, and the distinct row of each row.
 
     Parameters
     ----------
@@ -229,14 +230,14 @@ def _unique_points(P: np.ndarray):
 
     Returns
     -------
-    rows, first, inverse, counts
-        As :func:`unique_rows`, the rows in their order of first occurrence.
+    rows : (u, 3) float64
+    inverse : (n,) int64
     """
-    _, first, inverse, counts = np.unique(P, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    _, first, inverse = np.unique(P, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first)  # keep the points' own order
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    return P[first[order]], first[order], rank[inverse.reshape(-1)], counts[order]
+    return P[first[order]], rank[inverse.reshape(-1)]
 
 
 def _shape_problem(P: np.ndarray, T: np.ndarray) -> str:

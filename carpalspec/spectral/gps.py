@@ -70,7 +70,23 @@ class Signature:
     @property
     def size(self) -> float:
         """What the eigenvalues are multiplied by to be scale-invariant: ``A``, a solid's ``V^(2/3)``."""
-        return self.area if self.volume is None else self.volume ** (2.0 / 3.0)
+        return normalising_size(self.area, self.volume)
+
+
+def normalising_size(area: float, volume: float | None = None) -> float:
+    """What eigenvalues are multiplied by to be scale-invariant: the area ``A`` of a surface, or
+    ``V^(2/3)`` of a solid (``volume`` given).
+
+    Parameters
+    ----------
+    area : float, [length units]**2
+    volume : float or None, [length units]**3
+
+    Returns
+    -------
+    float, [length units]**2
+    """
+    return area if volume is None else volume ** (2.0 / 3.0)
 
 
 def gps_values(eigenvalues, area: float, normalize: bool = True) -> np.ndarray:
@@ -112,7 +128,7 @@ def gps_signature(spec: Spectrum, *, normalize: bool = True) -> Signature:
     lam = np.asarray(spec.values, dtype=np.float64)
     volume = getattr(spec, "volume", None)
     return Signature(
-        gps_values(lam, spec.area if volume is None else volume ** (2.0 / 3.0), normalize),
+        gps_values(lam, normalising_size(spec.area, volume), normalize),
         lam,
         spec.area,
         normalize,

@@ -13,7 +13,7 @@ import numpy as np
 from .._files import SYNTHETIC_COLUMN, atomic_write, read_regular, synthetic_output, write_csv
 from ..provenance import package_versions
 from ..tables import OPERATOR_FIELDS, signature_columns
-from .gps import Signature, gps_values
+from .gps import Signature, gps_values, normalising_size
 
 
 def signature_row(sig: Signature) -> dict:
@@ -183,9 +183,16 @@ def load_signatures(path, *, normalize: bool = True) -> list[Signature]:
     out = []
     for i, (name, area, lam) in enumerate(zip(names, areas, lams)):
         volume = None if volumes is None else float(volumes[i])
-        size = area if volume is None else volume ** (2.0 / 3.0)
         out.append(
-            Signature(gps_values(lam, size, normalize), lam, float(area), normalize, str(name), **labels, volume=volume)
+            Signature(
+                gps_values(lam, normalising_size(area, volume), normalize),
+                lam,
+                float(area),
+                normalize,
+                str(name),
+                **labels,
+                volume=volume,
+            )
         )
     return out
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from ..mesh.tetrahedra import EDGE_FRACTION, TetMesh, check_tetrahedra, tetrahedralize
+from ..mesh.tetrahedra import EDGE_FRACTION, TetMesh, boundary_faces, check_tetrahedra, tetrahedralize
 from .eigen import DEFAULT_TOL, Spectrum, eigensolve
 
 log = logging.getLogger(__name__)
@@ -162,11 +162,10 @@ def solid_spectrum(
         mass_label="full",
         threads=threads,
     )
-    surface = solid.boundary()
     log.info("%s: %d solid eigenpairs in %.2f s (%s)", solid.name, k, time.perf_counter() - start, spec.backend)
     return dataclasses.replace(
         spec,
-        area=float(face_areas(surface.vertices, surface.faces).sum()),
+        area=float(face_areas(solid.points, boundary_faces(solid.tetrahedra)).sum()),
         volume=volume,
         points=solid.points,
         tetrahedra=solid.tetrahedra,

@@ -32,7 +32,7 @@ from ..io import load_mesh, mesh_file_bytes
 from ..mesh.tetrahedra import EDGE_FRACTION
 from ..spectral.anisotropy import Anisotropy
 from ..spectral.eigen import DEFAULT_TOL
-from ..spectral.gps import Signature, gps_values
+from ..spectral.gps import Signature, gps_values, normalising_size
 from ..spectral.signature_files import signature_row
 from ..volumes import DEFAULT_TARGET_VERTICES, label_file_surface, volume_files
 from .cache import read_entry, row_cache_entry, row_label, store
@@ -156,7 +156,7 @@ class MeshGps:
 
     def table_row(self) -> dict:
         """The ``gps.csv`` row: cohort columns, vertex count, area (and a solid's volume), eigenvalues, GPS, raw GPS."""
-        size = self.area if self.volume is None else self.volume ** (2.0 / 3.0)
+        size = normalising_size(self.area, self.volume)
         sig = Signature(gps_values(self.eigenvalues, size), self.eigenvalues, self.area, volume=self.volume)
         values = signature_row(sig)
         del values["mesh"]

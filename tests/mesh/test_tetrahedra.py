@@ -71,6 +71,7 @@ def test_repairs_say_what_they_did_and_keep_the_spectrum(damage, note):
     solid = check_tetrahedra(P, T, "damaged")
     assert any(__import__("re").search(note, n) for n in solid.notes), solid.notes
     assert np.all(cell_volumes(solid.points, solid.tetrahedra) > 0)
+    # The same operator assembled in another order, solved at tol 1e-12: rounding, far below 1e-10.
     assert np.allclose(spectrum_of(solid.points, solid.tetrahedra), reference, rtol=1e-10)
 
 
@@ -159,6 +160,7 @@ def test_closed_surface_is_filled_keeping_its_triangles_and_deterministic():
     first = tetrahedralize(sphere, edge_fraction=0.1)
     again = tetrahedralize(sphere, edge_fraction=0.1)
     assert np.array_equal(first.points, again.points) and np.array_equal(first.tetrahedra, again.tetrahedra)
+    # Cell volumes summed against the divergence theorem on the same triangles: rounding only.
     assert first.volume == pytest.approx(enclosed_volume(sphere), rel=1e-12)
     # The boundary is the surface's own triangles (gmsh keeps the input points first).
     surface = {tuple(sorted(f)) for f in np.asarray(sphere.faces)}

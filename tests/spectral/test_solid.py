@@ -75,6 +75,7 @@ def test_operator_identities():
     P, T = cube_ball(6, axes=(1.0, 1.3, 1.7))
     solid = check_tetrahedra(P, T)
     K, M, volume = tetrahedral_operators(solid.points, solid.tetrahedra)
+    # Tolerances: sums of a few hundred products in double precision, each ~1e-16 relative.
     ones = np.ones(solid.n_points)
     scale = abs(K).sum(axis=1).max()
     assert np.abs(K @ ones).max() <= 1e-13 * scale  # constants are in the null space
@@ -100,7 +101,7 @@ def test_rigid_motion_and_scaling_are_exact(ellipsoid):
         moved = s * solid.points @ R.T + np.array([12.0, -3.0, 40.0])
         spec = solid_spectrum(tetrahedra=(moved, solid.tetrahedra), k=12, tol=1e-12)
         assert np.abs(spec.values * s**2 / base.values - 1).max() <= EXACT_RTOL
-        assert spec.volume == pytest.approx(base.volume * s**3, rel=1e-12)
+        assert spec.volume == pytest.approx(base.volume * s**3, rel=1e-12)  # a sum of 3k cell volumes, rounded
         scaled = spec.values * spec.volume ** (2 / 3)  # lambda V^(2/3): exactly scale-invariant
         assert np.abs(scaled / (base.values * base.volume ** (2 / 3)) - 1).max() <= EXACT_RTOL
         assert np.abs(gps_signature(spec).values / gps_signature(base).values - 1).max() <= EXACT_RTOL
@@ -116,6 +117,7 @@ def test_volume_signature_and_its_provenance(ellipsoid):
     assert spec.domain == "solid" and spec.stiffness == "tetrahedral" and spec.volume == pytest.approx(solid.volume)
     assert spec.points is solid.points and spec.tetrahedra is solid.tetrahedra
     signature = gps_signature(spec)
+    # The same formula, evaluated once more: equal to the last bit or two.
     assert np.allclose(signature.values, 1 / np.sqrt(spec.values * spec.volume ** (2 / 3)), rtol=1e-15)
     assert signature.volume == spec.volume
     assert np.allclose(shapedna(spec, "volume"), spec.values * spec.volume ** (2 / 3), rtol=1e-15)
@@ -130,7 +132,7 @@ def test_heat_kernel_of_a_solid_holds_its_constant_mode(ellipsoid):
     assert np.allclose(late, 1.0 / spec.volume, rtol=1e-12)  # the solid's constant mode is 1/sqrt(V), not 1/sqrt(A)
     t = 0.5 / spec.values[0]
     direct = 1.0 / spec.volume + np.square(spec.vectors) @ np.exp(-spec.values * t)
-    assert np.allclose(heat_kernel_signature(spec, [t])[:, 0], direct, rtol=1e-14)
+    assert np.allclose(heat_kernel_signature(spec, [t])[:, 0], direct, rtol=1e-14)  # the same sum in another order
 
 
 def test_needs_a_surface_or_tetrahedra():

@@ -27,7 +27,7 @@ def test_volume_is_the_voxels_and_cells_are_positive_under_a_mirroring_affine():
     assert not any("inverted" in n for n in solid.notes)  # oriented by construction, not repaired
     assert any("1 specks dropped" in n for n in solid.notes)
     voxels = int(labels.sum()) - 1
-    assert solid.volume == pytest.approx(voxels * 0.4**3, rel=1e-12)
+    assert solid.volume == pytest.approx(voxels * 0.4**3, rel=1e-12)  # 6 cells per voxel, summed: rounding only
     assert solid.n_cells == 6 * voxels
 
 

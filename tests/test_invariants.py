@@ -150,7 +150,11 @@ SOLID_RUNS = {
     "robustness": Recipe(("robustness", "in/meshes/b.stl", "-k", "5", "--reductions", "0.5", *SOLID, "-o", "out/rob")),
     "study": Recipe(("study", *STUDY, "--jobs", "1", *SOLID, "--no-figures", "-o", "out/results"), synthetic=True),
 }
+# The study's maps on the bone and shape models (every kind of file under local/), kept small.
+LOCAL = ("--local", "--local-permutations", "19", "--shape-modes", "1", "--no-figures")
+LOCAL_RUN = Recipe(("study", *STUDY, "--jobs", "1", *LOCAL, "-o", "out/results"), synthetic=True)
 RUNS = {**{(c, "as given"): r for c, r in RECIPES.items()},
+        ("study", "local"): LOCAL_RUN,
         **{(c, "on phantoms"): on_phantoms(r) for c, r in RECIPES.items() if on_phantoms(r)},
         **{(c, "solid"): r for c, r in SOLID_RUNS.items()},
         **{(c, "solid on phantoms"): on_phantoms(r) for c, r in SOLID_RUNS.items() if on_phantoms(r)}}  # fmt: skip

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import sys
@@ -38,6 +39,7 @@ from .options import (
 )
 
 OPTIONS = StudyOptions()  # the library's defaults, shown and used by the options
+MAX_SHAPE_MODES = 10  # modes drawn per cell: each is five meshes and a row of the strip
 MAX_PHANTOM_SUBJECTS = 500  # 18 meshes a subject: 18,000 phantoms, hours of spectra and 10 GB of files
 
 
@@ -214,6 +216,10 @@ def _checked_before_any_work(args):
         )
     if args.primary == "adjusted" and not args.covariates:
         _usage_error("--primary adjusted tests the group effect adjusted for --covariates: give them")
+    if args.shape_modes is not None and not args.local:
+        _usage_error("--shape-modes draws the shape modes of --local's correspondence: give --local")
+    if args.joint_space and not args.local:
+        _usage_error("--joint-space maps the joint space through --local's correspondence: give --local")
     _refuse_output("-o", args.output, [], folder=True)
     noise = None
     if args.segmentation_noise:
@@ -293,6 +299,8 @@ def _study_options(args, cohort, synthetic: bool):
         seed=args.seed,
         local=args.local,
         local_permutations=args.local_permutations,
+        shape_modes=OPTIONS.shape_modes if args.shape_modes is None else args.shape_modes,
+        joint_space=args.joint_space or (),
         prealign=args.prealign or ("none" if synthetic else "axes"),
     )
     return options
@@ -456,6 +464,20 @@ def _add_statistics_options(p) -> None:
     )
 
 
+def _bone_pairs(text: str) -> tuple:
+    """``A:B[,C:D]``: pairs of two different bones."""
+    pairs = []
+    for item in text.split(","):
+        first, colon, second = item.partition(":")
+        if not colon:
+            raise argparse.ArgumentTypeError(f"{item!r} is not a pair of bones A:B")
+        pair = (_bone_list(first)[0] if first.strip() else "", _bone_list(second)[0] if second.strip() else "")
+        if not all(pair) or pair[0] == pair[1]:
+            raise argparse.ArgumentTypeError(f"{item!r}: give two different bones, as scaphoid:lunate")
+        pairs.append(pair)
+    return tuple(dict.fromkeys(pairs))
+
+
 def _add_local_options(p) -> None:
     where = p.add_argument_group("where on the bone")
     where.add_argument(
@@ -469,6 +491,20 @@ def _add_local_options(p) -> None:
         type=_at_least(19, MAX_PERMUTATIONS),
         default=OPTIONS.local_permutations,
         help="relabellings of the per-vertex tests, >= 19 (default %(default)s)",
+    )
+    where.add_argument(
+        "--shape-modes",
+        type=_at_least(0, MAX_SHAPE_MODES),
+        metavar="N",
+        help="with --local: the first N shape modes written as meshes at -2..+2 SD and drawn per bone "
+        f"and side, 0 to {MAX_SHAPE_MODES} (default {OPTIONS.shape_modes}; 0: the modes' tables only)",
+    )
+    where.add_argument(
+        "--joint-space",
+        type=_bone_pairs,
+        metavar="A:B[,C:D]",
+        help="with --local: the distance from each vertex of bone A to bone B of the same subject and side "
+        "(their meshes in one frame, as segmented), mapped and tested between the groups, e.g. scaphoid:lunate",
     )
     where.add_argument(
         "--prealign",

@@ -48,8 +48,23 @@ def covariate_matrix(columns) -> np.ndarray:
     return np.hstack(blocks) if blocks else np.zeros((0, 0))
 
 
-def _group_t(Y, design, column: int):
-    """t of one design column's coefficient in the OLS fit of every column of ``Y`` (..., n, p)."""
+def coefficient_t(Y, design, column: int):
+    """The t of one design column's coefficient in the OLS fit of every column of ``Y``.
+
+    Parameters
+    ----------
+    Y : (..., n, p) float array
+        ``p`` responses of ``n`` subjects (a leading batch of data sets allowed).
+    design : (n, q) float array
+        Of full column rank.
+    column : int
+        The coefficient's column of ``design``.
+
+    Returns
+    -------
+    (..., p) float array
+        NaN where a response is fitted exactly.
+    """
     inverse = np.linalg.inv(design.T @ design)
     beta = np.einsum("qn,...np->...qp", inverse @ design.T, Y)
     residual = Y - np.einsum("nq,...qp->...np", design, beta)
@@ -97,13 +112,13 @@ def freedman_lane(
         return _not_computable(method, "the group is a function of the covariates (or a covariate is constant)")
     fitted = reduced @ np.linalg.lstsq(reduced, Y, rcond=None)[0]
     residual = Y - fitted
-    observed = float(np.nansum(_group_t(Y, full, 1) ** 2))
+    observed = float(np.nansum(coefficient_t(Y, full, 1) ** 2))
     rng = np.random.default_rng(seed)
     hits = 0
     for start in range(0, n_permutations, 2000):
         m = min(2000, n_permutations - start)
         order = rng.permuted(np.broadcast_to(np.arange(n), (m, n)), axis=1)
-        stat = np.nansum(_group_t(fitted + residual[order], full, 1) ** 2, axis=1)
+        stat = np.nansum(coefficient_t(fitted + residual[order], full, 1) ** 2, axis=1)
         hits += int(np.sum(stat >= observed * _TIES))
     return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method)
 

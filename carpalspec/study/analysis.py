@@ -55,6 +55,11 @@ class StudyOptions:
         The per-vertex maps and mean bones (:mod:`carpalspec.study.local`).
     local_permutations : int
         Relabellings of the per-vertex tests (all when there are fewer).
+    shape_modes : int
+        With ``local``: the shape modes written as meshes and drawn per cell (0: the tables only).
+    joint_space : tuple of (str, str)
+        With ``local``: bone pairs ``(A, B)`` whose joint space (each vertex of A to the surface of B of
+        the same subject and side) is mapped and tested.
     prealign : {"axes", "none"}
         Of the correspondences: principal axes, or none (the meshes share a frame).
     statistic : {"mean_distance", "hotelling"}
@@ -82,6 +87,8 @@ class StudyOptions:
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     local: bool = False  # the per-vertex maps and mean bones (carpalspec.study.local)
     local_permutations: int = 1000  # relabellings of the per-vertex tests (all when there are fewer)
+    shape_modes: int = 3  # with local: the shape modes written as meshes and drawn per cell (0: tables only)
+    joint_space: tuple = ()  # with local: (bone, bone) pairs whose joint space is mapped and tested
     prealign: str = "axes"  # of the correspondences: principal axes, or "none" (meshes share a frame)
     statistic: str = "mean_distance"  # of the two-group permutation test, or "hotelling"
     classifier_permutations: int = 100

@@ -59,6 +59,10 @@ FILES = (
     StudyFile("distance_matrices/", "tables"),
     *(StudyFile(f"{stem}.{suffix}", "figures") for stem in FIGURES for suffix in FIGURE_FORMATS),
     StudyFile("local/", "local"),
+    StudyFile("local/shape_modes.csv", "local", "shape_modes"),
+    StudyFile("local/shape_scores.csv", "local", "shape_scores"),
+    StudyFile("local/model_quality.csv", "local", "model_quality"),
+    StudyFile("local/discriminant.csv", "local", "discriminant"),
     StudyFile("study.json", "report"),
     StudyFile("report.html", "report"),
     StudyFile("report.md", "report"),
@@ -112,7 +116,8 @@ def output_lock(output: Path):
 
 
 _TEXT_COLUMNS = {
-    c: str for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error", "changes")
+    c: str
+    for c in ("path", "mesh", "subject", "group", "side", "bone", "groups", "reason", "error", "changes", "space")
 }
 
 
@@ -137,6 +142,11 @@ class StudyTables:
         With ``--segmentation-noise``: noise against the spread per coordinate.
     association : DataFrame or None
         With ``--continuous``: each variable's association with the GPS.
+    shape_modes, shape_scores, model_quality, discriminant : DataFrame or None
+        With ``--local``: per bone, side, space (``shape``: size removed, ``form``: size kept, ``gps``)
+        and mode its variance and share; each subject's scores; per number of modes the model's
+        compactness, generalisation and specificity (:mod:`carpalspec.study.shape_models`); each
+        subject's cross-validated projection on the groups' discriminant (:mod:`carpalspec.study.differences`).
     distance_matrices : dict
         ``(bone, side)`` to a DataFrame of distances, indexed and labelled by subject.
     record : dict
@@ -156,6 +166,10 @@ class StudyTables:
     p_curves: object  # permutation p for every number of leading coordinates, per bone and side
     segmentation_noise: object  # with --segmentation-noise: noise against spread per coordinate
     association: object  # with --continuous: each variable's association with the GPS
+    shape_modes: object  # with --local: variance of each mode per bone, side and space
+    shape_scores: object  # with --local: each subject's score on each mode
+    model_quality: object  # with --local: compactness, generalisation, specificity per number of modes
+    discriminant: object  # with --local: each subject's cross-validated projection on the discriminant
     distance_matrices: dict  # (bone, side) -> DataFrame of distances, indexed and labelled by subject
     record: dict  # study.json: parameters, options, versions, command, notes
 

@@ -36,12 +36,14 @@ LOCAL_DIR = "local"
 class LocalCell:
     """One bone and side on its mean bone: ``shape`` (size removed) and ``sized`` (size kept) mean
     shapes, ``displacement`` (n, m) normal displacement (size removed, mm at the mean size) and
-    ``sized_displacement``; ``tests`` on the size-removed one; ``matches`` per subject;
+    ``sized_displacement``; ``positions`` (n, m, 3) each subject's corresponded points in its own frame;
+    ``tests`` on the size-removed one; ``matches`` per subject;
     ``resolution`` (mm) the pipeline's own reproducibility on the mean bone
     (:func:`~carpalspec.correspondence.local.pipeline_resolution`) and ``subject_sd`` (mm) the median
     over the vertices of the subjects' within-group SD of the displacement;
     ``within_resolution_area`` (mm^2) the significant area where the groups' mean difference is
-    within that resolution."""
+    within that resolution; ``space`` the frame its meshes share ("RAS", "LPS" or "" when not one),
+    which the superimposition keeps the orientation of, so its meshes are written with it."""
 
     bone: str
     side: str
@@ -50,6 +52,7 @@ class LocalCell:
     subjects: tuple
     subject_groups: tuple
     faces: np.ndarray
+    positions: np.ndarray
     shape: MeanShape
     sized: MeanShape
     displacement: np.ndarray
@@ -65,6 +68,7 @@ class LocalCell:
     resolution: float
     subject_sd: float
     within_resolution_area: float
+    space: str = ""
 
 
 def template_index(G: np.ndarray) -> int:
@@ -86,8 +90,7 @@ def local_cell(
     """The maps of one cell: ``rows`` its gps.csv rows (one bone and side), ``groups`` the two
     group names compared (second minus first)."""
     meshes = [study_mesh(r, params)[0] for r in rows]
-    G = np.array([[float(r[f"gps_{i}"]) for i in range(1, n_coordinates + 1)] for r in rows])
-    first = template_index(G)
+    first = template_index(gps_matrix(rows, n_coordinates))
     names = [str(r["subject"]) for r in rows]
     cohort = local.on_template(meshes[first], meshes, names=names, prealign=prealign)
     mean = local.procrustes(cohort.positions)
@@ -133,6 +136,7 @@ def local_cell(
         tuple(names),
         tuple(r["group"] for r in rows),
         faces,
+        cohort.positions,
         shape,
         sized,
         D,
@@ -148,7 +152,13 @@ def local_cell(
         resolution,
         float(np.median(local.within_group_sd(D, code))),
         float(vertex_areas(shape.mean, faces)[small].sum()),
+        meshes[0].space if len({m.space for m in meshes}) == 1 else "",
     )
+
+
+def gps_matrix(rows, n_coordinates: int) -> np.ndarray:
+    """The rows' first ``n_coordinates`` GPS coordinates, (n, k)."""
+    return np.array([[float(r[f"gps_{i}"]) for i in range(1, n_coordinates + 1)] for r in rows])
 
 
 def _area(V, F) -> float:
@@ -217,7 +227,7 @@ def cell_polydata(cell: LocalCell):
     """The mean bone with its maps as point arrays, for ParaView and Slicer."""
     from ..mesh import to_polydata
 
-    surface = to_polydata(Mesh(cell.shape.mean, cell.faces, "mean"))
+    surface = to_polydata(cell_mesh(cell, cell.shape.mean, "mean"))
     t = cell.tests
     for name, values in (
         ("t", t.t),
@@ -243,112 +253,12 @@ def group_mean_mesh(cell: LocalCell, group: str, *, sized: bool = False) -> Mesh
     """The mean bone of one group, in the cell's superimposition (size kept with ``sized``)."""
     shape = cell.sized if sized else cell.shape
     members = np.array([x == group for x in cell.subject_groups])
-    return Mesh(shape.aligned[members].mean(axis=0), cell.faces, f"{cell.bone} {cell.side} {group} mean")
+    return cell_mesh(cell, shape.aligned[members].mean(axis=0), f"{cell.bone} {cell.side} {group} mean")
 
 
-@summarised
-@dataclass(frozen=True)
-class LocalTables:
-    """The tables of ``study --local`` (DataFrames): per cell its mean bone (``mean_shapes``), the
-    significant regions, each subject's matched modes (``subjects``), the cells that could not be
-    mapped (``failures``), and Table 1 on the matched modes (``table1_matched``, None without any)."""
-
-    mean_shapes: object
-    regions: object
-    subjects: object
-    failures: object
-    table1_matched: object
-
-
-def write_local(output, table, params: GpsParameters, options, *, groups, prealign: str, on_cell=None):
-    """Every cell's maps and mean bones under ``output/local/``, the tables rewritten after each cell
-    (an interrupted run keeps the cells it finished). A cell that cannot be mapped is reported in
-    ``local/failures.csv`` and the others go on. Returns ``(files, LocalTables)``."""
-    import time
-    from pathlib import Path
-
-    import pandas as pd
-
-    from .._files import guarded, remove, write_csv, write_table
-    from ..errors import CarpalspecError
-    from .analysis import cells
-    from .table1 import group_tests
-
-    folder = guarded(Path(output) / LOCAL_DIR)  # a link there is refused, never walked
-    folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob("[!.]*"):  # an earlier run's maps would look like this one's
-        if old.is_file() or old.is_symlink():
-            remove(old)
-    compared = tuple(groups[:2])
-    found, shapes, modes, failures, matched = [], [], [], [], []
-    by_cell = cells(table)
-    for (bone, side), members in by_cell.items():
-        start = time.perf_counter()
-        rows = [r for r in members if r["group"] in compared]
-        counts = [sum(r["group"] == g for r in rows) for g in compared]
-        if len(compared) < 2 or min(counts) < 2:
-            failures.append({"bone": bone, "side": side, "reason": f"needs two groups of >= 2 meshes, has {counts}"})
-        else:
-            try:
-                cell = local_cell(
-                    rows,
-                    params,
-                    groups=compared,
-                    n_coordinates=options.n_coordinates,
-                    prealign=prealign,
-                    n_permutations=options.local_permutations,
-                    seed=options.seed,
-                    alpha=options.alpha,
-                )
-            except (CarpalspecError, ValueError, np.linalg.LinAlgError) as exc:
-                failures.append({"bone": bone, "side": side, "reason": str(exc)})
-            else:
-                _write_cell_maps(folder, cell, compared, options.alpha)
-                region_rows, shape_rows, mode_rows = cell_table_rows(cell)
-                found += region_rows
-                shapes += shape_rows
-                modes += mode_rows
-                matched += matched_rows(cell, rows)
-        write_csv(folder / "regions.csv", found, REGION_COLUMNS)
-        write_table(folder / "mean_shapes.csv", pd.DataFrame(shapes))
-        write_table(folder / "subjects.csv", pd.DataFrame(modes))
-        write_csv(folder / "failures.csv", failures, ["bone", "side", "reason"])
-        if on_cell is not None:
-            on_cell(bone, side, time.perf_counter() - start)
-    table1_matched = None
-    if matched:
-        write_csv(folder / "gps_matched.csv", matched)
-        table1_matched, _ = group_tests(matched, options)
-        write_table(folder / "table1_matched.csv", table1_matched)
-    files = sorted(f"{LOCAL_DIR}/{p.name}" for p in folder.iterdir() if not p.name.startswith("."))
-    return files, LocalTables(
-        pd.DataFrame(shapes),
-        pd.DataFrame(found, columns=REGION_COLUMNS),
-        pd.DataFrame(modes),
-        pd.DataFrame(failures, columns=["bone", "side", "reason"]),
-        table1_matched,
-    )
-
-
-def _write_cell_maps(folder, cell: LocalCell, compared, alpha: float) -> None:
-    """A cell's maps on its mean bone (``.vtp``), the mean bones (``.ply``) and the t map (``.png``)."""
-    from .._files import save_polydata, unique_names
-    from ..io import save_mesh
-    from ..viz.render import render_map
-
-    stem = f"{cell.bone}_{cell.side}"
-    save_polydata(cell_polydata(cell), folder / f"{stem}.vtp")
-    save_mesh(folder / f"{stem}_mean.ply", Mesh(cell.shape.mean, cell.faces, "mean"))
-    # Group names come from the data: one safe file-name component each, never a path.
-    for g, name in zip(compared, unique_names(["mean", *compared])[1:]):
-        save_mesh(folder / f"{stem}_{name}.ply", group_mean_mesh(cell, g))
-    render_map(
-        Mesh(cell.shape.mean, cell.faces, "mean"),
-        cell.tests.t,
-        folder / f"{stem}.png",
-        significant=cell.tests.p_tfce < alpha,
-        title=f"{cell.bone} {cell.side}: t, {compared[1]} - {compared[0]}",
-    )
+def cell_mesh(cell: LocalCell, vertices: np.ndarray, name: str) -> Mesh:
+    """A mesh on the cell's template, in the frame its meshes share."""
+    return Mesh(vertices, cell.faces, name, space=cell.space)
 
 
 REGION_COLUMNS = [

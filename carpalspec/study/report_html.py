@@ -149,7 +149,10 @@ def _table(lines, folder: Path) -> str:
 
 def _figure(folder: Path, name: str, alt: str, figures) -> str:
     path = folder / name
-    inside = path.resolve().parent == folder.resolve() and not path.is_symlink()
+    # beside the report or in its local/ folder, through no link
+    inside = path.resolve().parent in (folder.resolve(), (folder / "local").resolve()) and not any(
+        p.is_symlink() for p in (path, path.parent)
+    )
     if name not in figures or not inside or not path.is_file():
         return f"<p>(figure {html.escape(name)} was not written)</p>"
     data = base64.b64encode(path.read_bytes()).decode("ascii")

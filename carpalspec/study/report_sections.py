@@ -97,9 +97,115 @@ def _local_section(local, options: StudyOptions) -> list[str]:
     else:
         lines += ["No region is significant.", ""]
     lines += _matched_modes_lines(records(local.subjects), options.n_coordinates)
+    lines += _shape_model_lines(local, options)
+    lines += _difference_lines(local, options)
     for r in records(local.failures):
         lines.append(f"- not mapped: {md(r['bone'])} {md(r['side'])}: {md(r['reason'])}")
     return lines + [""]
+
+
+def _shape_model_lines(local, options: StudyOptions) -> list[str]:
+    """The shape modes of each cell: how many carry 90% of the variance in each space, and the
+    model's generalisation and specificity at that many."""
+    shapes = [r for r in records(local.mean_shapes) if present(r.get("shape_modes_90"))]
+    if not shapes:
+        return []
+    quality = records(local.model_quality)
+
+    def at(r, column):
+        m = int(r["shape_modes_90"])
+        q = [x for x in quality if (x["bone"], x["side"], x["space"]) == (r["bone"], r["side"], "shape")]
+        q = [x for x in q if int(x["n_modes"]) == min(m, len(q))]
+        return f"{float(q[0][column]):.3g} +- {float(q[0][column.replace('_mm', '_sd')]):.2g}" if q else ""
+
+    rows = [{**r, "g": at(r, "generalisation_mm"), "s": at(r, "specificity_mm"), "n": r["n_subjects"]} for r in shapes]
+    drawn = f"the first {options.shape_modes} as meshes" if options.shape_modes else "no mode drawn (--shape-modes 0)"
+    return [
+        "### Shape modes",
+        "",
+        "PCA of the superimposed vertex positions with size removed (shape) and kept (form), and of the GPS "
+        "vectors (the same subjects), per bone and side. Generalisation is the RMS distance per vertex of a "
+        "left-out subject to its reconstruction by the others' modes, specificity that of a random model shape "
+        "to its nearest subject (mean +- SD), both with as many shape modes as carry 90% of the variance "
+        f"(`local/shape_modes.csv`, `shape_scores.csv`, `model_quality.csv`, `model_quality.png`; {drawn} at "
+        "-2..+2 SD, `local/<bone>_<side>_mode<i>_<s>sd.vtp`, and the strip `<bone>_<side>_modes.png`).",
+        "",
+        *_md_table(
+            rows,
+            ["bone", "side", "n", "shape_modes_90", "form_modes_90", "gps_modes_90", "g", "s"],
+            [
+                "bone",
+                "side",
+                "subjects",
+                "shape modes for 90%",
+                "form modes",
+                "GPS modes",
+                "generalisation (mm)",
+                "specificity (mm)",
+            ],
+        ),
+        "",
+        "![Shape model quality: compactness, generalisation and specificity](local/model_quality.png)",
+        "",
+    ]
+
+
+def _difference_lines(local, options: StudyOptions) -> list[str]:
+    """The groups' difference as a shape (the discriminant), the distance maps, the covariates' maps
+    and the joint spaces."""
+    shapes = [r for r in records(local.mean_shapes) if present(r.get("discriminant_p"))]
+    if not shapes:
+        return []
+    lines = [
+        "### Group differences as shapes",
+        "",
+        "Fisher's discriminant of the superimposed shapes (size removed) on all their principal scores, the "
+        "within-group covariance shrunk by the Ledoit-Wolf intensity; each subject projected on the direction "
+        "fitted without it (`local/discriminant.csv`), the separation Welch's t of those projections and its "
+        f"p one-sided over {options.local_permutations} relabellings of the whole cross-validation. The "
+        "distance map is each subject's signed distance to the mean bone (`local/<bone>_<side>_distances.vtp`), "
+        "tested per vertex as the displacement (max-t FWE). The mean bone's `.vtp` holds the groups' mean "
+        "difference (`group_difference`), the direction (`discriminant`) and the distance maps.",
+        "",
+        *_md_table(
+            [
+                {
+                    **r,
+                    "t": f"{float(r['discriminant_separation']):.2f}",
+                    "p": f"{float(r['discriminant_p']):.3g}",
+                    "s": f"{float(r['discriminant_shrinkage']):.2f}",
+                    "d": f"{float(r['mean_difference_max_mm']):.3g}",
+                    "a": f"{float(r['distance_significant_area']):.1f}",
+                }
+                for r in shapes
+            ],  # fmt: skip
+            ["bone", "side", "t", "p", "s", "d", "a"],
+            [
+                "bone",
+                "side",
+                "separation t",
+                "p",
+                "shrinkage",
+                "largest mean difference (mm)",
+                f"distance map: area at p_FWE < {options.alpha:g} (mm^2)",
+            ],  # fmt: skip
+        ),
+        "",
+    ]
+    for r in records(local.covariate_maps):
+        lines.append(
+            f"- {md(r['bone'])} {md(r['side'])}: {md(r['variable'])} (within the groups): smallest p_FWE "
+            f"{float(r['min_p_fwe']):.3g}, {float(r['significant_area']):.1f} mm^2 at p_FWE < {options.alpha:g}, "
+            f"{float(r['peak_slope']):.3g} mm per unit at its largest |t| (`local/covariate_maps.csv`)"
+        )
+    for r in records(local.joint_space_tests):
+        lines.append(
+            f"- joint space {md(r['bone'])} to {md(r['to_bone'])}, {md(r['side'])}, {int(r['n_subjects'])} "
+            f"subjects: smallest p_FWE {float(r['min_p_fwe']):.3g} (TFCE {float(r['min_p_tfce']):.3g}), largest "
+            f"mean difference {float(r['max_abs_difference_mm']):.3g} mm (`local/joint_space.csv`, "
+            f"`local/{md(r['bone'])}_{md(r['side'])}_joint_{md(r['to_bone'])}.vtp`)"
+        )
+    return lines + ([""] if lines[-1] else [])
 
 
 def _mean_shapes_lines(shapes) -> list[str]:

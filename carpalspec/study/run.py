@@ -155,6 +155,7 @@ def run_study(
         When another study holds the folder.
     ValueError
         For a figure format or dpi out of range, ``options.primary="adjusted"`` without covariates,
+        ``options.shape_modes`` or ``options.joint_space`` malformed,
         or a study of solids whose cohort has a column
         ``volume`` (the solids' own), before any work.
     """
@@ -167,6 +168,7 @@ def run_study(
     _check_figure_options(figure_formats, dpi)
     # The primary test the study reports and records: with covariates the adjusted one.
     options = dataclasses.replace(options, primary=primary_test(options))
+    _check_local_options(options)
     if params.domain == "solid" and any("volume" in row for row in cohort.rows):
         raise ValueError(
             f"{cohort.source}: a study of solids writes each bone's volume in the column 'volume'; "
@@ -251,7 +253,7 @@ def _study(
         )  # fmt: skip
         written, notes = written + drawn, notes + lowered
     if table and options.local:
-        from .local import write_local
+        from .local_files import write_local
 
         local_files, local = write_local(
             output, table, params, options, groups=group_names(table), prealign=options.prealign, on_cell=on_local
@@ -309,6 +311,18 @@ def _closing(bars):
     finally:
         if bars is not None:
             bars.close()
+
+
+def _check_local_options(options: StudyOptions) -> None:
+    """The shape models' and joint spaces' options, before any work."""
+    modes = options.shape_modes
+    if isinstance(modes, bool) or not isinstance(modes, int) or modes < 0:
+        raise ValueError(f"options.shape_modes must be an integer >= 0, not {modes!r}")
+    for pair in options.joint_space:
+        if not (isinstance(pair, tuple) and len(pair) == 2 and all(isinstance(b, str) and b for b in pair)):
+            raise ValueError(f"options.joint_space holds (bone, bone) pairs, not {pair!r}")
+        if pair[0] == pair[1]:
+            raise ValueError(f"options.joint_space: {pair!r} pairs a bone with itself")
 
 
 def _check_figure_options(formats, dpi) -> None:

@@ -39,7 +39,7 @@ class StudyStatistics:
     association : DataFrame or None
         With ``options.continuous``: each variable's association with the GPS.
     local : LocalTables or None
-        With ``options.local``: the per-vertex maps' tables (:mod:`carpalspec.study.local`).
+        With ``options.local``: the per-vertex maps' tables (:mod:`carpalspec.study.local_files`).
     """
 
     table1: object

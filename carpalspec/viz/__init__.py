@@ -29,7 +29,8 @@ if TYPE_CHECKING:  # imported at first use (carpalspec._lazy)
         plot_p_curves,
         plot_weyl,
     )
-    from .render import render_bone, render_map
+    from .render import render_bone, render_map, render_shape_modes
+    from .shape_model import plot_model_quality
 
 __getattr__, __dir__ = attach(__name__, __file__)
 
@@ -42,6 +43,7 @@ __all__ = [
     "plot_effect_sizes",
     "plot_embedding",
     "plot_min_coordinates",
+    "plot_model_quality",
     "plot_operators",
     "plot_p_curves",
     "plot_perturbations",
@@ -51,5 +53,6 @@ __all__ = [
     "plot_weyl",
     "render_bone",
     "render_map",
+    "render_shape_modes",
     "save_figure",
 ]

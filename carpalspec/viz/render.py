@@ -246,6 +246,62 @@ def render_map(mesh, values, path=None, *, significant=None, label: str = "t", t
     return Path(path)
 
 
+def render_shape_modes(model, faces, path=None, *, modes: int = 3, sds=(-2.0, -1.0, 0.0, 1.0, 2.0), title=None):
+    """The paper strip of a shape model: a row per mode, the mean moved by each of ``sds`` standard
+    deviations, coloured by the normal displacement from the mean (blue in, red out; one symmetric
+    scale per row, its end in mm written on the mean), every panel seen from the same side.
+
+    Parameters
+    ----------
+    model : ShapeModes
+        Of ``(n, m, 3)`` positions (:func:`carpalspec.correspondence.shape_modes`).
+    faces : (f, 3) int array
+        The template's faces.
+    path : str or Path, optional
+        Write the PNG there (atomically) and return the path.
+    modes : int
+        The first ``modes`` modes (at most the model's).
+    sds : sequence of float
+    title : str, optional
+
+    Returns
+    -------
+    Path or (height, width, 3) uint8 array
+    """
+    from ..mesh import vertex_normals
+
+    if model.mean.ndim != 2 or model.mean.shape[1] != 3:
+        raise ValueError(f"render_shape_modes draws vertex positions, not a model of shape {model.mean.shape}")
+    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or not 1 <= modes <= len(model.variances):
+        raise ValueError(f"modes must be an integer in [1, {len(model.variances)}], got {modes!r}")
+    normals = vertex_normals(model.mean, faces)
+    camera = principal_camera(model.mean)
+    rows, columns = int(modes), len(sds)
+    size = (columns * PANEL_SIZE[0] // 2, rows * PANEL_SIZE[1] // 2)
+    with _offscreen_scene(shape=(rows, columns), window_size=size, border=False) as scene:
+        for row in range(rows):
+            shapes = model.shapes(row + 1, sds)
+            heights = [np.einsum("mk,mk->m", s - model.mean, normals) for s in shapes]
+            limit = max(float(np.abs(h).max()) for h in heights) or 1.0
+            for column, (shape, height) in enumerate(zip(shapes, heights)):
+                scene.subplot(row, column)
+                surface = to_polydata((shape, faces))
+                surface.point_data["mm"] = np.ascontiguousarray(height)
+                scene.add_mesh(
+                    surface, scalars="mm", cmap=CMAP, clim=(-limit, limit), smooth_shading=True, show_scalar_bar=False
+                )
+                scene.camera_position = camera
+                label = f"mode {row + 1}, {sds[column]:+g} SD" if sds[column] else f"mode {row + 1}: +-{limit:.2g} mm"
+                scene.add_text(label, font_size=7, position="upper_left")
+        if title:
+            scene.subplot(0, columns - 1)
+            scene.add_text(readable(title), font_size=7, position="lower_right")
+        if path is None:
+            return np.asarray(scene.screenshot(return_img=True))[..., :3]
+        _write_png(scene, path)
+    return Path(path)
+
+
 def _write_png(scene, path) -> None:
     """The scene's picture as a PNG, atomically. Python writes the file (VTK's writers take UTF-8
     names only); a render of synthetic data says so on its face and in the PNG's metadata."""

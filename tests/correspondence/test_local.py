@@ -201,6 +201,8 @@ def planted(tmp_path_factory):
         "2",
         "--local-permutations",
         "200",
+        "--continuous",
+        "age",
         "-q",
         "-o",
         str(out),
@@ -237,6 +239,8 @@ def test_study_local_finds_the_planted_bump(planted):
         "gps_matched.csv",
         "table1_matched.csv",
         "hamate_right.png",
+        "hamate_right_difference.png",
+        "hamate_right_modes.png",
         "hamate_right_mean.ply",
         "hamate_right_female.ply",
         "hamate_right_male.ply",
@@ -284,12 +288,19 @@ ARGV = [
 def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
     manifest = small_cohort(tmp_path / "c", drop=lambda r: r["side"] == "right" and r["subject"] == "S01")
     out = tmp_path / "out"
-    assert main(["study", "--manifest", str(manifest), *ARGV, "-o", str(out)]) == 0
+    assert main(["study", "--manifest", str(manifest), *ARGV, "--shape-modes", "0", "-o", str(out)]) == 0
     with open(out / "local" / "failures.csv", newline="") as f:
         failures = list(csv.DictReader(f))
     assert [(r["bone"], r["side"]) for r in failures] == [("lunate", "right")]
     assert "needs two groups of >= 2 meshes, has [1, 2]" in failures[0]["reason"]
     assert (out / "local" / "lunate_left.vtp").exists() and not (out / "local" / "lunate_right.vtp").exists()
+    # The mapped cell has its shape models (4 subjects: 2 = n - 2 numbers of modes); --shape-modes 0 draws none.
+    with open(out / "local" / "model_quality.csv", newline="") as f:
+        quality = list(csv.DictReader(f))
+    assert {(r["side"], r["space"], r["n_modes"]) for r in quality} == {
+        ("left", s, m) for s in ("shape", "form") for m in ("1", "2")
+    }
+    assert not list((out / "local").glob("lunate_*_mode*")) and (out / "local" / "model_quality.png").exists()
     report = (out / "report.md").read_text()
     assert "not mapped: lunate right: needs two groups" in report
     # A second run without --local removes nothing it should not, and an earlier run's maps are replaced.
@@ -307,8 +318,24 @@ def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
     assert not any(f.startswith("local/") for f in json.loads((out / "study.json").read_text())["files"])
 
 
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--shape-modes", "2"], "--shape-modes draws the shape modes of --local"),
+        (["--joint-space", "scaphoid:lunate"], "--joint-space maps the joint space through --local"),
+    ],
+)
+def test_local_options_without_local_are_refused_before_any_work(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        main(["study", "--subjects", "2", "--bones", "lunate", *argv, "-o", str(out)])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch):
-    import carpalspec.study.local as localstudy
+    import carpalspec.study.local_files as localstudy
     from carpalspec.study.analysis import StudyOptions
     from carpalspec.study.cohort import cohort_from_manifest
     from carpalspec.study.run import run_study
@@ -344,6 +371,11 @@ def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch
         (["--local-permutations", "5"], "--local-permutations"),
         (["--prealign", "pca"], "invalid choice"),
         (["--local-effect", "0.9"], "--local-effect"),
+        (["--shape-modes", "11"], "--shape-modes"),
+        (["--shape-modes", "-1"], "--shape-modes"),
+        (["--joint-space", "scaphoid"], "not a pair of bones"),
+        (["--joint-space", "scaphoid:scaphoid"], "two different bones"),
+        (["--joint-space", "scaphoid:femur"], "femur"),
     ],
 )
 def test_refused_local_options(tmp_path, capsys, argv, message):
@@ -443,6 +475,16 @@ def test_study_local_on_real_bone_copies(shared_meshes, tmp_path):
         [shape] = list(csv.DictReader(f))
     assert float(shape["correspondence_distance_max"]) < 5e-3 and float(shape["cycle_error_max"]) < 5e-3
     assert float(shape["significant_area"]) == 0.0
+    # The shape models of copies of one bone measure the pipeline's own floor: measured, the whole shape
+    # variance is 0.014 mm RMS per vertex (0.05% of sqrt(area)), the form's first mode is the copies'
+    # sizes (99.99%), and the discriminant finds nothing (p 0.35). Asserted: 0.1%, 99.9%, p > 0.05.
+    import pandas as pd
+
+    modes = pd.read_csv(out / "local" / "shape_modes.csv")
+    shape_variance = modes[modes["space"] == "shape"]["variance"].sum()
+    assert np.sqrt(shape_variance / int(shape["n_vertices"])) < 1e-3 * np.sqrt(float(shape["area"]))
+    assert modes[(modes["space"] == "form") & (modes["mode"] == 1)]["fraction"].iloc[0] > 0.999
+    assert float(shape["discriminant_p"]) > 0.05 and float(shape["distance_significant_area"]) == 0.0
     assert (out / "local" / "lunate_right.vtp").exists() and (out / "local" / "lunate_right_mean.ply").exists()
     # Copies of one bone vary by the pipeline's own changes only: said.
     assert float(shape["subject_sd"]) < float(shape["pipeline_resolution"])
@@ -544,3 +586,135 @@ def test_a_cohort_of_one_bone_is_said_to_mark_the_pipeline(shared_meshes):
         else:
             assert sd > resolution and not marked.any()
     assert "as copies of one bone do" in said[0.0][0] and said[0.03] == []
+
+
+def test_study_local_writes_the_shape_models(planted):
+    """The planted study's shape models: the tables read back by read_study agree with the modes of
+    the mean bone's superimposition recomputed here from the mode meshes (the +1 SD mesh is the mean
+    moved by one SD of its variance), the running share ends at 1, the quality table has n - 2 rows
+    per space, and the report states the modes for 90%."""
+    import pandas as pd
+    import pyvista as pv
+
+    from carpalspec.study import read_study
+
+    study = read_study(planted)
+    modes, scores, quality = study.shape_modes, study.shape_scores, study.model_quality
+    assert set(modes["space"]) == {"shape", "form", "gps"}
+    for (side, space), rows in modes.groupby(["side", "space"]):
+        assert rows["cumulative"].iloc[-1] == pytest.approx(1.0, abs=1e-9)
+        assert np.all(np.diff(rows["variance"]) <= 0)
+        cell = scores[(scores["side"] == side) & (scores["space"] == space)]
+        # the scores' sample variance is the mode's variance (1e-9: the CSV's 17 digits and the sum)
+        by_mode = cell.groupby("mode")["score"].var(ddof=1)
+        np.testing.assert_allclose(by_mode.to_numpy(), rows["variance"].to_numpy(), rtol=1e-9)
+    assert len(quality) == 2 * 2 * (20 - 2)  # two sides, shape and form, 1..n-2 modes
+    right = modes[(modes["side"] == "right") & (modes["space"] == "shape")]
+    mean = pv.read(planted / "local" / "hamate_right_mode1_+0sd.vtp")
+    plus = pv.read(planted / "local" / "hamate_right_mode1_+1sd.vtp")
+    step = np.asarray(plus.point_data["displacement"])
+    np.testing.assert_allclose(plus.points - mean.points, step, atol=1e-5)  # float32 points in the file
+    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(right["variance"].iloc[0]), rel=1e-6)
+    assert float(plus.field_data["sd"][0]) == 1.0 and int(plus.field_data["mode"][0]) == 1
+    assert (planted / "local" / "hamate_right_modes.png").stat().st_size > 0
+    assert (planted / "local" / "model_quality.png").stat().st_size > 0
+    shapes = pd.read_csv(planted / "local" / "mean_shapes.csv")
+    n90 = int(shapes[shapes["side"] == "right"]["shape_modes_90"].iloc[0])
+    assert n90 == int(np.searchsorted(right["cumulative"].to_numpy(), 0.9 - 1e-12) + 1)
+    assert "### Shape modes" in (planted / "report.md").read_text()
+    page = (planted / "report.html").read_text()
+    assert '<img alt="Shape model quality' in page and "was not written" not in page
+
+
+def test_study_local_writes_the_group_differences(planted):
+    """The planted bump (the second group's bone higher in one place): the cross-validated discriminant
+    separates the groups (p <= 0.01 of 200 relabellings), its direction and the groups' mean difference point
+    outwards on the bump; the subjects' distances to the mean bone find the bump as the normal
+    displacement does; the age of the phantoms (drawn apart from their shapes) has its map."""
+    import pandas as pd
+    import pyvista as pv
+
+    U = np.array(icosphere(4).vertices)
+    bump = local_bump("hamate", U) > 0.5
+    shapes = pd.read_csv(planted / "local" / "mean_shapes.csv")
+    assert np.all(shapes["discriminant_p"] <= 0.01)
+    assert np.all(shapes["discriminant_separation"] > 3) and np.all(shapes["distance_significant_area"] > 0)
+    projections = pd.read_csv(planted / "local" / "discriminant.csv")
+    for _, rows in projections.groupby("side"):
+        assert rows[rows["group"] == "male"]["projection"].mean() > rows[rows["group"] == "female"]["projection"].mean()
+    for side in ("right", "left"):
+        maps = pv.read(planted / "local" / f"hamate_{side}.vtp")
+        assert maps.point_data["discriminant_normal"][bump].mean() > 0
+        normals = maps.point_normals
+        difference = np.einsum("mk,mk->m", maps.point_data["group_difference"], normals)
+        assert difference[bump].mean() > 5 * np.abs(difference[~bump]).mean()
+        found = maps.point_data["distance_p_fwe"] < 0.05
+        assert found[bump].mean() > 0.5 and not np.any(found & (local_bump("hamate", U) < 0.1))
+        assert {"age_t", "age_p_fwe", "age_slope", "age_direction"} <= set(maps.point_data.keys())
+        distances = pv.read(planted / "local" / f"hamate_{side}_distances.vtp")
+        assert len(distances.point_data.keys()) == 20  # one per subject
+    covariates = pd.read_csv(planted / "local" / "covariate_maps.csv")
+    assert list(covariates["variable"]) == ["age", "age"] and covariates["adjusted_for_group"].all()
+
+
+def joint_cohort(folder, gaps=(2.0, 1.5), n=5, seed=0):
+    """``n`` subjects per group, each a scaphoid (an ellipsoid at the origin) and a lunate (a sphere of
+    radius 8 beside it along x) ``gaps[g]`` mm apart in group g, in one frame as segmented."""
+    from carpalspec.io import save_mesh
+    from carpalspec.mesh import Mesh
+
+    rng = np.random.default_rng(seed)
+    U, F = np.array(icosphere(3).vertices), np.array(icosphere(3).faces)
+    rows = []
+    for g, gap in zip(("f", "m"), gaps):
+        for i in range(n):
+            axes = np.array([10.0, 8.0, 6.0]) * (1 + 0.01 * rng.standard_normal(3))
+            lunate = U * 8.0 + [axes[0] + gap + 8.0, 0, 0]
+            for bone, V in (("scaphoid", U * axes), ("lunate", lunate)):
+                path = folder / f"{g}{i}_{bone}.ply"
+                save_mesh(path, Mesh(V, F, bone, space="LPS"))
+                rows.append({"subject": f"{g}{i}", "group": g, "side": "right", "bone": bone, "path": path.name})
+    import pandas as pd
+
+    pd.DataFrame(rows).to_csv(folder / "manifest.csv", index=False)
+    return folder / "manifest.csv"
+
+
+def test_study_joint_space_finds_a_narrower_joint(tmp_path):
+    """Scaphoid to lunate, 2 mm apart in one group and 1.5 mm in the other: each subject's smallest joint
+    space is its gap (to 0.05 mm: the nearest template vertex lies within the sagitta of the lunate's
+    facets), the narrower joint is found between the groups where the bones face each other, and the
+    meshes written say the cohort's frame."""
+    import pandas as pd
+    import pyvista as pv
+
+    folder = tmp_path / "cohort"
+    folder.mkdir()
+    manifest = joint_cohort(folder)
+    out = tmp_path / "out"
+    argv = ["study", "--manifest", str(manifest), "--local", "--joint-space", "scaphoid:lunate", "--prealign",
+            "none", "--coordinates", "3", "-k", "10", "--permutations", "19", "--classifier-permutations", "2",
+            "--local-permutations", "99", "--shape-modes", "1", "--no-figures", "-q", "-o", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    space = pd.read_csv(out / "local" / "joint_space.csv")
+    assert set(space["bone"]) == {"scaphoid"} and set(space["to_bone"]) == {"lunate"} and len(space) == 10
+    gap = np.where(space["group"] == "f", 2.0, 1.5)
+    assert np.all(space["min_mm"] >= gap - 1e-6) and np.all(space["min_mm"] <= gap + 0.05)
+    assert np.all(space["overlap_area"] == 0)
+    tests = pd.read_csv(out / "local" / "joint_space_tests.csv")
+    assert len(tests) == 1 and tests["min_p_fwe"].iloc[0] <= 0.05
+    maps = pv.read(out / "local" / "scaphoid_right_joint_lunate.vtp")
+    facing = maps.points[:, 0] > 0.9 * maps.points[:, 0].max()  # the scaphoid's side towards the lunate
+    assert np.all(maps.point_data["mean_difference"][facing] < 0)  # m - f: narrower
+    assert np.mean(maps.point_data["p_fwe"][facing] <= 0.05) > 0.5
+    np.testing.assert_allclose(
+        maps.point_data["joint_space_m"][facing] - maps.point_data["joint_space_f"][facing], -0.5, atol=0.15
+    )
+    # Every mesh written carries the frame of the cohort's meshes (the superimposition keeps their
+    # orientation), as 3D Slicer reads it.
+    from carpalspec.io import load_mesh
+
+    written = sorted((out / "local").glob("*.vtp")) + sorted((out / "local").glob("*.ply"))
+    assert len(written) >= 10
+    for path in written:
+        assert load_mesh(path).space == "LPS", path.name

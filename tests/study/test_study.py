@@ -866,3 +866,19 @@ def test_an_adjusted_primary_without_covariates_is_refused_before_any_work(cohor
     with pytest.raises(ValueError, match=r"the adjusted primary test needs covariates \(--covariates\)"):
         run_study(cohort, tmp_path / "out", options=StudyOptions(primary="adjusted"))
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"shape_modes": -1}, "shape_modes must be an integer >= 0"),
+        ({"shape_modes": 1.5}, "shape_modes must be an integer >= 0"),
+        ({"joint_space": ("scaphoid:lunate",)}, r"\(bone, bone\) pairs"),
+        ({"joint_space": (("scaphoid", "scaphoid"),)}, "pairs a bone with itself"),
+    ],
+)
+def test_malformed_local_options_are_refused_before_any_work(cohort_dir, tmp_path, options, message):
+    cohort = cohort_from_manifest(cohort_dir / "manifest.csv")
+    with pytest.raises(ValueError, match=message):
+        run_study(cohort, tmp_path / "out", options=StudyOptions(local=True, **options))
+    assert not (tmp_path / "out").exists()

@@ -103,11 +103,11 @@ def covariate_map(
     fitted = reduced @ np.linalg.lstsq(reduced, D, rcond=None)[0]
     residual = D - fitted
     rng = np.random.default_rng(seed)
-    maxima = []
+    chunks = []
     for start in range(0, n_permutations, 100):  # 100 maps at a time: memory ~ 100 x vertices
         order = rng.permuted(np.broadcast_to(np.arange(n), (min(100, n_permutations - start), n)), axis=1)
-        maxima.append(np.nanmax(np.abs(coefficient_t(fitted + residual[order], full, column)), axis=1))
-    maxima = np.concatenate(maxima)
+        chunks.append(np.nanmax(np.abs(coefficient_t(fitted + residual[order], full, column)), axis=1))
+    maxima = np.concatenate(chunks)
     hits = np.sum(maxima[None, :] >= np.abs(t)[:, None] * _TIES, axis=1)
     coefficients = np.linalg.lstsq(full, D, rcond=None)[0]
     direction = None

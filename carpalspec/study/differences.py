@@ -22,8 +22,9 @@ import numpy as np
 from .._repr import summarised
 from ..correspondence import local
 from ..correspondence.covariate_maps import covariate_map
-from ..correspondence.discriminant import fisher_discriminant
+from ..correspondence.discriminant import Discriminant, fisher_discriminant
 from ..correspondence.distance_maps import distances_to_mean, joint_space
+from ..correspondence.local import VertexTests
 from ..mesh import vertex_areas, vertex_normals
 from .local import cell_mesh
 
@@ -32,13 +33,15 @@ from .local import cell_mesh
 @dataclass(frozen=True)
 class CellDifferences:
     """One cell's differences: ``discriminant`` (Discriminant), ``distances`` (n, m) to the mean bone and
-    their ``distance_tests`` (VertexTests), ``covariates`` (CovariateMap per variable), ``joints``
+    their ``distance_tests`` (VertexTests), ``covariates`` (CovariateMap per variable), ``skipped``
+    ((variable, reason) of a variable not mapped in this cell), ``joints``
     ((JointSpace, VertexTests) per neighbouring bone)."""
 
-    discriminant: object
+    discriminant: Discriminant
     distances: np.ndarray
-    distance_tests: object
+    distance_tests: VertexTests
     covariates: tuple
+    skipped: tuple
     joints: tuple
 
 
@@ -54,14 +57,17 @@ def cell_differences(cell, rows, options, *, neighbours=None) -> CellDifferences
         distances, cell.shape.aligned - cell.shape.mean, code, cell.faces, areas, n_permutations=permutations,
         seed=options.seed,
     )  # fmt: skip
-    covariates = []
+    covariates, skipped = [], []
     for variable in options.continuous:
-        values = [r.get(variable) for r in rows]
         try:
-            x = np.array([float(v) for v in values])
+            x = np.array([float(r.get(variable)) for r in rows])
         except (TypeError, ValueError):
-            continue  # not numeric here: the association table says so for the GPS
-        if np.all(np.isfinite(x)) and np.ptp(x) > 0:
+            x = np.array([np.nan])
+        if not np.all(np.isfinite(x)):
+            skipped.append((variable, "not a number for every subject of the cell"))
+        elif np.ptp(x) == 0:
+            skipped.append((variable, "the same for every subject of the cell"))
+        else:
             covariates.append(
                 covariate_map(
                     cell.displacement,
@@ -87,7 +93,7 @@ def cell_differences(cell, rows, options, *, neighbours=None) -> CellDifferences
             seed=options.seed,
         )  # fmt: skip
         joints.append((space, joint_tests, tuple(np.array(cell.subject_groups)[have])))
-    return CellDifferences(discriminant, distances, tests, tuple(covariates), tuple(joints))
+    return CellDifferences(discriminant, distances, tests, tuple(covariates), tuple(skipped), tuple(joints))
 
 
 def difference_rows(cell, diff: CellDifferences, alpha: float) -> dict:
@@ -122,7 +128,7 @@ def difference_rows(cell, diff: CellDifferences, alpha: float) -> dict:
             "permutations": c.permutations,
         }
         for c in diff.covariates
-    ]
+    ] + [{**who, "variable": v, "reason": reason} for v, reason in diff.skipped]
     joint_space, joint_tests = [], []
     for space, tests, groups in diff.joints:
         for s, g, row in zip(space.subjects, groups, space.distances):

@@ -193,6 +193,9 @@ def _difference_lines(local, options: StudyOptions) -> list[str]:
         "",
     ]
     for r in records(local.covariate_maps):
+        if present(r.get("reason")):
+            lines.append(f"- {md(r['bone'])} {md(r['side'])}: {md(r['variable'])} not mapped: {md(r['reason'])}")
+            continue
         lines.append(
             f"- {md(r['bone'])} {md(r['side'])}: {md(r['variable'])} (within the groups): smallest p_FWE "
             f"{float(r['min_p_fwe']):.3g}, {float(r['significant_area']):.1f} mm^2 at p_FWE < {options.alpha:g}, "

@@ -287,8 +287,15 @@ ARGV = [
 
 def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
     manifest = small_cohort(tmp_path / "c", drop=lambda r: r["side"] == "right" and r["subject"] == "S01")
+    with open(manifest, newline="") as f:
+        rows = [{**r, "grip": "30"} for r in csv.DictReader(f)]  # the same for everyone: nothing to map
+    with open(manifest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
     out = tmp_path / "out"
-    assert main(["study", "--manifest", str(manifest), *ARGV, "--shape-modes", "0", "-o", str(out)]) == 0
+    argv = ["study", "--manifest", str(manifest), *ARGV, "--shape-modes", "0", "--continuous", "grip"]
+    assert main([*argv, "-o", str(out)]) == 0
     with open(out / "local" / "failures.csv", newline="") as f:
         failures = list(csv.DictReader(f))
     assert [(r["bone"], r["side"]) for r in failures] == [("lunate", "right")]
@@ -301,6 +308,10 @@ def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
         ("left", s, m) for s in ("shape", "form") for m in ("1", "2")
     }
     assert not list((out / "local").glob("lunate_*_mode*")) and (out / "local" / "model_quality.png").exists()
+    with open(out / "local" / "covariate_maps.csv", newline="") as f:
+        [skipped] = list(csv.DictReader(f))
+    assert skipped["variable"] == "grip" and skipped["reason"] == "the same for every subject of the cell"
+    assert "grip not mapped: the same for every subject of the cell" in (out / "report.md").read_text()
     report = (out / "report.md").read_text()
     assert "not mapped: lunate right: needs two groups" in report
     # A second run without --local removes nothing it should not, and an earlier run's maps are replaced.

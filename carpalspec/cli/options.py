@@ -248,11 +248,13 @@ def _coordinates(text: str):
 
 
 def _effect(text: str):
-    """``observed``, ``g=X`` (X in (0, 10]: every coordinate shifted by X SDs) or D in (0, 100]."""
+    """``observed``, ``pc=X`` (X SDs along the most variable direction), ``g=X`` (every coordinate
+    shifted by X SDs), X in (0, 10], or D in (0, 100]."""
     if text == "observed":
         return text
-    if text.startswith("g="):
-        return f"g={_number(text[2:], float, 0.0, 10.0, open_lo=True):g}"
+    for prefix in ("pc=", "g="):
+        if text.startswith(prefix):
+            return f"{prefix}{_number(text[len(prefix) :], float, 0.0, 10.0, open_lo=True):g}"
     return _number(text, float, 0.0, 100.0, open_lo=True)
 
 

@@ -82,9 +82,10 @@ def add_options(p) -> None:
         "--effect",
         type=_effect,
         default=default_of(cell_power, "effect"),
-        help="the effect to plan for: g=X (every coordinate shifted by X within-group SDs, X in (0, 10]), "
-        "a Mahalanobis distance D in (0, 100] in the observed difference's direction, or 'observed' "
-        "(post hoc: restates the p, not for planning) (default %(default)s)",
+        help="the effect to plan for: pc=X (X within-group SDs along the cohort's most variable direction: "
+        "a Mahalanobis distance of X), g=X (every coordinate shifted by X SDs; on correlated coordinates a far "
+        "larger distance), X in (0, 10], a Mahalanobis distance D in (0, 100] in the observed difference's "
+        "direction, or 'observed' (post hoc: restates the p, not for planning) (default %(default)s)",
     )
     p.add_argument(
         "--coordinates",

@@ -8,8 +8,9 @@ from pathlib import Path
 
 from .._files import RunNames, write_csv
 from ..errors import CarpalspecError
-from ..sensitivity.segmentation import PERTURBATIONS
+from ..sensitivity.segmentation import PERTURBATIONS, perturbation_label
 from ..sensitivity.tessellation import robustness_study
+from ..study.analysis import StudyOptions
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import (
     _failed,
@@ -179,50 +180,84 @@ def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -
             f"{image.name} [{bone}]",
             plot_perturbations,
         )
+        n = args.coordinates
         for r, ratio in itertools.zip_longest(result[1:], ratios[1 : len(result)]):
+            what = perturbation_label(r.perturbation, r.level, r.voxel_mm)
             if ratio is None:
+                shown = min(n, len(r.relative_errors))
                 print(
-                    f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> largest relative error of GPS 1-17 "
-                    f"{max(r.relative_errors[:17]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
+                    f"{image.name} [{bone}]: {what} -> largest relative error of GPS 1-{shown} "
+                    f"{max(r.relative_errors[:n]):.2g}, {r.leading_within_tolerance} leading coordinates within 0.1%"
                 )
             else:
-                print(f"{image.name} [{bone}]: {r.perturbation} {r.level:g} -> {_in_population_sds(ratio)}")
+                print(f"{image.name} [{bone}]: {what} -> {_in_population_sds(ratio, n)}")
         if ratios:
-            print(f"{image.name} [{bone}]: {_verdict(ratios[1 : len(result)])}")
+            print(f"{image.name} [{bone}]: {_verdict(ratios[1 : len(result)], n)}")
         _say(args, f"{image} [{bone}]: {len(result) - 1} perturbations ({time.perf_counter() - start:.1f} s)")
     return failures
 
 
-def _in_population_sds(ratio: dict) -> str:
-    """One perturbation's noise against the population's spread, worst coordinate first."""
-    from ..sensitivity.tessellation import RELIABLE_RATIO
+def _tested(ratio: dict, n: int):
+    """A perturbation's ratios to the population's spread on the first ``n`` coordinates."""
+    import numpy as np
 
-    n = sum(1 for key in ratio if key.startswith("ratio_"))
-    noisy = sum(ratio[f"ratio_{i}"] >= RELIABLE_RATIO for i in range(1, n + 1))
+    return np.array([ratio[f"ratio_{i}"] for i in range(1, n + 1) if f"ratio_{i}" in ratio])
+
+
+def _in_population_sds(ratio: dict, n: int) -> str:
+    """One perturbation's noise against the population's spread on the tested coordinates, worst first."""
+    import numpy as np
+
+    from ..sensitivity.tessellation import RELIABLE_RATIO, leading_within, variance_share
+
+    tested = _tested(ratio, n)
+    worst = int(np.argmax(tested))
     return (
-        f"moves GPS {ratio['worst_coordinate']} by {ratio['worst_ratio']:.2g} population SDs "
-        f"({ratio['worst_variance_share']:.0%} of its variance); {noisy} of {n} coordinates at "
-        f"{RELIABLE_RATIO:g} SD or more, {ratio['reliable_leading']} leading coordinates below"
+        f"moves GPS {worst + 1} by {tested[worst]:.2g} population SDs ({variance_share(tested[worst]):.0%} of its "
+        f"variance); {int(np.sum(tested >= RELIABLE_RATIO))} of the {len(tested)} tested coordinates at "
+        f"{RELIABLE_RATIO:g} SD or more, {leading_within(tested, RELIABLE_RATIO)} leading coordinates below"
     )
 
 
-def _verdict(ratios: list[dict]) -> str:
-    """The paper's claim (the GPS is robust to segmentation) for this bone against the given cohort."""
-    from ..sensitivity.tessellation import RELIABLE_RATIO
+def _verdict(ratios: list[dict], n: int) -> str:
+    """The paper's claim (the GPS is robust to segmentation) for this bone against the given cohort, on
+    the ``n`` coordinates a study tests and the re-segmentations of this acquisition; a coarser
+    acquisition is another image, said apart."""
+    import numpy as np
 
-    worst = max(ratios, key=lambda r: r["worst_ratio"])
-    what = f"{worst['perturbation']} {worst['level']:g}"
-    if worst["worst_ratio"] < RELIABLE_RATIO:
-        return (
-            f"the GPS is robust to these re-segmentations against this cohort: every coordinate moves by less "
-            f"than {RELIABLE_RATIO:g} population SDs (at most {worst['worst_ratio']:.2g}, {what})"
-        )
-    leading = min(r["reliable_leading"] for r in ratios)
-    return (
-        f"the GPS is not robust to these re-segmentations against this cohort: {what} moves GPS "
-        f"{worst['worst_coordinate']} by {worst['worst_ratio']:.2g} population SDs; {leading} leading "
-        f"coordinates stay below {RELIABLE_RATIO:g} under every perturbation"
-    )
+    from ..sensitivity.segmentation import COARSER
+    from ..sensitivity.tessellation import RELIABLE_RATIO, leading_within
+
+    def worst(rows):
+        r = max(rows, key=lambda r: _tested(r, n).max())
+        tested = _tested(r, n)
+        return r, tested, int(np.argmax(tested))
+
+    def said(r):
+        return perturbation_label(r["perturbation"], r["level"], r["voxel_mm"])
+
+    fine = [r for r in ratios if r["perturbation"] != COARSER]
+    coarse = [r for r in ratios if r["perturbation"] == COARSER]
+    parts = []
+    if fine:
+        r, tested, i = worst(fine)
+        if tested[i] < RELIABLE_RATIO:
+            parts.append(
+                f"the GPS is robust to these re-segmentations against this cohort: every one of the {len(tested)} "
+                f"tested coordinates moves by less than {RELIABLE_RATIO:g} population SDs (at most "
+                f"{tested[i]:.2g}, {said(r)})"
+            )
+        else:
+            leading = min(leading_within(_tested(x, n), RELIABLE_RATIO) for x in fine)
+            parts.append(
+                f"the GPS is not robust to these re-segmentations against this cohort: {said(r)} moves GPS {i + 1} "
+                f"by {tested[i]:.2g} population SDs; {leading} leading coordinates of the {len(tested)} tested "
+                f"stay below {RELIABLE_RATIO:g} under every one"
+            )
+    if coarse:
+        r, tested, i = worst(coarse)
+        parts.append(f"apart, {said(r)} moves GPS {i + 1} by {tested[i]:.2g} population SDs")
+    return "; ".join(parts)
 
 
 def add_options(p) -> None:
@@ -285,6 +320,14 @@ def add_options(p) -> None:
         type=INPUT,
         help="GPS table of the same bone across subjects (carpalspec gps): "
         "adds the noise-to-population ratio per coordinate",
+    )
+    p.add_argument(
+        "--coordinates",
+        type=_at_least(1, MAX_EIGENPAIRS),
+        default=StudyOptions.n_coordinates,
+        metavar="N",
+        help="with --cohort: the leading GPS coordinates a study tests, which the verdict is on "
+        "(default %(default)s, the study's)",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     add_output(p, "robustness", folder=True, what="robustness.csv, noise_to_population.csv, a PNG per mesh")

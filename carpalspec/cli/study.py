@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ..phantoms import write_phantom_cohort
-from ..study.analysis import PRIMARY_TESTS, StudyOptions
+from ..study.analysis import LOCAL_TESTS, PRIMARY_TESTS, StudyOptions
 from ..study.cohort import cohort_from_moore
 from ..study.folder import INCOMPLETE_NAME
 from ..volumes import DEFAULT_TARGET_VERTICES
@@ -218,6 +218,8 @@ def _checked_before_any_work(args):
         _usage_error("--primary adjusted tests the group effect adjusted for --covariates: give them")
     if args.shape_modes is not None and not args.local:
         _usage_error("--shape-modes draws the shape modes of --local's correspondence: give --local")
+    if args.local_test and not args.local:
+        _usage_error("--local-test chooses the test of --local's maps: give --local")
     if args.joint_space and not args.local:
         _usage_error("--joint-space maps the joint space through --local's correspondence: give --local")
     _refuse_output("-o", args.output, [], folder=True)
@@ -300,6 +302,7 @@ def _study_options(args, cohort, synthetic: bool):
         local=args.local,
         local_permutations=args.local_permutations,
         shape_modes=OPTIONS.shape_modes if args.shape_modes is None else args.shape_modes,
+        local_test=args.local_test or OPTIONS.local_test,
         joint_space=args.joint_space or (),
         prealign=args.prealign or ("none" if synthetic else "axes"),
     )
@@ -491,6 +494,12 @@ def _add_local_options(p) -> None:
         type=_at_least(19, MAX_PERMUTATIONS),
         default=OPTIONS.local_permutations,
         help="relabellings of the per-vertex tests, >= 19 (default %(default)s)",
+    )
+    where.add_argument(
+        "--local-test",
+        choices=LOCAL_TESTS,
+        help="the family-wise test of the maps that the conclusion rests on: TFCE or the maximum |t| over the "
+        f"vertices (both are reported; default {OPTIONS.local_test}, chosen by their power on real bones)",
     )
     where.add_argument(
         "--shape-modes",

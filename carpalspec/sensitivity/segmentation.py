@@ -36,6 +36,31 @@ VARIANT = "cotan, consistent mass"
 SOLID_VARIANT = "tetrahedral, consistent mass"
 
 
+COARSER = "voxel"  # the perturbation that is another acquisition, not another segmentation of this one
+
+
+def voxel_size(affine: np.ndarray) -> float:
+    """The largest voxel edge of an image (mm), from its voxel-to-world affine."""
+    return float(np.linalg.norm(np.asarray(affine, float)[:3, :3], axis=0).max())
+
+
+def perturbation_label(perturbation: str, level: float, voxel_mm: float) -> str:
+    """A perturbation said with its size in mm (``voxel_mm``: the mask's voxel, a coarser
+    acquisition's blocks included), as every table and sentence names it."""
+    if not np.isfinite(voxel_mm):
+        return f"{perturbation} {level:g}"
+    native = voxel_mm / level if perturbation == COARSER else voxel_mm
+    if perturbation == COARSER:
+        return f"a coarser acquisition at {voxel_mm:.3g} mm voxels (blocks of {level:g} of {native:.3g} mm)"
+    if perturbation in ("dilate", "erode"):
+        return f"{perturbation} by {level:g} voxel ({level * native:.3g} mm)"
+    if perturbation == "smooth":
+        return f"smooth, cut at {level:g} ({native:.3g} mm voxels)"
+    if perturbation == "flip":
+        return f"flip {level:.0%} of the boundary voxels ({native:.3g} mm)"
+    return f"{perturbation} {level:g} ({native:.3g} mm voxels)"
+
+
 def perturbed(mask: np.ndarray, affine: np.ndarray, perturbation: str, level: float, *, seed: int = 0, surface=None):
     """One perturbation of a boolean mask (see the module docstring).
 
@@ -194,10 +219,19 @@ def segmentation_study(
         options["edge_fraction"] = edge_fraction
     variant = SOLID_VARIANT if domain == "solid" else VARIANT
     reference = gps_signature(domain_spectrum(base, k, vectors=False, **options))
+    native = voxel_size(volume.affine)
     rows = [
         compared_row(
-            name, base.n_vertices, reference, reference, reference.area, variant=variant, perturbation="none", level=0.0
-        )
+            name,
+            base.n_vertices,
+            reference,
+            reference,
+            reference.area,
+            variant=variant,
+            perturbation="none",
+            level=0.0,
+            voxel_mm=native,
+        )  # fmt: skip
     ]
     failures = []
     tasks = [
@@ -222,6 +256,7 @@ def segmentation_study(
             variant=variant,
             perturbation=perturbation,
             level=float(level),
+            voxel_mm=native * level if perturbation == COARSER else native,
         )
         rows.append(row)
     return rows, failures

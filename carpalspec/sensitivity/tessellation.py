@@ -78,6 +78,9 @@ class RobustnessRow:
         :data:`PERTURBATIONS`.
     level : float
         0 is the reference (the full-resolution mesh, or the unperturbed mask).
+    voxel_mm : float
+        Of a segmentation perturbation: the largest voxel edge of the mask its surface was meshed from
+        (a coarser acquisition's blocks included), in mm; NaN for a mesh's own perturbations.
     """
 
     mesh: str
@@ -94,6 +97,7 @@ class RobustnessRow:
     gps: tuple  # the normalised GPS at this level
     perturbation: str = "decimate"
     level: float = 0.0
+    voxel_mm: float = float("nan")
 
     def as_row(self) -> dict:
         row = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("relative_errors", "gps")}
@@ -232,6 +236,7 @@ def compared_row(
     level: float,
     reduction: float = 0.0,
     jitter: float = 0.0,
+    voxel_mm: float = float("nan"),
 ) -> RobustnessRow:
     """The row of a perturbed signature against the reference one (both normalised GPS);
     ``name`` is the reference's (rows of one reference share it)."""
@@ -252,6 +257,7 @@ def compared_row(
         gps=tuple(sig.values.tolist()),
         perturbation=perturbation,
         level=level,
+        voxel_mm=voxel_mm,
     )
 
 
@@ -289,7 +295,7 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
     Returns
     -------
     list of dict
-        Per row: ``mesh, variant, perturbation, level, reduction, n_vertices``, ``worst_ratio``
+        Per row: ``mesh, variant, perturbation, level, reduction, voxel_mm, n_vertices``, ``worst_ratio``
         (the largest ``|GPS - GPS_full|`` / SD), ``worst_coordinate``, ``worst_variance_share``
         (:func:`variance_share` of it), ``reliable_leading``, ``reliable_total`` and the ratio per
         coordinate.
@@ -307,6 +313,7 @@ def noise_to_population(rows, spread: np.ndarray) -> list[dict]:
             "perturbation": r.perturbation,
             "level": r.level,
             "reduction": r.reduction,
+            "voxel_mm": r.voxel_mm,
             "n_vertices": r.n_vertices,
             "worst_ratio": float(ratio[worst]),
             "worst_coordinate": worst + 1,

@@ -269,7 +269,7 @@ METHODS = ("normal", "permutation")
 SIMULATIONS = {"normal": 4000, "permutation": 200}  # Table 1's draws; studies run by permutation
 
 
-def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=0.8", sizes=SIZES,
+def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="pc=0.8", sizes=SIZES,
                method: str = "normal", simulations: int | None = None, alpha: float = 0.05, seed: int = 0,
                on_size=None) -> CellPower:  # fmt: skip
     """The power of the group tests for one bone and side of a study's GPS table, for ``sizes``
@@ -287,10 +287,13 @@ def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=
     n_coordinates : int
         The leading GPS coordinates tested (at most those the table has).
     effect : str or float
-        ``"g=X"``: every coordinate shifted by X within-group SDs (the default, g = 0.8); a number D:
+        ``"pc=X"`` (the default, X = 0.8): X within-group SDs along the cohort's most variable direction
+        (the pooled covariance's first eigenvector), a Mahalanobis distance of exactly X; ``"g=X"``:
+        every coordinate shifted by X within-group SDs (on correlated coordinates a far larger
+        distance: 0.8 on each of the phantom scaphoid's 17 is a distance in the thousands); a number D:
         a Mahalanobis distance D in the observed difference's direction; ``"observed"``: the observed
         difference ("observed power", which chance inflates and which only restates the p; for
-        comparison, not for planning).
+        comparison, not for planning). The distance simulated is in the result.
     sizes : sequence of int
         Subjects per group; the study's own is added.
     method : {"normal", "permutation"}
@@ -340,6 +343,9 @@ def cell_power(gps, bone: str, side: str, *, n_coordinates: int = 17, effect="g=
         )
     if isinstance(effect, str) and effect.startswith("g="):
         delta = float(effect[2:]) * np.sqrt(np.diag(covariance))
+    elif isinstance(effect, str) and effect.startswith("pc="):
+        values, vectors = np.linalg.eigh(covariance)
+        delta = float(effect[3:]) * np.sqrt(values[-1]) * vectors[:, -1]
     elif effect != "observed":
         delta = delta * effect / mahalanobis(delta, covariance)
     current = min(len(X), len(Y))

@@ -55,6 +55,8 @@ class StudyOptions:
         The per-vertex maps and mean bones (:mod:`carpalspec.study.local`).
     local_permutations : int
         Relabellings of the per-vertex tests (all when there are fewer).
+    local_test : {"tfce", "max-t"}
+        With ``local``: the family-wise test the conclusion rests on (both are reported).
     shape_modes : int
         With ``local``: the shape modes written as meshes and drawn per cell (0: the tables only).
     joint_space : tuple of (str, str)
@@ -87,6 +89,9 @@ class StudyOptions:
     n_permutations: int = 1000  # Monte Carlo relabellings when exact enumeration is too large
     local: bool = False  # the per-vertex maps and mean bones (carpalspec.study.local)
     local_permutations: int = 1000  # relabellings of the per-vertex tests (all when there are fewer)
+    # with local: the family-wise test the conclusion rests on (both reported): max-t, which found planted bumps
+    # on real bones that TFCE missed (benchmarks/local_power.py)
+    local_test: str = "max-t"
     shape_modes: int = 3  # with local: the shape modes written as meshes and drawn per cell (0: tables only)
     joint_space: tuple = ()  # with local: (bone, bone) pairs whose joint space is mapped and tested
     prealign: str = "axes"  # of the correspondences: principal axes, or "none" (meshes share a frame)
@@ -97,6 +102,7 @@ class StudyOptions:
 
 
 # The tests that may be declared primary, and their Table 1 column.
+LOCAL_TESTS = ("tfce", "max-t")  # the family-wise tests of study --local's maps: TFCE's, the maximum |t|'s
 PRIMARY_TESTS = {
     "standardized": "standardized_p",  # sum of squared t: each coordinate on its own scale
     "permutation": "permutation_p",  # the paper's (--statistic: mean distance or Hotelling)

@@ -26,7 +26,7 @@ from ..correspondence.discriminant import Discriminant, fisher_discriminant
 from ..correspondence.distance_maps import distances_to_mean, joint_space
 from ..correspondence.local import VertexTests
 from ..mesh import vertex_areas, vertex_normals
-from .local import cell_mesh
+from .local import cell_mesh, significant
 
 
 @summarised
@@ -96,10 +96,10 @@ def cell_differences(cell, rows, options, *, neighbours=None) -> CellDifferences
     return CellDifferences(discriminant, distances, tests, tuple(covariates), tuple(skipped), tuple(joints))
 
 
-def difference_rows(cell, diff: CellDifferences, alpha: float) -> dict:
+def difference_rows(cell, diff: CellDifferences, alpha: float, local_test: str = "max-t") -> dict:
     """The tables' rows: ``summary`` (added to the cell's ``mean_shapes.csv`` row), ``discriminant``
     (per subject), ``covariates`` (per variable), ``joint_space`` (per subject and neighbour) and
-    ``joint_tests`` (per neighbour)."""
+    ``joint_tests`` (per neighbour); the maps' areas by ``local_test``'s family-wise p."""
     who = {"bone": cell.bone, "side": cell.side, "groups": f"{cell.groups[0]} vs {cell.groups[1]}"}
     areas = vertex_areas(cell.shape.mean, cell.faces)
     d = diff.discriminant
@@ -108,8 +108,9 @@ def difference_rows(cell, diff: CellDifferences, alpha: float) -> dict:
         "discriminant_p": d.p_value,
         "discriminant_shrinkage": d.shrinkage,
         "mean_difference_max_mm": float(np.linalg.norm(d.mean_difference, axis=1).max()),
-        "distance_significant_area": float(areas[diff.distance_tests.p_fwe < alpha].sum()),
+        "distance_significant_area": float(areas[significant(diff.distance_tests, local_test, alpha)].sum()),
         "distance_min_p_fwe": float(diff.distance_tests.p_fwe.min()),
+        "distance_min_p_tfce": float(diff.distance_tests.p_tfce.min()),
     }
     discriminant = [
         {**who, "subject": s, "group": g, "projection": float(p)}
@@ -143,7 +144,7 @@ def difference_rows(cell, diff: CellDifferences, alpha: float) -> dict:
                 "n_subjects": len(space.subjects),
                 "min_p_fwe": float(tests.p_fwe.min()),
                 "min_p_tfce": float(tests.p_tfce.min()),
-                "significant_area": float(areas[tests.p_tfce < alpha].sum()),
+                "significant_area": float(areas[significant(tests, local_test, alpha)].sum()),
                 "max_abs_difference_mm": float(np.abs(tests.mean_difference).max()),
             }
         )

@@ -26,6 +26,7 @@ from ..correspondence.local import MeanShape, VertexTests
 from ..correspondence.modes import match_modes, matched_gps
 from ..mesh import Mesh, vertex_areas
 from ..spectral.gps import gps_values
+from .analysis import LOCAL_TESTS
 from .batch import GpsParameters, study_mesh
 
 LOCAL_DIR = "local"
@@ -41,9 +42,10 @@ class LocalCell:
     ``resolution`` (mm) the pipeline's own reproducibility on the mean bone
     (:func:`~carpalspec.correspondence.local.pipeline_resolution`) and ``subject_sd`` (mm) the median
     over the vertices of the subjects' within-group SD of the displacement;
-    ``within_resolution_area`` (mm^2) the significant area where the groups' mean difference is
-    within that resolution; ``space`` the frame its meshes share ("RAS", "LPS" or "" when not one),
-    which the superimposition keeps the orientation of, so its meshes are written with it."""
+    ``within_resolution_area`` (mm^2) the significant area (by ``local_test``, "tfce" or "max-t", the
+    test the conclusion rests on) where the groups' mean difference is within that resolution;
+    ``space`` the frame its meshes share ("RAS", "LPS" or "" when not one), which the superimposition
+    keeps the orientation of, so its meshes are written with it."""
 
     bone: str
     side: str
@@ -69,6 +71,12 @@ class LocalCell:
     subject_sd: float
     within_resolution_area: float
     space: str = ""
+    local_test: str = "max-t"
+
+
+def significant(tests: VertexTests, method: str, alpha: float) -> np.ndarray:
+    """The vertices at family-wise ``p < alpha`` by ``method`` ("tfce" or "max-t")."""
+    return (tests.p_tfce if method == "tfce" else tests.p_fwe) < alpha
 
 
 def template_index(G: np.ndarray) -> int:
@@ -86,9 +94,13 @@ def local_cell(
     n_permutations: int = local.LOCAL_PERMUTATIONS,
     seed: int = 0,
     alpha: float = 0.05,
+    local_test: str = "max-t",
 ) -> LocalCell:
     """The maps of one cell: ``rows`` its gps.csv rows (one bone and side), ``groups`` the two
-    group names compared (second minus first)."""
+    group names compared (second minus first); the regions of both family-wise tests (TFCE and
+    max-t), the conclusion on ``local_test``'s."""
+    if local_test not in LOCAL_TESTS:
+        raise ValueError(f"local_test must be one of {LOCAL_TESTS}, not {local_test!r}")
     meshes = [study_mesh(r, params)[0] for r in rows]
     first = template_index(gps_matrix(rows, n_coordinates))
     names = [str(r["subject"]) for r in rows]
@@ -109,9 +121,13 @@ def local_cell(
         n_permutations=n_permutations,
         seed=seed,
     )
-    regions = local.regions(tests.p_tfce < alpha, tests.t, shape.mean, faces, tests.mean_difference)
+    regions = [
+        {"method": method, **r}
+        for method in LOCAL_TESTS
+        for r in local.regions(significant(tests, method, alpha), tests.t, shape.mean, faces, tests.mean_difference)
+    ]
     resolution = local.pipeline_resolution(shape.mean, faces, prealign=prealign)
-    small = (tests.p_tfce < alpha) & (np.abs(tests.mean_difference) <= resolution)
+    small = significant(tests, local_test, alpha) & (np.abs(tests.mean_difference) <= resolution)
     k = params.k
     template_basis = unit_area_basis(
         Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness, anisotropy=params.anisotropy
@@ -153,6 +169,7 @@ def local_cell(
         float(np.median(local.within_group_sd(D, code))),
         float(vertex_areas(shape.mean, faces)[small].sum()),
         meshes[0].space if len({m.space for m in meshes}) == 1 else "",
+        local_test,
     )
 
 
@@ -183,8 +200,16 @@ def matched_rows(cell: LocalCell, rows) -> list[dict]:
 
 def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
     """``(regions, mean shape, subjects)`` rows for ``regions.csv``, ``mean_shapes.csv``, ``subjects.csv``."""
+
+    def area(method: str) -> float:
+        return float(sum(r["area"] for r in cell.regions if r["method"] == method))
+
     who = {"bone": cell.bone, "side": cell.side, "groups": f"{cell.groups[0]} vs {cell.groups[1]}"}
-    regions = [{**who, "region": i + 1, **r} for i, r in enumerate(cell.regions)]
+    regions = [
+        {**who, "method": method, "region": i + 1, **r}
+        for method in LOCAL_TESTS
+        for i, r in enumerate(x for x in cell.regions if x["method"] == method)
+    ]
     d = cell.mean_gps[: len(cell.atlas_gps)] - cell.atlas_gps
     shape = {
         **who,
@@ -201,7 +226,10 @@ def cell_table_rows(cell: LocalCell) -> tuple[list, list, list]:
         "atlas_sd": cell.atlas_sd,
         "relabellings": cell.tests.relabellings,
         "exact": cell.tests.exact,
-        "significant_area": float(sum(r["area"] for r in cell.regions)),
+        "local_test": cell.local_test,
+        "significant_area": area(cell.local_test),
+        "significant_area_tfce": area("tfce"),
+        "significant_area_max_t": area("max-t"),
         "significant_area_within_resolution": cell.within_resolution_area,
         "pipeline_resolution": cell.resolution,
         "subject_sd": cell.subject_sd,
@@ -265,6 +293,7 @@ REGION_COLUMNS = [
     "bone",
     "side",
     "groups",
+    "method",
     "region",
     "vertices",
     "area",

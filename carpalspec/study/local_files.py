@@ -38,6 +38,7 @@ from .local import (
     group_mean_mesh,
     local_cell,
     matched_rows,
+    significant,
 )
 
 FAILURE_COLUMNS = ["bone", "side", "reason"]
@@ -136,6 +137,7 @@ def _cell_files(folder, rows, by_cell, params, options, compared, prealign, kept
         cell = local_cell(
             rows, params, groups=compared, n_coordinates=options.n_coordinates, prealign=prealign,
             n_permutations=options.local_permutations, seed=options.seed, alpha=options.alpha,
+            local_test=options.local_test,
         )  # fmt: skip
     except (CarpalspecError, ValueError, np.linalg.LinAlgError) as exc:
         failed({"bone": bone, "side": side, "reason": str(exc)})
@@ -148,7 +150,7 @@ def _cell_files(folder, rows, by_cell, params, options, compared, prealign, kept
     except (CarpalspecError, ValueError, np.linalg.LinAlgError) as exc:
         failed({"bone": bone, "side": side, "reason": f"group differences: {exc}"})
     else:
-        found = differences.difference_rows(cell, diff, options.alpha)
+        found = differences.difference_rows(cell, diff, options.alpha, options.local_test)
         shape_rows[0].update(found["summary"])
         for name in ("discriminant", "covariates", "joint_space", "joint_tests"):
             kept[_DIFFERENCE_TABLES[name]] += found[name]
@@ -193,7 +195,7 @@ def _neighbours(cell, by_cell, params, pairs) -> dict:
 def _write_cell_maps(folder, cell, compared, alpha: float, diff) -> None:
     """A cell's maps on its mean bone (``.vtp``), the mean bones (``.ply``), the t map (``.png``), and
     with its differences the subjects' distances and the joint spaces (``.vtp``) and the groups' mean
-    difference drawn on the mean bone (``_difference.png``, the distance map's p_FWE < alpha outlined)."""
+    difference drawn on the mean bone (``_difference.png``, the distance map's region outlined)."""
     from .._files import save_polydata, unique_names
     from ..io import save_mesh
     from ..viz.render import render_map
@@ -216,7 +218,7 @@ def _write_cell_maps(folder, cell, compared, alpha: float, diff) -> None:
             cell_mesh(cell, cell.shape.mean, "mean"),
             differences.normal_difference(cell, diff),
             folder / f"{stem}_difference.png",
-            significant=diff.distance_tests.p_fwe < alpha,
+            significant=significant(diff.distance_tests, cell.local_test, alpha),
             label="mm",
             title=f"{cell.bone} {cell.side}: mean difference along the normal, {compared[1]} - {compared[0]}",
         )
@@ -224,6 +226,6 @@ def _write_cell_maps(folder, cell, compared, alpha: float, diff) -> None:
         Mesh(cell.shape.mean, cell.faces, "mean"),
         cell.tests.t,
         folder / f"{stem}.png",
-        significant=cell.tests.p_tfce < alpha,
-        title=f"{cell.bone} {cell.side}: t, {compared[1]} - {compared[0]}",
+        significant=significant(cell.tests, cell.local_test, alpha),
+        title=f"{cell.bone} {cell.side}: t, {compared[1]} - {compared[0]} ({cell.local_test} region outlined)",
     )

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 
-from ..tables import coordinate_count, gps_matrix, records
+from ..tables import coordinate_count, gps_matrix, present, records
 from .analysis import _frame, cells
 
 
@@ -72,11 +72,14 @@ def read_noise(path):
 def segmentation_noise(rows, noise, n_coordinates: int):
     """Per bone and side and per GPS coordinate: the segmentation noise against the population's spread.
 
-    The noise of a coordinate is its largest relative error over the perturbations of that bone
-    (scale-free, so it carries over to every subject); the spread its between-subject SD over the
-    mean (both groups pooled); ``ratio`` the two's quotient, ``variance_share`` the share of the
-    coordinate's variance such noise takes; ``size_test_ratio`` the same ratio for the fixed-voxel
-    size test alone (``scale`` rows; NaN without them). ``reliable``: ratio below
+    The noise of a coordinate is its largest relative error over the re-segmentations of that bone's
+    mask (scale-free, so it carries over to every subject); a coarser acquisition (``voxel`` rows) is
+    another image, reported apart (``coarser_acquisition``, ``coarser_ratio``) and not in the verdict;
+    every perturbation is named with its size in mm where the table has ``voxel_mm``. The spread is its
+    between-subject SD over the mean (both groups pooled); ``ratio`` the two's quotient,
+    ``variance_share`` the share of the coordinate's variance such noise takes; ``size_test_ratio``
+    the same ratio for the fixed-voxel size test alone (``scale`` rows; NaN without them).
+    ``reliable``: ratio below
     ``RELIABLE_RATIO`` (the noise then adds at most 1% to the coordinate's variance).
 
     Parameters
@@ -92,6 +95,7 @@ def segmentation_noise(rows, noise, n_coordinates: int):
     DataFrame
         Bones of the study without noise rows get none.
     """
+    from ..sensitivity.segmentation import COARSER
     from ..sensitivity.tessellation import RELIABLE_RATIO, variance_share
 
     out = []
@@ -101,12 +105,15 @@ def segmentation_noise(rows, noise, n_coordinates: int):
             continue
         values = gps_matrix(members, "gps", n_coordinates)
         spread = values.std(axis=0, ddof=1) / values.mean(axis=0)
+        # Re-segmentations of this acquisition decide; a coarser acquisition is another image, said apart.
+        fine, coarse = mine[mine["perturbation"] != COARSER], mine[mine["perturbation"] == COARSER]
         for i in range(values.shape[1]):
             column = f"rel_err_{i + 1}"
             if column not in mine:
                 break
-            worst = mine.loc[mine[column].idxmax()]
-            ratio = float(worst[column] / spread[i]) if spread[i] > 0 else float("inf")
+
+            worst, ratio = _worst(fine if len(fine) else mine, column, spread[i])
+            coarser, coarser_ratio = _worst(coarse, column, spread[i])
             sized = mine[mine["perturbation"] == "scale"]
             size_ratio = float(sized[column].max() / spread[i]) if len(sized) and spread[i] > 0 else float("nan")
             out.append(
@@ -115,15 +122,35 @@ def segmentation_noise(rows, noise, n_coordinates: int):
                     "side": side,
                     "coordinate": i + 1,
                     "noise": float(worst[column]),
-                    "perturbation": f"{worst['perturbation']} {worst['level']:g}",
+                    "perturbation": _label(worst),
                     "spread": float(spread[i]),
                     "ratio": ratio,
                     "variance_share": float(variance_share(ratio)),
                     "size_test_ratio": size_ratio,
                     "reliable": bool(ratio < RELIABLE_RATIO),
+                    "coarser_acquisition": "" if coarser is None else _label(coarser),
+                    "coarser_ratio": coarser_ratio,
                 }
             )
     return _frame(out)
+
+
+def _worst(rows, column: str, spread: float):
+    """The row of ``rows`` with the largest ``column`` and its ratio to ``spread`` (``(None, NaN)``: no row)."""
+    if not len(rows):
+        return None, float("nan")
+    row = rows.loc[rows[column].idxmax()]
+    return row, float(row[column] / spread) if spread > 0 else float("inf")
+
+
+def _label(row) -> str:
+    """A noise table row's perturbation with its size in mm (older tables, without ``voxel_mm``: as named)."""
+    from ..sensitivity.segmentation import perturbation_label
+
+    voxel = row.get("voxel_mm", float("nan"))
+    return perturbation_label(
+        str(row["perturbation"]), float(row["level"]), float(voxel) if present(voxel) else float("nan")
+    )
 
 
 def auto_coordinates(rows, noise=None) -> tuple[int, str]:

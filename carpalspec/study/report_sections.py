@@ -45,6 +45,9 @@ def _md_table(rows, columns, headers) -> list[str]:
     return out
 
 
+_LOCAL_TEST_WORDS = {"tfce": "TFCE", "max-t": "the maximum |t| (max-t)"}
+
+
 def _local_section(local, options: StudyOptions) -> list[str]:
     """``study --local``: mean bones, the per-vertex maps' regions, matched modes."""
     if local is None:
@@ -62,14 +65,22 @@ def _local_section(local, options: StudyOptions) -> list[str]:
         "mm at the mean size) is tested at every vertex between the first two groups: Welch t (with a floor on "
         f"the standard error), TFCE on the mesh, and Hotelling's T^2 of the 3-D displacement, with "
         f"family-wise error control by the maximum over the vertices under {options.local_permutations} "
-        "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer); the "
-        f"regions below are TFCE p_FWE < {options.alpha:g}. The pipeline's resolution is the 95th percentile "
+        "relabellings. `local/<bone>_<side>.vtp` holds the maps on the mean bone (ParaView, Slicer). The "
+        f"regions below are those of both family-wise tests, TFCE's and the maximum |t|'s (max-t), at p_FWE < "
+        f"{options.alpha:g}; the conclusion rests on {_LOCAL_TEST_WORDS[options.local_test]} (`--local-test`). "
+        "TFCE gains where a difference is broad, max-t where it is narrow and high. "
+        "The pipeline's resolution is the 95th percentile "
         "of the displacement that remeshed copies of the mean bone get from it through the same steps: "
         "a difference that small may be the pipeline's own change, not the bones'.",
         "",
     ]
     lines += _mean_shapes_lines(records(local.mean_shapes))
     regions = records(local.regions)
+    shown = {r["method"] for r in regions}
+    for method in (m for m in _LOCAL_TEST_WORDS if m not in shown):
+        lines.append(f"No region is significant by {_LOCAL_TEST_WORDS[method]}.")
+    if len(shown) < len(_LOCAL_TEST_WORDS):
+        lines.append("")
     if regions:
         lines += _md_table(
             [
@@ -82,10 +93,11 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                 }
                 for r in regions
             ],
-            ["bone", "side", "region", "vertices", "a", "t", "m", "at"],
+            ["bone", "side", "method", "region", "vertices", "a", "t", "m", "at"],
             [
                 "bone",
                 "side",
+                "test",
                 "region",
                 "vertices",
                 "area (mm^2)",
@@ -94,8 +106,6 @@ def _local_section(local, options: StudyOptions) -> list[str]:
                 "peak at (mean bone)",
             ],
         ) + [""]
-    else:
-        lines += ["No region is significant.", ""]
     lines += _matched_modes_lines(records(local.subjects), options.n_coordinates)
     lines += _shape_model_lines(local, options)
     lines += _difference_lines(local, options)
@@ -164,7 +174,7 @@ def _difference_lines(local, options: StudyOptions) -> list[str]:
         "fitted without it (`local/discriminant.csv`), the separation Welch's t of those projections and its "
         f"p one-sided over {options.local_permutations} relabellings of the whole cross-validation. The "
         "distance map is each subject's signed distance to the mean bone (`local/<bone>_<side>_distances.vtp`), "
-        "tested per vertex as the displacement (max-t FWE). The mean bone's `.vtp` holds the groups' mean "
+        "tested per vertex as the displacement. The mean bone's `.vtp` holds the groups' mean "
         "difference (`group_difference`), the direction (`discriminant`) and the distance maps.",
         "",
         *_md_table(
@@ -187,7 +197,7 @@ def _difference_lines(local, options: StudyOptions) -> list[str]:
                 "p",
                 "shrinkage",
                 "largest mean difference (mm)",
-                f"distance map: area at p_FWE < {options.alpha:g} (mm^2)",
+                f"distance map: area at p_FWE < {options.alpha:g}, {options.local_test} (mm^2)",
             ],  # fmt: skip
         ),
         "",
@@ -451,6 +461,15 @@ def _size_test(members) -> str:
     return f"{float(worst['size_test_ratio']):.2g} (GPS {worst['coordinate']})"
 
 
+def _coarser(members) -> str:
+    """A coarser acquisition's largest ratio over the coordinates, said apart from the verdict."""
+    rows = [m for m in members if present(m.get("coarser_ratio"))]
+    if not rows:
+        return "not in the noise table"
+    worst = max(rows, key=lambda m: float(m["coarser_ratio"]))
+    return f"{float(worst['coarser_ratio']):.2g} (GPS {worst['coordinate']}, {worst['coarser_acquisition']})"
+
+
 def _noise_section(noise, options: StudyOptions) -> list[str]:
     """Per bone and side, the coordinates whose segmentation noise is not small against the spread."""
     from ..sensitivity.tessellation import RELIABLE_RATIO
@@ -461,14 +480,16 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
         "## Segmentation noise against the population's spread",
         "",
         f"From `--segmentation-noise` (`carpalspec robustness --segmentation`): per coordinate, the largest "
-        "relative GPS change over the mask perturbations of that bone, over the coordinate's between-subject "
+        "relative GPS change over the re-segmentations of that bone's mask (each named with its size in mm), over "
+        "the coordinate's between-subject "
         "relative SD in this study: the noise in population SDs, and the share of the coordinate's variance "
         "noise of that size takes. The fixed-voxel size test (the bone re-voxelised 20-25% smaller and larger) "
         'is the error bar on "size removed". '
         f"At a ratio of {RELIABLE_RATIO:g} or more, re-segmenting the bone moves the "
         f"coordinate by a tenth of the population's spread or more (it adds >= 1% to its variance): such "
         f"coordinates among the first {options.n_coordinates} tested are listed (`segmentation_noise.csv` "
-        "has every ratio).",
+        "has every ratio). A coarser acquisition (the mask averaged over blocks of voxels) is another image, "
+        "not a re-segmentation of this one: it is shown apart and is not in the verdict.",
         "",
     ]
     rows = records(noise)
@@ -493,6 +514,7 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
                 "worst": f"{float(worst['ratio']):.2g} (GPS {worst['coordinate']}, {worst['perturbation']}; "
                 f"{float(worst['variance_share']):.0%} of its variance)",
                 "size": _size_test(members),
+                "coarser": _coarser(members),
             }
         )
     verdict = (
@@ -505,12 +527,13 @@ def _noise_section(noise, options: StudyOptions) -> list[str]:
         lines
         + _md_table(
             table,
-            ["bone", "side", "worst", "size", "leading", "noisy"],
+            ["bone", "side", "worst", "size", "coarser", "leading", "noisy"],
             [
                 "bone",
                 "side",
                 "largest noise in population SDs",
                 "fixed-voxel size test (20-25% smaller/larger bone), largest",
+                "a coarser acquisition (apart), largest",
                 "leading coordinates below the ratio",
                 f"coordinates with ratio >= {RELIABLE_RATIO:g}",
             ],

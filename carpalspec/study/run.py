@@ -315,6 +315,10 @@ def _closing(bars):
 
 def _check_local_options(options: StudyOptions) -> None:
     """The shape models' and joint spaces' options, before any work."""
+    from .analysis import LOCAL_TESTS
+
+    if options.local_test not in LOCAL_TESTS:
+        raise ValueError(f"options.local_test must be one of {LOCAL_TESTS}, not {options.local_test!r}")
     modes = options.shape_modes
     if isinstance(modes, bool) or not isinstance(modes, int) or modes < 0:
         raise ValueError(f"options.shape_modes must be an integer >= 0, not {modes!r}")

@@ -232,6 +232,8 @@ def test_study_local_finds_the_planted_bump(planted):
     with open(planted / "local" / "regions.csv", newline="") as f:
         regions = list(csv.DictReader(f))
     assert {r["side"] for r in regions} == {"right", "left"}
+    assert {r["method"] for r in regions} == {"tfce", "max-t"}  # both tests' regions, each numbered from 1
+    assert {r["region"] for r in regions if r["method"] == "max-t" and r["side"] == "right"} >= {"1"}
     assert all(float(r["area"]) > 0 for r in regions)
     for name in (
         "mean_shapes.csv",
@@ -248,9 +250,16 @@ def test_study_local_finds_the_planted_bump(planted):
         assert (planted / "local" / name).stat().st_size > 0, name
     report = (planted / "report.md").read_text()
     assert "## Where on the bone" in report and "as copies of one bone do" not in report  # subjects vary by 5%
+    from carpalspec.study.analysis import StudyOptions
+
+    default = StudyOptions().local_test
+    assert f"the conclusion rests on {'TFCE' if default == 'tfce' else 'the maximum |t| (max-t)'}" in report
     with open(planted / "local" / "mean_shapes.csv", newline="") as f:
         for shape in csv.DictReader(f):
             assert float(shape["subject_sd"]) > float(shape["pipeline_resolution"]) > 0
+            assert shape["local_test"] == default
+            by = {"tfce": "significant_area_tfce", "max-t": "significant_area_max_t"}
+            assert shape["significant_area"] == shape[by[default]] and float(shape["significant_area_max_t"]) > 0
 
 
 def small_cohort(folder, drop=lambda row: False):
@@ -334,6 +343,7 @@ def test_a_cell_that_cannot_be_mapped_is_said_and_the_others_kept(tmp_path):
     [
         (["--shape-modes", "2"], "--shape-modes draws the shape modes of --local"),
         (["--joint-space", "scaphoid:lunate"], "--joint-space maps the joint space through --local"),
+        (["--local-test", "max-t"], "--local-test chooses the test of --local's maps"),
     ],
 )
 def test_local_options_without_local_are_refused_before_any_work(tmp_path, capsys, argv, message):
@@ -381,6 +391,7 @@ def test_an_interrupted_local_run_keeps_the_finished_cells(tmp_path, monkeypatch
     [
         (["--local-permutations", "5"], "--local-permutations"),
         (["--prealign", "pca"], "invalid choice"),
+        (["--local-test", "fdr"], "invalid choice"),
         (["--local-effect", "0.9"], "--local-effect"),
         (["--shape-modes", "11"], "--shape-modes"),
         (["--shape-modes", "-1"], "--shape-modes"),

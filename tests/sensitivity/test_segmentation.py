@@ -3,6 +3,8 @@ its command line report them beside decimation."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -159,16 +161,29 @@ def test_command_line(tmp_path, capsys, ellipsoid):
     np.testing.assert_array_equal(ratios["worst_coordinate"], each.argmax(axis=1) + 1)
     r = ratios["worst_ratio"].to_numpy()
     np.testing.assert_allclose(ratios["worst_variance_share"], r**2 / (1 + r**2), rtol=1e-12)
-    # The noise is said in population SDs first, then the verdict for this cohort.
+    # Each perturbation with its size in mm (the volume's 0.5 mm voxels; blocks of 2 and 4 are 1 and 2 mm).
+    np.testing.assert_allclose(table["voxel_mm"].iloc[:4], [0.5, 0.5, 1.0, 2.0])
+    # The noise is said in population SDs first, then the verdict for this cohort: on the
+    # re-segmentations of this acquisition (erode), the coarser acquisitions apart.
     printed = capsys.readouterr().out
     erode = ratios[ratios["perturbation"] == "erode"].iloc[0]
-    assert f"erode 1 -> moves GPS {erode['worst_coordinate']} by {erode['worst_ratio']:.2g} population SDs" in printed
-    worst = ratios[ratios["perturbation"] != "decimate"]["worst_ratio"].max()
-    assert ("the GPS is robust" if worst < 0.1 else "the GPS is not robust") in printed
+    said = f"erode by 1 voxel (0.5 mm) -> moves GPS {erode['worst_coordinate']} by {erode['worst_ratio']:.2g}"
+    assert said in printed
+    assert "a coarser acquisition at 2 mm voxels (blocks of 4 of 0.5 mm) ->" in printed
+    verdict = printed.strip().splitlines()[-1]
+    assert ("the GPS is robust" if erode["worst_ratio"] < 0.1 else "the GPS is not robust") in verdict
+    assert "; apart, a coarser acquisition at" in verdict
+    assert not any(f"voxel {level}" in printed for level in (2, 4))  # never by its block size alone
+    # The verdict is on the coordinates a study tests: with 3, no coordinate beyond GPS 3 is cited.
+    assert main([*argv, "--perturbations", "erode,voxel", "--cohort", str(gps), "--coordinates", "3",
+                 "-o", str(tmp_path / "three")]) == 0  # fmt: skip
+    cited = [int(g) for g in re.findall(r"GPS (\d+)", capsys.readouterr().out)]
+    assert cited and max(cited) <= 3
     # Without a cohort: the relative changes, and what they lack.
     assert main([*argv, "--perturbations", "erode", "-o", str(tmp_path / "alone")]) == 0
     printed = capsys.readouterr().out
-    assert "erode 1 -> largest relative error" in printed and "give --cohort GPS_CSV" in printed
+    assert "erode by 1 voxel (0.5 mm) -> largest relative error of GPS 1-10" in printed  # -k 10: no 17
+    assert "give --cohort GPS_CSV" in printed
     assert not (tmp_path / "alone" / "noise_to_population.csv").exists()
 
 
@@ -210,10 +225,11 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
 
     noise = pd.DataFrame(
         {
-            "mesh": ["m.nii [lunate]"] * 4 + ["m.nii [Scaphoid]"],
-            "perturbation": ["none", "dilate", "erode", "scale", "dilate"],
-            "level": [0, 1, 1, 0.8, 1],
-            **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 5e-5 * i, 0.5] for i in range(1, 31)},
+            "mesh": ["m.nii [lunate]"] * 5 + ["m.nii [Scaphoid]"],
+            "perturbation": ["none", "dilate", "erode", "scale", "voxel", "dilate"],
+            "level": [0, 1, 1, 0.8, 4, 1],
+            "voxel_mm": [0.5, 0.5, 0.5, 0.5, 2.0, 0.5],
+            **{f"rel_err_{i}": [0.0, 1e-4 * i, 2e-4 * i, 5e-5 * i, 0.3, 0.5] for i in range(1, 31)},
         }
     )
     noise.to_csv(tmp_path / "robustness.csv", index=False)
@@ -243,7 +259,11 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
     gps = study.gps[(study.gps["bone"] == "lunate") & (study.gps["side"] == "right")]
     row = table[(table["side"] == "right") & (table["coordinate"] == 5)].iloc[0]
     spread = gps["gps_5"].std(ddof=1) / gps["gps_5"].mean()
-    assert row["noise"] == 1e-3 and row["perturbation"] == "erode 1"  # the larger of the two
+    # The larger of the two re-segmentations, named with its size; the coarser acquisition (0.3, far
+    # larger) is another image: apart, and not in the ratio nor the verdict.
+    assert row["noise"] == 1e-3 and row["perturbation"] == "erode by 1 voxel (0.5 mm)"
+    assert row["coarser_acquisition"] == "a coarser acquisition at 2 mm voxels (blocks of 4 of 0.5 mm)"
+    assert row["coarser_ratio"] == pytest.approx(0.3 / spread, rel=1e-12)
     assert row["ratio"] == pytest.approx(1e-3 / spread, rel=1e-12)
     assert row["reliable"] == (row["ratio"] < 0.1)
     assert row["variance_share"] == pytest.approx(row["ratio"] ** 2 / (1 + row["ratio"] ** 2), rel=1e-12)
@@ -257,6 +277,7 @@ def test_study_marks_noisy_coordinates(tmp_path, capsys):
     leading = int(np.argmin(right["reliable"].to_numpy())) if not right["reliable"].all() else len(right)
     assert f"| {leading} of {len(right)} | {noisy} |" in report
     assert ("it does not for lunate right" if noisy != "none" else "it holds for lunate right") in report
+    assert "a coarser acquisition (apart), largest" in report and "blocks of 4 of 0.5 mm" in report
     # A rerun without the option removes the table, which would no longer describe the study.
     assert (
         main(

@@ -11,6 +11,7 @@ from carpalspec.cli import main
 from carpalspec.stats.power import (
     attainable_level,
     cell_model,
+    cell_power,
     mahalanobis,
     power_curve,
     standardized_power,
@@ -263,7 +264,7 @@ def test_a_degenerate_table_gets_a_sentence_and_no_number(edit, said, tmp_path, 
 
 
 def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkeypatch):
-    """The default effect is stated (every coordinate shifted by 0.8 SDs), not the observed one
+    """The default effect is stated (0.8 SDs along the most variable direction), not the observed one
     ("observed power" restates the p: under the null it averaged 16%); asking for the observed one
     says so. The simulation itself is cut to one quick test: the effect handed to it is under test."""
     import carpalspec.stats.power as power_module
@@ -284,7 +285,9 @@ def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkey
     result = cell_power(table, "lunate", "right", n_coordinates=3, sizes=(5,), simulations=20, method="permutation")
     X, Y = (table[table["group"] == g][["gps_1", "gps_2", "gps_3"]].to_numpy() for g in "ab")
     delta, covariance = cell_model(X, Y)
-    np.testing.assert_allclose(handed[0], 0.8 * np.sqrt(np.diag(covariance)), rtol=1e-12)
+    values, vectors = np.linalg.eigh(covariance)
+    principal = 0.8 * np.sqrt(values[-1]) * vectors[:, -1]
+    np.testing.assert_allclose(np.abs(handed[0]), np.abs(principal), rtol=1e-12)  # the eigenvector's sign is free
     assert result.curve.distance == pytest.approx(mahalanobis(handed[0], covariance), rel=1e-12)
     assert not np.allclose(handed[0], delta)  # not the observed difference
     table.to_csv(tmp_path / "gps.csv", index=False)
@@ -296,9 +299,9 @@ def test_power_is_planned_at_a_stated_effect_by_default(tmp_path, capsys, monkey
 
 
 def test_power_by_default_is_table_1s_normal_model_with_its_numbers(tmp_path, capsys):
-    """``carpalspec power`` at its defaults gives, at the cell's own n and g = 0.8, the power and the
-    subjects needed that Table 1 reports for that cell (the same model, the same draws), for every
-    size of its grid, and the power grows with n."""
+    """``carpalspec power`` at g = 0.8 gives, at the cell's own n, the power and the subjects needed that
+    Table 1 reports for that cell (the same model, the same draws), for every size of its grid, and the
+    power grows with n."""
     from carpalspec.study.analysis import StudyOptions
     from carpalspec.study.table1 import group_tests
 
@@ -311,8 +314,8 @@ def test_power_by_default_is_table_1s_normal_model_with_its_numbers(tmp_path, ca
     table1, _ = group_tests(
         pd.DataFrame(rows), StudyOptions(n_coordinates=4, n_permutations=50, classifier_permutations=5)
     )
-    argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "4", "-o", str(tmp_path / "p")]
-    assert main(argv) == 0
+    argv = ["power", str(tmp_path / "gps.csv"), "--bone", "lunate", "--coordinates", "4", "--effect", "g=0.8"]
+    assert main([*argv, "-o", str(tmp_path / "p")]) == 0
     power = pd.read_csv(tmp_path / "p" / "power.csv")
     assert set(power["test"]) == {"standardized"} and set(power["simulations"]) == {4000}
     at_n = power.loc[power["n_per_group"] == 7, "power"].item()
@@ -320,3 +323,33 @@ def test_power_by_default_is_table_1s_normal_model_with_its_numbers(tmp_path, ca
     needed = int(table1["n_for_80_g0.8"].item())
     assert f"80% from {needed} per group" in capsys.readouterr().out
     assert power["power"].is_monotonic_increasing and power["n_per_group"].is_monotonic_increasing
+
+
+def test_the_default_effect_is_a_stated_distance_along_the_most_variable_direction(tmp_path, capsys):
+    """pc=0.8 (the default) is 0.8 within-group SDs along the pooled covariance's first eigenvector: a
+    Mahalanobis distance of 0.8 exactly (1e-12), printed with the power; g=0.8 on every one of four
+    correlated coordinates is a far larger distance. Along one coordinate, pc=D, g=D and a distance D
+    are the same effect: the same numbers."""
+    path = _table(tmp_path, lambda rows: rows)
+    table = pd.read_csv(path)
+    default = cell_power(table, "lunate", "right", n_coordinates=4, sizes=(5, 20))
+    assert default.curve.distance == pytest.approx(0.8, rel=1e-12)
+    every = cell_power(table, "lunate", "right", n_coordinates=4, sizes=(5, 20), effect="g=0.8")
+    assert every.curve.distance > 0.8
+    one = [cell_power(table, "lunate", "right", n_coordinates=1, sizes=(5, 20), effect=e) for e in ("pc=1", "g=1", 1.0)]
+    for other in one[1:]:
+        assert other.curve.distance == pytest.approx(one[0].curve.distance, rel=1e-12)
+        assert other.curve.power == one[0].curve.power
+    assert (
+        main(["power", path, "--bone", "lunate", "--coordinates", "4", "--sizes", "5", "-o", str(tmp_path / "o")]) == 0
+    )
+    assert "(Mahalanobis distance 0.8)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("effect", ["pc=0", "pc=11", "pc=x"])
+def test_a_principal_effect_out_of_range_is_refused(tmp_path, capsys, effect):
+    path = _table(tmp_path, lambda rows: rows)
+    with pytest.raises(SystemExit) as info:
+        main(["power", path, "--bone", "lunate", "--effect", effect, "-o", str(tmp_path / "out")])
+    assert info.value.code == 2 and "--effect" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -505,7 +505,8 @@ def _add_local_options(p) -> None:
         "--shape-modes",
         type=_at_least(0, MAX_SHAPE_MODES),
         metavar="N",
-        help="with --local: the first N shape modes written as meshes at -2..+2 SD and drawn per bone "
+        help="with --local: the first N shape modes (size removed and kept) written as meshes at -2..+2 SD "
+        "and those with size removed drawn, per bone "
         f"and side, 0 to {MAX_SHAPE_MODES} (default {OPTIONS.shape_modes}; 0: the modes' tables only)",
     )
     where.add_argument(

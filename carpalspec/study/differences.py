@@ -142,6 +142,7 @@ def difference_rows(cell, diff: CellDifferences, alpha: float, local_test: str =
                 **who,
                 "to_bone": space.to_bone,
                 "n_subjects": len(space.subjects),
+                "left_out": len(cell.subjects) - len(space.subjects),  # no neighbouring bone, or none readable
                 "min_p_fwe": float(tests.p_fwe.min()),
                 "min_p_tfce": float(tests.p_tfce.min()),
                 "significant_area": float(areas[significant(tests, local_test, alpha)].sum()),

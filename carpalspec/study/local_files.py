@@ -183,12 +183,20 @@ _DIFFERENCE_TABLES = {
 def _neighbours(cell, by_cell, params, pairs) -> dict:
     """``{bone: [the subject's mesh of that bone and side, or None]}`` for each ``--joint-space`` pair
     from this cell's bone."""
+    from ..errors import CarpalspecError
+
+    def mesh(row):
+        try:
+            return study_mesh(row, params)[0]
+        except CarpalspecError:  # a neighbour that cannot be read leaves that subject out of the joint space
+            return None
+
     out = {}
     for first, second in pairs:
         if first != cell.bone:
             continue
         other = {str(r["subject"]): r for r in by_cell.get((second, cell.side), [])}
-        out[second] = [study_mesh(other[s], params)[0] if s in other else None for s in cell.subjects]
+        out[second] = [mesh(other[s]) if s in other else None for s in cell.subjects]
     return out
 
 

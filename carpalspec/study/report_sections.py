@@ -214,7 +214,8 @@ def _difference_lines(local, options: StudyOptions) -> list[str]:
     for r in records(local.joint_space_tests):
         lines.append(
             f"- joint space {md(r['bone'])} to {md(r['to_bone'])}, {md(r['side'])}, {int(r['n_subjects'])} "
-            f"subjects: smallest p_FWE {float(r['min_p_fwe']):.3g} (TFCE {float(r['min_p_tfce']):.3g}), largest "
+            f"subjects ({int(r['left_out'])} without a readable {md(r['to_bone'])} left out): smallest p_FWE "
+            f"{float(r['min_p_fwe']):.3g} (TFCE {float(r['min_p_tfce']):.3g}), largest "
             f"mean difference {float(r['max_abs_difference_mm']):.3g} mm (`local/joint_space.csv`, "
             f"`local/{md(r['bone'])}_{md(r['side'])}_joint_{md(r['to_bone'])}.vtp`)"
         )

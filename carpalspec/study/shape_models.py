@@ -5,9 +5,9 @@ quality (:mod:`carpalspec.correspondence.shape_model`).
 Files under ``OUTPUT/local/``: ``shape_modes.csv`` (per space and mode: variance, share, running
 share, RMS per vertex at one SD), ``shape_scores.csv`` (each subject's score on each mode),
 ``model_quality.csv`` (per space and number of modes: compactness, generalisation and specificity with
-their spread), ``model_quality.png``, and for the first ``--shape-modes`` modes of the shape space
-``<bone>_<side>_mode<i>_<s>sd.vtp`` (the mean moved by ``s`` SD, its displacement as point arrays) and
-the strip ``<bone>_<side>_modes.png``.
+their spread), ``model_quality.png``, and for the first ``--shape-modes`` modes of the shape and form
+spaces ``<bone>_<side>_mode<i>_<s>sd.vtp`` and ``<bone>_<side>_form_mode<i>_<s>sd.vtp`` (the mean moved
+by ``s`` SD, its displacement as point arrays), and the shape modes' strip ``<bone>_<side>_modes.png``.
 """
 
 from __future__ import annotations
@@ -94,20 +94,20 @@ def mode_polydata(model: ShapeModes, faces, mode: int, sd: float, *, space: str 
 
 
 def write_mode_files(folder, cm: CellModels, faces, n_modes: int, *, space: str = "") -> None:
-    """The first ``n_modes`` modes of the shape space as meshes at each of :data:`MODE_SDS` and the strip."""
+    """The first ``n_modes`` modes of the shape and form spaces as meshes at each of :data:`MODE_SDS`
+    (``<bone>_<side>_mode<i>_<s>sd.vtp``, ``<bone>_<side>_form_mode<i>_<s>sd.vtp``), and the shape
+    modes' strip."""
     from .._files import save_polydata
     from ..viz.render import render_shape_modes
 
-    model = cm.models["shape"]
-    shown = min(n_modes, len(model.variances))
-    if shown < 1:
-        return
     stem = f"{cm.bone}_{cm.side}"
-    for mode in range(1, shown + 1):
-        for sd in MODE_SDS:
-            save_polydata(
-                mode_polydata(model, faces, mode, sd, space=space), folder / f"{stem}_mode{mode}_{sd:+g}sd.vtp"
-            )
-    render_shape_modes(
-        model, faces, folder / f"{stem}_modes.png", modes=shown, title=f"{cm.bone} {cm.side}: shape modes"
-    )
+    for kind, prefix in (("shape", stem), ("form", f"{stem}_form")):
+        model = cm.models[kind]
+        for mode in range(1, min(n_modes, len(model.variances)) + 1):
+            for sd in MODE_SDS:
+                surface = mode_polydata(model, faces, mode, sd, space=space)
+                save_polydata(surface, folder / f"{prefix}_mode{mode}_{sd:+g}sd.vtp")
+    shown = min(n_modes, len(cm.models["shape"].variances))
+    if shown:
+        title = f"{cm.bone} {cm.side}: shape modes"
+        render_shape_modes(cm.models["shape"], faces, folder / f"{stem}_modes.png", modes=shown, title=title)

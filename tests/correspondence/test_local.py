@@ -640,6 +640,10 @@ def test_study_local_writes_the_shape_models(planted):
     assert float(plus.field_data["sd"][0]) == 1.0 and int(plus.field_data["mode"][0]) == 1
     assert (planted / "local" / "hamate_right_modes.png").stat().st_size > 0
     assert (planted / "local" / "model_quality.png").stat().st_size > 0
+    form = modes[(modes["side"] == "right") & (modes["space"] == "form")]
+    plus = pv.read(planted / "local" / "hamate_right_form_mode1_+1sd.vtp")  # size kept: its own modes
+    step = np.asarray(plus.point_data["displacement"])
+    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(form["variance"].iloc[0]), rel=1e-6)
     shapes = pd.read_csv(planted / "local" / "mean_shapes.csv")
     n90 = int(shapes[shapes["side"] == "right"]["shape_modes_90"].iloc[0])
     assert n90 == int(np.searchsorted(right["cumulative"].to_numpy(), 0.9 - 1e-12) + 1)
@@ -681,7 +685,8 @@ def test_study_local_writes_the_group_differences(planted):
 
 def joint_cohort(folder, gaps=(2.0, 1.5), n=5, seed=0):
     """``n`` subjects per group, each a scaphoid (an ellipsoid at the origin) and a lunate (a sphere of
-    radius 8 beside it along x) ``gaps[g]`` mm apart in group g, in one frame as segmented."""
+    radius 8 beside it along x) ``gaps[g]`` mm apart in group g, in one frame as segmented; the last
+    subject of the second group has no lunate."""
     from carpalspec.io import save_mesh
     from carpalspec.mesh import Mesh
 
@@ -693,6 +698,8 @@ def joint_cohort(folder, gaps=(2.0, 1.5), n=5, seed=0):
             axes = np.array([10.0, 8.0, 6.0]) * (1 + 0.01 * rng.standard_normal(3))
             lunate = U * 8.0 + [axes[0] + gap + 8.0, 0, 0]
             for bone, V in (("scaphoid", U * axes), ("lunate", lunate)):
+                if (g, i, bone) == ("m", n - 1, "lunate"):
+                    continue  # one subject without the neighbouring bone: left out of the joint space, said
                 path = folder / f"{g}{i}_{bone}.ply"
                 save_mesh(path, Mesh(V, F, bone, space="LPS"))
                 rows.append({"subject": f"{g}{i}", "group": g, "side": "right", "bone": bone, "path": path.name})
@@ -719,12 +726,14 @@ def test_study_joint_space_finds_a_narrower_joint(tmp_path):
             "--local-permutations", "99", "--shape-modes", "1", "--no-figures", "-q", "-o", str(out)]  # fmt: skip
     assert main(argv) == 0
     space = pd.read_csv(out / "local" / "joint_space.csv")
-    assert set(space["bone"]) == {"scaphoid"} and set(space["to_bone"]) == {"lunate"} and len(space) == 10
+    assert set(space["bone"]) == {"scaphoid"} and set(space["to_bone"]) == {"lunate"} and len(space) == 9
     gap = np.where(space["group"] == "f", 2.0, 1.5)
     assert np.all(space["min_mm"] >= gap - 1e-6) and np.all(space["min_mm"] <= gap + 0.05)
     assert np.all(space["overlap_area"] == 0)
     tests = pd.read_csv(out / "local" / "joint_space_tests.csv")
     assert len(tests) == 1 and tests["min_p_fwe"].iloc[0] <= 0.05
+    assert tests["n_subjects"].iloc[0] == 9 and tests["left_out"].iloc[0] == 1
+    assert "9 subjects (1 without a readable lunate left out)" in (out / "report.md").read_text()
     maps = pv.read(out / "local" / "scaphoid_right_joint_lunate.vtp")
     facing = maps.points[:, 0] > 0.9 * maps.points[:, 0].max()  # the scaphoid's side towards the lunate
     assert np.all(maps.point_data["mean_difference"][facing] < 0)  # m - f: narrower

@@ -129,18 +129,7 @@ def local_cell(
     resolution = local.pipeline_resolution(shape.mean, faces, prealign=prealign)
     small = significant(tests, local_test, alpha) & (np.abs(tests.mean_difference) <= resolution)
     k = params.k
-    template_basis = unit_area_basis(
-        Mesh(shape.mean, faces, "mean"), k, mass=params.mass, stiffness=params.stiffness, anisotropy=params.anisotropy
-    )
-    matches, cycles = [], []
-    for mesh, corr in zip(meshes, cohort.correspondences):
-        subject_basis = unit_area_basis(
-            mesh, k, mass=params.mass, stiffness=params.stiffness, anisotropy=params.anisotropy
-        )
-        matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
-        back = correspond(mesh, template, prealign=prealign)  # the cycle mean -> subject -> mean
-        cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))
-    mean_gps = gps_values(template_basis[2], _area(shape.mean, faces))
+    matches, cycles, mean_gps = _matched_modes(meshes, cohort, template, shape.mean, params, prealign)
     all_gps = np.array([[float(r[f"gps_{i}"]) for i in range(1, k + 1)] for r in rows])
     atlas = all_gps.mean(axis=0)
     atlas_sd = float(np.sqrt(np.mean(np.sum((all_gps - atlas) ** 2, axis=1))))
@@ -160,8 +149,8 @@ def local_cell(
         tests,
         regions,
         cohort.distances,
-        np.array(cycles),
-        tuple(matches),
+        cycles,
+        matches,
         mean_gps,
         atlas,
         atlas_sd,
@@ -171,6 +160,21 @@ def local_cell(
         meshes[0].space if len({m.space for m in meshes}) == 1 else "",
         local_test,
     )
+
+
+def _matched_modes(meshes, cohort, template: Mesh, mean: np.ndarray, params: GpsParameters, prealign: str):
+    """``(matches, cycle errors, the mean bone's GPS)``: each subject's modes matched to the mean bone's
+    through its correspondence, and the cycle mean -> subject -> mean."""
+    faces = cohort.faces
+    options = {"mass": params.mass, "stiffness": params.stiffness, "anisotropy": params.anisotropy}
+    template_basis = unit_area_basis(Mesh(mean, faces, "mean"), params.k, **options)
+    matches, cycles = [], []
+    for mesh, corr in zip(meshes, cohort.correspondences):
+        subject_basis = unit_area_basis(mesh, params.k, **options)
+        matches.append(match_modes(functional_map(corr, template_basis, subject_basis)))
+        back = correspond(mesh, template, prealign=prealign)
+        cycles.append(cycle_error(corr, back, template.vertices, _area(template.vertices, faces)))
+    return tuple(matches), np.array(cycles), gps_values(template_basis[2], _area(mean, faces))
 
 
 def gps_matrix(rows, n_coordinates: int) -> np.ndarray:

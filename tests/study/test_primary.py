@@ -89,7 +89,8 @@ def test_the_report_states_the_verdict_on_the_segmentation_claim():
     text = "\n".join(_noise_section(noise, StudyOptions(n_coordinates=3)))
     assert "it holds for lunate right" in text and "it does not for scaphoid right" in text
     # It leads with the noise in population SDs and its share of the variance, then the size test.
-    assert "| scaphoid | right | 0.94 (GPS 2, dilate 1; 47% of its variance) | 0.47 (GPS 2) | 1 of 3 | 2, 3 |" in text
+    row = "| scaphoid | right | 0.94 (GPS 2, dilate 1; 47% of its variance) | 0.47 (GPS 2) | not in the noise table |"
+    assert row + " 1 of 3 | 2, 3 |" in text  # no coarser acquisition in this noise table
     assert "| lunate | right | 0.08 (GPS 3, dilate 1; 1% of its variance) | not in the noise table |" in text
 
 

@@ -60,7 +60,6 @@ class Discriminant:
 def _folds(Y: np.ndarray, labels: np.ndarray):
     """Leave-one-out fits for a batch of labellings: ``(projections (b, n), shrinkage (b, n))``."""
     b, n = labels.shape
-    r = Y.shape[1]
     one = labels.astype(float)  # 1: second group
     out_of = np.eye(n)[None]  # (1, n, n): the subject left out of fold i
     member = np.stack([1 - one, one], axis=1)[:, None] * (1 - out_of)[:, :, None]  # (b, n, 2, n)
@@ -73,18 +72,26 @@ def _folds(Y: np.ndarray, labels: np.ndarray):
     # Ledoit-Wolf: the within-group centred rows x_k of each fold (k != i)
     own = means[np.arange(b)[:, None, None], np.arange(n)[None, :, None], labels[:, None, :]]  # (b, n, n, r)
     x2 = np.sum((Y[None, None] - own) ** 2, axis=-1) * (1 - out_of)  # (b, n, n): |x_k|^2, 0 for k = i
+    w, shrink = _shrunk_direction(S, np.sum(x2**2, axis=-1), n_train, means[:, :, 1] - means[:, :, 0])
+    centre = means.mean(axis=2)  # the midpoint of the two groups' means
+    return np.einsum("bir,bir->bi", w, Y[None] - centre), shrink
+
+
+def _shrunk_direction(S: np.ndarray, fourth: np.ndarray, n: int, difference: np.ndarray):
+    """Fisher's unit direction with the Ledoit-Wolf shrunk covariance, for a batch: ``S`` (..., r, r)
+    the within-group covariance of ``n`` rows, ``fourth`` (...) the sum of their norms to the fourth power,
+    ``difference`` (..., r) the groups' mean difference. Returns ``(direction, intensity)``."""
+    r = S.shape[-1]
     trace = np.trace(S, axis1=-2, axis2=-1)
     mu = trace / r
     frob = np.sum(S**2, axis=(-2, -1))
-    beta = (np.sum(x2**2, axis=-1) / n_train - frob) / (r * n_train)
+    beta = (fourth / n - frob) / (r * n)
     delta = (frob - 2 * mu * trace + r * mu**2) / r
     shrink = np.where(delta > 0, np.minimum(beta, delta) / np.where(delta > 0, delta, 1), 1.0)
     shrink = np.clip(shrink, 0.0, 1.0)
     covariance = (1 - shrink)[..., None, None] * S + (shrink * mu)[..., None, None] * np.eye(r)
-    w = np.linalg.solve(covariance, (means[:, :, 1] - means[:, :, 0])[..., None])[..., 0]
-    w /= np.linalg.norm(w, axis=-1, keepdims=True)
-    centre = means.mean(axis=2)  # the midpoint of the two groups' means
-    return np.einsum("bir,bir->bi", w, Y[None] - centre), shrink
+    w = np.linalg.solve(covariance, difference[..., None])[..., 0]
+    return w / np.linalg.norm(w, axis=-1, keepdims=True), shrink
 
 
 def _welch(projections: np.ndarray, labels: np.ndarray) -> np.ndarray:
@@ -132,6 +139,8 @@ def fisher_discriminant(
     separations = np.concatenate(
         [_welch(_folds(Y, chunk)[0], chunk) for chunk in np.array_split(labellings, -(-len(labellings) // _CHUNK))]
     )
+    if not np.isfinite(separations[0]):
+        raise ValueError("fisher_discriminant: the subjects' projections do not vary within the groups")
     projections = _folds(Y, codes[None])[0][0]
     # The direction of the whole cohort: the same fit with nobody left out (a fold of a subject added twice
     # over would not do), computed once.
@@ -142,7 +151,7 @@ def fisher_discriminant(
         (flat[second].mean(axis=0) - flat[~second].mean(axis=0)).reshape(X.shape[1:]),
         projections,
         float(separations[0]),
-        float(np.mean(separations >= separations[0])),
+        float(np.mean(~(separations < separations[0]))),  # a relabelling without a separation counts against
         float(shrinkage),
         int(n_permutations),
     )
@@ -150,14 +159,7 @@ def fisher_discriminant(
 
 def _full_fit(Y: np.ndarray, codes: np.ndarray):
     """The unit direction (in score space) and Ledoit-Wolf intensity of the fit to every subject."""
-    r = Y.shape[1]
     means = np.array([Y[codes == g].mean(axis=0) for g in (0, 1)])
     x = Y - means[codes]
-    S = x.T @ x / len(Y)
-    mu = np.trace(S) / r
-    frob = np.sum(S**2)
-    beta = (np.sum(np.sum(x**2, axis=1) ** 2) / len(Y) - frob) / (r * len(Y))
-    delta = (frob - 2 * mu * np.trace(S) + r * mu**2) / r
-    shrink = float(np.clip(min(beta, delta) / delta, 0, 1)) if delta > 0 else 1.0
-    w = np.linalg.solve((1 - shrink) * S + shrink * mu * np.eye(r), means[1] - means[0])
-    return w / np.linalg.norm(w), shrink
+    w, shrink = _shrunk_direction(x.T @ x / len(Y), np.sum(np.sum(x**2, axis=1) ** 2), len(Y), means[1] - means[0])
+    return w, float(shrink)

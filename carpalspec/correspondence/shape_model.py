@@ -80,7 +80,8 @@ class ShapeModes:
         """The fewest modes whose variance is at least ``share`` of the whole."""
         if not 0 < share <= 1:
             raise ValueError(f"share must be in (0, 1], got {share!r}")
-        return int(np.searchsorted(self.cumulative, share - 1e-12) + 1)  # 1e-12: the sum's rounding
+        found = int(np.searchsorted(self.cumulative, share - 1e-12) + 1)  # 1e-12: the sum's rounding
+        return min(found, len(self.variances))
 
     def shapes(self, mode: int, sds=MODE_SDS) -> np.ndarray:
         """The mean moved along mode ``mode`` (1-based) by each of ``sds`` standard deviations:

@@ -87,6 +87,7 @@ def test_scores_rebuild_the_subjects_exactly():
     np.testing.assert_allclose(steps[4] - steps[2], 2 * np.sqrt(model.variances[0]) * model.modes[0], atol=1e-12)
     assert model.subjects == tuple(f"s{i}" for i in range(8))
     assert model.cumulative[-1] == pytest.approx(1.0, abs=1e-12)
+    assert model.modes_for(1.0) == len(model.variances)  # all of them, never one more
 
 
 def test_the_gps_space_has_modes_too():
@@ -160,3 +161,26 @@ def test_modes_refuse_bad_arguments():
         model.shapes(4)
     with pytest.raises(ValueError, match="share"):
         model.modes_for(0)
+
+
+def test_the_strip_and_the_quality_figure():
+    """The strip is a row per mode and a column per SD (200 x 200 pixels a panel); the quality figure
+    draws three panels on the Figure it is given; both refuse what they cannot draw."""
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from carpalspec.viz import plot_model_quality, render_shape_modes
+
+    moved, _, _ = planted_cohort(8, seed=8)
+    model = shape_modes(procrustes(moved, scale=False).aligned)
+    image = render_shape_modes(model, np.array(icosphere(2).faces), modes=2)
+    assert image.shape == (2 * 200, 5 * 200, 3) and image.std() > 0
+    with pytest.raises(ValueError, match=r"modes must be an integer in \[1, 7\]"):
+        render_shape_modes(model, np.array(icosphere(2).faces), modes=8)
+    with pytest.raises(ValueError, match="vertex positions"):
+        render_shape_modes(shape_modes(np.random.default_rng(0).standard_normal((5, 3))), None)
+    quality = model_quality(moved, max_modes=3).to_frame().assign(bone="lunate", side="right", space="shape")
+    fig = Figure()
+    assert plot_model_quality(pd.DataFrame(quality), fig=fig) is fig and len(fig.axes) == 3
+    with pytest.raises(ValueError, match="model_quality table"):
+        plot_model_quality(pd.DataFrame({"n_modes": [1]}))

@@ -25,7 +25,8 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "myo
 
 
 def replicate(mesh, rng, *, n: int, height: float, width: float, variation: float = 0.03):
-    """``(meshes, code, profile of the first mesh's template vertices)``."""
+    """``(meshes, code, the bump's profile on the first mesh's vertices)``: the first mesh is the first
+    template, so its vertices are the mean bone's."""
     import fast_simplification
 
     from carpalspec.mesh import Mesh, repair, surface_area, vertex_normals
@@ -34,7 +35,7 @@ def replicate(mesh, rng, *, n: int, height: float, width: float, variation: floa
     size = np.sqrt(surface_area(mesh))
     centre = V0[np.argmax(V0[:, 0])]
     profile = np.exp(-np.sum((V0 - centre) ** 2, axis=1) / (2 * (width * size) ** 2))
-    meshes, profiles, code = [], [], np.repeat([0, 1], n)
+    meshes, code = [], np.repeat([0, 1], n)
     for i, g in enumerate(code):
         mid = V0.mean(axis=0)
         V = mid + (V0 - mid) * np.exp(variation * rng.standard_normal(3))
@@ -46,10 +47,9 @@ def replicate(mesh, rng, *, n: int, height: float, width: float, variation: floa
         R = q * np.sign(np.linalg.det(q))
         t = 5 * rng.standard_normal(3)
         meshes.append(Mesh(remeshed.vertices @ R.T + t, remeshed.faces, f"s{i}"))
-        # the bump's profile on this copy's vertices (nearest original vertex), in its own frame
-        nearest = np.argmin(((remeshed.vertices[:, None] - V[None]) ** 2).sum(-1), axis=1) if i == 0 else None
-        profiles.append(None if nearest is None else profile[nearest])
-    return meshes, code, profiles[0]
+        if i == 0:  # the first copy (no bump) carries the profile from its nearest original vertex
+            first = profile[np.argmin(((remeshed.vertices[:, None] - V[None]) ** 2).sum(-1), axis=1)]
+    return meshes, code, first
 
 
 def maps(meshes, code, permutations: int, seed: int):

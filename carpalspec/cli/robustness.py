@@ -10,7 +10,6 @@ from .._files import RunNames, write_csv
 from ..errors import CarpalspecError
 from ..sensitivity.segmentation import PERTURBATIONS, perturbation_label
 from ..sensitivity.tessellation import robustness_study
-from ..study.analysis import StudyOptions
 from ..volumes import DEFAULT_TARGET_VERTICES
 from .driver import (
     _failed,
@@ -180,7 +179,7 @@ def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -
             f"{image.name} [{bone}]",
             plot_perturbations,
         )
-        n = args.coordinates
+        n = args.coordinates or _study_coordinates()
         for r, ratio in itertools.zip_longest(result[1:], ratios[1 : len(result)]):
             what = perturbation_label(r.perturbation, r.level, r.voxel_mm)
             if ratio is None:
@@ -195,6 +194,13 @@ def _segmentation_robustness(args, image: Path, labels, keep, names: RunNames) -
             print(f"{image.name} [{bone}]: {_verdict(ratios[1 : len(result)], n)}")
         _say(args, f"{image} [{bone}]: {len(result) - 1} perturbations ({time.perf_counter() - start:.1f} s)")
     return failures
+
+
+def _study_coordinates() -> int:
+    """The study's default number of tested coordinates (imported when used: building the parser stays light)."""
+    from ..study.analysis import StudyOptions
+
+    return StudyOptions.n_coordinates
 
 
 def _tested(ratio: dict, n: int):
@@ -324,10 +330,9 @@ def add_options(p) -> None:
     p.add_argument(
         "--coordinates",
         type=_at_least(1, MAX_EIGENPAIRS),
-        default=StudyOptions.n_coordinates,
         metavar="N",
         help="with --cohort: the leading GPS coordinates a study tests, which the verdict is on "
-        "(default %(default)s, the study's)",
+        "(default: the study's default)",
     )
     p.add_argument("--repair", action="store_true", help="repair each mesh first")
     add_output(p, "robustness", folder=True, what="robustness.csv, noise_to_population.csv, a PNG per mesh")

@@ -17,9 +17,8 @@ import numpy as np
 
 from .._repr import summarised
 from ..stats.regression import coefficient_t
+from ..stats.relabelling import TIES
 from .local import LOCAL_PERMUTATIONS
-
-_TIES = 1 - 1e-12  # a relabelled maximum equal to the observed t up to rounding counts as reaching it
 
 
 @summarised
@@ -108,7 +107,7 @@ def covariate_map(
         order = rng.permuted(np.broadcast_to(np.arange(n), (min(100, n_permutations - start), n)), axis=1)
         chunks.append(np.nanmax(np.abs(coefficient_t(fitted + residual[order], full, column)), axis=1))
     maxima = np.concatenate(chunks)
-    hits = np.sum(maxima[None, :] >= np.abs(t)[:, None] * _TIES, axis=1)
+    hits = np.sum(maxima[None, :] >= np.abs(t)[:, None] * TIES, axis=1)
     coefficients = np.linalg.lstsq(full, D, rcond=None)[0]
     direction = None
     if positions is not None:

@@ -135,23 +135,22 @@ def fisher_discriminant(
     flat = X.reshape(len(X), -1)
     mean, modes, _, Y = _pca(flat)
     rng = np.random.default_rng(seed)
-    labellings = np.vstack([codes, np.array([rng.permutation(codes) for _ in range(n_permutations)])])
-    separations = np.concatenate(
-        [_welch(_folds(Y, chunk)[0], chunk) for chunk in np.array_split(labellings, -(-len(labellings) // _CHUNK))]
-    )
-    if not np.isfinite(separations[0]):
-        raise ValueError("fisher_discriminant: the subjects' projections do not vary within the groups")
     projections = _folds(Y, codes[None])[0][0]
-    # The direction of the whole cohort: the same fit with nobody left out (a fold of a subject added twice
-    # over would not do), computed once.
-    full, shrinkage = _full_fit(Y, codes)
+    observed = float(_welch(projections[None], codes[None])[0])
+    if not np.isfinite(observed):
+        raise ValueError("fisher_discriminant: the subjects' projections do not vary within the groups")
+    relabelled = np.array([rng.permutation(codes) for _ in range(n_permutations)])
+    chunks = np.array_split(relabelled, -(-n_permutations // _CHUNK))
+    separations = np.concatenate([_welch(_folds(Y, chunk)[0], chunk) for chunk in chunks])
+    reached = int(np.sum(~(separations < observed)))  # a relabelling without a separation counts against
+    full, shrinkage = _full_fit(Y, codes)  # the direction shown: fitted to every subject
     second = codes == 1
     return Discriminant(
         (full @ modes).reshape(X.shape[1:]),
         (flat[second].mean(axis=0) - flat[~second].mean(axis=0)).reshape(X.shape[1:]),
         projections,
-        float(separations[0]),
-        float(np.mean(~(separations < separations[0]))),  # a relabelling without a separation counts against
+        observed,
+        (reached + 1) / (n_permutations + 1),
         float(shrinkage),
         int(n_permutations),
     )

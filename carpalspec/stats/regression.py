@@ -6,7 +6,7 @@ import numpy as np
 from scipy import stats as sps
 
 from .multivariate import _SINGULAR, _singular
-from .relabelling import _TIES, MAX_EXACT_FLIPS
+from .relabelling import MAX_EXACT_FLIPS, TIES
 from .resampling import _sign_flip_test
 from .result import TestResult, _not_computable
 
@@ -119,7 +119,7 @@ def freedman_lane(
         m = min(2000, n_permutations - start)
         order = rng.permuted(np.broadcast_to(np.arange(n), (m, n)), axis=1)
         stat = np.nansum(coefficient_t(fitted + residual[order], full, 1) ** 2, axis=1)
-        hits += int(np.sum(stat >= observed * _TIES))
+        hits += int(np.sum(stat >= observed * TIES))
     return TestResult(observed, (hits + 1) / (n_permutations + 1), (), method)
 
 

@@ -26,7 +26,7 @@ MAX_EXACT_FLIPS = 2**20
 _CHUNK = 50_000  # relabellings evaluated per vectorised step (memory ~ CHUNK * coordinates)
 
 # A relabelling whose statistic is the observed one's up to rounding counts as reaching it.
-_TIES = 1 - 1e-12
+TIES = 1 - 1e-12
 
 
 @lru_cache(maxsize=8)
@@ -152,7 +152,7 @@ def relabelled(Z, sizes, statistics: dict, *, keep=(), n_permutations: int, seed
         kept[name][:start] = observed[name]
     for codes, block in blocks:
         for name, values in block.items():
-            hits[name] += weight * np.sum(values >= observed[name] * _TIES, axis=0)
+            hits[name] += weight * np.sum(values >= observed[name] * TIES, axis=0)
             if name in kept:
                 kept[name][start : start + len(values)] = values
         start += len(codes)
@@ -186,7 +186,7 @@ def sign_flip_p(statistic, n: int, n_permutations: int, seed: int, max_exact: in
         observed = float(statistic(np.ones((1, n)))[0])
     hits = evaluated = 0
     for size, values in blocks:
-        hits += int(np.sum(values >= observed * _TIES))
+        hits += int(np.sum(values >= observed * TIES))
         evaluated += size
     if exact:
         return observed, hits / evaluated, True

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._repr import summarised
 from .multivariate import _shrunk_whitenings, _whitening
-from .relabelling import _TIES, MAX_EXACT, MAX_EXACT_FLIPS, Null, mean_difference, relabelled, sign_flip_p
+from .relabelling import MAX_EXACT, MAX_EXACT_FLIPS, TIES, Null, mean_difference, relabelled, sign_flip_p
 from .result import TestResult, _not_computable
 
 # No quantile of a null (the largest |g|'s 95% point, the simultaneous intervals) is read off fewer
@@ -327,7 +327,7 @@ def _selection(null: Null, t_obs, sizes, statistic: str) -> SelectionAdjusted:
     max_t = null.kept["max_t"][:, 0]  # the observed labelling among them: (b + 1) / (m + 1) when drawn
     # |t_j| is at most the observed max |t|, also in rounding: so the observed labelling reaches each.
     reach = np.minimum(np.abs(t_obs), null.observed["max_t"][0])
-    max_t_p = np.array([np.mean(max_t >= a * _TIES) if np.isfinite(a) else np.nan for a in reach])
+    max_t_p = np.array([np.mean(max_t >= a * TIES) if np.isfinite(a) else np.nan for a in reach])
     # A 95% point needs relabellings to read it off: from 6 (2 vs 2) it is one of them, not a quantile.
     labellings = len(max_t) * null.weight
     few = labellings < MIN_RELABELLINGS
@@ -472,7 +472,7 @@ def _prefix_selection(curves: np.ndarray, observed: np.ndarray, reaching: np.nda
     for j in usable:
         order = np.argpartition(curves[:, j], m - K - 1)
         threshold, above = curves[order[m - K - 1], j], order[m - K :]
-        beyond[above[curves[above, j] * _TIES > threshold]] = True  # more than K at or above: not beyond
+        beyond[above[curves[above, j] * TIES > threshold]] = True  # more than K at or above: not beyond
     return K / m, float(np.mean(beyond))
 
 

@@ -63,7 +63,8 @@ def test_a_planted_difference_is_found_along_its_direction():
     assert abs(result.direction[2]) > 0.7  # a unit vector: most of it on the planted coordinate
     assert result.direction[2] > 0  # towards the second group
     assert 0 <= result.shrinkage <= 1
-    np.testing.assert_allclose(result.mean_difference, X[codes == 1].mean(0) - X[codes == 0].mean(0), atol=1e-12)
+    difference = X[codes == 1].mean(0) - X[codes == 0].mean(0)
+    np.testing.assert_allclose(result.mean_difference, difference, atol=1e-12)  # the same means: rounding only
     assert result.projections[codes == 1].mean() > result.projections[codes == 0].mean()
 
 

@@ -624,7 +624,7 @@ def test_study_local_writes_the_shape_models(planted):
     modes, scores, quality = study.shape_modes, study.shape_scores, study.model_quality
     assert set(modes["space"]) == {"shape", "form", "gps"}
     for (side, space), rows in modes.groupby(["side", "space"]):
-        assert rows["cumulative"].iloc[-1] == pytest.approx(1.0, abs=1e-9)
+        assert rows["cumulative"].iloc[-1] == pytest.approx(1.0, abs=1e-12)  # a running sum: rounding only
         assert np.all(np.diff(rows["variance"]) <= 0)
         cell = scores[(scores["side"] == side) & (scores["space"] == space)]
         # the scores' sample variance is the mode's variance (1e-9: the CSV's 17 digits and the sum)
@@ -636,14 +636,15 @@ def test_study_local_writes_the_shape_models(planted):
     plus = pv.read(planted / "local" / "hamate_right_mode1_+1sd.vtp")
     step = np.asarray(plus.point_data["displacement"])
     np.testing.assert_allclose(plus.points - mean.points, step, atol=1e-5)  # float32 points in the file
-    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(right["variance"].iloc[0]), rel=1e-6)
+    # float64 in both files (the CSV's 17 digits, the .vtp's binary), the mode of unit norm: rounding only
+    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(right["variance"].iloc[0]), rel=1e-12)
     assert float(plus.field_data["sd"][0]) == 1.0 and int(plus.field_data["mode"][0]) == 1
     assert (planted / "local" / "hamate_right_modes.png").stat().st_size > 0
     assert (planted / "local" / "model_quality.png").stat().st_size > 0
     form = modes[(modes["side"] == "right") & (modes["space"] == "form")]
     plus = pv.read(planted / "local" / "hamate_right_form_mode1_+1sd.vtp")  # size kept: its own modes
     step = np.asarray(plus.point_data["displacement"])
-    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(form["variance"].iloc[0]), rel=1e-6)
+    assert np.sqrt(np.sum(step**2)) == pytest.approx(np.sqrt(form["variance"].iloc[0]), rel=1e-12)
     shapes = pd.read_csv(planted / "local" / "mean_shapes.csv")
     n90 = int(shapes[shapes["side"] == "right"]["shape_modes_90"].iloc[0])
     assert n90 == int(np.searchsorted(right["cumulative"].to_numpy(), 0.9 - 1e-12) + 1)
@@ -738,6 +739,8 @@ def test_study_joint_space_finds_a_narrower_joint(tmp_path):
     facing = maps.points[:, 0] > 0.9 * maps.points[:, 0].max()  # the scaphoid's side towards the lunate
     assert np.all(maps.point_data["mean_difference"][facing] < 0)  # m - f: narrower
     assert np.mean(maps.point_data["p_fwe"][facing] <= 0.05) > 0.5
+    # 0.15 mm: the facing vertices lie up to a tenth of the scaphoid back from its tip, where the distance
+    # adds the scaphoid's curvature, which its 1% size variation changes from subject to subject.
     np.testing.assert_allclose(
         maps.point_data["joint_space_m"][facing] - maps.point_data["joint_space_f"][facing], -0.5, atol=0.15
     )

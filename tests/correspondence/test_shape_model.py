@@ -57,7 +57,9 @@ def test_planted_modes_are_recovered_through_procrustes():
         assert cosine > 0.98, (i, cosine)
         assert model.variances[i] == pytest.approx(sd**2, rel=3 * np.sqrt(2 / (n - 1))), i
     noise = NOISE_SD**2 * aligned[0].size  # the noise's total variance
-    assert model.variances[4:].sum() == pytest.approx(noise, rel=0.1)  # 0.1: Procrustes takes 7 of 486 dims
+    # 0.1: Procrustes takes 7 of the 486 dimensions (1.4% of the noise), the estimate from 300 subjects
+    # spreads by about 0.4%, and the planted modes' estimation error moves a little variance either way.
+    assert model.variances[4:].sum() == pytest.approx(noise, rel=0.1)
     assert model.modes_for(0.9) == 3  # 9 + 4 + 1 of 14.25 + noise 0.12 is 0.90 of it only with the third
 
 
@@ -71,6 +73,7 @@ def test_the_modes_equal_scikit_learns_pca():
     np.testing.assert_allclose(model.variances, peer.explained_variance_[:r], rtol=1e-10)
     signs = np.sign(np.sum(model.modes.reshape(r, -1) * peer.components_[:r], axis=1))
     np.testing.assert_allclose(model.modes.reshape(r, -1), peer.components_[:r] * signs[:, None], atol=1e-10)
+    # 1e-8 mm: scores are sums over 486 coordinates of mm-sized terms, each mode known to 1e-10.
     np.testing.assert_allclose(model.scores, peer.transform(moved.reshape(12, -1))[:, :r] * signs, atol=1e-8)
     assert r == 11  # n - 1 modes for 12 shapes in general position
 
@@ -86,7 +89,7 @@ def test_scores_rebuild_the_subjects_exactly():
     np.testing.assert_allclose(steps[2], model.mean, atol=1e-12)
     np.testing.assert_allclose(steps[4] - steps[2], 2 * np.sqrt(model.variances[0]) * model.modes[0], atol=1e-12)
     assert model.subjects == tuple(f"s{i}" for i in range(8))
-    assert model.cumulative[-1] == pytest.approx(1.0, abs=1e-12)
+    assert model.cumulative[-1] == pytest.approx(1.0, abs=1e-12)  # a running sum of 7 shares: rounding only
     assert model.modes_for(1.0) == len(model.variances)  # all of them, never one more
 
 
@@ -97,6 +100,7 @@ def test_the_gps_space_has_modes_too():
     model = shape_modes(G)
     assert model.mean.shape == (6,) and model.modes.shape == (6, 6)
     np.testing.assert_allclose(np.sort(model.variances)[::-1], model.variances)
+    # The trace is kept by the rotation to the modes: equal to rounding (1e-12).
     np.testing.assert_allclose(model.variances.sum(), np.var(G, axis=0, ddof=1).sum(), rtol=1e-12)
 
 
@@ -132,6 +136,7 @@ def test_specificity_against_brute_force():
     for j, m in enumerate((1, 2)):
         shapes = model.mean + np.einsum("sr,rmk->smk", z[:, :m] * np.sqrt(model.variances[:m]), model.modes[:m])
         d = np.sqrt(np.mean(np.sum((shapes[:, None] - moved[None]) ** 2, axis=-1), axis=-1)).min(axis=1)
+        # 1e-9 mm: the shortcut expands |b - s|^2 into three terms of ~100 mm^2, losing ~1e-13 of them.
         assert q.specificity[j] == pytest.approx(d.mean(), abs=1e-9)
 
 

@@ -333,12 +333,12 @@ def test_the_default_effect_is_a_stated_distance_along_the_most_variable_directi
     path = _table(tmp_path, lambda rows: rows)
     table = pd.read_csv(path)
     default = cell_power(table, "lunate", "right", n_coordinates=4, sizes=(5, 20))
-    assert default.curve.distance == pytest.approx(0.8, rel=1e-12)
+    assert default.curve.distance == pytest.approx(0.8, rel=1e-12)  # an eigendecomposition's rounding
     every = cell_power(table, "lunate", "right", n_coordinates=4, sizes=(5, 20), effect="g=0.8")
     assert every.curve.distance > 0.8
     one = [cell_power(table, "lunate", "right", n_coordinates=1, sizes=(5, 20), effect=e) for e in ("pc=1", "g=1", 1.0)]
     for other in one[1:]:
-        assert other.curve.distance == pytest.approx(one[0].curve.distance, rel=1e-12)
+        assert other.curve.distance == pytest.approx(one[0].curve.distance, rel=1e-12)  # one SD, three ways
         assert other.curve.power == one[0].curve.power
     assert (
         main(["power", path, "--bone", "lunate", "--coordinates", "4", "--sizes", "5", "-o", str(tmp_path / "o")]) == 0

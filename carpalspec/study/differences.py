@@ -143,6 +143,7 @@ def difference_rows(cell, diff: CellDifferences, alpha: float, local_test: str =
                 "to_bone": space.to_bone,
                 "n_subjects": len(space.subjects),
                 "left_out": len(cell.subjects) - len(space.subjects),  # no neighbouring bone, or none readable
+                "overlapping": int(np.sum(np.any(space.distances < 0, axis=1))),  # subjects whose two bones overlap
                 "min_p_fwe": float(tests.p_fwe.min()),
                 "min_p_tfce": float(tests.p_tfce.min()),
                 "significant_area": float(areas[significant(tests, local_test, alpha)].sum()),

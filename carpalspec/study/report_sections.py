@@ -212,6 +212,12 @@ def _difference_lines(local, options: StudyOptions) -> list[str]:
             f"{float(r['peak_slope']):.3g} mm per unit at its largest |t| (`local/covariate_maps.csv`)"
         )
     for r in records(local.joint_space_tests):
+        if int(r["overlapping"]):
+            lines.append(
+                f"- joint space {md(r['bone'])} to {md(r['to_bone'])}, {md(r['side'])}: in {int(r['overlapping'])} of "
+                f"{int(r['n_subjects'])} subjects the two bones overlap (`overlap_area` in `local/joint_space.csv`): "
+                "look at those segmentations (or their frames) before reading the map"
+            )
         lines.append(
             f"- joint space {md(r['bone'])} to {md(r['to_bone'])}, {md(r['side'])}, {int(r['n_subjects'])} "
             f"subjects ({int(r['left_out'])} without a readable {md(r['to_bone'])} left out): smallest p_FWE "

@@ -733,7 +733,8 @@ def test_study_joint_space_finds_a_narrower_joint(tmp_path):
     assert np.all(space["overlap_area"] == 0)
     tests = pd.read_csv(out / "local" / "joint_space_tests.csv")
     assert len(tests) == 1 and tests["min_p_fwe"].iloc[0] <= 0.05
-    assert tests["n_subjects"].iloc[0] == 9 and tests["left_out"].iloc[0] == 1
+    assert tests["n_subjects"].iloc[0] == 9 and tests["left_out"].iloc[0] == 1 and tests["overlapping"].iloc[0] == 0
+    assert "the two bones overlap" not in (out / "report.md").read_text()
     assert "9 subjects (1 without a readable lunate left out)" in (out / "report.md").read_text()
     maps = pv.read(out / "local" / "scaphoid_right_joint_lunate.vtp")
     facing = maps.points[:, 0] > 0.9 * maps.points[:, 0].max()  # the scaphoid's side towards the lunate
@@ -752,3 +753,29 @@ def test_study_joint_space_finds_a_narrower_joint(tmp_path):
     assert len(written) >= 10
     for path in written:
         assert load_mesh(path).space == "LPS", path.name
+
+
+def test_the_report_says_when_a_joint_space_has_overlapping_bones():
+    """Bones that overlap (a negative joint space: two segmentations in different frames, or a bad one)
+    are said before the map is read; bones that do not are not."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from carpalspec.study.analysis import StudyOptions
+    from carpalspec.study.report_sections import _difference_lines
+
+    shape = {"bone": "scaphoid", "side": "right", "discriminant_separation": 1.0, "discriminant_p": 0.2,
+             "discriminant_shrinkage": 0.3, "mean_difference_max_mm": 0.1,
+             "distance_significant_area": 0.0}  # fmt: skip
+    test = {"bone": "scaphoid", "side": "right", "to_bone": "lunate", "n_subjects": 8, "left_out": 0,
+            "min_p_fwe": 0.5, "min_p_tfce": 0.6, "max_abs_difference_mm": 0.2}  # fmt: skip
+    for overlapping, said in ((3, True), (0, False)):
+        local = SimpleNamespace(
+            mean_shapes=pd.DataFrame([shape]),
+            covariate_maps=pd.DataFrame(),
+            joint_space_tests=pd.DataFrame([{**test, "overlapping": overlapping}]),
+        )
+        text = "\n".join(_difference_lines(local, StudyOptions()))
+        assert ("in 3 of 8 subjects the two bones overlap" in text) == said
+        assert "joint space scaphoid to lunate, right, 8 subjects" in text
